@@ -26,6 +26,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
+from hdl.cordic_schedule import serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
@@ -408,16 +409,27 @@ class CordicPE(wiring.Component):
 
     # ---------------------------------------------------------------------------------------------
     def _serial(self):
+        """Word-serial PE: one shared barrel shifter and one shared adder for x and y.
+
+        Pipeline of the op loop (slot plan: :func:`hdl.cordic_schedule.serial_slots`, two slots
+        per op): the control word of each slot comes from a registered ROM; the *shift stage*
+        selects the slot's source register, shifts it (with its rounding bit), masks it and
+        registers the term; the *add stage*, one cycle later, adds it to or subtracts it from
+        the slot's destination register.  The direction of each op is registered too: it is
+        computed from the values the registers will hold at the end of the cycle before the op's
+        first add (the add stage's output), so no cycle has more than one carry chain and one
+        shifter never feeds an adder directly.  Fold, normalisation and output each take their
+        own cycles around the loop.
+        """
         m = Module()
         cfg, s = self.config, self.config.schedule
         em = _Emit(m, cfg)
         p = self.i.payload
         rnd = cfg.rounding
-        xw, zw = s.xw, s.zw
-        nops = len(s.ops)
+        w, xw, zw = cfg.width, s.xw, s.zw
         runtime_f = cfg.function == "runtime"
-        f_in = p.function if runtime_f else None
-        m_in = p.mode if cfg.mode == "runtime" else None
+        slots = serial_slots(s.ops)
+        nslots = len(slots)
 
         # architectural registers
         R = {"x": Signal(signed(xw), name="x"), "y": Signal(signed(xw), name="y"),
@@ -427,23 +439,23 @@ class CordicPE(wiring.Component):
         if cfg.mode == "runtime":
             R["m"] = Signal(1, name="m")
         if s.normalise:
-            R["s"] = Signal(max(1, (cfg.width - 2).bit_length()), name="s")
+            R["s"] = Signal(max(1, (w - 2).bit_length()), name="s")
         has_csd = any(op.kind == "csd" for op in s.ops)
         if has_csd:
             R["xs"] = Signal(signed(xw), name="xs")
             R["ys"] = Signal(signed(xw), name="ys")
-        cnt = Signal(range(max(2, nops)), name="step")
+        dec = _Decode(cfg, R.get("f"), R.get("m"))
 
-        # control/angle ROM: one row per (step, function); packed fields
+        # control ROM: one row per (slot, function), read one slot ahead into `row`
         shbits = max(1, self._max_shift(s)).bit_length()
-        fields = [("kind", 3), ("sh", shbits), ("en", 1), ("xen", 1), ("xcirc", 1), ("neg", 1),
-                  ("negt", 1), ("angle", zw)]
+        fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
+                  ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
+                  ("zero", 1), ("mload", 1), ("angle", zw)]
         fcodes = list(FUNCTION_CODE.items()) if runtime_f else [(cfg.function, 0)]
-        rows = []
-        for op in s.ops:
-            for fname, _ in (fcodes + ([("hyperbolic", 3)] if runtime_f else [])):
-                rows.append(self._rom_row(op, fname))
-        total = sum(wd for _, wd in fields)
+        if runtime_f:
+            fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
+        rows = [self._slot_row(sl, fname) for sl in slots for fname, _ in fcodes]
+        rows += [self._slot_row(None, None)] * len(fcodes)    # read while the last slot runs
 
         def pack(row):
             v, pos = 0, 0
@@ -452,103 +464,161 @@ class CordicPE(wiring.Component):
                 pos += wd
             return v
 
-        depth = len(rows)
-        rom = Memory(shape=unsigned(total), depth=depth, init=[pack(r) for r in rows])
+        total = sum(wd for _, wd in fields)
+        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) for r in rows])
         m.submodules.rom = rom
         rp = rom.read_port(domain="comb")
-        nf = 4 if runtime_f else 1
-        addr = cnt * nf + (R["f"] if runtime_f else 0)
-        m.d.comb += rp.addr.eq(addr)
-        word = rp.data
-        fv, pos = {}, 0
+        sc = Signal(range(nslots + 1), name="slot")      # slot whose row `row` loads next
+        m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
+        row_word = Signal(total, name="row")
+        m.d.sync += row_word.eq(rp.data)
+        row, pos = {}, 0
         for name, wd in fields:
-            fv[name] = word[pos:pos + wd]
+            row[name] = row_word[pos:pos + wd]
             pos += wd
-        angle = fv["angle"].as_signed()
 
-        # the one shift-add datapath
-        dec = _Decode(cfg, R.get("f"), R.get("m"))
-        kind, sh = fv["kind"], fv["sh"]
-        # sigma = +1: z >= 0 (rotation); y < 0, or y >= 0 with x < 0 in linear vectoring
-        pos_dir = Mux(dec.vec, R["y"][-1] ^ (dec.is_f["linear"] & R["x"][-1]), ~R["z"][-1])
-        is_rot = kind == 0
-        is_scale = kind == 1
-        is_first = kind == 2
-        bx = Mux(is_rot, R["y"], Mux(is_scale | is_first, R["x"], R["xs"] if has_csd else R["x"]))
-        by = Mux(is_rot, R["x"], Mux(is_scale | is_first, R["y"], R["ys"] if has_csd else R["y"]))
-        ax = Mux(is_first, 0, R["x"])
-        ay = Mux(is_first, 0, R["y"])
-        tx, rx = _var_term(em.sig(signed(xw), "bx", bx), sh, rnd)
-        ty, ry = _var_term(em.sig(signed(xw), "by", by), sh, rnd)
+        # add stage registers (the term and the control of the slot shifted in the last cycle)
+        a_act = Signal(name="a_act")
+        a_t = Signal(signed(xw), name="a_t")
+        a_r = Signal(name="a_r")
+        a_dst = Signal(2, name="a_dst")
+        a_zero = Signal(name="a_zero")
+        a_sub = Signal(name="a_sub")
+        a_zsub = Signal(name="a_zsub")
+        a_angle = Signal(signed(zw), name="a_angle")
+        pos_hold = Signal(name="pos_hold")
+        run = Signal(name="run")                         # the shift stage holds a slot
+
+        # ---- add stage: dst (+/-)= term; z (-/+)= angle ---------------------------------------
+        base = Mux(a_zero, 0, Mux(a_dst[1], R["y"], R["x"]))
+        total_sum = em.sig(signed(xw), "sum", _addsub(base, a_t, a_r, a_sub))
+        z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
+        wx = a_act & (a_dst == 1)
+        wy = a_act & (a_dst == 2)
+        # the values the registers hold at the end of this cycle
+        xn = em.sig(signed(xw), "x_after", Mux(wx, total_sum, R["x"]))
+        yn = em.sig(signed(xw), "y_after", Mux(wy, total_sum, R["y"]))
+        zn = em.sig(signed(zw), "z_after", Mux(a_act, z_sum, R["z"]))
+        with m.If(wx):
+            m.d.sync += R["x"].eq(total_sum)
+        with m.If(wy):
+            m.d.sync += R["y"].eq(total_sum)
+        with m.If(a_act):
+            m.d.sync += R["z"].eq(z_sum)
+
+        # ---- shift stage ------------------------------------------------------------------------
+        srcs = [R["x"], R["y"]] + ([R["xs"], R["ys"]] if has_csd else [])
+        src = R["x"]
+        for k, v in enumerate(srcs[1:], 1):
+            src = Mux(row["src"] == k, v, src)
+        src = em.sig(signed(xw), "shift_src", src)
+        tb, rb = _var_term(src, row["sh"], rnd)
         if any(op.kind == "rot" and op.negative for op in s.ops):
-            # negative-index hyperbolic iterations: the term is B - T(B, sh), exact
-            negt = fv["negt"]
-            nx = em.sig(signed(xw), "neg_tx", bx - (tx + rx))
-            ny = em.sig(signed(xw), "neg_ty", by - (ty + ry))
-            tx, rx = Mux(negt, nx, tx), rx & ~negt
-            ty, ry = Mux(negt, ny, ty), ry & ~negt
+            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact
+            nt = em.sig(signed(xw), "neg_t", src - (tb + rb))
+            tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
         corr = next((op for op in s.ops if op.kind == "corr" and op.part == "add"), None)
-        is_corr = kind == 4
         if corr is not None:
-            # residual correction: the two small multipliers feed the same adders
-            zc = R["z"][:corr.zbits].as_signed()
-            for src, name in ((R["y"], "x"), (R["x"], "y")):
-                prod = em.sig(signed(corr.zbits + xw - corr.t), f"corr_p{name}",
-                              zc * src[corr.t:].as_signed())
+            # residual correction: registered operands, registered products (one cycle each)
+            zbits, t = corr.zbits, corr.t
+            mz = Signal(signed(zbits), name="corr_z")
+            mx = Signal(signed(xw - t), name="corr_x")
+            my = Signal(signed(xw - t), name="corr_y")
+            px = Signal(signed(zbits + xw - t), name="corr_px")
+            py = Signal(signed(zbits + xw - t), name="corr_py")
+            with m.If(row["mload"]):
+                m.d.sync += [mz.eq(zn[:zbits].as_signed()), mx.eq(xn[t:].as_signed()),
+                             my.eq(yn[t:].as_signed())]
+            m.d.sync += [px.eq(mz * mx), py.eq(mz * my)]
+            for code, prod in ((5, py), (4, px)):       # src py -> dst x, px -> dst y
                 pt, pr = _term(prod, corr.shift, rnd)
-                pt = em.sig(signed(xw), f"corr_t{name}", pt)
-                if name == "x":
-                    tx, rx = Mux(is_corr, pt, tx), Mux(is_corr, pr, rx)
-                else:
-                    ty, ry = Mux(is_corr, pt, ty), Mux(is_corr, pr, ry)
-        rot_ok = ~is_corr | ~dec.vec
-        enx = Mux(is_rot | is_corr, fv["xen"], fv["en"]) & rot_ok
-        eny = fv["en"] & rot_ok
-        subx = Mux(is_rot, Mux(fv["xcirc"], pos_dir, ~pos_dir), Mux(is_corr, fv["xcirc"], fv["neg"]))
-        suby = Mux(is_rot, ~pos_dir, Mux(is_corr, 0, fv["neg"]))
-        x_next = em.sig(signed(xw), "x_next", _addsub(ax, _mask(tx, enx), rx & enx, subx))
-        y_next = em.sig(signed(xw), "y_next", _addsub(ay, _mask(ty, eny), ry & eny, suby))
-        z_next = em.sig(signed(zw), "z_next",
-                        _addsub(R["z"], _mask(angle, is_rot & fv["en"]), Const(0, 1), pos_dir))
+                tb, rb = Mux(row["src"] == code, pt, tb), Mux(row["src"] == code, pr, rb)
+        en = row["en"] & ~(row["rotonly"] & dec.vec)
+        if has_csd:
+            with m.If(run & row["copy"] & (row["src"] == 0)):
+                m.d.sync += R["xs"].eq(R["x"])
+            with m.If(run & row["copy"] & (row["src"] == 1)):
+                m.d.sync += R["ys"].eq(R["y"])
 
-        # fold at the input, normalise and output on the registers
-        fold = em.fold_all(p.x, p.y, p.z, f_in, m_in, "fold")
-        norm = em.normalise_all(R, "norm") if s.normalise else None
-        out = em.output_all(R, "out")
+        # direction of the op: from the state it starts from (the add stage's output)
+        pos_now = Mux(dec.vec, yn[-1] ^ (dec.is_f["linear"] & xn[-1]), ~zn[-1])
+        pos_op = Mux(row["first"], pos_now, pos_hold)
 
-        accept = Signal()
+        # ---- control ------------------------------------------------------------------------
+        m.d.sync += [a_act.eq(run), pos_hold.eq(pos_op),
+                     a_t.eq(_mask(tb, en)), a_r.eq(rb & en),
+                     a_dst.eq(Mux(run, row["dst"], 0)), a_zero.eq(row["zero"]),
+                     a_sub.eq(Mux(row["dir"], pos_op ^ row["inv"], row["neg"])),
+                     a_zsub.eq(pos_op), a_angle.eq(row["angle"].as_signed())]
+
+        # fold (two cycles), normalise (two cycles), output (one or two cycles) on the registers
+        raw = {k: R[k][:w].as_signed() for k in ("x", "y", "z")}
+        fold1 = em.fold(raw["x"], raw["y"], raw["z"], R.get("f"), R.get("m"), "fold")
+        F1 = {}
+        for key in ("flip", "zadd", "inv", "ax", "by"):
+            if key in fold1:
+                F1[key] = Signal.like(fold1[key], name=f"fold_r_{key}")
+        st2 = {**fold1, **F1}
+        fold2 = em.fold2(st2, "fold2")
+        norm = em.normalise(R, "norm") if s.normalise else None
+        norm2 = em.normalise2(R, "norm2") if s.normalise else None
+        out1 = em.output(R, "out") if "vectoring" in cfg.modes else None
+        out2 = em.output2(R, "out2")
+
         m.d.comb += self.i.ready.eq(0)
         with m.FSM(name="ctl"):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
                 with m.If(self.i.valid):
-                    m.d.comb += accept.eq(1)
-                    for key, val in fold.items():
-                        m.d.sync += R[key].eq(val)
-                    if s.normalise:
-                        m.d.sync += R["s"].eq(0)
-                    m.d.sync += cnt.eq(0)
-                    m.next = "NORM" if s.normalise else "RUN"
+                    m.d.sync += [R["x"].eq(p.x), R["y"].eq(p.y), R["z"].eq(p.z)]
+                    if runtime_f:
+                        m.d.sync += R["f"].eq(p.function)
+                    if cfg.mode == "runtime":
+                        m.d.sync += R["m"].eq(p.mode)
+                    m.next = "FOLD1"
+
+            def start_run():
+                m.d.sync += sc.eq(1)
+                m.next = "RUN"
 
             with m.State("IDLE"):
+                m.d.sync += sc.eq(0)
                 take_input()
+            with m.State("FOLD1"):
+                m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
+                m.next = "FOLD2"
+            with m.State("FOLD2"):
+                m.d.sync += [R[k].eq(fold2[k]) for k in ("x", "y", "z", "inv")]
+                if s.normalise:
+                    m.next = "NORM1"
+                else:
+                    start_run()
             if s.normalise:
-                with m.State("NORM"):
-                    m.d.sync += [R["x"].eq(norm["x"]), R["y"].eq(norm["y"]), R["s"].eq(norm["s"])]
-                    m.next = "RUN"
+                with m.State("NORM1"):
+                    m.d.sync += R["s"].eq(norm["s"])
+                    m.next = "NORM2"
+                with m.State("NORM2"):
+                    m.d.sync += [R["x"].eq(norm2["x"]), R["y"].eq(norm2["y"])]
+                    start_run()
             with m.State("RUN"):
-                m.d.sync += [R["x"].eq(x_next), R["y"].eq(y_next), R["z"].eq(z_next), cnt.eq(cnt + 1)]
-                if has_csd:
-                    with m.If(is_first):
-                        m.d.sync += [R["xs"].eq(R["x"]), R["ys"].eq(R["y"])]
-                with m.If(cnt == nops - 1):
-                    m.next = "OUT"
-            with m.State("OUT"):
-                m.d.sync += [self.o.payload.x.eq(out["x"]), self.o.payload.y.eq(out["y"]),
-                             self.o.payload.z.eq(out["z"]), self.o.payload.invalid.eq(out["invalid"]),
+                m.d.comb += run.eq(1)
+                m.d.sync += sc.eq(sc + 1)
+                with m.If(sc == nslots):
+                    m.next = "DRAIN"
+            with m.State("DRAIN"):
+                m.d.sync += sc.eq(0)
+                m.next = "OUT1" if out1 is not None else "OUT2"
+            if out1 is not None:
+                with m.State("OUT1"):
+                    m.d.sync += R["x"].eq(out1["x"])
+                    m.next = "OUT2"
+            with m.State("OUT2"):
+                m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
+                             self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"]),
                              self.o.valid.eq(1)]
                 m.next = "HOLD"
             with m.State("HOLD"):
+                m.d.sync += sc.eq(0)
                 with m.If(self.o.ready):
                     m.d.sync += self.o.valid.eq(0)
                     m.next = "IDLE"
@@ -567,25 +637,43 @@ class CordicPE(wiring.Component):
                 best = max(best, max(k for k, _ in op.term.values()))
         return min(best, s.xw)
 
-    def _rom_row(self, op, fname):
-        """ROM row of one op for one function (inactive -> en = 0)."""
+    _SRC = {None: 0, "x": 0, "y": 1, "xs": 2, "ys": 3, "px": 4, "py": 5}
+    _DST = {None: 0, "x": 1, "y": 2}
+
+    def _slot_row(self, slot, fname):
+        """ROM row of one serial slot (:class:`hdl.cordic_schedule.SerialSlot`) for one function;
+        ``en = 0``: the term is zero (the op is inactive for that function, or a no-op slot)."""
         s = self.config.schedule
-        row = {"kind": 0, "sh": 0, "en": 0, "xen": 0, "xcirc": 0, "neg": 0, "negt": 0, "angle": 0}
+        row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
+               "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "angle": 0}
+        if slot is None:
+            return row
+        op = s.ops[slot.op]
+        row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
+                   copy=int(slot.copy), zero=int(slot.zero), mload=int(slot.mload))
         if op.kind == "rot":
             row["sh"] = min(op.shift, s.xw)
             row["negt"] = int(op.negative)
             if fname in op.angle:
-                row.update(en=1, xen=int(fname != "linear"), xcirc=int(fname == "circular"),
-                           angle=op.angle[fname])
-        elif op.kind == "corr" and op.part == "mul":
-            pass                     # a no-op cycle: the products are combinational here
-        elif op.kind == "corr":
-            row.update(kind=4, en=1, xen=int(fname != "linear"), xcirc=int(fname == "circular"))
+                if slot.dst == "x":     # x -= m sigma T(y): m = 0 (linear) writes nothing
+                    row.update(en=int(fname != "linear"), dir=1, inv=int(fname != "circular"))
+                else:                   # y += sigma T(x)
+                    row.update(en=1, dir=1, inv=1)
+                if slot.zupd:
+                    row["angle"] = op.angle[fname]
+        elif op.kind == "corr" and op.part == "add":
+            row["rotonly"] = 1
+            if slot.dst == "x":         # x -= m T(zc y)
+                row.update(en=int(fname != "linear"), neg=int(fname == "circular"))
+            else:                       # y += T(zc x)
+                row.update(en=1)
         elif op.kind == "scale":
-            row.update(kind=1, sh=min(op.shift, s.xw))
+            row["sh"] = min(op.shift, s.xw)
             gm = op.gamma.get(fname, 0)
             row.update(en=int(gm != 0), neg=int(gm < 0))
-        else:
+        elif op.kind == "csd":
             k, sg = op.term.get(fname, (0, 0))
-            row.update(kind=2 if op.first else 3, sh=min(k, s.xw), en=int(sg != 0), neg=int(sg < 0))
+            row.update(sh=min(k, s.xw), en=int(sg != 0), neg=int(sg < 0))
+        if row["dst"] == 0:
+            row["en"] = 0
         return row

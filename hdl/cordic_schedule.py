@@ -36,7 +36,7 @@ import numpy as np
 from hdl.cordic_config import M_OF
 
 __all__ = ["RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule", "hyperbolic_repeats",
-           "shifted", "HYP_RATIO"]
+           "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -458,10 +458,87 @@ def _assemble(config, guard, zguard):
         sched.latency = len(stages)
         sched.period = 1
     else:
-        # serial FSM: accept+fold, [normalise], one cycle per op, output, hold (see hdl.cordic)
-        sched.latency = len(ops) + 2 + (1 if sched.normalise else 0)
+        sched.latency = serial_latency(sched)
         sched.period = sched.latency
     return sched
+
+
+# -------------------------------------------------------------------------------------------------
+# Word-serial PE: the slot plan (one source of truth for hdl.cordic's ROM and for the latency)
+
+@dataclass(frozen=True)
+class SerialSlot:
+    """One cycle of the word-serial PE's shift-add loop (see :func:`serial_slots`).
+
+    ``src`` is the register the one shared barrel shifter reads in this slot (``x``, ``y``, the
+    compensation sources ``xs``/``ys``, the correction products ``px``/``py``, or None), ``dst`` the
+    register the one shared adder writes one cycle later with that term (None: no write).
+    ``first``: the op's first slot (the direction sigma of a micro-rotation is latched here, from
+    the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot;
+    ``copy``/``zero``: the first compensation term copies its source to ``xs``/``ys`` and starts
+    the accumulator at zero; ``mload``: the correction multiplier's operands are loaded.
+    """
+    op: int
+    src: object = None
+    dst: object = None
+    first: bool = False
+    zupd: bool = False
+    copy: bool = False
+    zero: bool = False
+    mload: bool = False
+
+
+#: Cycles from loading the correction multiplier's operand registers to its product register.
+SERIAL_MUL_CYCLES = 1
+
+
+def serial_slots(ops):
+    """The slot sequence of the word-serial PE: two slots per op, one term each.
+
+    Every op updates x and y from two shifted terms; the serial PE has one shifter (a registered
+    stage) and one adder (the next cycle), so an op takes two slots, one per term, and the adder
+    of slot k runs in the same cycle as the shifter of slot k + 1.  The shifter of a slot must
+    therefore never read the register the previous slot's adder is writing -- unless both slots
+    belong to the same op, where reading the value from before the op is exactly what the op
+    means.  The two terms of each op are ordered so that its first slot reads the other register
+    (always possible: the two slots of an op read different registers).  The correction's ``mul``
+    op loads the multiplier operands (the values the registers hold after the previous slot's
+    adder, so no bubble) and waits :data:`SERIAL_MUL_CYCLES` for the product.
+    """
+    slots, last = [], None
+    for i, op in enumerate(ops):
+        if op.kind == "corr" and op.part == "mul":
+            slots.append(SerialSlot(i, mload=True))
+            slots += [SerialSlot(i) for _ in range(SERIAL_MUL_CYCLES)]
+            last = None
+            continue
+        if op.kind == "rot":
+            pair = [("y", "x"), ("x", "y")]
+        elif op.kind == "corr":
+            pair = [("py", "x"), ("px", "y")]
+        elif op.kind == "csd" and not op.first:
+            pair = [("xs", "x"), ("ys", "y")]
+        else:                                   # scale, first compensation term
+            pair = [("x", "x"), ("y", "y")]
+        if pair[0][0] == last:
+            pair.reverse()
+        for k, (src, dst) in enumerate(pair):
+            first_csd = op.kind == "csd" and op.first
+            slots.append(SerialSlot(i, src, dst, first=k == 0, zupd=op.kind == "rot" and k == 0,
+                                    copy=first_csd, zero=first_csd))
+        last = pair[-1][1]
+    return tuple(slots)
+
+
+def serial_latency(sched):
+    """Cycles from input handshake to output valid of the word-serial PE (= its period).
+
+    accept (raw inputs registered), fold stage 1, fold stage 2, [normalise: count, shift],
+    one cycle per slot (shifter), one to drain the adder, [vectoring: undo normalisation], round
+    and check the outputs; the next sample is accepted in the cycle the result is taken.
+    """
+    n = 1 if sched.normalise else 0
+    return 1 + 2 + 2 * n + len(serial_slots(sched.ops)) + 1 + n + 1
 
 
 def _quant_rad_of(config, zguard):
