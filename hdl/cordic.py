@@ -455,7 +455,7 @@ class CordicPE(wiring.Component):
         if runtime_f:
             fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
         rows = [self._slot_row(sl, fname) for sl in slots for fname, _ in fcodes]
-        rows += [self._slot_row(None, None)] * len(fcodes)    # read while the last slot runs
+        rows += [self._slot_row(None, None)] * (2 * len(fcodes))   # read ahead past the last slot
 
         def pack(row):
             v, pos = 0, 0
@@ -468,19 +468,28 @@ class CordicPE(wiring.Component):
         rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) for r in rows])
         m.submodules.rom = rom
         rp = rom.read_port(domain="comb")
-        sc = Signal(range(nslots + 1), name="slot")      # slot whose row `row` loads next
+        # Two-deep row pipeline: `row_next` = ROM[slot + 1] (its source selects the shift operand
+        # register `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).
+        sc = Signal(range(nslots + 2), name="slot")      # slot whose row `row_next` loads
         m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
+
+        def unpack(word):
+            out, pos = {}, 0
+            for name, wd in fields:
+                out[name] = word[pos:pos + wd]
+                pos += wd
+            return out
+
+        row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
-        m.d.sync += row_word.eq(rp.data)
-        row, pos = {}, 0
-        for name, wd in fields:
-            row[name] = row_word[pos:pos + wd]
-            pos += wd
+        m.d.sync += [row_next_word.eq(rp.data), row_word.eq(row_next_word)]
+        row_next, row = unpack(row_next_word), unpack(row_word)
 
         # add stage registers (the term and the control of the slot shifted in the last cycle)
         a_act = Signal(name="a_act")
         a_t = Signal(signed(xw), name="a_t")
         a_r = Signal(name="a_r")
+        a_en = Signal(name="a_en")
         a_dst = Signal(2, name="a_dst")
         a_zero = Signal(name="a_zero")
         a_sub = Signal(name="a_sub")
@@ -489,9 +498,9 @@ class CordicPE(wiring.Component):
         pos_hold = Signal(name="pos_hold")
         run = Signal(name="run")                         # the shift stage holds a slot
 
-        # ---- add stage: dst (+/-)= term; z (-/+)= angle ---------------------------------------
+        # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
         base = Mux(a_zero, 0, Mux(a_dst[1], R["y"], R["x"]))
-        total_sum = em.sig(signed(xw), "sum", _addsub(base, a_t, a_r, a_sub))
+        total_sum = em.sig(signed(xw), "sum", _addsub(base, _mask(a_t, a_en), a_r & a_en, a_sub))
         z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
@@ -506,17 +515,6 @@ class CordicPE(wiring.Component):
         with m.If(a_act):
             m.d.sync += R["z"].eq(z_sum)
 
-        # ---- shift stage ------------------------------------------------------------------------
-        srcs = [R["x"], R["y"]] + ([R["xs"], R["ys"]] if has_csd else [])
-        src = R["x"]
-        for k, v in enumerate(srcs[1:], 1):
-            src = Mux(row["src"] == k, v, src)
-        src = em.sig(signed(xw), "shift_src", src)
-        tb, rb = _var_term(src, row["sh"], rnd)
-        if any(op.kind == "rot" and op.negative for op in s.ops):
-            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact
-            nt = em.sig(signed(xw), "neg_t", src - (tb + rb))
-            tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
         corr = next((op for op in s.ops if op.kind == "corr" and op.part == "add"), None)
         if corr is not None:
             # residual correction: registered operands, registered products (one cycle each)
@@ -524,29 +522,53 @@ class CordicPE(wiring.Component):
             mz = Signal(signed(zbits), name="corr_z")
             mx = Signal(signed(xw - t), name="corr_x")
             my = Signal(signed(xw - t), name="corr_y")
-            px = Signal(signed(zbits + xw - t), name="corr_px")
-            py = Signal(signed(zbits + xw - t), name="corr_py")
+            # a product wider than x, y is pre-shifted by a constant (bit-exact, see
+            # _corr_preshift); the shifter does the rest of corr.shift
+            pre = self._corr_preshift(corr, xw)
+            px = Signal(signed(zbits + xw - t - pre), name="corr_px")
+            py = Signal(signed(zbits + xw - t - pre), name="corr_py")
             with m.If(row["mload"]):
                 m.d.sync += [mz.eq(zn[:zbits].as_signed()), mx.eq(xn[t:].as_signed()),
                              my.eq(yn[t:].as_signed())]
-            m.d.sync += [px.eq(mz * mx), py.eq(mz * my)]
-            for code, prod in ((5, py), (4, px)):       # src py -> dst x, px -> dst y
-                pt, pr = _term(prod, corr.shift, rnd)
-                tb, rb = Mux(row["src"] == code, pt, tb), Mux(row["src"] == code, pr, rb)
+            m.d.sync += [px.eq((mz * mx) >> pre), py.eq((mz * my) >> pre)]
+
+        # ---- shift operand: the next slot's source as it will be at the end of this cycle ------
+        # (a register that the adder writes this cycle comes from the adder; the products go
+        # through the shifter too, sign-extended: T(p, shift) is the same either way)
+        held = {0: R["x"], 1: R["y"]}
+        if has_csd:
+            held.update({2: R["xs"], 3: R["ys"]})
+        if corr is not None:
+            held.update({4: px, 5: py})
+        src_code = row_next["src"]
+        reg_val = R["x"]
+        for code, v in held.items():
+            if code:
+                reg_val = Mux(src_code == code, v, reg_val)
+        reg_val = em.sig(signed(xw), "sreg_held", reg_val)
+        hit = a_act & (((src_code == 0) & (a_dst == 1)) | ((src_code == 1) & (a_dst == 2)))
+        sreg = Signal(signed(xw), name="sreg")
+        m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
+
+        # ---- shift stage ------------------------------------------------------------------------
+        tb, rb = _var_term(sreg, row["sh"], rnd)
+        if any(op.kind == "rot" and op.negative for op in s.ops):
+            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact
+            nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
+            tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
         en = row["en"] & ~(row["rotonly"] & dec.vec)
         if has_csd:
             with m.If(run & row["copy"] & (row["src"] == 0)):
-                m.d.sync += R["xs"].eq(R["x"])
+                m.d.sync += R["xs"].eq(sreg)
             with m.If(run & row["copy"] & (row["src"] == 1)):
-                m.d.sync += R["ys"].eq(R["y"])
+                m.d.sync += R["ys"].eq(sreg)
 
         # direction of the op: from the state it starts from (the add stage's output)
         pos_now = Mux(dec.vec, yn[-1] ^ (dec.is_f["linear"] & xn[-1]), ~zn[-1])
         pos_op = Mux(row["first"], pos_now, pos_hold)
 
         # ---- control ------------------------------------------------------------------------
-        m.d.sync += [a_act.eq(run), pos_hold.eq(pos_op),
-                     a_t.eq(_mask(tb, en)), a_r.eq(rb & en),
+        m.d.sync += [a_act.eq(run), pos_hold.eq(pos_op), a_t.eq(tb), a_r.eq(rb), a_en.eq(en),
                      a_dst.eq(Mux(run, row["dst"], 0)), a_zero.eq(row["zero"]),
                      a_sub.eq(Mux(row["dir"], pos_op ^ row["inv"], row["neg"])),
                      a_zsub.eq(pos_op), a_angle.eq(row["angle"].as_signed())]
@@ -566,6 +588,7 @@ class CordicPE(wiring.Component):
         out2 = em.output2(R, "out2")
 
         m.d.comb += self.i.ready.eq(0)
+        m.d.sync += sc.eq(0)
         with m.FSM(name="ctl"):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
@@ -578,11 +601,10 @@ class CordicPE(wiring.Component):
                     m.next = "FOLD1"
 
             def start_run():
-                m.d.sync += sc.eq(1)
-                m.next = "RUN"
+                m.d.sync += sc.eq(1)                     # row_next = ROM[0] now
+                m.next = "PRIME"
 
             with m.State("IDLE"):
-                m.d.sync += sc.eq(0)
                 take_input()
             with m.State("FOLD1"):
                 m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
@@ -600,13 +622,16 @@ class CordicPE(wiring.Component):
                 with m.State("NORM2"):
                     m.d.sync += [R["x"].eq(norm2["x"]), R["y"].eq(norm2["y"])]
                     start_run()
+            with m.State("PRIME"):
+                # sreg loads the first slot's operand, written by the state before
+                m.d.sync += sc.eq(2)
+                m.next = "RUN"
             with m.State("RUN"):
                 m.d.comb += run.eq(1)
                 m.d.sync += sc.eq(sc + 1)
-                with m.If(sc == nslots):
+                with m.If(sc == nslots + 1):
                     m.next = "DRAIN"
             with m.State("DRAIN"):
-                m.d.sync += sc.eq(0)
                 m.next = "OUT1" if out1 is not None else "OUT2"
             if out1 is not None:
                 with m.State("OUT1"):
@@ -618,7 +643,6 @@ class CordicPE(wiring.Component):
                              self.o.valid.eq(1)]
                 m.next = "HOLD"
             with m.State("HOLD"):
-                m.d.sync += sc.eq(0)
                 with m.If(self.o.ready):
                     m.d.sync += self.o.valid.eq(0)
                     m.next = "IDLE"
@@ -636,6 +660,16 @@ class CordicPE(wiring.Component):
             else:
                 best = max(best, max(k for k, _ in op.term.values()))
         return min(best, s.xw)
+
+    @staticmethod
+    def _corr_preshift(corr, xw):
+        """Constant right shift k of the correction products so that they fit the x/y width:
+        ``T(p, s) == T(p >> k, s - k)`` for ``k < s`` (same bits above s, same rounding bit)."""
+        k = max(0, corr.zbits + xw - corr.t - xw)
+        if k >= corr.shift:
+            raise ValueError(f"internal: correction product of {corr.zbits + xw - corr.t} bits "
+                             f"does not fit the {xw}-bit serial datapath")
+        return k
 
     _SRC = {None: 0, "x": 0, "y": 1, "xs": 2, "ys": 3, "px": 4, "py": 5}
     _DST = {None: 0, "x": 1, "y": 2}
@@ -662,7 +696,8 @@ class CordicPE(wiring.Component):
                 if slot.zupd:
                     row["angle"] = op.angle[fname]
         elif op.kind == "corr" and op.part == "add":
-            row["rotonly"] = 1
+            # the (pre-shifted) product goes through the shifter
+            row.update(rotonly=1, sh=op.shift - self._corr_preshift(op, s.xw))
             if slot.dst == "x":         # x -= m T(zc y)
                 row.update(en=int(fname != "linear"), neg=int(fname == "circular"))
             else:                       # y += T(zc x)

@@ -488,8 +488,9 @@ class SerialSlot:
     mload: bool = False
 
 
-#: Cycles from loading the correction multiplier's operand registers to its product register.
-SERIAL_MUL_CYCLES = 1
+#: Idle slots after the correction multiplier's operands are loaded: one for the registered product,
+#: one to move it into the shift operand register (the shifter reads a register loaded a cycle ahead).
+SERIAL_MUL_CYCLES = 2
 
 
 def serial_slots(ops):
@@ -520,7 +521,9 @@ def serial_slots(ops):
             pair = [("xs", "x"), ("ys", "y")]
         else:                                   # scale, first compensation term
             pair = [("x", "x"), ("y", "y")]
-        if pair[0][0] == last:
+        # x, or xs when the previous slot copied x to xs (the first compensation term's second
+        # slot), is being written while this op's first slot would read it: start with the other
+        if pair[0][0][0] == last:
             pair.reverse()
         for k, (src, dst) in enumerate(pair):
             first_csd = op.kind == "csd" and op.first
@@ -533,12 +536,13 @@ def serial_slots(ops):
 def serial_latency(sched):
     """Cycles from input handshake to output valid of the word-serial PE (= its period).
 
-    accept (raw inputs registered), fold stage 1, fold stage 2, [normalise: count, shift],
-    one cycle per slot (shifter), one to drain the adder, [vectoring: undo normalisation], round
-    and check the outputs; the next sample is accepted in the cycle the result is taken.
+    accept (raw inputs registered), fold stage 1, fold stage 2, [normalise: count, shift], one
+    cycle to load the first shift operand, one cycle per slot (shifter), one to drain the adder,
+    [vectoring: undo normalisation], round and check the outputs; the next sample is accepted in
+    the cycle the result is taken.
     """
     n = 1 if sched.normalise else 0
-    return 1 + 2 + 2 * n + len(serial_slots(sched.ops)) + 1 + n + 1
+    return 1 + 2 + 2 * n + 1 + len(serial_slots(sched.ops)) + 1 + n + 1
 
 
 def _quant_rad_of(config, zguard):
