@@ -26,7 +26,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
-from hdl.cordic_schedule import serial_slots
+from hdl.cordic_schedule import serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
@@ -491,7 +491,7 @@ class CordicPE(wiring.Component):
         a_r = Signal(name="a_r")
         a_en = Signal(name="a_en")
         a_dst = Signal(2, name="a_dst")
-        a_zero = Signal(name="a_zero")
+        a_base = Signal(signed(xw), name="a_base")
         a_sub = Signal(name="a_sub")
         a_zsub = Signal(name="a_zsub")
         a_angle = Signal(signed(zw), name="a_angle")
@@ -499,8 +499,7 @@ class CordicPE(wiring.Component):
         run = Signal(name="run")                         # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
-        base = Mux(a_zero, 0, Mux(a_dst[1], R["y"], R["x"]))
-        total_sum = em.sig(signed(xw), "sum", _addsub(base, _mask(a_t, a_en), a_r & a_en, a_sub))
+        total_sum = em.sig(signed(xw), "sum", _addsub(a_base, _mask(a_t, a_en), a_r & a_en, a_sub))
         z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
@@ -508,29 +507,53 @@ class CordicPE(wiring.Component):
         xn = em.sig(signed(xw), "x_after", Mux(wx, total_sum, R["x"]))
         yn = em.sig(signed(xw), "y_after", Mux(wy, total_sum, R["y"]))
         zn = em.sig(signed(zw), "z_after", Mux(a_act, z_sum, R["z"]))
-        with m.If(wx):
-            m.d.sync += R["x"].eq(total_sum)
-        with m.If(wy):
-            m.d.sync += R["y"].eq(total_sum)
-        with m.If(a_act):
-            m.d.sync += R["z"].eq(z_sum)
+        # register inputs: the adder, else a load by the control FSM (a separate cone, so that
+        # the adder's output sees one LUT before the register)
+        ld = {k: (Signal.like(R[k], name=f"ld_{k}"), Signal(name=f"ld_{k}_en"))
+              for k in ("x", "y", "z")}
+        for key, wen, val in (("x", wx, total_sum), ("y", wy, total_sum), ("z", a_act, z_sum)):
+            with m.If(wen):
+                m.d.sync += R[key].eq(val)
+            with m.Elif(ld[key][1]):
+                m.d.sync += R[key].eq(ld[key][0])
+
+        def load(key, value):
+            m.d.comb += [ld[key][0].eq(value), ld[key][1].eq(1)]
 
         corr = next((op for op in s.ops if op.kind == "corr" and op.part == "add"), None)
         if corr is not None:
-            # residual correction: registered operands, registered products (one cycle each)
+            # residual correction: two sequential radix-4 Booth multipliers (MSB first,
+            # acc <- 4 acc + d v, one digit of zc per cycle, one short carry chain each; no DSP
+            # block, whose combinational delay alone would cap the clock near 140 MHz)
             zbits, t = corr.zbits, corr.t
-            mz = Signal(signed(zbits), name="corr_z")
-            mx = Signal(signed(xw - t), name="corr_x")
-            my = Signal(signed(xw - t), name="corr_y")
+            ndig = serial_mul_digits(corr)
+            vw = xw - t
+            pw = zbits + vw
+            zsh = Signal(2 * ndig + 1, name="corr_zsh")     # zc << 1, sign-padded to 2 ndig bits
+            mcnt = Signal(range(ndig + 1), name="corr_steps")
+            mx = Signal(signed(vw), name="corr_x")
+            my = Signal(signed(vw), name="corr_y")
+            acc_x = Signal(signed(pw), name="corr_px_acc")
+            acc_y = Signal(signed(pw), name="corr_py_acc")
+            zc = zn[:zbits].as_signed()
+            with m.If(row["mload"]):
+                m.d.sync += [zsh.eq(Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits))),
+                             mx.eq(xn[t:].as_signed()), my.eq(yn[t:].as_signed()),
+                             mcnt.eq(ndig), acc_x.eq(0), acc_y.eq(0)]
+            with m.Elif(mcnt != 0):
+                bm1, b0, b1 = zsh[-3], zsh[-2], zsh[-1]          # top digit: b1 b0 . bm1
+                one = b0 ^ bm1
+                two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
+                neg = b1 & ~(b0 & bm1)
+                m.d.sync += [zsh.eq(zsh << 2), mcnt.eq(mcnt - 1)]
+                for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
+                    mag = Signal(signed(pw), name=f"corr_mag_{name}")
+                    m.d.comb += mag.eq(Mux(two, v << 1, Mux(one, v, 0)))
+                    m.d.sync += acc.eq(_addsub((acc << 2)[:pw].as_signed(), mag, Const(0, 1), neg))
             # a product wider than x, y is pre-shifted by a constant (bit-exact, see
             # _corr_preshift); the shifter does the rest of corr.shift
             pre = self._corr_preshift(corr, xw)
-            px = Signal(signed(zbits + xw - t - pre), name="corr_px")
-            py = Signal(signed(zbits + xw - t - pre), name="corr_py")
-            with m.If(row["mload"]):
-                m.d.sync += [mz.eq(zn[:zbits].as_signed()), mx.eq(xn[t:].as_signed()),
-                             my.eq(yn[t:].as_signed())]
-            m.d.sync += [px.eq((mz * mx) >> pre), py.eq((mz * my) >> pre)]
+            px, py = (acc_x >> pre), (acc_y >> pre)
 
         # ---- shift operand: the next slot's source as it will be at the end of this cycle ------
         # (a register that the adder writes this cycle comes from the adder; the products go
@@ -545,10 +568,18 @@ class CordicPE(wiring.Component):
         for code, v in held.items():
             if code:
                 reg_val = Mux(src_code == code, v, reg_val)
-        reg_val = em.sig(signed(xw), "sreg_held", reg_val)
+        reg_val_k = Signal(signed(xw), name="sreg_held", attrs={"keep": 1})
+        m.d.comb += reg_val_k.eq(reg_val)
+        reg_val = reg_val_k
         hit = a_act & (((src_code == 0) & (a_dst == 1)) | ((src_code == 1) & (a_dst == 2)))
         sreg = Signal(signed(xw), name="sreg")
         m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
+        # the adder's base: the shift stage's destination as it will be (0: first compensation term)
+        dst_now = row["dst"]
+        base_held = Signal(signed(xw), name="base_held", attrs={"keep": 1})
+        m.d.comb += base_held.eq(Mux(row["zero"], 0, Mux(dst_now == 2, R["y"], R["x"])))
+        bhit = a_act & (dst_now == a_dst) & ~row["zero"]
+        m.d.sync += a_base.eq(Mux(bhit, total_sum, base_held))
 
         # ---- shift stage ------------------------------------------------------------------------
         tb, rb = _var_term(sreg, row["sh"], rnd)
@@ -563,18 +594,35 @@ class CordicPE(wiring.Component):
             with m.If(run & row["copy"] & (row["src"] == 1)):
                 m.d.sync += R["ys"].eq(sreg)
 
-        # direction of the op: from the state it starts from (the add stage's output)
-        pos_now = Mux(dec.vec, yn[-1] ^ (dec.is_f["linear"] & xn[-1]), ~zn[-1])
-        pos_op = Mux(row["first"], pos_now, pos_hold)
+        # Direction of the op, from the state it starts from.  z is final a cycle early (it is
+        # updated in an op's first slot, the second adds 0), and in linear functions x never
+        # changes; only the sign of y can come from the adder in this cycle.  Everything is
+        # computed for both values of that sign bit from registers ("keep": a one-LUT select after
+        # the carry chain, which ABC, seeing all its inputs at time 0, would otherwise not keep).
+        def direction(ysign):
+            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~R["z"][-1])
+            pos_op = Mux(row["first"], pos_now, pos_hold)
+            return {"pos": pos_op, "sub": Mux(row["dir"], pos_op ^ row["inv"], row["neg"])}
+
+        dir0, dir1 = direction(Const(0, 1)), direction(Const(1, 1))
+        late = {}
+        for key in ("pos", "sub"):
+            # value if the sign of the new y is 1 / 0 (when y is not written: its register's sign)
+            u1 = Signal(name=f"{key}_y1", attrs={"keep": 1})
+            u0 = Signal(name=f"{key}_y0", attrs={"keep": 1})
+            y_old = Mux(R["y"][-1], dir1[key], dir0[key])
+            m.d.comb += [u1.eq(Mux(wy, dir1[key], y_old)), u0.eq(Mux(wy, dir0[key], y_old))]
+            late[key] = Mux(total_sum[-1], u1, u0)
 
         # ---- control ------------------------------------------------------------------------
-        m.d.sync += [a_act.eq(run), pos_hold.eq(pos_op), a_t.eq(tb), a_r.eq(rb), a_en.eq(en),
-                     a_dst.eq(Mux(run, row["dst"], 0)), a_zero.eq(row["zero"]),
-                     a_sub.eq(Mux(row["dir"], pos_op ^ row["inv"], row["neg"])),
-                     a_zsub.eq(pos_op), a_angle.eq(row["angle"].as_signed())]
+        m.d.sync += [a_act.eq(run), pos_hold.eq(late["pos"]), a_t.eq(tb), a_r.eq(rb), a_en.eq(en),
+                     a_dst.eq(Mux(run, row["dst"], 0)),
+                     a_sub.eq(late["sub"]), a_zsub.eq(late["pos"]),
+                     a_angle.eq(row["angle"].as_signed())]
 
-        # fold (two cycles), normalise (two cycles), output (one or two cycles) on the registers
-        raw = {k: R[k][:w].as_signed() for k in ("x", "y", "z")}
+        # fold (two cycles) from the input registers, normalise (two cycles), output (one or two
+        # cycles) on the registers
+        raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
         fold1 = em.fold(raw["x"], raw["y"], raw["z"], R.get("f"), R.get("m"), "fold")
         F1 = {}
         for key in ("flip", "zadd", "inv", "ax", "by"):
@@ -582,10 +630,21 @@ class CordicPE(wiring.Component):
                 F1[key] = Signal.like(fold1[key], name=f"fold_r_{key}")
         st2 = {**fold1, **F1}
         fold2 = em.fold2(st2, "fold2")
+        for key in ("x", "y"):
+            # -v as (v ^ flip) + flip: the inversion before the carry chain, not a select after it
+            # (the same value: fold2's Mux(flip, -v, v) in the x/y width)
+            v = Signal(signed(xw), name=f"fold_{key}_ext")
+            m.d.comb += v.eq(fold1[key])
+            fold2[key] = em.sig(signed(xw), f"fold2_{key}n",
+                                _addsub(Const(0, signed(xw)), v, Const(0, 1), F1["flip"]))
         norm = em.normalise(R, "norm") if s.normalise else None
         norm2 = em.normalise2(R, "norm2") if s.normalise else None
         out1 = em.output(R, "out") if "vectoring" in cfg.modes else None
-        out2 = em.output2(R, "out2")
+        if out1 is not None:
+            xo = Signal(signed(xw), name="x_out")           # x with the normalisation undone
+            out2 = em.output2({**R, "x": xo}, "out2")
+        else:
+            out2 = em.output2(R, "out2")
 
         m.d.comb += self.i.ready.eq(0)
         m.d.sync += sc.eq(0)
@@ -593,7 +652,7 @@ class CordicPE(wiring.Component):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
                 with m.If(self.i.valid):
-                    m.d.sync += [R["x"].eq(p.x), R["y"].eq(p.y), R["z"].eq(p.z)]
+                    m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
                     if runtime_f:
                         m.d.sync += R["f"].eq(p.function)
                     if cfg.mode == "runtime":
@@ -610,7 +669,9 @@ class CordicPE(wiring.Component):
                 m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
                 m.next = "FOLD2"
             with m.State("FOLD2"):
-                m.d.sync += [R[k].eq(fold2[k]) for k in ("x", "y", "z", "inv")]
+                for key in ("x", "y", "z"):
+                    load(key, fold2[key])
+                m.d.sync += R["inv"].eq(fold2["inv"])
                 if s.normalise:
                     m.next = "NORM1"
                 else:
@@ -620,7 +681,8 @@ class CordicPE(wiring.Component):
                     m.d.sync += R["s"].eq(norm["s"])
                     m.next = "NORM2"
                 with m.State("NORM2"):
-                    m.d.sync += [R["x"].eq(norm2["x"]), R["y"].eq(norm2["y"])]
+                    load("x", norm2["x"])
+                    load("y", norm2["y"])
                     start_run()
             with m.State("PRIME"):
                 # sreg loads the first slot's operand, written by the state before
@@ -635,7 +697,7 @@ class CordicPE(wiring.Component):
                 m.next = "OUT1" if out1 is not None else "OUT2"
             if out1 is not None:
                 with m.State("OUT1"):
-                    m.d.sync += R["x"].eq(out1["x"])
+                    m.d.sync += xo.eq(out1["x"])
                     m.next = "OUT2"
             with m.State("OUT2"):
                 m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),

@@ -36,7 +36,7 @@ import numpy as np
 from hdl.cordic_config import M_OF
 
 __all__ = ["RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule", "hyperbolic_repeats",
-           "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency"]
+           "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency", "serial_mul_digits"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -488,9 +488,10 @@ class SerialSlot:
     mload: bool = False
 
 
-#: Idle slots after the correction multiplier's operands are loaded: one for the registered product,
-#: one to move it into the shift operand register (the shifter reads a register loaded a cycle ahead).
-SERIAL_MUL_CYCLES = 2
+def serial_mul_digits(corr):
+    """Radix-4 digits of the residual angle ``zc`` (``corr.zbits`` bits, signed): cycles of the
+    serial PE's sequential Booth multipliers."""
+    return (corr.zbits + 1) // 2
 
 
 def serial_slots(ops):
@@ -504,13 +505,15 @@ def serial_slots(ops):
     means.  The two terms of each op are ordered so that its first slot reads the other register
     (always possible: the two slots of an op read different registers).  The correction's ``mul``
     op loads the multiplier operands (the values the registers hold after the previous slot's
-    adder, so no bubble) and waits :data:`SERIAL_MUL_CYCLES` for the product.
+    adder, so no bubble) and waits one slot per radix-4 digit of the residual angle
+    (:func:`serial_mul_digits`) and one more for the product.
     """
     slots, last = [], None
     for i, op in enumerate(ops):
         if op.kind == "corr" and op.part == "mul":
             slots.append(SerialSlot(i, mload=True))
-            slots += [SerialSlot(i) for _ in range(SERIAL_MUL_CYCLES)]
+            # one cycle per digit, one to move the product into the shift operand register
+            slots += [SerialSlot(i) for _ in range(serial_mul_digits(op) + 1)]
             last = None
             continue
         if op.kind == "rot":

@@ -313,14 +313,16 @@ def test_toy_conversion_overflow_flags_invalid():
 
 def real_toy_plan(arch):
     from hdl.cordic_config import CordicConfig
+    from hdl.pipeline import pe_config
     base = CordicConfig(width=16, frac=12, iterations=16)
     nodes = toy_nodes()
-    lat = {n: (base.replace(function=v.op[0], mode=v.op[1], architecture=arch).latency
-               if v.kind == "ccm" else 0) for n, v in nodes.items()}
-    start, buffer = asap(nodes, lat)
     w = 16
     formats = {"A": FixedFormat(w, 12), "B": FixedFormat(w, 11), "S": FixedFormat(w, 11),
                "C": FixedFormat(w, 12)}
+    # the PE latency depends on the node's z format (the serial PE's correction multiplier)
+    lat = {n: (pe_config(base, v.op, formats[n].frac, arch).latency
+               if v.kind == "ccm" else 0) for n, v in nodes.items()}
+    start, buffer = asap(nodes, lat)
     return make_plan(nodes, arch=arch, base_config=base, start=start, buffer=buffer,
                      formats=formats, input_formats={p: FixedFormat(w, 12) for p in ("px", "py", "pz")},
                      output_names=("theta1", "theta2", "theta3"), memory_threshold=4)
