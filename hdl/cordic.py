@@ -428,7 +428,7 @@ class CordicPE(wiring.Component):
         rnd = cfg.rounding
         w, xw, zw = cfg.width, s.xw, s.zw
         runtime_f = cfg.function == "runtime"
-        slots = serial_slots(s.ops)
+        slots = serial_slots(s.ops, s.functions)
         nslots = len(slots)
 
         # architectural registers
@@ -594,13 +594,19 @@ class CordicPE(wiring.Component):
             with m.If(run & row["copy"] & (row["src"] == 1)):
                 m.d.sync += R["ys"].eq(sreg)
 
-        # Direction of the op, from the state it starts from.  z is final a cycle early (it is
-        # updated in an op's first slot, the second adds 0), and in linear functions x never
-        # changes; only the sign of y can come from the adder in this cycle.  Everything is
-        # computed for both values of that sign bit from registers ("keep": a one-LUT select after
-        # the carry chain, which ABC, seeing all its inputs at time 0, would otherwise not keep).
+        # Direction of the op, from the state it starts from.  With two slots per micro-rotation
+        # z is final a cycle early (it is updated in an op's first slot, the second adds 0), and
+        # in linear functions x never changes; only the sign of y can come from the adder in this
+        # cycle.  Everything is computed for both values of that sign bit from registers ("keep":
+        # a one-LUT select after the carry chain, which ABC, seeing all its inputs at time 0,
+        # would otherwise not keep).  Linear-only PEs have one slot per micro-rotation: there the
+        # sign of z comes from its adder too.
+        one_slot_rot = any(sl.zupd and (i + 1 == nslots or slots[i + 1].op != sl.op)
+                           for i, sl in enumerate(slots))
+        z_sign = zn[-1] if one_slot_rot else R["z"][-1]
+
         def direction(ysign):
-            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~R["z"][-1])
+            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~z_sign)
             pos_op = Mux(row["first"], pos_now, pos_hold)
             return {"pos": pos_op, "sub": Mux(row["dir"], pos_op ^ row["inv"], row["neg"])}
 

@@ -494,7 +494,7 @@ def serial_mul_digits(corr):
     return (corr.zbits + 1) // 2
 
 
-def serial_slots(ops):
+def serial_slots(ops, functions):
     """The slot sequence of the word-serial PE: two slots per op, one term each.
 
     Every op updates x and y from two shifted terms; the serial PE has one shifter (a registered
@@ -506,7 +506,8 @@ def serial_slots(ops):
     (always possible: the two slots of an op read different registers).  The correction's ``mul``
     op loads the multiplier operands (the values the registers hold after the previous slot's
     adder, so no bubble) and waits one slot per radix-4 digit of the residual angle
-    (:func:`serial_mul_digits`) and one more for the product.
+    (:func:`serial_mul_digits`) and one more for the product.  A term that is zero for every
+    function of the config (``x -= m ...`` with m = 0: linear-only PEs) has no slot.
     """
     slots, last = [], None
     for i, op in enumerate(ops):
@@ -526,7 +527,13 @@ def serial_slots(ops):
             pair = [("x", "x"), ("y", "y")]
         # x, or xs when the previous slot copied x to xs (the first compensation term's second
         # slot), is being written while this op's first slot would read it: start with the other
+        if op.kind in ("rot", "corr"):
+            fns = op.angle if op.kind == "rot" else functions
+            if all(f == "linear" for f in fns):
+                pair = pair[1:]                 # m = 0: x does not change
         if pair[0][0][0] == last:
+            if len(pair) == 1:
+                slots.append(SerialSlot(i))     # a bubble (not reached by the current schedules)
             pair.reverse()
         for k, (src, dst) in enumerate(pair):
             first_csd = op.kind == "csd" and op.first
@@ -545,7 +552,7 @@ def serial_latency(sched):
     the cycle the result is taken.
     """
     n = 1 if sched.normalise else 0
-    return 1 + 2 + 2 * n + 1 + len(serial_slots(sched.ops)) + 1 + n + 1
+    return 1 + 2 + 2 * n + 1 + len(serial_slots(sched.ops, sched.functions)) + 1 + n + 1
 
 
 def _quant_rad_of(config, zguard):

@@ -94,7 +94,11 @@ def test_serial_matches_model(function, mode, comp):
                                    dict(hyperbolic_extension=1, function="runtime", mode="runtime"),
                                    dict(hyperbolic_extension=1, function="hyperbolic",
                                         mode="runtime", architecture="serial",
-                                        compensation="interleaved")])
+                                        compensation="interleaved"),
+                                   # serial, correction products wider than x/y (pre-shifted)
+                                   dict(width=16, frac=13, iterations=8, architecture="serial"),
+                                   dict(width=16, frac=13, iterations=8, architecture="serial",
+                                        function="linear")])
 def test_variants_match_model(extra):
     cfg = CordicConfig(**{**SMALL, **extra})
     run = _check(cfg, 30, seed=4)
