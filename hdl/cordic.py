@@ -74,6 +74,32 @@ def _var_term(v, sh, rounding):
     return w2[1:].as_signed(), rbit
 
 
+def _times_const(v, c):
+    """v * c for a constant c >= 1 with at most two nonzero CSD digits, as shifts and one adder
+    (Yosys would map ``c * v`` to a DSP block, whose delay alone is ~4 ns on ECP5)."""
+    digits = sorted(_csd_digits_of(c), key=lambda pd: -pd[1])   # a positive digit first
+    if len(digits) > 2:
+        return c * v
+    out = None
+    for p, d in digits:
+        t = v << p
+        out = (t if d > 0 else -t) if out is None else (out + t if d > 0 else out - t)
+    return out
+
+
+def _csd_digits_of(c):
+    """Canonic signed digits of c > 0: [(bit position, +-1)]."""
+    out, pos = [], 0
+    while c:
+        if c & 1:
+            d = 2 - (c & 3)
+            out.append((pos, d))
+            c -= d
+        c >>= 1
+        pos += 1
+    return out
+
+
 def _lzc(v):
     """(leading zeros of v, v == 0) with a log-depth tree; v unsigned of any width."""
     n = 1
@@ -180,8 +206,8 @@ class _Emit:
                 inv = inv | (vec & lin & ((x == 0) | ~ok))
             if "hyperbolic" in cfg.functions:
                 a, b = s.hyp_ratio          # a = 2^p (+-) 2^q, b likewise: one adder each
-                st["ax"] = self.sig(signed(xw + a.bit_length() + 1), f"{prefix}_ax", a * X)
-                st["by"] = self.sig(signed(xw + b.bit_length() + 1), f"{prefix}_by", b * Y)
+                st["ax"] = self.sig(signed(xw + a.bit_length() + 1), f"{prefix}_ax", _times_const(X, a))
+                st["by"] = self.sig(signed(xw + b.bit_length() + 1), f"{prefix}_by", _times_const(Y, b))
                 inv = inv | (vec & hyp & (x == 0))
         st["inv"] = self.sig(1, f"{prefix}_inv", inv)
         if cfg.function == "runtime":
@@ -428,7 +454,7 @@ class CordicPE(wiring.Component):
         rnd = cfg.rounding
         w, xw, zw = cfg.width, s.xw, s.zw
         runtime_f = cfg.function == "runtime"
-        slots = serial_slots(s.ops, s.functions)
+        slots = serial_slots(s.ops, s.functions, s.normalise)
         nslots = len(slots)
 
         # architectural registers
@@ -447,10 +473,10 @@ class CordicPE(wiring.Component):
         dec = _Decode(cfg, R.get("f"), R.get("m"))
 
         # control ROM: one row per (slot, function), read one slot ahead into `row`
-        shbits = max(1, self._max_shift(s)).bit_length()
+        shbits = max(1, self._max_shift(s), cfg.width - 2 if s.normalise else 0).bit_length()
         fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
                   ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
-                  ("zero", 1), ("mload", 1), ("angle", zw)]
+                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("angle", zw)]
         fcodes = list(FUNCTION_CODE.items()) if runtime_f else [(cfg.function, 0)]
         if runtime_f:
             fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
@@ -582,10 +608,24 @@ class CordicPE(wiring.Component):
         m.d.sync += a_base.eq(Mux(bhit, total_sum, base_held))
 
         # ---- shift stage ------------------------------------------------------------------------
-        tb, rb = _var_term(sreg, row["sh"], rnd)
-        if any(op.kind == "rot" and op.negative for op in s.ops):
-            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact
-            nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
+        if s.normalise:
+            # the shift amount, registered with the operand: the normalisation's s in `unnorm`
+            sh = Signal(shbits, name="shift_amount")
+            m.d.sync += sh.eq(Mux(row_next["unnorm"], R["s"], row_next["sh"]))
+            tb, rb = _var_term(sreg, sh, rnd)
+            rb = rb & ~row["unnorm"]                   # truncated: the output stage rounds
+        else:
+            tb, rb = _var_term(sreg, row["sh"], rnd)
+        neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
+        if neg_shifts:
+            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact.  With one
+            # shift amount for all of them (hyperbolic_extension <= 1) T is a constant shift, so
+            # the subtraction runs beside the barrel shifter, not after it.
+            if len(neg_shifts) == 1:
+                ct, cr = _term(sreg, neg_shifts.pop(), rnd)
+                nt = em.sig(signed(xw), "neg_t", sreg - (ct + cr))
+            else:
+                nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
             tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
         en = row["en"] & ~(row["rotonly"] & dec.vec)
         if has_csd:
@@ -643,14 +683,24 @@ class CordicPE(wiring.Component):
             m.d.comb += v.eq(fold1[key])
             fold2[key] = em.sig(signed(xw), f"fold2_{key}n",
                                 _addsub(Const(0, signed(xw)), v, Const(0, 1), F1["flip"]))
-        norm = em.normalise(R, "norm") if s.normalise else None
-        norm2 = em.normalise2(R, "norm2") if s.normalise else None
-        out1 = em.output(R, "out") if "vectoring" in cfg.modes else None
-        if out1 is not None:
-            xo = Signal(signed(xw), name="x_out")           # x with the normalisation undone
-            out2 = em.output2({**R, "x": xo}, "out2")
-        else:
-            out2 = em.output2(R, "out2")
+        if s.normalise:
+            # leading-zero count over two cycles: the OR of the magnitudes is registered first
+            # (the same word as in _Emit.normalise); the count then runs on it as a vector
+            # (o, 0), whose word is o again
+            g = s.guard
+            norm_or = Signal(w, name="norm_or")
+            xi, yi = R["x"][g:].as_signed(), R["y"][g:].as_signed()
+            a_mag = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
+            b_mag = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
+            fake = {**R, "x": Cat(Const(0, g), norm_or, Const(0, 1)).as_signed(),
+                    "y": Const(0, signed(xw))}
+            norm = em.normalise(fake, "norm")
+        if s.normalise:
+            # one left shifter on a register of its own: x in NORM2, y in PRIME (the first slot
+            # reads x)
+            nsrc = Signal(signed(xw), name="norm_src")
+            norm2 = em.normalise2({**R, "x": nsrc, "y": nsrc}, "norm2")
+        out2 = em.output2(R, "out2")
 
         m.d.comb += self.i.ready.eq(0)
         m.d.sync += sc.eq(0)
@@ -679,18 +729,23 @@ class CordicPE(wiring.Component):
                     load(key, fold2[key])
                 m.d.sync += R["inv"].eq(fold2["inv"])
                 if s.normalise:
-                    m.next = "NORM1"
+                    m.next = "NORM0"
                 else:
                     start_run()
             if s.normalise:
+                with m.State("NORM0"):
+                    m.d.sync += norm_or.eq((a_mag | b_mag)[:w])
+                    m.next = "NORM1"
                 with m.State("NORM1"):
-                    m.d.sync += R["s"].eq(norm["s"])
+                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"])]
                     m.next = "NORM2"
                 with m.State("NORM2"):
                     load("x", norm2["x"])
-                    load("y", norm2["y"])
+                    m.d.sync += nsrc.eq(R["y"])
                     start_run()
             with m.State("PRIME"):
+                if s.normalise:
+                    load("y", norm2["x"])
                 # sreg loads the first slot's operand, written by the state before
                 m.d.sync += sc.eq(2)
                 m.next = "RUN"
@@ -700,11 +755,7 @@ class CordicPE(wiring.Component):
                 with m.If(sc == nslots + 1):
                     m.next = "DRAIN"
             with m.State("DRAIN"):
-                m.next = "OUT1" if out1 is not None else "OUT2"
-            if out1 is not None:
-                with m.State("OUT1"):
-                    m.d.sync += xo.eq(out1["x"])
-                    m.next = "OUT2"
+                m.next = "OUT2"
             with m.State("OUT2"):
                 m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
                              self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"]),
@@ -747,8 +798,12 @@ class CordicPE(wiring.Component):
         ``en = 0``: the term is zero (the op is inactive for that function, or a no-op slot)."""
         s = self.config.schedule
         row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
-               "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "angle": 0}
-        if slot is None:
+               "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "unnorm": 0,
+               "angle": 0}
+        if slot is None or slot.op < 0 and not slot.unnorm:
+            return row
+        if slot.unnorm:             # x = 0 + (x >> s), the shift amount from the s register
+            row.update(src=0, dst=1, zero=1, en=1, unnorm=1)
             return row
         op = s.ops[slot.op]
         row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),

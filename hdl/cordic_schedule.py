@@ -476,7 +476,9 @@ class SerialSlot:
     ``first``: the op's first slot (the direction sigma of a micro-rotation is latched here, from
     the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot;
     ``copy``/``zero``: the first compensation term copies its source to ``xs``/``ys`` and starts
-    the accumulator at zero; ``mload``: the correction multiplier's operands are loaded.
+    the accumulator at zero; ``mload``: the correction multiplier's operands are loaded;
+    ``unnorm``: the output step of a normalising PE, ``x = x >> s`` (truncated: the output
+    rounding follows), through the same shifter.  ``op`` is -1 for slots that belong to no op.
     """
     op: int
     src: object = None
@@ -486,6 +488,7 @@ class SerialSlot:
     copy: bool = False
     zero: bool = False
     mload: bool = False
+    unnorm: bool = False
 
 
 def serial_mul_digits(corr):
@@ -494,7 +497,7 @@ def serial_mul_digits(corr):
     return (corr.zbits + 1) // 2
 
 
-def serial_slots(ops, functions):
+def serial_slots(ops, functions, normalise=False):
     """The slot sequence of the word-serial PE: two slots per op, one term each.
 
     Every op updates x and y from two shifted terms; the serial PE has one shifter (a registered
@@ -508,8 +511,12 @@ def serial_slots(ops, functions):
     adder, so no bubble) and waits one slot per radix-4 digit of the residual angle
     (:func:`serial_mul_digits`) and one more for the product.  A term that is zero for every
     function of the config (``x -= m ...`` with m = 0: linear-only PEs) has no slot.
+
+    ``normalise``: the PE shifts y left in the cycle before the loop (its one left shifter does x
+    the cycle before), so the first slot must read x; and a last slot undoes the normalisation of
+    x (``unnorm``).
     """
-    slots, last = [], None
+    slots, last = [], ("y" if normalise else None)
     for i, op in enumerate(ops):
         if op.kind == "corr" and op.part == "mul":
             slots.append(SerialSlot(i, mload=True))
@@ -540,19 +547,25 @@ def serial_slots(ops, functions):
             slots.append(SerialSlot(i, src, dst, first=k == 0, zupd=op.kind == "rot" and k == 0,
                                     copy=first_csd, zero=first_csd))
         last = pair[-1][1]
+    if normalise:
+        if last == "x":
+            slots.append(SerialSlot(-1))          # bubble: x is still being written
+        slots.append(SerialSlot(-1, "x", "x", zero=True, unnorm=True))
     return tuple(slots)
 
 
 def serial_latency(sched):
     """Cycles from input handshake to output valid of the word-serial PE (= its period).
 
-    accept (raw inputs registered), fold stage 1, fold stage 2, [normalise: count, shift], one
-    cycle to load the first shift operand, one cycle per slot (shifter), one to drain the adder,
-    [vectoring: undo normalisation], round and check the outputs; the next sample is accepted in
-    the cycle the result is taken.
+    accept (raw inputs registered), fold stage 1, fold stage 2, [normalise: OR of the
+    magnitudes, leading-zero count, shift x],
+    one cycle to load the first shift operand [and shift y], one cycle per slot (shifter; the
+    normalisation of x is undone in the last slot), one to drain the adder, round and check the
+    outputs; the next sample is accepted in the cycle the result is taken.
     """
     n = 1 if sched.normalise else 0
-    return 1 + 2 + 2 * n + 1 + len(serial_slots(sched.ops, sched.functions)) + 1 + n + 1
+    slots = serial_slots(sched.ops, sched.functions, sched.normalise)
+    return 1 + 2 + 3 * n + 1 + len(slots) + 1 + 1
 
 
 def _quant_rad_of(config, zguard):
