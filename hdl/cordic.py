@@ -684,17 +684,17 @@ class CordicPE(wiring.Component):
             fold2[key] = em.sig(signed(xw), f"fold2_{key}n",
                                 _addsub(Const(0, signed(xw)), v, Const(0, 1), F1["flip"]))
         if s.normalise:
-            # leading-zero count over two cycles: the OR of the magnitudes is registered first
-            # (the same word as in _Emit.normalise); the count then runs on it as a vector
-            # (o, 0), whose word is o again
+            # The shift of _Emit.normalise over two cycles: the OR o of the magnitudes is
+            # registered first; then s = 0 if o's top bit is set, else the leading zeros of the
+            # rest (= lz(o) - 1 without a subtraction), w - 2 for o = 0.
             g = s.guard
             norm_or = Signal(w, name="norm_or")
             xi, yi = R["x"][g:].as_signed(), R["y"][g:].as_signed()
             a_mag = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
             b_mag = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
-            fake = {**R, "x": Cat(Const(0, g), norm_or, Const(0, 1)).as_signed(),
-                    "y": Const(0, signed(xw))}
-            norm = em.normalise(fake, "norm")
+            lz_rest, rest_zero = _lzc(norm_or[:w - 1])
+            cnt = Mux(norm_or[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
+            norm = {"s": em.sig(len(R["s"]), "norm_s", Mux(dec.vec, cnt, 0))}
         if s.normalise:
             # one left shifter on a register of its own: x in NORM2, y in PRIME (the first slot
             # reads x)
