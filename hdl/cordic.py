@@ -476,7 +476,7 @@ class CordicPE(wiring.Component):
         shbits = max(1, self._max_shift(s), cfg.width - 2 if s.normalise else 0).bit_length()
         fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
                   ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
-                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("angle", zw)]
+                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1)]
         fcodes = list(FUNCTION_CODE.items()) if runtime_f else [(cfg.function, 0)]
         if runtime_f:
             fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
@@ -498,6 +498,15 @@ class CordicPE(wiring.Component):
         # register `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).
         sc = Signal(range(nslots + 2), name="slot")      # slot whose row `row_next` loads
         m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
+        # angle ROM: one row per (micro-rotation, function), read as the z update's slot shifts
+        rot_ops = [op for op in s.ops if op.kind == "rot"]
+        angles = [op.angle.get(fname, 0) & ((1 << zw) - 1) for op in rot_ops for fname, _ in fcodes]
+        angles += [0] * len(fcodes)
+        arom = Memory(shape=unsigned(zw), depth=len(angles), init=angles)
+        m.submodules.angle_rom = arom
+        arp = arom.read_port(domain="comb")
+        rc = Signal(range(len(rot_ops) + 1), name="rot_index")
+        m.d.comb += arp.addr.eq(Cat(R["f"], rc) if runtime_f else rc)
 
         def unpack(word):
             out, pos = {}, 0
@@ -664,7 +673,7 @@ class CordicPE(wiring.Component):
         m.d.sync += [a_act.eq(run), pos_hold.eq(late["pos"]), a_t.eq(tb), a_r.eq(rb), a_en.eq(en),
                      a_dst.eq(Mux(run, row["dst"], 0)),
                      a_sub.eq(late["sub"]), a_zsub.eq(late["pos"]),
-                     a_angle.eq(row["angle"].as_signed())]
+                     a_angle.eq(Mux(row["zupd"], arp.data.as_signed(), 0))]
 
         # fold (two cycles) from the input registers, normalise (two cycles), output (one or two
         # cycles) on the registers
@@ -703,7 +712,7 @@ class CordicPE(wiring.Component):
         out2 = em.output2(R, "out2")
 
         m.d.comb += self.i.ready.eq(0)
-        m.d.sync += sc.eq(0)
+        m.d.sync += [sc.eq(0), rc.eq(0)]
         with m.FSM(name="ctl"):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
@@ -751,7 +760,7 @@ class CordicPE(wiring.Component):
                 m.next = "RUN"
             with m.State("RUN"):
                 m.d.comb += run.eq(1)
-                m.d.sync += sc.eq(sc + 1)
+                m.d.sync += [sc.eq(sc + 1), rc.eq(rc + row["zupd"])]
                 with m.If(sc == nslots + 1):
                     m.next = "DRAIN"
             with m.State("DRAIN"):
@@ -799,7 +808,7 @@ class CordicPE(wiring.Component):
         s = self.config.schedule
         row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
                "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "unnorm": 0,
-               "angle": 0}
+               "zupd": 0}
         if slot is None or slot.op < 0 and not slot.unnorm:
             return row
         if slot.unnorm:             # x = 0 + (x >> s), the shift amount from the s register
@@ -807,7 +816,8 @@ class CordicPE(wiring.Component):
             return row
         op = s.ops[slot.op]
         row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
-                   copy=int(slot.copy), zero=int(slot.zero), mload=int(slot.mload))
+                   copy=int(slot.copy), zero=int(slot.zero), mload=int(slot.mload),
+                   zupd=int(slot.zupd))
         if op.kind == "rot":
             row["sh"] = min(op.shift, s.xw)
             row["negt"] = int(op.negative)
@@ -816,8 +826,6 @@ class CordicPE(wiring.Component):
                     row.update(en=int(fname != "linear"), dir=1, inv=int(fname != "circular"))
                 else:                   # y += sigma T(x)
                     row.update(en=1, dir=1, inv=1)
-                if slot.zupd:
-                    row["angle"] = op.angle[fname]
         elif op.kind == "corr" and op.part == "add":
             # the (pre-shifted) product goes through the shifter
             row.update(rotonly=1, sh=op.shift - self._corr_preshift(op, s.xw))
