@@ -476,7 +476,8 @@ class CordicPE(wiring.Component):
         shbits = max(1, self._max_shift(s), cfg.width - 2 if s.normalise else 0).bit_length()
         fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
                   ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
-                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1)]
+                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1),
+                  ("aidx", max(1, (sum(op.kind == "rot" for op in s.ops) - 1).bit_length()))]
         fcodes = list(FUNCTION_CODE.items()) if runtime_f else [(cfg.function, 0)]
         if runtime_f:
             fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
@@ -498,15 +499,6 @@ class CordicPE(wiring.Component):
         # register `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).
         sc = Signal(range(nslots + 2), name="slot")      # slot whose row `row_next` loads
         m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
-        # angle ROM: one row per (micro-rotation, function), read as the z update's slot shifts
-        rot_ops = [op for op in s.ops if op.kind == "rot"]
-        angles = [op.angle.get(fname, 0) & ((1 << zw) - 1) for op in rot_ops for fname, _ in fcodes]
-        angles += [0] * len(fcodes)
-        arom = Memory(shape=unsigned(zw), depth=len(angles), init=angles)
-        m.submodules.angle_rom = arom
-        arp = arom.read_port(domain="comb")
-        rc = Signal(range(len(rot_ops) + 1), name="rot_index")
-        m.d.comb += arp.addr.eq(Cat(R["f"], rc) if runtime_f else rc)
 
         def unpack(word):
             out, pos = {}, 0
@@ -519,6 +511,13 @@ class CordicPE(wiring.Component):
         row_word = Signal(total, name="row")
         m.d.sync += [row_next_word.eq(rp.data), row_word.eq(row_next_word)]
         row_next, row = unpack(row_next_word), unpack(row_word)
+        # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
+        rot_ops = [op for op in s.ops if op.kind == "rot"]
+        angles = [op.angle.get(fname, 0) & ((1 << zw) - 1) for op in rot_ops for fname, _ in fcodes]
+        arom = Memory(shape=unsigned(zw), depth=len(angles), init=angles)
+        m.submodules.angle_rom = arom
+        arp = arom.read_port(domain="comb")
+        m.d.comb += arp.addr.eq(Cat(R["f"], row["aidx"]) if runtime_f else row["aidx"])
 
         # add stage registers (the term and the control of the slot shifted in the last cycle)
         a_act = Signal(name="a_act")
@@ -712,7 +711,7 @@ class CordicPE(wiring.Component):
         out2 = em.output2(R, "out2")
 
         m.d.comb += self.i.ready.eq(0)
-        m.d.sync += [sc.eq(0), rc.eq(0)]
+        m.d.sync += sc.eq(0)
         with m.FSM(name="ctl"):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
@@ -760,7 +759,7 @@ class CordicPE(wiring.Component):
                 m.next = "RUN"
             with m.State("RUN"):
                 m.d.comb += run.eq(1)
-                m.d.sync += [sc.eq(sc + 1), rc.eq(rc + row["zupd"])]
+                m.d.sync += sc.eq(sc + 1)
                 with m.If(sc == nslots + 1):
                     m.next = "DRAIN"
             with m.State("DRAIN"):
@@ -808,7 +807,7 @@ class CordicPE(wiring.Component):
         s = self.config.schedule
         row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
                "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "unnorm": 0,
-               "zupd": 0}
+               "zupd": 0, "aidx": 0}
         if slot is None or slot.op < 0 and not slot.unnorm:
             return row
         if slot.unnorm:             # x = 0 + (x >> s), the shift amount from the s register
@@ -818,6 +817,8 @@ class CordicPE(wiring.Component):
         row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
                    copy=int(slot.copy), zero=int(slot.zero), mload=int(slot.mload),
                    zupd=int(slot.zupd))
+        if slot.zupd:
+            row["aidx"] = sum(o.kind == "rot" for o in s.ops[:slot.op])
         if op.kind == "rot":
             row["sh"] = min(op.shift, s.xw)
             row["negt"] = int(op.negative)
