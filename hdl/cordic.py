@@ -525,7 +525,8 @@ class CordicPE(wiring.Component):
         a_r = Signal(name="a_r")
         a_en = Signal(name="a_en")
         a_dst = Signal(2, name="a_dst")
-        a_base = Signal(signed(xw), name="a_base")
+        a_zero = Signal(name="a_zero")
+        a_base_y = Signal(name="a_base_y")
         a_sub = Signal(name="a_sub")
         a_zsub = Signal(name="a_zsub")
         a_angle = Signal(signed(zw), name="a_angle")
@@ -533,7 +534,7 @@ class CordicPE(wiring.Component):
         run = Signal(name="run")                         # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
-        total_sum = em.sig(signed(xw), "sum", _addsub(a_base, _mask(a_t, a_en), a_r & a_en, a_sub))
+        total_sum = em.sig(signed(xw), "sum", _addsub(Mux(a_zero, 0, Mux(a_base_y, R["y"], R["x"])), _mask(a_t, a_en), a_r & a_en, a_sub))
         z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
@@ -609,11 +610,9 @@ class CordicPE(wiring.Component):
         sreg = Signal(signed(xw), name="sreg")
         m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
         # the adder's base: the shift stage's destination as it will be (0: first compensation term)
-        dst_now = row["dst"]
-        base_held = Signal(signed(xw), name="base_held", attrs={"keep": 1})
-        m.d.comb += base_held.eq(Mux(row["zero"], 0, Mux(dst_now == 2, R["y"], R["x"])))
-        bhit = a_act & (dst_now == a_dst) & ~row["zero"]
-        m.d.sync += a_base.eq(Mux(bhit, total_sum, base_held))
+        # the adder's base: x, y or 0 -- one LUT per bit beside the term's inversion, from
+        # registered selects
+        m.d.sync += [a_zero.eq(row["zero"]), a_base_y.eq(row["dst"] == 2)]
 
         # ---- shift stage ------------------------------------------------------------------------
         if s.normalise:
