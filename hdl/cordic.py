@@ -454,7 +454,7 @@ class CordicPE(wiring.Component):
         rnd = cfg.rounding
         w, xw, zw = cfg.width, s.xw, s.zw
         runtime_f = cfg.function == "runtime"
-        slots = serial_slots(s.ops, s.functions, s.normalise)
+        slots = serial_slots(s.ops, s.functions, s.normalise, "rotation" in cfg.modes)
         nslots = len(slots)
 
         # architectural registers
@@ -473,11 +473,13 @@ class CordicPE(wiring.Component):
         dec = _Decode(cfg, R.get("f"), R.get("m"))
 
         # control ROM: one row per (slot, function), read one slot ahead into `row`
-        shbits = max(1, self._max_shift(s), cfg.width - 2 if s.normalise else 0).bit_length()
+        shbits = max(1, self._max_shift(s), s.guard + (cfg.width - 2 if s.normalise else 0)).bit_length()
         fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
                   ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
                   ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1),
                   ("aidx", max(1, (sum(op.kind == "rot" for op in s.ops) - 1).bit_length()))]
+        if s.normalise:
+            s_out = Signal(shbits, name="s_out")         # guard + s: the output shift of x
         fcodes = list(FUNCTION_CODE.items()) if runtime_f else [(cfg.function, 0)]
         if runtime_f:
             fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
@@ -492,7 +494,9 @@ class CordicPE(wiring.Component):
             return v
 
         total = sum(wd for _, wd in fields)
-        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) for r in rows])
+        # in LUTs: a block RAM's clock-to-output would sit in front of the shift operand select
+        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) for r in rows],
+                     attrs={"rom_style": "logic"})
         m.submodules.rom = rom
         rp = rom.read_port(domain="comb")
         # Two-deep row pipeline: `row_next` = ROM[slot + 1] (its source selects the shift operand
@@ -514,7 +518,8 @@ class CordicPE(wiring.Component):
         # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
         rot_ops = [op for op in s.ops if op.kind == "rot"]
         angles = [op.angle.get(fname, 0) & ((1 << zw) - 1) for op in rot_ops for fname, _ in fcodes]
-        arom = Memory(shape=unsigned(zw), depth=len(angles), init=angles)
+        arom = Memory(shape=unsigned(zw), depth=len(angles), init=angles,
+                      attrs={"rom_style": "logic"})
         m.submodules.angle_rom = arom
         arp = arom.read_port(domain="comb")
         m.d.comb += arp.addr.eq(Cat(R["f"], row["aidx"]) if runtime_f else row["aidx"])
@@ -616,11 +621,10 @@ class CordicPE(wiring.Component):
 
         # ---- shift stage ------------------------------------------------------------------------
         if s.normalise:
-            # the shift amount, registered with the operand: the normalisation's s in `unnorm`
+            # the shift amount, registered with the operand: guard + s in the output slot of x
             sh = Signal(shbits, name="shift_amount")
-            m.d.sync += sh.eq(Mux(row_next["unnorm"], R["s"], row_next["sh"]))
+            m.d.sync += sh.eq(Mux(row_next["unnorm"], s_out, row_next["sh"]))
             tb, rb = _var_term(sreg, sh, rnd)
-            rb = rb & ~row["unnorm"]                   # truncated: the output stage rounds
         else:
             tb, rb = _var_term(sreg, row["sh"], rnd)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
@@ -707,7 +711,12 @@ class CordicPE(wiring.Component):
             # reads x)
             nsrc = Signal(signed(xw), name="norm_src")
             norm2 = em.normalise2({**R, "x": nsrc, "y": nsrc}, "norm2")
-        out2 = em.output2(R, "out2")
+        # x and y rounded by the loop's last slots: the output stage's rounding of (v << guard)
+        # is v itself (no adder), its overflow test is the same on the same bits.  (x written by
+        # no slot is the input << guard: its rounding needs no adder either.)
+        rounded = {sl.src for sl in slots if sl.out}
+        out2 = em.output2({**R, **{k: Cat(Const(0, s.guard), R[k]).as_signed() for k in rounded}},
+                          "out2")
 
         m.d.comb += self.i.ready.eq(0)
         m.d.sync += sc.eq(0)
@@ -748,7 +757,7 @@ class CordicPE(wiring.Component):
                     m.next = "NORM2"
                 with m.State("NORM2"):
                     load("x", norm2["x"])
-                    m.d.sync += nsrc.eq(R["y"])
+                    m.d.sync += [nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard)]
                     start_run()
             with m.State("PRIME"):
                 if s.normalise:
@@ -807,10 +816,13 @@ class CordicPE(wiring.Component):
         row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
                "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "unnorm": 0,
                "zupd": 0, "aidx": 0}
-        if slot is None or slot.op < 0 and not slot.unnorm:
+        if slot is None or slot.op < 0 and not slot.out:
             return row
-        if slot.unnorm:             # x = 0 + (x >> s), the shift amount from the s register
-            row.update(src=0, dst=1, zero=1, en=1, unnorm=1)
+        if slot.out:                # v = 0 + T(v, guard), x: T(x, guard + s) when normalising
+            row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
+                       zero=1, en=1, sh=s.guard)
+            if slot.src == "x" and s.normalise:
+                row["unnorm"] = 1
             return row
         op = s.ops[slot.op]
         row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),

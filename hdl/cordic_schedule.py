@@ -477,8 +477,9 @@ class SerialSlot:
     the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot;
     ``copy``/``zero``: the first compensation term copies its source to ``xs``/``ys`` and starts
     the accumulator at zero; ``mload``: the correction multiplier's operands are loaded;
-    ``unnorm``: the output step of a normalising PE, ``x = x >> s`` (truncated: the output
-    rounding follows), through the same shifter.  ``op`` is -1 for slots that belong to no op.
+    ``out``: the output rounding through the same shifter and adder, ``v = T(v, guard)``
+    (``x = T(x, guard + s)`` in a normalising PE, undoing the normalisation too).  ``op`` is -1
+    for slots that belong to no op.
     """
     op: int
     src: object = None
@@ -488,7 +489,7 @@ class SerialSlot:
     copy: bool = False
     zero: bool = False
     mload: bool = False
-    unnorm: bool = False
+    out: bool = False
 
 
 def serial_mul_digits(corr):
@@ -497,7 +498,7 @@ def serial_mul_digits(corr):
     return (corr.zbits + 1) // 2
 
 
-def serial_slots(ops, functions, normalise=False):
+def serial_slots(ops, functions, normalise=False, y_out=True):
     """The slot sequence of the word-serial PE: two slots per op, one term each.
 
     Every op updates x and y from two shifted terms; the serial PE has one shifter (a registered
@@ -513,8 +514,8 @@ def serial_slots(ops, functions, normalise=False):
     function of the config (``x -= m ...`` with m = 0: linear-only PEs) has no slot.
 
     ``normalise``: the PE shifts y left in the cycle before the loop (its one left shifter does x
-    the cycle before), so the first slot must read x; and a last slot undoes the normalisation of
-    x (``unnorm``).
+    the cycle before), so the first slot must read x.  The loop ends with the output rounding of
+    x and (``y_out``: rotation possible) y, ``out`` slots.
     """
     slots, last = [], ("y" if normalise else None)
     for i, op in enumerate(ops):
@@ -547,10 +548,20 @@ def serial_slots(ops, functions, normalise=False):
             slots.append(SerialSlot(i, src, dst, first=k == 0, zupd=op.kind == "rot" and k == 0,
                                     copy=first_csd, zero=first_csd))
         last = pair[-1][1]
-    if normalise:
-        if last == "x":
-            slots.append(SerialSlot(-1))          # bubble: x is still being written
-        slots.append(SerialSlot(-1, "x", "x", zero=True, unnorm=True))
+    # Only registers that the shifter reads anyway (else the output stage's own rounding adder
+    # is cheaper than the operand select): x written by no slot (linear-only PEs) is the input
+    # << guard and needs no rounding at all; linear-only PEs never read y.
+    read = {sl.src for sl in slots}
+    outs = (["x"] if normalise or ("x" in read and any(sl.dst == "x" for sl in slots)) else [])
+    outs += ["y"] if y_out and "y" in read else []
+    if not outs:
+        return tuple(slots)
+    if outs[0] == last:
+        outs.reverse()
+    if outs[0] == last:
+        slots.append(SerialSlot(-1))              # bubble: x is still being written
+    for k, v in enumerate(outs):
+        slots.append(SerialSlot(-1, v, v, first=k == 0, zero=True, out=True))
     return tuple(slots)
 
 
@@ -560,11 +571,11 @@ def serial_latency(sched):
     accept (raw inputs registered), fold stage 1, fold stage 2, [normalise: OR of the
     magnitudes, leading-zero count, shift x],
     one cycle to load the first shift operand [and shift y], one cycle per slot (shifter; the
-    normalisation of x is undone in the last slot), one to drain the adder, round and check the
-    outputs; the next sample is accepted in the cycle the result is taken.
+    last slots round x and y), one to drain the adder, check and register the outputs; the next
+    sample is accepted in the cycle the result is taken.
     """
     n = 1 if sched.normalise else 0
-    slots = serial_slots(sched.ops, sched.functions, sched.normalise)
+    slots = serial_slots(sched.ops, sched.functions, sched.normalise, "rotation" in sched.modes)
     return 1 + 2 + 3 * n + 1 + len(slots) + 1 + 1
 
 
