@@ -608,7 +608,7 @@ class CordicPE(wiring.Component):
         for code, v in held.items():
             if code:
                 reg_val = Mux(src_code == code, v, reg_val)
-        reg_val_k = Signal(signed(xw), name="sreg_held", attrs={"keep": 1})
+        reg_val_k = Signal(signed(xw), name="sreg_held")
         m.d.comb += reg_val_k.eq(reg_val)
         reg_val = reg_val_k
         hit = a_act & (((src_code == 0) & (a_dst == 1)) | ((src_code == 1) & (a_dst == 2)))
