@@ -26,7 +26,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
-from hdl.cordic_schedule import serial_mul_digits, serial_slots
+from hdl.cordic_schedule import serial_fold_flips, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
@@ -611,7 +611,11 @@ class CordicPE(wiring.Component):
         reg_val_k = Signal(signed(xw), name="sreg_held")
         m.d.comb += reg_val_k.eq(reg_val)
         reg_val = reg_val_k
-        hit = a_act & (((src_code == 0) & (a_dst == 1)) | ((src_code == 1) & (a_dst == 2)))
+        # bypass select, registered a cycle ahead from the ROM word of the slot after next
+        rom_next = unpack(rp.data)
+        hit = Signal(name="sreg_hit")
+        m.d.sync += hit.eq(run & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
+                                  ((rom_next["src"] == 1) & (row["dst"] == 2))))
         sreg = Signal(signed(xw), name="sreg")
         m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
         # the adder's base: the shift stage's destination as it will be (0: first compensation term)
@@ -687,13 +691,18 @@ class CordicPE(wiring.Component):
                 F1[key] = Signal.like(fold1[key], name=f"fold_r_{key}")
         st2 = {**fold1, **F1}
         fold2 = em.fold2(st2, "fold2")
-        for key in ("x", "y"):
-            # -v as (v ^ flip) + flip: the inversion before the carry chain, not a select after it
-            # (the same value: fold2's Mux(flip, -v, v) in the x/y width)
-            v = Signal(signed(xw), name=f"fold_{key}_ext")
-            m.d.comb += v.eq(fold1[key])
-            fold2[key] = em.sig(signed(xw), f"fold2_{key}n",
-                                _addsub(Const(0, signed(xw)), v, Const(0, 1), F1["flip"]))
+        # -v as (v ^ flip) + flip: the inversion before the carry chain, not a select after it
+        # (the same value as fold2's Mux(flip, -v, v) in the x/y width); one chain for x (FOLD2)
+        # and then y (FOLD3) when the PE can flip at all
+        flips = serial_fold_flips(s)
+        in_fold3 = Signal(name="in_fold3")              # a register: the state is FOLD3
+        fold_v = Signal(signed(xw), name="fold_v")
+        m.d.comb += fold_v.eq(Mux(in_fold3, fold1["y"], fold1["x"]) if flips else fold1["x"])
+        fold_neg = em.sig(signed(xw), "fold_neg",
+                          _addsub(Const(0, signed(xw)), fold_v, Const(0, 1), F1["flip"]))
+        fold2["x"] = fold_neg
+        if not flips:
+            fold2["y"] = fold1["y"]
         if s.normalise:
             # The shift of _Emit.normalise over two cycles: the OR o of the magnitudes is
             # registered first; then s = 0 if o's top bit is set, else the leading zeros of the
@@ -740,14 +749,26 @@ class CordicPE(wiring.Component):
             with m.State("FOLD1"):
                 m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
                 m.next = "FOLD2"
-            with m.State("FOLD2"):
-                for key in ("x", "y", "z"):
-                    load(key, fold2[key])
-                m.d.sync += R["inv"].eq(fold2["inv"])
+            def after_fold():
                 if s.normalise:
                     m.next = "NORM0"
                 else:
                     start_run()
+
+            with m.State("FOLD2"):
+                for key in ("x", "z") if flips else ("x", "y", "z"):
+                    load(key, fold2[key])
+                m.d.sync += R["inv"].eq(fold2["inv"])
+                if flips:
+                    m.d.sync += in_fold3.eq(1)
+                    m.next = "FOLD3"
+                else:
+                    after_fold()
+            if flips:
+                with m.State("FOLD3"):
+                    m.d.sync += in_fold3.eq(0)
+                    load("y", fold_neg)
+                    after_fold()
             if s.normalise:
                 with m.State("NORM0"):
                     m.d.sync += norm_or.eq((a_mag | b_mag)[:w])
