@@ -438,14 +438,15 @@ class CordicPE(wiring.Component):
         """Word-serial PE: one shared barrel shifter and one shared adder for x and y.
 
         Pipeline of the op loop (slot plan: :func:`hdl.cordic_schedule.serial_slots`, two slots
-        per op): the control word of each slot comes from a registered ROM; the *shift stage*
-        selects the slot's source register, shifts it (with its rounding bit), masks it and
-        registers the term; the *add stage*, one cycle later, adds it to or subtracts it from
-        the slot's destination register.  The direction of each op is registered too: it is
-        computed from the values the registers will hold at the end of the cycle before the op's
-        first add (the add stage's output), so no cycle has more than one carry chain and one
-        shifter never feeds an adder directly.  Fold, normalisation and output each take their
-        own cycles around the loop.
+        per op, one shifted term each): the control word of each slot comes from a ROM through
+        two registers (`row_next`, `row`); the slot's source is loaded into the shift operand
+        register `sreg` a cycle ahead (from the adder when it is written in that cycle); the
+        *shift stage* shifts `sreg` (with its rounding bit) into the term register `a_t`; the
+        *add stage*, one cycle later, adds the (enabled, conditionally inverted) term to x, y or 0
+        and writes the slot's destination.  The direction of each op is registered too, computed
+        from the values the registers hold at the end of the cycle before the op's first add.  No
+        cycle has more than one carry chain, and the shifter never feeds an adder directly.  Fold,
+        normalisation and output rounding of z take their own cycles around the loop.
         """
         m = Module()
         cfg, s = self.config, self.config.schedule
@@ -472,7 +473,7 @@ class CordicPE(wiring.Component):
             R["ys"] = Signal(signed(xw), name="ys")
         dec = _Decode(cfg, R.get("f"), R.get("m"))
 
-        # control ROM: one row per (slot, function), read one slot ahead into `row`
+        # control ROM: one row per (slot, function)
         shbits = max(1, self._max_shift(s), s.guard + (cfg.width - 2 if s.normalise else 0)).bit_length()
         fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
                   ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
@@ -539,7 +540,8 @@ class CordicPE(wiring.Component):
         run = Signal(name="run")                         # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
-        total_sum = em.sig(signed(xw), "sum", _addsub(Mux(a_zero, 0, Mux(a_base_y, R["y"], R["x"])), _mask(a_t, a_en), a_r & a_en, a_sub))
+        base = Mux(a_zero, 0, Mux(a_base_y, R["y"], R["x"]))
+        total_sum = em.sig(signed(xw), "sum", _addsub(base, _mask(a_t, a_en), a_r & a_en, a_sub))
         z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
@@ -608,9 +610,7 @@ class CordicPE(wiring.Component):
         for code, v in held.items():
             if code:
                 reg_val = Mux(src_code == code, v, reg_val)
-        reg_val_k = Signal(signed(xw), name="sreg_held")
-        m.d.comb += reg_val_k.eq(reg_val)
-        reg_val = reg_val_k
+        reg_val = em.sig(signed(xw), "sreg_held", reg_val)
         # bypass select, registered a cycle ahead from the ROM word of the slot after next
         rom_next = unpack(rp.data)
         hit = Signal(name="sreg_hit")
@@ -618,9 +618,8 @@ class CordicPE(wiring.Component):
                                   ((rom_next["src"] == 1) & (row["dst"] == 2))))
         sreg = Signal(signed(xw), name="sreg")
         m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
-        # the adder's base: the shift stage's destination as it will be (0: first compensation term)
-        # the adder's base: x, y or 0 -- one LUT per bit beside the term's inversion, from
-        # registered selects
+        # the adder's base: x, y or 0 (the first compensation term) -- one LUT per bit beside the
+        # term's inversion, from registered selects
         m.d.sync += [a_zero.eq(row["zero"]), a_base_y.eq(row["dst"] == 2)]
 
         # ---- shift stage ------------------------------------------------------------------------
@@ -681,8 +680,8 @@ class CordicPE(wiring.Component):
                      a_sub.eq(late["sub"]), a_zsub.eq(late["pos"]),
                      a_angle.eq(Mux(row["zupd"], arp.data.as_signed(), 0))]
 
-        # fold (two cycles) from the input registers, normalise (two cycles), output (one or two
-        # cycles) on the registers
+        # fold (two or three cycles) from the input registers, normalise (three cycles), output
+        # (one cycle) from the registers
         raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
         fold1 = em.fold(raw["x"], raw["y"], raw["z"], R.get("f"), R.get("m"), "fold")
         F1 = {}
