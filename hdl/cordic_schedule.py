@@ -533,12 +533,12 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
             pair = [("xs", "x"), ("ys", "y")]
         else:                                   # scale, first compensation term
             pair = [("x", "x"), ("y", "y")]
-        # x, or xs when the previous slot copied x to xs (the first compensation term's second
-        # slot), is being written while this op's first slot would read it: start with the other
         if op.kind in ("rot", "corr"):
             fns = op.angle if op.kind == "rot" else functions
             if all(f == "linear" for f in fns):
                 pair = pair[1:]                 # m = 0: x does not change
+        # x, or xs when the previous slot copied x to xs (the first compensation term's second
+        # slot), is being written while this op's first slot would read it: start with the other
         if pair[0][0][0] == last:
             if len(pair) == 1:
                 slots.append(SerialSlot(i))     # a bubble (not reached by the current schedules)
@@ -559,7 +559,7 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
     if outs[0] == last:
         outs.reverse()
     if outs[0] == last:
-        slots.append(SerialSlot(-1))              # bubble: x is still being written
+        slots.append(SerialSlot(-1))              # bubble: the register is still being written
     for k, v in enumerate(outs):
         slots.append(SerialSlot(-1, v, v, first=k == 0, zero=True, out=True))
     return tuple(slots)
