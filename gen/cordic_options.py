@@ -47,6 +47,9 @@ OPTIONS = {
     "hyperbolic-extension": ("hyperbolic_extension", int, None,
                              "negative-index hyperbolic iterations (0 or 1: |z| <= 2.09, "
                              "|y/x| <= 31/32)"),
+    "flow-control": ("flow_control", str, True,
+                     "unrolled back-pressure: credit (output FIFO, no clock enable), stall (global "
+                     "clock enable) or none (always-ready streams)"),
 }
 
 
@@ -63,7 +66,7 @@ def _choices():
     import hdl.cordic_config as cc
     return {"function": cc.FUNCTIONS + ("runtime",), "mode": cc.MODES + ("runtime",),
             "architecture": cc.ARCHITECTURES, "compensation": cc.COMPENSATIONS,
-            "rounding": cc.ROUNDINGS}
+            "rounding": cc.ROUNDINGS, "flow_control": cc.FLOW_CONTROLS}
 
 
 def _defaults():

@@ -22,6 +22,7 @@ result is being taken; ``config.latency == config.period`` cycles per sample.
 
 from amaranth.hdl import Module, Signal, Const, Cat, Mux, signed, unsigned
 from amaranth.lib import data, stream, wiring
+from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
@@ -348,10 +349,29 @@ class CordicPE(wiring.Component):
 
     def __init__(self, config):
         self.config = config
+        free = config.flow_control == "none"
         super().__init__({
-            "i": In(stream.Signature(input_layout(config))),
-            "o": Out(stream.Signature(output_layout(config))),
+            "i": In(stream.Signature(input_layout(config), always_ready=free)),
+            "o": Out(stream.Signature(output_layout(config), always_ready=free)),
         })
+
+    @property
+    def credits(self):
+        """Samples the PE may hold, in flight or in its output FIFO (``flow_control="credit"``,
+        unrolled; else 0): a sample holds its credit from its input handshake to its output
+        handshake, ``latency + 1`` cycles at full rate, so that many keep one sample per cycle
+        flowing while the consumer takes every result."""
+        cfg = self.config
+        if cfg.architecture != "unrolled" or cfg.flow_control != "credit":
+            return 0
+        return cfg.latency + 1
+
+    @property
+    def fifo_depth(self):
+        """Entries of the output FIFO: one per credit, plus one because
+        :class:`~amaranth.lib.fifo.SyncFIFOBuffered` refuses a write while its memory is full
+        even in the cycle it moves an entry to its output register."""
+        return self.credits + 1 if self.credits else 0
 
     @property
     def latency(self):
@@ -372,12 +392,34 @@ class CordicPE(wiring.Component):
         cfg, s = self.config, self.config.schedule
         em = _Emit(m, cfg)
         p = self.i.payload
-        en = Signal()
-        m.d.comb += [en.eq(self.o.ready | ~self.o.valid), self.i.ready.eq(en)]
+        fc = cfg.flow_control
+        if fc == "stall":
+            en = Signal()
+            m.d.comb += [en.eq(self.o.ready | ~self.o.valid), self.i.ready.eq(en)]
+        else:
+            en = Const(1, 1)             # free-running pipeline: no clock enable on its registers
+        if fc == "credit":
+            # Credits: samples in flight + results in the FIFO never exceed its depth, so the FIFO
+            # cannot overflow; i.ready comes from a register-fed compare, not from o.ready.
+            credits = self.credits
+            fields = self._stored_fields()
+            fifo = m.submodules.out_fifo = SyncFIFOBuffered(
+                width=sum(len(self.o.payload[k]) for k in fields), depth=self.fifo_depth)
+            used = Signal(range(credits + 1), name="credits_used")
+            take_in = self.i.valid & self.i.ready
+            take_out = self.o.valid & self.o.ready
+            m.d.comb += self.i.ready.eq(used != credits)
+            m.d.sync += used.eq(used + take_in - take_out)
+            m.d.comb += [self.o.valid.eq(fifo.r_rdy), fifo.r_en.eq(self.o.ready)]
+            pos = 0
+            for k in fields:
+                wd = len(self.o.payload[k])
+                m.d.comb += self.o.payload[k].eq(fifo.r_data[pos:pos + wd])
+                pos += wd
         f = p.function if cfg.function == "runtime" else None
         mc = p.mode if cfg.mode == "runtime" else None
         st = None
-        valid_prev = self.i.valid
+        valid_prev = self.i.valid & self.i.ready if fc == "credit" else self.i.valid
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
             if stage == "fold":
@@ -386,6 +428,10 @@ class CordicPE(wiring.Component):
                 st = getattr(em, stage)(st, pre)
             elif stage == "output2":
                 out = em.output2(st, pre)
+                if fc == "credit":
+                    m.d.comb += [fifo.w_data.eq(Cat(*(out[k] for k in fields))),
+                                 fifo.w_en.eq(valid_prev)]
+                    break
                 with m.If(en):
                     m.d.sync += [self.o.payload.x.eq(out["x"]), self.o.payload.y.eq(out["y"]),
                                  self.o.payload.z.eq(out["z"]),
@@ -405,6 +451,13 @@ class CordicPE(wiring.Component):
                     regs[key] = r
             st, valid_prev = regs, v
         return m
+
+    def _stored_fields(self):
+        """Output fields that are not constant for this PE (what the output FIFO must hold): y is
+        0 in vectoring and z is 0 in rotation, so a fixed-mode PE stores one of them."""
+        modes = self.config.modes
+        return ["x"] + (["y"] if "rotation" in modes else []) + \
+            (["z"] if "vectoring" in modes else []) + ["invalid"]
 
     # ---------------------------------------------------------------------------------------------
     def _serial(self):

@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace as _dc_replace
 from hdl.fixed import FixedFormat
 
 __all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE",
-           "ARCHITECTURES", "COMPENSATIONS", "ROUNDINGS"]
+           "ARCHITECTURES", "COMPENSATIONS", "ROUNDINGS", "FLOW_CONTROLS"]
 
 #: CORDIC coordinate systems, in the order of their 2-bit runtime code (m = 1, 0, -1).
 FUNCTIONS = ("circular", "linear", "hyperbolic")
@@ -25,6 +25,8 @@ M_OF = {"circular": 1, "linear": 0, "hyperbolic": -1}
 ARCHITECTURES = ("unrolled", "serial")
 COMPENSATIONS = ("none", "multiply", "interleaved")
 ROUNDINGS = ("nearest", "truncate")
+#: Unrolled PE flow control, see :class:`CordicConfig` ``flow_control``.
+FLOW_CONTROLS = ("credit", "stall", "none")
 
 
 def _check_int(name, value, lo, hi):
@@ -80,6 +82,17 @@ class CordicConfig:
         247/256 = 0.965 (vectoring), at the cost of one stage, two adders and 2 more headroom bits
         (the gain drops to 0.548).  More negative-index iterations (|z| <= 3.4, 5.2, ...) would
         need 1/K > 2, i.e. left shifts in the compensation, which the serial datapath lacks.
+    flow_control : str
+        Unrolled PE back-pressure.  ``"credit"``: the pipeline registers have no clock enable (it
+        never stalls); results enter an output FIFO of ``latency + 1`` entries and ``i.ready`` is
+        low while every FIFO entry is spoken for (a credit counter, no combinational path from
+        ``o.ready``); one more cycle of latency.  ``"stall"``: one global clock enable
+        ``o.ready | ~o.valid`` on every pipeline register, ``i.ready`` is that signal (smallest,
+        but the enable fans out to every flip-flop and ``o.ready`` reaches ``i.ready``
+        combinationally).  ``"none"``: no back-pressure (``always_ready`` streams, like the
+        "NonBlocking" mode of Xilinx' CORDIC IP): a sample enters every cycle it is valid and the
+        consumer must take every result the cycle it is valid.  The serial PE handshakes by its
+        FSM: ``"credit"`` and ``"stall"`` are the same circuit there, ``"none"`` is refused.
     correction : bool
         Rotation mode: after the micro-rotations, rotate by the residual angle z_n to first order
         (``x -= m z_n y``, ``y += z_n x``, two small multipliers of ~8 x 12 bits), removing the
@@ -98,6 +111,7 @@ class CordicConfig:
     rounding: str = "nearest"
     correction: bool = True
     hyperbolic_extension: int = 0
+    flow_control: str = "credit"
 
     def __post_init__(self):
         _check_int("width", self.width, 8, 40)
@@ -113,6 +127,10 @@ class CordicConfig:
         _check_choice("compensation", self.compensation, COMPENSATIONS)
         _check_choice("rounding", self.rounding, ROUNDINGS)
         _check_int("hyperbolic_extension", self.hyperbolic_extension, 0, 1)
+        _check_choice("flow_control", self.flow_control, FLOW_CONTROLS)
+        if self.flow_control == "none" and self.architecture != "unrolled":
+            raise ValueError("CordicConfig flow_control='none' needs architecture='unrolled' (a serial PE "
+                             "cannot accept a sample every cycle); use 'credit' or 'stall'")
         if not isinstance(self.correction, bool):
             raise ValueError(f"CordicConfig correction must be True or False, not {self.correction!r}")
 

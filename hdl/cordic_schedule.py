@@ -455,7 +455,8 @@ def _assemble(config, guard, zguard):
     stages += (["output", "output2"] if sched.normalise else ["output2"])
     sched.stages = stages
     if config.architecture == "unrolled":
-        sched.latency = len(stages)
+        # credit flow control: the last stage writes an output FIFO whose registered read adds a cycle
+        sched.latency = len(stages) + (1 if config.flow_control == "credit" else 0)
         sched.period = 1
     else:
         # serial FSM: accept+fold, [normalise], one cycle per op, output, hold (see hdl.cordic)

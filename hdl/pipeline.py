@@ -427,8 +427,9 @@ class IKPipeline(wiring.Component):
                 m.submodules[f"pe_{node.name}"] = EnableInserter(en)(pe)
                 ins = {p: operand_value(node, p, conv_overflow) for p in ("x", "y", "z")}
                 m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
-                             pe.i.payload.z.eq(ins["z"]), pe.i.valid.eq(at_phase(node.start)),
-                             pe.o.ready.eq(1)]
+                             pe.i.payload.z.eq(ins["z"]), pe.i.valid.eq(at_phase(node.start))]
+                if not isinstance(pe.o.ready, Const):
+                    m.d.comb += pe.o.ready.eq(1)
                 for port in ("x", "y", "z"):
                     values[(node.name, port)] = pe.o.payload[port]
                 t_out = node.start + node.latency
@@ -554,9 +555,12 @@ def pe_config(base_config, op, frac, arch, overrides=None):
     and the node's extra fields ``overrides`` (hyperbolic PEs run a few more micro-rotations than
     circular ones, so the latency depends on all of them)."""
     function, mode = op
+    # The pipeline's global enable freezes its PEs (EnableInserter): an unrolled PE needs no flow
+    # control of its own ("none": no output FIFO, no enable fanout inside); a serial PE handshakes.
+    flow = "stall" if arch == "serial" else "none"
     return base_config.replace(function=function, mode=mode, frac=frac,
                                architecture="serial" if arch == "serial" else "unrolled",
-                               **(overrides or {}))
+                               flow_control=flow, **(overrides or {}))
 
 
 def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats,

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
-from amaranth.hdl import Shape, Value
+from amaranth.hdl import Const, Shape, Value
 from amaranth.lib import data
 from amaranth.sim import Simulator
 
@@ -198,6 +198,11 @@ def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
                                                       seed, max_cycles, *design_timing(dut, latency, period))
     i_port = getattr(dut, in_stream)
     o_port = getattr(dut, out_stream)
+    # an always_ready stream (no back-pressure) has a constant ``ready``: the sink takes every result
+    o_free = isinstance(o_port.ready, Const)
+    if o_free and out_ready_prob != 1.0:
+        raise ValueError(f"run_stream: {out_stream} has no back-pressure (always_ready), so "
+                         f"out_ready_prob must be 1, not {out_ready_prob!r}")
 
     result = StreamRun(outputs=[], in_cycles=[], out_cycles=[], cycles=0, seconds=0.0)
     has_in_payload = hasattr(i_port, "payload")
@@ -220,8 +225,9 @@ def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
                 if has_in_payload:
                     _set_payload(ctx, i_port.payload, inputs[sent])
             ctx.set(i_port.valid, int(offering))
-            ready = int(ready_coin[cycle])
-            ctx.set(o_port.ready, ready)
+            ready = 1 if o_free else int(ready_coin[cycle])
+            if not o_free:
+                ctx.set(o_port.ready, ready)
             _, _, in_ready, out_valid, out_payload = await ctx.tick().sample(
                 i_port.ready, o_port.valid, o_port.payload)
             if record:

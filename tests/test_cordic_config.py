@@ -18,11 +18,17 @@ from hdl.cordic_schedule import hyperbolic_repeats
     ("stages_per_register", 9, "1..8"), ("compensation", "lut", "'none'"),
     ("rounding", "even", "'nearest'"), ("width", True, "8..40"), ("correction", 1, "True"),
     ("hyperbolic_extension", 2, "0..1"), ("hyperbolic_extension", -1, "0..1"),
+    ("flow_control", "axi", "'credit'"),
 ])
 def test_invalid_parameter_raises_naming_field(field, value, allowed):
     with pytest.raises(ValueError) as err:
         CordicConfig(**{field: value})
     assert field in str(err.value) and allowed in str(err.value)
+
+
+def test_flow_control_none_needs_unrolled():
+    with pytest.raises(ValueError, match="flow_control='none' needs architecture='unrolled'"):
+        CordicConfig(architecture="serial", flow_control="none")
 
 
 def test_replace_validates():
@@ -65,10 +71,13 @@ def test_hyperbolic_repeats_and_angle_constants():
 
 
 def test_latency_and_period_formulas():
-    base = CordicConfig(compensation="none")
+    base = CordicConfig(compensation="none", flow_control="stall")
     s = base.schedule
     # unrolled: 2 fold stages + one per micro-rotation + 2 correction steps + 1 output stage
     assert base.latency == 2 + 24 + 2 + 1 and base.period == 1
+    # the credit flow control's output FIFO adds its registered read; "none" adds nothing
+    assert base.replace(flow_control="credit").latency == base.latency + 1
+    assert base.replace(flow_control="none").latency == base.latency
     assert base.replace(correction=False).latency == 2 + 24 + 1
     assert base.replace(stages_per_register=2).latency == 2 + 13 + 1
     # vectoring: + 2 normalisation stages + 1 output stage (un-normalise), no correction
