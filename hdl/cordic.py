@@ -313,14 +313,19 @@ class _Emit:
         dec = self.decode(st)
 
         def rnd_ovf(v, k, name):
-            """(rounded v >> k, overflow).  Overflow is "the bits of o above the port width are
-            not all copies of its sign": one LUT after the rounding carry chain (the earlier
-            form, two compare chains in parallel, needed three LUT levels to merge them)."""
+            """(rounded v >> k, overflow).  The rounded value ``o = t + r`` (t = v >> k, r the
+            rounding bit) overflows the port iff t does not fit and is not the one value just
+            below the range that rounds into it, or t is the largest value and rounds up.  All
+            three tests look at t only, so they run in parallel with the rounding carry chain
+            instead of after it (the overflow flag feeds the invalid merge of the same stage)."""
             t = self.sig(signed(len(v) - k), f"{prefix}_{name}t", v >> k)
             r = v[k - 1] if rnd == "nearest" else Const(0, 1)
             o = self.sig(signed(len(v) - k + 1), f"{prefix}_{name}o", t + r)
-            top = o[w - 1:]
-            return o, ~(top.all() | ~top.any())
+            top, low = t[w - 1:], t[:w - 1]
+            fits = top.all() | ~top.any()
+            is_max = low.all() & ~top.any()
+            below_min = low.all() & ~t[w - 1] & t[w:].all() if len(t) > w else Const(0, 1)
+            return o, (~fits & ~(below_min & r)) | (is_max & r)
 
         xo, ovf = rnd_ovf(st["x"], g, "x")
         zero = Const(0, signed(w))
