@@ -103,8 +103,30 @@ class _V:
         return f"<{self.kind}{self.index}>"
 
 
+class _Block:
+    """One operation ``rd = (+-add) + sum(sign * a * b)`` in the ``mask`` lanes, ``fallback`` elsewhere.
+
+    ``terms`` are ``(sign, a, sources, b)``: the MAC slot runs them as a chain of instructions that
+    share the accumulator (any order: the accumulator sum is exact).  ``adder`` is ``(x, x_sources,
+    y, y_en)`` when the operation is also an ADD-slot operation (``x + y`` or ``x``, merge ``y``) with
+    the same integer result; the scheduler then puts it in either slot.
+    """
+    __slots__ = ("terms", "add", "cneg", "mask", "fallback", "rd", "adder", "index")
+
+    def __init__(self, **kw):
+        for k, v in kw.items():
+            setattr(self, k, v)
+
+    def operands(self):
+        vals = [v for _, a, _, b in self.terms for v in (a, b)] + [self.add, self.fallback]
+        if self.adder is not None:
+            vals += [self.adder[0], self.adder[2]]
+        return [v for v in vals if v is not None]
+
+
 class ProgramBuilder:
-    """Emits SIMD instructions on virtual registers; :meth:`finish` allocates registers.
+    """Collects the operations of a program on virtual registers; :meth:`finish` schedules them onto
+    the MAC and ADD slots and allocates registers.
 
     Operands ``a`` may be ``(value, sources)`` tuples: the value is read through the network with
     lane ``j`` receiving lane ``sources[j]`` (``None`` = identity).
@@ -116,9 +138,9 @@ class ProgramBuilder:
         self._consts = {}
         self._const_list = []
         self.inputs = []
-        self.ops = []
+        self.blocks = []
         self._temps = 0
-        self._blocks = 0
+        self._copies = {}
         self.zero = self.const([0.0] * lanes)
         self.one = self.const([1.0] * lanes)
 
@@ -146,7 +168,7 @@ class ProgramBuilder:
     def is_zero(self, v):
         return v.kind == "const" and all(x == 0.0 for x in v.values)
 
-    # instructions ---------------------------------------------------------------------------------
+    # operations -----------------------------------------------------------------------------------
     def chain(self, terms, add=None, cneg=False, mask=None, fallback=None):
         """``rd = (+-add) + sum(sign * a * b)`` in enabled lanes, ``fallback`` elsewhere; returns rd.
 
@@ -158,10 +180,10 @@ class ProgramBuilder:
             add = None
         kept = []
         for sign, a, b in terms:
-            av = a[0] if isinstance(a, tuple) else a
+            av, src = a if isinstance(a, tuple) else (a, None)
             if self.is_zero(av) or self.is_zero(b):
                 continue
-            kept.append((sign, a, b))
+            kept.append((sign, av, None if src is None else tuple(src), b))
         if fallback is None:
             fallback = self.zero
         if not kept:
@@ -169,109 +191,225 @@ class ProgramBuilder:
                 return add
             if add is None and (mask == self.full or self.is_zero(fallback)):
                 return self.zero
-            kept = [(1, self.zero, self.zero)]
+        adder = None
+        if add is None or not cneg:
+            if not kept:
+                adder = (add if add is not None else self.zero, None, fallback, False)
+            elif len(kept) == 1 and kept[0][0] > 0:
+                _, av, src, bv = kept[0]
+                v = (av, src) if bv is self.one else (bv, None) if av is self.one else None
+                if v is not None and add is None:
+                    adder = (v[0], v[1], fallback, False)
+                elif v is not None and (mask == self.full or fallback is add):
+                    adder = (v[0], v[1], add, True)
+        if not kept:
+            kept = [(1, self.zero, None, self.zero)]
         if len(kept) == 1 and add is not None and fallback is not add and mask != self.full:
-            kept.append((1, self.zero, self.zero))   # the merge operand must be the fallback
+            kept.append((1, self.zero, None, self.zero))   # the merge operand must be the fallback
         rd = self._temp()
-        self._blocks += 1
-        for idx, (sign, a, b) in enumerate(kept):
-            av, src = (a if isinstance(a, tuple) else (a, None))
-            first, last = idx == 0, idx == len(kept) - 1
-            acc_src = (ACC_C if add is not None else ACC_ZERO) if first else ACC_ACC
-            c = add if (first and add is not None) else (fallback if last else self.zero)
-            self.ops.append(dict(a=av, src=None if src is None else tuple(src), b=b, c=c,
-                                 rd=rd if last else None, acc_src=acc_src, neg=sign < 0,
-                                 cneg=bool(cneg and first and add is not None), wb=last, mask=mask,
-                                 block=self._blocks))
+        self.blocks.append(_Block(terms=kept, add=add, cneg=bool(cneg and add is not None), mask=mask,
+                                  fallback=fallback if mask != self.full else None, rd=rd, adder=adder,
+                                  index=len(self.blocks)))
         return rd
 
-    def _nop(self):
-        return dict(a=self.zero, src=None, b=self.zero, c=self.zero, rd=None, acc_src=ACC_ZERO, neg=False,
-                    cneg=False, wb=False, mask=0, block=None)
+    def _mac_ops(self, blk, order):
+        """The MAC-slot instructions of ``blk`` with its terms in ``order``."""
+        ops = []
+        for idx, (sign, av, src, bv) in enumerate(order):
+            first, last = idx == 0, idx == len(order) - 1
+            has_add = first and blk.add is not None
+            c = blk.add if has_add else (blk.fallback if last and blk.fallback is not None else self.zero)
+            ops.append(dict(a=av, src=src, b=bv, c=c, rd=blk.rd if last else None,
+                            acc_src=(ACC_C if blk.add is not None else ACC_ZERO) if first else ACC_ACC,
+                            neg=sign < 0, cneg=bool(blk.cneg and has_add), wb=last, mask=blk.mask))
+        return ops
 
-    def _schedule_two_stage(self, ops):
-        """Reorder whole chains (they share the accumulator) so that no chain's first instruction reads
-        the result of the chain just before it; a no-op where nothing else is ready."""
-        blocks = {}
-        for op in ops:
-            blocks.setdefault(op["block"], []).append(op)
-        order = list(blocks)
-        producer = {blk[-1]["rd"].index: bid for bid, blk in blocks.items() if blk[-1]["rd"] is not None}
-        deps = {bid: {producer[v.index] for op in blk for v in (op["a"], op["b"], op["c"])
-                      if v.kind == "temp" and producer.get(v.index) not in (None, bid)}
-                for bid, blk in blocks.items()}
-        done, out, prev_rd = set(), [], None
-        pending = order[:]
-        while pending:
-            choice, fallback = None, None
-            for bid in pending:
-                if deps[bid] <= done:
-                    first = blocks[bid][0]
-                    reads = {id(first["a"]), id(first["b"]), id(first["c"])}
-                    if prev_rd is None or id(prev_rd) not in reads:
-                        choice = bid
-                        break
-                    if fallback is None:
-                        fallback = bid
-            if choice is None:
-                out.append(self._nop())
-                choice = fallback
-            pending.remove(choice)
-            done.add(choice)
-            out.extend(blocks[choice])
-            prev_rd = blocks[choice][-1]["rd"]
-        return out
+    def _schedule(self, blocks, stages, adder=True):
+        """List scheduling of ``blocks`` onto the MAC and ADD slots, cycle by cycle.
 
-    def finish(self, fmt, outputs, name="program", meta=None, stages=1):
-        """Allocate registers and produce the :class:`SimdProgram` for format ``fmt``.
-
-        ``stages=2`` schedules for two-stage PEs (see :class:`hdl.simd_isa.SimdProgram`).
+        Each cycle the ADD slot takes the ready ADD-slot operation with the longest path to the end
+        of the program.  Then, if the MAC slot is free, it takes the MAC chain with the longest such
+        path that can start now: with its terms ordered by readiness, every term's operands must be
+        ready in the cycle the term issues (the accumulator makes a chain contiguous).  An operand may
+        also be the result of a ready ADD-slot operation that the chain then books into a free ADD
+        slot in time.  Only when no chain can start does the MAC slot take an ADD-slot operation
+        (``x * 1.0 + y``, the same integer result).  A MAC result is readable ``stages`` cycles after
+        its last instruction issues, an ADD result in the next cycle.  Returns the per-cycle slot
+        contents ``(mac_slots, add_slots)`` and the program length.  ``adder=False`` leaves the ADD
+        slot unused (every operation on the MAC, the machine without the adder).
         """
+        INF = 1 << 30
+        addable = {id(blk): adder and blk.adder is not None for blk in blocks}
+        producer = {blk.rd.index: blk for blk in blocks}
+        succs = {id(blk): [] for blk in blocks}
+        npred = {}
+        for blk in blocks:
+            preds = {id(producer[v.index]) for v in blk.operands() if v.kind == "temp" and v.index in producer}
+            npred[id(blk)] = len(preds)
+            for p in preds:
+                succs[p].append(blk)
+        level = {}
+        for blk in reversed(blocks):
+            own = 1 if addable[id(blk)] else len(blk.terms) + stages - 1
+            level[id(blk)] = own + max((level[id(s)] for s in succs[id(blk)]), default=0)
+        ready = {}
+        frontier = {id(blk): blk for blk in blocks if npred[id(blk)] == 0}
+        mac_slots, add_slots = [], []
+
+        def rt(v):
+            return 0 if v is None or v.kind != "temp" else ready.get(v.index, INF)
+
+        def slot(lst, t):
+            while len(lst) <= t:
+                lst.append(None)
+            return lst[t]
+
+        def done(blk):
+            del frontier[id(blk)]
+            for s in succs[id(blk)]:
+                npred[id(s)] -= 1
+                if npred[id(s)] == 0:
+                    frontier[id(s)] = s
+
+        def put_add(blk, t):
+            x, xsrc, y, y_en = blk.adder
+            slot(add_slots, t)
+            add_slots[t] = dict(x=x, src=xsrc, y=y, y_en=y_en, rd=blk.rd, mask=blk.mask)
+            ready[blk.rd.index] = t + 1
+            done(blk)
+
+        def mac_plan(blk, t):
+            """Term order and ADD-slot bookings with which ``blk`` starts on the MAC at ``t``, or None."""
+            if rt(blk.add) > t:
+                return None
+            booked = {}
+
+            def when(v):
+                r = rt(v)
+                if r < INF:
+                    return r
+                pb = producer.get(v.index)
+                if pb is None or not addable[id(pb)] or id(pb) not in frontier:
+                    return INF
+                if id(pb) not in booked:
+                    c = max(rt(pb.adder[0]), rt(pb.adder[2]), t + 1)
+                    if c >= INF:
+                        return INF
+                    while slot(add_slots, c) is not None or c in booked.values():
+                        c += 1
+                    booked[id(pb)] = c
+                return booked[id(pb)] + 1
+
+            timed = sorted(((max(when(term[1]), when(term[3])), i, term) for i, term in enumerate(blk.terms)),
+                           key=lambda e: e[:2])
+            if any(r > t + i for i, (r, _, _) in enumerate(timed)):
+                return None
+            if blk.fallback is not None and when(blk.fallback) > t + len(timed) - 1:
+                return None
+            return [term for _, _, term in timed], booked
+
+        t = 0
+        mac_free = 0
+        while frontier:
+            cand = sorted(frontier.values(), key=lambda blk: (-level[id(blk)], blk.index))
+            if slot(add_slots, t) is None:
+                pick = next((blk for blk in cand if addable[id(blk)] and rt(blk.adder[0]) <= t
+                             and rt(blk.adder[2]) <= t), None)
+                if pick is not None:
+                    put_add(pick, t)
+                    cand = sorted(frontier.values(), key=lambda blk: (-level[id(blk)], blk.index))
+            if t >= mac_free:
+                plan = None
+                for blk in cand:
+                    if not addable[id(blk)]:
+                        got = mac_plan(blk, t)
+                        if got is not None:
+                            plan = (blk,) + got
+                            break
+                if plan is None:           # nothing to multiply: help with an addition
+                    for blk in cand:
+                        if addable[id(blk)] and rt(blk.adder[0]) <= t and rt(blk.adder[2]) <= t:
+                            plan = (blk, blk.terms, {})
+                            break
+                if plan is not None:
+                    blk, order, booked = plan
+                    ops = self._mac_ops(blk, order)
+                    for i, op in enumerate(ops):
+                        slot(mac_slots, t + i)
+                        mac_slots[t + i] = op
+                    mac_free = t + len(ops)
+                    ready[blk.rd.index] = t + len(ops) - 1 + stages
+                    done(blk)
+                    for pid, c in booked.items():
+                        put_add(next(b for b in blocks if id(b) == pid), c)
+            t += 1
+            if t > 100 * (len(blocks) + 10):
+                raise AssertionError("scheduler made no progress")
+        length = max(len(mac_slots), max((i + 1 for i, op in enumerate(add_slots) if op is not None), default=0), 1)
+        mac_slots += [None] * (length - len(mac_slots))
+        add_slots += [None] * (length - len(add_slots))
+        return mac_slots, add_slots, length
+
+    def finish(self, fmt, outputs, name="program", meta=None, stages=1, adder=True):
+        """Schedule, allocate registers and produce the :class:`SimdProgram` for format ``fmt``.
+
+        ``stages=2`` schedules for two-stage PEs (MAC results one cycle later, see
+        :class:`hdl.simd_isa.SimdProgram`); ``adder=False`` for a program that leaves the ADD slot
+        unused (every addition on the MAC: same integer results, more cycles).
+        """
+        blocks = list(self.blocks)
+        outputs = list(outputs)
+        for i, v in enumerate(outputs):
+            if v.kind == "input":      # the next sample overwrites the inputs: copy to a working register
+                if v.index not in self._copies:
+                    rd = self._temp()
+                    self._copies[v.index] = _Block(terms=[(1, v, None, self.one)], add=None, cneg=False,
+                                                   mask=self.full, fallback=None, rd=rd,
+                                                   adder=(v, None, self.zero, False), index=None)
+                blk = self._copies[v.index]
+                blocks.append(blk)
+                outputs[i] = blk.rd
+        for i, blk in enumerate(blocks):
+            blk.index = i
+        mac_slots, add_slots, length = self._schedule(blocks, stages, adder)
         n_const, n_in = len(self._const_list), len(self.inputs)
-        if not self.ops:          # nothing to compute (one element): one no-op keeps the control simple
-            self.ops.append(self._nop())
-        ops_in_order = self.ops
-        if stages == 2:
-            self.ops = self._schedule_two_stage(self.ops)
-        # Live ranges of temps (write-back index .. last read index).
-        last_use = {}
-        out_set = set()
-        for i, op in enumerate(self.ops):
-            for key in ("a", "b", "c"):
-                v = op[key]
+
+        # Register allocation over cycles: a temp occupies its register from its write (end of
+        # cycle w) through its last read; outputs get registers of their own (they stay readable
+        # until the next sample's program writes them, at its end).
+        write, last_read = {}, {}
+        for t in range(length):
+            mac, add = mac_slots[t], add_slots[t]
+            reads = []
+            if mac is not None:
+                reads += [mac["a"], mac["b"], mac["c"]]
+                if mac["rd"] is not None:
+                    write[mac["rd"].index] = t + stages - 1
+            if add is not None:
+                reads += [add["x"], add["y"]]
+                write[add["rd"].index] = t
+            for v in reads:
                 if v.kind == "temp":
-                    last_use[v.index] = i
-        end = len(self.ops)
+                    last_read[v.index] = max(last_read.get(v.index, -1), t)
+        out_temps = []
         for v in outputs:
-            if v.kind == "temp":
-                last_use[v.index] = end
-                out_set.add(v.index)
-        phys = {}
+            if v.kind == "temp" and v.index not in out_temps:
+                out_temps.append(v.index)
+        phys = {tmp: k for k, tmp in enumerate(out_temps)}
+        n_phys = len(out_temps)
+        import heapq
+        busy = []            # (free from cycle, register)
         free = []
-        n_phys = 0
-        active = []               # (last_use, temp index)
-        for i, op in enumerate(self.ops):
-            # Registers whose last read is an earlier instruction (or this one: the write happens at
-            # the end of the cycle) can be reused by this instruction's result.
-            if op["rd"] is None:
-                continue
-            still = []
-            for lu, t in active:
-                if lu <= i:
-                    free.append(phys[t])
-                else:
-                    still.append((lu, t))
-            active = still
-            t = op["rd"].index
-            if t in phys:
-                raise AssertionError("temp written twice")
+        for tmp in sorted((tmp for tmp in write if tmp not in phys), key=lambda tmp: (write[tmp], tmp)):
+            w = write[tmp]
+            while busy and busy[0][0] <= w:
+                heapq.heappush(free, heapq.heappop(busy)[1])
             if free:
-                free.sort()
-                phys[t] = free.pop(0)
+                reg = heapq.heappop(free)
             else:
-                phys[t] = n_phys
-                n_phys += 1
-            active.append((last_use.get(t, i), t))
+                reg, n_phys = n_phys, n_phys + 1
+            phys[tmp] = reg
+            heapq.heappush(busy, (max(last_read.get(tmp, w + 1), w + 1), reg))
 
         def addr(v):
             if v.kind == "const":
@@ -282,26 +420,42 @@ class ProgramBuilder:
 
         routes = [SimdProgram.identity_route(self.lanes)]
         route_index = {None: 0}
-        code = []
-        for op in self.ops:
-            src = op["src"]
+
+        def route_of(src):
             if src not in route_index:
                 route_index[src] = len(routes)
                 routes.append(shuffle_route(list(src)))
-            code.append(Instruction(a=addr(op["a"]), b=addr(op["b"]), c=addr(op["c"]),
-                                    rd=addr(op["rd"]) if op["rd"] is not None else 0,
-                                    route=route_index[src], acc_src=op["acc_src"], neg=op["neg"],
-                                    cneg=op["cneg"], wb=op["wb"], mask=op["mask"]))
+            return route_index[src]
+
+        code = []
+        counts = {"multiply": 0, "mac_add_or_merge": 0, "mac_idle": 0, "adder": 0}
+        for t in range(length):
+            mac, add = mac_slots[t], add_slots[t]
+            fields = {"a": 0, "b": 0}          # an idle MAC slot: 0 * 0, no write
+            if mac is not None:
+                fields.update(a=addr(mac["a"]), b=addr(mac["b"]), c=addr(mac["c"]),
+                              rd=addr(mac["rd"]) if mac["rd"] is not None else 0, route=route_of(mac["src"]),
+                              acc_src=mac["acc_src"], neg=mac["neg"], cneg=mac["cneg"], wb=mac["wb"],
+                              mask=mac["mask"])
+                trivial = (self.is_zero(mac["a"]) or self.is_zero(mac["b"]) or mac["a"] is self.one
+                           or mac["b"] is self.one)
+                counts["mac_add_or_merge" if trivial else "multiply"] += 1
+            else:
+                counts["mac_idle"] += 1
+            if add is not None:
+                fields.update(add_x=addr(add["x"]), add_y=addr(add["y"]), add_rd=addr(add["rd"]),
+                              add_route=route_of(add["src"]), add_y_en=add["y_en"], add_wb=True,
+                              add_mask=add["mask"])
+                counts["adder"] += 1
+            code.append(Instruction(**fields))
         constants = tuple(tuple(int(x) for x in fmt.to_int([v.values[j] for v in self._const_list],
                                                             name="program constant"))
                           for j in range(self.lanes))
         meta = dict(meta or {})
-        zero_ops = sum(1 for op in self.ops if self.is_zero(op["a"]) or self.is_zero(op["b"]))
-        add_ops = sum(1 for op in self.ops if (op["b"] is self.one or op["a"] is self.one)
-                      and not (self.is_zero(op["a"]) or self.is_zero(op["b"])))
-        meta["cycle_breakdown"] = {"multiply": len(self.ops) - add_ops - zero_ops, "add_only": add_ops,
-                                   "merge_or_nop": zero_ops, "io": 1 + stages}
-        self.ops = ops_in_order
+        counts["instructions"] = length
+        counts["overhead"] = length - counts["multiply"]
+        counts["io"] = 0
+        meta["cycle_breakdown"] = counts
         return SimdProgram(lanes=self.lanes, fmt=fmt, constants=constants, n_inputs=n_in,
                            n_temps=max(1, n_phys), outputs=tuple(addr(v) for v in outputs),
                            routes=tuple(routes), code=tuple(code), name=name, meta=meta, stages=stages)
@@ -489,7 +643,8 @@ def _rec_builder(op, direction, n, lanes):
     return b, layout, outs, trace
 
 
-def recurrence_program(op, direction, n, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, peak=None, stages=1):
+def recurrence_program(op, direction, n, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, peak=None, stages=1,
+                       adder=True):
     """Program solving one recurrence of ``n`` elements (operator ``op``) per sample.
 
     ``fmt`` default: from ``peak`` (the largest |element| expected; default 1.0) and the worst-case
@@ -502,7 +657,7 @@ def recurrence_program(op, direction, n, lanes=DEFAULT_LANES, width=DEFAULT_WIDT
         fmt = choose_format(peak * grow, width, headroom=2.0)
     meta = {"kind": "recurrence", "op": op, "direction": direction, "n": n, "slots": layout.slots,
             "used_lanes": layout.used_lanes, "trace": trace_dict(layout, direction, trace)}
-    return b.finish(fmt, outs, name=f"{op}_{direction}_{n}", meta=meta, stages=stages)
+    return b.finish(fmt, outs, name=f"{op}_{direction}_{n}", meta=meta, stages=stages, adder=adder)
 
 
 def recurrence_inputs(program, elements):
@@ -802,7 +957,8 @@ def _dyn_inputs_real(robot, layout, q, qd, qdd, f_ext=None, n_ext=None, external
 
 
 def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, rate_scale=1.0,
-                     headroom=4.0, samples=512, seed=12345, external=False, load_scale=10.0, stages=1):
+                     headroom=4.0, samples=512, seed=12345, external=False, load_scale=10.0, stages=1,
+                     adder=True):
     """The whole Newton-Euler torque computation for ``robot`` on ``lanes`` PEs.
 
     Parameters
@@ -822,8 +978,11 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     load_scale : float
         With ``external``: standard deviation (N, N m) of the random loads used for the range.
     stages : int
-        PE pipeline depth (1 or 2): with 2 the chains are reordered so that no instruction needs the
-        result of the one before it (no-ops only where nothing else is ready).
+        PE pipeline depth (1 or 2): with 2 a MAC result is readable one cycle later, which the
+        scheduler respects.
+    adder : bool
+        Schedule additions onto the ADD slot (default); ``False`` runs every operation on the MAC
+        (the same integer results: for comparison with the machine without the adder).
     """
     from sim.bitexact.simd import run_float
     from gen.testrobots import random_states
@@ -833,7 +992,7 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
             "used_lanes": layout.used_lanes, "joints": [lk.joint for lk in robot.links],
             "external": external, "schedules": schedules}
     if fmt is None:
-        prov = b.finish(_PROVISIONAL, tau, name="provisional")
+        prov = b.finish(_PROVISIONAL, tau, name="provisional", adder=adder)
         q, qd, qdd = random_states(robot, samples, seed=seed, scale=rate_scale)
         loads = {}
         if external:
@@ -843,7 +1002,7 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
         _, peak = run_float(prov, _dyn_inputs_real(robot, layout, q, qd, qdd, external=external, **loads))
         fmt = choose_format(float(peak.max()), width, headroom)
         meta.update(peak=float(peak.max()), headroom=headroom, rate_scale=rate_scale)
-    return b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages)
+    return b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages, adder=adder)
 
 
 def dynamics_inputs(program, robot, q, qd, qdd, f_ext=None, n_ext=None):

@@ -1,23 +1,32 @@
-"""The SIMD array: ``P`` fixed-point MAC processing elements, one control unit, a shuffle network.
+"""The SIMD array: ``P`` fixed-point processing elements (a MAC and an adder each), one control unit,
+and the shuffle network.
 
 Structure (one clock domain, ``sync``)::
 
       i (stream: P x n_inputs words) --> input registers of every PE
                     control unit: pc -> program memory (lib.memory.Memory) -> instruction
-                    |  a, b, c, rd, route, acc_src, neg, cneg, wb, mask  (same for all PEs)
-      PE 0 ... PE P-1: register file (per-PE constant ROM + input + working registers)
+                    |  MAC slot: a, b, c, rd, route, acc_src, neg, cneg, wb, mask
+                    |  ADD slot: add_x, add_y, add_rd, add_route, add_y_en, add_wb, add_mask
+      PE 0 ... PE P-1: register file (per-PE constant ROM + input + working registers;
+                    5 read ports, 2 write ports)
                     read a --> ShuffleNetwork (log2 P inverse-shuffle passes, route table) --> a'
                     a' x b  --> + (0 | acc | +-c << F) --> acc --> round --> rd (or c if lane masked)
-      o (stream: P x n_outputs words + overflow) <-- output registers after the last instruction
+                    read x --> second ShuffleNetwork --> x' + (y | 0) --> add_rd (or y if masked)
+      o (stream: P x n_outputs words + overflow) <-- output registers (or the output buffer)
 
-Every instruction takes one clock cycle and is one multiply-accumulate in every enabled PE; the
-semantics are in :mod:`hdl.simd_isa` and reproduced bit for bit by :mod:`sim.bitexact.simd`.  A
-sample costs ``len(code) + 2`` cycles: one to accept the inputs, one per instruction, one to present
-the outputs (:attr:`SimdProgram.cycles`).  ``overflow`` is sticky (until reset); the output payload
-carries the overflow of that sample.
+Every instruction takes one clock cycle and issues a multiply-accumulate and an addition in every
+PE; the semantics are in :mod:`hdl.simd_isa` and reproduced bit for bit by :mod:`sim.bitexact.simd`.
+Samples overlap: the next sample is written into the input registers as soon as the running program
+has read them for the last time (:attr:`SimdProgram.last_input_read`), its program starts in the
+cycle after the last instruction, and the outputs are offered from the registers in the cycle after
+the last write (into a one-sample output buffer if not taken at once).  So a sample costs
+``len(code)`` cycles in steady state (:attr:`SimdProgram.period`) and ``len(code) + stages`` from
+input to output on an idle array (:attr:`SimdProgram.latency`).  The last instruction waits while
+the output buffer is still occupied (back-pressure).  ``overflow`` is sticky (until reset); the
+output payload carries the overflow of that sample.
 """
 
-from amaranth.hdl import Array, Const, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -39,6 +48,9 @@ def instruction_layout(program):
         "a": unsigned(addr), "b": unsigned(addr), "c": unsigned(addr), "rd": unsigned(addr),
         "route": unsigned(_bits(len(program.routes))), "acc_src": unsigned(2),
         "neg": unsigned(1), "cneg": unsigned(1), "wb": unsigned(1), "mask": unsigned(program.lanes),
+        "add_x": unsigned(addr), "add_y": unsigned(addr), "add_rd": unsigned(addr),
+        "add_route": unsigned(_bits(len(program.routes))), "add_y_en": unsigned(1), "add_wb": unsigned(1),
+        "add_mask": unsigned(program.lanes),
     })
 
 
@@ -76,7 +88,8 @@ class SimdArray(wiring.Component):
         self.network_out = Signal(data.ArrayLayout(word, program.lanes), name="network_out")
         self.pe0 = {name: Signal(shape, name=f"pe0_{name}") for name, shape in
                     (("a", word), ("b", word), ("c", word), ("acc", signed(program.acc_width)),
-                     ("result", word), ("enabled", unsigned(1)))}
+                     ("result", word), ("enabled", unsigned(1)), ("x", word), ("y", word),
+                     ("add_result", word), ("add_enabled", unsigned(1)))}
         super().__init__({
             "i": In(stream.Signature(self.in_layout)),
             "o": Out(stream.Signature(self.out_layout)),
@@ -91,13 +104,13 @@ class SimdArray(wiring.Component):
 
     @property
     def latency(self):
-        """Clock cycles from the accepted input to its output valid (output ready): ``cycles - 1``."""
-        return self.program.cycles - 1
+        """Clock cycles from the accepted input (array idle) to its output valid: ``len(code) + stages``."""
+        return self.program.latency
 
     @property
     def period(self):
-        """Clock cycles between accepted samples (one program run each): ``cycles``."""
-        return self.program.cycles
+        """Clock cycles between samples in steady state: ``len(code)``."""
+        return self.program.period
 
     def waveform_traces(self):
         """GTKWave groups: control state, network, PE 0, streams (for ``write_vcd(traces=...)``)."""
@@ -115,14 +128,19 @@ class SimdArray(wiring.Component):
 
         m.submodules.imem = imem = Memory(shape=layout, depth=len(prog.code), init=[
             {"a": ins.a, "b": ins.b, "c": ins.c, "rd": ins.rd, "route": ins.route, "acc_src": ins.acc_src,
-             "neg": int(ins.neg), "cneg": int(ins.cneg), "wb": int(ins.wb), "mask": ins.mask}
+             "neg": int(ins.neg), "cneg": int(ins.cneg), "wb": int(ins.wb), "mask": ins.mask,
+             "add_x": ins.add_x, "add_y": ins.add_y, "add_rd": ins.add_rd, "add_route": ins.add_route,
+             "add_y_en": int(ins.add_y_en), "add_wb": int(ins.add_wb), "add_mask": ins.add_mask}
             for ins in prog.code])
         rport = imem.read_port(domain="comb")
         ins = self.instruction
         m.d.comb += [rport.addr.eq(self.pc), ins.eq(rport.data)]
 
-        running = Signal()
-        done = Signal()
+        running = Signal()        # pc holds an instruction of the current sample's program
+        in_full = Signal()        # the input registers hold a sample whose program has not started
+        out_full = Signal()       # the output buffer holds a sample not yet taken
+        issue = Signal()          # the instruction at pc executes (its first stage) this cycle
+        latch = Signal()          # the outputs of the finished program are offered this cycle
         sample_ovf = Signal()
         m.d.comb += self.busy.eq(running)
 
@@ -132,22 +150,28 @@ class SimdArray(wiring.Component):
                 for j in range(P)]
         files = [Array([Const(v, signed(W)) for v in prog.constants[j]] + regs[j]) for j in range(P)]
 
-        # Network for operand a.
+        # Networks: one for the MAC slot's operand a, one for the ADD slot's operand x.
         m.submodules.network = net = ShuffleNetwork(P, signed(W))
+        m.submodules.add_network = add_net = ShuffleNetwork(P, signed(W))
         route_words = Array([Const(ShuffleNetwork.select_word(r) if P > 1 else 0, net.select.shape())
                              for r in prog.routes])
-        m.d.comb += net.select.eq(route_words[ins.route])
+        m.d.comb += [net.select.eq(route_words[ins.route]), add_net.select.eq(route_words[ins.add_route])]
 
-        # Stage 2 (stages=2): the instruction's accumulate / round / write half, one cycle later.
+        # Stage 2 (stages=2): the MAC slot's accumulate / round / write half, one cycle later.
         two = prog.stages == 2
+        last_pc = len(prog.code) - 1
+        at_last = Signal()
+        m.d.comb += at_last.eq(self.pc == last_pc)
         if two:
             ctl = Signal(layout, name="stage2_instruction")
             ctl_valid = Signal(name="stage2_valid")
-            m.d.sync += [ctl.eq(ins), ctl_valid.eq(running)]
+            ctl_first = Signal(name="stage2_first")
+            ctl_last = Signal(name="stage2_last")
+            m.d.sync += [ctl.eq(ins), ctl_valid.eq(issue), ctl_first.eq(self.pc == 0), ctl_last.eq(at_last)]
         else:
-            ctl, ctl_valid = ins, running
+            ctl, ctl_valid, ctl_first, ctl_last = ins, issue, self.pc == 0, at_last
 
-        lane_ovf = []
+        mac_ovf, add_ovf = [], []
         for j in range(P):
             a_loc = Signal(signed(W), name=f"pe{j}_a_local")
             b = Signal(signed(W), name=f"pe{j}_b")
@@ -186,51 +210,107 @@ class SimdArray(wiring.Component):
             ovf = Signal(name=f"pe{j}_ovf")
             m.d.comb += ovf.eq(ctl_valid & ctl.wb & enabled &
                                ((rounded < prog.fmt.min_int) | (rounded > prog.fmt.max_int)))
-            lane_ovf.append(ovf)
+            mac_ovf.append(ovf)
+
+            # ADD slot: x' + (y | 0), merge y in disabled lanes; single cycle.
+            x_loc = Signal(signed(W), name=f"pe{j}_x_local")
+            y = Signal(signed(W), name=f"pe{j}_y")
+            m.d.comb += [x_loc.eq(files[j][ins.add_x]), y.eq(files[j][ins.add_y]), add_net.i[j].eq(x_loc)]
+            x = Signal(signed(W), name=f"pe{j}_x")
+            m.d.comb += x.eq(add_net.o[j])
+            total = Signal(signed(W + 1), name=f"pe{j}_sum")
+            m.d.comb += total.eq(x + Mux(ins.add_y_en, y, 0))
+            add_en = Signal(name=f"pe{j}_add_enabled")
+            m.d.comb += add_en.eq(ins.add_mask[j])
+            add_result = Signal(signed(W), name=f"pe{j}_add_result")
+            m.d.comb += add_result.eq(Mux(add_en, total[:W].as_signed(), y))
+            aovf = Signal(name=f"pe{j}_add_ovf")
+            m.d.comb += aovf.eq(issue & ins.add_wb & add_en &
+                                ((total < prog.fmt.min_int) | (total > prog.fmt.max_int)))
+            add_ovf.append(aovf)
+
             m.d.comb += [self.network_in[j].eq(a_loc), self.network_out[j].eq(a)]
             if j == 0:
                 m.d.comb += [self.pe0["a"].eq(a), self.pe0["b"].eq(b), self.pe0["c"].eq(c),
                              self.pe0["acc"].eq(acc), self.pe0["result"].eq(result),
-                             self.pe0["enabled"].eq(enabled)]
+                             self.pe0["enabled"].eq(enabled), self.pe0["x"].eq(x), self.pe0["y"].eq(y),
+                             self.pe0["add_result"].eq(add_result), self.pe0["add_enabled"].eq(add_en)]
             with m.If(ctl_valid):
                 m.d.sync += acc.eq(acc_next)
-                with m.If(ctl.wb):
-                    for k in range(n_in, n_in + prog.n_temps):
-                        with m.If(ctl.rd == n_const + k):
-                            m.d.sync += regs[j][k].eq(result)
+            # The two write ports never target one register in the same cycle (SimdProgram checks).
+            with m.If(issue & ins.add_wb):
+                for k in range(n_in, n_in + prog.n_temps):
+                    with m.If(ins.add_rd == n_const + k):
+                        m.d.sync += regs[j][k].eq(add_result)
+            with m.If(ctl_valid & ctl.wb):
+                for k in range(n_in, n_in + prog.n_temps):
+                    with m.If(ctl.rd == n_const + k):
+                        m.d.sync += regs[j][k].eq(result)
             with m.If(self.i.valid & self.i.ready):
                 for k in range(n_in):
                     m.d.sync += regs[j][k].eq(self.i.payload[j][k])
 
-        any_ovf = Signal()
-        m.d.comb += any_ovf.eq(Const(0, 1) if not lane_ovf else lane_ovf[0])
-        for o in lane_ovf[1:]:
-            any_ovf_next = Signal()
-            m.d.comb += any_ovf_next.eq(any_ovf | o)
-            any_ovf = any_ovf_next
-        with m.If(any_ovf):
-            m.d.sync += [sample_ovf.eq(1), self.overflow.eq(1)]
+        def any_of(bits, name):
+            out = Signal(name=name)
+            m.d.comb += out.eq(Cat(*bits).any() if bits else 0)
+            return out
 
-        # Control unit.
-        last_pc = len(prog.code) - 1
-        drain = Signal()          # stages=2: the last instruction's second half
-        m.d.comb += self.i.ready.eq(~running & ~done & ~drain)
-        with m.If(self.i.valid & self.i.ready):
-            m.d.sync += [running.eq(1), self.pc.eq(0), sample_ovf.eq(0)]
+        # Overflow is accounted in the MAC's last stage; the ADD slot's flag is delayed to match, so
+        # each event belongs to the program whose instruction is in that stage.
+        add_any = any_of(add_ovf, "add_overflow")
+        if two:
+            add_any_s = Signal(name="add_overflow_r")
+            m.d.sync += add_any_s.eq(add_any)
+        else:
+            add_any_s = add_any
+        ovf_now = Signal()
+        m.d.comb += ovf_now.eq(any_of(mac_ovf, "mac_overflow") | add_any_s)
+        with m.If(ctl_valid):
+            m.d.sync += sample_ovf.eq(Mux(ctl_first, ovf_now, sample_ovf | ovf_now))
+        with m.If(ovf_now):
+            m.d.sync += self.overflow.eq(1)
+
+        # Control unit.  The last instruction issues only if its outputs will find the output
+        # buffer free; the next sample is accepted once no instruction will read the input
+        # registers again, and its program follows the current one without a gap.
+        m.d.sync += latch.eq(ctl_valid & ctl_last)
+        busy_next = Signal()      # the output buffer (or the offered outputs) still occupied next cycle
+        m.d.comb += busy_next.eq((out_full | latch) & ~self.o.ready)
+        pend = (ctl_valid & ctl_last) if two else Const(0, 1)
+        m.d.comb += issue.eq(running & ~(at_last & (busy_next | pend)))
+        kin = prog.last_input_read
+        inputs_free = ~running | (self.pc > kin) if kin >= 0 else Const(1, 1)
+        m.d.comb += self.i.ready.eq(~in_full & inputs_free)
+        accept = Signal()
+        m.d.comb += accept.eq(self.i.valid & self.i.ready)
+        take = in_full | accept
         with m.If(running):
-            with m.If(self.pc == last_pc):
-                m.d.sync += [running.eq(0), (drain if two else done).eq(1)]
-            with m.Else():
-                m.d.sync += self.pc.eq(self.pc + 1)
-        with m.If(drain):
-            m.d.sync += [drain.eq(0), done.eq(1)]
-        m.d.comb += self.o.valid.eq(done)
+            with m.If(issue):
+                with m.If(at_last):
+                    with m.If(take):
+                        m.d.sync += [self.pc.eq(0), in_full.eq(0)]
+                    with m.Else():
+                        m.d.sync += running.eq(0)
+                with m.Else():
+                    m.d.sync += self.pc.eq(self.pc + 1)
+                    with m.If(accept):
+                        m.d.sync += in_full.eq(1)
+            with m.Elif(accept):
+                m.d.sync += in_full.eq(1)
+        with m.Elif(take):
+            m.d.sync += [running.eq(1), self.pc.eq(0), in_full.eq(0)]
+
+        live = Signal(self.out_layout, name="outputs_live")
         for j in range(P):
             for t, r in enumerate(prog.outputs):
-                m.d.comb += self.o.payload.values[j][t].eq(files[j][r])
-        m.d.comb += self.o.payload.overflow.eq(sample_ovf)
-        with m.If(self.o.valid & self.o.ready):
-            m.d.sync += done.eq(0)
+                m.d.comb += live.values[j][t].eq(files[j][r])
+        m.d.comb += live.overflow.eq(sample_ovf)
+        buffer = Signal(self.out_layout, name="output_buffer")
+        m.d.comb += [self.o.valid.eq(out_full | latch), self.o.payload.eq(Mux(out_full, buffer, live))]
+        with m.If(latch & ~self.o.ready):
+            m.d.sync += [buffer.eq(live), out_full.eq(1)]
+        with m.If(out_full & self.o.ready):
+            m.d.sync += out_full.eq(0)
         return m
 
 

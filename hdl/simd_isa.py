@@ -7,20 +7,35 @@ per lane holds, in order,
 - ``n_inputs`` input registers, written when the array accepts a sample (``q``-derived values),
 - ``n_temps`` working registers.
 
-One instruction is one clock cycle and one multiply-accumulate in every enabled lane::
+One instruction is one clock cycle with two slots that issue together in every lane: a
+multiply-accumulate (the *MAC slot*) and an addition (the *ADD slot*, an adder beside the MAC)::
 
+    # MAC slot
     a'   = reg[route(lane)][a]                 # operand a arrives through the shuffle network
     p    = a' * reg[b]                         # W x W -> 2W bits, 2F fraction bits
     base = 0 | acc | (+-reg[c] << F)           # acc_src = ZERO | ACC | C (sign: cneg)
     acc  = base +- p                           # sign: neg;  accumulator of 2W + 4 bits
-    if wb:  reg[rd] = enabled ? round(acc >> F) : reg[c]
+    if wb:  reg[rd] = mask[lane] ? round(acc >> F) : reg[c]
+    # ADD slot (its own network for operand x)
+    x'   = reg[add_route(lane)][add_x]
+    if add_wb:  reg[add_rd] = add_mask[lane] ? x' + (add_y_en ? reg[add_y] : 0) : reg[add_y]
 
-``round`` is round-half-up (add ``2**(F-1)`` then shift right arithmetically); a rounded result that
-does not fit ``W`` bits in an enabled lane sets the sticky overflow flag (the register keeps the
-wrapped value, as hardware does).  Disabled lanes write operand ``c`` instead (a *merge*): that is
-how a boundary lane gets its boundary value (``z_0``, ``f_{n+1}``) and a doubling lane without a
-partner keeps its value, with no extra cycle.  A route is an index into the route table
-(:func:`hdl.shuffle.route` settings); route 0 is the identity.
+``round`` is round-half-up (add ``2**(F-1)`` then shift right arithmetically); a result that does
+not fit ``W`` bits in an enabled lane (either slot) sets the sticky overflow flag (the register keeps
+the wrapped value, as hardware does).  Disabled lanes write operand ``c`` / ``add_y`` instead (a
+*merge*): that is how a boundary lane gets its boundary value (``z_0``, ``f_{n+1}``) and a doubling
+lane without a partner keeps its value, with no extra cycle.  The ADD slot computes exactly what the
+MAC computes for ``x * 1.0 + y`` (``1.0`` is the code ``2**F``: the product has no fraction bits to
+round), so the generator may put such an operation in either slot with the same integer result.  A
+route is an index into the route table (:func:`hdl.shuffle.route` settings); route 0 is the identity.
+
+Timing.  Both slots read their operands in the instruction's cycle; the ADD slot writes at the end of
+that cycle, the MAC slot at the end of cycle ``pc + stages - 1``.  Two writes that land in the same
+cycle never target the same register (checked).  Inputs are read from the input registers, which the
+array rewrites with the next sample once the running program has passed
+:attr:`SimdProgram.last_input_read`; outputs are taken from the output registers after the last
+instruction, so samples overlap and a sample costs :attr:`SimdProgram.period` = ``len(code)`` cycles
+in steady state.
 """
 
 from dataclasses import dataclass, field
@@ -50,6 +65,17 @@ class Instruction:
     cneg: bool = False
     wb: bool = False
     mask: int = 0          # bit j = lane j enabled
+    add_x: int = 0
+    add_y: int = 0
+    add_rd: int = 0
+    add_route: int = 0
+    add_y_en: bool = False
+    add_wb: bool = False
+    add_mask: int = 0
+
+    def reads(self):
+        """Register addresses the instruction reads (both slots)."""
+        return (self.a, self.b, self.c, self.add_x, self.add_y)
 
 
 @dataclass(frozen=True)
@@ -109,27 +135,42 @@ class SimdProgram:
             raise ValueError("program code is empty")
         n_regs = self.n_regs
         for pc, ins in enumerate(self.code):
-            for name in ("a", "b", "c"):
+            for name in ("a", "b", "c", "add_x", "add_y"):
                 if not 0 <= getattr(ins, name) < n_regs:
                     raise ValueError(f"instruction {pc}: register {name}={getattr(ins, name)} outside 0..{n_regs - 1}")
-            if ins.wb and not self.n_const + self.n_inputs <= ins.rd < n_regs:
-                raise ValueError(f"instruction {pc}: rd={ins.rd} is not a writable register")
-            if not 0 <= ins.route < len(self.routes):
-                raise ValueError(f"instruction {pc}: route {ins.route} not in the route table")
-            if not 0 <= ins.mask < (1 << self.lanes):
-                raise ValueError(f"instruction {pc}: mask {ins.mask:#x} has bits beyond {self.lanes} lanes")
+            for wb, name in ((ins.wb, "rd"), (ins.add_wb, "add_rd")):
+                if wb and not self.n_const + self.n_inputs <= getattr(ins, name) < n_regs:
+                    raise ValueError(f"instruction {pc}: {name}={getattr(ins, name)} is not a writable register")
+            for name in ("route", "add_route"):
+                if not 0 <= getattr(ins, name) < len(self.routes):
+                    raise ValueError(f"instruction {pc}: {name} {getattr(ins, name)} not in the route table")
+            for name in ("mask", "add_mask"):
+                if not 0 <= getattr(ins, name) < (1 << self.lanes):
+                    raise ValueError(f"instruction {pc}: {name} {getattr(ins, name):#x} has bits beyond "
+                                     f"{self.lanes} lanes")
         if self.stages not in (1, 2):
             raise ValueError(f"stages must be 1 or 2, not {self.stages!r}")
-        if self.stages == 2:
-            # Two-stage PEs write a result one cycle later: the next instruction must not read it.
-            for pc in range(1, len(self.code)):
-                prev, ins = self.code[pc - 1], self.code[pc]
-                if prev.wb and prev.rd in (ins.a, ins.b, ins.c):
-                    raise ValueError(f"instruction {pc} reads register {prev.rd} written by instruction "
-                                     f"{pc - 1}: not allowed with stages=2")
         for r in self.outputs:
             if not 0 <= r < n_regs:
                 raise ValueError(f"output register {r} outside 0..{n_regs - 1}")
+        code = self.code
+        for pc, ins in enumerate(code):
+            # The MAC write of instruction pc lands with the ADD write of instruction pc + stages - 1
+            # (cyclically: the next sample's program follows without a gap).
+            other = code[(pc + self.stages - 1) % len(code)]
+            if ins.wb and other.add_wb and ins.rd == other.add_rd:
+                raise ValueError(f"instruction {pc}: the MAC and ADD slots write register {ins.rd} in the same "
+                                 f"cycle")
+        if self.stages == 2:
+            # The outputs are taken one cycle after the last MAC write, when the next sample's
+            # instruction 0 has already written its ADD result.
+            if code[0].add_wb and code[0].add_rd in self.outputs:
+                raise ValueError(f"instruction 0 writes output register {code[0].add_rd} from the ADD slot: "
+                                 f"not allowed with stages=2 (the previous sample's outputs are still being read)")
+        inputs = range(self.n_const, self.n_const + self.n_inputs)
+        if any(r in inputs for r in self.outputs):
+            raise ValueError("an output register is an input register: the next sample would overwrite it "
+                             "before it is read")
 
     @property
     def n_const(self):
@@ -148,9 +189,34 @@ class SimdProgram:
         return 2 * self.fmt.width + ACC_GUARD_BITS
 
     @property
+    def period(self):
+        """Clock cycles per sample in steady state (inputs offered in time, outputs taken): ``len(code)``.
+
+        The next sample is accepted while this one runs and the outputs are taken while the next one
+        runs, so input and output cost no cycles of their own.
+        """
+        return len(self.code)
+
+    @property
     def cycles(self):
-        """Clock cycles from accepting a sample to presenting its result (output ready)."""
-        return len(self.code) + 1 + self.stages
+        """Cycles per sample in steady state (:attr:`period`); a lone sample takes :attr:`latency` + 1."""
+        return self.period
+
+    @property
+    def latency(self):
+        """Clock cycles from accepting a sample (array idle) to its output valid: ``len(code) + stages``.
+
+        One cycle writes the input registers, ``len(code)`` cycles issue the instructions, ``stages - 1``
+        cycles finish the last MAC write; the outputs are valid in the cycle after it.
+        """
+        return len(self.code) + self.stages
+
+    @property
+    def last_input_read(self):
+        """The last instruction that reads an input register (-1 if none): the next sample is accepted
+        (its input registers written) only in cycles after this instruction has issued."""
+        inputs = range(self.n_const, self.n_const + self.n_inputs)
+        return max((pc for pc, ins in enumerate(self.code) if any(r in inputs for r in ins.reads())), default=-1)
 
     def route_sources(self, index):
         """Source lane of every destination lane for route ``index``."""

@@ -82,11 +82,33 @@ def test_torques_within_1e3_of_golden(name, lanes):
 
 
 def test_puma_cycle_budget():
-    program = dynamics_program(load_robot("puma560"), lanes=8)
+    robot = load_robot("puma560")
+    program = dynamics_program(robot, lanes=8)
     br = program.meta["cycle_breakdown"]
     assert br["multiply"] <= 197                       # the paper's multiplication steps for n = 6
-    assert program.cycles == br["multiply"] + br["add_only"] + br["merge_or_nop"] + br["io"]
-    assert program.cycles <= 197 + 15 * 3 + 2         # + vector-sum doubling adds (5 x 3 x log2 n) + I/O
+    assert program.cycles == len(program.code) == br["multiply"] + br["mac_add_or_merge"] + br["mac_idle"]
+    assert br["io"] == 0                               # samples overlap: no cycles of their own for I/O
+    # the additions run on the ADD slot beside the MACs: at most 2 cycles beyond the MAC cycles
+    assert program.cycles <= br["multiply"] + 2 and br["adder"] >= 40
+    without = dynamics_program(robot, lanes=8, adder=False)
+    assert without.meta["cycle_breakdown"]["adder"] == 0
+    assert without.cycles >= program.cycles + 40
+
+
+@pytest.mark.parametrize("name,lanes,stages", [("puma560", 8, 1), ("stanford", 8, 2), ("chain12", 8, 1)])
+def test_adder_schedule_same_integers_as_mac_only(name, lanes, stages):
+    """The ADD slot computes exactly what the MAC computes for x * 1 + y: a program using it and one
+    running everything on the MAC (another schedule, other registers) give the same codes."""
+    robot = {"puma560": lambda: load_robot("puma560"), "stanford": stanford,
+             "chain12": lambda: chain(12, seed=2)}[name]()
+    with_adder = dynamics_program(robot, lanes=lanes, stages=stages)
+    mac_only = dynamics_program(robot, lanes=lanes, stages=stages, adder=False)
+    assert with_adder.fmt == mac_only.fmt and with_adder.code != mac_only.code
+    q, qd, qdd = random_states(robot, 100, seed=21, scale=3.0)
+    codes = dynamics_inputs(with_adder, robot, q, qd, qdd)
+    a, ovf_a = run(with_adder, codes)
+    b, ovf_b = run(mac_only, codes)
+    assert np.array_equal(a, b) and np.array_equal(ovf_a, ovf_b)
 
 
 def test_wider_is_more_accurate_and_overflow_flagged():

@@ -7,6 +7,7 @@ from gen.program import dynamics_inputs, dynamics_outputs, dynamics_program, rec
 from gen.robot import load_robot
 from gen.testrobots import chain, random_states, stanford
 from hdl.fixed import FixedFormat
+from hdl.shuffle import route
 from hdl.simd import SimdArray, simulate
 from hdl.simd_isa import ACC_ACC, ACC_C, Instruction, SimdProgram
 from sim.bitexact.simd import run
@@ -33,8 +34,10 @@ def test_cycles_per_sample_back_to_back():
     codes = recurrence_inputs(program, np.linalg.qr(RNG.normal(size=(18, 3, 3)))[0].reshape(3, 6, 3, 3))
     _, _, stream = simulate(program, codes)
     gaps = np.diff(stream.out_cycles)
-    assert (gaps == len(program.code) + 2).all() and len(program.code) == 81      # 3 doubling steps x 27
-    assert _unelaborated(program).period == len(program.code) + 2
+    # samples overlap: the next one is accepted while this one runs, so one per len(code) cycles
+    assert len(program.code) == 81                          # 3 doubling steps x 27 MACs
+    assert (gaps == 81).all() and program.period == 81 == _unelaborated(program).period
+    assert stream.out_cycles[0] - stream.in_cycles[0] == 81 + 1 == program.latency
 
 
 def _unelaborated(program):
@@ -90,7 +93,9 @@ def test_dynamics_rtl_equals_model_and_golden(name, lanes, count):
     tau = dynamics_outputs(program, robot, out)
     gold = ne_base(robot, q, qd, qdd)
     assert (np.abs(tau - gold).max(axis=1) / np.abs(gold).max(axis=1)).max() <= 1e-3
-    assert stream.out_cycles[0] - stream.in_cycles[0] == program.cycles - 1 == _unelaborated(program).latency
+    assert stream.out_cycles[0] - stream.in_cycles[0] == program.latency == _unelaborated(program).latency
+    if count > 1:
+        assert (np.diff(stream.out_cycles) == len(program.code)).all()
 
 
 @pytest.mark.parametrize("name", ["puma560", "stanford"])
@@ -139,14 +144,52 @@ def test_cli_recurrence_and_dynamics(tmp_path):
     assert report["pes"] == 8 and report["max_rel_error"] <= 1e-3 and report["rtl_bit_exact_with_model"]
 
 
+def _add_program(code, stages=1, outputs=(4, 5)):
+    # lanes 0, 1; consts 0 -> 0.0, 1 -> 1.0; input at 2, 3; temps 4, 5; route 1 = exchange the lanes
+    return SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=2, n_temps=2,
+                       outputs=outputs, routes=(SimdProgram.identity_route(2), route([1, 0])), code=tuple(code),
+                       stages=stages)
+
+
+def test_add_slot_semantics_and_timing():
+    # cycle 0: MAC r4 = in2 * 1 (both lanes); ADD r5 = exchanged(in2) + in3 in lane 0 (lane 1 merges in3)
+    # cycle 1: MAC r4 = r4 * in3; ADD r5 = r4 (x only, y_en off) in lane 1 (lane 0 merges y = r5)
+    code = [Instruction(a=2, b=1, rd=4, wb=True, mask=0b11,
+                        add_x=2, add_y=3, add_rd=5, add_route=1, add_y_en=True, add_wb=True, add_mask=0b01),
+            Instruction(a=4, b=3, rd=4, wb=True, mask=0b11,
+                        add_x=4, add_y=5, add_rd=5, add_wb=True, add_mask=0b10)]
+    program = _add_program(code)
+    inputs = np.array([[[16, 8], [-24, 4]],        # 1.0, 0.5 | -1.5, 0.25
+                       [[100, 100], [100, 0]]])    # 6.25 + 6.25 overflows Q4.4 (ADD slot)
+    out, ovf, _ = simulate(program, inputs, out_ready_prob=0.5, seed=1)
+    ref, ref_ovf = run(program, inputs)
+    assert np.array_equal(out, ref) and np.array_equal(ovf, ref_ovf)
+    # lane 0: r4 = 1.0 * 0.5 = 0.5 (8), r5 = -1.5 + 0.5 = -1.0 (-16); lane 1: r4 = -1.5 * 0.25 -> -6,
+    # r5 = r4 of cycle 0 = -24 (the MAC result of cycle 0 is readable in cycle 1)
+    assert out[0].tolist() == [[8, -16], [-6, -24]]
+    assert ovf.tolist() == [False, True]
+    # two-stage PEs: the MAC result of cycle 0 is written one cycle later, so cycle 1 reads the old r4
+    two = _add_program([Instruction(a=0, b=0)] + code, stages=2)
+    out2, _, _ = simulate(two, inputs[:1])
+    assert np.array_equal(out2, run(two, inputs[:1])[0])
+    assert out2[0].tolist() == [[0, -16], [0, 0]]            # r4 was still 0 when read in cycle 2
+
+
+def test_program_validation_of_the_add_slot():
+    with pytest.raises(ValueError, match="same cycle"):
+        _add_program([Instruction(a=2, b=1, rd=4, wb=True, add_x=2, add_rd=4, add_wb=True)])
+    with pytest.raises(ValueError, match="same cycle"):          # stages=2: MAC of pc lands with ADD of pc+1
+        _add_program([Instruction(a=2, b=1, rd=4, wb=True), Instruction(a=0, b=0, add_x=2, add_rd=4, add_wb=True)],
+                     stages=2)
+    with pytest.raises(ValueError, match="add_route"):
+        _add_program([Instruction(a=0, b=0, add_route=2)])
+    with pytest.raises(ValueError, match="output register 4 from the ADD slot"):
+        _add_program([Instruction(a=0, b=0, add_x=2, add_rd=4, add_wb=True), Instruction(a=0, b=0)], stages=2)
+    assert _add_program([Instruction(a=0, b=0), Instruction(a=3, b=1, rd=4, wb=True)]).last_input_read == 1
+
+
 def test_two_stage_pes():
-    # a two-stage program may not read the result of the previous instruction
-    code = [Instruction(a=2, b=1, c=2, rd=3, acc_src=ACC_C, wb=True, mask=0b11),
-            Instruction(a=3, b=1, c=3, rd=4, acc_src=ACC_C, wb=True, mask=0b11)]
-    with pytest.raises(ValueError, match="stages=2"):
-        SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=1, n_temps=2,
-                    outputs=(4,), routes=(SimdProgram.identity_route(2),), code=tuple(code), stages=2)
-    # generated two-stage programs: same numbers as one-stage ones, RTL bit-exact, one cycle more
+    # generated two-stage programs: same numbers as one-stage ones, RTL bit-exact
     program = recurrence_program("matprod", "backward", 12, lanes=8, width=20, stages=2)
     x = np.linalg.qr(RNG.normal(size=(24, 3, 3)))[0].reshape(2, 12, 3, 3)
     codes = recurrence_inputs(program, x)
@@ -156,13 +199,14 @@ def test_two_stage_pes():
     assert np.array_equal(out, ref) and np.array_equal(ref, one)
     robot = load_robot("puma560")
     p1, p2 = dynamics_program(robot), dynamics_program(robot, stages=2)
-    assert p2.cycles <= p1.cycles + 1 + 3          # no-ops only where no chain is ready
+    assert p2.cycles <= p1.cycles + 3
     q, qd, qdd = random_states(robot, 2, seed=3)
     codes = dynamics_inputs(p2, robot, q, qd, qdd)
     out, ovf, stream = simulate(p2, codes)
     ref, _ = run(p2, codes)
     assert np.array_equal(out, ref) and np.array_equal(ref, run(p1, codes)[0])
     assert stream.out_cycles[1] - stream.out_cycles[0] == p2.cycles
+    assert stream.out_cycles[0] - stream.in_cycles[0] == p2.latency == len(p2.code) + 2
 
 
 def test_synth_dynamics_builds_the_design_of_its_options():

@@ -31,6 +31,11 @@ def paper_mult_steps(n):
     return 27 * math.ceil(math.log2(n)) + 116 if n > 1 else 116
 
 
+def paper_add_steps(n):
+    """The paper's addition steps with p = n processors (183 for n = 6)."""
+    return 24 * math.ceil(math.log2(max(n, 2))) + 9 * math.ceil(math.log2(n + 1)) + 84
+
+
 def _width(args):
     from gen.program import DEFAULT_WIDTH
     w = getattr(args, "width", None)
@@ -259,7 +264,8 @@ def verilog_dynamics(args):
     br = program.meta["cycle_breakdown"]
     print(f"wrote {path}: {robot.name} (n = {robot.n}) on {program.lanes} PEs, {program.fmt}, "
           f"{len(program.code)} instructions, {program.cycles} cycles per torque set "
-          f"({br['multiply']} multiply + {br['add_only']} add-only + {br['io']} I/O)")
+          f"({br['multiply']} MAC cycles + {program.cycles - br['multiply']} overhead; {br['adder']} additions "
+          f"on the ADD slot)")
 
 
 def _states(robot, count, seed):
@@ -339,12 +345,18 @@ def bench_dynamics(args):
     first = lambda tol: next((w for w, e in sweep.items() if e <= tol), None)
     br = program.meta["cycle_breakdown"]
     paper = paper_mult_steps(robot.n)
+    paper_adds = paper_add_steps(robot.n)
+    without_adder = dynamics_program(robot, lanes=pes, width=width, stages=args.stages, adder=False).cycles
     report = {
         "robot": robot.name, "n": robot.n, "pes": pes, "width": width, "stages": program.stages, "format": str(program.fmt),
         "slots_per_pe": program.meta["slots"], "algorithm": "doubling" if program.meta["slots"] == 1 else "pfp",
         "trig": args.trig, "cycles_per_torque_set": program.cycles, "instructions": len(program.code),
+        "mac_cycles": br["multiply"], "overhead_cycles": program.cycles - br["multiply"],
+        "overhead": {"mac_add_or_merge": br["mac_add_or_merge"], "mac_idle": br["mac_idle"], "io": br["io"]},
+        "adder_ops": br["adder"], "cycles_without_adder": without_adder,
+        "latency_cycles": program.latency,
         "rtl_cycles_between_torque_sets": steady, "rtl_first_latency_cycles": first_latency,
-        "cycle_breakdown": br, "paper_multiplication_steps": paper,
+        "cycle_breakdown": br, "paper_multiplication_steps": paper, "paper_addition_steps": paper_adds,
         "max_rel_error": rel, "states": args.states, "overflowed_states": int(ovf.sum()),
         "rtl_states": k, "rtl_max_rel_error": rtl_rel, "rtl_bit_exact_with_model": bit_exact,
         "simulator": args.simulator, "sim_cycles_per_s": srun.cycles / srun.seconds, "model_torque_sets_per_s": args.states / model_s,
@@ -357,11 +369,14 @@ def bench_dynamics(args):
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=2) + "\n")
     print(f"{robot.name} (n = {robot.n}) on {pes} PEs, {program.fmt} ({report['algorithm']})")
-    print(f"  cycles per torque set     {program.cycles:6d}   (paper, p = n: {paper} multiplication steps"
-          f" + {24 * math.ceil(math.log2(max(robot.n, 2))) + 9 * math.ceil(math.log2(robot.n + 1)) + 84} addition steps)")
-    print(f"    multiply (MAC) cycles   {br['multiply']:6d}   (paper, p = n: {paper})")
-    print(f"    add-only cycles         {br['add_only']:6d}")
-    print(f"    input + output          {br['io']:6d}")
+    print(f"                              this array   paper (p = n)")
+    print(f"  cycles per torque set     {program.cycles:10d}   {paper} multiplication + {paper_adds} addition steps")
+    print(f"    MAC cycles (multiply)   {br['multiply']:10d}   {paper}")
+    print(f"    overhead                {program.cycles - br['multiply']:10d}   (MAC slot adding or merging "
+          f"{br['mac_add_or_merge']}, idle {br['mac_idle']}, input/output {br['io']}; constant for this program)")
+    print(f"  additions on the ADD slot {br['adder']:10d}   (overlapped with the MACs; without the adder: "
+          f"{without_adder} cycles)")
+    print(f"  input to output (idle)    {program.latency:10d}   cycles")
     print(f"  max relative error        {rel:.2e} over {args.states} states (model), {rtl_rel:.2e} RTL "
           f"({k} states, bit-exact with model: {bit_exact})")
     print(f"  RTL: {steady} cycles between torque sets, {first_latency} from input to output "

@@ -2,8 +2,8 @@
 
 It executes a :class:`hdl.simd_isa.SimdProgram` with exactly the integer semantics of the RTL (see
 the instruction description in :mod:`hdl.simd_isa`): products of ``W``-bit codes, a ``2W + 4``-bit
-accumulator, round-half-up write-back, merge of operand ``c`` in disabled lanes, overflow of enabled
-lanes only.  :func:`run_float` executes the same program in float64 (no rounding, no wrap) to measure
+accumulator, round-half-up write-back, the exact ``W``-bit additions of the ADD slot, merge of operand
+``c`` / ``add_y`` in disabled lanes, overflow of enabled lanes only, and the write timing of both slots.  :func:`run_float` executes the same program in float64 (no rounding, no wrap) to measure
 the value range of every register, which is how :mod:`gen.program` chooses formats.
 """
 
@@ -24,8 +24,15 @@ def _sources(program):
     return [np.asarray(program.route_sources(r), dtype=np.int64) for r in range(len(program.routes))]
 
 
+def _enabled(mask, lanes):
+    return np.array([(mask >> j) & 1 for j in range(lanes)], dtype=bool)[None, :]
+
+
 def run(program, inputs):
-    """Execute ``program`` on integer inputs.
+    """Execute ``program`` on integer inputs, cycle by cycle as the RTL does.
+
+    Both slots of an instruction read the register file as it is at the start of the cycle; the
+    ADD slot's result is written at the end of the cycle, the MAC slot's ``stages - 1`` cycles later.
 
     Parameters
     ----------
@@ -57,10 +64,15 @@ def run(program, inputs):
     sources = _sources(program)
     F = fmt.frac
     half = 1 << (F - 1)
+    pending = None            # stages=2: the MAC write of the previous instruction
     for ins in program.code:
+        # reads (start of the cycle)
         a = regs[:, sources[ins.route], ins.a]
         b = regs[:, :, ins.b]
         c = regs[:, :, ins.c]
+        x = regs[:, sources[ins.add_route], ins.add_x]
+        y = regs[:, :, ins.add_y]
+        # MAC slot
         prod = a * b
         if ins.acc_src == ACC_ZERO:
             base_v = np.zeros_like(acc)
@@ -69,12 +81,28 @@ def run(program, inputs):
         else:
             base_v = -(c * (1 << F)) if ins.cneg else c * (1 << F)
         acc = wrap(base_v - prod if ins.neg else base_v + prod, program.acc_width)
+        writes = []
+        mac_write = None
         if ins.wb:
-            enabled = np.array([(ins.mask >> j) & 1 for j in range(lanes)], dtype=bool)[None, :]
+            enabled = _enabled(ins.mask, lanes)
             rounded = (acc + half) >> F
-            bad = ((rounded < fmt.min_int) | (rounded > fmt.max_int)) & enabled
-            overflow |= bad.any(axis=1)
-            regs[:, :, ins.rd] = np.where(enabled, wrap(rounded, fmt.width), c)
+            overflow |= (((rounded < fmt.min_int) | (rounded > fmt.max_int)) & enabled).any(axis=1)
+            mac_write = (ins.rd, np.where(enabled, wrap(rounded, fmt.width), c))
+        # ADD slot
+        if ins.add_wb:
+            enabled = _enabled(ins.add_mask, lanes)
+            total = x + y if ins.add_y_en else x
+            overflow |= (((total < fmt.min_int) | (total > fmt.max_int)) & enabled).any(axis=1)
+            writes.append((ins.add_rd, np.where(enabled, wrap(total, fmt.width), y)))
+        # writes (end of the cycle)
+        if program.stages == 2:
+            pending, mac_write = mac_write, pending
+        if mac_write is not None:
+            writes.append(mac_write)
+        for rd, value in writes:
+            regs[:, :, rd] = value
+    if pending is not None:
+        regs[:, :, pending[0]] = pending[1]
     outs = regs[:, :, list(program.outputs)]
     return outs.astype(np.int64) if dtype is np.int64 else outs, overflow
 
@@ -100,16 +128,35 @@ def run_float(program, inputs, constants=None):
     acc = np.zeros((n, lanes))
     acc_peak = 0.0
     sources = _sources(program)
+    pending = None
     for ins in program.code:
         a = regs[:, sources[ins.route], ins.a]
         prod = a * regs[:, :, ins.b]
         c = regs[:, :, ins.c]
+        x = regs[:, sources[ins.add_route], ins.add_x]
+        y = regs[:, :, ins.add_y]
         base_v = (0.0 if ins.acc_src == ACC_ZERO else acc if ins.acc_src == ACC_ACC
                   else (-c if ins.cneg else c))
         acc = base_v - prod if ins.neg else base_v + prod
-        if ins.wb:
-            enabled = np.array([(ins.mask >> j) & 1 for j in range(lanes)], dtype=bool)
+        writes, mac_write = [], None
+        for wb, rd, mask, value, other in ((ins.wb, ins.rd, ins.mask, acc, c),
+                                           (ins.add_wb, ins.add_rd, ins.add_mask, x + y if ins.add_y_en else x, y)):
+            if not wb:
+                continue
+            enabled = _enabled(mask, lanes)[0]
             if enabled.any():
-                peak[ins.rd] = max(peak[ins.rd], float(np.abs(acc[:, enabled]).max()))
-            regs[:, :, ins.rd] = np.where(enabled[None, :], acc, c)
+                peak[rd] = max(peak[rd], float(np.abs(value[:, enabled]).max()))
+            result = (rd, np.where(enabled[None, :], value, other))
+            if value is acc:
+                mac_write = result
+            else:
+                writes.append(result)
+        if program.stages == 2:
+            pending, mac_write = mac_write, pending
+        if mac_write is not None:
+            writes.append(mac_write)
+        for rd, value in writes:
+            regs[:, :, rd] = value
+    if pending is not None:
+        regs[:, :, pending[0]] = pending[1]
     return regs[:, :, list(program.outputs)], peak
