@@ -54,7 +54,9 @@ __all__ = ["Layout", "ProgramBuilder", "scan", "OPS", "recurrence_program", "rec
 DEFAULT_WIDTH = 32
 DEFAULT_LANES = 8
 #: operator name -> (components per element, kind)
-OPS = {"vecsum": (3, "sum"), "matsum": (9, "sum"), "matprod": (9, "product")}
+#: ``rotprod`` is the matrix product for rotation matrices (det +1): the third column of a product is
+#: computed as the cross product of its first two (6 MACs instead of 9), exact in real arithmetic.
+OPS = {"vecsum": (3, "sum"), "matsum": (9, "sum"), "matprod": (9, "product"), "rotprod": (9, "rotation")}
 
 
 @dataclass(frozen=True)
@@ -489,9 +491,10 @@ def combine(b, kind, left, right, mask, fallback, left_src=None, right_src=None)
                 a, add = left[k], right[k]
             out.append(b.chain([(1, a, b.one)], add=add, mask=mask, fallback=fallback[k]))
         return out
-    out = []
+    out = [None] * 9
+    columns = range(2) if kind == "rotation" else range(3)
     for r in range(3):
-        for c in range(3):
+        for c in columns:
             terms = []
             for k in range(3):
                 lv, rv = left[3 * r + k], right[3 * k + c]
@@ -501,7 +504,13 @@ def combine(b, kind, left, right, mask, fallback, left_src=None, right_src=None)
                     terms.append((1, (rv, right_src), lv))
                 else:
                     terms.append((1, lv, rv))
-            out.append(b.chain(terms, mask=mask, fallback=fallback[3 * r + c]))
+            out[3 * r + c] = b.chain(terms, mask=mask, fallback=fallback[3 * r + c])
+    if kind == "rotation":
+        # column 2 = column 0 x column 1 of the product (a rotation); masked lanes merge the fallback
+        for r in range(3):
+            r1, r2 = (r + 1) % 3, (r + 2) % 3
+            out[3 * r + 2] = b.chain([(1, out[3 * r1], out[3 * r2 + 1]), (-1, out[3 * r2], out[3 * r1 + 1])],
+                                     mask=mask, fallback=fallback[3 * r + 2])
     return out
 
 
@@ -719,7 +728,9 @@ def _recurrence_scan(b, layout, spec_name, elements, schedules):
     from sim.golden.dynamics import RECURRENCES
     spec = {r.name: r for r in RECURRENCES}[spec_name]
     trace = []
-    out = scan(b, layout, elements, _OPERATOR_NAMES[spec.operator], spec.direction, trace)
+    # 0R_i are rotations: their products need only two columns multiplied out
+    op = "rotprod" if spec_name == "rotation" else _OPERATOR_NAMES[spec.operator]
+    out = scan(b, layout, elements, op, spec.direction, trace)
     schedules[spec_name] = trace_dict(layout, spec.direction, trace)
     return out
 

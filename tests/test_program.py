@@ -18,8 +18,11 @@ RNG = np.random.default_rng(2024)
 
 
 def _elements(op, count, n):
-    if op == "matprod":
-        return np.linalg.qr(RNG.normal(size=(count * n, 3, 3)))[0].reshape(count, n, 3, 3)
+    if op in ("matprod", "rotprod"):
+        q = np.linalg.qr(RNG.normal(size=(count * n, 3, 3)))[0]
+        if op == "rotprod":
+            q[np.linalg.det(q) < 0] *= -1           # rotations: det +1
+        return q.reshape(count, n, 3, 3)
     shape = (count, n, 3) if op == "vecsum" else (count, n, 3, 3)
     return RNG.uniform(-1, 1, size=shape)
 
@@ -31,7 +34,7 @@ def _bound(program, op, n):
     return 3 * n * lsb                      # orthogonal factors: <= 1.5 lsb (Frobenius) per rounding
 
 
-@pytest.mark.parametrize("op", ["vecsum", "matsum", "matprod"])
+@pytest.mark.parametrize("op", ["vecsum", "matsum", "matprod", "rotprod"])
 @pytest.mark.parametrize("direction", ["forward", "backward"])
 @pytest.mark.parametrize("n,lanes", [(6, 8), (8, 8), (12, 8), (13, 4), (3, 1)])
 def test_recurrence_within_fixed_point_bound(op, direction, n, lanes):
@@ -45,8 +48,9 @@ def test_recurrence_within_fixed_point_bound(op, direction, n, lanes):
 
 @pytest.mark.parametrize("direction", ["forward", "backward"])
 @pytest.mark.parametrize("n,lanes", [(6, 8), (7, 8), (8, 8), (12, 8), (12, 16), (20, 4), (5, 1)])
-def test_schedule_is_a_valid_trace_with_paper_step_counts(direction, n, lanes):
-    program = recurrence_program("matprod", direction, n, lanes=lanes)
+@pytest.mark.parametrize("op,macs", [("matprod", 27), ("rotprod", 24)])
+def test_schedule_is_a_valid_trace_with_paper_step_counts(direction, n, lanes, op, macs):
+    program = recurrence_program(op, direction, n, lanes=lanes)
     trace = Trace.from_dict(program.meta["trace"])
     validate_trace(trace)
     layout = Layout(n, lanes)
@@ -55,8 +59,9 @@ def test_schedule_is_a_valid_trace_with_paper_step_counts(direction, n, lanes):
     assert trace.n_steps == expected
     if n <= lanes:
         assert trace.n_steps == math.ceil(math.log2(n))
-    # one operator application per trace step: 27 MACs (3 x 3 product), fewer only if zeros are known
-    assert len(program.code) == 27 * trace.n_steps or n == 1
+    # one operator application per trace step: 27 MACs (3 x 3 product; 18 + a 6-MAC cross product for
+    # rotations), fewer only if zeros are known; the MAC slot never waits (length = MAC count)
+    assert len(program.code) == macs * trace.n_steps or n == 1
 
 
 def _max_rel(robot, program, count=200, seed=5, scale=1.0):

@@ -24,7 +24,7 @@ __all__ = ["register", "solve_dynamics", "dynamics_for", "golden_recurrence", "P
 
 #: Lee & Chang: (27 ceil(log2 n) + 116) multiplication steps with p = n processors; 197 for n = 6.
 PAPER_PUMA_MULT_STEPS = 197
-OPS = ("vecsum", "matsum", "matprod")
+OPS = ("vecsum", "matsum", "matprod", "rotprod")
 
 
 def paper_mult_steps(n):
@@ -90,7 +90,8 @@ def register(registry):
     r = registry.design("eval", "recurrence", eval_recurrence,
                         help="solve homogeneous linear recurrences x(i) = x(i-1) * a(i) on the SIMD array")
     r.add_argument("--op", choices=OPS, required=True,
-                   help="vecsum: 3-vector sum; matsum: 3x3 matrix sum; matprod: 3x3 matrix product (order kept)")
+                   help="vecsum: 3-vector sum; matsum: 3x3 matrix sum; matprod: 3x3 matrix product (order kept); "
+                        "rotprod: product of rotation matrices (third column as a cross product, 24 MACs)")
     r.add_argument("--direction", choices=("forward", "backward"), default="forward",
                    help="forward: x[k] = a[0]*...*a[k]; backward: x[k] = a[k]*...*a[n-1]")
     r.add_argument("--in", dest="input", required=True,
@@ -225,6 +226,11 @@ def eval_recurrence(args):
     tail = (None, 3) if args.op == "vecsum" else (None, 3, 3)
     x = load_array(args.input, name="input", shape_tail=tail)
     n = x.shape[1]
+    if args.op == "rotprod" and x.size:
+        ortho = np.abs(np.einsum("...ji,...jk->...ik", x, x) - np.eye(3)).max()
+        if ortho > 1e-6 or (np.linalg.det(x) < 0).any():
+            raise CliError(f"--op rotprod needs rotation matrices (orthonormal, det +1) in {args.input}: "
+                           f"max |R^T R - I| = {ortho:.2g}; use --op matprod for general matrices")
     if args.backend == "golden":
         y = golden_recurrence(args.op, args.direction, x)
         ovf = np.zeros(x.shape[0], dtype=bool)
