@@ -226,7 +226,7 @@ class ProgramBuilder:
                             neg=sign < 0, cneg=bool(blk.cneg and has_add), wb=last, mask=blk.mask))
         return ops
 
-    def _schedule(self, blocks, stages, adder=True):
+    def _schedule(self, blocks, stages, adder=True, outputs=()):
         """List scheduling of ``blocks`` onto the MAC and ADD slots, cycle by cycle.
 
         Each cycle the ADD slot takes the ready ADD-slot operation with the longest path to the end
@@ -238,7 +238,9 @@ class ProgramBuilder:
         (``x * 1.0 + y``, the same integer result).  A MAC result is readable ``stages`` cycles after
         its last instruction issues, an ADD result in the next cycle.  Returns the per-cycle slot
         contents ``(mac_slots, add_slots)`` and the program length.  ``adder=False`` leaves the ADD
-        slot unused (every operation on the MAC, the machine without the adder).
+        slot unused (every operation on the MAC, the machine without the adder).  With ``stages=2``
+        no result in ``outputs`` (temp indices) is written by the ADD slot in cycle 0 (the previous
+        sample's outputs are read then, see :class:`hdl.simd_isa.SimdProgram`).
         """
         INF = 1 << 30
         addable = {id(blk): adder and blk.adder is not None for blk in blocks}
@@ -316,7 +318,8 @@ class ProgramBuilder:
             cand = sorted(frontier.values(), key=lambda blk: (-level[id(blk)], blk.index))
             if slot(add_slots, t) is None:
                 pick = next((blk for blk in cand if addable[id(blk)] and rt(blk.adder[0]) <= t
-                             and rt(blk.adder[2]) <= t), None)
+                             and rt(blk.adder[2]) <= t and not (t == 0 and stages == 2 and blk.rd.index in outputs)),
+                            None)
                 if pick is not None:
                     put_add(pick, t)
                     cand = sorted(frontier.values(), key=lambda blk: (-level[id(blk)], blk.index))
@@ -373,7 +376,8 @@ class ProgramBuilder:
                 outputs[i] = blk.rd
         for i, blk in enumerate(blocks):
             blk.index = i
-        mac_slots, add_slots, length = self._schedule(blocks, stages, adder)
+        mac_slots, add_slots, length = self._schedule(blocks, stages, adder,
+                                                      {v.index for v in outputs if v.kind == "temp"})
         n_const, n_in = len(self._const_list), len(self.inputs)
 
         # Register allocation over cycles: a temp occupies its register from its write (end of
@@ -455,12 +459,14 @@ class ProgramBuilder:
                           for j in range(self.lanes))
         meta = dict(meta or {})
         counts["instructions"] = length
-        counts["overhead"] = length - counts["multiply"]
-        counts["io"] = 0
         meta["cycle_breakdown"] = counts
-        return SimdProgram(lanes=self.lanes, fmt=fmt, constants=constants, n_inputs=n_in,
-                           n_temps=max(1, n_phys), outputs=tuple(addr(v) for v in outputs),
-                           routes=tuple(routes), code=tuple(code), name=name, meta=meta, stages=stages)
+        program = SimdProgram(lanes=self.lanes, fmt=fmt, constants=constants, n_inputs=n_in,
+                              n_temps=max(1, n_phys), outputs=tuple(addr(v) for v in outputs),
+                              routes=tuple(routes), code=tuple(code), name=name, meta=meta, stages=stages)
+        # cycles per sample = multiply + MAC slot adding/merging + MAC idle + input/output
+        counts["io"] = program.period - length
+        counts["overhead"] = program.period - counts["multiply"]
+        return program
 
 
 # ------------------------------------------------------------------------------------------------

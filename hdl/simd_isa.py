@@ -35,7 +35,7 @@ cycle never target the same register (checked).  Inputs are read from the input 
 array rewrites with the next sample once the running program has passed
 :attr:`SimdProgram.last_input_read`; outputs are taken from the output registers after the last
 instruction, so samples overlap and a sample costs :attr:`SimdProgram.period` = ``len(code)`` cycles
-in steady state.
+in steady state (one more if the last instruction reads an input).
 """
 
 from dataclasses import dataclass, field
@@ -193,9 +193,10 @@ class SimdProgram:
         """Clock cycles per sample in steady state (inputs offered in time, outputs taken): ``len(code)``.
 
         The next sample is accepted while this one runs and the outputs are taken while the next one
-        runs, so input and output cost no cycles of their own.
+        runs, so input and output cost no cycles of their own.  Only a program whose last instruction
+        reads an input register takes one cycle more (the next sample is written after it).
         """
-        return len(self.code)
+        return len(self.code) + (1 if self.last_input_read == len(self.code) - 1 else 0)
 
     @property
     def cycles(self):

@@ -91,7 +91,7 @@ def test_puma_cycle_budget():
     program = dynamics_program(robot, lanes=8)
     br = program.meta["cycle_breakdown"]
     assert br["multiply"] <= 197                       # the paper's multiplication steps for n = 6
-    assert program.cycles == len(program.code) == br["multiply"] + br["mac_add_or_merge"] + br["mac_idle"]
+    assert program.cycles == len(program.code) == br["multiply"] + br["mac_add_or_merge"] + br["mac_idle"] + br["io"]
     assert br["io"] == 0                               # samples overlap: no cycles of their own for I/O
     # the additions run on the ADD slot beside the MACs: at most 2 cycles beyond the MAC cycles
     assert program.cycles <= br["multiply"] + 2 and br["adder"] >= 40

@@ -16,17 +16,22 @@ from sim.golden.dynamics import ne_base
 RNG = np.random.default_rng(77)
 
 
-@pytest.mark.parametrize("op,direction,n,lanes", [("vecsum", "backward", 6, 8), ("matprod", "forward", 12, 8),
-                                                  ("matsum", "backward", 5, 4), ("matprod", "backward", 3, 1)])
-def test_recurrence_rtl_equals_model(op, direction, n, lanes):
-    program = recurrence_program(op, direction, n, lanes=lanes, width=20)
-    shape = (3, n, 3) if op == "vecsum" else (3, n, 3, 3)
+@pytest.mark.parametrize("op,direction,n,lanes,stages", [
+    ("vecsum", "backward", 6, 8, 1), ("matprod", "forward", 12, 8, 1), ("matsum", "backward", 5, 4, 1),
+    ("matprod", "backward", 3, 1, 1), ("vecsum", "forward", 1, 2, 2), ("vecsum", "backward", 5, 4, 2)])
+def test_recurrence_rtl_equals_model(op, direction, n, lanes, stages):
+    program = recurrence_program(op, direction, n, lanes=lanes, width=20, stages=stages)
+    shape = (4, n, 3) if op == "vecsum" else (4, n, 3, 3)
     x = RNG.uniform(-0.7, 0.7, size=shape)
     codes = recurrence_inputs(program, x)
     out, ovf, stream = simulate(program, codes, in_valid_prob=0.7, out_ready_prob=0.6, seed=3)
     ref, ref_ovf = run(program, codes)
     assert np.array_equal(out, ref)
     assert np.array_equal(ovf, ref_ovf)
+    # back to back: one sample per period (one cycle more only when the last instruction reads an input)
+    out, _, stream = simulate(program, codes)
+    assert np.array_equal(out, ref) and (np.diff(stream.out_cycles) == program.period).all()
+    assert stream.out_cycles[0] - stream.in_cycles[0] == program.latency
 
 
 def test_cycles_per_sample_back_to_back():
@@ -140,8 +145,16 @@ def test_cli_recurrence_and_dynamics(tmp_path):
                  "--json", str(tmp_path / "b.json")]) == 0
     import json
     report = json.loads((tmp_path / "b.json").read_text())
-    assert {"cycles_per_torque_set", "pes", "max_rel_error", "sim_cycles_per_s"} <= set(report)
+    assert {"cycles_per_torque_set", "pes", "max_rel_error", "sim_cycles_per_s", "mac_cycles", "overhead_cycles",
+            "paper_multiplication_steps"} <= set(report)
     assert report["pes"] == 8 and report["max_rel_error"] <= 1e-3 and report["rtl_bit_exact_with_model"]
+    assert report["cycles_per_torque_set"] == report["mac_cycles"] + report["overhead_cycles"]
+    assert report["mac_cycles"] <= report["paper_multiplication_steps"] == 197
+    assert report["rtl_cycles_between_torque_sets"] == report["cycles_per_torque_set"] or report["rtl_states"] == 1
+    # rotprod takes rotation matrices only
+    np.save(tmp_path / "m.npy", RNG.normal(size=(2, 4, 3, 3)))
+    assert main(["eval", "recurrence", "--op", "rotprod", "--in", str(tmp_path / "m.npy"), "--out",
+                 str(tmp_path / "r.npy")]) == 2
 
 
 def _add_program(code, stages=1, outputs=(4, 5)):
