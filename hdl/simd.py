@@ -86,6 +86,8 @@ class SimdArray(wiring.Component):
         self.instruction = Signal(instruction_layout(program), name="instruction")
         self.network_in = Signal(data.ArrayLayout(word, program.lanes), name="network_in")
         self.network_out = Signal(data.ArrayLayout(word, program.lanes), name="network_out")
+        self.add_network_in = Signal(data.ArrayLayout(word, program.lanes), name="add_network_in")
+        self.add_network_out = Signal(data.ArrayLayout(word, program.lanes), name="add_network_out")
         self.pe0 = {name: Signal(shape, name=f"pe0_{name}") for name, shape in
                     (("a", word), ("b", word), ("c", word), ("acc", signed(program.acc_width)),
                      ("result", word), ("enabled", unsigned(1)), ("x", word), ("y", word),
@@ -113,9 +115,9 @@ class SimdArray(wiring.Component):
         return self.program.period
 
     def waveform_traces(self):
-        """GTKWave groups: control state, network, PE 0, streams (for ``write_vcd(traces=...)``)."""
+        """GTKWave groups: control state, both networks, PE 0 (both slots), streams (for ``write_vcd(traces=...)``)."""
         return {"control": [self.pc, self.busy, self.overflow, self.instruction],
-                "network": [self.network_in, self.network_out],
+                "network": [self.network_in, self.network_out, self.add_network_in, self.add_network_out],
                 "pe0": list(self.pe0.values()),
                 "i": [self.i.valid, self.i.ready], "o": [self.o.valid, self.o.ready, self.o.payload]}
 
@@ -229,7 +231,8 @@ class SimdArray(wiring.Component):
                                 ((total < prog.fmt.min_int) | (total > prog.fmt.max_int)))
             add_ovf.append(aovf)
 
-            m.d.comb += [self.network_in[j].eq(a_loc), self.network_out[j].eq(a)]
+            m.d.comb += [self.network_in[j].eq(a_loc), self.network_out[j].eq(a),
+                         self.add_network_in[j].eq(x_loc), self.add_network_out[j].eq(x)]
             if j == 0:
                 m.d.comb += [self.pe0["a"].eq(a), self.pe0["b"].eq(b), self.pe0["c"].eq(c),
                              self.pe0["acc"].eq(acc), self.pe0["result"].eq(result),
