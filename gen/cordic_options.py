@@ -148,7 +148,7 @@ def config_summary(config):
     """One line describing a configuration, for command output."""
     guard = getattr(config, "guard_bits", config.guard)
     return (f"{config.function}/{config.mode} {config.architecture} PE, {config.width}-bit "
-            f"{config.fmt} (x, y, z), {config.iterations} iterations, {guard} guard bits, "
+            f"{config.fmt} (x, y, z), {config.n_iterations} iterations, {guard} guard bits, "
             f"compensation={config.compensation}, rounding={config.rounding}"
             + (f", {config.stages_per_register} iterations/register" if
                config.architecture == "unrolled" and config.stages_per_register != 1 else "")

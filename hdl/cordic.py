@@ -308,45 +308,46 @@ class _Emit:
         return out
 
     def output2(self, st, prefix):
-        s, cfg, rnd = self.s, self.cfg, self.cfg.rounding
-        w, g, gz = cfg.width, s.guard, s.zguard
+        """Round x, y, z to the port's fraction bits (one carry chain each; the overflow test is
+        the next stage's, on the rounded values)."""
+        s, rnd = self.s, self.cfg.rounding
+        out = {k: v for k, v in st.items() if k not in ("x", "y", "z")}
+        for key, k in (("x", s.guard), ("y", s.guard), ("z", s.zguard)):
+            if key == "y" and "rotation" not in self.cfg.modes:
+                continue
+            if key == "z" and "vectoring" not in self.cfg.modes:
+                continue
+            v = st[key]
+            t = self.sig(signed(len(v) - k), f"{prefix}_{key}t", v >> k)
+            r = v[k - 1] if rnd == "nearest" else Const(0, 1)
+            out[key] = self.sig(signed(len(v) - k + 1), f"{prefix}_{key}o", t + r)
+        return out
+
+    def output3(self, st, prefix):
+        """Overflow of each rounded value -- its bits above the port width are not all copies of
+        its sign: one LUT level -- merged into ``invalid``; y (vectoring) and z (rotation) are 0."""
+        w = self.cfg.width
         dec = self.decode(st)
 
-        def rnd_ovf(v, k, name):
-            """(rounded v >> k, overflow).  The rounded value ``o = t + r`` (t = v >> k, r the
-            rounding bit) overflows the port iff t does not fit and is not the one value just
-            below the range that rounds into it, or t is the largest value and rounds up.  All
-            three tests look at t only, so they run in parallel with the rounding carry chain
-            instead of after it (the overflow flag feeds the invalid merge of the same stage)."""
-            t = self.sig(signed(len(v) - k), f"{prefix}_{name}t", v >> k)
-            r = v[k - 1] if rnd == "nearest" else Const(0, 1)
-            o = self.sig(signed(len(v) - k + 1), f"{prefix}_{name}o", t + r)
-            top, low = t[w - 1:], t[:w - 1]
-            fits = top.all() | ~top.any()
-            is_max = low.all() & ~top.any()
-            below_min = low.all() & ~t[w - 1] & t[w:].all() if len(t) > w else Const(0, 1)
-            return o, (~fits & ~(below_min & r)) | (is_max & r)
+        def ovf(o):
+            top = o[w - 1:]
+            return ~(top.all() | ~top.any())
 
-        xo, ovf = rnd_ovf(st["x"], g, "x")
+        bad = ovf(st["x"])
         zero = Const(0, signed(w))
-        if "rotation" in cfg.modes:
-            yo, yovf = rnd_ovf(st["y"], g, "y")
-            ovf = ovf | (~dec.vec & yovf)
-            y_out = Mux(dec.vec, zero, yo[:w].as_signed())
-        else:
-            y_out = zero
-        if "vectoring" in cfg.modes:
-            zo, zovf = rnd_ovf(st["z"], gz, "z")
-            ovf = ovf | (dec.vec & zovf)
-            z_out = Mux(dec.vec, zo[:w].as_signed(), zero)
-        else:
-            z_out = zero
-        return {"x": xo[:w].as_signed(), "y": y_out, "z": z_out, "invalid": st["inv"] | ovf}
+        y_out = z_out = zero
+        if "y" in st:
+            bad = bad | (~dec.vec & ovf(st["y"]))
+            y_out = Mux(dec.vec, zero, st["y"][:w].as_signed())
+        if "z" in st:
+            bad = bad | (dec.vec & ovf(st["z"]))
+            z_out = Mux(dec.vec, st["z"][:w].as_signed(), zero)
+        return {"x": st["x"][:w].as_signed(), "y": y_out, "z": z_out, "invalid": st["inv"] | bad}
 
     def output_all(self, st, prefix):
         if "vectoring" in self.cfg.modes:
             st = self.output(st, prefix)
-        return self.output2(st, prefix + "2")
+        return self.output3(self.output2(st, prefix + "2"), prefix + "3")
 
 
 class CordicPE(wiring.Component):
@@ -429,10 +430,10 @@ class CordicPE(wiring.Component):
             pre = f"st{k}"
             if stage == "fold":
                 st = em.fold(p.x, p.y, p.z, f, mc, pre)
-            elif stage in ("fold2", "normalise", "normalise2", "output"):
+            elif stage in ("fold2", "normalise", "normalise2", "output", "output2"):
                 st = getattr(em, stage)(st, pre)
-            elif stage == "output2":
-                out = em.output2(st, pre)
+            elif stage == "output3":
+                out = em.output3(st, pre)
                 if fc == "credit":
                     m.d.comb += [fifo.w_data.eq(Cat(*(out[k] for k in fields))),
                                  fifo.w_en.eq(valid_prev)]

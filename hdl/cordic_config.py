@@ -51,10 +51,15 @@ class CordicConfig:
     frac : int
         Fraction bits of x, y and z, 1..``width - 3`` (at least 3 integer bits so that +-pi fits z).
         Angles are in radians.
-    iterations : int
+    iterations : int or None
         Number of distinct shift amounts of the micro-rotations, 4..``frac + guard + 8``.
         Circular and linear use shifts 0..iterations-1, hyperbolic 1..iterations plus the repeated
-        iterations 4, 13, 40, ... (so hyperbolic has a few more micro-rotations).
+        iterations 4, 13, 40, ... (so hyperbolic has a few more micro-rotations).  ``None``
+        (default) picks the smallest count whose residual-angle contribution to the error bound
+        is at most 1/8 LSB for every function and mode of the PE (:attr:`n_iterations`): about
+        ``frac + 4`` in vectoring, ``frac + 7`` in rotation without ``correction`` and only about
+        ``frac / 2 + 4`` in rotation with it (the residual is rotated away to first order, so
+        what remains is its square) -- 24, 27 and 14 for the default 24-bit Q4.20 format.
     guard : int or None
         Extra fraction bits of the internal x/y datapath, 1..16; ``None`` picks the smallest value
         whose rounding contribution to the error bound is at most 1/4 LSB.
@@ -101,7 +106,7 @@ class CordicConfig:
 
     width: int = 24
     frac: int = 20
-    iterations: int = 24
+    iterations: int | None = None
     guard: int | None = None
     function: str = "circular"
     mode: str = "rotation"
@@ -119,7 +124,8 @@ class CordicConfig:
         if self.guard is not None:
             _check_int("guard", self.guard, 1, 16)
         g = 16 if self.guard is None else self.guard
-        _check_int("iterations", self.iterations, 4, self.frac + g + 8)
+        if self.iterations is not None:
+            _check_int("iterations", self.iterations, 4, self.frac + g + 8)
         _check_choice("function", self.function, FUNCTIONS + ("runtime",))
         _check_choice("mode", self.mode, MODES + ("runtime",))
         _check_choice("architecture", self.architecture, ARCHITECTURES)
@@ -160,6 +166,15 @@ class CordicConfig:
         """The derived :class:`hdl.cordic_schedule.CordicSchedule` (cached)."""
         from hdl.cordic_schedule import build_schedule
         return build_schedule(self)
+
+    @property
+    def n_iterations(self):
+        """Resolved number of micro-rotation shift amounts (``iterations`` or the automatic
+        choice, see the class docstring)."""
+        if self.iterations is not None:
+            return self.iterations
+        from hdl.cordic_schedule import auto_iterations
+        return auto_iterations(self)
 
     @property
     def guard_bits(self):

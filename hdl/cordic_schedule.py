@@ -35,7 +35,7 @@ import numpy as np
 
 from hdl.cordic_config import M_OF
 
-__all__ = ["RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule", "hyperbolic_repeats",
+__all__ = ["auto_iterations", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule", "hyperbolic_repeats",
            "shifted", "HYP_RATIO"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
@@ -258,7 +258,7 @@ def _angle(function, s, negative=False):
 
 def _build(config, guard, zguard):
     """Build the op list for fixed guard bits (no width trimming yet)."""
-    n = config.iterations
+    n = config.n_iterations
     F, Fz = config.frac + guard, config.frac + zguard
     functions = config.functions
     # Union of the micro-rotations of all functions, in shift order; hyperbolic repeats follow
@@ -452,7 +452,7 @@ def _assemble(config, guard, zguard):
     k = config.stages_per_register
     stages = ["fold", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
     stages += [sum(sched.steps[j:j + k], []) for j in range(0, len(sched.steps), k)]
-    stages += (["output", "output2"] if sched.normalise else ["output2"])
+    stages += (["output"] if sched.normalise else []) + ["output2", "output3"]
     sched.stages = stages
     if config.architecture == "unrolled":
         # credit flow control: the last stage writes an output FIFO whose registered read adds a cycle
@@ -475,6 +475,27 @@ def _quant_rad_of(config, zguard):
             q += abs(round(math.pi * (1 << Fz)) / (1 << Fz) - math.pi)
         out[f] = q
     return out
+
+
+#: Largest residual-angle contribution (output LSB) the automatic iteration count allows.
+AUTO_ANGLE_LSB = 1 / 8
+
+
+@lru_cache(maxsize=256)
+def auto_iterations(config):
+    """Smallest iteration count whose residual-angle contribution to the error bound
+    (:func:`hdl.cordic_bound.bound_components` ``"angle"``) is at most :data:`AUTO_ANGLE_LSB`
+    for every function and mode of ``config`` (searched with ``compensation="none"``: the
+    residual angle does not depend on the gain compensation)."""
+    from hdl.cordic_bound import bound_components
+    probe = config.replace(compensation="none")
+    hi = config.frac + (16 if config.guard is None else config.guard) + 8
+    for n in range(4, hi + 1):
+        sched = build_schedule(probe.replace(iterations=n))
+        if all(bound_components(sched, f, m)["angle"] <= AUTO_ANGLE_LSB
+               for f in sched.functions for m in sched.modes):
+            return n
+    return hi
 
 
 @lru_cache(maxsize=256)

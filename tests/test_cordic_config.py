@@ -26,6 +26,25 @@ def test_invalid_parameter_raises_naming_field(field, value, allowed):
     assert field in str(err.value) and allowed in str(err.value)
 
 
+def test_auto_iterations():
+    """iterations=None: the smallest count whose residual-angle term is <= 1/8 LSB.  Analytic
+    check for rotation with correction (what is left is A a_n^2, A = 2^(width-1), a_n ~ 2^-(n-1)):
+    n = 14 for 24 bits; vectoring leaves 2^frac a_n, n = frac + 4 = 24."""
+    from hdl.cordic_bound import bound_components
+    c = CordicConfig()
+    assert c.iterations is None and c.n_iterations == 14
+    assert c.replace(mode="vectoring").n_iterations == 24
+    assert c.replace(function="runtime", mode="runtime").n_iterations == 24
+    for cfg in (c, c.replace(mode="vectoring"), c.replace(correction=False),
+                c.replace(function="hyperbolic"), c.replace(width=16, frac=12)):
+        n = cfg.n_iterations
+        fm = [(f, m) for f in cfg.functions for m in cfg.modes]
+        at = lambda k: max(bound_components(cfg.replace(iterations=k, compensation="none").schedule,
+                                            f, m)["angle"] for f, m in fm)
+        assert at(n) <= 1 / 8 < at(n - 1)
+    assert CordicConfig(iterations=20).n_iterations == 20
+
+
 def test_flow_control_none_needs_unrolled():
     with pytest.raises(ValueError, match="flow_control='none' needs architecture='unrolled'"):
         CordicConfig(architecture="serial", flow_control="none")
@@ -38,18 +57,18 @@ def test_replace_validates():
 
 
 def test_format_and_gain():
-    c = CordicConfig()
+    c = CordicConfig(iterations=24)
     assert (c.fmt.width, c.fmt.frac) == (24, 20)
     # Independent: K = prod sqrt(1 + 2^-2i), i = 0..23 (circular), hyperbolic with repeats.
     k_circ = math.prod(math.sqrt(1 + 4.0 ** -i) for i in range(24))
     assert c.gain() == pytest.approx(k_circ, rel=1e-15)
     assert c.gain() == pytest.approx(1.6467602581, rel=1e-9)
-    h = CordicConfig(function="hyperbolic")
+    h = CordicConfig(function="hyperbolic", iterations=24)
     shifts = list(range(1, 25)) + [4, 13]
     assert h.gain() == pytest.approx(math.prod(math.sqrt(1 - 4.0 ** -s) for s in shifts), rel=1e-15)
     assert h.gain() == pytest.approx(0.8281593609602, rel=1e-9)
     assert CordicConfig(function="linear").gain() == 1.0
-    assert CordicConfig(compensation="none").output_scale() == c.gain()
+    assert CordicConfig(compensation="none", iterations=24).output_scale() == c.gain()
     assert c.output_scale() == 1.0
     with pytest.raises(ValueError, match="function"):
         CordicConfig(function="runtime").gain()
@@ -57,7 +76,7 @@ def test_format_and_gain():
 
 def test_hyperbolic_repeats_and_angle_constants():
     assert hyperbolic_repeats(130) == [4, 13, 40, 121]
-    c = CordicConfig(function="runtime")
+    c = CordicConfig(function="runtime", iterations=24)
     s = c.schedule
     rots = [op for op in s.ops if op.kind == "rot"]
     hyp = [op.shift for op in rots if "hyperbolic" in op.angle]
@@ -71,17 +90,18 @@ def test_hyperbolic_repeats_and_angle_constants():
 
 
 def test_latency_and_period_formulas():
-    base = CordicConfig(compensation="none", flow_control="stall")
+    base = CordicConfig(iterations=24, compensation="none", flow_control="stall")
     s = base.schedule
-    # unrolled: 2 fold stages + one per micro-rotation + 2 correction steps + 1 output stage
-    assert base.latency == 2 + 24 + 2 + 1 and base.period == 1
+    # unrolled: 2 fold stages + one per micro-rotation + 2 correction steps + 2 output stages
+    # (round; overflow test and invalid merge)
+    assert base.latency == 2 + 24 + 2 + 2 and base.period == 1
     # the credit flow control's output FIFO adds its registered read; "none" adds nothing
     assert base.replace(flow_control="credit").latency == base.latency + 1
     assert base.replace(flow_control="none").latency == base.latency
-    assert base.replace(correction=False).latency == 2 + 24 + 1
-    assert base.replace(stages_per_register=2).latency == 2 + 13 + 1
+    assert base.replace(correction=False).latency == 2 + 24 + 2
+    assert base.replace(stages_per_register=2).latency == 2 + 13 + 2
     # vectoring: + 2 normalisation stages + 1 output stage (un-normalise), no correction
-    assert base.replace(mode="vectoring").latency == 2 + 2 + 24 + 2
+    assert base.replace(mode="vectoring").latency == 2 + 2 + 24 + 3
     # interleaved: one step per nonzero normalisation factor
     il = base.replace(compensation="interleaved")
     n_scale = sum(op.kind == "scale" for op in il.schedule.ops)

@@ -15,7 +15,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.fixed import FixedFormat
-from hdl.pipeline import (CONFIG_BITS, IKPipeline, Operand, PlanNode, make_plan, tap_length,
+from hdl.pipeline import (CONFIG_BITS, IKPipeline, Operand, PlanNode, make_plan, pe_config, tap_length,
                           convert_code)
 from sim.bitexact.pipeline import pipeline_model
 from sim.testbench import run_stream
@@ -31,6 +31,7 @@ class FakeConfig:
     function: str = "circular"
     mode: str = "rotation"
     architecture: str = "unrolled"
+    flow_control: str = "none"
     unrolled_latency: int = 3
     serial_period: int = 4
     serial_latency: int = 6
@@ -315,8 +316,8 @@ def real_toy_plan(arch):
     from hdl.cordic_config import CordicConfig
     base = CordicConfig(width=16, frac=12, iterations=16)
     nodes = toy_nodes()
-    lat = {n: (base.replace(function=v.op[0], mode=v.op[1], architecture=arch).latency
-               if v.kind == "ccm" else 0) for n, v in nodes.items()}
+    lat = {n: (pe_config(base, v.op, base.frac, arch).latency if v.kind == "ccm" else 0)
+           for n, v in nodes.items()}
     start, buffer = asap(nodes, lat)
     w = 16
     formats = {"A": FixedFormat(w, 12), "B": FixedFormat(w, 11), "S": FixedFormat(w, 11),

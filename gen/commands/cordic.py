@@ -330,7 +330,7 @@ def cmd_bench(args):
     started = time.perf_counter()
     rows = accuracy_table(base, args.samples, seed=args.seed)
     print(f"accuracy of the bit-exact model against golden, {base.width}-bit {base.fmt}, "
-          f"{base.iterations} iterations, {base.guard_bits} guard bits, compensation={base.compensation}, "
+          f"{base.n_iterations if base.iterations is not None else 'auto'} iterations, {base.guard_bits} guard bits, compensation={base.compensation}, "
           f"rounding={base.rounding}:")
     _print_accuracy(rows)
     archs = []

@@ -114,7 +114,7 @@ def _cmd_schedule(args):
         config = _pe_config(args)
         period = max(config.replace(function=n.op[0], mode=n.op[1]).period for n in graph.ccms)
         latency = node_latencies(graph, "cycle", config)
-        unit_text = f"clock cycles ({config.architecture} {config.width}-bit PE, {config.iterations} iterations)"
+        unit_text = f"clock cycles ({config.architecture} {config.width}-bit PE, {config.n_iterations if config.iterations is not None else 'auto'} iterations)"
     else:
         latency = node_latencies(graph, "stage")
         unit_text = "stages (one CCM = 1)"

@@ -361,7 +361,7 @@ def _main(argv=None):
     ap = argparse.ArgumentParser(description="Accuracy of the bit-exact CORDIC model vs golden")
     ap.add_argument("--width", type=int, default=24)
     ap.add_argument("--frac", type=int, default=20)
-    ap.add_argument("--iterations", type=int, default=24)
+    ap.add_argument("--iterations", type=int, default=None)
     ap.add_argument("--compensation", default="multiply")
     ap.add_argument("--rounding", default="nearest")
     ap.add_argument("--no-correction", action="store_true")
