@@ -45,7 +45,7 @@ import numpy as np
 
 from hdl.fixed import FixedFormat
 from hdl.shuffle import doubling_sources, route as shuffle_route, shift_sources
-from hdl.simd_isa import ACC_ACC, ACC_C, ACC_ZERO, Instruction, SimdProgram
+from hdl.simd_isa import ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, SimdProgram
 
 __all__ = ["Layout", "ProgramBuilder", "scan", "OPS", "recurrence_program", "recurrence_inputs",
            "recurrence_outputs", "dynamics_program", "dynamics_inputs", "dynamics_outputs",
@@ -223,7 +223,8 @@ class ProgramBuilder:
             c = blk.add if has_add else (blk.fallback if last and blk.fallback is not None else self.zero)
             ops.append(dict(a=av, src=src, b=bv, c=c, rd=blk.rd if last else None,
                             acc_src=(ACC_C if blk.add is not None else ACC_ZERO) if first else ACC_ACC,
-                            neg=sign < 0, cneg=bool(blk.cneg and has_add), wb=last, mask=blk.mask))
+                            neg=sign < 0, cneg=bool(blk.cneg and has_add), wb=last, mask=blk.mask, blk=blk,
+                            c_is_fallback=last and blk.fallback is not None))
         return ops
 
     def _schedule(self, blocks, stages, adder=True, outputs=()):
@@ -278,7 +279,7 @@ class ProgramBuilder:
         def put_add(blk, t):
             x, xsrc, y, y_en = blk.adder
             slot(add_slots, t)
-            add_slots[t] = dict(x=x, src=xsrc, y=y, y_en=y_en, rd=blk.rd, mask=blk.mask)
+            add_slots[t] = dict(x=x, src=xsrc, y=y, y_en=y_en, rd=blk.rd, mask=blk.mask, blk=blk)
             ready[blk.rd.index] = t + 1
             done(blk)
 
@@ -355,12 +356,122 @@ class ProgramBuilder:
         add_slots += [None] * (length - len(add_slots))
         return mac_slots, add_slots, length
 
-    def finish(self, fmt, outputs, name="program", meta=None, stages=1, adder=True):
+    def _formats(self, blocks, mac_slots, add_slots, peaks, width, acc_width, headroom):
+        """Formats per quantity from the float peaks of a provisional run of the same schedule.
+
+        Values that a merge or an ADD-slot operation combines without a shift (a result and its
+        fallback; ``x``, ``y`` and the result of an addition) share one format (union-find); each
+        group gets ``I = 1 + ceil(log2(headroom * peak))`` integer bits (at least 1), ``F = W - I``.
+        Constants used as multiplier operands or as a chain's base get a format of their own (the
+        most fraction bits their values allow).  Each MAC chain gets the accumulator fraction
+        position ``F_acc = acc_width - I_acc`` from the peak of its accumulator (same headroom),
+        not beyond what its terms need.  Returns ``(group_frac(value), const_frac(values), f_acc)``.
+        """
+        reg_peak, pc_peak = peaks
+        parent = {}
+
+        def key(v):
+            return (v.kind, v.index)
+
+        def find(k):
+            parent.setdefault(k, k)
+            while parent[k] != k:
+                parent[k] = parent[parent[k]]
+                k = parent[k]
+            return k
+
+        def union(u, v):
+            ru, rv = find(u), find(v)
+            if ru != rv:
+                parent[ru] = rv
+
+        const_need = {}           # value key -> consts whose codes must be in its group's format
+        peak = {}
+        for t, op in enumerate(mac_slots):
+            if op is not None and op["rd"] is not None:
+                peak[key(op["rd"])] = pc_peak.get(("mac", t), 0.0)
+        for t, op in enumerate(add_slots):
+            if op is not None:
+                peak[key(op["rd"])] = pc_peak.get(("add", t), 0.0)
+        peak.update(reg_peak)     # inputs
+        on_add = {id(op["blk"]) for op in add_slots if op is not None}
+        for blk in blocks:
+            linked = [blk.fallback] if blk.fallback is not None else []
+            if id(blk) in on_add:
+                linked += [blk.adder[0], blk.adder[2]]
+            for v in linked:
+                if v.kind == "const":
+                    const_need.setdefault(key(blk.rd), []).append(v)
+                else:
+                    union(key(blk.rd), key(v))
+        group_peak = {}
+        for k, pk in peak.items():
+            r = find(k)
+            group_peak[r] = max(group_peak.get(r, 0.0), pk)
+        for k, consts in const_need.items():
+            r = find(k)
+            group_peak[r] = max([group_peak.get(r, 0.0)] + [abs(x) for v in consts for x in v.values])
+
+        def int_bits(top):
+            return max(1, 1 + math.ceil(math.log2(headroom * top))) if top > 0 else 1
+
+        def fits(values, frac):
+            return all(abs(round(x * 2.0 ** frac)) < (1 << (width - 1)) for x in values)
+
+        group_frac = {}
+        for r, top in group_peak.items():
+            frac = width - int_bits(top)
+            consts = [v for k, cs in const_need.items() if find(k) == r for v in cs]
+            while frac > 0 and not all(fits(v.values, frac) for v in consts):
+                frac -= 1
+            group_frac[r] = frac
+
+        def frac_of(v):
+            return group_frac.get(find(key(v)), width - 1)
+
+        def const_frac(values):
+            top = max(abs(x) for x in values)
+            if top == 0:
+                return width - 1
+            frac = width - (2 + math.floor(math.log2(top)))
+            while frac > 0 and not fits(values, frac):
+                frac -= 1
+            return frac
+
+        def use_frac(v):       # a multiplier operand or a chain's base
+            return const_frac(v.values) if v.kind == "const" else frac_of(v)
+
+        f_acc = {}
+        for t, op in enumerate(mac_slots):
+            if op is None:
+                continue
+            blk = op["blk"]
+            top = pc_peak.get(("acc", t), 0.0)
+            need = op["wb"] and (use_frac(op["a"]) + use_frac(op["b"]))
+            prev = f_acc.get(id(blk), (0.0, 0))
+            f_acc[id(blk)] = (max(prev[0], top), max(prev[1], need or 0))
+        for bid, (top, terms) in list(f_acc.items()):
+            f_acc[bid] = (acc_width - int_bits(top), terms)
+        for blk in blocks:
+            if id(blk) not in f_acc:
+                continue
+            top_frac, _ = f_acc[id(blk)]
+            terms = max(use_frac(a) + use_frac(b) for _, a, _, b in blk.terms)
+            rd = frac_of(blk.rd)
+            base = use_frac(blk.add) if blk.add is not None else 0
+            frac = min(top_frac, max(terms, base, rd + 1))
+            f_acc[id(blk)] = max(frac, base, rd)
+        return frac_of, const_frac, f_acc
+
+    def finish(self, fmt, outputs, name="program", meta=None, stages=1, adder=True, peaks=None, headroom=4.0):
         """Schedule, allocate registers and produce the :class:`SimdProgram` for format ``fmt``.
 
         ``stages=2`` schedules for two-stage PEs (MAC results one cycle later, see
         :class:`hdl.simd_isa.SimdProgram`); ``adder=False`` for a program that leaves the ADD slot
-        unused (every addition on the MAC: same integer results, more cycles).
+        unused (every addition on the MAC: same integer results, more cycles).  ``peaks`` (the
+        ``(input peaks, per-instruction peaks)`` of a provisional run of this builder, see
+        :func:`sim.bitexact.simd.run_float`) selects formats per quantity (:meth:`_formats`) with
+        ``fmt.width`` bits; ``None`` = ``fmt`` for every register.
         """
         blocks = list(self.blocks)
         outputs = list(outputs)
@@ -378,7 +489,61 @@ class ProgramBuilder:
             blk.index = i
         mac_slots, add_slots, length = self._schedule(blocks, stages, adder,
                                                       {v.index for v in outputs if v.kind == "temp"})
-        n_const, n_in = len(self._const_list), len(self.inputs)
+        n_in = len(self.inputs)
+        W, F = fmt.width, fmt.frac
+        acc_width = 2 * W + ACC_GUARD_BITS
+        if peaks is not None:
+            frac_of, const_frac, f_acc = self._formats(blocks, mac_slots, add_slots, peaks, W, acc_width,
+                                                       headroom)
+        else:
+            frac_of = lambda v: F
+            const_frac = lambda values: F
+            f_acc = {id(blk): 2 * F for blk in blocks}
+
+        # Constant registers: one per (constant, format) in use; with one format, all in order.
+        const_rows, const_addr = [], {}
+
+        def caddr(v, frac):
+            if self.is_zero(v):
+                frac = F if peaks is None else W - 1
+            k = (v.index, frac)
+            if k not in const_addr:
+                const_addr[k] = len(const_rows)
+                const_rows.append((v.values, frac))
+            return const_addr[k]
+
+        caddr(self.zero, F)
+        if peaks is None:
+            for v in self._const_list:
+                caddr(v, F)
+
+        def use_addr_frac(v, frac=None):
+            """Address of ``v`` as an operand and the fraction bits it carries there; ``frac`` forces
+            the format of a constant (merges and additions take their result's format)."""
+            if v.kind == "const":
+                f = const_frac(v.values) if frac is None else frac
+                return ("const", caddr(v, f)), f
+            return (v.kind, v.index), frac_of(v)
+
+        # Pass 1: operand formats and shifts, constant registers in use.
+        emitted = []
+        for t in range(length):
+            mac, add = mac_slots[t], add_slots[t]
+            e = {}
+            if mac is not None:
+                blk = mac["blk"]
+                rd_frac = frac_of(blk.rd)
+                fa = f_acc[id(blk)]
+                (ka, fa_), (kb, fb_) = use_addr_frac(mac["a"]), use_addr_frac(mac["b"])
+                kc, fc = use_addr_frac(mac["c"], rd_frac if mac["c_is_fallback"] else None)
+                shift = fa_ + fb_ - fa
+                e["mac"] = dict(a=ka, b=kb, c=kc, pshl=max(0, -shift), pshr=max(0, shift),
+                                cshl=fa - fc if mac["acc_src"] == ACC_C else fa - rd_frac, rsh=fa - rd_frac)
+            if add is not None:
+                rd_frac = frac_of(add["rd"])
+                e["add"] = dict(x=use_addr_frac(add["x"], rd_frac)[0], y=use_addr_frac(add["y"], rd_frac)[0])
+            emitted.append(e)
+        n_const = len(const_rows)
 
         # Register allocation over cycles: a temp occupies its register from its write (end of
         # cycle w) through its last read; outputs get registers of their own (they stay readable
@@ -418,8 +583,13 @@ class ProgramBuilder:
             heapq.heappush(busy, (max(last_read.get(tmp, w + 1), w + 1), reg))
 
         def addr(v):
+            if isinstance(v, tuple):
+                kind, index = v
+                if kind == "const":
+                    return index
+                v = _V(kind, index)
             if v.kind == "const":
-                return v.index
+                return caddr(v, F if peaks is None else const_frac(v.values))
             if v.kind == "input":
                 return n_const + v.index
             return n_const + n_in + phys[v.index]
@@ -435,11 +605,15 @@ class ProgramBuilder:
 
         code = []
         counts = {"multiply": 0, "mac_add_or_merge": 0, "mac_idle": 0, "adder": 0}
+        shifts = dict(pshl=0, pshr=0, cshl=F, rsh=F)
         for t in range(length):
             mac, add = mac_slots[t], add_slots[t]
+            e = emitted[t]
             fields = {"a": 0, "b": 0}          # an idle MAC slot: 0 * 0, no write
             if mac is not None:
-                fields.update(a=addr(mac["a"]), b=addr(mac["b"]), c=addr(mac["c"]),
+                m = e["mac"]
+                shifts = {k: m[k] for k in ("pshl", "pshr", "cshl", "rsh")}
+                fields.update(a=addr(m["a"]), b=addr(m["b"]), c=addr(m["c"]),
                               rd=addr(mac["rd"]) if mac["rd"] is not None else 0, route=route_of(mac["src"]),
                               acc_src=mac["acc_src"], neg=mac["neg"], cneg=mac["cneg"], wb=mac["wb"],
                               mask=mac["mask"])
@@ -448,21 +622,31 @@ class ProgramBuilder:
                 counts["mac_add_or_merge" if trivial else "multiply"] += 1
             else:
                 counts["mac_idle"] += 1
+            fields.update(shifts)              # an idle slot repeats the shifts (no shifter for it)
             if add is not None:
-                fields.update(add_x=addr(add["x"]), add_y=addr(add["y"]), add_rd=addr(add["rd"]),
+                fields.update(add_x=addr(e["add"]["x"]), add_y=addr(e["add"]["y"]), add_rd=addr(add["rd"]),
                               add_route=route_of(add["src"]), add_y_en=add["y_en"], add_wb=True,
                               add_mask=add["mask"])
                 counts["adder"] += 1
             code.append(Instruction(**fields))
-        constants = tuple(tuple(int(x) for x in fmt.to_int([v.values[j] for v in self._const_list],
-                                                            name="program constant"))
-                          for j in range(self.lanes))
+        constants = tuple(tuple(int(FixedFormat(W, frac).to_int(values[j], name="program constant"))
+                                for values, frac in const_rows) for j in range(self.lanes))
         meta = dict(meta or {})
         counts["instructions"] = length
         meta["cycle_breakdown"] = counts
+        extra = {}
+        if peaks is not None:
+            extra = dict(const_fracs=tuple(frac for _, frac in const_rows),
+                         input_fracs=tuple(frac_of(v) for v in self.inputs),
+                         output_fracs=tuple(frac_of(v) if v.kind != "const" else
+                                            (W - 1 if self.is_zero(v) else const_frac(v.values)) for v in outputs))
+            fr = extra["input_fracs"] + extra["output_fracs"] + extra["const_fracs"]
+            meta["formats"] = {"mode": "per-quantity", "width": W, "frac_min": min(fr), "frac_max": max(fr),
+                               "inputs": list(extra["input_fracs"]), "outputs": list(extra["output_fracs"])}
         program = SimdProgram(lanes=self.lanes, fmt=fmt, constants=constants, n_inputs=n_in,
                               n_temps=max(1, n_phys), outputs=tuple(addr(v) for v in outputs),
-                              routes=tuple(routes), code=tuple(code), name=name, meta=meta, stages=stages)
+                              routes=tuple(routes), code=tuple(code), name=name, meta=meta, stages=stages,
+                              **extra)
         # cycles per sample = multiply + MAC slot adding/merging + MAC idle + input/output
         counts["io"] = program.period - length
         counts["overhead"] = program.period - counts["multiply"]

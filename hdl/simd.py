@@ -51,6 +51,10 @@ def instruction_layout(program):
         "add_x": unsigned(addr), "add_y": unsigned(addr), "add_rd": unsigned(addr),
         "add_route": unsigned(_bits(len(program.routes))), "add_y_en": unsigned(1), "add_wb": unsigned(1),
         "add_mask": unsigned(program.lanes),
+        "pshl": unsigned(_bits(max(i.pshl for i in program.code) + 1)),
+        "pshr": unsigned(_bits(max(i.pshr for i in program.code) + 1)),
+        "cshl": unsigned(_bits(max(i.cshl for i in program.code) + 1)),
+        "rsh": unsigned(_bits(max(i.rsh for i in program.code) + 1)),
     })
 
 
@@ -132,7 +136,8 @@ class SimdArray(wiring.Component):
             {"a": ins.a, "b": ins.b, "c": ins.c, "rd": ins.rd, "route": ins.route, "acc_src": ins.acc_src,
              "neg": int(ins.neg), "cneg": int(ins.cneg), "wb": int(ins.wb), "mask": ins.mask,
              "add_x": ins.add_x, "add_y": ins.add_y, "add_rd": ins.add_rd, "add_route": ins.add_route,
-             "add_y_en": int(ins.add_y_en), "add_wb": int(ins.add_wb), "add_mask": ins.add_mask}
+             "add_y_en": int(ins.add_y_en), "add_wb": int(ins.add_wb), "add_mask": ins.add_mask,
+             "pshl": ins.pshl, "pshr": ins.pshr, "cshl": ins.cshl, "rsh": ins.rsh}
             for ins in prog.code])
         rport = imem.read_port(domain="comb")
         ins = self.instruction
@@ -173,6 +178,16 @@ class SimdArray(wiring.Component):
         else:
             ctl, ctl_valid, ctl_first, ctl_last = ins, issue, self.pc == 0, at_last
 
+        # Alignment shifts (formats per quantity): a shifter only where the program varies the amount.
+        code = prog.code
+        max_pshl = max(i.pshl for i in code)
+        shifts_vary = {name: len({getattr(i, name) for i in code}) > 1 for name in ("pshl", "pshr", "cshl", "rsh")}
+        const_shift = {name: getattr(code[0], name) for name in ("pshl", "pshr", "cshl", "rsh")}
+
+        def shift_amount(name):
+            return getattr(ctl, name) if shifts_vary[name] else const_shift[name]
+
+        WIDE = max(AW, 2 * W + max_pshl, W + max(i.cshl for i in code)) + 2
         mac_ovf, add_ovf = [], []
         for j in range(P):
             a_loc = Signal(signed(W), name=f"pe{j}_a_local")
@@ -191,9 +206,12 @@ class SimdArray(wiring.Component):
             else:
                 prod_s, c_s = prod, c
             acc = Signal(signed(AW), name=f"pe{j}_acc")
-            c_shift = Signal(signed(AW), name=f"pe{j}_c_shift")
-            m.d.comb += c_shift.eq(Mux(ctl.cneg, -(c_s << F), c_s << F))
-            base = Signal(signed(AW), name=f"pe{j}_base")
+            aligned = Signal(signed(WIDE), name=f"pe{j}_aligned")
+            m.d.comb += aligned.eq((prod_s << shift_amount("pshl")) >> shift_amount("pshr"))
+            c_shift = Signal(signed(WIDE), name=f"pe{j}_c_shift")
+            c_wide = Signal(signed(WIDE), name=f"pe{j}_c_wide")
+            m.d.comb += [c_wide.eq(c_s << shift_amount("cshl")), c_shift.eq(Mux(ctl.cneg, -c_wide, c_wide))]
+            base = Signal(signed(WIDE), name=f"pe{j}_base")
             with m.Switch(ctl.acc_src):
                 with m.Case(ACC_ACC):
                     m.d.comb += base.eq(acc)
@@ -201,17 +219,24 @@ class SimdArray(wiring.Component):
                     m.d.comb += base.eq(c_shift)
                 with m.Default():
                     m.d.comb += base.eq(0)
+            acc_full = Signal(signed(WIDE), name=f"pe{j}_acc_full")
+            m.d.comb += acc_full.eq(Mux(ctl.neg, base - aligned, base + aligned))
             acc_next = Signal(signed(AW), name=f"pe{j}_acc_next")
-            m.d.comb += acc_next.eq(Mux(ctl.neg, base - prod_s, base + prod_s))
+            m.d.comb += acc_next.eq(acc_full[:AW].as_signed())
+            rsh = shift_amount("rsh")
             rounded = Signal(signed(AW), name=f"pe{j}_rounded")
-            m.d.comb += rounded.eq((acc_next + (1 << (F - 1))) >> F)
+            if shifts_vary["rsh"]:
+                m.d.comb += rounded.eq((acc_next + (Const(1, unsigned(AW)) << rsh >> 1)) >> rsh)
+            else:
+                m.d.comb += rounded.eq((acc_next + ((1 << rsh) >> 1)) >> rsh)
             enabled = Signal(name=f"pe{j}_enabled")
             m.d.comb += enabled.eq(ctl.mask[j])
             result = Signal(signed(W), name=f"pe{j}_result")
             m.d.comb += result.eq(Mux(enabled, rounded[:W].as_signed(), c_s))
             ovf = Signal(name=f"pe{j}_ovf")
-            m.d.comb += ovf.eq(ctl_valid & ctl.wb & enabled &
-                               ((rounded < prog.fmt.min_int) | (rounded > prog.fmt.max_int)))
+            m.d.comb += ovf.eq(ctl_valid & enabled &
+                               ((ctl.wb & ((rounded < prog.fmt.min_int) | (rounded > prog.fmt.max_int))) |
+                                (acc_full != acc_next)))
             mac_ovf.append(ovf)
 
             # ADD slot: x' + (y | 0), merge y in disabled lanes; single cycle.

@@ -12,17 +12,23 @@ multiply-accumulate (the *MAC slot*) and an addition (the *ADD slot*, an adder b
 
     # MAC slot
     a'   = reg[route(lane)][a]                 # operand a arrives through the shuffle network
-    p    = a' * reg[b]                         # W x W -> 2W bits, 2F fraction bits
-    base = 0 | acc | (+-reg[c] << F)           # acc_src = ZERO | ACC | C (sign: cneg)
-    acc  = base +- p                           # sign: neg;  accumulator of 2W + 4 bits
-    if wb:  reg[rd] = mask[lane] ? round(acc >> F) : reg[c]
+    p    = (a' * reg[b] << pshl) >> pshr       # W x W -> 2W bits, aligned to the accumulator
+    base = 0 | acc | (+-reg[c] << cshl)        # acc_src = ZERO | ACC | C (sign: cneg)
+    acc  = base +- p                           # sign: neg;  accumulator of acc_width bits
+    if wb:  reg[rd] = mask[lane] ? round(acc >> rsh) : reg[c]
     # ADD slot (its own network for operand x)
     x'   = reg[add_route(lane)][add_x]
     if add_wb:  reg[add_rd] = add_mask[lane] ? x' + (add_y_en ? reg[add_y] : 0) : reg[add_y]
 
-``round`` is round-half-up (add ``2**(F-1)`` then shift right arithmetically); a result that does
-not fit ``W`` bits in an enabled lane (either slot) sets the sticky overflow flag (the register keeps
-the wrapped value, as hardware does).  Disabled lanes write operand ``c`` / ``add_y`` instead (a
+With one format ``Q(I, F)`` for every register (the default) ``pshl = pshr = 0`` and
+``cshl = rsh = F``: products have ``2F`` fraction bits and so has the accumulator.  With formats per
+quantity (register ``r`` holding ``F_r`` fraction bits) the generator chooses a fraction position
+``F_acc`` per MAC chain and sets ``pshl - pshr = F_acc - F_a - F_b``, ``cshl = F_acc - F_c``,
+``rsh = F_acc - F_rd`` (``>> pshr`` floors: it drops bits far below the result's LSB).
+``round`` is round-half-up (add ``2**(rsh-1)`` then shift right arithmetically); a result that does
+not fit ``W`` bits in an enabled lane (either slot), or an accumulator value that does not fit
+``acc_width`` bits, sets the sticky overflow flag (the register keeps the wrapped value, as hardware
+does).  Disabled lanes write operand ``c`` / ``add_y`` instead (a
 *merge*): that is how a boundary lane gets its boundary value (``z_0``, ``f_{n+1}``) and a doubling
 lane without a partner keeps its value, with no extra cycle.  The ADD slot computes exactly what the
 MAC computes for ``x * 1.0 + y`` (``1.0`` is the code ``2**F``: the product has no fraction bits to
@@ -38,7 +44,7 @@ instruction, so samples overlap and a sample costs :attr:`SimdProgram.period` = 
 in steady state (one more if the last instruction reads an input).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -72,6 +78,10 @@ class Instruction:
     add_y_en: bool = False
     add_wb: bool = False
     add_mask: int = 0
+    pshl: int = 0
+    pshr: int = 0
+    cshl: object = None    # None: the program's fmt.frac (one format for every register)
+    rsh: object = None     # None: the program's fmt.frac
 
     def reads(self):
         """Register addresses the instruction reads (both slots)."""
@@ -104,7 +114,12 @@ class SimdProgram:
         Free-form description for reports (element layout, formats, counts).
     stages : int
         PE pipeline depth: 1 (read, multiply, accumulate, write in one cycle) or 2 (a register after
-        the multiplier; an instruction may then not read the result of the one just before it).
+        the multiplier: the MAC slot writes one cycle later).
+    acc_bits : int
+        Accumulator width; 0 (default) = ``2W + ACC_GUARD_BITS``.
+    const_fracs, input_fracs, output_fracs : tuple of int
+        Fraction bits of every constant, input and output register when the formats differ per
+        quantity; empty (default) = ``fmt.frac`` for all.
     """
     lanes: int
     fmt: FixedFormat
@@ -117,11 +132,26 @@ class SimdProgram:
     name: str = "program"
     meta: dict = field(default_factory=dict, compare=False, hash=False)
     stages: int = 1
+    acc_bits: int = 0
+    const_fracs: tuple = ()
+    input_fracs: tuple = ()
+    output_fracs: tuple = ()
 
     def __post_init__(self):
         lanes_log2(self.lanes)
         if self.fmt.frac < 1:
             raise ValueError(f"SimdProgram fmt must have frac >= 1, not {self.fmt}")
+        F = self.fmt.frac
+        object.__setattr__(self, "code", tuple(
+            replace(ins, cshl=F if ins.cshl is None else ins.cshl, rsh=F if ins.rsh is None else ins.rsh)
+            for ins in self.code))
+        if self.acc_bits and not 2 * self.fmt.width <= self.acc_bits <= 4 * self.fmt.width:
+            raise ValueError(f"acc_bits must be 0 or in {2 * self.fmt.width}..{4 * self.fmt.width}, not {self.acc_bits}")
+        for name, count in (("const_fracs", len(self.constants[0]) if self.constants else 0),
+                            ("input_fracs", self.n_inputs), ("output_fracs", len(self.outputs))):
+            fr = getattr(self, name)
+            if fr and (len(fr) != count or not all(0 <= f < self.fmt.width for f in fr)):
+                raise ValueError(f"{name} must have {count} entries in 0..{self.fmt.width - 1}, not {fr!r}")
         if len(self.constants) != self.lanes:
             raise ValueError(f"constants must have one row per lane ({self.lanes}), not {len(self.constants)}")
         widths = {len(row) for row in self.constants}
@@ -144,6 +174,9 @@ class SimdProgram:
             for name in ("route", "add_route"):
                 if not 0 <= getattr(ins, name) < len(self.routes):
                     raise ValueError(f"instruction {pc}: {name} {getattr(ins, name)} not in the route table")
+            for name in ("pshl", "pshr", "cshl", "rsh"):
+                if not 0 <= getattr(ins, name) <= self.acc_width:
+                    raise ValueError(f"instruction {pc}: {name}={getattr(ins, name)} outside 0..{self.acc_width}")
             for name in ("mask", "add_mask"):
                 if not 0 <= getattr(ins, name) < (1 << self.lanes):
                     raise ValueError(f"instruction {pc}: {name} {getattr(ins, name):#x} has bits beyond "
@@ -186,7 +219,21 @@ class SimdProgram:
 
     @property
     def acc_width(self):
-        return 2 * self.fmt.width + ACC_GUARD_BITS
+        return self.acc_bits or 2 * self.fmt.width + ACC_GUARD_BITS
+
+    @property
+    def uniform(self):
+        """One format (``fmt``) for every register: no alignment shifts."""
+        return not (self.const_fracs or self.input_fracs or self.output_fracs)
+
+    def const_frac(self, k):
+        return self.const_fracs[k] if self.const_fracs else self.fmt.frac
+
+    def input_frac(self, k):
+        return self.input_fracs[k] if self.input_fracs else self.fmt.frac
+
+    def output_frac(self, t):
+        return self.output_fracs[t] if self.output_fracs else self.fmt.frac
 
     @property
     def period(self):

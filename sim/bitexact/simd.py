@@ -2,7 +2,7 @@
 
 It executes a :class:`hdl.simd_isa.SimdProgram` with exactly the integer semantics of the RTL (see
 the instruction description in :mod:`hdl.simd_isa`): products of ``W``-bit codes, a ``2W + 4``-bit
-accumulator, round-half-up write-back, the exact ``W``-bit additions of the ADD slot, merge of operand
+accumulator (with the alignment shifts of per-quantity formats), round-half-up write-back, the exact ``W``-bit additions of the ADD slot, merge of operand
 ``c`` / ``add_y`` in disabled lanes, overflow of enabled lanes only, and the write timing of both slots.  :func:`run_float` executes the same program in float64 (no rounding, no wrap) to measure
 the value range of every register, which is how :mod:`gen.program` chooses formats.
 """
@@ -16,8 +16,12 @@ __all__ = ["run", "run_float", "int_dtype"]
 
 
 def int_dtype(program):
-    """numpy dtype holding the accumulator: int64 when ``2W + 4 <= 63`` bits, else Python ints."""
-    return np.int64 if program.acc_width <= 63 else object
+    """numpy dtype for the accumulator arithmetic: int64 when every intermediate (aligned product,
+    shifted ``c``, their sum) fits 63 bits, else Python ints."""
+    W = program.fmt.width
+    widest = max([program.acc_width] + [2 * W + ins.pshl + 1 for ins in program.code]
+                 + [W + ins.cshl + 1 for ins in program.code])
+    return np.int64 if widest <= 62 else object
 
 
 def _sources(program):
@@ -62,8 +66,8 @@ def run(program, inputs):
     acc = np.zeros((n, lanes), dtype=dtype)
     overflow = np.zeros(n, dtype=bool)
     sources = _sources(program)
-    F = fmt.frac
-    half = 1 << (F - 1)
+    AW = program.acc_width
+    lo, hi = -(1 << (AW - 1)), (1 << (AW - 1)) - 1
     pending = None            # stages=2: the MAC write of the previous instruction
     for ins in program.code:
         # reads (start of the cycle)
@@ -74,18 +78,25 @@ def run(program, inputs):
         y = regs[:, :, ins.add_y]
         # MAC slot
         prod = a * b
+        if ins.pshl:
+            prod = prod * (1 << ins.pshl)
+        if ins.pshr:
+            prod = prod >> ins.pshr
         if ins.acc_src == ACC_ZERO:
             base_v = np.zeros_like(acc)
         elif ins.acc_src == ACC_ACC:
             base_v = acc
         else:
-            base_v = -(c * (1 << F)) if ins.cneg else c * (1 << F)
-        acc = wrap(base_v - prod if ins.neg else base_v + prod, program.acc_width)
+            base_v = -(c * (1 << ins.cshl)) if ins.cneg else c * (1 << ins.cshl)
+        full = base_v - prod if ins.neg else base_v + prod
+        if ins.mask:
+            overflow |= (((full < lo) | (full > hi)) & _enabled(ins.mask, lanes)).any(axis=1)
+        acc = wrap(full, AW)
         writes = []
         mac_write = None
         if ins.wb:
             enabled = _enabled(ins.mask, lanes)
-            rounded = (acc + half) >> F
+            rounded = (acc + ((1 << ins.rsh) >> 1)) >> ins.rsh
             overflow |= (((rounded < fmt.min_int) | (rounded > fmt.max_int)) & enabled).any(axis=1)
             mac_write = (ins.rd, np.where(enabled, wrap(rounded, fmt.width), c))
         # ADD slot
@@ -107,18 +118,22 @@ def run(program, inputs):
     return outs.astype(np.int64) if dtype is np.int64 else outs, overflow
 
 
-def run_float(program, inputs, constants=None):
+def run_float(program, inputs, constants=None, by_instruction=False):
     """Execute ``program`` in float64 on real-valued ``inputs`` (N, lanes, n_inputs).
 
-    ``constants`` (lanes, n_const) real values default to the program's codes times one LSB.
+    ``constants`` (lanes, n_const) real values default to the program's codes times their LSB.
     Returns ``(outputs, peak)`` where ``peak[r]`` is the largest magnitude register ``r`` held in an
-    enabled lane (inputs and constants included).
+    enabled lane (inputs and constants included); with ``by_instruction`` also a dict of the largest
+    magnitudes per instruction ``pc`` in enabled lanes: ``("mac", pc)`` the MAC result written,
+    ``("add", pc)`` the ADD result written, ``("acc", pc)`` the accumulator.
     """
+    per_pc = {}
     fmt = program.fmt
     inputs = np.asarray(inputs, dtype=np.float64)
     n, lanes = inputs.shape[0], program.lanes
     regs = np.zeros((n, lanes, program.n_regs))
-    consts = (np.asarray(program.constants, dtype=np.float64) * fmt.lsb if constants is None
+    lsbs = np.array([2.0 ** -program.const_frac(k) for k in range(program.n_const)])
+    consts = (np.asarray(program.constants, dtype=np.float64) * lsbs[None, :] if constants is None
               else np.asarray(constants, dtype=np.float64))
     regs[:, :, :program.n_const] = consts[None]
     base = program.input_base
@@ -129,7 +144,7 @@ def run_float(program, inputs, constants=None):
     acc_peak = 0.0
     sources = _sources(program)
     pending = None
-    for ins in program.code:
+    for pc, ins in enumerate(program.code):
         a = regs[:, sources[ins.route], ins.a]
         prod = a * regs[:, :, ins.b]
         c = regs[:, :, ins.c]
@@ -138,14 +153,17 @@ def run_float(program, inputs, constants=None):
         base_v = (0.0 if ins.acc_src == ACC_ZERO else acc if ins.acc_src == ACC_ACC
                   else (-c if ins.cneg else c))
         acc = base_v - prod if ins.neg else base_v + prod
+        mac_en = _enabled(ins.mask, lanes)[0]
+        per_pc["acc", pc] = float(np.abs(acc[:, mac_en]).max()) if mac_en.any() else 0.0
         writes, mac_write = [], None
         for wb, rd, mask, value, other in ((ins.wb, ins.rd, ins.mask, acc, c),
                                            (ins.add_wb, ins.add_rd, ins.add_mask, x + y if ins.add_y_en else x, y)):
             if not wb:
                 continue
             enabled = _enabled(mask, lanes)[0]
-            if enabled.any():
-                peak[rd] = max(peak[rd], float(np.abs(value[:, enabled]).max()))
+            top = float(np.abs(value[:, enabled]).max()) if enabled.any() else 0.0
+            peak[rd] = max(peak[rd], top)
+            per_pc["mac" if value is acc else "add", pc] = top
             result = (rd, np.where(enabled[None, :], value, other))
             if value is acc:
                 mac_write = result
@@ -159,4 +177,6 @@ def run_float(program, inputs, constants=None):
             regs[:, :, rd] = value
     if pending is not None:
         regs[:, :, pending[0]] = pending[1]
+    if by_instruction:
+        return regs[:, :, list(program.outputs)], peak, per_pc
     return regs[:, :, list(program.outputs)], peak
