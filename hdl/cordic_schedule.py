@@ -433,7 +433,10 @@ def _assemble(config, guard, zguard):
     if config.correction and "rotation" in config.modes:
         rmax = max(zbounds[f][-1] for f in config.functions)
         zbits = rmax.bit_length() + 1
-        tcut = max(0, Fz - rmax.bit_length() - 2)
+        # Operand truncation: the dropped low bits of x/y err by < |z_n| 2^(t - Fz) internal LSB;
+        # allow 1/16 output LSB (2^(guard - 4)).  This keeps the products small: 18 x 18 bits,
+        # one DSP multiplier each, for the default 24-bit PE.
+        tcut = max(0, Fz - rmax.bit_length() + guard - 4)
         last = max(i for i, op in enumerate(ops) if op.kind == "rot")
         while last + 1 < len(ops) and ops[last + 1].kind == "scale" and ops[last + 1].merged:
             last += 1

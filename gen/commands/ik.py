@@ -25,7 +25,7 @@ __all__ = ["register", "solve_ik", "plan_from_args", "add_pipeline_options", "bu
            "run_rtl", "model_angles", "accuracy"]
 
 ARCHS = ("serial", "unrolled")
-_EXCLUDE = ("function", "mode", "arch", "frac")
+_EXCLUDE = ("function", "mode", "arch", "frac", "flow-control")   # the pipeline sets flow control
 
 
 def _add_common(parser, *, width_default=None):

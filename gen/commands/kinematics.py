@@ -280,7 +280,7 @@ def register(registry):
                         "(default: centred)")
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="PE architecture for --unit cycle (default: unrolled)")
-    add_cordic_options(p, exclude=("function", "mode", "arch", "frac"), title="PE options (--unit cycle)")
+    add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (--unit cycle)")
     p.add_argument("--json", default=None, help="write the schedule as JSON")
     p.add_argument("--dot", default=None, help="write the balanced graph for Graphviz")
     p.add_argument("--ranges", default=None,
@@ -301,7 +301,7 @@ def register(registry):
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="model/rtl: PE architecture (default: unrolled)")
     p.add_argument("--vcd", default=None, help="rtl: write a VCD waveform")
-    add_cordic_options(p, exclude=("function", "mode", "arch", "frac"), title="PE options (model/rtl)")
+    add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (model/rtl)")
 
     p = registry.design("eval", "fk", _cmd_eval_fk, help="forward kinematics of joint vectors")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file")
