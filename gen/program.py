@@ -38,7 +38,7 @@ largest magnitude any register takes, ``headroom`` 4 by default; ``F = width - I
 outside that envelope are flagged by the array's ``overflow`` output, never silently wrong.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 
 import numpy as np
@@ -433,7 +433,7 @@ class ProgramBuilder:
             top = max(abs(x) for x in values)
             if top == 0:
                 return width - 1
-            frac = width - (2 + math.floor(math.log2(top)))
+            frac = min(width - 1, width - (2 + math.floor(math.log2(top))))
             while frac > 0 and not fits(values, frac):
                 frac -= 1
             return frac
@@ -871,11 +871,11 @@ def recurrence_inputs(program, elements):
     flat = arr.reshape(N, n, ncomp)
     layout = Layout(n, program.lanes)
     codes = np.zeros((N, program.lanes, program.n_inputs), dtype=np.int64)
-    q = program.fmt.to_int(flat, name="recurrence element")
+    real = np.zeros((N, program.lanes, program.n_inputs))
     for e in range(n):
         j, t = layout.place(e)
-        codes[:, j, t * ncomp:(t + 1) * ncomp] = q[:, e, :]
-    return codes
+        real[:, j, t * ncomp:(t + 1) * ncomp] = flat[:, e, :]
+    return program.input_codes(real, name="recurrence element")
 
 
 def recurrence_outputs(program, outputs):
@@ -888,7 +888,7 @@ def recurrence_outputs(program, outputs):
     res = np.zeros((N, n, ncomp))
     for e in range(n):
         j, t = layout.place(e)
-        res[:, e, :] = program.fmt.to_float(outputs[:, j, t * ncomp:(t + 1) * ncomp].astype(np.int64))
+        res[:, e, :] = program.output_values(outputs[:, j, :])[:, t * ncomp:(t + 1) * ncomp]
     return res.reshape((N, n, 3) if ncomp == 3 else (N, n, 3, 3))
 
 
@@ -1159,7 +1159,7 @@ def _dyn_inputs_real(robot, layout, q, qd, qdd, f_ext=None, n_ext=None, external
 
 def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, rate_scale=1.0,
                      headroom=4.0, samples=512, seed=12345, external=False, load_scale=10.0, stages=1,
-                     adder=True):
+                     adder=True, formats="uniform"):
     """The whole Newton-Euler torque computation for ``robot`` on ``lanes`` PEs.
 
     Parameters
@@ -1184,6 +1184,11 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     adder : bool
         Schedule additions onto the ADD slot (default); ``False`` runs every operation on the MAC
         (the same integer results: for comparison with the machine without the adder).
+    formats : str
+        ``"uniform"`` (default): one format ``Q(I, W - I)`` for every register (module docstring).
+        ``"per-quantity"``: every quantity gets the fraction bits its own range allows, from the
+        same sampled states and headroom (:meth:`ProgramBuilder._formats`); the MAC aligns products
+        by per-instruction shifts.  Not with ``fmt``.
     """
     from sim.bitexact.simd import run_float
     from gen.testrobots import random_states
@@ -1192,17 +1197,28 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     meta = {"kind": "dynamics", "robot": robot.name, "n": robot.n, "slots": layout.slots,
             "used_lanes": layout.used_lanes, "joints": [lk.joint for lk in robot.links],
             "external": external, "schedules": schedules}
+    if formats not in ("uniform", "per-quantity"):
+        raise ValueError(f"formats must be 'uniform' or 'per-quantity', not {formats!r}")
+    if formats == "per-quantity" and fmt is not None:
+        raise ValueError("fmt fixes one format for every register; it cannot be combined with formats='per-quantity'")
     if fmt is None:
-        prov = b.finish(_PROVISIONAL, tau, name="provisional", adder=adder)
+        prov = b.finish(_PROVISIONAL, tau, name="provisional", stages=stages, adder=adder)
         q, qd, qdd = random_states(robot, samples, seed=seed, scale=rate_scale)
         loads = {}
         if external:
             rng = np.random.default_rng(seed + 1)
             loads = dict(f_ext=rng.normal(scale=load_scale, size=(samples, 3)),
                          n_ext=rng.normal(scale=load_scale, size=(samples, 3)))
-        _, peak = run_float(prov, _dyn_inputs_real(robot, layout, q, qd, qdd, external=external, **loads))
+        _, peak, per_pc = run_float(prov, _dyn_inputs_real(robot, layout, q, qd, qdd, external=external, **loads),
+                                    by_instruction=True)
         fmt = choose_format(float(peak.max()), width, headroom)
-        meta.update(peak=float(peak.max()), headroom=headroom, rate_scale=rate_scale)
+        meta.update(peak=float(peak.max()), headroom=headroom, rate_scale=rate_scale, formats=formats)
+        if formats == "per-quantity":
+            inputs = {("input", k): float(peak[prov.input_base + k]) for k in range(prov.n_inputs)}
+            prog = b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages, adder=adder,
+                            peaks=(inputs, per_pc), headroom=headroom)
+            nominal = FixedFormat(width, max(1, min(prog.output_fracs)))
+            return replace(prog, fmt=nominal)
     return b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages, adder=adder)
 
 
@@ -1212,8 +1228,8 @@ def dynamics_inputs(program, robot, q, qd, qdd, f_ext=None, n_ext=None):
     ``f_ext, n_ext`` ((3,) or (N, 3)) need a program generated with ``external=True``.
     """
     layout = Layout(robot.n, program.lanes)
-    return program.fmt.to_int(_dyn_inputs_real(robot, layout, q, qd, qdd, f_ext, n_ext,
-                                               program.meta.get("external", False)), name="joint state")
+    return program.input_codes(_dyn_inputs_real(robot, layout, q, qd, qdd, f_ext, n_ext,
+                                                program.meta.get("external", False)), name="joint state")
 
 
 def dynamics_outputs(program, robot, outputs):
@@ -1223,5 +1239,5 @@ def dynamics_outputs(program, robot, outputs):
     tau = np.zeros((outputs.shape[0], robot.n))
     for e in range(robot.n):
         j, t = layout.place(e)
-        tau[:, e] = program.fmt.to_float(outputs[:, j, t].astype(np.int64))
+        tau[:, e] = program.output_values(outputs[:, j, :])[:, t]
     return tau

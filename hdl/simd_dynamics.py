@@ -11,8 +11,10 @@
    rotation, gain compensated), one joint per cycle, and collects ``(cos theta_e, sin theta_e)``;
 3. offers ``cos, sin, d, qd, qdd`` of every joint to the array as one input sample.
 
-The CORDIC format is ``Q4.F`` with ``F`` the array's fraction bits, so its outputs are array codes
-without conversion.  While the array computes sample ``k`` the front end prepares sample ``k + 1``,
+The CORDIC format is ``Q4.F`` with ``F`` the fraction bits of the array's cos/sin inputs, so its
+outputs are array codes without conversion; the state codes are ``q`` in that angle format
+(revolute) or in the format of ``d`` (prismatic), ``qd`` and ``qdd`` in the formats of their array
+inputs (:func:`state_codes`; with one format for every register all of these are the array's).  While the array computes sample ``k`` the front end prepares sample ``k + 1``,
 so a torque set still costs :attr:`SimdProgram.cycles` array cycles in steady state; the first one
 waits ``n + CORDIC latency + 2`` cycles more.  A CORDIC ``invalid`` flag is ORed into the ``overflow``
 bit of that sample's output.  :func:`front_end_model` is the bit-exact model of steps 1-3.
@@ -36,9 +38,30 @@ N_STATE = 3   # q, qd, qdd per slot
 DYN_INPUTS = 5  # cos, sin, d, qd, qdd per slot (gen.program.DYN_INPUTS)
 
 
+def trig_frac(program):
+    """Fraction bits of the array's cos/sin inputs (one format for all of them, checked)."""
+    fracs = {program.input_frac(DYN_INPUTS * t + k) for t in range(program.n_inputs // DYN_INPUTS)
+             for k in (0, 1)}
+    if len(fracs) != 1:
+        raise ValueError(f"the CORDIC front end needs one format for every cos/sin input, not fractions {sorted(fracs)}")
+    return fracs.pop()
+
+
+def _state_fracs(program, robot, layout):
+    """Fraction bits of q, qd, qdd of every element: q revolute in the CORDIC angle format, q
+    prismatic in the format of d, qd and qdd in their array inputs' formats."""
+    out = []
+    for e, lk in enumerate(robot.links):
+        _, t = layout.place(e)
+        base = DYN_INPUTS * t
+        fq = trig_frac(program) if lk.joint == "revolute" else program.input_frac(base + 2)
+        out.append((fq, program.input_frac(base + 3), program.input_frac(base + 4)))
+    return out
+
+
 def cordic_config_for(program, **overrides):
-    """The CORDIC PE configuration matching ``program``'s format: ``Q4.F``, ``F + 2`` iterations."""
-    F = program.fmt.frac
+    """The CORDIC PE configuration matching ``program``'s cos/sin format: ``Q4.F``, ``F + 2`` iterations."""
+    F = trig_frac(program)
     kw = dict(width=F + 4, frac=F, iterations=min(F + 2, F + 8), function="circular", mode="rotation",
               compensation="multiply", architecture="unrolled")
     kw.update(overrides)
@@ -55,22 +78,30 @@ def _elements(program, robot):
 
 
 def _angle_constants(program, robot):
-    fmt = program.fmt
-    theta0 = [int(fmt.to_int(lk.theta, name=f"link {e + 1} theta")) for e, lk in enumerate(robot.links)]
-    d0 = [int(fmt.to_int(lk.d, name=f"link {e + 1} d")) for e, lk in enumerate(robot.links)]
-    pi = int(round(math.pi * (1 << fmt.frac)))
+    """theta0 codes (CORDIC angle format, ``W + 2`` bits), d0 codes (format of d), pi (angle format)."""
+    from hdl.fixed import FixedFormat
+    layout = _elements(program, robot)[0]
+    W, F = program.fmt.width, trig_frac(program)
+    angle = FixedFormat(min(62, W + 2), F)
+    theta0 = [int(angle.to_int(lk.theta, name=f"link {e + 1} theta")) for e, lk in enumerate(robot.links)]
+    d0 = [int(FixedFormat(W, program.input_frac(DYN_INPUTS * layout.place(e)[1] + 2)).to_int(
+        lk.d, name=f"link {e + 1} d")) for e, lk in enumerate(robot.links)]
+    pi = int(round(math.pi * (1 << F)))
     return theta0, d0, pi
 
 
 def state_codes(program, robot, q, qd, qdd):
     """Joint states (N, n) each -> front-end input codes ``(N, lanes, 3 * slots)`` (q, qd, qdd per slot)."""
+    from hdl.fixed import FixedFormat
     layout, places = _elements(program, robot)
+    fracs = _state_fracs(program, robot, layout)
     q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))
     N = q.shape[0]
     codes = np.zeros((N, program.lanes, N_STATE * layout.slots), dtype=np.int64)
     for e, (j, t) in enumerate(places):
         for k, arr in enumerate((q, qd, qdd)):
-            codes[:, j, N_STATE * t + k] = program.fmt.to_int(arr[:, e], name="joint state")
+            codes[:, j, N_STATE * t + k] = FixedFormat(program.fmt.width, fracs[e][k]).to_int(
+                arr[:, e], name="joint state")
     return codes
 
 
@@ -83,7 +114,7 @@ def front_end_model(program, robot, config, codes):
     N = codes.shape[0]
     out = np.zeros((N, program.lanes, DYN_INPUTS * layout.slots), dtype=np.int64)
     invalid = np.zeros(N, dtype=bool)
-    one = 1 << program.fmt.frac
+    one = 1 << trig_frac(program)
     for e, (j, t) in enumerate(places):
         q, qd, qdd = (codes[:, j, N_STATE * t + k] for k in range(3))
         rev = robot.links[e].joint == "revolute"
@@ -99,7 +130,7 @@ def front_end_model(program, robot, config, codes):
         out[:, j, base + 4] = qdd
     fmt = program.fmt
     if ((out < fmt.min_int) | (out > fmt.max_int)).any():
-        raise ValueError(f"joint offsets d0 + q do not fit {fmt}")
+        raise ValueError(f"joint offsets d0 + q do not fit {fmt.width} bits")
     return out, invalid
 
 
@@ -118,8 +149,9 @@ class SimdDynamics(wiring.Component):
         self.program = program
         self.robot = robot
         self.cordic_config = cordic_config or cordic_config_for(program)
-        if self.cordic_config.frac != program.fmt.frac:
-            raise ValueError(f"cordic_config.frac must equal the array's frac {program.fmt.frac}")
+        if self.cordic_config.frac != trig_frac(program):
+            raise ValueError(f"cordic_config.frac must equal the fraction bits {trig_frac(program)} of the "
+                             f"array's cos/sin inputs")
         self.array = SimdArray(program)
         self.layout, self.places = _elements(program, robot)
         W = program.fmt.width
@@ -142,7 +174,7 @@ class SimdDynamics(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         prog, robot = self.program, self.robot
-        W, Fa = prog.fmt.width, prog.fmt.frac
+        W, Fa = prog.fmt.width, trig_frac(prog)
         cfg = self.cordic_config
         CW = cfg.width
         n = robot.n

@@ -235,6 +235,22 @@ class SimdProgram:
     def output_frac(self, t):
         return self.output_fracs[t] if self.output_fracs else self.fmt.frac
 
+    def input_codes(self, values, name="input"):
+        """Real input values ``(..., n_inputs)`` -> codes in each input register's format (checked)."""
+        values = np.asarray(values, dtype=np.float64)
+        if self.uniform:
+            return self.fmt.to_int(values, name=name)
+        codes = np.zeros(values.shape, dtype=np.int64)
+        for k in range(self.n_inputs):
+            codes[..., k] = FixedFormat(self.fmt.width, self.input_frac(k)).to_int(values[..., k], name=name)
+        return codes
+
+    def output_values(self, codes):
+        """Output codes ``(..., n_outputs)`` -> real values (each output register's format)."""
+        codes = np.asarray(codes).astype(np.int64)
+        scale = np.array([2.0 ** -self.output_frac(t) for t in range(len(self.outputs))])
+        return codes * scale
+
     @property
     def period(self):
         """Clock cycles per sample in steady state (inputs offered in time, outputs taken): ``len(code)``.

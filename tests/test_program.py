@@ -100,20 +100,40 @@ def test_puma_cycle_budget():
     assert without.cycles >= program.cycles + 40
 
 
-@pytest.mark.parametrize("name,lanes,stages", [("puma560", 8, 1), ("stanford", 8, 2), ("chain12", 8, 1)])
-def test_adder_schedule_same_integers_as_mac_only(name, lanes, stages):
+@pytest.mark.parametrize("name,lanes,stages,formats", [("puma560", 8, 1, "uniform"), ("stanford", 8, 2, "uniform"),
+                                                        ("chain12", 8, 1, "uniform"),
+                                                        ("puma560", 8, 2, "per-quantity")])
+def test_adder_schedule_same_integers_as_mac_only(name, lanes, stages, formats):
     """The ADD slot computes exactly what the MAC computes for x * 1 + y: a program using it and one
     running everything on the MAC (another schedule, other registers) give the same codes."""
     robot = {"puma560": lambda: load_robot("puma560"), "stanford": stanford,
              "chain12": lambda: chain(12, seed=2)}[name]()
-    with_adder = dynamics_program(robot, lanes=lanes, stages=stages)
-    mac_only = dynamics_program(robot, lanes=lanes, stages=stages, adder=False)
+    with_adder = dynamics_program(robot, lanes=lanes, stages=stages, formats=formats)
+    mac_only = dynamics_program(robot, lanes=lanes, stages=stages, adder=False, formats=formats)
     assert with_adder.fmt == mac_only.fmt and with_adder.code != mac_only.code
+    assert with_adder.input_fracs == mac_only.input_fracs and with_adder.output_fracs == mac_only.output_fracs
     q, qd, qdd = random_states(robot, 100, seed=21, scale=3.0)
     codes = dynamics_inputs(with_adder, robot, q, qd, qdd)
     a, ovf_a = run(with_adder, codes)
     b, ovf_b = run(mac_only, codes)
     assert np.array_equal(a, b) and np.array_equal(ovf_a, ovf_b)
+
+
+@pytest.mark.parametrize("name,lanes", [("puma560", 8), ("stanford", 8), ("chain12", 8)])
+def test_per_quantity_formats(name, lanes):
+    """Formats per quantity: within 1e-3 at 24 bits where one format is not, overflow still flagged."""
+    robot = {"puma560": lambda: load_robot("puma560"), "stanford": stanford,
+             "chain12": lambda: chain(12, seed=2)}[name]()
+    per = dynamics_program(robot, lanes=lanes, width=24, formats="per-quantity")
+    uni = dynamics_program(robot, lanes=lanes, width=24)
+    assert per.cycles == uni.cycles and not per.uniform and uni.uniform
+    assert len(set(per.input_fracs + per.output_fracs + per.const_fracs)) > 3
+    r_per, ovf = _max_rel(robot, per)
+    r_uni, _ = _max_rel(robot, uni)
+    assert not ovf.any() and r_per <= 1e-3 and r_per < r_uni / 20
+    q, qd, qdd = random_states(robot, 50, seed=9, scale=10.0)
+    out, ovf = run(per, dynamics_inputs(per, robot, q, qd, qdd))
+    assert ovf.any()
 
 
 def test_wider_is_more_accurate_and_overflow_flagged():

@@ -188,6 +188,42 @@ def test_add_slot_semantics_and_timing():
     assert out2[0].tolist() == [[0, -16], [0, 0]]            # r4 was still 0 when read in cycle 2
 
 
+def test_accumulator_overflow_flagged():
+    # W = 8, 16-bit accumulator: c << 10 does not fit it although the rounded result would wrap into range
+    code = [Instruction(a=0, b=0, c=2, rd=4, acc_src=ACC_C, cshl=10, rsh=10, wb=True, mask=0b11)]
+    program = SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=2, n_temps=2,
+                          outputs=(4,), routes=(SimdProgram.identity_route(2),), code=tuple(code), acc_bits=16)
+    inputs = np.array([[[40, 0], [3, 0]]])          # lane 0: 40 << 10 overflows; lane 1: 3 << 10 fits
+    out, ovf, _ = simulate(program, inputs)
+    ref, ref_ovf = run(program, inputs)
+    assert np.array_equal(out, ref) and ovf.tolist() == ref_ovf.tolist() == [True]
+    assert out[0, 1, 0] == 3
+    with pytest.raises(ValueError, match="rsh=99"):
+        SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=2, n_temps=2,
+                    outputs=(4,), routes=(SimdProgram.identity_route(2),), code=(Instruction(a=0, b=0, rsh=99),))
+
+
+@pytest.mark.parametrize("trig", ["host", "cordic"])
+def test_per_quantity_formats_rtl_equals_model(trig):
+    from hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+    robot = load_robot("puma560") if trig == "host" else stanford()
+    program = dynamics_program(robot, width=24, formats="per-quantity", stages=2 if trig == "host" else 1)
+    q, qd, qdd = random_states(robot, 2, seed=13)
+    if trig == "host":
+        codes = dynamics_inputs(program, robot, q, qd, qdd)
+        out, ovf, _ = simulate(program, codes, out_ready_prob=0.7, seed=4)
+    else:
+        state = state_codes(program, robot, q, qd, qdd)
+        out, ovf, _ = simulate_dynamics(program, robot, state, seed=4)
+        codes, inv = front_end_model(program, robot, cordic_config_for(program), state)
+        assert not inv.any()
+    ref, ref_ovf = run(program, codes)
+    assert np.array_equal(out, ref) and not ovf.any() and not ref_ovf.any()
+    tau = dynamics_outputs(program, robot, out)
+    gold = ne_base(robot, q, qd, qdd)
+    assert (np.abs(tau - gold).max(axis=1) / np.abs(gold).max(axis=1)).max() <= 1e-4
+
+
 def test_program_validation_of_the_add_slot():
     with pytest.raises(ValueError, match="same cycle"):
         _add_program([Instruction(a=2, b=1, rd=4, wb=True, add_x=2, add_rd=4, add_wb=True)])

@@ -28,6 +28,8 @@ def register(registry):
                    help="word width of the SIMD hardware (model/rtl; default: the SIMD area's)")
     p.add_argument("--trig", choices=("cordic", "host"), default=None,
                    help="model/rtl: sin/cos from the CORDIC front end (default) or computed on the host")
+    p.add_argument("--formats", choices=("uniform", "per-quantity"), default=None,
+                   help="model/rtl: one fixed-point format for every register (default) or one per quantity")
     p.add_argument("--f-ext", type=float, nargs=3, metavar=("FX", "FY", "FZ"), default=None,
                    help="force the last link exerts on the environment, base coordinates, N")
     p.add_argument("--n-ext", type=float, nargs=3, metavar=("NX", "NY", "NZ"), default=None,
@@ -86,7 +88,7 @@ def eval_dynamics(args):
         f_ext, n_ext = wrench[:, :3], wrench[:, 3:]
         args.f_ext, args.n_ext = f_ext, n_ext      # the SIMD backend sees (and rejects) it too
     if args.backend == "golden":
-        for option in ("pes", "width", "trig"):
+        for option in ("pes", "width", "trig", "formats"):
             if getattr(args, option) is not None:
                 raise CliError(f"--{option} configures the SIMD hardware; use it with --backend model or rtl")
         if args.algorithm == "pfp":

@@ -60,6 +60,20 @@ def _add_array_options(p, width_default_text="32"):
                    help="PE pipeline depth: 1 (default) or 2 (register after the multiplier, +1 cycle)")
 
 
+FORMATS = ("uniform", "per-quantity")
+
+
+def _add_formats(p):
+    p.add_argument("--formats", choices=FORMATS, default="uniform",
+                   help="uniform (default): one Q format for every register; per-quantity: each quantity "
+                        "its own fraction bits from its range (alignment shifts in the MAC; ~10 bits fewer "
+                        "for the same accuracy)")
+
+
+def _formats(args):
+    return getattr(args, "formats", None) or "uniform"
+
+
 def _add_trig(p):
     p.add_argument("--trig", choices=("cordic", "host"), default="cordic",
                    help="cordic (default): sin/cos of the joint angles from a CORDIC PE in front of the array; "
@@ -71,6 +85,7 @@ def add_array_options(parser):
     ``--trig``) on ``parser``; used by ``verilog/sim/bench dynamics`` and ``synth dynamics``."""
     parser.add_argument("--robot", default="puma560", help="preset name or TOML file (default puma560)")
     _add_array_options(parser)
+    _add_formats(parser)
     _add_trig(parser)
 
 
@@ -78,7 +93,7 @@ def build_array(args):
     """The component described by parsed :func:`add_array_options`: :class:`hdl.simd_dynamics.SimdDynamics`
     (``--trig cordic``, CORDIC sin/cos in front of the array) or :class:`hdl.simd.SimdArray` (``--trig host``)."""
     robot = _robot(args.robot)
-    program = dynamics_for(robot, _pes(args), _width(args), stages=args.stages)
+    program = dynamics_for(robot, _pes(args), _width(args), stages=args.stages, formats=_formats(args))
     if args.trig == "cordic":
         from hdl.simd_dynamics import SimdDynamics
         return SimdDynamics(program, robot)
@@ -114,6 +129,7 @@ def register(registry):
     s.add_argument("--states", type=int, default=2, help="random states to push through (default 2)")
     s.add_argument("--seed", type=int, default=0)
     _add_array_options(s)
+    _add_formats(s)
     _add_trig(s)
 
     b = registry.design("bench", "dynamics", bench_dynamics,
@@ -126,6 +142,7 @@ def register(registry):
     b.add_argument("--simulator", choices=("amaranth", "verilator"), default="amaranth",
                    help="RTL simulator for the RTL states (verilator: emitted Verilog, ~150x faster)")
     _add_array_options(b)
+    _add_formats(b)
     _add_trig(b)
 
 
@@ -134,12 +151,13 @@ def register(registry):
 _CACHE = {}
 
 
-def dynamics_for(robot, pes, width, external=False, stages=1):
+def dynamics_for(robot, pes, width, external=False, stages=1, formats="uniform"):
     """The (cached) torque program of ``robot``."""
     from gen.program import dynamics_program
-    key = (id(robot), robot.name, robot.n, pes, width, external, stages)
+    key = (id(robot), robot.name, robot.n, pes, width, external, stages, formats)
     if key not in _CACHE:
-        _CACHE[key] = dynamics_program(robot, lanes=pes, width=width, external=external, stages=stages)
+        _CACHE[key] = dynamics_program(robot, lanes=pes, width=width, external=external, stages=stages,
+                                       formats=formats)
     return _CACHE[key]
 
 
@@ -155,7 +173,8 @@ def solve_dynamics(args, robot, states):
     f_ext, n_ext = getattr(args, "f_ext", None), getattr(args, "n_ext", None)
     external = f_ext is not None or n_ext is not None
     states = np.asarray(states, dtype=np.float64)
-    program = dynamics_for(robot, _pes(args), _width(args), external, getattr(args, "stages", 1) or 1)
+    program = dynamics_for(robot, _pes(args), _width(args), external, getattr(args, "stages", 1) or 1,
+                           _formats(args))
     # External loads enter as 6 more array inputs; the CORDIC front end does not carry them, so then
     # sin/cos come from the host.
     trig = "host" if external else (getattr(args, "trig", None) or "cordic")
@@ -268,7 +287,8 @@ def verilog_dynamics(args):
     path = Path(args.output) if args.output else build_dir() / "dynamics.v"
     (emit_rtlil if path.suffix == ".il" else emit_verilog)(dut, name="simd_dynamics", path=path)
     br = program.meta["cycle_breakdown"]
-    print(f"wrote {path}: {robot.name} (n = {robot.n}) on {program.lanes} PEs, {program.fmt}, "
+    fmt_text = program.fmt if program.uniform else f"{program.fmt.width}-bit words, formats per quantity"
+    print(f"wrote {path}: {robot.name} (n = {robot.n}) on {program.lanes} PEs, {fmt_text}, "
           f"{len(program.code)} instructions, {program.cycles} cycles per torque set "
           f"({br['multiply']} MAC cycles + {program.cycles - br['multiply']} overhead; {br['adder']} additions "
           f"on the ADD slot)")
@@ -285,7 +305,7 @@ def sim_dynamics(args):
     from sim.golden.dynamics import ne_base
 
     robot = _robot(args.robot)
-    program = dynamics_for(robot, _pes(args), _width(args), stages=args.stages)
+    program = dynamics_for(robot, _pes(args), _width(args), stages=args.stages, formats=_formats(args))
     vcd = Path(args.vcd) if args.vcd else build_dir() / "dynamics.vcd"
     if vcd.suffix != ".vcd":
         raise CliError(f"--vcd {vcd}: expected a .vcd file name")
@@ -321,7 +341,8 @@ def bench_dynamics(args):
     pes, width = _pes(args), _width(args)
     if args.states < 1 or args.rtl_states < 1:
         raise CliError("--states and --rtl-states must be >= 1")
-    program = dynamics_for(robot, pes, width, stages=args.stages)
+    formats = _formats(args)
+    program = dynamics_for(robot, pes, width, stages=args.stages, formats=formats)
     q, qd, qdd = _states(robot, args.states, args.seed)
     gold = ne_base(robot, q, qd, qdd)
     t0 = time.perf_counter()
@@ -343,12 +364,20 @@ def bench_dynamics(args):
     rtl_rel = _rel(dynamics_outputs(program, robot, rout), gold[:k])
     bit_exact = bool(np.array_equal(rout, out[:k]))
     # Width sweep with the model: smallest width reaching 1e-3 and 1e-5.
-    sweep = {}
-    for w in range(20, 41, 2):
-        p = dynamics_program(robot, lanes=pes, width=w, stages=args.stages)
-        o, _ = _torque_codes(p, robot, q[:500], qd[:500], qdd[:500], rtl=False, trig=args.trig)
-        sweep[w] = _rel(dynamics_outputs(p, robot, o), gold[:500])
-    first = lambda tol: next((w for w, e in sweep.items() if e <= tol), None)
+    sweeps = {}
+    for mode in FORMATS:
+        sweeps[mode] = {}
+        for w in range(16, 41, 2):
+            try:
+                p = dynamics_program(robot, lanes=pes, width=w, stages=args.stages, formats=mode)
+                o, _ = _torque_codes(p, robot, q[:500], qd[:500], qdd[:500], rtl=False, trig=args.trig)
+            except ValueError:      # e.g. no fraction bits left, or a CORDIC wider than it supports
+                continue
+            sweeps[mode][w] = _rel(dynamics_outputs(p, robot, o), gold[:500])
+            if sweeps[mode][w] < 1e-7:
+                break
+    sweep = sweeps[formats]
+    first = lambda tol, mode=formats: next((w for w, e in sweeps[mode].items() if e <= tol), None)
     br = program.meta["cycle_breakdown"]
     paper = paper_mult_steps(robot.n)
     paper_adds = paper_add_steps(robot.n)
@@ -366,15 +395,22 @@ def bench_dynamics(args):
         "max_rel_error": rel, "states": args.states, "overflowed_states": int(ovf.sum()),
         "rtl_states": k, "rtl_max_rel_error": rtl_rel, "rtl_bit_exact_with_model": bit_exact,
         "simulator": args.simulator, "sim_cycles_per_s": srun.cycles / srun.seconds, "model_torque_sets_per_s": args.states / model_s,
-        "rel_error_by_width": sweep, "width_for_1e-3": first(1e-3), "width_for_1e-5": first(1e-5),
+        "formats": formats, "rel_error_by_width": sweep, "width_for_1e-3": first(1e-3), "width_for_1e-5": first(1e-5),
+        "widths_by_formats": {mode: {"1e-3": first(1e-3, mode), "1e-5": first(1e-5, mode),
+                                     "rel_error_by_width": sweeps[mode]} for mode in FORMATS},
         "registers_per_pe": {"constants": program.n_const, "inputs": program.n_inputs, "working": program.n_temps},
-        "command": f"robocordic bench dynamics --robot {args.robot} --pes {pes} --width {width} --stages {args.stages} --trig {args.trig} "
+        "command": f"robocordic bench dynamics --robot {args.robot} --pes {pes} --width {width} --stages {args.stages} "
+                   f"--formats {formats} --trig {args.trig} "
                    f"--states {args.states} --rtl-states {k} --seed {args.seed} --simulator {args.simulator}",
     }
     path = Path(args.json) if args.json else build_dir("bench") / f"dynamics_{robot.name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"{robot.name} (n = {robot.n}) on {pes} PEs, {program.fmt} ({report['algorithm']})")
+    fmt_text = (str(program.fmt) if formats == "uniform" else
+                f"{width}-bit words, formats per quantity (fraction bits {program.meta['formats']['frac_min']}.."
+                f"{program.meta['formats']['frac_max']})")
+    report["format"] = fmt_text
+    print(f"{robot.name} (n = {robot.n}) on {pes} PEs, {fmt_text} ({report['algorithm']})")
     print(f"                              this array   paper (p = n)")
     print(f"  cycles per torque set     {program.cycles:10d}   {paper} multiplication + {paper_adds} addition steps")
     print(f"    MAC cycles (multiply)   {br['multiply']:10d}   {paper}")
@@ -387,6 +423,8 @@ def bench_dynamics(args):
           f"({k} states, bit-exact with model: {bit_exact})")
     print(f"  RTL: {steady} cycles between torque sets, {first_latency} from input to output "
           f"(sin/cos: {args.trig})")
-    print(f"  width for 1e-3 / 1e-5     {report['width_for_1e-3']} / {report['width_for_1e-5']} bits")
+    for mode in FORMATS:
+        w = report["widths_by_formats"][mode]
+        print(f"  width for 1e-3 / 1e-5     {w['1e-3']} / {w['1e-5']} bits ({mode} formats)")
     print(f"  RTL simulation            {report['sim_cycles_per_s']:,.0f} cycles/s ({args.simulator})")
     print(f"wrote {path}")
