@@ -30,7 +30,8 @@ it is not wired in front of the array yet.
 
 Fixed-point format
 ------------------
-All registers share one format ``Q(I, F)`` of ``width`` bits.  :func:`dynamics_program` runs the
+By default all registers share one format ``Q(I, F)`` of ``width`` bits (``formats="per-quantity"``:
+each quantity its own, see :func:`dynamics_program` and :meth:`ProgramBuilder._formats`).  :func:`dynamics_program` runs the
 generated program in float64 (:func:`sim.bitexact.simd.run_float`) on random states of the robot
 (``gen.testrobots.random_states``, angles over the full circle, velocities and accelerations with
 standard deviation ``rate_scale``) and sets ``I = 1 + ceil(log2(headroom * peak))``, ``peak`` the
@@ -441,25 +442,21 @@ class ProgramBuilder:
         def use_frac(v):       # a multiplier operand or a chain's base
             return const_frac(v.values) if v.kind == "const" else frac_of(v)
 
-        f_acc = {}
+        acc_peak = {}             # MAC chain -> largest accumulator magnitude over its instructions
         for t, op in enumerate(mac_slots):
-            if op is None:
-                continue
-            blk = op["blk"]
-            top = pc_peak.get(("acc", t), 0.0)
-            need = op["wb"] and (use_frac(op["a"]) + use_frac(op["b"]))
-            prev = f_acc.get(id(blk), (0.0, 0))
-            f_acc[id(blk)] = (max(prev[0], top), max(prev[1], need or 0))
-        for bid, (top, terms) in list(f_acc.items()):
-            f_acc[bid] = (acc_width - int_bits(top), terms)
+            if op is not None:
+                bid = id(op["blk"])
+                acc_peak[bid] = max(acc_peak.get(bid, 0.0), pc_peak.get(("acc", t), 0.0))
+        f_acc = {}
         for blk in blocks:
-            if id(blk) not in f_acc:
+            if id(blk) not in acc_peak:
                 continue
-            top_frac, _ = f_acc[id(blk)]
+            # as many fraction bits as the accumulator's range leaves, but no more than the terms,
+            # the base and a rounding bit below the result need; never fewer than base and result have
             terms = max(use_frac(a) + use_frac(b) for _, a, _, b in blk.terms)
             rd = frac_of(blk.rd)
             base = use_frac(blk.add) if blk.add is not None else 0
-            frac = min(top_frac, max(terms, base, rd + 1))
+            frac = min(acc_width - int_bits(acc_peak[id(blk)]), max(terms, base, rd + 1))
             f_acc[id(blk)] = max(frac, base, rd)
         return frac_of, const_frac, f_acc
 
@@ -870,7 +867,6 @@ def recurrence_inputs(program, elements):
     N = arr.shape[0]
     flat = arr.reshape(N, n, ncomp)
     layout = Layout(n, program.lanes)
-    codes = np.zeros((N, program.lanes, program.n_inputs), dtype=np.int64)
     real = np.zeros((N, program.lanes, program.n_inputs))
     for e in range(n):
         j, t = layout.place(e)
@@ -969,7 +965,6 @@ def _dyn_builder(robot, lanes, external=False):
         out[last_slot] = [b.chain([(1, ext[offset + k], ONE)], add=elements[last_slot][k], mask=1 << last_lane,
                                   fallback=elements[last_slot][k]) for k in range(3)]
         return out
-    full = [layout.mask(t) for t in range(s)]
 
     # Joint-type split of the rates (skipped for all-revolute robots).
     qd_rev, qdd_rev, qd_pri, qdd_pri = [], [], [], []
@@ -1217,6 +1212,9 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
             inputs = {("input", k): float(peak[prov.input_base + k]) for k in range(prov.n_inputs)}
             prog = b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages, adder=adder,
                             peaks=(inputs, per_pc), headroom=headroom)
+            # the peaks are per instruction of the provisional program: the schedule must be the same
+            assert [(i.wb, i.add_wb, i.mask, i.add_mask) for i in prog.code] == \
+                [(i.wb, i.add_wb, i.mask, i.add_mask) for i in prov.code]
             nominal = FixedFormat(width, max(1, min(prog.output_fracs)))
             return replace(prog, fmt=nominal)
     return b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages, adder=adder)

@@ -27,9 +27,7 @@ network gives the unit shift the Newton-Euler steps need (``z_{i-1}``, ``omega_{
 ``f_{i+1}``) and the block-boundary shift of the p-fold parallel algorithm (steps P4-P5).
 """
 
-import math
-
-from amaranth.hdl import Module, Signal, signed, unsigned, Mux, Array
+from amaranth.hdl import Module, Signal, unsigned, Mux
 from amaranth.lib import wiring, data
 from amaranth.lib.wiring import In, Out
 

@@ -10,7 +10,7 @@ Structure (one clock domain, ``sync``)::
       PE 0 ... PE P-1: register file (per-PE constant ROM + input + working registers;
                     5 read ports, 2 write ports)
                     read a --> ShuffleNetwork (log2 P inverse-shuffle passes, route table) --> a'
-                    a' x b  --> + (0 | acc | +-c << F) --> acc --> round --> rd (or c if lane masked)
+                    a' x b (<< pshl >> pshr) --> + (0 | acc | +-c << cshl) --> acc --> round at rsh --> rd (or c if masked)
                     read x --> second ShuffleNetwork --> x' + (y | 0) --> add_rd (or y if masked)
       o (stream: P x n_outputs words + overflow) <-- output registers (or the output buffer)
 
@@ -32,7 +32,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .shuffle import ShuffleNetwork
-from .simd_isa import ACC_ACC, ACC_C, ACC_ZERO, SimdProgram
+from .simd_isa import ACC_ACC, ACC_C, SimdProgram
 
 __all__ = ["SimdArray", "instruction_layout"]
 
@@ -128,7 +128,7 @@ class SimdArray(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         prog = self.program
-        P, W, F = prog.lanes, prog.fmt.width, prog.fmt.frac
+        P, W = prog.lanes, prog.fmt.width
         AW = prog.acc_width
         layout = instruction_layout(prog)
 

@@ -9,7 +9,7 @@ from gen.testrobots import chain, random_states, stanford
 from hdl.fixed import FixedFormat
 from hdl.shuffle import route
 from hdl.simd import SimdArray, simulate
-from hdl.simd_isa import ACC_ACC, ACC_C, Instruction, SimdProgram
+from hdl.simd_isa import ACC_C, Instruction, SimdProgram
 from sim.bitexact.simd import run
 from sim.golden.dynamics import ne_base
 

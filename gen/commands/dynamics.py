@@ -169,7 +169,7 @@ def opcount(args):
             pg = paper["parallel"][g]
             print(f"  item {g:14s} {d['time_mults']:4d} {d['time_adds']:4d}   paper {pg['mults']} {pg['adds']}")
     chains = []
-    print(f"\ngeneral chains (gen.testrobots.chain(n, seed=1): general twists, full inertia)")
+    print("\ngeneral chains (gen.testrobots.chain(n, seed=1): general twists, full inertia)")
     wc = (4, 8, 8, 8, 8, 8, 8, 8, 8)
     print(_row("n", "link m", "link a", "paper m", "paper a", "par m", "par a", "paper m", "paper a", widths=wc))
     for k in range(1, args.n_max + 1):

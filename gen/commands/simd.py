@@ -167,8 +167,7 @@ def solve_dynamics(args, robot, states):
     Overflowed states (outside the format chosen from the robot's value range) are reported on
     stderr and returned as NaN rows.
     """
-    from gen.program import dynamics_inputs, dynamics_outputs
-    from sim.bitexact.simd import run
+    from gen.program import dynamics_outputs
 
     f_ext, n_ext = getattr(args, "f_ext", None), getattr(args, "n_ext", None)
     external = f_ext is not None or n_ext is not None
@@ -300,8 +299,7 @@ def _states(robot, count, seed):
 
 
 def sim_dynamics(args):
-    from gen.program import dynamics_inputs, dynamics_outputs
-    from hdl.simd import simulate
+    from gen.program import dynamics_outputs
     from sim.golden.dynamics import ne_base
 
     robot = _robot(args.robot)
@@ -332,9 +330,7 @@ def _rel(tau, gold):
 
 
 def bench_dynamics(args):
-    from gen.program import dynamics_inputs, dynamics_outputs, dynamics_program
-    from hdl.simd import simulate
-    from sim.bitexact.simd import run
+    from gen.program import dynamics_outputs, dynamics_program
     from sim.golden.dynamics import ne_base
 
     robot = _robot(args.robot)
@@ -411,7 +407,7 @@ def bench_dynamics(args):
                 f"{program.meta['formats']['frac_max']})")
     report["format"] = fmt_text
     print(f"{robot.name} (n = {robot.n}) on {pes} PEs, {fmt_text} ({report['algorithm']})")
-    print(f"                              this array   paper (p = n)")
+    print("                              this array   paper (p = n)")
     print(f"  cycles per torque set     {program.cycles:10d}   {paper} multiplication + {paper_adds} addition steps")
     print(f"    MAC cycles (multiply)   {br['multiply']:10d}   {paper}")
     print(f"    overhead                {program.cycles - br['multiply']:10d}   (MAC slot adding or merging "

@@ -10,7 +10,7 @@ the value range of every register, which is how :mod:`gen.program` chooses forma
 import numpy as np
 
 from hdl.fixed import wrap
-from hdl.simd_isa import ACC_ACC, ACC_C, ACC_ZERO
+from hdl.simd_isa import ACC_ACC, ACC_ZERO
 
 __all__ = ["run", "run_float", "int_dtype"]
 
@@ -128,7 +128,6 @@ def run_float(program, inputs, constants=None, by_instruction=False):
     ``("add", pc)`` the ADD result written, ``("acc", pc)`` the accumulator.
     """
     per_pc = {}
-    fmt = program.fmt
     inputs = np.asarray(inputs, dtype=np.float64)
     n, lanes = inputs.shape[0], program.lanes
     regs = np.zeros((n, lanes, program.n_regs))
@@ -141,7 +140,6 @@ def run_float(program, inputs, constants=None, by_instruction=False):
     peak = np.zeros(program.n_regs)
     peak[:base + program.n_inputs] = np.abs(regs[:, :, :base + program.n_inputs]).max(axis=(0, 1))
     acc = np.zeros((n, lanes))
-    acc_peak = 0.0
     sources = _sources(program)
     pending = None
     for pc, ins in enumerate(program.code):
