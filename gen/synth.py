@@ -456,8 +456,11 @@ def _check_name(name):
                          f"not {name!r}")
 
 
+IO_MODES = ("auto", "direct", "shell")
+
+
 def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed=1, out_dir=None,
-               progress=True, threads=None):
+               progress=True, threads=None, io="auto"):
     """Synthesise ``component`` for ``target`` and (unless ``place=False``) place and route it.
 
     Parameters
@@ -480,6 +483,11 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         Print the current phase and elapsed time to stderr (or to the given file).
     threads : int, optional
         nextpnr ``--threads`` (default: the tool's own choice).
+    io : str
+        How the design's ports meet the package for place and route: ``"direct"`` (each port bit
+        on a pin; logic next to an input pin is then timed through the pin's placement),
+        ``"shell"`` (inside :class:`SerialIoShell`: every port registered in the fabric, as when
+        the design sits in a larger system) or ``"auto"`` (``direct`` when the pins suffice).
 
     Returns
     -------
@@ -502,6 +510,8 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     freq = tgt.default_freq if freq is None else float(freq)
     if not 1.0 <= freq <= 1000.0:
         raise ValueError(f"--freq must be in 1..1000 MHz, not {freq!r}")
+    if io not in IO_MODES:
+        raise ValueError(f"--io must be one of {', '.join(IO_MODES)}, not {io!r}")
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, not {seed!r}")
     _require_tools(tgt.family, place)
@@ -552,12 +562,16 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
 
     # 2. place and route, in a serial I/O shell when the ports do not fit the pins ----------------------
     netlist = "design.json"
-    if report.port_bits > tgt.user_pins:
+    if io == "direct" and report.port_bits > tgt.user_pins:
+        raise ValueError(f"--io direct: {report.port_bits} port bits exceed the {tgt.user_pins} package "
+                         f"pins of {target}; use --io shell or auto")
+    if io == "shell" or (io == "auto" and report.port_bits > tgt.user_pins):
         shell = SerialIoShell(component)
         report.io = "serial-shell"
-        report.notes.append(f"{report.port_bits} port bits exceed the {tgt.user_pins} package pins: placed "
-                            f"in a serial I/O shell (+{shell.input_bits + shell.output_bits} FF, "
-                            f"+{shell.output_bits} LUT)")
+        why = (f"{report.port_bits} port bits exceed the {tgt.user_pins} package pins" if io == "auto"
+               else "--io shell")
+        report.notes.append(f"{why}: placed in a serial I/O shell (+{shell.input_bits + shell.output_bits} "
+                            f"FF, +{shell.output_bits} LUT)")
         prog.set("emitting Verilog of the I/O shell")
         emit_verilog(shell, "top", out / "shell.v")
         run_yosys("shell.v", "shell.json", "shell_stat.json", "yosys_shell.log")

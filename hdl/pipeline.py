@@ -23,16 +23,17 @@ Node start times and edge buffers come from the ILP in clock cycles (node latenc
 output appears ``latency`` cycles later.  An edge of ``b`` cycles from a producer port is a tap of a
 :class:`hdl.delay.TappedDelayLine` (one line per producer port, shared by its consumers) of
 ``0`` (``b = 0``: a wire) or ``(b - 1) // P + 1`` stages, shifted once per period at the producer's
-output phase.  The output register loads at ``start[output]``; the pipeline latency is
-``start[output] + 1`` cycles from the input handshake to output valid.
+output phase.  The output FIFO is written at ``start[output]``; the pipeline latency is
+``start[output] + 2`` cycles from the input handshake to output valid.
 
 Back-pressure
 -------------
-A global clock enable ``en = ~o.valid | o.ready`` freezes the whole pipeline (PEs through
-``EnableInserter``, delay lines, phase counter) while a finished pose waits at the output: no pose is
-lost or duplicated, and ``i.ready`` is low while frozen (and, for ``serial``, outside phase 0).  The
-price is a combinational path from ``o.ready`` to every clock enable; put a skid FIFO after the
-output if that limits the clock.
+Credit-based: the pipeline never stalls (no clock enable on any PE, delay line or the phase
+counter; the unrolled PEs use ``flow_control="none"``).  Finished poses are written into an output
+FIFO (``lib.fifo.SyncFIFOBuffered``, ``credits + 1`` entries, block RAM when large) and a pose is
+accepted (``i.ready``, in phase 0 for ``serial``) only while fewer than :attr:`PipelinePlan.credits`
+poses are in flight or waiting, so the FIFO cannot overflow: no pose is lost or duplicated, and
+``o.ready`` reaches no logic but the FIFO's read port and the credit counter.
 
 Flags (per pose, at the output)
 -------------------------------
@@ -55,8 +56,9 @@ annotation is the same for every robot and decomposition:
 
 from dataclasses import dataclass, field
 
-from amaranth.hdl import Const, EnableInserter, Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Const, Module, Mux, Shape, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
+from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
 
 from hdl.delay import TappedDelayLine, register_bits
@@ -227,8 +229,17 @@ class PipelinePlan:
 
     @property
     def latency(self):
-        """Cycles from the input handshake to output valid (output ready): output start + 1."""
-        return self.output_node.start + 1
+        """Cycles from the input handshake to output valid (output ready): output start + 2 (the
+        result is written into the output FIFO at ``start[output]``; its registered read adds
+        one cycle)."""
+        return self.output_node.start + 2
+
+    @property
+    def credits(self):
+        """Poses the pipeline may hold, in flight or in its output FIFO: a pose holds its credit
+        from its input handshake to its output handshake, ``latency + 1`` cycles at full rate,
+        and a new pose enters every ``period`` cycles."""
+        return -(-(self.latency + 1) // self.period) + 1
 
     @property
     def ccms(self):
@@ -359,20 +370,29 @@ class IKPipeline(wiring.Component):
         P = plan.period
         m = Module()
 
-        en = Signal()                    # global clock enable
-        m.d.comb += en.eq(~self.o.valid | self.o.ready)
+        # Credit flow control: the pipeline never stalls (no clock enable anywhere in it);
+        # finished poses wait in an output FIFO, and a pose is accepted only while a FIFO entry
+        # is free for it -- i.ready comes from a counter register, never from o.ready.
+        en = Const(1, 1)
         if P > 1:
             phase = Signal(range(P))
-            with m.If(en):
-                m.d.sync += phase.eq(Mux(phase == P - 1, 0, phase + 1))
+            m.d.sync += phase.eq(Mux(phase == P - 1, 0, phase + 1))
         else:
             phase = Const(0, 1)
 
         def at_phase(t):
             return Const(1, 1) if P == 1 else (phase == t % P)
 
+        credits = plan.credits
+        out_width = Shape.cast(plan.output_layout()).width
+        fifo = m.submodules.out_fifo = SyncFIFOBuffered(width=out_width, depth=credits + 1)
+        used = Signal(range(credits + 1), name="credits_used")
         accept = Signal()
-        m.d.comb += [self.i.ready.eq(en & at_phase(0)), accept.eq(self.i.valid & self.i.ready)]
+        m.d.comb += [self.i.ready.eq(at_phase(0) & (used != credits)),
+                     accept.eq(self.i.valid & self.i.ready)]
+        m.d.sync += used.eq(used + accept - (self.o.valid & self.o.ready))
+        m.d.comb += [self.o.valid.eq(fifo.r_rdy), fifo.r_en.eq(self.o.ready),
+                     self.o.payload.eq(fifo.r_data)]
 
         values = {}                      # (node, port) -> Value at producer time
 
@@ -424,7 +444,7 @@ class IKPipeline(wiring.Component):
             elif node.kind == "ccm":
                 cfg = node.config
                 pe = CordicPE(cfg)
-                m.submodules[f"pe_{node.name}"] = EnableInserter(en)(pe)
+                m.submodules[f"pe_{node.name}"] = pe
                 ins = {p: operand_value(node, p, conv_overflow) for p in ("x", "y", "z")}
                 m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
                              pe.i.payload.z.eq(ins["z"]), pe.i.valid.eq(at_phase(node.start))]
@@ -502,10 +522,7 @@ class IKPipeline(wiring.Component):
         # Valid of each slot: a 1-bit line from the input handshake to the output.
         slot_valid = self._delay_bit(m, accept, 0, t_out, en, at_phase, "valid")
 
-        with m.If(en & at_phase(t_out)):
-            m.d.sync += [self.o.payload.eq(result), self.o.valid.eq(slot_valid)]
-        with m.Elif(self.o.ready):
-            m.d.sync += self.o.valid.eq(0)
+        m.d.comb += [fifo.w_data.eq(result), fifo.w_en.eq(at_phase(t_out) & slot_valid)]
         return m
 
     def _delay_bit(self, m, bit, t_from, t_to, en, at_phase, name):
@@ -555,8 +572,8 @@ def pe_config(base_config, op, frac, arch, overrides=None):
     and the node's extra fields ``overrides`` (hyperbolic PEs run a few more micro-rotations than
     circular ones, so the latency depends on all of them)."""
     function, mode = op
-    # The pipeline's global enable freezes its PEs (EnableInserter): an unrolled PE needs no flow
-    # control of its own ("none": no output FIFO, no enable fanout inside); a serial PE handshakes.
+    # The pipeline never stalls (credit flow control at its output): an unrolled PE needs no flow
+    # control of its own ("none": no output FIFO, no clock enable); a serial PE handshakes.
     flow = "stall" if arch == "serial" else "none"
     return base_config.replace(function=function, mode=mode, frac=frac,
                                architecture="serial" if arch == "serial" else "unrolled",

@@ -228,6 +228,47 @@ def test_toy_rtl_equals_model(arch):
 
 
 @pytest.mark.parametrize("arch", ["unrolled", "serial"])
+def test_toy_credits_bound_what_a_stalled_sink_lets_in(arch):
+    """With the sink stalled the pipeline accepts exactly ``plan.credits`` poses, then keeps
+    i.ready low; released, it delivers them all, in order and bit-exact (FIFO never overflows)."""
+    plan = toy_plan(arch)
+    n = plan.credits + 4
+    inputs = random_inputs(plan, n, seed=5, scale=300)
+    expected = pipeline_model(plan, inputs, pe_model=fake_model)
+    dut = IKPipeline(plan, pe_factory=FakePE)
+    payloads = as_payloads(inputs)
+    accepted, got = [], []
+
+    async def bench(ctx):
+        from sim.testbench import payload_to_python
+        ctx.set(dut.o.ready, 0)
+        sent = 0
+        for cycle in range(4 * plan.latency + 4 * plan.period * n):
+            ctx.set(dut.i.valid, 1)
+            ctx.set(dut.i.payload, payloads[sent])
+            _, _, ready = await ctx.tick().sample(dut.i.ready)
+            if ready:
+                accepted.append(cycle)
+                sent += 1
+        ctx.set(dut.i.valid, 0)
+        ctx.set(dut.o.ready, 1)
+        for _ in range(plan.credits * 2 + 4):
+            _, _, valid, p = await ctx.tick().sample(dut.o.valid, dut.o.payload)
+            if valid:
+                got.append(payload_to_python(p))
+
+    from amaranth.sim import Simulator
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    assert len(accepted) == plan.credits == len(got)
+    for k, out in enumerate(got):
+        for name in plan.output_names:
+            assert out[name] == int(expected[name][k]), (k, name)
+
+
+@pytest.mark.parametrize("arch", ["unrolled", "serial"])
 def test_toy_throughput_and_latency_equal_schedule(arch):
     plan = toy_plan(arch)
     inputs = random_inputs(plan, 30, seed=2, scale=300)
@@ -236,8 +277,8 @@ def test_toy_throughput_and_latency_equal_schedule(arch):
     gaps = np.diff(run.in_cycles)
     assert set(gaps.tolist()) == {plan.period}
     assert set(np.diff(run.out_cycles).tolist()) == {plan.period}
-    # latency = output start + 1 = the schedule's critical path + output register
-    assert plan.latency == plan.output_node.start + 1
+    # latency = output start + 2 = the schedule's critical path + the output FIFO (write, read)
+    assert plan.latency == plan.output_node.start + 2
     if arch == "serial":
         assert plan.period == 4
 
@@ -393,10 +434,10 @@ def test_puma_rtl_equals_model(arch, width, iterations, puma):
     assert first_valid - run.in_cycles[0] == plan.latency
     before = [c for c in run.in_cycles if c <= first_valid]
     assert len(before) >= 2 and set(np.diff(before).tolist()) == {plan.period}
-    # after stalls the outputs still come one per period at best
-    assert min(np.diff(run.out_cycles)) == plan.period
-    # latency bound: depth x slowest PE + output register
-    assert plan.latency <= plan.depth * plan.pe_latency + 1
+    # after stalls poses still enter only in phase 0 (the FIFO may then deliver them closer)
+    assert all(g % plan.period == 0 for g in np.diff(run.in_cycles).tolist())
+    # latency bound: depth x slowest PE + output FIFO
+    assert plan.latency <= plan.depth * plan.pe_latency + 2
 
 
 def _bound(width):

@@ -153,6 +153,8 @@ def test_bad_arguments_name_the_option():
         synth.synthesize(None, "x", "ecp5-85", freq=0, place=False, progress=False)
     with pytest.raises(ValueError, match="design name"):
         synth.synthesize(None, "a/b", "ecp5-85", place=False, progress=False)
+    with pytest.raises(ValueError, match="--io must be one of auto, direct, shell"):
+        synth.synthesize(None, "x", "ecp5-85", place=False, progress=False, io="pins")
 
 
 def test_synth_stats_skips_scopeinfo():

@@ -105,6 +105,10 @@ def _dynamics_build(args):
     text = (f"SIMD dynamics array: {program.lanes} PEs, {program.fmt}, {len(program.code)} "
             f"instructions, {program.cycles} cycles per torque set, trig={trig}")
     tag = f"dynamics-p{program.lanes}-w{program.fmt.width}-s{args.stages}-{trig}"
+    formats = getattr(args, "formats", "uniform")
+    if formats != "uniform":
+        tag += f"-{formats}"
+    text += f", formats={formats}"
     return component, tag, text
 
 
@@ -132,6 +136,10 @@ def _add_flow_options(parser):
     group.add_argument("--json", dest="json_path", default=None, metavar="F",
                        help="write the report as JSON to F")
     group.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default: 1)")
+    group.add_argument("--io", choices=("auto", "direct", "shell"), default="auto",
+                       help="ports on package pins (direct), all registered inside a serial I/O shell "
+                            "(shell: the design as part of a larger system), or direct when the pins "
+                            "suffice (auto, default)")
     group.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -154,10 +162,12 @@ def run_synth(args, builder):
         component, tag, description = builder.build(args)
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
+    if args.io != "auto":
+        tag += f"-io{args.io}"
     print(f"synth: {description} on {args.target}")
     try:
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
-                            seed=args.seed, progress=not args.quiet)
+                            seed=args.seed, progress=not args.quiet, io=args.io)
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
     print(report.summary())
