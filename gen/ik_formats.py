@@ -287,9 +287,13 @@ def pose_inputs_float(T, configs):
     return out
 
 
+#: Residual-angle budget (output LSB of each CCM) of the IK's automatic iteration counts.
+IK_ANGLE_LSB = 1.0
+
+
 def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
                   memory_threshold=DEFAULT_MEMORY_THRESHOLD, samples=4000, seed=1, margin=1.25,
-                  singular_log2=10, hyperbolic_extension=1):
+                  singular_log2=10, hyperbolic_extension=1, angle_lsb=IK_ANGLE_LSB):
     """The :class:`hdl.pipeline.PipelinePlan` of a robot's IK pipeline (cached).
 
     Parameters
@@ -312,13 +316,22 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         hyperbolic vectoring from ``|y/x| <= 3/4`` to ``0.965``, so that ``rho = hyp(r, d2)``
         reaches down to ``r = d2 / 0.965`` (15.5 cm from the joint-1 axis instead of 20 cm) for
         one more stage and two adders per square root.  ``None`` keeps ``base_config``'s value.
+    angle_lsb : float
+        Where ``base_config`` leaves ``guard`` / ``iterations`` automatic (``None``): each CCM
+        gets the fewest guard bits whose rounding contribution, then the fewest micro-rotations
+        whose residual-angle term, is at most this many LSB of its own output format
+        (:func:`hdl.cordic_schedule.auto_iterations`).  The pipeline's joint error is set by the
+        wrist singularity and the format changes between CCMs, not by the last LSB of a CCM, so
+        the IK uses a looser budget (:data:`IK_ANGLE_LSB`) than a stand-alone PE (1/4 LSB
+        rounding, 1/8 LSB angle).
     """
     # a Robot (eq=False) hashes by identity; the key keeps it alive, so its id is never reused
     key = (robot, arch, base_config, memory_threshold, samples, seed, margin, singular_log2,
-           hyperbolic_extension)
+           hyperbolic_extension, angle_lsb)
     if key not in _PLAN_CACHE:
         _PLAN_CACHE[key] = _build_ik_plan(robot, arch, base_config, memory_threshold, samples,
-                                          seed, margin, singular_log2, hyperbolic_extension)
+                                          seed, margin, singular_log2, hyperbolic_extension,
+                                          angle_lsb)
     return _PLAN_CACHE[key]
 
 
@@ -326,7 +339,7 @@ _PLAN_CACHE = {}
 
 
 def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, margin,
-                   singular_log2, hyperbolic_extension):
+                   singular_log2, hyperbolic_extension, angle_lsb):
     from gen.robot import load_robot
     from gen.puma_ik import puma_ik_graph
     from gen.schedule import assign_buffers
@@ -351,6 +364,12 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
         overrides = {name: {"hyperbolic_extension": hyperbolic_extension}
                      for name, node in nodes.items()
                      if node.kind == "ccm" and node.op[0] == "hyperbolic"}
+    if base_config.iterations is None or base_config.guard is None:
+        for name, node in nodes.items():
+            if node.kind == "ccm":
+                own = overrides.setdefault(name, {})
+                own.update(_ik_pe_budget(pe_config(base_config, node.op, formats[name][1].frac,
+                                                   arch, own), angle_lsb))
     # the PEs make_plan resolves (the same call), for the schedule's latencies
     latency = {name: (pe_config(base_config, node.op, formats[name][1].frac, arch,
                                 overrides.get(name)).latency if node.kind == "ccm" else 0)
@@ -369,6 +388,24 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
                      formats=formats, input_formats={f: fmt_in for f in used_fields},
                      output_names=output_names, memory_threshold=memory_threshold,
                      singular_log2=singular_log2, depth=depth, pe_overrides=overrides)
+
+
+def _ik_pe_budget(cfg, lsb):
+    """``iterations`` / ``guard`` for an IK CCM whose config leaves them automatic: the fewest
+    guard bits whose rounding contribution is at most ``lsb`` output LSB, then the fewest
+    micro-rotations whose residual-angle term is at most ``lsb`` (a stand-alone PE uses 1/4 and
+    1/8 LSB)."""
+    from hdl.cordic_bound import rounding_contribution
+    from hdl.cordic_schedule import auto_iterations
+    out = {}
+    if cfg.guard is None:
+        probe = cfg.replace(iterations=cfg.n_iterations)
+        out["guard"] = next((g for g in range(2, 17)
+                             if rounding_contribution(probe.replace(guard=g).schedule) <= lsb), None)
+        cfg = cfg.replace(guard=out["guard"])
+    if cfg.iterations is None:
+        out["iterations"] = auto_iterations(cfg, lsb)
+    return out
 
 
 def graph_plan_nodes(graph):

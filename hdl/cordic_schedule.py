@@ -485,17 +485,18 @@ AUTO_ANGLE_LSB = 1 / 8
 
 
 @lru_cache(maxsize=256)
-def auto_iterations(config):
+def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
     """Smallest iteration count whose residual-angle contribution to the error bound
-    (:func:`hdl.cordic_bound.bound_components` ``"angle"``) is at most :data:`AUTO_ANGLE_LSB`
-    for every function and mode of ``config`` (searched with ``compensation="none"``: the
-    residual angle does not depend on the gain compensation)."""
+    (:func:`hdl.cordic_bound.bound_components` ``"angle"``) is at most ``angle_lsb`` output LSB
+    (default :data:`AUTO_ANGLE_LSB`, what ``iterations=None`` uses) for every function and mode
+    of ``config`` (searched with ``compensation="none"``: the residual angle does not depend on
+    the gain compensation)."""
     from hdl.cordic_bound import bound_components
     probe = config.replace(compensation="none")
     hi = config.frac + (16 if config.guard is None else config.guard) + 8
     for n in range(4, hi + 1):
         sched = build_schedule(probe.replace(iterations=n))
-        if all(bound_components(sched, f, m)["angle"] <= AUTO_ANGLE_LSB
+        if all(bound_components(sched, f, m)["angle"] <= angle_lsb
                for f in sched.functions for m in sched.modes):
             return n
     return hi

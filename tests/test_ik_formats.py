@@ -107,3 +107,25 @@ def test_pose_inputs_float():
     assert inp["px"].tolist() == [0, 0.1] and inp["pz"].tolist() == [0, 0.3]
     assert inp["nx"].tolist() == [1, 1] and inp["sy"].tolist() == [1, 1] and inp["az"].tolist() == [1, 1]
     assert inp["config"]["arm"].tolist() == [1, 0] and inp["config"]["flip"].tolist() == [0, 1]
+
+
+def test_ik_pe_budget_automatic_and_explicit():
+    """Automatic guard / iterations of the IK's CCMs follow the 1-LSB budget (the smallest values
+    meeting it, checked against the bound one step below); explicit values are kept."""
+    from gen.ik_formats import IK_ANGLE_LSB, build_ik_plan
+    from hdl.cordic_bound import bound_components, rounding_contribution
+    from hdl.cordic_config import CordicConfig
+    plan = build_ik_plan("puma560", arch="serial", base_config=CordicConfig(width=24))
+    for node in plan.ccms:
+        cfg = node.config
+        fm = [(f, m) for f in cfg.functions for m in cfg.modes]
+        assert rounding_contribution(cfg.schedule) <= IK_ANGLE_LSB
+        if cfg.guard > 2:
+            assert rounding_contribution(cfg.replace(guard=cfg.guard - 1).schedule) > IK_ANGLE_LSB
+        angle = lambda n: max(bound_components(cfg.replace(iterations=n, compensation="none").schedule,
+                                               f, m)["angle"] for f, m in fm)
+        assert angle(cfg.iterations) <= IK_ANGLE_LSB < angle(cfg.iterations - 1)
+    fixed = build_ik_plan("puma560", arch="serial",
+                          base_config=CordicConfig(width=24, iterations=24, guard=6))
+    assert {(n.config.iterations, n.config.guard) for n in fixed.ccms
+            if n.config.function != "hyperbolic"} == {(24, 6)}
