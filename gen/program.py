@@ -30,7 +30,8 @@ it is not wired in front of the array yet.
 
 Fixed-point format
 ------------------
-All registers share one format ``Q(I, F)`` of ``width`` bits.  :func:`dynamics_program` runs the
+By default all registers share one format ``Q(I, F)`` of ``width`` bits (``formats="per-quantity"``:
+each quantity its own, see :func:`dynamics_program` and :meth:`ProgramBuilder._formats`).  :func:`dynamics_program` runs the
 generated program in float64 (:func:`sim.bitexact.simd.run_float`) on random states of the robot
 (``gen.testrobots.random_states``, angles over the full circle, velocities and accelerations with
 standard deviation ``rate_scale``) and sets ``I = 1 + ceil(log2(headroom * peak))``, ``peak`` the
@@ -38,14 +39,14 @@ largest magnitude any register takes, ``headroom`` 4 by default; ``F = width - I
 outside that envelope are flagged by the array's ``overflow`` output, never silently wrong.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 
 import numpy as np
 
 from hdl.fixed import FixedFormat
 from hdl.shuffle import doubling_sources, route as shuffle_route, shift_sources
-from hdl.simd_isa import ACC_ACC, ACC_C, ACC_ZERO, Instruction, SimdProgram
+from hdl.simd_isa import ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, SimdProgram
 
 __all__ = ["Layout", "ProgramBuilder", "scan", "OPS", "recurrence_program", "recurrence_inputs",
            "recurrence_outputs", "dynamics_program", "dynamics_inputs", "dynamics_outputs",
@@ -54,7 +55,9 @@ __all__ = ["Layout", "ProgramBuilder", "scan", "OPS", "recurrence_program", "rec
 DEFAULT_WIDTH = 32
 DEFAULT_LANES = 8
 #: operator name -> (components per element, kind)
-OPS = {"vecsum": (3, "sum"), "matsum": (9, "sum"), "matprod": (9, "product")}
+#: ``rotprod`` is the matrix product for rotation matrices (det +1): the third column of a product is
+#: computed as the cross product of its first two (6 MACs instead of 9), exact in real arithmetic.
+OPS = {"vecsum": (3, "sum"), "matsum": (9, "sum"), "matprod": (9, "product"), "rotprod": (9, "rotation")}
 
 
 @dataclass(frozen=True)
@@ -103,8 +106,30 @@ class _V:
         return f"<{self.kind}{self.index}>"
 
 
+class _Block:
+    """One operation ``rd = (+-add) + sum(sign * a * b)`` in the ``mask`` lanes, ``fallback`` elsewhere.
+
+    ``terms`` are ``(sign, a, sources, b)``: the MAC slot runs them as a chain of instructions that
+    share the accumulator (any order: the accumulator sum is exact).  ``adder`` is ``(x, x_sources,
+    y, y_en)`` when the operation is also an ADD-slot operation (``x + y`` or ``x``, merge ``y``) with
+    the same integer result; the scheduler then puts it in either slot.
+    """
+    __slots__ = ("terms", "add", "cneg", "mask", "fallback", "rd", "adder", "index")
+
+    def __init__(self, **kw):
+        for k, v in kw.items():
+            setattr(self, k, v)
+
+    def operands(self):
+        vals = [v for _, a, _, b in self.terms for v in (a, b)] + [self.add, self.fallback]
+        if self.adder is not None:
+            vals += [self.adder[0], self.adder[2]]
+        return [v for v in vals if v is not None]
+
+
 class ProgramBuilder:
-    """Emits SIMD instructions on virtual registers; :meth:`finish` allocates registers.
+    """Collects the operations of a program on virtual registers; :meth:`finish` schedules them onto
+    the MAC and ADD slots and allocates registers.
 
     Operands ``a`` may be ``(value, sources)`` tuples: the value is read through the network with
     lane ``j`` receiving lane ``sources[j]`` (``None`` = identity).
@@ -116,9 +141,9 @@ class ProgramBuilder:
         self._consts = {}
         self._const_list = []
         self.inputs = []
-        self.ops = []
+        self.blocks = []
         self._temps = 0
-        self._blocks = 0
+        self._copies = {}
         self.zero = self.const([0.0] * lanes)
         self.one = self.const([1.0] * lanes)
 
@@ -146,7 +171,7 @@ class ProgramBuilder:
     def is_zero(self, v):
         return v.kind == "const" and all(x == 0.0 for x in v.values)
 
-    # instructions ---------------------------------------------------------------------------------
+    # operations -----------------------------------------------------------------------------------
     def chain(self, terms, add=None, cneg=False, mask=None, fallback=None):
         """``rd = (+-add) + sum(sign * a * b)`` in enabled lanes, ``fallback`` elsewhere; returns rd.
 
@@ -158,10 +183,10 @@ class ProgramBuilder:
             add = None
         kept = []
         for sign, a, b in terms:
-            av = a[0] if isinstance(a, tuple) else a
+            av, src = a if isinstance(a, tuple) else (a, None)
             if self.is_zero(av) or self.is_zero(b):
                 continue
-            kept.append((sign, a, b))
+            kept.append((sign, av, None if src is None else tuple(src), b))
         if fallback is None:
             fallback = self.zero
         if not kept:
@@ -169,142 +194,460 @@ class ProgramBuilder:
                 return add
             if add is None and (mask == self.full or self.is_zero(fallback)):
                 return self.zero
-            kept = [(1, self.zero, self.zero)]
+        adder = None
+        if add is None or not cneg:
+            if not kept:
+                adder = (add if add is not None else self.zero, None, fallback, False)
+            elif len(kept) == 1 and kept[0][0] > 0:
+                _, av, src, bv = kept[0]
+                v = (av, src) if bv is self.one else (bv, None) if av is self.one else None
+                if v is not None and add is None:
+                    adder = (v[0], v[1], fallback, False)
+                elif v is not None and (mask == self.full or fallback is add):
+                    adder = (v[0], v[1], add, True)
+        if not kept:
+            kept = [(1, self.zero, None, self.zero)]
         if len(kept) == 1 and add is not None and fallback is not add and mask != self.full:
-            kept.append((1, self.zero, self.zero))   # the merge operand must be the fallback
+            kept.append((1, self.zero, None, self.zero))   # the merge operand must be the fallback
         rd = self._temp()
-        self._blocks += 1
-        for idx, (sign, a, b) in enumerate(kept):
-            av, src = (a if isinstance(a, tuple) else (a, None))
-            first, last = idx == 0, idx == len(kept) - 1
-            acc_src = (ACC_C if add is not None else ACC_ZERO) if first else ACC_ACC
-            c = add if (first and add is not None) else (fallback if last else self.zero)
-            self.ops.append(dict(a=av, src=None if src is None else tuple(src), b=b, c=c,
-                                 rd=rd if last else None, acc_src=acc_src, neg=sign < 0,
-                                 cneg=bool(cneg and first and add is not None), wb=last, mask=mask,
-                                 block=self._blocks))
+        self.blocks.append(_Block(terms=kept, add=add, cneg=bool(cneg and add is not None), mask=mask,
+                                  fallback=fallback if mask != self.full else None, rd=rd, adder=adder,
+                                  index=len(self.blocks)))
         return rd
 
-    def _nop(self):
-        return dict(a=self.zero, src=None, b=self.zero, c=self.zero, rd=None, acc_src=ACC_ZERO, neg=False,
-                    cneg=False, wb=False, mask=0, block=None)
+    def _mac_ops(self, blk, order):
+        """The MAC-slot instructions of ``blk`` with its terms in ``order``."""
+        ops = []
+        for idx, (sign, av, src, bv) in enumerate(order):
+            first, last = idx == 0, idx == len(order) - 1
+            has_add = first and blk.add is not None
+            c = blk.add if has_add else (blk.fallback if last and blk.fallback is not None else self.zero)
+            ops.append(dict(a=av, src=src, b=bv, c=c, rd=blk.rd if last else None,
+                            acc_src=(ACC_C if blk.add is not None else ACC_ZERO) if first else ACC_ACC,
+                            neg=sign < 0, cneg=bool(blk.cneg and has_add), wb=last, mask=blk.mask, blk=blk,
+                            c_is_fallback=last and blk.fallback is not None))
+        return ops
 
-    def _schedule_two_stage(self, ops):
-        """Reorder whole chains (they share the accumulator) so that no chain's first instruction reads
-        the result of the chain just before it; a no-op where nothing else is ready."""
-        blocks = {}
-        for op in ops:
-            blocks.setdefault(op["block"], []).append(op)
-        order = list(blocks)
-        producer = {blk[-1]["rd"].index: bid for bid, blk in blocks.items() if blk[-1]["rd"] is not None}
-        deps = {bid: {producer[v.index] for op in blk for v in (op["a"], op["b"], op["c"])
-                      if v.kind == "temp" and producer.get(v.index) not in (None, bid)}
-                for bid, blk in blocks.items()}
-        done, out, prev_rd = set(), [], None
-        pending = order[:]
-        while pending:
-            choice, fallback = None, None
-            for bid in pending:
-                if deps[bid] <= done:
-                    first = blocks[bid][0]
-                    reads = {id(first["a"]), id(first["b"]), id(first["c"])}
-                    if prev_rd is None or id(prev_rd) not in reads:
-                        choice = bid
-                        break
-                    if fallback is None:
-                        fallback = bid
-            if choice is None:
-                out.append(self._nop())
-                choice = fallback
-            pending.remove(choice)
-            done.add(choice)
-            out.extend(blocks[choice])
-            prev_rd = blocks[choice][-1]["rd"]
-        return out
+    def _schedule(self, blocks, stages, adder=True, outputs=()):
+        """List scheduling of ``blocks`` onto the MAC and ADD slots, cycle by cycle.
 
-    def finish(self, fmt, outputs, name="program", meta=None, stages=1):
-        """Allocate registers and produce the :class:`SimdProgram` for format ``fmt``.
-
-        ``stages=2`` schedules for two-stage PEs (see :class:`hdl.simd_isa.SimdProgram`).
+        Each cycle the ADD slot takes the ready ADD-slot operation with the longest path to the end
+        of the program.  Then, if the MAC slot is free, it takes the MAC chain with the longest such
+        path that can start now: with its terms ordered by readiness, every term's operands must be
+        ready in the cycle the term issues (the accumulator makes a chain contiguous).  An operand may
+        also be the result of a ready ADD-slot operation that the chain then books into a free ADD
+        slot in time.  Only when no chain can start does the MAC slot take an ADD-slot operation
+        (``x * 1.0 + y``, the same integer result).  A MAC result is readable ``stages`` cycles after
+        its last instruction issues, an ADD result in the next cycle.  Returns the per-cycle slot
+        contents ``(mac_slots, add_slots)`` and the program length.  ``adder=False`` leaves the ADD
+        slot unused (every operation on the MAC, the machine without the adder).  With ``stages=2``
+        no result in ``outputs`` (temp indices) is written by the ADD slot in cycle 0 (the previous
+        sample's outputs are read then, see :class:`hdl.simd_isa.SimdProgram`).
         """
-        n_const, n_in = len(self._const_list), len(self.inputs)
-        if not self.ops:          # nothing to compute (one element): one no-op keeps the control simple
-            self.ops.append(self._nop())
-        ops_in_order = self.ops
-        if stages == 2:
-            self.ops = self._schedule_two_stage(self.ops)
-        # Live ranges of temps (write-back index .. last read index).
-        last_use = {}
-        out_set = set()
-        for i, op in enumerate(self.ops):
-            for key in ("a", "b", "c"):
-                v = op[key]
-                if v.kind == "temp":
-                    last_use[v.index] = i
-        end = len(self.ops)
-        for v in outputs:
-            if v.kind == "temp":
-                last_use[v.index] = end
-                out_set.add(v.index)
-        phys = {}
-        free = []
-        n_phys = 0
-        active = []               # (last_use, temp index)
-        for i, op in enumerate(self.ops):
-            # Registers whose last read is an earlier instruction (or this one: the write happens at
-            # the end of the cycle) can be reused by this instruction's result.
-            if op["rd"] is None:
-                continue
-            still = []
-            for lu, t in active:
-                if lu <= i:
-                    free.append(phys[t])
+        INF = 1 << 30
+        addable = {id(blk): adder and blk.adder is not None for blk in blocks}
+        producer = {blk.rd.index: blk for blk in blocks}
+        succs = {id(blk): [] for blk in blocks}
+        npred = {}
+        for blk in blocks:
+            preds = {id(producer[v.index]) for v in blk.operands() if v.kind == "temp" and v.index in producer}
+            npred[id(blk)] = len(preds)
+            for p in preds:
+                succs[p].append(blk)
+        level = {}
+        for blk in reversed(blocks):
+            own = 1 if addable[id(blk)] else len(blk.terms) + stages - 1
+            level[id(blk)] = own + max((level[id(s)] for s in succs[id(blk)]), default=0)
+        ready = {}
+        frontier = {id(blk): blk for blk in blocks if npred[id(blk)] == 0}
+        mac_slots, add_slots = [], []
+
+        def rt(v):
+            return 0 if v is None or v.kind != "temp" else ready.get(v.index, INF)
+
+        def slot(lst, t):
+            while len(lst) <= t:
+                lst.append(None)
+            return lst[t]
+
+        def done(blk):
+            del frontier[id(blk)]
+            for s in succs[id(blk)]:
+                npred[id(s)] -= 1
+                if npred[id(s)] == 0:
+                    frontier[id(s)] = s
+
+        def put_add(blk, t):
+            x, xsrc, y, y_en = blk.adder
+            slot(add_slots, t)
+            add_slots[t] = dict(x=x, src=xsrc, y=y, y_en=y_en, rd=blk.rd, mask=blk.mask, blk=blk)
+            ready[blk.rd.index] = t + 1
+            done(blk)
+
+        def mac_plan(blk, t):
+            """Term order and ADD-slot bookings with which ``blk`` starts on the MAC at ``t``, or None."""
+            if rt(blk.add) > t:
+                return None
+            booked = {}
+
+            def when(v):
+                r = rt(v)
+                if r < INF:
+                    return r
+                pb = producer.get(v.index)
+                if pb is None or not addable[id(pb)] or id(pb) not in frontier:
+                    return INF
+                if id(pb) not in booked:
+                    c = max(rt(pb.adder[0]), rt(pb.adder[2]), t + 1)
+                    if c >= INF:
+                        return INF
+                    while slot(add_slots, c) is not None or c in booked.values():
+                        c += 1
+                    booked[id(pb)] = c
+                return booked[id(pb)] + 1
+
+            timed = sorted(((max(when(term[1]), when(term[3])), i, term) for i, term in enumerate(blk.terms)),
+                           key=lambda e: e[:2])
+            if any(r > t + i for i, (r, _, _) in enumerate(timed)):
+                return None
+            if blk.fallback is not None and when(blk.fallback) > t + len(timed) - 1:
+                return None
+            return [term for _, _, term in timed], booked
+
+        t = 0
+        mac_free = 0
+        while frontier:
+            cand = sorted(frontier.values(), key=lambda blk: (-level[id(blk)], blk.index))
+            if slot(add_slots, t) is None:
+                pick = next((blk for blk in cand if addable[id(blk)] and rt(blk.adder[0]) <= t
+                             and rt(blk.adder[2]) <= t and not (t == 0 and stages == 2 and blk.rd.index in outputs)),
+                            None)
+                if pick is not None:
+                    put_add(pick, t)
+                    cand = sorted(frontier.values(), key=lambda blk: (-level[id(blk)], blk.index))
+            if t >= mac_free:
+                plan = None
+                for blk in cand:
+                    if not addable[id(blk)]:
+                        got = mac_plan(blk, t)
+                        if got is not None:
+                            plan = (blk,) + got
+                            break
+                if plan is None:           # nothing to multiply: help with an addition
+                    for blk in cand:
+                        if addable[id(blk)] and rt(blk.adder[0]) <= t and rt(blk.adder[2]) <= t:
+                            plan = (blk, blk.terms, {})
+                            break
+                if plan is not None:
+                    blk, order, booked = plan
+                    ops = self._mac_ops(blk, order)
+                    for i, op in enumerate(ops):
+                        slot(mac_slots, t + i)
+                        mac_slots[t + i] = op
+                    mac_free = t + len(ops)
+                    ready[blk.rd.index] = t + len(ops) - 1 + stages
+                    done(blk)
+                    for pid, c in booked.items():
+                        put_add(next(b for b in blocks if id(b) == pid), c)
+            t += 1
+            if t > 100 * (len(blocks) + 10):
+                raise AssertionError("scheduler made no progress")
+        length = max(len(mac_slots), max((i + 1 for i, op in enumerate(add_slots) if op is not None), default=0), 1)
+        mac_slots += [None] * (length - len(mac_slots))
+        add_slots += [None] * (length - len(add_slots))
+        return mac_slots, add_slots, length
+
+    def _formats(self, blocks, mac_slots, add_slots, peaks, width, acc_width, headroom):
+        """Formats per quantity from the float peaks of a provisional run of the same schedule.
+
+        Values that a merge or an ADD-slot operation combines without a shift (a result and its
+        fallback; ``x``, ``y`` and the result of an addition) share one format (union-find); each
+        group gets ``I = 1 + ceil(log2(headroom * peak))`` integer bits (at least 1), ``F = W - I``.
+        Constants used as multiplier operands or as a chain's base get a format of their own (the
+        most fraction bits their values allow).  Each MAC chain gets the accumulator fraction
+        position ``F_acc = acc_width - I_acc`` from the peak of its accumulator (same headroom),
+        not beyond what its terms need.  Returns ``(group_frac(value), const_frac(values), f_acc)``.
+        """
+        reg_peak, pc_peak = peaks
+        parent = {}
+
+        def key(v):
+            return (v.kind, v.index)
+
+        def find(k):
+            parent.setdefault(k, k)
+            while parent[k] != k:
+                parent[k] = parent[parent[k]]
+                k = parent[k]
+            return k
+
+        def union(u, v):
+            ru, rv = find(u), find(v)
+            if ru != rv:
+                parent[ru] = rv
+
+        const_need = {}           # value key -> consts whose codes must be in its group's format
+        peak = {}
+        for t, op in enumerate(mac_slots):
+            if op is not None and op["rd"] is not None:
+                peak[key(op["rd"])] = pc_peak.get(("mac", t), 0.0)
+        for t, op in enumerate(add_slots):
+            if op is not None:
+                peak[key(op["rd"])] = pc_peak.get(("add", t), 0.0)
+        peak.update(reg_peak)     # inputs
+        on_add = {id(op["blk"]) for op in add_slots if op is not None}
+        for blk in blocks:
+            linked = [blk.fallback] if blk.fallback is not None else []
+            if id(blk) in on_add:
+                linked += [blk.adder[0], blk.adder[2]]
+            for v in linked:
+                if v.kind == "const":
+                    const_need.setdefault(key(blk.rd), []).append(v)
                 else:
-                    still.append((lu, t))
-            active = still
-            t = op["rd"].index
-            if t in phys:
-                raise AssertionError("temp written twice")
+                    union(key(blk.rd), key(v))
+        group_peak = {}
+        for k, pk in peak.items():
+            r = find(k)
+            group_peak[r] = max(group_peak.get(r, 0.0), pk)
+        for k, consts in const_need.items():
+            r = find(k)
+            group_peak[r] = max([group_peak.get(r, 0.0)] + [abs(x) for v in consts for x in v.values])
+
+        def int_bits(top):
+            return max(1, 1 + math.ceil(math.log2(headroom * top))) if top > 0 else 1
+
+        def fits(values, frac):
+            return all(abs(round(x * 2.0 ** frac)) < (1 << (width - 1)) for x in values)
+
+        group_frac = {}
+        for r, top in group_peak.items():
+            frac = width - int_bits(top)
+            consts = [v for k, cs in const_need.items() if find(k) == r for v in cs]
+            while frac > 0 and not all(fits(v.values, frac) for v in consts):
+                frac -= 1
+            group_frac[r] = frac
+
+        def frac_of(v):
+            return group_frac.get(find(key(v)), width - 1)
+
+        def const_frac(values):
+            top = max(abs(x) for x in values)
+            if top == 0:
+                return width - 1
+            frac = min(width - 1, width - (2 + math.floor(math.log2(top))))
+            while frac > 0 and not fits(values, frac):
+                frac -= 1
+            return frac
+
+        def use_frac(v):       # a multiplier operand or a chain's base
+            return const_frac(v.values) if v.kind == "const" else frac_of(v)
+
+        acc_peak = {}             # MAC chain -> largest accumulator magnitude over its instructions
+        for t, op in enumerate(mac_slots):
+            if op is not None:
+                bid = id(op["blk"])
+                acc_peak[bid] = max(acc_peak.get(bid, 0.0), pc_peak.get(("acc", t), 0.0))
+        f_acc = {}
+        for blk in blocks:
+            if id(blk) not in acc_peak:
+                continue
+            # as many fraction bits as the accumulator's range leaves, but no more than the terms,
+            # the base and a rounding bit below the result need; never fewer than base and result have
+            terms = max(use_frac(a) + use_frac(b) for _, a, _, b in blk.terms)
+            rd = frac_of(blk.rd)
+            base = use_frac(blk.add) if blk.add is not None else 0
+            frac = min(acc_width - int_bits(acc_peak[id(blk)]), max(terms, base, rd + 1))
+            f_acc[id(blk)] = max(frac, base, rd)
+        return frac_of, const_frac, f_acc
+
+    def finish(self, fmt, outputs, name="program", meta=None, stages=1, adder=True, peaks=None, headroom=4.0):
+        """Schedule, allocate registers and produce the :class:`SimdProgram` for format ``fmt``.
+
+        ``stages=2`` schedules for two-stage PEs (MAC results one cycle later, see
+        :class:`hdl.simd_isa.SimdProgram`); ``adder=False`` for a program that leaves the ADD slot
+        unused (every addition on the MAC: same integer results, more cycles).  ``peaks`` (the
+        ``(input peaks, per-instruction peaks)`` of a provisional run of this builder, see
+        :func:`sim.bitexact.simd.run_float`) selects formats per quantity (:meth:`_formats`) with
+        ``fmt.width`` bits; ``None`` = ``fmt`` for every register.
+        """
+        blocks = list(self.blocks)
+        outputs = list(outputs)
+        for i, v in enumerate(outputs):
+            if v.kind == "input":      # the next sample overwrites the inputs: copy to a working register
+                if v.index not in self._copies:
+                    rd = self._temp()
+                    self._copies[v.index] = _Block(terms=[(1, v, None, self.one)], add=None, cneg=False,
+                                                   mask=self.full, fallback=None, rd=rd,
+                                                   adder=(v, None, self.zero, False), index=None)
+                blk = self._copies[v.index]
+                blocks.append(blk)
+                outputs[i] = blk.rd
+        for i, blk in enumerate(blocks):
+            blk.index = i
+        mac_slots, add_slots, length = self._schedule(blocks, stages, adder,
+                                                      {v.index for v in outputs if v.kind == "temp"})
+        n_in = len(self.inputs)
+        W, F = fmt.width, fmt.frac
+        acc_width = 2 * W + ACC_GUARD_BITS
+        if peaks is not None:
+            frac_of, const_frac, f_acc = self._formats(blocks, mac_slots, add_slots, peaks, W, acc_width,
+                                                       headroom)
+        else:
+            frac_of = lambda v: F
+            const_frac = lambda values: F
+            f_acc = {id(blk): 2 * F for blk in blocks}
+
+        # Constant registers: one per (constant, format) in use; with one format, all in order.
+        const_rows, const_addr = [], {}
+
+        def caddr(v, frac):
+            if self.is_zero(v):
+                frac = F if peaks is None else W - 1
+            k = (v.index, frac)
+            if k not in const_addr:
+                const_addr[k] = len(const_rows)
+                const_rows.append((v.values, frac))
+            return const_addr[k]
+
+        caddr(self.zero, F)
+        if peaks is None:
+            for v in self._const_list:
+                caddr(v, F)
+
+        def use_addr_frac(v, frac=None):
+            """Address of ``v`` as an operand and the fraction bits it carries there; ``frac`` forces
+            the format of a constant (merges and additions take their result's format)."""
+            if v.kind == "const":
+                f = const_frac(v.values) if frac is None else frac
+                return ("const", caddr(v, f)), f
+            return (v.kind, v.index), frac_of(v)
+
+        # Pass 1: operand formats and shifts, constant registers in use.
+        emitted = []
+        for t in range(length):
+            mac, add = mac_slots[t], add_slots[t]
+            e = {}
+            if mac is not None:
+                blk = mac["blk"]
+                rd_frac = frac_of(blk.rd)
+                fa = f_acc[id(blk)]
+                (ka, fa_), (kb, fb_) = use_addr_frac(mac["a"]), use_addr_frac(mac["b"])
+                kc, fc = use_addr_frac(mac["c"], rd_frac if mac["c_is_fallback"] else None)
+                shift = fa_ + fb_ - fa
+                e["mac"] = dict(a=ka, b=kb, c=kc, pshl=max(0, -shift), pshr=max(0, shift),
+                                cshl=fa - fc if mac["acc_src"] == ACC_C else fa - rd_frac, rsh=fa - rd_frac)
+            if add is not None:
+                rd_frac = frac_of(add["rd"])
+                e["add"] = dict(x=use_addr_frac(add["x"], rd_frac)[0], y=use_addr_frac(add["y"], rd_frac)[0])
+            emitted.append(e)
+        n_const = len(const_rows)
+
+        # Register allocation over cycles: a temp occupies its register from its write (end of
+        # cycle w) through its last read; outputs get registers of their own (they stay readable
+        # until the next sample's program writes them, at its end).
+        write, last_read = {}, {}
+        for t in range(length):
+            mac, add = mac_slots[t], add_slots[t]
+            reads = []
+            if mac is not None:
+                reads += [mac["a"], mac["b"], mac["c"]]
+                if mac["rd"] is not None:
+                    write[mac["rd"].index] = t + stages - 1
+            if add is not None:
+                reads += [add["x"], add["y"]]
+                write[add["rd"].index] = t
+            for v in reads:
+                if v.kind == "temp":
+                    last_read[v.index] = max(last_read.get(v.index, -1), t)
+        out_temps = []
+        for v in outputs:
+            if v.kind == "temp" and v.index not in out_temps:
+                out_temps.append(v.index)
+        phys = {tmp: k for k, tmp in enumerate(out_temps)}
+        n_phys = len(out_temps)
+        import heapq
+        busy = []            # (free from cycle, register)
+        free = []
+        for tmp in sorted((tmp for tmp in write if tmp not in phys), key=lambda tmp: (write[tmp], tmp)):
+            w = write[tmp]
+            while busy and busy[0][0] <= w:
+                heapq.heappush(free, heapq.heappop(busy)[1])
             if free:
-                free.sort()
-                phys[t] = free.pop(0)
+                reg = heapq.heappop(free)
             else:
-                phys[t] = n_phys
-                n_phys += 1
-            active.append((last_use.get(t, i), t))
+                reg, n_phys = n_phys, n_phys + 1
+            phys[tmp] = reg
+            heapq.heappush(busy, (max(last_read.get(tmp, w + 1), w + 1), reg))
 
         def addr(v):
+            if isinstance(v, tuple):
+                kind, index = v
+                if kind == "const":
+                    return index
+                v = _V(kind, index)
             if v.kind == "const":
-                return v.index
+                return caddr(v, F if peaks is None else const_frac(v.values))
             if v.kind == "input":
                 return n_const + v.index
             return n_const + n_in + phys[v.index]
 
         routes = [SimdProgram.identity_route(self.lanes)]
         route_index = {None: 0}
-        code = []
-        for op in self.ops:
-            src = op["src"]
+
+        def route_of(src):
             if src not in route_index:
                 route_index[src] = len(routes)
                 routes.append(shuffle_route(list(src)))
-            code.append(Instruction(a=addr(op["a"]), b=addr(op["b"]), c=addr(op["c"]),
-                                    rd=addr(op["rd"]) if op["rd"] is not None else 0,
-                                    route=route_index[src], acc_src=op["acc_src"], neg=op["neg"],
-                                    cneg=op["cneg"], wb=op["wb"], mask=op["mask"]))
-        constants = tuple(tuple(int(x) for x in fmt.to_int([v.values[j] for v in self._const_list],
-                                                            name="program constant"))
-                          for j in range(self.lanes))
+            return route_index[src]
+
+        code = []
+        counts = {"multiply": 0, "mac_add_or_merge": 0, "mac_idle": 0, "adder": 0}
+        shifts = dict(pshl=0, pshr=0, cshl=F, rsh=F)
+        for t in range(length):
+            mac, add = mac_slots[t], add_slots[t]
+            e = emitted[t]
+            fields = {"a": 0, "b": 0}          # an idle MAC slot: 0 * 0, no write
+            if mac is not None:
+                m = e["mac"]
+                shifts = {k: m[k] for k in ("pshl", "pshr", "cshl", "rsh")}
+                fields.update(a=addr(m["a"]), b=addr(m["b"]), c=addr(m["c"]),
+                              rd=addr(mac["rd"]) if mac["rd"] is not None else 0, route=route_of(mac["src"]),
+                              acc_src=mac["acc_src"], neg=mac["neg"], cneg=mac["cneg"], wb=mac["wb"],
+                              mask=mac["mask"])
+                trivial = (self.is_zero(mac["a"]) or self.is_zero(mac["b"]) or mac["a"] is self.one
+                           or mac["b"] is self.one)
+                counts["mac_add_or_merge" if trivial else "multiply"] += 1
+            else:
+                counts["mac_idle"] += 1
+            fields.update(shifts)              # an idle slot repeats the shifts (no shifter for it)
+            if add is not None:
+                fields.update(add_x=addr(e["add"]["x"]), add_y=addr(e["add"]["y"]), add_rd=addr(add["rd"]),
+                              add_route=route_of(add["src"]), add_y_en=add["y_en"], add_wb=True,
+                              add_mask=add["mask"])
+                counts["adder"] += 1
+            code.append(Instruction(**fields))
+        constants = tuple(tuple(int(FixedFormat(W, frac).to_int(values[j], name="program constant"))
+                                for values, frac in const_rows) for j in range(self.lanes))
         meta = dict(meta or {})
-        zero_ops = sum(1 for op in self.ops if self.is_zero(op["a"]) or self.is_zero(op["b"]))
-        add_ops = sum(1 for op in self.ops if (op["b"] is self.one or op["a"] is self.one)
-                      and not (self.is_zero(op["a"]) or self.is_zero(op["b"])))
-        meta["cycle_breakdown"] = {"multiply": len(self.ops) - add_ops - zero_ops, "add_only": add_ops,
-                                   "merge_or_nop": zero_ops, "io": 1 + stages}
-        self.ops = ops_in_order
-        return SimdProgram(lanes=self.lanes, fmt=fmt, constants=constants, n_inputs=n_in,
-                           n_temps=max(1, n_phys), outputs=tuple(addr(v) for v in outputs),
-                           routes=tuple(routes), code=tuple(code), name=name, meta=meta, stages=stages)
+        counts["instructions"] = length
+        meta["cycle_breakdown"] = counts
+        extra = {}
+        if peaks is not None:
+            extra = dict(const_fracs=tuple(frac for _, frac in const_rows),
+                         input_fracs=tuple(frac_of(v) for v in self.inputs),
+                         output_fracs=tuple(frac_of(v) if v.kind != "const" else
+                                            (W - 1 if self.is_zero(v) else const_frac(v.values)) for v in outputs))
+            fr = extra["input_fracs"] + extra["output_fracs"] + extra["const_fracs"]
+            meta["formats"] = {"mode": "per-quantity", "width": W, "frac_min": min(fr), "frac_max": max(fr),
+                               "inputs": list(extra["input_fracs"]), "outputs": list(extra["output_fracs"])}
+        program = SimdProgram(lanes=self.lanes, fmt=fmt, constants=constants, n_inputs=n_in,
+                              n_temps=max(1, n_phys), outputs=tuple(addr(v) for v in outputs),
+                              routes=tuple(routes), code=tuple(code), name=name, meta=meta, stages=stages,
+                              **extra)
+        # cycles per sample = multiply + MAC slot adding/merging + MAC idle + input/output
+        counts["io"] = program.period - length
+        counts["overhead"] = program.period - counts["multiply"]
+        return program
 
 
 # ------------------------------------------------------------------------------------------------
@@ -335,9 +678,10 @@ def combine(b, kind, left, right, mask, fallback, left_src=None, right_src=None)
                 a, add = left[k], right[k]
             out.append(b.chain([(1, a, b.one)], add=add, mask=mask, fallback=fallback[k]))
         return out
-    out = []
+    out = [None] * 9
+    columns = range(2) if kind == "rotation" else range(3)
     for r in range(3):
-        for c in range(3):
+        for c in columns:
             terms = []
             for k in range(3):
                 lv, rv = left[3 * r + k], right[3 * k + c]
@@ -347,7 +691,13 @@ def combine(b, kind, left, right, mask, fallback, left_src=None, right_src=None)
                     terms.append((1, (rv, right_src), lv))
                 else:
                     terms.append((1, lv, rv))
-            out.append(b.chain(terms, mask=mask, fallback=fallback[3 * r + c]))
+            out[3 * r + c] = b.chain(terms, mask=mask, fallback=fallback[3 * r + c])
+    if kind == "rotation":
+        # column 2 = column 0 x column 1 of the product (a rotation); masked lanes merge the fallback
+        for r in range(3):
+            r1, r2 = (r + 1) % 3, (r + 2) % 3
+            out[3 * r + 2] = b.chain([(1, out[3 * r1], out[3 * r2 + 1]), (-1, out[3 * r2], out[3 * r1 + 1])],
+                                     mask=mask, fallback=fallback[3 * r + 2])
     return out
 
 
@@ -489,7 +839,8 @@ def _rec_builder(op, direction, n, lanes):
     return b, layout, outs, trace
 
 
-def recurrence_program(op, direction, n, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, peak=None, stages=1):
+def recurrence_program(op, direction, n, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, peak=None, stages=1,
+                       adder=True):
     """Program solving one recurrence of ``n`` elements (operator ``op``) per sample.
 
     ``fmt`` default: from ``peak`` (the largest |element| expected; default 1.0) and the worst-case
@@ -502,7 +853,7 @@ def recurrence_program(op, direction, n, lanes=DEFAULT_LANES, width=DEFAULT_WIDT
         fmt = choose_format(peak * grow, width, headroom=2.0)
     meta = {"kind": "recurrence", "op": op, "direction": direction, "n": n, "slots": layout.slots,
             "used_lanes": layout.used_lanes, "trace": trace_dict(layout, direction, trace)}
-    return b.finish(fmt, outs, name=f"{op}_{direction}_{n}", meta=meta, stages=stages)
+    return b.finish(fmt, outs, name=f"{op}_{direction}_{n}", meta=meta, stages=stages, adder=adder)
 
 
 def recurrence_inputs(program, elements):
@@ -516,12 +867,11 @@ def recurrence_inputs(program, elements):
     N = arr.shape[0]
     flat = arr.reshape(N, n, ncomp)
     layout = Layout(n, program.lanes)
-    codes = np.zeros((N, program.lanes, program.n_inputs), dtype=np.int64)
-    q = program.fmt.to_int(flat, name="recurrence element")
+    real = np.zeros((N, program.lanes, program.n_inputs))
     for e in range(n):
         j, t = layout.place(e)
-        codes[:, j, t * ncomp:(t + 1) * ncomp] = q[:, e, :]
-    return codes
+        real[:, j, t * ncomp:(t + 1) * ncomp] = flat[:, e, :]
+    return program.input_codes(real, name="recurrence element")
 
 
 def recurrence_outputs(program, outputs):
@@ -534,7 +884,7 @@ def recurrence_outputs(program, outputs):
     res = np.zeros((N, n, ncomp))
     for e in range(n):
         j, t = layout.place(e)
-        res[:, e, :] = program.fmt.to_float(outputs[:, j, t * ncomp:(t + 1) * ncomp].astype(np.int64))
+        res[:, e, :] = program.output_values(outputs[:, j, :])[:, t * ncomp:(t + 1) * ncomp]
     return res.reshape((N, n, 3) if ncomp == 3 else (N, n, 3, 3))
 
 
@@ -564,7 +914,9 @@ def _recurrence_scan(b, layout, spec_name, elements, schedules):
     from sim.golden.dynamics import RECURRENCES
     spec = {r.name: r for r in RECURRENCES}[spec_name]
     trace = []
-    out = scan(b, layout, elements, _OPERATOR_NAMES[spec.operator], spec.direction, trace)
+    # 0R_i are rotations: their products need only two columns multiplied out
+    op = "rotprod" if spec_name == "rotation" else _OPERATOR_NAMES[spec.operator]
+    out = scan(b, layout, elements, op, spec.direction, trace)
     schedules[spec_name] = trace_dict(layout, spec.direction, trace)
     return out
 
@@ -613,7 +965,6 @@ def _dyn_builder(robot, lanes, external=False):
         out[last_slot] = [b.chain([(1, ext[offset + k], ONE)], add=elements[last_slot][k], mask=1 << last_lane,
                                   fallback=elements[last_slot][k]) for k in range(3)]
         return out
-    full = [layout.mask(t) for t in range(s)]
 
     # Joint-type split of the rates (skipped for all-revolute robots).
     qd_rev, qdd_rev, qd_pri, qdd_pri = [], [], [], []
@@ -802,7 +1153,8 @@ def _dyn_inputs_real(robot, layout, q, qd, qdd, f_ext=None, n_ext=None, external
 
 
 def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, rate_scale=1.0,
-                     headroom=4.0, samples=512, seed=12345, external=False, load_scale=10.0, stages=1):
+                     headroom=4.0, samples=512, seed=12345, external=False, load_scale=10.0, stages=1,
+                     adder=True, formats="uniform"):
     """The whole Newton-Euler torque computation for ``robot`` on ``lanes`` PEs.
 
     Parameters
@@ -822,8 +1174,16 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     load_scale : float
         With ``external``: standard deviation (N, N m) of the random loads used for the range.
     stages : int
-        PE pipeline depth (1 or 2): with 2 the chains are reordered so that no instruction needs the
-        result of the one before it (no-ops only where nothing else is ready).
+        PE pipeline depth (1 or 2): with 2 a MAC result is readable one cycle later, which the
+        scheduler respects.
+    adder : bool
+        Schedule additions onto the ADD slot (default); ``False`` runs every operation on the MAC
+        (the same integer results: for comparison with the machine without the adder).
+    formats : str
+        ``"uniform"`` (default): one format ``Q(I, W - I)`` for every register (module docstring).
+        ``"per-quantity"``: every quantity gets the fraction bits its own range allows, from the
+        same sampled states and headroom (:meth:`ProgramBuilder._formats`); the MAC aligns products
+        by per-instruction shifts.  Not with ``fmt``.
     """
     from sim.bitexact.simd import run_float
     from gen.testrobots import random_states
@@ -832,18 +1192,32 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     meta = {"kind": "dynamics", "robot": robot.name, "n": robot.n, "slots": layout.slots,
             "used_lanes": layout.used_lanes, "joints": [lk.joint for lk in robot.links],
             "external": external, "schedules": schedules}
+    if formats not in ("uniform", "per-quantity"):
+        raise ValueError(f"formats must be 'uniform' or 'per-quantity', not {formats!r}")
+    if formats == "per-quantity" and fmt is not None:
+        raise ValueError("fmt fixes one format for every register; it cannot be combined with formats='per-quantity'")
     if fmt is None:
-        prov = b.finish(_PROVISIONAL, tau, name="provisional")
+        prov = b.finish(_PROVISIONAL, tau, name="provisional", stages=stages, adder=adder)
         q, qd, qdd = random_states(robot, samples, seed=seed, scale=rate_scale)
         loads = {}
         if external:
             rng = np.random.default_rng(seed + 1)
             loads = dict(f_ext=rng.normal(scale=load_scale, size=(samples, 3)),
                          n_ext=rng.normal(scale=load_scale, size=(samples, 3)))
-        _, peak = run_float(prov, _dyn_inputs_real(robot, layout, q, qd, qdd, external=external, **loads))
+        _, peak, per_pc = run_float(prov, _dyn_inputs_real(robot, layout, q, qd, qdd, external=external, **loads),
+                                    by_instruction=True)
         fmt = choose_format(float(peak.max()), width, headroom)
-        meta.update(peak=float(peak.max()), headroom=headroom, rate_scale=rate_scale)
-    return b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages)
+        meta.update(peak=float(peak.max()), headroom=headroom, rate_scale=rate_scale, formats=formats)
+        if formats == "per-quantity":
+            inputs = {("input", k): float(peak[prov.input_base + k]) for k in range(prov.n_inputs)}
+            prog = b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages, adder=adder,
+                            peaks=(inputs, per_pc), headroom=headroom)
+            # the peaks are per instruction of the provisional program: the schedule must be the same
+            assert [(i.wb, i.add_wb, i.mask, i.add_mask) for i in prog.code] == \
+                [(i.wb, i.add_wb, i.mask, i.add_mask) for i in prov.code]
+            nominal = FixedFormat(width, max(1, min(prog.output_fracs)))
+            return replace(prog, fmt=nominal)
+    return b.finish(fmt, tau, name=f"dynamics_{robot.name}", meta=meta, stages=stages, adder=adder)
 
 
 def dynamics_inputs(program, robot, q, qd, qdd, f_ext=None, n_ext=None):
@@ -852,8 +1226,8 @@ def dynamics_inputs(program, robot, q, qd, qdd, f_ext=None, n_ext=None):
     ``f_ext, n_ext`` ((3,) or (N, 3)) need a program generated with ``external=True``.
     """
     layout = Layout(robot.n, program.lanes)
-    return program.fmt.to_int(_dyn_inputs_real(robot, layout, q, qd, qdd, f_ext, n_ext,
-                                               program.meta.get("external", False)), name="joint state")
+    return program.input_codes(_dyn_inputs_real(robot, layout, q, qd, qdd, f_ext, n_ext,
+                                                program.meta.get("external", False)), name="joint state")
 
 
 def dynamics_outputs(program, robot, outputs):
@@ -863,5 +1237,5 @@ def dynamics_outputs(program, robot, outputs):
     tau = np.zeros((outputs.shape[0], robot.n))
     for e in range(robot.n):
         j, t = layout.place(e)
-        tau[:, e] = program.fmt.to_float(outputs[:, j, t].astype(np.int64))
+        tau[:, e] = program.output_values(outputs[:, j, :])[:, t]
     return tau

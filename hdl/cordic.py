@@ -22,6 +22,7 @@ result is being taken; ``config.latency == config.period`` cycles per sample.
 
 from amaranth.hdl import Module, Signal, Const, Cat, Mux, signed, unsigned
 from amaranth.lib import data, stream, wiring
+from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
@@ -334,40 +335,46 @@ class _Emit:
         return out
 
     def output2(self, st, prefix):
-        s, cfg, rnd = self.s, self.cfg, self.cfg.rounding
-        w, g, gz = cfg.width, s.guard, s.zguard
+        """Round x, y, z to the port's fraction bits (one carry chain each; the overflow test is
+        the next stage's, on the rounded values)."""
+        s, rnd = self.s, self.cfg.rounding
+        out = {k: v for k, v in st.items() if k not in ("x", "y", "z")}
+        for key, k in (("x", s.guard), ("y", s.guard), ("z", s.zguard)):
+            if key == "y" and "rotation" not in self.cfg.modes:
+                continue
+            if key == "z" and "vectoring" not in self.cfg.modes:
+                continue
+            v = st[key]
+            t = self.sig(signed(len(v) - k), f"{prefix}_{key}t", v >> k)
+            r = v[k - 1] if rnd == "nearest" else Const(0, 1)
+            out[key] = self.sig(signed(len(v) - k + 1), f"{prefix}_{key}o", t + r)
+        return out
+
+    def output3(self, st, prefix):
+        """Overflow of each rounded value -- its bits above the port width are not all copies of
+        its sign: one LUT level -- merged into ``invalid``; y (vectoring) and z (rotation) are 0."""
+        w = self.cfg.width
         dec = self.decode(st)
 
-        def rnd_ovf(v, k, name):
-            """(rounded v >> k, overflow).  Overflow is "the bits of o above the port width are
-            not all copies of its sign": one LUT after the rounding carry chain (the earlier
-            form, two compare chains in parallel, needed three LUT levels to merge them)."""
-            t = self.sig(signed(len(v) - k), f"{prefix}_{name}t", v >> k)
-            r = v[k - 1] if rnd == "nearest" else Const(0, 1)
-            o = self.sig(signed(len(v) - k + 1), f"{prefix}_{name}o", t + r)
+        def ovf(o):
             top = o[w - 1:]
-            return o, ~(top.all() | ~top.any())
+            return ~(top.all() | ~top.any())
 
-        xo, ovf = rnd_ovf(st["x"], g, "x")
+        bad = ovf(st["x"])
         zero = Const(0, signed(w))
-        if "rotation" in cfg.modes:
-            yo, yovf = rnd_ovf(st["y"], g, "y")
-            ovf = ovf | (~dec.vec & yovf)
-            y_out = Mux(dec.vec, zero, yo[:w].as_signed())
-        else:
-            y_out = zero
-        if "vectoring" in cfg.modes:
-            zo, zovf = rnd_ovf(st["z"], gz, "z")
-            ovf = ovf | (dec.vec & zovf)
-            z_out = Mux(dec.vec, zo[:w].as_signed(), zero)
-        else:
-            z_out = zero
-        return {"x": xo[:w].as_signed(), "y": y_out, "z": z_out, "invalid": st["inv"] | ovf}
+        y_out = z_out = zero
+        if "y" in st:
+            bad = bad | (~dec.vec & ovf(st["y"]))
+            y_out = Mux(dec.vec, zero, st["y"][:w].as_signed())
+        if "z" in st:
+            bad = bad | (dec.vec & ovf(st["z"]))
+            z_out = Mux(dec.vec, st["z"][:w].as_signed(), zero)
+        return {"x": st["x"][:w].as_signed(), "y": y_out, "z": z_out, "invalid": st["inv"] | bad}
 
     def output_all(self, st, prefix):
         if "vectoring" in self.cfg.modes:
             st = self.output(st, prefix)
-        return self.output2(st, prefix + "2")
+        return self.output3(self.output2(st, prefix + "2"), prefix + "3")
 
 
 class CordicPE(wiring.Component):
@@ -375,10 +382,29 @@ class CordicPE(wiring.Component):
 
     def __init__(self, config):
         self.config = config
+        free = config.flow_control == "none"
         super().__init__({
-            "i": In(stream.Signature(input_layout(config))),
-            "o": Out(stream.Signature(output_layout(config))),
+            "i": In(stream.Signature(input_layout(config), always_ready=free)),
+            "o": Out(stream.Signature(output_layout(config), always_ready=free)),
         })
+
+    @property
+    def credits(self):
+        """Samples the PE may hold, in flight or in its output FIFO (``flow_control="credit"``,
+        unrolled; else 0): a sample holds its credit from its input handshake to its output
+        handshake, ``latency + 1`` cycles at full rate, so that many keep one sample per cycle
+        flowing while the consumer takes every result."""
+        cfg = self.config
+        if cfg.architecture != "unrolled" or cfg.flow_control != "credit":
+            return 0
+        return cfg.latency + 1
+
+    @property
+    def fifo_depth(self):
+        """Entries of the output FIFO: one per credit, plus one because
+        :class:`~amaranth.lib.fifo.SyncFIFOBuffered` refuses a write while its memory is full
+        even in the cycle it moves an entry to its output register."""
+        return self.credits + 1 if self.credits else 0
 
     @property
     def latency(self):
@@ -399,20 +425,46 @@ class CordicPE(wiring.Component):
         cfg, s = self.config, self.config.schedule
         em = _Emit(m, cfg)
         p = self.i.payload
-        en = Signal()
-        m.d.comb += [en.eq(self.o.ready | ~self.o.valid), self.i.ready.eq(en)]
+        fc = cfg.flow_control
+        if fc == "stall":
+            en = Signal()
+            m.d.comb += [en.eq(self.o.ready | ~self.o.valid), self.i.ready.eq(en)]
+        else:
+            en = Const(1, 1)             # free-running pipeline: no clock enable on its registers
+        if fc == "credit":
+            # Credits: samples in flight + results in the FIFO never exceed its depth, so the FIFO
+            # cannot overflow; i.ready comes from a register-fed compare, not from o.ready.
+            credits = self.credits
+            fields = self._stored_fields()
+            fifo = m.submodules.out_fifo = SyncFIFOBuffered(
+                width=sum(len(self.o.payload[k]) for k in fields), depth=self.fifo_depth)
+            used = Signal(range(credits + 1), name="credits_used")
+            take_in = self.i.valid & self.i.ready
+            take_out = self.o.valid & self.o.ready
+            m.d.comb += self.i.ready.eq(used != credits)
+            m.d.sync += used.eq(used + take_in - take_out)
+            m.d.comb += [self.o.valid.eq(fifo.r_rdy), fifo.r_en.eq(self.o.ready)]
+            pos = 0
+            for k in fields:
+                wd = len(self.o.payload[k])
+                m.d.comb += self.o.payload[k].eq(fifo.r_data[pos:pos + wd])
+                pos += wd
         f = p.function if cfg.function == "runtime" else None
         mc = p.mode if cfg.mode == "runtime" else None
         st = None
-        valid_prev = self.i.valid
+        valid_prev = self.i.valid & self.i.ready if fc == "credit" else self.i.valid
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
             if stage == "fold":
                 st = em.fold(p.x, p.y, p.z, f, mc, pre)
-            elif stage in ("fold2", "normalise", "normalise2", "output"):
+            elif stage in ("fold2", "normalise", "normalise2", "output", "output2"):
                 st = getattr(em, stage)(st, pre)
-            elif stage == "output2":
-                out = em.output2(st, pre)
+            elif stage == "output3":
+                out = em.output3(st, pre)
+                if fc == "credit":
+                    m.d.comb += [fifo.w_data.eq(Cat(*(out[k] for k in fields))),
+                                 fifo.w_en.eq(valid_prev)]
+                    break
                 with m.If(en):
                     m.d.sync += [self.o.payload.x.eq(out["x"]), self.o.payload.y.eq(out["y"]),
                                  self.o.payload.z.eq(out["z"]),
@@ -432,6 +484,13 @@ class CordicPE(wiring.Component):
                     regs[key] = r
             st, valid_prev = regs, v
         return m
+
+    def _stored_fields(self):
+        """Output fields that are not constant for this PE (what the output FIFO must hold): y is
+        0 in vectoring and z is 0 in rotation, so a fixed-mode PE stores one of them."""
+        modes = self.config.modes
+        return ["x"] + (["y"] if "rotation" in modes else []) + \
+            (["z"] if "vectoring" in modes else []) + ["invalid"]
 
     # ---------------------------------------------------------------------------------------------
     def _serial(self):
@@ -723,8 +782,8 @@ class CordicPE(wiring.Component):
         # is v itself (no adder), its overflow test is the same on the same bits.  (x written by
         # no slot is the input << guard: its rounding needs no adder either.)
         rounded = {sl.src for sl in slots if sl.out}
-        out2 = em.output2({**R, **{k: Cat(Const(0, s.guard), R[k]).as_signed() for k in rounded}},
-                          "out2")
+        out2 = em.output3(em.output2({**R, **{k: Cat(Const(0, s.guard), R[k]).as_signed()
+                                              for k in rounded}}, "out2"), "out3")
 
         m.d.comb += self.i.ready.eq(0)
         m.d.sync += sc.eq(0)

@@ -35,8 +35,9 @@ import numpy as np
 
 from hdl.cordic_config import M_OF
 
-__all__ = ["RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule", "hyperbolic_repeats",
-           "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency", "serial_mul_digits", "serial_fold_flips"]
+__all__ = ["auto_iterations", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
+           "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
+           "serial_mul_digits", "serial_fold_flips"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -258,7 +259,7 @@ def _angle(function, s, negative=False):
 
 def _build(config, guard, zguard):
     """Build the op list for fixed guard bits (no width trimming yet)."""
-    n = config.iterations
+    n = config.n_iterations
     F, Fz = config.frac + guard, config.frac + zguard
     functions = config.functions
     # Union of the micro-rotations of all functions, in shift order; hyperbolic repeats follow
@@ -433,7 +434,10 @@ def _assemble(config, guard, zguard):
     if config.correction and "rotation" in config.modes:
         rmax = max(zbounds[f][-1] for f in config.functions)
         zbits = rmax.bit_length() + 1
-        tcut = max(0, Fz - rmax.bit_length() - 2)
+        # Operand truncation: the dropped low bits of x/y err by < |z_n| 2^(t - Fz) internal LSB;
+        # allow 1/16 output LSB (2^(guard - 4)).  This keeps the products small: 18 x 18 bits,
+        # one DSP multiplier each, for the default 24-bit PE.
+        tcut = max(0, Fz - rmax.bit_length() + guard - 4)
         last = max(i for i, op in enumerate(ops) if op.kind == "rot")
         while last + 1 < len(ops) and ops[last + 1].kind == "scale" and ops[last + 1].merged:
             last += 1
@@ -452,10 +456,11 @@ def _assemble(config, guard, zguard):
     k = config.stages_per_register
     stages = ["fold", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
     stages += [sum(sched.steps[j:j + k], []) for j in range(0, len(sched.steps), k)]
-    stages += (["output", "output2"] if sched.normalise else ["output2"])
+    stages += (["output"] if sched.normalise else []) + ["output2", "output3"]
     sched.stages = stages
     if config.architecture == "unrolled":
-        sched.latency = len(stages)
+        # credit flow control: the last stage writes an output FIFO whose registered read adds a cycle
+        sched.latency = len(stages) + (1 if config.flow_control == "credit" else 0)
         sched.period = 1
     else:
         sched.latency = serial_latency(sched)
@@ -599,6 +604,28 @@ def _quant_rad_of(config, zguard):
             q += abs(round(math.pi * (1 << Fz)) / (1 << Fz) - math.pi)
         out[f] = q
     return out
+
+
+#: Largest residual-angle contribution (output LSB) the automatic iteration count allows.
+AUTO_ANGLE_LSB = 1 / 8
+
+
+@lru_cache(maxsize=256)
+def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
+    """Smallest iteration count whose residual-angle contribution to the error bound
+    (:func:`hdl.cordic_bound.bound_components` ``"angle"``) is at most ``angle_lsb`` output LSB
+    (default :data:`AUTO_ANGLE_LSB`, what ``iterations=None`` uses) for every function and mode
+    of ``config`` (searched with ``compensation="none"``: the residual angle does not depend on
+    the gain compensation)."""
+    from hdl.cordic_bound import bound_components
+    probe = config.replace(compensation="none")
+    hi = config.frac + (16 if config.guard is None else config.guard) + 8
+    for n in range(4, hi + 1):
+        sched = build_schedule(probe.replace(iterations=n))
+        if all(bound_components(sched, f, m)["angle"] <= angle_lsb
+               for f in sched.functions for m in sched.modes):
+            return n
+    return hi
 
 
 @lru_cache(maxsize=256)

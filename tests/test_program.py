@@ -18,8 +18,11 @@ RNG = np.random.default_rng(2024)
 
 
 def _elements(op, count, n):
-    if op == "matprod":
-        return np.linalg.qr(RNG.normal(size=(count * n, 3, 3)))[0].reshape(count, n, 3, 3)
+    if op in ("matprod", "rotprod"):
+        q = np.linalg.qr(RNG.normal(size=(count * n, 3, 3)))[0]
+        if op == "rotprod":
+            q[np.linalg.det(q) < 0] *= -1           # rotations: det +1
+        return q.reshape(count, n, 3, 3)
     shape = (count, n, 3) if op == "vecsum" else (count, n, 3, 3)
     return RNG.uniform(-1, 1, size=shape)
 
@@ -31,7 +34,7 @@ def _bound(program, op, n):
     return 3 * n * lsb                      # orthogonal factors: <= 1.5 lsb (Frobenius) per rounding
 
 
-@pytest.mark.parametrize("op", ["vecsum", "matsum", "matprod"])
+@pytest.mark.parametrize("op", ["vecsum", "matsum", "matprod", "rotprod"])
 @pytest.mark.parametrize("direction", ["forward", "backward"])
 @pytest.mark.parametrize("n,lanes", [(6, 8), (8, 8), (12, 8), (13, 4), (3, 1)])
 def test_recurrence_within_fixed_point_bound(op, direction, n, lanes):
@@ -45,8 +48,9 @@ def test_recurrence_within_fixed_point_bound(op, direction, n, lanes):
 
 @pytest.mark.parametrize("direction", ["forward", "backward"])
 @pytest.mark.parametrize("n,lanes", [(6, 8), (7, 8), (8, 8), (12, 8), (12, 16), (20, 4), (5, 1)])
-def test_schedule_is_a_valid_trace_with_paper_step_counts(direction, n, lanes):
-    program = recurrence_program("matprod", direction, n, lanes=lanes)
+@pytest.mark.parametrize("op,macs", [("matprod", 27), ("rotprod", 24)])
+def test_schedule_is_a_valid_trace_with_paper_step_counts(direction, n, lanes, op, macs):
+    program = recurrence_program(op, direction, n, lanes=lanes)
     trace = Trace.from_dict(program.meta["trace"])
     validate_trace(trace)
     layout = Layout(n, lanes)
@@ -55,8 +59,9 @@ def test_schedule_is_a_valid_trace_with_paper_step_counts(direction, n, lanes):
     assert trace.n_steps == expected
     if n <= lanes:
         assert trace.n_steps == math.ceil(math.log2(n))
-    # one operator application per trace step: 27 MACs (3 x 3 product), fewer only if zeros are known
-    assert len(program.code) == 27 * trace.n_steps or n == 1
+    # one operator application per trace step: 27 MACs (3 x 3 product; 18 + a 6-MAC cross product for
+    # rotations), fewer only if zeros are known; the MAC slot never waits (length = MAC count)
+    assert len(program.code) == macs * trace.n_steps or n == 1
 
 
 def _max_rel(robot, program, count=200, seed=5, scale=1.0):
@@ -82,11 +87,53 @@ def test_torques_within_1e3_of_golden(name, lanes):
 
 
 def test_puma_cycle_budget():
-    program = dynamics_program(load_robot("puma560"), lanes=8)
+    robot = load_robot("puma560")
+    program = dynamics_program(robot, lanes=8)
     br = program.meta["cycle_breakdown"]
     assert br["multiply"] <= 197                       # the paper's multiplication steps for n = 6
-    assert program.cycles == br["multiply"] + br["add_only"] + br["merge_or_nop"] + br["io"]
-    assert program.cycles <= 197 + 15 * 3 + 2         # + vector-sum doubling adds (5 x 3 x log2 n) + I/O
+    assert program.cycles == len(program.code) == br["multiply"] + br["mac_add_or_merge"] + br["mac_idle"] + br["io"]
+    assert br["io"] == 0                               # samples overlap: no cycles of their own for I/O
+    # the additions run on the ADD slot beside the MACs: at most 2 cycles beyond the MAC cycles
+    assert program.cycles <= br["multiply"] + 2 and br["adder"] >= 40
+    without = dynamics_program(robot, lanes=8, adder=False)
+    assert without.meta["cycle_breakdown"]["adder"] == 0
+    assert without.cycles >= program.cycles + 40
+
+
+@pytest.mark.parametrize("name,lanes,stages,formats", [("puma560", 8, 1, "uniform"), ("stanford", 8, 2, "uniform"),
+                                                        ("chain12", 8, 1, "uniform"),
+                                                        ("puma560", 8, 2, "per-quantity")])
+def test_adder_schedule_same_integers_as_mac_only(name, lanes, stages, formats):
+    """The ADD slot computes exactly what the MAC computes for x * 1 + y: a program using it and one
+    running everything on the MAC (another schedule, other registers) give the same codes."""
+    robot = {"puma560": lambda: load_robot("puma560"), "stanford": stanford,
+             "chain12": lambda: chain(12, seed=2)}[name]()
+    with_adder = dynamics_program(robot, lanes=lanes, stages=stages, formats=formats)
+    mac_only = dynamics_program(robot, lanes=lanes, stages=stages, adder=False, formats=formats)
+    assert with_adder.fmt == mac_only.fmt and with_adder.code != mac_only.code
+    assert with_adder.input_fracs == mac_only.input_fracs and with_adder.output_fracs == mac_only.output_fracs
+    q, qd, qdd = random_states(robot, 100, seed=21, scale=3.0)
+    codes = dynamics_inputs(with_adder, robot, q, qd, qdd)
+    a, ovf_a = run(with_adder, codes)
+    b, ovf_b = run(mac_only, codes)
+    assert np.array_equal(a, b) and np.array_equal(ovf_a, ovf_b)
+
+
+@pytest.mark.parametrize("name,lanes", [("puma560", 8), ("stanford", 8), ("chain12", 8)])
+def test_per_quantity_formats(name, lanes):
+    """Formats per quantity: within 1e-3 at 24 bits where one format is not, overflow still flagged."""
+    robot = {"puma560": lambda: load_robot("puma560"), "stanford": stanford,
+             "chain12": lambda: chain(12, seed=2)}[name]()
+    per = dynamics_program(robot, lanes=lanes, width=24, formats="per-quantity")
+    uni = dynamics_program(robot, lanes=lanes, width=24)
+    assert per.cycles == uni.cycles and not per.uniform and uni.uniform
+    assert len(set(per.input_fracs + per.output_fracs + per.const_fracs)) > 3
+    r_per, ovf = _max_rel(robot, per)
+    r_uni, _ = _max_rel(robot, uni)
+    assert not ovf.any() and r_per <= 1e-3 and r_per < r_uni / 20
+    q, qd, qdd = random_states(robot, 50, seed=9, scale=10.0)
+    out, ovf = run(per, dynamics_inputs(per, robot, q, qd, qdd))
+    assert ovf.any()
 
 
 def test_wider_is_more_accurate_and_overflow_flagged():

@@ -7,25 +7,31 @@ from gen.program import dynamics_inputs, dynamics_outputs, dynamics_program, rec
 from gen.robot import load_robot
 from gen.testrobots import chain, random_states, stanford
 from hdl.fixed import FixedFormat
+from hdl.shuffle import route
 from hdl.simd import SimdArray, simulate
-from hdl.simd_isa import ACC_ACC, ACC_C, Instruction, SimdProgram
+from hdl.simd_isa import ACC_C, Instruction, SimdProgram
 from sim.bitexact.simd import run
 from sim.golden.dynamics import ne_base
 
 RNG = np.random.default_rng(77)
 
 
-@pytest.mark.parametrize("op,direction,n,lanes", [("vecsum", "backward", 6, 8), ("matprod", "forward", 12, 8),
-                                                  ("matsum", "backward", 5, 4), ("matprod", "backward", 3, 1)])
-def test_recurrence_rtl_equals_model(op, direction, n, lanes):
-    program = recurrence_program(op, direction, n, lanes=lanes, width=20)
-    shape = (3, n, 3) if op == "vecsum" else (3, n, 3, 3)
+@pytest.mark.parametrize("op,direction,n,lanes,stages", [
+    ("vecsum", "backward", 6, 8, 1), ("matprod", "forward", 12, 8, 1), ("matsum", "backward", 5, 4, 1),
+    ("matprod", "backward", 3, 1, 1), ("vecsum", "forward", 1, 2, 2), ("vecsum", "backward", 5, 4, 2)])
+def test_recurrence_rtl_equals_model(op, direction, n, lanes, stages):
+    program = recurrence_program(op, direction, n, lanes=lanes, width=20, stages=stages)
+    shape = (4, n, 3) if op == "vecsum" else (4, n, 3, 3)
     x = RNG.uniform(-0.7, 0.7, size=shape)
     codes = recurrence_inputs(program, x)
     out, ovf, stream = simulate(program, codes, in_valid_prob=0.7, out_ready_prob=0.6, seed=3)
     ref, ref_ovf = run(program, codes)
     assert np.array_equal(out, ref)
     assert np.array_equal(ovf, ref_ovf)
+    # back to back: one sample per period (one cycle more only when the last instruction reads an input)
+    out, _, stream = simulate(program, codes)
+    assert np.array_equal(out, ref) and (np.diff(stream.out_cycles) == program.period).all()
+    assert stream.out_cycles[0] - stream.in_cycles[0] == program.latency
 
 
 def test_cycles_per_sample_back_to_back():
@@ -33,8 +39,10 @@ def test_cycles_per_sample_back_to_back():
     codes = recurrence_inputs(program, np.linalg.qr(RNG.normal(size=(18, 3, 3)))[0].reshape(3, 6, 3, 3))
     _, _, stream = simulate(program, codes)
     gaps = np.diff(stream.out_cycles)
-    assert (gaps == len(program.code) + 2).all() and len(program.code) == 81      # 3 doubling steps x 27
-    assert _unelaborated(program).period == len(program.code) + 2
+    # samples overlap: the next one is accepted while this one runs, so one per len(code) cycles
+    assert len(program.code) == 81                          # 3 doubling steps x 27 MACs
+    assert (gaps == 81).all() and program.period == 81 == _unelaborated(program).period
+    assert stream.out_cycles[0] - stream.in_cycles[0] == 81 + 1 == program.latency
 
 
 def _unelaborated(program):
@@ -90,7 +98,9 @@ def test_dynamics_rtl_equals_model_and_golden(name, lanes, count):
     tau = dynamics_outputs(program, robot, out)
     gold = ne_base(robot, q, qd, qdd)
     assert (np.abs(tau - gold).max(axis=1) / np.abs(gold).max(axis=1)).max() <= 1e-3
-    assert stream.out_cycles[0] - stream.in_cycles[0] == program.cycles - 1 == _unelaborated(program).latency
+    assert stream.out_cycles[0] - stream.in_cycles[0] == program.latency == _unelaborated(program).latency
+    if count > 1:
+        assert (np.diff(stream.out_cycles) == len(program.code)).all()
 
 
 @pytest.mark.parametrize("name", ["puma560", "stanford"])
@@ -135,18 +145,100 @@ def test_cli_recurrence_and_dynamics(tmp_path):
                  "--json", str(tmp_path / "b.json")]) == 0
     import json
     report = json.loads((tmp_path / "b.json").read_text())
-    assert {"cycles_per_torque_set", "pes", "max_rel_error", "sim_cycles_per_s"} <= set(report)
+    assert {"cycles_per_torque_set", "pes", "max_rel_error", "sim_cycles_per_s", "mac_cycles", "overhead_cycles",
+            "paper_multiplication_steps"} <= set(report)
     assert report["pes"] == 8 and report["max_rel_error"] <= 1e-3 and report["rtl_bit_exact_with_model"]
+    assert report["cycles_per_torque_set"] == report["mac_cycles"] + report["overhead_cycles"]
+    assert report["mac_cycles"] <= report["paper_multiplication_steps"] == 197
+    assert report["rtl_cycles_between_torque_sets"] == report["cycles_per_torque_set"] or report["rtl_states"] == 1
+    # rotprod takes rotation matrices only
+    np.save(tmp_path / "m.npy", RNG.normal(size=(2, 4, 3, 3)))
+    assert main(["eval", "recurrence", "--op", "rotprod", "--in", str(tmp_path / "m.npy"), "--out",
+                 str(tmp_path / "r.npy")]) == 2
+
+
+def _add_program(code, stages=1, outputs=(4, 5)):
+    # lanes 0, 1; consts 0 -> 0.0, 1 -> 1.0; input at 2, 3; temps 4, 5; route 1 = exchange the lanes
+    return SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=2, n_temps=2,
+                       outputs=outputs, routes=(SimdProgram.identity_route(2), route([1, 0])), code=tuple(code),
+                       stages=stages)
+
+
+def test_add_slot_semantics_and_timing():
+    # cycle 0: MAC r4 = in2 * 1 (both lanes); ADD r5 = exchanged(in2) + in3 in lane 0 (lane 1 merges in3)
+    # cycle 1: MAC r4 = r4 * in3; ADD r5 = r4 (x only, y_en off) in lane 1 (lane 0 merges y = r5)
+    code = [Instruction(a=2, b=1, rd=4, wb=True, mask=0b11,
+                        add_x=2, add_y=3, add_rd=5, add_route=1, add_y_en=True, add_wb=True, add_mask=0b01),
+            Instruction(a=4, b=3, rd=4, wb=True, mask=0b11,
+                        add_x=4, add_y=5, add_rd=5, add_wb=True, add_mask=0b10)]
+    program = _add_program(code)
+    inputs = np.array([[[16, 8], [-24, 4]],        # 1.0, 0.5 | -1.5, 0.25
+                       [[100, 100], [100, 0]]])    # 6.25 + 6.25 overflows Q4.4 (ADD slot)
+    out, ovf, _ = simulate(program, inputs, out_ready_prob=0.5, seed=1)
+    ref, ref_ovf = run(program, inputs)
+    assert np.array_equal(out, ref) and np.array_equal(ovf, ref_ovf)
+    # lane 0: r4 = 1.0 * 0.5 = 0.5 (8), r5 = -1.5 + 0.5 = -1.0 (-16); lane 1: r4 = -1.5 * 0.25 -> -6,
+    # r5 = r4 of cycle 0 = -24 (the MAC result of cycle 0 is readable in cycle 1)
+    assert out[0].tolist() == [[8, -16], [-6, -24]]
+    assert ovf.tolist() == [False, True]
+    # two-stage PEs: the MAC result of cycle 0 is written one cycle later, so cycle 1 reads the old r4
+    two = _add_program([Instruction(a=0, b=0)] + code, stages=2)
+    out2, _, _ = simulate(two, inputs[:1])
+    assert np.array_equal(out2, run(two, inputs[:1])[0])
+    assert out2[0].tolist() == [[0, -16], [0, 0]]            # r4 was still 0 when read in cycle 2
+
+
+def test_accumulator_overflow_flagged():
+    # W = 8, 16-bit accumulator: c << 10 does not fit it although the rounded result would wrap into range
+    code = [Instruction(a=0, b=0, c=2, rd=4, acc_src=ACC_C, cshl=10, rsh=10, wb=True, mask=0b11)]
+    program = SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=2, n_temps=2,
+                          outputs=(4,), routes=(SimdProgram.identity_route(2),), code=tuple(code), acc_bits=16)
+    inputs = np.array([[[40, 0], [3, 0]]])          # lane 0: 40 << 10 overflows; lane 1: 3 << 10 fits
+    out, ovf, _ = simulate(program, inputs)
+    ref, ref_ovf = run(program, inputs)
+    assert np.array_equal(out, ref) and ovf.tolist() == ref_ovf.tolist() == [True]
+    assert out[0, 1, 0] == 3
+    with pytest.raises(ValueError, match="rsh=99"):
+        SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=2, n_temps=2,
+                    outputs=(4,), routes=(SimdProgram.identity_route(2),), code=(Instruction(a=0, b=0, rsh=99),))
+
+
+@pytest.mark.parametrize("trig", ["host", "cordic"])
+def test_per_quantity_formats_rtl_equals_model(trig):
+    from hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+    robot = load_robot("puma560") if trig == "host" else stanford()
+    program = dynamics_program(robot, width=24, formats="per-quantity", stages=2 if trig == "host" else 1)
+    q, qd, qdd = random_states(robot, 2, seed=13)
+    if trig == "host":
+        codes = dynamics_inputs(program, robot, q, qd, qdd)
+        out, ovf, _ = simulate(program, codes, out_ready_prob=0.7, seed=4)
+    else:
+        state = state_codes(program, robot, q, qd, qdd)
+        out, ovf, _ = simulate_dynamics(program, robot, state, seed=4)
+        codes, inv = front_end_model(program, robot, cordic_config_for(program), state)
+        assert not inv.any()
+    ref, ref_ovf = run(program, codes)
+    assert np.array_equal(out, ref) and not ovf.any() and not ref_ovf.any()
+    tau = dynamics_outputs(program, robot, out)
+    gold = ne_base(robot, q, qd, qdd)
+    assert (np.abs(tau - gold).max(axis=1) / np.abs(gold).max(axis=1)).max() <= 1e-4
+
+
+def test_program_validation_of_the_add_slot():
+    with pytest.raises(ValueError, match="same cycle"):
+        _add_program([Instruction(a=2, b=1, rd=4, wb=True, add_x=2, add_rd=4, add_wb=True)])
+    with pytest.raises(ValueError, match="same cycle"):          # stages=2: MAC of pc lands with ADD of pc+1
+        _add_program([Instruction(a=2, b=1, rd=4, wb=True), Instruction(a=0, b=0, add_x=2, add_rd=4, add_wb=True)],
+                     stages=2)
+    with pytest.raises(ValueError, match="add_route"):
+        _add_program([Instruction(a=0, b=0, add_route=2)])
+    with pytest.raises(ValueError, match="output register 4 from the ADD slot"):
+        _add_program([Instruction(a=0, b=0, add_x=2, add_rd=4, add_wb=True), Instruction(a=0, b=0)], stages=2)
+    assert _add_program([Instruction(a=0, b=0), Instruction(a=3, b=1, rd=4, wb=True)]).last_input_read == 1
 
 
 def test_two_stage_pes():
-    # a two-stage program may not read the result of the previous instruction
-    code = [Instruction(a=2, b=1, c=2, rd=3, acc_src=ACC_C, wb=True, mask=0b11),
-            Instruction(a=3, b=1, c=3, rd=4, acc_src=ACC_C, wb=True, mask=0b11)]
-    with pytest.raises(ValueError, match="stages=2"):
-        SimdProgram(lanes=2, fmt=FixedFormat(8, 4), constants=((0, 16), (0, 16)), n_inputs=1, n_temps=2,
-                    outputs=(4,), routes=(SimdProgram.identity_route(2),), code=tuple(code), stages=2)
-    # generated two-stage programs: same numbers as one-stage ones, RTL bit-exact, one cycle more
+    # generated two-stage programs: same numbers as one-stage ones, RTL bit-exact
     program = recurrence_program("matprod", "backward", 12, lanes=8, width=20, stages=2)
     x = np.linalg.qr(RNG.normal(size=(24, 3, 3)))[0].reshape(2, 12, 3, 3)
     codes = recurrence_inputs(program, x)
@@ -156,13 +248,14 @@ def test_two_stage_pes():
     assert np.array_equal(out, ref) and np.array_equal(ref, one)
     robot = load_robot("puma560")
     p1, p2 = dynamics_program(robot), dynamics_program(robot, stages=2)
-    assert p2.cycles <= p1.cycles + 1 + 3          # no-ops only where no chain is ready
+    assert p2.cycles <= p1.cycles + 3
     q, qd, qdd = random_states(robot, 2, seed=3)
     codes = dynamics_inputs(p2, robot, q, qd, qdd)
     out, ovf, stream = simulate(p2, codes)
     ref, _ = run(p2, codes)
     assert np.array_equal(out, ref) and np.array_equal(ref, run(p1, codes)[0])
     assert stream.out_cycles[1] - stream.out_cycles[0] == p2.cycles
+    assert stream.out_cycles[0] - stream.in_cycles[0] == p2.latency == len(p2.code) + 2
 
 
 def test_synth_dynamics_builds_the_design_of_its_options():
