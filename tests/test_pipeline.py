@@ -355,7 +355,6 @@ def test_toy_conversion_overflow_flags_invalid():
 
 def real_toy_plan(arch):
     from hdl.cordic_config import CordicConfig
-    from hdl.pipeline import pe_config
     base = CordicConfig(width=16, frac=12, iterations=16)
     nodes = toy_nodes()
     w = 16
