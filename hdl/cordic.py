@@ -27,6 +27,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
+from hdl.cordic_schedule import serial_fold_flips, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
@@ -72,6 +73,32 @@ def _var_term(v, sh, rounding):
     w2 = Cat(Const(0, 1), v).as_signed() >> sh
     rbit = w2[0] if rounding == "nearest" else Const(0, 1)
     return w2[1:].as_signed(), rbit
+
+
+def _times_const(v, c):
+    """v * c for a constant c >= 1 with at most two nonzero CSD digits, as shifts and one adder
+    (Yosys would map ``c * v`` to a DSP block, whose delay alone is ~4 ns on ECP5)."""
+    digits = sorted(_csd_digits_of(c), key=lambda pd: -pd[1])   # a positive digit first
+    if len(digits) > 2:
+        return c * v
+    out = None
+    for p, d in digits:
+        t = v << p
+        out = (t if d > 0 else -t) if out is None else (out + t if d > 0 else out - t)
+    return out
+
+
+def _csd_digits_of(c):
+    """Canonic signed digits of c > 0: [(bit position, +-1)]."""
+    out, pos = [], 0
+    while c:
+        if c & 1:
+            d = 2 - (c & 3)
+            out.append((pos, d))
+            c -= d
+        c >>= 1
+        pos += 1
+    return out
 
 
 def _lzc(v):
@@ -180,8 +207,8 @@ class _Emit:
                 inv = inv | (vec & lin & ((x == 0) | ~ok))
             if "hyperbolic" in cfg.functions:
                 a, b = s.hyp_ratio          # a = 2^p (+-) 2^q, b likewise: one adder each
-                st["ax"] = self.sig(signed(xw + a.bit_length() + 1), f"{prefix}_ax", a * X)
-                st["by"] = self.sig(signed(xw + b.bit_length() + 1), f"{prefix}_by", b * Y)
+                st["ax"] = self.sig(signed(xw + a.bit_length() + 1), f"{prefix}_ax", _times_const(X, a))
+                st["by"] = self.sig(signed(xw + b.bit_length() + 1), f"{prefix}_by", _times_const(Y, b))
                 inv = inv | (vec & hyp & (x == 0))
         st["inv"] = self.sig(1, f"{prefix}_inv", inv)
         if cfg.function == "runtime":
@@ -467,16 +494,28 @@ class CordicPE(wiring.Component):
 
     # ---------------------------------------------------------------------------------------------
     def _serial(self):
+        """Word-serial PE: one shared barrel shifter and one shared adder for x and y.
+
+        Pipeline of the op loop (slot plan: :func:`hdl.cordic_schedule.serial_slots`, two slots
+        per op, one shifted term each): the control word of each slot comes from a ROM through
+        two registers (`row_next`, `row`); the slot's source is loaded into the shift operand
+        register `sreg` a cycle ahead (from the adder when it is written in that cycle); the
+        *shift stage* shifts `sreg` (with its rounding bit) into the term register `a_t`; the
+        *add stage*, one cycle later, adds the (enabled, conditionally inverted) term to x, y or 0
+        and writes the slot's destination.  The direction of each op is registered too, computed
+        from the values the registers hold at the end of the cycle before the op's first add.  No
+        cycle has more than one carry chain, and the shifter never feeds an adder directly.  Fold,
+        normalisation and output rounding of z take their own cycles around the loop.
+        """
         m = Module()
         cfg, s = self.config, self.config.schedule
         em = _Emit(m, cfg)
         p = self.i.payload
         rnd = cfg.rounding
-        xw, zw = s.xw, s.zw
-        nops = len(s.ops)
+        w, xw, zw = cfg.width, s.xw, s.zw
         runtime_f = cfg.function == "runtime"
-        f_in = p.function if runtime_f else None
-        m_in = p.mode if cfg.mode == "runtime" else None
+        slots = serial_slots(s.ops, s.functions, s.normalise, "rotation" in cfg.modes)
+        nslots = len(slots)
 
         # architectural registers
         R = {"x": Signal(signed(xw), name="x"), "y": Signal(signed(xw), name="y"),
@@ -486,23 +525,26 @@ class CordicPE(wiring.Component):
         if cfg.mode == "runtime":
             R["m"] = Signal(1, name="m")
         if s.normalise:
-            R["s"] = Signal(max(1, (cfg.width - 2).bit_length()), name="s")
+            R["s"] = Signal(max(1, (w - 2).bit_length()), name="s")
         has_csd = any(op.kind == "csd" for op in s.ops)
         if has_csd:
             R["xs"] = Signal(signed(xw), name="xs")
             R["ys"] = Signal(signed(xw), name="ys")
-        cnt = Signal(range(max(2, nops)), name="step")
+        dec = _Decode(cfg, R.get("f"), R.get("m"))
 
-        # control/angle ROM: one row per (step, function); packed fields
-        shbits = max(1, self._max_shift(s)).bit_length()
-        fields = [("kind", 3), ("sh", shbits), ("en", 1), ("xen", 1), ("xcirc", 1), ("neg", 1),
-                  ("negt", 1), ("angle", zw)]
+        # control ROM: one row per (slot, function)
+        shbits = max(1, self._max_shift(s), s.guard + (cfg.width - 2 if s.normalise else 0)).bit_length()
+        fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
+                  ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
+                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1),
+                  ("aidx", max(1, (sum(op.kind == "rot" for op in s.ops) - 1).bit_length()))]
+        if s.normalise:
+            s_out = Signal(shbits, name="s_out")         # guard + s: the output shift of x
         fcodes = list(FUNCTION_CODE.items()) if runtime_f else [(cfg.function, 0)]
-        rows = []
-        for op in s.ops:
-            for fname, _ in (fcodes + ([("hyperbolic", 3)] if runtime_f else [])):
-                rows.append(self._rom_row(op, fname))
-        total = sum(wd for _, wd in fields)
+        if runtime_f:
+            fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
+        rows = [self._slot_row(sl, fname) for sl in slots for fname, _ in fcodes]
+        rows += [self._slot_row(None, None)] * (2 * len(fcodes))   # read ahead past the last slot
 
         def pack(row):
             v, pos = 0, 0
@@ -511,100 +553,307 @@ class CordicPE(wiring.Component):
                 pos += wd
             return v
 
-        depth = len(rows)
-        rom = Memory(shape=unsigned(total), depth=depth, init=[pack(r) for r in rows])
+        total = sum(wd for _, wd in fields)
+        # in LUTs: a block RAM's clock-to-output would sit in front of the shift operand select
+        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) for r in rows],
+                     attrs={"rom_style": "logic"})
         m.submodules.rom = rom
         rp = rom.read_port(domain="comb")
-        nf = 4 if runtime_f else 1
-        addr = cnt * nf + (R["f"] if runtime_f else 0)
-        m.d.comb += rp.addr.eq(addr)
-        word = rp.data
-        fv, pos = {}, 0
-        for name, wd in fields:
-            fv[name] = word[pos:pos + wd]
-            pos += wd
-        angle = fv["angle"].as_signed()
+        # Two-deep row pipeline: `row_next` = ROM[slot + 1] (its source selects the shift operand
+        # register `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).
+        sc = Signal(range(nslots + 2), name="slot")      # slot whose row `row_next` loads
+        m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
 
-        # the one shift-add datapath
-        dec = _Decode(cfg, R.get("f"), R.get("m"))
-        kind, sh = fv["kind"], fv["sh"]
-        # sigma = +1: z >= 0 (rotation); y < 0, or y >= 0 with x < 0 in linear vectoring
-        pos_dir = Mux(dec.vec, R["y"][-1] ^ (dec.is_f["linear"] & R["x"][-1]), ~R["z"][-1])
-        is_rot = kind == 0
-        is_scale = kind == 1
-        is_first = kind == 2
-        bx = Mux(is_rot, R["y"], Mux(is_scale | is_first, R["x"], R["xs"] if has_csd else R["x"]))
-        by = Mux(is_rot, R["x"], Mux(is_scale | is_first, R["y"], R["ys"] if has_csd else R["y"]))
-        ax = Mux(is_first, 0, R["x"])
-        ay = Mux(is_first, 0, R["y"])
-        tx, rx = _var_term(em.sig(signed(xw), "bx", bx), sh, rnd)
-        ty, ry = _var_term(em.sig(signed(xw), "by", by), sh, rnd)
-        if any(op.kind == "rot" and op.negative for op in s.ops):
-            # negative-index hyperbolic iterations: the term is B - T(B, sh), exact
-            negt = fv["negt"]
-            nx = em.sig(signed(xw), "neg_tx", bx - (tx + rx))
-            ny = em.sig(signed(xw), "neg_ty", by - (ty + ry))
-            tx, rx = Mux(negt, nx, tx), rx & ~negt
-            ty, ry = Mux(negt, ny, ty), ry & ~negt
+        def unpack(word):
+            out, pos = {}, 0
+            for name, wd in fields:
+                out[name] = word[pos:pos + wd]
+                pos += wd
+            return out
+
+        row_next_word = Signal(total, name="row_next")
+        row_word = Signal(total, name="row")
+        m.d.sync += [row_next_word.eq(rp.data), row_word.eq(row_next_word)]
+        row_next, row = unpack(row_next_word), unpack(row_word)
+        # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
+        rot_ops = [op for op in s.ops if op.kind == "rot"]
+        angles = [op.angle.get(fname, 0) & ((1 << zw) - 1) for op in rot_ops for fname, _ in fcodes]
+        arom = Memory(shape=unsigned(zw), depth=len(angles), init=angles,
+                      attrs={"rom_style": "logic"})
+        m.submodules.angle_rom = arom
+        arp = arom.read_port(domain="comb")
+        m.d.comb += arp.addr.eq(Cat(R["f"], row["aidx"]) if runtime_f else row["aidx"])
+
+        # add stage registers (the term and the control of the slot shifted in the last cycle)
+        a_act = Signal(name="a_act")
+        a_t = Signal(signed(xw), name="a_t")
+        a_r = Signal(name="a_r")
+        a_en = Signal(name="a_en")
+        a_dst = Signal(2, name="a_dst")
+        a_zero = Signal(name="a_zero")
+        a_base_y = Signal(name="a_base_y")
+        a_sub = Signal(name="a_sub")
+        a_zsub = Signal(name="a_zsub")
+        a_angle = Signal(signed(zw), name="a_angle")
+        pos_hold = Signal(name="pos_hold")
+        run = Signal(name="run")                         # the shift stage holds a slot
+
+        # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
+        base = Mux(a_zero, 0, Mux(a_base_y, R["y"], R["x"]))
+        total_sum = em.sig(signed(xw), "sum", _addsub(base, _mask(a_t, a_en), a_r & a_en, a_sub))
+        z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
+        wx = a_act & (a_dst == 1)
+        wy = a_act & (a_dst == 2)
+        # the values the registers hold at the end of this cycle
+        xn = em.sig(signed(xw), "x_after", Mux(wx, total_sum, R["x"]))
+        yn = em.sig(signed(xw), "y_after", Mux(wy, total_sum, R["y"]))
+        zn = em.sig(signed(zw), "z_after", Mux(a_act, z_sum, R["z"]))
+        # register inputs: the adder, else a load by the control FSM (a separate cone, so that
+        # the adder's output sees one LUT before the register)
+        ld = {k: (Signal.like(R[k], name=f"ld_{k}"), Signal(name=f"ld_{k}_en"))
+              for k in ("x", "y", "z")}
+        for key, wen, val in (("x", wx, total_sum), ("y", wy, total_sum), ("z", a_act, z_sum)):
+            with m.If(wen):
+                m.d.sync += R[key].eq(val)
+            with m.Elif(ld[key][1]):
+                m.d.sync += R[key].eq(ld[key][0])
+
+        def load(key, value):
+            m.d.comb += [ld[key][0].eq(value), ld[key][1].eq(1)]
+
         corr = next((op for op in s.ops if op.kind == "corr" and op.part == "add"), None)
-        is_corr = kind == 4
         if corr is not None:
-            # residual correction: the two small multipliers feed the same adders
-            zc = R["z"][:corr.zbits].as_signed()
-            for src, name in ((R["y"], "x"), (R["x"], "y")):
-                prod = em.sig(signed(corr.zbits + xw - corr.t), f"corr_p{name}",
-                              zc * src[corr.t:].as_signed())
-                pt, pr = _term(prod, corr.shift, rnd)
-                pt = em.sig(signed(xw), f"corr_t{name}", pt)
-                if name == "x":
-                    tx, rx = Mux(is_corr, pt, tx), Mux(is_corr, pr, rx)
-                else:
-                    ty, ry = Mux(is_corr, pt, ty), Mux(is_corr, pr, ry)
-        rot_ok = ~is_corr | ~dec.vec
-        enx = Mux(is_rot | is_corr, fv["xen"], fv["en"]) & rot_ok
-        eny = fv["en"] & rot_ok
-        subx = Mux(is_rot, Mux(fv["xcirc"], pos_dir, ~pos_dir), Mux(is_corr, fv["xcirc"], fv["neg"]))
-        suby = Mux(is_rot, ~pos_dir, Mux(is_corr, 0, fv["neg"]))
-        x_next = em.sig(signed(xw), "x_next", _addsub(ax, _mask(tx, enx), rx & enx, subx))
-        y_next = em.sig(signed(xw), "y_next", _addsub(ay, _mask(ty, eny), ry & eny, suby))
-        z_next = em.sig(signed(zw), "z_next",
-                        _addsub(R["z"], _mask(angle, is_rot & fv["en"]), Const(0, 1), pos_dir))
+            # residual correction: two sequential radix-4 Booth multipliers (MSB first,
+            # acc <- 4 acc + d v, one digit of zc per cycle, one short carry chain each; no DSP
+            # block, whose combinational delay alone would cap the clock near 140 MHz)
+            zbits, t = corr.zbits, corr.t
+            ndig = serial_mul_digits(corr)
+            vw = xw - t
+            pw = zbits + vw
+            zsh = Signal(2 * ndig + 1, name="corr_zsh")     # zc << 1, sign-padded to 2 ndig bits
+            mcnt = Signal(range(ndig + 1), name="corr_steps")
+            mx = Signal(signed(vw), name="corr_x")
+            my = Signal(signed(vw), name="corr_y")
+            acc_x = Signal(signed(pw), name="corr_px_acc")
+            acc_y = Signal(signed(pw), name="corr_py_acc")
+            zc = zn[:zbits].as_signed()
+            with m.If(row["mload"]):
+                m.d.sync += [zsh.eq(Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits))),
+                             mx.eq(xn[t:].as_signed()), my.eq(yn[t:].as_signed()),
+                             mcnt.eq(ndig), acc_x.eq(0), acc_y.eq(0)]
+            with m.Elif(mcnt != 0):
+                bm1, b0, b1 = zsh[-3], zsh[-2], zsh[-1]          # top digit: b1 b0 . bm1
+                one = b0 ^ bm1
+                two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
+                neg = b1 & ~(b0 & bm1)
+                m.d.sync += [zsh.eq(zsh << 2), mcnt.eq(mcnt - 1)]
+                for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
+                    mag = Signal(signed(pw), name=f"corr_mag_{name}")
+                    m.d.comb += mag.eq(Mux(two, v << 1, Mux(one, v, 0)))
+                    m.d.sync += acc.eq(_addsub((acc << 2)[:pw].as_signed(), mag, Const(0, 1), neg))
+            # a product wider than x, y is pre-shifted by a constant (bit-exact, see
+            # _corr_preshift); the shifter does the rest of corr.shift
+            pre = self._corr_preshift(corr, xw)
+            px, py = (acc_x >> pre), (acc_y >> pre)
 
-        # fold at the input, normalise and output on the registers
-        fold = em.fold_all(p.x, p.y, p.z, f_in, m_in, "fold")
-        norm = em.normalise_all(R, "norm") if s.normalise else None
-        out = em.output_all(R, "out")
+        # ---- shift operand: the next slot's source as it will be at the end of this cycle ------
+        # (a register that the adder writes this cycle comes from the adder; the products go
+        # through the shifter too, sign-extended: T(p, shift) is the same either way)
+        held = {0: R["x"], 1: R["y"]}
+        if has_csd:
+            held.update({2: R["xs"], 3: R["ys"]})
+        if corr is not None:
+            held.update({4: px, 5: py})
+        src_code = row_next["src"]
+        reg_val = R["x"]
+        for code, v in held.items():
+            if code:
+                reg_val = Mux(src_code == code, v, reg_val)
+        reg_val = em.sig(signed(xw), "sreg_held", reg_val)
+        # bypass select, registered a cycle ahead from the ROM word of the slot after next
+        rom_next = unpack(rp.data)
+        hit = Signal(name="sreg_hit")
+        m.d.sync += hit.eq(run & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
+                                  ((rom_next["src"] == 1) & (row["dst"] == 2))))
+        sreg = Signal(signed(xw), name="sreg")
+        m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
+        # the adder's base: x, y or 0 (the first compensation term) -- one LUT per bit beside the
+        # term's inversion, from registered selects
+        m.d.sync += [a_zero.eq(row["zero"]), a_base_y.eq(row["dst"] == 2)]
 
-        accept = Signal()
+        # ---- shift stage ------------------------------------------------------------------------
+        if s.normalise:
+            # the shift amount, registered with the operand: guard + s in the output slot of x
+            sh = Signal(shbits, name="shift_amount")
+            m.d.sync += sh.eq(Mux(row_next["unnorm"], s_out, row_next["sh"]))
+            tb, rb = _var_term(sreg, sh, rnd)
+        else:
+            tb, rb = _var_term(sreg, row["sh"], rnd)
+        neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
+        if neg_shifts:
+            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact.  With one
+            # shift amount for all of them (hyperbolic_extension <= 1) T is a constant shift, so
+            # the subtraction runs beside the barrel shifter, not after it.
+            if len(neg_shifts) == 1:
+                ct, cr = _term(sreg, neg_shifts.pop(), rnd)
+                nt = em.sig(signed(xw), "neg_t", sreg - (ct + cr))
+            else:
+                nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
+            tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
+        en = row["en"] & ~(row["rotonly"] & dec.vec)
+        if has_csd:
+            with m.If(run & row["copy"] & (row["src"] == 0)):
+                m.d.sync += R["xs"].eq(sreg)
+            with m.If(run & row["copy"] & (row["src"] == 1)):
+                m.d.sync += R["ys"].eq(sreg)
+
+        # Direction of the op, from the state it starts from.  With two slots per micro-rotation
+        # z is final a cycle early (it is updated in an op's first slot, the second adds 0), and
+        # in linear functions x never changes; only the sign of y can come from the adder in this
+        # cycle.  Everything is computed for both values of that sign bit from registers ("keep":
+        # a one-LUT select after the carry chain, which ABC, seeing all its inputs at time 0,
+        # would otherwise not keep).  Linear-only PEs have one slot per micro-rotation: there the
+        # sign of z comes from its adder too.
+        one_slot_rot = any(sl.zupd and (i + 1 == nslots or slots[i + 1].op != sl.op)
+                           for i, sl in enumerate(slots))
+        z_sign = zn[-1] if one_slot_rot else R["z"][-1]
+
+        def direction(ysign):
+            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~z_sign)
+            pos_op = Mux(row["first"], pos_now, pos_hold)
+            return {"pos": pos_op, "sub": Mux(row["dir"], pos_op ^ row["inv"], row["neg"])}
+
+        dir0, dir1 = direction(Const(0, 1)), direction(Const(1, 1))
+        late = {}
+        for key in ("pos", "sub"):
+            # value if the sign of the new y is 1 / 0 (when y is not written: its register's sign)
+            u1 = Signal(name=f"{key}_y1", attrs={"keep": 1})
+            u0 = Signal(name=f"{key}_y0", attrs={"keep": 1})
+            y_old = Mux(R["y"][-1], dir1[key], dir0[key])
+            m.d.comb += [u1.eq(Mux(wy, dir1[key], y_old)), u0.eq(Mux(wy, dir0[key], y_old))]
+            late[key] = Mux(total_sum[-1], u1, u0)
+
+        # ---- control ------------------------------------------------------------------------
+        m.d.sync += [a_act.eq(run), pos_hold.eq(late["pos"]), a_t.eq(tb), a_r.eq(rb), a_en.eq(en),
+                     a_dst.eq(Mux(run, row["dst"], 0)),
+                     a_sub.eq(late["sub"]), a_zsub.eq(late["pos"]),
+                     a_angle.eq(Mux(row["zupd"], arp.data.as_signed(), 0))]
+
+        # fold (two or three cycles) from the input registers, normalise (three cycles), output
+        # (one cycle) from the registers
+        raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
+        fold1 = em.fold(raw["x"], raw["y"], raw["z"], R.get("f"), R.get("m"), "fold")
+        F1 = {}
+        for key in ("flip", "zadd", "inv", "ax", "by"):
+            if key in fold1:
+                F1[key] = Signal.like(fold1[key], name=f"fold_r_{key}")
+        st2 = {**fold1, **F1}
+        fold2 = em.fold2(st2, "fold2")
+        # -v as (v ^ flip) + flip: the inversion before the carry chain, not a select after it
+        # (the same value as fold2's Mux(flip, -v, v) in the x/y width); one chain for x (FOLD2)
+        # and then y (FOLD3) when the PE can flip at all
+        flips = serial_fold_flips(s)
+        in_fold3 = Signal(name="in_fold3")              # a register: the state is FOLD3
+        fold_v = Signal(signed(xw), name="fold_v")
+        m.d.comb += fold_v.eq(Mux(in_fold3, fold1["y"], fold1["x"]) if flips else fold1["x"])
+        fold_neg = em.sig(signed(xw), "fold_neg",
+                          _addsub(Const(0, signed(xw)), fold_v, Const(0, 1), F1["flip"]))
+        fold2["x"] = fold_neg
+        if not flips:
+            fold2["y"] = fold1["y"]
+        if s.normalise:
+            # The shift of _Emit.normalise over two cycles: the OR o of the magnitudes is
+            # registered first; then s = 0 if o's top bit is set, else the leading zeros of the
+            # rest (= lz(o) - 1 without a subtraction), w - 2 for o = 0.
+            g = s.guard
+            norm_or = Signal(w, name="norm_or")
+            xi, yi = R["x"][g:].as_signed(), R["y"][g:].as_signed()
+            a_mag = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
+            b_mag = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
+            lz_rest, rest_zero = _lzc(norm_or[:w - 1])
+            cnt = Mux(norm_or[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
+            norm = {"s": em.sig(len(R["s"]), "norm_s", Mux(dec.vec, cnt, 0))}
+        if s.normalise:
+            # one left shifter on a register of its own: x in NORM2, y in PRIME (the first slot
+            # reads x)
+            nsrc = Signal(signed(xw), name="norm_src")
+            norm2 = em.normalise2({**R, "x": nsrc, "y": nsrc}, "norm2")
+        # x and y rounded by the loop's last slots: the output stage's rounding of (v << guard)
+        # is v itself (no adder), its overflow test is the same on the same bits.  (x written by
+        # no slot is the input << guard: its rounding needs no adder either.)
+        rounded = {sl.src for sl in slots if sl.out}
+        out2 = em.output3(em.output2({**R, **{k: Cat(Const(0, s.guard), R[k]).as_signed()
+                                              for k in rounded}}, "out2"), "out3")
+
         m.d.comb += self.i.ready.eq(0)
+        m.d.sync += sc.eq(0)
         with m.FSM(name="ctl"):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
                 with m.If(self.i.valid):
-                    m.d.comb += accept.eq(1)
-                    for key, val in fold.items():
-                        m.d.sync += R[key].eq(val)
-                    if s.normalise:
-                        m.d.sync += R["s"].eq(0)
-                    m.d.sync += cnt.eq(0)
-                    m.next = "NORM" if s.normalise else "RUN"
+                    m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
+                    if runtime_f:
+                        m.d.sync += R["f"].eq(p.function)
+                    if cfg.mode == "runtime":
+                        m.d.sync += R["m"].eq(p.mode)
+                    m.next = "FOLD1"
+
+            def start_run():
+                m.d.sync += sc.eq(1)                     # row_next = ROM[0] now
+                m.next = "PRIME"
 
             with m.State("IDLE"):
                 take_input()
+            with m.State("FOLD1"):
+                m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
+                m.next = "FOLD2"
+            def after_fold():
+                if s.normalise:
+                    m.next = "NORM0"
+                else:
+                    start_run()
+
+            with m.State("FOLD2"):
+                for key in ("x", "z") if flips else ("x", "y", "z"):
+                    load(key, fold2[key])
+                m.d.sync += R["inv"].eq(fold2["inv"])
+                if flips:
+                    m.d.sync += in_fold3.eq(1)
+                    m.next = "FOLD3"
+                else:
+                    after_fold()
+            if flips:
+                with m.State("FOLD3"):
+                    m.d.sync += in_fold3.eq(0)
+                    load("y", fold_neg)
+                    after_fold()
             if s.normalise:
-                with m.State("NORM"):
-                    m.d.sync += [R["x"].eq(norm["x"]), R["y"].eq(norm["y"]), R["s"].eq(norm["s"])]
-                    m.next = "RUN"
+                with m.State("NORM0"):
+                    m.d.sync += norm_or.eq((a_mag | b_mag)[:w])
+                    m.next = "NORM1"
+                with m.State("NORM1"):
+                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"])]
+                    m.next = "NORM2"
+                with m.State("NORM2"):
+                    load("x", norm2["x"])
+                    m.d.sync += [nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard)]
+                    start_run()
+            with m.State("PRIME"):
+                if s.normalise:
+                    load("y", norm2["x"])
+                # sreg loads the first slot's operand, written by the state before
+                m.d.sync += sc.eq(2)
+                m.next = "RUN"
             with m.State("RUN"):
-                m.d.sync += [R["x"].eq(x_next), R["y"].eq(y_next), R["z"].eq(z_next), cnt.eq(cnt + 1)]
-                if has_csd:
-                    with m.If(is_first):
-                        m.d.sync += [R["xs"].eq(R["x"]), R["ys"].eq(R["y"])]
-                with m.If(cnt == nops - 1):
-                    m.next = "OUT"
-            with m.State("OUT"):
-                m.d.sync += [self.o.payload.x.eq(out["x"]), self.o.payload.y.eq(out["y"]),
-                             self.o.payload.z.eq(out["z"]), self.o.payload.invalid.eq(out["invalid"]),
+                m.d.comb += run.eq(1)
+                m.d.sync += sc.eq(sc + 1)
+                with m.If(sc == nslots + 1):
+                    m.next = "DRAIN"
+            with m.State("DRAIN"):
+                m.next = "OUT2"
+            with m.State("OUT2"):
+                m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
+                             self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"]),
                              self.o.valid.eq(1)]
                 m.next = "HOLD"
             with m.State("HOLD"):
@@ -626,25 +875,62 @@ class CordicPE(wiring.Component):
                 best = max(best, max(k for k, _ in op.term.values()))
         return min(best, s.xw)
 
-    def _rom_row(self, op, fname):
-        """ROM row of one op for one function (inactive -> en = 0)."""
+    @staticmethod
+    def _corr_preshift(corr, xw):
+        """Constant right shift k of the correction products so that they fit the x/y width:
+        ``T(p, s) == T(p >> k, s - k)`` for ``k < s`` (same bits above s, same rounding bit)."""
+        k = max(0, corr.zbits + xw - corr.t - xw)
+        if k >= corr.shift:
+            raise ValueError(f"internal: correction product of {corr.zbits + xw - corr.t} bits "
+                             f"does not fit the {xw}-bit serial datapath")
+        return k
+
+    _SRC = {None: 0, "x": 0, "y": 1, "xs": 2, "ys": 3, "px": 4, "py": 5}
+    _DST = {None: 0, "x": 1, "y": 2}
+
+    def _slot_row(self, slot, fname):
+        """ROM row of one serial slot (:class:`hdl.cordic_schedule.SerialSlot`) for one function;
+        ``en = 0``: the term is zero (the op is inactive for that function, or a no-op slot)."""
         s = self.config.schedule
-        row = {"kind": 0, "sh": 0, "en": 0, "xen": 0, "xcirc": 0, "neg": 0, "negt": 0, "angle": 0}
+        row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
+               "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "unnorm": 0,
+               "zupd": 0, "aidx": 0}
+        if slot is None or slot.op < 0 and not slot.out:
+            return row
+        if slot.out:                # v = 0 + T(v, guard), x: T(x, guard + s) when normalising
+            row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
+                       zero=1, en=1, sh=s.guard)
+            if slot.src == "x" and s.normalise:
+                row["unnorm"] = 1
+            return row
+        op = s.ops[slot.op]
+        row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
+                   copy=int(slot.copy), zero=int(slot.zero), mload=int(slot.mload),
+                   zupd=int(slot.zupd))
+        if slot.zupd:
+            row["aidx"] = sum(o.kind == "rot" for o in s.ops[:slot.op])
         if op.kind == "rot":
             row["sh"] = min(op.shift, s.xw)
             row["negt"] = int(op.negative)
             if fname in op.angle:
-                row.update(en=1, xen=int(fname != "linear"), xcirc=int(fname == "circular"),
-                           angle=op.angle[fname])
-        elif op.kind == "corr" and op.part == "mul":
-            pass                     # a no-op cycle: the products are combinational here
-        elif op.kind == "corr":
-            row.update(kind=4, en=1, xen=int(fname != "linear"), xcirc=int(fname == "circular"))
+                if slot.dst == "x":     # x -= m sigma T(y): m = 0 (linear) writes nothing
+                    row.update(en=int(fname != "linear"), dir=1, inv=int(fname != "circular"))
+                else:                   # y += sigma T(x)
+                    row.update(en=1, dir=1, inv=1)
+        elif op.kind == "corr" and op.part == "add":
+            # the (pre-shifted) product goes through the shifter
+            row.update(rotonly=1, sh=op.shift - self._corr_preshift(op, s.xw))
+            if slot.dst == "x":         # x -= m T(zc y)
+                row.update(en=int(fname != "linear"), neg=int(fname == "circular"))
+            else:                       # y += T(zc x)
+                row.update(en=1)
         elif op.kind == "scale":
-            row.update(kind=1, sh=min(op.shift, s.xw))
+            row["sh"] = min(op.shift, s.xw)
             gm = op.gamma.get(fname, 0)
             row.update(en=int(gm != 0), neg=int(gm < 0))
-        else:
+        elif op.kind == "csd":
             k, sg = op.term.get(fname, (0, 0))
-            row.update(kind=2 if op.first else 3, sh=min(k, s.xw), en=int(sg != 0), neg=int(sg < 0))
+            row.update(sh=min(k, s.xw), en=int(sg != 0), neg=int(sg < 0))
+        if row["dst"] == 0:
+            row["en"] = 0
         return row

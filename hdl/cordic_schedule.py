@@ -35,8 +35,9 @@ import numpy as np
 
 from hdl.cordic_config import M_OF
 
-__all__ = ["auto_iterations", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule", "hyperbolic_repeats",
-           "shifted", "HYP_RATIO"]
+__all__ = ["auto_iterations", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
+           "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
+           "serial_mul_digits", "serial_fold_flips"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -462,10 +463,135 @@ def _assemble(config, guard, zguard):
         sched.latency = len(stages) + (1 if config.flow_control == "credit" else 0)
         sched.period = 1
     else:
-        # serial FSM: accept+fold, [normalise], one cycle per op, output, hold (see hdl.cordic)
-        sched.latency = len(ops) + 2 + (1 if sched.normalise else 0)
+        sched.latency = serial_latency(sched)
         sched.period = sched.latency
     return sched
+
+
+# -------------------------------------------------------------------------------------------------
+# Word-serial PE: the slot plan (one source of truth for hdl.cordic's ROM and for the latency)
+
+@dataclass(frozen=True)
+class SerialSlot:
+    """One cycle of the word-serial PE's shift-add loop (see :func:`serial_slots`).
+
+    ``src`` is the register the one shared barrel shifter reads in this slot (``x``, ``y``, the
+    compensation sources ``xs``/``ys``, the correction products ``px``/``py``, or None), ``dst`` the
+    register the one shared adder writes one cycle later with that term (None: no write).
+    ``first``: the op's first slot (the direction sigma of a micro-rotation is latched here, from
+    the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot;
+    ``copy``/``zero``: the first compensation term copies its source to ``xs``/``ys`` and starts
+    the accumulator at zero; ``mload``: the correction multiplier's operands are loaded;
+    ``out``: the output rounding through the same shifter and adder, ``v = T(v, guard)``
+    (``x = T(x, guard + s)`` in a normalising PE, undoing the normalisation too).  ``op`` is -1
+    for slots that belong to no op.
+    """
+    op: int
+    src: object = None
+    dst: object = None
+    first: bool = False
+    zupd: bool = False
+    copy: bool = False
+    zero: bool = False
+    mload: bool = False
+    out: bool = False
+
+
+def serial_mul_digits(corr):
+    """Radix-4 digits of the residual angle ``zc`` (``corr.zbits`` bits, signed): cycles of the
+    serial PE's sequential Booth multipliers."""
+    return (corr.zbits + 1) // 2
+
+
+def serial_slots(ops, functions, normalise=False, y_out=True):
+    """The slot sequence of the word-serial PE: two slots per op, one term each.
+
+    Every op updates x and y from two shifted terms; the serial PE has one shifter (a registered
+    stage) and one adder (the next cycle), so an op takes two slots, one per term, and the adder
+    of slot k runs in the same cycle as the shifter of slot k + 1.  The shifter of a slot must
+    therefore never read the register the previous slot's adder is writing -- unless both slots
+    belong to the same op, where reading the value from before the op is exactly what the op
+    means.  The two terms of each op are ordered so that its first slot reads the other register
+    (always possible: the two slots of an op read different registers).  The correction's ``mul``
+    op loads the multiplier operands (the values the registers hold after the previous slot's
+    adder, so no bubble) and waits one slot per radix-4 digit of the residual angle
+    (:func:`serial_mul_digits`) and one more for the product.  A term that is zero for every
+    function of the config (``x -= m ...`` with m = 0: linear-only PEs) has no slot.
+
+    ``normalise``: the PE shifts y left in the cycle before the loop (its one left shifter does x
+    the cycle before), so the first slot must read x.  The loop ends with the output rounding of
+    x and (``y_out``: rotation possible) y, ``out`` slots.
+    """
+    slots, last = [], ("y" if normalise else None)
+    for i, op in enumerate(ops):
+        if op.kind == "corr" and op.part == "mul":
+            slots.append(SerialSlot(i, mload=True))
+            # one cycle per digit, one to move the product into the shift operand register
+            slots += [SerialSlot(i) for _ in range(serial_mul_digits(op) + 1)]
+            last = None
+            continue
+        if op.kind == "rot":
+            pair = [("y", "x"), ("x", "y")]
+        elif op.kind == "corr":
+            pair = [("py", "x"), ("px", "y")]
+        elif op.kind == "csd" and not op.first:
+            pair = [("xs", "x"), ("ys", "y")]
+        else:                                   # scale, first compensation term
+            pair = [("x", "x"), ("y", "y")]
+        if op.kind in ("rot", "corr"):
+            fns = op.angle if op.kind == "rot" else functions
+            if all(f == "linear" for f in fns):
+                pair = pair[1:]                 # m = 0: x does not change
+        # x, or xs when the previous slot copied x to xs (the first compensation term's second
+        # slot), is being written while this op's first slot would read it: start with the other
+        if pair[0][0][0] == last:
+            if len(pair) == 1:
+                slots.append(SerialSlot(i))     # a bubble (not reached by the current schedules)
+            pair.reverse()
+        for k, (src, dst) in enumerate(pair):
+            first_csd = op.kind == "csd" and op.first
+            slots.append(SerialSlot(i, src, dst, first=k == 0, zupd=op.kind == "rot" and k == 0,
+                                    copy=first_csd, zero=first_csd))
+        last = pair[-1][1]
+    # Only registers that the shifter reads anyway (else the output stage's own rounding adder
+    # is cheaper than the operand select): x written by no slot (linear-only PEs) is the input
+    # << guard and needs no rounding at all; linear-only PEs never read y.
+    read = {sl.src for sl in slots}
+    outs = (["x"] if normalise or ("x" in read and any(sl.dst == "x" for sl in slots)) else [])
+    outs += ["y"] if y_out and "y" in read else []
+    if not outs:
+        return tuple(slots)
+    if outs[0] == last:
+        outs.reverse()
+    if outs[0] == last:
+        slots.append(SerialSlot(-1))              # bubble: the register is still being written
+    for k, v in enumerate(outs):
+        slots.append(SerialSlot(-1, v, v, first=k == 0, zero=True, out=True))
+    return tuple(slots)
+
+
+def serial_fold_flips(sched):
+    """True when the fold can negate x and y (circular rotation, circular or hyperbolic
+    vectoring); the serial PE then negates them one after the other on one carry chain."""
+    fns = set(sched.functions)
+    return ("rotation" in sched.modes and "circular" in fns) or \
+        ("vectoring" in sched.modes and bool(fns - {"linear"}))
+
+
+def serial_latency(sched):
+    """Cycles from input handshake to output valid of the word-serial PE (= its period).
+
+    accept (raw inputs registered), fold stage 1, fold stage 2 (x, z), [fold stage 3 (y), when the
+    fold can negate x and y: :func:`serial_fold_flips`], [normalise: OR of the
+    magnitudes, leading-zero count, shift x],
+    one cycle to load the first shift operand [and shift y], one cycle per slot (shifter; the
+    last slots round x and y), one to drain the adder, check and register the outputs; the next
+    sample is accepted in the cycle the result is taken.
+    """
+    n = 1 if sched.normalise else 0
+    slots = serial_slots(sched.ops, sched.functions, sched.normalise, "rotation" in sched.modes)
+    fold = 3 if serial_fold_flips(sched) else 2
+    return 1 + fold + 3 * n + 1 + len(slots) + 1 + 1
 
 
 def _quant_rad_of(config, zguard):
