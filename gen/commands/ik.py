@@ -62,12 +62,12 @@ def plan_from_args(args, *, arch=None, width=None):
         # frac is chosen per node (gen.ik_formats); W - 3 here only passes validation
         overrides = {"frac": (width or args.cordic_width) - 3}
         if width is not None:
-            overrides.update(width=width, iterations=width)
+            overrides["width"] = width
         base = config_from_args(args, **overrides)
     else:
         from hdl.cordic_config import CordicConfig
         w = width if width is not None else getattr(args, "width", None) or 24
-        base = CordicConfig(width=w, frac=w - 3, iterations=w)
+        base = CordicConfig(width=w, frac=w - 3)
     thr = getattr(args, "memory_threshold", None)
     thr = DEFAULT_MEMORY_THRESHOLD if thr is None else (None if thr == 0 else thr)
     if thr is not None and thr < 2:
