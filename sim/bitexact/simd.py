@@ -15,6 +15,18 @@ from hdl.simd_isa import ACC_ACC, ACC_ZERO
 __all__ = ["run", "run_float", "int_dtype"]
 
 
+
+def _write_back(regs, writes, mac_write, pending, stages):
+    """End of a cycle: the ADD slot's writes, and the MAC's (``stages == 2``: the one computed in
+    the previous cycle, while this cycle's waits in the returned ``pending``)."""
+    if stages == 2:
+        pending, mac_write = mac_write, pending
+    if mac_write is not None:
+        writes.append(mac_write)
+    for rd, value in writes:
+        regs[:, :, rd] = value
+    return pending
+
 def int_dtype(program):
     """numpy dtype for the accumulator arithmetic: int64 when every intermediate (aligned product,
     shifted ``c``, their sum) fits 63 bits, else Python ints."""
@@ -106,12 +118,7 @@ def run(program, inputs):
             overflow |= (((total < fmt.min_int) | (total > fmt.max_int)) & enabled).any(axis=1)
             writes.append((ins.add_rd, np.where(enabled, wrap(total, fmt.width), y)))
         # writes (end of the cycle)
-        if program.stages == 2:
-            pending, mac_write = mac_write, pending
-        if mac_write is not None:
-            writes.append(mac_write)
-        for rd, value in writes:
-            regs[:, :, rd] = value
+        pending = _write_back(regs, writes, mac_write, pending, program.stages)
     if pending is not None:
         regs[:, :, pending[0]] = pending[1]
     outs = regs[:, :, list(program.outputs)]
@@ -167,12 +174,7 @@ def run_float(program, inputs, constants=None, by_instruction=False):
                 mac_write = result
             else:
                 writes.append(result)
-        if program.stages == 2:
-            pending, mac_write = mac_write, pending
-        if mac_write is not None:
-            writes.append(mac_write)
-        for rd, value in writes:
-            regs[:, :, rd] = value
+        pending = _write_back(regs, writes, mac_write, pending, program.stages)
     if pending is not None:
         regs[:, :, pending[0]] = pending[1]
     if by_instruction:
