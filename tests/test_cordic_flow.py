@@ -99,7 +99,7 @@ def test_none_has_always_ready_streams_and_matches_model():
     _check_against_model(cfg, run, x, y, z, sel)
     assert set(run.latencies) == {cfg.latency}
     with pytest.raises(ValueError, match="out_ready_prob must be 1"):
-        run_stream(CordicPE(cfg), rows, out_ready_prob=0.5)
+        run_stream(pe, rows, out_ready_prob=0.5)     # refused before it elaborates
 
 
 def test_default_width_credit_matches_model_under_backpressure():
