@@ -27,7 +27,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
-from hdl.cordic_schedule import serial_fold_flips, serial_mul_digits, serial_slots
+from hdl.cordic_schedule import csd_digits, serial_fold_flips, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
@@ -78,26 +78,13 @@ def _var_term(v, sh, rounding):
 def _times_const(v, c):
     """v * c for a constant c >= 1 with at most two nonzero CSD digits, as shifts and one adder
     (Yosys would map ``c * v`` to a DSP block, whose delay alone is ~4 ns on ECP5)."""
-    digits = sorted(_csd_digits_of(c), key=lambda pd: -pd[1])   # a positive digit first
+    digits = sorted(csd_digits(c), key=lambda pd: -pd[1])   # a positive digit first
     if len(digits) > 2:
         return c * v
     out = None
     for p, d in digits:
         t = v << p
         out = (t if d > 0 else -t) if out is None else (out + t if d > 0 else out - t)
-    return out
-
-
-def _csd_digits_of(c):
-    """Canonic signed digits of c > 0: [(bit position, +-1)]."""
-    out, pos = [], 0
-    while c:
-        if c & 1:
-            d = 2 - (c & 3)
-            out.append((pos, d))
-            c -= d
-        c >>= 1
-        pos += 1
     return out
 
 

@@ -35,7 +35,7 @@ import numpy as np
 
 from hdl.cordic_config import M_OF
 
-__all__ = ["auto_iterations", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
+__all__ = ["auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
            "serial_mul_digits", "serial_fold_flips"]
 
@@ -163,7 +163,7 @@ class CordicSchedule:
 # -------------------------------------------------------------------------------------------------
 # Compensation constants
 
-def _csd_digits(value_int):
+def csd_digits(value_int):
     """Canonic signed digits of a non-negative integer: list of (bit position, sign)."""
     digits, pos, v = [], 0, value_int
     while v:
@@ -188,7 +188,7 @@ def _csd_terms(c, frac_bits):
     lead = []
     if q >= 1 << frac_bits:
         lead, q = [(0, 1)], q - (1 << frac_bits)
-    terms = lead + [(frac_bits - p, s) for p, s in reversed(_csd_digits(q))]
+    terms = lead + [(frac_bits - p, s) for p, s in reversed(csd_digits(q))]
     assert all(k >= 0 for k, _ in terms)
     return terms, (q + (1 << frac_bits if lead else 0)) / (1 << frac_bits)
 
