@@ -22,11 +22,11 @@ result is being taken; ``config.latency == config.period`` cycles per sample.
 
 from amaranth.hdl import Module, Signal, Const, Cat, Mux, signed, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
+from hdl.credit import CreditFifo, credits_for
 from hdl.cordic_schedule import csd_digits, serial_fold_flips, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
@@ -378,20 +378,11 @@ class CordicPE(wiring.Component):
     @property
     def credits(self):
         """Samples the PE may hold, in flight or in its output FIFO (``flow_control="credit"``,
-        unrolled; else 0): a sample holds its credit from its input handshake to its output
-        handshake, ``latency + 1`` cycles at full rate, so that many keep one sample per cycle
-        flowing while the consumer takes every result."""
+        unrolled; else 0): :func:`hdl.credit.credits_for` its latency."""
         cfg = self.config
         if cfg.architecture != "unrolled" or cfg.flow_control != "credit":
             return 0
-        return cfg.latency + 1
-
-    @property
-    def fifo_depth(self):
-        """Entries of the output FIFO: one per credit, plus one because
-        :class:`~amaranth.lib.fifo.SyncFIFOBuffered` refuses a write while its memory is full
-        even in the cycle it moves an entry to its output register."""
-        return self.credits + 1 if self.credits else 0
+        return credits_for(cfg.latency)
 
     @property
     def latency(self):
@@ -421,20 +412,16 @@ class CordicPE(wiring.Component):
         if fc == "credit":
             # Credits: samples in flight + results in the FIFO never exceed its depth, so the FIFO
             # cannot overflow; i.ready comes from a register-fed compare, not from o.ready.
-            credits = self.credits
             fields = self._stored_fields()
-            fifo = m.submodules.out_fifo = SyncFIFOBuffered(
-                width=sum(len(self.o.payload[k]) for k in fields), depth=self.fifo_depth)
-            used = Signal(range(credits + 1), name="credits_used")
-            take_in = self.i.valid & self.i.ready
-            take_out = self.o.valid & self.o.ready
-            m.d.comb += self.i.ready.eq(used != credits)
-            m.d.sync += used.eq(used + take_in - take_out)
-            m.d.comb += [self.o.valid.eq(fifo.r_rdy), fifo.r_en.eq(self.o.ready)]
+            fifo = m.submodules.out_fifo = CreditFifo(
+                sum(len(self.o.payload[k]) for k in fields), self.credits)
+            m.d.comb += [self.i.ready.eq(fifo.has_credit),
+                         fifo.take_in.eq(self.i.valid & self.i.ready),
+                         self.o.valid.eq(fifo.o.valid), fifo.o.ready.eq(self.o.ready)]
             pos = 0
             for k in fields:
                 wd = len(self.o.payload[k])
-                m.d.comb += self.o.payload[k].eq(fifo.r_data[pos:pos + wd])
+                m.d.comb += self.o.payload[k].eq(fifo.o.payload[pos:pos + wd])
                 pos += wd
         f = p.function if cfg.function == "runtime" else None
         mc = p.mode if cfg.mode == "runtime" else None

@@ -30,7 +30,7 @@ Back-pressure
 -------------
 Credit-based: the pipeline never stalls (no clock enable on any PE, delay line or the phase
 counter; the unrolled PEs use ``flow_control="none"``).  Finished poses are written into an output
-FIFO (``lib.fifo.SyncFIFOBuffered``, ``credits + 1`` entries, block RAM when large) and a pose is
+FIFO (:class:`hdl.credit.CreditFifo`, ``credits + 1`` entries, block RAM when large) and a pose is
 accepted (``i.ready``, in phase 0 for ``serial``) only while fewer than :attr:`PipelinePlan.credits`
 poses are in flight or waiting, so the FIFO cannot overflow: no pose is lost or duplicated, and
 ``o.ready`` reaches no logic but the FIFO's read port and the credit counter.
@@ -58,9 +58,9 @@ from dataclasses import dataclass, field
 
 from amaranth.hdl import Const, Module, Mux, Shape, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
 
+from hdl.credit import CreditFifo, credits_for
 from hdl.delay import TappedDelayLine, register_bits
 from hdl.fixed import FixedFormat
 
@@ -236,10 +236,9 @@ class PipelinePlan:
 
     @property
     def credits(self):
-        """Poses the pipeline may hold, in flight or in its output FIFO: a pose holds its credit
-        from its input handshake to its output handshake, ``latency + 1`` cycles at full rate,
-        and a new pose enters every ``period`` cycles."""
-        return -(-(self.latency + 1) // self.period) + 1
+        """Poses the pipeline may hold, in flight or in its output FIFO
+        (:func:`hdl.credit.credits_for` its latency and period)."""
+        return credits_for(self.latency, self.period)
 
     @property
     def ccms(self):
@@ -383,16 +382,13 @@ class IKPipeline(wiring.Component):
         def at_phase(t):
             return Const(1, 1) if P == 1 else (phase == t % P)
 
-        credits = plan.credits
-        out_width = Shape.cast(plan.output_layout()).width
-        fifo = m.submodules.out_fifo = SyncFIFOBuffered(width=out_width, depth=credits + 1)
-        used = Signal(range(credits + 1), name="credits_used")
+        fifo = m.submodules.out_fifo = CreditFifo(Shape.cast(plan.output_layout()).width,
+                                                  plan.credits)
         accept = Signal()
-        m.d.comb += [self.i.ready.eq(at_phase(0) & (used != credits)),
-                     accept.eq(self.i.valid & self.i.ready)]
-        m.d.sync += used.eq(used + accept - (self.o.valid & self.o.ready))
-        m.d.comb += [self.o.valid.eq(fifo.r_rdy), fifo.r_en.eq(self.o.ready),
-                     self.o.payload.eq(fifo.r_data)]
+        m.d.comb += [self.i.ready.eq(at_phase(0) & fifo.has_credit),
+                     accept.eq(self.i.valid & self.i.ready), fifo.take_in.eq(accept),
+                     self.o.valid.eq(fifo.o.valid), fifo.o.ready.eq(self.o.ready),
+                     self.o.payload.eq(fifo.o.payload)]
 
         values = {}                      # (node, port) -> Value at producer time
 

@@ -1,0 +1,77 @@
+"""Credit-based back-pressure for pipelines that never stall.
+
+A pipeline without clock enables keeps moving whatever its consumer does; its results are written
+into an output FIFO, and a new sample is accepted only while the samples in flight plus those
+waiting in the FIFO are fewer than the FIFO can hold (the *credits*).  The FIFO can then never
+overflow, nothing is lost or duplicated, and ``o.ready`` reaches only the FIFO's read side and the
+credit counter -- no combinational path to ``i.ready`` and no enable fanning out to every register.
+Used by :class:`hdl.cordic.CordicPE` (``flow_control="credit"``) and :class:`hdl.pipeline.IKPipeline`.
+"""
+
+from amaranth.hdl import Module, Signal
+from amaranth.lib import stream, wiring
+from amaranth.lib.fifo import SyncFIFOBuffered
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["CreditFifo", "credits_for"]
+
+
+def credits_for(latency, period=1):
+    """Credits that keep a pipeline at full rate: a sample holds its credit from its input
+    handshake to its output handshake, ``latency + 1`` cycles when the consumer takes every result,
+    and a new sample enters every ``period`` cycles."""
+    if latency < 0 or period < 1:
+        raise ValueError(f"credits_for: latency must be >= 0 and period >= 1, not {latency}, {period}")
+    return -(-(latency + 1) // period)
+
+
+class CreditFifo(wiring.Component):
+    """Output FIFO and credit counter of a pipeline that never stalls.
+
+    Parameters
+    ----------
+    width : int
+        Bits of one result (``w_data``, ``o.payload``).
+    credits : int
+        Samples that may be in flight or waiting, >= 1 (see :func:`credits_for`).
+
+    Ports
+    -----
+    w_data, w_en : In
+        The pipeline's result and its valid bit, written into the FIFO (never refused while the
+        credits are respected).
+    take_in : In(1)
+        A sample was accepted at the pipeline's input this cycle (``i.valid & i.ready``).
+    has_credit : Out(1)
+        A sample may be accepted (drive the pipeline's ``i.ready`` from it); from a register.
+    o : Out(stream.Signature(width))
+        The results, in order.
+    """
+
+    def __init__(self, width, credits):
+        if not isinstance(credits, int) or credits < 1:
+            raise ValueError(f"CreditFifo credits must be an integer >= 1, not {credits!r}")
+        self.credits = credits
+        super().__init__({
+            "w_data": In(width), "w_en": In(1), "take_in": In(1), "has_credit": Out(1),
+            "o": Out(stream.Signature(width)),
+        })
+
+    @property
+    def depth(self):
+        """FIFO entries: one per credit, plus one because
+        :class:`~amaranth.lib.fifo.SyncFIFOBuffered` refuses a write while its memory is full even
+        in the cycle it moves an entry to its output register."""
+        return self.credits + 1
+
+    def elaborate(self, platform):
+        m = Module()
+        fifo = m.submodules.fifo = SyncFIFOBuffered(width=len(self.w_data), depth=self.depth)
+        used = Signal(range(self.credits + 1), name="credits_used")
+        m.d.sync += used.eq(used + self.take_in - (self.o.valid & self.o.ready))
+        m.d.comb += [
+            self.has_credit.eq(used != self.credits),
+            fifo.w_data.eq(self.w_data), fifo.w_en.eq(self.w_en),
+            self.o.valid.eq(fifo.r_rdy), self.o.payload.eq(fifo.r_data), fifo.r_en.eq(self.o.ready),
+        ]
+        return m
