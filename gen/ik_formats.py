@@ -395,13 +395,10 @@ def _ik_pe_budget(cfg, lsb):
     guard bits whose rounding contribution is at most ``lsb`` output LSB, then the fewest
     micro-rotations whose residual-angle term is at most ``lsb`` (a stand-alone PE uses 1/4 and
     1/8 LSB)."""
-    from hdl.cordic_bound import rounding_contribution
-    from hdl.cordic_schedule import auto_iterations
+    from hdl.cordic_schedule import auto_guard, auto_iterations
     out = {}
     if cfg.guard is None:
-        probe = cfg.replace(iterations=cfg.n_iterations)
-        out["guard"] = next((g for g in range(2, 17)
-                             if rounding_contribution(probe.replace(guard=g).schedule) <= lsb), None)
+        out["guard"] = auto_guard(cfg.replace(iterations=cfg.n_iterations), lsb)
         cfg = cfg.replace(guard=out["guard"])
     if cfg.iterations is None:
         out["iterations"] = auto_iterations(cfg, lsb)

@@ -35,7 +35,7 @@ import numpy as np
 
 from hdl.cordic_config import M_OF
 
-__all__ = ["auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
+__all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
            "serial_mul_digits", "serial_fold_flips"]
 
@@ -628,14 +628,13 @@ def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
     return hi
 
 
-@lru_cache(maxsize=256)
-def build_schedule(config):
-    """The :class:`CordicSchedule` of ``config`` (guard bits resolved from the error analysis).
+#: Largest rounding contribution (output LSB) the automatic guard-bit choice allows.
+AUTO_ROUNDING_LSB = 1 / 4
 
-    Guard bits: ``config.guard`` or the smallest value in 2..16 whose rounding contribution to the
-    error bound (:mod:`hdl.cordic_bound`) is <= 1/4 LSB.  z guard bits: the smallest value >= the
-    guard whose angle-quantisation contribution is <= 1/16 LSB.
-    """
+
+def _guarded(config, rounding_lsb):
+    """The schedule with ``config.guard`` or, when it is ``None``, the fewest guard bits in 2..16
+    whose rounding contribution to the error bound is <= ``rounding_lsb`` (16 if none is)."""
     from hdl.cordic_bound import rounding_contribution, quantisation_lsb
     guards = [config.guard] if config.guard is not None else list(range(2, 17))
     for g in guards:
@@ -643,6 +642,25 @@ def build_schedule(config):
         while gz < g + 24 and quantisation_lsb(config, _quant_rad_of(config, gz)) > 1 / 16:
             gz += 1
         sched = _assemble(config, g, gz)
-        if config.guard is not None or rounding_contribution(sched) <= 0.25:
+        if config.guard is not None or rounding_contribution(sched) <= rounding_lsb:
             return sched
     return sched
+
+
+@lru_cache(maxsize=256)
+def auto_guard(config, rounding_lsb=AUTO_ROUNDING_LSB):
+    """Fewest guard bits (2..16) whose rounding contribution to the error bound is at most
+    ``rounding_lsb`` output LSB for ``config``'s other fields (default :data:`AUTO_ROUNDING_LSB`,
+    what ``guard=None`` uses)."""
+    return _guarded(config.replace(guard=None), rounding_lsb).guard
+
+
+@lru_cache(maxsize=256)
+def build_schedule(config):
+    """The :class:`CordicSchedule` of ``config`` (guard bits resolved from the error analysis).
+
+    Guard bits: ``config.guard`` or the smallest value in 2..16 whose rounding contribution to the
+    error bound (:mod:`hdl.cordic_bound`) is <= :data:`AUTO_ROUNDING_LSB`.  z guard bits: the
+    smallest value >= the guard whose angle-quantisation contribution is <= 1/16 LSB.
+    """
+    return _guarded(config, AUTO_ROUNDING_LSB)
