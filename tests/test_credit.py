@@ -16,6 +16,7 @@ def test_credits_for():
         credits_for(10, 0)
 
 
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
 def test_bad_credits_name_the_parameter():
     with pytest.raises(ValueError, match="credits must be an integer >= 1"):
         CreditFifo(8, 0)
