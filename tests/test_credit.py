@@ -23,7 +23,7 @@ def test_bad_credits_name_the_parameter():
 
 
 def test_holds_every_credited_result_in_order():
-    """Credits writes with the sink stalled are all kept (the +1 entry), then read in order."""
+    """With the sink stalled, every credited write is kept (the +1 entry), then read in order."""
     dut = CreditFifo(8, credits=5)
     got, credit = [], []
 
