@@ -1,6 +1,8 @@
 """hdl.credit: the credit rule and the FIFO's own contract (the PE and IK pipeline tests exercise it
 in place: tests/test_cordic_flow.py, tests/test_pipeline.py)."""
 
+import gc
+
 import pytest
 from amaranth.sim import Simulator
 
@@ -18,8 +20,10 @@ def test_credits_for():
 
 @pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
 def test_bad_credits_name_the_parameter():
-    with pytest.raises(ValueError, match="credits must be an integer >= 1"):
+    with pytest.raises(ValueError, match="credits must be an integer >= 1") as refused:
         CreditFifo(8, 0)
+    del refused                  # collect the refused instance here, under this test's filter
+    gc.collect()
 
 
 def test_holds_every_credited_result_in_order():
