@@ -344,7 +344,7 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
     from gen.puma_ik import puma_ik_graph
     from gen.schedule import assign_buffers
     from hdl.cordic_config import CordicConfig
-    from hdl.pipeline import CONFIG_BITS, make_plan, pe_config
+    from hdl.pipeline import CONFIG_BITS, make_plan, node_latency, pe_config
     if isinstance(robot, str):
         robot = load_robot(robot)
     if base_config is None:
@@ -371,8 +371,9 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
                 own.update(_ik_pe_budget(pe_config(base_config, node.op, formats[name][1].frac,
                                                    arch, own), angle_lsb))
     # the PEs make_plan resolves (the same call), for the schedule's latencies
-    latency = {name: (pe_config(base_config, node.op, formats[name][1].frac, arch,
-                                overrides.get(name)).latency if node.kind == "ccm" else 0)
+    latency = {name: node_latency(node.kind, pe_config(base_config, node.op, formats[name][1].frac,
+                                                       arch, overrides.get(name))
+                                  if node.kind == "ccm" else None)
                for name, node in nodes.items()}
     # minimise buffer register bits: every real-valued operand is one PE word, a config bit 1 bit
     weight = {p: (1 if p[1] in CONFIG_BITS and p[0] == _input_name(nodes) else width)

@@ -23,9 +23,10 @@ The ILP is::
 solved with :func:`scipy.optimize.milp` (HiGHS).  The constraint matrix is that of a network
 (difference constraints), so the LP relaxation is already integral; the MILP call makes it explicit.
 
-Latency units: ``"stage"`` (every CCM 1, the paper's unit) or ``"cycle"`` (every CCM the clock-cycle
-latency of its PE, ``CordicConfig(...).latency`` from :mod:`hdl.cordic_config`); switching, input and
-output nodes take 0.
+Latency units: ``"stage"`` (every CCM 1, the paper's unit; switching, input and output nodes 0) or
+``"cycle"`` (the clock cycles of the generated pipeline, :func:`hdl.pipeline.node_latency`: a CCM
+its PE's ``CordicConfig(...).latency`` plus its registered input conversions, a switch 2, input and
+output 0).
 """
 
 from dataclasses import dataclass, field
@@ -114,7 +115,8 @@ class Schedule:
 
 
 def node_latencies(graph, unit="stage", config=None):
-    """``{node: latency}``: ``stage`` 1 per CCM; ``cycle`` the PE latency for the CCM's function/mode.
+    """``{node: latency}``: ``stage`` 1 per CCM; ``cycle`` :func:`hdl.pipeline.node_latency` (the
+    PE latency for the CCM's function/mode plus its input conversion register; switches 2).
 
     ``config`` is the base :class:`hdl.cordic_config.CordicConfig` for ``cycle`` (default
     ``CordicConfig()``); function and mode are set per CCM.
@@ -123,16 +125,18 @@ def node_latencies(graph, unit="stage", config=None):
         raise ValueError(f"unit must be one of {UNITS}, not {unit!r}")
     if unit == "cycle":
         from hdl.cordic_config import CordicConfig
+        from hdl.pipeline import node_latency
         base = config or CordicConfig()
         cache = {}
         out = {}
         for node in graph.nodes.values():
             if node.kind == "ccm":
                 if node.op not in cache:
-                    cache[node.op] = base.replace(function=node.op[0], mode=node.op[1]).latency
+                    cache[node.op] = node_latency(
+                        "ccm", base.replace(function=node.op[0], mode=node.op[1]))
                 out[node.name] = int(cache[node.op])
             else:
-                out[node.name] = 0
+                out[node.name] = node_latency(node.kind)
         return out
     return {name: (1 if node.kind == "ccm" else 0) for name, node in graph.nodes.items()}
 

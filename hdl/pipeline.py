@@ -17,10 +17,16 @@ Architectures
 
 Timing
 ------
-Node start times and edge buffers come from the ILP in clock cycles (node latencies: input 0, CCM
-``CordicConfig.latency``, switch 0, output 0).  Slot ``n`` (one pose or a bubble) enters at cycle
-``n P`` of the enabled-cycle count; CCM ``k`` is fed slot ``n`` at cycle ``n P + start[k]`` and its
-output appears ``latency`` cycles later.  An edge of ``b`` cycles from a producer port is a tap of a
+Node start times and edge buffers come from the ILP in clock cycles (node latencies
+:func:`node_latency`: input 0, CCM ``CONVERT_STAGES + CordicConfig.latency``, switch
+``CONVERT_STAGES + 1``, output 0).  Operands arrive at a node's start; their edge conversions
+(re-scaling, angle wrap, overflow test) end in a register (``CONVERT_STAGES`` = 1 cycle), so no
+path runs from one PE's output register through a conversion into the next PE or a switch: the
+conversion, the switch operation (its result registered too) and the reachability / singularity
+tests (on the registered operands, each ending in the flag chain's register) take a cycle each.
+Slot ``n`` (one pose or a bubble) enters at cycle ``n P``; CCM ``k`` sees slot ``n``'s operands
+at cycle ``n P + start[k]``, its PE takes them at ``n P + start[k] + CONVERT_STAGES`` and its
+output appears the PE's latency later.  An edge of ``b`` cycles from a producer port is a tap of a
 :class:`hdl.delay.TappedDelayLine` (one line per producer port, shared by its consumers) of
 ``0`` (``b = 0``: a wire) or ``(b - 1) // P + 1`` stages, shifted once per period at the producer's
 output phase.  The output FIFO is written at ``start[output]``; the pipeline latency is
@@ -64,13 +70,33 @@ from hdl.credit import CreditFifo, credits_for
 from hdl.delay import TappedDelayLine, register_bits
 from hdl.fixed import FixedFormat
 
-__all__ = ["ARCHITECTURES", "CONFIG_BITS", "Operand", "PlanNode", "PipelinePlan", "IKPipeline",
-           "convert_code", "tap_length"]
+__all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "Operand", "PlanNode", "PipelinePlan",
+           "IKPipeline", "convert_code", "node_latency", "tap_length"]
 
 ARCHITECTURES = ("serial", "unrolled")
 #: Configuration indicator bits of a pose, in this order: bit value 1 means indicator +1 (ARM right,
 #: ELBOW above, WRIST down, FLIP flip), 0 means -1.
 CONFIG_BITS = ("arm", "elbow", "wrist", "flip")
+
+
+#: Register stages of the edge conversions at a node's inputs (see the module docstring).
+CONVERT_STAGES = 1
+
+
+def node_latency(kind, config=None):
+    """Clock cycles from a node's operands arriving to its outputs: the one rule that the
+    schedule (:func:`gen.ik_formats.ik_plan`, :func:`gen.schedule.node_latencies`), the plan
+    and the hardware share.  ``kind`` is ``input``, ``ccm`` (``config`` its PE's
+    :class:`~hdl.cordic_config.CordicConfig`), ``switch`` or ``output``."""
+    if kind == "ccm":
+        if config is None:
+            raise ValueError("node_latency('ccm') needs the PE's CordicConfig")
+        return CONVERT_STAGES + config.latency
+    if kind == "switch":
+        return CONVERT_STAGES + 1          # the operation's result is registered too
+    if kind in ("input", "output"):
+        return 0
+    raise ValueError(f"node kind must be input, ccm, switch or output, not {kind!r}")
 
 
 def tap_length(buffer_cycles, period):
@@ -273,19 +299,22 @@ class PipelinePlan:
 
     def flag_times(self):
         """``{flag: sorted cycles}`` at which the hardware ORs sources into each flag chain
-        (mirrors :meth:`IKPipeline.elaborate`: PE ``invalid`` at its output, conversions and the
-        unreachable/singular tests at the consumer's start)."""
+        (mirrors :meth:`IKPipeline.elaborate`: PE ``invalid`` at its output; the registered
+        conversion overflow and the unreachable/singular tests on the registered operands
+        ``CONVERT_STAGES`` after the consumer's start; the output node's own conversions at its
+        start)."""
         times = {"unreachable": set(), "singular": set(), "invalid": set()}
         for node in self.nodes.values():
+            t_conv = node.start + (0 if node.kind == "output" else CONVERT_STAGES)
             if node.kind == "ccm":
                 times["invalid"].add(node.start + node.latency)
                 if node.flags_unreachable:
-                    times["unreachable"].add(node.start)
+                    times["unreachable"].add(t_conv)
                 if node.flags_singular:
-                    times["singular"].add(node.start)
+                    times["singular"].add(t_conv)
             if any(op.source is not None and op.fmt is not None and
                    (op.src_fmt != op.fmt or op.wrap_angle) for op in node.operands.values()):
-                times["invalid"].add(node.start)
+                times["invalid"].add(t_conv)
         return {k: sorted(v) for k, v in times.items()}
 
     def buffer_report(self):
@@ -417,12 +446,18 @@ class IKPipeline(wiring.Component):
             routed.update(line_outputs(key, shape, plan.producer_time(key), [op for _, op in uses]))
 
         def operand_value(node, port, overflow_terms):
+            """The operand as the node's work sees it: converted and registered (every node but
+            the output, whose operands need no conversion), ``CONVERT_STAGES`` after its start."""
             op = node.operands[port]
             if op.source is None:
                 return Const(op.const, op.fmt.shape) if op.fmt is not None else Const(op.const, 1)
             v = routed[id(op)]
-            if op.fmt is None:
+            if node.kind == "output":
                 return v
+            if op.fmt is None:           # a configuration bit or a sign: delayed with the values
+                r = Signal.like(v, name=f"cvo_{node.name}_{port}")
+                m.d.sync += r.eq(v)
+                return r
             return _convert(m, v, op.src_fmt, op.fmt, overflow_terms, f"{node.name}_{port}",
                             op.wrap_angle)
 
@@ -443,7 +478,8 @@ class IKPipeline(wiring.Component):
                 m.submodules[f"pe_{node.name}"] = pe
                 ins = {p: operand_value(node, p, conv_overflow) for p in ("x", "y", "z")}
                 m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
-                             pe.i.payload.z.eq(ins["z"]), pe.i.valid.eq(at_phase(node.start))]
+                             pe.i.payload.z.eq(ins["z"]),
+                             pe.i.valid.eq(at_phase(node.start + CONVERT_STAGES))]
                 if not isinstance(pe.o.ready, Const):
                     m.d.comb += pe.o.ready.eq(1)
                 for port in ("x", "y", "z"):
@@ -451,31 +487,33 @@ class IKPipeline(wiring.Component):
                 t_out = node.start + node.latency
                 flag_sources["invalid"].append((pe.o.payload.invalid, t_out))
                 fmt = node.xy_fmt
+                t_conv = node.start + CONVERT_STAGES
                 if node.flags_unreachable:
                     bad = Signal(name=f"unreach_{node.name}")
-                    y = ins["y"]
-                    m.d.comb += bad.eq(Mux(y < 0, -y, y) >= ins["x"])
-                    flag_sources["unreachable"].append((bad, node.start))
+                    x, y = ins["x"], ins["y"]
+                    # |y| >= x as two compares in parallel (no negation in front of a compare)
+                    m.d.comb += bad.eq((y >= x) | (y <= -x))
+                    flag_sources["unreachable"].append((bad, t_conv))
                 if node.flags_singular:
                     small = Signal(name=f"sing_{node.name}")
                     limit = 1 << max(0, fmt.frac - plan.singular_log2)
                     x, y = ins["x"], ins["y"]
                     m.d.comb += small.eq((x < limit) & (x > -limit) & (y < limit) & (y > -limit))
-                    flag_sources["singular"].append((small, node.start))
+                    flag_sources["singular"].append((small, t_conv))
             elif node.kind == "switch":
                 ins = {p: operand_value(node, p, conv_overflow) for p in node.operands}
                 out = Signal(node.outputs["out"].shape, name=f"sw_{node.name}")
                 op = node.op
                 if op[0] == "pass":
-                    m.d.comb += out.eq(ins["in"])
+                    m.d.sync += out.eq(ins["in"])
                 elif op[0] == "neg":
-                    m.d.comb += out.eq(-ins["in"])
+                    m.d.sync += out.eq(-ins["in"])
                 elif op[0] == "neg_if":
-                    m.d.comb += out.eq(Mux(ins["bit"] == op[1], -ins["in"], ins["in"]))
+                    m.d.sync += out.eq(Mux(ins["bit"] == op[1], -ins["in"], ins["in"]))
                 elif op[0] == "neg_if_negative":
-                    m.d.comb += out.eq(Mux(ins["sign"] < 0, -ins["in"], ins["in"]))
+                    m.d.sync += out.eq(Mux(ins["sign"] < 0, -ins["in"], ins["in"]))
                 elif op[0] == "select":
-                    m.d.comb += out.eq(Mux(ins["bit"], ins["in1"], ins["in0"]))
+                    m.d.sync += out.eq(Mux(ins["bit"], ins["in1"], ins["in0"]))
                 else:
                     raise ValueError(f"switch node {node.name!r}: unknown operation {op!r}")
                 values[(node.name, "out")] = out
@@ -484,7 +522,7 @@ class IKPipeline(wiring.Component):
             if conv_overflow:
                 ovf = Signal(name=f"ovf_{node.name}")
                 m.d.comb += ovf.eq(_any(conv_overflow))
-                flag_sources["invalid"].append((ovf, node.start))
+                flag_sources["invalid"].append((ovf, node.start + CONVERT_STAGES))
             for port in node.outputs:
                 route((node.name, port))
 
@@ -540,25 +578,50 @@ def _any(values):
 
 
 def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False):
-    """Hardware edge conversion, bit-exact with :func:`convert_code`."""
+    """Hardware edge conversion, bit-exact with :func:`convert_code`, ending in a register.
+
+    Returns the registered code in ``dst`` (valid ``CONVERT_STAGES`` cycles after ``value``) and
+    appends its registered overflow bit to ``overflow_terms``.  One carry-chain level: the
+    rounding add, the two wrapped candidates (the rounded value -+ 2 pi, as one add each on the
+    unrounded value: 2 pi 2^s is a multiple of 2^s) and the range tests (constant compares on the
+    unrounded value) run in parallel; a select and the overflow test (the bits above ``dst``
+    are not all sign copies: LUTs only) follow.
+    """
+    out = Signal(dst.shape, name=f"cvo_{name}")
     shift = dst.frac - src.frac
     if shift == 0 and src.width == dst.width and not wrap_angle:
-        return value
-    wide = Signal(signed(max(src.width, dst.width) + abs(shift) + 3), name=f"cv_{name}")
+        m.d.sync += out.eq(value)
+        return out
+    v = value.as_signed()
+    wide_shape = signed(max(src.width, dst.width) + abs(shift) + 3)
     if shift >= 0:
-        m.d.comb += wide.eq(value.as_signed() << shift)
+        def rescale(offset):
+            return (v << shift) + offset
+        scaled = v << shift
+        above, below = None, None
+        if wrap_angle:
+            pi_q, _ = angle_constants(dst)
+            above, below = scaled > pi_q, scaled < -pi_q
     else:
         s = -shift
-        m.d.comb += wide.eq((value.as_signed() + (1 << (s - 1))) >> s)
+        half = 1 << (s - 1)
+
+        def rescale(offset):
+            return (v + (half + (offset << s))) >> s
+        if wrap_angle:
+            pi_q, _ = angle_constants(dst)
+            # rounded > pi  <=>  v + half >= (pi + 1) 2^s ;  rounded < -pi  <=>  v + half < -pi 2^s
+            above, below = v >= ((pi_q + 1) << s) - half, v < -(pi_q << s) - half
+    wide = Signal(wide_shape, name=f"cv_{name}")
     if wrap_angle:
-        pi_q, two_pi_q = angle_constants(dst)
-        wrapped = Signal.like(wide, name=f"cvw_{name}")
-        m.d.comb += wrapped.eq(Mux(wide > pi_q, wide - two_pi_q,
-                                   Mux(wide < -pi_q, wide + two_pi_q, wide)))
-        wide = wrapped
-    out = Signal(dst.shape, name=f"cvo_{name}")
-    m.d.comb += out.eq(wide)
-    overflow_terms.append((wide < dst.min_int) | (wide > dst.max_int))
+        _, two_pi_q = angle_constants(dst)
+        m.d.comb += wide.eq(Mux(above, rescale(-two_pi_q), Mux(below, rescale(two_pi_q), rescale(0))))
+    else:
+        m.d.comb += wide.eq(rescale(0))
+    top = wide[dst.width - 1:]
+    overflow = Signal(name=f"cvovf_{name}")
+    m.d.sync += [out.eq(wide[:dst.width]), overflow.eq(~(top.all() | ~top.any()))]
+    overflow_terms.append(overflow)
     return out
 
 
@@ -634,13 +697,14 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                     raise ValueError(f"node {name}: format {f} is not {width} bits wide")
             new.config = pe_config(base_config, node.op, fmt.frac, arch, pe_overrides.get(name))
             new.xy_fmt = fmt_xy
-            new.latency = new.config.latency
-            pe_latency = max(pe_latency or 0, new.latency)
+            new.latency = node_latency("ccm", new.config)
+            pe_latency = max(pe_latency or 0, new.config.latency)
             if arch == "serial":
                 period = max(period, new.config.period)
             new.outputs = {p: (fmt if p == "z" else fmt_xy) for p in node.outputs}
         elif node.kind == "switch":
             new.outputs = {"out": formats[name]}
+            new.latency = node_latency("switch")
         operands = {}
         for port, op in node.operands.items():
             if node.kind == "ccm":
