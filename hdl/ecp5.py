@@ -1,0 +1,219 @@
+"""Technology-mapped arithmetic for Lattice ECP5, chosen at elaboration from the ``platform`` argument.
+
+Yosys 0.5x/0.70 maps an ECP5 ``$alu`` onto ``CCU2C`` carry cells using only the A and B inputs of
+each half (``techlibs/ecp5/arith_map.v``), so an add/sub with a run-time direction,
+``a + ((b & en) ^ sub) + cin``, costs a LUT level and one LUT4 per bit in front of the carry chain.
+A CCU2C half is a LUT4 (the *propagate* ``P``, ``INIT``) plus a LUT2 of its A and B inputs (the
+*generate* ``G``, ``INIT[3:0]``): ``S = P ^ CIN``, ``COUT = P ? CIN : G``.  :func:`add_sub` puts
+the whole bit function into the half: ``A = a``, ``B = b``, ``C = sub``, ``D = en``,
+
+    ``P = A ^ ((B & D) ^ C)``    (``INIT = 0x965A``),    ``G = A``  (``INIT[3:0] = 0xA``)
+
+(``G`` only matters when ``P = 0``, i.e. ``a == t``, where the carry out is ``a``).  The carry-in
+``(cin & en) ^ sub`` occupies one extra position below the LSB with ``A = 1, B = cin``, whose
+carry out is exactly that bit (a fabric-driven ``CIN`` of the first cell would make nextpnr insert
+a feed-in cell).  One CCU2C per two result bits, no LUT in front.
+
+The platform marker :class:`ECP5Tech` is what :func:`gen.synth.synthesize` passes to
+``amaranth.back.rtlil.convert(..., platform=...)`` for ECP5 targets.  With any other platform
+(``None``: simulation, ``robocordic emit``, Verilator) the behavioural expression is used.
+
+:func:`mult18` is an 18 x 18 signed multiplier: a ``MULT18X18D`` with input and output registers
+on ECP5 (Yosys 0.70 packs no registers into ECP5 DSPs, leaving the 3.9 ns multiplier between two
+fabric registers), registers and ``*`` elsewhere -- the same cycle timing either way.
+"""
+
+from amaranth.hdl import Cat, Const, Instance, Signal, Value, signed, unsigned, ClockSignal
+
+__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "mult18", "CCU2C_INIT"]
+
+#: INIT of every CCU2C half made by :func:`add_sub`: ``P = A ^ ((B & D) ^ C)``, ``G = A``.
+CCU2C_INIT = 0x965A
+
+
+class ECP5Tech:
+    """Platform marker for Lattice ECP5 technology mapping (see the module docstring).
+
+    It is not an :class:`amaranth.build.Platform`: it carries no pins or clocks, only the family
+    name, so that components can choose device primitives in ``elaborate(platform)``.
+    """
+
+    family = "ecp5"
+
+    def __repr__(self):
+        return "ECP5Tech()"
+
+
+def is_ecp5(platform):
+    """True when ``platform`` asks for ECP5 primitives (an :class:`ECP5Tech` or any object whose
+    ``family`` is ``"ecp5"``)."""
+    return getattr(platform, "family", None) == "ecp5"
+
+
+def _bit1(v, what):
+    """A 1-bit Value, or a Python int 0/1 (a constant), from v."""
+    if isinstance(v, int) and not isinstance(v, bool) or isinstance(v, bool):
+        if int(v) not in (0, 1):
+            raise ValueError(f"add_sub {what} must be a 1-bit value or 0/1, not {v!r}")
+        return int(v)
+    v = Value.cast(v)
+    if len(v) != 1:
+        raise ValueError(f"add_sub {what} must be 1 bit wide, not {len(v)}")
+    if isinstance(v, Const):
+        return int(v.value) & 1
+    return v
+
+
+def _extend(v, width):
+    """v sign- (signed shape) or zero-extended (unsigned) to ``width`` bits (truncated above)."""
+    v = Value.cast(v)
+    if len(v) >= width:
+        return v[:width]
+    fill = v[-1] if v.shape().signed else Const(0, 1)
+    return Cat(v, fill.replicate(width - len(v)))
+
+
+def add_sub_behavioural(a, b, *, sub, cin=0, en=None, width):
+    """The portable expression of :func:`add_sub` (what it emits without an ECP5 platform)."""
+    b = Value.cast(b)
+    if len(b) < width:
+        b = _extend(b, width).as_signed()
+    en_v = Const(1, 1) if en is None else Value.cast(en)
+    sub_v = Value.cast(sub)
+    t = (b.as_unsigned() & en_v.replicate(len(b))) ^ sub_v.replicate(len(b))
+    return Value.cast(a) + t + ((Value.cast(cin) & en_v) ^ sub_v)
+
+
+def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name):
+    """``a + ((b & en) ^ sub) + ((cin & en) ^ sub)`` modulo ``2**width`` as one carry chain.
+
+    That is ``a + (b + cin)`` (``sub = 0``) or ``a - (b + cin)`` (``sub = 1``) where ``en = 1``,
+    and ``a`` where ``en = 0``: the add/sub of a (rounded) shifted CORDIC term.
+
+    Parameters
+    ----------
+    m : amaranth.hdl.Module
+        Module the logic (and, on ECP5, the CCU2C instances) goes into.
+    platform : object or None
+        The ``elaborate`` platform; :func:`is_ecp5` selects the CCU2C mapping.
+    a, b : Value
+        Operands, sign-extended (signed shape) or zero-extended to ``width``.
+    sub, cin, en : Value (1 bit) or int 0/1
+        Direction, carry-in (the rounding bit of the term, applied with the term's sign) and
+        term enable (``None``: always enabled).  Constants specialise nothing in the netlist
+        (nextpnr folds constant LUT inputs into the INIT).
+    width : int
+        Result width.
+    name : str
+        Name of the result signal (and prefix of the cell names).
+
+    Returns
+    -------
+    Signal
+        ``signed(width)`` result.
+    """
+    if not isinstance(width, int) or width < 1:
+        raise ValueError(f"add_sub width must be a positive integer, not {width!r}")
+    out = Signal(signed(width), name=name)
+    sub_b = _bit1(sub, "sub")
+    cin_b = _bit1(cin, "cin")
+    en_b = 1 if en is None else _bit1(en, "en")
+    if not is_ecp5(platform):
+        m.d.comb += out.eq(add_sub_behavioural(a, b, sub=sub_b, cin=cin_b, en=en_b, width=width))
+        return out
+    av, bv = _extend(a, width), _extend(b, width)
+    # bit positions (A, B); position 0 carries the carry-in unless it is the constant 0
+    pos = []
+    carry_in_zero = isinstance(sub_b, int) and sub_b == 0 and (
+        (isinstance(cin_b, int) and cin_b == 0) or (isinstance(en_b, int) and en_b == 0))
+    if not carry_in_zero:
+        pos.append((Const(1, 1), cin_b))
+    first_sum = len(pos)
+    pos += [(av[i], bv[i]) for i in range(width)]
+    if len(pos) % 2:
+        pos.append((Const(0, 1), Const(0, 1)))
+    sums = Signal(len(pos), name=f"{name}_s")
+    carry = Const(0, 1)
+
+    def pin(v):
+        return Const(v, 1) if isinstance(v, int) else v
+
+    for k in range(0, len(pos), 2):
+        cout = Signal(name=f"{name}_c{k // 2}")
+        (a0, b0), (a1, b1) = pos[k], pos[k + 1]
+        m.submodules[f"{name}_ccu{k // 2}"] = Instance(
+            "CCU2C",
+            p_INIT0=Const(CCU2C_INIT, 16), p_INIT1=Const(CCU2C_INIT, 16),
+            p_INJECT1_0="NO", p_INJECT1_1="NO",
+            i_CIN=carry,
+            i_A0=pin(a0), i_B0=pin(b0), i_C0=pin(sub_b), i_D0=pin(en_b),
+            i_A1=pin(a1), i_B1=pin(b1), i_C1=pin(sub_b), i_D1=pin(en_b),
+            o_S0=sums[k], o_S1=sums[k + 1], o_COUT=cout)
+        carry = cout
+    m.d.comb += out.eq(sums[first_sum:first_sum + width])
+    return out
+
+
+def mult18(m, platform, a, b, *, en, name):
+    """Registered signed multiplier ``p = a * b`` with ``a``, ``b`` at most 18 bits each.
+
+    Timing (both implementations): the operands are registered (clock enable ``en``) and the
+    product of the registered operands is registered again (same enable): ``p`` holds, two
+    enabled cycles after ``a``, ``b`` were presented, their product.  On ECP5 the two registers
+    are the MULT18X18D's own input and output registers (``REG_INPUTA_CLK``, ``REG_INPUTB_CLK``,
+    ``REG_OUTPUT_CLK = "CLK0"``); elsewhere fabric registers and ``*``.
+
+    Parameters
+    ----------
+    m : Module
+    platform : object or None
+    a, b : Value
+        Signed operands (at most 18 bits; sign-extended to 18 on the DSP).
+    en : Value (1 bit) or int
+        Clock enable of both registers (1: free-running).
+    name : str
+        Prefix of the register / cell names.
+
+    Returns
+    -------
+    Signal
+        ``signed(len(a) + len(b))`` product register.
+    """
+    a, b = Value.cast(a), Value.cast(b)
+    if len(a) > 18 or len(b) > 18:
+        raise ValueError(f"mult18 operands must be at most 18 bits, not {len(a)} x {len(b)}")
+    pw = len(a) + len(b)
+    # no reset on the data registers (the DSP's are not reset either): reset clears valid bits only
+    p = Signal(signed(pw), name=f"{name}_p", reset_less=True)
+    en_v = Const(1, 1) if isinstance(en, int) and en else Value.cast(en)
+    a18, b18 = _extend(a.as_signed(), 18), _extend(b.as_signed(), 18)
+    if not is_ecp5(platform):
+        # the DSP's registers: 18-bit sign-extended operands (Yosys merges the duplicate sign FFs)
+        ra = Signal(signed(18), name=f"{name}_a", reset_less=True)
+        rb = Signal(signed(18), name=f"{name}_b", reset_less=True)
+        with m.If(en_v):
+            m.d.sync += [ra.eq(a18.as_signed()), rb.eq(b18.as_signed()), p.eq(ra * rb)]
+        return p
+    prod = Signal(36, name=f"{name}_dsp")
+    ports = {f"i_A{i}": a18[i] for i in range(18)}
+    ports.update({f"i_B{i}": b18[i] for i in range(18)})
+    ports.update({f"i_C{i}": Const(0, 1) for i in range(18)})
+    ports.update({f"o_P{i}": prod[i] for i in range(36)})
+    one, zero = Const(1, 1), Const(0, 1)
+    m.submodules[f"{name}_mult"] = Instance(
+        "MULT18X18D",
+        p_REG_INPUTA_CLK="CLK0", p_REG_INPUTA_CE="CE0", p_REG_INPUTA_RST="RST0",
+        p_REG_INPUTB_CLK="CLK0", p_REG_INPUTB_CE="CE0", p_REG_INPUTB_RST="RST0",
+        p_REG_INPUTC_CLK="NONE",
+        p_REG_PIPELINE_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
+        p_REG_OUTPUT_RST="RST0",
+        p_CLK0_DIV="ENABLED", p_CLK1_DIV="ENABLED", p_CLK2_DIV="ENABLED", p_CLK3_DIV="ENABLED",
+        p_GSR="DISABLED", p_RESETMODE="SYNC", p_SOURCEB_MODE="B_SHIFT", p_MULT_BYPASS="DISABLED",
+        p_CAS_MATCH_REG="FALSE",
+        i_SIGNEDA=one, i_SIGNEDB=one, i_SOURCEA=zero, i_SOURCEB=zero,
+        i_CLK0=ClockSignal("sync"), i_CLK1=zero, i_CLK2=zero, i_CLK3=zero,
+        i_CE0=en_v, i_CE1=zero, i_CE2=zero, i_CE3=zero,
+        i_RST0=zero, i_RST1=zero, i_RST2=zero, i_RST3=zero,
+        **ports)
+    m.d.comb += p.eq(prod[:pw])
+    return p
