@@ -27,6 +27,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, credits_for
+from hdl.ecp5 import add_sub, mult18
 from hdl.cordic_schedule import csd_digits, serial_fold_flips, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
@@ -144,11 +145,17 @@ class _Decode:
 class _Emit:
     """Builds the combinational logic of each schedule op; shared by both architectures."""
 
-    def __init__(self, m, config):
+    def __init__(self, m, config, platform=None):
         self.m = m
         self.cfg = config
+        self.platform = platform
         self.s = config.schedule
         self.n = 0
+
+    def addsub(self, a, t, rbit, sub, en, width, name):
+        """``a +- (t + rbit)`` (sub) where ``en`` (None: always), else ``a``: one carry chain,
+        CCU2C-mapped with no LUT in front on ECP5 (:func:`hdl.ecp5.add_sub`)."""
+        return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name)
 
     def sig(self, shape, name, value):
         sg = Signal(shape, name=name)
@@ -270,12 +277,10 @@ class _Emit:
                 ry = rx = Const(0, 1)
             xen = dec.any_of([f for f in op.angle if f != "linear"]) & active
             subx = Mux(dec.is_f["circular"], pos, ~pos)
-            out["x"] = self.sig(signed(xw), f"{prefix}_x",
-                                _addsub(X, _mask(ty, xen), ry & xen, subx))
-            out["y"] = self.sig(signed(xw), f"{prefix}_y",
-                                _addsub(Y, _mask(tx, active), rx & active, ~pos))
+            out["x"] = self.addsub(X, ty, ry, subx, xen, xw, f"{prefix}_x")
+            out["y"] = self.addsub(Y, tx, rx, ~pos, active, xw, f"{prefix}_y")
             ang = dec.select(op.angle, signed(op.z_width + 1))
-            out["z"] = self.sig(signed(op.z_width), f"{prefix}_z", _addsub(Z, ang, Const(0, 1), pos))
+            out["z"] = self.addsub(Z, ang, 0, pos, None, op.z_width, f"{prefix}_z")
         elif op.kind == "corr" and op.part == "mul":
             zc = Z[:op.zbits].as_signed()
             for key, SRC in (("x", Y), ("y", X)):
@@ -287,13 +292,13 @@ class _Emit:
             for key, V, en, sub in (("x", X, xen, dec.is_f["circular"]), ("y", Y, rot, Const(0, 1))):
                 t, r = _term(out.pop("p" + key), op.shift, rnd)
                 tt = self.sig(signed(xw), f"{prefix}_t{key}", t)
-                out[key] = self.sig(signed(xw), f"{prefix}_{key}", _addsub(V, _mask(tt, en), r & en, sub))
+                out[key] = self.addsub(V, tt, r, sub, en, xw, f"{prefix}_{key}")
         elif op.kind == "scale":
             en = dec.any_of([f for f, gm in op.gamma.items() if gm])
             sub = dec.any_of([f for f, gm in op.gamma.items() if gm < 0])
             for key, V in (("x", X), ("y", Y)):
                 t, r = _term(V, op.shift, rnd)
-                out[key] = self.sig(signed(xw), f"{prefix}_{key}", _addsub(V, _mask(t, en), r & en, sub))
+                out[key] = self.addsub(V, t, r, sub, en, xw, f"{prefix}_{key}")
         else:
             if op.first:
                 out["xs"], out["ys"] = X, Y
@@ -309,7 +314,7 @@ class _Emit:
                     else:
                         t, r = Mux(dec.is_f[f], tf, t), Mux(dec.is_f[f], rf, r)
                 base = Const(0, signed(xw)) if op.first else V
-                out[key] = self.sig(signed(xw), f"{prefix}_{key}", _addsub(base, _mask(t, en), r & en, sub))
+                out[key] = self.addsub(base, t, r, sub, en, xw, f"{prefix}_{key}")
             if op.last:
                 del out["xs"], out["ys"]
         return out
@@ -394,14 +399,14 @@ class CordicPE(wiring.Component):
 
     def elaborate(self, platform):
         if self.config.architecture == "unrolled":
-            return self._unrolled()
+            return self._unrolled(platform)
         return self._serial()
 
     # ---------------------------------------------------------------------------------------------
-    def _unrolled(self):
+    def _unrolled(self, platform=None):
         m = Module()
         cfg, s = self.config, self.config.schedule
-        em = _Emit(m, cfg)
+        em = _Emit(m, cfg, platform)
         p = self.i.payload
         fc = cfg.flow_control
         if fc == "stall":
@@ -427,8 +432,10 @@ class CordicPE(wiring.Component):
         mc = p.mode if cfg.mode == "runtime" else None
         st = None
         valid_prev = self.i.valid & self.i.ready if fc == "credit" else self.i.valid
+        st_comb = None               # the previous stage's values before its registers
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
+            done = {}                # values that are registers already (the DSP products)
             if stage == "fold":
                 st = em.fold(p.x, p.y, p.z, f, mc, pre)
             elif stage in ("fold2", "normalise", "normalise2", "output", "output2"):
@@ -445,19 +452,41 @@ class CordicPE(wiring.Component):
                                  self.o.payload.invalid.eq(out["invalid"]),
                                  self.o.valid.eq(valid_prev)]
                 break
+            elif self._dsp_products(stage):
+                # The correction products on two registered multipliers: their operand registers
+                # take the previous stage's values (beside that stage's registers), their product
+                # registers are this stage's (MULT18X18D input/output registers on ECP5).
+                op = s.ops[stage[0]]
+                st = dict(st)
+                for key, src in (("x", "y"), ("y", "x")):
+                    zc = st_comb["z"][:op.zbits].as_signed()
+                    done["p" + key] = mult18(m, platform, zc, st_comb[src][op.t:].as_signed(),
+                                             en=en, name=f"{pre}_m{key}")
             else:
                 for idx in stage:
                     st = em.op(s.ops[idx], st, f"{pre}_op{idx}")
-            regs = {}
+            regs = dict(done)
             v = Signal(name=f"{pre}_valid")
             with m.If(en):
                 m.d.sync += v.eq(valid_prev)
                 for key, val in st.items():
+                    if key in done:
+                        continue
                     r = Signal(val.shape(), name=f"{pre}_r_{key}")
                     m.d.sync += r.eq(val)
                     regs[key] = r
+            st_comb = st
             st, valid_prev = regs, v
         return m
+
+    def _dsp_products(self, stage):
+        """True when the unrolled stage ``stage`` is the correction's multiply alone and its
+        operands fit 18 x 18 bits: the products then come from :func:`hdl.ecp5.mult18`."""
+        s = self.config.schedule
+        if not isinstance(stage, list) or len(stage) != 1:
+            return False
+        op = s.ops[stage[0]]
+        return (op.kind == "corr" and op.part == "mul" and op.zbits <= 18 and s.xw - op.t <= 18)
 
     def _stored_fields(self):
         """Output fields that are not constant for this PE (what the output FIFO must hold): y is

@@ -87,9 +87,9 @@ def _prove_equal(gold, gate, *, sequential, models=("ccu2c",)):
         # the DSP model's operand registers carry the names of mult18's behavioural ones
         renames = "".join(f"rename {n}_mult.ra {n}_a; rename {n}_mult.rb {n}_b; "
                           for n in re.findall(r"\) (\S+)_mult \(", gate))
-        script = (lib + "read_verilog gate.v; hierarchy -top top; proc; flatten; rename top gate; "
+        script = (lib + "read_verilog gate.v; hierarchy -top top; proc; memory; flatten; rename top gate; "
                   "cd gate; " + renames + "cd ..; "
-                  "design -stash gatenet; read_verilog gold.v; hierarchy -top top; proc; flatten; "
+                  "design -stash gatenet; read_verilog gold.v; hierarchy -top top; proc; memory; flatten; "
                   "rename top gold; design -copy-from gatenet -as gate gate; opt_clean; ")
         if sequential:
             script += ("async2sync; equiv_make gold gate equiv; hierarchy -top equiv; "
