@@ -109,6 +109,31 @@ def _lzc(v):
     return cnt, zero
 
 
+def _is_const(v):
+    return isinstance(v, Const)
+
+
+def _not(a):
+    """~a, folded to a Const when a is one (so that hdl.ecp5.add_sub sees constants)."""
+    return Const(1 - a.value, 1) if _is_const(a) else ~a
+
+
+def _and(a, b):
+    if _is_const(a):
+        return b if a.value else Const(0, 1)
+    if _is_const(b):
+        return a if b.value else Const(0, 1)
+    return a & b
+
+
+def _or(a, b):
+    if _is_const(a):
+        return Const(1, 1) if a.value else b
+    if _is_const(b):
+        return Const(1, 1) if b.value else a
+    return a | b
+
+
 def _mask(v, en):
     """v where en else 0 (bitwise AND with en replicated)."""
     return (v.as_unsigned() & en.replicate(len(v))).as_signed()
@@ -131,7 +156,7 @@ class _Decode:
     def any_of(self, functions):
         out = Const(0, 1)
         for fn in functions:
-            out = out | self.is_f[fn]
+            out = _or(out, self.is_f[fn])
         return out
 
     def select(self, per_function, shape, default=0):
@@ -152,10 +177,12 @@ class _Emit:
         self.s = config.schedule
         self.n = 0
 
-    def addsub(self, a, t, rbit, sub, en, width, name):
-        """``a +- (t + rbit)`` (sub) where ``en`` (None: always), else ``a``: one carry chain,
-        CCU2C-mapped with no LUT in front on ECP5 (:func:`hdl.ecp5.add_sub`)."""
-        return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name)
+    def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False):
+        """``a +- (t + rbit)`` (sub, inverted when sub_inv) where ``en`` (None: always), else
+        ``a``: one carry chain, CCU2C-mapped with no LUT in front on ECP5
+        (:func:`hdl.ecp5.add_sub`)."""
+        return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name,
+                       sub_inv=sub_inv)
 
     def sig(self, shape, name, value):
         sg = Signal(shape, name=name)
@@ -275,20 +302,30 @@ class _Emit:
                 ty = self.sig(signed(xw), f"{prefix}_ny", Y - _addsub(Const(0, signed(xw)), ty, ry, Const(0, 1)))
                 tx = self.sig(signed(xw), f"{prefix}_nx", X - _addsub(Const(0, signed(xw)), tx, rx, Const(0, 1)))
                 ry = rx = Const(0, 1)
-            xen = dec.any_of([f for f in op.angle if f != "linear"]) & active
-            subx = Mux(dec.is_f["circular"], pos, ~pos)
-            out["x"] = self.addsub(X, ty, ry, subx, xen, xw, f"{prefix}_x")
-            out["y"] = self.addsub(Y, tx, rx, ~pos, active, xw, f"{prefix}_y")
+            xen = _and(dec.any_of([f for f in op.angle if f != "linear"]), active)
+            # the direction as (source bit, inverted): pos = dsrc ^ dinv; with a fixed mode and
+            # function the inversion is folded into the CCU2C INIT on ECP5 (no LUT before the chain)
+            if cfg.mode == "rotation":
+                dsrc, dinv = Z[-1], True
+            elif cfg.mode == "vectoring" and "linear" not in cfg.functions:
+                dsrc, dinv = Y[-1], False
+            else:
+                dsrc, dinv = pos, False
+            circ = dec.is_f["circular"]
+            subx = (dsrc, dinv if circ.value else not dinv) if _is_const(circ) else \
+                (Mux(circ, pos, ~pos), False)
+            out["x"] = self.addsub(X, ty, ry, subx[0], xen, xw, f"{prefix}_x", sub_inv=subx[1])
+            out["y"] = self.addsub(Y, tx, rx, dsrc, active, xw, f"{prefix}_y", sub_inv=not dinv)
             ang = dec.select(op.angle, signed(op.z_width + 1))
-            out["z"] = self.addsub(Z, ang, 0, pos, None, op.z_width, f"{prefix}_z")
+            out["z"] = self.addsub(Z, ang, 0, dsrc, None, op.z_width, f"{prefix}_z", sub_inv=dinv)
         elif op.kind == "corr" and op.part == "mul":
             zc = Z[:op.zbits].as_signed()
             for key, SRC in (("x", Y), ("y", X)):
                 out["p" + key] = self.sig(signed(op.zbits + xw - op.t), f"{prefix}_p{key}",
                                           zc * SRC[op.t:].as_signed())
         elif op.kind == "corr":
-            rot = ~dec.vec
-            xen = rot & ~dec.is_f["linear"]
+            rot = _not(dec.vec)
+            xen = _and(rot, _not(dec.is_f["linear"]))
             for key, V, en, sub in (("x", X, xen, dec.is_f["circular"]), ("y", Y, rot, Const(0, 1))):
                 t, r = _term(out.pop("p" + key), op.shift, rnd)
                 tt = self.sig(signed(xw), f"{prefix}_t{key}", t)

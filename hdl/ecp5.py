@@ -73,8 +73,26 @@ def _extend(v, width):
     return Cat(v, fill.replicate(width - len(v)))
 
 
-def add_sub_behavioural(a, b, *, sub, cin=0, en=None, width):
+def _init(sub_inv, c_pin, d_pin):
+    """INIT of a CCU2C half with A = a, B = b, C = sub source, D = en: ``P = A ^ ((B & D) ^ C ^
+    sub_inv)``, ``G = A`` (``INIT[3:0] = 0xA``); None when that is impossible (the LUT2 reads
+    ``INIT[3:0]``, the LUT4 entries of C = D = 0, which must then be A ^ 0 unless C or D is tied
+    high -- nextpnr leaves INIT unchanged for tied-high pins)."""
+    init = 0
+    for i in range(16):
+        A, B, C, D = i & 1, (i >> 1) & 1, (i >> 2) & 1, (i >> 3) & 1
+        init |= (A ^ ((B & D) ^ C ^ sub_inv)) << i
+    if init & 0xF != 0xA:
+        if c_pin != 1 and d_pin != 1:
+            return None
+        init = (init & ~0xF) | 0xA
+    return init
+
+
+def add_sub_behavioural(a, b, *, sub, cin=0, en=None, width, sub_inv=False):
     """The portable expression of :func:`add_sub` (what it emits without an ECP5 platform)."""
+    if sub_inv:
+        sub = (1 - sub) if isinstance(sub, int) else ~Value.cast(sub)
     b = Value.cast(b)
     if len(b) < width:
         b = _extend(b, width).as_signed()
@@ -84,7 +102,7 @@ def add_sub_behavioural(a, b, *, sub, cin=0, en=None, width):
     return Value.cast(a) + t + ((Value.cast(cin) & en_v) ^ sub_v)
 
 
-def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name):
+def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=False):
     """``a + ((b & en) ^ sub) + ((cin & en) ^ sub)`` modulo ``2**width`` as one carry chain.
 
     That is ``a + (b + cin)`` (``sub = 0``) or ``a - (b + cin)`` (``sub = 1``) where ``en = 1``,
@@ -106,6 +124,9 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name):
         Result width.
     name : str
         Name of the result signal (and prefix of the cell names).
+    sub_inv : bool
+        The direction is ``~sub``: on ECP5 folded into the INIT (no inverter LUT in front of the
+        chain) when ``en`` is a constant.
 
     Returns
     -------
@@ -118,13 +139,23 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name):
     sub_b = _bit1(sub, "sub")
     cin_b = _bit1(cin, "cin")
     en_b = 1 if en is None else _bit1(en, "en")
+    if isinstance(sub_b, int) and sub_inv:
+        sub_b, sub_inv = 1 - sub_b, False
     if not is_ecp5(platform):
-        m.d.comb += out.eq(add_sub_behavioural(a, b, sub=sub_b, cin=cin_b, en=en_b, width=width))
+        m.d.comb += out.eq(add_sub_behavioural(a, b, sub=sub_b, cin=cin_b, en=en_b, width=width,
+                                               sub_inv=sub_inv))
         return out
+    init = _init(int(sub_inv), sub_b if isinstance(sub_b, int) else None,
+                 en_b if isinstance(en_b, int) else None)
+    if init is None:                       # inversion not foldable: an inverter in the fabric
+        inv = Signal(name=f"{name}_sub")
+        m.d.comb += inv.eq(~sub_b)
+        sub_b, sub_inv = inv, False
+        init = _init(0, None, None)
     av, bv = _extend(a, width), _extend(b, width)
     # bit positions (A, B); position 0 carries the carry-in unless it is the constant 0
     pos = []
-    carry_in_zero = isinstance(sub_b, int) and sub_b == 0 and (
+    carry_in_zero = not sub_inv and isinstance(sub_b, int) and sub_b == 0 and (
         (isinstance(cin_b, int) and cin_b == 0) or (isinstance(en_b, int) and en_b == 0))
     if not carry_in_zero:
         pos.append((Const(1, 1), cin_b))
@@ -143,7 +174,7 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name):
         (a0, b0), (a1, b1) = pos[k], pos[k + 1]
         m.submodules[f"{name}_ccu{k // 2}"] = Instance(
             "CCU2C",
-            p_INIT0=Const(CCU2C_INIT, 16), p_INIT1=Const(CCU2C_INIT, 16),
+            p_INIT0=Const(init, 16), p_INIT1=Const(init, 16),
             p_INJECT1_0="NO", p_INJECT1_1="NO",
             i_CIN=carry,
             i_A0=pin(a0), i_B0=pin(b0), i_C0=pin(sub_b), i_D0=pin(en_b),

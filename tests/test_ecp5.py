@@ -108,8 +108,8 @@ def _prove_equal(gold, gate, *, sequential, models=("ccu2c",)):
 class _AddSubHarness(wiring.Component):
     """o = add_sub(a, b, sub, cin, en), each of sub/cin/en a port or a constant."""
 
-    def __init__(self, wa, wb, width, sub, cin, en):
-        self.wa, self.wb, self.width = wa, wb, width
+    def __init__(self, wa, wb, width, sub, cin, en, sub_inv=False):
+        self.wa, self.wb, self.width, self.sub_inv = wa, wb, width, sub_inv
         self.k = {"sub": sub, "cin": cin, "en": en}
         super().__init__({"a": In(signed(wa)), "b": In(signed(wb)), "sub": In(1), "cin": In(1),
                           "en": In(1), "o": Out(signed(width))})
@@ -118,7 +118,7 @@ class _AddSubHarness(wiring.Component):
         m = Module()
         val = {k: (getattr(self, k) if v == "port" else v) for k, v in self.k.items()}
         r = add_sub(m, platform, self.a, self.b, sub=val["sub"], cin=val["cin"], en=val["en"],
-                    width=self.width, name="sum")
+                    width=self.width, name="sum", sub_inv=self.sub_inv)
         m.d.comb += self.o.eq(r)
         return m
 
@@ -129,17 +129,21 @@ def _pair(make):
     return gold, gate
 
 
-@pytest.mark.parametrize("wa, wb, width, sub, cin, en", [
-    (8, 8, 8, "port", "port", "port"),
-    (9, 7, 10, "port", "port", None),        # odd width, extension of both operands
-    (12, 12, 11, 1, "port", "port"),         # constant subtract, truncated result
-    (6, 6, 6, 0, 0, "port"),                 # no carry-in position
-    (7, 5, 7, 0, 1, None),                   # constant carry-in 1
-    (5, 5, 5, "port", 0, 0),                 # term disabled: a + 0
-    (16, 16, 17, "port", "port", "port"),
+@pytest.mark.parametrize("wa, wb, width, sub, cin, en, sub_inv", [
+    (8, 8, 8, "port", "port", "port", False),
+    (8, 8, 8, "port", "port", "port", True),  # inverted direction, enable: inverter LUT kept
+    (9, 9, 9, "port", "port", None, True),    # inverted direction folded into the INIT
+    (9, 9, 9, "port", 0, 1, True),
+    (9, 7, 10, "port", "port", None, False),  # odd width, extension of both operands
+    (12, 12, 11, 1, "port", "port", False),   # constant subtract, truncated result
+    (12, 12, 12, 1, "port", "port", True),    # constant subtract, inverted: add
+    (6, 6, 6, 0, 0, "port", False),           # no carry-in position
+    (7, 5, 7, 0, 1, None, False),             # constant carry-in 1
+    (5, 5, 5, "port", 0, 0, False),           # term disabled: a + 0
+    (16, 16, 17, "port", "port", "port", False),
 ])
-def test_add_sub_equals_behavioural(wa, wb, width, sub, cin, en):
-    gold, gate = _pair(lambda: _AddSubHarness(wa, wb, width, sub, cin, en))
+def test_add_sub_equals_behavioural(wa, wb, width, sub, cin, en, sub_inv):
+    gold, gate = _pair(lambda: _AddSubHarness(wa, wb, width, sub, cin, en, sub_inv))
     assert "CCU2C" in gate and "CCU2C" not in gold
     _prove_equal(gold, gate, sequential=False)
 
