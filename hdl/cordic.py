@@ -27,7 +27,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, credits_for
-from hdl.ecp5 import add_sub, mult18
+from hdl.ecp5 import add_sub, is_ecp5, mult18
 from hdl.cordic_schedule import csd_digits, serial_fold_flips, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
@@ -244,8 +244,13 @@ class _Emit:
         dec = self.decode(st)
         X, Y, Z, flip = st["x"], st["y"], st["z"], st["flip"]
         out = {k: v for k, v in st.items() if k not in ("flip", "zadd", "ax", "by")}
-        out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
-        out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
+        if is_ecp5(self.platform):
+            # -v as 0 + (v ^ flip) + flip: one CCU2C chain, no LUT before or select after it
+            out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x")
+            out["y"] = self.addsub(Const(0, 1), Y, 0, flip, None, s.xw, f"{prefix}_y")
+        else:
+            out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
+            out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
         out["z"] = self.sig(signed(s.zw), f"{prefix}_z", Z + st["zadd"])
         if "ax" in st:
             e1, e2 = st["ax"] - st["by"], st["ax"] + st["by"]
@@ -469,7 +474,7 @@ class CordicPE(wiring.Component):
         mc = p.mode if cfg.mode == "runtime" else None
         st = None
         valid_prev = self.i.valid & self.i.ready if fc == "credit" else self.i.valid
-        st_comb = None               # the previous stage's values before its registers
+        products = {}                # the correction products, registered by "mul2"
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
             done = {}                # values that are registers already (the DSP products)
@@ -489,16 +494,19 @@ class CordicPE(wiring.Component):
                                  self.o.payload.invalid.eq(out["invalid"]),
                                  self.o.valid.eq(valid_prev)]
                 break
+            elif stage == "mul2":
+                # the correction products' second register stage (see build_schedule)
+                done, products = products, {}
             elif self._dsp_products(stage):
-                # The correction products on two registered multipliers: their operand registers
-                # take the previous stage's values (beside that stage's registers), their product
-                # registers are this stage's (MULT18X18D input/output registers on ECP5).
+                # The correction products on two registered multipliers: operand registers at the
+                # end of this stage, product registers at the end of "mul2" (a MULT18X18D's input
+                # and output registers on ECP5).
                 op = s.ops[stage[0]]
-                st = dict(st)
+                products = {}
                 for key, src in (("x", "y"), ("y", "x")):
-                    zc = st_comb["z"][:op.zbits].as_signed()
-                    done["p" + key] = mult18(m, platform, zc, st_comb[src][op.t:].as_signed(),
-                                             en=en, name=f"{pre}_m{key}")
+                    zc = st["z"][:op.zbits].as_signed()
+                    products["p" + key] = mult18(m, platform, zc, st[src][op.t:].as_signed(),
+                                                 en=en, name=f"{pre}_m{key}")
             else:
                 for idx in stage:
                     st = em.op(s.ops[idx], st, f"{pre}_op{idx}")
@@ -507,12 +515,13 @@ class CordicPE(wiring.Component):
             with m.If(en):
                 m.d.sync += v.eq(valid_prev)
                 for key, val in st.items():
-                    if key in done:
+                    if key in regs:
                         continue
-                    r = Signal(val.shape(), name=f"{pre}_r_{key}")
+                    # data registers without reset (only the valid bits need one; reset-less
+                    # registers also feed the DSP operand registers directly)
+                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True)
                     m.d.sync += r.eq(val)
                     regs[key] = r
-            st_comb = st
             st, valid_prev = regs, v
         return m
 

@@ -455,7 +455,17 @@ def _assemble(config, guard, zguard):
     sched.steps = [[i] for i in range(len(ops))]
     k = config.stages_per_register
     stages = ["fold", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
-    stages += [sum(sched.steps[j:j + k], []) for j in range(0, len(sched.steps), k)]
+    # The correction's products take two register stages of their own (operand registers, product
+    # registers: a MULT18X18D's input and output registers on ECP5, so that no carry chain or
+    # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op], "mul2".
+    mul = [j for j, st in enumerate(sched.steps) if any(
+        ops[i].kind == "corr" and ops[i].part == "mul" for i in st)]
+    parts = [sched.steps[:mul[0]], None, sched.steps[mul[0] + 1:]] if mul else [sched.steps]
+    for part in parts:
+        if part is None:
+            stages += [sched.steps[mul[0]], "mul2"]
+        else:
+            stages += [sum(part[j:j + k], []) for j in range(0, len(part), k)]
     stages += (["output"] if sched.normalise else []) + ["output2", "output3"]
     sched.stages = stages
     if config.architecture == "unrolled":

@@ -8,9 +8,9 @@ credit counter -- no combinational path to ``i.ready`` and no enable fanning out
 Used by :class:`hdl.cordic.CordicPE` (``flow_control="credit"``) and :class:`hdl.pipeline.IKPipeline`.
 """
 
-from amaranth.hdl import Module, Signal
+from amaranth.hdl import Module, Mux, Signal
 from amaranth.lib import stream, wiring
-from amaranth.lib.fifo import SyncFIFOBuffered
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 __all__ = ["CreditFifo", "credits_for"]
@@ -59,19 +59,43 @@ class CreditFifo(wiring.Component):
 
     @property
     def depth(self):
-        """FIFO entries: one per credit, plus one because
-        :class:`~amaranth.lib.fifo.SyncFIFOBuffered` refuses a write while its memory is full even
-        in the cycle it moves an entry to its output register."""
-        return self.credits + 1
+        """Memory entries: one per credit (results in memory + the output register never exceed
+        the credits)."""
+        return self.credits
 
     def elaborate(self, platform):
+        # A ring buffer without a full check: the credits guarantee it never overflows, so the
+        # write enable goes straight from the pipeline's valid register to the memory (a general
+        # FIFO such as lib.fifo.SyncFIFOBuffered gates it with its level compare, which was the
+        # critical path of the ECP5 PE).  Registered read (block RAM when large), output register
+        # loaded when it is empty or being taken.
         m = Module()
-        fifo = m.submodules.fifo = SyncFIFOBuffered(width=len(self.w_data), depth=self.depth)
+        n, width = self.credits, len(self.w_data)
+        mem = m.submodules.storage = Memory(shape=width, depth=n, init=[])
+        wr = mem.write_port()
+        rd = mem.read_port(domain="sync", transparent_for=())
+
+        def step(p):
+            return (p + 1)[:len(p)] if n & (n - 1) == 0 else Mux(p == n - 1, 0, p + 1)
+
+        wp = Signal(range(n), name="write_ptr")
+        rp = Signal(range(n), name="read_ptr")
+        stored = Signal(range(n + 1), name="stored")     # written, not yet read from memory
+        out_valid = Signal(name="out_valid")
+        load = Signal(name="load")
+        m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en),
+                     load.eq((stored != 0) & (~out_valid | self.o.ready)),
+                     rd.addr.eq(rp), rd.en.eq(load),
+                     self.o.valid.eq(out_valid), self.o.payload.eq(rd.data)]
+        with m.If(self.w_en):
+            m.d.sync += wp.eq(step(wp))
+        with m.If(load):
+            m.d.sync += [rp.eq(step(rp)), out_valid.eq(1)]
+        with m.Elif(self.o.ready):
+            m.d.sync += out_valid.eq(0)
+        m.d.sync += stored.eq(stored + self.w_en - load)
+
         used = Signal(range(self.credits + 1), name="credits_used")
         m.d.sync += used.eq(used + self.take_in - (self.o.valid & self.o.ready))
-        m.d.comb += [
-            self.has_credit.eq(used != self.credits),
-            fifo.w_data.eq(self.w_data), fifo.w_en.eq(self.w_en),
-            self.o.valid.eq(fifo.r_rdy), self.o.payload.eq(fifo.r_data), fifo.r_en.eq(self.o.ready),
-        ]
+        m.d.comb += self.has_credit.eq(used != self.credits)
         return m
