@@ -27,6 +27,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, credits_for
+from hdl.ecp5 import add_sub, is_ecp5, mult18
 from hdl.cordic_schedule import csd_digits, serial_fold_flips, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
@@ -108,6 +109,31 @@ def _lzc(v):
     return cnt, zero
 
 
+def _is_const(v):
+    return isinstance(v, Const)
+
+
+def _not(a):
+    """~a, folded to a Const when a is one (so that hdl.ecp5.add_sub sees constants)."""
+    return Const(1 - a.value, 1) if _is_const(a) else ~a
+
+
+def _and(a, b):
+    if _is_const(a):
+        return b if a.value else Const(0, 1)
+    if _is_const(b):
+        return a if b.value else Const(0, 1)
+    return a & b
+
+
+def _or(a, b):
+    if _is_const(a):
+        return Const(1, 1) if a.value else b
+    if _is_const(b):
+        return Const(1, 1) if b.value else a
+    return a | b
+
+
 def _mask(v, en):
     """v where en else 0 (bitwise AND with en replicated)."""
     return (v.as_unsigned() & en.replicate(len(v))).as_signed()
@@ -130,7 +156,7 @@ class _Decode:
     def any_of(self, functions):
         out = Const(0, 1)
         for fn in functions:
-            out = out | self.is_f[fn]
+            out = _or(out, self.is_f[fn])
         return out
 
     def select(self, per_function, shape, default=0):
@@ -144,11 +170,19 @@ class _Decode:
 class _Emit:
     """Builds the combinational logic of each schedule op; shared by both architectures."""
 
-    def __init__(self, m, config):
+    def __init__(self, m, config, platform=None):
         self.m = m
         self.cfg = config
+        self.platform = platform
         self.s = config.schedule
         self.n = 0
+
+    def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False):
+        """``a +- (t + rbit)`` (sub, inverted when sub_inv) where ``en`` (None: always), else
+        ``a``: one carry chain, CCU2C-mapped with no LUT in front on ECP5
+        (:func:`hdl.ecp5.add_sub`)."""
+        return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name,
+                       sub_inv=sub_inv)
 
     def sig(self, shape, name, value):
         sg = Signal(shape, name=name)
@@ -210,8 +244,13 @@ class _Emit:
         dec = self.decode(st)
         X, Y, Z, flip = st["x"], st["y"], st["z"], st["flip"]
         out = {k: v for k, v in st.items() if k not in ("flip", "zadd", "ax", "by")}
-        out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
-        out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
+        if is_ecp5(self.platform):
+            # -v as 0 + (v ^ flip) + flip: one CCU2C chain, no LUT before or select after it
+            out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x")
+            out["y"] = self.addsub(Const(0, 1), Y, 0, flip, None, s.xw, f"{prefix}_y")
+        else:
+            out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
+            out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
         out["z"] = self.sig(signed(s.zw), f"{prefix}_z", Z + st["zadd"])
         if "ax" in st:
             e1, e2 = st["ax"] - st["by"], st["ax"] + st["by"]
@@ -268,32 +307,40 @@ class _Emit:
                 ty = self.sig(signed(xw), f"{prefix}_ny", Y - _addsub(Const(0, signed(xw)), ty, ry, Const(0, 1)))
                 tx = self.sig(signed(xw), f"{prefix}_nx", X - _addsub(Const(0, signed(xw)), tx, rx, Const(0, 1)))
                 ry = rx = Const(0, 1)
-            xen = dec.any_of([f for f in op.angle if f != "linear"]) & active
-            subx = Mux(dec.is_f["circular"], pos, ~pos)
-            out["x"] = self.sig(signed(xw), f"{prefix}_x",
-                                _addsub(X, _mask(ty, xen), ry & xen, subx))
-            out["y"] = self.sig(signed(xw), f"{prefix}_y",
-                                _addsub(Y, _mask(tx, active), rx & active, ~pos))
+            xen = _and(dec.any_of([f for f in op.angle if f != "linear"]), active)
+            # the direction as (source bit, inverted): pos = dsrc ^ dinv; with a fixed mode and
+            # function the inversion is folded into the CCU2C INIT on ECP5 (no LUT before the chain)
+            if cfg.mode == "rotation":
+                dsrc, dinv = Z[-1], True
+            elif cfg.mode == "vectoring" and "linear" not in cfg.functions:
+                dsrc, dinv = Y[-1], False
+            else:
+                dsrc, dinv = pos, False
+            circ = dec.is_f["circular"]
+            subx = (dsrc, dinv if circ.value else not dinv) if _is_const(circ) else \
+                (Mux(circ, pos, ~pos), False)
+            out["x"] = self.addsub(X, ty, ry, subx[0], xen, xw, f"{prefix}_x", sub_inv=subx[1])
+            out["y"] = self.addsub(Y, tx, rx, dsrc, active, xw, f"{prefix}_y", sub_inv=not dinv)
             ang = dec.select(op.angle, signed(op.z_width + 1))
-            out["z"] = self.sig(signed(op.z_width), f"{prefix}_z", _addsub(Z, ang, Const(0, 1), pos))
+            out["z"] = self.addsub(Z, ang, 0, dsrc, None, op.z_width, f"{prefix}_z", sub_inv=dinv)
         elif op.kind == "corr" and op.part == "mul":
             zc = Z[:op.zbits].as_signed()
             for key, SRC in (("x", Y), ("y", X)):
                 out["p" + key] = self.sig(signed(op.zbits + xw - op.t), f"{prefix}_p{key}",
                                           zc * SRC[op.t:].as_signed())
         elif op.kind == "corr":
-            rot = ~dec.vec
-            xen = rot & ~dec.is_f["linear"]
+            rot = _not(dec.vec)
+            xen = _and(rot, _not(dec.is_f["linear"]))
             for key, V, en, sub in (("x", X, xen, dec.is_f["circular"]), ("y", Y, rot, Const(0, 1))):
                 t, r = _term(out.pop("p" + key), op.shift, rnd)
                 tt = self.sig(signed(xw), f"{prefix}_t{key}", t)
-                out[key] = self.sig(signed(xw), f"{prefix}_{key}", _addsub(V, _mask(tt, en), r & en, sub))
+                out[key] = self.addsub(V, tt, r, sub, en, xw, f"{prefix}_{key}")
         elif op.kind == "scale":
             en = dec.any_of([f for f, gm in op.gamma.items() if gm])
             sub = dec.any_of([f for f, gm in op.gamma.items() if gm < 0])
             for key, V in (("x", X), ("y", Y)):
                 t, r = _term(V, op.shift, rnd)
-                out[key] = self.sig(signed(xw), f"{prefix}_{key}", _addsub(V, _mask(t, en), r & en, sub))
+                out[key] = self.addsub(V, t, r, sub, en, xw, f"{prefix}_{key}")
         else:
             if op.first:
                 out["xs"], out["ys"] = X, Y
@@ -309,7 +356,7 @@ class _Emit:
                     else:
                         t, r = Mux(dec.is_f[f], tf, t), Mux(dec.is_f[f], rf, r)
                 base = Const(0, signed(xw)) if op.first else V
-                out[key] = self.sig(signed(xw), f"{prefix}_{key}", _addsub(base, _mask(t, en), r & en, sub))
+                out[key] = self.addsub(base, t, r, sub, en, xw, f"{prefix}_{key}")
             if op.last:
                 del out["xs"], out["ys"]
         return out
@@ -394,14 +441,14 @@ class CordicPE(wiring.Component):
 
     def elaborate(self, platform):
         if self.config.architecture == "unrolled":
-            return self._unrolled()
+            return self._unrolled(platform)
         return self._serial()
 
     # ---------------------------------------------------------------------------------------------
-    def _unrolled(self):
+    def _unrolled(self, platform=None):
         m = Module()
         cfg, s = self.config, self.config.schedule
-        em = _Emit(m, cfg)
+        em = _Emit(m, cfg, platform)
         p = self.i.payload
         fc = cfg.flow_control
         if fc == "stall":
@@ -427,8 +474,10 @@ class CordicPE(wiring.Component):
         mc = p.mode if cfg.mode == "runtime" else None
         st = None
         valid_prev = self.i.valid & self.i.ready if fc == "credit" else self.i.valid
+        products = {}                # the correction products, registered by "mul2"
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
+            done = {}                # values that are registers already (the DSP products)
             if stage == "fold":
                 st = em.fold(p.x, p.y, p.z, f, mc, pre)
             elif stage in ("fold2", "normalise", "normalise2", "output", "output2"):
@@ -445,19 +494,45 @@ class CordicPE(wiring.Component):
                                  self.o.payload.invalid.eq(out["invalid"]),
                                  self.o.valid.eq(valid_prev)]
                 break
+            elif stage == "mul2":
+                # the correction products' second register stage (see build_schedule)
+                done, products = products, {}
+            elif self._dsp_products(stage):
+                # The correction products on two registered multipliers: operand registers at the
+                # end of this stage, product registers at the end of "mul2" (a MULT18X18D's input
+                # and output registers on ECP5).
+                op = s.ops[stage[0]]
+                products = {}
+                for key, src in (("x", "y"), ("y", "x")):
+                    zc = st["z"][:op.zbits].as_signed()
+                    products["p" + key] = mult18(m, platform, zc, st[src][op.t:].as_signed(),
+                                                 en=en, name=f"{pre}_m{key}")
             else:
                 for idx in stage:
                     st = em.op(s.ops[idx], st, f"{pre}_op{idx}")
-            regs = {}
+            regs = dict(done)
             v = Signal(name=f"{pre}_valid")
             with m.If(en):
                 m.d.sync += v.eq(valid_prev)
                 for key, val in st.items():
-                    r = Signal(val.shape(), name=f"{pre}_r_{key}")
+                    if key in regs:
+                        continue
+                    # data registers without reset (only the valid bits need one; reset-less
+                    # registers also feed the DSP operand registers directly)
+                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True)
                     m.d.sync += r.eq(val)
                     regs[key] = r
             st, valid_prev = regs, v
         return m
+
+    def _dsp_products(self, stage):
+        """True when the unrolled stage ``stage`` is the correction's multiply alone and its
+        operands fit 18 x 18 bits: the products then come from :func:`hdl.ecp5.mult18`."""
+        s = self.config.schedule
+        if not isinstance(stage, list) or len(stage) != 1:
+            return False
+        op = s.ops[stage[0]]
+        return (op.kind == "corr" and op.part == "mul" and op.zbits <= 18 and s.xw - op.t <= 18)
 
     def _stored_fields(self):
         """Output fields that are not constant for this PE (what the output FIFO must hold): y is
