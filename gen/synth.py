@@ -460,7 +460,7 @@ IO_MODES = ("auto", "direct", "shell")
 
 
 def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed=1, out_dir=None,
-               progress=True, threads=None, io="auto", techmap=True):
+               progress=True, threads=None, io="auto", router="router1", techmap=True):
     """Synthesise ``component`` for ``target`` and (unless ``place=False``) place and route it.
 
     Parameters
@@ -483,6 +483,8 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         Print the current phase and elapsed time to stderr (or to the given file).
     threads : int, optional
         nextpnr ``--threads`` (default: the tool's own choice).
+    router : str
+        nextpnr router, ``"router1"`` (default) or ``"router2"``.
     io : str
         How the design's ports meet the package for place and route: ``"direct"`` (each port bit
         on a pin; logic next to an input pin is then timed through the pin's placement),
@@ -516,6 +518,8 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         raise ValueError(f"--freq must be in 1..1000 MHz, not {freq!r}")
     if io not in IO_MODES:
         raise ValueError(f"--io must be one of {', '.join(IO_MODES)}, not {io!r}")
+    if router not in ("router1", "router2"):
+        raise ValueError(f"--router must be router1 or router2, not {router!r}")
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, not {seed!r}")
     _require_tools(tgt.family, place)
@@ -596,6 +600,8 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
            "report.json", "--seed", str(seed), "--timing-allow-fail"]
     if tgt.family == "ecp5":
         cmd.append("--lpf-allow-unconstrained")
+    if router != "router1":
+        cmd += ["--router", router]
     if threads:
         cmd += ["--threads", str(threads)]
     t0 = time.monotonic()

@@ -140,6 +140,9 @@ def _add_flow_options(parser):
                        help="ports on package pins (direct), all registered inside a serial I/O shell "
                             "(shell: the design as part of a larger system), or direct when the pins "
                             "suffice (auto, default)")
+    group.add_argument("--router", choices=("router1", "router2"), default="router1",
+                       help="nextpnr router (default: router1; router2 routes large congested designs, "
+                            "e.g. the IK pipelines, where router1 can stall for many minutes)")
     group.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -164,10 +167,13 @@ def run_synth(args, builder):
         raise CliError(str(exc)) from None
     if args.io != "auto":
         tag += f"-io{args.io}"
+    if args.router != "router1":
+        tag += f"-{args.router}"
     print(f"synth: {description} on {args.target}")
     try:
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
-                            seed=args.seed, progress=not args.quiet, io=args.io)
+                            seed=args.seed, progress=not args.quiet, io=args.io,
+                            router=args.router)
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
     print(report.summary())
