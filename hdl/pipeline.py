@@ -408,8 +408,20 @@ class IKPipeline(wiring.Component):
         else:
             phase = Const(0, 1)
 
+        phase_flags = {}
+
         def at_phase(t):
-            return Const(1, 1) if P == 1 else (phase == t % P)
+            """High in the cycles ``t mod P`` of every period: a register per phase, decoded a
+            cycle ahead from the counter (no compare between the counter and the logic it
+            enables -- it ran across the device into the credit counter, 11 ns)."""
+            if P == 1:
+                return Const(1, 1)
+            k = t % P
+            if k not in phase_flags:
+                flag = Signal(name=f"at_phase{k}", init=int(k == 0))   # phase is 0 after reset
+                m.d.sync += flag.eq(phase == (k - 1) % P)
+                phase_flags[k] = flag
+            return phase_flags[k]
 
         fifo = m.submodules.out_fifo = CreditFifo(Shape.cast(plan.output_layout()).width,
                                                   plan.credits)
