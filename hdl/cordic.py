@@ -20,6 +20,8 @@ Flow control: unrolled -- the whole pipeline advances when ``o.ready | ~o.valid`
 result is being taken; ``config.latency == config.period`` cycles per sample.
 """
 
+import itertools
+
 from amaranth.hdl import Module, Signal, Const, Cat, Mux, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
@@ -510,7 +512,7 @@ class CordicPE(wiring.Component):
         shbits = max(1, self._max_shift(s), s.guard + (cfg.width - 2 if s.normalise else 0)).bit_length()
         fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
                   ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
-                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1),
+                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1), ("zupdv", 1),
                   ("aidx", max(1, (sum(op.kind == "rot" for op in s.ops) - 1).bit_length()))]
         if s.normalise:
             s_out = Signal(shbits, name="s_out")         # guard + s: the output shift of x
@@ -558,24 +560,22 @@ class CordicPE(wiring.Component):
         arp = arom.read_port(domain="comb")
         m.d.comb += arp.addr.eq(Cat(R["f"], row["aidx"]) if runtime_f else row["aidx"])
 
-        # add stage registers (the term and the control of the slot shifted in the last cycle)
+        # add stage registers (the slot shifted in the last cycle): the term and its carry-in
+        # arrive already masked and conditionally inverted, the base is a register of its own, so
+        # the carry chains are fed by flip-flops directly (no LUT in front of them)
         a_act = Signal(name="a_act")
-        a_t = Signal(signed(xw), name="a_t")
-        a_r = Signal(name="a_r")
-        a_en = Signal(name="a_en")
+        a_t = Signal(signed(xw), name="a_t")             # (T & en) ^ sub
+        a_r = Signal(name="a_r")                         # (rbit & en) ^ sub: the carry-in
         a_dst = Signal(2, name="a_dst")
-        a_zero = Signal(name="a_zero")
-        a_base_y = Signal(name="a_base_y")
-        a_sub = Signal(name="a_sub")
-        a_zsub = Signal(name="a_zsub")
-        a_angle = Signal(signed(zw), name="a_angle")
+        a_base = Signal(signed(xw), name="a_base")       # x, y or 0
+        a_angle = Signal(signed(zw), name="a_angle")     # (angle & zupd) ^ pos
+        a_zc = Signal(name="a_zc")                       # pos: the z carry-in
         pos_hold = Signal(name="pos_hold")
         run = Signal(name="run")                         # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
-        base = Mux(a_zero, 0, Mux(a_base_y, R["y"], R["x"]))
-        total_sum = em.sig(signed(xw), "sum", _addsub(base, _mask(a_t, a_en), a_r & a_en, a_sub))
-        z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
+        total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
+        z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
         # the values the registers hold at the end of this cycle
@@ -651,9 +651,19 @@ class CordicPE(wiring.Component):
                                   ((rom_next["src"] == 1) & (row["dst"] == 2))))
         sreg = Signal(signed(xw), name="sreg")
         m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
-        # the adder's base: x, y or 0 (the first compensation term) -- one LUT per bit beside the
-        # term's inversion, from registered selects
-        m.d.sync += [a_zero.eq(row["zero"]), a_base_y.eq(row["dst"] == 2)]
+        # the adder's base for the next cycle: 0 (the first compensation term, the output
+        # rounding), the destination register, or -- when this cycle's add writes that same
+        # register -- the sum (one LUT after the carry chain; the selects are registered a cycle
+        # ahead from the ROM word of the next slot)
+        b_zero = Signal(name="base_zero")
+        b_y = Signal(name="base_y")
+        b_fwd = Signal(name="base_fwd")
+        m.d.sync += [b_zero.eq(row_next["zero"]), b_y.eq(row_next["dst"] == 2),
+                     b_fwd.eq(run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
+                              ~row_next["zero"])]
+        base_held = Signal(signed(xw), name="base_held", attrs={"keep": 1})
+        m.d.comb += base_held.eq(Mux(b_zero, 0, Mux(b_y, R["y"], R["x"])))
+        m.d.sync += a_base.eq(Mux(b_fwd, total_sum, base_held))
 
         # ---- shift stage ------------------------------------------------------------------------
         if s.normalise:
@@ -675,43 +685,72 @@ class CordicPE(wiring.Component):
                 nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
             tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
         en = row["en"] & ~(row["rotonly"] & dec.vec)
+        tm = em.sig(signed(xw), "term_masked", _mask(tb, en))
+        rm = em.sig(1, "rbit_masked", rb & en)
         if has_csd:
             with m.If(run & row["copy"] & (row["src"] == 0)):
                 m.d.sync += R["xs"].eq(sreg)
             with m.If(run & row["copy"] & (row["src"] == 1)):
                 m.d.sync += R["ys"].eq(sreg)
 
-        # Direction of the op, from the state it starts from.  With two slots per micro-rotation
-        # z is final a cycle early (it is updated in an op's first slot, the second adds 0), and
-        # in linear functions x never changes; only the sign of y can come from the adder in this
-        # cycle.  Everything is computed for both values of that sign bit from registers ("keep":
-        # a one-LUT select after the carry chain, which ABC, seeing all its inputs at time 0,
-        # would otherwise not keep).  Linear-only PEs have one slot per micro-rotation: there the
-        # sign of z comes from its adder too.
+        # Direction of the op, from the state it starts from, applied to the term before it is
+        # registered (``a_t = T ^ sub``, ``a_r = rbit ^ sub``: the adder then has no LUT in front
+        # of its carry chain).  With two slots per micro-rotation z is final a cycle early in
+        # rotation (it is updated in an op's first slot), and in vectoring z is updated in the
+        # op's second slot, from the registered direction; in linear functions x never changes.
+        # Only the sign of y (vectoring) can come from the adder in this cycle.  Every value that
+        # depends on it is computed for both values of that sign bit from registers ("keep": a
+        # one-LUT select after the carry chain, which ABC, seeing all its inputs at time 0, would
+        # otherwise not keep).  Linear-only PEs have one slot per micro-rotation: there the sign
+        # of z (rotation) comes from its adder too, and z is updated in the op's only slot.
         one_slot_rot = any(sl.zupd and (i + 1 == nslots or slots[i + 1].op != sl.op)
                            for i, sl in enumerate(slots))
-        z_sign = zn[-1] if one_slot_rot else R["z"][-1]
+        late = []
+        if "vectoring" in cfg.modes:
+            late.append(("ly", total_sum[-1]))
+        if one_slot_rot and "rotation" in cfg.modes:
+            late.append(("lz", z_sum[-1]))
 
-        def direction(ysign):
-            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~z_sign)
+        def late_value(name, shape, fn):
+            """fn(ly, lz) -> value, for each value of the late sign bits (None: not late)."""
+            cands = {}
+            for bits in itertools.product((0, 1), repeat=len(late)):
+                kw = {n: Const(b, 1) for (n, _), b in zip(late, bits)}
+                sg = Signal(shape, name=name + "".join(f"_{n}{b}" for (n, _), b in zip(late, bits)),
+                            attrs={"keep": 1} if late else {})
+                m.d.comb += sg.eq(fn(kw.get("ly"), kw.get("lz")))
+                cands[bits] = sg
+
+            def tree(prefix):
+                if len(prefix) == len(late):
+                    return cands[prefix]
+                return Mux(late[len(prefix)][1], tree(prefix + (1,)), tree(prefix + (0,)))
+            return tree(())
+
+        def direction(ly, lz):
+            ysign = R["y"][-1] if ly is None else Mux(wy, ly, R["y"][-1])
+            zsign = R["z"][-1] if lz is None else Mux(a_act, lz, R["z"][-1])
+            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~zsign)
             pos_op = Mux(row["first"], pos_now, pos_hold)
-            return {"pos": pos_op, "sub": Mux(row["dir"], pos_op ^ row["inv"], row["neg"])}
+            return pos_op, Mux(row["dir"], pos_op ^ row["inv"], row["neg"])
 
-        dir0, dir1 = direction(Const(0, 1)), direction(Const(1, 1))
-        late = {}
-        for key in ("pos", "sub"):
-            # value if the sign of the new y is 1 / 0 (when y is not written: its register's sign)
-            u1 = Signal(name=f"{key}_y1", attrs={"keep": 1})
-            u0 = Signal(name=f"{key}_y0", attrs={"keep": 1})
-            y_old = Mux(R["y"][-1], dir1[key], dir0[key])
-            m.d.comb += [u1.eq(Mux(wy, dir1[key], y_old)), u0.eq(Mux(wy, dir0[key], y_old))]
-            late[key] = Mux(total_sum[-1], u1, u0)
+        def term(ly, lz):
+            sub = direction(ly, lz)[1]
+            return Cat(rm ^ sub, tm.as_unsigned() ^ sub.replicate(xw))
+
+        tr = late_value("term_sub", xw + 1, term)
+        zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
+        angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
+        if one_slot_rot:
+            zpos = late_value("zpos", 1, lambda ly, lz: direction(ly, lz)[0])
+        else:
+            zpos = em.sig(1, "zpos", Mux(dec.vec, pos_hold, ~R["z"][-1]))
 
         # ---- control ------------------------------------------------------------------------
-        m.d.sync += [a_act.eq(run), pos_hold.eq(late["pos"]), a_t.eq(tb), a_r.eq(rb), a_en.eq(en),
+        m.d.sync += [a_act.eq(run), pos_hold.eq(late_value("pos", 1, lambda ly, lz: direction(ly, lz)[0])),
+                     a_r.eq(tr[0]), a_t.eq(tr[1:].as_signed()),
                      a_dst.eq(Mux(run, row["dst"], 0)),
-                     a_sub.eq(late["sub"]), a_zsub.eq(late["pos"]),
-                     a_angle.eq(Mux(row["zupd"], arp.data.as_signed(), 0))]
+                     a_angle.eq(angle.as_unsigned() ^ zpos.replicate(zw)), a_zc.eq(zpos)]
 
         # fold (two or three cycles) from the input registers, normalise (three cycles), output
         # (one cycle) from the registers
@@ -868,7 +907,7 @@ class CordicPE(wiring.Component):
         s = self.config.schedule
         row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
                "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "unnorm": 0,
-               "zupd": 0, "aidx": 0}
+               "zupd": 0, "zupdv": 0, "aidx": 0}
         if slot is None or slot.op < 0 and not slot.out:
             return row
         if slot.out:                # v = 0 + T(v, guard), x: T(x, guard + s) when normalising
@@ -880,8 +919,8 @@ class CordicPE(wiring.Component):
         op = s.ops[slot.op]
         row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
                    copy=int(slot.copy), zero=int(slot.zero), mload=int(slot.mload),
-                   zupd=int(slot.zupd))
-        if slot.zupd:
+                   zupd=int(slot.zupd), zupdv=int(slot.zupd_vec))
+        if slot.zupd or slot.zupd_vec:
             row["aidx"] = sum(o.kind == "rot" for o in s.ops[:slot.op])
         if op.kind == "rot":
             row["sh"] = min(op.shift, s.xw)

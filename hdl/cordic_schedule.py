@@ -479,7 +479,9 @@ class SerialSlot:
     compensation sources ``xs``/``ys``, the correction products ``px``/``py``, or None), ``dst`` the
     register the one shared adder writes one cycle later with that term (None: no write).
     ``first``: the op's first slot (the direction sigma of a micro-rotation is latched here, from
-    the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot;
+    the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot in a
+    rotation sample (its first slot: the next op's direction needs the new z), ``zupd_vec``: in a
+    vectoring sample (its last slot: the direction is registered by then);
     ``copy``/``zero``: the first compensation term copies its source to ``xs``/``ys`` and starts
     the accumulator at zero; ``mload``: the correction multiplier's operands are loaded;
     ``out``: the output rounding through the same shifter and adder, ``v = T(v, guard)``
@@ -491,6 +493,7 @@ class SerialSlot:
     dst: object = None
     first: bool = False
     zupd: bool = False
+    zupd_vec: bool = False
     copy: bool = False
     zero: bool = False
     mload: bool = False
@@ -551,6 +554,7 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
         for k, (src, dst) in enumerate(pair):
             first_csd = op.kind == "csd" and op.first
             slots.append(SerialSlot(i, src, dst, first=k == 0, zupd=op.kind == "rot" and k == 0,
+                                    zupd_vec=op.kind == "rot" and k == len(pair) - 1,
                                     copy=first_csd, zero=first_csd))
         last = pair[-1][1]
     # Only registers that the shifter reads anyway (else the output stage's own rounding adder
