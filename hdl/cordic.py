@@ -70,11 +70,43 @@ def _term(v, s, rounding):
     return t, rbit
 
 
-def _var_term(v, sh, rounding):
-    """(v >> sh, rounding bit) for a variable shift: one barrel shifter on 2v."""
-    w2 = Cat(Const(0, 1), v).as_signed() >> sh
-    rbit = w2[0] if rounding == "nearest" else Const(0, 1)
-    return w2[1:].as_signed(), rbit
+#: Largest number of shifter bits one copy of a registered select drives (the serial PE).
+_SELECT_FANOUT = 12
+
+
+def _serial_shift(m, v, sh, en, rounding):
+    """(T(v, sh) & en, rounding bit & en) for a variable shift: a barrel shifter on 2v as levels
+    of 4:1 multiplexers (one LUT4 pair and a PFUMX each on ECP5), kept apart ("keep") so that
+    synthesis does not merge them into deeper wide-LUT trees.  ``sh`` and ``en`` are lists of
+    copies of the same registered select; bit i uses copy ``i * len(sh) // width``; the enable
+    masks the first level (each LUT4 of a 4:1 mux has an input to spare)."""
+    width = len(v) + 1
+    bits = [Const(0, 1)] + [v[i] for i in range(len(v))]          # 2v, LSB first
+    pos = 0
+    nsh = len(sh[0])
+    level = 0
+    while pos < nsh:
+        nb = min(2, nsh - pos)
+        nxt = []
+        for i in range(width):
+            c = i * len(sh) // width
+            sel = sh[c][pos:pos + nb]
+            opts = [bits[min(i + (k << pos), width - 1)] for k in range(1 << nb)]
+            if nb == 2:
+                val = Mux(sel[1], Mux(sel[0], opts[3], opts[2]), Mux(sel[0], opts[1], opts[0]))
+            else:
+                val = Mux(sel[0], opts[1], opts[0])
+            if level == 0:
+                val = val & en[i * len(en) // width]
+            nxt.append(val)
+        lv = Signal(width, name=f"shift_l{level}", attrs={"keep": 1})
+        m.d.comb += lv.eq(Cat(*nxt))
+        bits = [lv[i] for i in range(width)]
+        pos += nb
+        level += 1
+    out = Cat(*bits)
+    rbit = out[0] if rounding == "nearest" else Const(0, 1)
+    return out[1:].as_signed(), rbit
 
 
 def _times_const(v, c):
@@ -611,20 +643,33 @@ class CordicPE(wiring.Component):
             acc_x = Signal(signed(pw), name="corr_px_acc")
             acc_y = Signal(signed(pw), name="corr_py_acc")
             zc = zn[:zbits].as_signed()
+            # acc is cleared with the operand load; each following cycle with mcnt != 0 is a
+            # step (the enable registered, so that it is not part of the cone in front of the
+            # carry chain)
+            acc_step = Signal(name="corr_step")
+            m.d.sync += acc_step.eq(row["mload"] | (mcnt >= 2))
             with m.If(row["mload"]):
                 m.d.sync += [zsh.eq(Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits))),
                              mx.eq(xn[t:].as_signed()), my.eq(yn[t:].as_signed()),
-                             mcnt.eq(ndig), acc_x.eq(0), acc_y.eq(0)]
+                             mcnt.eq(ndig)]
             with m.Elif(mcnt != 0):
-                bm1, b0, b1 = zsh[-3], zsh[-2], zsh[-1]          # top digit: b1 b0 . bm1
-                one = b0 ^ bm1
-                two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
-                neg = b1 & ~(b0 & bm1)
                 m.d.sync += [zsh.eq(zsh << 2), mcnt.eq(mcnt - 1)]
-                for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
-                    mag = Signal(signed(pw), name=f"corr_mag_{name}")
-                    m.d.comb += mag.eq(Mux(two, v << 1, Mux(one, v, 0)))
-                    m.d.sync += acc.eq(_addsub((acc << 2)[:pw].as_signed(), mag, Const(0, 1), neg))
+            bm1, b0, b1 = zsh[-3], zsh[-2], zsh[-1]          # top digit: b1 b0 . bm1
+            one = b0 ^ bm1
+            two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
+            neg = b1 & ~(b0 & bm1)
+            for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
+                # d v, inverted when d < 0 (the +1 is the carry-in): one LUT5 per bit, from
+                # flip-flops, in front of the chain
+                dv = Signal(signed(pw), name=f"corr_dv_{name}", attrs={"keep": 1})
+                vx = v.as_signed()
+                mag = Mux(two, vx << 1, Mux(one, vx, 0))
+                mag = Cat(mag, mag[-1].replicate(pw - len(mag)))        # sign-extended to pw
+                m.d.comb += dv.eq(mag ^ neg.replicate(pw))
+                with m.If(row["mload"]):
+                    m.d.sync += acc.eq(0)
+                with m.Elif(acc_step):
+                    m.d.sync += acc.eq((acc << 2)[:pw].as_signed() + dv + neg)
             # a product wider than x, y is pre-shifted by a constant (bit-exact, see
             # _corr_preshift); the shifter does the rest of corr.shift
             pre = self._corr_preshift(corr, xw)
@@ -666,27 +711,34 @@ class CordicPE(wiring.Component):
         m.d.sync += a_base.eq(Mux(b_fwd, total_sum, base_held))
 
         # ---- shift stage ------------------------------------------------------------------------
-        if s.normalise:
-            # the shift amount, registered with the operand: guard + s in the output slot of x
-            sh = Signal(shbits, name="shift_amount")
-            m.d.sync += sh.eq(Mux(row_next["unnorm"], s_out, row_next["sh"]))
-            tb, rb = _var_term(sreg, sh, rnd)
-        else:
-            tb, rb = _var_term(sreg, row["sh"], rnd)
+        # The shift amount and the term enable, registered with the operand (from the ROM word a
+        # cycle ahead, in copies: each select drives a few dozen LUTs): guard + s in the output
+        # slot of x in a normalising PE.
+        copies = max(1, -(-(xw + 1) // _SELECT_FANOUT))
+        sh_next = Mux(row_next["unnorm"], s_out, row_next["sh"]) if s.normalise else row_next["sh"]
+        en_next = row_next["en"] & ~(row_next["rotonly"] & dec.vec)
+        sh_c, en_c = [], []
+        for k in range(copies):
+            shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
+            enk = Signal(name=f"term_en_{k}", attrs={"keep": 1})
+            m.d.sync += [shk.eq(sh_next), enk.eq(en_next)]
+            sh_c.append(shk)
+            en_c.append(enk)
+        tb, rb = _serial_shift(m, sreg, sh_c, en_c, rnd)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, sh), exact.  With one
             # shift amount for all of them (hyperbolic_extension <= 1) T is a constant shift, so
             # the subtraction runs beside the barrel shifter, not after it.
+            en = row["en"] & ~(row["rotonly"] & dec.vec)
             if len(neg_shifts) == 1:
                 ct, cr = _term(sreg, neg_shifts.pop(), rnd)
                 nt = em.sig(signed(xw), "neg_t", sreg - (ct + cr))
             else:
                 nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
-            tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
-        en = row["en"] & ~(row["rotonly"] & dec.vec)
-        tm = em.sig(signed(xw), "term_masked", _mask(tb, en))
-        rm = em.sig(1, "rbit_masked", rb & en)
+            tb, rb = Mux(row["negt"], _mask(nt, en), tb), rb & ~row["negt"]
+        tm = em.sig(signed(xw), "term_masked", tb)
+        rm = em.sig(1, "rbit_masked", rb)
         if has_csd:
             with m.If(run & row["copy"] & (row["src"] == 0)):
                 m.d.sync += R["xs"].eq(sreg)
@@ -734,11 +786,9 @@ class CordicPE(wiring.Component):
             pos_op = Mux(row["first"], pos_now, pos_hold)
             return pos_op, Mux(row["dir"], pos_op ^ row["inv"], row["neg"])
 
-        def term(ly, lz):
-            sub = direction(ly, lz)[1]
-            return Cat(rm ^ sub, tm.as_unsigned() ^ sub.replicate(xw))
-
-        tr = late_value("term_sub", xw + 1, term)
+        # a_t = T ^ sub: one LUT4 per bit after the shifter (T, the late sign, sub for either)
+        sub = late_value("sub", 1, lambda ly, lz: direction(ly, lz)[1])
+        tr = Cat(rm ^ sub, tm.as_unsigned() ^ sub.replicate(xw))
         zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
         angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
         if one_slot_rot:
