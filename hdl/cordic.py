@@ -552,7 +552,7 @@ class CordicPE(wiring.Component):
         if runtime_f:
             fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
         rows = [self._slot_row(sl, fname) for sl in slots for fname, _ in fcodes]
-        rows += [self._slot_row(None, None)] * (2 * len(fcodes))   # read ahead past the last slot
+        rows += [self._slot_row(None, None)] * (3 * len(fcodes))   # read ahead past the last slot
 
         def pack(row):
             v, pos = 0, 0
@@ -567,10 +567,14 @@ class CordicPE(wiring.Component):
                      attrs={"rom_style": "logic"})
         m.submodules.rom = rom
         rp = rom.read_port(domain="comb")
-        # Two-deep row pipeline: `row_next` = ROM[slot + 1] (its source selects the shift operand
-        # register `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).
-        sc = Signal(range(nslots + 2), name="slot")      # slot whose row `row_next` loads
-        m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
+        # Three-deep row pipeline: `rom_q` = ROM[slot + 2] (the selects registered a cycle ahead
+        # of `sreg`), `row_next` = ROM[slot + 1] (its source selects the shift operand register
+        # `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).  The ROM's
+        # address counter and its LUTs have a cycle of their own.
+        sc = Signal(range(nslots + 3), name="slot")      # slot whose row `rom_q` loads
+        rom_first = Signal(name="rom_first")             # address 1: the cycle before PRIME
+        rom_addr = Mux(rom_first, 1, sc)
+        m.d.comb += rp.addr.eq(Cat(R["f"], rom_addr) if runtime_f else rom_addr)
 
         def unpack(word):
             out, pos = {}, 0
@@ -581,7 +585,8 @@ class CordicPE(wiring.Component):
 
         row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
-        m.d.sync += [row_next_word.eq(rp.data), row_word.eq(row_next_word)]
+        rom_q = Signal(total, name="rom_q")
+        m.d.sync += [rom_q.eq(rp.data), row_next_word.eq(rom_q), row_word.eq(row_next_word)]
         row_next, row = unpack(row_next_word), unpack(row_word)
         # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
         rot_ops = [op for op in s.ops if op.kind == "rot"]
@@ -683,14 +688,25 @@ class CordicPE(wiring.Component):
             held.update({2: R["xs"], 3: R["ys"]})
         if corr is not None:
             held.update({4: px, 5: py})
-        src_code = row_next["src"]
-        reg_val = R["x"]
+        # one-hot source select, registered a cycle ahead from the ROM word of the slot after
+        # next (the same timing as row_next): an AND-OR of registers, two LUT levels
+        rom_next = unpack(rom_q)
+        terms = []
         for code, v in held.items():
-            if code:
-                reg_val = Mux(src_code == code, v, reg_val)
-        reg_val = em.sig(signed(xw), "sreg_held", reg_val)
+            onehot = Signal(name=f"sreg_sel{code}")
+            m.d.sync += onehot.eq(rom_next["src"] == code)
+            terms.append(_mask(em.sig(signed(xw), f"sreg_src{code}", v), onehot))
+        pairs = []
+        for k in range(0, len(terms), 2):
+            pr = Signal(signed(xw), name=f"sreg_pair{k // 2}", attrs={"keep": 1})
+            m.d.comb += pr.eq(terms[k] | terms[k + 1] if k + 1 < len(terms) else terms[k])
+            pairs.append(pr)
+        reg_val = Signal(signed(xw), name="sreg_held", attrs={"keep": 1})
+        acc_or = pairs[0]
+        for pr in pairs[1:]:
+            acc_or = acc_or | pr
+        m.d.comb += reg_val.eq(acc_or)
         # bypass select, registered a cycle ahead from the ROM word of the slot after next
-        rom_next = unpack(rp.data)
         hit = Signal(name="sreg_hit")
         m.d.sync += hit.eq(run & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
                                   ((rom_next["src"] == 1) & (row["dst"] == 2))))
@@ -862,7 +878,9 @@ class CordicPE(wiring.Component):
                     m.next = "FOLD1"
 
             def start_run():
-                m.d.sync += sc.eq(1)                     # row_next = ROM[0] now
+                # rom_q = ROM[0] now (address 0 outside the loop), ROM[1] next
+                m.d.comb += rom_first.eq(1)
+                m.d.sync += sc.eq(2)
                 m.next = "PRIME"
 
             with m.State("IDLE"):
@@ -905,12 +923,12 @@ class CordicPE(wiring.Component):
                 if s.normalise:
                     load("y", norm2["x"])
                 # sreg loads the first slot's operand, written by the state before
-                m.d.sync += sc.eq(2)
+                m.d.sync += sc.eq(3)
                 m.next = "RUN"
             with m.State("RUN"):
                 m.d.comb += run.eq(1)
                 m.d.sync += sc.eq(sc + 1)
-                with m.If(sc == nslots + 1):
+                with m.If(sc == nslots + 2):
                     m.next = "DRAIN"
             with m.State("DRAIN"):
                 m.next = "OUT2"
