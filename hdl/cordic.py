@@ -72,17 +72,19 @@ def _term(v, s, rounding):
 
 #: Largest number of shifter bits one copy of a registered select drives (the serial PE).
 _SELECT_FANOUT = 12
+KEEP_LAST = True
 
 
-def _serial_shift(m, v, sh, en, rounding):
-    """(T(v, sh) & en, rounding bit & en) for a variable shift: a barrel shifter on 2v as levels
-    of 4:1 multiplexers (one LUT4 pair and a PFUMX each on ECP5), kept apart ("keep") so that
-    synthesis does not merge them into deeper wide-LUT trees.  ``sh`` and ``en`` are lists of
-    copies of the same registered select; bit i uses copy ``i * len(sh) // width``; the enable
-    masks the first level (each LUT4 of a 4:1 mux has an input to spare)."""
-    width = len(v) + 1
-    bits = [Const(0, 1)] + [v[i] for i in range(len(v))]          # 2v, LSB first
-    pos = 0
+def _serial_shift(m, v2, sh, rounding, start=0, keep_last=True):
+    """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
+    ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
+    (one LUT4 pair and a PFUMX each on ECP5), kept apart ("keep") so that synthesis does not
+    merge them into deeper wide-LUT trees (the last level too if ``keep_last``).  ``sh`` is a
+    list of copies of the same registered shift amount; bit i uses copy ``i * len(sh) // width``.
+    """
+    width = len(v2)
+    bits = [v2[i] for i in range(width)]
+    pos = start
     nsh = len(sh[0])
     level = 0
     while pos < nsh:
@@ -96,10 +98,10 @@ def _serial_shift(m, v, sh, en, rounding):
                 val = Mux(sel[1], Mux(sel[0], opts[3], opts[2]), Mux(sel[0], opts[1], opts[0]))
             else:
                 val = Mux(sel[0], opts[1], opts[0])
-            if level == 0:
-                val = val & en[i * len(en) // width]
             nxt.append(val)
-        lv = Signal(width, name=f"shift_l{level}", attrs={"keep": 1})
+        last = pos + nb >= nsh
+        lv = Signal(width, name=f"shift_l{level}",
+                    attrs={"keep": 1} if keep_last or not last else {})
         m.d.comb += lv.eq(Cat(*nxt))
         bits = [lv[i] for i in range(width)]
         pos += nb
@@ -524,6 +526,9 @@ class CordicPE(wiring.Component):
         runtime_f = cfg.function == "runtime"
         slots = serial_slots(s.ops, s.functions, s.normalise, "rotation" in cfg.modes)
         nslots = len(slots)
+        # linear-only PEs: one slot per micro-rotation (x never changes)
+        one_slot_rot = any(sl.zupd and (i + 1 == nslots or slots[i + 1].op != sl.op)
+                           for i, sl in enumerate(slots))
 
         # architectural registers
         R = {"x": Signal(signed(xw), name="x"), "y": Signal(signed(xw), name="y"),
@@ -572,9 +577,7 @@ class CordicPE(wiring.Component):
         # `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).  The ROM's
         # address counter and its LUTs have a cycle of their own.
         sc = Signal(range(nslots + 3), name="slot")      # slot whose row `rom_q` loads
-        rom_first = Signal(name="rom_first")             # address 1: the cycle before PRIME
-        rom_addr = Mux(rom_first, 1, sc)
-        m.d.comb += rp.addr.eq(Cat(R["f"], rom_addr) if runtime_f else rom_addr)
+        m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
 
         def unpack(word):
             out, pos = {}, 0
@@ -682,19 +685,27 @@ class CordicPE(wiring.Component):
 
         # ---- shift operand: the next slot's source as it will be at the end of this cycle ------
         # (a register that the adder writes this cycle comes from the adder; the products go
-        # through the shifter too, sign-extended: T(p, shift) is the same either way)
+        # through the shifter too, sign-extended: T(p, shift) is the same either way).  `sreg`
+        # holds 2v (the extra LSB becomes the rounding bit), masked by the slot's term enable and
+        # already shifted by the low bit of the slot's shift amount: the path from the adder
+        # (one LUT5 after the carry chain) has time to spare, the shifter has not.
         held = {0: R["x"], 1: R["y"]}
         if has_csd:
             held.update({2: R["xs"], 3: R["ys"]})
         if corr is not None:
             held.update({4: px, 5: py})
-        # one-hot source select, registered a cycle ahead from the ROM word of the slot after
-        # next (the same timing as row_next): an AND-OR of registers, two LUT levels
+        W = xw + 1
         rom_next = unpack(rom_q)
+        copies = max(1, -(-W // _SELECT_FANOUT))
+        en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
+        sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
+        # one-hot source select (zero when the term is disabled), registered a cycle ahead from
+        # the ROM word of the slot after next (the same timing as row_next): an AND-OR of
+        # registers, two LUT levels
         terms = []
         for code, v in held.items():
             onehot = Signal(name=f"sreg_sel{code}")
-            m.d.sync += onehot.eq(rom_next["src"] == code)
+            m.d.sync += onehot.eq((rom_next["src"] == code) & en_rom)
             terms.append(_mask(em.sig(signed(xw), f"sreg_src{code}", v), onehot))
         pairs = []
         for k in range(0, len(terms), 2):
@@ -706,12 +717,41 @@ class CordicPE(wiring.Component):
         for pr in pairs[1:]:
             acc_or = acc_or | pr
         m.d.comb += reg_val.eq(acc_or)
-        # bypass select, registered a cycle ahead from the ROM word of the slot after next
-        hit = Signal(name="sreg_hit")
-        m.d.sync += hit.eq(run & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
-                                  ((rom_next["src"] == 1) & (row["dst"] == 2))))
-        sreg = Signal(signed(xw), name="sreg")
-        m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
+        # bypass select (with the enable) and the low shift bit, registered a cycle ahead, in
+        # copies (each drives a few dozen LUTs)
+        hit_c, pre_c = [], []
+        for k in range(copies):
+            hk = Signal(name=f"sreg_hit_{k}", attrs={"keep": 1})
+            pk = Signal(name=f"sreg_pre_{k}", attrs={"keep": 1})
+            m.d.sync += [hk.eq(run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
+                                                ((rom_next["src"] == 1) & (row["dst"] == 2)))),
+                         pk.eq(sh_rom[0])]
+            hit_c.append(hk)
+            pre_c.append(pk)
+
+        def pre_shift(v2, i):
+            """bit i of (2v >> low shift bit), arithmetic"""
+            return Mux(pre_c[i * copies // W], v2[min(i + 1, W - 1)], v2[i])
+
+        h2 = Cat(Const(0, 1), reg_val)
+        held_pre = Signal(W, name="sreg_held_pre", attrs={"keep": 1})
+        m.d.comb += held_pre.eq(Cat(*(pre_shift(h2, i) for i in range(W))))
+        f2 = Cat(Const(0, 1), total_sum)
+        sreg = Signal(W, name="sreg")
+        m.d.sync += sreg.eq(Cat(*(Mux(hit_c[i * copies // W], pre_shift(f2, i), held_pre[i])
+                                  for i in range(W))))
+        if has_csd:
+            # the first compensation term copies its source (the disabled case is a function
+            # without compensation terms: its later terms are disabled too)
+            assert not slots[0].copy
+            hit = Signal(name="sreg_hit")
+            m.d.sync += hit.eq(run & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
+                                      ((rom_next["src"] == 1) & (row["dst"] == 2))))
+            sreg_next = Mux(hit, total_sum, reg_val)
+            with m.If(row_next["copy"] & (row_next["src"] == 0)):
+                m.d.sync += R["xs"].eq(sreg_next)
+            with m.If(row_next["copy"] & (row_next["src"] == 1)):
+                m.d.sync += R["ys"].eq(sreg_next)
         # the adder's base for the next cycle: 0 (the first compensation term, the output
         # rounding), the destination register, or -- when this cycle's add writes that same
         # register -- the sum (one LUT after the carry chain; the selects are registered a cycle
@@ -727,39 +767,28 @@ class CordicPE(wiring.Component):
         m.d.sync += a_base.eq(Mux(b_fwd, total_sum, base_held))
 
         # ---- shift stage ------------------------------------------------------------------------
-        # The shift amount and the term enable, registered with the operand (from the ROM word a
-        # cycle ahead, in copies: each select drives a few dozen LUTs): guard + s in the output
-        # slot of x in a normalising PE.
-        copies = max(1, -(-(xw + 1) // _SELECT_FANOUT))
+        # The rest of the shift amount, registered with the operand (from the ROM word a cycle
+        # ahead, in copies): guard + s in the output slot of x in a normalising PE.
         sh_next = Mux(row_next["unnorm"], s_out, row_next["sh"]) if s.normalise else row_next["sh"]
-        en_next = row_next["en"] & ~(row_next["rotonly"] & dec.vec)
-        sh_c, en_c = [], []
+        sh_c = []
         for k in range(copies):
             shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
-            enk = Signal(name=f"term_en_{k}", attrs={"keep": 1})
-            m.d.sync += [shk.eq(sh_next), enk.eq(en_next)]
+            m.d.sync += shk.eq(sh_next)
             sh_c.append(shk)
-            en_c.append(enk)
-        tb, rb = _serial_shift(m, sreg, sh_c, en_c, rnd)
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, keep_last=KEEP_LAST)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
-            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact.  With one
-            # shift amount for all of them (hyperbolic_extension <= 1) T is a constant shift, so
-            # the subtraction runs beside the barrel shifter, not after it.
-            en = row["en"] & ~(row["rotonly"] & dec.vec)
-            if len(neg_shifts) == 1:
-                ct, cr = _term(sreg, neg_shifts.pop(), rnd)
-                nt = em.sig(signed(xw), "neg_t", sreg - (ct + cr))
-            else:
-                nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
-            tb, rb = Mux(row["negt"], _mask(nt, en), tb), rb & ~row["negt"]
+            # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
+            # constant shift (hyperbolic_extension <= 1), beside the barrel shifter (the ROM's
+            # shift amount of these slots is 0: sreg holds 2v unshifted)
+            if len(neg_shifts) != 1:
+                raise ValueError("internal: the serial PE supports one negative-index shift")
+            v = sreg[1:].as_signed()
+            ct, cr = _term(v, neg_shifts.pop(), rnd)
+            nt = em.sig(signed(xw), "neg_t", v - (ct + cr))
+            tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
         tm = em.sig(signed(xw), "term_masked", tb)
         rm = em.sig(1, "rbit_masked", rb)
-        if has_csd:
-            with m.If(run & row["copy"] & (row["src"] == 0)):
-                m.d.sync += R["xs"].eq(sreg)
-            with m.If(run & row["copy"] & (row["src"] == 1)):
-                m.d.sync += R["ys"].eq(sreg)
 
         # Direction of the op, from the state it starts from, applied to the term before it is
         # registered (``a_t = T ^ sub``, ``a_r = rbit ^ sub``: the adder then has no LUT in front
@@ -771,8 +800,6 @@ class CordicPE(wiring.Component):
         # one-LUT select after the carry chain, which ABC, seeing all its inputs at time 0, would
         # otherwise not keep).  Linear-only PEs have one slot per micro-rotation: there the sign
         # of z (rotation) comes from its adder too, and z is updated in the op's only slot.
-        one_slot_rot = any(sl.zupd and (i + 1 == nslots or slots[i + 1].op != sl.op)
-                           for i, sl in enumerate(slots))
         late = []
         if "vectoring" in cfg.modes:
             late.append(("ly", total_sum[-1]))
@@ -785,7 +812,7 @@ class CordicPE(wiring.Component):
             for bits in itertools.product((0, 1), repeat=len(late)):
                 kw = {n: Const(b, 1) for (n, _), b in zip(late, bits)}
                 sg = Signal(shape, name=name + "".join(f"_{n}{b}" for (n, _), b in zip(late, bits)),
-                            attrs={"keep": 1} if late else {})
+                            attrs={"keep": 1})
                 m.d.comb += sg.eq(fn(kw.get("ly"), kw.get("lz")))
                 cands[bits] = sg
 
@@ -877,9 +904,11 @@ class CordicPE(wiring.Component):
                         m.d.sync += R["m"].eq(p.mode)
                     m.next = "FOLD1"
 
+            # the ROM address is a register: 1 in the cycle before PRIME (rom_q = ROM[0] then:
+            # address 0 outside the loop), set by the state before that, which is fixed per PE
+            pre_start = "NORM1" if s.normalise else ("FOLD2" if flips else "FOLD1")
+
             def start_run():
-                # rom_q = ROM[0] now (address 0 outside the loop), ROM[1] next
-                m.d.comb += rom_first.eq(1)
                 m.d.sync += sc.eq(2)
                 m.next = "PRIME"
 
@@ -887,6 +916,8 @@ class CordicPE(wiring.Component):
                 take_input()
             with m.State("FOLD1"):
                 m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
+                if pre_start == "FOLD1":
+                    m.d.sync += sc.eq(1)
                 m.next = "FOLD2"
             def after_fold():
                 if s.normalise:
@@ -898,6 +929,8 @@ class CordicPE(wiring.Component):
                 for key in ("x", "z") if flips else ("x", "y", "z"):
                     load(key, fold2[key])
                 m.d.sync += R["inv"].eq(fold2["inv"])
+                if pre_start == "FOLD2":
+                    m.d.sync += sc.eq(1)
                 if flips:
                     m.d.sync += in_fold3.eq(1)
                     m.next = "FOLD3"
@@ -913,7 +946,7 @@ class CordicPE(wiring.Component):
                     m.d.sync += norm_or.eq((a_mag | b_mag)[:w])
                     m.next = "NORM1"
                 with m.State("NORM1"):
-                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"])]
+                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"]), sc.eq(1)]
                     m.next = "NORM2"
                 with m.State("NORM2"):
                     load("x", norm2["x"])
@@ -991,7 +1024,8 @@ class CordicPE(wiring.Component):
         if slot.zupd or slot.zupd_vec:
             row["aidx"] = sum(o.kind == "rot" for o in s.ops[:slot.op])
         if op.kind == "rot":
-            row["sh"] = min(op.shift, s.xw)
+            # a negative-index iteration's term has a constant shift of its own (sreg unshifted)
+            row["sh"] = 0 if op.negative else min(op.shift, s.xw)
             row["negt"] = int(op.negative)
             if fname in op.angle:
                 if slot.dst == "x":     # x -= m sigma T(y): m = 0 (linear) writes nothing
