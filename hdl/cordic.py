@@ -568,7 +568,11 @@ class CordicPE(wiring.Component):
 
         total = sum(wd for _, wd in fields)
         # in LUTs: a block RAM's clock-to-output would sit in front of the shift operand select
-        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) for r in rows],
+        # (stored inverted and inverted again into rom_q: Yosys would otherwise merge rom_q into a
+        # synchronous read port, which it maps to LUTs by registering the address instead -- the
+        # lookup would then sit in front of every select computed from rom_q)
+        mask = (1 << total) - 1
+        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) ^ mask for r in rows],
                      attrs={"rom_style": "logic"})
         m.submodules.rom = rom
         rp = rom.read_port(domain="comb")
@@ -589,7 +593,7 @@ class CordicPE(wiring.Component):
         row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
         rom_q = Signal(total, name="rom_q")
-        m.d.sync += [rom_q.eq(rp.data), row_next_word.eq(rom_q), row_word.eq(row_next_word)]
+        m.d.sync += [rom_q.eq(~rp.data), row_next_word.eq(rom_q), row_word.eq(row_next_word)]
         row_next, row = unpack(row_next_word), unpack(row_word)
         # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
         rot_ops = [op for op in s.ops if op.kind == "rot"]
@@ -893,11 +897,18 @@ class CordicPE(wiring.Component):
 
         m.d.comb += self.i.ready.eq(0)
         m.d.sync += sc.eq(0)
+        # The input registers load in every cycle of IDLE and HOLD (a flag register of its own:
+        # its enable is not decoded from the state and the handshake); the cycle of the
+        # handshake is the last one.
+        accepting = Signal(init=1, name="accepting")
+        m.d.sync += accepting.eq(0)
+        with m.If(accepting):
+            m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
         with m.FSM(name="ctl"):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
+                m.d.sync += accepting.eq(~self.i.valid)
                 with m.If(self.i.valid):
-                    m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
                     if runtime_f:
                         m.d.sync += R["f"].eq(p.function)
                     if cfg.mode == "runtime":
@@ -968,9 +979,10 @@ class CordicPE(wiring.Component):
             with m.State("OUT2"):
                 m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
                              self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"]),
-                             self.o.valid.eq(1)]
+                             self.o.valid.eq(1), accepting.eq(1)]
                 m.next = "HOLD"
             with m.State("HOLD"):
+                m.d.sync += accepting.eq(1)
                 with m.If(self.o.ready):
                     m.d.sync += self.o.valid.eq(0)
                     m.next = "IDLE"
