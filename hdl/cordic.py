@@ -29,7 +29,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, credits_for
-from hdl.cordic_schedule import csd_digits, serial_fold_flips, serial_mul_digits, serial_slots
+from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
@@ -849,28 +849,10 @@ class CordicPE(wiring.Component):
                      a_dst.eq(Mux(run, row["dst"], 0)),
                      a_angle.eq(angle.as_unsigned() ^ zpos.replicate(zw)), a_zc.eq(zpos)]
 
-        # fold (two or three cycles) from the input registers, normalise (three cycles), output
-        # (one cycle) from the registers
+        # fold (two cycles) from the input registers, normalise (three cycles), output (one
+        # cycle) from the registers
         raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
-        fold1 = em.fold(raw["x"], raw["y"], raw["z"], R.get("f"), R.get("m"), "fold")
-        F1 = {}
-        for key in ("flip", "zadd", "inv", "ax", "by"):
-            if key in fold1:
-                F1[key] = Signal.like(fold1[key], name=f"fold_r_{key}")
-        st2 = {**fold1, **F1}
-        fold2 = em.fold2(st2, "fold2")
-        # -v as (v ^ flip) + flip: the inversion before the carry chain, not a select after it
-        # (the same value as fold2's Mux(flip, -v, v) in the x/y width); one chain for x (FOLD2)
-        # and then y (FOLD3) when the PE can flip at all
-        flips = serial_fold_flips(s)
-        in_fold3 = Signal(name="in_fold3")              # a register: the state is FOLD3
-        fold_v = Signal(signed(xw), name="fold_v")
-        m.d.comb += fold_v.eq(Mux(in_fold3, fold1["y"], fold1["x"]) if flips else fold1["x"])
-        fold_neg = em.sig(signed(xw), "fold_neg",
-                          _addsub(Const(0, signed(xw)), fold_v, Const(0, 1), F1["flip"]))
-        fold2["x"] = fold_neg
-        if not flips:
-            fold2["y"] = fold1["y"]
+        fold_s1, fold_s2, fold_load, fold_inv = self._serial_fold(m, em, raw, dec)
         if s.normalise:
             # The shift of _Emit.normalise over two cycles: the OR o of the magnitudes is
             # registered first; then s = 0 if o's top bit is set, else the leading zeros of the
@@ -917,7 +899,7 @@ class CordicPE(wiring.Component):
 
             # the ROM address is a register: 1 in the cycle before PRIME (rom_q = ROM[0] then:
             # address 0 outside the loop), set by the state before that, which is fixed per PE
-            pre_start = "NORM1" if s.normalise else ("FOLD2" if flips else "FOLD1")
+            pre_start = "NORM1" if s.normalise else "FOLD1"
 
             def start_run():
                 m.d.sync += sc.eq(2)
@@ -926,7 +908,7 @@ class CordicPE(wiring.Component):
             with m.State("IDLE"):
                 take_input()
             with m.State("FOLD1"):
-                m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
+                m.d.sync += fold_s1
                 if pre_start == "FOLD1":
                     m.d.sync += sc.eq(1)
                 m.next = "FOLD2"
@@ -937,21 +919,10 @@ class CordicPE(wiring.Component):
                     start_run()
 
             with m.State("FOLD2"):
-                for key in ("x", "z") if flips else ("x", "y", "z"):
-                    load(key, fold2[key])
-                m.d.sync += R["inv"].eq(fold2["inv"])
-                if pre_start == "FOLD2":
-                    m.d.sync += sc.eq(1)
-                if flips:
-                    m.d.sync += in_fold3.eq(1)
-                    m.next = "FOLD3"
-                else:
-                    after_fold()
-            if flips:
-                with m.State("FOLD3"):
-                    m.d.sync += in_fold3.eq(0)
-                    load("y", fold_neg)
-                    after_fold()
+                for key in ("x", "y", "z"):
+                    load(key, fold_load[key])
+                m.d.sync += fold_s2
+                after_fold()
             if s.normalise:
                 with m.State("NORM0"):
                     m.d.sync += norm_or.eq((a_mag | b_mag)[:w])
@@ -964,6 +935,7 @@ class CordicPE(wiring.Component):
                     m.d.sync += [nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard)]
                     start_run()
             with m.State("PRIME"):
+                m.d.sync += R["inv"].eq(fold_inv)
                 if s.normalise:
                     load("y", norm2["x"])
                 # sreg loads the first slot's operand, written by the state before
@@ -988,6 +960,98 @@ class CordicPE(wiring.Component):
                     m.next = "IDLE"
                     take_input()
         return m
+
+    def _serial_fold(self, m, em, raw, dec):
+        """The fold of :meth:`_Emit.fold` / :meth:`_Emit.fold2` (the same values, see the model)
+        re-timed for the serial PE: every cycle is a register -> [LUT] -> carry chain ->
+        [LUT] -> register path at most.
+
+        FOLD1 registers, from the input registers, each comparison of z with a constant, ``z +- pi``,
+        ``-x``, ``-y`` and the operands of the vectoring checks; FOLD2 loads x, y, z (selects of
+        FOLD1 registers) and registers the parts of ``invalid`` (and the hyperbolic ratio
+        differences); PRIME loads ``invalid``, which only the output stage reads.
+
+        Returns ``(stage1, stage2, loads, inv)``: sync assignments of FOLD1 and FOLD2, the values
+        FOLD2 loads into x, y, z, and the ``invalid`` value PRIME loads.
+        """
+        cfg, s = self.config, self.config.schedule
+        g, gz, xw, zw = s.guard, s.zguard, s.xw, s.zw
+        x, y, z = raw["x"], raw["y"], raw["z"]
+        X = Cat(Const(0, g), x).as_signed()
+        Y = Cat(Const(0, g), y).as_signed()
+        Z = Cat(Const(0, gz), z).as_signed()
+        vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
+        stage1, stage2 = [], []
+
+        def reg1(name, shape, value):
+            r = Signal(shape, name=f"fold_{name}")
+            stage1.append(r.eq(value))
+            return r
+
+        def reg2(name, shape, value):
+            r = Signal(shape, name=f"fold2_{name}")
+            stage2.append(r.eq(value))
+            return r
+
+        zc = signed(zw)
+        loads = {"x": X, "y": Y, "z": Z}
+        rot_circ = "rotation" in cfg.modes and "circular" in cfg.functions
+        vec_flip = "vectoring" in cfg.modes and bool(set(cfg.functions) - {"linear"})
+        big = small = Const(0, 1)
+        if rot_circ:
+            big = ~vec & circ & reg1("gt_half_pi", 1, Z > s.half_pi_q)
+            small = ~vec & circ & reg1("lt_half_pi", 1, Z < -s.half_pi_q)
+        negv = vec & x[-1] & ~lin
+        if rot_circ or vec_flip:
+            flip = big | small | negv
+            xn = reg1("xn", signed(xw), -X)
+            yn = reg1("yn", signed(xw), -Y)
+            loads["x"] = Mux(flip, xn, X)
+            loads["y"] = Mux(flip, yn, Y)
+        if "circular" in cfg.functions:
+            # z + zadd: zadd = -pi (big), +pi (small, circular vectoring with x < 0 <= y), -pi
+            # (circular vectoring with x, y < 0), else 0
+            zp = reg1("z_plus_pi", zc, Z + s.pi_q)
+            zm = reg1("z_minus_pi", zc, Z - s.pi_q)
+            plus = small | (negv & circ & ~y[-1])
+            minus = negv & circ
+            loads["z"] = Mux(big, zm, Mux(plus, zp, Mux(minus, zm, Z)))
+        inv = dec.code3
+        inv2 = Const(0, 1)
+        if "rotation" in cfg.modes:
+            # |z after the fold| > zlim  <=>  |z| > zlim + pi (circular; zlim > pi/2), |z| > zlim
+            rl = Const(0, 1)
+            for fn in cfg.functions:
+                lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
+                out = reg1(f"zlim_{fn}", 1, (Z > lim) | (Z < -lim))
+                rl = rl | (dec.is_f[fn] & out)
+            inv = inv | (~vec & rl)
+        if "vectoring" in cfg.modes:
+            x0 = reg1("x_zero", 1, x == 0)
+            if "circular" in cfg.functions:
+                y0 = reg1("y_zero", 1, y == 0)
+                inv = inv | (vec & circ & x0 & y0)
+
+            def ratio_ok(e1, e2):
+                """sign cases of e1 = p - q, e2 = p + q (p has the sign of x): |q| <= |p|"""
+                return Mux(X[-1], (e1 <= 0) & (e2 <= 0), (e1 >= 0) & (e2 >= 0))
+
+            if "linear" in cfg.functions:
+                # 2|x| >= |y|
+                d1 = reg1("lin_d1", signed(xw + 2), 2 * X - Y)
+                d2 = reg1("lin_d2", signed(xw + 2), 2 * X + Y)
+                inv2 = inv2 | (vec & lin & (x0 | ~reg2("lin_ok", 1, ratio_ok(d1, d2))))
+            if "hyperbolic" in cfg.functions:
+                a, b = s.hyp_ratio          # a = 2^p (+-) 2^q, b likewise: one adder each
+                ax = reg1("ax", signed(xw + a.bit_length() + 1), _times_const(X, a))
+                by = reg1("by", signed(xw + b.bit_length() + 1), _times_const(Y, b))
+                wd = max(len(ax), len(by)) + 1
+                e1 = reg2("hyp_e1", signed(wd), ax - by)
+                e2 = reg2("hyp_e2", signed(wd), ax + by)
+                inv = inv | (vec & hyp & x0)
+                inv2 = inv2 | (vec & hyp & ~ratio_ok(e1, e2))
+        # (the terms from FOLD2 registers join in PRIME)
+        return stage1, stage2, loads, reg2("inv", 1, inv) | inv2
 
     @staticmethod
     def _max_shift(s):

@@ -37,7 +37,7 @@ from hdl.cordic_config import M_OF
 
 __all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
-           "serial_mul_digits", "serial_fold_flips"]
+           "serial_mul_digits"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -574,27 +574,18 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
     return tuple(slots)
 
 
-def serial_fold_flips(sched):
-    """True when the fold can negate x and y (circular rotation, circular or hyperbolic
-    vectoring); the serial PE then negates them one after the other on one carry chain."""
-    fns = set(sched.functions)
-    return ("rotation" in sched.modes and "circular" in fns) or \
-        ("vectoring" in sched.modes and bool(fns - {"linear"}))
-
-
 def serial_latency(sched):
     """Cycles from input handshake to output valid of the word-serial PE (= its period).
 
-    accept (raw inputs registered), fold stage 1, fold stage 2 (x, z), [fold stage 3 (y), when the
-    fold can negate x and y: :func:`serial_fold_flips`], [normalise: OR of the
-    magnitudes, leading-zero count, shift x],
+    accept (raw inputs registered), fold stage 1 (comparisons, z +- pi, -x, -y registered), fold
+    stage 2 (x, y, z loaded), [normalise: OR of the magnitudes, leading-zero count, shift x],
     one cycle to load the first shift operand [and shift y], one cycle per slot (shifter; the
     last slots round x and y), one to drain the adder, check and register the outputs; the next
     sample is accepted in the cycle the result is taken.
     """
     n = 1 if sched.normalise else 0
     slots = serial_slots(sched.ops, sched.functions, sched.normalise, "rotation" in sched.modes)
-    fold = 3 if serial_fold_flips(sched) else 2
+    fold = 2
     return 1 + fold + 3 * n + 1 + len(slots) + 1 + 1
 
 
