@@ -540,7 +540,9 @@ class CordicPE(wiring.Component):
         if s.normalise:
             R["s"] = Signal(max(1, (w - 2).bit_length()), name="s")
         has_csd = any(op.kind == "csd" for op in s.ops)
-        if has_csd:
+        has_corr = any(op.kind == "corr" for op in s.ops)
+        if has_csd or has_corr:
+            # the compensation's sources (a copy of x, y) and the correction's products
             R["xs"] = Signal(signed(xw), name="xs")
             R["ys"] = Signal(signed(xw), name="ys")
         dec = _Decode(cfg, R.get("f"), R.get("m"))
@@ -655,11 +657,19 @@ class CordicPE(wiring.Component):
             acc_x = Signal(signed(pw), name="corr_px_acc")
             acc_y = Signal(signed(pw), name="corr_py_acc")
             zc = zn[:zbits].as_signed()
-            # acc is cleared with the operand load; each following cycle with mcnt != 0 is a
-            # step (the enable registered, so that it is not part of the cone in front of the
-            # carry chain)
+            # Pipeline: the operands are loaded in the mload slot's shift cycle; then one cycle
+            # per digit registers the digit's multiple d v (inverted when d < 0, the +1 is the
+            # carry-in: a LUT5 per bit from registers), and the accumulator steps a cycle behind
+            # (acc <- 4 acc + dv + neg: flip-flops straight into the carry chain); the last step
+            # writes the products into xs, ys (free until the compensation copies x, y there),
+            # so the shift operand selects from four registers.  A product wider than x, y is
+            # pre-shifted by a constant (bit-exact, see _corr_preshift); the shifter does the
+            # rest of corr.shift.
+            pre = self._corr_preshift(corr, xw)
+            acc_clear = Signal(name="corr_clear")
             acc_step = Signal(name="corr_step")
-            m.d.sync += acc_step.eq(row["mload"] | (mcnt >= 2))
+            acc_last = Signal(name="corr_last")
+            m.d.sync += [acc_clear.eq(row["mload"]), acc_step.eq(mcnt != 0), acc_last.eq(mcnt == 1)]
             with m.If(row["mload"]):
                 m.d.sync += [zsh.eq(Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits))),
                              mx.eq(xn[t:].as_signed()), my.eq(yn[t:].as_signed()),
@@ -670,22 +680,29 @@ class CordicPE(wiring.Component):
             one = b0 ^ bm1
             two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
             neg = b1 & ~(b0 & bm1)
+            dneg = Signal(name="corr_dneg")
+            m.d.sync += dneg.eq(neg)
             for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
-                # d v, inverted when d < 0 (the +1 is the carry-in): one LUT5 per bit, from
-                # flip-flops, in front of the chain
-                dv = Signal(signed(pw), name=f"corr_dv_{name}", attrs={"keep": 1})
+                dv = Signal(signed(pw), name=f"corr_dv_{name}")
                 vx = v.as_signed()
                 mag = Mux(two, vx << 1, Mux(one, vx, 0))
                 mag = Cat(mag, mag[-1].replicate(pw - len(mag)))        # sign-extended to pw
-                m.d.comb += dv.eq(mag ^ neg.replicate(pw))
-                with m.If(row["mload"]):
+                m.d.sync += dv.eq(mag ^ neg.replicate(pw))
+                acc_sum = em.sig(signed(pw), f"corr_sum_{name}",
+                                 (acc << 2)[:pw].as_signed() + dv + dneg)
+                with m.If(acc_clear):
                     m.d.sync += acc.eq(0)
                 with m.Elif(acc_step):
-                    m.d.sync += acc.eq((acc << 2)[:pw].as_signed() + dv + neg)
-            # a product wider than x, y is pre-shifted by a constant (bit-exact, see
-            # _corr_preshift); the shifter does the rest of corr.shift
-            pre = self._corr_preshift(corr, xw)
-            px, py = (acc_x >> pre), (acc_y >> pre)
+                    m.d.sync += acc.eq(acc_sum)
+                with m.If(acc_last):
+                    m.d.sync += R["xs" if name == "x" else "ys"].eq(acc_sum >> pre)
+        if has_csd:
+            # the first compensation term copies its source (x, y as the previous op left them:
+            # the slot before never writes it) in its shift cycle
+            with m.If(run & row["copy"] & (row["src"] == 0)):
+                m.d.sync += R["xs"].eq(R["x"])
+            with m.If(run & row["copy"] & (row["src"] == 1)):
+                m.d.sync += R["ys"].eq(R["y"])
 
         # ---- shift operand: the next slot's source as it will be at the end of this cycle ------
         # (a register that the adder writes this cycle comes from the adder; the products go
@@ -694,35 +711,16 @@ class CordicPE(wiring.Component):
         # already shifted by the low bit of the slot's shift amount: the path from the adder
         # (one LUT5 after the carry chain) has time to spare, the shifter has not.
         held = {0: R["x"], 1: R["y"]}
-        if has_csd:
+        if "xs" in R:
             held.update({2: R["xs"], 3: R["ys"]})
-        if corr is not None:
-            held.update({4: px, 5: py})
         W = xw + 1
         rom_next = unpack(rom_q)
         copies = max(1, -(-W // _SELECT_FANOUT))
         en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
         sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
-        # one-hot source select (zero when the term is disabled), registered a cycle ahead from
-        # the ROM word of the slot after next (the same timing as row_next): an AND-OR of
-        # registers, two LUT levels
-        terms = []
-        for code, v in held.items():
-            onehot = Signal(name=f"sreg_sel{code}")
-            m.d.sync += onehot.eq((rom_next["src"] == code) & en_rom)
-            terms.append(_mask(em.sig(signed(xw), f"sreg_src{code}", v), onehot))
-        pairs = []
-        for k in range(0, len(terms), 2):
-            pr = Signal(signed(xw), name=f"sreg_pair{k // 2}", attrs={"keep": 1})
-            m.d.comb += pr.eq(terms[k] | terms[k + 1] if k + 1 < len(terms) else terms[k])
-            pairs.append(pr)
-        reg_val = Signal(signed(xw), name="sreg_held", attrs={"keep": 1})
-        acc_or = pairs[0]
-        for pr in pairs[1:]:
-            acc_or = acc_or | pr
-        m.d.comb += reg_val.eq(acc_or)
-        # bypass select (with the enable) and the low shift bit, registered a cycle ahead, in
-        # copies (each drives a few dozen LUTs)
+        # per source, the two pre-shift cases of its select (zero when the term is disabled),
+        # registered a cycle ahead from the ROM word of the slot after next (the same timing as
+        # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
         hit_c, pre_c = [], []
         for k in range(copies):
             hk = Signal(name=f"sreg_hit_{k}", attrs={"keep": 1})
@@ -732,30 +730,35 @@ class CordicPE(wiring.Component):
                          pk.eq(sh_rom[0])]
             hit_c.append(hk)
             pre_c.append(pk)
+        terms = []
+        for code, v in held.items():
+            v2 = Cat(Const(0, 1), v)
+            sel = []
+            for k in range(copies):
+                s0 = Signal(name=f"sreg_sel{code}_0_{k}", attrs={"keep": 1})
+                s1 = Signal(name=f"sreg_sel{code}_1_{k}", attrs={"keep": 1})
+                chosen = (rom_next["src"] == code) & en_rom
+                m.d.sync += [s0.eq(chosen & ~sh_rom[0]), s1.eq(chosen & sh_rom[0])]
+                sel.append((s0, s1))
+            tm_ = Signal(W, name=f"sreg_term{code}", attrs={"keep": 1})
+            m.d.comb += tm_.eq(Cat(*((v2[i] & sel[i * copies // W][0]) |
+                                     (v2[min(i + 1, W - 1)] & sel[i * copies // W][1])
+                                     for i in range(W))))
+            terms.append(tm_)
+        held_pre = Signal(W, name="sreg_held_pre", attrs={"keep": 1})
+        acc_or = terms[0]
+        for tm_ in terms[1:]:
+            acc_or = acc_or | tm_
+        m.d.comb += held_pre.eq(acc_or)
 
         def pre_shift(v2, i):
             """bit i of (2v >> low shift bit), arithmetic"""
             return Mux(pre_c[i * copies // W], v2[min(i + 1, W - 1)], v2[i])
 
-        h2 = Cat(Const(0, 1), reg_val)
-        held_pre = Signal(W, name="sreg_held_pre", attrs={"keep": 1})
-        m.d.comb += held_pre.eq(Cat(*(pre_shift(h2, i) for i in range(W))))
         f2 = Cat(Const(0, 1), total_sum)
         sreg = Signal(W, name="sreg")
         m.d.sync += sreg.eq(Cat(*(Mux(hit_c[i * copies // W], pre_shift(f2, i), held_pre[i])
                                   for i in range(W))))
-        if has_csd:
-            # the first compensation term copies its source (the disabled case is a function
-            # without compensation terms: its later terms are disabled too)
-            assert not slots[0].copy
-            hit = Signal(name="sreg_hit")
-            m.d.sync += hit.eq(run & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
-                                      ((rom_next["src"] == 1) & (row["dst"] == 2))))
-            sreg_next = Mux(hit, total_sum, reg_val)
-            with m.If(row_next["copy"] & (row_next["src"] == 0)):
-                m.d.sync += R["xs"].eq(sreg_next)
-            with m.If(row_next["copy"] & (row_next["src"] == 1)):
-                m.d.sync += R["ys"].eq(sreg_next)
         # the adder's base for the next cycle: 0 (the first compensation term, the output
         # rounding), the destination register, or -- when this cycle's add writes that same
         # register -- the sum (one LUT after the carry chain; the selects are registered a cycle
@@ -1075,7 +1078,7 @@ class CordicPE(wiring.Component):
                              f"does not fit the {xw}-bit serial datapath")
         return k
 
-    _SRC = {None: 0, "x": 0, "y": 1, "xs": 2, "ys": 3, "px": 4, "py": 5}
+    _SRC = {None: 0, "x": 0, "y": 1, "xs": 2, "ys": 3, "px": 2, "py": 3}
     _DST = {None: 0, "x": 1, "y": 2}
 
     def _slot_row(self, slot, fname):

@@ -518,7 +518,8 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
     (always possible: the two slots of an op read different registers).  The correction's ``mul``
     op loads the multiplier operands (the values the registers hold after the previous slot's
     adder, so no bubble) and waits one slot per radix-4 digit of the residual angle
-    (:func:`serial_mul_digits`) and one more for the product.  A term that is zero for every
+    (:func:`serial_mul_digits`) and two more (the first digit's multiple is registered before
+    the first accumulator step; the products are written to the source registers).  A term that is zero for every
     function of the config (``x -= m ...`` with m = 0: linear-only PEs) has no slot.
 
     ``normalise``: the PE shifts y left in the cycle before the loop (its one left shifter does x
@@ -529,8 +530,9 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
     for i, op in enumerate(ops):
         if op.kind == "corr" and op.part == "mul":
             slots.append(SerialSlot(i, mload=True))
-            # one cycle per digit, one to move the product into the shift operand register
-            slots += [SerialSlot(i) for _ in range(serial_mul_digits(op) + 1)]
+            # one cycle per digit, one to register the first digit's multiple, one to move the
+            # products into the shift operand's source registers
+            slots += [SerialSlot(i) for _ in range(serial_mul_digits(op) + 2)]
             last = None
             continue
         if op.kind == "rot":
