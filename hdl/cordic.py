@@ -829,25 +829,45 @@ class CordicPE(wiring.Component):
                 return Mux(late[len(prefix)][1], tree(prefix + (1,)), tree(prefix + (0,)))
             return tree(())
 
-        def direction(ly, lz):
-            ysign = R["y"][-1] if ly is None else Mux(wy, ly, R["y"][-1])
-            zsign = R["z"][-1] if lz is None else Mux(a_act, lz, R["z"][-1])
-            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~zsign)
-            pos_op = Mux(row["first"], pos_now, pos_hold)
-            return pos_op, Mux(row["dir"], pos_op ^ row["inv"], row["neg"])
+        # helper flags registered a cycle ahead (from row_next and the shift stage's row): the
+        # add stage writes y next cycle; sub of the next slot for pos = 1 and pos = 0
+        wy_r = Signal(name="dir_wy")
+        sp1 = Signal(name="dir_sub_pos1")
+        sp0 = Signal(name="dir_sub_pos0")
+        m.d.sync += [wy_r.eq(run & (row["dst"] == 2)),
+                     sp1.eq(Mux(row_next["dir"], ~row_next["inv"], row_next["neg"])),
+                     sp0.eq(Mux(row_next["dir"], row_next["inv"], row_next["neg"]))]
+        xl = dec.is_f["linear"] & R["x"][-1]       # linear vectoring steers by sign(x) ^ sign(y)
 
-        # a_t = T ^ sub: one LUT4 per bit after the shifter (T, the late sign, sub for either)
-        sub = late_value("sub", 1, lambda ly, lz: direction(ly, lz)[1])
-        tr = Cat(rm ^ sub, tm.as_unsigned() ^ sub.replicate(xw))
+        def pos_now(ly, lz):
+            ysign = R["y"][-1] if ly is None else Mux(wy_r, ly, R["y"][-1])
+            zsign = R["z"][-1] if lz is None else Mux(a_act, lz, R["z"][-1])
+            return Mux(dec.vec, ysign ^ xl, ~zsign)
+
+        def pos_op(ly, lz, tag):
+            tag = f"{tag}_" + "".join("x" if v is None else str(v.value) for v in (ly, lz))
+            pn = Signal(name=f"pos_now_{tag}", attrs={"keep": 1})
+            m.d.comb += pn.eq(pos_now(ly, lz))
+            return Mux(row["first"], pn, pos_hold)
+
+        def sub_of(ly, lz, tag):
+            return Mux(pos_op(ly, lz, tag), sp1, sp0)
+
+        # a_t = T ^ sub: one LUT4 per bit after the shifter (T, the late sign, sub for either);
+        # sub in copies, each driving a part of the term's bits
+        nsub = max(1, -(-(xw + 1) // _SELECT_FANOUT))
+        subs = [late_value(f"sub{k}", 1, lambda ly, lz, k=k: sub_of(ly, lz, f"s{k}"))
+                for k in range(nsub)]
+        tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)] for i in range(xw + 1)))
         zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
         angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
         if one_slot_rot:
-            zpos = late_value("zpos", 1, lambda ly, lz: direction(ly, lz)[0])
+            zpos = late_value("zpos", 1, lambda ly, lz: pos_op(ly, lz, "z"))
         else:
             zpos = em.sig(1, "zpos", Mux(dec.vec, pos_hold, ~R["z"][-1]))
 
         # ---- control ------------------------------------------------------------------------
-        m.d.sync += [a_act.eq(run), pos_hold.eq(late_value("pos", 1, lambda ly, lz: direction(ly, lz)[0])),
+        m.d.sync += [a_act.eq(run), pos_hold.eq(late_value("pos", 1, lambda ly, lz: pos_op(ly, lz, "h"))),
                      a_r.eq(tr[0]), a_t.eq(tr[1:].as_signed()),
                      a_dst.eq(Mux(run, row["dst"], 0)),
                      a_angle.eq(angle.as_unsigned() ^ zpos.replicate(zw)), a_zc.eq(zpos)]
