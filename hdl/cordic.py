@@ -875,24 +875,42 @@ class CordicPE(wiring.Component):
         # fold (two cycles) from the input registers, normalise (three cycles), output (one
         # cycle) from the registers
         raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
-        fold_s1, fold_s2, fold_load, fold_inv = self._serial_fold(m, em, raw, dec)
+        fold_s1, fold_s2, fold_load, fold_inv, fold_parts = self._serial_fold(m, em, raw, dec)
         if s.normalise:
-            # The shift of _Emit.normalise over two cycles: the OR o of the magnitudes is
-            # registered first; then s = 0 if o's top bit is set, else the leading zeros of the
-            # rest (= lz(o) - 1 without a subtraction), w - 2 for o = 0.
+            # The shift of _Emit.normalise: the OR o of the magnitudes of the folded x, y is
+            # registered by FOLD2 (for both fold cases, then selected); then (NORM1) s = 0 if o's
+            # top bit is set, else the leading zeros of the rest (= lz(o) - 1 without a
+            # subtraction), w - 2 for o = 0.
             g = s.guard
             norm_or = Signal(w, name="norm_or")
-            xi, yi = R["x"][g:].as_signed(), R["y"][g:].as_signed()
-            a_mag = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
-            b_mag = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
+
+            def mag_or(xv, yv, name):
+                xi, yi = xv[g:].as_signed(), yv[g:].as_signed()
+                a_mag = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
+                b_mag = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
+                sg = Signal(w, name=name, attrs={"keep": 1})
+                m.d.comb += sg.eq((a_mag | b_mag)[:w])
+                return sg
+
+            fp = fold_parts
+            X_ext = em.sig(signed(xw), "norm_x_in", fp["X"])
+            Y_ext = em.sig(signed(xw), "norm_y_in", fp["Y"])
+            norm_or_next = mag_or(X_ext, Y_ext, "norm_or_pos")
+            if "xn" in fp:
+                norm_or_next = Mux(fp["flip"], mag_or(fp["xn"], fp["yn"], "norm_or_neg"),
+                                   norm_or_next)
             lz_rest, rest_zero = _lzc(norm_or[:w - 1])
             cnt = Mux(norm_or[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
             norm = {"s": em.sig(len(R["s"]), "norm_s", Mux(dec.vec, cnt, 0))}
-        if s.normalise:
-            # one left shifter on a register of its own: x in NORM2, y in PRIME (the first slot
-            # reads x)
+            # one left shifter on registers of its own, in two pipelined steps (by s[:3], then
+            # by s[3:] * 8): x in NORM2 / NORM3, y in NORM3 / PRIME (the first slot reads x)
             nsrc = Signal(signed(xw), name="norm_src")
-            norm2 = em.normalise2({**R, "x": nsrc, "y": nsrc}, "norm2")
+            nmid = Signal(signed(xw), name="norm_mid")
+            nlo = R["s"][:3]
+            nhi = R["s"][3:]
+            norm_a = em.sig(signed(xw), "norm_step1", nsrc << nlo)
+            norm_b = em.sig(signed(xw), "norm_step2",
+                            (nmid << Cat(Const(0, 3), nhi)) if len(nhi) else nmid)
         # x and y rounded by the loop's last slots: the output stage's rounding of (v << guard)
         # is v itself (no adder), its overflow test is the same on the same bits.  (x written by
         # no slot is the input << guard: its rounding needs no adder either.)
@@ -922,7 +940,7 @@ class CordicPE(wiring.Component):
 
             # the ROM address is a register: 1 in the cycle before PRIME (rom_q = ROM[0] then:
             # address 0 outside the loop), set by the state before that, which is fixed per PE
-            pre_start = "NORM1" if s.normalise else "FOLD1"
+            pre_start = "NORM2" if s.normalise else "FOLD1"
 
             def start_run():
                 m.d.sync += sc.eq(2)
@@ -937,7 +955,8 @@ class CordicPE(wiring.Component):
                 m.next = "FOLD2"
             def after_fold():
                 if s.normalise:
-                    m.next = "NORM0"
+                    m.d.sync += norm_or.eq(norm_or_next)
+                    m.next = "NORM1"
                 else:
                     start_run()
 
@@ -947,20 +966,21 @@ class CordicPE(wiring.Component):
                 m.d.sync += fold_s2
                 after_fold()
             if s.normalise:
-                with m.State("NORM0"):
-                    m.d.sync += norm_or.eq((a_mag | b_mag)[:w])
-                    m.next = "NORM1"
                 with m.State("NORM1"):
-                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"]), sc.eq(1)]
+                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"])]
                     m.next = "NORM2"
                 with m.State("NORM2"):
-                    load("x", norm2["x"])
-                    m.d.sync += [nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard)]
+                    m.d.sync += [nmid.eq(norm_a), nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard),
+                                 sc.eq(1)]
+                    m.next = "NORM3"
+                with m.State("NORM3"):
+                    load("x", norm_b)
+                    m.d.sync += nmid.eq(norm_a)
                     start_run()
             with m.State("PRIME"):
                 m.d.sync += R["inv"].eq(fold_inv)
                 if s.normalise:
-                    load("y", norm2["x"])
+                    load("y", norm_b)
                 # sreg loads the first slot's operand, written by the state before
                 m.d.sync += sc.eq(3)
                 m.next = "RUN"
@@ -1073,8 +1093,11 @@ class CordicPE(wiring.Component):
                 e2 = reg2("hyp_e2", signed(wd), ax + by)
                 inv = inv | (vec & hyp & x0)
                 inv2 = inv2 | (vec & hyp & ~ratio_ok(e1, e2))
+        parts = {"X": X, "Y": Y}
+        if rot_circ or vec_flip:
+            parts.update(xn=xn, yn=yn, flip=flip)
         # (the terms from FOLD2 registers join in PRIME)
-        return stage1, stage2, loads, reg2("inv", 1, inv) | inv2
+        return stage1, stage2, loads, reg2("inv", 1, inv) | inv2, parts
 
     @staticmethod
     def _max_shift(s):
