@@ -107,15 +107,15 @@ def test_latency_and_period_formulas():
     n_scale = sum(op.kind == "scale" for op in il.schedule.ops)
     assert 5 <= n_scale <= 12 and il.latency == base.latency + n_scale
     # serial: one slot (cycle) per shifted term -- 2 per micro-rotation, the correction's
-    # multiply 1 + ceil(zbits / 2) radix-4 digits + 1, its add 2, the output rounding of x and y
-    # 2 -- plus accept 1, fold 3, first operand 1, adder drain 1, output register 1
+    # multiply 1 + ceil(zbits / 2) radix-4 digits + 2, its add 2, the output rounding of x and y
+    # 2 -- plus accept 1, fold 2, first operand 1, adder drain 1, output register 1
     ser = base.replace(architecture="serial")
     zbits = next(op.zbits for op in ser.schedule.ops if op.kind == "corr")
-    slots = 2 * 24 + (1 + (zbits + 1) // 2 + 1) + 2 + 2
-    assert ser.period == ser.latency == 1 + 3 + 1 + slots + 1 + 1
+    slots = 2 * 24 + (1 + (zbits + 1) // 2 + 2) + 2 + 2
+    assert ser.period == ser.latency == 1 + 2 + 1 + slots + 1 + 1
     # vectoring: no correction, normalisation 3 cycles, only x is rounded in the loop
     serv = base.replace(mode="vectoring", architecture="serial")
-    assert serv.period == serv.latency == 1 + 3 + 3 + 1 + (2 * 24 + 1) + 1 + 1
+    assert serv.period == serv.latency == 1 + 2 + 3 + 1 + (2 * 24 + 1) + 1 + 1
 
 
 def test_guard_resolution_and_widths():
