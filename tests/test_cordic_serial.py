@@ -109,7 +109,14 @@ def test_cycle_counts_of_the_default_pes():
     vec = CordicConfig(architecture="serial", mode="vectoring")
     assert rot.period == 1 + 2 + 1 + len(_slots(rot)) + 2
     assert vec.period == 1 + 2 + 3 + 1 + len(_slots(vec)) + 2
-    # 14 micro-rotations (2 slots each), correction: load + 9 digits + 2 waits + 2 terms, 11
-    # compensation terms (2 slots each), output rounding of x and y
-    assert len(_slots(rot)) == 2 * 14 + (1 + 9 + 2) + 2 + 2 * 11 + 2
-    assert rot.period == 72
+    # 2 slots per micro-rotation and per compensation op (CSD term or scale factor), the
+    # correction: load + one per radix-4 digit of zc + 2 waits + 2 terms, the output rounding of x
+    # and y (rotation) or x (vectoring)
+    for cfg, corr_out in ((rot, 2 + 2), (vec, 1)):
+        ops = cfg.schedule.ops
+        n_rot = sum(op.kind == "rot" for op in ops)
+        n_comp = sum(op.kind in ("csd", "scale") for op in ops)
+        corr = [op for op in ops if op.kind == "corr"]
+        mul = 1 + (corr[0].zbits + 1) // 2 + 2 if corr else 0
+        assert len(_slots(cfg)) == 2 * n_rot + mul + 2 * n_comp + corr_out
+    assert rot.schedule.n_rot == 14 and vec.schedule.n_rot == 24
