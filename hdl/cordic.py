@@ -72,15 +72,14 @@ def _term(v, s, rounding):
 
 #: Largest number of shifter bits one copy of a registered select drives (the serial PE).
 _SELECT_FANOUT = 12
-KEEP_LAST = True
 
 
-def _serial_shift(m, v2, sh, rounding, start=0, keep_last=True):
+def _serial_shift(m, v2, sh, rounding, start=0):
     """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
     ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
-    (one LUT4 pair and a PFUMX each on ECP5), kept apart ("keep") so that synthesis does not
-    merge them into deeper wide-LUT trees (the last level too if ``keep_last``).  ``sh`` is a
-    list of copies of the same registered shift amount; bit i uses copy ``i * len(sh) // width``.
+    (one LUT4 pair and a PFUMX each on ECP5; "keep" on each level's wires -- ABC may still map
+    across them).  ``sh`` is a list of copies of the same registered shift amount; bit i uses
+    copy ``i * len(sh) // width``.
     """
     width = len(v2)
     bits = [v2[i] for i in range(width)]
@@ -99,9 +98,7 @@ def _serial_shift(m, v2, sh, rounding, start=0, keep_last=True):
             else:
                 val = Mux(sel[0], opts[1], opts[0])
             nxt.append(val)
-        last = pos + nb >= nsh
-        lv = Signal(width, name=f"shift_l{level}",
-                    attrs={"keep": 1} if keep_last or not last else {})
+        lv = Signal(width, name=f"shift_l{level}", attrs={"keep": 1})
         m.d.comb += lv.eq(Cat(*nxt))
         bits = [lv[i] for i in range(width)]
         pos += nb
@@ -507,15 +504,22 @@ class CordicPE(wiring.Component):
         """Word-serial PE: one shared barrel shifter and one shared adder for x and y.
 
         Pipeline of the op loop (slot plan: :func:`hdl.cordic_schedule.serial_slots`, two slots
-        per op, one shifted term each): the control word of each slot comes from a ROM through
-        two registers (`row_next`, `row`); the slot's source is loaded into the shift operand
-        register `sreg` a cycle ahead (from the adder when it is written in that cycle); the
-        *shift stage* shifts `sreg` (with its rounding bit) into the term register `a_t`; the
-        *add stage*, one cycle later, adds the (enabled, conditionally inverted) term to x, y or 0
-        and writes the slot's destination.  The direction of each op is registered too, computed
-        from the values the registers hold at the end of the cycle before the op's first add.  No
-        cycle has more than one carry chain, and the shifter never feeds an adder directly.  Fold,
-        normalisation and output rounding of z take their own cycles around the loop.
+        per op, one shifted term each).  The control word of each slot comes from a LUT ROM
+        through three registers (`rom_q`, `row_next`, `row`), so that every select is registered
+        a cycle before it is used.  The slot's source is loaded into the shift operand register
+        `sreg` a cycle ahead -- from the adder when the previous slot writes it in that cycle
+        (one LUT5 after the carry chain), else from x, y, xs, ys -- as 2v (the extra bit becomes
+        the rounding bit), masked by the term enable and already shifted by the low bit of the
+        shift amount.  The *shift stage* shifts `sreg` by the rest (two 4:1 multiplexer levels)
+        and XORs the direction in: the term register `a_t` and its carry-in `a_r` hold
+        ``(T & en) ^ sub``.  The *add stage*, one cycle later, adds them to the base register
+        `a_base` (x, y, 0, or the sum being written when the previous slot wrote the same
+        register), flip-flops straight into the carry chain, and writes the slot's destination;
+        z has its own adder, fed the same way.  The direction of each op is computed in the
+        cycle before its first add; where it depends on the sign of the y being written in that
+        cycle (vectoring), every value that depends on it is computed for both signs and
+        selected after the chain.  Fold (2 cycles), normalisation (3) and output rounding of z
+        take their own cycles around the loop; the correction's Booth multipliers run beside it.
         """
         m = Module()
         cfg, s = self.config, self.config.schedule
@@ -782,7 +786,7 @@ class CordicPE(wiring.Component):
             shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
             m.d.sync += shk.eq(sh_next)
             sh_c.append(shk)
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, keep_last=KEEP_LAST)
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
