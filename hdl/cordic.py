@@ -31,6 +31,14 @@ from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, credits_for
 from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
+try:                        # hdl.ecp5: CCU2C-mapped add/sub (the ecp5-pe work), where present
+    from hdl.ecp5 import add_sub as _ecp5_add_sub, is_ecp5 as _is_ecp5
+except ImportError:         # pragma: no cover - the behavioural add/sub below is used instead
+    _ecp5_add_sub = None
+
+    def _is_ecp5(platform):
+        return getattr(platform, "family", None) == "ecp5"
+
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
 
@@ -428,7 +436,7 @@ class CordicPE(wiring.Component):
     def elaborate(self, platform):
         if self.config.architecture == "unrolled":
             return self._unrolled()
-        return self._serial()
+        return self._serial(platform)
 
     # ---------------------------------------------------------------------------------------------
     def _unrolled(self):
@@ -500,7 +508,11 @@ class CordicPE(wiring.Component):
             (["z"] if "vectoring" in modes else []) + ["invalid"]
 
     # ---------------------------------------------------------------------------------------------
-    def _serial(self):
+    #: Serial PE: apply the direction in the adder (CCU2C carry cells on ECP5) instead of in the
+    #: shift stage -- chosen for ECP5 platforms; tests set it to simulate that structure.
+    serial_sub_in_adder = False
+
+    def _serial(self, platform=None):
         """Word-serial PE: one shared barrel shifter and one shared adder for x and y.
 
         Pipeline of the op loop (slot plan: :func:`hdl.cordic_schedule.serial_slots`, two slots
@@ -624,7 +636,22 @@ class CordicPE(wiring.Component):
         run = Signal(name="run")                         # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
-        total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
+        # On ECP5 (hdl.ecp5 CCU2C add/sub: the XOR with the direction inside the carry cells)
+        # the direction is a register of its own, the term and its rounding bit arrive raw, and
+        # the shift operand is not pre-shifted: the shifter is three multiplexer levels, the sum
+        # reaches the shift operand through one LUT4.  Elsewhere a LUT would sit in front of the
+        # chain: the term is registered XORed with the direction, the operand pre-shifted.
+        tech = _is_ecp5(platform) or self.serial_sub_in_adder
+        if tech:
+            a_sub = Signal(name="a_sub")
+            if _ecp5_add_sub is not None:
+                total_sum = _ecp5_add_sub(m, platform, a_base, a_t, sub=a_sub, cin=a_r, width=xw,
+                                          name="sum")
+            else:
+                total_sum = em.sig(signed(xw), "sum",
+                                   a_base + (a_t.as_unsigned() ^ a_sub.replicate(xw)) + (a_r ^ a_sub))
+        else:
+            total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
         z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
@@ -722,6 +749,7 @@ class CordicPE(wiring.Component):
         copies = max(1, -(-W // _SELECT_FANOUT))
         en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
         sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
+        pre_bit = Const(0, 1) if tech else sh_rom[0]     # the shift's low bit at the load
         # per source, the two pre-shift cases of its select (zero when the term is disabled),
         # registered a cycle ahead from the ROM word of the slot after next (the same timing as
         # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
@@ -731,7 +759,7 @@ class CordicPE(wiring.Component):
             pk = Signal(name=f"sreg_pre_{k}", attrs={"keep": 1})
             m.d.sync += [hk.eq(run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
                                                 ((rom_next["src"] == 1) & (row["dst"] == 2)))),
-                         pk.eq(sh_rom[0])]
+                         pk.eq(pre_bit)]
             hit_c.append(hk)
             pre_c.append(pk)
         terms = []
@@ -742,7 +770,7 @@ class CordicPE(wiring.Component):
                 s0 = Signal(name=f"sreg_sel{code}_0_{k}", attrs={"keep": 1})
                 s1 = Signal(name=f"sreg_sel{code}_1_{k}", attrs={"keep": 1})
                 chosen = (rom_next["src"] == code) & en_rom
-                m.d.sync += [s0.eq(chosen & ~sh_rom[0]), s1.eq(chosen & sh_rom[0])]
+                m.d.sync += [s0.eq(chosen & ~pre_bit), s1.eq(chosen & pre_bit)]
                 sel.append((s0, s1))
             tm_ = Signal(W, name=f"sreg_term{code}", attrs={"keep": 1})
             m.d.comb += tm_.eq(Cat(*((v2[i] & sel[i * copies // W][0]) |
@@ -757,6 +785,8 @@ class CordicPE(wiring.Component):
 
         def pre_shift(v2, i):
             """bit i of (2v >> low shift bit), arithmetic"""
+            if tech:
+                return v2[i]
             return Mux(pre_c[i * copies // W], v2[min(i + 1, W - 1)], v2[i])
 
         f2 = Cat(Const(0, 1), total_sum)
@@ -786,7 +816,7 @@ class CordicPE(wiring.Component):
             shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
             m.d.sync += shk.eq(sh_next)
             sh_c.append(shk)
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1)
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=0 if tech else 1)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
@@ -860,9 +890,14 @@ class CordicPE(wiring.Component):
         # a_t = T ^ sub: one LUT4 per bit after the shifter (T, the late sign, sub for either);
         # sub in copies, each driving a part of the term's bits
         nsub = max(1, -(-(xw + 1) // _SELECT_FANOUT))
-        subs = [late_value(f"sub{k}", 1, lambda ly, lz, k=k: sub_of(ly, lz, f"s{k}"))
-                for k in range(nsub)]
-        tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)] for i in range(xw + 1)))
+        if tech:
+            tr = Cat(rm, tm)
+            m.d.sync += a_sub.eq(late_value("sub", 1, lambda ly, lz: sub_of(ly, lz, "s")))
+        else:
+            subs = [late_value(f"sub{k}", 1, lambda ly, lz, k=k: sub_of(ly, lz, f"s{k}"))
+                    for k in range(nsub)]
+            tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)]
+                       for i in range(xw + 1)))
         zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
         angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
         if one_slot_rot:

@@ -120,3 +120,39 @@ def test_cycle_counts_of_the_default_pes():
         mul = 1 + (corr[0].zbits + 1) // 2 + 2 if corr else 0
         assert len(_slots(cfg)) == 2 * n_rot + mul + 2 * n_comp + corr_out
     assert rot.schedule.n_rot == 14 and vec.schedule.n_rot == 24
+
+
+@pytest.mark.parametrize("kw", [dict(width=12, frac=8, iterations=12, function="runtime",
+                                     mode="runtime"),
+                                dict(width=12, frac=8, iterations=12, function="linear"),
+                                dict(width=12, frac=8, iterations=12, function="linear",
+                                     mode="vectoring"),
+                                dict(width=12, frac=8, iterations=12, function="hyperbolic",
+                                     mode="runtime", hyperbolic_extension=1,
+                                     compensation="interleaved"),
+                                dict(function="circular", mode="vectoring"),
+                                dict(function="circular", mode="rotation")],
+                         ids=lambda kw: "-".join(map(str, kw.values())))
+def test_direction_in_adder_structure_matches_model(kw):
+    """The ECP5 structure (direction applied in the adder, no pre-shift of the shift operand),
+    simulated with the behavioural add/sub: the same values and cycles as the model / schedule."""
+    cfg = CordicConfig(architecture="serial", **kw)
+    pe = CordicPE(cfg)
+    pe.serial_sub_in_adder = True
+    x, y, z = _inputs(cfg, 12, seed=3)
+    sel = {}
+    rng = np.random.default_rng(5)
+    if cfg.function == "runtime":
+        sel["function"] = rng.integers(0, 4, x.size)
+    if cfg.mode == "runtime":
+        sel["mode"] = rng.integers(0, 2, x.size)
+    inputs = [{"x": int(a), "y": int(b), "z": int(c), **{k: int(v[i]) for k, v in sel.items()}}
+              for i, (a, b, c) in enumerate(zip(x, y, z))]
+    run = run_stream(pe, inputs, in_valid_prob=0.8, out_ready_prob=0.7, seed=2)
+    mx, my, mz, mi = cordic_model(cfg, x, y, z, **sel)
+    for name, ref in (("x", mx), ("y", my), ("z", mz), ("invalid", mi.astype(np.int64))):
+        got = run.column(name)
+        bad = np.nonzero(got != ref)[0]
+        assert bad.size == 0, (kw, name, inputs[bad[0]], got[bad[0]], ref[bad[0]])
+    # (random back-pressure: a result may wait to be taken)
+    assert min(run.latencies) == cfg.latency
