@@ -637,10 +637,10 @@ class CordicPE(wiring.Component):
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
         # On ECP5 (hdl.ecp5 CCU2C add/sub: the XOR with the direction inside the carry cells)
-        # the direction is a register of its own, the term and its rounding bit arrive raw, and
-        # the shift operand is not pre-shifted: the shifter is three multiplexer levels, the sum
-        # reaches the shift operand through one LUT4.  Elsewhere a LUT would sit in front of the
-        # chain: the term is registered XORed with the direction, the operand pre-shifted.
+        # the direction is a register of its own and the term and its rounding bit arrive raw:
+        # no XOR level after the shifter, and the sign of a y being written (vectoring) selects
+        # one register instead of every term bit.  Elsewhere a LUT would sit in front of the
+        # chain: the term is registered XORed with the direction.
         tech = _is_ecp5(platform) or self.serial_sub_in_adder
         if tech:
             a_sub = Signal(name="a_sub")
@@ -749,7 +749,7 @@ class CordicPE(wiring.Component):
         copies = max(1, -(-W // _SELECT_FANOUT))
         en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
         sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
-        pre_bit = Const(0, 1) if tech else sh_rom[0]     # the shift's low bit at the load
+        pre_bit = sh_rom[0]                              # the shift's low bit at the load
         # per source, the two pre-shift cases of its select (zero when the term is disabled),
         # registered a cycle ahead from the ROM word of the slot after next (the same timing as
         # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
@@ -785,8 +785,6 @@ class CordicPE(wiring.Component):
 
         def pre_shift(v2, i):
             """bit i of (2v >> low shift bit), arithmetic"""
-            if tech:
-                return v2[i]
             return Mux(pre_c[i * copies // W], v2[min(i + 1, W - 1)], v2[i])
 
         f2 = Cat(Const(0, 1), total_sum)
@@ -816,7 +814,7 @@ class CordicPE(wiring.Component):
             shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
             m.d.sync += shk.eq(sh_next)
             sh_c.append(shk)
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=0 if tech else 1)
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
