@@ -32,6 +32,7 @@ from hdl.credit import CreditFifo, credits_for
 from hdl.ecp5 import add_sub, is_ecp5, mult18
 from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
+
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
 
@@ -73,15 +74,14 @@ def _term(v, s, rounding):
 
 #: Largest number of shifter bits one copy of a registered select drives (the serial PE).
 _SELECT_FANOUT = 12
-KEEP_LAST = True
 
 
-def _serial_shift(m, v2, sh, rounding, start=0, keep_last=True):
+def _serial_shift(m, v2, sh, rounding, start=0):
     """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
     ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
-    (one LUT4 pair and a PFUMX each on ECP5), kept apart ("keep") so that synthesis does not
-    merge them into deeper wide-LUT trees (the last level too if ``keep_last``).  ``sh`` is a
-    list of copies of the same registered shift amount; bit i uses copy ``i * len(sh) // width``.
+    (one LUT4 pair and a PFUMX each on ECP5; "keep" on each level's wires -- ABC may still map
+    across them).  ``sh`` is a list of copies of the same registered shift amount; bit i uses
+    copy ``i * len(sh) // width``.
     """
     width = len(v2)
     bits = [v2[i] for i in range(width)]
@@ -100,9 +100,7 @@ def _serial_shift(m, v2, sh, rounding, start=0, keep_last=True):
             else:
                 val = Mux(sel[0], opts[1], opts[0])
             nxt.append(val)
-        last = pos + nb >= nsh
-        lv = Signal(width, name=f"shift_l{level}",
-                    attrs={"keep": 1} if keep_last or not last else {})
+        lv = Signal(width, name=f"shift_l{level}", attrs={"keep": 1})
         m.d.comb += lv.eq(Cat(*nxt))
         bits = [lv[i] for i in range(width)]
         pos += nb
@@ -478,7 +476,7 @@ class CordicPE(wiring.Component):
     def elaborate(self, platform):
         if self.config.architecture == "unrolled":
             return self._unrolled(platform)
-        return self._serial()
+        return self._serial(platform)
 
     # ---------------------------------------------------------------------------------------------
     def _unrolled(self, platform=None):
@@ -578,19 +576,30 @@ class CordicPE(wiring.Component):
             (["z"] if "vectoring" in modes else []) + ["invalid"]
 
     # ---------------------------------------------------------------------------------------------
-    def _serial(self):
+    #: Serial PE: apply the direction in the adder (CCU2C carry cells on ECP5) instead of in the
+    #: shift stage -- chosen for ECP5 platforms; tests set it to simulate that structure.
+    serial_sub_in_adder = False
+
+    def _serial(self, platform=None):
         """Word-serial PE: one shared barrel shifter and one shared adder for x and y.
 
         Pipeline of the op loop (slot plan: :func:`hdl.cordic_schedule.serial_slots`, two slots
-        per op, one shifted term each): the control word of each slot comes from a ROM through
-        two registers (`row_next`, `row`); the slot's source is loaded into the shift operand
-        register `sreg` a cycle ahead (from the adder when it is written in that cycle); the
-        *shift stage* shifts `sreg` (with its rounding bit) into the term register `a_t`; the
-        *add stage*, one cycle later, adds the (enabled, conditionally inverted) term to x, y or 0
-        and writes the slot's destination.  The direction of each op is registered too, computed
-        from the values the registers hold at the end of the cycle before the op's first add.  No
-        cycle has more than one carry chain, and the shifter never feeds an adder directly.  Fold,
-        normalisation and output rounding of z take their own cycles around the loop.
+        per op, one shifted term each).  The control word of each slot comes from a LUT ROM
+        through three registers (`rom_q`, `row_next`, `row`), so that every select is registered
+        a cycle before it is used.  The slot's source is loaded into the shift operand register
+        `sreg` a cycle ahead -- from the adder when the previous slot writes it in that cycle
+        (one LUT5 after the carry chain), else from x, y, xs, ys -- as 2v (the extra bit becomes
+        the rounding bit), masked by the term enable and already shifted by the low bit of the
+        shift amount.  The *shift stage* shifts `sreg` by the rest (two 4:1 multiplexer levels)
+        and XORs the direction in: the term register `a_t` and its carry-in `a_r` hold
+        ``(T & en) ^ sub``.  The *add stage*, one cycle later, adds them to the base register
+        `a_base` (x, y, 0, or the sum being written when the previous slot wrote the same
+        register), flip-flops straight into the carry chain, and writes the slot's destination;
+        z has its own adder, fed the same way.  The direction of each op is computed in the
+        cycle before its first add; where it depends on the sign of the y being written in that
+        cycle (vectoring), every value that depends on it is computed for both signs and
+        selected after the chain.  Fold (2 cycles), normalisation (3) and output rounding of z
+        take their own cycles around the loop; the correction's Booth multipliers run beside it.
         """
         m = Module()
         cfg, s = self.config, self.config.schedule
@@ -695,7 +704,18 @@ class CordicPE(wiring.Component):
         run = Signal(name="run")                         # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
-        total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
+        # On ECP5 (hdl.ecp5 CCU2C add/sub: the XOR with the direction inside the carry cells)
+        # the direction is a register of its own and the term and its rounding bit arrive raw:
+        # no XOR level after the shifter, and the sign of a y being written (vectoring) selects
+        # one register instead of every term bit.  Elsewhere a LUT would sit in front of the
+        # chain: the term is registered XORed with the direction.
+        tech = is_ecp5(platform) or self.serial_sub_in_adder
+        if tech:
+            a_sub = Signal(name="a_sub")
+            # behavioural off ECP5 (serial_sub_in_adder: the tests simulate this structure)
+            total_sum = add_sub(m, platform, a_base, a_t, sub=a_sub, cin=a_r, width=xw, name="sum")
+        else:
+            total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
         z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
@@ -793,6 +813,7 @@ class CordicPE(wiring.Component):
         copies = max(1, -(-W // _SELECT_FANOUT))
         en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
         sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
+        pre_bit = sh_rom[0]                              # the shift's low bit at the load
         # per source, the two pre-shift cases of its select (zero when the term is disabled),
         # registered a cycle ahead from the ROM word of the slot after next (the same timing as
         # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
@@ -802,7 +823,7 @@ class CordicPE(wiring.Component):
             pk = Signal(name=f"sreg_pre_{k}", attrs={"keep": 1})
             m.d.sync += [hk.eq(run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
                                                 ((rom_next["src"] == 1) & (row["dst"] == 2)))),
-                         pk.eq(sh_rom[0])]
+                         pk.eq(pre_bit)]
             hit_c.append(hk)
             pre_c.append(pk)
         terms = []
@@ -813,7 +834,7 @@ class CordicPE(wiring.Component):
                 s0 = Signal(name=f"sreg_sel{code}_0_{k}", attrs={"keep": 1})
                 s1 = Signal(name=f"sreg_sel{code}_1_{k}", attrs={"keep": 1})
                 chosen = (rom_next["src"] == code) & en_rom
-                m.d.sync += [s0.eq(chosen & ~sh_rom[0]), s1.eq(chosen & sh_rom[0])]
+                m.d.sync += [s0.eq(chosen & ~pre_bit), s1.eq(chosen & pre_bit)]
                 sel.append((s0, s1))
             tm_ = Signal(W, name=f"sreg_term{code}", attrs={"keep": 1})
             m.d.comb += tm_.eq(Cat(*((v2[i] & sel[i * copies // W][0]) |
@@ -857,7 +878,7 @@ class CordicPE(wiring.Component):
             shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
             m.d.sync += shk.eq(sh_next)
             sh_c.append(shk)
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, keep_last=KEEP_LAST)
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
@@ -931,9 +952,14 @@ class CordicPE(wiring.Component):
         # a_t = T ^ sub: one LUT4 per bit after the shifter (T, the late sign, sub for either);
         # sub in copies, each driving a part of the term's bits
         nsub = max(1, -(-(xw + 1) // _SELECT_FANOUT))
-        subs = [late_value(f"sub{k}", 1, lambda ly, lz, k=k: sub_of(ly, lz, f"s{k}"))
-                for k in range(nsub)]
-        tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)] for i in range(xw + 1)))
+        if tech:
+            tr = Cat(rm, tm)
+            m.d.sync += a_sub.eq(late_value("sub", 1, lambda ly, lz: sub_of(ly, lz, "s")))
+        else:
+            subs = [late_value(f"sub{k}", 1, lambda ly, lz, k=k: sub_of(ly, lz, f"s{k}"))
+                    for k in range(nsub)]
+            tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)]
+                       for i in range(xw + 1)))
         zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
         angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
         if one_slot_rot:
