@@ -294,6 +294,19 @@ def _ops_with_compensation(config, rot, gain, F):
     if set(functions) == {"linear"}:
         return ops, comp_scale                  # K = 1: nothing to compensate
     if config.compensation == "multiply":
+        # 1/K as a product of trailing factors (1 + gamma_k 2^-k) (ScaleOp, eq. 10): one adder per
+        # coordinate and factor, nothing else held -- the CSD sum below needs copies of x and y
+        # beside its accumulators in every stage (twice the registers) for a similar adder count
+        gammas = {}
+        tol = 2.0 ** -(config.width + 5)          # rho * 2^(width-1) <= 1/64 LSB
+        for f in functions:
+            if f == "linear":
+                gammas[f] = {}
+                continue
+            gammas[f], comp_scale[f] = _gamma_search(1.0 / gain[f], tuple(range(1, F + 3)), tol)
+        for k in sorted(set(k for f in functions for k in gammas[f])):
+            ops.append(("scale", k, {f: gammas[f].get(k, 0) for f in functions}, False))
+    elif config.compensation == "csd":     # the former "multiply"; CordicConfig does not offer it
         per_f = {}
         for f in functions:
             terms, val = _csd_terms(1.0 / gain[f], F + 2)

@@ -95,7 +95,14 @@ class CreditFifo(wiring.Component):
             m.d.sync += out_valid.eq(0)
         m.d.sync += stored.eq(stored + self.w_en - load)
 
-        used = Signal(range(self.credits + 1), name="credits_used")
-        m.d.sync += used.eq(used + self.take_in - (self.o.valid & self.o.ready))
-        m.d.comb += self.has_credit.eq(used != self.credits)
+        # The credit of a result taken in cycle t returns through a register (taken) at t + 1:
+        # used counts it until then and has_credit subtracts it, so the behaviour is that of an
+        # immediate return, but no carry chain waits for o.valid & o.ready (the output register
+        # sits at the pins, the counter wherever its users are).
+        taken = Signal(name="credit_return")
+        m.d.sync += taken.eq(self.o.valid & self.o.ready)
+        used = Signal(range(self.credits + 2), name="credits_used")
+        # both next values from registers; take_in (from has_credit) only selects between them
+        m.d.sync += used.eq(Mux(self.take_in, used + 1 - taken, used - taken))
+        m.d.comb += self.has_credit.eq(used != self.credits + taken)
         return m
