@@ -184,6 +184,23 @@ class _Emit:
         return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name,
                        sub_inv=sub_inv)
 
+    def gt(self, v, c, name):
+        """``v > c`` for a constant c; on ECP5 the sign of ``c - v`` from one CCU2C chain's sum
+        output (a compare's carry out would need one more cell to leave the chain)."""
+        if not is_ecp5(self.platform):
+            return v > c
+        w = max(len(v), abs(c).bit_length() + 1) + 1      # c - v cannot overflow
+        d = self.addsub(Const(c, signed(w)), v, 0, 1, None, w, name)
+        return d[-1]
+
+    def lt(self, v, c, name):
+        """``v < c`` for a constant c (see :meth:`gt`): the sign of ``v - c``."""
+        if not is_ecp5(self.platform):
+            return v < c
+        w = max(len(v), abs(c).bit_length() + 1) + 1
+        d = self.addsub(v, Const(c, signed(w)), 0, 1, None, w, name)
+        return d[-1]
+
     def sig(self, shape, name, value):
         sg = Signal(shape, name=name)
         self.m.d.comb += sg.eq(value)
@@ -201,10 +218,16 @@ class _Emit:
         Z = Cat(Const(0, gz), z).as_signed()
         vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
         st = {"x": X, "y": Y, "z": Z}
-        big = ~vec & circ & (Z > s.half_pi_q)
-        small = ~vec & circ & (Z < -s.half_pi_q)
+        big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big")
+        small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small")
         negv = vec & x[-1] & ~lin
         st["flip"] = self.sig(1, f"{prefix}_flip", big | small | negv)
+        if is_ecp5(self.platform):
+            # a second flip register for y's chain (each drives 2 x 17 CCU2C inputs): "keep"
+            # and a different (equivalent) expression so that Yosys does not merge the two
+            fy = Signal(name=f"{prefix}_flipy", attrs={"keep": 1})
+            self.m.d.comb += fy.eq(~(~big & ~small & ~negv))
+            st["flipy"] = fy
         zc = signed(zw)
         zadd = Mux(big, Const(-s.pi_q, zc),
                    Mux(small | (negv & circ & ~y[-1]), Const(s.pi_q, zc),
@@ -216,7 +239,8 @@ class _Emit:
             rl = 0
             for fn in cfg.functions:
                 lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
-                rl = rl | (dec.is_f[fn] & ((Z > lim) | (Z < -lim)))
+                rl = rl | (dec.is_f[fn] & (self.gt(Z, lim, f"{prefix}_over_{fn}") |
+                                           self.lt(Z, -lim, f"{prefix}_under_{fn}")))
             inv = inv | (~vec & rl)
         if "vectoring" in cfg.modes:
             if "circular" in cfg.functions:
@@ -243,11 +267,12 @@ class _Emit:
         s, cfg = self.s, self.cfg
         dec = self.decode(st)
         X, Y, Z, flip = st["x"], st["y"], st["z"], st["flip"]
-        out = {k: v for k, v in st.items() if k not in ("flip", "zadd", "ax", "by")}
+        out = {k: v for k, v in st.items() if k not in ("flip", "flipy", "zadd", "ax", "by")}
         if is_ecp5(self.platform):
             # -v as 0 + (v ^ flip) + flip: one CCU2C chain, no LUT before or select after it
             out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x")
-            out["y"] = self.addsub(Const(0, 1), Y, 0, flip, None, s.xw, f"{prefix}_y")
+            out["y"] = self.addsub(Const(0, 1), Y, 0, st.get("flipy", flip), None, s.xw,
+                                   f"{prefix}_y")
         else:
             out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
             out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))

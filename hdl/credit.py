@@ -8,7 +8,7 @@ credit counter -- no combinational path to ``i.ready`` and no enable fanning out
 Used by :class:`hdl.cordic.CordicPE` (``flow_control="credit"``) and :class:`hdl.pipeline.IKPipeline`.
 """
 
-from amaranth.hdl import Module, Mux, Signal
+from amaranth.hdl import Cat, Module, Mux, Signal
 from amaranth.lib import stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -95,14 +95,39 @@ class CreditFifo(wiring.Component):
             m.d.sync += out_valid.eq(0)
         m.d.sync += stored.eq(stored + self.w_en - load)
 
-        # The credit of a result taken in cycle t returns through a register (taken) at t + 1:
-        # used counts it until then and has_credit subtracts it, so the behaviour is that of an
-        # immediate return, but no carry chain waits for o.valid & o.ready (the output register
-        # sits at the pins, the counter wherever its users are).
+        # The credit of a result taken in cycle t returns through a register (credit_return) at
+        # t + 1: credits_used counts it until then, so no carry chain waits for
+        # o.valid & o.ready (the output register sits at the pins, the counter elsewhere), and
+        # has_credit is a register itself, "used - pending return != credits" of the next cycle
+        # from flags of the count and the three one-bit changes: the same values, cycle for
+        # cycle, as an immediate return with a combinational compare.
+        n_c = self.credits
         taken = Signal(name="credit_return")
-        m.d.sync += taken.eq(self.o.valid & self.o.ready)
-        used = Signal(range(self.credits + 2), name="credits_used")
-        # both next values from registers; take_in (from has_credit) only selects between them
-        m.d.sync += used.eq(Mux(self.take_in, used + 1 - taken, used - taken))
-        m.d.comb += self.has_credit.eq(used != self.credits + taken)
+        not_taken = Signal(init=1, name="credit_no_return")
+        taken_now = self.o.valid & self.o.ready
+        m.d.sync += [taken.eq(taken_now), not_taken.eq(~taken_now)]
+        used = Signal(range(n_c + 2), name="credits_used")
+        # both next values from registers only (used + 1 - taken = used + not_taken, used - taken
+        # = used + (-1 if taken)): two short carry chains without logic in front; take_in (from
+        # has_credit) only selects between them
+        wu = len(used)
+        plus = Signal(wu, name="credits_if_take")
+        same = Signal(wu, name="credits_if_none")
+        m.d.comb += [plus.eq(used + not_taken), same.eq(used + taken.replicate(wu))]
+        m.d.sync += used.eq(Mux(self.take_in, plus, same))
+        # next "used - return" = used + take_in - taken - taken_now: equal to credits iff used is
+        # credits - (take_in - taken - taken_now)
+        eq = {d: Signal(name=f"credits_used_is_c{d:+d}".replace("+", "p").replace("-", "m"))
+              for d in (-1, 0, 1)}
+        for d, sig in eq.items():
+            m.d.comb += sig.eq(used == n_c + d)
+        full_next = Signal(name="credits_full_next")
+        with m.Switch(Cat(self.take_in, taken, taken_now)):
+            for code in range(8):
+                delta = (code & 1) - ((code >> 1) & 1) - ((code >> 2) & 1)
+                with m.Case(code):
+                    m.d.comb += full_next.eq(eq[-delta] if -delta in eq else 0)
+        has_credit = Signal(init=1, name="has_credit_r")
+        m.d.sync += has_credit.eq(~full_next)
+        m.d.comb += self.has_credit.eq(has_credit)
         return m
