@@ -397,11 +397,23 @@ def _ik_pe_budget(cfg, lsb):
     1/8 LSB)."""
     from hdl.cordic_schedule import auto_guard, auto_iterations
     out = {}
-    if cfg.guard is None:
+    auto_g, auto_n = cfg.guard is None, cfg.iterations is None
+    if auto_g:
         out["guard"] = auto_guard(cfg.replace(iterations=cfg.n_iterations), lsb)
         cfg = cfg.replace(guard=out["guard"])
-    if cfg.iterations is None:
+    if auto_n:
         out["iterations"] = auto_iterations(cfg, lsb)
+        # the rounding contribution depends on the op list (the iteration count, the
+        # compensation factors chosen for its gain): settle the guard on the final count
+        for _ in range(3):
+            if not auto_g:
+                break
+            g = auto_guard(cfg.replace(guard=None, iterations=out["iterations"]), lsb)
+            if g == out["guard"]:
+                break
+            out["guard"] = g
+            cfg = cfg.replace(guard=g)
+            out["iterations"] = auto_iterations(cfg, lsb)
     return out
 
 
