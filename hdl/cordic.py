@@ -207,9 +207,14 @@ class _Emit:
         return sg
 
     # fold: range reduction + domain checks, as two stages of one carry chain each -----------------
-    def fold(self, x, y, z, f, mcode, prefix):
+    def fold(self, x, y, z, f, mcode, prefix, split=False):
         """Stage 1: every comparison on the raw inputs (in parallel), and a*x for the hyperbolic
-        vectoring check.  Equivalent, exactly, to checking the folded values (see the model)."""
+        vectoring check.  Equivalent, exactly, to checking the folded values (see the model).
+
+        ``split`` (the unrolled PE): the fold conditions are returned as they are (``c_big``,
+        ``c_small``, ``c_negv``, ``c_ypos``) and :meth:`fold1b` combines them into ``flip`` and
+        ``zadd`` one register stage later, so that no compare chain feeds the flip register's
+        OR (and its fan-out to the negation chains) in the same cycle."""
         s, cfg = self.s, self.cfg
         g, gz, xw, zw = s.guard, s.zguard, s.xw, s.zw
         dec = _Decode(cfg, f, mcode)
@@ -221,6 +226,24 @@ class _Emit:
         big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big")
         small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small")
         negv = vec & x[-1] & ~lin
+        if split:
+            for key, val in (("c_big", big), ("c_small", small), ("c_negv", negv),
+                             ("c_ypos", ~y[-1])):
+                st[key] = self.sig(1, f"{prefix}_{key}", val)
+            return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
+        self._fold_flip(st, big, small, negv, circ, ~y[-1], prefix)
+        return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
+
+    def fold1b(self, st, prefix):
+        """The flip and z pre-add of the fold from the registered conditions (see :meth:`fold`)."""
+        dec = self.decode(st)
+        out = {k: v for k, v in st.items() if not k.startswith("c_")}
+        self._fold_flip(out, st["c_big"], st["c_small"], st["c_negv"], dec.is_f["circular"],
+                        st["c_ypos"], prefix)
+        return out
+
+    def _fold_flip(self, st, big, small, negv, circ, ypos, prefix):
+        s = self.s
         st["flip"] = self.sig(1, f"{prefix}_flip", big | small | negv)
         if is_ecp5(self.platform):
             # a second flip register for y's chain (each drives 2 x 17 CCU2C inputs): "keep"
@@ -228,11 +251,16 @@ class _Emit:
             fy = Signal(name=f"{prefix}_flipy", attrs={"keep": 1})
             self.m.d.comb += fy.eq(~(~big & ~small & ~negv))
             st["flipy"] = fy
-        zc = signed(zw)
+        zc = signed(s.zw)
         zadd = Mux(big, Const(-s.pi_q, zc),
-                   Mux(small | (negv & circ & ~y[-1]), Const(s.pi_q, zc),
+                   Mux(small | (negv & circ & ypos), Const(s.pi_q, zc),
                        Mux(negv & circ, Const(-s.pi_q, zc), Const(0, zc))))
         st["zadd"] = self.sig(zc, f"{prefix}_zadd", zadd)
+
+    def _fold_checks(self, st, dec, x, y, X, Y, Z, f, mcode, prefix):
+        s, cfg = self.s, self.cfg
+        xw = s.xw
+        vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
         inv = dec.code3
         if "rotation" in cfg.modes:
             # |z after the fold| > zlim  <=>  |z| > zlim + pi (circular; zlim > pi/2), |z| > zlim
@@ -504,8 +532,8 @@ class CordicPE(wiring.Component):
             pre = f"st{k}"
             done = {}                # values that are registers already (the DSP products)
             if stage == "fold":
-                st = em.fold(p.x, p.y, p.z, f, mc, pre)
-            elif stage in ("fold2", "normalise", "normalise2", "output", "output2"):
+                st = em.fold(p.x, p.y, p.z, f, mc, pre, split="fold1b" in s.stages)
+            elif stage in ("fold1b", "fold2", "normalise", "normalise2", "output", "output2"):
                 st = getattr(em, stage)(st, pre)
             elif stage == "output3":
                 out = em.output3(st, pre)

@@ -469,7 +469,9 @@ def _assemble(config, guard, zguard):
     # has more than one carry chain in series.
     sched.steps = [[i] for i in range(len(ops))]
     k = config.stages_per_register
-    stages = ["fold", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
+    # the fold: compares (fold), their combination into flip / z pre-add (fold1b: no compare chain
+    # feeds the flip register, which fans out to the negation chains), negation and z add (fold2)
+    stages = ["fold", "fold1b", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
     # The correction's products take two register stages of their own (operand registers, product
     # registers: a MULT18X18D's input and output registers on ECP5, so that no carry chain or
     # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op], "mul2".

@@ -92,17 +92,18 @@ def test_hyperbolic_repeats_and_angle_constants():
 def test_latency_and_period_formulas():
     base = CordicConfig(iterations=24, compensation="none", flow_control="stall")
     s = base.schedule
-    # unrolled: 2 fold stages + one per micro-rotation + 3 correction stages (multiplier operand
-    # and product registers, the add) + 2 output stages (round; overflow test and invalid merge)
-    assert base.latency == 2 + 24 + 3 + 2 and base.period == 1
+    # unrolled: 3 fold stages (compares; flip and z pre-add; negation) + one per micro-rotation +
+    # 3 correction stages (multiplier operand and product registers, the add) + 2 output stages
+    # (round; overflow test and invalid merge)
+    assert base.latency == 3 + 24 + 3 + 2 and base.period == 1
     # the credit flow control's output FIFO adds its registered read; "none" adds nothing
     assert base.replace(flow_control="credit").latency == base.latency + 1
     assert base.replace(flow_control="none").latency == base.latency
-    assert base.replace(correction=False).latency == 2 + 24 + 2
+    assert base.replace(correction=False).latency == 3 + 24 + 2
     # two micro-rotations per stage; the correction's three stages are never merged
-    assert base.replace(stages_per_register=2).latency == 2 + 12 + 3 + 2
+    assert base.replace(stages_per_register=2).latency == 3 + 12 + 3 + 2
     # vectoring: + 2 normalisation stages + 1 output stage (un-normalise), no correction
-    assert base.replace(mode="vectoring").latency == 2 + 2 + 24 + 3
+    assert base.replace(mode="vectoring").latency == 3 + 2 + 24 + 3
     # interleaved: one step per nonzero normalisation factor
     il = base.replace(compensation="interleaved")
     n_scale = sum(op.kind == "scale" for op in il.schedule.ops)
