@@ -52,7 +52,7 @@ def is_ecp5(platform):
 
 def _bit1(v, what):
     """A 1-bit Value, or a Python int 0/1 (a constant), from v."""
-    if isinstance(v, int) and not isinstance(v, bool) or isinstance(v, bool):
+    if isinstance(v, int):                  # bool included
         if int(v) not in (0, 1):
             raise ValueError(f"add_sub {what} must be a 1-bit value or 0/1, not {v!r}")
         return int(v)
@@ -118,8 +118,9 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
         Operands, sign-extended (signed shape) or zero-extended to ``width``.
     sub, cin, en : Value (1 bit) or int 0/1
         Direction, carry-in (the rounding bit of the term, applied with the term's sign) and
-        term enable (``None``: always enabled).  Constants specialise nothing in the netlist
-        (nextpnr folds constant LUT inputs into the INIT).
+        term enable (``None``: always enabled).  Constants (ints or ``Const``) become tied cell
+        inputs (nextpnr folds them into the INIT); a constant-0 carry-in drops the extra LSB
+        position.
     width : int
         Result width.
     name : str
