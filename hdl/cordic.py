@@ -327,9 +327,11 @@ class _Emit:
         a = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
         b = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
         o = self.sig(w, f"{prefix}_or", (a | b)[:w])
-        lz, zero = _lzc(o)                 # log-depth leading-zero count
+        # max(lz(o) - 1, 0) (w - 2 for o = 0) without a subtraction after the log-depth count:
+        # 0 if o's top bit is set, else the leading zeros of the rest
+        lz_rest, rest_zero = _lzc(o[:w - 1])
         sbits = max(1, (w - 2).bit_length())
-        cnt = Mux(zero, w - 2, Mux(lz == 0, 0, lz - 1))
+        cnt = Mux(o[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
         out = dict(st)
         out["s"] = self.sig(sbits, f"{prefix}_s", Mux(dec.vec, cnt, 0))
         return out
