@@ -20,6 +20,8 @@ Flow control: unrolled -- the whole pipeline advances when ``o.ready | ~o.valid`
 result is being taken; ``config.latency == config.period`` cycles per sample.
 """
 
+import itertools
+
 from amaranth.hdl import Module, Signal, Const, Cat, Mux, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
@@ -28,7 +30,7 @@ from amaranth.lib.wiring import In, Out
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, credits_for
 from hdl.ecp5 import add_sub, is_ecp5, mult18
-from hdl.cordic_schedule import csd_digits, serial_fold_flips, serial_mul_digits, serial_slots
+from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
 
@@ -69,11 +71,45 @@ def _term(v, s, rounding):
     return t, rbit
 
 
-def _var_term(v, sh, rounding):
-    """(v >> sh, rounding bit) for a variable shift: one barrel shifter on 2v."""
-    w2 = Cat(Const(0, 1), v).as_signed() >> sh
-    rbit = w2[0] if rounding == "nearest" else Const(0, 1)
-    return w2[1:].as_signed(), rbit
+#: Largest number of shifter bits one copy of a registered select drives (the serial PE).
+_SELECT_FANOUT = 12
+KEEP_LAST = True
+
+
+def _serial_shift(m, v2, sh, rounding, start=0, keep_last=True):
+    """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
+    ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
+    (one LUT4 pair and a PFUMX each on ECP5), kept apart ("keep") so that synthesis does not
+    merge them into deeper wide-LUT trees (the last level too if ``keep_last``).  ``sh`` is a
+    list of copies of the same registered shift amount; bit i uses copy ``i * len(sh) // width``.
+    """
+    width = len(v2)
+    bits = [v2[i] for i in range(width)]
+    pos = start
+    nsh = len(sh[0])
+    level = 0
+    while pos < nsh:
+        nb = min(2, nsh - pos)
+        nxt = []
+        for i in range(width):
+            c = i * len(sh) // width
+            sel = sh[c][pos:pos + nb]
+            opts = [bits[min(i + (k << pos), width - 1)] for k in range(1 << nb)]
+            if nb == 2:
+                val = Mux(sel[1], Mux(sel[0], opts[3], opts[2]), Mux(sel[0], opts[1], opts[0]))
+            else:
+                val = Mux(sel[0], opts[1], opts[0])
+            nxt.append(val)
+        last = pos + nb >= nsh
+        lv = Signal(width, name=f"shift_l{level}",
+                    attrs={"keep": 1} if keep_last or not last else {})
+        m.d.comb += lv.eq(Cat(*nxt))
+        bits = [lv[i] for i in range(width)]
+        pos += nb
+        level += 1
+    out = Cat(*bits)
+    rbit = out[0] if rounding == "nearest" else Const(0, 1)
+    return out[1:].as_signed(), rbit
 
 
 def _times_const(v, c):
@@ -620,6 +656,9 @@ class CordicPE(wiring.Component):
         runtime_f = cfg.function == "runtime"
         slots = serial_slots(s.ops, s.functions, s.normalise, "rotation" in cfg.modes)
         nslots = len(slots)
+        # linear-only PEs: one slot per micro-rotation (x never changes)
+        one_slot_rot = any(sl.zupd and (i + 1 == nslots or slots[i + 1].op != sl.op)
+                           for i, sl in enumerate(slots))
 
         # architectural registers
         R = {"x": Signal(signed(xw), name="x"), "y": Signal(signed(xw), name="y"),
@@ -631,7 +670,9 @@ class CordicPE(wiring.Component):
         if s.normalise:
             R["s"] = Signal(max(1, (w - 2).bit_length()), name="s")
         has_csd = any(op.kind == "csd" for op in s.ops)
-        if has_csd:
+        has_corr = any(op.kind == "corr" for op in s.ops)
+        if has_csd or has_corr:
+            # the compensation's sources (a copy of x, y) and the correction's products
             R["xs"] = Signal(signed(xw), name="xs")
             R["ys"] = Signal(signed(xw), name="ys")
         dec = _Decode(cfg, R.get("f"), R.get("m"))
@@ -640,7 +681,7 @@ class CordicPE(wiring.Component):
         shbits = max(1, self._max_shift(s), s.guard + (cfg.width - 2 if s.normalise else 0)).bit_length()
         fields = [("src", 3), ("dst", 2), ("sh", shbits), ("en", 1), ("dir", 1), ("inv", 1),
                   ("neg", 1), ("negt", 1), ("rotonly", 1), ("first", 1), ("copy", 1),
-                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1),
+                  ("zero", 1), ("mload", 1), ("unnorm", 1), ("zupd", 1), ("zupdv", 1),
                   ("aidx", max(1, (sum(op.kind == "rot" for op in s.ops) - 1).bit_length()))]
         if s.normalise:
             s_out = Signal(shbits, name="s_out")         # guard + s: the output shift of x
@@ -648,7 +689,7 @@ class CordicPE(wiring.Component):
         if runtime_f:
             fcodes.append(("hyperbolic", 3))            # code 3 is flagged invalid anyway
         rows = [self._slot_row(sl, fname) for sl in slots for fname, _ in fcodes]
-        rows += [self._slot_row(None, None)] * (2 * len(fcodes))   # read ahead past the last slot
+        rows += [self._slot_row(None, None)] * (3 * len(fcodes))   # read ahead past the last slot
 
         def pack(row):
             v, pos = 0, 0
@@ -659,13 +700,19 @@ class CordicPE(wiring.Component):
 
         total = sum(wd for _, wd in fields)
         # in LUTs: a block RAM's clock-to-output would sit in front of the shift operand select
-        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) for r in rows],
+        # (stored inverted and inverted again into rom_q: Yosys would otherwise merge rom_q into a
+        # synchronous read port, which it maps to LUTs by registering the address instead -- the
+        # lookup would then sit in front of every select computed from rom_q)
+        mask = (1 << total) - 1
+        rom = Memory(shape=unsigned(total), depth=len(rows), init=[pack(r) ^ mask for r in rows],
                      attrs={"rom_style": "logic"})
         m.submodules.rom = rom
         rp = rom.read_port(domain="comb")
-        # Two-deep row pipeline: `row_next` = ROM[slot + 1] (its source selects the shift operand
-        # register `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).
-        sc = Signal(range(nslots + 2), name="slot")      # slot whose row `row_next` loads
+        # Three-deep row pipeline: `rom_q` = ROM[slot + 2] (the selects registered a cycle ahead
+        # of `sreg`), `row_next` = ROM[slot + 1] (its source selects the shift operand register
+        # `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).  The ROM's
+        # address counter and its LUTs have a cycle of their own.
+        sc = Signal(range(nslots + 3), name="slot")      # slot whose row `rom_q` loads
         m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
 
         def unpack(word):
@@ -677,7 +724,8 @@ class CordicPE(wiring.Component):
 
         row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
-        m.d.sync += [row_next_word.eq(rp.data), row_word.eq(row_next_word)]
+        rom_q = Signal(total, name="rom_q")
+        m.d.sync += [rom_q.eq(~rp.data), row_next_word.eq(rom_q), row_word.eq(row_next_word)]
         row_next, row = unpack(row_next_word), unpack(row_word)
         # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
         rot_ops = [op for op in s.ops if op.kind == "rot"]
@@ -688,24 +736,22 @@ class CordicPE(wiring.Component):
         arp = arom.read_port(domain="comb")
         m.d.comb += arp.addr.eq(Cat(R["f"], row["aidx"]) if runtime_f else row["aidx"])
 
-        # add stage registers (the term and the control of the slot shifted in the last cycle)
+        # add stage registers (the slot shifted in the last cycle): the term and its carry-in
+        # arrive already masked and conditionally inverted, the base is a register of its own, so
+        # the carry chains are fed by flip-flops directly (no LUT in front of them)
         a_act = Signal(name="a_act")
-        a_t = Signal(signed(xw), name="a_t")
-        a_r = Signal(name="a_r")
-        a_en = Signal(name="a_en")
+        a_t = Signal(signed(xw), name="a_t")             # (T & en) ^ sub
+        a_r = Signal(name="a_r")                         # (rbit & en) ^ sub: the carry-in
         a_dst = Signal(2, name="a_dst")
-        a_zero = Signal(name="a_zero")
-        a_base_y = Signal(name="a_base_y")
-        a_sub = Signal(name="a_sub")
-        a_zsub = Signal(name="a_zsub")
-        a_angle = Signal(signed(zw), name="a_angle")
+        a_base = Signal(signed(xw), name="a_base")       # x, y or 0
+        a_angle = Signal(signed(zw), name="a_angle")     # (angle & zupd) ^ pos
+        a_zc = Signal(name="a_zc")                       # pos: the z carry-in
         pos_hold = Signal(name="pos_hold")
         run = Signal(name="run")                         # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
-        base = Mux(a_zero, 0, Mux(a_base_y, R["y"], R["x"]))
-        total_sum = em.sig(signed(xw), "sum", _addsub(base, _mask(a_t, a_en), a_r & a_en, a_sub))
-        z_sum = em.sig(signed(zw), "z_sum", _addsub(R["z"], a_angle, Const(0, 1), a_zsub))
+        total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
+        z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
         wx = a_act & (a_dst == 1)
         wy = a_act & (a_dst == 2)
         # the values the registers hold at the end of this cycle
@@ -741,147 +787,260 @@ class CordicPE(wiring.Component):
             acc_x = Signal(signed(pw), name="corr_px_acc")
             acc_y = Signal(signed(pw), name="corr_py_acc")
             zc = zn[:zbits].as_signed()
+            # Pipeline: the operands are loaded in the mload slot's shift cycle; then one cycle
+            # per digit registers the digit's multiple d v (inverted when d < 0, the +1 is the
+            # carry-in: a LUT5 per bit from registers), and the accumulator steps a cycle behind
+            # (acc <- 4 acc + dv + neg: flip-flops straight into the carry chain); the last step
+            # writes the products into xs, ys (free until the compensation copies x, y there),
+            # so the shift operand selects from four registers.  A product wider than x, y is
+            # pre-shifted by a constant (bit-exact, see _corr_preshift); the shifter does the
+            # rest of corr.shift.
+            pre = self._corr_preshift(corr, xw)
+            acc_clear = Signal(name="corr_clear")
+            acc_step = Signal(name="corr_step")
+            acc_last = Signal(name="corr_last")
+            m.d.sync += [acc_clear.eq(row["mload"]), acc_step.eq(mcnt != 0), acc_last.eq(mcnt == 1)]
             with m.If(row["mload"]):
                 m.d.sync += [zsh.eq(Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits))),
                              mx.eq(xn[t:].as_signed()), my.eq(yn[t:].as_signed()),
-                             mcnt.eq(ndig), acc_x.eq(0), acc_y.eq(0)]
+                             mcnt.eq(ndig)]
             with m.Elif(mcnt != 0):
-                bm1, b0, b1 = zsh[-3], zsh[-2], zsh[-1]          # top digit: b1 b0 . bm1
-                one = b0 ^ bm1
-                two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
-                neg = b1 & ~(b0 & bm1)
                 m.d.sync += [zsh.eq(zsh << 2), mcnt.eq(mcnt - 1)]
-                for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
-                    mag = Signal(signed(pw), name=f"corr_mag_{name}")
-                    m.d.comb += mag.eq(Mux(two, v << 1, Mux(one, v, 0)))
-                    m.d.sync += acc.eq(_addsub((acc << 2)[:pw].as_signed(), mag, Const(0, 1), neg))
-            # a product wider than x, y is pre-shifted by a constant (bit-exact, see
-            # _corr_preshift); the shifter does the rest of corr.shift
-            pre = self._corr_preshift(corr, xw)
-            px, py = (acc_x >> pre), (acc_y >> pre)
+            bm1, b0, b1 = zsh[-3], zsh[-2], zsh[-1]          # top digit: b1 b0 . bm1
+            one = b0 ^ bm1
+            two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
+            neg = b1 & ~(b0 & bm1)
+            dneg = Signal(name="corr_dneg")
+            m.d.sync += dneg.eq(neg)
+            for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
+                dv = Signal(signed(pw), name=f"corr_dv_{name}")
+                vx = v.as_signed()
+                mag = Mux(two, vx << 1, Mux(one, vx, 0))
+                mag = Cat(mag, mag[-1].replicate(pw - len(mag)))        # sign-extended to pw
+                m.d.sync += dv.eq(mag ^ neg.replicate(pw))
+                acc_sum = em.sig(signed(pw), f"corr_sum_{name}",
+                                 (acc << 2)[:pw].as_signed() + dv + dneg)
+                with m.If(acc_clear):
+                    m.d.sync += acc.eq(0)
+                with m.Elif(acc_step):
+                    m.d.sync += acc.eq(acc_sum)
+                with m.If(acc_last):
+                    m.d.sync += R["xs" if name == "x" else "ys"].eq(acc_sum >> pre)
+        if has_csd:
+            # the first compensation term copies its source (x, y as the previous op left them:
+            # the slot before never writes it) in its shift cycle
+            with m.If(run & row["copy"] & (row["src"] == 0)):
+                m.d.sync += R["xs"].eq(R["x"])
+            with m.If(run & row["copy"] & (row["src"] == 1)):
+                m.d.sync += R["ys"].eq(R["y"])
 
         # ---- shift operand: the next slot's source as it will be at the end of this cycle ------
         # (a register that the adder writes this cycle comes from the adder; the products go
-        # through the shifter too, sign-extended: T(p, shift) is the same either way)
+        # through the shifter too, sign-extended: T(p, shift) is the same either way).  `sreg`
+        # holds 2v (the extra LSB becomes the rounding bit), masked by the slot's term enable and
+        # already shifted by the low bit of the slot's shift amount: the path from the adder
+        # (one LUT5 after the carry chain) has time to spare, the shifter has not.
         held = {0: R["x"], 1: R["y"]}
-        if has_csd:
+        if "xs" in R:
             held.update({2: R["xs"], 3: R["ys"]})
-        if corr is not None:
-            held.update({4: px, 5: py})
-        src_code = row_next["src"]
-        reg_val = R["x"]
+        W = xw + 1
+        rom_next = unpack(rom_q)
+        copies = max(1, -(-W // _SELECT_FANOUT))
+        en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
+        sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
+        # per source, the two pre-shift cases of its select (zero when the term is disabled),
+        # registered a cycle ahead from the ROM word of the slot after next (the same timing as
+        # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
+        hit_c, pre_c = [], []
+        for k in range(copies):
+            hk = Signal(name=f"sreg_hit_{k}", attrs={"keep": 1})
+            pk = Signal(name=f"sreg_pre_{k}", attrs={"keep": 1})
+            m.d.sync += [hk.eq(run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
+                                                ((rom_next["src"] == 1) & (row["dst"] == 2)))),
+                         pk.eq(sh_rom[0])]
+            hit_c.append(hk)
+            pre_c.append(pk)
+        terms = []
         for code, v in held.items():
-            if code:
-                reg_val = Mux(src_code == code, v, reg_val)
-        reg_val = em.sig(signed(xw), "sreg_held", reg_val)
-        # bypass select, registered a cycle ahead from the ROM word of the slot after next
-        rom_next = unpack(rp.data)
-        hit = Signal(name="sreg_hit")
-        m.d.sync += hit.eq(run & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
-                                  ((rom_next["src"] == 1) & (row["dst"] == 2))))
-        sreg = Signal(signed(xw), name="sreg")
-        m.d.sync += sreg.eq(Mux(hit, total_sum, reg_val))
-        # the adder's base: x, y or 0 (the first compensation term) -- one LUT per bit beside the
-        # term's inversion, from registered selects
-        m.d.sync += [a_zero.eq(row["zero"]), a_base_y.eq(row["dst"] == 2)]
+            v2 = Cat(Const(0, 1), v)
+            sel = []
+            for k in range(copies):
+                s0 = Signal(name=f"sreg_sel{code}_0_{k}", attrs={"keep": 1})
+                s1 = Signal(name=f"sreg_sel{code}_1_{k}", attrs={"keep": 1})
+                chosen = (rom_next["src"] == code) & en_rom
+                m.d.sync += [s0.eq(chosen & ~sh_rom[0]), s1.eq(chosen & sh_rom[0])]
+                sel.append((s0, s1))
+            tm_ = Signal(W, name=f"sreg_term{code}", attrs={"keep": 1})
+            m.d.comb += tm_.eq(Cat(*((v2[i] & sel[i * copies // W][0]) |
+                                     (v2[min(i + 1, W - 1)] & sel[i * copies // W][1])
+                                     for i in range(W))))
+            terms.append(tm_)
+        held_pre = Signal(W, name="sreg_held_pre", attrs={"keep": 1})
+        acc_or = terms[0]
+        for tm_ in terms[1:]:
+            acc_or = acc_or | tm_
+        m.d.comb += held_pre.eq(acc_or)
+
+        def pre_shift(v2, i):
+            """bit i of (2v >> low shift bit), arithmetic"""
+            return Mux(pre_c[i * copies // W], v2[min(i + 1, W - 1)], v2[i])
+
+        f2 = Cat(Const(0, 1), total_sum)
+        sreg = Signal(W, name="sreg")
+        m.d.sync += sreg.eq(Cat(*(Mux(hit_c[i * copies // W], pre_shift(f2, i), held_pre[i])
+                                  for i in range(W))))
+        # the adder's base for the next cycle: 0 (the first compensation term, the output
+        # rounding), the destination register, or -- when this cycle's add writes that same
+        # register -- the sum (one LUT after the carry chain; the selects are registered a cycle
+        # ahead from the ROM word of the next slot)
+        b_zero = Signal(name="base_zero")
+        b_y = Signal(name="base_y")
+        b_fwd = Signal(name="base_fwd")
+        m.d.sync += [b_zero.eq(row_next["zero"]), b_y.eq(row_next["dst"] == 2),
+                     b_fwd.eq(run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
+                              ~row_next["zero"])]
+        base_held = Signal(signed(xw), name="base_held", attrs={"keep": 1})
+        m.d.comb += base_held.eq(Mux(b_zero, 0, Mux(b_y, R["y"], R["x"])))
+        m.d.sync += a_base.eq(Mux(b_fwd, total_sum, base_held))
 
         # ---- shift stage ------------------------------------------------------------------------
-        if s.normalise:
-            # the shift amount, registered with the operand: guard + s in the output slot of x
-            sh = Signal(shbits, name="shift_amount")
-            m.d.sync += sh.eq(Mux(row_next["unnorm"], s_out, row_next["sh"]))
-            tb, rb = _var_term(sreg, sh, rnd)
-        else:
-            tb, rb = _var_term(sreg, row["sh"], rnd)
+        # The rest of the shift amount, registered with the operand (from the ROM word a cycle
+        # ahead, in copies): guard + s in the output slot of x in a normalising PE.
+        sh_next = Mux(row_next["unnorm"], s_out, row_next["sh"]) if s.normalise else row_next["sh"]
+        sh_c = []
+        for k in range(copies):
+            shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
+            m.d.sync += shk.eq(sh_next)
+            sh_c.append(shk)
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, keep_last=KEEP_LAST)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
-            # negative-index hyperbolic iterations: the term is v - T(v, sh), exact.  With one
-            # shift amount for all of them (hyperbolic_extension <= 1) T is a constant shift, so
-            # the subtraction runs beside the barrel shifter, not after it.
-            if len(neg_shifts) == 1:
-                ct, cr = _term(sreg, neg_shifts.pop(), rnd)
-                nt = em.sig(signed(xw), "neg_t", sreg - (ct + cr))
-            else:
-                nt = em.sig(signed(xw), "neg_t", sreg - (tb + rb))
+            # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
+            # constant shift (hyperbolic_extension <= 1), beside the barrel shifter (the ROM's
+            # shift amount of these slots is 0: sreg holds 2v unshifted)
+            if len(neg_shifts) != 1:
+                raise ValueError("internal: the serial PE supports one negative-index shift")
+            v = sreg[1:].as_signed()
+            ct, cr = _term(v, neg_shifts.pop(), rnd)
+            nt = em.sig(signed(xw), "neg_t", v - (ct + cr))
             tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
-        en = row["en"] & ~(row["rotonly"] & dec.vec)
-        if has_csd:
-            with m.If(run & row["copy"] & (row["src"] == 0)):
-                m.d.sync += R["xs"].eq(sreg)
-            with m.If(run & row["copy"] & (row["src"] == 1)):
-                m.d.sync += R["ys"].eq(sreg)
+        tm = em.sig(signed(xw), "term_masked", tb)
+        rm = em.sig(1, "rbit_masked", rb)
 
-        # Direction of the op, from the state it starts from.  With two slots per micro-rotation
-        # z is final a cycle early (it is updated in an op's first slot, the second adds 0), and
-        # in linear functions x never changes; only the sign of y can come from the adder in this
-        # cycle.  Everything is computed for both values of that sign bit from registers ("keep":
-        # a one-LUT select after the carry chain, which ABC, seeing all its inputs at time 0,
-        # would otherwise not keep).  Linear-only PEs have one slot per micro-rotation: there the
-        # sign of z comes from its adder too.
-        one_slot_rot = any(sl.zupd and (i + 1 == nslots or slots[i + 1].op != sl.op)
-                           for i, sl in enumerate(slots))
-        z_sign = zn[-1] if one_slot_rot else R["z"][-1]
+        # Direction of the op, from the state it starts from, applied to the term before it is
+        # registered (``a_t = T ^ sub``, ``a_r = rbit ^ sub``: the adder then has no LUT in front
+        # of its carry chain).  With two slots per micro-rotation z is final a cycle early in
+        # rotation (it is updated in an op's first slot), and in vectoring z is updated in the
+        # op's second slot, from the registered direction; in linear functions x never changes.
+        # Only the sign of y (vectoring) can come from the adder in this cycle.  Every value that
+        # depends on it is computed for both values of that sign bit from registers ("keep": a
+        # one-LUT select after the carry chain, which ABC, seeing all its inputs at time 0, would
+        # otherwise not keep).  Linear-only PEs have one slot per micro-rotation: there the sign
+        # of z (rotation) comes from its adder too, and z is updated in the op's only slot.
+        late = []
+        if "vectoring" in cfg.modes:
+            late.append(("ly", total_sum[-1]))
+        if one_slot_rot and "rotation" in cfg.modes:
+            late.append(("lz", z_sum[-1]))
 
-        def direction(ysign):
-            pos_now = Mux(dec.vec, ysign ^ (dec.is_f["linear"] & R["x"][-1]), ~z_sign)
-            pos_op = Mux(row["first"], pos_now, pos_hold)
-            return {"pos": pos_op, "sub": Mux(row["dir"], pos_op ^ row["inv"], row["neg"])}
+        def late_value(name, shape, fn):
+            """fn(ly, lz) -> value, for each value of the late sign bits (None: not late)."""
+            cands = {}
+            for bits in itertools.product((0, 1), repeat=len(late)):
+                kw = {n: Const(b, 1) for (n, _), b in zip(late, bits)}
+                sg = Signal(shape, name=name + "".join(f"_{n}{b}" for (n, _), b in zip(late, bits)),
+                            attrs={"keep": 1})
+                m.d.comb += sg.eq(fn(kw.get("ly"), kw.get("lz")))
+                cands[bits] = sg
 
-        dir0, dir1 = direction(Const(0, 1)), direction(Const(1, 1))
-        late = {}
-        for key in ("pos", "sub"):
-            # value if the sign of the new y is 1 / 0 (when y is not written: its register's sign)
-            u1 = Signal(name=f"{key}_y1", attrs={"keep": 1})
-            u0 = Signal(name=f"{key}_y0", attrs={"keep": 1})
-            y_old = Mux(R["y"][-1], dir1[key], dir0[key])
-            m.d.comb += [u1.eq(Mux(wy, dir1[key], y_old)), u0.eq(Mux(wy, dir0[key], y_old))]
-            late[key] = Mux(total_sum[-1], u1, u0)
+            def tree(prefix):
+                if len(prefix) == len(late):
+                    return cands[prefix]
+                return Mux(late[len(prefix)][1], tree(prefix + (1,)), tree(prefix + (0,)))
+            return tree(())
+
+        # helper flags registered a cycle ahead (from row_next and the shift stage's row): the
+        # add stage writes y next cycle; sub of the next slot for pos = 1 and pos = 0
+        wy_r = Signal(name="dir_wy")
+        sp1 = Signal(name="dir_sub_pos1")
+        sp0 = Signal(name="dir_sub_pos0")
+        m.d.sync += [wy_r.eq(run & (row["dst"] == 2)),
+                     sp1.eq(Mux(row_next["dir"], ~row_next["inv"], row_next["neg"])),
+                     sp0.eq(Mux(row_next["dir"], row_next["inv"], row_next["neg"]))]
+        xl = dec.is_f["linear"] & R["x"][-1]       # linear vectoring steers by sign(x) ^ sign(y)
+
+        def pos_now(ly, lz):
+            ysign = R["y"][-1] if ly is None else Mux(wy_r, ly, R["y"][-1])
+            zsign = R["z"][-1] if lz is None else Mux(a_act, lz, R["z"][-1])
+            return Mux(dec.vec, ysign ^ xl, ~zsign)
+
+        def pos_op(ly, lz, tag):
+            tag = f"{tag}_" + "".join("x" if v is None else str(v.value) for v in (ly, lz))
+            pn = Signal(name=f"pos_now_{tag}", attrs={"keep": 1})
+            m.d.comb += pn.eq(pos_now(ly, lz))
+            return Mux(row["first"], pn, pos_hold)
+
+        def sub_of(ly, lz, tag):
+            return Mux(pos_op(ly, lz, tag), sp1, sp0)
+
+        # a_t = T ^ sub: one LUT4 per bit after the shifter (T, the late sign, sub for either);
+        # sub in copies, each driving a part of the term's bits
+        nsub = max(1, -(-(xw + 1) // _SELECT_FANOUT))
+        subs = [late_value(f"sub{k}", 1, lambda ly, lz, k=k: sub_of(ly, lz, f"s{k}"))
+                for k in range(nsub)]
+        tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)] for i in range(xw + 1)))
+        zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
+        angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
+        if one_slot_rot:
+            zpos = late_value("zpos", 1, lambda ly, lz: pos_op(ly, lz, "z"))
+        else:
+            zpos = em.sig(1, "zpos", Mux(dec.vec, pos_hold, ~R["z"][-1]))
 
         # ---- control ------------------------------------------------------------------------
-        m.d.sync += [a_act.eq(run), pos_hold.eq(late["pos"]), a_t.eq(tb), a_r.eq(rb), a_en.eq(en),
+        m.d.sync += [a_act.eq(run), pos_hold.eq(late_value("pos", 1, lambda ly, lz: pos_op(ly, lz, "h"))),
+                     a_r.eq(tr[0]), a_t.eq(tr[1:].as_signed()),
                      a_dst.eq(Mux(run, row["dst"], 0)),
-                     a_sub.eq(late["sub"]), a_zsub.eq(late["pos"]),
-                     a_angle.eq(Mux(row["zupd"], arp.data.as_signed(), 0))]
+                     a_angle.eq(angle.as_unsigned() ^ zpos.replicate(zw)), a_zc.eq(zpos)]
 
-        # fold (two or three cycles) from the input registers, normalise (three cycles), output
-        # (one cycle) from the registers
+        # fold (two cycles) from the input registers, normalise (three cycles), output (one
+        # cycle) from the registers
         raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
-        fold1 = em.fold(raw["x"], raw["y"], raw["z"], R.get("f"), R.get("m"), "fold")
-        F1 = {}
-        for key in ("flip", "zadd", "inv", "ax", "by"):
-            if key in fold1:
-                F1[key] = Signal.like(fold1[key], name=f"fold_r_{key}")
-        st2 = {**fold1, **F1}
-        fold2 = em.fold2(st2, "fold2")
-        # -v as (v ^ flip) + flip: the inversion before the carry chain, not a select after it
-        # (the same value as fold2's Mux(flip, -v, v) in the x/y width); one chain for x (FOLD2)
-        # and then y (FOLD3) when the PE can flip at all
-        flips = serial_fold_flips(s)
-        in_fold3 = Signal(name="in_fold3")              # a register: the state is FOLD3
-        fold_v = Signal(signed(xw), name="fold_v")
-        m.d.comb += fold_v.eq(Mux(in_fold3, fold1["y"], fold1["x"]) if flips else fold1["x"])
-        fold_neg = em.sig(signed(xw), "fold_neg",
-                          _addsub(Const(0, signed(xw)), fold_v, Const(0, 1), F1["flip"]))
-        fold2["x"] = fold_neg
-        if not flips:
-            fold2["y"] = fold1["y"]
+        fold_s1, fold_s2, fold_load, fold_inv, fold_parts = self._serial_fold(m, em, raw, dec)
         if s.normalise:
-            # The shift of _Emit.normalise over two cycles: the OR o of the magnitudes is
-            # registered first; then s = 0 if o's top bit is set, else the leading zeros of the
-            # rest (= lz(o) - 1 without a subtraction), w - 2 for o = 0.
+            # The shift of _Emit.normalise: the OR o of the magnitudes of the folded x, y is
+            # registered by FOLD2 (for both fold cases, then selected); then (NORM1) s = 0 if o's
+            # top bit is set, else the leading zeros of the rest (= lz(o) - 1 without a
+            # subtraction), w - 2 for o = 0.
             g = s.guard
             norm_or = Signal(w, name="norm_or")
-            xi, yi = R["x"][g:].as_signed(), R["y"][g:].as_signed()
-            a_mag = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
-            b_mag = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
+
+            def mag_or(xv, yv, name):
+                xi, yi = xv[g:].as_signed(), yv[g:].as_signed()
+                a_mag = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
+                b_mag = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
+                sg = Signal(w, name=name, attrs={"keep": 1})
+                m.d.comb += sg.eq((a_mag | b_mag)[:w])
+                return sg
+
+            fp = fold_parts
+            X_ext = em.sig(signed(xw), "norm_x_in", fp["X"])
+            Y_ext = em.sig(signed(xw), "norm_y_in", fp["Y"])
+            norm_or_next = mag_or(X_ext, Y_ext, "norm_or_pos")
+            if "xn" in fp:
+                norm_or_next = Mux(fp["flip"], mag_or(fp["xn"], fp["yn"], "norm_or_neg"),
+                                   norm_or_next)
             lz_rest, rest_zero = _lzc(norm_or[:w - 1])
             cnt = Mux(norm_or[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
             norm = {"s": em.sig(len(R["s"]), "norm_s", Mux(dec.vec, cnt, 0))}
-        if s.normalise:
-            # one left shifter on a register of its own: x in NORM2, y in PRIME (the first slot
-            # reads x)
+            # one left shifter on registers of its own, in two pipelined steps (by s[:3], then
+            # by s[3:] * 8): x in NORM2 / NORM3, y in NORM3 / PRIME (the first slot reads x)
             nsrc = Signal(signed(xw), name="norm_src")
-            norm2 = em.normalise2({**R, "x": nsrc, "y": nsrc}, "norm2")
+            nmid = Signal(signed(xw), name="norm_mid")
+            nlo = R["s"][:3]
+            nhi = R["s"][3:]
+            norm_a = em.sig(signed(xw), "norm_step1", nsrc << nlo)
+            norm_b = em.sig(signed(xw), "norm_step2",
+                            (nmid << Cat(Const(0, 3), nhi)) if len(nhi) else nmid)
         # x and y rounded by the loop's last slots: the output stage's rounding of (v << guard)
         # is v itself (no adder), its overflow test is the same on the same bits.  (x written by
         # no slot is the input << guard: its rounding needs no adder either.)
@@ -891,81 +1050,184 @@ class CordicPE(wiring.Component):
 
         m.d.comb += self.i.ready.eq(0)
         m.d.sync += sc.eq(0)
+        # The input registers load in every cycle of IDLE and HOLD (a flag register of its own:
+        # its enable is not decoded from the state and the handshake); the cycle of the
+        # handshake is the last one.
+        accepting = Signal(init=1, name="accepting")
+        m.d.sync += accepting.eq(0)
+        with m.If(accepting):
+            m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
         with m.FSM(name="ctl"):
             def take_input():
                 m.d.comb += self.i.ready.eq(1)
+                m.d.sync += accepting.eq(~self.i.valid)
                 with m.If(self.i.valid):
-                    m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
                     if runtime_f:
                         m.d.sync += R["f"].eq(p.function)
                     if cfg.mode == "runtime":
                         m.d.sync += R["m"].eq(p.mode)
                     m.next = "FOLD1"
 
+            # the ROM address is a register: 1 in the cycle before PRIME (rom_q = ROM[0] then:
+            # address 0 outside the loop), set by the state before that, which is fixed per PE
+            pre_start = "NORM2" if s.normalise else "FOLD1"
+
             def start_run():
-                m.d.sync += sc.eq(1)                     # row_next = ROM[0] now
+                m.d.sync += sc.eq(2)
                 m.next = "PRIME"
 
             with m.State("IDLE"):
                 take_input()
             with m.State("FOLD1"):
-                m.d.sync += [F1[k].eq(fold1[k]) for k in F1]
+                m.d.sync += fold_s1
+                if pre_start == "FOLD1":
+                    m.d.sync += sc.eq(1)
                 m.next = "FOLD2"
             def after_fold():
                 if s.normalise:
-                    m.next = "NORM0"
+                    m.d.sync += norm_or.eq(norm_or_next)
+                    m.next = "NORM1"
                 else:
                     start_run()
 
             with m.State("FOLD2"):
-                for key in ("x", "z") if flips else ("x", "y", "z"):
-                    load(key, fold2[key])
-                m.d.sync += R["inv"].eq(fold2["inv"])
-                if flips:
-                    m.d.sync += in_fold3.eq(1)
-                    m.next = "FOLD3"
-                else:
-                    after_fold()
-            if flips:
-                with m.State("FOLD3"):
-                    m.d.sync += in_fold3.eq(0)
-                    load("y", fold_neg)
-                    after_fold()
+                for key in ("x", "y", "z"):
+                    load(key, fold_load[key])
+                m.d.sync += fold_s2
+                after_fold()
             if s.normalise:
-                with m.State("NORM0"):
-                    m.d.sync += norm_or.eq((a_mag | b_mag)[:w])
-                    m.next = "NORM1"
                 with m.State("NORM1"):
                     m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"])]
                     m.next = "NORM2"
                 with m.State("NORM2"):
-                    load("x", norm2["x"])
-                    m.d.sync += [nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard)]
+                    m.d.sync += [nmid.eq(norm_a), nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard),
+                                 sc.eq(1)]
+                    m.next = "NORM3"
+                with m.State("NORM3"):
+                    load("x", norm_b)
+                    m.d.sync += nmid.eq(norm_a)
                     start_run()
             with m.State("PRIME"):
+                m.d.sync += R["inv"].eq(fold_inv)
                 if s.normalise:
-                    load("y", norm2["x"])
+                    load("y", norm_b)
                 # sreg loads the first slot's operand, written by the state before
-                m.d.sync += sc.eq(2)
+                m.d.sync += sc.eq(3)
                 m.next = "RUN"
             with m.State("RUN"):
                 m.d.comb += run.eq(1)
                 m.d.sync += sc.eq(sc + 1)
-                with m.If(sc == nslots + 1):
+                with m.If(sc == nslots + 2):
                     m.next = "DRAIN"
             with m.State("DRAIN"):
                 m.next = "OUT2"
             with m.State("OUT2"):
                 m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
                              self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"]),
-                             self.o.valid.eq(1)]
+                             self.o.valid.eq(1), accepting.eq(1)]
                 m.next = "HOLD"
             with m.State("HOLD"):
+                m.d.sync += accepting.eq(1)
                 with m.If(self.o.ready):
                     m.d.sync += self.o.valid.eq(0)
                     m.next = "IDLE"
                     take_input()
         return m
+
+    def _serial_fold(self, m, em, raw, dec):
+        """The fold of :meth:`_Emit.fold` / :meth:`_Emit.fold2` (the same values, see the model)
+        re-timed for the serial PE: every cycle is a register -> [LUT] -> carry chain ->
+        [LUT] -> register path at most.
+
+        FOLD1 registers, from the input registers, each comparison of z with a constant, ``z +- pi``,
+        ``-x``, ``-y`` and the operands of the vectoring checks; FOLD2 loads x, y, z (selects of
+        FOLD1 registers) and registers the parts of ``invalid`` (and the hyperbolic ratio
+        differences); PRIME loads ``invalid``, which only the output stage reads.
+
+        Returns ``(stage1, stage2, loads, inv)``: sync assignments of FOLD1 and FOLD2, the values
+        FOLD2 loads into x, y, z, and the ``invalid`` value PRIME loads.
+        """
+        cfg, s = self.config, self.config.schedule
+        g, gz, xw, zw = s.guard, s.zguard, s.xw, s.zw
+        x, y, z = raw["x"], raw["y"], raw["z"]
+        X = Cat(Const(0, g), x).as_signed()
+        Y = Cat(Const(0, g), y).as_signed()
+        Z = Cat(Const(0, gz), z).as_signed()
+        vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
+        stage1, stage2 = [], []
+
+        def reg1(name, shape, value):
+            r = Signal(shape, name=f"fold_{name}")
+            stage1.append(r.eq(value))
+            return r
+
+        def reg2(name, shape, value):
+            r = Signal(shape, name=f"fold2_{name}")
+            stage2.append(r.eq(value))
+            return r
+
+        zc = signed(zw)
+        loads = {"x": X, "y": Y, "z": Z}
+        rot_circ = "rotation" in cfg.modes and "circular" in cfg.functions
+        vec_flip = "vectoring" in cfg.modes and bool(set(cfg.functions) - {"linear"})
+        big = small = Const(0, 1)
+        if rot_circ:
+            big = ~vec & circ & reg1("gt_half_pi", 1, Z > s.half_pi_q)
+            small = ~vec & circ & reg1("lt_half_pi", 1, Z < -s.half_pi_q)
+        negv = vec & x[-1] & ~lin
+        if rot_circ or vec_flip:
+            flip = big | small | negv
+            xn = reg1("xn", signed(xw), -X)
+            yn = reg1("yn", signed(xw), -Y)
+            loads["x"] = Mux(flip, xn, X)
+            loads["y"] = Mux(flip, yn, Y)
+        if "circular" in cfg.functions:
+            # z + zadd: zadd = -pi (big), +pi (small, circular vectoring with x < 0 <= y), -pi
+            # (circular vectoring with x, y < 0), else 0
+            zp = reg1("z_plus_pi", zc, Z + s.pi_q)
+            zm = reg1("z_minus_pi", zc, Z - s.pi_q)
+            plus = small | (negv & circ & ~y[-1])
+            minus = negv & circ
+            loads["z"] = Mux(big, zm, Mux(plus, zp, Mux(minus, zm, Z)))
+        inv = dec.code3
+        inv2 = Const(0, 1)
+        if "rotation" in cfg.modes:
+            # |z after the fold| > zlim  <=>  |z| > zlim + pi (circular; zlim > pi/2), |z| > zlim
+            rl = Const(0, 1)
+            for fn in cfg.functions:
+                lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
+                out = reg1(f"zlim_{fn}", 1, (Z > lim) | (Z < -lim))
+                rl = rl | (dec.is_f[fn] & out)
+            inv = inv | (~vec & rl)
+        if "vectoring" in cfg.modes:
+            x0 = reg1("x_zero", 1, x == 0)
+            if "circular" in cfg.functions:
+                y0 = reg1("y_zero", 1, y == 0)
+                inv = inv | (vec & circ & x0 & y0)
+
+            def ratio_ok(e1, e2):
+                """sign cases of e1 = p - q, e2 = p + q (p has the sign of x): |q| <= |p|"""
+                return Mux(X[-1], (e1 <= 0) & (e2 <= 0), (e1 >= 0) & (e2 >= 0))
+
+            if "linear" in cfg.functions:
+                # 2|x| >= |y|
+                d1 = reg1("lin_d1", signed(xw + 2), 2 * X - Y)
+                d2 = reg1("lin_d2", signed(xw + 2), 2 * X + Y)
+                inv2 = inv2 | (vec & lin & (x0 | ~reg2("lin_ok", 1, ratio_ok(d1, d2))))
+            if "hyperbolic" in cfg.functions:
+                a, b = s.hyp_ratio          # a = 2^p (+-) 2^q, b likewise: one adder each
+                ax = reg1("ax", signed(xw + a.bit_length() + 1), _times_const(X, a))
+                by = reg1("by", signed(xw + b.bit_length() + 1), _times_const(Y, b))
+                wd = max(len(ax), len(by)) + 1
+                e1 = reg2("hyp_e1", signed(wd), ax - by)
+                e2 = reg2("hyp_e2", signed(wd), ax + by)
+                inv = inv | (vec & hyp & x0)
+                inv2 = inv2 | (vec & hyp & ~ratio_ok(e1, e2))
+        parts = {"X": X, "Y": Y}
+        if rot_circ or vec_flip:
+            parts.update(xn=xn, yn=yn, flip=flip)
+        # (the terms from FOLD2 registers join in PRIME)
+        return stage1, stage2, loads, reg2("inv", 1, inv) | inv2, parts
 
     @staticmethod
     def _max_shift(s):
@@ -989,7 +1251,7 @@ class CordicPE(wiring.Component):
                              f"does not fit the {xw}-bit serial datapath")
         return k
 
-    _SRC = {None: 0, "x": 0, "y": 1, "xs": 2, "ys": 3, "px": 4, "py": 5}
+    _SRC = {None: 0, "x": 0, "y": 1, "xs": 2, "ys": 3, "px": 2, "py": 3}
     _DST = {None: 0, "x": 1, "y": 2}
 
     def _slot_row(self, slot, fname):
@@ -998,7 +1260,7 @@ class CordicPE(wiring.Component):
         s = self.config.schedule
         row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
                "rotonly": 0, "first": 0, "copy": 0, "zero": 0, "mload": 0, "unnorm": 0,
-               "zupd": 0, "aidx": 0}
+               "zupd": 0, "zupdv": 0, "aidx": 0}
         if slot is None or slot.op < 0 and not slot.out:
             return row
         if slot.out:                # v = 0 + T(v, guard), x: T(x, guard + s) when normalising
@@ -1010,11 +1272,12 @@ class CordicPE(wiring.Component):
         op = s.ops[slot.op]
         row.update(src=self._SRC[slot.src], dst=self._DST[slot.dst], first=int(slot.first),
                    copy=int(slot.copy), zero=int(slot.zero), mload=int(slot.mload),
-                   zupd=int(slot.zupd))
-        if slot.zupd:
+                   zupd=int(slot.zupd), zupdv=int(slot.zupd_vec))
+        if slot.zupd or slot.zupd_vec:
             row["aidx"] = sum(o.kind == "rot" for o in s.ops[:slot.op])
         if op.kind == "rot":
-            row["sh"] = min(op.shift, s.xw)
+            # a negative-index iteration's term has a constant shift of its own (sreg unshifted)
+            row["sh"] = 0 if op.negative else min(op.shift, s.xw)
             row["negt"] = int(op.negative)
             if fname in op.angle:
                 if slot.dst == "x":     # x -= m sigma T(y): m = 0 (linear) writes nothing

@@ -39,7 +39,7 @@ from hdl.cordic_config import M_OF
 
 __all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
-           "serial_mul_digits", "serial_fold_flips"]
+           "serial_mul_digits"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -506,7 +506,9 @@ class SerialSlot:
     compensation sources ``xs``/``ys``, the correction products ``px``/``py``, or None), ``dst`` the
     register the one shared adder writes one cycle later with that term (None: no write).
     ``first``: the op's first slot (the direction sigma of a micro-rotation is latched here, from
-    the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot;
+    the state the op starts from); ``zupd``: the z update of a micro-rotation is in this slot in a
+    rotation sample (its first slot: the next op's direction needs the new z), ``zupd_vec``: in a
+    vectoring sample (its last slot: the direction is registered by then);
     ``copy``/``zero``: the first compensation term copies its source to ``xs``/``ys`` and starts
     the accumulator at zero; ``mload``: the correction multiplier's operands are loaded;
     ``out``: the output rounding through the same shifter and adder, ``v = T(v, guard)``
@@ -518,6 +520,7 @@ class SerialSlot:
     dst: object = None
     first: bool = False
     zupd: bool = False
+    zupd_vec: bool = False
     copy: bool = False
     zero: bool = False
     mload: bool = False
@@ -542,7 +545,8 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
     (always possible: the two slots of an op read different registers).  The correction's ``mul``
     op loads the multiplier operands (the values the registers hold after the previous slot's
     adder, so no bubble) and waits one slot per radix-4 digit of the residual angle
-    (:func:`serial_mul_digits`) and one more for the product.  A term that is zero for every
+    (:func:`serial_mul_digits`) and two more (the first digit's multiple is registered before
+    the first accumulator step; the products are written to the source registers).  A term that is zero for every
     function of the config (``x -= m ...`` with m = 0: linear-only PEs) has no slot.
 
     ``normalise``: the PE shifts y left in the cycle before the loop (its one left shifter does x
@@ -553,8 +557,9 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
     for i, op in enumerate(ops):
         if op.kind == "corr" and op.part == "mul":
             slots.append(SerialSlot(i, mload=True))
-            # one cycle per digit, one to move the product into the shift operand register
-            slots += [SerialSlot(i) for _ in range(serial_mul_digits(op) + 1)]
+            # one cycle per digit, one to register the first digit's multiple, one to move the
+            # products into the shift operand's source registers
+            slots += [SerialSlot(i) for _ in range(serial_mul_digits(op) + 2)]
             last = None
             continue
         if op.kind == "rot":
@@ -578,6 +583,7 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
         for k, (src, dst) in enumerate(pair):
             first_csd = op.kind == "csd" and op.first
             slots.append(SerialSlot(i, src, dst, first=k == 0, zupd=op.kind == "rot" and k == 0,
+                                    zupd_vec=op.kind == "rot" and k == len(pair) - 1,
                                     copy=first_csd, zero=first_csd))
         last = pair[-1][1]
     # Only registers that the shifter reads anyway (else the output stage's own rounding adder
@@ -597,27 +603,18 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
     return tuple(slots)
 
 
-def serial_fold_flips(sched):
-    """True when the fold can negate x and y (circular rotation, circular or hyperbolic
-    vectoring); the serial PE then negates them one after the other on one carry chain."""
-    fns = set(sched.functions)
-    return ("rotation" in sched.modes and "circular" in fns) or \
-        ("vectoring" in sched.modes and bool(fns - {"linear"}))
-
-
 def serial_latency(sched):
     """Cycles from input handshake to output valid of the word-serial PE (= its period).
 
-    accept (raw inputs registered), fold stage 1, fold stage 2 (x, z), [fold stage 3 (y), when the
-    fold can negate x and y: :func:`serial_fold_flips`], [normalise: OR of the
-    magnitudes, leading-zero count, shift x],
+    accept (raw inputs registered), fold stage 1 (comparisons, z +- pi, -x, -y registered), fold
+    stage 2 (x, y, z loaded), [normalise: OR of the magnitudes, leading-zero count, shift x],
     one cycle to load the first shift operand [and shift y], one cycle per slot (shifter; the
     last slots round x and y), one to drain the adder, check and register the outputs; the next
     sample is accepted in the cycle the result is taken.
     """
     n = 1 if sched.normalise else 0
     slots = serial_slots(sched.ops, sched.functions, sched.normalise, "rotation" in sched.modes)
-    fold = 3 if serial_fold_flips(sched) else 2
+    fold = 2
     return 1 + fold + 3 * n + 1 + len(slots) + 1 + 1
 
 
