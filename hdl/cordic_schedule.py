@@ -295,10 +295,12 @@ def _ops_with_compensation(config, rot, gain, F):
     ops = [("rot", s, act, neg) for s, act, neg in rot]
     if set(functions) == {"linear"}:
         return ops, comp_scale                  # K = 1: nothing to compensate
-    if config.compensation == "multiply":
+    if config.compensation == "multiply" and config.architecture == "unrolled":
         # 1/K as a product of trailing factors (1 + gamma_k 2^-k) (ScaleOp, eq. 10): one adder per
         # coordinate and factor, nothing else held -- the CSD sum below needs copies of x and y
-        # beside its accumulators in every stage (twice the registers) for a similar adder count
+        # beside its accumulators in every stage (twice the registers) for a similar adder count.
+        # (The serial PE keeps the CSD sum: its slot plan and measured figures are built on it;
+        # the product form would also run there -- 8 instead of 11 terms at 24 bits.)
         gammas = {}
         tol = 2.0 ** -(config.width + 5)          # rho * 2^(width-1) <= 1/64 LSB
         for f in functions:
@@ -308,7 +310,7 @@ def _ops_with_compensation(config, rot, gain, F):
             gammas[f], comp_scale[f] = _gamma_search(1.0 / gain[f], tuple(range(1, F + 3)), tol)
         for k in sorted(set(k for f in functions for k in gammas[f])):
             ops.append(("scale", k, {f: gammas[f].get(k, 0) for f in functions}, False))
-    elif config.compensation == "csd":     # the former "multiply"; CordicConfig does not offer it
+    elif config.compensation in ("multiply", "csd"):   # "csd": not offered by CordicConfig
         per_f = {}
         for f in functions:
             terms, val = _csd_terms(1.0 / gain[f], F + 2)
