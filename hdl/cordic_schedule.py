@@ -18,10 +18,10 @@ bits; z internal: ``zw`` bits, ``Fz = frac + zguard`` fraction bits):
    ``(x ^ x>>sign) | (y ^ y>>sign)``, at most ``width - 2``) so that the iterations always see a
    vector of full magnitude; the shift is undone on the x output.
 3. the **ops**: micro-rotations :class:`RotOp` (eq. 7/8), interleaved (``compensation=
-   "interleaved"``) or trailing (``"multiply"``: 1/K as a product of factors) normalisation factors
-   :class:`ScaleOp` (eq. 10/11), the residual-angle correction :class:`CorrOp` (rotation), and the
-   CSD constant-multiply terms :class:`CsdOp` (``"csd"``, the former ``"multiply"``; not offered by
-   :class:`hdl.cordic_config.CordicConfig`).
+   "interleaved"``) or trailing (``"multiply"``, unrolled PE: 1/K as a product of factors)
+   normalisation factors :class:`ScaleOp` (eq. 10/11), the residual-angle correction
+   :class:`CorrOp` (rotation), and the CSD constant-multiply terms :class:`CsdOp` (``"multiply"``
+   in the serial PE).
 4. **output**: round the internal values to the port format, ``invalid`` on overflow.
 
 Rounding of every shifted term ``T(v, s)``: ``v >> s`` (truncate) or ``(v >> s) + bit(v, s-1)``
