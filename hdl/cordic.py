@@ -218,15 +218,37 @@ class _Emit:
         return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name,
                        sub_inv=sub_inv)
 
+    def gt(self, v, c, name):
+        """``v > c`` for a constant c; on ECP5 the sign of ``c - v`` from one CCU2C chain's sum
+        output (a compare's carry out would need one more cell to leave the chain)."""
+        if not is_ecp5(self.platform):
+            return v > c
+        w = max(len(v), abs(c).bit_length() + 1) + 1      # c - v cannot overflow
+        d = self.addsub(Const(c, signed(w)), v, 0, 1, None, w, name)
+        return d[-1]
+
+    def lt(self, v, c, name):
+        """``v < c`` for a constant c (see :meth:`gt`): the sign of ``v - c``."""
+        if not is_ecp5(self.platform):
+            return v < c
+        w = max(len(v), abs(c).bit_length() + 1) + 1
+        d = self.addsub(v, Const(c, signed(w)), 0, 1, None, w, name)
+        return d[-1]
+
     def sig(self, shape, name, value):
         sg = Signal(shape, name=name)
         self.m.d.comb += sg.eq(value)
         return sg
 
     # fold: range reduction + domain checks, as two stages of one carry chain each -----------------
-    def fold(self, x, y, z, f, mcode, prefix):
+    def fold(self, x, y, z, f, mcode, prefix, split=False):
         """Stage 1: every comparison on the raw inputs (in parallel), and a*x for the hyperbolic
-        vectoring check.  Equivalent, exactly, to checking the folded values (see the model)."""
+        vectoring check.  Equivalent, exactly, to checking the folded values (see the model).
+
+        ``split`` (the unrolled PE): the fold conditions are returned as they are (``c_big``,
+        ``c_small``, ``c_negv``, ``c_ypos``) and :meth:`fold1b` combines them into ``flip`` and
+        ``zadd`` one register stage later, so that no compare chain feeds the flip register's
+        OR (and its fan-out to the negation chains) in the same cycle."""
         s, cfg = self.s, self.cfg
         g, gz, xw, zw = s.guard, s.zguard, s.xw, s.zw
         dec = _Decode(cfg, f, mcode)
@@ -235,22 +257,52 @@ class _Emit:
         Z = Cat(Const(0, gz), z).as_signed()
         vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
         st = {"x": X, "y": Y, "z": Z}
-        big = ~vec & circ & (Z > s.half_pi_q)
-        small = ~vec & circ & (Z < -s.half_pi_q)
+        big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big")
+        small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small")
         negv = vec & x[-1] & ~lin
+        if split:
+            for key, val in (("c_big", big), ("c_small", small), ("c_negv", negv),
+                             ("c_ypos", ~y[-1])):
+                st[key] = self.sig(1, f"{prefix}_{key}", val)
+            return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
+        self._fold_flip(st, big, small, negv, circ, ~y[-1], prefix)
+        return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
+
+    def fold1b(self, st, prefix):
+        """The flip and z pre-add of the fold from the registered conditions (see :meth:`fold`)."""
+        dec = self.decode(st)
+        out = {k: v for k, v in st.items() if not k.startswith("c_")}
+        self._fold_flip(out, st["c_big"], st["c_small"], st["c_negv"], dec.is_f["circular"],
+                        st["c_ypos"], prefix)
+        return out
+
+    def _fold_flip(self, st, big, small, negv, circ, ypos, prefix):
+        s = self.s
         st["flip"] = self.sig(1, f"{prefix}_flip", big | small | negv)
-        zc = signed(zw)
+        if is_ecp5(self.platform):
+            # a second flip register for y's chain (each drives 2 x 17 CCU2C inputs): "keep"
+            # and a different (equivalent) expression so that Yosys does not merge the two
+            fy = Signal(name=f"{prefix}_flipy", attrs={"keep": 1})
+            self.m.d.comb += fy.eq(~(~big & ~small & ~negv))
+            st["flipy"] = fy
+        zc = signed(s.zw)
         zadd = Mux(big, Const(-s.pi_q, zc),
-                   Mux(small | (negv & circ & ~y[-1]), Const(s.pi_q, zc),
+                   Mux(small | (negv & circ & ypos), Const(s.pi_q, zc),
                        Mux(negv & circ, Const(-s.pi_q, zc), Const(0, zc))))
         st["zadd"] = self.sig(zc, f"{prefix}_zadd", zadd)
+
+    def _fold_checks(self, st, dec, x, y, X, Y, Z, f, mcode, prefix):
+        s, cfg = self.s, self.cfg
+        xw = s.xw
+        vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
         inv = dec.code3
         if "rotation" in cfg.modes:
             # |z after the fold| > zlim  <=>  |z| > zlim + pi (circular; zlim > pi/2), |z| > zlim
             rl = 0
             for fn in cfg.functions:
                 lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
-                rl = rl | (dec.is_f[fn] & ((Z > lim) | (Z < -lim)))
+                rl = rl | (dec.is_f[fn] & (self.gt(Z, lim, f"{prefix}_over_{fn}") |
+                                           self.lt(Z, -lim, f"{prefix}_under_{fn}")))
             inv = inv | (~vec & rl)
         if "vectoring" in cfg.modes:
             if "circular" in cfg.functions:
@@ -277,11 +329,12 @@ class _Emit:
         s, cfg = self.s, self.cfg
         dec = self.decode(st)
         X, Y, Z, flip = st["x"], st["y"], st["z"], st["flip"]
-        out = {k: v for k, v in st.items() if k not in ("flip", "zadd", "ax", "by")}
+        out = {k: v for k, v in st.items() if k not in ("flip", "flipy", "zadd", "ax", "by")}
         if is_ecp5(self.platform):
             # -v as 0 + (v ^ flip) + flip: one CCU2C chain, no LUT before or select after it
             out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x")
-            out["y"] = self.addsub(Const(0, 1), Y, 0, flip, None, s.xw, f"{prefix}_y")
+            out["y"] = self.addsub(Const(0, 1), Y, 0, st.get("flipy", flip), None, s.xw,
+                                   f"{prefix}_y")
         else:
             out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
             out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
@@ -308,9 +361,11 @@ class _Emit:
         a = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
         b = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
         o = self.sig(w, f"{prefix}_or", (a | b)[:w])
-        lz, zero = _lzc(o)                 # log-depth leading-zero count
+        # max(lz(o) - 1, 0) (w - 2 for o = 0) without a subtraction after the log-depth count:
+        # 0 if o's top bit is set, else the leading zeros of the rest
+        lz_rest, rest_zero = _lzc(o[:w - 1])
         sbits = max(1, (w - 2).bit_length())
-        cnt = Mux(zero, w - 2, Mux(lz == 0, 0, lz - 1))
+        cnt = Mux(o[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
         out = dict(st)
         out["s"] = self.sig(sbits, f"{prefix}_s", Mux(dec.vec, cnt, 0))
         return out
@@ -513,8 +568,8 @@ class CordicPE(wiring.Component):
             pre = f"st{k}"
             done = {}                # values that are registers already (the DSP products)
             if stage == "fold":
-                st = em.fold(p.x, p.y, p.z, f, mc, pre)
-            elif stage in ("fold2", "normalise", "normalise2", "output", "output2"):
+                st = em.fold(p.x, p.y, p.z, f, mc, pre, split="fold1b" in s.stages)
+            elif stage in ("fold1b", "fold2", "normalise", "normalise2", "output", "output2"):
                 st = getattr(em, stage)(st, pre)
             elif stage == "output3":
                 out = em.output3(st, pre)

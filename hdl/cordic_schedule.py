@@ -17,9 +17,11 @@ bits; z internal: ``zw`` bits, ``Fz = frac + zguard`` fraction bits):
 2. **normalise** (vectoring only): x and y are shifted left by ``s`` (leading-zero count of
    ``(x ^ x>>sign) | (y ^ y>>sign)``, at most ``width - 2``) so that the iterations always see a
    vector of full magnitude; the shift is undone on the x output.
-3. the **ops**: micro-rotations :class:`RotOp` (eq. 7/8), interleaved or trailing normalisation
-   factors :class:`ScaleOp` (eq. 10/11), the residual-angle correction :class:`CorrOp` (rotation),
-   constant-multiply terms :class:`CsdOp`.
+3. the **ops**: micro-rotations :class:`RotOp` (eq. 7/8), interleaved (``compensation=
+   "interleaved"``) or trailing (``"multiply"``, unrolled PE: 1/K as a product of factors)
+   normalisation factors :class:`ScaleOp` (eq. 10/11), the residual-angle correction
+   :class:`CorrOp` (rotation), and the CSD constant-multiply terms :class:`CsdOp` (``"multiply"``
+   in the serial PE).
 4. **output**: round the internal values to the port format, ``invalid`` on overflow.
 
 Rounding of every shifted term ``T(v, s)``: ``v >> s`` (truncate) or ``(v >> s) + bit(v, s-1)``
@@ -293,7 +295,22 @@ def _ops_with_compensation(config, rot, gain, F):
     ops = [("rot", s, act, neg) for s, act, neg in rot]
     if set(functions) == {"linear"}:
         return ops, comp_scale                  # K = 1: nothing to compensate
-    if config.compensation == "multiply":
+    if config.compensation == "multiply" and config.architecture == "unrolled":
+        # 1/K as a product of trailing factors (1 + gamma_k 2^-k) (ScaleOp, eq. 10): one adder per
+        # coordinate and factor, nothing else held -- the CSD sum below needs copies of x and y
+        # beside its accumulators in every stage (twice the registers) for a similar adder count.
+        # (The serial PE keeps the CSD sum: its slot plan and measured figures are built on it;
+        # the product form would also run there -- 8 instead of 11 terms at 24 bits.)
+        gammas = {}
+        tol = 2.0 ** -(config.width + 5)          # rho * 2^(width-1) <= 1/64 LSB
+        for f in functions:
+            if f == "linear":
+                gammas[f] = {}
+                continue
+            gammas[f], comp_scale[f] = _gamma_search(1.0 / gain[f], tuple(range(1, F + 3)), tol)
+        for k in sorted(set(k for f in functions for k in gammas[f])):
+            ops.append(("scale", k, {f: gammas[f].get(k, 0) for f in functions}, False))
+    elif config.compensation in ("multiply", "csd"):   # "csd": not offered by CordicConfig
         per_f = {}
         for f in functions:
             terms, val = _csd_terms(1.0 / gain[f], F + 2)
@@ -454,7 +471,9 @@ def _assemble(config, guard, zguard):
     # has more than one carry chain in series.
     sched.steps = [[i] for i in range(len(ops))]
     k = config.stages_per_register
-    stages = ["fold", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
+    # the fold: compares (fold), their combination into flip / z pre-add (fold1b: no compare chain
+    # feeds the flip register, which fans out to the negation chains), negation and z add (fold2)
+    stages = ["fold", "fold1b", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
     # The correction's products take two register stages of their own (operand registers, product
     # registers: a MULT18X18D's input and output registers on ECP5, so that no carry chain or
     # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op], "mul2".
