@@ -76,7 +76,9 @@ class CordicConfig:
         Unrolled only: micro-rotations (or compensation steps) per register stage, 1..8.
     compensation : str
         ``"none"`` (x, y leave scaled by the gain :meth:`gain`), ``"multiply"`` (constant multiply by
-        1/K as canonic-signed-digit shift-adds after the iterations) or ``"interleaved"`` (the paper's
+        1/K after the iterations: in the unrolled PE a product of a few factors (1 + g 2^-k),
+        ``x += g (x >> k)``, one carry chain each and no copy of the source -- 8 at 24 bits; in the
+        serial PE a canonic-signed-digit sum of shifted terms of the source, one slot each) or ``"interleaved"`` (the paper's
         normalisation factors (1 + gamma_i 2^-i), eq. 10/11, gamma_i in {-1, 0, 1} chosen offline).
     rounding : str
         ``"nearest"`` (round half up) or ``"truncate"`` (floor) of every shifted term and the outputs.
