@@ -403,7 +403,7 @@ def _ik_pe_budget(cfg, lsb):
         out["guard"] = auto_guard(cfg.replace(iterations=cfg.n_iterations), lsb)
         cfg = cfg.replace(guard=out["guard"])
     if auto_n:
-        out["iterations"] = auto_iterations(cfg, lsb)
+        out["iterations"] = _dsp18_iterations(cfg, auto_iterations(cfg, lsb))
         # the rounding contribution depends on the op list (the iteration count, the
         # compensation factors chosen for its gain): settle the guard on the final count
         for _ in range(3):
@@ -414,8 +414,35 @@ def _ik_pe_budget(cfg, lsb):
                 break
             out["guard"] = g
             cfg = cfg.replace(guard=g)
-            out["iterations"] = auto_iterations(cfg, lsb)
+            out["iterations"] = _dsp18_iterations(cfg, auto_iterations(cfg, lsb))
     return out
+
+
+#: Widest operands of one DSP multiplier (ECP5 MULT18X18D, and the 18 x 18 of most FPGA families).
+DSP_OPERAND_BITS = 18
+
+
+def _dsp18_iterations(cfg, n, extra=3):
+    """The fewest micro-rotations ``>= n`` (at most ``n + extra``) whose residual-angle correction
+    multiplies operands of at most :data:`DSP_OPERAND_BITS` bits (``n`` when none does, the CCM
+    has no correction, or its PE is serial: its multiplier is a radix-4 Booth loop): one more micro-rotation halves the residual angle, which takes a bit off
+    both operands.  A wider product is no single DSP multiplier: Yosys splits it over DSPs and
+    fabric adders, unregistered -- the IK's circular CCMs (Q3.21, guard 5) ran 85.9 MHz at 13
+    micro-rotations (19 x 19-bit products) and 234.4 MHz, with fewer cells, at 14
+    (`robocordic synth cordic --frac 21 --guard 5 --iterations 13|14 --flow-control none --io shell`)."""
+    if cfg.architecture != "unrolled":
+        return n
+    for k in range(n, n + extra + 1):
+        try:
+            sched = cfg.replace(iterations=k).schedule
+        except ValueError:           # beyond the configuration's iteration range
+            break
+        muls = [op for op in sched.ops if op.kind == "corr" and op.part == "mul"]
+        if not muls:
+            return n
+        if all(op.zbits <= DSP_OPERAND_BITS and sched.xw - op.t <= DSP_OPERAND_BITS for op in muls):
+            return k
+    return n
 
 
 def graph_plan_nodes(graph):
