@@ -129,3 +129,25 @@ def test_ik_pe_budget_automatic_and_explicit():
                           base_config=CordicConfig(width=24, iterations=24, guard=6))
     assert {(n.config.iterations, n.config.guard) for n in fixed.ccms
             if n.config.function != "hyperbolic"} == {(24, 6)}
+
+
+def test_unrolled_ccm_corrections_fit_one_dsp_multiplier():
+    """Every residual-angle correction of the unrolled pipeline multiplies operands of at most 18
+    bits (one MULT18X18D each, with its own registers); the IK's 1-LSB budget alone would give the
+    circular and linear rotation CCMs 19-bit operands at 13 micro-rotations."""
+    from gen.ik_formats import DSP_OPERAND_BITS, build_ik_plan
+    assert DSP_OPERAND_BITS == 18
+    plan = build_ik_plan(arch="unrolled")
+    corrected = 0
+    for node in plan.ccms:
+        sched = node.config.schedule
+        for op in sched.ops:
+            if op.kind == "corr" and op.part == "mul":
+                corrected += 1
+                assert op.zbits <= 18 and sched.xw - op.t <= 18, node.name
+                # one micro-rotation fewer would not fit (the rule takes the fewest)
+                fewer = node.config.replace(iterations=node.config.n_iterations - 1).schedule
+                mul = next(o for o in fewer.ops if o.kind == "corr" and o.part == "mul")
+                assert mul.zbits > 18 or fewer.xw - mul.t > 18 or \
+                    node.config.n_iterations - 1 < 13, node.name
+    assert corrected >= 10
