@@ -418,18 +418,15 @@ def _ik_pe_budget(cfg, lsb):
     return out
 
 
-#: Widest operands of one DSP multiplier (ECP5 MULT18X18D, and the 18 x 18 of most FPGA families).
-DSP_OPERAND_BITS = 18
-
-
 def _dsp18_iterations(cfg, n, extra=3):
     """The fewest micro-rotations ``>= n`` (at most ``n + extra``) whose residual-angle correction
-    multiplies operands of at most :data:`DSP_OPERAND_BITS` bits (``n`` when none does, the CCM
+    multiplies operands of at most :data:`hdl.ecp5.MULT18_BITS` bits (``n`` when none does, the CCM
     has no correction, or its PE is serial: its multiplier is a radix-4 Booth loop): one more micro-rotation halves the residual angle, which takes a bit off
     both operands.  A wider product is no single DSP multiplier: Yosys splits it over DSPs and
     fabric adders, unregistered -- the IK's circular CCMs (Q3.21, guard 5) ran 85.9 MHz at 13
     micro-rotations (19 x 19-bit products) and 234.4 MHz, with fewer cells, at 14
     (`robocordic synth cordic --frac 21 --guard 5 --iterations 13|14 --flow-control none --io shell`)."""
+    from hdl.ecp5 import MULT18_BITS
     if cfg.architecture != "unrolled":
         return n
     for k in range(n, n + extra + 1):
@@ -437,10 +434,10 @@ def _dsp18_iterations(cfg, n, extra=3):
             sched = cfg.replace(iterations=k).schedule
         except ValueError:           # beyond the configuration's iteration range
             break
-        muls = [op for op in sched.ops if op.kind == "corr" and op.part == "mul"]
-        if not muls:
+        bits = sched.correction_operand_bits
+        if bits is None:
             return n
-        if all(op.zbits <= DSP_OPERAND_BITS and sched.xw - op.t <= DSP_OPERAND_BITS for op in muls):
+        if max(bits) <= MULT18_BITS:
             return k
     return n
 

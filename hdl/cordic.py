@@ -29,7 +29,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, credits_for
-from hdl.ecp5 import add_sub, is_ecp5, mult18
+from hdl.ecp5 import MULT18_BITS, add_sub, is_ecp5, mult18
 from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
 
@@ -50,13 +50,6 @@ def output_layout(config):
     """``lib.data.StructLayout`` of the output payload."""
     return data.StructLayout({"x": signed(config.width), "y": signed(config.width),
                               "z": signed(config.width), "invalid": unsigned(1)})
-
-
-def _addsub(a, t, rbit, sub):
-    """``a + t + rbit`` (sub = 0) or ``a - t - rbit`` (sub = 1) as ONE carry chain:
-    ``a + (t ^ sub...sub) + (rbit ^ sub)``."""
-    w = len(t)
-    return a + (t.as_unsigned() ^ sub.replicate(w)) + (rbit ^ sub)
 
 
 def _term(v, s, rounding):
@@ -168,11 +161,6 @@ def _or(a, b):
     return a | b
 
 
-def _mask(v, en):
-    """v where en else 0 (bitwise AND with en replicated)."""
-    return (v.as_unsigned() & en.replicate(len(v))).as_signed()
-
-
 class _Decode:
     """Per-sample function/mode decode: Python constants when fixed, signals when runtime."""
 
@@ -250,12 +238,12 @@ class _Emit:
         ``zadd`` one register stage later, so that no compare chain feeds the flip register's
         OR (and its fan-out to the negation chains) in the same cycle."""
         s, cfg = self.s, self.cfg
-        g, gz, xw, zw = s.guard, s.zguard, s.xw, s.zw
+        g, gz = s.guard, s.zguard
         dec = _Decode(cfg, f, mcode)
         X = Cat(Const(0, g), x).as_signed()
         Y = Cat(Const(0, g), y).as_signed()
         Z = Cat(Const(0, gz), z).as_signed()
-        vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
+        vec, circ, lin = dec.vec, dec.is_f["circular"], dec.is_f["linear"]
         st = {"x": X, "y": Y, "z": Z}
         big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big")
         small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small")
@@ -326,7 +314,7 @@ class _Emit:
 
     def fold2(self, st, prefix):
         """Stage 2: negation of x, y and z +- pi (in parallel); hyperbolic ratio check."""
-        s, cfg = self.s, self.cfg
+        s = self.s
         dec = self.decode(st)
         X, Y, Z, flip = st["x"], st["y"], st["z"], st["flip"]
         out = {k: v for k, v in st.items() if k not in ("flip", "flipy", "zadd", "ax", "by")}
@@ -393,8 +381,8 @@ class _Emit:
             ty, ry = _term(Y, op.shift, rnd)
             tx, rx = _term(X, op.shift, rnd)
             if op.negative:          # Hu's negative-index iteration: v - T(v, s), exact
-                ty = self.sig(signed(xw), f"{prefix}_ny", Y - _addsub(Const(0, signed(xw)), ty, ry, Const(0, 1)))
-                tx = self.sig(signed(xw), f"{prefix}_nx", X - _addsub(Const(0, signed(xw)), tx, rx, Const(0, 1)))
+                ty = self.addsub(Y, ty, ry, 1, None, xw, f"{prefix}_ny")
+                tx = self.addsub(X, tx, rx, 1, None, xw, f"{prefix}_nx")
                 ry = rx = Const(0, 1)
             xen = _and(dec.any_of([f for f in op.angle if f != "linear"]), active)
             # the direction as (source bit, inverted): pos = dsrc ^ dinv; with a fixed mode and
@@ -621,7 +609,8 @@ class CordicPE(wiring.Component):
         if not isinstance(stage, list) or len(stage) != 1:
             return False
         op = s.ops[stage[0]]
-        return (op.kind == "corr" and op.part == "mul" and op.zbits <= 18 and s.xw - op.t <= 18)
+        return (op.kind == "corr" and op.part == "mul"
+                and max(s.correction_operand_bits) <= MULT18_BITS)
 
     def _stored_fields(self):
         """Output fields that are not constant for this PE (what the output FIFO must hold): y is

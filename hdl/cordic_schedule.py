@@ -161,6 +161,13 @@ class CordicSchedule:
     def n_rot(self):
         return sum(op.kind == "rot" for op in self.ops)
 
+    @property
+    def correction_operand_bits(self):
+        """``(residual-angle bits, multiplicand bits)`` of the correction's two products
+        (``zbits``, ``xw - t``); None without a correction."""
+        op = next((op for op in self.ops if op.kind == "corr" and op.part == "mul"), None)
+        return None if op is None else (op.zbits, self.xw - op.t)
+
 
 # -------------------------------------------------------------------------------------------------
 # Compensation constants

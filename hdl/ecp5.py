@@ -23,9 +23,13 @@ on ECP5 (Yosys 0.70 packs no registers into ECP5 DSPs, leaving the 3.9 ns multip
 fabric registers), registers and ``*`` elsewhere -- the same cycle timing either way.
 """
 
-from amaranth.hdl import Cat, Const, Instance, Signal, Value, signed, unsigned, ClockSignal
+from amaranth.hdl import Cat, Const, Instance, Signal, Value, signed, ClockSignal
 
-__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "mult18", "CCU2C_INIT"]
+__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "mult18", "CCU2C_INIT",
+           "MULT18_BITS"]
+
+#: Widest signed operands of :func:`mult18` (one MULT18X18D; the 18 x 18 of most FPGA families).
+MULT18_BITS = 18
 
 #: INIT of every CCU2C half made by :func:`add_sub`: ``P = A ^ ((B & D) ^ C)``, ``G = A``.
 CCU2C_INIT = 0x965A
@@ -212,8 +216,8 @@ def mult18(m, platform, a, b, *, en, name):
         ``signed(len(a) + len(b))`` product register.
     """
     a, b = Value.cast(a), Value.cast(b)
-    if len(a) > 18 or len(b) > 18:
-        raise ValueError(f"mult18 operands must be at most 18 bits, not {len(a)} x {len(b)}")
+    if len(a) > MULT18_BITS or len(b) > MULT18_BITS:
+        raise ValueError(f"mult18 operands must be at most {MULT18_BITS} bits, not {len(a)} x {len(b)}")
     pw = len(a) + len(b)
     # no reset on the data registers (the DSP's are not reset either): reset clears valid bits only
     p = Signal(signed(pw), name=f"{name}_p", reset_less=True)

@@ -12,7 +12,6 @@ DSP's ports with the right operands and enables and takes the right product bits
 nextpnr's model of the cell.
 """
 
-import os
 import re
 import subprocess
 import tempfile

@@ -135,8 +135,7 @@ def test_unrolled_ccm_corrections_fit_one_dsp_multiplier():
     """Every residual-angle correction of the unrolled pipeline multiplies operands of at most 18
     bits (one MULT18X18D each, with its own registers); the IK's 1-LSB budget alone would give the
     circular and linear rotation CCMs 19-bit operands at 13 micro-rotations."""
-    from gen.ik_formats import DSP_OPERAND_BITS, build_ik_plan
-    assert DSP_OPERAND_BITS == 18
+    from gen.ik_formats import build_ik_plan
     plan = build_ik_plan(arch="unrolled")
     corrected = 0
     for node in plan.ccms:
