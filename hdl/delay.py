@@ -23,7 +23,7 @@ A tap of length ``L`` is served by registers when ``L < memory_threshold`` (or t
 ``None``) and otherwise from one :class:`amaranth.lib.memory.Memory` shared by all memory taps
 of the line: depth ``D = max(L) - 1`` words of ``data (+ valid)`` bits, one write port, one
 synchronous (registered, non-transparent) read port per tap, a circular write pointer ``w`` and
-tap address ``(w + 1 - L) mod D``; the read port's output register provides the last cycle of
+tap address ``(w + 1 - L) mod D`` (a register stepping with ``w``, not an adder); the read port's output register provides the last cycle of
 delay, which is why the depth is ``L - 1``.  A small saturating fill counter masks the valid of
 words read before they were ever written after a reset (block RAM is not reset).  Taps of length
 0 and 1 of a memory line are a wire and one register.  Registers are cheap in FPGA fabric only
@@ -226,6 +226,7 @@ class TappedDelayLine(wiring.Component):
             m.d.sync += fill.eq(fill + 1)
 
         first_reg = None
+        rptrs = {}                           # tap address register per address offset
         words = []
         for k, tap in enumerate(self.taps):
             if tap == 0:
@@ -239,10 +240,16 @@ class TappedDelayLine(wiring.Component):
                 words.append(first_reg)
                 continue
             rd = memory.read_port()          # synchronous, non-transparent: reads the old word
+            # the tap address (w + 1 - L) mod D is a register of its own, stepping with w: a
+            # computed address (adder, wrap test) in front of a LUT-RAM read and its bank
+            # multiplexer was the critical path of the unrolled IK pipeline (67 MHz)
             offset = (depth + 1 - tap) % depth
-            raw = Signal(range(2 * depth), name=f"tap{k}_sum")
-            m.d.comb += raw.eq(wptr + offset)
-            m.d.comb += [rd.addr.eq(Mux(raw >= depth, raw - depth, raw)), rd.en.eq(self.en)]
+            if offset not in rptrs:
+                rptr = Signal(addr_shape, init=offset, name=f"rd{len(rptrs)}_addr")
+                with m.If(self.en):
+                    m.d.sync += rptr.eq(Mux(rptr == depth - 1, 0, rptr + 1))
+                rptrs[offset] = rptr
+            m.d.comb += [rd.addr.eq(rptrs[offset]), rd.en.eq(self.en)]
             word = Signal(layout, name=f"tap{k}")
             m.d.comb += word.data.eq(rd.data.data)
             if self.with_valid:
