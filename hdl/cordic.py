@@ -198,27 +198,38 @@ class _Emit:
         self.platform = platform
         self.s = config.schedule
         self.n = 0
+        # the unrolled PE builds its fold negation through add_sub on every platform (the same
+        # structure as on ECP5: the low bits of the stage registers are then unused either way)
+        self.unrolled = False
 
-    def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False):
+    def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False, zero_lsbs=0):
         """``a +- (t + rbit)`` (sub, inverted when sub_inv) where ``en`` (None: always), else
         ``a``: one carry chain, CCU2C-mapped with no LUT in front on ECP5
-        (:func:`hdl.ecp5.add_sub`)."""
+        (:func:`hdl.ecp5.add_sub`); ``zero_lsbs``: low bits of a and t known to be 0 (the chain
+        skips them; the rounding bit is then dropped: it is 0 or the term disabled)."""
+        if zero_lsbs:
+            rbit = 0
         return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name,
-                       sub_inv=sub_inv)
+                       sub_inv=sub_inv, zero_lsbs=zero_lsbs)
 
-    def gt(self, v, c, name):
+    def gt(self, v, c, name, zero_lsbs=0):
         """``v > c`` for a constant c; on ECP5 the sign of ``c - v`` from one CCU2C chain's sum
-        output (a compare's carry out would need one more cell to leave the chain)."""
+        output (a compare's carry out would need one more cell to leave the chain).
+        ``zero_lsbs``: the low bits of v are 0, so ``v > c`` iff ``v_hi > floor(c / 2^L)``: the
+        chain compares the upper bits only."""
         if not is_ecp5(self.platform):
             return v > c
+        v, c = v[zero_lsbs:].as_signed(), c >> zero_lsbs
         w = max(len(v), abs(c).bit_length() + 1) + 1      # c - v cannot overflow
         d = self.addsub(Const(c, signed(w)), v, 0, 1, None, w, name)
         return d[-1]
 
-    def lt(self, v, c, name):
-        """``v < c`` for a constant c (see :meth:`gt`): the sign of ``v - c``."""
+    def lt(self, v, c, name, zero_lsbs=0):
+        """``v < c`` for a constant c (see :meth:`gt`): the sign of ``v - c``; with zero low
+        bits ``v_hi < ceil(c / 2^L)``."""
         if not is_ecp5(self.platform):
             return v < c
+        v, c = v[zero_lsbs:].as_signed(), -((-c) >> zero_lsbs)
         w = max(len(v), abs(c).bit_length() + 1) + 1
         d = self.addsub(v, Const(c, signed(w)), 0, 1, None, w, name)
         return d[-1]
@@ -245,8 +256,8 @@ class _Emit:
         Z = Cat(Const(0, gz), z).as_signed()
         vec, circ, lin = dec.vec, dec.is_f["circular"], dec.is_f["linear"]
         st = {"x": X, "y": Y, "z": Z}
-        big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big")
-        small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small")
+        big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big", gz)
+        small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small", gz)
         negv = vec & x[-1] & ~lin
         if split:
             for key, val in (("c_big", big), ("c_small", small), ("c_negv", negv),
@@ -289,8 +300,8 @@ class _Emit:
             rl = 0
             for fn in cfg.functions:
                 lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
-                rl = rl | (dec.is_f[fn] & (self.gt(Z, lim, f"{prefix}_over_{fn}") |
-                                           self.lt(Z, -lim, f"{prefix}_under_{fn}")))
+                rl = rl | (dec.is_f[fn] & (self.gt(Z, lim, f"{prefix}_over_{fn}", s.zguard) |
+                                           self.lt(Z, -lim, f"{prefix}_under_{fn}", s.zguard)))
             inv = inv | (~vec & rl)
         if "vectoring" in cfg.modes:
             if "circular" in cfg.functions:
@@ -318,11 +329,13 @@ class _Emit:
         dec = self.decode(st)
         X, Y, Z, flip = st["x"], st["y"], st["z"], st["flip"]
         out = {k: v for k, v in st.items() if k not in ("flip", "flipy", "zadd", "ax", "by")}
-        if is_ecp5(self.platform):
+        if is_ecp5(self.platform) or self.unrolled:
             # -v as 0 + (v ^ flip) + flip: one CCU2C chain, no LUT before or select after it
-            out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x")
+            # (the guard bits of the raw inputs are 0: no chain for them)
+            out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x",
+                                   zero_lsbs=s.guard)
             out["y"] = self.addsub(Const(0, 1), Y, 0, st.get("flipy", flip), None, s.xw,
-                                   f"{prefix}_y")
+                                   f"{prefix}_y", zero_lsbs=s.guard)
         else:
             out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
             out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
@@ -369,7 +382,10 @@ class _Emit:
         return self.normalise2(self.normalise(st, prefix), prefix + "2")
 
     # one op with constant parameters (unrolled) ------------------------------------------------
-    def op(self, op, st, prefix):
+    def op(self, op, st, prefix, zeros=(0, 0)):
+        """The logic of one op on the state ``st``; ``zeros``: the low bits of x and y known to
+        be 0 after it (:attr:`hdl.cordic_schedule.CordicSchedule.zero_lsbs`), skipped by its
+        carry chains."""
         s, cfg, rnd = self.s, self.cfg, self.cfg.rounding
         dec = self.decode(st)
         X, Y, Z = st["x"], st["y"], st["z"]
@@ -396,8 +412,11 @@ class _Emit:
             circ = dec.is_f["circular"]
             subx = (dsrc, dinv if circ.value else not dinv) if _is_const(circ) else \
                 (Mux(circ, pos, ~pos), False)
-            out["x"] = self.addsub(X, ty, ry, subx[0], xen, xw, f"{prefix}_x", sub_inv=subx[1])
-            out["y"] = self.addsub(Y, tx, rx, dsrc, active, xw, f"{prefix}_y", sub_inv=not dinv)
+            zx, zy = zeros if not op.negative else (0, 0)
+            out["x"] = self.addsub(X, ty, ry, subx[0], xen, xw, f"{prefix}_x", sub_inv=subx[1],
+                                   zero_lsbs=zx)
+            out["y"] = self.addsub(Y, tx, rx, dsrc, active, xw, f"{prefix}_y", sub_inv=not dinv,
+                                   zero_lsbs=zy)
             ang = dec.select(op.angle, signed(op.z_width + 1))
             out["z"] = self.addsub(Z, ang, 0, dsrc, None, op.z_width, f"{prefix}_z", sub_inv=dinv)
         elif op.kind == "corr" and op.part == "mul":
@@ -415,9 +434,9 @@ class _Emit:
         elif op.kind == "scale":
             en = dec.any_of([f for f, gm in op.gamma.items() if gm])
             sub = dec.any_of([f for f, gm in op.gamma.items() if gm < 0])
-            for key, V in (("x", X), ("y", Y)):
+            for key, V, zk in (("x", X, zeros[0]), ("y", Y, zeros[1])):
                 t, r = _term(V, op.shift, rnd)
-                out[key] = self.addsub(V, t, r, sub, en, xw, f"{prefix}_{key}")
+                out[key] = self.addsub(V, t, r, sub, en, xw, f"{prefix}_{key}", zero_lsbs=zk)
         else:
             if op.first:
                 out["xs"], out["ys"] = X, Y
@@ -526,6 +545,7 @@ class CordicPE(wiring.Component):
         m = Module()
         cfg, s = self.config, self.config.schedule
         em = _Emit(m, cfg, platform)
+        em.unrolled = True
         p = self.i.payload
         fc = cfg.flow_control
         if fc == "stall":
@@ -551,7 +571,8 @@ class CordicPE(wiring.Component):
         mc = p.mode if cfg.mode == "runtime" else None
         st = None
         valid_prev = self.i.valid & self.i.ready if fc == "credit" else self.i.valid
-        products = {}                # the correction products, registered by "mul2"
+        products = {}                # the correction products, registered by the stage after theirs
+        product_stage = None         # that stage's index
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
             done = {}                # values that are registers already (the DSP products)
@@ -571,22 +592,24 @@ class CordicPE(wiring.Component):
                                  self.o.payload.invalid.eq(out["invalid"]),
                                  self.o.valid.eq(valid_prev)]
                 break
-            elif stage == "mul2":
-                # the correction products' second register stage (see build_schedule)
-                done, products = products, {}
-            elif self._dsp_products(stage):
-                # The correction products on two registered multipliers: operand registers at the
-                # end of this stage, product registers at the end of "mul2" (a MULT18X18D's input
-                # and output registers on ECP5).
-                op = s.ops[stage[0]]
-                products = {}
-                for key, src in (("x", "y"), ("y", "x")):
-                    zc = st["z"][:op.zbits].as_signed()
-                    products["p" + key] = mult18(m, platform, zc, st[src][op.t:].as_signed(),
-                                                 en=en, name=f"{pre}_m{key}")
             else:
-                for idx in stage:
-                    st = em.op(s.ops[idx], st, f"{pre}_op{idx}")
+                todo = list(stage)
+                if self._dsp_products(stage):
+                    # The correction products on two registered multipliers: operand registers
+                    # at the end of this stage, product registers at the end of the next (a
+                    # MULT18X18D's input and output registers on ECP5); x, y go on through the
+                    # product window's factors meanwhile (see build_schedule).
+                    op = s.ops[todo.pop(0)]
+                    products = {}
+                    for key, src in (("x", "y"), ("y", "x")):
+                        zc = st["z"][:op.zbits].as_signed()
+                        products["p" + key] = mult18(m, platform, zc, st[src][op.t:].as_signed(),
+                                                     en=en, name=f"{pre}_m{key}")
+                    product_stage = k + 1
+                for idx in todo:
+                    st = em.op(s.ops[idx], st, f"{pre}_op{idx}", s.zero_lsbs[idx])
+                if k == product_stage:
+                    done, products = products, {}
             regs = dict(done)
             v = Signal(name=f"{pre}_valid")
             with m.If(en):
@@ -603,10 +626,10 @@ class CordicPE(wiring.Component):
         return m
 
     def _dsp_products(self, stage):
-        """True when the unrolled stage ``stage`` is the correction's multiply alone and its
+        """True when the unrolled stage ``stage`` starts with the correction's multiply and its
         operands fit 18 x 18 bits: the products then come from :func:`hdl.ecp5.mult18`."""
         s = self.config.schedule
-        if not isinstance(stage, list) or len(stage) != 1:
+        if not isinstance(stage, list) or not stage:
             return False
         op = s.ops[stage[0]]
         return (op.kind == "corr" and op.part == "mul"

@@ -54,7 +54,12 @@ def _xy_errors(sched, f, mode="rotation"):
     eu = 0.0
     src = src_u = acc = acc_u = 0.0
     e_rot = None
+    window = None                # product of the factors run between the correction's mul and add
     for op in sched.ops:
+        if op.kind == "corr" and op.part == "mul":
+            window = 1.0
+        elif op.kind == "scale" and window is not None and op.gamma[f]:
+            window *= 1 + op.gamma[f] * 2.0 ** -op.shift
         if op.kind == "rot" and f in op.angle and op.negative:
             # term v - T(v, s): the other coordinate's error (factor < 1) plus one rounding
             ex, ey = ex + ey + r, ey + ex + r
@@ -73,10 +78,15 @@ def _xy_errors(sched, f, mode="rotation"):
             # truncated operand (< residual * 2^(t - Fz)), product rounding, and the propagated
             # error of the other coordinate times the residual angle
             ec = sched.residual[f] * 2.0 ** (op.t - sched.Fz) + r
+            # products taken before the window's factors, added after them: |P| |window - 1|,
+            # |P| <= |z_n| |v| < res_rad 2^(xw - 1)
+            ec += abs(window - 1) * res_rad * 2.0 ** (sched.xw - 1)
+            window = None
             ex, ey = ex + res_rad * ey + (ec if f != "linear" else 0.0), ey + res_rad * ex + ec
             eu = eu * (1 + res_rad) + ec * math.sqrt(2)
         elif op.kind == "scale" and op.gamma[f]:
-            fac = 1 + 2.0 ** -op.shift
+            # (v + e) + g T(v + e, k) - v (1 + g 2^-k) = e (1 + g 2^-k) + g rho, |rho| <= r
+            fac = 1 + op.gamma[f] * 2.0 ** -op.shift
             ex, ey, eu = ex * fac + r, ey * fac + r, eu * fac + r * math.sqrt(2)
         elif op.kind == "csd":
             if op.first:

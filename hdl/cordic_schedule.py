@@ -162,6 +162,35 @@ class CordicSchedule:
         return sum(op.kind == "rot" for op in self.ops)
 
     @property
+    def zero_lsbs(self):
+        """``[(zx, zy)]`` per op: the low bits of x and y known to be 0 after it.
+
+        x, y enter the ops as the port values shifted left by ``guard`` (normalised vectors
+        further), so their ``guard`` low bits are 0; a micro-rotation ``x -= T(y, s)`` is exact
+        while ``s <= zy`` (the term's rounding bit is then 0 too) and leaves ``min(zx, zy - s)``
+        zero bits, a factor ``x += T(x, k)`` ``zx - k``; anything else none.  The first few
+        micro-rotations therefore need no carry chain for their low bits (the RTL's
+        ``zero_lsbs`` of :func:`hdl.ecp5.add_sub`); values and the error bound are unchanged.
+        """
+        zx = zy = self.guard
+        out = []
+        for op in self.ops:
+            if op.kind == "rot" and not op.negative:
+                s = op.shift
+                x_moves = any(f != "linear" for f in op.angle)
+                nx = (min(zx, zy - s) if s <= zy else 0) if x_moves else zx
+                ny = min(zy, zx - s) if s <= zx else 0
+                zx, zy = nx, ny
+            elif op.kind == "scale":
+                k = op.shift
+                zx = zx - k if k <= zx else 0
+                zy = zy - k if k <= zy else 0
+            elif not (op.kind == "corr" and op.part == "mul"):
+                zx = zy = 0
+            out.append((zx, zy))
+        return out
+
+    @property
     def correction_operand_bits(self):
         """``(residual-angle bits, multiplicand bits)`` of the correction's two products
         (``zbits``, ``xw - t``); None without a correction."""
@@ -438,6 +467,51 @@ def _trim_z(config, bounds, n, zw):
     return [min(zw, max(bounds[f][j] for f in bounds).bit_length() + 1) for j in range(n)]
 
 
+#: Largest error (output LSB) the factors run beside the correction's multipliers may cause: the
+#: products are taken from x, y before those factors and added after them (see
+#: :func:`_fill_product_window`).
+WINDOW_MISMATCH_LSB = 1 / 64
+
+
+def _group(steps, k):
+    """Register stages of a run of steps, ``k`` (``stages_per_register``) steps each.
+
+    (Two compensation factors per register stage were tried: their chains do overlap, but the
+    first chain's sign bit reaches the second's upper half through general routing, 6.8 ns on
+    ECP5-85 speed 6, 146 MHz.)"""
+    return [sum(steps[j:j + k], []) for j in range(0, len(steps), k)]
+
+
+def _fill_product_window(config, ops, i_mul, res_rad, headroom):
+    """Move up to two trailing compensation factors between the correction's ``mul`` and ``add``.
+
+    In the unrolled PE the products take two register stages (the DSP's operand and product
+    registers) in which x and y only wait.  A factor ``(1 + g 2^-k)`` can run there instead: the
+    products are then taken from x, y before it and added after it, i.e. the correction misses
+    that factor.  The error is ``|prod(1 + g 2^-k) - 1| |P|`` with ``|P| <= |z_n| 2^(width - 1 +
+    headroom)`` output LSB, so only factors with a large k qualify (the largest first, while the
+    error stays within :data:`WINDOW_MISMATCH_LSB`); :mod:`hdl.cordic_bound` adds it to the bound.
+    """
+    i_add = i_mul + 1
+    cands = sorted((j for j in range(i_add + 1, len(ops))
+                    if ops[j].kind == "scale" and not ops[j].merged),
+                   key=lambda j: -ops[j].shift)
+    pmax = res_rad * 2.0 ** (config.width - 1 + headroom)
+    chosen, dev = [], {f: 1.0 for f in config.functions}
+    for j in cands[:2]:
+        trial = {f: dev[f] * (1 + ops[j].gamma.get(f, 0) * 2.0 ** -ops[j].shift) for f in dev}
+        if max(abs(v - 1) for v in trial.values()) * pmax > WINDOW_MISMATCH_LSB:
+            break
+        chosen.append(j)
+        dev = trial
+    if not chosen:
+        return ops
+    chosen.sort()
+    moved = [ops[j] for j in chosen]
+    rest = [op for j, op in enumerate(ops) if j not in chosen]
+    return rest[:i_add] + moved + rest[i_add:]
+
+
 def _assemble(config, guard, zguard):
     rot, gain, F, Fz = _build(config, guard, zguard)
     ops_t, comp_scale = _ops_with_compensation(config, rot, gain, F)
@@ -467,6 +541,8 @@ def _assemble(config, guard, zguard):
             last += 1
         ops.insert(last + 1, CorrOp(t=tcut, shift=Fz - tcut, zbits=zbits, part="add"))
         ops.insert(last + 1, CorrOp(t=tcut, shift=Fz - tcut, zbits=zbits, part="mul"))
+        if config.architecture == "unrolled":
+            ops = _fill_product_window(config, ops, last + 1, rmax / (1 << Fz), headroom)
     sched = CordicSchedule(
         config=config, guard=guard, zguard=zguard, F=F, Fz=Fz, xw=xw, zw=zw, headroom=headroom,
         functions=config.functions, modes=config.modes, normalise="vectoring" in config.modes,
@@ -483,15 +559,19 @@ def _assemble(config, guard, zguard):
     stages = ["fold", "fold1b", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
     # The correction's products take two register stages of their own (operand registers, product
     # registers: a MULT18X18D's input and output registers on ECP5, so that no carry chain or
-    # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op], "mul2".
+    # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op, window factor],
+    # [window factor] -- the factors of the product window (_fill_product_window) run on x, y
+    # meanwhile; [] where there is none.
     mul = [j for j, st in enumerate(sched.steps) if any(
         ops[i].kind == "corr" and ops[i].part == "mul" for i in st)]
-    parts = [sched.steps[:mul[0]], None, sched.steps[mul[0] + 1:]] if mul else [sched.steps]
-    for part in parts:
-        if part is None:
-            stages += [sched.steps[mul[0]], "mul2"]
-        else:
-            stages += [sum(part[j:j + k], []) for j in range(0, len(part), k)]
+    if mul:
+        add = next(j for j in range(mul[0] + 1, len(ops)) if ops[j].kind == "corr")
+        window = sched.steps[mul[0] + 1:add]
+        stages += _group(sched.steps[:mul[0]], k)
+        stages += [sched.steps[mul[0]] + (window[0] if window else []), sum(window[1:], [])]
+        stages += _group(sched.steps[add:], k)
+    else:
+        stages += _group(sched.steps, k)
     stages += (["output"] if sched.normalise else []) + ["output2", "output3"]
     sched.stages = stages
     if config.architecture == "unrolled":

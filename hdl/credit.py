@@ -59,9 +59,10 @@ class CreditFifo(wiring.Component):
 
     @property
     def depth(self):
-        """Memory entries: one per credit (results in memory + the output register never exceed
-        the credits)."""
-        return self.credits
+        """Memory entries: the credits rounded up to a power of two (the memory then never holds
+        as many results as it has entries -- see ``elaborate`` -- and the pointers wrap by
+        themselves; LUT RAM and block RAM come in power-of-two depths anyway)."""
+        return 1 << max(1, (self.credits - 1).bit_length())
 
     def elaborate(self, platform):
         # A ring buffer without a full check: the credits guarantee it never overflows, so the
@@ -69,31 +70,34 @@ class CreditFifo(wiring.Component):
         # FIFO such as lib.fifo.SyncFIFOBuffered gates it with its level compare, which was the
         # critical path of the ECP5 PE).  Registered read (block RAM when large), output register
         # loaded when it is empty or being taken.
+        #
+        # Empty is "write pointer == read pointer": the memory never holds depth results.  (The
+        # output register is empty only in a cycle after one without a load, i.e. after one in
+        # which the memory was empty, so then it holds at most one result; else the output
+        # register holds one of the at most ``credits <= depth`` results.)  No level counter.
         m = Module()
-        n, width = self.credits, len(self.w_data)
+        n, width = self.depth, len(self.w_data)
         mem = m.submodules.storage = Memory(shape=width, depth=n, init=[])
         wr = mem.write_port()
         rd = mem.read_port(domain="sync", transparent_for=())
 
-        def step(p):
-            return (p + 1)[:len(p)] if n & (n - 1) == 0 else Mux(p == n - 1, 0, p + 1)
-
         wp = Signal(range(n), name="write_ptr")
         rp = Signal(range(n), name="read_ptr")
-        stored = Signal(range(n + 1), name="stored")     # written, not yet read from memory
         out_valid = Signal(name="out_valid")
+        # o.valid from a copy of out_valid: the copy sits at the pin, the original near the
+        # pointer and credit logic it feeds ("keep": Yosys would merge the two)
+        out_valid_pin = Signal(name="out_valid_pin", attrs={"keep": 1})
         load = Signal(name="load")
         m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en),
-                     load.eq((stored != 0) & (~out_valid | self.o.ready)),
+                     load.eq((wp != rp) & (~out_valid | self.o.ready)),
                      rd.addr.eq(rp), rd.en.eq(load),
-                     self.o.valid.eq(out_valid), self.o.payload.eq(rd.data)]
+                     self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd.data)]
         with m.If(self.w_en):
-            m.d.sync += wp.eq(step(wp))
+            m.d.sync += wp.eq(wp + 1)
         with m.If(load):
-            m.d.sync += [rp.eq(step(rp)), out_valid.eq(1)]
+            m.d.sync += [rp.eq(rp + 1), out_valid.eq(1), out_valid_pin.eq(1)]
         with m.Elif(self.o.ready):
-            m.d.sync += out_valid.eq(0)
-        m.d.sync += stored.eq(stored + self.w_en - load)
+            m.d.sync += [out_valid.eq(0), out_valid_pin.eq(0)]
 
         # The credit of a result taken in cycle t returns through a register (credit_return) at
         # t + 1: credits_used counts it until then, so no carry chain waits for
@@ -104,7 +108,7 @@ class CreditFifo(wiring.Component):
         n_c = self.credits
         taken = Signal(name="credit_return")
         not_taken = Signal(init=1, name="credit_no_return")
-        taken_now = self.o.valid & self.o.ready
+        taken_now = out_valid & self.o.ready
         m.d.sync += [taken.eq(taken_now), not_taken.eq(~taken_now)]
         used = Signal(range(n_c + 2), name="credits_used")
         # both next values from registers only (used + 1 - taken = used + not_taken, used - taken

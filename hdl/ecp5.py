@@ -106,7 +106,7 @@ def add_sub_behavioural(a, b, *, sub, cin=0, en=None, width, sub_inv=False):
     return Value.cast(a) + t + ((Value.cast(cin) & en_v) ^ sub_v)
 
 
-def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=False):
+def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=False, zero_lsbs=0):
     """``a + ((b & en) ^ sub) + ((cin & en) ^ sub)`` modulo ``2**width`` as one carry chain.
 
     That is ``a + (b + cin)`` (``sub = 0``) or ``a - (b + cin)`` (``sub = 1``) where ``en = 1``,
@@ -132,6 +132,12 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
     sub_inv : bool
         The direction is ``~sub``: on ECP5 folded into the INIT (no inverter LUT in front of the
         chain) when ``en`` is a constant.
+    zero_lsbs : int
+        The caller's promise that the low ``zero_lsbs`` bits of ``a`` and ``b`` are 0 (``cin``
+        must then be the constant 0): the result's low bits are 0 -- no carry leaves them, with
+        either direction (``0 + ~0 + 1`` carries exactly the ``sub`` that the upper chain's own
+        carry-in supplies) -- and the chain covers only the upper ``width - zero_lsbs`` bits.
+        Both implementations build the same structure, so simulation checks the promise.
 
     Returns
     -------
@@ -140,6 +146,17 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
     """
     if not isinstance(width, int) or width < 1:
         raise ValueError(f"add_sub width must be a positive integer, not {width!r}")
+    if not isinstance(zero_lsbs, int) or not 0 <= zero_lsbs < width:
+        raise ValueError(f"add_sub zero_lsbs must be an integer in 0..{width - 1}, not {zero_lsbs!r}")
+    if zero_lsbs:
+        if _bit1(cin, "cin") != 0:
+            raise ValueError("add_sub zero_lsbs needs the constant carry-in 0")
+        av, bv = _extend(Value.cast(a), width), _extend(Value.cast(b), width)
+        hi = add_sub(m, platform, av[zero_lsbs:].as_signed(), bv[zero_lsbs:].as_signed(), sub=sub,
+                     en=en, width=width - zero_lsbs, name=f"{name}_hi", sub_inv=sub_inv)
+        out = Signal(signed(width), name=name)
+        m.d.comb += out.eq(Cat(Const(0, zero_lsbs), hi))
+        return out
     out = Signal(signed(width), name=name)
     sub_b = _bit1(sub, "sub")
     cin_b = _bit1(cin, "cin")

@@ -154,15 +154,16 @@ def cordic_model(config, x, y, z, function=None, mode=None):
             Zn = wrap(Z - sigma * ang, op.z_width)
             X, Y = np.where(active, Xn, X), np.where(active, Yn, Y)
             Z = np.where(active, Zn, wrap(Z, op.z_width))
-        elif op.kind == "corr" and op.part == "add":
+        elif op.kind == "corr" and op.part == "mul":
+            # the products of x, y as they are here; ops between "mul" and "add" (the unrolled
+            # PE's product window: compensation factors) change x, y but not the products
             zc = wrap(Z, op.zbits)
             py = shifted(zc * (Y >> op.t), op.shift, rnd)
             px = shifted(zc * (X >> op.t), op.shift, rnd)
+        elif op.kind == "corr":
             rot = ~vec
             X = np.where(rot, wrap(X - mvec * py, sched.xw), X)
             Y = np.where(rot, wrap(Y + px, sched.xw), Y)
-        elif op.kind == "corr":
-            pass                                 # the products' own pipeline step
         elif op.kind == "scale":
             gam = np.zeros(n, dtype=np.int64)
             for f, gv in op.gamma.items():
