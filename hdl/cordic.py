@@ -249,7 +249,7 @@ class _Emit:
         ``zadd`` one register stage later, so that no compare chain feeds the flip register's
         OR (and its fan-out to the negation chains) in the same cycle."""
         s, cfg = self.s, self.cfg
-        g, gz = s.guard, s.zguard
+        g, gz = s.guard - s.prescale, s.zguard        # (prescale: see the schedule)
         dec = _Decode(cfg, f, mcode)
         X = Cat(Const(0, g), x).as_signed()
         Y = Cat(Const(0, g), y).as_signed()
@@ -333,9 +333,9 @@ class _Emit:
             # -v as 0 + (v ^ flip) + flip: one CCU2C chain, no LUT before or select after it
             # (the guard bits of the raw inputs are 0: no chain for them)
             out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x",
-                                   zero_lsbs=s.guard)
+                                   zero_lsbs=s.guard - s.prescale)
             out["y"] = self.addsub(Const(0, 1), Y, 0, st.get("flipy", flip), None, s.xw,
-                                   f"{prefix}_y", zero_lsbs=s.guard)
+                                   f"{prefix}_y", zero_lsbs=s.guard - s.prescale)
         else:
             out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
             out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))

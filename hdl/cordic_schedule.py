@@ -156,6 +156,7 @@ class CordicSchedule:
     stages: list = field(default_factory=list)    # unrolled: ("fold"|"normalise"|"output"|steps)
     latency: int = 0
     period: int = 1
+    prescale: int = 0         # x, y enter the ops as the port value << (guard - prescale)
 
     @property
     def n_rot(self):
@@ -165,14 +166,14 @@ class CordicSchedule:
     def zero_lsbs(self):
         """``[(zx, zy)]`` per op: the low bits of x and y known to be 0 after it.
 
-        x, y enter the ops as the port values shifted left by ``guard`` (normalised vectors
-        further), so their ``guard`` low bits are 0; a micro-rotation ``x -= T(y, s)`` is exact
+        x, y enter the ops as the port values shifted left by ``guard - prescale`` (normalised
+        vectors further), so those low bits are 0; a micro-rotation ``x -= T(y, s)`` is exact
         while ``s <= zy`` (the term's rounding bit is then 0 too) and leaves ``min(zx, zy - s)``
         zero bits, a factor ``x += T(x, k)`` ``zx - k``; anything else none.  The first few
         micro-rotations therefore need no carry chain for their low bits (the RTL's
         ``zero_lsbs`` of :func:`hdl.ecp5.add_sub`); values and the error bound are unchanged.
         """
-        zx = zy = self.guard
+        zx = zy = self.guard - self.prescale
         out = []
         for op in self.ops:
             if op.kind == "rot" and not op.negative:
@@ -324,8 +325,11 @@ def _build(config, guard, zguard):
     return rot, gain, F, Fz
 
 
-def _ops_with_compensation(config, rot, gain, F):
-    """Attach the compensation ops; returns (ops as tuples, comp_scale)."""
+def _ops_with_compensation(config, rot, gain, F, prescale=0):
+    """Attach the compensation ops; returns (ops as tuples, comp_scale).
+
+    ``prescale``: the unrolled PE's inputs enter the datapath already scaled by ``2^-prescale``
+    (see :func:`_prescale`); the factors then realise ``2^prescale / K``."""
     functions = config.functions
     comp_scale = {f: 1.0 for f in functions}
     ops = [("rot", s, act, neg) for s, act, neg in rot]
@@ -343,7 +347,8 @@ def _ops_with_compensation(config, rot, gain, F):
             if f == "linear":
                 gammas[f] = {}
                 continue
-            gammas[f], comp_scale[f] = _gamma_search(1.0 / gain[f], tuple(range(1, F + 3)), tol)
+            gammas[f], prod = _gamma_search(2.0 ** prescale / gain[f], tuple(range(1, F + 3)), tol)
+            comp_scale[f] = prod / 2 ** prescale
         for k in sorted(set(k for f in functions for k in gammas[f])):
             ops.append(("scale", k, {f: gammas[f].get(k, 0) for f in functions}, False))
     elif config.compensation in ("multiply", "csd"):   # "csd": not offered by CordicConfig
@@ -393,7 +398,7 @@ def _ops_with_compensation(config, rot, gain, F):
     return ops, comp_scale
 
 
-def _magnitude_headroom(config, ops, gain):
+def _magnitude_headroom(config, ops, gain, scale=1.0):
     """Integer bits above the port format that x/y need so that no internal value can wrap.
 
     Coordinate bounds (units of 2^(width-1) input LSB) are propagated through the ops for every
@@ -403,8 +408,8 @@ def _magnitude_headroom(config, ops, gain):
     """
     worst = 1.0
     for f in config.functions:
-        bx = by = 1.0
-        eu = math.sqrt(2.0)
+        bx = by = scale               # the inputs as they enter the ops (``prescale``)
+        eu = math.sqrt(2.0) * scale
         src = None
         acc = 0.0
         for op in ops:
@@ -512,10 +517,30 @@ def _fill_product_window(config, ops, i_mul, res_rad, headroom):
     return rest[:i_add] + moved + rest[i_add:]
 
 
+def _prescale(config, guard):
+    """Bits the unrolled PE's x, y inputs enter the datapath below ``guard`` (0 or 1).
+
+    Circular multiply compensation realises 1/K = 0.607 (24 bits) as a product of factors
+    (1 + g 2^-k), the first of which is (1 - 2^-1) = 1/2 -- a shift.  A circular-rotation-only
+    unrolled PE takes that shift at its input instead (x, y enter as ``x << (guard - 1)``: exact,
+    the guard bits are 0): one factor stage fewer, and every value before the compensation is
+    half as large, so x, y need one integer bit less (``headroom``).  The price: the rounding
+    errors of the micro-rotations are no longer halved by that factor (the bound says by how
+    much).  Vectoring PEs keep 0 (their normalisation defines the magnitude the angle
+    resolution rests on), as do hyperbolic / runtime functions (1/K > 1 there).
+    """
+    if (config.architecture == "unrolled" and config.compensation == "multiply"
+            and config.functions == ("circular",) and config.modes == ("rotation",)
+            and guard >= 1):
+        return 1
+    return 0
+
+
 def _assemble(config, guard, zguard):
     rot, gain, F, Fz = _build(config, guard, zguard)
-    ops_t, comp_scale = _ops_with_compensation(config, rot, gain, F)
-    headroom = _magnitude_headroom(config, ops_t, gain)
+    prescale = _prescale(config, guard)
+    ops_t, comp_scale = _ops_with_compensation(config, rot, gain, F, prescale=prescale)
+    headroom = _magnitude_headroom(config, ops_t, gain, scale=2.0 ** -prescale)
     xw = config.width + headroom + guard
     zw = config.width + 2 + zguard
     rot_angles = [t[2] for t in ops_t if t[0] == "rot"]
@@ -547,7 +572,8 @@ def _assemble(config, guard, zguard):
         config=config, guard=guard, zguard=zguard, F=F, Fz=Fz, xw=xw, zw=zw, headroom=headroom,
         functions=config.functions, modes=config.modes, normalise="vectoring" in config.modes,
         pi_q=round(math.pi * (1 << Fz)), half_pi_q=round(math.pi / 2 * (1 << Fz)),
-        zlim=zlim, hyp_ratio=hyp_ratio(config.hyperbolic_extension), residual={f: zbounds[f][-1] for f in config.functions}, gain=gain, comp_scale=comp_scale, ops=tuple(ops))
+        zlim=zlim, hyp_ratio=hyp_ratio(config.hyperbolic_extension), residual={f: zbounds[f][-1] for f in config.functions}, gain=gain, comp_scale=comp_scale, ops=tuple(ops),
+        prescale=prescale)
     # Steps: one carry chain each (a scale factor interleaved with iteration i (eq. 11) follows it
     # in the next step: in the same step it would put two adders in series).  Register stages
     # group ``stages_per_register`` steps; pre- and post-processing are split so that no stage

@@ -104,7 +104,8 @@ def cordic_model(config, x, y, z, function=None, mode=None):
     rnd = config.rounding
 
     # --- fold -----------------------------------------------------------------------------------
-    X, Y, Z = x << g, y << g, z << gz
+    # (a circular-rotation unrolled PE takes the compensation's factor 1/2 here: schedule.prescale)
+    X, Y, Z = x << (g - sched.prescale), y << (g - sched.prescale), z << gz
     circ, lin, hyp = fe == 0, fe == 1, fe == 2
     big = ~vec & circ & (Z > sched.half_pi_q)
     small = ~vec & circ & (Z < -sched.half_pi_q)
