@@ -28,8 +28,8 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
-from hdl.credit import CreditFifo, credits_for
-from hdl.ecp5 import MULT18_BITS, add_sub, is_ecp5, mult18
+from hdl.credit import CreditFifo, comb_read_fits, credits_for
+from hdl.ecp5 import MULT18_BITS, add_signed_const, add_sub, is_ecp5, mult18, negate_if
 from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
 
@@ -205,7 +205,7 @@ class _Emit:
     def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False, zero_lsbs=0):
         """``a +- (t + rbit)`` (sub, inverted when sub_inv) where ``en`` (None: always), else
         ``a``: one carry chain, CCU2C-mapped with no LUT in front on ECP5
-        (:func:`hdl.ecp5.add_sub`); ``zero_lsbs``: low bits of a and t known to be 0 (the chain
+        (:func:`hdl.ecp5.add_sub`); ``zero_lsbs``: low bits of t known to be 0 (the chain
         skips them; the rounding bit is then dropped: it is 0 or the term disabled)."""
         if zero_lsbs:
             rbit = 0
@@ -240,7 +240,7 @@ class _Emit:
         return sg
 
     # fold: range reduction + domain checks, as two stages of one carry chain each -----------------
-    def fold(self, x, y, z, f, mcode, prefix, split=False):
+    def fold(self, x, y, z, f, mcode, prefix, split=False, copies=False):
         """Stage 1: every comparison on the raw inputs (in parallel), and a*x for the hyperbolic
         vectoring check.  Equivalent, exactly, to checking the folded values (see the model).
 
@@ -263,6 +263,11 @@ class _Emit:
             for key, val in (("c_big", big), ("c_small", small), ("c_negv", negv),
                              ("c_ypos", ~y[-1])):
                 st[key] = self.sig(1, f"{prefix}_{key}", val)
+            if copies:
+                # (fold12) one register pair per negation chain and one for z's pre-add, so that
+                # each sits next to what it drives (registers named c_*_y, c_*_z are kept)
+                for key in ("c_big_y", "c_small_y", "c_big_z", "c_small_z"):
+                    st[key] = st[key[:-2]]
             return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
         self._fold_flip(st, big, small, negv, circ, ~y[-1], prefix)
         return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
@@ -273,6 +278,22 @@ class _Emit:
         out = {k: v for k, v in st.items() if not k.startswith("c_")}
         self._fold_flip(out, st["c_big"], st["c_small"], st["c_negv"], dec.is_f["circular"],
                         st["c_ypos"], prefix)
+        return out
+
+    def fold12(self, st, prefix):
+        """:meth:`fold1b` and :meth:`fold2` in one stage (rotation-only PEs): x and y negated by
+        :func:`hdl.ecp5.negate_if` straight from the registered compares (the OR is inside the
+        carry cells: no flip LUT fanning out to the chains), z plus its pre-add (LUTs of the
+        compares in front of its chain)."""
+        s = self.s
+        out = {k: v for k, v in st.items() if not k.startswith("c_")}
+        low = s.guard - s.prescale                     # the raw inputs' zero guard bits
+        out["x"] = negate_if(self.m, self.platform, st["x"], st["c_big"], st["c_small"],
+                             width=s.xw, name=f"{prefix}_x", zero_lsbs=low)
+        out["y"] = negate_if(self.m, self.platform, st["y"], st["c_big_y"], st["c_small_y"],
+                             width=s.xw, name=f"{prefix}_y", zero_lsbs=low)
+        out["z"] = add_signed_const(self.m, self.platform, st["z"], s.pi_q, st["c_big_z"],
+                                    st["c_small_z"], width=s.zw, name=f"{prefix}_z")
         return out
 
     def _fold_flip(self, st, big, small, negv, circ, ypos, prefix):
@@ -418,7 +439,11 @@ class _Emit:
             out["y"] = self.addsub(Y, tx, rx, dsrc, active, xw, f"{prefix}_y", sub_inv=not dinv,
                                    zero_lsbs=zy)
             ang = dec.select(op.angle, signed(op.z_width + 1))
-            out["z"] = self.addsub(Z, ang, 0, dsrc, None, op.z_width, f"{prefix}_z", sub_inv=dinv)
+            # an angle constant with low zero bits (2^-s exactly, late iterations) leaves z's
+            # low bits as they are: the chain covers only the bits above them
+            az = min(((v & -v).bit_length() - 1 if v else op.z_width) for v in op.angle.values())
+            out["z"] = self.addsub(Z, ang, 0, dsrc, None, op.z_width, f"{prefix}_z", sub_inv=dinv,
+                                   zero_lsbs=min(az, op.z_width - 1))
         elif op.kind == "corr" and op.part == "mul":
             zc = Z[:op.zbits].as_signed()
             for key, SRC in (("x", Y), ("y", X)):
@@ -431,6 +456,10 @@ class _Emit:
                 t, r = _term(out.pop("p" + key), op.shift, rnd)
                 tt = self.sig(signed(xw), f"{prefix}_t{key}", t)
                 out[key] = self.addsub(V, tt, r, sub, en, xw, f"{prefix}_{key}")
+        elif op.kind == "bias":
+            for key, V in (("x", X), ("y", Y)):
+                b = dec.select(op.value, signed(xw))
+                out[key] = self.addsub(V, b, 0, 0, None, xw, f"{prefix}_{key}")
         elif op.kind == "scale":
             en = dec.any_of([f for f, gm in op.gamma.items() if gm])
             sub = dec.any_of([f for f, gm in op.gamma.items() if gm < 0])
@@ -557,8 +586,11 @@ class CordicPE(wiring.Component):
             # Credits: samples in flight + results in the FIFO never exceed its depth, so the FIFO
             # cannot overflow; i.ready comes from a register-fed compare, not from o.ready.
             fields = self._stored_fields()
+            # read combinationally when small (LUT RAM): no output register, no cycle
+            # (hdl.credit.comb_read_fits; the schedule's latency follows the same rule)
             fifo = m.submodules.out_fifo = CreditFifo(
-                sum(len(self.o.payload[k]) for k in fields), self.credits)
+                sum(len(self.o.payload[k]) for k in fields), self.credits,
+                registered_read=not comb_read_fits(self.credits))
             m.d.comb += [self.i.ready.eq(fifo.has_credit),
                          fifo.take_in.eq(self.i.valid & self.i.ready),
                          self.o.valid.eq(fifo.o.valid), fifo.o.ready.eq(self.o.ready)]
@@ -577,10 +609,16 @@ class CordicPE(wiring.Component):
             pre = f"st{k}"
             done = {}                # values that are registers already (the DSP products)
             if stage == "fold":
-                st = em.fold(p.x, p.y, p.z, f, mc, pre, split="fold1b" in s.stages)
+                st = em.fold(p.x, p.y, p.z, f, mc, pre, split=s.stages[1] in ("fold1b", "fold12"),
+                             copies=s.stages[1] == "fold12")
+            elif stage == "fold12":
+                st = em.fold12(st, pre)
             elif stage in ("fold1b", "fold2", "normalise", "normalise2", "output", "output2"):
                 st = getattr(em, stage)(st, pre)
             elif stage == "output3":
+                if s.output_bias:
+                    # the rounding's half LSB is in (BiasOp): truncate, no rounding chain
+                    st = {**st, "x": st["x"][s.guard:].as_signed(), "y": st["y"][s.guard:].as_signed()}
                 out = em.output3(st, pre)
                 if fc == "credit":
                     m.d.comb += [fifo.w_data.eq(Cat(*(out[k] for k in fields))),
@@ -619,7 +657,9 @@ class CordicPE(wiring.Component):
                         continue
                     # data registers without reset (only the valid bits need one; reset-less
                     # registers also feed the DSP operand registers directly)
-                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True)
+                    keep = key.startswith("c_") and key.endswith(("_y", "_z"))    # copies
+                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True,
+                               attrs={"keep": 1} if keep else {})
                     m.d.sync += r.eq(val)
                     regs[key] = r
             st, valid_prev = regs, v

@@ -25,7 +25,8 @@ Rotation (x, y outputs; z output is 0 by contract)::
 
 (a rotation-angle error d moves x' by y' sinh/sin(d) + x'(cosh/cos(d) - 1) <= A (d + 2 d^2)).
 With the residual correction (``config.correction``) the residual z_n is rotated away to first
-order: ``d = q`` and ``A a_last^2`` is added, and the correction's own error (its operands are
+order: ``d = q`` and ``A a_last^2`` is added (circular: ``sqrt(2) A a_last^2 / 2 sqrt(1 + a_last^2
+/ 9)``, the norm of ``(e^(ia) - 1 - ia) v``), and the correction's own error (its operands are
 truncated so that ``|z_n| 2^(t - Fz) <= 1/4``, plus one product rounding) enters E.
 
 Vectoring (z output; x = magnitude; y output is 0 by contract).  After normalisation the vector
@@ -133,6 +134,9 @@ def bound_components(sched, function, mode):
     cfg = sched.config
     A = 2.0 ** (cfg.width - 1)
     r_o = 0.5 if cfg.rounding == "nearest" else 1.0
+    if sched.output_bias:
+        # the half LSB added early (BiasOp): truncation of value + bias errs by 1/2 + its error
+        r_o = 0.5 + sched.output_bias[function]
     a_last = sched.residual[function] / (1 << sched.Fz)
     q = _quant_rad(sched, function)
     e_rot, e_tot = _xy_errors(sched, function, mode)
@@ -143,10 +147,17 @@ def bound_components(sched, function, mode):
     out = {"output": r_o, "compensation": rho * A, "rounding": e_tot / 2 ** g}
     if mode == "rotation":
         if corrected:
-            # the residual is rotated away to first order: what is left is its square
+            # the residual is rotated away to first order: what is left is its square.
+            # Circular: the error vector is (e^(ia) - 1 - ia) v, |e^(ia) - 1 - ia| <=
+            # a^2/2 sqrt(1 + a^2/9) (|1 - cos a| <= a^2/2, |a - sin a| <= a^3/6), and
+            # |v| = |output vector| < sqrt(2) A; hyperbolic keeps the cruder A a^2
             d = q
-            out["angle"] = A * a_last * a_last
-            bxy = A * (d + 2 * d * d) + A * a_last * a_last + rho * A + e_tot / 2 ** g + r_o
+            if function == "circular":
+                res = math.sqrt(2) * A * a_last * a_last / 2 * math.sqrt(1 + a_last * a_last / 9)
+            else:
+                res = A * a_last * a_last
+            out["angle"] = res
+            bxy = A * (d + 2 * d * d) + res + rho * A + e_tot / 2 ** g + r_o
         else:
             d = a_last + q
             out["angle"] = A * (a_last + 2 * d * d)

@@ -37,7 +37,7 @@ import numpy as np
 
 from hdl.cordic_config import M_OF
 
-__all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
+__all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "BiasOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
            "serial_mul_digits"]
 
@@ -130,6 +130,18 @@ class CorrOp:
     kind: str = "corr"
 
 
+@dataclass(frozen=True)
+class BiasOp:
+    """``x += b``, ``y += b`` (constant ``b = value[f]``): the output rounding's half LSB, added
+    early (unrolled PE, see :func:`_output_bias`) so that the output stage only truncates.
+
+    ``value[f]`` is ``2^(guard-1)`` divided by the gain of the factors that follow, rounded; the
+    output rounding then errs by ``1/2 + |value * gain - 2^(guard-1)| / 2^guard`` output LSB.
+    """
+    value: dict
+    kind: str = "bias"
+
+
 @dataclass
 class CordicSchedule:
     """Everything derived from a config; see the module docstring for the dataflow."""
@@ -157,6 +169,7 @@ class CordicSchedule:
     latency: int = 0
     period: int = 1
     prescale: int = 0         # x, y enter the ops as the port value << (guard - prescale)
+    output_bias: dict = None  # {f: realised bias / 2^guard - 1/2} with a BiasOp: outputs truncated
 
     @property
     def n_rot(self):
@@ -187,7 +200,7 @@ class CordicSchedule:
                 zx = zx - k if k <= zx else 0
                 zy = zy - k if k <= zy else 0
             elif not (op.kind == "corr" and op.part == "mul"):
-                zx = zy = 0
+                zx = zy = 0             # (a bias has low bits of its own)
             out.append((zx, zy))
         return out
 
@@ -342,7 +355,9 @@ def _ops_with_compensation(config, rot, gain, F, prescale=0):
         # (The serial PE keeps the CSD sum: its slot plan and measured figures are built on it;
         # the product form would also run there -- 8 instead of 11 terms at 24 bits.)
         gammas = {}
-        tol = 2.0 ** -(config.width + 5)          # rho * 2^(width-1) <= 1/64 LSB
+        # rho * 2^(width-1) <= 1/16 LSB: each factor costs a register stage of x and y, and the
+        # next one down (2^-(width+5), 1/64 LSB) needs one more factor at 24 bits
+        tol = 2.0 ** -(config.width + 3)
         for f in functions:
             if f == "linear":
                 gammas[f] = {}
@@ -536,6 +551,33 @@ def _prescale(config, guard):
     return 0
 
 
+def _output_bias(config, ops, guard):
+    """Put the output rounding's half LSB into the product window's second stage if it is idle.
+
+    That stage (the DSP's product registers) holds x, y with no factor to run when no second
+    factor qualifies (:func:`_fill_product_window`).  Adding there the constant that the later
+    factors turn into half an output LSB makes the output rounding a truncation: no rounding
+    chain and no register stage at the output.  Rotation-only PEs with round-to-nearest (the
+    vectoring z output would still need its own rounding); the bias is per function, so a fixed
+    function.  Returns (ops, {f: bias error in output LSB}) or (ops, None).
+    """
+    if (config.rounding != "nearest" or config.modes != ("rotation",)
+            or len(config.functions) != 1):
+        return ops, None
+    i_mul = next(i for i, op in enumerate(ops) if op.kind == "corr" and op.part == "mul")
+    i_add = next(i for i, op in enumerate(ops) if op.kind == "corr" and op.part == "add")
+    if i_add - i_mul - 1 >= 2:
+        return ops, None
+    value, err = {}, {}
+    for f in config.functions:
+        gain = math.prod(1 + op.gamma[f] * 2.0 ** -op.shift for op in ops[i_add + 1:]
+                         if op.kind == "scale")
+        half = 2.0 ** (guard - 1)
+        value[f] = round(half / gain)
+        err[f] = abs(value[f] * gain - half) / 2.0 ** guard
+    return ops[:i_add] + [BiasOp(value=value)] + ops[i_add:], err
+
+
 def _assemble(config, guard, zguard):
     rot, gain, F, Fz = _build(config, guard, zguard)
     prescale = _prescale(config, guard)
@@ -546,6 +588,7 @@ def _assemble(config, guard, zguard):
     rot_angles = [t[2] for t in ops_t if t[0] == "rot"]
     zbounds, zlim = _z_bounds(config.functions, rot_angles)
     zws = iter(_trim_z(config, zbounds, len(rot_angles), zw))
+    output_bias = None
     ops = []
     for t in ops_t:
         if t[0] == "rot":
@@ -568,12 +611,13 @@ def _assemble(config, guard, zguard):
         ops.insert(last + 1, CorrOp(t=tcut, shift=Fz - tcut, zbits=zbits, part="mul"))
         if config.architecture == "unrolled":
             ops = _fill_product_window(config, ops, last + 1, rmax / (1 << Fz), headroom)
+            ops, output_bias = _output_bias(config, ops, guard)
     sched = CordicSchedule(
         config=config, guard=guard, zguard=zguard, F=F, Fz=Fz, xw=xw, zw=zw, headroom=headroom,
         functions=config.functions, modes=config.modes, normalise="vectoring" in config.modes,
         pi_q=round(math.pi * (1 << Fz)), half_pi_q=round(math.pi / 2 * (1 << Fz)),
         zlim=zlim, hyp_ratio=hyp_ratio(config.hyperbolic_extension), residual={f: zbounds[f][-1] for f in config.functions}, gain=gain, comp_scale=comp_scale, ops=tuple(ops),
-        prescale=prescale)
+        prescale=prescale, output_bias=output_bias)
     # Steps: one carry chain each (a scale factor interleaved with iteration i (eq. 11) follows it
     # in the next step: in the same step it would put two adders in series).  Register stages
     # group ``stages_per_register`` steps; pre- and post-processing are split so that no stage
@@ -582,7 +626,10 @@ def _assemble(config, guard, zguard):
     k = config.stages_per_register
     # the fold: compares (fold), their combination into flip / z pre-add (fold1b: no compare chain
     # feeds the flip register, which fans out to the negation chains), negation and z add (fold2)
-    stages = ["fold", "fold1b", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
+    # -- rotation-only PEs: flip and z pre-add as LUTs in front of the negation chains
+    # (fold12: the flip drives only x's and y's chains, a copy each)
+    fold = ["fold", "fold12"] if config.modes == ("rotation",) else ["fold", "fold1b", "fold2"]
+    stages = fold + (["normalise", "normalise2"] if sched.normalise else [])
     # The correction's products take two register stages of their own (operand registers, product
     # registers: a MULT18X18D's input and output registers on ECP5, so that no carry chain or
     # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op, window factor],
@@ -598,11 +645,17 @@ def _assemble(config, guard, zguard):
         stages += _group(sched.steps[add:], k)
     else:
         stages += _group(sched.steps, k)
-    stages += (["output"] if sched.normalise else []) + ["output2", "output3"]
+    # (output2: the rounding chains; without them when a BiasOp made the rounding a truncation)
+    stages += (["output"] if sched.normalise else []) + ([] if output_bias else ["output2"])
+    stages += ["output3"]
     sched.stages = stages
     if config.architecture == "unrolled":
-        # credit flow control: the last stage writes an output FIFO whose registered read adds a cycle
-        sched.latency = len(stages) + (1 if config.flow_control == "credit" else 0)
+        # credit flow control: the last stage writes an output FIFO; read combinationally when
+        # small (no cycle added: its memory is the output register), else through a register
+        from hdl.credit import comb_read_fits, credits_for
+        sched.latency = len(stages)
+        if config.flow_control == "credit" and not comb_read_fits(credits_for(len(stages))):
+            sched.latency += 1
         sched.period = 1
     else:
         sched.latency = serial_latency(sched)

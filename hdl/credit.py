@@ -13,7 +13,18 @@ from amaranth.lib import stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["CreditFifo", "credits_for"]
+__all__ = ["CreditFifo", "credits_for", "comb_read_fits", "COMB_READ_DEPTH"]
+
+#: Deepest output FIFO read combinationally by the unrolled PE (two 16-entry LUT RAM banks on
+#: ECP5); deeper ones read through a register (block RAM), one cycle more.
+COMB_READ_DEPTH = 32
+
+
+def comb_read_fits(credits):
+    """True when a :class:`CreditFifo` of ``credits`` is read combinationally by the unrolled PE
+    (``registered_read=False``: it then needs ``credits + 1`` entries, :data:`COMB_READ_DEPTH` at
+    most)."""
+    return credits + 1 <= COMB_READ_DEPTH
 
 
 def credits_for(latency, period=1):
@@ -34,6 +45,12 @@ class CreditFifo(wiring.Component):
         Bits of one result (``w_data``, ``o.payload``).
     credits : int
         Samples that may be in flight or waiting, >= 1 (see :func:`credits_for`).
+    registered_read : bool
+        True (default): the memory's read is registered (block RAM when large) into an output
+        register -- results appear one cycle after their write.  False: the memory is read
+        combinationally (LUT RAM; small FIFOs): ``o.payload`` comes from the memory at the read
+        pointer, results appear the cycle after their write with no output register, and one
+        more entry is kept free (depth > credits: "empty" is "pointers equal").
 
     Ports
     -----
@@ -48,10 +65,11 @@ class CreditFifo(wiring.Component):
         The results, in order.
     """
 
-    def __init__(self, width, credits):
+    def __init__(self, width, credits, registered_read=True):
         if not isinstance(credits, int) or credits < 1:
             raise ValueError(f"CreditFifo credits must be an integer >= 1, not {credits!r}")
         self.credits = credits
+        self.registered_read = bool(registered_read)
         super().__init__({
             "w_data": In(width), "w_en": In(1), "take_in": In(1), "has_credit": Out(1),
             "o": Out(stream.Signature(width)),
@@ -62,7 +80,8 @@ class CreditFifo(wiring.Component):
         """Memory entries: the credits rounded up to a power of two (the memory then never holds
         as many results as it has entries -- see ``elaborate`` -- and the pointers wrap by
         themselves; LUT RAM and block RAM come in power-of-two depths anyway)."""
-        return 1 << max(1, (self.credits - 1).bit_length())
+        held = self.credits if self.registered_read else self.credits + 1
+        return 1 << max(1, (held - 1).bit_length())
 
     def elaborate(self, platform):
         # A ring buffer without a full check: the credits guarantee it never overflows, so the
@@ -79,10 +98,30 @@ class CreditFifo(wiring.Component):
         n, width = self.depth, len(self.w_data)
         mem = m.submodules.storage = Memory(shape=width, depth=n, init=[])
         wr = mem.write_port()
-        rd = mem.read_port(domain="sync", transparent_for=())
-
         wp = Signal(range(n), name="write_ptr")
         rp = Signal(range(n), name="read_ptr")
+        if not self.registered_read:
+            # the result at the read pointer, combinationally (the memory holds at most credits
+            # < depth results, so "pointers equal" is "empty")
+            rd = mem.read_port(domain="comb")
+            # "not empty" as a register (o.valid, no compare of the pointers in front of the pin
+            # and the credit logic): it falls only when the last result is taken with no write,
+            # i.e. when the read pointer + 1 (a register of its own) equals the write pointer
+            nonempty = Signal(name="nonempty")
+            rp1 = Signal(range(n), init=1, name="read_ptr_plus1")
+            take = Signal(name="take")
+            m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en),
+                         rd.addr.eq(rp), take.eq(nonempty & self.o.ready),
+                         self.o.valid.eq(nonempty), self.o.payload.eq(rd.data)]
+            with m.If(self.w_en):
+                m.d.sync += [wp.eq(wp + 1), nonempty.eq(1)]
+            with m.Elif(take):
+                m.d.sync += nonempty.eq(rp1 != wp)
+            with m.If(take):
+                m.d.sync += [rp.eq(rp + 1), rp1.eq(rp1 + 1)]
+            self._credit_counter(m, take)
+            return m
+        rd = mem.read_port(domain="sync", transparent_for=())
         out_valid = Signal(name="out_valid")
         # o.valid from a copy of out_valid: the copy sits at the pin, the original near the
         # pointer and credit logic it feeds ("keep": Yosys would merge the two)
@@ -98,7 +137,11 @@ class CreditFifo(wiring.Component):
             m.d.sync += [rp.eq(rp + 1), out_valid.eq(1), out_valid_pin.eq(1)]
         with m.Elif(self.o.ready):
             m.d.sync += [out_valid.eq(0), out_valid_pin.eq(0)]
+        self._credit_counter(m, out_valid & self.o.ready)
+        return m
 
+    def _credit_counter(self, m, taken_now):
+        """``has_credit`` from the credits in use; ``taken_now``: a result leaves this cycle."""
         # The credit of a result taken in cycle t returns through a register (credit_return) at
         # t + 1: credits_used counts it until then, so no carry chain waits for
         # o.valid & o.ready (the output register sits at the pins, the counter elsewhere), and
@@ -108,7 +151,6 @@ class CreditFifo(wiring.Component):
         n_c = self.credits
         taken = Signal(name="credit_return")
         not_taken = Signal(init=1, name="credit_no_return")
-        taken_now = out_valid & self.o.ready
         m.d.sync += [taken.eq(taken_now), not_taken.eq(~taken_now)]
         used = Signal(range(n_c + 2), name="credits_used")
         # both next values from registers only (used + 1 - taken = used + not_taken, used - taken
@@ -134,4 +176,3 @@ class CreditFifo(wiring.Component):
         has_credit = Signal(init=1, name="has_credit_r")
         m.d.sync += has_credit.eq(~full_next)
         m.d.comb += self.has_credit.eq(has_credit)
-        return m

@@ -23,16 +23,22 @@ on ECP5 (Yosys 0.70 packs no registers into ECP5 DSPs, leaving the 3.9 ns multip
 fabric registers), registers and ``*`` elsewhere -- the same cycle timing either way.
 """
 
-from amaranth.hdl import Cat, Const, Instance, Signal, Value, signed, ClockSignal
+from amaranth.hdl import Cat, Const, Instance, Mux, Signal, Value, signed, ClockSignal
 
-__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "mult18", "CCU2C_INIT",
-           "MULT18_BITS"]
+__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "negate_if", "add_signed_const", "mult18",
+           "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
 
 #: Widest signed operands of :func:`mult18` (one MULT18X18D; the 18 x 18 of most FPGA families).
 MULT18_BITS = 18
 
 #: INIT of every CCU2C half made by :func:`add_sub`: ``P = A ^ ((B & D) ^ C)``, ``G = A``.
 CCU2C_INIT = 0x965A
+
+#: INIT of the CCU2C halves of :func:`negate_if`: ``P = A ^ ((C | D) & ~B)`` -- the sum
+#: ``v + F (~(2 v)) + F`` with ``A = v_i``, ``B = v_(i-1)``, ``F = C | D``; with ``C = D = 0`` it
+#: is ``A``, so the generate LUT2 (``INIT[3:0]``) is ``A`` as in :data:`CCU2C_INIT`.
+NEGATE_IF_INIT = sum(((i & 1) ^ ((((i >> 2) | (i >> 3)) & 1) & (1 - ((i >> 1) & 1)))) << i
+                     for i in range(16))
 
 
 class ECP5Tech:
@@ -133,11 +139,13 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
         The direction is ``~sub``: on ECP5 folded into the INIT (no inverter LUT in front of the
         chain) when ``en`` is a constant.
     zero_lsbs : int
-        The caller's promise that the low ``zero_lsbs`` bits of ``a`` and ``b`` are 0 (``cin``
-        must then be the constant 0): the result's low bits are 0 -- no carry leaves them, with
-        either direction (``0 + ~0 + 1`` carries exactly the ``sub`` that the upper chain's own
-        carry-in supplies) -- and the chain covers only the upper ``width - zero_lsbs`` bits.
-        Both implementations build the same structure, so simulation checks the promise.
+        The caller's promise that the low ``zero_lsbs`` bits of ``b`` are 0 (``cin`` must then
+        be the constant 0): the result's low bits are those of ``a`` -- and the carry out of
+        them is ``sub`` with either direction (``a + ~0 + 1``), which is what the upper chain's
+        own carry-in supplies -- so the chain covers only the upper ``width - zero_lsbs`` bits
+        (the shifted terms of the first micro-rotations, whose ``a`` is 0 there as well; angle
+        constants that are multiples of a power of two).  Both implementations build the same
+        structure, so simulation checks the promise.
 
     Returns
     -------
@@ -155,7 +163,7 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
         hi = add_sub(m, platform, av[zero_lsbs:].as_signed(), bv[zero_lsbs:].as_signed(), sub=sub,
                      en=en, width=width - zero_lsbs, name=f"{name}_hi", sub_inv=sub_inv)
         out = Signal(signed(width), name=name)
-        m.d.comb += out.eq(Cat(Const(0, zero_lsbs), hi))
+        m.d.comb += out.eq(Cat(av[:zero_lsbs], hi))
         return out
     out = Signal(signed(width), name=name)
     sub_b = _bit1(sub, "sub")
@@ -204,6 +212,85 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
             o_S0=sums[k], o_S1=sums[k + 1], o_COUT=cout)
         carry = cout
     m.d.comb += out.eq(sums[first_sum:first_sum + width])
+    return out
+
+
+def negate_if(m, platform, v, c, d, *, width, name, zero_lsbs=0):
+    """``-v`` where ``c | d``, else ``v``, modulo ``2**width``: one carry chain, the OR inside it.
+
+    ``v + F (~(2 v)) + F = (1 - 2F) v`` with ``F = c | d`` computed by the carry cells themselves
+    (``A = v_i``, ``B = v_(i-1)``, ``C = c``, ``D = d``, :data:`NEGATE_IF_INIT`; the carry-in
+    ``F`` from an extra position ``A = 1, B = 0``): two flags (registers) drive the chain with
+    no LUT in front -- the fold of the unrolled rotation PE, whose two range compares decide
+    the negation.  ``zero_lsbs``: the low bits of ``v`` are 0 (so are the result's; the chain
+    covers the rest).  Behavioural off ECP5 (:func:`add_sub` with ``sub = c | d``).
+    """
+    if not is_ecp5(platform):
+        f = Signal(name=f"{name}_neg")
+        m.d.comb += f.eq(Value.cast(c) | Value.cast(d))
+        return add_sub(m, platform, Const(0, 1), v, sub=f, width=width, name=name,
+                       zero_lsbs=zero_lsbs)
+    out = Signal(signed(width), name=name)
+    vv = _extend(Value.cast(v), width)
+    hw = width - zero_lsbs
+    below = [Const(0, 1)] + [vv[zero_lsbs + i] for i in range(hw - 1)]   # v_(i-1); v_(L-1) = 0
+    pos = [(Const(1, 1), Const(0, 1))] + [(vv[zero_lsbs + i], below[i]) for i in range(hw)]
+    if len(pos) % 2:
+        pos.append((Const(0, 1), Const(0, 1)))
+    sums = Signal(len(pos), name=f"{name}_s")
+    carry = Const(0, 1)
+    for k in range(0, len(pos), 2):
+        cout = Signal(name=f"{name}_c{k // 2}")
+        (a0, b0), (a1, b1) = pos[k], pos[k + 1]
+        m.submodules[f"{name}_ccu{k // 2}"] = Instance(
+            "CCU2C",
+            p_INIT0=Const(NEGATE_IF_INIT, 16), p_INIT1=Const(NEGATE_IF_INIT, 16),
+            p_INJECT1_0="NO", p_INJECT1_1="NO",
+            i_CIN=carry,
+            i_A0=a0, i_B0=b0, i_C0=c, i_D0=d, i_A1=a1, i_B1=b1, i_C1=c, i_D1=d,
+            o_S0=sums[k], o_S1=sums[k + 1], o_COUT=cout)
+        carry = cout
+    m.d.comb += out.eq(Cat(Const(0, zero_lsbs), sums[1:1 + hw]))
+    return out
+
+
+def add_signed_const(m, platform, a, k, neg, pos, *, width, name):
+    """``a - k`` where ``neg``, ``a + k`` where ``pos``, else ``a`` (``neg``, ``pos`` never both 1;
+    ``k`` a non-negative constant), modulo ``2**width``, as one carry chain with the flags inside.
+
+    The term is ``~k`` (+1 carry-in) for ``neg``, ``k`` for ``pos``, 0 otherwise; bit j of it is
+    ``pos`` where ``k_j = 1`` and ``neg`` where ``k_j = 0`` -- so each half's INIT is ``A ^ D`` or
+    ``A ^ C`` by the constant's bit (``C = neg``, ``D = pos``; both are ``A`` for ``C = D = 0``,
+    the generate rule of :data:`CCU2C_INIT`), and the carry-in is ``neg``.  Two flag registers
+    drive the chain with no LUT in front (the fold's ``z +- pi``).  Behavioural off ECP5.
+    """
+    if not isinstance(k, int) or k < 0:
+        raise ValueError(f"add_signed_const k must be a non-negative integer, not {k!r}")
+    if not is_ecp5(platform):
+        out = Signal(signed(width), name=name)
+        m.d.comb += out.eq(Value.cast(a) + Mux(neg, -k, Mux(pos, k, 0)))
+        return out
+    out = Signal(signed(width), name=name)
+    av = _extend(Value.cast(a), width)
+    init_c = sum(((i & 1) ^ ((i >> 2) & 1)) << i for i in range(16))      # A ^ C
+    init_d = sum(((i & 1) ^ ((i >> 3) & 1)) << i for i in range(16))      # A ^ D
+    pos_ = [(Const(1, 1), init_c)] + [(av[j], init_d if (k >> j) & 1 else init_c)
+                                      for j in range(width)]
+    if len(pos_) % 2:
+        pos_.append((Const(0, 1), init_c))
+    sums = Signal(len(pos_), name=f"{name}_s")
+    carry = Const(0, 1)
+    for q in range(0, len(pos_), 2):
+        cout = Signal(name=f"{name}_c{q // 2}")
+        (a0, i0), (a1, i1) = pos_[q], pos_[q + 1]
+        m.submodules[f"{name}_ccu{q // 2}"] = Instance(
+            "CCU2C",
+            p_INIT0=Const(i0, 16), p_INIT1=Const(i1, 16), p_INJECT1_0="NO", p_INJECT1_1="NO",
+            i_CIN=carry, i_A0=a0, i_B0=Const(0, 1), i_C0=neg, i_D0=pos, i_A1=a1,
+            i_B1=Const(0, 1), i_C1=neg, i_D1=pos,
+            o_S0=sums[q], o_S1=sums[q + 1], o_COUT=cout)
+        carry = cout
+    m.d.comb += out.eq(sums[1:1 + width])
     return out
 
 

@@ -92,17 +92,25 @@ def test_hyperbolic_repeats_and_angle_constants():
 def test_latency_and_period_formulas():
     base = CordicConfig(iterations=24, compensation="none", flow_control="stall")
     s = base.schedule
-    # unrolled: 3 fold stages (compares; flip and z pre-add; negation) + one per micro-rotation +
-    # 3 correction stages (multiplier operand and product registers, the add) + 2 output stages
-    # (round; overflow test and invalid merge)
-    assert base.latency == 3 + 24 + 3 + 2 and base.period == 1
-    # the credit flow control's output FIFO adds its registered read; "none" adds nothing
-    assert base.replace(flow_control="credit").latency == base.latency + 1
+    # unrolled rotation: 2 fold stages (compares; negation and z pre-add) + one per
+    # micro-rotation + 3 correction stages (multiplier operand and product registers, the add) +
+    # 1 output stage (overflow test and invalid merge: the rounding's half LSB is added in the
+    # idle product register stage, so the output only truncates)
+    assert base.latency == 2 + 24 + 3 + 1 and base.period == 1
+    assert base.schedule.output_bias and "output2" not in base.schedule.stages
+    # the credit flow control's output FIFO is read combinationally up to 32 entries (latency
+    # 30 -> 31 credits -> 32 entries), through a register beyond (one cycle more: 26 iterations,
+    # latency 32 -> 33 credits); "none" adds nothing
+    assert base.replace(flow_control="credit").latency == base.latency
+    assert base.replace(iterations=26).latency == 32
+    assert base.replace(iterations=26, flow_control="credit").latency == 33
     assert base.replace(flow_control="none").latency == base.latency
-    assert base.replace(correction=False).latency == 3 + 24 + 2
+    # without the correction no idle stage: the rounding is a stage of its own
+    assert base.replace(correction=False).latency == 2 + 24 + 2
     # two micro-rotations per stage; the correction's three stages are never merged
-    assert base.replace(stages_per_register=2).latency == 3 + 12 + 3 + 2
+    assert base.replace(stages_per_register=2).latency == 2 + 12 + 3 + 1
     # vectoring: + 2 normalisation stages + 1 output stage (un-normalise), no correction
+    # (3 fold stages: compares; flip and z pre-add; negation)
     assert base.replace(mode="vectoring").latency == 3 + 2 + 24 + 3
     # interleaved: one step per nonzero normalisation factor
     il = base.replace(compensation="interleaved")
@@ -126,8 +134,13 @@ def test_guard_resolution_and_widths():
     assert CordicConfig(guard=3).guard_bits == 3
     s = c.schedule
     assert s.xw == c.width + s.headroom + s.guard
-    # circular gain * sqrt(2) < 4 -> two integer bits of headroom suffice
-    assert s.headroom == 2
+    # circular gain * sqrt(2) < 4 -> two integer bits of headroom suffice; the circular-rotation
+    # unrolled PE takes the compensation's factor 1/2 at its input (prescale), which halves every
+    # value before the remaining factors: gain * sqrt(2) / 2 < 2, one bit
+    assert s.prescale == 1 and s.headroom == 1
+    vec = c.replace(mode="vectoring").schedule
+    assert vec.prescale == 0 and vec.headroom == 2
+    assert c.replace(architecture="serial").schedule.prescale == 0
     # trimmed z widths shrink monotonically in a fixed-rotation unrolled PE
     zw = [op.z_width for op in s.ops if op.kind == "rot"]
     assert zw == sorted(zw, reverse=True) and zw[-1] < zw[0] < s.zw

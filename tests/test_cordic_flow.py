@@ -11,6 +11,7 @@ from amaranth.sim import Simulator
 
 from hdl.cordic import CordicPE
 from hdl.cordic_config import CordicConfig
+from hdl.credit import comb_read_fits, credits_for
 from sim.bitexact.cordic import cordic_model
 from sim.testbench import run_stream
 
@@ -48,9 +49,16 @@ def test_backpressure_matches_model(flow, in_p, out_p):
         assert set(run.latencies) == {cfg.latency}
 
 
-def test_credit_latency_is_one_more_than_stall():
+def test_credit_latency_is_stall_latency_when_its_fifo_is_small():
+    # the output FIFO is read combinationally up to COMB_READ_DEPTH entries (its memory is the
+    # output register), through a register beyond (one cycle more)
     stall = CordicConfig(**SMALL, flow_control="stall")
-    assert stall.replace(flow_control="credit").latency == stall.latency + 1
+    credit = stall.replace(flow_control="credit")
+    assert comb_read_fits(credits_for(credit.latency))
+    assert credit.latency == stall.latency
+    big = CordicConfig(function="runtime", mode="runtime", flow_control="stall")
+    assert not comb_read_fits(credits_for(big.latency))
+    assert big.replace(flow_control="credit").latency == big.latency + 1
 
 
 def test_credit_fills_exactly_its_credits_then_drains_in_order():

@@ -165,6 +165,11 @@ def cordic_model(config, x, y, z, function=None, mode=None):
             rot = ~vec
             X = np.where(rot, wrap(X - mvec * py, sched.xw), X)
             Y = np.where(rot, wrap(Y + px, sched.xw), Y)
+        elif op.kind == "bias":
+            b = np.zeros(n, dtype=np.int64)
+            for f, bv in op.value.items():
+                b = np.where(fe == FUNCTION_CODE[f], bv, b)
+            X, Y = wrap(X + b, sched.xw), wrap(Y + b, sched.xw)
         elif op.kind == "scale":
             gam = np.zeros(n, dtype=np.int64)
             for f, gv in op.gamma.items():
@@ -183,8 +188,11 @@ def cordic_model(config, x, y, z, function=None, mode=None):
                     Y = np.where(sel, wrap(Y + sg * shifted(YS, k, rnd), sched.xw), Y)
 
     # --- output -----------------------------------------------------------------------------------
-    xo = np.where(vec, _round_shift(X, g + s, rnd), _round_shift(X, g, rnd))
-    yo = np.where(vec, 0, _round_shift(Y, g, rnd))
+    if sched.output_bias:                    # the rounding's half LSB is in already (BiasOp)
+        xo, yo = X >> g, Y >> g
+    else:
+        xo = np.where(vec, _round_shift(X, g + s, rnd), _round_shift(X, g, rnd))
+        yo = np.where(vec, 0, _round_shift(Y, g, rnd))
     zo = np.where(vec, _round_shift(Z, gz, rnd), 0)
     inv |= ~fits(xo, w) | ~fits(yo, w) | ~fits(zo, w)
     out = [wrap(v, w).reshape(shape) for v in (xo, yo, zo)]
