@@ -77,7 +77,8 @@ class CordicConfig:
     compensation : str
         ``"none"`` (x, y leave scaled by the gain :meth:`gain`), ``"multiply"`` (constant multiply by
         1/K after the iterations: in the unrolled PE a product of a few factors (1 + g 2^-k),
-        ``x += g (x >> k)``, one carry chain each and no copy of the source -- 8 at 24 bits; in the
+        ``x += g (x >> k)``, one carry chain each and no copy of the source -- 6 and a factor 1/2
+        taken at the input for circular rotation at 24 bits (``CordicSchedule.prescale``); in the
         serial PE a canonic-signed-digit sum of shifted terms of the source, one slot each) or ``"interleaved"`` (the paper's
         normalisation factors (1 + gamma_i 2^-i), eq. 10/11, gamma_i in {-1, 0, 1} chosen offline).
     rounding : str
@@ -91,9 +92,10 @@ class CordicConfig:
         need 1/K > 2, i.e. left shifts in the compensation, which the serial datapath lacks.
     flow_control : str
         Unrolled PE back-pressure.  ``"credit"``: the pipeline registers have no clock enable (it
-        never stalls); results enter an output FIFO of ``latency + 1`` entries and ``i.ready`` is
-        low while every FIFO entry is spoken for (a credit counter, no combinational path from
-        ``o.ready``); one more cycle of latency.  ``"stall"``: one global clock enable
+        never stalls); results enter an output FIFO for ``latency + 1`` results and ``i.ready``
+        is low while every FIFO entry is spoken for (a credit counter, no combinational path from
+        ``o.ready``); up to 32 entries the FIFO is read combinationally (no extra cycle), deeper
+        ones through a register (one more cycle of latency).  ``"stall"``: one global clock enable
         ``o.ready | ~o.valid`` on every pipeline register, ``i.ready`` is that signal (smallest,
         but the enable fans out to every flip-flop and ``o.ready`` reaches ``i.ready``
         combinationally).  ``"none"``: no back-pressure (``always_ready`` streams, like the
