@@ -14,9 +14,10 @@ Ports (``lib.stream``, ready/valid):
   converge, or an output overflowed; the x/y/z values are then meaningless but never silently
   presented as valid).
 
-Flow control: unrolled -- the whole pipeline advances when ``o.ready | ~o.valid`` (global stall;
-``i.ready`` is that signal, a combinational path from ``o.ready``); one sample per cycle, latency
-``config.latency`` cycles.  Serial -- a new sample is accepted when the datapath is idle or its
+Flow control: unrolled -- ``config.flow_control``: ``"credit"`` (default; the pipeline never
+stalls, results wait in an output FIFO, ``i.ready`` from a credit register), ``"stall"`` (one
+global enable ``o.ready | ~o.valid``, which is ``i.ready``) or ``"none"``; one sample per cycle,
+latency ``config.latency`` cycles.  Serial -- a new sample is accepted when the datapath is idle or its
 result is being taken; ``config.latency == config.period`` cycles per sample.
 """
 
