@@ -14,9 +14,10 @@ Ports (``lib.stream``, ready/valid):
   converge, or an output overflowed; the x/y/z values are then meaningless but never silently
   presented as valid).
 
-Flow control: unrolled -- the whole pipeline advances when ``o.ready | ~o.valid`` (global stall;
-``i.ready`` is that signal, a combinational path from ``o.ready``); one sample per cycle, latency
-``config.latency`` cycles.  Serial -- a new sample is accepted when the datapath is idle or its
+Flow control: unrolled -- ``config.flow_control``: ``"credit"`` (default; the pipeline never
+stalls, results wait in an output FIFO, ``i.ready`` from a credit register), ``"stall"`` (one
+global enable ``o.ready | ~o.valid``, which is ``i.ready``) or ``"none"``; one sample per cycle,
+latency ``config.latency`` cycles.  Serial -- a new sample is accepted when the datapath is idle or its
 result is being taken; ``config.latency == config.period`` cycles per sample.
 """
 
@@ -28,8 +29,8 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
-from hdl.credit import CreditFifo, credits_for
-from hdl.ecp5 import MULT18_BITS, add_sub, is_ecp5, mult18
+from hdl.credit import CreditFifo, comb_read_fits, credits_for
+from hdl.ecp5 import MULT18_BITS, add_signed_const, add_sub, is_ecp5, mult18, negate_if
 from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
 
@@ -198,27 +199,38 @@ class _Emit:
         self.platform = platform
         self.s = config.schedule
         self.n = 0
+        # the unrolled PE builds its fold negation through add_sub on every platform (the same
+        # structure as on ECP5: the low bits of the stage registers are then unused either way)
+        self.unrolled = False
 
-    def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False):
+    def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False, zero_lsbs=0):
         """``a +- (t + rbit)`` (sub, inverted when sub_inv) where ``en`` (None: always), else
         ``a``: one carry chain, CCU2C-mapped with no LUT in front on ECP5
-        (:func:`hdl.ecp5.add_sub`)."""
+        (:func:`hdl.ecp5.add_sub`); ``zero_lsbs``: low bits of t known to be 0 (the chain
+        skips them; the rounding bit is then dropped: it is 0 or the term disabled)."""
+        if zero_lsbs:
+            rbit = 0
         return add_sub(self.m, self.platform, a, t, sub=sub, cin=rbit, en=en, width=width, name=name,
-                       sub_inv=sub_inv)
+                       sub_inv=sub_inv, zero_lsbs=zero_lsbs)
 
-    def gt(self, v, c, name):
+    def gt(self, v, c, name, zero_lsbs=0):
         """``v > c`` for a constant c; on ECP5 the sign of ``c - v`` from one CCU2C chain's sum
-        output (a compare's carry out would need one more cell to leave the chain)."""
+        output (a compare's carry out would need one more cell to leave the chain).
+        ``zero_lsbs``: the low bits of v are 0, so ``v > c`` iff ``v_hi > floor(c / 2^L)``: the
+        chain compares the upper bits only."""
         if not is_ecp5(self.platform):
             return v > c
+        v, c = v[zero_lsbs:].as_signed(), c >> zero_lsbs
         w = max(len(v), abs(c).bit_length() + 1) + 1      # c - v cannot overflow
         d = self.addsub(Const(c, signed(w)), v, 0, 1, None, w, name)
         return d[-1]
 
-    def lt(self, v, c, name):
-        """``v < c`` for a constant c (see :meth:`gt`): the sign of ``v - c``."""
+    def lt(self, v, c, name, zero_lsbs=0):
+        """``v < c`` for a constant c (see :meth:`gt`): the sign of ``v - c``; with zero low
+        bits ``v_hi < ceil(c / 2^L)``."""
         if not is_ecp5(self.platform):
             return v < c
+        v, c = v[zero_lsbs:].as_signed(), -((-c) >> zero_lsbs)
         w = max(len(v), abs(c).bit_length() + 1) + 1
         d = self.addsub(v, Const(c, signed(w)), 0, 1, None, w, name)
         return d[-1]
@@ -229,7 +241,7 @@ class _Emit:
         return sg
 
     # fold: range reduction + domain checks, as two stages of one carry chain each -----------------
-    def fold(self, x, y, z, f, mcode, prefix, split=False):
+    def fold(self, x, y, z, f, mcode, prefix, split=False, copies=False):
         """Stage 1: every comparison on the raw inputs (in parallel), and a*x for the hyperbolic
         vectoring check.  Equivalent, exactly, to checking the folded values (see the model).
 
@@ -238,20 +250,25 @@ class _Emit:
         ``zadd`` one register stage later, so that no compare chain feeds the flip register's
         OR (and its fan-out to the negation chains) in the same cycle."""
         s, cfg = self.s, self.cfg
-        g, gz = s.guard, s.zguard
+        g, gz = s.guard - s.prescale, s.zguard        # (prescale: see the schedule)
         dec = _Decode(cfg, f, mcode)
         X = Cat(Const(0, g), x).as_signed()
         Y = Cat(Const(0, g), y).as_signed()
         Z = Cat(Const(0, gz), z).as_signed()
         vec, circ, lin = dec.vec, dec.is_f["circular"], dec.is_f["linear"]
         st = {"x": X, "y": Y, "z": Z}
-        big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big")
-        small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small")
+        big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big", gz)
+        small = ~vec & circ & self.lt(Z, -s.half_pi_q, f"{prefix}_small", gz)
         negv = vec & x[-1] & ~lin
         if split:
             for key, val in (("c_big", big), ("c_small", small), ("c_negv", negv),
                              ("c_ypos", ~y[-1])):
                 st[key] = self.sig(1, f"{prefix}_{key}", val)
+            if copies:
+                # (fold12) one register pair per negation chain and one for z's pre-add, so that
+                # each sits next to what it drives (registers named c_*_y, c_*_z are kept)
+                for key in ("c_big_y", "c_small_y", "c_big_z", "c_small_z"):
+                    st[key] = st[key[:-2]]
             return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
         self._fold_flip(st, big, small, negv, circ, ~y[-1], prefix)
         return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
@@ -262,6 +279,22 @@ class _Emit:
         out = {k: v for k, v in st.items() if not k.startswith("c_")}
         self._fold_flip(out, st["c_big"], st["c_small"], st["c_negv"], dec.is_f["circular"],
                         st["c_ypos"], prefix)
+        return out
+
+    def fold12(self, st, prefix):
+        """:meth:`fold1b` and :meth:`fold2` in one stage (rotation-only PEs): x and y negated by
+        :func:`hdl.ecp5.negate_if` straight from the registered compares (the OR is inside the
+        carry cells: no flip LUT fanning out to the chains), z plus its pre-add (LUTs of the
+        compares in front of its chain)."""
+        s = self.s
+        out = {k: v for k, v in st.items() if not k.startswith("c_")}
+        low = s.guard - s.prescale                     # the raw inputs' zero guard bits
+        out["x"] = negate_if(self.m, self.platform, st["x"], st["c_big"], st["c_small"],
+                             width=s.xw, name=f"{prefix}_x", zero_lsbs=low)
+        out["y"] = negate_if(self.m, self.platform, st["y"], st["c_big_y"], st["c_small_y"],
+                             width=s.xw, name=f"{prefix}_y", zero_lsbs=low)
+        out["z"] = add_signed_const(self.m, self.platform, st["z"], s.pi_q, st["c_big_z"],
+                                    st["c_small_z"], width=s.zw, name=f"{prefix}_z")
         return out
 
     def _fold_flip(self, st, big, small, negv, circ, ypos, prefix):
@@ -289,8 +322,8 @@ class _Emit:
             rl = 0
             for fn in cfg.functions:
                 lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
-                rl = rl | (dec.is_f[fn] & (self.gt(Z, lim, f"{prefix}_over_{fn}") |
-                                           self.lt(Z, -lim, f"{prefix}_under_{fn}")))
+                rl = rl | (dec.is_f[fn] & (self.gt(Z, lim, f"{prefix}_over_{fn}", s.zguard) |
+                                           self.lt(Z, -lim, f"{prefix}_under_{fn}", s.zguard)))
             inv = inv | (~vec & rl)
         if "vectoring" in cfg.modes:
             if "circular" in cfg.functions:
@@ -318,11 +351,13 @@ class _Emit:
         dec = self.decode(st)
         X, Y, Z, flip = st["x"], st["y"], st["z"], st["flip"]
         out = {k: v for k, v in st.items() if k not in ("flip", "flipy", "zadd", "ax", "by")}
-        if is_ecp5(self.platform):
+        if is_ecp5(self.platform) or self.unrolled:
             # -v as 0 + (v ^ flip) + flip: one CCU2C chain, no LUT before or select after it
-            out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x")
+            # (the guard bits of the raw inputs are 0: no chain for them)
+            out["x"] = self.addsub(Const(0, 1), X, 0, flip, None, s.xw, f"{prefix}_x",
+                                   zero_lsbs=s.guard - s.prescale)
             out["y"] = self.addsub(Const(0, 1), Y, 0, st.get("flipy", flip), None, s.xw,
-                                   f"{prefix}_y")
+                                   f"{prefix}_y", zero_lsbs=s.guard - s.prescale)
         else:
             out["x"] = self.sig(signed(s.xw), f"{prefix}_x", Mux(flip, -X, X))
             out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
@@ -369,7 +404,10 @@ class _Emit:
         return self.normalise2(self.normalise(st, prefix), prefix + "2")
 
     # one op with constant parameters (unrolled) ------------------------------------------------
-    def op(self, op, st, prefix):
+    def op(self, op, st, prefix, zeros=(0, 0)):
+        """The logic of one op on the state ``st``; ``zeros``: the low bits of x and y known to
+        be 0 after it (:attr:`hdl.cordic_schedule.CordicSchedule.zero_lsbs`), skipped by its
+        carry chains."""
         s, cfg, rnd = self.s, self.cfg, self.cfg.rounding
         dec = self.decode(st)
         X, Y, Z = st["x"], st["y"], st["z"]
@@ -396,10 +434,17 @@ class _Emit:
             circ = dec.is_f["circular"]
             subx = (dsrc, dinv if circ.value else not dinv) if _is_const(circ) else \
                 (Mux(circ, pos, ~pos), False)
-            out["x"] = self.addsub(X, ty, ry, subx[0], xen, xw, f"{prefix}_x", sub_inv=subx[1])
-            out["y"] = self.addsub(Y, tx, rx, dsrc, active, xw, f"{prefix}_y", sub_inv=not dinv)
+            zx, zy = zeros if not op.negative else (0, 0)
+            out["x"] = self.addsub(X, ty, ry, subx[0], xen, xw, f"{prefix}_x", sub_inv=subx[1],
+                                   zero_lsbs=zx)
+            out["y"] = self.addsub(Y, tx, rx, dsrc, active, xw, f"{prefix}_y", sub_inv=not dinv,
+                                   zero_lsbs=zy)
             ang = dec.select(op.angle, signed(op.z_width + 1))
-            out["z"] = self.addsub(Z, ang, 0, dsrc, None, op.z_width, f"{prefix}_z", sub_inv=dinv)
+            # an angle constant with low zero bits (2^-s exactly, late iterations) leaves z's
+            # low bits as they are: the chain covers only the bits above them
+            az = min(((v & -v).bit_length() - 1 if v else op.z_width) for v in op.angle.values())
+            out["z"] = self.addsub(Z, ang, 0, dsrc, None, op.z_width, f"{prefix}_z", sub_inv=dinv,
+                                   zero_lsbs=min(az, op.z_width - 1))
         elif op.kind == "corr" and op.part == "mul":
             zc = Z[:op.zbits].as_signed()
             for key, SRC in (("x", Y), ("y", X)):
@@ -412,12 +457,16 @@ class _Emit:
                 t, r = _term(out.pop("p" + key), op.shift, rnd)
                 tt = self.sig(signed(xw), f"{prefix}_t{key}", t)
                 out[key] = self.addsub(V, tt, r, sub, en, xw, f"{prefix}_{key}")
+        elif op.kind == "bias":
+            for key, V in (("x", X), ("y", Y)):
+                b = dec.select(op.value, signed(xw))
+                out[key] = self.addsub(V, b, 0, 0, None, xw, f"{prefix}_{key}")
         elif op.kind == "scale":
             en = dec.any_of([f for f, gm in op.gamma.items() if gm])
             sub = dec.any_of([f for f, gm in op.gamma.items() if gm < 0])
-            for key, V in (("x", X), ("y", Y)):
+            for key, V, zk in (("x", X, zeros[0]), ("y", Y, zeros[1])):
                 t, r = _term(V, op.shift, rnd)
-                out[key] = self.addsub(V, t, r, sub, en, xw, f"{prefix}_{key}")
+                out[key] = self.addsub(V, t, r, sub, en, xw, f"{prefix}_{key}", zero_lsbs=zk)
         else:
             if op.first:
                 out["xs"], out["ys"] = X, Y
@@ -526,6 +575,7 @@ class CordicPE(wiring.Component):
         m = Module()
         cfg, s = self.config, self.config.schedule
         em = _Emit(m, cfg, platform)
+        em.unrolled = True
         p = self.i.payload
         fc = cfg.flow_control
         if fc == "stall":
@@ -537,8 +587,11 @@ class CordicPE(wiring.Component):
             # Credits: samples in flight + results in the FIFO never exceed its depth, so the FIFO
             # cannot overflow; i.ready comes from a register-fed compare, not from o.ready.
             fields = self._stored_fields()
+            # read combinationally when small (LUT RAM): no output register, no cycle
+            # (hdl.credit.comb_read_fits; the schedule's latency follows the same rule)
             fifo = m.submodules.out_fifo = CreditFifo(
-                sum(len(self.o.payload[k]) for k in fields), self.credits)
+                sum(len(self.o.payload[k]) for k in fields), self.credits,
+                registered_read=not comb_read_fits(self.credits))
             m.d.comb += [self.i.ready.eq(fifo.has_credit),
                          fifo.take_in.eq(self.i.valid & self.i.ready),
                          self.o.valid.eq(fifo.o.valid), fifo.o.ready.eq(self.o.ready)]
@@ -551,15 +604,22 @@ class CordicPE(wiring.Component):
         mc = p.mode if cfg.mode == "runtime" else None
         st = None
         valid_prev = self.i.valid & self.i.ready if fc == "credit" else self.i.valid
-        products = {}                # the correction products, registered by "mul2"
+        products = {}                # the correction products, registered by the stage after theirs
+        product_stage = None         # that stage's index
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
             done = {}                # values that are registers already (the DSP products)
             if stage == "fold":
-                st = em.fold(p.x, p.y, p.z, f, mc, pre, split="fold1b" in s.stages)
+                st = em.fold(p.x, p.y, p.z, f, mc, pre, split=s.stages[1] in ("fold1b", "fold12"),
+                             copies=s.stages[1] == "fold12")
+            elif stage == "fold12":
+                st = em.fold12(st, pre)
             elif stage in ("fold1b", "fold2", "normalise", "normalise2", "output", "output2"):
                 st = getattr(em, stage)(st, pre)
             elif stage == "output3":
+                if s.output_bias:
+                    # the rounding's half LSB is in (BiasOp): truncate, no rounding chain
+                    st = {**st, "x": st["x"][s.guard:].as_signed(), "y": st["y"][s.guard:].as_signed()}
                 out = em.output3(st, pre)
                 if fc == "credit":
                     m.d.comb += [fifo.w_data.eq(Cat(*(out[k] for k in fields))),
@@ -571,22 +631,24 @@ class CordicPE(wiring.Component):
                                  self.o.payload.invalid.eq(out["invalid"]),
                                  self.o.valid.eq(valid_prev)]
                 break
-            elif stage == "mul2":
-                # the correction products' second register stage (see build_schedule)
-                done, products = products, {}
-            elif self._dsp_products(stage):
-                # The correction products on two registered multipliers: operand registers at the
-                # end of this stage, product registers at the end of "mul2" (a MULT18X18D's input
-                # and output registers on ECP5).
-                op = s.ops[stage[0]]
-                products = {}
-                for key, src in (("x", "y"), ("y", "x")):
-                    zc = st["z"][:op.zbits].as_signed()
-                    products["p" + key] = mult18(m, platform, zc, st[src][op.t:].as_signed(),
-                                                 en=en, name=f"{pre}_m{key}")
             else:
-                for idx in stage:
-                    st = em.op(s.ops[idx], st, f"{pre}_op{idx}")
+                todo = list(stage)
+                if self._dsp_products(stage):
+                    # The correction products on two registered multipliers: operand registers
+                    # at the end of this stage, product registers at the end of the next (a
+                    # MULT18X18D's input and output registers on ECP5); x, y go on through the
+                    # product window's factors meanwhile (see build_schedule).
+                    op = s.ops[todo.pop(0)]
+                    products = {}
+                    for key, src in (("x", "y"), ("y", "x")):
+                        zc = st["z"][:op.zbits].as_signed()
+                        products["p" + key] = mult18(m, platform, zc, st[src][op.t:].as_signed(),
+                                                     en=en, name=f"{pre}_m{key}")
+                    product_stage = k + 1
+                for idx in todo:
+                    st = em.op(s.ops[idx], st, f"{pre}_op{idx}", s.zero_lsbs[idx])
+                if k == product_stage:
+                    done, products = products, {}
             regs = dict(done)
             v = Signal(name=f"{pre}_valid")
             with m.If(en):
@@ -596,17 +658,19 @@ class CordicPE(wiring.Component):
                         continue
                     # data registers without reset (only the valid bits need one; reset-less
                     # registers also feed the DSP operand registers directly)
-                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True)
+                    keep = key.startswith("c_") and key.endswith(("_y", "_z"))    # copies
+                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True,
+                               attrs={"keep": 1} if keep else {})
                     m.d.sync += r.eq(val)
                     regs[key] = r
             st, valid_prev = regs, v
         return m
 
     def _dsp_products(self, stage):
-        """True when the unrolled stage ``stage`` is the correction's multiply alone and its
+        """True when the unrolled stage ``stage`` starts with the correction's multiply and its
         operands fit 18 x 18 bits: the products then come from :func:`hdl.ecp5.mult18`."""
         s = self.config.schedule
-        if not isinstance(stage, list) or len(stage) != 1:
+        if not isinstance(stage, list) or not stage:
             return False
         op = s.ops[stage[0]]
         return (op.kind == "corr" and op.part == "mul"

@@ -37,7 +37,7 @@ import numpy as np
 
 from hdl.cordic_config import M_OF
 
-__all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "CordicSchedule", "build_schedule",
+__all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "BiasOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
            "serial_mul_digits"]
 
@@ -130,6 +130,18 @@ class CorrOp:
     kind: str = "corr"
 
 
+@dataclass(frozen=True)
+class BiasOp:
+    """``x += b``, ``y += b`` (constant ``b = value[f]``): the output rounding's half LSB, added
+    early (unrolled PE, see :func:`_output_bias`) so that the output stage only truncates.
+
+    ``value[f]`` is ``2^(guard-1)`` divided by the gain of the factors that follow, rounded; the
+    output rounding then errs by ``1/2 + |value * gain - 2^(guard-1)| / 2^guard`` output LSB.
+    """
+    value: dict
+    kind: str = "bias"
+
+
 @dataclass
 class CordicSchedule:
     """Everything derived from a config; see the module docstring for the dataflow."""
@@ -156,10 +168,41 @@ class CordicSchedule:
     stages: list = field(default_factory=list)    # unrolled: ("fold"|"normalise"|"output"|steps)
     latency: int = 0
     period: int = 1
+    prescale: int = 0         # x, y enter the ops as the port value << (guard - prescale)
+    output_bias: dict = None  # {f: realised bias / 2^guard - 1/2} with a BiasOp: outputs truncated
 
     @property
     def n_rot(self):
         return sum(op.kind == "rot" for op in self.ops)
+
+    @property
+    def zero_lsbs(self):
+        """``[(zx, zy)]`` per op: the low bits of x and y known to be 0 after it.
+
+        x, y enter the ops as the port values shifted left by ``guard - prescale`` (normalised
+        vectors further), so those low bits are 0; a micro-rotation ``x -= T(y, s)`` is exact
+        while ``s <= zy`` (the term's rounding bit is then 0 too) and leaves ``min(zx, zy - s)``
+        zero bits, a factor ``x += T(x, k)`` ``zx - k``; anything else none.  The first few
+        micro-rotations therefore need no carry chain for their low bits (the RTL's
+        ``zero_lsbs`` of :func:`hdl.ecp5.add_sub`); values and the error bound are unchanged.
+        """
+        zx = zy = self.guard - self.prescale
+        out = []
+        for op in self.ops:
+            if op.kind == "rot" and not op.negative:
+                s = op.shift
+                x_moves = any(f != "linear" for f in op.angle)
+                nx = (min(zx, zy - s) if s <= zy else 0) if x_moves else zx
+                ny = min(zy, zx - s) if s <= zx else 0
+                zx, zy = nx, ny
+            elif op.kind == "scale":
+                k = op.shift
+                zx = zx - k if k <= zx else 0
+                zy = zy - k if k <= zy else 0
+            elif not (op.kind == "corr" and op.part == "mul"):
+                zx = zy = 0             # (a bias has low bits of its own)
+            out.append((zx, zy))
+        return out
 
     @property
     def correction_operand_bits(self):
@@ -295,8 +338,11 @@ def _build(config, guard, zguard):
     return rot, gain, F, Fz
 
 
-def _ops_with_compensation(config, rot, gain, F):
-    """Attach the compensation ops; returns (ops as tuples, comp_scale)."""
+def _ops_with_compensation(config, rot, gain, F, prescale=0):
+    """Attach the compensation ops; returns (ops as tuples, comp_scale).
+
+    ``prescale``: the unrolled PE's inputs enter the datapath already scaled by ``2^-prescale``
+    (see :func:`_prescale`); the factors then realise ``2^prescale / K``."""
     functions = config.functions
     comp_scale = {f: 1.0 for f in functions}
     ops = [("rot", s, act, neg) for s, act, neg in rot]
@@ -309,12 +355,15 @@ def _ops_with_compensation(config, rot, gain, F):
         # (The serial PE keeps the CSD sum: its slot plan and measured figures are built on it;
         # the product form would also run there -- 8 instead of 11 terms at 24 bits.)
         gammas = {}
-        tol = 2.0 ** -(config.width + 5)          # rho * 2^(width-1) <= 1/64 LSB
+        # rho * 2^(width-1) <= 1/16 LSB: each factor costs a register stage of x and y, and the
+        # next one down (2^-(width+5), 1/64 LSB) needs one more factor at 24 bits
+        tol = 2.0 ** -(config.width + 3)
         for f in functions:
             if f == "linear":
                 gammas[f] = {}
                 continue
-            gammas[f], comp_scale[f] = _gamma_search(1.0 / gain[f], tuple(range(1, F + 3)), tol)
+            gammas[f], prod = _gamma_search(2.0 ** prescale / gain[f], tuple(range(1, F + 3)), tol)
+            comp_scale[f] = prod / 2 ** prescale
         for k in sorted(set(k for f in functions for k in gammas[f])):
             ops.append(("scale", k, {f: gammas[f].get(k, 0) for f in functions}, False))
     elif config.compensation in ("multiply", "csd"):   # "csd": not offered by CordicConfig
@@ -364,7 +413,7 @@ def _ops_with_compensation(config, rot, gain, F):
     return ops, comp_scale
 
 
-def _magnitude_headroom(config, ops, gain):
+def _magnitude_headroom(config, ops, gain, scale=1.0):
     """Integer bits above the port format that x/y need so that no internal value can wrap.
 
     Coordinate bounds (units of 2^(width-1) input LSB) are propagated through the ops for every
@@ -374,8 +423,8 @@ def _magnitude_headroom(config, ops, gain):
     """
     worst = 1.0
     for f in config.functions:
-        bx = by = 1.0
-        eu = math.sqrt(2.0)
+        bx = by = scale               # the inputs as they enter the ops (``prescale``)
+        eu = math.sqrt(2.0) * scale
         src = None
         acc = 0.0
         for op in ops:
@@ -438,15 +487,108 @@ def _trim_z(config, bounds, n, zw):
     return [min(zw, max(bounds[f][j] for f in bounds).bit_length() + 1) for j in range(n)]
 
 
+#: Largest error (output LSB) the factors run beside the correction's multipliers may cause: the
+#: products are taken from x, y before those factors and added after them (see
+#: :func:`_fill_product_window`).
+WINDOW_MISMATCH_LSB = 1 / 64
+
+
+def _group(steps, k):
+    """Register stages of a run of steps, ``k`` (``stages_per_register``) steps each.
+
+    (Two compensation factors per register stage were tried: their chains do overlap, but the
+    first chain's sign bit reaches the second's upper half through general routing, 6.8 ns on
+    ECP5-85 speed 6, 146 MHz.)"""
+    return [sum(steps[j:j + k], []) for j in range(0, len(steps), k)]
+
+
+def _fill_product_window(config, ops, i_mul, res_rad, headroom):
+    """Move up to two trailing compensation factors between the correction's ``mul`` and ``add``.
+
+    In the unrolled PE the products take two register stages (the DSP's operand and product
+    registers) in which x and y only wait.  A factor ``(1 + g 2^-k)`` can run there instead: the
+    products are then taken from x, y before it and added after it, i.e. the correction misses
+    that factor.  The error is ``|prod(1 + g 2^-k) - 1| |P|`` with ``|P| <= |z_n| 2^(width - 1 +
+    headroom)`` output LSB, so only factors with a large k qualify (the largest first, while the
+    error stays within :data:`WINDOW_MISMATCH_LSB`); :mod:`hdl.cordic_bound` adds it to the bound.
+    """
+    i_add = i_mul + 1
+    cands = sorted((j for j in range(i_add + 1, len(ops))
+                    if ops[j].kind == "scale" and not ops[j].merged),
+                   key=lambda j: -ops[j].shift)
+    pmax = res_rad * 2.0 ** (config.width - 1 + headroom)
+    chosen, dev = [], {f: 1.0 for f in config.functions}
+    for j in cands[:2]:
+        trial = {f: dev[f] * (1 + ops[j].gamma.get(f, 0) * 2.0 ** -ops[j].shift) for f in dev}
+        if max(abs(v - 1) for v in trial.values()) * pmax > WINDOW_MISMATCH_LSB:
+            break
+        chosen.append(j)
+        dev = trial
+    if not chosen:
+        return ops
+    chosen.sort()
+    moved = [ops[j] for j in chosen]
+    rest = [op for j, op in enumerate(ops) if j not in chosen]
+    return rest[:i_add] + moved + rest[i_add:]
+
+
+def _prescale(config, guard):
+    """Bits the unrolled PE's x, y inputs enter the datapath below ``guard`` (0 or 1).
+
+    Circular multiply compensation realises 1/K = 0.607 (24 bits) as a product of factors
+    (1 + g 2^-k), the first of which is (1 - 2^-1) = 1/2 -- a shift.  A circular-rotation-only
+    unrolled PE takes that shift at its input instead (x, y enter as ``x << (guard - 1)``: exact,
+    the guard bits are 0): one factor stage fewer, and every value before the compensation is
+    half as large, so x, y need one integer bit less (``headroom``).  The price: the rounding
+    errors of the micro-rotations are no longer halved by that factor (the bound says by how
+    much).  Vectoring PEs keep 0 (their normalisation defines the magnitude the angle
+    resolution rests on), as do hyperbolic / runtime functions (1/K > 1 there).
+    """
+    if (config.architecture == "unrolled" and config.compensation == "multiply"
+            and config.functions == ("circular",) and config.modes == ("rotation",)
+            and guard >= 1):
+        return 1
+    return 0
+
+
+def _output_bias(config, ops, guard):
+    """Put the output rounding's half LSB into the product window's second stage if it is idle.
+
+    That stage (the DSP's product registers) holds x, y with no factor to run when no second
+    factor qualifies (:func:`_fill_product_window`).  Adding there the constant that the later
+    factors turn into half an output LSB makes the output rounding a truncation: no rounding
+    chain and no register stage at the output.  Rotation-only PEs with round-to-nearest (the
+    vectoring z output would still need its own rounding); the bias is per function, so a fixed
+    function.  Returns (ops, {f: bias error in output LSB}) or (ops, None).
+    """
+    if (config.rounding != "nearest" or config.modes != ("rotation",)
+            or len(config.functions) != 1):
+        return ops, None
+    i_mul = next(i for i, op in enumerate(ops) if op.kind == "corr" and op.part == "mul")
+    i_add = next(i for i, op in enumerate(ops) if op.kind == "corr" and op.part == "add")
+    if i_add - i_mul - 1 >= 2:
+        return ops, None
+    value, err = {}, {}
+    for f in config.functions:
+        gain = math.prod(1 + op.gamma[f] * 2.0 ** -op.shift for op in ops[i_add + 1:]
+                         if op.kind == "scale")
+        half = 2.0 ** (guard - 1)
+        value[f] = round(half / gain)
+        err[f] = abs(value[f] * gain - half) / 2.0 ** guard
+    return ops[:i_add] + [BiasOp(value=value)] + ops[i_add:], err
+
+
 def _assemble(config, guard, zguard):
     rot, gain, F, Fz = _build(config, guard, zguard)
-    ops_t, comp_scale = _ops_with_compensation(config, rot, gain, F)
-    headroom = _magnitude_headroom(config, ops_t, gain)
+    prescale = _prescale(config, guard)
+    ops_t, comp_scale = _ops_with_compensation(config, rot, gain, F, prescale=prescale)
+    headroom = _magnitude_headroom(config, ops_t, gain, scale=2.0 ** -prescale)
     xw = config.width + headroom + guard
     zw = config.width + 2 + zguard
     rot_angles = [t[2] for t in ops_t if t[0] == "rot"]
     zbounds, zlim = _z_bounds(config.functions, rot_angles)
     zws = iter(_trim_z(config, zbounds, len(rot_angles), zw))
+    output_bias = None
     ops = []
     for t in ops_t:
         if t[0] == "rot":
@@ -467,11 +609,15 @@ def _assemble(config, guard, zguard):
             last += 1
         ops.insert(last + 1, CorrOp(t=tcut, shift=Fz - tcut, zbits=zbits, part="add"))
         ops.insert(last + 1, CorrOp(t=tcut, shift=Fz - tcut, zbits=zbits, part="mul"))
+        if config.architecture == "unrolled":
+            ops = _fill_product_window(config, ops, last + 1, rmax / (1 << Fz), headroom)
+            ops, output_bias = _output_bias(config, ops, guard)
     sched = CordicSchedule(
         config=config, guard=guard, zguard=zguard, F=F, Fz=Fz, xw=xw, zw=zw, headroom=headroom,
         functions=config.functions, modes=config.modes, normalise="vectoring" in config.modes,
         pi_q=round(math.pi * (1 << Fz)), half_pi_q=round(math.pi / 2 * (1 << Fz)),
-        zlim=zlim, hyp_ratio=hyp_ratio(config.hyperbolic_extension), residual={f: zbounds[f][-1] for f in config.functions}, gain=gain, comp_scale=comp_scale, ops=tuple(ops))
+        zlim=zlim, hyp_ratio=hyp_ratio(config.hyperbolic_extension), residual={f: zbounds[f][-1] for f in config.functions}, gain=gain, comp_scale=comp_scale, ops=tuple(ops),
+        prescale=prescale, output_bias=output_bias)
     # Steps: one carry chain each (a scale factor interleaved with iteration i (eq. 11) follows it
     # in the next step: in the same step it would put two adders in series).  Register stages
     # group ``stages_per_register`` steps; pre- and post-processing are split so that no stage
@@ -480,23 +626,36 @@ def _assemble(config, guard, zguard):
     k = config.stages_per_register
     # the fold: compares (fold), their combination into flip / z pre-add (fold1b: no compare chain
     # feeds the flip register, which fans out to the negation chains), negation and z add (fold2)
-    stages = ["fold", "fold1b", "fold2"] + (["normalise", "normalise2"] if sched.normalise else [])
+    # -- rotation-only PEs: flip and z pre-add as LUTs in front of the negation chains
+    # (fold12: the flip drives only x's and y's chains, a copy each)
+    fold = ["fold", "fold12"] if config.modes == ("rotation",) else ["fold", "fold1b", "fold2"]
+    stages = fold + (["normalise", "normalise2"] if sched.normalise else [])
     # The correction's products take two register stages of their own (operand registers, product
     # registers: a MULT18X18D's input and output registers on ECP5, so that no carry chain or
-    # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op], "mul2".
+    # routing to the DSP shares a cycle with its 3.9 ns multiplier): [mul op, window factor],
+    # [window factor] -- the factors of the product window (_fill_product_window) run on x, y
+    # meanwhile; [] where there is none.
     mul = [j for j, st in enumerate(sched.steps) if any(
         ops[i].kind == "corr" and ops[i].part == "mul" for i in st)]
-    parts = [sched.steps[:mul[0]], None, sched.steps[mul[0] + 1:]] if mul else [sched.steps]
-    for part in parts:
-        if part is None:
-            stages += [sched.steps[mul[0]], "mul2"]
-        else:
-            stages += [sum(part[j:j + k], []) for j in range(0, len(part), k)]
-    stages += (["output"] if sched.normalise else []) + ["output2", "output3"]
+    if mul:
+        add = next(j for j in range(mul[0] + 1, len(ops)) if ops[j].kind == "corr")
+        window = sched.steps[mul[0] + 1:add]
+        stages += _group(sched.steps[:mul[0]], k)
+        stages += [sched.steps[mul[0]] + (window[0] if window else []), sum(window[1:], [])]
+        stages += _group(sched.steps[add:], k)
+    else:
+        stages += _group(sched.steps, k)
+    # (output2: the rounding chains; without them when a BiasOp made the rounding a truncation)
+    stages += (["output"] if sched.normalise else []) + ([] if output_bias else ["output2"])
+    stages += ["output3"]
     sched.stages = stages
     if config.architecture == "unrolled":
-        # credit flow control: the last stage writes an output FIFO whose registered read adds a cycle
-        sched.latency = len(stages) + (1 if config.flow_control == "credit" else 0)
+        # credit flow control: the last stage writes an output FIFO; read combinationally when
+        # small (no cycle added: its memory is the output register), else through a register
+        from hdl.credit import comb_read_fits, credits_for
+        sched.latency = len(stages)
+        if config.flow_control == "credit" and not comb_read_fits(credits_for(len(stages))):
+            sched.latency += 1
         sched.period = 1
     else:
         sched.latency = serial_latency(sched)

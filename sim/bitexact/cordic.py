@@ -104,7 +104,8 @@ def cordic_model(config, x, y, z, function=None, mode=None):
     rnd = config.rounding
 
     # --- fold -----------------------------------------------------------------------------------
-    X, Y, Z = x << g, y << g, z << gz
+    # (a circular-rotation unrolled PE takes the compensation's factor 1/2 here: schedule.prescale)
+    X, Y, Z = x << (g - sched.prescale), y << (g - sched.prescale), z << gz
     circ, lin, hyp = fe == 0, fe == 1, fe == 2
     big = ~vec & circ & (Z > sched.half_pi_q)
     small = ~vec & circ & (Z < -sched.half_pi_q)
@@ -154,15 +155,21 @@ def cordic_model(config, x, y, z, function=None, mode=None):
             Zn = wrap(Z - sigma * ang, op.z_width)
             X, Y = np.where(active, Xn, X), np.where(active, Yn, Y)
             Z = np.where(active, Zn, wrap(Z, op.z_width))
-        elif op.kind == "corr" and op.part == "add":
+        elif op.kind == "corr" and op.part == "mul":
+            # the products of x, y as they are here; ops between "mul" and "add" (the unrolled
+            # PE's product window: compensation factors) change x, y but not the products
             zc = wrap(Z, op.zbits)
             py = shifted(zc * (Y >> op.t), op.shift, rnd)
             px = shifted(zc * (X >> op.t), op.shift, rnd)
+        elif op.kind == "corr":
             rot = ~vec
             X = np.where(rot, wrap(X - mvec * py, sched.xw), X)
             Y = np.where(rot, wrap(Y + px, sched.xw), Y)
-        elif op.kind == "corr":
-            pass                                 # the products' own pipeline step
+        elif op.kind == "bias":
+            b = np.zeros(n, dtype=np.int64)
+            for f, bv in op.value.items():
+                b = np.where(fe == FUNCTION_CODE[f], bv, b)
+            X, Y = wrap(X + b, sched.xw), wrap(Y + b, sched.xw)
         elif op.kind == "scale":
             gam = np.zeros(n, dtype=np.int64)
             for f, gv in op.gamma.items():
@@ -181,8 +188,11 @@ def cordic_model(config, x, y, z, function=None, mode=None):
                     Y = np.where(sel, wrap(Y + sg * shifted(YS, k, rnd), sched.xw), Y)
 
     # --- output -----------------------------------------------------------------------------------
-    xo = np.where(vec, _round_shift(X, g + s, rnd), _round_shift(X, g, rnd))
-    yo = np.where(vec, 0, _round_shift(Y, g, rnd))
+    if sched.output_bias:                    # the rounding's half LSB is in already (BiasOp)
+        xo, yo = X >> g, Y >> g
+    else:
+        xo = np.where(vec, _round_shift(X, g + s, rnd), _round_shift(X, g, rnd))
+        yo = np.where(vec, 0, _round_shift(Y, g, rnd))
     zo = np.where(vec, _round_shift(Z, gz, rnd), 0)
     inv |= ~fits(xo, w) | ~fits(yo, w) | ~fits(zo, w)
     out = [wrap(v, w).reshape(shape) for v in (xo, yo, zo)]
