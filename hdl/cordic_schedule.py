@@ -302,12 +302,14 @@ def _ops_with_compensation(config, rot, gain, F):
     ops = [("rot", s, act, neg) for s, act, neg in rot]
     if set(functions) == {"linear"}:
         return ops, comp_scale                  # K = 1: nothing to compensate
-    if config.compensation == "multiply" and config.architecture == "unrolled":
+    if config.compensation == "multiply" and (config.architecture == "unrolled"
+                                              or config.function != "runtime"):
         # 1/K as a product of trailing factors (1 + gamma_k 2^-k) (ScaleOp, eq. 10): one adder per
         # coordinate and factor, nothing else held -- the CSD sum below needs copies of x and y
         # beside its accumulators in every stage (twice the registers) for a similar adder count.
-        # (The serial PE keeps the CSD sum: its slot plan and measured figures are built on it;
-        # the product form would also run there -- 8 instead of 11 terms at 24 bits.)
+        # Serial PEs: one slot pair per factor, 8 factors instead of 11 CSD terms at 24 bits and
+        # no copies xs, ys; a runtime-function serial PE keeps the CSD sum (the union of the
+        # functions' factors, 13-15, is longer than their CSD terms, 11-12).
         gammas = {}
         tol = 2.0 ** -(config.width + 5)          # rho * 2^(width-1) <= 1/64 LSB
         for f in functions:
