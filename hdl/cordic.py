@@ -740,12 +740,19 @@ class CordicPE(wiring.Component):
         a_act = Signal(name="a_act")
         a_t = Signal(signed(xw), name="a_t")             # (T & en) ^ sub
         a_r = Signal(name="a_r")                         # (rbit & en) ^ sub: the carry-in
-        a_dst = Signal(2, name="a_dst")
+        a_wx = Signal(name="a_wx")                        # the add stage writes x
+        a_wy = Signal(name="a_wy")                        # the add stage writes y
         a_base = Signal(signed(xw), name="a_base")       # x, y or 0
         a_angle = Signal(signed(zw), name="a_angle")     # (angle & zupd) ^ pos
         a_zc = Signal(name="a_zc")                       # pos: the z carry-in
         pos_hold = Signal(name="pos_hold")
-        run = Signal(name="run")                         # the shift stage holds a slot
+        # Control: one flip-flop per state (one-hot, explicit: every enable and select below is
+        # a flip-flop or one LUT of flip-flops -- inside the IK pipeline a decoded state cost a
+        # long wire per LUT level).  The transitions are at the end of this method.
+        states = ["IDLE", "FOLD1", "FOLD2"] + (["NORM1", "NORM2", "NORM3"] if s.normalise else []) + \
+            ["PRIME", "RUN", "DRAIN", "OUT2", "HOLD"]
+        st = {k: Signal(init=int(k == "IDLE"), name=f"st_{k.lower()}") for k in states}
+        run = st["RUN"]                                  # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
         # On ECP5 (hdl.ecp5 CCU2C add/sub: the XOR with the direction inside the carry cells)
@@ -761,24 +768,23 @@ class CordicPE(wiring.Component):
         else:
             total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
         z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
-        wx = a_act & (a_dst == 1)
-        wy = a_act & (a_dst == 2)
+        wx, wy = a_wx, a_wy
         # the values the registers hold at the end of this cycle
         xn = em.sig(signed(xw), "x_after", Mux(wx, total_sum, R["x"]))
         yn = em.sig(signed(xw), "y_after", Mux(wy, total_sum, R["y"]))
         zn = em.sig(signed(zw), "z_after", Mux(a_act, z_sum, R["z"]))
-        # register inputs: the adder, else a load by the control FSM (a separate cone, so that
-        # the adder's output sees one LUT before the register)
-        ld = {k: (Signal.like(R[k], name=f"ld_{k}"), Signal(name=f"ld_{k}_en"))
-              for k in ("x", "y", "z")}
+        # register inputs: the adder, else a load in a control state (a separate cone, so that
+        # the adder's output sees one LUT before the register); the clock enable is a flip-flop
+        # of its own (set a cycle ahead: the add stage writes, or a load state follows)
+        ld = {k: Signal.like(R[k], name=f"ld_{k}") for k in ("x", "y", "z")}
+        ce = {k: Signal(name=f"{k}_ce") for k in ("x", "y", "z")}
         for key, wen, val in (("x", wx, total_sum), ("y", wy, total_sum), ("z", a_act, z_sum)):
-            with m.If(wen):
-                m.d.sync += R[key].eq(val)
-            with m.Elif(ld[key][1]):
-                m.d.sync += R[key].eq(ld[key][0])
+            with m.If(ce[key]):
+                m.d.sync += R[key].eq(Mux(wen, val, ld[key]))
+        loads = {k: [] for k in ("x", "y", "z")}     # (state, value): the loads of each register
 
-        def load(key, value):
-            m.d.comb += [ld[key][0].eq(value), ld[key][1].eq(1)]
+        def load(key, state, value):
+            loads[key].append((state, value))
 
         corr = next((op for op in s.ops if op.kind == "corr" and op.part == "add"), None)
         if corr is not None:
@@ -971,10 +977,10 @@ class CordicPE(wiring.Component):
 
         # helper flags registered a cycle ahead (from row_next and the shift stage's row): the
         # add stage writes y next cycle; sub of the next slot for pos = 1 and pos = 0
-        wy_r = Signal(name="dir_wy")
         sp1 = Signal(name="dir_sub_pos1")
         sp0 = Signal(name="dir_sub_pos0")
-        m.d.sync += [wy_r.eq(run & (row["dst"] == 2)),
+        wy_r = a_wy
+        m.d.sync += [a_wx.eq(run & (row["dst"] == 1)), a_wy.eq(run & (row["dst"] == 2)),
                      sp1.eq(Mux(row_next["dir"], ~row_next["inv"], row_next["neg"])),
                      sp0.eq(Mux(row_next["dir"], row_next["inv"], row_next["neg"]))]
         xl = dec.is_f["linear"] & R["x"][-1]       # linear vectoring steers by sign(x) ^ sign(y)
@@ -1014,7 +1020,6 @@ class CordicPE(wiring.Component):
         # ---- control ------------------------------------------------------------------------
         m.d.sync += [a_act.eq(run), pos_hold.eq(late_value("pos", 1, lambda ly, lz: pos_op(ly, lz, "h"))),
                      a_r.eq(tr[0]), a_t.eq(tr[1:].as_signed()),
-                     a_dst.eq(Mux(run, row["dst"], 0)),
                      a_angle.eq(angle.as_unsigned() ^ zpos.replicate(zw)), a_zc.eq(zpos)]
 
         # fold (two cycles) from the input registers, normalise (three cycles), output (one
@@ -1063,90 +1068,80 @@ class CordicPE(wiring.Component):
         out2 = em.output3(em.output2({**R, **{k: Cat(Const(0, s.guard), R[k]).as_signed()
                                               for k in rounded}}, "out2"), "out3")
 
-        m.d.comb += self.i.ready.eq(0)
-        m.d.sync += sc.eq(0)
+        # ---- control: the one-hot state register and the flags set a cycle ahead ----------------
+        # IDLE -> FOLD1 -> FOLD2 [-> NORM1 -> NORM2 -> NORM3] -> PRIME -> RUN (one cycle per slot)
+        # -> DRAIN -> OUT2 -> HOLD (the result is offered) -> IDLE, or FOLD1 when the result is
+        # taken and a new sample accepted in the same cycle.
+        pre = {"FOLD1": "IDLE", "FOLD2": "FOLD1", "NORM1": "FOLD2", "NORM2": "NORM1",
+               "NORM3": "NORM2", "PRIME": "NORM3" if s.normalise else "FOLD2",
+               "DRAIN": "RUN", "OUT2": "DRAIN"}
+        can_take = st["IDLE"] | (st["HOLD"] & self.o.ready)
+        take = can_take & self.i.valid
+        # run_last: the RUN cycle whose shift stage holds the last slot's successor (sc = nslots
+        # + 2), registered from sc a cycle before
+        run_last = Signal(name="run_last")
+        m.d.sync += run_last.eq(run & (sc == nslots + 1))
+        nxt = {"IDLE": can_take & ~self.i.valid, "FOLD1": take,
+               "RUN": st["PRIME"] | (run & ~run_last), "DRAIN": run & run_last,
+               "HOLD": st["OUT2"] | (st["HOLD"] & ~self.o.ready)}
+        for k in states:
+            if k not in nxt:
+                nxt[k] = st[pre[k]]
+            m.d.sync += st[k].eq(nxt[k])
+        if nslots < 2:
+            raise ValueError("internal: the serial PE needs at least two slots")
+        m.d.comb += [self.i.ready.eq(can_take), self.o.valid.eq(st["HOLD"])]
+        if runtime_f or cfg.mode == "runtime":
+            with m.If(take):
+                if runtime_f:
+                    m.d.sync += R["f"].eq(p.function)
+                if cfg.mode == "runtime":
+                    m.d.sync += R["m"].eq(p.mode)
         # The input registers load in every cycle of IDLE and HOLD (a flag register of its own:
-        # its enable is not decoded from the state and the handshake); the cycle of the
-        # handshake is the last one.
+        # IDLE | HOLD, the cycle of the handshake is the last one).
         accepting = Signal(init=1, name="accepting")
-        m.d.sync += accepting.eq(0)
+        m.d.sync += accepting.eq(nxt["IDLE"] | nxt["HOLD"])
         with m.If(accepting):
             m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
-        with m.FSM(name="ctl"):
-            def take_input():
-                m.d.comb += self.i.ready.eq(1)
-                m.d.sync += accepting.eq(~self.i.valid)
-                with m.If(self.i.valid):
-                    if runtime_f:
-                        m.d.sync += R["f"].eq(p.function)
-                    if cfg.mode == "runtime":
-                        m.d.sync += R["m"].eq(p.mode)
-                    m.next = "FOLD1"
-
-            # the ROM address is a register: 1 in the cycle before PRIME (rom_q = ROM[0] then:
-            # address 0 outside the loop), set by the state before that, which is fixed per PE
-            pre_start = "NORM2" if s.normalise else "FOLD1"
-
-            def start_run():
-                m.d.sync += sc.eq(2)
-                m.next = "PRIME"
-
-            with m.State("IDLE"):
-                take_input()
-            with m.State("FOLD1"):
-                m.d.sync += fold_s1
-                if pre_start == "FOLD1":
-                    m.d.sync += sc.eq(1)
-                m.next = "FOLD2"
-            def after_fold():
-                if s.normalise:
-                    m.d.sync += norm_or.eq(norm_or_next)
-                    m.next = "NORM1"
-                else:
-                    start_run()
-
-            with m.State("FOLD2"):
-                for key in ("x", "y", "z"):
-                    load(key, fold_load[key])
-                m.d.sync += fold_s2
-                after_fold()
-            if s.normalise:
-                with m.State("NORM1"):
-                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"])]
-                    m.next = "NORM2"
-                with m.State("NORM2"):
-                    m.d.sync += [nmid.eq(norm_a), nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard),
-                                 sc.eq(1)]
-                    m.next = "NORM3"
-                with m.State("NORM3"):
-                    load("x", norm_b)
-                    m.d.sync += nmid.eq(norm_a)
-                    start_run()
-            with m.State("PRIME"):
-                m.d.sync += R["inv"].eq(fold_inv)
-                if s.normalise:
-                    load("y", norm_b)
-                # sreg loads the first slot's operand, written by the state before
-                m.d.sync += sc.eq(3)
-                m.next = "RUN"
-            with m.State("RUN"):
-                m.d.comb += run.eq(1)
-                m.d.sync += sc.eq(sc + 1)
-                with m.If(sc == nslots + 2):
-                    m.next = "DRAIN"
-            with m.State("DRAIN"):
-                m.next = "OUT2"
-            with m.State("OUT2"):
-                m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
-                             self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"]),
-                             self.o.valid.eq(1), accepting.eq(1)]
-                m.next = "HOLD"
-            with m.State("HOLD"):
-                m.d.sync += accepting.eq(1)
-                with m.If(self.o.ready):
-                    m.d.sync += self.o.valid.eq(0)
-                    m.next = "IDLE"
-                    take_input()
+        # The ROM address `sc` counts from 0 in the state two before PRIME (rom_q = ROM[0] in
+        # the cycle before PRIME) through RUN and is 0 elsewhere (address 0 outside the loop).
+        counting_states = (["NORM2", "NORM3"] if s.normalise else ["FOLD1", "FOLD2"]) + ["PRIME", "RUN"]
+        counting = Signal(name="slot_counting")
+        nxt_counting = nxt[counting_states[0]]
+        for k in counting_states[1:]:
+            nxt_counting = nxt_counting | nxt[k]
+        m.d.sync += [counting.eq(nxt_counting), sc.eq(Mux(counting, sc + 1, 0))]
+        # The fold's registers follow the input registers in every cycle (those hold the sample
+        # from FOLD1 until the result is offered): no enable.
+        m.d.sync += fold_s1 + fold_s2
+        for key in ("x", "y", "z"):
+            load(key, "FOLD2", fold_load[key])
+        if s.normalise:
+            # norm_or, s_out and the shifter's registers follow their sources; s loads in NORM1
+            # (x has been loaded by then and is not written again before the loop)
+            m.d.sync += [norm_or.eq(norm_or_next), s_out.eq(R["s"] + s.guard),
+                         nsrc.eq(Mux(st["NORM1"], R["x"], R["y"])), nmid.eq(norm_a)]
+            with m.If(st["NORM1"]):
+                m.d.sync += R["s"].eq(norm["s"])
+            load("x", "NORM3", norm_b)
+            load("y", "PRIME", norm_b)
+        with m.If(st["PRIME"]):
+            m.d.sync += R["inv"].eq(fold_inv)
+        # the loads of x, y, z: the value (selected by the state flags) and the clock enable
+        # (the adder writes next cycle, or a load state follows)
+        wnext = {"x": run & (row["dst"] == 1), "y": run & (row["dst"] == 2), "z": run}
+        for key in ("x", "y", "z"):
+            val = loads[key][-1][1]
+            for state, v in reversed(loads[key][:-1]):
+                val = Mux(st[state], v, val)
+            m.d.comb += ld[key].eq(val)
+            en = wnext[key]
+            for state, _ in loads[key]:
+                en = en | nxt[state]
+            m.d.sync += ce[key].eq(en)
+        with m.If(st["OUT2"]):
+            m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
+                         self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"])]
         return m
 
     def _serial_fold(self, m, em, raw, dec):
