@@ -767,7 +767,13 @@ class CordicPE(wiring.Component):
             total_sum = add_sub(m, platform, a_base, a_t, sub=a_sub, cin=a_r, width=xw, name="sum")
         else:
             total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
-        z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
+        if tech:
+            # the angle arrives raw with its enable (the z update slot) and direction registered:
+            # enable and direction inside the carry cells, no LUT level after the angle ROM
+            a_zen = Signal(name="a_zen")
+            z_sum = add_sub(m, platform, R["z"], a_angle, sub=a_zc, en=a_zen, width=zw, name="z_sum")
+        else:
+            z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
         wx, wy = a_wx, a_wy
         # the values the registers hold at the end of this cycle
         xn = em.sig(signed(xw), "x_after", Mux(wx, total_sum, R["x"]))
@@ -1010,22 +1016,28 @@ class CordicPE(wiring.Component):
                     for k in range(nsub)]
             tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)]
                        for i in range(xw + 1)))
-        zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
-        angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
         if one_slot_rot:
             zpos = late_value("zpos", 1, lambda ly, lz: pos_op(ly, lz, "z"))
         else:
             zpos = em.sig(1, "zpos", Mux(dec.vec, pos_hold, ~R["z"][-1]))
+        zpos_rep = zpos.replicate(zw)
+        zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
+        if tech:
+            m.d.sync += [a_zen.eq(zupd), a_angle.eq(arp.data)]
+        else:
+            angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
+            m.d.sync += a_angle.eq(angle.as_unsigned() ^ zpos_rep)
 
         # ---- control ------------------------------------------------------------------------
         m.d.sync += [a_act.eq(run), pos_hold.eq(late_value("pos", 1, lambda ly, lz: pos_op(ly, lz, "h"))),
                      a_r.eq(tr[0]), a_t.eq(tr[1:].as_signed()),
-                     a_angle.eq(angle.as_unsigned() ^ zpos.replicate(zw)), a_zc.eq(zpos)]
+                     a_zc.eq(zpos)]
 
         # fold (two cycles) from the input registers, normalise (three cycles), output (one
         # cycle) from the registers
         raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
-        fold_s1, fold_s2, fold_load, fold_inv, fold_parts = self._serial_fold(m, em, raw, dec)
+        fold_s1, fold_s2, fold_load, fold_inv, fold_parts = self._serial_fold(m, em, raw, dec,
+                                                                               platform)
         if s.normalise:
             # The shift of _Emit.normalise: the OR o of the magnitudes of the folded x, y is
             # registered by FOLD2 (for both fold cases, then selected); then (NORM1) s = 0 if o's
@@ -1046,9 +1058,6 @@ class CordicPE(wiring.Component):
             X_ext = em.sig(signed(xw), "norm_x_in", fp["X"])
             Y_ext = em.sig(signed(xw), "norm_y_in", fp["Y"])
             norm_or_next = mag_or(X_ext, Y_ext, "norm_or_pos")
-            if "xn" in fp:
-                norm_or_next = Mux(fp["flip"], mag_or(fp["xn"], fp["yn"], "norm_or_neg"),
-                                   norm_or_next)
             lz_rest, rest_zero = _lzc(norm_or[:w - 1])
             cnt = Mux(norm_or[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
             norm = {"s": em.sig(len(R["s"]), "norm_s", Mux(dec.vec, cnt, 0))}
@@ -1144,15 +1153,16 @@ class CordicPE(wiring.Component):
                          self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"])]
         return m
 
-    def _serial_fold(self, m, em, raw, dec):
+    def _serial_fold(self, m, em, raw, dec, platform=None):
         """The fold of :meth:`_Emit.fold` / :meth:`_Emit.fold2` (the same values, see the model)
         re-timed for the serial PE: every cycle is a register -> [LUT] -> carry chain ->
         [LUT] -> register path at most.
 
         FOLD1 registers, from the input registers, each comparison of z with a constant, ``z +- pi``,
-        ``-x``, ``-y`` and the operands of the vectoring checks; FOLD2 loads x, y, z (selects of
-        FOLD1 registers) and registers the parts of ``invalid`` (and the hyperbolic ratio
-        differences); PRIME loads ``invalid``, which only the output stage reads.
+        whether x, y are negated and the operands of the vectoring checks; FOLD2 loads x, y (the
+        input or its negation: one add/sub chain each, its direction a FOLD1 register) and z (a
+        select of FOLD1 registers) and registers the parts of ``invalid`` (and the hyperbolic
+        ratio differences); PRIME loads ``invalid``, which only the output stage reads.
 
         Returns ``(stage1, stage2, loads, inv)``: sync assignments of FOLD1 and FOLD2, the values
         FOLD2 loads into x, y, z, and the ``invalid`` value PRIME loads.
@@ -1186,11 +1196,23 @@ class CordicPE(wiring.Component):
             small = ~vec & circ & reg1("lt_half_pi", 1, Z < -s.half_pi_q)
         negv = vec & x[-1] & ~lin
         if rot_circ or vec_flip:
+            # (x, y) or (-x, -y) = ((v + f) ^ f) for f = 0 or -1 (all bits the flip flag): one
+            # carry chain each in FOLD2, f at its first input (in copies, one LUT of FOLD1
+            # registers each), the XOR merged into the register's input select.  Without the
+            # rotation's comparisons (vectoring only) the flag is known in FOLD1: the chain runs
+            # there and FOLD2 loads registers (the x and y selects of a normalising PE have
+            # three more inputs).
             flip = big | small | negv
-            xn = reg1("xn", signed(xw), -X)
-            yn = reg1("yn", signed(xw), -Y)
-            loads["x"] = Mux(flip, xn, X)
-            loads["y"] = Mux(flip, yn, Y)
+            nf = max(1, -(-xw // _SELECT_FANOUT))
+            fl = [Signal(name=f"fold_flip_{k}", attrs={"keep": 1}) for k in range(nf)]
+            m.d.comb += [f.eq(flip) for f in fl]
+            fvec = Cat(*(fl[i * nf // xw] for i in range(xw)))
+            for key, v in (("x", X), ("y", Y)):
+                dec_v = add_sub(m, platform, fvec.as_signed(), v, sub=0, width=xw,
+                                name=f"fold_{key}_dec")
+                loads[key] = (dec_v ^ fvec).as_signed()
+                if not rot_circ:
+                    loads[key] = reg1(f"{key}_load", signed(xw), loads[key])
         if "circular" in cfg.functions:
             # z + zadd: zadd = -pi (big), +pi (small, circular vectoring with x < 0 <= y), -pi
             # (circular vectoring with x, y < 0), else 0
@@ -1233,9 +1255,7 @@ class CordicPE(wiring.Component):
                 e2 = reg2("hyp_e2", signed(wd), ax + by)
                 inv = inv | (vec & hyp & x0)
                 inv2 = inv2 | (vec & hyp & ~ratio_ok(e1, e2))
-        parts = {"X": X, "Y": Y}
-        if rot_circ or vec_flip:
-            parts.update(xn=xn, yn=yn, flip=flip)
+        parts = {"X": loads["x"], "Y": loads["y"]}
         # (the terms from FOLD2 registers join in PRIME)
         return stage1, stage2, loads, reg2("inv", 1, inv) | inv2, parts
 
