@@ -833,14 +833,19 @@ class CordicPE(wiring.Component):
             neg = b1 & ~(b0 & bm1)
             dneg = Signal(name="corr_dneg")
             m.d.sync += dneg.eq(neg)
+            # the digit's multiple |d| v registered as v or 2v with its enable (d != 0) and sign:
+            # on ECP5 the enable and the sign act inside the carry cells (one LUT per bit for v
+            # or 2v), elsewhere as logic in front of the adder
+            den = Signal(name="corr_den")
+            m.d.sync += den.eq(one | two)
             for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
                 dv = Signal(signed(pw), name=f"corr_dv_{name}")
                 vx = v.as_signed()
-                mag = Mux(two, vx << 1, Mux(one, vx, 0))
+                mag = Mux(two, vx << 1, vx)
                 mag = Cat(mag, mag[-1].replicate(pw - len(mag)))        # sign-extended to pw
-                m.d.sync += dv.eq(mag ^ neg.replicate(pw))
-                acc_sum = em.sig(signed(pw), f"corr_sum_{name}",
-                                 (acc << 2)[:pw].as_signed() + dv + dneg)
+                m.d.sync += dv.eq(mag)
+                acc_sum = add_sub(m, platform, (acc << 2)[:pw].as_signed(), dv,
+                                  sub=dneg, en=den, width=pw, name=f"corr_sum_{name}")
                 with m.If(acc_clear):
                     m.d.sync += acc.eq(0)
                 with m.Elif(acc_step):
