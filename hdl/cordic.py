@@ -1197,21 +1197,27 @@ class CordicPE(wiring.Component):
         vec_flip = "vectoring" in cfg.modes and bool(set(cfg.functions) - {"linear"})
         big = small = Const(0, 1)
         if rot_circ:
-            big = ~vec & circ & reg1("gt_half_pi", 1, Z > s.half_pi_q)
-            small = ~vec & circ & reg1("lt_half_pi", 1, Z < -s.half_pi_q)
+            # |z| > pi/2 as one chain: (z ^ s) + s - (pi/2 + 1) >= 0 for s = sign(z) (bit-exactly
+            # "z > pi/2 or z < -pi/2": -z > pi/2 <=> ~z >= pi/2); which of the two is the sign
+            mag_test = add_sub(m, platform, Const(-(s.half_pi_q + 1), signed(zw + 1)), Z,
+                               sub=Z[-1], width=zw + 1, name="fold_abs_z_test")
+            abs_gt = ~mag_test[-1]
+            out_r = reg1("abs_gt_half_pi", 1, abs_gt)
+            big = ~vec & circ & out_r & ~z[-1]
+            small = ~vec & circ & out_r & z[-1]
         negv = vec & x[-1] & ~lin
         if rot_circ or vec_flip:
             # (x, y) or (-x, -y) = ((v + f) ^ f) for f = 0 or -1 (all bits the flip flag): one
-            # carry chain each in FOLD2, f at its first input (in copies, one LUT of FOLD1
-            # registers each), the XOR merged into the register's input select.  Without the
-            # rotation's comparisons (vectoring only) the flag is known in FOLD1: the chain runs
-            # there and FOLD2 loads registers (the x and y selects of a normalising PE have
-            # three more inputs).
-            flip = big | small | negv
-            nf = max(1, -(-xw // _SELECT_FANOUT))
-            fl = [Signal(name=f"fold_flip_{k}", attrs={"keep": 1}) for k in range(nf)]
-            m.d.comb += [f.eq(flip) for f in fl]
-            fvec = Cat(*(fl[i * nf // xw] for i in range(xw)))
+            # carry chain each in FOLD2, f (a FOLD1 register) at its first input, the XOR merged
+            # into the register's input select (the flag of a circular rotation is the |z| > pi/2
+            # chain's, so that no LUT sits between it and its register).  Without the
+            # rotation's comparisons (vectoring only) the chains run in FOLD1 too and FOLD2 loads
+            # registers (the x and y selects of a normalising PE have three more inputs).
+            if rot_circ:
+                flip_now = (~vec & circ & abs_gt) | negv
+            else:
+                flip_now = negv
+            fvec = (reg1("flip", 1, flip_now) if rot_circ else flip_now).replicate(xw)
             for key, v in (("x", X), ("y", Y)):
                 dec_v = add_sub(m, platform, fvec.as_signed(), v, sub=0, width=xw,
                                 name=f"fold_{key}_dec")
