@@ -156,3 +156,45 @@ def test_direction_in_adder_structure_matches_model(kw):
         assert bad.size == 0, (kw, name, inputs[bad[0]], got[bad[0]], ref[bad[0]])
     # (random back-pressure: a result may wait to be taken)
     assert min(run.latencies) == cfg.latency
+
+
+def test_compensation_form_of_serial_pes():
+    """Fixed-function serial PEs compensate 1/K by trailing factors (1 + g 2^-k), one slot pair
+    each (as the unrolled PE); a runtime-function serial PE keeps the CSD sum, whose term count is
+    smaller than the union of its functions' factors.  The cycle counts docs/cordic.md quotes."""
+    for kw in (dict(), dict(mode="vectoring"), dict(function="hyperbolic")):
+        ops = CordicConfig(architecture="serial", **kw).schedule.ops
+        assert any(op.kind == "scale" for op in ops) and not any(op.kind == "csd" for op in ops)
+    rt = CordicConfig(architecture="serial", function="runtime", mode="runtime")
+    assert any(op.kind == "csd" for op in rt.schedule.ops)
+    assert not any(op.kind == "scale" for op in rt.schedule.ops)
+    assert CordicConfig(architecture="serial").period == 66
+    assert CordicConfig(architecture="serial", mode="vectoring").period == 74
+    assert rt.period == 98
+
+
+@pytest.mark.parametrize("sub_in_adder", [False, True])
+def test_fold_at_the_half_pi_boundaries_matches_model(sub_in_adder):
+    """The serial fold decides |z| > pi/2 with one chain, (z ^ s) + s - (pi/2 + 1) >= 0 (s the
+    sign), where the model compares z > pi/2 and z < -pi/2: every input code within 4 LSB of
+    +-pi/2 and +-pi (rotation, runtime mode so that vectoring samples pass the same fold)."""
+    cfg = CordicConfig(width=12, frac=8, iterations=10, architecture="serial", mode="runtime")
+    pe = CordicPE(cfg)
+    pe.serial_sub_in_adder = sub_in_adder
+    half = round(np.pi / 2 * 2 ** cfg.frac)
+    full = round(np.pi * 2 ** cfg.frac)
+    zs = np.array([c + d for c in (half, -half, full, -full) for d in range(-4, 5)])
+    zs = np.clip(zs, -(1 << (cfg.width - 1)), (1 << (cfg.width - 1)) - 1)
+    n = zs.size
+    rng = np.random.default_rng(11)
+    x = rng.integers(-300, 300, n)
+    y = rng.integers(-300, 300, n)
+    mode = np.arange(n) % 2
+    inputs = [{"x": int(a), "y": int(b), "z": int(c), "mode": int(md)}
+              for a, b, c, md in zip(x, y, zs, mode)]
+    run = run_stream(pe, inputs, in_valid_prob=1.0, out_ready_prob=1.0)
+    mx, my, mz, mi = cordic_model(cfg, x, y, zs, mode=mode)
+    for name, ref in (("x", mx), ("y", my), ("z", mz), ("invalid", mi.astype(np.int64))):
+        got = run.column(name)
+        bad = np.nonzero(got != ref)[0]
+        assert bad.size == 0, (name, inputs[bad[0]], got[bad[0]], ref[bad[0]])
