@@ -644,6 +644,8 @@ class CordicPE(wiring.Component):
         cycle (vectoring), every value that depends on it is computed for both signs and
         selected after the chain.  Fold (2 cycles), normalisation (3) and output rounding of z
         take their own cycles around the loop; the correction's Booth multipliers run beside it.
+        The control is one-hot (a flip-flop per state); every clock enable and load select of
+        the datapath is a flip-flop set a cycle ahead, or one LUT of flip-flops.
         """
         m = Module()
         cfg, s = self.config, self.config.schedule
