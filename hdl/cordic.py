@@ -1209,23 +1209,26 @@ class CordicPE(wiring.Component):
             small = ~vec & circ & out_r & z[-1]
         negv = vec & x[-1] & ~lin
         if rot_circ or vec_flip:
-            # (x, y) or (-x, -y) = ((v + f) ^ f) for f = 0 or -1 (all bits the flip flag): one
-            # carry chain each in FOLD2, f (a FOLD1 register) at its first input, the XOR merged
-            # into the register's input select (the flag of a circular rotation is the |z| > pi/2
-            # chain's, so that no LUT sits between it and its register).  Without the
-            # rotation's comparisons (vectoring only) the chains run in FOLD1 too and FOLD2 loads
-            # registers (the x and y selects of a normalising PE have three more inputs).
+            # (x, y) or (-x, -y) = (v ^ f) + f: one add/sub chain each, the flip flag f its
+            # direction (inside the carry cells on ECP5).  With the rotation's comparisons the
+            # chains run in FOLD2 from flag registers (the flag of a circular rotation is the
+            # |z| > pi/2 chain's: no LUT between it and its register), x's from f, y's from a
+            # register holding ~f -- a different net, so that Yosys keeps two flip-flops (in the
+            # IK pipeline the one flag fanned out to both chains over 4.3 ns of routing).
+            # Without them (vectoring only) the chains run in FOLD1 and FOLD2 loads registers
+            # (the x and y selects of a normalising PE have three more inputs).
             if rot_circ:
                 flip_now = (~vec & circ & abs_gt) | negv
+                f_x = reg1("flip", 1, flip_now)
+                f_y_n = reg1("flip_n", 1, ~flip_now)
+                for key, v, f, inv in (("x", X, f_x, False), ("y", Y, f_y_n, True)):
+                    loads[key] = add_sub(m, platform, Const(0, signed(xw)), v, sub=f,
+                                         sub_inv=inv, width=xw, name=f"fold_{key}_load")
             else:
-                flip_now = negv
-            fvec = (reg1("flip", 1, flip_now) if rot_circ else flip_now).replicate(xw)
-            for key, v in (("x", X), ("y", Y)):
-                dec_v = add_sub(m, platform, fvec.as_signed(), v, sub=0, width=xw,
-                                name=f"fold_{key}_dec")
-                loads[key] = (dec_v ^ fvec).as_signed()
-                if not rot_circ:
-                    loads[key] = reg1(f"{key}_load", signed(xw), loads[key])
+                for key, v in (("x", X), ("y", Y)):
+                    neg_v = add_sub(m, platform, Const(0, signed(xw)), v, sub=negv, width=xw,
+                                    name=f"fold_{key}_neg")
+                    loads[key] = reg1(f"{key}_load", signed(xw), neg_v)
         if "circular" in cfg.functions:
             # z + zadd: zadd = -pi (big), +pi (small, circular vectoring with x < 0 <= y), -pi
             # (circular vectoring with x, y < 0), else 0
