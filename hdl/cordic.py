@@ -708,6 +708,8 @@ class CordicPE(wiring.Component):
         cycle (vectoring), every value that depends on it is computed for both signs and
         selected after the chain.  Fold (2 cycles), normalisation (3) and output rounding of z
         take their own cycles around the loop; the correction's Booth multipliers run beside it.
+        The control is one-hot (a flip-flop per state); every clock enable and load select of
+        the datapath is a flip-flop set a cycle ahead, or one LUT of flip-flops.
         """
         m = Module()
         cfg, s = self.config, self.config.schedule
@@ -804,12 +806,19 @@ class CordicPE(wiring.Component):
         a_act = Signal(name="a_act")
         a_t = Signal(signed(xw), name="a_t")             # (T & en) ^ sub
         a_r = Signal(name="a_r")                         # (rbit & en) ^ sub: the carry-in
-        a_dst = Signal(2, name="a_dst")
+        a_wx = Signal(name="a_wx")                        # the add stage writes x
+        a_wy = Signal(name="a_wy")                        # the add stage writes y
         a_base = Signal(signed(xw), name="a_base")       # x, y or 0
         a_angle = Signal(signed(zw), name="a_angle")     # (angle & zupd) ^ pos
         a_zc = Signal(name="a_zc")                       # pos: the z carry-in
         pos_hold = Signal(name="pos_hold")
-        run = Signal(name="run")                         # the shift stage holds a slot
+        # Control: one flip-flop per state (one-hot, explicit: every enable and select below is
+        # a flip-flop or one LUT of flip-flops -- inside the IK pipeline a decoded state cost a
+        # long wire per LUT level).  The transitions are at the end of this method.
+        states = ["IDLE", "FOLD1", "FOLD2"] + (["NORM1", "NORM2", "NORM3"] if s.normalise else []) + \
+            ["PRIME", "RUN", "DRAIN", "OUT2", "HOLD"]
+        st = {k: Signal(init=int(k == "IDLE"), name=f"st_{k.lower()}") for k in states}
+        run = st["RUN"]                                  # the shift stage holds a slot
 
         # ---- add stage: dst (+/-)= en & term; z (-/+)= angle ----------------------------------
         # On ECP5 (hdl.ecp5 CCU2C add/sub: the XOR with the direction inside the carry cells)
@@ -824,25 +833,30 @@ class CordicPE(wiring.Component):
             total_sum = add_sub(m, platform, a_base, a_t, sub=a_sub, cin=a_r, width=xw, name="sum")
         else:
             total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
-        z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
-        wx = a_act & (a_dst == 1)
-        wy = a_act & (a_dst == 2)
+        if tech:
+            # the angle arrives raw with its enable (the z update slot) and direction registered:
+            # enable and direction inside the carry cells, no LUT level after the angle ROM
+            a_zen = Signal(name="a_zen")
+            z_sum = add_sub(m, platform, R["z"], a_angle, sub=a_zc, en=a_zen, width=zw, name="z_sum")
+        else:
+            z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
+        wx, wy = a_wx, a_wy
         # the values the registers hold at the end of this cycle
         xn = em.sig(signed(xw), "x_after", Mux(wx, total_sum, R["x"]))
         yn = em.sig(signed(xw), "y_after", Mux(wy, total_sum, R["y"]))
         zn = em.sig(signed(zw), "z_after", Mux(a_act, z_sum, R["z"]))
-        # register inputs: the adder, else a load by the control FSM (a separate cone, so that
-        # the adder's output sees one LUT before the register)
-        ld = {k: (Signal.like(R[k], name=f"ld_{k}"), Signal(name=f"ld_{k}_en"))
-              for k in ("x", "y", "z")}
+        # register inputs: the adder, else a load in a control state (a separate cone, so that
+        # the adder's output sees one LUT before the register); the clock enable is a flip-flop
+        # of its own (set a cycle ahead: the add stage writes, or a load state follows)
+        ld = {k: Signal.like(R[k], name=f"ld_{k}") for k in ("x", "y", "z")}
+        ce = {k: Signal(name=f"{k}_ce") for k in ("x", "y", "z")}
         for key, wen, val in (("x", wx, total_sum), ("y", wy, total_sum), ("z", a_act, z_sum)):
-            with m.If(wen):
-                m.d.sync += R[key].eq(val)
-            with m.Elif(ld[key][1]):
-                m.d.sync += R[key].eq(ld[key][0])
+            with m.If(ce[key]):
+                m.d.sync += R[key].eq(Mux(wen, val, ld[key]))
+        loads = {k: [] for k in ("x", "y", "z")}     # (state, value): the loads of each register
 
-        def load(key, value):
-            m.d.comb += [ld[key][0].eq(value), ld[key][1].eq(1)]
+        def load(key, state, value):
+            loads[key].append((state, value))
 
         corr = next((op for op in s.ops if op.kind == "corr" and op.part == "add"), None)
         if corr is not None:
@@ -885,14 +899,19 @@ class CordicPE(wiring.Component):
             neg = b1 & ~(b0 & bm1)
             dneg = Signal(name="corr_dneg")
             m.d.sync += dneg.eq(neg)
+            # the digit's multiple |d| v registered as v or 2v with its enable (d != 0) and sign:
+            # on ECP5 the enable and the sign act inside the carry cells (one LUT per bit for v
+            # or 2v), elsewhere as logic in front of the adder
+            den = Signal(name="corr_den")
+            m.d.sync += den.eq(one | two)
             for acc, v, name in ((acc_x, mx, "x"), (acc_y, my, "y")):
                 dv = Signal(signed(pw), name=f"corr_dv_{name}")
                 vx = v.as_signed()
-                mag = Mux(two, vx << 1, Mux(one, vx, 0))
+                mag = Mux(two, vx << 1, vx)
                 mag = Cat(mag, mag[-1].replicate(pw - len(mag)))        # sign-extended to pw
-                m.d.sync += dv.eq(mag ^ neg.replicate(pw))
-                acc_sum = em.sig(signed(pw), f"corr_sum_{name}",
-                                 (acc << 2)[:pw].as_signed() + dv + dneg)
+                m.d.sync += dv.eq(mag)
+                acc_sum = add_sub(m, platform, (acc << 2)[:pw].as_signed(), dv,
+                                  sub=dneg, en=den, width=pw, name=f"corr_sum_{name}")
                 with m.If(acc_clear):
                     m.d.sync += acc.eq(0)
                 with m.Elif(acc_step):
@@ -1035,10 +1054,10 @@ class CordicPE(wiring.Component):
 
         # helper flags registered a cycle ahead (from row_next and the shift stage's row): the
         # add stage writes y next cycle; sub of the next slot for pos = 1 and pos = 0
-        wy_r = Signal(name="dir_wy")
         sp1 = Signal(name="dir_sub_pos1")
         sp0 = Signal(name="dir_sub_pos0")
-        m.d.sync += [wy_r.eq(run & (row["dst"] == 2)),
+        wy_r = a_wy
+        m.d.sync += [a_wx.eq(run & (row["dst"] == 1)), a_wy.eq(run & (row["dst"] == 2)),
                      sp1.eq(Mux(row_next["dir"], ~row_next["inv"], row_next["neg"])),
                      sp0.eq(Mux(row_next["dir"], row_next["inv"], row_next["neg"]))]
         xl = dec.is_f["linear"] & R["x"][-1]       # linear vectoring steers by sign(x) ^ sign(y)
@@ -1068,23 +1087,28 @@ class CordicPE(wiring.Component):
                     for k in range(nsub)]
             tr = Cat(*((rm if i == 0 else tm[i - 1]) ^ subs[i * nsub // (xw + 1)]
                        for i in range(xw + 1)))
-        zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
-        angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
         if one_slot_rot:
             zpos = late_value("zpos", 1, lambda ly, lz: pos_op(ly, lz, "z"))
         else:
             zpos = em.sig(1, "zpos", Mux(dec.vec, pos_hold, ~R["z"][-1]))
+        zpos_rep = zpos.replicate(zw)
+        zupd = Mux(dec.vec, row["zupdv"], row["zupd"])
+        if tech:
+            m.d.sync += [a_zen.eq(zupd), a_angle.eq(arp.data)]
+        else:
+            angle = em.sig(signed(zw), "angle_masked", Mux(zupd, arp.data.as_signed(), 0))
+            m.d.sync += a_angle.eq(angle.as_unsigned() ^ zpos_rep)
 
         # ---- control ------------------------------------------------------------------------
         m.d.sync += [a_act.eq(run), pos_hold.eq(late_value("pos", 1, lambda ly, lz: pos_op(ly, lz, "h"))),
                      a_r.eq(tr[0]), a_t.eq(tr[1:].as_signed()),
-                     a_dst.eq(Mux(run, row["dst"], 0)),
-                     a_angle.eq(angle.as_unsigned() ^ zpos.replicate(zw)), a_zc.eq(zpos)]
+                     a_zc.eq(zpos)]
 
         # fold (two cycles) from the input registers, normalise (three cycles), output (one
         # cycle) from the registers
         raw = {k: Signal(signed(w), name=f"in_{k}") for k in ("x", "y", "z")}
-        fold_s1, fold_s2, fold_load, fold_inv, fold_parts = self._serial_fold(m, em, raw, dec)
+        fold_s1, fold_s2, fold_load, fold_inv, fold_parts = self._serial_fold(m, em, raw, dec,
+                                                                               platform)
         if s.normalise:
             # The shift of _Emit.normalise: the OR o of the magnitudes of the folded x, y is
             # registered by FOLD2 (for both fold cases, then selected); then (NORM1) s = 0 if o's
@@ -1105,9 +1129,6 @@ class CordicPE(wiring.Component):
             X_ext = em.sig(signed(xw), "norm_x_in", fp["X"])
             Y_ext = em.sig(signed(xw), "norm_y_in", fp["Y"])
             norm_or_next = mag_or(X_ext, Y_ext, "norm_or_pos")
-            if "xn" in fp:
-                norm_or_next = Mux(fp["flip"], mag_or(fp["xn"], fp["yn"], "norm_or_neg"),
-                                   norm_or_next)
             lz_rest, rest_zero = _lzc(norm_or[:w - 1])
             cnt = Mux(norm_or[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
             norm = {"s": em.sig(len(R["s"]), "norm_s", Mux(dec.vec, cnt, 0))}
@@ -1127,101 +1148,92 @@ class CordicPE(wiring.Component):
         out2 = em.output3(em.output2({**R, **{k: Cat(Const(0, s.guard), R[k]).as_signed()
                                               for k in rounded}}, "out2"), "out3")
 
-        m.d.comb += self.i.ready.eq(0)
-        m.d.sync += sc.eq(0)
+        # ---- control: the one-hot state register and the flags set a cycle ahead ----------------
+        # IDLE -> FOLD1 -> FOLD2 [-> NORM1 -> NORM2 -> NORM3] -> PRIME -> RUN (one cycle per slot)
+        # -> DRAIN -> OUT2 -> HOLD (the result is offered) -> IDLE, or FOLD1 when the result is
+        # taken and a new sample accepted in the same cycle.
+        pre = {"FOLD1": "IDLE", "FOLD2": "FOLD1", "NORM1": "FOLD2", "NORM2": "NORM1",
+               "NORM3": "NORM2", "PRIME": "NORM3" if s.normalise else "FOLD2",
+               "DRAIN": "RUN", "OUT2": "DRAIN"}
+        can_take = st["IDLE"] | (st["HOLD"] & self.o.ready)
+        take = can_take & self.i.valid
+        # run_last: the RUN cycle whose shift stage holds the last slot's successor (sc = nslots
+        # + 2), registered from sc a cycle before
+        run_last = Signal(name="run_last")
+        m.d.sync += run_last.eq(run & (sc == nslots + 1))
+        nxt = {"IDLE": can_take & ~self.i.valid, "FOLD1": take,
+               "RUN": st["PRIME"] | (run & ~run_last), "DRAIN": run & run_last,
+               "HOLD": st["OUT2"] | (st["HOLD"] & ~self.o.ready)}
+        for k in states:
+            if k not in nxt:
+                nxt[k] = st[pre[k]]
+            m.d.sync += st[k].eq(nxt[k])
+        if nslots < 2:
+            raise ValueError("internal: the serial PE needs at least two slots")
+        m.d.comb += [self.i.ready.eq(can_take), self.o.valid.eq(st["HOLD"])]
+        if runtime_f or cfg.mode == "runtime":
+            with m.If(take):
+                if runtime_f:
+                    m.d.sync += R["f"].eq(p.function)
+                if cfg.mode == "runtime":
+                    m.d.sync += R["m"].eq(p.mode)
         # The input registers load in every cycle of IDLE and HOLD (a flag register of its own:
-        # its enable is not decoded from the state and the handshake); the cycle of the
-        # handshake is the last one.
+        # IDLE | HOLD, the cycle of the handshake is the last one).
         accepting = Signal(init=1, name="accepting")
-        m.d.sync += accepting.eq(0)
+        m.d.sync += accepting.eq(nxt["IDLE"] | nxt["HOLD"])
         with m.If(accepting):
             m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
-        with m.FSM(name="ctl"):
-            def take_input():
-                m.d.comb += self.i.ready.eq(1)
-                m.d.sync += accepting.eq(~self.i.valid)
-                with m.If(self.i.valid):
-                    if runtime_f:
-                        m.d.sync += R["f"].eq(p.function)
-                    if cfg.mode == "runtime":
-                        m.d.sync += R["m"].eq(p.mode)
-                    m.next = "FOLD1"
-
-            # the ROM address is a register: 1 in the cycle before PRIME (rom_q = ROM[0] then:
-            # address 0 outside the loop), set by the state before that, which is fixed per PE
-            pre_start = "NORM2" if s.normalise else "FOLD1"
-
-            def start_run():
-                m.d.sync += sc.eq(2)
-                m.next = "PRIME"
-
-            with m.State("IDLE"):
-                take_input()
-            with m.State("FOLD1"):
-                m.d.sync += fold_s1
-                if pre_start == "FOLD1":
-                    m.d.sync += sc.eq(1)
-                m.next = "FOLD2"
-            def after_fold():
-                if s.normalise:
-                    m.d.sync += norm_or.eq(norm_or_next)
-                    m.next = "NORM1"
-                else:
-                    start_run()
-
-            with m.State("FOLD2"):
-                for key in ("x", "y", "z"):
-                    load(key, fold_load[key])
-                m.d.sync += fold_s2
-                after_fold()
-            if s.normalise:
-                with m.State("NORM1"):
-                    m.d.sync += [R["s"].eq(norm["s"]), nsrc.eq(R["x"])]
-                    m.next = "NORM2"
-                with m.State("NORM2"):
-                    m.d.sync += [nmid.eq(norm_a), nsrc.eq(R["y"]), s_out.eq(R["s"] + s.guard),
-                                 sc.eq(1)]
-                    m.next = "NORM3"
-                with m.State("NORM3"):
-                    load("x", norm_b)
-                    m.d.sync += nmid.eq(norm_a)
-                    start_run()
-            with m.State("PRIME"):
-                m.d.sync += R["inv"].eq(fold_inv)
-                if s.normalise:
-                    load("y", norm_b)
-                # sreg loads the first slot's operand, written by the state before
-                m.d.sync += sc.eq(3)
-                m.next = "RUN"
-            with m.State("RUN"):
-                m.d.comb += run.eq(1)
-                m.d.sync += sc.eq(sc + 1)
-                with m.If(sc == nslots + 2):
-                    m.next = "DRAIN"
-            with m.State("DRAIN"):
-                m.next = "OUT2"
-            with m.State("OUT2"):
-                m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
-                             self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"]),
-                             self.o.valid.eq(1), accepting.eq(1)]
-                m.next = "HOLD"
-            with m.State("HOLD"):
-                m.d.sync += accepting.eq(1)
-                with m.If(self.o.ready):
-                    m.d.sync += self.o.valid.eq(0)
-                    m.next = "IDLE"
-                    take_input()
+        # The ROM address `sc` counts from 0 in the state two before PRIME (rom_q = ROM[0] in
+        # the cycle before PRIME) through RUN and is 0 elsewhere (address 0 outside the loop).
+        counting_states = (["NORM2", "NORM3"] if s.normalise else ["FOLD1", "FOLD2"]) + ["PRIME", "RUN"]
+        counting = Signal(name="slot_counting")
+        nxt_counting = nxt[counting_states[0]]
+        for k in counting_states[1:]:
+            nxt_counting = nxt_counting | nxt[k]
+        m.d.sync += [counting.eq(nxt_counting), sc.eq(Mux(counting, sc + 1, 0))]
+        # The fold's registers follow the input registers in every cycle (those hold the sample
+        # from FOLD1 until the result is offered): no enable.
+        m.d.sync += fold_s1 + fold_s2
+        for key in ("x", "y", "z"):
+            load(key, "FOLD2", fold_load[key])
+        if s.normalise:
+            # norm_or, s_out and the shifter's registers follow their sources; s loads in NORM1
+            # (x has been loaded by then and is not written again before the loop)
+            m.d.sync += [norm_or.eq(norm_or_next), s_out.eq(R["s"] + s.guard),
+                         nsrc.eq(Mux(st["NORM1"], R["x"], R["y"])), nmid.eq(norm_a)]
+            with m.If(st["NORM1"]):
+                m.d.sync += R["s"].eq(norm["s"])
+            load("x", "NORM3", norm_b)
+            load("y", "PRIME", norm_b)
+        with m.If(st["PRIME"]):
+            m.d.sync += R["inv"].eq(fold_inv)
+        # the loads of x, y, z: the value (selected by the state flags) and the clock enable
+        # (the adder writes next cycle, or a load state follows)
+        wnext = {"x": run & (row["dst"] == 1), "y": run & (row["dst"] == 2), "z": run}
+        for key in ("x", "y", "z"):
+            val = loads[key][-1][1]
+            for state, v in reversed(loads[key][:-1]):
+                val = Mux(st[state], v, val)
+            m.d.comb += ld[key].eq(val)
+            en = wnext[key]
+            for state, _ in loads[key]:
+                en = en | nxt[state]
+            m.d.sync += ce[key].eq(en)
+        with m.If(st["OUT2"]):
+            m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
+                         self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"])]
         return m
 
-    def _serial_fold(self, m, em, raw, dec):
+    def _serial_fold(self, m, em, raw, dec, platform=None):
         """The fold of :meth:`_Emit.fold` / :meth:`_Emit.fold2` (the same values, see the model)
         re-timed for the serial PE: every cycle is a register -> [LUT] -> carry chain ->
         [LUT] -> register path at most.
 
         FOLD1 registers, from the input registers, each comparison of z with a constant, ``z +- pi``,
-        ``-x``, ``-y`` and the operands of the vectoring checks; FOLD2 loads x, y, z (selects of
-        FOLD1 registers) and registers the parts of ``invalid`` (and the hyperbolic ratio
-        differences); PRIME loads ``invalid``, which only the output stage reads.
+        whether x, y are negated and the operands of the vectoring checks; FOLD2 loads x, y (the
+        input or its negation: one add/sub chain each, its direction a FOLD1 register) and z (a
+        select of FOLD1 registers) and registers the parts of ``invalid`` (and the hyperbolic
+        ratio differences); PRIME loads ``invalid``, which only the output stage reads.
 
         Returns ``(stage1, stage2, loads, inv)``: sync assignments of FOLD1 and FOLD2, the values
         FOLD2 loads into x, y, z, and the ``invalid`` value PRIME loads.
@@ -1251,15 +1263,36 @@ class CordicPE(wiring.Component):
         vec_flip = "vectoring" in cfg.modes and bool(set(cfg.functions) - {"linear"})
         big = small = Const(0, 1)
         if rot_circ:
-            big = ~vec & circ & reg1("gt_half_pi", 1, Z > s.half_pi_q)
-            small = ~vec & circ & reg1("lt_half_pi", 1, Z < -s.half_pi_q)
+            # |z| > pi/2 as one chain: (z ^ s) + s - (pi/2 + 1) >= 0 for s = sign(z) (bit-exactly
+            # "z > pi/2 or z < -pi/2": -z > pi/2 <=> ~z >= pi/2); which of the two is the sign
+            mag_test = add_sub(m, platform, Const(-(s.half_pi_q + 1), signed(zw + 1)), Z,
+                               sub=Z[-1], width=zw + 1, name="fold_abs_z_test")
+            abs_gt = ~mag_test[-1]
+            out_r = reg1("abs_gt_half_pi", 1, abs_gt)
+            big = ~vec & circ & out_r & ~z[-1]
+            small = ~vec & circ & out_r & z[-1]
         negv = vec & x[-1] & ~lin
         if rot_circ or vec_flip:
-            flip = big | small | negv
-            xn = reg1("xn", signed(xw), -X)
-            yn = reg1("yn", signed(xw), -Y)
-            loads["x"] = Mux(flip, xn, X)
-            loads["y"] = Mux(flip, yn, Y)
+            # (x, y) or (-x, -y) = (v ^ f) + f: one add/sub chain each, the flip flag f its
+            # direction (inside the carry cells on ECP5).  With the rotation's comparisons the
+            # chains run in FOLD2 from flag registers (the flag of a circular rotation is the
+            # |z| > pi/2 chain's: no LUT between it and its register), x's from f, y's from a
+            # register holding ~f -- a different net, so that Yosys keeps two flip-flops (in the
+            # IK pipeline the one flag fanned out to both chains over 4.3 ns of routing).
+            # Without them (vectoring only) the chains run in FOLD1 and FOLD2 loads registers
+            # (the x and y selects of a normalising PE have three more inputs).
+            if rot_circ:
+                flip_now = (~vec & circ & abs_gt) | negv
+                f_x = reg1("flip", 1, flip_now)
+                f_y_n = reg1("flip_n", 1, ~flip_now)
+                for key, v, f, inv in (("x", X, f_x, False), ("y", Y, f_y_n, True)):
+                    loads[key] = add_sub(m, platform, Const(0, signed(xw)), v, sub=f,
+                                         sub_inv=inv, width=xw, name=f"fold_{key}_load")
+            else:
+                for key, v in (("x", X), ("y", Y)):
+                    neg_v = add_sub(m, platform, Const(0, signed(xw)), v, sub=negv, width=xw,
+                                    name=f"fold_{key}_neg")
+                    loads[key] = reg1(f"{key}_load", signed(xw), neg_v)
         if "circular" in cfg.functions:
             # z + zadd: zadd = -pi (big), +pi (small, circular vectoring with x < 0 <= y), -pi
             # (circular vectoring with x, y < 0), else 0
@@ -1302,9 +1335,7 @@ class CordicPE(wiring.Component):
                 e2 = reg2("hyp_e2", signed(wd), ax + by)
                 inv = inv | (vec & hyp & x0)
                 inv2 = inv2 | (vec & hyp & ~ratio_ok(e1, e2))
-        parts = {"X": X, "Y": Y}
-        if rot_circ or vec_flip:
-            parts.update(xn=xn, yn=yn, flip=flip)
+        parts = {"X": loads["x"], "Y": loads["y"]}
         # (the terms from FOLD2 registers join in PRIME)
         return stage1, stage2, loads, reg2("inv", 1, inv) | inv2, parts
 
