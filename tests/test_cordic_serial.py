@@ -168,8 +168,8 @@ def test_compensation_form_of_serial_pes():
     rt = CordicConfig(architecture="serial", function="runtime", mode="runtime")
     assert any(op.kind == "csd" for op in rt.schedule.ops)
     assert not any(op.kind == "scale" for op in rt.schedule.ops)
-    assert CordicConfig(architecture="serial").period == 66
-    assert CordicConfig(architecture="serial", mode="vectoring").period == 74
+    assert CordicConfig(architecture="serial").period == 64   # 8 -> 7 factors with the 1/16-LSB compensation tolerance
+    assert CordicConfig(architecture="serial", mode="vectoring").period == 72
     assert rt.period == 98
 
 
