@@ -82,6 +82,9 @@ CONFIG_BITS = ("arm", "elbow", "wrist", "flip")
 #: Register stages of the edge conversions at a node's inputs (see the module docstring).
 CONVERT_STAGES = 1
 
+#: Copies of each phase flag of a serial pipeline (its users take them in turn; fan-out / copies).
+PHASE_FLAG_COPIES = 8
+
 
 def node_latency(kind, config=None):
     """Clock cycles from a node's operands arriving to its outputs: the one rule that the
@@ -409,19 +412,30 @@ class IKPipeline(wiring.Component):
             phase = Const(0, 1)
 
         phase_flags = {}
+        phase_users = {}
 
         def at_phase(t):
-            """High in the cycles ``t mod P`` of every period: a register per phase, decoded a
-            cycle ahead from the counter (no compare between the counter and the logic it
-            enables -- it ran across the device into the credit counter, 11 ns)."""
+            """High in the cycles ``t mod P`` of every period: registers decoded ahead from the
+            counter (no compare between the counter and the logic it enables -- it ran across
+            the device into the credit counter, 11 ns).  Each phase has up to
+            ``PHASE_FLAG_COPIES`` copies, handed to its users in turn: one flag driving the clock
+            enables of every input delay line of a phase was the serial pipeline's critical net
+            (9.3 ns of routing).  Copy ``c`` is decoded ``c`` cycles earlier and delayed through
+            ``c`` registers, so the copies differ structurally and Yosys does not merge them."""
             if P == 1:
                 return Const(1, 1)
             k = t % P
-            if k not in phase_flags:
-                flag = Signal(name=f"at_phase{k}", init=int(k == 0))   # phase is 0 after reset
-                m.d.sync += flag.eq(phase == (k - 1) % P)
-                phase_flags[k] = flag
-            return phase_flags[k]
+            c = phase_users.get(k, 0) % PHASE_FLAG_COPIES
+            phase_users[k] = phase_users.get(k, 0) + 1
+            if (k, c) not in phase_flags:
+                flag = None
+                for i in range(c + 1):       # phase is 0 after reset
+                    nxt = Signal(name=f"at_phase{k}_c{c}" + (f"_{i}" if i < c else ""),
+                                 init=int((k - c + i) % P == 0))
+                    m.d.sync += nxt.eq((phase == (k - 1 - c) % P) if flag is None else flag)
+                    flag = nxt
+                phase_flags[(k, c)] = flag
+            return phase_flags[(k, c)]
 
         fifo = m.submodules.out_fifo = CreditFifo(Shape.cast(plan.output_layout()).width,
                                                   plan.credits)
