@@ -127,14 +127,21 @@ class CreditFifo(wiring.Component):
         # pointer and credit logic it feeds ("keep": Yosys would merge the two)
         out_valid_pin = Signal(name="out_valid_pin", attrs={"keep": 1})
         load = Signal(name="load")
+        # "memory not empty" (wp != rp) as a register, as in the combinational-read case: the
+        # pointer compare in front of the block RAM's clock enable was the critical path of
+        # PEs with a deep FIFO (162.6 MHz without the correction)
+        nonempty = Signal(name="mem_nonempty")
+        rp1 = Signal(range(n), init=1 % n, name="read_ptr_plus1")
         m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en),
-                     load.eq((wp != rp) & (~out_valid | self.o.ready)),
+                     load.eq(nonempty & (~out_valid | self.o.ready)),
                      rd.addr.eq(rp), rd.en.eq(load),
                      self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd.data)]
         with m.If(self.w_en):
-            m.d.sync += wp.eq(wp + 1)
+            m.d.sync += [wp.eq(wp + 1), nonempty.eq(1)]
+        with m.Elif(load):
+            m.d.sync += nonempty.eq(rp1 != wp)
         with m.If(load):
-            m.d.sync += [rp.eq(rp + 1), out_valid.eq(1), out_valid_pin.eq(1)]
+            m.d.sync += [rp.eq(rp + 1), rp1.eq(rp1 + 1), out_valid.eq(1), out_valid_pin.eq(1)]
         with m.Elif(self.o.ready):
             m.d.sync += [out_valid.eq(0), out_valid_pin.eq(0)]
         self._credit_counter(m, out_valid & self.o.ready)
