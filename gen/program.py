@@ -46,7 +46,7 @@ import numpy as np
 
 from hdl.fixed import FixedFormat
 from hdl.shuffle import doubling_sources, route as shuffle_route, shift_sources
-from hdl.simd_isa import ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, SimdProgram
+from hdl.simd_isa import ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, SimdProgram, add_stages_for
 
 __all__ = ["Layout", "ProgramBuilder", "scan", "OPS", "recurrence_program", "recurrence_inputs",
            "recurrence_outputs", "dynamics_program", "dynamics_inputs", "dynamics_outputs",
@@ -238,13 +238,17 @@ class ProgramBuilder:
         also be the result of a ready ADD-slot operation that the chain then books into a free ADD
         slot in time.  Only when no chain can start does the MAC slot take an ADD-slot operation
         (``x * 1.0 + y``, the same integer result).  A MAC result is readable ``stages`` cycles after
-        its last instruction issues, an ADD result in the next cycle.  Returns the per-cycle slot
-        contents ``(mac_slots, add_slots)`` and the program length.  ``adder=False`` leaves the ADD
-        slot unused (every operation on the MAC, the machine without the adder).  With ``stages=2``
-        no result in ``outputs`` (temp indices) is written by the ADD slot in cycle 0 (the previous
-        sample's outputs are read then, see :class:`hdl.simd_isa.SimdProgram`).
+        its last instruction issues, an ADD result ``add_stages`` cycles after it issues
+        (:func:`hdl.simd_isa.add_stages_for`: 1 for the compact PEs, 3 for the pipelined one).
+        Returns the per-cycle slot contents ``(mac_slots, add_slots)`` and the program length.
+        ``adder=False`` leaves the ADD slot unused (every operation on the MAC, the machine without
+        the adder).  No result in ``outputs`` (temp indices) is written by the ADD slot in the first
+        ``stages - add_stages`` cycles (the previous sample's outputs are read then, see
+        :class:`hdl.simd_isa.SimdProgram`).
         """
         INF = 1 << 30
+        add_stages = add_stages_for(stages)
+        early = stages - add_stages       # ADD writes of cycles < early land before the previous outputs are read
         addable = {id(blk): adder and blk.adder is not None for blk in blocks}
         producer = {blk.rd.index: blk for blk in blocks}
         succs = {id(blk): [] for blk in blocks}
@@ -256,7 +260,7 @@ class ProgramBuilder:
                 succs[p].append(blk)
         level = {}
         for blk in reversed(blocks):
-            own = 1 if addable[id(blk)] else len(blk.terms) + stages - 1
+            own = add_stages if addable[id(blk)] else len(blk.terms) + stages - 1
             level[id(blk)] = own + max((level[id(s)] for s in succs[id(blk)]), default=0)
         ready = {}
         frontier = {id(blk): blk for blk in blocks if npred[id(blk)] == 0}
@@ -281,7 +285,7 @@ class ProgramBuilder:
             x, xsrc, y, y_en = blk.adder
             slot(add_slots, t)
             add_slots[t] = dict(x=x, src=xsrc, y=y, y_en=y_en, rd=blk.rd, mask=blk.mask, blk=blk)
-            ready[blk.rd.index] = t + 1
+            ready[blk.rd.index] = t + add_stages
             done(blk)
 
         def mac_plan(blk, t):
@@ -301,10 +305,11 @@ class ProgramBuilder:
                     c = max(rt(pb.adder[0]), rt(pb.adder[2]), t + 1)
                     if c >= INF:
                         return INF
-                    while slot(add_slots, c) is not None or c in booked.values():
+                    while (slot(add_slots, c) is not None or c in booked.values()
+                           or (c < early and pb.rd.index in outputs)):
                         c += 1
                     booked[id(pb)] = c
-                return booked[id(pb)] + 1
+                return booked[id(pb)] + add_stages
 
             timed = sorted(((max(when(term[1]), when(term[3])), i, term) for i, term in enumerate(blk.terms)),
                            key=lambda e: e[:2])
@@ -320,7 +325,7 @@ class ProgramBuilder:
             cand = sorted(frontier.values(), key=lambda blk: (-level[id(blk)], blk.index))
             if slot(add_slots, t) is None:
                 pick = next((blk for blk in cand if addable[id(blk)] and rt(blk.adder[0]) <= t
-                             and rt(blk.adder[2]) <= t and not (t == 0 and stages == 2 and blk.rd.index in outputs)),
+                             and rt(blk.adder[2]) <= t and not (t < early and blk.rd.index in outputs)),
                             None)
                 if pick is not None:
                     put_add(pick, t)
@@ -463,7 +468,9 @@ class ProgramBuilder:
     def finish(self, fmt, outputs, name="program", meta=None, stages=1, adder=True, peaks=None, headroom=4.0):
         """Schedule, allocate registers and produce the :class:`SimdProgram` for format ``fmt``.
 
-        ``stages=2`` schedules for two-stage PEs (MAC results one cycle later, see
+        ``stages`` is the PE pipeline (:data:`hdl.simd_isa.PE_PIPELINES`): 2 schedules for two-stage
+        PEs (MAC results one cycle later), :data:`hdl.simd_isa.PIPELINED_STAGES` for the fully
+        registered PE (MAC results 7, ADD results 3 cycles after their instruction, see
         :class:`hdl.simd_isa.SimdProgram`); ``adder=False`` for a program that leaves the ADD slot
         unused (every addition on the MAC: same integer results, more cycles).  ``peaks`` (the
         ``(input peaks, per-instruction peaks)`` of a provisional run of this builder, see
@@ -555,7 +562,7 @@ class ProgramBuilder:
                     write[mac["rd"].index] = t + stages - 1
             if add is not None:
                 reads += [add["x"], add["y"]]
-                write[add["rd"].index] = t
+                write[add["rd"].index] = t + add_stages_for(stages) - 1
             for v in reads:
                 if v.kind == "temp":
                     last_read[v.index] = max(last_read.get(v.index, -1), t)
@@ -1174,7 +1181,9 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     load_scale : float
         With ``external``: standard deviation (N, N m) of the random loads used for the range.
     stages : int
-        PE pipeline depth (1 or 2): with 2 a MAC result is readable one cycle later, which the
+        PE pipeline (:data:`hdl.simd_isa.PE_PIPELINES`): 1, 2 (a MAC result is readable one cycle
+        later) or :data:`hdl.simd_isa.PIPELINED_STAGES` (the fully registered PE: MAC results 7, ADD
+        results 3 cycles after their instruction), which the
         scheduler respects.
     adder : bool
         Schedule additions onto the ADD slot (default); ``False`` runs every operation on the MAC

@@ -31,8 +31,9 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
+from .ecp5 import MULT18_BITS, add_sub, mult18
 from .shuffle import ShuffleNetwork
-from .simd_isa import ACC_ACC, ACC_C, SimdProgram
+from .simd_isa import ACC_ACC, ACC_C, PIPELINED_STAGES, SimdProgram
 
 __all__ = ["SimdArray", "instruction_layout"]
 
@@ -126,6 +127,8 @@ class SimdArray(wiring.Component):
                 "i": [self.i.valid, self.i.ready], "o": [self.o.valid, self.o.ready, self.o.payload]}
 
     def elaborate(self, platform):
+        if self.program.pipelined:
+            return self._elaborate_pipelined(platform)
         m = Module()
         prog = self.program
         P, W = prog.lanes, prog.fmt.width
@@ -340,6 +343,284 @@ class SimdArray(wiring.Component):
         with m.If(out_full & self.o.ready):
             m.d.sync += out_full.eq(0)
         return m
+
+
+    def _elaborate_pipelined(self, platform):
+        """The fully registered PE (``stages = PIPELINED_STAGES``): the same instruction semantics with
+        a register after every step, so that no path crosses more than one of: the operand read (a
+        multiplexer over the register file), one shuffle network, a DSP, one carry chain.
+
+        Cycle ``k`` after the operand read (the instruction itself is registered one cycle before,
+        ``fetch_stages = 1``): ``_R`` read | ``_N`` network, into the DSP input registers (ADD slot:
+        network) | ``_M`` DSP product (ADD slot: add, merge, write) | ``_S1`` partial-product sums |
+        ``_S2`` product sum | ``_A`` alignment and accumulate | ``_W`` round, merge, write | ``_F``
+        overflow accounted, outputs offered after a sample's last instruction.
+        """
+        m = Module()
+        prog = self.program
+        P, W = prog.lanes, prog.fmt.width
+        AW = prog.acc_width
+        layout = instruction_layout(prog)
+        code = prog.code
+        last_pc = len(code) - 1
+
+        m.submodules.imem = imem = Memory(shape=layout, depth=len(code), init=[
+            {"a": ins.a, "b": ins.b, "c": ins.c, "rd": ins.rd, "route": ins.route, "acc_src": ins.acc_src,
+             "neg": int(ins.neg), "cneg": int(ins.cneg), "wb": int(ins.wb), "mask": ins.mask,
+             "add_x": ins.add_x, "add_y": ins.add_y, "add_rd": ins.add_rd, "add_route": ins.add_route,
+             "add_y_en": int(ins.add_y_en), "add_wb": int(ins.add_wb), "add_mask": ins.add_mask,
+             "pshl": ins.pshl, "pshr": ins.pshr, "cshl": ins.cshl, "rsh": ins.rsh}
+            for ins in code])
+        rport = imem.read_port(domain="comb")
+        m.d.comb += rport.addr.eq(self.pc)
+
+        running = Signal()        # pc holds an instruction of the current sample's program
+        in_full = Signal()        # the input registers hold a sample whose program has not started
+        out_full = Signal()       # the output buffer holds a sample not yet taken
+        issue = Signal()          # the instruction at pc enters the pipeline this cycle
+        at_last = Signal()
+        m.d.comb += [self.busy.eq(running), at_last.eq(self.pc == last_pc)]
+
+        # The instruction and its flags travel down the pipeline: ctl[k] is the instruction in
+        # cycle k after its operand read; ctl[_R] is the fetch register.
+        depth = _F + 1
+        ctl = [Signal(layout, name=f"ctl{k}", reset_less=True) for k in range(depth)]
+        valid = [Signal(name=f"valid{k}") for k in range(depth)]
+        first = [Signal(name=f"first{k}") for k in range(depth)]
+        last = [Signal(name=f"last{k}") for k in range(depth)]
+        m.d.sync += [ctl[0].eq(rport.data), valid[0].eq(issue), first[0].eq(self.pc == 0),
+                     last[0].eq(at_last)]
+        for k in range(1, depth):
+            m.d.sync += [ctl[k].eq(ctl[k - 1]), valid[k].eq(valid[k - 1]), first[k].eq(first[k - 1]),
+                         last[k].eq(last[k - 1])]
+        ins = ctl[_R]
+        m.d.comb += self.instruction.eq(ins)
+
+        n_const, n_in = prog.n_const, prog.n_inputs
+        regs = [[Signal(signed(W), name=f"pe{j}_r{k}") for k in range(n_in + prog.n_temps)]
+                for j in range(P)]
+        files = [Array([Const(v, signed(W)) for v in prog.constants[j]] + regs[j]) for j in range(P)]
+
+        # Networks: the route words are looked up in the read cycle and registered with the operands.
+        m.submodules.network = net = ShuffleNetwork(P, signed(W))
+        m.submodules.add_network = add_net = ShuffleNetwork(P, signed(W))
+        route_words = Array([Const(ShuffleNetwork.select_word(r) if P > 1 else 0, net.select.shape())
+                             for r in prog.routes])
+        sel = Signal(net.select.shape(), name="network_select", reset_less=True)
+        add_sel = Signal(net.select.shape(), name="add_network_select", reset_less=True)
+        m.d.sync += [sel.eq(route_words[ins.route]), add_sel.eq(route_words[ins.add_route])]
+        m.d.comb += [net.select.eq(sel), add_net.select.eq(add_sel)]
+
+        # Write enables, decoded one cycle ahead of the write (one per working register).
+        temps = range(n_in, n_in + prog.n_temps)
+        add_we = Signal(len(temps), name="add_write_enable")
+        mac_we = Signal(len(temps), name="mac_write_enable")
+        m.d.sync += [add_we.eq(Cat(valid[_ADD_W - 1] & ctl[_ADD_W - 1].add_wb & (ctl[_ADD_W - 1].add_rd == n_const + k)
+                                   for k in temps)),
+                     mac_we.eq(Cat(valid[_W - 1] & ctl[_W - 1].wb & (ctl[_W - 1].rd == n_const + k) for k in temps))]
+
+        shifts_vary = {name: len({getattr(i, name) for i in code}) > 1 for name in ("pshl", "pshr", "cshl", "rsh")}
+        const_shift = {name: getattr(code[0], name) for name in ("pshl", "pshr", "cshl", "rsh")}
+
+        def shift_amount(name, k):
+            return getattr(ctl[k], name) if shifts_vary[name] else const_shift[name]
+
+        max_pshl = max(i.pshl for i in code)
+        WIDE = max(AW, 2 * W + max_pshl, W + max(i.cshl for i in code)) + 2
+
+        def delay(value, k_from, k_to, name):
+            """``value`` computed in cycle ``k_from``, registered into cycle ``k_to``."""
+            cur = value
+            for k in range(k_from + 1, k_to + 1):
+                r = Signal.like(value, name=f"{name}_{k}", reset_less=True) if not isinstance(value, int) else None
+                m.d.sync += r.eq(cur)
+                cur = r
+            return cur
+
+        add_ovf_any, acc_ovf_any, res_ovf_any = [], [], []
+        for j in range(P):
+            # _R: operand read
+            a_r = Signal(signed(W), name=f"pe{j}_a_local", reset_less=True)
+            b_r = Signal(signed(W), name=f"pe{j}_b", reset_less=True)
+            c_r = Signal(signed(W), name=f"pe{j}_c", reset_less=True)
+            x_r = Signal(signed(W), name=f"pe{j}_x_local", reset_less=True)
+            y_r = Signal(signed(W), name=f"pe{j}_y", reset_less=True)
+            m.d.sync += [a_r.eq(files[j][ins.a]), b_r.eq(files[j][ins.b]), c_r.eq(files[j][ins.c]),
+                         x_r.eq(files[j][ins.add_x]), y_r.eq(files[j][ins.add_y])]
+            # _N: networks; a' and b into the DSP input registers, c shifted
+            m.d.comb += [net.i[j].eq(a_r), add_net.i[j].eq(x_r)]
+            a = net.o[j]
+            prod = _split_multiply(m, platform, a, b_r, W, f"pe{j}_mul")          # in cycle _A
+            c_wide = Signal(signed(WIDE), name=f"pe{j}_c_wide", reset_less=True)
+            m.d.sync += c_wide.eq(c_r << shift_amount("cshl", _N))
+            c_shift = Signal(signed(WIDE), name=f"pe{j}_c_shift", reset_less=True)  # _M: sign
+            m.d.sync += c_shift.eq(Mux(ctl[_M].cneg, -c_wide, c_wide))
+            c_shift_a = delay(c_shift, _M + 1, _A, f"pe{j}_c_shift")
+            c_w = delay(c_r, _N, _W, f"pe{j}_c")                                     # merge operand
+
+            # ADD slot: _N network, _M add / merge / write
+            x_n = Signal(signed(W), name=f"pe{j}_x", reset_less=True)
+            y_n = Signal(signed(W), name=f"pe{j}_y_n", reset_less=True)
+            m.d.sync += [x_n.eq(add_net.o[j]), y_n.eq(y_r)]
+            total = Signal(signed(W + 1), name=f"pe{j}_sum")
+            m.d.comb += total.eq(x_n + Mux(ctl[_ADD_W].add_y_en, y_n, 0))
+            add_en = ctl[_ADD_W].add_mask[j]
+            add_result = Signal(signed(W), name=f"pe{j}_add_result")
+            m.d.comb += add_result.eq(Mux(add_en, total[:W].as_signed(), y_n))
+            add_ovf_any.append(valid[_ADD_W] & ctl[_ADD_W].add_wb & add_en &
+                               ((total < prog.fmt.min_int) | (total > prog.fmt.max_int)))
+
+            # _A: alignment and accumulate (one carry chain, add or subtract inside it)
+            acc = Signal(signed(AW), name=f"pe{j}_acc")
+            aligned = Signal(signed(WIDE), name=f"pe{j}_aligned")
+            m.d.comb += aligned.eq((prod << shift_amount("pshl", _A)) >> shift_amount("pshr", _A))
+            base = Signal(signed(WIDE), name=f"pe{j}_base")
+            with m.Switch(ctl[_A].acc_src):
+                with m.Case(ACC_ACC):
+                    m.d.comb += base.eq(acc)
+                with m.Case(ACC_C):
+                    m.d.comb += base.eq(c_shift_a)
+                with m.Default():
+                    m.d.comb += base.eq(0)
+            acc_full = add_sub(m, platform, base, aligned, sub=ctl[_A].neg, width=WIDE, name=f"pe{j}_acc_full")
+            acc_next = acc_full[:AW].as_signed()
+            with m.If(valid[_A]):
+                m.d.sync += acc.eq(acc_next)
+            acc_ovf = Signal(name=f"pe{j}_acc_ovf")
+            m.d.sync += acc_ovf.eq(valid[_A] & ctl[_A].mask[j] & (acc_full != acc_next))
+
+            # _W: round, merge, write
+            rsh = shift_amount("rsh", _W)
+            rounded = Signal(signed(AW), name=f"pe{j}_rounded")
+            if shifts_vary["rsh"]:
+                m.d.comb += rounded.eq((acc + (Const(1, unsigned(AW)) << rsh >> 1)) >> rsh)
+            else:
+                m.d.comb += rounded.eq((acc + ((1 << rsh) >> 1)) >> rsh)
+            enabled = ctl[_W].mask[j]
+            result = Signal(signed(W), name=f"pe{j}_result")
+            m.d.comb += result.eq(Mux(enabled, rounded[:W].as_signed(), c_w))
+            acc_ovf_any.append(acc_ovf)
+            res_ovf_any.append(valid[_W] & enabled & ctl[_W].wb &
+                               ((rounded < prog.fmt.min_int) | (rounded > prog.fmt.max_int)))
+
+            m.d.comb += [self.network_in[j].eq(a_r), self.network_out[j].eq(a),
+                         self.add_network_in[j].eq(x_r), self.add_network_out[j].eq(x_n)]
+            if j == 0:
+                m.d.comb += [self.pe0["a"].eq(a), self.pe0["b"].eq(b_r), self.pe0["c"].eq(c_r),
+                             self.pe0["acc"].eq(acc), self.pe0["result"].eq(result),
+                             self.pe0["enabled"].eq(enabled), self.pe0["x"].eq(x_n), self.pe0["y"].eq(y_n),
+                             self.pe0["add_result"].eq(add_result), self.pe0["add_enabled"].eq(add_en)]
+            # The two write ports never target one register in the same cycle (SimdProgram checks).
+            for i, k in enumerate(temps):
+                with m.If(add_we[i]):
+                    m.d.sync += regs[j][k].eq(add_result)
+                with m.Elif(mac_we[i]):
+                    m.d.sync += regs[j][k].eq(result)
+            with m.If(self.i.valid & self.i.ready):
+                for k in range(n_in):
+                    m.d.sync += regs[j][k].eq(self.i.payload[j][k])
+
+        # Overflow: each instruction's events (ADD in _M, accumulator in _A, result in _W) registered
+        # into _F, where the instruction's sample is known.
+        add_ovf = Signal(name="add_overflow")
+        m.d.sync += add_ovf.eq(Cat(*add_ovf_any).any())
+        add_ovf_w = delay(add_ovf, _M + 1, _W, "add_overflow")
+        ovf_f = Signal(name="overflow_now")
+        m.d.sync += ovf_f.eq(add_ovf_w | Cat(*acc_ovf_any).any() | Cat(*res_ovf_any).any())
+        sample_ovf = Signal()
+        ovf_sample = Signal(name="sample_overflow")          # this sample's flag including cycle _F
+        m.d.comb += ovf_sample.eq(Mux(first[_F], ovf_f, sample_ovf | ovf_f))
+        with m.If(valid[_F]):
+            m.d.sync += sample_ovf.eq(ovf_sample)
+        with m.If(ovf_f):
+            m.d.sync += self.overflow.eq(1)
+
+        # Control unit.  The last instruction issues only when the previous sample's outputs have
+        # been offered and will not be held in the (one-sample) output buffer: no earlier last
+        # instruction in the pipeline, buffer free next cycle.  The next sample is accepted once no
+        # instruction will read the input registers again (pc > last_input_read: that instruction
+        # issued at the latest in the previous cycle and reads in this one, before the write).
+        latch = Signal()
+        m.d.comb += latch.eq(valid[_F] & last[_F])
+        busy_next = Signal()
+        m.d.comb += busy_next.eq((out_full | latch) & ~self.o.ready)
+        in_flight = Signal()
+        m.d.comb += in_flight.eq(Cat(*(valid[k] & last[k] for k in range(_F))).any())
+        m.d.comb += issue.eq(running & ~(at_last & (busy_next | in_flight)))
+        kin = prog.last_input_read
+        inputs_free = ~running | (self.pc > kin) if kin >= 0 else Const(1, 1)
+        m.d.comb += self.i.ready.eq(~in_full & inputs_free)
+        accept = Signal()
+        m.d.comb += accept.eq(self.i.valid & self.i.ready)
+        take = in_full | accept
+        with m.If(running):
+            with m.If(issue):
+                with m.If(at_last):
+                    with m.If(take):
+                        m.d.sync += [self.pc.eq(0), in_full.eq(0)]
+                    with m.Else():
+                        m.d.sync += running.eq(0)
+                with m.Else():
+                    m.d.sync += self.pc.eq(self.pc + 1)
+                    with m.If(accept):
+                        m.d.sync += in_full.eq(1)
+            with m.Elif(accept):
+                m.d.sync += in_full.eq(1)
+        with m.Elif(take):
+            m.d.sync += [running.eq(1), self.pc.eq(0), in_full.eq(0)]
+
+        live = Signal(self.out_layout, name="outputs_live")
+        for j in range(P):
+            for t, r in enumerate(prog.outputs):
+                m.d.comb += live.values[j][t].eq(files[j][r])
+        m.d.comb += live.overflow.eq(ovf_sample)
+        buffer = Signal(self.out_layout, name="output_buffer")
+        m.d.comb += [self.o.valid.eq(out_full | latch), self.o.payload.eq(Mux(out_full, buffer, live))]
+        with m.If(latch & ~self.o.ready):
+            m.d.sync += [buffer.eq(live), out_full.eq(1)]
+        with m.If(out_full & self.o.ready):
+            m.d.sync += out_full.eq(0)
+        return m
+
+# Pipeline positions of the fully registered PE (cycles after the operand read, ``k = 0``); the MAC
+# writes at the end of _W (``stages - 1``), the ADD slot at the end of _ADD_W (``add_stages - 1``).
+_R, _N, _M, _S1, _S2, _A, _W, _F = range(8)
+_ADD_W = _M
+assert _W + 1 == PIPELINED_STAGES
+
+
+def _split_multiply(m, platform, a, b, width, name):
+    """``a * b`` (``width``-bit signed operands) on registered 18x18 DSPs plus two registered sum stages.
+
+    ``a`` and ``b`` are presented in cycle ``_N`` (they enter the DSP input registers at its end); the
+    ``2 * width``-bit product is in the returned register from cycle ``_S2 + 1`` on, i.e. four
+    cycles later.  ``width <= 18``: one DSP; ``width <= 35``: four (17-bit unsigned low and signed
+    high halves: ``p = hh << 2l + (hl + lh) << l + ll``, the two partial sums in parallel, then one
+    final sum).
+    """
+    if width <= MULT18_BITS:
+        p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp")
+        s1 = Signal(signed(2 * width), name=f"{name}_s1", reset_less=True)
+        s2 = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
+        m.d.sync += [s1.eq(p), s2.eq(s1)]
+        return s2
+    if width > 2 * (MULT18_BITS - 1) + 1:
+        raise ValueError(f"the pipelined SIMD PE multiplies at most {2 * (MULT18_BITS - 1) + 1}-bit registers on "
+                         f"18x18 DSPs; width {width} is not supported (use stages 1 or 2)")
+    lo = width // 2                       # low halves unsigned (lo <= 17 bits), high halves signed
+    al, bl = Cat(a[:lo], Const(0, 1)).as_signed(), Cat(b[:lo], Const(0, 1)).as_signed()
+    ah, bh = a[lo:].as_signed(), b[lo:].as_signed()
+    ll = mult18(m, platform, al, bl, en=1, name=f"{name}_ll")
+    lh = mult18(m, platform, al, bh, en=1, name=f"{name}_lh")
+    hl = mult18(m, platform, ah, bl, en=1, name=f"{name}_hl")
+    hh = mult18(m, platform, ah, bh, en=1, name=f"{name}_hh")
+    mid = Signal(signed(2 * width - lo + 1), name=f"{name}_mid", reset_less=True)
+    upper = Signal(signed(2 * width - lo + 1), name=f"{name}_upper", reset_less=True)
+    low = Signal(lo, name=f"{name}_low", reset_less=True)
+    m.d.sync += [mid.eq(lh + hl), upper.eq((hh << lo) + (ll >> lo)), low.eq(ll[:lo])]
+    prod = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
+    m.d.sync += prod.eq(Cat(low, (upper + mid)[:2 * width - lo]).as_signed())
+    return prod
 
 
 def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob=1.0, out_ready_prob=1.0,

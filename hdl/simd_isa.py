@@ -36,7 +36,10 @@ round), so the generator may put such an operation in either slot with the same 
 route is an index into the route table (:func:`hdl.shuffle.route` settings); route 0 is the identity.
 
 Timing.  Both slots read their operands in the instruction's cycle; the ADD slot writes at the end of
-that cycle, the MAC slot at the end of cycle ``pc + stages - 1``.  Two writes that land in the same
+cycle ``pc + add_stages - 1``, the MAC slot at the end of cycle ``pc + stages - 1`` (the PE pipelines
+are in :data:`PE_PIPELINES`: ``add_stages = 1`` and ``stages = 1`` or ``2`` for the compact PEs,
+``3`` and ``7`` for the fully registered one; a result is readable from cycle ``pc + stages`` /
+``pc + add_stages`` on and the generator schedules for it, there is no forwarding).  Two writes that land in the same
 cycle never target the same register (checked).  Inputs are read from the input registers, which the
 array rewrites with the next sample once the running program has passed
 :attr:`SimdProgram.last_input_read`; outputs are taken from the output registers after the last
@@ -51,11 +54,31 @@ import numpy as np
 from .fixed import FixedFormat
 from .shuffle import lanes_log2, route as shuffle_route
 
-__all__ = ["ACC_ZERO", "ACC_ACC", "ACC_C", "Instruction", "SimdProgram", "ACC_GUARD_BITS"]
+__all__ = ["ACC_ZERO", "ACC_ACC", "ACC_C", "Instruction", "SimdProgram", "ACC_GUARD_BITS", "PE_PIPELINES",
+           "PIPELINED_STAGES", "add_stages_for"]
 
 ACC_ZERO, ACC_ACC, ACC_C = 0, 1, 2
 #: Accumulator bits above the 2W-bit product: room for 16 full-scale terms in one chain.
 ACC_GUARD_BITS = 4
+
+#: The PE pipelines the RTL builds: MAC write latency ``stages`` -> ADD write latency ``add_stages``
+#: (cycles from the operand read to the cycle after the write, i.e. when a dependent instruction may
+#: read the result).  1 and 2 are the compact PEs (one instruction cycle reads, multiplies, accumulates
+#: and writes; 2: a register after the multiplier).  :data:`PIPELINED_STAGES` is the fully registered
+#: PE of :class:`hdl.simd.SimdArray` for a high clock rate: an instruction register before the operand
+#: read (``fetch_stages = 1``), then one register after each of these cycles: for the MAC slot
+#: operand read | network (into the DSP input registers) | DSP product | partial-product sums |
+#: product sum | accumulate | round and write (``stages = 7``), for the ADD slot operand read |
+#: network | add and write (``add_stages = 3``).
+PIPELINED_STAGES = 7
+PE_PIPELINES = {1: 1, 2: 1, PIPELINED_STAGES: 3}
+
+
+def add_stages_for(stages):
+    """ADD-slot write latency of the PE pipeline with MAC latency ``stages`` (:data:`PE_PIPELINES`)."""
+    if stages not in PE_PIPELINES:
+        raise ValueError(f"stages must be one of {sorted(PE_PIPELINES)}, not {stages!r}")
+    return PE_PIPELINES[stages]
 
 
 @dataclass(frozen=True)
@@ -113,8 +136,11 @@ class SimdProgram:
     meta : dict
         Free-form description for reports (element layout, formats, counts).
     stages : int
-        PE pipeline depth: 1 (read, multiply, accumulate, write in one cycle) or 2 (a register after
-        the multiplier: the MAC slot writes one cycle later).
+        MAC write latency, one of :data:`PE_PIPELINES`: 1 (read, multiply, accumulate, write in one
+        cycle), 2 (a register after the multiplier: the MAC slot writes one cycle later) or
+        :data:`PIPELINED_STAGES` (the fully registered PE): the MAC slot of instruction ``pc`` writes
+        at the end of cycle ``pc + stages - 1``, the ADD slot at the end of ``pc + add_stages - 1``
+        (``add_stages`` = :func:`add_stages_for` ``(stages)``).
     acc_bits : int
         Accumulator width; 0 (default) = ``2W + ACC_GUARD_BITS``.
     const_fracs, input_fracs, output_fracs : tuple of int
@@ -181,29 +207,46 @@ class SimdProgram:
                 if not 0 <= getattr(ins, name) < (1 << self.lanes):
                     raise ValueError(f"instruction {pc}: {name} {getattr(ins, name):#x} has bits beyond "
                                      f"{self.lanes} lanes")
-        if self.stages not in (1, 2):
-            raise ValueError(f"stages must be 1 or 2, not {self.stages!r}")
+        add_stages_for(self.stages)
         for r in self.outputs:
             if not 0 <= r < n_regs:
                 raise ValueError(f"output register {r} outside 0..{n_regs - 1}")
         code = self.code
+        L, La = self.stages, self.add_stages
         for pc, ins in enumerate(code):
-            # The MAC write of instruction pc lands with the ADD write of instruction pc + stages - 1
+            # The MAC write of instruction pc lands with the ADD write of instruction pc + L - La
             # (cyclically: the next sample's program follows without a gap).
-            other = code[(pc + self.stages - 1) % len(code)]
+            other = code[(pc + L - La) % len(code)]
             if ins.wb and other.add_wb and ins.rd == other.add_rd:
                 raise ValueError(f"instruction {pc}: the MAC and ADD slots write register {ins.rd} in the same "
                                  f"cycle")
-        if self.stages == 2:
-            # The outputs are taken one cycle after the last MAC write, when the next sample's
-            # instruction 0 has already written its ADD result.
-            if code[0].add_wb and code[0].add_rd in self.outputs:
-                raise ValueError(f"instruction 0 writes output register {code[0].add_rd} from the ADD slot: "
-                                 f"not allowed with stages=2 (the previous sample's outputs are still being read)")
+        # The outputs are read one cycle after the last MAC write lands, i.e. in cycle L - 1 of the next
+        # sample's program: its ADD writes landing before that (instructions 0 .. L - 1 - La) must not
+        # target an output register.
+        for pc in range(min(len(code), max(0, L - La))):
+            if code[pc].add_wb and code[pc].add_rd in self.outputs:
+                raise ValueError(f"instruction {pc} writes output register {code[pc].add_rd} from the ADD slot: "
+                                 f"not allowed with stages={L} (the previous sample's outputs are still being read)")
         inputs = range(self.n_const, self.n_const + self.n_inputs)
         if any(r in inputs for r in self.outputs):
             raise ValueError("an output register is an input register: the next sample would overwrite it "
                              "before it is read")
+
+    @property
+    def add_stages(self):
+        """ADD-slot write latency (:func:`add_stages_for`)."""
+        return add_stages_for(self.stages)
+
+    @property
+    def fetch_stages(self):
+        """Cycles between the program counter and the operand read: 1 (an instruction register) for
+        the pipelined PE, 0 for the compact ones."""
+        return 1 if self.stages == PIPELINED_STAGES else 0
+
+    @property
+    def pipelined(self):
+        """The fully registered PE (:data:`PIPELINED_STAGES`)."""
+        return self.stages == PIPELINED_STAGES
 
     @property
     def n_const(self):
@@ -257,9 +300,13 @@ class SimdProgram:
 
         The next sample is accepted while this one runs and the outputs are taken while the next one
         runs, so input and output cost no cycles of their own.  Only a program whose last instruction
-        reads an input register takes one cycle more (the next sample is written after it).
+        reads an input register takes one cycle more (the next sample is written after it).  The
+        pipelined PE issues a sample's last instruction only when the previous sample's outputs have
+        been offered (one output buffer), so a program shorter than ``fetch_stages + stages`` takes that
+        many cycles.
         """
-        return len(self.code) + (1 if self.last_input_read == len(self.code) - 1 else 0)
+        period = len(self.code) + (1 if self.last_input_read == len(self.code) - 1 else 0)
+        return max(period, self.fetch_stages + self.stages) if self.pipelined else period
 
     @property
     def cycles(self):
@@ -268,12 +315,14 @@ class SimdProgram:
 
     @property
     def latency(self):
-        """Clock cycles from accepting a sample (array idle) to its output valid: ``len(code) + stages``.
+        """Clock cycles from accepting a sample (array idle) to its output valid:
+        ``len(code) + fetch_stages + stages``.
 
-        One cycle writes the input registers, ``len(code)`` cycles issue the instructions, ``stages - 1``
-        cycles finish the last MAC write; the outputs are valid in the cycle after it.
+        One cycle writes the input registers, ``len(code)`` cycles issue the instructions, the last
+        one reads its operands ``fetch_stages`` cycles later, ``stages - 1`` cycles finish its MAC
+        write; the outputs are valid in the cycle after it.
         """
-        return len(self.code) + self.stages
+        return len(self.code) + self.fetch_stages + self.stages
 
     @property
     def last_input_read(self):

@@ -16,16 +16,18 @@ __all__ = ["run", "run_float", "int_dtype"]
 
 
 
-def _write_back(regs, writes, mac_write, pending, stages):
-    """End of a cycle: the ADD slot's writes, and the MAC's (``stages == 2``: the one computed in
-    the previous cycle, while this cycle's waits in the returned ``pending``)."""
-    if stages == 2:
-        pending, mac_write = mac_write, pending
-    if mac_write is not None:
-        writes.append(mac_write)
-    for rd, value in writes:
-        regs[:, :, rd] = value
-    return pending
+def _write_back(regs, pending, cycle):
+    """End of ``cycle``: apply the pending writes ``(lands, rd, value)`` that land in it (the ADD
+    slot's ``add_stages - 1`` and the MAC slot's ``stages - 1`` cycles after their instruction);
+    returns the writes still pending."""
+    later = []
+    for lands, rd, value in sorted(pending, key=lambda w: w[0]):
+        if lands <= cycle:
+            regs[:, :, rd] = value
+        else:
+            later.append((lands, rd, value))
+    return later
+
 
 def int_dtype(program):
     """numpy dtype for the accumulator arithmetic: int64 when every intermediate (aligned product,
@@ -80,8 +82,9 @@ def run(program, inputs):
     sources = _sources(program)
     AW = program.acc_width
     lo, hi = -(1 << (AW - 1)), (1 << (AW - 1)) - 1
-    pending = None            # stages=2: the MAC write of the previous instruction
-    for ins in program.code:
+    pending = []              # writes in flight: (landing cycle, rd, value)
+    L, La = program.stages, program.add_stages
+    for pc, ins in enumerate(program.code):
         # reads (start of the cycle)
         a = regs[:, sources[ins.route], ins.a]
         b = regs[:, :, ins.b]
@@ -104,23 +107,20 @@ def run(program, inputs):
         if ins.mask:
             overflow |= (((full < lo) | (full > hi)) & _enabled(ins.mask, lanes)).any(axis=1)
         acc = wrap(full, AW)
-        writes = []
-        mac_write = None
         if ins.wb:
             enabled = _enabled(ins.mask, lanes)
             rounded = (acc + ((1 << ins.rsh) >> 1)) >> ins.rsh
             overflow |= (((rounded < fmt.min_int) | (rounded > fmt.max_int)) & enabled).any(axis=1)
-            mac_write = (ins.rd, np.where(enabled, wrap(rounded, fmt.width), c))
+            pending.append((pc + L - 1, ins.rd, np.where(enabled, wrap(rounded, fmt.width), c)))
         # ADD slot
         if ins.add_wb:
             enabled = _enabled(ins.add_mask, lanes)
             total = x + y if ins.add_y_en else x
             overflow |= (((total < fmt.min_int) | (total > fmt.max_int)) & enabled).any(axis=1)
-            writes.append((ins.add_rd, np.where(enabled, wrap(total, fmt.width), y)))
+            pending.append((pc + La - 1, ins.add_rd, np.where(enabled, wrap(total, fmt.width), y)))
         # writes (end of the cycle)
-        pending = _write_back(regs, writes, mac_write, pending, program.stages)
-    if pending is not None:
-        regs[:, :, pending[0]] = pending[1]
+        pending = _write_back(regs, pending, pc)
+    _write_back(regs, pending, len(program.code) + L)
     outs = regs[:, :, list(program.outputs)]
     return outs.astype(np.int64) if dtype is np.int64 else outs, overflow
 
@@ -148,7 +148,8 @@ def run_float(program, inputs, constants=None, by_instruction=False):
     peak[:base + program.n_inputs] = np.abs(regs[:, :, :base + program.n_inputs]).max(axis=(0, 1))
     acc = np.zeros((n, lanes))
     sources = _sources(program)
-    pending = None
+    pending = []
+    L, La = program.stages, program.add_stages
     for pc, ins in enumerate(program.code):
         a = regs[:, sources[ins.route], ins.a]
         prod = a * regs[:, :, ins.b]
@@ -160,7 +161,6 @@ def run_float(program, inputs, constants=None, by_instruction=False):
         acc = base_v - prod if ins.neg else base_v + prod
         mac_en = _enabled(ins.mask, lanes)[0]
         per_pc["acc", pc] = float(np.abs(acc[:, mac_en]).max()) if mac_en.any() else 0.0
-        writes, mac_write = [], None
         for wb, rd, mask, value, other in ((ins.wb, ins.rd, ins.mask, acc, c),
                                            (ins.add_wb, ins.add_rd, ins.add_mask, x + y if ins.add_y_en else x, y)):
             if not wb:
@@ -169,14 +169,9 @@ def run_float(program, inputs, constants=None, by_instruction=False):
             top = float(np.abs(value[:, enabled]).max()) if enabled.any() else 0.0
             peak[rd] = max(peak[rd], top)
             per_pc["mac" if value is acc else "add", pc] = top
-            result = (rd, np.where(enabled[None, :], value, other))
-            if value is acc:
-                mac_write = result
-            else:
-                writes.append(result)
-        pending = _write_back(regs, writes, mac_write, pending, program.stages)
-    if pending is not None:
-        regs[:, :, pending[0]] = pending[1]
+            pending.append((pc + (L if value is acc else La) - 1, rd, np.where(enabled[None, :], value, other)))
+        pending = _write_back(regs, pending, pc)
+    _write_back(regs, pending, len(program.code) + L)
     if by_instruction:
         return regs[:, :, list(program.outputs)], peak, per_pc
     return regs[:, :, list(program.outputs)], peak
