@@ -1,5 +1,7 @@
 """The SIMD array RTL (hdl.simd) against its bit-exact model and the golden torques."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from gen.testrobots import chain, random_states, stanford
 from hdl.fixed import FixedFormat
 from hdl.shuffle import route
 from hdl.simd import SimdArray, simulate
-from hdl.simd_isa import ACC_C, Instruction, SimdProgram
+from hdl.simd_isa import ACC_C, PIPELINED_STAGES, Instruction, SimdProgram
 from sim.bitexact.simd import run
 from sim.golden.dynamics import ne_base
 
@@ -18,7 +20,8 @@ RNG = np.random.default_rng(77)
 
 @pytest.mark.parametrize("op,direction,n,lanes,stages", [
     ("vecsum", "backward", 6, 8, 1), ("matprod", "forward", 12, 8, 1), ("matsum", "backward", 5, 4, 1),
-    ("matprod", "backward", 3, 1, 1), ("vecsum", "forward", 1, 2, 2), ("vecsum", "backward", 5, 4, 2)])
+    ("matprod", "backward", 3, 1, 1), ("vecsum", "forward", 1, 2, 2), ("vecsum", "backward", 5, 4, 2),
+    ("matprod", "forward", 12, 8, 7), ("vecsum", "forward", 1, 2, 7), ("matsum", "backward", 5, 4, 7)])
 def test_recurrence_rtl_equals_model(op, direction, n, lanes, stages):
     program = recurrence_program(op, direction, n, lanes=lanes, width=20, stages=stages)
     shape = (4, n, 3) if op == "vecsum" else (4, n, 3, 3)
@@ -203,11 +206,12 @@ def test_accumulator_overflow_flagged():
                     outputs=(4,), routes=(SimdProgram.identity_route(2),), code=(Instruction(a=0, b=0, rsh=99),))
 
 
-@pytest.mark.parametrize("trig", ["host", "cordic"])
-def test_per_quantity_formats_rtl_equals_model(trig):
+@pytest.mark.parametrize("trig,stages", [("host", 2), ("cordic", 1), ("host", PIPELINED_STAGES),
+                                         ("cordic", PIPELINED_STAGES)])
+def test_per_quantity_formats_rtl_equals_model(trig, stages):
     from hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
     robot = load_robot("puma560") if trig == "host" else stanford()
-    program = dynamics_program(robot, width=24, formats="per-quantity", stages=2 if trig == "host" else 1)
+    program = dynamics_program(robot, width=24, formats="per-quantity", stages=stages)
     q, qd, qdd = random_states(robot, 2, seed=13)
     if trig == "host":
         codes = dynamics_inputs(program, robot, q, qd, qdd)
@@ -256,6 +260,55 @@ def test_two_stage_pes():
     assert np.array_equal(out, ref) and np.array_equal(ref, run(p1, codes)[0])
     assert stream.out_cycles[1] - stream.out_cycles[0] == p2.cycles
     assert stream.out_cycles[0] - stream.in_cycles[0] == p2.latency == len(p2.code) + 2
+
+
+def test_pipelined_pe_write_timing():
+    # stages=7: the MAC result of cycle 0 (r4 = in2 * 1.0) is readable from cycle 7 on, the ADD result
+    # of cycle 4 (r5 = in3) from cycle 7 on; earlier reads see the old value (0: registers start cleared)
+    def prog(mac_read, add_read):
+        code = [Instruction(a=0, b=0) for _ in range(max(mac_read, add_read) + 1)]
+        code[0] = Instruction(a=2, b=1, rd=4, wb=True, mask=0b11)
+        code[4] = Instruction(a=0, b=0, add_x=3, add_rd=5, add_wb=True, add_mask=0b11)
+        # then r4 <- r4 * 1.0 (the MAC reads r4 in cycle mac_read), r5 <- r5 (the ADD reads r5 in add_read)
+        code[mac_read] = replace(code[mac_read], a=4, b=1, rd=4, wb=True, mask=0b11)
+        code[add_read] = replace(code[add_read], add_x=5, add_rd=5, add_wb=True, add_mask=0b11)
+        return _add_program(code, stages=PIPELINED_STAGES)
+    inputs = np.array([[[16, 8], [-24, 4]]])
+    for mac_read, add_read, expect in ((7, 7, [[16, 8], [-24, 4]]), (6, 6, [[0, 0], [0, 0]]),
+                                       (7, 6, [[16, 0], [-24, 0]]), (6, 7, [[0, 8], [0, 4]])):
+        program = prog(mac_read, add_read)
+        ref, _ = run(program, inputs)
+        out, _, stream = simulate(program, inputs, out_ready_prob=0.5, seed=2)
+        assert out[0].tolist() == ref[0].tolist() == expect, (mac_read, add_read)
+        assert program.latency == len(program.code) + 1 + PIPELINED_STAGES
+    # the previous sample's outputs are read in cycle stages - 1 = 6 of the next program: an ADD
+    # write landing before that (instructions 0..3) must not target an output register
+    with pytest.raises(ValueError, match="output register 4 from the ADD slot"):
+        _add_program([Instruction(a=0, b=0)] * 3 + [Instruction(a=0, b=0, add_x=2, add_rd=4, add_wb=True)]
+                     + [Instruction(a=0, b=0)] * 4, stages=PIPELINED_STAGES)
+    _add_program([Instruction(a=0, b=0)] * 4 + [Instruction(a=0, b=0, add_x=2, add_rd=4, add_wb=True)]
+                 + [Instruction(a=0, b=0)] * 4, stages=PIPELINED_STAGES)
+    with pytest.raises(ValueError, match="same cycle"):      # MAC of pc lands with ADD of pc + 4
+        _add_program([Instruction(a=2, b=1, rd=5, wb=True)] + [Instruction(a=0, b=0)] * 3
+                     + [Instruction(a=0, b=0, add_x=2, add_rd=5, add_wb=True)] + [Instruction(a=0, b=0)] * 3,
+                     stages=PIPELINED_STAGES)
+    with pytest.raises(ValueError, match="stages must be one of"):
+        _add_program([Instruction(a=0, b=0)], stages=3)
+
+
+def test_pipelined_pes_dynamics():
+    # the fully registered PE: the same integer torques as the one-stage program, RTL bit-exact,
+    # one torque set per len(code) cycles, latency len(code) + 1 + 7
+    robot = load_robot("puma560")
+    p1, p7 = dynamics_program(robot), dynamics_program(robot, stages=PIPELINED_STAGES)
+    assert p7.fmt == p1.fmt and len(p1.code) < len(p7.code) <= len(p1.code) + 40
+    q, qd, qdd = random_states(robot, 2, seed=21)
+    codes = dynamics_inputs(p7, robot, q, qd, qdd)
+    out, ovf, stream = simulate(p7, codes)
+    ref, ref_ovf = run(p7, codes)
+    assert np.array_equal(out, ref) and np.array_equal(ref, run(p1, codes)[0]) and not ovf.any()
+    assert stream.out_cycles[1] - stream.out_cycles[0] == p7.period == len(p7.code)
+    assert stream.out_cycles[0] - stream.in_cycles[0] == p7.latency == len(p7.code) + 1 + PIPELINED_STAGES
 
 
 def test_synth_dynamics_builds_the_design_of_its_options():

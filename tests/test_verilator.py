@@ -210,21 +210,22 @@ def test_ik_pipeline_identical(arch):
     assert len(check.verilator.outputs) == len(payloads)
 
 
-@pytest.mark.parametrize("formats", ["uniform", "per-quantity"])
-def test_simd_array_identical(formats):
+@pytest.mark.parametrize("formats,stages", [("uniform", 1), ("per-quantity", 1), ("uniform", 7)])
+def test_simd_array_identical(formats, stages):
     from gen.program import dynamics_program
     from gen.robot import load_robot
     from hdl.simd import SimdArray
     # 2 PEs, host-side trigonometry: the smallest array that still runs the whole PUMA torque program
     # (every instruction kind, the shuffle network, masks, overflow) - short to build.  Per-quantity
-    # formats add the alignment shifters of every MAC instruction.
-    program = dynamics_program(load_robot("puma560"), lanes=2, width=24, formats=formats)
+    # formats add the alignment shifters of every MAC instruction; stages=7 is the fully registered PE.
+    program = dynamics_program(load_robot("puma560"), lanes=2, width=24, formats=formats, stages=stages)
     array = SimdArray(program)
     rng = np.random.default_rng(6)
     half = 1 << (program.fmt.width - 3)   # random words: in-range and overflowing samples alike
     payloads = [[[int(v) for v in rng.integers(-half, half, max(1, program.n_inputs))]
                  for _lane in range(program.lanes)] for _ in range(3)]
     check = vl.cross_check(array, payloads, in_valid_prob=0.7, out_ready_prob=0.6, seed=8,
-                           name="simd-p2-w24" if formats == "uniform" else "simd-pq-p2-w24")
+                           name=("simd-p2-w24" if formats == "uniform" else "simd-pq-p2-w24")
+                           + ("" if stages == 1 else f"-s{stages}"))
     assert check.identical, check.describe()
     assert len(check.verilator.outputs) == 3

@@ -56,8 +56,12 @@ def _add_array_options(p, width_default_text="32"):
     p.add_argument("--width", type=int, default=None,
                    help=f"register width in bits (default {width_default_text}); the fraction bits follow "
                         "from the value range")
-    p.add_argument("--stages", type=int, choices=(1, 2), default=1,
-                   help="PE pipeline depth: 1 (default) or 2 (register after the multiplier, +1 cycle)")
+    from hdl.simd_isa import PE_PIPELINES, PIPELINED_STAGES
+    p.add_argument("--stages", type=int, choices=sorted(PE_PIPELINES), default=1,
+                   help="PE pipeline (MAC write latency in cycles): 1 (default: read, network, multiply, "
+                        "accumulate, write in one cycle), 2 (register after the multiplier) or "
+                        f"{PIPELINED_STAGES} (fully registered PE for a high clock rate: instruction register, "
+                        f"registered operand read, network, DSPs, sums, accumulator, write; ADD slot 3)")
 
 
 FORMATS = ("uniform", "per-quantity")
