@@ -490,12 +490,17 @@ class SimdArray(wiring.Component):
             m.d.sync += acc_ovf.eq(valid[_A] & ctl[_A].mask[j] & (acc_full != acc_next))
 
             # _W: round, merge, write
-            rsh = shift_amount("rsh", _W)
+            # round half up: floor((acc + 2^(rsh-1)) / 2^rsh) = floor((floor(acc / 2^(rsh-1)) + 1) / 2), so
+            # the carry chain only spans the bits from rsh - 1 up (rsh = 0: no rounding)
             rounded = Signal(signed(AW), name=f"pe{j}_rounded")
             if shifts_vary["rsh"]:
-                m.d.comb += rounded.eq((acc + (Const(1, unsigned(AW)) << rsh >> 1)) >> rsh)
+                rsh = ctl[_W].rsh
+                up = Signal(signed(AW), name=f"pe{j}_round_in")
+                m.d.comb += up.eq(acc >> (rsh - 1)[:len(rsh)])
+                m.d.comb += rounded.eq(Mux(rsh == 0, acc, (up + 1) >> 1))
             else:
-                m.d.comb += rounded.eq((acc + ((1 << rsh) >> 1)) >> rsh)
+                rsh = const_shift["rsh"]
+                m.d.comb += rounded.eq(((acc >> (rsh - 1)) + 1) >> 1 if rsh else acc)
             enabled = ctl[_W].mask[j]
             result = Signal(signed(W), name=f"pe{j}_result")
             m.d.comb += result.eq(Mux(enabled, rounded[:W].as_signed(), c_w))
@@ -535,18 +540,18 @@ class SimdArray(wiring.Component):
         with m.If(ovf_f):
             m.d.sync += self.overflow.eq(1)
 
-        # Control unit.  The last instruction issues only when the previous sample's outputs have
-        # been offered and will not be held in the (one-sample) output buffer: no earlier last
-        # instruction in the pipeline, buffer free next cycle.  The next sample is accepted once no
-        # instruction will read the input registers again (pc > last_input_read: that instruction
-        # issued at the latest in the previous cycle and reads in this one, before the write).
+        # Control unit.  A sample's outputs are copied into the output register in cycle _F of its last
+        # instruction and offered from there (the output port is driven by flip-flops only).  The last
+        # instruction issues only when that register will be free by then: no earlier last
+        # instruction in the pipeline, and the register empty or being taken this cycle.  The next
+        # sample is accepted once no instruction will read the input registers again
+        # (pc > last_input_read: that instruction issued at the latest in the previous cycle and reads
+        # in this one, before the write).
         latch = Signal()
         m.d.comb += latch.eq(valid[_F] & last[_F])
-        busy_next = Signal()
-        m.d.comb += busy_next.eq((out_full | latch) & ~self.o.ready)
         in_flight = Signal()
-        m.d.comb += in_flight.eq(Cat(*(valid[k] & last[k] for k in range(_F))).any())
-        m.d.comb += issue.eq(running & ~(at_last & (busy_next | in_flight)))
+        m.d.comb += in_flight.eq(Cat(*(valid[k] & last[k] for k in range(depth))).any())
+        m.d.comb += issue.eq(running & ~(at_last & (in_flight | (out_full & ~self.o.ready))))
         kin = prog.last_input_read
         inputs_free = ~running | (self.pc > kin) if kin >= 0 else Const(1, 1)
         m.d.comb += self.i.ready.eq(~in_full & inputs_free)
@@ -574,13 +579,14 @@ class SimdArray(wiring.Component):
             for t, r in enumerate(prog.outputs):
                 m.d.comb += live.values[j][t].eq(files[j][r])
         m.d.comb += live.overflow.eq(ovf_sample)
-        buffer = Signal(self.out_layout, name="output_buffer")
-        m.d.comb += [self.o.valid.eq(out_full | latch), self.o.payload.eq(Mux(out_full, buffer, live))]
-        with m.If(latch & ~self.o.ready):
-            m.d.sync += [buffer.eq(live), out_full.eq(1)]
+        buffer = Signal(self.out_layout, name="output_buffer", reset_less=True)
+        m.d.comb += [self.o.valid.eq(out_full), self.o.payload.eq(buffer)]
         with m.If(out_full & self.o.ready):
             m.d.sync += out_full.eq(0)
+        with m.If(latch):
+            m.d.sync += [buffer.eq(live), out_full.eq(1)]
         return m
+
 
 # Pipeline positions of the fully registered PE (cycles after the operand read, ``k = 0``); the MAC
 # writes at the end of _W (``stages - 1``), the ADD slot at the end of _ADD_W (``add_stages - 1``).

@@ -244,6 +244,13 @@ class SimdProgram:
         return 1 if self.stages == PIPELINED_STAGES else 0
 
     @property
+    def output_stages(self):
+        """Cycles between the output registers' last write and the output port: 1 (the outputs are
+        copied into an output register) for the pipelined PE, 0 for the compact ones (offered from
+        the register file in the cycle after the last write)."""
+        return 1 if self.pipelined else 0
+
+    @property
     def pipelined(self):
         """The fully registered PE (:data:`PIPELINED_STAGES`)."""
         return self.stages == PIPELINED_STAGES
@@ -302,11 +309,11 @@ class SimdProgram:
         runs, so input and output cost no cycles of their own.  Only a program whose last instruction
         reads an input register takes one cycle more (the next sample is written after it).  The
         pipelined PE issues a sample's last instruction only when the previous sample's outputs have
-        been offered (one output buffer), so a program shorter than ``fetch_stages + stages`` takes that
-        many cycles.
+        left the pipeline (one output register), so a program shorter than
+        ``fetch_stages + stages + output_stages`` takes that many cycles.
         """
         period = len(self.code) + (1 if self.last_input_read == len(self.code) - 1 else 0)
-        return max(period, self.fetch_stages + self.stages) if self.pipelined else period
+        return max(period, self.fetch_stages + self.stages + self.output_stages) if self.pipelined else period
 
     @property
     def cycles(self):
@@ -316,13 +323,14 @@ class SimdProgram:
     @property
     def latency(self):
         """Clock cycles from accepting a sample (array idle) to its output valid:
-        ``len(code) + fetch_stages + stages``.
+        ``len(code) + fetch_stages + stages + output_stages``.
 
         One cycle writes the input registers, ``len(code)`` cycles issue the instructions, the last
         one reads its operands ``fetch_stages`` cycles later, ``stages - 1`` cycles finish its MAC
-        write; the outputs are valid in the cycle after it.
+        write; the outputs are valid in the cycle after it (``output_stages = 1``: one more, from the
+        output register).
         """
-        return len(self.code) + self.fetch_stages + self.stages
+        return len(self.code) + self.fetch_stages + self.stages + self.output_stages
 
     @property
     def last_input_read(self):

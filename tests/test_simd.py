@@ -280,7 +280,7 @@ def test_pipelined_pe_write_timing():
         ref, _ = run(program, inputs)
         out, _, stream = simulate(program, inputs, out_ready_prob=0.5, seed=2)
         assert out[0].tolist() == ref[0].tolist() == expect, (mac_read, add_read)
-        assert program.latency == len(program.code) + 1 + PIPELINED_STAGES
+        assert program.latency == len(program.code) + 1 + PIPELINED_STAGES + 1
     # the previous sample's outputs are read in cycle stages - 1 = 6 of the next program: an ADD
     # write landing before that (instructions 0..3) must not target an output register
     with pytest.raises(ValueError, match="output register 4 from the ADD slot"):
@@ -298,7 +298,7 @@ def test_pipelined_pe_write_timing():
 
 def test_pipelined_pes_dynamics():
     # the fully registered PE: the same integer torques as the one-stage program, RTL bit-exact,
-    # one torque set per len(code) cycles, latency len(code) + 1 + 7
+    # one torque set per len(code) cycles, latency len(code) + 1 + 7 + 1 (instruction and output registers)
     robot = load_robot("puma560")
     p1, p7 = dynamics_program(robot), dynamics_program(robot, stages=PIPELINED_STAGES)
     assert p7.fmt == p1.fmt and len(p1.code) < len(p7.code) <= len(p1.code) + 40
@@ -308,7 +308,7 @@ def test_pipelined_pes_dynamics():
     ref, ref_ovf = run(p7, codes)
     assert np.array_equal(out, ref) and np.array_equal(ref, run(p1, codes)[0]) and not ovf.any()
     assert stream.out_cycles[1] - stream.out_cycles[0] == p7.period == len(p7.code)
-    assert stream.out_cycles[0] - stream.in_cycles[0] == p7.latency == len(p7.code) + 1 + PIPELINED_STAGES
+    assert stream.out_cycles[0] - stream.in_cycles[0] == p7.latency == len(p7.code) + 1 + PIPELINED_STAGES + 1
 
 
 def test_synth_dynamics_builds_the_design_of_its_options():
