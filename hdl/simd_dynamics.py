@@ -16,7 +16,7 @@ outputs are array codes without conversion; the state codes are ``q`` in that an
 (revolute) or in the format of ``d`` (prismatic), ``qd`` and ``qdd`` in the formats of their array
 inputs (:func:`state_codes`; with one format for every register all of these are the array's).  While the array computes sample ``k`` the front end prepares sample ``k + 1``,
 so a torque set still costs :attr:`SimdProgram.cycles` array cycles in steady state; the first one
-waits ``n + CORDIC latency + 2`` cycles more.  A CORDIC ``invalid`` flag is ORed into the ``overflow``
+waits ``n + CORDIC latency + 2 + THETA_STAGES`` cycles more.  A CORDIC ``invalid`` flag is ORed into the ``overflow``
 bit of that sample's output.  :func:`front_end_model` is the bit-exact model of steps 1-3.
 """
 
@@ -35,6 +35,7 @@ from .simd import SimdArray
 __all__ = ["cordic_config_for", "front_end_model", "SimdDynamics", "state_codes", "simulate_dynamics"]
 
 N_STATE = 3   # q, qd, qdd per slot
+THETA_STAGES = 2  # registers between the latched state and the CORDIC input (theta0 + q, fold)
 DYN_INPUTS = 5  # cos, sin, d, qd, qdd per slot (gen.program.DYN_INPUTS)
 
 
@@ -191,28 +192,33 @@ class SimdDynamics(wiring.Component):
         issued = Signal(range(n + 1), name="issued")
         collected = Signal(range(n + 1), name="collected")
 
-        # Angles of every element, folded to [-pi, pi], in the CORDIC's width.
+        # Angles of every element, folded to [-pi, pi], in the CORDIC's width: theta0 + q registered,
+        # then the fold (range tests and both corrections side by side, one carry chain deep)
+        # registered; the CORDIC is fed from registers ``THETA_STAGES`` cycles after the state is latched.
         thetas = []
         for e, (j, t) in enumerate(self.places):
             q = buf[j][N_STATE * t]
             raw = Signal(signed(W + 2), name=f"theta_raw{e}")
             if robot.links[e].joint == "revolute":
-                m.d.comb += raw.eq(q + theta0[e])
+                m.d.sync += raw.eq(q + theta0[e])
             else:
                 m.d.comb += raw.eq(theta0[e])
             folded = Signal(signed(W + 2), name=f"theta{e}")
             with m.If(raw > pi):
-                m.d.comb += folded.eq(raw - 2 * pi)
+                m.d.sync += folded.eq(raw - 2 * pi)
             with m.Elif(raw < -pi):
-                m.d.comb += folded.eq(raw + 2 * pi)
+                m.d.sync += folded.eq(raw + 2 * pi)
             with m.Else():
-                m.d.comb += folded.eq(raw)
+                m.d.sync += folded.eq(raw)
             thetas.append(folded[:CW].as_signed())
         theta_sel = Array(thetas)
+        settle = Signal(range(THETA_STAGES + 1), name="theta_settle")   # cycles since the state was latched
+        with m.If(settle < THETA_STAGES):
+            m.d.sync += settle.eq(settle + 1)
 
         m.d.comb += [cpe.i.payload.x.eq(1 << Fa), cpe.i.payload.y.eq(0),
                      cpe.i.payload.z.eq(theta_sel[issued]),
-                     cpe.i.valid.eq(have & (issued < n)),
+                     cpe.i.valid.eq(have & (settle == THETA_STAGES) & (issued < n)),
                      cpe.o.ready.eq(1)]
         with m.If(cpe.i.valid & cpe.i.ready):
             m.d.sync += issued.eq(issued + 1)
@@ -240,7 +246,8 @@ class SimdDynamics(wiring.Component):
 
         m.d.comb += self.i.ready.eq(~have)
         with m.If(self.i.valid & self.i.ready):
-            m.d.sync += [buf.eq(self.i.payload), have.eq(1), issued.eq(0), collected.eq(0), inv_b.eq(0)]
+            m.d.sync += [buf.eq(self.i.payload), have.eq(1), issued.eq(0), collected.eq(0), inv_b.eq(0),
+                         settle.eq(0)]
 
         m.d.comb += [self.o.valid.eq(arr.o.valid), self.o.payload.values.eq(arr.o.payload.values),
                      self.o.payload.overflow.eq(arr.o.payload.overflow | inflight_inv),
