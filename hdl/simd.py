@@ -445,8 +445,19 @@ class SimdArray(wiring.Component):
             c_r = Signal(signed(W), name=f"pe{j}_c", reset_less=True)
             x_r = Signal(signed(W), name=f"pe{j}_x_local", reset_less=True)
             y_r = Signal(signed(W), name=f"pe{j}_y", reset_less=True)
-            m.d.sync += [a_r.eq(files[j][ins.a]), b_r.eq(files[j][ins.b]), c_r.eq(files[j][ins.c]),
-                         x_r.eq(files[j][ins.add_x]), y_r.eq(files[j][ins.add_y])]
+            # Each PE reads with its own copy of the operand addresses (the fetch register would
+            # otherwise drive the read multiplexers of all P PEs).  A copy is stored XOR a per-PE
+            # constant so that synthesis cannot merge the copies; the XOR back folds into the
+            # multiplexer's select decoding.
+            addr_bits = len(ins.a)
+            mask = (j * 0x2B) % (1 << addr_bits)
+            read = {}
+            for field in ("a", "b", "c", "add_x", "add_y"):
+                copy = Signal(addr_bits, name=f"pe{j}_addr_{field}", reset_less=True)
+                m.d.sync += copy.eq(getattr(rport.data, field) ^ mask)
+                read[field] = files[j][copy ^ mask]
+            m.d.sync += [a_r.eq(read["a"]), b_r.eq(read["b"]), c_r.eq(read["c"]),
+                         x_r.eq(read["add_x"]), y_r.eq(read["add_y"])]
             # _N: networks; a' and b into the DSP input registers, c shifted
             m.d.comb += [net.i[j].eq(a_r), add_net.i[j].eq(x_r)]
             a = net.o[j]
