@@ -82,6 +82,9 @@ CONFIG_BITS = ("arm", "elbow", "wrist", "flip")
 #: Register stages of the edge conversions at a node's inputs (see the module docstring).
 CONVERT_STAGES = 1
 
+#: Register stages of the ``unreachable`` test after a CCM's registered operands.
+UNREACHABLE_STAGES = 1
+
 #: Copies of each phase flag of a serial pipeline (its users take them in turn; fan-out / copies).
 PHASE_FLAG_COPIES = 8
 
@@ -312,7 +315,7 @@ class PipelinePlan:
             if node.kind == "ccm":
                 times["invalid"].add(node.start + node.latency)
                 if node.flags_unreachable:
-                    times["unreachable"].add(t_conv)
+                    times["unreachable"].add(t_conv + UNREACHABLE_STAGES)
                 if node.flags_singular:
                     times["singular"].add(t_conv)
             if any(op.source is not None and op.fmt is not None and
@@ -515,11 +518,18 @@ class IKPipeline(wiring.Component):
                 fmt = node.xy_fmt
                 t_conv = node.start + CONVERT_STAGES
                 if node.flags_unreachable:
-                    bad = Signal(name=f"unreach_{node.name}")
                     x, y = ins["x"], ins["y"]
-                    # |y| >= x as two compares in parallel (no negation in front of a compare)
-                    m.d.comb += bad.eq((y >= x) | (y <= -x))
-                    flag_sources["unreachable"].append((bad, t_conv))
+                    # |y| >= x, i.e. y - x >= 0 or x + y <= 0: one carry chain each, registered
+                    # when the PE takes its operands (held for the period); sign / zero tests and
+                    # the OR a cycle later (y <= -x as -x then a compare was two chains in series,
+                    # the serial pipeline's critical path at 100.4 MHz)
+                    ge = Signal(name=f"unreach_{node.name}_ge")
+                    total = Signal(signed(max(len(x), len(y)) + 1), name=f"unreach_{node.name}_sum")
+                    with m.If(at_phase(t_conv)):
+                        m.d.sync += [ge.eq(y >= x), total.eq(x + y)]
+                    bad = Signal(name=f"unreach_{node.name}")
+                    m.d.comb += bad.eq(ge | (total <= 0))
+                    flag_sources["unreachable"].append((bad, t_conv + UNREACHABLE_STAGES))
                 if node.flags_singular:
                     small = Signal(name=f"sing_{node.name}")
                     limit = 1 << max(0, fmt.frac - plan.singular_log2)
