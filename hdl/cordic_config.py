@@ -79,7 +79,9 @@ class CordicConfig:
         1/K after the iterations: in the unrolled PE a product of a few factors (1 + g 2^-k),
         ``x += g (x >> k)``, one carry chain each and no copy of the source -- 6 and a factor 1/2
         taken at the input for circular rotation at 24 bits (``CordicSchedule.prescale``); in the
-        serial PE a canonic-signed-digit sum of shifted terms of the source, one slot each) or ``"interleaved"`` (the paper's
+        serial PE the same factors, one slot pair each, except with ``function="runtime"``: a
+        canonic-signed-digit sum of shifted terms of the source, fewer slots than the union of the
+        functions' factors) or ``"interleaved"`` (the paper's
         normalisation factors (1 + gamma_i 2^-i), eq. 10/11, gamma_i in {-1, 0, 1} chosen offline).
     rounding : str
         ``"nearest"`` (round half up) or ``"truncate"`` (floor) of every shifted term and the outputs.
