@@ -99,6 +99,33 @@ def _init(sub_inv, c_pin, d_pin):
     return init
 
 
+def _ccu2c_chain(m, name, cells):
+    """Instantiate one carry chain: ``cells`` is an even-length list of bit positions
+    ``(A, B, C, D, INIT)`` (ints are constant bits), two per CCU2C, carry-in 0.  Returns the
+    Signal of the positions' sum outputs ``S`` (names ``{name}_s``, ``{name}_c<k>``,
+    ``{name}_ccu<k>``)."""
+    assert len(cells) % 2 == 0
+
+    def pin(v):
+        return Const(v, 1) if isinstance(v, int) else v
+
+    sums = Signal(len(cells), name=f"{name}_s")
+    carry = Const(0, 1)
+    for k in range(0, len(cells), 2):
+        cout = Signal(name=f"{name}_c{k // 2}")
+        (a0, b0, c0, d0, i0), (a1, b1, c1, d1, i1) = cells[k], cells[k + 1]
+        m.submodules[f"{name}_ccu{k // 2}"] = Instance(
+            "CCU2C",
+            p_INIT0=Const(i0, 16), p_INIT1=Const(i1, 16),
+            p_INJECT1_0="NO", p_INJECT1_1="NO",
+            i_CIN=carry,
+            i_A0=pin(a0), i_B0=pin(b0), i_C0=pin(c0), i_D0=pin(d0),
+            i_A1=pin(a1), i_B1=pin(b1), i_C1=pin(c1), i_D1=pin(d1),
+            o_S0=sums[k], o_S1=sums[k + 1], o_COUT=cout)
+        carry = cout
+    return sums
+
+
 def add_sub_behavioural(a, b, *, sub, cin=0, en=None, width, sub_inv=False):
     """The portable expression of :func:`add_sub` (what it emits without an ECP5 platform)."""
     if sub_inv:
@@ -193,24 +220,7 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
     pos += [(av[i], bv[i]) for i in range(width)]
     if len(pos) % 2:
         pos.append((Const(0, 1), Const(0, 1)))
-    sums = Signal(len(pos), name=f"{name}_s")
-    carry = Const(0, 1)
-
-    def pin(v):
-        return Const(v, 1) if isinstance(v, int) else v
-
-    for k in range(0, len(pos), 2):
-        cout = Signal(name=f"{name}_c{k // 2}")
-        (a0, b0), (a1, b1) = pos[k], pos[k + 1]
-        m.submodules[f"{name}_ccu{k // 2}"] = Instance(
-            "CCU2C",
-            p_INIT0=Const(init, 16), p_INIT1=Const(init, 16),
-            p_INJECT1_0="NO", p_INJECT1_1="NO",
-            i_CIN=carry,
-            i_A0=pin(a0), i_B0=pin(b0), i_C0=pin(sub_b), i_D0=pin(en_b),
-            i_A1=pin(a1), i_B1=pin(b1), i_C1=pin(sub_b), i_D1=pin(en_b),
-            o_S0=sums[k], o_S1=sums[k + 1], o_COUT=cout)
-        carry = cout
+    sums = _ccu2c_chain(m, name, [(a_, b_, sub_b, en_b, init) for a_, b_ in pos])
     m.d.comb += out.eq(sums[first_sum:first_sum + width])
     return out
 
@@ -237,19 +247,7 @@ def negate_if(m, platform, v, c, d, *, width, name, zero_lsbs=0):
     pos = [(Const(1, 1), Const(0, 1))] + [(vv[zero_lsbs + i], below[i]) for i in range(hw)]
     if len(pos) % 2:
         pos.append((Const(0, 1), Const(0, 1)))
-    sums = Signal(len(pos), name=f"{name}_s")
-    carry = Const(0, 1)
-    for k in range(0, len(pos), 2):
-        cout = Signal(name=f"{name}_c{k // 2}")
-        (a0, b0), (a1, b1) = pos[k], pos[k + 1]
-        m.submodules[f"{name}_ccu{k // 2}"] = Instance(
-            "CCU2C",
-            p_INIT0=Const(NEGATE_IF_INIT, 16), p_INIT1=Const(NEGATE_IF_INIT, 16),
-            p_INJECT1_0="NO", p_INJECT1_1="NO",
-            i_CIN=carry,
-            i_A0=a0, i_B0=b0, i_C0=c, i_D0=d, i_A1=a1, i_B1=b1, i_C1=c, i_D1=d,
-            o_S0=sums[k], o_S1=sums[k + 1], o_COUT=cout)
-        carry = cout
+    sums = _ccu2c_chain(m, name, [(a_, b_, c, d, NEGATE_IF_INIT) for a_, b_ in pos])
     m.d.comb += out.eq(Cat(Const(0, zero_lsbs), sums[1:1 + hw]))
     return out
 
@@ -278,18 +276,7 @@ def add_signed_const(m, platform, a, k, neg, pos, *, width, name):
                                       for j in range(width)]
     if len(pos_) % 2:
         pos_.append((Const(0, 1), init_c))
-    sums = Signal(len(pos_), name=f"{name}_s")
-    carry = Const(0, 1)
-    for q in range(0, len(pos_), 2):
-        cout = Signal(name=f"{name}_c{q // 2}")
-        (a0, i0), (a1, i1) = pos_[q], pos_[q + 1]
-        m.submodules[f"{name}_ccu{q // 2}"] = Instance(
-            "CCU2C",
-            p_INIT0=Const(i0, 16), p_INIT1=Const(i1, 16), p_INJECT1_0="NO", p_INJECT1_1="NO",
-            i_CIN=carry, i_A0=a0, i_B0=Const(0, 1), i_C0=neg, i_D0=pos, i_A1=a1,
-            i_B1=Const(0, 1), i_C1=neg, i_D1=pos,
-            o_S0=sums[q], o_S1=sums[q + 1], o_COUT=cout)
-        carry = cout
+    sums = _ccu2c_chain(m, name, [(a_, 0, neg, pos, i_) for a_, i_ in pos_])
     m.d.comb += out.eq(sums[1:1 + width])
     return out
 
