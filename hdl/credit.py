@@ -100,48 +100,38 @@ class CreditFifo(wiring.Component):
         wr = mem.write_port()
         wp = Signal(range(n), name="write_ptr")
         rp = Signal(range(n), name="read_ptr")
+        # "memory not empty" as a register: no compare of the pointers in front of the pin, the
+        # credit logic or the block RAM's clock enable (that compare made deep-FIFO PEs 162.6
+        # MHz).  It falls only when the last word is read with no write, i.e. when the read
+        # pointer + 1 (a register of its own) equals the write pointer
+        nonempty = Signal(name="mem_nonempty")
+        rp1 = Signal(range(n), init=1 % n, name="read_ptr_plus1")
+        read = Signal(name="read")           # a word leaves the memory this cycle
+        m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en)]
+        with m.If(self.w_en):
+            m.d.sync += [wp.eq(wp + 1), nonempty.eq(1)]
+        with m.Elif(read):
+            m.d.sync += nonempty.eq(rp1 != wp)
+        with m.If(read):
+            m.d.sync += [rp.eq(rp + 1), rp1.eq(rp1 + 1)]
         if not self.registered_read:
             # the result at the read pointer, combinationally (the memory holds at most credits
             # < depth results, so "pointers equal" is "empty")
             rd = mem.read_port(domain="comb")
-            # "not empty" as a register (o.valid, no compare of the pointers in front of the pin
-            # and the credit logic): it falls only when the last result is taken with no write,
-            # i.e. when the read pointer + 1 (a register of its own) equals the write pointer
-            nonempty = Signal(name="nonempty")
-            rp1 = Signal(range(n), init=1, name="read_ptr_plus1")
-            take = Signal(name="take")
-            m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en),
-                         rd.addr.eq(rp), take.eq(nonempty & self.o.ready),
+            m.d.comb += [rd.addr.eq(rp), read.eq(nonempty & self.o.ready),
                          self.o.valid.eq(nonempty), self.o.payload.eq(rd.data)]
-            with m.If(self.w_en):
-                m.d.sync += [wp.eq(wp + 1), nonempty.eq(1)]
-            with m.Elif(take):
-                m.d.sync += nonempty.eq(rp1 != wp)
-            with m.If(take):
-                m.d.sync += [rp.eq(rp + 1), rp1.eq(rp1 + 1)]
-            self._credit_counter(m, take)
+            self._credit_counter(m, read)
             return m
         rd = mem.read_port(domain="sync", transparent_for=())
         out_valid = Signal(name="out_valid")
         # o.valid from a copy of out_valid: the copy sits at the pin, the original near the
         # pointer and credit logic it feeds ("keep": Yosys would merge the two)
         out_valid_pin = Signal(name="out_valid_pin", attrs={"keep": 1})
-        load = Signal(name="load")
-        # "memory not empty" (wp != rp) as a register, as in the combinational-read case: the
-        # pointer compare in front of the block RAM's clock enable was the critical path of
-        # PEs with a deep FIFO (162.6 MHz without the correction)
-        nonempty = Signal(name="mem_nonempty")
-        rp1 = Signal(range(n), init=1 % n, name="read_ptr_plus1")
-        m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en),
-                     load.eq(nonempty & (~out_valid | self.o.ready)),
-                     rd.addr.eq(rp), rd.en.eq(load),
+        m.d.comb += [read.eq(nonempty & (~out_valid | self.o.ready)),
+                     rd.addr.eq(rp), rd.en.eq(read),
                      self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd.data)]
-        with m.If(self.w_en):
-            m.d.sync += [wp.eq(wp + 1), nonempty.eq(1)]
-        with m.Elif(load):
-            m.d.sync += nonempty.eq(rp1 != wp)
-        with m.If(load):
-            m.d.sync += [rp.eq(rp + 1), rp1.eq(rp1 + 1), out_valid.eq(1), out_valid_pin.eq(1)]
+        with m.If(read):
+            m.d.sync += [out_valid.eq(1), out_valid_pin.eq(1)]
         with m.Elif(self.o.ready):
             m.d.sync += [out_valid.eq(0), out_valid_pin.eq(0)]
         self._credit_counter(m, out_valid & self.o.ready)
