@@ -309,6 +309,22 @@ class SimdArray(wiring.Component):
         m.d.comb += busy_next.eq((out_full | latch) & ~self.o.ready)
         pend = (ctl_valid & ctl_last) if two else Const(0, 1)
         m.d.comb += issue.eq(running & ~(at_last & (busy_next | pend)))
+        self._sequence(m, prog, running, in_full, issue, at_last)
+        live = self._live_outputs(m, prog, files)
+        m.d.comb += live.overflow.eq(sample_ovf)
+        buffer = Signal(self.out_layout, name="output_buffer")
+        m.d.comb += [self.o.valid.eq(out_full | latch), self.o.payload.eq(Mux(out_full, buffer, live))]
+        with m.If(latch & ~self.o.ready):
+            m.d.sync += [buffer.eq(live), out_full.eq(1)]
+        with m.If(out_full & self.o.ready):
+            m.d.sync += out_full.eq(0)
+        return m
+
+
+    def _sequence(self, m, prog, running, in_full, issue, at_last):
+        """Program counter and input handshake (both PE pipelines): the next sample is accepted
+        once no instruction will read the input registers again (``pc > last_input_read``), and
+        its program follows the current one without a gap when the last instruction issues."""
         kin = prog.last_input_read
         inputs_free = ~running | (self.pc > kin) if kin >= 0 else Const(1, 1)
         m.d.comb += self.i.ready.eq(~in_full & inputs_free)
@@ -331,19 +347,13 @@ class SimdArray(wiring.Component):
         with m.Elif(take):
             m.d.sync += [running.eq(1), self.pc.eq(0), in_full.eq(0)]
 
+    def _live_outputs(self, m, prog, files):
+        """The output registers of every PE as an ``out_layout`` value (overflow left to the caller)."""
         live = Signal(self.out_layout, name="outputs_live")
-        for j in range(P):
+        for j, file in enumerate(files):
             for t, r in enumerate(prog.outputs):
-                m.d.comb += live.values[j][t].eq(files[j][r])
-        m.d.comb += live.overflow.eq(sample_ovf)
-        buffer = Signal(self.out_layout, name="output_buffer")
-        m.d.comb += [self.o.valid.eq(out_full | latch), self.o.payload.eq(Mux(out_full, buffer, live))]
-        with m.If(latch & ~self.o.ready):
-            m.d.sync += [buffer.eq(live), out_full.eq(1)]
-        with m.If(out_full & self.o.ready):
-            m.d.sync += out_full.eq(0)
-        return m
-
+                m.d.comb += live.values[j][t].eq(file[r])
+        return live
 
     def _elaborate_pipelined(self, platform):
         """The fully registered PE (``stages = PIPELINED_STAGES``): the same instruction semantics with
@@ -563,32 +573,8 @@ class SimdArray(wiring.Component):
         in_flight = Signal()
         m.d.comb += in_flight.eq(Cat(*(valid[k] & last[k] for k in range(depth))).any())
         m.d.comb += issue.eq(running & ~(at_last & (in_flight | (out_full & ~self.o.ready))))
-        kin = prog.last_input_read
-        inputs_free = ~running | (self.pc > kin) if kin >= 0 else Const(1, 1)
-        m.d.comb += self.i.ready.eq(~in_full & inputs_free)
-        accept = Signal()
-        m.d.comb += accept.eq(self.i.valid & self.i.ready)
-        take = in_full | accept
-        with m.If(running):
-            with m.If(issue):
-                with m.If(at_last):
-                    with m.If(take):
-                        m.d.sync += [self.pc.eq(0), in_full.eq(0)]
-                    with m.Else():
-                        m.d.sync += running.eq(0)
-                with m.Else():
-                    m.d.sync += self.pc.eq(self.pc + 1)
-                    with m.If(accept):
-                        m.d.sync += in_full.eq(1)
-            with m.Elif(accept):
-                m.d.sync += in_full.eq(1)
-        with m.Elif(take):
-            m.d.sync += [running.eq(1), self.pc.eq(0), in_full.eq(0)]
-
-        live = Signal(self.out_layout, name="outputs_live")
-        for j in range(P):
-            for t, r in enumerate(prog.outputs):
-                m.d.comb += live.values[j][t].eq(files[j][r])
+        self._sequence(m, prog, running, in_full, issue, at_last)
+        live = self._live_outputs(m, prog, files)
         m.d.comb += live.overflow.eq(ovf_sample)
         buffer = Signal(self.out_layout, name="output_buffer", reset_less=True)
         m.d.comb += [self.o.valid.eq(out_full), self.o.payload.eq(buffer)]
