@@ -30,7 +30,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, comb_read_fits, credits_for
-from hdl.ecp5 import MULT18_BITS, add_signed_const, add_sub, is_ecp5, mult18, negate_if
+from hdl.ecp5 import MULT18_BITS, add_signed_const, add_sub, is_ecp5, mult18, mux4, negate_if, register_copies
 from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
 
@@ -70,12 +70,12 @@ def _term(v, s, rounding):
 _SELECT_FANOUT = 12
 
 
-def _serial_shift(m, v2, sh, rounding, start=0):
+def _serial_shift(m, v2, sh, rounding, start=0, platform=None):
     """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
     ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
-    (one LUT4 pair and a PFUMX each on ECP5; "keep" on each level's wires -- ABC may still map
-    across them).  ``sh`` is a list of copies of the same registered shift amount; bit i uses
-    copy ``i * len(sh) // width``.
+    (one LUT4 pair and a PFUMX each on ECP5, instantiated: :func:`hdl.ecp5.mux4`; elsewhere
+    behavioural with "keep" on each level's wires).  ``sh`` is a list of copies of the same
+    registered shift amount; bit i uses copy ``i * len(sh) // width``.
     """
     width = len(v2)
     bits = [v2[i] for i in range(width)]
@@ -84,6 +84,21 @@ def _serial_shift(m, v2, sh, rounding, start=0):
     level = 0
     while pos < nsh:
         nb = min(2, nsh - pos)
+        if nb == 2 and is_ecp5(platform):
+            # one mux4 per select copy, over that copy's bits
+            outs = []
+            for c in range(len(sh)):
+                idx = [i for i in range(width) if i * len(sh) // width == c]
+                opts = [Cat(*(bits[min(i + (k << pos), width - 1)] for i in idx)) for k in range(4)]
+                outs.append((idx, mux4(m, platform, sh[c][pos:pos + 2], opts,
+                                       name=f"shift_l{level}_c{c}")))
+            bits = [None] * width
+            for idx, o in outs:
+                for j, i in enumerate(idx):
+                    bits[i] = o[j]
+            pos += nb
+            level += 1
+            continue
         nxt = []
         for i in range(width):
             c = i * len(sh) // width
@@ -944,25 +959,17 @@ class CordicPE(wiring.Component):
         # per source, the two pre-shift cases of its select (zero when the term is disabled),
         # registered a cycle ahead from the ROM word of the slot after next (the same timing as
         # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
-        hit_c, pre_c = [], []
-        for k in range(copies):
-            hk = Signal(name=f"sreg_hit_{k}", attrs={"keep": 1})
-            pk = Signal(name=f"sreg_pre_{k}", attrs={"keep": 1})
-            m.d.sync += [hk.eq(run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
-                                                ((rom_next["src"] == 1) & (row["dst"] == 2)))),
-                         pk.eq(pre_bit)]
-            hit_c.append(hk)
-            pre_c.append(pk)
+        # (copies that synthesis keeps apart: hdl.ecp5.register_copies)
+        hit_c = register_copies(m, platform, run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
+                                                             ((rom_next["src"] == 1) & (row["dst"] == 2))),
+                                copies, name="sreg_hit")
+        pre_c = register_copies(m, platform, pre_bit, copies, name="sreg_pre")
         terms = []
         for code, v in held.items():
             v2 = Cat(Const(0, 1), v)
-            sel = []
-            for k in range(copies):
-                s0 = Signal(name=f"sreg_sel{code}_0_{k}", attrs={"keep": 1})
-                s1 = Signal(name=f"sreg_sel{code}_1_{k}", attrs={"keep": 1})
-                chosen = (rom_next["src"] == code) & en_rom
-                m.d.sync += [s0.eq(chosen & ~pre_bit), s1.eq(chosen & pre_bit)]
-                sel.append((s0, s1))
+            chosen = (rom_next["src"] == code) & en_rom
+            sel = list(zip(register_copies(m, platform, chosen & ~pre_bit, copies, name=f"sreg_sel{code}_0"),
+                           register_copies(m, platform, chosen & pre_bit, copies, name=f"sreg_sel{code}_1")))
             tm_ = Signal(W, name=f"sreg_term{code}", attrs={"keep": 1})
             m.d.comb += tm_.eq(Cat(*((v2[i] & sel[i * copies // W][0]) |
                                      (v2[min(i + 1, W - 1)] & sel[i * copies // W][1])
@@ -1000,12 +1007,8 @@ class CordicPE(wiring.Component):
         # The rest of the shift amount, registered with the operand (from the ROM word a cycle
         # ahead, in copies): guard + s in the output slot of x in a normalising PE.
         sh_next = Mux(row_next["unnorm"], s_out, row_next["sh"]) if s.normalise else row_next["sh"]
-        sh_c = []
-        for k in range(copies):
-            shk = Signal(shbits, name=f"shift_amount_{k}", attrs={"keep": 1})
-            m.d.sync += shk.eq(sh_next)
-            sh_c.append(shk)
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1)
+        sh_c = register_copies(m, platform, sh_next, copies, name="shift_amount")
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, platform=platform)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
@@ -1015,7 +1018,8 @@ class CordicPE(wiring.Component):
                 raise ValueError("internal: the serial PE supports one negative-index shift")
             v = sreg[1:].as_signed()
             ct, cr = _term(v, neg_shifts.pop(), rnd)
-            nt = em.sig(signed(xw), "neg_t", v - (ct + cr))
+            # v - (ct + cr) as one chain (sub = 1: a + ~b + ~cin), no LUT level in front of it
+            nt = add_sub(m, platform, v, ct, sub=1, cin=cr, width=xw, name="neg_t")
             tb, rb = Mux(row["negt"], nt, tb), rb & ~row["negt"]
         tm = em.sig(signed(xw), "term_masked", tb)
         rm = em.sig(1, "rbit_masked", rb)
@@ -1205,7 +1209,7 @@ class CordicPE(wiring.Component):
                 m.d.sync += R["s"].eq(norm["s"])
             load("x", "NORM3", norm_b)
             load("y", "PRIME", norm_b)
-        with m.If(st["PRIME"]):
+        with m.If(st["DRAIN"]):
             m.d.sync += R["inv"].eq(fold_inv)
         # the loads of x, y, z: the value (selected by the state flags) and the clock enable
         # (the adder writes next cycle, or a load state follows)
@@ -1233,10 +1237,12 @@ class CordicPE(wiring.Component):
         whether x, y are negated and the operands of the vectoring checks; FOLD2 loads x, y (the
         input or its negation: one add/sub chain each, its direction a FOLD1 register) and z (a
         select of FOLD1 registers) and registers the parts of ``invalid`` (and the hyperbolic
-        ratio differences); PRIME loads ``invalid``, which only the output stage reads.
+        ratio differences); a third register stage holds the sign and zero tests of those differences;
+        DRAIN loads ``invalid``, which only the output stage reads (every stage follows the input
+        registers, which hold the sample until the result is offered).
 
         Returns ``(stage1, stage2, loads, inv)``: sync assignments of FOLD1 and FOLD2, the values
-        FOLD2 loads into x, y, z, and the ``invalid`` value PRIME loads.
+        FOLD2 loads into x, y, z, and the ``invalid`` value DRAIN loads.
         """
         cfg, s = self.config, self.config.schedule
         g, gz, xw, zw = s.guard, s.zguard, s.xw, s.zw
@@ -1254,6 +1260,11 @@ class CordicPE(wiring.Component):
 
         def reg2(name, shape, value):
             r = Signal(shape, name=f"fold2_{name}")
+            stage2.append(r.eq(value))
+            return r
+
+        def reg3(name, shape, value):
+            r = Signal(shape, name=f"fold3_{name}")
             stage2.append(r.eq(value))
             return r
 
@@ -1317,15 +1328,20 @@ class CordicPE(wiring.Component):
                 y0 = reg1("y_zero", 1, y == 0)
                 inv = inv | (vec & circ & x0 & y0)
 
-            def ratio_ok(e1, e2):
-                """sign cases of e1 = p - q, e2 = p + q (p has the sign of x): |q| <= |p|"""
-                return Mux(X[-1], (e1 <= 0) & (e2 <= 0), (e1 >= 0) & (e2 >= 0))
+            def ratio_ok(e1, e2, name):
+                """sign cases of e1 = p - q, e2 = p + q (p has the sign of x): |q| <= |p|.  The
+                sign and zero tests of e1, e2 are registered once more (stage 3: the wide zero
+                tests and the select were the hyperbolic PE's longest path): ``invalid`` is
+                loaded in DRAIN, when every stage holds the sample."""
+                le = [reg3(f"{name}_le{k}", 1, e <= 0) for k, e in enumerate((e1, e2))]
+                ge = [reg3(f"{name}_ge{k}", 1, e >= 0) for k, e in enumerate((e1, e2))]
+                return Mux(X[-1], le[0] & le[1], ge[0] & ge[1])
 
             if "linear" in cfg.functions:
                 # 2|x| >= |y|
                 d1 = reg1("lin_d1", signed(xw + 2), 2 * X - Y)
                 d2 = reg1("lin_d2", signed(xw + 2), 2 * X + Y)
-                inv2 = inv2 | (vec & lin & (x0 | ~reg2("lin_ok", 1, ratio_ok(d1, d2))))
+                inv2 = inv2 | (vec & lin & (x0 | ~ratio_ok(d1, d2, "lin")))
             if "hyperbolic" in cfg.functions:
                 a, b = s.hyp_ratio          # a = 2^p (+-) 2^q, b likewise: one adder each
                 ax = reg1("ax", signed(xw + a.bit_length() + 1), _times_const(X, a))
@@ -1334,9 +1350,9 @@ class CordicPE(wiring.Component):
                 e1 = reg2("hyp_e1", signed(wd), ax - by)
                 e2 = reg2("hyp_e2", signed(wd), ax + by)
                 inv = inv | (vec & hyp & x0)
-                inv2 = inv2 | (vec & hyp & ~ratio_ok(e1, e2))
+                inv2 = inv2 | (vec & hyp & ~ratio_ok(e1, e2, "hyp"))
         parts = {"X": loads["x"], "Y": loads["y"]}
-        # (the terms from FOLD2 registers join in PRIME)
+        # (the terms from FOLD2 registers join in DRAIN)
         return stage1, stage2, loads, reg2("inv", 1, inv) | inv2, parts
 
     @staticmethod

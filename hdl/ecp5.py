@@ -18,18 +18,28 @@ The platform marker :class:`ECP5Tech` is what :func:`gen.synth.synthesize` passe
 ``amaranth.back.rtlil.convert(..., platform=...)`` for ECP5 targets.  With any other platform
 (``None``: simulation, ``robocordic emit``, Verilator) the behavioural expression is used.
 
+:func:`register_copies` gives registered copies of a value that synthesis keeps apart (one per group
+of users of a high-fan-out select): Yosys' ``opt_merge`` merges flip-flops with the same input even
+when their wires carry ``keep``, so on ECP5 each copy is a ``TRELLIS_FF`` primitive per bit.
+
+:func:`mux4` is a 4:1 multiplexer per bit as one slice's LUT4 pair and its ``PFUMX`` (ABC otherwise
+maps some bits as two LUT4s in series, with a routed hop between them).
+
 :func:`mult18` is an 18 x 18 signed multiplier: a ``MULT18X18D`` with input and output registers
 on ECP5 (Yosys 0.70 packs no registers into ECP5 DSPs, leaving the 3.9 ns multiplier between two
 fabric registers), registers and ``*`` elsewhere -- the same cycle timing either way.
 """
 
-from amaranth.hdl import Cat, Const, Instance, Mux, Signal, Value, signed, ClockSignal
+from amaranth.hdl import Cat, Const, Instance, Mux, Signal, Value, signed, ClockSignal, ResetSignal
 
 __all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "negate_if", "add_signed_const", "mult18",
-           "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
+           "register_copies", "mux4", "MUX2_LUT4_INIT", "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
 
 #: Widest signed operands of :func:`mult18` (one MULT18X18D; the 18 x 18 of most FPGA families).
 MULT18_BITS = 18
+
+#: INIT of the LUT4s of :func:`mux4`: ``Z = C ? B : A`` (``D`` unused).
+MUX2_LUT4_INIT = sum((((i >> 1) & 1) if (i >> 2) & 1 else (i & 1)) << i for i in range(16))
 
 #: INIT of every CCU2C half made by :func:`add_sub`: ``P = A ^ ((B & D) ^ C)``, ``G = A``.
 CCU2C_INIT = 0x965A
@@ -344,3 +354,103 @@ def mult18(m, platform, a, b, *, en, name):
         **ports)
     m.d.comb += p.eq(prod[:pw])
     return p
+
+
+def register_copies(m, platform, value, copies, *, name, init=0):
+    """``copies`` registers, each loaded with ``value`` in every cycle (domain ``sync``, reset to
+    ``init``), that synthesis keeps as separate flip-flops.
+
+    A select that drives many LUTs is registered in copies, each copy driving a group of them, so
+    that the placer can put each copy next to its group.  Written as plain signals, Yosys merges
+    the copies into one flip-flop (``opt_merge``; a ``keep`` attribute on the wires does not stop
+    it).  On ECP5 each bit of each copy is therefore a ``TRELLIS_FF`` instance (synchronous reset
+    from the domain's reset, ``REGSET`` from ``init``), which Yosys does not merge; elsewhere the
+    copies are plain signals -- the same cycle behaviour.
+
+    Parameters
+    ----------
+    m : Module
+    platform : object or None
+    value : Value
+        What every copy registers.
+    copies : int
+        Number of copies (>= 1).
+    name : str
+        Copy ``k`` is the signal ``{name}_{k}``.
+    init : int
+        Reset / initial value of every copy.
+
+    Returns
+    -------
+    list of Signal
+        The copies, shaped like ``value``.
+    """
+    if not isinstance(copies, int) or copies < 1:
+        raise ValueError(f"register_copies copies must be an integer >= 1, not {copies!r}")
+    value = Value.cast(value)
+    regs = [Signal(value.shape(), name=f"{name}_{k}", init=init, attrs={"keep": 1})
+            for k in range(copies)]
+    if not is_ecp5(platform):
+        m.d.sync += [r.eq(value) for r in regs]
+        return regs
+    width = len(value)
+    init_bits = Const(init, value.shape()).value & ((1 << width) - 1)
+    for k, r in enumerate(regs):
+        for i in range(width):
+            m.submodules[f"{name}_{k}_ff{i}"] = Instance(
+                "TRELLIS_FF",
+                p_GSR="DISABLED", p_CEMUX="1", p_CLKMUX="CLK", p_LSRMUX="LSR",
+                p_SRMODE="LSR_OVER_CE", p_REGSET="SET" if (init_bits >> i) & 1 else "RESET",
+                i_CLK=ClockSignal("sync"), i_LSR=ResetSignal("sync"), i_CE=Const(1, 1),
+                i_DI=value[i], o_Q=r[i])
+    return regs
+
+
+def mux4(m, platform, sel, opts, *, name):
+    """``opts[sel]`` per bit: a 4:1 multiplexer of four equal-width values.
+
+    On ECP5 each bit is two ``LUT4`` (``sel[0] ? opts[1] : opts[0]`` and ``sel[0] ? opts[3] :
+    opts[2]``, :data:`MUX2_LUT4_INIT`) and the ``PFUMX`` of their slice selecting by ``sel[1]``:
+    one LUT delay plus the slice's own multiplexer, whatever ABC would make of it; elsewhere
+    the behavioural expression.
+
+    Parameters
+    ----------
+    m : Module
+    platform : object or None
+    sel : Value
+        2-bit select.
+    opts : sequence of 4 Value
+        The options, all of the same width.
+    name : str
+        Name of the result signal (and prefix of the cell names).
+
+    Returns
+    -------
+    Signal
+        ``unsigned(width)`` result.
+    """
+    sel = Value.cast(sel)
+    if len(sel) != 2:
+        raise ValueError(f"mux4 sel must be 2 bits wide, not {len(sel)}")
+    opts = [Value.cast(o) for o in opts]
+    if len(opts) != 4 or len({len(o) for o in opts}) != 1:
+        raise ValueError("mux4 needs four options of one width, not "
+                         f"{[len(o) for o in opts]}")
+    width = len(opts[0])
+    out = Signal(width, name=name)
+    if not is_ecp5(platform):
+        m.d.comb += out.eq(Mux(sel[1], Mux(sel[0], opts[3], opts[2]), Mux(sel[0], opts[1], opts[0])))
+        return out
+    zero = Const(0, 1)
+    for i in range(width):
+        lo = Signal(name=f"{name}_lo{i}")
+        hi = Signal(name=f"{name}_hi{i}")
+        for half, a, b in ((lo, opts[0][i], opts[1][i]), (hi, opts[2][i], opts[3][i])):
+            m.submodules[f"{half.name}_lut"] = Instance(
+                "LUT4", p_INIT=Const(MUX2_LUT4_INIT, 16),
+                i_A=a, i_B=b, i_C=sel[0], i_D=zero, o_Z=half)
+        # PFUMX: Z = C0 ? ALUT : BLUT
+        m.submodules[f"{name}_mux{i}"] = Instance("PFUMX", i_ALUT=hi, i_BLUT=lo, i_C0=sel[1],
+                                                  o_Z=out[i])
+    return out
