@@ -2,7 +2,7 @@
 
 Designs are listed once in :data:`DESIGNS`, a table ``name -> DesignBuilder(add_options, build)``: a new
 design needs one entry, and every design gets the same ``--target/--freq/--no-place/--json/--seed``
-options and the same report.  A builder whose hardware module has not landed yet (or fails to import)
+(and ``--breakdown``: cells per submodule instance) options and the same report.  A builder whose hardware module has not landed yet (or fails to import)
 still appears in ``--help``, and says what is missing when run.
 """
 
@@ -143,6 +143,13 @@ def _add_flow_options(parser):
     group.add_argument("--router", choices=("router1", "router2"), default="router1",
                        help="nextpnr router (default: router1; router2 routes large congested designs, "
                             "e.g. the IK pipelines, where router1 can stall for many minutes)")
+    group.add_argument("--breakdown", action="store_true",
+                       help="also report the cells of every submodule instance, from a second, "
+                            "unflattened Yosys synthesis of the same RTLIL (table on stdout, "
+                            "'breakdown' in --json, build/synth/<tag>/breakdown.json)")
+    group.add_argument("--breakdown-depth", type=int, default=2, metavar="N",
+                       help="--breakdown table: instances down to depth N (0: the top only; default: 2); "
+                            "the JSON has them all")
     group.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -150,12 +157,16 @@ def run_synth(args, builder):
     """Handler of ``synth <design>``: build, synthesise, print the report, write JSON."""
     from gen.cli import CliError
     from gen.emit import write_text
-    from gen.synth import TARGETS, missing_tools, synthesize
+    from gen.synth import TARGETS, breakdown_table, missing_tools, synthesize
 
     absent = builder.missing()
     if absent:
         raise CliError(f"design {builder.name!r} is not available in this checkout: "
                        f"{', '.join(absent)} missing")
+    breakdown = getattr(args, "breakdown", False)
+    depth = getattr(args, "breakdown_depth", 2)
+    if depth < 0:
+        raise CliError(f"--breakdown-depth must be >= 0, not {depth}")
     family = TARGETS[args.target].family
     tools = missing_tools(family, args.place)
     if tools:
@@ -173,10 +184,13 @@ def run_synth(args, builder):
     try:
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
                             seed=args.seed, progress=not args.quiet, io=args.io,
-                            router=args.router)
+                            router=args.router, breakdown=breakdown)
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
     print(report.summary())
+    if report.breakdown is not None:
+        print(breakdown_table(report.breakdown, depth, flattened_cells=report.cells, family=family))
+        print(f"wrote {report.log_dir}/breakdown.json")
     if args.json_path:
         data = report.to_json()
         data["description"] = description
