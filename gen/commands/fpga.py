@@ -2,8 +2,9 @@
 
 Designs are listed once in :data:`DESIGNS`, a table ``name -> DesignBuilder(add_options, build)``: a new
 design needs one entry, and every design gets the same ``--target/--freq/--no-place/--json/--seed``
-(and ``--breakdown``: cells per submodule instance) options and the same report.  A builder whose hardware module has not landed yet (or fails to import)
-still appears in ``--help``, and says what is missing when run.
+(and ``--breakdown``: cells per submodule instance) options and the same report.  A builder whose
+hardware module has not landed yet (or fails to import) still appears in ``--help``, and says what is
+missing when run.
 """
 
 import importlib.util
