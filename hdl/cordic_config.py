@@ -76,13 +76,20 @@ class CordicConfig:
         Unrolled only: micro-rotations (or compensation steps) per register stage, 1..8.
     compensation : str
         ``"none"`` (x, y leave scaled by the gain :meth:`gain`), ``"multiply"`` (constant multiply by
-        1/K after the iterations: in the unrolled PE a product of a few factors (1 + g 2^-k),
-        ``x += g (x >> k)``, one carry chain each and no copy of the source -- 6 and a factor 1/2
-        taken at the input for circular rotation at 24 bits (``CordicSchedule.prescale``); in the
-        serial PE the same factors, one slot pair each, except with ``function="runtime"``: a
-        canonic-signed-digit sum of shifted terms of the source, fewer slots than the union of the
-        functions' factors) or ``"interleaved"`` (the paper's
-        normalisation factors (1 + gamma_i 2^-i), eq. 10/11, gamma_i in {-1, 0, 1} chosen offline).
+        1/K after the iterations) or ``"interleaved"`` (the paper's normalisation factors
+        (1 + gamma_i 2^-i), eq. 10/11, gamma_i in {-1, 0, 1} chosen offline).  ``"multiply"`` has
+        two forms (:func:`hdl.cordic_schedule.build_schedule` picks one):
+
+        * product form: 1/K as a product of a few trailing factors (1 + g 2^-k), ``x += g (x >> k)``
+          (``ScaleOp``, eq. 10), no copy of the source -- the unrolled PE (one carry chain per
+          coordinate and factor; 6 factors and a factor 1/2 taken at the input,
+          ``CordicSchedule.prescale``, for circular rotation at 24 bits) and the serial PE with a
+          fixed ``function`` (one slot pair per factor; 7 factors for circular rotation at 24 bits);
+        * CSD form: a canonic-signed-digit sum of shifted terms of the source (``CsdOp``, one slot
+          each) -- the serial PE with ``function="runtime"``, whose CSD terms (11 at 24 bits) are
+          fewer than the union of the functions' factors.
+
+        A linear-only PE (K = 1) has nothing to compensate.
     rounding : str
         ``"nearest"`` (round half up) or ``"truncate"`` (floor) of every shifted term and the outputs.
     hyperbolic_extension : int

@@ -36,10 +36,10 @@ Back-pressure
 -------------
 Credit-based: the pipeline never stalls (no clock enable on any PE, delay line or the phase
 counter; the unrolled PEs use ``flow_control="none"``).  Finished poses are written into an output
-FIFO (:class:`hdl.credit.CreditFifo`, the credits rounded up to a power of two entries, block RAM
-when large) and a pose is
-accepted (``i.ready``, in phase 0 for ``serial``) only while fewer than :attr:`PipelinePlan.credits`
-poses are in flight or waiting, so the FIFO cannot overflow: no pose is lost or duplicated, and
+FIFO (:class:`hdl.credit.CreditFifo` with a registered read: a ring of :attr:`PipelinePlan.credits`
+entries rounded up to a power of two, at least 2, block RAM when large) and a pose is accepted
+(``i.ready``, in phase 0 for ``serial``) only while fewer than :attr:`PipelinePlan.credits` poses
+are in flight or waiting, so the FIFO cannot overflow: no pose is lost or duplicated, and
 ``o.ready`` reaches no logic but the FIFO's read port and the credit counter.
 
 Flags (per pose, at the output)
