@@ -42,7 +42,8 @@ from amaranth.lib import wiring
 from gen.emit import port_members
 
 __all__ = ["Target", "TARGETS", "SynthReport", "SerialIoShell", "synthesize", "synth_stats",
-           "synth_breakdown", "breakdown_table", "tool_versions", "tools_available", "missing_tools"]
+           "synth_breakdown", "breakdown_from_yosys", "breakdown_table", "tool_versions",
+           "tools_available", "missing_tools"]
 
 
 @dataclass(frozen=True)
@@ -484,8 +485,9 @@ def synth_breakdown(out_dir, family, *, source="design.il", top="top", progress=
     ``synth_<family> -noflatten``, then ``stat -json`` (``breakdown_stat.json``) and the instance
     cells (``breakdown_hier.json``); logs ``yosys_breakdown.log`` (progress) and
     ``yosys_breakdown_full.log`` (Yosys ``-l``: complete).  Without flattening Yosys cannot
-    optimise across submodule boundaries (constants, unused outputs, merged logic), so the total may
-    differ slightly from the flattened synthesis of :func:`synthesize`.
+    optimise across submodule boundaries (constants, unused outputs, merged logic), so the total
+    differs from the flattened synthesis of :func:`synthesize` (CORDIC PE: +1 cell; IK serial:
+    +12.7 %; 2-PE SIMD array: -5.6 %, docs/fpga.md).
 
     Parameters
     ----------
