@@ -18,10 +18,10 @@ bits; z internal: ``zw`` bits, ``Fz = frac + zguard`` fraction bits):
    ``(x ^ x>>sign) | (y ^ y>>sign)``, at most ``width - 2``) so that the iterations always see a
    vector of full magnitude; the shift is undone on the x output.
 3. the **ops**: micro-rotations :class:`RotOp` (eq. 7/8), interleaved (``compensation=
-   "interleaved"``) or trailing (``"multiply"``, unrolled PE: 1/K as a product of factors)
-   normalisation factors :class:`ScaleOp` (eq. 10/11), the residual-angle correction
-   :class:`CorrOp` (rotation), and the CSD constant-multiply terms :class:`CsdOp` (``"multiply"``
-   in the serial PE).
+   "interleaved"``) or trailing (``"multiply"``: 1/K as a product of factors, in the unrolled PE
+   and in fixed-function serial PEs) normalisation factors :class:`ScaleOp` (eq. 10/11), the
+   residual-angle correction :class:`CorrOp` (rotation), and the CSD constant-multiply terms
+   :class:`CsdOp` (``"multiply"`` in a runtime-function serial PE).
 4. **output**: round the internal values to the port format, ``invalid`` on overflow.
 
 Rounding of every shifted term ``T(v, s)``: ``v >> s`` (truncate) or ``(v >> s) + bit(v, s-1)``
@@ -353,7 +353,7 @@ def _ops_with_compensation(config, rot, gain, F, prescale=0):
         # 1/K as a product of trailing factors (1 + gamma_k 2^-k) (ScaleOp, eq. 10): one adder per
         # coordinate and factor, nothing else held -- the CSD sum below needs copies of x and y
         # beside its accumulators in every stage (twice the registers) for a similar adder count.
-        # Serial PEs: one slot pair per factor, 8 factors instead of 11 CSD terms at 24 bits and
+        # Serial PEs: one slot pair per factor, 7 factors instead of 11 CSD terms at 24 bits and
         # no copies xs, ys; a runtime-function serial PE keeps the CSD sum (the union of the
         # functions' factors, 13-15, is longer than their CSD terms, 11-12).
         gammas = {}
