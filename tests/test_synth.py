@@ -373,3 +373,34 @@ def test_cli_synth_breakdown(tmp_path, monkeypatch, capsys):
     assert "area by instance" in out and f"flattened synthesis {data['cells']} cells" in out
     assert not any(line.lstrip().startswith("top.") for line in out.splitlines())   # depth 0
     assert main(argv[:-4] + ["--breakdown-depth", "-1"]) == 2
+
+
+def test_cli_synth_ik_each_pe(tmp_path, monkeypatch, capsys):
+    # one entry per distinct CCM configuration of the plan; together they cover every CCM once,
+    # and each entry's cells are those of the same PE synthesised on its own
+    from gen.cli import main
+    from gen.commands.ik import add_pipeline_options, plan_from_args
+    from hdl.cordic import CordicPE
+    import argparse
+    monkeypatch.chdir(tmp_path)
+    argv = ["synth", "ik", "--arch", "serial", "--width", "16", "--each-pe", "--no-place", "--quiet",
+            "--json", "pe.json"]
+    assert main(argv) == 0
+    data = json.loads((tmp_path / "pe.json").read_text())
+    parser = argparse.ArgumentParser()
+    add_pipeline_options(parser)
+    plan = plan_from_args(parser.parse_args(["--arch", "serial", "--width", "16"]))
+    names = sorted(n for row in data["pe_types"] for n in row["ccms"])
+    assert names == sorted(n.name for n in plan.ccms)
+    configs = {n.name: n.config for n in plan.ccms}
+    for row in data["pe_types"]:
+        assert len({configs[n] for n in row["ccms"]}) == 1
+        cfg = configs[row["ccms"][0]]
+        assert (row["function"], row["mode"], row["frac"]) == (cfg.function, cfg.mode, cfg.frac)
+        assert row["fmax_mhz"] is None
+    assert len({configs[row["ccms"][0]] for row in data["pe_types"]}) == len(data["pe_types"])
+    first = data["pe_types"][0]
+    alone = synth.synthesize(CordicPE(configs[first["ccms"][0]]), "alone", place=False, progress=False,
+                       out_dir=tmp_path / "alone")
+    assert alone.cells == first["cells"]
+    assert "PE types of the IK pipeline" in capsys.readouterr().out

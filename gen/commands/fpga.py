@@ -81,6 +81,59 @@ def _ik_options(parser):
     add_pipeline_options(parser)
 
 
+def _ik_pe_types_options(parser):
+    _ik_options(parser)
+    parser.add_argument("--each-pe", action="store_true",
+                        help="instead of the pipeline: synthesise (and place and route) each distinct "
+                             "PE configuration of its CCMs alone (inside the serial I/O shell unless "
+                             "--io says otherwise, as the PEs sit inside the pipeline) and tabulate "
+                             "cells and Fmax per PE type")
+
+
+def _ik_each_pe(args):
+    """``synth ik --each-pe``: every distinct CCM configuration of the plan, stand-alone."""
+    from gen.cli import CliError
+    from gen.commands.ik import plan_from_args
+    from gen.emit import write_text
+    from gen.synth import synthesize
+    from hdl.cordic import CordicPE
+
+    plan = plan_from_args(args)
+    types = {}
+    for node in plan.ccms:
+        types.setdefault(node.config, []).append(node.name)
+    io = "shell" if args.io == "auto" else args.io
+    rows = []
+    print(f"synth: the {len(types)} PE types of the IK pipeline ({plan.arch}, {plan.width}-bit) "
+          f"on {args.target}, each alone (I/O {io})")
+    for k, (cfg, names) in enumerate(types.items()):
+        tag = f"ik-{plan.arch}-w{plan.width}-pe{k}"
+        try:
+            r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
+                           seed=args.seed, progress=not args.quiet, io=io, router=args.router)
+        except RuntimeError as exc:
+            raise CliError(str(exc)) from None
+        rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
+                     "iterations": cfg.iterations, "hyperbolic_extension": cfg.hyperbolic_extension,
+                     "latency": cfg.latency, "period": cfg.period, "ccms": names,
+                     "cells": r.cells, "fmax_mhz": r.fmax_mhz, "log_dir": str(r.log_dir)})
+    print(f"{'PE':>3} {'function':<11} {'mode':<10} {'frac':>4} {'it.':>4} {'cells':>6} {'Fmax MHz':>9}  CCMs")
+    for row in rows:
+        fmax = "-" if row["fmax_mhz"] is None else f"{row['fmax_mhz']:.1f}"
+        print(f"{row['pe']:>3} {row['function']:<11} {row['mode']:<10} {row['frac']:>4} "
+              f"{row['iterations']:>4} {row['cells']:>6} {fmax:>9}  {len(row['ccms'])}: "
+              f"{', '.join(row['ccms'])}")
+    placed = [row["fmax_mhz"] for row in rows if row["fmax_mhz"] is not None]
+    if placed:
+        print(f"slowest PE type: {min(placed):.1f} MHz (critical paths: build/synth/<tag>/nextpnr.log)")
+    if args.json_path:
+        path = write_text(args.json_path, json.dumps({"arch": plan.arch, "width": plan.width,
+                                                      "target": args.target, "io": io,
+                                                      "pe_types": rows}, indent=2) + "\n")
+        print(f"wrote {path}")
+    return 0
+
+
 def _ik_build(args):
     from gen.commands.ik import build_pipeline
     component = build_pipeline(args)
@@ -117,7 +170,7 @@ DESIGNS = {
     "cordic": DesignBuilder("cordic", "one CORDIC processing element", ("hdl.cordic", "hdl.cordic_config"),
                             _cordic_options, _cordic_build),
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
-                        ("hdl.pipeline", "hdl.cordic_config"), _ik_options, _ik_build),
+                        ("hdl.pipeline", "hdl.cordic_config"), _ik_pe_types_options, _ik_build),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array",
                               ("hdl.simd", "hdl.cordic_config"), _dynamics_options, _dynamics_build),
 }
@@ -173,6 +226,8 @@ def run_synth(args, builder):
     if tools:
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
+    if getattr(args, "each_pe", False):
+        return _ik_each_pe(args)
     try:
         component, tag, description = builder.build(args)
     except RuntimeError as exc:
