@@ -70,12 +70,14 @@ def _term(v, s, rounding):
 _SELECT_FANOUT = 12
 
 
-def _serial_shift(m, v2, sh, rounding, start=0, platform=None):
+def _serial_shift(m, v2, sh, rounding, start=0, platform=None, sh_const=None):
     """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
     ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
     (one LUT4 pair and a PFUMX each on ECP5, instantiated: :func:`hdl.ecp5.mux4`; elsewhere
     behavioural with "keep" on each level's wires).  ``sh`` is a list of copies of the same
-    registered shift amount; bit i uses copy ``i * len(sh) // width``.
+    registered shift amount; bit i uses copy ``i * len(sh) // width``.  ``sh_const[k]`` is the
+    value of shift bit k when it is the same for every slot (else None): constant select bits
+    choose their option at elaboration.
     """
     width = len(v2)
     bits = [v2[i] for i in range(width)]
@@ -84,31 +86,39 @@ def _serial_shift(m, v2, sh, rounding, start=0, platform=None):
     level = 0
     while pos < nsh:
         nb = min(2, nsh - pos)
-        if nb == 2 and is_ecp5(platform):
-            # one mux4 per select copy, over that copy's bits
-            outs = []
-            for c in range(len(sh)):
-                idx = [i for i in range(width) if i * len(sh) // width == c]
-                opts = [Cat(*(bits[min(i + (k << pos), width - 1)] for i in idx)) for k in range(4)]
-                outs.append((idx, mux4(m, platform, sh[c][pos:pos + 2], opts,
-                                       name=f"shift_l{level}_c{c}")))
-            bits = [None] * width
-            for idx, o in outs:
-                for j, i in enumerate(idx):
-                    bits[i] = o[j]
+        known = [None if sh_const is None else sh_const[pos + k] for k in range(nb)]
+        if all(kv is not None for kv in known):
+            # a constant shift by this level's bits: wiring
+            amount = sum(kv << k for k, kv in enumerate(known)) << pos
+            bits = [bits[min(i + amount, width - 1)] for i in range(width)]
             pos += nb
-            level += 1
             continue
-        nxt = []
+        def src(i, k):
+            return min(i + (k << pos), width - 1)      # the option's bit of the previous level
+        # on ECP5 a bit with four different options is a mux4 (per select copy); a bit whose
+        # options repeat (the sign extension at the top) stays logic that Yosys simplifies
+        full = [i for i in range(width) if len({src(i, k) for k in range(4)}) == 4] \
+            if nb == 2 and is_ecp5(platform) and known == [None, None] else []
+        nxt = [None] * width
+        for c in range(len(sh)):
+            idx = [i for i in full if i * len(sh) // width == c]
+            if idx:
+                o = mux4(m, platform, sh[c][pos:pos + 2],
+                         [Cat(*(bits[src(i, k)] for i in idx)) for k in range(4)],
+                         name=f"shift_l{level}_c{c}")
+                for j, i in enumerate(idx):
+                    nxt[i] = o[j]
         for i in range(width):
+            if nxt[i] is not None:
+                continue
             c = i * len(sh) // width
             sel = sh[c][pos:pos + nb]
-            opts = [bits[min(i + (k << pos), width - 1)] for k in range(1 << nb)]
+            opts = [bits[src(i, k)] for k in range(1 << nb)]
             if nb == 2:
                 val = Mux(sel[1], Mux(sel[0], opts[3], opts[2]), Mux(sel[0], opts[1], opts[0]))
             else:
                 val = Mux(sel[0], opts[1], opts[0])
-            nxt.append(val)
+            nxt[i] = val
         lv = Signal(width, name=f"shift_l{level}", attrs={"keep": 1})
         m.d.comb += lv.eq(Cat(*nxt))
         bits = [lv[i] for i in range(width)]
@@ -801,6 +811,16 @@ class CordicPE(wiring.Component):
                 pos += wd
             return out
 
+        # Selects that are the same in every ROM row are constants: Yosys folds them through
+        # plain logic, but not through the select copies and shifter levels that are cell
+        # instances on ECP5 (hdl.ecp5.register_copies / mux4 keep a Const as it is).
+        unnorm_used = s.normalise and any(r["unnorm"] for r in rows)
+
+        def sh_bit_const(i):
+            """bit i of the shift amount the shift stage uses, if constant (else None)"""
+            vals = {(r["sh"] >> i) & 1 for r in rows}
+            return vals.pop() if len(vals) == 1 and not unnorm_used else None
+
         row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
         rom_q = Signal(total, name="rom_q")
@@ -865,9 +885,16 @@ class CordicPE(wiring.Component):
         # of its own (set a cycle ahead: the add stage writes, or a load state follows)
         ld = {k: Signal.like(R[k], name=f"ld_{k}") for k in ("x", "y", "z")}
         ce = {k: Signal(name=f"{k}_ce") for k in ("x", "y", "z")}
-        for key, wen, val in (("x", wx, total_sum), ("y", wy, total_sum), ("z", a_act, z_sum)):
+        # the write selects in copies, each driving a group of bits (as the operand selects)
+        nwr = max(1, -(-xw // _SELECT_FANOUT))
+        wsel = {"x": register_copies(m, platform, run & (row["dst"] == 1), nwr, name="x_write"),
+                "y": register_copies(m, platform, run & (row["dst"] == 2), nwr, name="y_write"),
+                "z": [a_act]}
+        for key, val in (("x", total_sum), ("y", total_sum), ("z", z_sum)):
+            n, wd = len(wsel[key]), len(R[key])
             with m.If(ce[key]):
-                m.d.sync += R[key].eq(Mux(wen, val, ld[key]))
+                m.d.sync += R[key].eq(Cat(*(Mux(wsel[key][i * n // wd], val[i], ld[key][i])
+                                            for i in range(wd))))
         loads = {k: [] for k in ("x", "y", "z")}     # (state, value): the loads of each register
 
         def load(key, state, value):
@@ -955,7 +982,7 @@ class CordicPE(wiring.Component):
         copies = max(1, -(-W // _SELECT_FANOUT))
         en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
         sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
-        pre_bit = sh_rom[0]                              # the shift's low bit at the load
+        pre_bit = sh_rom[0] if sh_bit_const(0) is None else Const(sh_bit_const(0), 1)
         # per source, the two pre-shift cases of its select (zero when the term is disabled),
         # registered a cycle ahead from the ROM word of the slot after next (the same timing as
         # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
@@ -966,6 +993,8 @@ class CordicPE(wiring.Component):
         pre_c = register_copies(m, platform, pre_bit, copies, name="sreg_pre")
         terms = []
         for code, v in held.items():
+            if not any(r["src"] == code and r["en"] for r in rows):
+                continue                                 # never the source of a term
             v2 = Cat(Const(0, 1), v)
             chosen = (rom_next["src"] == code) & en_rom
             sel = list(zip(register_copies(m, platform, chosen & ~pre_bit, copies, name=f"sreg_sel{code}_0"),
@@ -993,22 +1022,31 @@ class CordicPE(wiring.Component):
         # rounding), the destination register, or -- when this cycle's add writes that same
         # register -- the sum (one LUT after the carry chain; the selects are registered a cycle
         # ahead from the ROM word of the next slot)
-        b_zero = Signal(name="base_zero")
-        b_y = Signal(name="base_y")
-        b_fwd = Signal(name="base_fwd")
-        m.d.sync += [b_zero.eq(row_next["zero"]), b_y.eq(row_next["dst"] == 2),
-                     b_fwd.eq(run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
-                              ~row_next["zero"])]
+        # (in copies, each driving a group of bits: in the IK pipeline one `base_y` flip-flop
+        # fanned out to the 32 bits over 6.2 ns of routing)
+        ncp = max(1, -(-xw // _SELECT_FANOUT))
+        b_zero = register_copies(m, platform, row_next["zero"], ncp, name="base_zero")
+        b_y = register_copies(m, platform, row_next["dst"] == 2, ncp, name="base_y")
+        b_fwd = register_copies(m, platform, run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
+                                ~row_next["zero"], ncp, name="base_fwd")
         base_held = Signal(signed(xw), name="base_held", attrs={"keep": 1})
-        m.d.comb += base_held.eq(Mux(b_zero, 0, Mux(b_y, R["y"], R["x"])))
-        m.d.sync += a_base.eq(Mux(b_fwd, total_sum, base_held))
+        m.d.comb += base_held.eq(Cat(*(Mux(b_zero[i * ncp // xw], 0,
+                                           Mux(b_y[i * ncp // xw], R["y"][i], R["x"][i]))
+                                       for i in range(xw))))
+        m.d.sync += a_base.eq(Cat(*(Mux(b_fwd[i * ncp // xw], total_sum[i], base_held[i])
+                                    for i in range(xw))))
 
         # ---- shift stage ------------------------------------------------------------------------
         # The rest of the shift amount, registered with the operand (from the ROM word a cycle
         # ahead, in copies): guard + s in the output slot of x in a normalising PE.
         sh_next = Mux(row_next["unnorm"], s_out, row_next["sh"]) if s.normalise else row_next["sh"]
-        sh_c = register_copies(m, platform, sh_next, copies, name="shift_amount")
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, platform=platform)
+        sh_var = [i for i in range(shbits) if sh_bit_const(i) is None]
+        sh_reg = register_copies(m, platform, Cat(*(sh_next[i] for i in sh_var)), copies,
+                                 name="shift_amount") if sh_var else [None] * copies
+        sh_c = [Cat(*(Const(sh_bit_const(i), 1) if sh_bit_const(i) is not None else
+                      reg[sh_var.index(i)] for i in range(shbits))) for reg in sh_reg]
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, platform=platform,
+                               sh_const=[sh_bit_const(i) for i in range(shbits)])
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one

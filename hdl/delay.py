@@ -21,17 +21,20 @@ Implementation
 --------------
 A tap of length ``L`` is served by registers when ``L < memory_threshold`` (or the threshold is
 ``None``) and otherwise from one :class:`amaranth.lib.memory.Memory` shared by all memory taps
-of the line: depth ``D = max(L) - 1`` words of ``data (+ valid)`` bits, one write port, one
+of the line: depth ``D = max(L) - 2`` words of ``data (+ valid)`` bits, one write port, one
 synchronous (registered, non-transparent) read port per tap, a circular write pointer ``w`` and
-tap address ``(w + 1 - L) mod D`` (a register stepping with ``w``, not an adder); the read port's output register provides the last cycle of
-delay, which is why the depth is ``L - 1``.  A small saturating fill counter masks the valid of
-words read before they were ever written after a reset (block RAM is not reset).  Taps of length
-0 and 1 of a memory line are a wire and one register.  Registers are cheap in FPGA fabric only
+tap address ``(w + 2 - L) mod D`` (a register stepping with ``w``, not an adder); the read
+port's output register and a fabric register after it provide the last two cycles of delay,
+which is why the depth is ``L - 2``.  (The fabric register keeps the block RAM's clock-to-output
+time, 5.6 ns on ECP5 with the EBR's own output register unused, out of the consumer's path: that
+was the unrolled IK pipeline's critical path at 96.5 MHz.)  A small saturating fill counter masks
+the valid of words read before they were ever written after a reset (block RAM is not reset).
+Taps of length 0, 1 and 2 of a memory line are a wire and one or two registers.  Registers are cheap in FPGA fabric only
 for short lines; for the long balancing buffers of a 24-bit unrolled pipeline block RAM (or
 LUT RAM) is what fits an ECP5.
 """
 
-from amaranth.hdl import Cat, Const, Module, Mux, Signal, Shape, ShapeCastable, unsigned
+from amaranth.hdl import Module, Mux, Signal, Shape, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -80,15 +83,17 @@ def register_bits(shape, length, *, with_valid=True, memory_threshold=None):
     -------
     (int, int)
         ``(register_bits, memory_bits)``: flip-flops holding words (register stages, the tap-1
-        register and the output register of each block-RAM read port; the address and fill
-        counters excluded) and block-RAM bits.
+        and tap-2 registers, and the two output registers of each block-RAM read port -- the
+        port's own and the fabric register after it; the address and fill counters excluded)
+        and block-RAM bits.
     """
     taps = [length] if isinstance(length, int) else list(length)
     word = Shape.cast(shape).width + (1 if with_valid else 0)
     longest = max(taps, default=0)
     if _uses_memory(taps, memory_threshold):
-        regs = word * (1 if 1 in taps else 0) + word * sum(1 for t in taps if t >= 2)
-        return regs, word * (longest - 1)
+        short = 2 if 2 in taps else (1 if 1 in taps else 0)
+        regs = word * short + 2 * word * sum(1 for t in taps if t >= 3)
+        return regs, word * max(0, longest - 2) if longest >= 3 else 0
     return word * longest, 0
 
 
@@ -210,7 +215,16 @@ class TappedDelayLine(wiring.Component):
         return [stages[t] for t in self.taps]
 
     def _elaborate_memory(self, m, layout, word_in):
-        depth = self.length - 1              # >= 1 since length >= memory_threshold >= 2
+        # the registers of taps 1 and 2 (stage[j] holds x[n - j])
+        stages = [word_in]
+        for j in range(1, min(self.length, 2) + 1):
+            reg = Signal(layout, name=f"stage{j}")
+            with m.If(self.en):
+                m.d.sync += reg.eq(stages[-1])
+            stages.append(reg)
+        if self.length < 3:
+            return [stages[t] for t in self.taps]
+        depth = self.length - 2              # >= 1 since length >= 3
         m.submodules.memory = memory = Memory(shape=layout, depth=depth, init=[])
         wr = memory.write_port()
         addr_shape = unsigned(max(1, (depth - 1).bit_length()))
@@ -220,30 +234,23 @@ class TappedDelayLine(wiring.Component):
         m.d.comb += [wr.addr.eq(wptr), wr.data.eq(word_in), wr.en.eq(self.en)]
 
         # fill counts enabled cycles since reset, saturating at depth: a read of tap L at cycle n
-        # returns x[n + 1 - L], written after reset only once n >= L - 1.
+        # returns x[n + 2 - L] at cycle n + 1 (and from the fabric register at n + 2), written
+        # after reset only once n >= L - 2.
         fill = Signal(range(depth + 1))
         with m.If(self.en & (fill != depth)):
             m.d.sync += fill.eq(fill + 1)
 
-        first_reg = None
         rptrs = {}                           # tap address register per address offset
         words = []
         for k, tap in enumerate(self.taps):
-            if tap == 0:
-                words.append(word_in)
-                continue
-            if tap == 1:
-                if first_reg is None:
-                    first_reg = Signal(layout, name="stage1")
-                    with m.If(self.en):
-                        m.d.sync += first_reg.eq(word_in)
-                words.append(first_reg)
+            if tap < 3:
+                words.append(stages[tap])
                 continue
             rd = memory.read_port()          # synchronous, non-transparent: reads the old word
-            # the tap address (w + 1 - L) mod D is a register of its own, stepping with w: a
+            # the tap address (w + 2 - L) mod D is a register of its own, stepping with w: a
             # computed address (adder, wrap test) in front of a LUT-RAM read and its bank
             # multiplexer was the critical path of the unrolled IK pipeline (67 MHz)
-            offset = (depth + 1 - tap) % depth
+            offset = (2 - tap) % depth
             if offset not in rptrs:
                 rptr = Signal(addr_shape, init=offset, name=f"rd{len(rptrs)}_addr")
                 with m.If(self.en):
@@ -251,12 +258,17 @@ class TappedDelayLine(wiring.Component):
                 rptrs[offset] = rptr
             m.d.comb += [rd.addr.eq(rptrs[offset]), rd.en.eq(self.en)]
             word = Signal(layout, name=f"tap{k}")
-            m.d.comb += word.data.eq(rd.data.data)
+            read = Signal(layout, name=f"tap{k}_read")     # the fabric register after the port
+            with m.If(self.en):
+                m.d.sync += read.eq(rd.data)
+            m.d.comb += word.data.eq(read.data)
             if self.with_valid:
+                # (fill >= L - 2) a cycle late is "n >= L - 1", two cycles late "n >= L"
                 written = Signal(name=f"tap{k}_written")
+                written2 = Signal(name=f"tap{k}_written2")
                 with m.If(self.en):
-                    m.d.sync += written.eq(fill >= tap - 1)
-                m.d.comb += word.valid.eq(rd.data.valid & written)
+                    m.d.sync += [written.eq(fill >= tap - 2), written2.eq(written)]
+                m.d.comb += word.valid.eq(read.valid & written2)
             words.append(word)
         return words
 

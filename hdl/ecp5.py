@@ -383,11 +383,15 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     Returns
     -------
     list of Signal
-        The copies, shaped like ``value``.
+        The copies, shaped like ``value`` (``value`` itself, ``copies`` times, when it is a
+        ``Const``: nothing to register, and Yosys keeps folding it).
     """
     if not isinstance(copies, int) or copies < 1:
         raise ValueError(f"register_copies copies must be an integer >= 1, not {copies!r}")
     value = Value.cast(value)
+    if isinstance(value, Const):
+        # a constant needs no register (and a TRELLIS_FF would hide it from Yosys' folding)
+        return [value] * copies
     regs = [Signal(value.shape(), name=f"{name}_{k}", init=init, attrs={"keep": 1})
             for k in range(copies)]
     if not is_ecp5(platform):
@@ -439,7 +443,8 @@ def mux4(m, platform, sel, opts, *, name):
                          f"{[len(o) for o in opts]}")
     width = len(opts[0])
     out = Signal(width, name=name)
-    if not is_ecp5(platform):
+    if not is_ecp5(platform) or isinstance(sel, Const):
+        # (a constant select: plain logic, which Yosys folds)
         m.d.comb += out.eq(Mux(sel[1], Mux(sel[0], opts[3], opts[2]), Mux(sel[0], opts[1], opts[0])))
         return out
     zero = Const(0, 1)

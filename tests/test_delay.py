@@ -202,10 +202,13 @@ def test_reset_empties_line(threshold):
 def test_register_bits():
     assert register_bits(signed(24), 10) == (25 * 10, 0)
     assert register_bits(signed(24), [3, 10], with_valid=False) == (24 * 10, 0)
-    # memory: depth max-1, one output register per tap >= 2, one register for the tap of 1
-    assert register_bits(signed(24), [0, 1, 3, 10], memory_threshold=4) == (25 * 3, 25 * 9)
+    # memory: depth max-2, two output registers per tap >= 3 (the read port's and the fabric
+    # register after it), the registers of taps 1 and 2
+    assert register_bits(signed(24), [0, 1, 3, 10], memory_threshold=4) == (25 * 5, 25 * 8)
+    assert register_bits(signed(24), [2, 10], memory_threshold=4) == (25 * 4, 25 * 8)
     dut = TappedDelayLine(signed(24), [1, 10], memory_threshold=4)
-    assert dut.storage_bits() == (50, 25 * 9)
+    assert dut.storage_bits() == (75, 25 * 8)
+    assert register_bits(signed(24), [2], memory_threshold=2) == (50, 0)
 
 
 @pytest.mark.parametrize("kwargs,match", [
@@ -234,6 +237,6 @@ def test_verilog_emits_memory():
     from amaranth.back import verilog
     dut = TappedDelayLine(signed(16), [0, 1, 5, 40], memory_threshold=8)
     text = verilog.convert(dut, name="tdl", emit_src=False)
-    # one 17-bit (data + valid) array of depth 39 = longest tap - 1, no 40-stage register chain
-    assert re.search(r"reg \[16:0\] \w*memory\w* \[38:0\]", text), text[:2000]
+    # one 17-bit (data + valid) array of depth 38 = longest tap - 2, no 40-stage register chain
+    assert re.search(r"reg \[16:0\] \w*memory\w* \[37:0\]", text), text[:2000]
     assert "stage40" not in text
