@@ -712,6 +712,14 @@ class CordicPE(wiring.Component):
     #: Serial PE: apply the direction in the adder (CCU2C carry cells on ECP5) instead of in the
     #: shift stage -- chosen for ECP5 platforms; tests set it to simulate that structure.
     serial_sub_in_adder = False
+    #: Serial PE on ECP5: its select copies as TRELLIS_FF instances (hdl.ecp5.register_copies) and
+    #: its shifter levels as LUT4 + PFUMX instances (hdl.ecp5.mux4).  Measured (session 5): the IK
+    #: pipeline's PE types alone run 152.8-189.6 -> 160.5-180.2 MHz with them, but the serial IK
+    #: pipeline grew from 39,131 to 43,543 cells (28.6 -> 30.4 % LUT positions: the instances keep
+    #: logic that Yosys folds away in the pipeline's context) and placed at 98.8 / 118.1 MHz against
+    #: 118.4 without them -- so they are off by default.
+    SERIAL_CELL_INSTANCES = False
+    serial_cell_instances = SERIAL_CELL_INSTANCES
 
     def _serial(self, platform=None):
         """Word-serial PE: one shared barrel shifter and one shared adder for x and y.
@@ -741,6 +749,7 @@ class CordicPE(wiring.Component):
         em = _Emit(m, cfg)
         p = self.i.payload
         rnd = cfg.rounding
+        cells = platform if self.serial_cell_instances else None    # see SERIAL_CELL_INSTANCES
         w, xw, zw = cfg.width, s.xw, s.zw
         runtime_f = cfg.function == "runtime"
         slots = serial_slots(s.ops, s.functions, s.normalise, "rotation" in cfg.modes)
@@ -887,8 +896,8 @@ class CordicPE(wiring.Component):
         ce = {k: Signal(name=f"{k}_ce") for k in ("x", "y", "z")}
         # the write selects in copies, each driving a group of bits (as the operand selects)
         nwr = max(1, -(-xw // _SELECT_FANOUT))
-        wsel = {"x": register_copies(m, platform, run & (row["dst"] == 1), nwr, name="x_write"),
-                "y": register_copies(m, platform, run & (row["dst"] == 2), nwr, name="y_write"),
+        wsel = {"x": register_copies(m, cells, run & (row["dst"] == 1), nwr, name="x_write"),
+                "y": register_copies(m, cells, run & (row["dst"] == 2), nwr, name="y_write"),
                 "z": [a_act]}
         for key, val in (("x", total_sum), ("y", total_sum), ("z", z_sum)):
             n, wd = len(wsel[key]), len(R[key])
@@ -987,18 +996,18 @@ class CordicPE(wiring.Component):
         # registered a cycle ahead from the ROM word of the slot after next (the same timing as
         # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
         # (copies that synthesis keeps apart: hdl.ecp5.register_copies)
-        hit_c = register_copies(m, platform, run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
+        hit_c = register_copies(m, cells, run & en_rom & (((rom_next["src"] == 0) & (row["dst"] == 1)) |
                                                              ((rom_next["src"] == 1) & (row["dst"] == 2))),
                                 copies, name="sreg_hit")
-        pre_c = register_copies(m, platform, pre_bit, copies, name="sreg_pre")
+        pre_c = register_copies(m, cells, pre_bit, copies, name="sreg_pre")
         terms = []
         for code, v in held.items():
             if not any(r["src"] == code and r["en"] for r in rows):
                 continue                                 # never the source of a term
             v2 = Cat(Const(0, 1), v)
             chosen = (rom_next["src"] == code) & en_rom
-            sel = list(zip(register_copies(m, platform, chosen & ~pre_bit, copies, name=f"sreg_sel{code}_0"),
-                           register_copies(m, platform, chosen & pre_bit, copies, name=f"sreg_sel{code}_1")))
+            sel = list(zip(register_copies(m, cells, chosen & ~pre_bit, copies, name=f"sreg_sel{code}_0"),
+                           register_copies(m, cells, chosen & pre_bit, copies, name=f"sreg_sel{code}_1")))
             tm_ = Signal(W, name=f"sreg_term{code}", attrs={"keep": 1})
             m.d.comb += tm_.eq(Cat(*((v2[i] & sel[i * copies // W][0]) |
                                      (v2[min(i + 1, W - 1)] & sel[i * copies // W][1])
@@ -1025,9 +1034,9 @@ class CordicPE(wiring.Component):
         # (in copies, each driving a group of bits: in the IK pipeline one `base_y` flip-flop
         # fanned out to the 32 bits over 6.2 ns of routing)
         ncp = max(1, -(-xw // _SELECT_FANOUT))
-        b_zero = register_copies(m, platform, row_next["zero"], ncp, name="base_zero")
-        b_y = register_copies(m, platform, row_next["dst"] == 2, ncp, name="base_y")
-        b_fwd = register_copies(m, platform, run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
+        b_zero = register_copies(m, cells, row_next["zero"], ncp, name="base_zero")
+        b_y = register_copies(m, cells, row_next["dst"] == 2, ncp, name="base_y")
+        b_fwd = register_copies(m, cells, run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
                                 ~row_next["zero"], ncp, name="base_fwd")
         base_held = Signal(signed(xw), name="base_held", attrs={"keep": 1})
         m.d.comb += base_held.eq(Cat(*(Mux(b_zero[i * ncp // xw], 0,
@@ -1041,11 +1050,11 @@ class CordicPE(wiring.Component):
         # ahead, in copies): guard + s in the output slot of x in a normalising PE.
         sh_next = Mux(row_next["unnorm"], s_out, row_next["sh"]) if s.normalise else row_next["sh"]
         sh_var = [i for i in range(shbits) if sh_bit_const(i) is None]
-        sh_reg = register_copies(m, platform, Cat(*(sh_next[i] for i in sh_var)), copies,
+        sh_reg = register_copies(m, cells, Cat(*(sh_next[i] for i in sh_var)), copies,
                                  name="shift_amount") if sh_var else [None] * copies
         sh_c = [Cat(*(Const(sh_bit_const(i), 1) if sh_bit_const(i) is not None else
                       reg[sh_var.index(i)] for i in range(shbits))) for reg in sh_reg]
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, platform=platform,
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, platform=cells,
                                sh_const=[sh_bit_const(i) for i in range(shbits)])
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:

@@ -367,6 +367,9 @@ def test_pe_equals_behavioural(kwargs):
         # a serial PE's behavioural netlist with the ECP5 structure (direction inside the adder),
         # so that equiv_make pairs its registers by name
         pe.serial_sub_in_adder = True
+        # the first serial case with the cell-instance structure (register copies, mux4), the
+        # second without (the default)
+        pe.serial_cell_instances = kwargs.get("frac") == 6
         return pe
     gold, gate = _pair(make)
     assert "CCU2C" in gate
