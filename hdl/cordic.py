@@ -70,6 +70,11 @@ def _term(v, s, rounding):
 _SELECT_FANOUT = 12
 
 
+def _fanout_copies(width):
+    """Copies of a registered select that drives ``width`` bits (at most _SELECT_FANOUT each)."""
+    return max(1, -(-width // _SELECT_FANOUT))
+
+
 def _serial_shift(m, v2, sh, rounding, start=0, platform=None, sh_const=None):
     """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
     ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
@@ -829,6 +834,7 @@ class CordicPE(wiring.Component):
             """bit i of the shift amount the shift stage uses, if constant (else None)"""
             vals = {(r["sh"] >> i) & 1 for r in rows}
             return vals.pop() if len(vals) == 1 and not unnorm_used else None
+        sh_const = [sh_bit_const(i) for i in range(shbits)]
 
         row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
@@ -895,7 +901,7 @@ class CordicPE(wiring.Component):
         ld = {k: Signal.like(R[k], name=f"ld_{k}") for k in ("x", "y", "z")}
         ce = {k: Signal(name=f"{k}_ce") for k in ("x", "y", "z")}
         # the write selects in copies, each driving a group of bits (as the operand selects)
-        nwr = max(1, -(-xw // _SELECT_FANOUT))
+        nwr = _fanout_copies(xw)
         wsel = {"x": register_copies(m, cells, run & (row["dst"] == 1), nwr, name="x_write"),
                 "y": register_copies(m, cells, run & (row["dst"] == 2), nwr, name="y_write"),
                 "z": [a_act]}
@@ -988,10 +994,10 @@ class CordicPE(wiring.Component):
             held.update({2: R["xs"], 3: R["ys"]})
         W = xw + 1
         rom_next = unpack(rom_q)
-        copies = max(1, -(-W // _SELECT_FANOUT))
+        copies = _fanout_copies(W)
         en_rom = rom_next["en"] & ~(rom_next["rotonly"] & dec.vec)
         sh_rom = Mux(rom_next["unnorm"], s_out, rom_next["sh"]) if s.normalise else rom_next["sh"]
-        pre_bit = sh_rom[0] if sh_bit_const(0) is None else Const(sh_bit_const(0), 1)
+        pre_bit = sh_rom[0] if sh_const[0] is None else Const(sh_const[0], 1)
         # per source, the two pre-shift cases of its select (zero when the term is disabled),
         # registered a cycle ahead from the ROM word of the slot after next (the same timing as
         # row_next): one LUT4 per source and bit, an OR of them (two LUT levels from registers)
@@ -1033,7 +1039,7 @@ class CordicPE(wiring.Component):
         # ahead from the ROM word of the next slot)
         # (in copies, each driving a group of bits: in the IK pipeline one `base_y` flip-flop
         # fanned out to the 32 bits over 6.2 ns of routing)
-        ncp = max(1, -(-xw // _SELECT_FANOUT))
+        ncp = nwr
         b_zero = register_copies(m, cells, row_next["zero"], ncp, name="base_zero")
         b_y = register_copies(m, cells, row_next["dst"] == 2, ncp, name="base_y")
         b_fwd = register_copies(m, cells, run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
@@ -1049,13 +1055,12 @@ class CordicPE(wiring.Component):
         # The rest of the shift amount, registered with the operand (from the ROM word a cycle
         # ahead, in copies): guard + s in the output slot of x in a normalising PE.
         sh_next = Mux(row_next["unnorm"], s_out, row_next["sh"]) if s.normalise else row_next["sh"]
-        sh_var = [i for i in range(shbits) if sh_bit_const(i) is None]
+        sh_var = [i for i in range(shbits) if sh_const[i] is None]
         sh_reg = register_copies(m, cells, Cat(*(sh_next[i] for i in sh_var)), copies,
                                  name="shift_amount") if sh_var else [None] * copies
-        sh_c = [Cat(*(Const(sh_bit_const(i), 1) if sh_bit_const(i) is not None else
+        sh_c = [Cat(*(Const(sh_const[i], 1) if sh_const[i] is not None else
                       reg[sh_var.index(i)] for i in range(shbits))) for reg in sh_reg]
-        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, platform=cells,
-                               sh_const=[sh_bit_const(i) for i in range(shbits)])
+        tb, rb = _serial_shift(m, sreg, sh_c, rnd, start=1, platform=cells, sh_const=sh_const)
         neg_shifts = {min(op.shift, xw) for op in s.ops if op.kind == "rot" and op.negative}
         if neg_shifts:
             # negative-index hyperbolic iterations: the term is v - T(v, shift), exact, for one
@@ -1129,7 +1134,7 @@ class CordicPE(wiring.Component):
 
         # a_t = T ^ sub: one LUT4 per bit after the shifter (T, the late sign, sub for either);
         # sub in copies, each driving a part of the term's bits
-        nsub = max(1, -(-(xw + 1) // _SELECT_FANOUT))
+        nsub = _fanout_copies(xw + 1)
         if tech:
             tr = Cat(rm, tm)
             m.d.sync += a_sub.eq(late_value("sub", 1, lambda ly, lz: sub_of(ly, lz, "s")))
@@ -1311,6 +1316,8 @@ class CordicPE(wiring.Component):
             return r
 
         def reg3(name, shape, value):
+            # a register of the next stage; like every fold register it follows its sources in
+            # every cycle, so it joins the same (unconditional) assignment list
             r = Signal(shape, name=f"fold3_{name}")
             stage2.append(r.eq(value))
             return r

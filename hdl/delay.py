@@ -93,7 +93,7 @@ def register_bits(shape, length, *, with_valid=True, memory_threshold=None):
     if _uses_memory(taps, memory_threshold):
         short = 2 if 2 in taps else (1 if 1 in taps else 0)
         regs = word * short + 2 * word * sum(1 for t in taps if t >= 3)
-        return regs, word * max(0, longest - 2) if longest >= 3 else 0
+        return regs, (word * (longest - 2) if longest >= 3 else 0)
     return word * longest, 0
 
 
@@ -204,24 +204,23 @@ class TappedDelayLine(wiring.Component):
                 m.d.comb += self.o_valid[k].eq(word.valid)
         return m
 
-    def _elaborate_registers(self, m, layout, word_in):
-        # stage[j] holds x[n - j]; stage[0] is the input itself.
+    def _register_stages(self, m, layout, word_in, count):
+        """``[x[n], x[n - 1], ..., x[n - count]]``: the input and ``count`` enabled registers."""
         stages = [word_in]
-        for j in range(1, self.length + 1):
+        for j in range(1, count + 1):
             reg = Signal(layout, name=f"stage{j}")
             with m.If(self.en):
                 m.d.sync += reg.eq(stages[-1])
             stages.append(reg)
+        return stages
+
+    def _elaborate_registers(self, m, layout, word_in):
+        stages = self._register_stages(m, layout, word_in, self.length)
         return [stages[t] for t in self.taps]
 
     def _elaborate_memory(self, m, layout, word_in):
-        # the registers of taps 1 and 2 (stage[j] holds x[n - j])
-        stages = [word_in]
-        for j in range(1, min(self.length, 2) + 1):
-            reg = Signal(layout, name=f"stage{j}")
-            with m.If(self.en):
-                m.d.sync += reg.eq(stages[-1])
-            stages.append(reg)
+        # taps 0, 1 and 2 from the input and two registers
+        stages = self._register_stages(m, layout, word_in, min(self.length, 2))
         if self.length < 3:
             return [stages[t] for t in self.taps]
         depth = self.length - 2              # >= 1 since length >= 3

@@ -354,12 +354,15 @@ def test_register_copies_rejects_bad_count():
     dict(width=10, frac=6, function="runtime", mode="runtime", compensation="interleaved",
          correction=False, flow_control="stall"),
     dict(width=10, frac=6, function="runtime", mode="rotation", flow_control="stall"),
-    # serial PEs: CCU2C adders, mux4 shifter levels, register_copies selects
-    dict(width=10, frac=6, architecture="serial", flow_control="stall"),
+    # serial PEs: CCU2C adders, with the cell instances (mux4 shifter levels, register_copies
+    # selects: CordicPE.SERIAL_CELL_INSTANCES) and without (the default)
+    dict(width=10, frac=6, architecture="serial", flow_control="stall", instances=True),
     dict(width=10, frac=7, architecture="serial", function="hyperbolic", mode="vectoring",
          hyperbolic_extension=1, flow_control="stall"),        # + the negative-index chain
 ])
 def test_pe_equals_behavioural(kwargs):
+    kwargs = dict(kwargs)
+    instances = kwargs.pop("instances", False)
     cfg = CordicConfig(**kwargs)
 
     def make():
@@ -367,9 +370,7 @@ def test_pe_equals_behavioural(kwargs):
         # a serial PE's behavioural netlist with the ECP5 structure (direction inside the adder),
         # so that equiv_make pairs its registers by name
         pe.serial_sub_in_adder = True
-        # the first serial case with the cell-instance structure (register copies, mux4), the
-        # second without (the default)
-        pe.serial_cell_instances = kwargs.get("frac") == 6
+        pe.serial_cell_instances = instances
         return pe
     gold, gate = _pair(make)
     assert "CCU2C" in gate

@@ -404,3 +404,4 @@ def test_cli_synth_ik_each_pe(tmp_path, monkeypatch, capsys):
                        out_dir=tmp_path / "alone")
     assert alone.cells == first["cells"]
     assert "PE types of the IK pipeline" in capsys.readouterr().out
+    assert main(argv + ["--breakdown"]) == 2        # the two do not combine: a clear error

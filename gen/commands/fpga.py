@@ -227,6 +227,9 @@ def run_synth(args, builder):
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
     if getattr(args, "each_pe", False):
+        if breakdown:
+            raise CliError("--each-pe and --breakdown cannot be combined (run --breakdown on a "
+                           "PE with 'synth cordic')")
         return _ik_each_pe(args)
     try:
         component, tag, description = builder.build(args)
