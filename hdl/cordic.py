@@ -393,10 +393,28 @@ class _Emit:
             out["y"] = self.sig(signed(s.xw), f"{prefix}_y", Mux(flip, -Y, Y))
         out["z"] = self.sig(signed(s.zw), f"{prefix}_z", Z + st["zadd"])
         if "ax" in st:
-            e1, e2 = st["ax"] - st["by"], st["ax"] + st["by"]
-            ok = Mux(X[-1], (e1 <= 0) & (e2 <= 0), (e1 >= 0) & (e2 >= 0))
+            ok = self._ratio_ok(st["ax"], st["by"], X[-1], prefix)
             out["inv"] = self.sig(1, f"{prefix}_inv", st["inv"] | (dec.vec & dec.is_f["hyperbolic"] & ~ok))
         return out
+
+    def _ratio_ok(self, ax, by, xneg, prefix):
+        """The hyperbolic ratio test ``|by| <= |ax|`` (ax has the sign of x, ``xneg``): the sign
+        cases of e1 = ax - by and e2 = ax + by.  Only the signs come from the two carry chains;
+        the zero tests come from the operands, in parallel with them: ``e1 == 0`` is ``ax == by``
+        and ``e2 == 0`` the carry-free test ``a ^ b == (a | b) << 1`` (bit i of a + b is 0 for
+        every i iff a_i ^ b_i equals a_{i-1} | b_{i-1}; exact here, the width holds e2).  As
+        ``e <= 0`` on the chain's sum the compare was a second chain after the first: the
+        unrolled IK's longest path (pe_W's fold, 10.7 ns)."""
+        wd = max(len(ax), len(by)) + 1
+        a = self.sig(signed(wd), f"{prefix}_ra", ax)
+        b = self.sig(signed(wd), f"{prefix}_rb", by)
+        e1 = self.sig(signed(wd), f"{prefix}_e1", a - b)
+        e2 = self.sig(signed(wd), f"{prefix}_e2", a + b)
+        au, bu = a.as_unsigned(), b.as_unsigned()
+        z1 = au == bu
+        z2 = (au ^ bu) == Cat(Const(0, 1), (au | bu)[:wd - 1])
+        s1, s2 = e1[-1], e2[-1]
+        return Mux(xneg, (s1 | z1) & (s2 | z2), ~s1 & ~s2)
 
     def fold_all(self, x, y, z, f, mcode, prefix):
         """Both fold stages combinationally (serial PE)."""

@@ -161,3 +161,29 @@ def test_output_overflow_boundary_rtl_equals_model():
     assert mi[(exact > hi + b) | (exact < lo - b)].all()
     assert not mi[(exact < hi - b) & (exact > lo + b)].any()
     assert mi.any() and not mi.all()
+
+
+@pytest.mark.parametrize("arch", ["unrolled", "serial"])
+def test_hyperbolic_ratio_boundary_rtl_equals_model(arch):
+    """Hyperbolic vectoring on and either side of its domain edge b |y| = a |x| (both signs of x
+    and y, so that each of the ratio test's differences ax - by, ax + by is 0 for some vector):
+    the RTL flags exactly as the model does, and both flag exactly x = 0 or b |y| > a |x|."""
+    cfg = CordicConfig(function="hyperbolic", mode="vectoring", architecture=arch, **SMALL)
+    a, b = cfg.schedule.hyp_ratio
+    ks = [1, 5, 17, 40]
+    x, y = [], []
+    for k in ks:
+        for sx in (1, -1):
+            for sy in (1, -1):
+                for d in (-1, 0, 1):
+                    x.append(sx * b * k)
+                    y.append(sy * (a * k + d))
+    x.append(0), y.append(0)
+    x, y = np.array(x), np.array(y)
+    z = np.zeros_like(x)
+    inputs = [{"x": int(p), "y": int(q), "z": 0} for p, q in zip(x, y)]
+    run = run_stream(CordicPE(cfg), inputs)
+    mx, my, mz, mi = cordic_model(cfg, x, y, z)
+    for name, ref in (("x", mx), ("y", my), ("z", mz), ("invalid", mi.astype(np.int64))):
+        assert list(run.column(name)) == list(ref), name
+    assert list(mi.astype(bool)) == list((x == 0) | (b * np.abs(y) > a * np.abs(x)))
