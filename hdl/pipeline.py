@@ -69,6 +69,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.credit import CreditFifo, credits_for
 from hdl.delay import TappedDelayLine, register_bits
+from hdl.ecp5 import register_copies
 from hdl.fixed import FixedFormat
 
 __all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "Operand", "PlanNode", "PipelinePlan",
@@ -418,33 +419,36 @@ class IKPipeline(wiring.Component):
         phase_flags = {}
         phase_users = {}
 
-        def at_phase(t):
-            """High in the cycles ``t mod P`` of every period: registers decoded ahead from the
-            counter (no compare between the counter and the logic it enables -- it ran across
-            the device into the credit counter, 11 ns).  Each phase has up to
-            ``PHASE_FLAG_COPIES`` copies, handed to its users in turn: one flag driving the clock
-            enables of every input delay line of a phase was the serial pipeline's critical net
-            (9.3 ns of routing).  Copy ``c`` is decoded ``c`` cycles earlier and delayed through
-            ``c`` registers, so the copies differ structurally and Yosys does not merge them."""
+        def at_phase(t, own=None):
+            """High in the cycles ``t mod P`` of every period: registers loaded with the decode of
+            the counter's previous value (no compare between the counter and the logic it enables
+            -- it ran across the device into the credit counter, 11 ns).  Each phase has up to
+            ``PHASE_FLAG_COPIES`` copies, handed to its users in turn (one flag driving the clock
+            enables of every input delay line of a phase was the serial pipeline's critical net,
+            9.3 ns of routing); ``own`` (a name): a copy for this user alone.  The copies are
+            :func:`hdl.ecp5.register_copies` flip-flops: written as registers of one decode (or,
+            before, as copies decoded c cycles earlier and delayed c times, whose first registers
+            are the copies of other phases), Yosys merged them -- one "copy" drove 243 loads."""
             if P == 1:
                 return Const(1, 1)
             k = t % P
-            c = phase_users.get(k, 0) % PHASE_FLAG_COPIES
-            phase_users[k] = phase_users.get(k, 0) + 1
-            if (k, c) not in phase_flags:
-                flag = None
-                for i in range(c + 1):       # phase is 0 after reset
-                    nxt = Signal(name=f"at_phase{k}_c{c}" + (f"_{i}" if i < c else ""),
-                                 init=int((k - c + i) % P == 0))
-                    m.d.sync += nxt.eq((phase == (k - 1 - c) % P) if flag is None else flag)
-                    flag = nxt
-                phase_flags[(k, c)] = flag
-            return phase_flags[(k, c)]
+            if own is None:
+                c = phase_users.get(k, 0) % PHASE_FLAG_COPIES
+                phase_users[k] = phase_users.get(k, 0) + 1
+                key, name = (k, c), f"at_phase{k}_c{c}"
+            else:
+                key, name = (k, own), f"at_phase{k}_{own}"
+            if key not in phase_flags:
+                phase_flags[key], = register_copies(m, platform, phase == (k - 1) % P, 1,
+                                                    name=name, init=int(k == 0))   # phase 0 after reset
+            return phase_flags[key]
 
         fifo = m.submodules.out_fifo = CreditFifo(Shape.cast(plan.output_layout()).width,
                                                   plan.credits)
         accept = Signal()
-        m.d.comb += [self.i.ready.eq(at_phase(0) & fifo.has_credit),
+        # the input handshake's own flag: a shared copy sat 18 tiles from the credit counter
+        # that i.valid & i.ready drives (the serial IK's critical path, 8.1 ns)
+        m.d.comb += [self.i.ready.eq(at_phase(0, own="accept") & fifo.has_credit),
                      accept.eq(self.i.valid & self.i.ready), fifo.take_in.eq(accept),
                      self.o.valid.eq(fifo.o.valid), fifo.o.ready.eq(self.o.ready),
                      self.o.payload.eq(fifo.o.payload)]
