@@ -118,6 +118,11 @@ class TappedDelayLine(wiring.Component):
         When the longest tap is at least this long, the line is built from one block-RAM
         :class:`~amaranth.lib.memory.Memory` (see the module docstring); ``None`` means always
         registers.
+    enable_copies : int >= 1
+        Width of ``en``: copies of the one clock enable, each driving a contiguous group of the
+        register stages (copy 0 also the block-RAM ports and pointers), so that each copy can be
+        a flip-flop placed next to its group -- a line of a few hundred flip-flops on one enable
+        net was a long route in a large pipeline.  At most the longest tap.
 
     Attributes (ports)
     ------------------
@@ -125,8 +130,9 @@ class TappedDelayLine(wiring.Component):
         Input data.
     i_valid : In(1)
         Input valid (only with ``with_valid``).
-    en : In(1), init 1
-        Clock enable: the line advances only on clock edges where it is high.
+    en : In(enable_copies), init all ones
+        Clock enable: the line advances only on clock edges where it is high.  With several
+        copies every bit must carry the same value (bit ``c`` enables the stages of group ``c``).
     o : Out(ArrayLayout(shape, len(taps)))
         ``o[k]`` is tap ``k``.
     o_valid : Out(len(taps))
@@ -135,7 +141,7 @@ class TappedDelayLine(wiring.Component):
     Latency: tap ``k`` delays by exactly ``taps[k]`` enabled cycles (0: combinational).
     """
 
-    def __init__(self, shape, taps, *, with_valid=True, memory_threshold=None):
+    def __init__(self, shape, taps, *, with_valid=True, memory_threshold=None, enable_copies=1):
         self.shape = _check_shape(shape)
         if isinstance(taps, int) or not hasattr(taps, "__iter__"):
             raise ValueError(f"taps must be a sequence of tap lengths, not {taps!r}")
@@ -147,9 +153,15 @@ class TappedDelayLine(wiring.Component):
         self.taps = taps
         self.with_valid = bool(with_valid)
         self.memory_threshold = _check_threshold(memory_threshold)
+        longest = max(taps)
+        if (not isinstance(enable_copies, int) or isinstance(enable_copies, bool)
+                or not 1 <= enable_copies <= max(1, longest)):
+            raise ValueError(f"enable_copies must be an integer in 1..{max(1, longest)} (the "
+                             f"longest tap), not {enable_copies!r}")
+        self.enable_copies = enable_copies
         members = {
             "i": In(shape),
-            "en": In(1, init=1),
+            "en": In(enable_copies, init=(1 << enable_copies) - 1),
             "o": Out(data.ArrayLayout(shape, len(taps))),
         }
         if self.with_valid:
@@ -204,12 +216,16 @@ class TappedDelayLine(wiring.Component):
                 m.d.comb += self.o_valid[k].eq(word.valid)
         return m
 
+    def _stage_enable(self, j):
+        """The enable copy of register stage ``j`` (1 .. length): contiguous groups."""
+        return self.en[min(self.enable_copies - 1, (j - 1) * self.enable_copies // self.length)]
+
     def _register_stages(self, m, layout, word_in, count):
         """``[x[n], x[n - 1], ..., x[n - count]]``: the input and ``count`` enabled registers."""
         stages = [word_in]
         for j in range(1, count + 1):
             reg = Signal(layout, name=f"stage{j}")
-            with m.If(self.en):
+            with m.If(self._stage_enable(j)):
                 m.d.sync += reg.eq(stages[-1])
             stages.append(reg)
         return stages
@@ -221,6 +237,7 @@ class TappedDelayLine(wiring.Component):
     def _elaborate_memory(self, m, layout, word_in):
         # taps 0, 1 and 2 from the input and two registers
         stages = self._register_stages(m, layout, word_in, min(self.length, 2))
+        en0 = self.en[0]                     # pointers, ports and the read registers
         if self.length < 3:
             return [stages[t] for t in self.taps]
         depth = self.length - 2              # >= 1 since length >= 3
@@ -228,15 +245,15 @@ class TappedDelayLine(wiring.Component):
         wr = memory.write_port()
         addr_shape = unsigned(max(1, (depth - 1).bit_length()))
         wptr = Signal(addr_shape)
-        with m.If(self.en):
+        with m.If(en0):
             m.d.sync += wptr.eq(Mux(wptr == depth - 1, 0, wptr + 1))
-        m.d.comb += [wr.addr.eq(wptr), wr.data.eq(word_in), wr.en.eq(self.en)]
+        m.d.comb += [wr.addr.eq(wptr), wr.data.eq(word_in), wr.en.eq(en0)]
 
         # fill counts enabled cycles since reset, saturating at depth: a read of tap L at cycle n
         # returns x[n + 2 - L] at cycle n + 1 (and from the fabric register at n + 2), written
         # after reset only once n >= L - 2.
         fill = Signal(range(depth + 1))
-        with m.If(self.en & (fill != depth)):
+        with m.If(en0 & (fill != depth)):
             m.d.sync += fill.eq(fill + 1)
 
         rptrs = {}                           # tap address register per address offset
@@ -252,20 +269,20 @@ class TappedDelayLine(wiring.Component):
             offset = (2 - tap) % depth
             if offset not in rptrs:
                 rptr = Signal(addr_shape, init=offset, name=f"rd{len(rptrs)}_addr")
-                with m.If(self.en):
+                with m.If(en0):
                     m.d.sync += rptr.eq(Mux(rptr == depth - 1, 0, rptr + 1))
                 rptrs[offset] = rptr
-            m.d.comb += [rd.addr.eq(rptrs[offset]), rd.en.eq(self.en)]
+            m.d.comb += [rd.addr.eq(rptrs[offset]), rd.en.eq(en0)]
             word = Signal(layout, name=f"tap{k}")
             read = Signal(layout, name=f"tap{k}_read")     # the fabric register after the port
-            with m.If(self.en):
+            with m.If(en0):
                 m.d.sync += read.eq(rd.data)
             m.d.comb += word.data.eq(read.data)
             if self.with_valid:
                 # (fill >= L - 2) a cycle late is "n >= L - 1", two cycles late "n >= L"
                 written = Signal(name=f"tap{k}_written")
                 written2 = Signal(name=f"tap{k}_written2")
-                with m.If(self.en):
+                with m.If(en0):
                     m.d.sync += [written.eq(fill >= tap - 2), written2.eq(written)]
                 m.d.comb += word.valid.eq(read.valid & written2)
             words.append(word)

@@ -63,7 +63,7 @@ annotation is the same for every robot and decomposition:
 
 from dataclasses import dataclass, field
 
-from amaranth.hdl import Const, Module, Mux, Shape, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -89,6 +89,11 @@ UNREACHABLE_STAGES = 1
 
 #: Copies of each phase flag of a serial pipeline (its users take them in turn; fan-out / copies).
 PHASE_FLAG_COPIES = 8
+
+#: Flip-flops per phase-flag copy of a serial pipeline's delay line: a longer line gets
+#: ``ceil(register bits / ENABLE_FANOUT)`` enable copies of its own (``TappedDelayLine``
+#: ``enable_copies``; one flag on 216 clock enables was a long route).
+ENABLE_FANOUT = 64
 
 
 def node_latency(kind, config=None):
@@ -461,10 +466,21 @@ class IKPipeline(wiring.Component):
             src = values[key]
             if max(taps) == 0:
                 return {id(op): src for op in operands}
+            name = f"buf_{key[0]}_{key[1]}"
+            copies = 1
+            if P > 1:
+                reg_bits, _ = register_bits(shape, taps, with_valid=False,
+                                            memory_threshold=plan.memory_threshold)
+                copies = max(1, min(max(taps), -(-reg_bits // ENABLE_FANOUT)))
             line = TappedDelayLine(shape, taps, with_valid=False,
-                                   memory_threshold=plan.memory_threshold)
-            m.submodules[f"buf_{key[0]}_{key[1]}"] = line
-            m.d.comb += [line.i.eq(src), line.en.eq(en & at_phase(producer_t))]
+                                   memory_threshold=plan.memory_threshold, enable_copies=copies)
+            m.submodules[name] = line
+            if copies == 1:
+                m.d.comb += line.en.eq(en & at_phase(producer_t))
+            else:
+                m.d.comb += line.en.eq(Cat(en & at_phase(producer_t, own=f"{name}_e{c}")
+                                           for c in range(copies)))
+            m.d.comb += line.i.eq(src)
             return {id(op): (src if t == 0 else line.o[k]) for k, (op, t) in
                     enumerate(zip(operands, taps))}
 

@@ -49,7 +49,7 @@ def run_tapped(dut, taps, n_cycles, *, seed, en_prob=1.0, width=12, signed_data=
             ctx.set(dut.i, x[0])
             if with_valid:
                 ctx.set(dut.i_valid, x[1])
-            ctx.set(dut.en, en)
+            ctx.set(dut.en, (1 << len(dut.en)) - 1 if en else 0)     # every enable copy
             expected = ref.outputs(x)
             got_valid = ctx.get(dut.o_valid) if with_valid else None
             row = []
@@ -106,6 +106,34 @@ def test_tapped_vs_deque_with_stalls(taps, threshold):
     """``en`` low freezes the line: every output holds; cycle-exact with the deque."""
     dut = TappedDelayLine(signed(12), taps, memory_threshold=threshold)
     run_tapped(dut, taps, 120, seed=7, en_prob=0.6)
+
+
+@pytest.mark.parametrize("taps,copies", [([0, 1, 2, 5, 9], 3), ([4], 4), ([9, 3, 17], 5)])
+@pytest.mark.parametrize("threshold", [None, 2], ids=["regs", "mem"])
+def test_enable_copies_vs_deque_with_stalls(taps, copies, threshold):
+    """Several copies of the clock enable (all driven alike): the same line, cycle for cycle."""
+    dut = TappedDelayLine(signed(12), taps, memory_threshold=threshold, enable_copies=copies)
+    assert len(dut.en) == copies
+    run_tapped(dut, taps, 120, seed=copies, en_prob=0.6)
+
+
+def test_enable_copies_drive_their_own_stages():
+    """Copy 1 alone enables the last stages: with it held low the tap never leaves its reset
+    value, while with every copy high the input arrives after exactly the tap length."""
+    dut = TappedDelayLine(unsigned(8), [6], with_valid=False, enable_copies=2)
+    seen = []
+
+    async def bench(ctx):
+        for en in [0b01] * 12 + [0b11] * 7:
+            ctx.set(dut.i, 0x5A)
+            ctx.set(dut.en, en)
+            seen.append(ctx.get(dut.o[0]))
+            await ctx.tick()
+
+    simulate(dut, bench)
+    assert seen[:13] == [0] * 13
+    # groups: stages 1-3 (copy 0, full since cycle 3), 4-6 (copy 1, from cycle 12 on)
+    assert seen[13:15] == [0, 0] and seen[15] == 0x5A
 
 
 def test_memory_and_registers_identical():
@@ -218,6 +246,9 @@ def test_register_bits():
     (dict(shape=signed(8), taps=5), "sequence"),
     (dict(shape=signed(8), taps=[3], memory_threshold=1), "memory_threshold"),
     (dict(shape=signed(8), taps=[3], memory_threshold=True), "memory_threshold"),
+    (dict(shape=signed(8), taps=[3], enable_copies=4), r"enable_copies.*1\.\.3"),
+    (dict(shape=signed(8), taps=[3], enable_copies=0), "enable_copies"),
+    (dict(shape=signed(8), taps=[3], enable_copies=True), "enable_copies"),
 ])
 def test_tapped_rejects_bad_parameters(kwargs, match):
     with pytest.raises(ValueError, match=match):
