@@ -151,6 +151,8 @@ class SynthReport:
         :class:`SerialIoShell`).
     port_bits : int
     seed : int
+    nextpnr_args : list of str
+        The extra nextpnr options of the run (``synthesize(..., nextpnr_args=...)``).
     seconds : dict
         Wall-clock time of each step (``emit``, ``synth``, ``pnr``).
     tools : dict
@@ -181,6 +183,7 @@ class SynthReport:
     io: str = "direct"
     port_bits: int = 0
     seed: int = 1
+    nextpnr_args: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     tools: dict = field(default_factory=dict)
     log_dir: str = ""
@@ -204,8 +207,9 @@ class SynthReport:
         if self.placed:
             met = "met" if self.timing_met else "NOT met"
             fmax = "no clock" if self.fmax_mhz is None else f"{self.fmax_mhz:.1f} MHz"
+            extra = f", nextpnr {' '.join(self.nextpnr_args)}" if self.nextpnr_args else ""
             lines.append(f"  Fmax {fmax} (constraint {self.freq_mhz:g} MHz {met}, seed {self.seed}, "
-                         f"I/O {self.io})")
+                         f"I/O {self.io}{extra})")
         elif self.over_capacity:
             lines.append("  OVER CAPACITY: not placed")
         else:
@@ -709,8 +713,30 @@ def _check_name(name):
 IO_MODES = ("auto", "direct", "shell")
 
 
+#: nextpnr options that :func:`synthesize` sets itself (from its own parameters or fixed).
+NEXTPNR_OWN_OPTIONS = ("--json", "--freq", "--report", "--seed", "--router", "--threads",
+                       "--timing-allow-fail", "--lpf-allow-unconstrained", "--85k", "--45k",
+                       "--hx8k", "--package", "--log", "-l", "--textcfg", "--asc", "--pcf", "--lpf")
+
+
+def check_nextpnr_args(args):
+    """``args`` as a list of strings; ValueError naming an option :func:`synthesize` sets itself."""
+    if isinstance(args, str):
+        raise ValueError("nextpnr_args must be a sequence of strings (one per word), not a string")
+    args = list(args)
+    for a in args:
+        if not isinstance(a, str):
+            raise ValueError(f"nextpnr_args must be strings, not {a!r}")
+        opt = a.split("=", 1)[0]
+        if opt in NEXTPNR_OWN_OPTIONS:
+            raise ValueError(f"--nextpnr-args may not contain {opt}: robocordic sets it (use the "
+                             f"command's own option where there is one: --freq, --seed, --router)")
+    return args
+
+
 def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed=1, out_dir=None,
-               progress=True, threads=None, io="auto", router="router1", techmap=True, breakdown=False):
+               progress=True, threads=None, io="auto", router="router1", techmap=True, breakdown=False,
+               nextpnr_args=()):
     """Synthesise ``component`` for ``target`` and (unless ``place=False``) place and route it.
 
     Parameters
@@ -735,6 +761,10 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         nextpnr ``--threads`` (default: the tool's own choice).
     router : str
         nextpnr router, ``"router1"`` (default) or ``"router2"``.
+    nextpnr_args : sequence of str
+        Further nextpnr options, passed as given (e.g. ``["--tmg-ripup"]`` or
+        ``["--placer-heap-beta", "0.7"]``); the options this function sets itself
+        (:data:`NEXTPNR_OWN_OPTIONS`) are refused.
     io : str
         How the design's ports meet the package for place and route: ``"direct"`` (each port bit
         on a pin; logic next to an input pin is then timed through the pin's placement),
@@ -774,6 +804,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         raise ValueError(f"--io must be one of {', '.join(IO_MODES)}, not {io!r}")
     if router not in ("router1", "router2"):
         raise ValueError(f"--router must be router1 or router2, not {router!r}")
+    nextpnr_args = check_nextpnr_args(nextpnr_args)
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, not {seed!r}")
     _require_tools(tgt.family, place)
@@ -782,7 +813,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     stream = None if progress is True else (progress if progress else open(os.devnull, "w"))
     prog = _Progress(f"synth {name} {target}", stream)
 
-    report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed,
+    report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed, nextpnr_args=list(nextpnr_args),
                          log_dir=str(out), tools=tool_versions(tgt.family))
 
     # 1. Verilog of the bare design (the area figures) -------------------------------------------------
@@ -874,6 +905,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         cmd += ["--router", router]
     if threads:
         cmd += ["--threads", str(threads)]
+    cmd += nextpnr_args
     t0 = time.monotonic()
     _run_tool(cmd, out / "nextpnr.log", prog, "nextpnr", _nextpnr_phase, cwd=out)
     report.seconds["pnr"] = round(time.monotonic() - t0, 2)

@@ -133,8 +133,13 @@ def test_over_capacity_is_not_placed(tmp_path):
 
 def test_place_and_route_matches_nextpnr_report(tmp_path):
     report = synth.synthesize(ShiftAddPipe(8, 2), "standin-pnr", "ecp5-85", freq=100, place=True,
-                              out_dir=tmp_path, progress=False, seed=2)
+                              out_dir=tmp_path, progress=False, seed=2,
+                              nextpnr_args=["--placer-heap-beta", "0.8"])
     assert report.placed
+    # the extra options reach nextpnr (its command line heads the log) and the report
+    first = (tmp_path / "nextpnr.log").read_text().splitlines()[0]
+    assert first.endswith("--placer-heap-beta 0.8") and "--seed 2" in first
+    assert report.nextpnr_args == ["--placer-heap-beta", "0.8"]
     nextpnr = json.loads((tmp_path / "report.json").read_text())
     (clock,) = nextpnr["fmax"].values()
     assert report.fmax_mhz == pytest.approx(clock["achieved"], abs=0.01)
@@ -171,6 +176,11 @@ def test_wide_ports_use_serial_shell(tmp_path):
 def test_bad_arguments_name_the_option():
     with pytest.raises(ValueError, match="--target"):
         synth.synthesize(None, "x", "xc7a35t", place=False, progress=False)
+    with pytest.raises(ValueError, match="may not contain --freq"):
+        synth.check_nextpnr_args(["--tmg-ripup", "--freq=100"])
+    with pytest.raises(ValueError, match="one per word"):
+        synth.check_nextpnr_args("--tmg-ripup")
+    assert synth.check_nextpnr_args(("--tmg-ripup",)) == ["--tmg-ripup"]
     with pytest.raises(ValueError, match="--freq"):
         synth.synthesize(None, "x", "ecp5-85", freq=0, place=False, progress=False)
     with pytest.raises(ValueError, match="design name"):
@@ -395,6 +405,9 @@ def test_cli_synth_breakdown(tmp_path, monkeypatch, capsys):
     assert "area by instance" in out and f"flattened synthesis {data['cells']} cells" in out
     assert not any(line.lstrip().startswith("top.") for line in out.splitlines())   # depth 0
     assert main(argv[:-4] + ["--breakdown-depth", "-1"]) == 2
+    # an option robocordic sets itself is refused by name (exit status 2, before any tool runs)
+    assert main(["synth", "cordic", "--no-place", "--quiet", "--nextpnr-args", "--seed 3"]) == 2
+    assert "--seed" in capsys.readouterr().err
 
 
 def test_cli_synth_ik_each_pe(tmp_path, monkeypatch, capsys):

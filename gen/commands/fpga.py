@@ -110,7 +110,8 @@ def _ik_each_pe(args):
         tag = f"ik-{plan.arch}-w{plan.width}-pe{k}"
         try:
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
-                           seed=args.seed, progress=not args.quiet, io=io, router=args.router)
+                           seed=args.seed, progress=not args.quiet, io=io, router=args.router,
+                           nextpnr_args=_nextpnr_args(args))
         except RuntimeError as exc:
             raise CliError(str(exc)) from None
         rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
@@ -197,6 +198,9 @@ def _add_flow_options(parser):
     group.add_argument("--router", choices=("router1", "router2"), default="router1",
                        help="nextpnr router (default: router1; router2 routes large congested designs, "
                             "e.g. the IK pipelines, where router1 can stall for many minutes)")
+    group.add_argument("--nextpnr-args", default="", metavar="ARGS",
+                       help="further nextpnr options, one quoted string (e.g. '--tmg-ripup' or "
+                            "'--placer-heap-beta 0.7'); recorded in the report")
     group.add_argument("--breakdown", action="store_true",
                        help="also report the cells of every submodule instance, from a second, "
                             "unflattened Yosys synthesis of the same RTLIL (table on stdout, "
@@ -205,6 +209,17 @@ def _add_flow_options(parser):
                        help="--breakdown table: instances down to depth N (0: the top only; default: 2); "
                             "the JSON has them all")
     group.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def _nextpnr_args(args):
+    """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args)."""
+    import shlex
+    from gen.cli import CliError
+    from gen.synth import check_nextpnr_args
+    try:
+        return check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
 
 
 def run_synth(args, builder):
@@ -226,6 +241,7 @@ def run_synth(args, builder):
     if tools:
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
+    extra = _nextpnr_args(args)          # (checked before anything is built)
     if getattr(args, "each_pe", False):
         if breakdown:
             raise CliError("--each-pe and --breakdown cannot be combined (run --breakdown on a "
@@ -239,12 +255,18 @@ def run_synth(args, builder):
         tag += f"-io{args.io}"
     if args.router != "router1":
         tag += f"-{args.router}"
+    if args.seed != 1:
+        tag += f"-seed{args.seed}"
+    if extra:
+        # a separate log directory per option set (a short digest of them)
+        import zlib
+        tag += f"-pnr{zlib.crc32(' '.join(extra).encode()) & 0xFFFF:04x}"
     print(f"synth: {description} on {args.target}")
     try:
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
                             seed=args.seed, progress=not args.quiet, io=args.io,
-                            router=args.router, breakdown=breakdown)
-    except RuntimeError as exc:
+                            router=args.router, breakdown=breakdown, nextpnr_args=extra)
+    except (RuntimeError, ValueError) as exc:
         raise CliError(str(exc)) from None
     print(report.summary())
     if report.breakdown is not None:
