@@ -406,8 +406,8 @@ def test_cli_synth_breakdown(tmp_path, monkeypatch, capsys):
     assert not any(line.lstrip().startswith("top.") for line in out.splitlines())   # depth 0
     assert main(argv[:-4] + ["--breakdown-depth", "-1"]) == 2
     # an option robocordic sets itself is refused by name (exit status 2, before any tool runs)
-    assert main(["synth", "cordic", "--no-place", "--quiet", "--nextpnr-args", "--seed 3"]) == 2
-    assert "--seed" in capsys.readouterr().err
+    assert main(["synth", "cordic", "--no-place", "--quiet", "--nextpnr-args=--seed 3"]) == 2
+    assert "may not contain --seed" in capsys.readouterr().err
 
 
 def test_cli_synth_ik_each_pe(tmp_path, monkeypatch, capsys):

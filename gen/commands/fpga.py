@@ -199,8 +199,8 @@ def _add_flow_options(parser):
                        help="nextpnr router (default: router1; router2 routes large congested designs, "
                             "e.g. the IK pipelines, where router1 can stall for many minutes)")
     group.add_argument("--nextpnr-args", default="", metavar="ARGS",
-                       help="further nextpnr options, one quoted string (e.g. '--tmg-ripup' or "
-                            "'--placer-heap-beta 0.7'); recorded in the report")
+                       help="further nextpnr options as one string, given with '=' (e.g. "
+                            "--nextpnr-args='--tmg-ripup --placer-heap-beta 0.7'); recorded in the report")
     group.add_argument("--breakdown", action="store_true",
                        help="also report the cells of every submodule instance, from a second, "
                             "unflattened Yosys synthesis of the same RTLIL (table on stdout, "
