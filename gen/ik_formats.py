@@ -373,7 +373,7 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
     # the PEs make_plan resolves (the same call), for the schedule's latencies
     latency = {name: node_latency(node.kind, pe_config(base_config, node.op, formats[name][1].frac,
                                                        arch, overrides.get(name))
-                                  if node.kind == "ccm" else None)
+                                  if node.kind == "ccm" else None, arch=arch)
                for name, node in nodes.items()}
     # minimise buffer register bits: every real-valued operand is one PE word, a config bit 1 bit
     weight = {p: (1 if p[1] in CONFIG_BITS and p[0] == _input_name(nodes) else width)

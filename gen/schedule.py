@@ -136,7 +136,7 @@ def node_latencies(graph, unit="stage", config=None):
                         "ccm", base.replace(function=node.op[0], mode=node.op[1]))
                 out[node.name] = int(cache[node.op])
             else:
-                out[node.name] = node_latency(node.kind)
+                out[node.name] = node_latency(node.kind, arch=base.architecture)
         return out
     return {name: (1 if node.kind == "ccm" else 0) for name, node in graph.nodes.items()}
 

@@ -18,14 +18,16 @@ Architectures
 Timing
 ------
 Node start times and edge buffers come from the ILP in clock cycles (node latencies
-:func:`node_latency`: input 0, CCM ``CONVERT_STAGES + CordicConfig.latency``, switch
-``CONVERT_STAGES + 1``, output 0).  Operands arrive at a node's start; their edge conversions
-(re-scaling, angle wrap, overflow test) end in a register (``CONVERT_STAGES`` = 1 cycle), so no
-path runs from one PE's output register through a conversion into the next PE or a switch: the
-conversion, the switch operation (its result registered too) and the reachability / singularity
-tests (on the registered operands, each ending in the flag chain's register) take a cycle each.
-Slot ``n`` (one pose or a bubble) enters at cycle ``n P``; CCM ``k`` sees slot ``n``'s operands
-at cycle ``n P + start[k]``, its PE takes them at ``n P + start[k] + CONVERT_STAGES`` and its
+:func:`node_latency`: input 0, CCM ``c + CordicConfig.latency``, switch ``c + 1``, output 0, with
+``c = convert_stages(arch)``: 1 unrolled, 2 serial).  Operands arrive at a node's start; their
+edge conversions (re-scaling, angle wrap, overflow test) end in a register (after ``c`` cycles;
+serial: the carry chains end in a register of their own, the select and the overflow test take
+the second cycle), so no path runs from one PE's output register through a conversion into the
+next PE or a switch: the conversion, the switch operation (its result registered too) and the
+reachability / singularity tests (on the registered operands, each ending in the flag chain's
+register) take a cycle each.  Slot ``n`` (one pose or a bubble) enters at cycle ``n P``; CCM
+``k`` sees slot ``n``'s operands at cycle ``n P + start[k]``, its PE takes them at
+``n P + start[k] + c`` and its
 output appears the PE's latency later.  An edge of ``b`` cycles from a producer port is a tap of a
 :class:`hdl.delay.TappedDelayLine` (one line per producer port, shared by its consumers) of
 ``0`` (``b = 0``: a wire) or ``(b - 1) // P + 1`` stages, shifted once per period at the producer's
@@ -72,7 +74,7 @@ from hdl.delay import TappedDelayLine, register_bits
 from hdl.ecp5 import register_copies
 from hdl.fixed import FixedFormat
 
-__all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "Operand", "PlanNode", "PipelinePlan",
+__all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "convert_stages", "Operand", "PlanNode", "PipelinePlan",
            "IKPipeline", "convert_code", "node_latency", "tap_length"]
 
 ARCHITECTURES = ("serial", "unrolled")
@@ -81,8 +83,20 @@ ARCHITECTURES = ("serial", "unrolled")
 CONFIG_BITS = ("arm", "elbow", "wrist", "flip")
 
 
-#: Register stages of the edge conversions at a node's inputs (see the module docstring).
-CONVERT_STAGES = 1
+#: Register stages of the edge conversions at a node's inputs, per architecture (see the module
+#: docstring): unrolled 1 (the rounding / wrap chains, the select and the overflow test in one
+#: cycle); serial 2 (the chains end in registers, the select and the overflow test take the second
+#: cycle: in one cycle, a PE's output register -> conversion -> the next PE was the serial
+#: pipeline's critical path, 9.0 ns, at 111 MHz; a serial edge costs the cycle, not the period).
+CONVERT_STAGES = {"unrolled": 1, "serial": 2}
+
+
+def convert_stages(arch):
+    """Register stages of an edge conversion in a pipeline of architecture ``arch``."""
+    try:
+        return CONVERT_STAGES[arch]
+    except KeyError:
+        raise ValueError(f"arch must be one of {ARCHITECTURES}, not {arch!r}") from None
 
 #: Register stages of the ``unreachable`` test after a CCM's registered operands.
 UNREACHABLE_STAGES = 1
@@ -96,17 +110,20 @@ PHASE_FLAG_COPIES = 8
 ENABLE_FANOUT = 64
 
 
-def node_latency(kind, config=None):
+def node_latency(kind, config=None, arch=None):
     """Clock cycles from a node's operands arriving to its outputs: the one rule that the
     schedule (:func:`gen.ik_formats.ik_plan`, :func:`gen.schedule.node_latencies`), the plan
     and the hardware share.  ``kind`` is ``input``, ``ccm`` (``config`` its PE's
-    :class:`~hdl.cordic_config.CordicConfig`), ``switch`` or ``output``."""
+    :class:`~hdl.cordic_config.CordicConfig`, whose ``architecture`` is the pipeline's),
+    ``switch`` (``arch`` the pipeline's architecture) or ``output``."""
     if kind == "ccm":
         if config is None:
             raise ValueError("node_latency('ccm') needs the PE's CordicConfig")
-        return CONVERT_STAGES + config.latency
+        return convert_stages(config.architecture) + config.latency
     if kind == "switch":
-        return CONVERT_STAGES + 1          # the operation's result is registered too
+        if arch is None:
+            raise ValueError("node_latency('switch') needs the pipeline's arch (serial or unrolled)")
+        return convert_stages(arch) + 1    # the operation's result is registered too
     if kind in ("input", "output"):
         return 0
     raise ValueError(f"node kind must be input, ccm, switch or output, not {kind!r}")
@@ -274,6 +291,11 @@ class PipelinePlan:
         return self.output_node.start + 2
 
     @property
+    def convert_stages(self):
+        """Register stages of every edge conversion (:func:`convert_stages` of ``arch``)."""
+        return convert_stages(self.arch)
+
+    @property
     def credits(self):
         """Poses the pipeline may hold, in flight or in its output FIFO
         (:func:`hdl.credit.credits_for` its latency and period)."""
@@ -314,11 +336,11 @@ class PipelinePlan:
         """``{flag: sorted cycles}`` at which the hardware ORs sources into each flag chain
         (mirrors :meth:`IKPipeline.elaborate`: PE ``invalid`` at its output; the registered
         conversion overflow and the unreachable/singular tests on the registered operands
-        ``CONVERT_STAGES`` after the consumer's start; the output node's own conversions at its
-        start)."""
+        ``convert_stages(arch)`` after the consumer's start; the output node's own conversions
+        at its start)."""
         times = {"unreachable": set(), "singular": set(), "invalid": set()}
         for node in self.nodes.values():
-            t_conv = node.start + (0 if node.kind == "output" else CONVERT_STAGES)
+            t_conv = node.start + (0 if node.kind == "output" else self.convert_stages)
             if node.kind == "ccm":
                 times["invalid"].add(node.start + node.latency)
                 if node.flags_unreachable:
@@ -409,6 +431,7 @@ class IKPipeline(wiring.Component):
             CordicPE = self._pe_factory
         plan = self.plan
         P = plan.period
+        cs = plan.convert_stages
         m = Module()
 
         # Credit flow control: the pipeline never stalls (no clock enable anywhere in it);
@@ -497,7 +520,7 @@ class IKPipeline(wiring.Component):
 
         def operand_value(node, port, overflow_terms):
             """The operand as the node's work sees it: converted and registered (every node but
-            the output, whose operands need no conversion), ``CONVERT_STAGES`` after its start."""
+            the output, whose operands need no conversion), ``cs`` cycles after its start."""
             op = node.operands[port]
             if op.source is None:
                 return Const(op.const, op.fmt.shape) if op.fmt is not None else Const(op.const, 1)
@@ -505,11 +528,13 @@ class IKPipeline(wiring.Component):
             if node.kind == "output":
                 return v
             if op.fmt is None:           # a configuration bit or a sign: delayed with the values
-                r = Signal.like(v, name=f"cvo_{node.name}_{port}")
-                m.d.sync += r.eq(v)
-                return r
+                for k in range(cs):
+                    r = Signal.like(v, name=f"cvo_{node.name}_{port}" + (f"_{k}" if k < cs - 1 else ""))
+                    m.d.sync += r.eq(v)
+                    v = r
+                return v
             return _convert(m, v, op.src_fmt, op.fmt, overflow_terms, f"{node.name}_{port}",
-                            op.wrap_angle)
+                            op.wrap_angle, stages=cs)
 
         flag_sources = {"unreachable": [], "singular": [], "invalid": []}   # (Value, time)
 
@@ -529,7 +554,7 @@ class IKPipeline(wiring.Component):
                 ins = {p: operand_value(node, p, conv_overflow) for p in ("x", "y", "z")}
                 m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
                              pe.i.payload.z.eq(ins["z"]),
-                             pe.i.valid.eq(at_phase(node.start + CONVERT_STAGES))]
+                             pe.i.valid.eq(at_phase(node.start + cs))]
                 if not isinstance(pe.o.ready, Const):
                     m.d.comb += pe.o.ready.eq(1)
                 for port in ("x", "y", "z"):
@@ -537,7 +562,7 @@ class IKPipeline(wiring.Component):
                 t_out = node.start + node.latency
                 flag_sources["invalid"].append((pe.o.payload.invalid, t_out))
                 fmt = node.xy_fmt
-                t_conv = node.start + CONVERT_STAGES
+                t_conv = node.start + cs
                 if node.flags_unreachable:
                     x, y = ins["x"], ins["y"]
                     # |y| >= x, i.e. y - x >= 0 or x + y <= 0: one carry chain each, registered
@@ -579,7 +604,7 @@ class IKPipeline(wiring.Component):
             if conv_overflow:
                 ovf = Signal(name=f"ovf_{node.name}")
                 m.d.comb += ovf.eq(_any(conv_overflow))
-                flag_sources["invalid"].append((ovf, node.start + CONVERT_STAGES))
+                flag_sources["invalid"].append((ovf, node.start + cs))
             for port in node.outputs:
                 route((node.name, port))
 
@@ -634,19 +659,27 @@ def _any(values):
     return out
 
 
-def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False):
+def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1):
     """Hardware edge conversion, bit-exact with :func:`convert_code`, ending in a register.
 
-    Returns the registered code in ``dst`` (valid ``CONVERT_STAGES`` cycles after ``value``) and
+    Returns the registered code in ``dst`` (valid ``stages`` cycles after ``value``) and
     appends its registered overflow bit to ``overflow_terms``.  One carry-chain level: the
     rounding add, the two wrapped candidates (the rounded value -+ 2 pi, as one add each on the
     unrounded value: 2 pi 2^s is a multiple of 2^s) and the range tests (constant compares on the
     unrounded value) run in parallel; a select and the overflow test (the bits above ``dst``
-    are not all sign copies: LUTs only) follow.
+    are not all sign copies: LUTs only) follow.  ``stages = 2``: the chains' results (the
+    candidates and the range tests) are registered, the select and the overflow test take the
+    second cycle.
     """
+    if stages not in (1, 2):
+        raise ValueError(f"conversion stages must be 1 or 2, not {stages!r}")
     out = Signal(dst.shape, name=f"cvo_{name}")
     shift = dst.frac - src.frac
     if shift == 0 and src.width == dst.width and not wrap_angle:
+        if stages == 2:
+            mid = Signal(dst.shape, name=f"cvo_{name}_0")
+            m.d.sync += mid.eq(value)
+            value = mid
         m.d.sync += out.eq(value)
         return out
     v = value.as_signed()
@@ -669,12 +702,23 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False):
             pi_q, _ = angle_constants(dst)
             # rounded > pi  <=>  v + half >= (pi + 1) 2^s ;  rounded < -pi  <=>  v + half < -pi 2^s
             above, below = v >= ((pi_q + 1) << s) - half, v < -(pi_q << s) - half
+
+    def stage1(val, shape, tag):
+        """``val``, registered when the conversion has two stages."""
+        if stages == 1:
+            return val
+        r = Signal(shape, name=f"cv1_{name}_{tag}")
+        m.d.sync += r.eq(val)
+        return r
+
     wide = Signal(wide_shape, name=f"cv_{name}")
     if wrap_angle:
         _, two_pi_q = angle_constants(dst)
-        m.d.comb += wide.eq(Mux(above, rescale(-two_pi_q), Mux(below, rescale(two_pi_q), rescale(0))))
+        m.d.comb += wide.eq(Mux(stage1(above, 1, "above"), stage1(rescale(-two_pi_q), wide_shape, "minus"),
+                                Mux(stage1(below, 1, "below"), stage1(rescale(two_pi_q), wide_shape, "plus"),
+                                    stage1(rescale(0), wide_shape, "round"))))
     else:
-        m.d.comb += wide.eq(rescale(0))
+        m.d.comb += wide.eq(stage1(rescale(0), wide_shape, "round"))
     top = wide[dst.width - 1:]
     overflow = Signal(name=f"cvovf_{name}")
     m.d.sync += [out.eq(wide[:dst.width]), overflow.eq(~(top.all() | ~top.any()))]
@@ -761,7 +805,7 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
             new.outputs = {p: (fmt if p == "z" else fmt_xy) for p in node.outputs}
         elif node.kind == "switch":
             new.outputs = {"out": formats[name]}
-            new.latency = node_latency("switch")
+            new.latency = node_latency("switch", arch=arch)
         operands = {}
         for port, op in node.operands.items():
             if node.kind == "ccm":

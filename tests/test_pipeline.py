@@ -15,7 +15,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from hdl.fixed import FixedFormat
-from hdl.pipeline import (CONFIG_BITS, CONVERT_STAGES, IKPipeline, Operand, PlanNode, make_plan, node_latency,
+from hdl.pipeline import (CONFIG_BITS, IKPipeline, Operand, PlanNode, make_plan, node_latency,
                           pe_config, tap_length,
                           convert_code)
 from sim.bitexact.pipeline import pipeline_model
@@ -162,8 +162,8 @@ def toy_plan(arch, *, frac_b=6, memory_threshold=3, **cfg):
     base = FakeConfig(**cfg)
     nodes = toy_nodes()
     pe_arch = "serial" if arch == "serial" else "unrolled"
-    lat = {n: node_latency(v.kind, base.replace(architecture=pe_arch) if v.kind == "ccm" else None)
-           for n, v in nodes.items()}
+    lat = {n: node_latency(v.kind, base.replace(architecture=pe_arch) if v.kind == "ccm" else None,
+                           arch=pe_arch) for n, v in nodes.items()}
     start, buffer = asap(nodes, lat)
     w = base.width
     formats = {"A": FixedFormat(w, 8), "B": FixedFormat(w, frac_b), "S": FixedFormat(w, frac_b),
@@ -322,7 +322,8 @@ def test_toy_flags():
 def test_make_plan_rejects_misaligned_schedule():
     base = FakeConfig()
     nodes = toy_nodes()
-    lat = {n: node_latency(v.kind, base if v.kind == "ccm" else None) for n, v in nodes.items()}
+    lat = {n: node_latency(v.kind, base if v.kind == "ccm" else None, arch="unrolled")
+           for n, v in nodes.items()}
     start, buffer = asap(nodes, lat)
     buffer[("C", "y")] += 1
     w = base.width
@@ -363,7 +364,7 @@ def real_toy_plan(arch):
                "C": FixedFormat(w, 12)}
     # the PE latency depends on the node's z format (the serial PE's correction multiplier)
     lat = {n: node_latency(v.kind, pe_config(base, v.op, formats[n].frac, arch)
-                           if v.kind == "ccm" else None) for n, v in nodes.items()}
+                           if v.kind == "ccm" else None, arch=arch) for n, v in nodes.items()}
     start, buffer = asap(nodes, lat)
     return make_plan(nodes, arch=arch, base_config=base, start=start, buffer=buffer,
                      formats=formats, input_formats={p: FixedFormat(w, 12) for p in ("px", "py", "pz")},
@@ -440,8 +441,8 @@ def test_puma_rtl_equals_model(arch, width, iterations, puma):
     assert all(g % plan.period == 0 for g in np.diff(run.in_cycles).tolist())
     # latency bound: depth x (slowest PE + its input conversion register) + every switch + FIFO
     n_switches = sum(1 for n in plan.nodes.values() if n.kind == "switch")
-    assert plan.latency <= (plan.depth * (plan.pe_latency + CONVERT_STAGES)
-                            + n_switches * node_latency("switch") + 2)
+    assert plan.latency <= (plan.depth * (plan.pe_latency + plan.convert_stages)
+                            + n_switches * node_latency("switch", arch=plan.arch) + 2)
 
 
 def _bound(width):
