@@ -813,8 +813,9 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     stream = None if progress is True else (progress if progress else open(os.devnull, "w"))
     prog = _Progress(f"synth {name} {target}", stream)
 
-    report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed, nextpnr_args=list(nextpnr_args),
-                         log_dir=str(out), tools=tool_versions(tgt.family))
+    report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed,
+                         nextpnr_args=list(nextpnr_args), log_dir=str(out),
+                         tools=tool_versions(tgt.family))
 
     # 1. Verilog of the bare design (the area figures) -------------------------------------------------
     prog.set("emitting RTLIL")

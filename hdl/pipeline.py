@@ -74,7 +74,8 @@ from hdl.delay import TappedDelayLine, register_bits
 from hdl.ecp5 import register_copies
 from hdl.fixed import FixedFormat
 
-__all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "convert_stages", "Operand", "PlanNode", "PipelinePlan",
+__all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "convert_stages", "Operand", "PlanNode",
+           "PipelinePlan",
            "IKPipeline", "convert_code", "node_latency", "tap_length"]
 
 ARCHITECTURES = ("serial", "unrolled")
