@@ -359,9 +359,8 @@ class _Emit:
             if "circular" in cfg.functions:
                 inv = inv | (vec & circ & (x == 0) & (y == 0))
             if "linear" in cfg.functions:
-                # 2|x| >= |y|: sign cases of 2x - y and 2x + y
-                d1, d2 = 2 * X - Y, 2 * X + Y
-                ok = Mux(X[-1], (d1 <= 0) & (d2 <= 0), (d1 >= 0) & (d2 >= 0))
+                # 2|x| >= |y|: the ratio test of 2x against y (as the hyperbolic one)
+                ok = self._ratio_ok(X * 2, Y, X[-1], f"{prefix}_lin")
                 inv = inv | (vec & lin & ((x == 0) | ~ok))
             if "hyperbolic" in cfg.functions:
                 a, b = s.hyp_ratio          # a = 2^p (+-) 2^q, b likewise: one adder each
@@ -398,7 +397,8 @@ class _Emit:
         return out
 
     def _ratio_ok(self, ax, by, xneg, prefix):
-        """The hyperbolic ratio test ``|by| <= |ax|`` (ax has the sign of x, ``xneg``): the sign
+        """The ratio test ``|by| <= |ax|`` of the vectoring domains (hyperbolic: a x against b y;
+        linear: 2 x against y; ax has the sign of x, ``xneg``): the sign
         cases of e1 = ax - by and e2 = ax + by.  Only the signs come from the two carry chains;
         the zero tests come from the operands, in parallel with them: ``e1 == 0`` is ``ax == by``
         and ``e2 == 0`` the carry-free test ``a ^ b == (a | b) << 1`` (bit i of a + b is 0 for
@@ -1057,16 +1057,15 @@ class CordicPE(wiring.Component):
         # ahead from the ROM word of the next slot)
         # (in copies, each driving a group of bits: in the IK pipeline one `base_y` flip-flop
         # fanned out to the 32 bits over 6.2 ns of routing)
-        ncp = nwr
-        b_zero = register_copies(m, cells, row_next["zero"], ncp, name="base_zero")
-        b_y = register_copies(m, cells, row_next["dst"] == 2, ncp, name="base_y")
+        b_zero = register_copies(m, cells, row_next["zero"], nwr, name="base_zero")
+        b_y = register_copies(m, cells, row_next["dst"] == 2, nwr, name="base_y")
         b_fwd = register_copies(m, cells, run & (row["dst"] != 0) & (row_next["dst"] == row["dst"]) &
-                                ~row_next["zero"], ncp, name="base_fwd")
+                                ~row_next["zero"], nwr, name="base_fwd")
         base_held = Signal(signed(xw), name="base_held", attrs={"keep": 1})
-        m.d.comb += base_held.eq(Cat(*(Mux(b_zero[i * ncp // xw], 0,
-                                           Mux(b_y[i * ncp // xw], R["y"][i], R["x"][i]))
+        m.d.comb += base_held.eq(Cat(*(Mux(b_zero[i * nwr // xw], 0,
+                                           Mux(b_y[i * nwr // xw], R["y"][i], R["x"][i]))
                                        for i in range(xw))))
-        m.d.sync += a_base.eq(Cat(*(Mux(b_fwd[i * ncp // xw], total_sum[i], base_held[i])
+        m.d.sync += a_base.eq(Cat(*(Mux(b_fwd[i * nwr // xw], total_sum[i], base_held[i])
                                     for i in range(xw))))
 
         # ---- shift stage ------------------------------------------------------------------------

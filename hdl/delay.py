@@ -218,7 +218,7 @@ class TappedDelayLine(wiring.Component):
 
     def _stage_enable(self, j):
         """The enable copy of register stage ``j`` (1 .. length): contiguous groups."""
-        return self.en[min(self.enable_copies - 1, (j - 1) * self.enable_copies // self.length)]
+        return self.en[(j - 1) * self.enable_copies // self.length]
 
     def _register_stages(self, m, layout, word_in, count):
         """``[x[n], x[n - 1], ..., x[n - count]]``: the input and ``count`` enabled registers."""

@@ -529,11 +529,7 @@ class IKPipeline(wiring.Component):
             if node.kind == "output":
                 return v
             if op.fmt is None:           # a configuration bit or a sign: delayed with the values
-                for k in range(cs):
-                    r = Signal.like(v, name=f"cvo_{node.name}_{port}" + (f"_{k}" if k < cs - 1 else ""))
-                    m.d.sync += r.eq(v)
-                    v = r
-                return v
+                return _registered(m, v, cs, f"cvo_{node.name}_{port}")
             return _convert(m, v, op.src_fmt, op.fmt, overflow_terms, f"{node.name}_{port}",
                             op.wrap_angle, stages=cs)
 
@@ -660,6 +656,17 @@ def _any(values):
     return out
 
 
+def _registered(m, value, stages, name, shape=None):
+    """``value`` through ``stages`` >= 1 registers (of ``shape``, default value's), the last one
+    named ``name`` and the earlier ``name_0``, ``name_1``, ..."""
+    for k in range(stages):
+        r = Signal(value.shape() if shape is None else shape,
+                   name=name if k == stages - 1 else f"{name}_{k}")
+        m.d.sync += r.eq(value)
+        value = r
+    return value
+
+
 def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1):
     """Hardware edge conversion, bit-exact with :func:`convert_code`, ending in a register.
 
@@ -674,15 +681,10 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     """
     if stages not in (1, 2):
         raise ValueError(f"conversion stages must be 1 or 2, not {stages!r}")
-    out = Signal(dst.shape, name=f"cvo_{name}")
     shift = dst.frac - src.frac
     if shift == 0 and src.width == dst.width and not wrap_angle:
-        if stages == 2:
-            mid = Signal(dst.shape, name=f"cvo_{name}_0")
-            m.d.sync += mid.eq(value)
-            value = mid
-        m.d.sync += out.eq(value)
-        return out
+        return _registered(m, value, stages, f"cvo_{name}", dst.shape)
+    out = Signal(dst.shape, name=f"cvo_{name}")
     v = value.as_signed()
     wide_shape = signed(max(src.width, dst.width) + abs(shift) + 3)
     if shift >= 0:

@@ -163,13 +163,15 @@ def test_output_overflow_boundary_rtl_equals_model():
     assert mi.any() and not mi.all()
 
 
+@pytest.mark.parametrize("function", ["hyperbolic", "linear"])
 @pytest.mark.parametrize("arch", ["unrolled", "serial"])
-def test_hyperbolic_ratio_boundary_rtl_equals_model(arch):
-    """Hyperbolic vectoring on and either side of its domain edge b |y| = a |x| (both signs of x
-    and y, so that each of the ratio test's differences ax - by, ax + by is 0 for some vector):
-    the RTL flags exactly as the model does, and both flag exactly x = 0 or b |y| > a |x|."""
-    cfg = CordicConfig(function="hyperbolic", mode="vectoring", architecture=arch, **SMALL)
-    a, b = cfg.schedule.hyp_ratio
+def test_ratio_boundary_rtl_equals_model(arch, function):
+    """Vectoring on and either side of its domain edge b |y| = a |x| (hyperbolic: (a, b) the
+    schedule's ``hyp_ratio``; linear: |y| = 2 |x|), both signs of x and y, so that each of the
+    ratio test's differences ax - by, ax + by is 0 for some vector: the RTL flags exactly as the
+    model does, and both flag exactly x = 0 or b |y| > a |x|."""
+    cfg = CordicConfig(function=function, mode="vectoring", architecture=arch, **SMALL)
+    a, b = cfg.schedule.hyp_ratio if function == "hyperbolic" else (2, 1)
     ks = [1, 5, 17, 40]
     x, y = [], []
     for k in ks:

@@ -90,8 +90,9 @@ def _ik_pe_types_options(parser):
                              "cells and Fmax per PE type")
 
 
-def _ik_each_pe(args):
-    """``synth ik --each-pe``: every distinct CCM configuration of the plan, stand-alone."""
+def _ik_each_pe(args, extra):
+    """``synth ik --each-pe``: every distinct CCM configuration of the plan, stand-alone
+    (``extra``: the checked ``--nextpnr-args``)."""
     from gen.cli import CliError
     from gen.commands.ik import plan_from_args
     from gen.emit import write_text
@@ -107,11 +108,11 @@ def _ik_each_pe(args):
     print(f"synth: the {len(types)} PE types of the IK pipeline ({plan.arch}, {plan.width}-bit) "
           f"on {args.target}, each alone (I/O {io})")
     for k, (cfg, names) in enumerate(types.items()):
-        tag = f"ik-{plan.arch}-w{plan.width}-pe{k}"
+        tag = f"ik-{plan.arch}-w{plan.width}-pe{k}" + _flow_tag(args, extra)
         try:
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
                            seed=args.seed, progress=not args.quiet, io=io, router=args.router,
-                           nextpnr_args=_nextpnr_args(args))
+                           nextpnr_args=extra)
         except RuntimeError as exc:
             raise CliError(str(exc)) from None
         rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
@@ -211,6 +212,18 @@ def _add_flow_options(parser):
     group.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
+def _flow_tag(args, extra):
+    """The log-directory suffix of the place-and-route options: ``-router2``, ``-seedN`` and, for
+    ``--nextpnr-args``, a short digest of them (so that runs with other options keep their logs)."""
+    import zlib
+    tag = f"-{args.router}" if args.router != "router1" else ""
+    if args.seed != 1:
+        tag += f"-seed{args.seed}"
+    if extra:
+        tag += f"-pnr{zlib.crc32(' '.join(extra).encode()) & 0xFFFF:04x}"
+    return tag
+
+
 def _nextpnr_args(args):
     """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args)."""
     import shlex
@@ -246,21 +259,14 @@ def run_synth(args, builder):
         if breakdown:
             raise CliError("--each-pe and --breakdown cannot be combined (run --breakdown on a "
                            "PE with 'synth cordic')")
-        return _ik_each_pe(args)
+        return _ik_each_pe(args, extra)
     try:
         component, tag, description = builder.build(args)
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
     if args.io != "auto":
         tag += f"-io{args.io}"
-    if args.router != "router1":
-        tag += f"-{args.router}"
-    if args.seed != 1:
-        tag += f"-seed{args.seed}"
-    if extra:
-        # a separate log directory per option set (a short digest of them)
-        import zlib
-        tag += f"-pnr{zlib.crc32(' '.join(extra).encode()) & 0xFFFF:04x}"
+    tag += _flow_tag(args, extra)
     print(f"synth: {description} on {args.target}")
     try:
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
