@@ -13,7 +13,7 @@ from amaranth.lib import stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["CreditFifo", "credits_for", "comb_read_fits", "COMB_READ_DEPTH"]
+__all__ = ["CreditFifo", "credits_for", "comb_read_fits", "fifo_latency", "COMB_READ_DEPTH"]
 
 #: Deepest output FIFO read combinationally by the unrolled PE (two 16-entry LUT RAM banks on
 #: ECP5); deeper ones read through a register (block RAM), one cycle more.
@@ -25,6 +25,14 @@ def comb_read_fits(credits):
     (``registered_read=False``: it then needs ``credits + 1`` entries, :data:`COMB_READ_DEPTH` at
     most)."""
     return credits + 1 <= COMB_READ_DEPTH
+
+
+def fifo_latency(registered_read=True, output_register=False):
+    """Cycles from a :class:`CreditFifo` write (``w_en``) to ``o.valid`` when the FIFO is empty:
+    1 with a combinational read, 2 with a registered read, 3 with the output register after it."""
+    if output_register and not registered_read:
+        raise ValueError("CreditFifo output_register needs registered_read=True")
+    return 1 + int(bool(registered_read)) + int(bool(output_register))
 
 
 def credits_for(latency, period=1):
@@ -51,6 +59,11 @@ class CreditFifo(wiring.Component):
         combinationally (LUT RAM; small FIFOs): ``o.payload`` comes from the memory at the read
         pointer, results appear the cycle after their write with no output register, and one
         more entry is kept free (depth > credits: "empty" is "pointers equal").
+    output_register : bool
+        With ``registered_read``: a fabric register after the memory's read data, from which
+        ``o.payload`` comes -- a block RAM's clock-to-output (5.8 ns on ECP5 speed 6, Yosys
+        uses no EBR output register) then ends in a flip-flop instead of running on into the
+        consumer's logic.  One cycle more (:attr:`latency`); default False.
 
     Ports
     -----
@@ -65,15 +78,22 @@ class CreditFifo(wiring.Component):
         The results, in order.
     """
 
-    def __init__(self, width, credits, registered_read=True):
+    def __init__(self, width, credits, registered_read=True, output_register=False):
         if not isinstance(credits, int) or credits < 1:
             raise ValueError(f"CreditFifo credits must be an integer >= 1, not {credits!r}")
+        fifo_latency(registered_read, output_register)          # checks the combination
         self.credits = credits
         self.registered_read = bool(registered_read)
+        self.output_register = bool(output_register)
         super().__init__({
             "w_data": In(width), "w_en": In(1), "take_in": In(1), "has_credit": Out(1),
             "o": Out(stream.Signature(width)),
         })
+
+    @property
+    def latency(self):
+        """Cycles from a write to ``o.valid`` when the FIFO is empty (:func:`fifo_latency`)."""
+        return fifo_latency(self.registered_read, self.output_register)
 
     @property
     def depth(self):
@@ -127,14 +147,35 @@ class CreditFifo(wiring.Component):
         # o.valid from a copy of out_valid: the copy sits at the pin, the original near the
         # pointer and credit logic it feeds ("keep": Yosys would merge the two)
         out_valid_pin = Signal(name="out_valid_pin", attrs={"keep": 1})
-        m.d.comb += [read.eq(nonempty & (~out_valid | self.o.ready)),
-                     rd.addr.eq(rp), rd.en.eq(read),
-                     self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd.data)]
+        m.d.comb += [rd.addr.eq(rp), rd.en.eq(read)]
+        if not self.output_register:
+            m.d.comb += [read.eq(nonempty & (~out_valid | self.o.ready)),
+                         self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd.data)]
+            with m.If(read):
+                m.d.sync += [out_valid.eq(1), out_valid_pin.eq(1)]
+            with m.Elif(self.o.ready):
+                m.d.sync += [out_valid.eq(0), out_valid_pin.eq(0)]
+            self._credit_counter(m, out_valid & self.o.ready)
+            return m
+        # Two output stages: the memory's read data (valid: out_valid) and the fabric register
+        # (valid: reg_valid, with the pin copy).  The read data moves on when the register is
+        # empty or being taken; the memory is read when its data stage is empty or moving on.
+        reg = Signal(width, name="out_data")
+        reg_valid = Signal(name="out_reg_valid")
+        reg_valid_pin = Signal(name="out_reg_valid_pin", attrs={"keep": 1})
+        move = Signal(name="out_move")
+        m.d.comb += [move.eq(out_valid & (~reg_valid | self.o.ready)),
+                     read.eq(nonempty & (~out_valid | move)),
+                     self.o.valid.eq(reg_valid_pin), self.o.payload.eq(reg)]
         with m.If(read):
-            m.d.sync += [out_valid.eq(1), out_valid_pin.eq(1)]
+            m.d.sync += out_valid.eq(1)
+        with m.Elif(move):
+            m.d.sync += out_valid.eq(0)
+        with m.If(move):
+            m.d.sync += [reg.eq(rd.data), reg_valid.eq(1), reg_valid_pin.eq(1)]
         with m.Elif(self.o.ready):
-            m.d.sync += [out_valid.eq(0), out_valid_pin.eq(0)]
-        self._credit_counter(m, out_valid & self.o.ready)
+            m.d.sync += [reg_valid.eq(0), reg_valid_pin.eq(0)]
+        self._credit_counter(m, reg_valid & self.o.ready)
         return m
 
     def _credit_counter(self, m, taken_now):

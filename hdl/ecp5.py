@@ -364,8 +364,12 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     that the placer can put each copy next to its group.  Written as plain signals, Yosys merges
     the copies into one flip-flop (``opt_merge``; a ``keep`` attribute on the wires does not stop
     it).  On ECP5 each bit of each copy is therefore a ``TRELLIS_FF`` instance (synchronous reset
-    from the domain's reset, ``REGSET`` from ``init``), which Yosys does not merge; elsewhere the
-    copies are plain signals -- the same cycle behaviour.
+    from the domain's reset, ``REGSET`` from ``init``), which Yosys does not merge.  Elsewhere
+    (``platform`` None: simulation, and the serial PE's default, whose instances cost logic in
+    context -- see :data:`hdl.cordic.CordicPE.SERIAL_CELL_INSTANCES`) the copies are plain
+    signals, the odd ones holding the complement: Yosys keeps two flip-flops per bit (``value``
+    and ``~value``) instead of one, and constants and unused copies still fold.  The same cycle
+    behaviour either way.
 
     Parameters
     ----------
@@ -376,15 +380,16 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     copies : int
         Number of copies (>= 1).
     name : str
-        Copy ``k`` is the signal ``{name}_{k}``.
+        Copy ``k`` is the signal ``{name}_{k}`` (``{name}_{k}_n`` when it holds the complement).
     init : int
         Reset / initial value of every copy.
 
     Returns
     -------
-    list of Signal
+    list of Value
         The copies, shaped like ``value`` (``value`` itself, ``copies`` times, when it is a
-        ``Const``: nothing to register, and Yosys keeps folding it).
+        ``Const``: nothing to register, and Yosys keeps folding it): registers, or on the plain
+        path the odd ones a register read through an inverter.
     """
     if not isinstance(copies, int) or copies < 1:
         raise ValueError(f"register_copies copies must be an integer >= 1, not {copies!r}")
@@ -392,11 +397,24 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     if isinstance(value, Const):
         # a constant needs no register (and a TRELLIS_FF would hide it from Yosys' folding)
         return [value] * copies
+    if not is_ecp5(platform):
+        # Odd copies hold the complement (init complemented too) and are read back through an
+        # inverter, which folds into the LUTs that use them: Yosys then keeps two flip-flops
+        # per bit (opt_merge merges flip-flops of the same input only), each driving half the
+        # groups -- per bit there are just two distinct inputs, value and ~value.
+        width = len(value)
+        ones = (1 << width) - 1
+        init_bits = Const(init, value.shape()).value & ones
+        out = []
+        for k in range(copies):
+            inv = ones if k % 2 else 0
+            r = Signal(width, name=f"{name}_{k}_n" if inv else f"{name}_{k}", init=init_bits ^ inv,
+                       attrs={"keep": 1})
+            m.d.sync += r.eq(value ^ inv)
+            out.append((r ^ inv) if inv else r)
+        return [o.as_signed() if value.shape().signed else o for o in out]
     regs = [Signal(value.shape(), name=f"{name}_{k}", init=init, attrs={"keep": 1})
             for k in range(copies)]
-    if not is_ecp5(platform):
-        m.d.sync += [r.eq(value) for r in regs]
-        return regs
     width = len(value)
     init_bits = Const(init, value.shape()).value & ((1 << width) - 1)
     for k, r in enumerate(regs):

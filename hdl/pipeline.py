@@ -32,14 +32,15 @@ output appears the PE's latency later.  An edge of ``b`` cycles from a producer 
 :class:`hdl.delay.TappedDelayLine` (one line per producer port, shared by its consumers) of
 ``0`` (``b = 0``: a wire) or ``(b - 1) // P + 1`` stages, shifted once per period at the producer's
 output phase.  The output FIFO is written at ``start[output]``; the pipeline latency is
-``start[output] + 2`` cycles from the input handshake to output valid.
+``start[output] + 3`` cycles from the input handshake to output valid (:data:`OUTPUT_FIFO_LATENCY`).
 
 Back-pressure
 -------------
 Credit-based: the pipeline never stalls (no clock enable on any PE, delay line or the phase
 counter; the unrolled PEs use ``flow_control="none"``).  Finished poses are written into an output
-FIFO (:class:`hdl.credit.CreditFifo` with a registered read: a ring of :attr:`PipelinePlan.credits`
-entries rounded up to a power of two, at least 2, block RAM when large) and a pose is accepted
+FIFO (:class:`hdl.credit.CreditFifo` with a registered read and an output register: a ring of
+:attr:`PipelinePlan.credits` entries rounded up to a power of two, at least 2, block RAM when large,
+and ``o.payload`` from flip-flops) and a pose is accepted
 (``i.ready``, in phase 0 for ``serial``) only while fewer than :attr:`PipelinePlan.credits` poses
 are in flight or waiting, so the FIFO cannot overflow: no pose is lost or duplicated, and
 ``o.ready`` reaches no logic but the FIFO's read port and the credit counter.
@@ -69,7 +70,7 @@ from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, signed, unsigne
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.credit import CreditFifo, credits_for
+from hdl.credit import CreditFifo, credits_for, fifo_latency
 from hdl.delay import TappedDelayLine, register_bits
 from hdl.ecp5 import register_copies
 from hdl.fixed import FixedFormat
@@ -101,6 +102,13 @@ def convert_stages(arch):
 
 #: Register stages of the ``unreachable`` test after a CCM's registered operands.
 UNREACHABLE_STAGES = 1
+
+#: The output FIFO (:class:`hdl.credit.CreditFifo` options): registered read (block RAM when
+#: large) and a fabric output register -- the EBR's 5.8 ns clock-to-output ran on into the
+#: consumer's logic (the unrolled IK's critical path at 105.7 MHz, into the I/O shell).
+OUTPUT_FIFO = {"registered_read": True, "output_register": True}
+#: Cycles from the output FIFO's write to ``o.valid`` (part of :attr:`PipelinePlan.latency`).
+OUTPUT_FIFO_LATENCY = fifo_latency(**OUTPUT_FIFO)
 
 #: Copies of each phase flag of a serial pipeline (its users take them in turn; fan-out / copies).
 PHASE_FLAG_COPIES = 8
@@ -286,10 +294,10 @@ class PipelinePlan:
 
     @property
     def latency(self):
-        """Cycles from the input handshake to output valid (output ready): output start + 2 (the
-        result is written into the output FIFO at ``start[output]``; its registered read adds
-        one cycle)."""
-        return self.output_node.start + 2
+        """Cycles from the input handshake to output valid (output ready): output start +
+        :data:`OUTPUT_FIFO_LATENCY` (the result is written into the output FIFO at
+        ``start[output]``)."""
+        return self.output_node.start + OUTPUT_FIFO_LATENCY
 
     @property
     def convert_stages(self):
@@ -473,7 +481,8 @@ class IKPipeline(wiring.Component):
             return phase_flags[key]
 
         fifo = m.submodules.out_fifo = CreditFifo(Shape.cast(plan.output_layout()).width,
-                                                  plan.credits)
+                                                  plan.credits, **OUTPUT_FIFO)
+        assert fifo.latency == OUTPUT_FIFO_LATENCY
         accept = Signal()
         # the input handshake's own flag: a shared copy sat 18 tiles from the credit counter
         # that i.valid & i.ready drives (the serial IK's critical path, 8.1 ns)

@@ -2,11 +2,12 @@
 in place: tests/test_cordic_flow.py, tests/test_pipeline.py)."""
 
 import gc
+import random
 
 import pytest
 from amaranth.sim import Simulator
 
-from hdl.credit import CreditFifo, credits_for
+from hdl.credit import CreditFifo, credits_for, fifo_latency
 
 
 def test_credits_for():
@@ -53,3 +54,93 @@ def test_holds_every_credited_result_in_order():
     sim.run()
     assert credit == [0, 1]
     assert got == [10, 11, 12, 13, 14]
+
+
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
+def test_output_register_needs_registered_read():
+    with pytest.raises(ValueError, match="output_register needs registered_read=True") as refused:
+        CreditFifo(8, 4, registered_read=False, output_register=True)
+    del refused
+    gc.collect()
+
+
+@pytest.mark.parametrize("registered_read, output_register", [(False, False), (True, False),
+                                                               (True, True)])
+def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_register):
+    """A never-stalling pipeline of ``delay`` cycles in front of the FIFO, random input valid and
+    output ready: every accepted sample comes out once, in order, and the FIFO never has to
+    refuse a write (the model counts what it holds: at most ``credits``, the memory's depth).
+    On an idle FIFO a result is valid ``latency`` cycles after its write, and with the sink
+    always ready the credits keep the pipeline at full rate."""
+    delay = 6
+    # the credit rule for this pipeline's latency: the full rate at the end needs all of them
+    credits = credits_for(delay + fifo_latency(registered_read, output_register))
+    dut = CreditFifo(8, credits=credits, registered_read=registered_read,
+                     output_register=output_register)
+    rng = random.Random(7)
+    got, sent, held_max, first = [], [], [0], {}
+
+    async def bench(ctx):
+        pipe = [None] * delay                   # pipe[0]: written into the FIFO this cycle
+        held = 0                                # results written and not yet taken
+        for cyc in range(600):
+            full_rate = cyc >= 400              # the last part: source and sink never stall
+            valid = 1 if full_rate else rng.random() < 0.7
+            ready = 1 if full_rate else (rng.random() < 0.5 if cyc > 20 else 0)
+            ctx.set(dut.o.ready, ready)
+            take = valid and ctx.get(dut.has_credit)
+            ctx.set(dut.take_in, take)
+            w = pipe[0]
+            ctx.set(dut.w_en, w is not None)
+            ctx.set(dut.w_data, 0 if w is None else w)
+            if w is not None:
+                held += 1
+                first.setdefault(w, cyc)
+            if ctx.get(dut.o.valid) and ready:
+                got.append(ctx.get(dut.o.payload))
+                first[("out", got[-1])] = cyc
+                held -= 1
+            held_max[0] = max(held_max[0], held)
+            pipe = pipe[1:] + [len(sent) & 0xff if take else None]
+            if take:
+                sent.append(len(sent) & 0xff)
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    in_flight = len(sent) - len(got)
+    assert got == sent[:len(got)] and in_flight <= credits + delay
+    assert held_max[0] <= credits
+    # full rate at the end: one result per cycle once the credits circulate
+    tail = [first[("out", v)] for v in got[-50:]]
+    assert tail == list(range(tail[0], tail[0] + 50))
+
+
+@pytest.mark.parametrize("registered_read, output_register", [(False, False), (True, False),
+                                                               (True, True)])
+def test_latency_on_an_idle_fifo(registered_read, output_register):
+    dut = CreditFifo(8, credits=3, registered_read=registered_read, output_register=output_register)
+    seen = []
+
+    async def bench(ctx):
+        ctx.set(dut.o.ready, 1)
+        ctx.set(dut.take_in, 1)
+        ctx.set(dut.w_en, 1)
+        ctx.set(dut.w_data, 0x5a)
+        await ctx.tick()
+        ctx.set(dut.take_in, 0)
+        ctx.set(dut.w_en, 0)
+        for k in range(1, 6):
+            if ctx.get(dut.o.valid):
+                seen.append((k, ctx.get(dut.o.payload)))
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    # valid in exactly one cycle, `latency` cycles after the write's
+    assert seen == [(1 + int(registered_read) + int(output_register), 0x5a)]
+    assert dut.latency == seen[0][0]

@@ -340,6 +340,18 @@ def test_register_copies_equal_behavioural():
     _prove_equal(gold, gate, sequential=True)
 
 
+def test_register_copies_plain_keep_two_flip_flops_per_bit():
+    # the plain path (platform None): odd copies hold the complement, so synthesis keeps two
+    # flip-flops per bit where same-input copies would be merged into one (3 bits x 2, not 3)
+    gold, _ = _pair(lambda: _CopiesHarness())
+    with tempfile.TemporaryDirectory() as tmp:
+        Path(tmp, "gold.v").write_text(gold)
+        rc, log = _yosys("read_verilog gold.v; synth_ecp5 -top top; tee -o stat.txt stat", tmp)
+        assert rc == 0, log
+        stat = Path(tmp, "stat.txt").read_text()
+    assert int(re.search(r"(\d+)\s+TRELLIS_FF", stat).group(1)) == 6, stat
+
+
 def test_register_copies_rejects_bad_count():
     m = Module()
     m._MustUse__silence = True          # the module is discarded with the error

@@ -278,8 +278,9 @@ def test_toy_throughput_and_latency_equal_schedule(arch):
     gaps = np.diff(run.in_cycles)
     assert set(gaps.tolist()) == {plan.period}
     assert set(np.diff(run.out_cycles).tolist()) == {plan.period}
-    # latency = output start + 2 = the schedule's critical path + the output FIFO (write, read)
-    assert plan.latency == plan.output_node.start + 2
+    # latency = output start + 3 = the schedule's critical path + the output FIFO (write, read,
+    # output register)
+    assert plan.latency == plan.output_node.start + 3
     if arch == "serial":
         assert plan.period == 4
 
@@ -442,7 +443,7 @@ def test_puma_rtl_equals_model(arch, width, iterations, puma):
     # latency bound: depth x (slowest PE + its input conversion register) + every switch + FIFO
     n_switches = sum(1 for n in plan.nodes.values() if n.kind == "switch")
     assert plan.latency <= (plan.depth * (plan.pe_latency + plan.convert_stages)
-                            + n_switches * node_latency("switch", arch=plan.arch) + 2)
+                            + n_switches * node_latency("switch", arch=plan.arch) + 3)
 
 
 def _bound(width):
