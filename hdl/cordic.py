@@ -416,10 +416,6 @@ class _Emit:
         s1, s2 = e1[-1], e2[-1]
         return Mux(xneg, (s1 | z1) & (s2 | z2), ~s1 & ~s2)
 
-    def fold_all(self, x, y, z, f, mcode, prefix):
-        """Both fold stages combinationally (serial PE)."""
-        return self.fold2(self.fold(x, y, z, f, mcode, prefix), prefix + "2")
-
     def decode(self, st):
         return _Decode(self.cfg, st.get("f"), st.get("m"))
 
@@ -447,9 +443,6 @@ class _Emit:
         out["x"] = self.sig(signed(s.xw), f"{prefix}_x", st["x"] << st["s"])
         out["y"] = self.sig(signed(s.xw), f"{prefix}_y", st["y"] << st["s"])
         return out
-
-    def normalise_all(self, st, prefix):
-        return self.normalise2(self.normalise(st, prefix), prefix + "2")
 
     # one op with constant parameters (unrolled) ------------------------------------------------
     def op(self, op, st, prefix, zeros=(0, 0)):
@@ -578,11 +571,6 @@ class _Emit:
             bad = bad | (dec.vec & ovf(st["z"]))
             z_out = Mux(dec.vec, st["z"][:w].as_signed(), zero)
         return {"x": st["x"][:w].as_signed(), "y": y_out, "z": z_out, "invalid": st["inv"] | bad}
-
-    def output_all(self, st, prefix):
-        if "vectoring" in self.cfg.modes:
-            st = self.output(st, prefix)
-        return self.output3(self.output2(st, prefix + "2"), prefix + "3")
 
 
 class CordicPE(wiring.Component):
