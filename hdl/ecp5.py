@@ -367,8 +367,9 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     from the domain's reset, ``REGSET`` from ``init``), which Yosys does not merge.  Elsewhere
     (``platform`` None: simulation, and the serial PE's default, whose instances cost logic in
     context -- see :data:`hdl.cordic.CordicPE.SERIAL_CELL_INSTANCES`) the copies are plain
-    signals, the odd ones holding the complement: Yosys keeps two flip-flops per bit (``value``
-    and ``~value``) instead of one, and constants and unused copies still fold.  The same cycle
+    signals, the second half (``k >= copies / 2``) holding the complement: Yosys keeps two
+    flip-flops per bit (``value`` and ``~value``, each driving the users of one half) instead of
+    one, and constants and unused copies still fold.  The same cycle
     behaviour either way.
 
     Parameters
@@ -389,7 +390,7 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     list of Value
         The copies, shaped like ``value`` (``value`` itself, ``copies`` times, when it is a
         ``Const``: nothing to register, and Yosys keeps folding it): registers, or on the plain
-        path the odd ones a register read through an inverter.
+        path those of the second half a register read through an inverter.
     """
     if not isinstance(copies, int) or copies < 1:
         raise ValueError(f"register_copies copies must be an integer >= 1, not {copies!r}")
@@ -398,16 +399,18 @@ def register_copies(m, platform, value, copies, *, name, init=0):
         # a constant needs no register (and a TRELLIS_FF would hide it from Yosys' folding)
         return [value] * copies
     if not is_ecp5(platform):
-        # Odd copies hold the complement (init complemented too) and are read back through an
-        # inverter, which folds into the LUTs that use them: Yosys then keeps two flip-flops
-        # per bit (opt_merge merges flip-flops of the same input only), each driving half the
-        # groups -- per bit there are just two distinct inputs, value and ~value.
+        # The second half of the copies holds the complement (init complemented too), read back
+        # through an inverter that folds into the LUTs that use them: Yosys then keeps two
+        # flip-flops per bit (opt_merge merges flip-flops of the same input only) -- per bit
+        # there are just two distinct inputs, value and ~value.  Halves, not alternate copies:
+        # the copies of one half merge, and the users of copy k are next to those of k + 1
+        # (alternate copies merged into a flip-flop driving groups 0 and 2, either side of 1).
         width = len(value)
         ones = (1 << width) - 1
         init_bits = Const(init, value.shape()).value & ones
         out = []
         for k in range(copies):
-            inv = ones if k % 2 else 0
+            inv = ones if 2 * k >= copies else 0
             r = Signal(width, name=f"{name}_{k}_n" if inv else f"{name}_{k}", init=init_bits ^ inv,
                        attrs={"keep": 1})
             m.d.sync += r.eq(value ^ inv)

@@ -341,7 +341,7 @@ def test_register_copies_equal_behavioural():
 
 
 def test_register_copies_plain_keep_two_flip_flops_per_bit():
-    # the plain path (platform None): odd copies hold the complement, so synthesis keeps two
+    # the plain path (platform None): the second half of the copies holds the complement, so synthesis keeps two
     # flip-flops per bit where same-input copies would be merged into one (3 bits x 2, not 3)
     gold, _ = _pair(lambda: _CopiesHarness())
     with tempfile.TemporaryDirectory() as tmp:
