@@ -341,8 +341,8 @@ def test_register_copies_equal_behavioural():
 
 
 def test_register_copies_plain_keep_two_flip_flops_per_bit():
-    # the plain path (platform None): the second half of the copies holds the complement, so synthesis keeps two
-    # flip-flops per bit where same-input copies would be merged into one (3 bits x 2, not 3)
+    # the plain path (platform None): the second half of the copies holds the complement, so
+    # synthesis keeps two flip-flops per bit where same-input copies merge into one (3 x 2, not 3)
     gold, _ = _pair(lambda: _CopiesHarness())
     with tempfile.TemporaryDirectory() as tmp:
         Path(tmp, "gold.v").write_text(gold)
