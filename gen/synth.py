@@ -569,7 +569,9 @@ def synth_breakdown(out_dir, family, *, source="design.il", top="top", progress=
     # ``rename -hide w:*[*``: Amaranth names some wires like a bit of another (``\o[0]``, 24 bits
     # wide); Yosys 0.71's abc9 reintegration then asserts (``count_id(id) == 0``) when it maps such
     # a module on its own (found on the IK pipeline's delay lines).  Private names change no cell.
-    script = (f"read_rtlil {source}; rename -hide w:*[*; synth_{family} -top {top} -noflatten; "
+    script = (f"read_rtlil {source}; rename -hide w:*[*; "
+              f"{keep_registers_script(top, flatten=False)}"
+              f"synth_{family} -top {top} -noflatten; "
               f"tee -q -o breakdown_stat.json stat -json; tee -q -o breakdown_stat.txt stat; "
               f"select * %C; write_json -selected breakdown_hier.json; select -clear")
     prog.set("yosys (unflattened, for the breakdown): starting")
@@ -714,6 +716,22 @@ IO_MODES = ("auto", "direct", "shell")
 
 
 #: nextpnr options that :func:`synthesize` sets itself (from its own parameters or fixed).
+def keep_registers_script(top="top", flatten=True):
+    """Yosys commands that make every flip-flop driving a ``keep`` wire a ``keep`` cell.
+
+    Our registers with ``keep`` on their wire are copies meant to stay apart (the serial PE's
+    select copies, :func:`hdl.ecp5.register_copies`, the FIFO's ``o.valid`` pin copy, ...), but a
+    wire attribute does not stop ``opt_merge`` from merging flip-flops with the same input -- one
+    "copy" then drives every group.  A ``keep`` cell is not merged.  The design is processed,
+    flattened and constant-folded first (``opt_expr``, ``opt_dff``: copies with a constant input
+    become constants, before ``keep`` would pin them), without ``opt_merge``; the ``synth_*``
+    script that follows repeats those passes harmlessly.
+    """
+    return (f"hierarchy -top {top}; proc; " + ("flatten; " if flatten else "") +
+            "opt_expr; opt_clean; opt_dff; opt_expr; opt_clean; "
+            "setattr -set keep 1 w:* a:keep %i %ci1 t:$*dff* %i; ")
+
+
 NEXTPNR_OWN_OPTIONS = ("--json", "--freq", "--report", "--seed", "--router", "--threads",
                        "--timing-allow-fail", "--lpf-allow-unconstrained", "--85k", "--45k",
                        "--hx8k", "--package", "--log", "-l", "--textcfg", "--asc", "--pcf", "--lpf")
@@ -841,7 +859,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         # the same passes as amaranth.back.verilog (proc -nomux -norom; memory_collect), on a copy
         script = (f"read_rtlil {source}; design -save elaborated; proc -nomux -norom; memory_collect; "
                   f"write_verilog -norename {verilog}; design -load elaborated; "
-                  f"{synth_cmd} -json {netlist}; "
+                  f"{keep_registers_script()}{synth_cmd} -json {netlist}; "
                   f"tee -q -o {stat} stat -json; tee -q -o {Path(stat).with_suffix('.txt').name} stat")
         prog.set("yosys: starting")
         # the complete log from ``-l`` (see _run_tool), its stdout (truncated by yowasp) beside it

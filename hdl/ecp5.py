@@ -20,7 +20,9 @@ The platform marker :class:`ECP5Tech` is what :func:`gen.synth.synthesize` passe
 
 :func:`register_copies` gives registered copies of a value that synthesis keeps apart (one per group
 of users of a high-fan-out select): Yosys' ``opt_merge`` merges flip-flops with the same input even
-when their wires carry ``keep``, so on ECP5 each copy is a ``TRELLIS_FF`` primitive per bit.
+when their wires carry ``keep`` -- robocordic's flow marks such flip-flops ``keep``
+(:func:`gen.synth.keep_registers_script`) -- and with an ECP5 platform each copy is a ``TRELLIS_FF``
+primitive per bit.
 
 :func:`mux4` is a 4:1 multiplexer per bit as one slice's LUT4 pair and its ``PFUMX`` (ABC otherwise
 maps some bits as two LUT4s in series, with a routed hop between them).
@@ -361,16 +363,13 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     ``init``), that synthesis keeps as separate flip-flops.
 
     A select that drives many LUTs is registered in copies, each copy driving a group of them, so
-    that the placer can put each copy next to its group.  Written as plain signals, Yosys merges
-    the copies into one flip-flop (``opt_merge``; a ``keep`` attribute on the wires does not stop
-    it).  On ECP5 each bit of each copy is therefore a ``TRELLIS_FF`` instance (synchronous reset
-    from the domain's reset, ``REGSET`` from ``init``), which Yosys does not merge.  Elsewhere
-    (``platform`` None: simulation, and the serial PE's default, whose instances cost logic in
-    context -- see :data:`hdl.cordic.CordicPE.SERIAL_CELL_INSTANCES`) the copies are plain
-    signals, the second half (``k >= copies / 2``) holding the complement: Yosys keeps two
-    flip-flops per bit (``value`` and ``~value``, each driving the users of one half) instead of
-    one, and constants and unused copies still fold.  The same cycle
-    behaviour either way.
+    that the placer can put each copy next to its group.  Yosys' ``opt_merge`` merges flip-flops
+    with the same input even when their wires carry ``keep``; robocordic's synthesis flow
+    (:func:`gen.synth.keep_registers_script`) therefore makes every flip-flop of a ``keep`` wire a
+    ``keep`` cell, which keeps the plain copies apart (another Yosys flow needs the same
+    ``setattr``).  With an ECP5 ``platform`` each bit of each copy is a ``TRELLIS_FF`` instance
+    instead (synchronous reset from the domain's reset, ``REGSET`` from ``init``), kept apart in
+    any flow -- but also kept when unused or constant.  The same cycle behaviour either way.
 
     Parameters
     ----------
@@ -381,16 +380,15 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     copies : int
         Number of copies (>= 1).
     name : str
-        Copy ``k`` is the signal ``{name}_{k}`` (``{name}_{k}_n`` when it holds the complement).
+        Copy ``k`` is the signal ``{name}_{k}``.
     init : int
         Reset / initial value of every copy.
 
     Returns
     -------
-    list of Value
+    list of Signal
         The copies, shaped like ``value`` (``value`` itself, ``copies`` times, when it is a
-        ``Const``: nothing to register, and Yosys keeps folding it): registers, or on the plain
-        path those of the second half a register read through an inverter.
+        ``Const``: nothing to register, and Yosys keeps folding it).
     """
     if not isinstance(copies, int) or copies < 1:
         raise ValueError(f"register_copies copies must be an integer >= 1, not {copies!r}")
@@ -398,26 +396,11 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     if isinstance(value, Const):
         # a constant needs no register (and a TRELLIS_FF would hide it from Yosys' folding)
         return [value] * copies
-    if not is_ecp5(platform):
-        # The second half of the copies holds the complement (init complemented too), read back
-        # through an inverter that folds into the LUTs that use them: Yosys then keeps two
-        # flip-flops per bit (opt_merge merges flip-flops of the same input only) -- per bit
-        # there are just two distinct inputs, value and ~value.  Halves, not alternate copies:
-        # the copies of one half merge, and the users of copy k are next to those of k + 1
-        # (alternate copies merged into a flip-flop driving groups 0 and 2, either side of 1).
-        width = len(value)
-        ones = (1 << width) - 1
-        init_bits = Const(init, value.shape()).value & ones
-        out = []
-        for k in range(copies):
-            inv = ones if 2 * k >= copies else 0
-            r = Signal(width, name=f"{name}_{k}_n" if inv else f"{name}_{k}", init=init_bits ^ inv,
-                       attrs={"keep": 1})
-            m.d.sync += r.eq(value ^ inv)
-            out.append((r ^ inv) if inv else r)
-        return [o.as_signed() if value.shape().signed else o for o in out]
     regs = [Signal(value.shape(), name=f"{name}_{k}", init=init, attrs={"keep": 1})
             for k in range(copies)]
+    if not is_ecp5(platform):
+        m.d.sync += [r.eq(value) for r in regs]
+        return regs
     width = len(value)
     init_bits = Const(init, value.shape()).value & ((1 << width) - 1)
     for k, r in enumerate(regs):

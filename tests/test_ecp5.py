@@ -24,7 +24,7 @@ from amaranth.lib.wiring import In, Out
 
 from gen.emit import emit_verilog
 
-from gen.synth import _tool_path
+from gen.synth import _tool_path, keep_registers_script
 from hdl.cordic import CordicPE
 from hdl.cordic_config import CordicConfig
 from hdl.ecp5 import ECP5Tech, add_signed_const, add_sub, mult18, mux4, negate_if, register_copies
@@ -340,16 +340,18 @@ def test_register_copies_equal_behavioural():
     _prove_equal(gold, gate, sequential=True)
 
 
-def test_register_copies_plain_keep_two_flip_flops_per_bit():
-    # the plain path (platform None): the second half of the copies holds the complement, so
-    # synthesis keeps two flip-flops per bit where same-input copies merge into one (3 x 2, not 3)
+@pytest.mark.parametrize("marked", [False, True])
+def test_register_copies_plain_kept_apart_by_the_flow(marked):
+    # the plain copies (platform None): Yosys merges the flip-flops of the same input -- keep on
+    # the wires notwithstanding -- unless the flow's pre-pass makes them keep cells
     gold, _ = _pair(lambda: _CopiesHarness())
+    pre = keep_registers_script() if marked else ""
     with tempfile.TemporaryDirectory() as tmp:
         Path(tmp, "gold.v").write_text(gold)
-        rc, log = _yosys("read_verilog gold.v; synth_ecp5 -top top; tee -o stat.txt stat", tmp)
+        rc, log = _yosys(f"read_verilog gold.v; {pre}synth_ecp5 -top top; tee -o stat.txt stat", tmp)
         assert rc == 0, log
         stat = Path(tmp, "stat.txt").read_text()
-    assert int(re.search(r"(\d+)\s+TRELLIS_FF", stat).group(1)) == 6, stat
+    assert int(re.search(r"(\d+)\s+TRELLIS_FF", stat).group(1)) == (9 if marked else 3), stat
 
 
 def test_register_copies_rejects_bad_count():
