@@ -271,7 +271,7 @@ class _Emit:
         return sg
 
     # fold: range reduction + domain checks, as two stages of one carry chain each -----------------
-    def fold(self, x, y, z, f, mcode, prefix, split=False, copies=False):
+    def fold(self, x, y, z, f, mcode, prefix, split=False):
         """Stage 1: every comparison on the raw inputs (in parallel), and a*x for the hyperbolic
         vectoring check.  Equivalent, exactly, to checking the folded values (see the model).
 
@@ -294,11 +294,6 @@ class _Emit:
             for key, val in (("c_big", big), ("c_small", small), ("c_negv", negv),
                              ("c_ypos", ~y[-1])):
                 st[key] = self.sig(1, f"{prefix}_{key}", val)
-            if copies:
-                # (fold12) one register pair per negation chain and one for z's pre-add, so that
-                # each sits next to what it drives (registers named c_*_y, c_*_z are kept)
-                for key in ("c_big_y", "c_small_y", "c_big_z", "c_small_z"):
-                    st[key] = st[key[:-2]]
             return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
         self._fold_flip(st, big, small, negv, circ, ~y[-1], prefix)
         return self._fold_checks(st, dec, x, y, X, Y, Z, f, mcode, prefix)
@@ -321,10 +316,10 @@ class _Emit:
         low = s.guard - s.prescale                     # the raw inputs' zero guard bits
         out["x"] = negate_if(self.m, self.platform, st["x"], st["c_big"], st["c_small"],
                              width=s.xw, name=f"{prefix}_x", zero_lsbs=low)
-        out["y"] = negate_if(self.m, self.platform, st["y"], st["c_big_y"], st["c_small_y"],
+        out["y"] = negate_if(self.m, self.platform, st["y"], st["c_big"], st["c_small"],
                              width=s.xw, name=f"{prefix}_y", zero_lsbs=low)
-        out["z"] = add_signed_const(self.m, self.platform, st["z"], s.pi_q, st["c_big_z"],
-                                    st["c_small_z"], width=s.zw, name=f"{prefix}_z")
+        out["z"] = add_signed_const(self.m, self.platform, st["z"], s.pi_q, st["c_big"],
+                                    st["c_small"], width=s.zw, name=f"{prefix}_z")
         return out
 
     def _fold_flip(self, st, big, small, negv, circ, ypos, prefix):
@@ -646,8 +641,7 @@ class CordicPE(wiring.Component):
             pre = f"st{k}"
             done = {}                # values that are registers already (the DSP products)
             if stage == "fold":
-                st = em.fold(p.x, p.y, p.z, f, mc, pre, split=s.stages[1] in ("fold1b", "fold12"),
-                             copies=s.stages[1] == "fold12")
+                st = em.fold(p.x, p.y, p.z, f, mc, pre, split=s.stages[1] in ("fold1b", "fold12"))
             elif stage == "fold12":
                 st = em.fold12(st, pre)
             elif stage in ("fold1b", "fold2", "normalise", "normalise2", "output", "output2"):
@@ -694,9 +688,7 @@ class CordicPE(wiring.Component):
                         continue
                     # data registers without reset (only the valid bits need one; reset-less
                     # registers also feed the DSP operand registers directly)
-                    keep = key.startswith("c_") and key.endswith(("_y", "_z"))    # copies
-                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True,
-                               attrs={"keep": 1} if keep else {})
+                    r = Signal(val.shape(), name=f"{pre}_r_{key}", reset_less=True)
                     m.d.sync += r.eq(val)
                     regs[key] = r
             st, valid_prev = regs, v
