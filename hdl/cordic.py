@@ -66,8 +66,14 @@ def _term(v, s, rounding):
     return t, rbit
 
 
-#: Largest number of shifter bits one copy of a registered select drives (the serial PE).
-_SELECT_FANOUT = 12
+#: Largest number of shifter bits one copy of a registered select drives (the serial PE).  64:
+#: one copy (the widest serial datapath is 38 bits).  Measured in the serial IK pipeline (session 7,
+#: ECP5-85, router2, seed 1): copies of 12 bits each, kept apart (gen.synth marks the flip-flops of
+#: keep wires keep), 41,910 cells and 111.1 / 109.5 MHz (default / --placer-heap-timingweight 40),
+#: ~300-350 endpoints slower than 6.67 ns; the same copies merged by Yosys into one flip-flop (as
+#: before the flow kept them apart), 40,988 cells and 125.1 / 124.5 MHz, ~180-280 endpoints.  The
+#: extra flip-flops spread the PE's loop more than the shorter select nets gain.
+_SELECT_FANOUT = 64
 
 
 def _fanout_copies(width):
