@@ -715,12 +715,11 @@ def _check_name(name):
 IO_MODES = ("auto", "direct", "shell")
 
 
-#: nextpnr options that :func:`synthesize` sets itself (from its own parameters or fixed).
 def keep_registers_script(top="top", flatten=True):
     """Yosys commands that make every flip-flop driving a ``keep`` wire a ``keep`` cell.
 
-    Our registers with ``keep`` on their wire are copies meant to stay apart (the serial PE's
-    select copies, :func:`hdl.ecp5.register_copies`, the FIFO's ``o.valid`` pin copy, ...), but a
+    Our registers with ``keep`` on their wire are copies meant to stay apart
+    (:func:`hdl.ecp5.register_copies`, the output FIFO's ``o.valid`` pin copy), but a
     wire attribute does not stop ``opt_merge`` from merging flip-flops with the same input -- one
     "copy" then drives every group.  A ``keep`` cell is not merged.  The design is processed,
     flattened and constant-folded first (``opt_expr``, ``opt_dff``: copies with a constant input
@@ -732,6 +731,7 @@ def keep_registers_script(top="top", flatten=True):
             "setattr -set keep 1 w:* a:keep %i %ci1 t:$*dff* %i; ")
 
 
+#: nextpnr options that :func:`synthesize` sets itself (from its own parameters or fixed).
 NEXTPNR_OWN_OPTIONS = ("--json", "--freq", "--report", "--seed", "--router", "--threads",
                        "--timing-allow-fail", "--lpf-allow-unconstrained", "--85k", "--45k",
                        "--hx8k", "--package", "--log", "-l", "--textcfg", "--asc", "--pcf", "--lpf")

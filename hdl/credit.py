@@ -144,11 +144,11 @@ class CreditFifo(wiring.Component):
             return m
         rd = mem.read_port(domain="sync", transparent_for=())
         out_valid = Signal(name="out_valid")
-        # o.valid from a copy of out_valid: the copy sits at the pin, the original near the
-        # pointer and credit logic it feeds ("keep": Yosys would merge the two)
-        out_valid_pin = Signal(name="out_valid_pin", attrs={"keep": 1})
         m.d.comb += [rd.addr.eq(rp), rd.en.eq(read)]
         if not self.output_register:
+            # o.valid from a copy of out_valid: the copy sits at the pin, the original near the
+            # pointer and credit logic it feeds ("keep": gen.synth keeps the two apart)
+            out_valid_pin = Signal(name="out_valid_pin", attrs={"keep": 1})
             m.d.comb += [read.eq(nonempty & (~out_valid | self.o.ready)),
                          self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd.data)]
             with m.If(read):
