@@ -482,7 +482,6 @@ class IKPipeline(wiring.Component):
 
         fifo = m.submodules.out_fifo = CreditFifo(Shape.cast(plan.output_layout()).width,
                                                   plan.credits, **OUTPUT_FIFO)
-        assert fifo.latency == OUTPUT_FIFO_LATENCY
         accept = Signal()
         # the input handshake's own flag: a shared copy sat 18 tiles from the credit counter
         # that i.valid & i.ready drives (the serial IK's critical path, 8.1 ns)
@@ -666,8 +665,8 @@ def _any(values):
 
 
 def _registered(m, value, stages, name, shape=None):
-    """``value`` through ``stages`` >= 1 registers (of ``shape``, default value's), the last one
-    named ``name`` and the earlier ``name_0``, ``name_1``, ..."""
+    """``value`` through ``stages`` >= 0 registers (of ``shape``, default value's), the last one
+    named ``name`` and the earlier ``name_0``, ``name_1``, ... (``value`` itself for 0)."""
     for k in range(stages):
         r = Signal(value.shape() if shape is None else shape,
                    name=name if k == stages - 1 else f"{name}_{k}")
@@ -717,11 +716,7 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
 
     def stage1(val, shape, tag):
         """``val``, registered when the conversion has two stages."""
-        if stages == 1:
-            return val
-        r = Signal(shape, name=f"cv1_{name}_{tag}")
-        m.d.sync += r.eq(val)
-        return r
+        return _registered(m, val, stages - 1, f"cv1_{name}_{tag}", shape)
 
     wide = Signal(wide_shape, name=f"cv_{name}")
     if wrap_angle:

@@ -56,6 +56,10 @@ def test_holds_every_credited_result_in_order():
     assert got == [10, 11, 12, 13, 14]
 
 
+#: (registered_read, output_register): the three forms of the FIFO
+FIFO_FORMS = [(False, False), (True, False), (True, True)]
+
+
 @pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
 def test_output_register_needs_registered_read():
     with pytest.raises(ValueError, match="output_register needs registered_read=True") as refused:
@@ -64,21 +68,19 @@ def test_output_register_needs_registered_read():
     gc.collect()
 
 
-@pytest.mark.parametrize("registered_read, output_register", [(False, False), (True, False),
-                                                               (True, True)])
+@pytest.mark.parametrize("registered_read, output_register", FIFO_FORMS)
 def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_register):
     """A never-stalling pipeline of ``delay`` cycles in front of the FIFO, random input valid and
     output ready: every accepted sample comes out once, in order, and the FIFO never has to
-    refuse a write (the model counts what it holds: at most ``credits``, the memory's depth).
-    On an idle FIFO a result is valid ``latency`` cycles after its write, and with the sink
-    always ready the credits keep the pipeline at full rate."""
+    refuse a write (the model counts what it holds: at most ``credits``, the memory's depth);
+    with source and sink never stalling the credits keep the pipeline at full rate."""
     delay = 6
     # the credit rule for this pipeline's latency: the full rate at the end needs all of them
     credits = credits_for(delay + fifo_latency(registered_read, output_register))
     dut = CreditFifo(8, credits=credits, registered_read=registered_read,
                      output_register=output_register)
     rng = random.Random(7)
-    got, sent, held_max, first = [], [], [0], {}
+    got, got_cycles, sent, held_max = [], [], [], [0]
 
     async def bench(ctx):
         pipe = [None] * delay                   # pipe[0]: written into the FIFO this cycle
@@ -95,10 +97,9 @@ def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_regi
             ctx.set(dut.w_data, 0 if w is None else w)
             if w is not None:
                 held += 1
-                first.setdefault(w, cyc)
             if ctx.get(dut.o.valid) and ready:
                 got.append(ctx.get(dut.o.payload))
-                first[("out", got[-1])] = cyc
+                got_cycles.append(cyc)
                 held -= 1
             held_max[0] = max(held_max[0], held)
             pipe = pipe[1:] + [len(sent) & 0xff if take else None]
@@ -114,12 +115,11 @@ def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_regi
     assert got == sent[:len(got)] and in_flight <= credits + delay
     assert held_max[0] <= credits
     # full rate at the end: one result per cycle once the credits circulate
-    tail = [first[("out", v)] for v in got[-50:]]
+    tail = got_cycles[-50:]
     assert tail == list(range(tail[0], tail[0] + 50))
 
 
-@pytest.mark.parametrize("registered_read, output_register", [(False, False), (True, False),
-                                                               (True, True)])
+@pytest.mark.parametrize("registered_read, output_register", FIFO_FORMS)
 def test_latency_on_an_idle_fifo(registered_read, output_register):
     dut = CreditFifo(8, credits=3, registered_read=registered_read, output_register=output_register)
     seen = []
