@@ -47,6 +47,9 @@ OPTIONS = {
     "hyperbolic-extension": ("hyperbolic_extension", int, None,
                              "negative-index hyperbolic iterations (0 or 1: |z| <= 2.09, "
                              "|y/x| <= 31/32)"),
+    "threads": ("threads", int, None,
+                "serial: samples in flight, 1 or 2 (2: C-slowed PE, each sample 2x the cycles, "
+                "a higher clock for more logic)"),
     "flow-control": ("flow_control", str, True,
                      "unrolled back-pressure: credit (output FIFO, no clock enable), stall (global "
                      "clock enable) or none (always-ready streams)"),
@@ -154,4 +157,5 @@ def config_summary(config):
                config.architecture == "unrolled" and config.stages_per_register != 1 else "")
             + ("" if config.correction else ", no residual correction")
             + (f", hyperbolic extension {config.hyperbolic_extension}"
-               if config.hyperbolic_extension else ""))
+               if config.hyperbolic_extension else "")
+            + (f", {config.threads} threads" if config.threads != 1 else ""))

@@ -30,6 +30,7 @@ from amaranth.lib.wiring import In, Out
 
 from hdl.cordic_config import FUNCTION_CODE
 from hdl.credit import CreditFifo, comb_read_fits, credits_for
+from hdl.cslow import CSlowModule
 from hdl.ecp5 import MULT18_BITS, add_signed_const, add_sub, is_ecp5, mult18, mux4, negate_if, register_copies
 from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
@@ -753,8 +754,13 @@ class CordicPE(wiring.Component):
         The control is one-hot (a flip-flop per state); every clock enable and load select of
         the datapath is a flip-flop set a cycle ahead, or one LUT of flip-flops.
         """
-        m = Module()
         cfg, s = self.config, self.config.schedule
+        threads = cfg.threads
+        if threads > 1 and self.serial_cell_instances:
+            raise ValueError("CordicPE serial_cell_instances needs threads=1 (cell instances "
+                             "cannot be C-slowed)")
+        # every register of the PE through the C-slow wrapper (threads = 1: plain registers)
+        m = CSlowModule(Module(), threads)
         em = _Emit(m, cfg)
         p = self.i.payload
         rnd = cfg.rounding
@@ -881,19 +887,28 @@ class CordicPE(wiring.Component):
         # one register instead of every term bit.  Elsewhere a LUT would sit in front of the
         # chain: the term is registered XORed with the direction.
         tech = is_ecp5(platform) or self.serial_sub_in_adder
+        # With two threads the adders run a cycle early, on the registers' next values, and end
+        # in a register (CSlowModule.retimed): the same sums in the same cycles, and the loop
+        # through the adder and the select after it gets a register in the middle.
         if tech:
             a_sub = Signal(name="a_sub")
             # behavioural off ECP5 (serial_sub_in_adder: the tests simulate this structure)
-            total_sum = add_sub(m, platform, a_base, a_t, sub=a_sub, cin=a_r, width=xw, name="sum")
+            total_sum = m.retimed(lambda b, t, d, r: add_sub(m, platform, b, t, sub=d, cin=r,
+                                                             width=xw, name="sum"),
+                                  a_base, a_t, a_sub, a_r, name="sum_q")
         else:
-            total_sum = em.sig(signed(xw), "sum", a_base + a_t + a_r)
+            total_sum = m.retimed(lambda b, t, r: em.sig(signed(xw), "sum", b + t + r),
+                                  a_base, a_t, a_r, name="sum_q")
         if tech:
             # the angle arrives raw with its enable (the z update slot) and direction registered:
             # enable and direction inside the carry cells, no LUT level after the angle ROM
             a_zen = Signal(name="a_zen")
-            z_sum = add_sub(m, platform, R["z"], a_angle, sub=a_zc, en=a_zen, width=zw, name="z_sum")
+            z_sum = m.retimed(lambda z, a, d, e: add_sub(m, platform, z, a, sub=d, en=e, width=zw,
+                                                         name="z_sum"),
+                              R["z"], a_angle, a_zc, a_zen, name="z_sum_q")
         else:
-            z_sum = em.sig(signed(zw), "z_sum", R["z"] + a_angle + a_zc)
+            z_sum = m.retimed(lambda z, a, c: em.sig(signed(zw), "z_sum", z + a + c),
+                              R["z"], a_angle, a_zc, name="z_sum_q")
         wx, wy = a_wx, a_wy
         # the values the registers hold at the end of this cycle
         xn = em.sig(signed(xw), "x_after", Mux(wx, total_sum, R["x"]))
@@ -971,8 +986,10 @@ class CordicPE(wiring.Component):
                 mag = Mux(two, vx << 1, vx)
                 mag = Cat(mag, mag[-1].replicate(pw - len(mag)))        # sign-extended to pw
                 m.d.sync += dv.eq(mag)
-                acc_sum = add_sub(m, platform, (acc << 2)[:pw].as_signed(), dv,
-                                  sub=dneg, en=den, width=pw, name=f"corr_sum_{name}")
+                acc_sum = m.retimed(
+                    lambda a, d, n, e, name=name: add_sub(m, platform, (a << 2)[:pw].as_signed(), d,
+                                                          sub=n, en=e, width=pw, name=f"corr_sum_{name}"),
+                    acc, dv, dneg, den, name=f"corr_sum_{name}_q")
                 with m.If(acc_clear):
                     m.d.sync += acc.eq(0)
                 with m.Elif(acc_step):
@@ -1214,7 +1231,11 @@ class CordicPE(wiring.Component):
         pre = {"FOLD1": "IDLE", "FOLD2": "FOLD1", "NORM1": "FOLD2", "NORM2": "NORM1",
                "NORM3": "NORM2", "PRIME": "NORM3" if s.normalise else "FOLD2",
                "DRAIN": "RUN", "OUT2": "DRAIN"}
-        can_take = st["IDLE"] | (st["HOLD"] & self.o.ready)
+        # the output handshake as this thread sees it: with two threads a result leaves only when
+        # it is the older one in flight (results in the order the samples came)
+        mine = self._serial_order(m, st) if threads > 1 else Const(1, 1)
+        o_ready = self.o.ready & mine
+        can_take = st["IDLE"] | (st["HOLD"] & o_ready)
         take = can_take & self.i.valid
         # run_last: the RUN cycle whose shift stage holds the last slot's successor (sc = nslots
         # + 2), registered from sc a cycle before
@@ -1222,14 +1243,14 @@ class CordicPE(wiring.Component):
         m.d.sync += run_last.eq(run & (sc == nslots + 1))
         nxt = {"IDLE": can_take & ~self.i.valid, "FOLD1": take,
                "RUN": st["PRIME"] | (run & ~run_last), "DRAIN": run & run_last,
-               "HOLD": st["OUT2"] | (st["HOLD"] & ~self.o.ready)}
+               "HOLD": st["OUT2"] | (st["HOLD"] & ~o_ready)}
         for k in states:
             if k not in nxt:
                 nxt[k] = st[pre[k]]
             m.d.sync += st[k].eq(nxt[k])
         if nslots < 2:
             raise ValueError("internal: the serial PE needs at least two slots")
-        m.d.comb += [self.i.ready.eq(can_take), self.o.valid.eq(st["HOLD"])]
+        m.d.comb += [self.i.ready.eq(can_take), self.o.valid.eq(st["HOLD"] & mine)]
         if runtime_f or cfg.mode == "runtime":
             with m.If(take):
                 if runtime_f:
@@ -1281,7 +1302,29 @@ class CordicPE(wiring.Component):
         with m.If(st["OUT2"]):
             m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
                          self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"])]
-        return m
+        m.close()
+        return m.raw
+
+    def _serial_order(self, m, st):
+        """Two threads (``m`` a :class:`hdl.cslow.CSlowModule`): the flag "this cycle's thread
+        holds the older sample in flight", from a register of its own (outside the rings) that
+        names the thread of the oldest sample.  A thread's result leaves only with it set; a
+        thread takes a new sample whenever it is idle (the new one is the younger)."""
+        raw = m.raw
+        thread = Signal(name="thread")                    # whose cycle it is (t mod 2)
+        oldest = Signal(name="oldest_thread")
+        raw.d.sync += thread.eq(~thread)
+        mine = Signal(name="thread_is_oldest")
+        raw.d.comb += mine.eq(oldest == thread)
+        other_busy = ~m.early(st["IDLE"])                 # the other thread's state, this cycle
+        leaves = st["HOLD"] & self.o.ready & mine
+        enters = self.i.valid & self.i.ready
+        with raw.If(leaves):
+            # the other thread's sample (if any) is now the oldest, else this thread's new one
+            raw.d.sync += oldest.eq(Mux(other_busy, ~thread, thread))
+        with raw.Elif(enters & ~other_busy):
+            raw.d.sync += oldest.eq(thread)
+        return mine
 
     def _serial_fold(self, m, em, raw, dec, platform=None):
         """The fold of :meth:`_Emit.fold` / :meth:`_Emit.fold2` (the same values, see the model)

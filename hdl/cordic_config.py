@@ -115,6 +115,14 @@ class CordicConfig:
         Rotation mode: after the micro-rotations, rotate by the residual angle z_n to first order
         (``x -= m z_n y``, ``y += z_n x``, two small multipliers of ~8 x 12 bits), removing the
         ``A * 2^-(iterations-1)`` residual term from the error (about 1 LSB at 24 bits).
+    threads : int
+        Serial only: samples in flight, 1 or 2.  With 2 the PE is C-slowed (:mod:`hdl.cslow`):
+        two samples interleaved cycle by cycle, every register of the PE twice (a ring), the
+        adders' results registered (the loop adder -> shift operand / next base, one cycle with
+        one thread, gets a register in the middle).  Each sample takes ``2 L`` cycles
+        (:attr:`latency`, ``L`` the one-thread latency) and the PE takes a sample every ``L``
+        cycles on average (:attr:`period`): the same samples per cycle at a higher clock, for
+        about 40 % more logic.  Results leave in the order the samples came.
     """
 
     width: int = 24
@@ -130,6 +138,7 @@ class CordicConfig:
     correction: bool = True
     hyperbolic_extension: int = 0
     flow_control: str = "credit"
+    threads: int = 1
 
     def __post_init__(self):
         _check_int("width", self.width, 8, 40)
@@ -150,6 +159,10 @@ class CordicConfig:
         if self.flow_control == "none" and self.architecture != "unrolled":
             raise ValueError("CordicConfig flow_control='none' needs architecture='unrolled' (a serial PE "
                              "cannot accept a sample every cycle); use 'credit' or 'stall'")
+        _check_int("threads", self.threads, 1, 2)
+        if self.threads != 1 and self.architecture != "serial":
+            raise ValueError(f"CordicConfig threads={self.threads} needs architecture='serial' (an "
+                             "unrolled PE takes a sample every cycle already); use threads=1")
         if not isinstance(self.correction, bool):
             raise ValueError(f"CordicConfig correction must be True or False, not {self.correction!r}")
 
@@ -201,7 +214,8 @@ class CordicConfig:
 
     @property
     def period(self):
-        """Clock cycles between accepted samples at full rate (1 unrolled, ops + 2 serial)."""
+        """Clock cycles between accepted samples at full rate (1 unrolled, ops + 2 serial; with
+        ``threads = 2`` the average: the two threads take one sample each per ``latency``)."""
         return self.schedule.period
 
     def gain(self, function=None):

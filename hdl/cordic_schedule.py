@@ -660,8 +660,9 @@ def _assemble(config, guard, zguard):
             sched.latency += 1
         sched.period = 1
     else:
-        sched.latency = serial_latency(sched)
-        sched.period = sched.latency
+        # threads = 2 (hdl.cslow): each sample steps every other cycle, two at a time
+        sched.period = serial_latency(sched)
+        sched.latency = config.threads * sched.period
     return sched
 
 
@@ -774,7 +775,8 @@ def serial_slots(ops, functions, normalise=False, y_out=True):
 
 
 def serial_latency(sched):
-    """Cycles from input handshake to output valid of the word-serial PE (= its period).
+    """Cycles from input handshake to output valid of the one-thread word-serial PE (= its period;
+    ``threads = 2``: the period, the latency twice this).
 
     accept (raw inputs registered), fold stage 1 (comparisons, z +- pi, -x, -y registered), fold
     stage 2 (x, y, z loaded), [normalise: OR of the magnitudes, leading-zero count, shift x],

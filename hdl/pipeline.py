@@ -836,6 +836,10 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                                      fmt=dst, buffer=int(buffer[(name, port)]), wrap_angle=wrap)
         new.operands = operands
         resolved[name] = new
+    if any(n.kind == "ccm" and n.config.threads > 1 for n in resolved.values()) and period % 2 == 0:
+        # two-thread PEs (hdl.cslow): thread t mod 2 owns cycle t, so consecutive poses must
+        # arrive in cycles of either parity -- an odd period
+        period += 1
     plan = PipelinePlan(arch=arch, width=width, period=period, nodes=resolved,
                         input_formats=dict(input_formats), output_names=tuple(output_names),
                         output_formats=out_fmt, memory_threshold=memory_threshold,

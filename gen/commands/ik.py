@@ -58,9 +58,16 @@ def plan_from_args(args, *, arch=None, width=None):
     """The :class:`hdl.pipeline.PipelinePlan` described by parsed options."""
     from gen.cordic_options import config_from_args
     from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+    arch = arch or getattr(args, "arch", None) or "unrolled"
     if hasattr(args, "cordic_width"):
-        # frac is chosen per node (gen.ik_formats); W - 3 here only passes validation
-        overrides = {"frac": (width or args.cordic_width) - 3}
+        threads = getattr(args, "cordic_threads", 1)
+        if threads != 1 and arch != "serial":
+            raise CliError(f"--threads {threads} needs --arch serial (an unrolled PE takes a pose "
+                           "every cycle already)")
+        # frac is chosen per node (gen.ik_formats); W - 3 here only passes validation; the
+        # architecture is the pipeline's (pe_config sets it per node as well)
+        overrides = {"frac": (width or args.cordic_width) - 3,
+                     "architecture": "serial" if arch == "serial" else "unrolled"}
         if width is not None:
             overrides["width"] = width
         base = config_from_args(args, **overrides)
@@ -73,8 +80,7 @@ def plan_from_args(args, *, arch=None, width=None):
     if thr is not None and thr < 2:
         raise CliError(f"--memory-threshold must be 0 (never) or >= 2, not {thr}")
     return build_ik_plan(getattr(args, "robot", "puma560") or "puma560",
-                         arch=arch or getattr(args, "arch", None) or "unrolled",
-                         base_config=base, memory_threshold=thr)
+                         arch=arch, base_config=base, memory_threshold=thr)
 
 
 def _payloads(inputs):
