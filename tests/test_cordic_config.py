@@ -18,7 +18,7 @@ from hdl.cordic_schedule import hyperbolic_repeats
     ("stages_per_register", 9, "1..8"), ("compensation", "lut", "'none'"),
     ("rounding", "even", "'nearest'"), ("width", True, "8..40"), ("correction", 1, "True"),
     ("hyperbolic_extension", 2, "0..1"), ("hyperbolic_extension", -1, "0..1"),
-    ("flow_control", "axi", "'credit'"),
+    ("flow_control", "axi", "'credit'"), ("threads", 3, "1..2"), ("threads", 0, "1..2"),
 ])
 def test_invalid_parameter_raises_naming_field(field, value, allowed):
     with pytest.raises(ValueError) as err:
@@ -48,6 +48,11 @@ def test_auto_iterations():
 def test_flow_control_none_needs_unrolled():
     with pytest.raises(ValueError, match="flow_control='none' needs architecture='unrolled'"):
         CordicConfig(architecture="serial", flow_control="none")
+
+
+def test_two_threads_need_serial():
+    with pytest.raises(ValueError, match="threads=2 needs architecture='serial'"):
+        CordicConfig(threads=2)
 
 
 def test_replace_validates():
@@ -126,6 +131,10 @@ def test_latency_and_period_formulas():
     # vectoring: no correction, normalisation 3 cycles, only x is rounded in the loop
     serv = base.replace(mode="vectoring", architecture="serial")
     assert serv.period == serv.latency == 1 + 2 + 3 + 1 + (2 * 24 + 1) + 1 + 1
+    # two threads (C-slowed): each sample steps every other cycle, two in flight
+    for one in (ser, serv):
+        two = one.replace(threads=2)
+        assert two.latency == 2 * one.latency and two.period == one.period
 
 
 def test_guard_resolution_and_widths():

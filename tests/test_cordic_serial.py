@@ -102,6 +102,48 @@ def test_24bit_pe_back_to_back_matches_model(kw):
     assert set(np.diff(run.in_cycles)) == {cfg.period}
 
 
+# (config, the ECP5 structure with the direction in the adder or the portable one)
+THREAD_CONFIGS = [(dict(), False), (dict(mode="vectoring"), True),
+                  (dict(width=12, frac=8, iterations=12, function="runtime", mode="runtime"), True),
+                  (dict(width=12, frac=8, iterations=12, function="linear"), False),
+                  (dict(width=12, frac=8, iterations=12, function="hyperbolic", mode="runtime",
+                        hyperbolic_extension=1, compensation="interleaved"), True)]
+
+
+@pytest.mark.parametrize("kw,sub_in_adder", THREAD_CONFIGS,
+                         ids=lambda v: "-".join(map(str, v.values())) or "default"
+                         if isinstance(v, dict) else ("adder" if v else "shift"))
+def test_two_thread_pe_matches_model(kw, sub_in_adder):
+    """threads=2: the same results as the model, in input order, under random valid / ready and
+    back to back; back to back two samples enter a cycle apart, then one per thread every
+    ``latency`` cycles, each ``latency = 2 L`` cycles in the PE."""
+    cfg = CordicConfig(architecture="serial", threads=2, **kw)
+    one = cfg.replace(threads=1)
+    x, y, z = _inputs(cfg, 12, seed=11)
+    sel = {}
+    rng = np.random.default_rng(5)
+    if cfg.function == "runtime":
+        sel["function"] = rng.integers(0, 4, x.size)
+    if cfg.mode == "runtime":
+        sel["mode"] = rng.integers(0, 2, x.size)
+    inputs = [{"x": int(a), "y": int(b), "z": int(c), **{k: int(v[i]) for k, v in sel.items()}}
+              for i, (a, b, c) in enumerate(zip(x, y, z))]
+    ref = cordic_model(cfg, x, y, z, **sel)
+    for probs in ((1.0, 1.0), (0.7, 0.4)):
+        pe = CordicPE(cfg)
+        pe.serial_sub_in_adder = sub_in_adder
+        run = run_stream(pe, inputs, in_valid_prob=probs[0], out_ready_prob=probs[1], seed=4)
+        for name, r in zip(("x", "y", "z", "invalid"), ref):
+            got = run.column(name)
+            bad = np.nonzero(got != r.astype(np.int64))[0]
+            assert bad.size == 0, (kw, probs, name, inputs[bad[0]], got[bad[0]], r[bad[0]])
+        assert min(run.latencies) == cfg.latency == 2 * one.latency
+        if probs == (1.0, 1.0):
+            assert set(run.latencies) == {cfg.latency}
+            gaps = np.diff(run.in_cycles).tolist()
+            assert gaps == [1, cfg.latency - 1] * (len(gaps) // 2) + [1] * (len(gaps) % 2)
+
+
 def test_cycle_counts_of_the_default_pes():
     """Cycles per sample of the 24-bit PEs: accept 1, fold 2, [normalise 3], first operand 1, one
     per slot, drain 1, output 1 -- the figures docs/cordic.md quotes."""

@@ -388,10 +388,11 @@ def test_real_pe_toy_rtl_equals_model(arch):
 
 # --- the PUMA IK pipeline from the task graph --------------------------------------------------
 
-def _puma_plan(arch, width=24, iterations=None):
+def _puma_plan(arch, width=24, iterations=None, threads=1):
     from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     from hdl.cordic_config import CordicConfig
-    base = CordicConfig(width=width, frac=width - 3, iterations=iterations or width)
+    base = CordicConfig(width=width, frac=width - 3, iterations=iterations or width,
+                        architecture="serial" if arch == "serial" else "unrolled", threads=threads)
     return build_ik_plan("puma560", arch=arch, base_config=base,
                          memory_threshold=DEFAULT_MEMORY_THRESHOLD)
 
@@ -409,13 +410,19 @@ def _poses(puma, n, seed, nonsingular=0.1):
 
 # Reduced iteration counts keep the Python simulation short (building the simulator for the
 # unrolled design dominates: ~25 s on a loaded 2-core machine); the structure is the full one.
-@pytest.mark.parametrize("arch,width,iterations", [("unrolled", 16, 8), ("serial", 16, 8),
-                                                   ("serial", 20, 12)])
-def test_puma_rtl_equals_model(arch, width, iterations, puma):
+@pytest.mark.parametrize("arch,width,iterations,threads", [
+    ("unrolled", 16, 8, 1), ("serial", 16, 8, 1), ("serial", 20, 12, 1), ("serial", 16, 8, 2)])
+def test_puma_rtl_equals_model(arch, width, iterations, threads, puma):
     """RTL == bit-exact pipeline model on reachable and unreachable poses, with output stalls
-    (nothing lost); latency and period measured before the first stall equal the plan's."""
+    (nothing lost); latency and period measured before the first stall equal the plan's (two-
+    thread PEs: an odd period, each PE's latency twice the one-thread PE's)."""
     from sim.bitexact.pipeline import encode_poses
-    plan = _puma_plan(arch, width, iterations)
+    plan = _puma_plan(arch, width, iterations, threads)
+    if threads > 1:
+        one = _puma_plan(arch, width, iterations)
+        assert plan.period % 2 == 1 and plan.period in (one.period, one.period + 1)
+        assert all(n.config.latency == 2 * o.config.latency
+                   for n, o in zip(plan.ccms, one.ccms))
     q, T, configs = _poses(puma, 5, seed=width)
     far = T[:2].copy()
     p = far[:, :3, 3]                               # 1.5 m from the base: beyond reach, and

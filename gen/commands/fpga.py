@@ -108,7 +108,7 @@ def _ik_each_pe(args, extra):
     print(f"synth: the {len(types)} PE types of the IK pipeline ({plan.arch}, {plan.width}-bit) "
           f"on {args.target}, each alone (I/O {io})")
     for k, (cfg, names) in enumerate(types.items()):
-        tag = f"ik-{plan.arch}-w{plan.width}-pe{k}" + _flow_tag(args, extra)
+        tag = f"ik-{plan.arch}-w{plan.width}{_threads_tag(plan)}-pe{k}" + _flow_tag(args, extra)
         try:
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
                            seed=args.seed, progress=not args.quiet, io=io, router=args.router,
@@ -117,7 +117,8 @@ def _ik_each_pe(args, extra):
             raise CliError(str(exc)) from None
         rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
                      "iterations": cfg.iterations, "hyperbolic_extension": cfg.hyperbolic_extension,
-                     "latency": cfg.latency, "period": cfg.period, "ccms": names,
+                     "threads": cfg.threads, "latency": cfg.latency, "period": cfg.period,
+                     "ccms": names,
                      "cells": r.cells, "fmax_mhz": r.fmax_mhz, "log_dir": str(r.log_dir)})
     print(f"{'PE':>3} {'function':<11} {'mode':<10} {'frac':>4} {'it.':>4} {'cells':>6} {'Fmax MHz':>9}  CCMs")
     for row in rows:
@@ -140,9 +141,18 @@ def _ik_build(args):
     from gen.commands.ik import build_pipeline
     component = build_pipeline(args)
     plan = component.plan
-    text = (f"IK pipeline ({plan.arch}, {plan.width}-bit PEs, {len(plan.ccms)} CCMs, "
-            f"latency {plan.latency} cycles, one pose per {plan.period} cycles)")
-    return component, f"ik-{plan.arch}-w{plan.width}", text
+    threads = max(n.config.threads for n in plan.ccms)
+    text = (f"IK pipeline ({plan.arch}, {plan.width}-bit PEs"
+            + (f", {threads} threads" if threads > 1 else "")
+            + f", {len(plan.ccms)} CCMs, latency {plan.latency} cycles, one pose per "
+            f"{plan.period} cycles)")
+    return component, f"ik-{plan.arch}-w{plan.width}{_threads_tag(plan)}", text
+
+
+def _threads_tag(plan):
+    """``-threads2`` for a pipeline of two-thread PEs (its own log directory), else empty."""
+    threads = max(n.config.threads for n in plan.ccms)
+    return f"-threads{threads}" if threads > 1 else ""
 
 
 # --- dynamics (SIMD array) ----------------------------------------------------------------------------
