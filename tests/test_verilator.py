@@ -148,22 +148,23 @@ def _pe_inputs(config, n, rng, runtime):
     return inputs
 
 
-@pytest.mark.parametrize("arch, function, mode", [
-    ("unrolled", "circular", "rotation"),
-    ("unrolled", "runtime", "runtime"),
-    ("serial", "circular", "vectoring"),
-    ("serial", "runtime", "runtime"),
+@pytest.mark.parametrize("arch, function, mode, threads", [
+    ("unrolled", "circular", "rotation", 1),
+    ("unrolled", "runtime", "runtime", 1),
+    ("serial", "circular", "vectoring", 1),
+    ("serial", "runtime", "runtime", 1),
+    ("serial", "runtime", "runtime", 2),
 ])
-def test_cordic_pe_identical(arch, function, mode):
+def test_cordic_pe_identical(arch, function, mode, threads):
     from hdl.cordic import CordicPE
     from hdl.cordic_config import CordicConfig
     config = CordicConfig(width=16, frac=12, iterations=12, function=function, mode=mode,
-                          architecture=arch)
+                          architecture=arch, threads=threads)
     pe = CordicPE(config)
     runtime = [name for name, value in (("function", function), ("mode", mode)) if value == "runtime"]
     inputs = _pe_inputs(config, 60, np.random.default_rng(1), runtime)
     check = vl.cross_check(pe, inputs, in_valid_prob=0.7, out_ready_prob=0.6, seed=2,
-                           name=f"cordic-{arch}-{function}-{mode}")
+                           name=f"cordic-{arch}-{function}-{mode}" + ("" if threads == 1 else f"-t{threads}"))
     assert check.identical, check.describe()
     assert len(check.verilator.outputs) == 60
 
