@@ -959,16 +959,19 @@ class CordicPE(wiring.Component):
             # pre-shifted by a constant (bit-exact, see _corr_preshift); the shifter does the
             # rest of corr.shift.
             pre = self._corr_preshift(corr, xw)
+            # The digit register and the accumulators matter only from their load / clear to the
+            # last digit, which follow without a gap: they step in every cycle, loaded / cleared
+            # without a hold (no clock enable: with two threads a held register costs a select
+            # per bit, hdl.cslow; the clear is the flip-flops' synchronous reset).
             acc_clear = Signal(name="corr_clear")
-            acc_step = Signal(name="corr_step")
             acc_last = Signal(name="corr_last")
-            m.d.sync += [acc_clear.eq(row["mload"]), acc_step.eq(mcnt != 0), acc_last.eq(mcnt == 1)]
+            m.d.sync += [acc_clear.eq(row["mload"]), acc_last.eq(mcnt == 1)]
+            m.d.sync += zsh.eq(Mux(row["mload"], Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits)),
+                                   zsh << 2))
             with m.If(row["mload"]):
-                m.d.sync += [zsh.eq(Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits))),
-                             mx.eq(xn[t:].as_signed()), my.eq(yn[t:].as_signed()),
-                             mcnt.eq(ndig)]
+                m.d.sync += [mx.eq(xn[t:].as_signed()), my.eq(yn[t:].as_signed()), mcnt.eq(ndig)]
             with m.Elif(mcnt != 0):
-                m.d.sync += [zsh.eq(zsh << 2), mcnt.eq(mcnt - 1)]
+                m.d.sync += mcnt.eq(mcnt - 1)
             bm1, b0, b1 = zsh[-3], zsh[-2], zsh[-1]          # top digit: b1 b0 . bm1
             one = b0 ^ bm1
             two = (b1 & ~b0 & ~bm1) | (~b1 & b0 & bm1)
@@ -990,10 +993,7 @@ class CordicPE(wiring.Component):
                     lambda a, d, n, e, name=name: add_sub(m, platform, (a << 2)[:pw].as_signed(), d,
                                                           sub=n, en=e, width=pw, name=f"corr_sum_{name}"),
                     acc, dv, dneg, den, name=f"corr_sum_{name}_q")
-                with m.If(acc_clear):
-                    m.d.sync += acc.eq(0)
-                with m.Elif(acc_step):
-                    m.d.sync += acc.eq(acc_sum)
+                m.d.sync += acc.eq(Mux(acc_clear, 0, acc_sum))
                 with m.If(acc_last):
                     m.d.sync += R["xs" if name == "x" else "ys"].eq(acc_sum >> pre)
         if has_csd:
@@ -1299,9 +1299,12 @@ class CordicPE(wiring.Component):
             for state, _ in loads[key]:
                 en = en | nxt[state]
             m.d.sync += ce[key].eq(en)
-        with m.If(st["OUT2"]):
-            m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
-                         self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"])]
+        # The output register follows the output stage in every cycle: x, y, z, inv and the
+        # selects do not change from OUT2 until the result is taken (the next sample loads them
+        # from FOLD2 on), so it holds the result while it is offered without a clock enable (with
+        # two threads a held register costs a select per bit, hdl.cslow).
+        m.d.sync += [self.o.payload.x.eq(out2["x"]), self.o.payload.y.eq(out2["y"]),
+                     self.o.payload.z.eq(out2["z"]), self.o.payload.invalid.eq(out2["invalid"])]
         m.close()
         return m.raw
 
