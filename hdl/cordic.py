@@ -1399,9 +1399,14 @@ class CordicPE(wiring.Component):
                 flip_now = (~vec & circ & abs_gt) | negv
                 f_x = reg1("flip", 1, flip_now)
                 f_y_n = reg1("flip_n", 1, ~flip_now)
-                for key, v, f, inv in (("x", X, f_x, False), ("y", Y, f_y_n, True)):
-                    loads[key] = add_sub(m, platform, Const(0, signed(xw)), v, sub=f,
-                                         sub_inv=inv, width=xw, name=f"fold_{key}_load")
+                # (two threads: the chains a cycle early, ending in a register -- chain, then
+                # the register ring's select, was the two-thread PE's longest path)
+                for key, v, f, inv in (("x", x, f_x, False), ("y", y, f_y_n, True)):
+                    loads[key] = m.retimed(
+                        lambda v, f, key=key, inv=inv: add_sub(
+                            m, platform, Const(0, signed(xw)), Cat(Const(0, g), v).as_signed(),
+                            sub=f, sub_inv=inv, width=xw, name=f"fold_{key}_load"),
+                        v, f, name=f"fold_{key}_load_q")
             else:
                 for key, v in (("x", X), ("y", Y)):
                     neg_v = add_sub(m, platform, Const(0, signed(xw)), v, sub=negv, width=xw,
