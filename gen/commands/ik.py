@@ -54,19 +54,20 @@ def build_pipeline(args):
     return IKPipeline(plan_from_args(args))
 
 
-def plan_from_args(args, *, arch=None, width=None):
-    """The :class:`hdl.pipeline.PipelinePlan` described by parsed options."""
+def plan_from_args(args, *, arch=None, width=None, threads=None):
+    """The :class:`hdl.pipeline.PipelinePlan` described by parsed options (``arch``, ``width``,
+    ``threads``: instead of the options' values)."""
     from gen.cordic_options import config_from_args
     from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     arch = arch or getattr(args, "arch", None) or "unrolled"
     if hasattr(args, "cordic_width"):
-        threads = getattr(args, "cordic_threads", 1)
+        threads = getattr(args, "cordic_threads", 1) if threads is None else threads
         if threads != 1 and arch != "serial":
             raise CliError(f"--threads {threads} needs --arch serial (an unrolled PE takes a pose "
                            "every cycle already)")
         # frac is chosen per node (gen.ik_formats); W - 3 here only passes validation; the
         # architecture is the pipeline's (pe_config sets it per node as well)
-        overrides = {"frac": (width or args.cordic_width) - 3,
+        overrides = {"frac": (width or args.cordic_width) - 3, "threads": threads,
                      "architecture": "serial" if arch == "serial" else "unrolled"}
         if width is not None:
             overrides["width"] = width
@@ -308,7 +309,7 @@ def _cmd_bench(args):
     print(f"{'width':>5} {'max joint rad':>14} {'rms joint rad':>14} {'max FK mm':>10} "
           f"{'rms FK mm':>10} {'flagged':>7} {'outside domain':>14} {'wrist swaps':>11}")
     for w in _parse_widths(args.widths):
-        plan = plan_from_args(args, arch="unrolled", width=w)
+        plan = plan_from_args(args, arch="unrolled", width=w, threads=1)   # the same values
         acc = accuracy(plan, robot, q, T, configs)
         acc["width"] = w
         report["widths"].append(acc)
@@ -319,7 +320,9 @@ def _cmd_bench(args):
     from sim.bitexact.pipeline import encode_poses
     for arch in ARCHS:
         t0, c0 = time.perf_counter(), time.process_time()
-        plan = plan_from_args(args, arch=arch, width=args.rtl_width)
+        # (--threads: the serial pipeline's PEs; the unrolled one has one thread)
+        plan = plan_from_args(args, arch=arch, width=args.rtl_width,
+                              threads=None if arch == "serial" else 1)
         from amaranth.hdl import Fragment
         Fragment.get(IKPipeline(plan), None)           # elaboration alone (emission repeats it)
         dut = IKPipeline(plan)
@@ -331,7 +334,8 @@ def _cmd_bench(args):
         out, run = run_rtl(plan, inputs)
         gaps = np.diff(run.in_cycles)
         buf = plan.buffer_report()
-        entry = {"width": plan.width, "ccms": len(plan.ccms), "latency_cycles": plan.latency,
+        entry = {"width": plan.width, "ccms": len(plan.ccms),
+                 "threads": max(n.config.threads for n in plan.ccms), "latency_cycles": plan.latency,
                  "measured_latency_cycles": sorted(set(run.latencies)),
                  "period_cycles": plan.period,
                  "measured_period_cycles": sorted(set(gaps.tolist())) if len(gaps) else [],
