@@ -1379,8 +1379,13 @@ class CordicPE(wiring.Component):
         if rot_circ:
             # |z| > pi/2 as one chain: (z ^ s) + s - (pi/2 + 1) >= 0 for s = sign(z) (bit-exactly
             # "z > pi/2 or z < -pi/2": -z > pi/2 <=> ~z >= pi/2); which of the two is the sign
-            mag_test = add_sub(m, platform, Const(-(s.half_pi_q + 1), signed(zw + 1)), Z,
-                               sub=Z[-1], width=zw + 1, name="fold_abs_z_test")
+            # (two threads: the chain a cycle early, ending in a register, as the other fold
+            # chains followed by logic)
+            mag_test = m.retimed(
+                lambda z: add_sub(m, platform, Const(-(s.half_pi_q + 1), signed(zw + 1)),
+                                  Cat(Const(0, gz), z).as_signed(), sub=z[-1], width=zw + 1,
+                                  name="fold_abs_z_test"),
+                z, name="fold_abs_z_test_q")
             abs_gt = ~mag_test[-1]
             out_r = reg1("abs_gt_half_pi", 1, abs_gt)
             big = ~vec & circ & out_r & ~z[-1]
@@ -1427,7 +1432,10 @@ class CordicPE(wiring.Component):
             rl = Const(0, 1)
             for fn in cfg.functions:
                 lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
-                out = reg1(f"zlim_{fn}", 1, (Z > lim) | (Z < -lim))
+                over = [m.retimed(lambda z, test=test: test(Cat(Const(0, gz), z).as_signed()), z,
+                                  name=f"fold_zlim_{fn}_{k}_q")
+                        for k, test in enumerate((lambda v: v > lim, lambda v: v < -lim))]
+                out = reg1(f"zlim_{fn}", 1, over[0] | over[1])
                 rl = rl | (dec.is_f[fn] & out)
             inv = inv | (~vec & rl)
         if "vectoring" in cfg.modes:

@@ -643,7 +643,10 @@ class IKPipeline(wiring.Component):
         # Valid of each slot: a 1-bit line from the input handshake to the output.
         slot_valid = self._delay_bit(m, accept, 0, t_out, en, at_phase, "valid")
 
-        m.d.comb += [fifo.w_data.eq(result), fifo.w_en.eq(at_phase(t_out) & slot_valid)]
+        # (the write enable's own phase flag: a shared copy sat across the device from the FIFO,
+        # 8.7 ns of routing to its write enables in the two-thread serial pipeline)
+        m.d.comb += [fifo.w_data.eq(result),
+                     fifo.w_en.eq(at_phase(t_out, own="fifo_write") & slot_valid)]
         return m
 
     def _delay_bit(self, m, bit, t_from, t_to, en, at_phase, name):
