@@ -394,7 +394,18 @@ def _run_tool(cmd, log_path, progress, tool, phase_of, cwd, announce=True, follo
         errors = [ln for ln in tail if ln.startswith("ERROR")]
         if errors and errors[-1] not in shown:
             shown.append(errors[-1])
-        raise RuntimeError(f"{tool} failed (exit {code}); see {where}:\n" + "".join(shown))
+        raise RuntimeError(f"{tool} failed (exit {code}); see {where}:\n" + "".join(shown)
+                           + failure_hint(tool, tail))
+
+
+def failure_hint(tool, lines):
+    """A hint for a known tool failure in the log ``lines`` ("" if none): nextpnr's router
+    failing an arc (router2 once failed the clock's global net of the serial IK pipeline, a
+    placement the next seed did not repeat) is worth a rerun with another seed."""
+    if "nextpnr" in tool and any("Failed to route" in ln for ln in lines):
+        return ("hint: nextpnr could not route a net in this placement; rerun with another "
+                "--seed (or the other --router)\n")
+    return ""
 
 
 def _yosys_phase(line):

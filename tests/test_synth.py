@@ -114,6 +114,21 @@ def test_followed_log_gives_phases_and_error(tmp_path):
     assert "tool: STEP0" in stream.getvalue() or "tool: STEP1" in stream.getvalue()
 
 
+def test_router_failure_gets_a_rerun_hint(tmp_path):
+    """nextpnr failing an arc (the message of router2's one failure, session 7) ends the error
+    with the rerun hint; other failures and other tools do not get it."""
+    import io
+    import sys
+    script = ("print('ERROR: Failed to route arc 0.0 of net clk$TRELLIS_IO_IN')\n"
+              "raise SystemExit(1)\n")
+    prog = synth._Progress("t", io.StringIO(), interval=0.0)
+    with pytest.raises(RuntimeError, match=r"(?s)Failed to route arc.*rerun with another --seed"):
+        synth._run_tool([sys.executable, "-c", script], tmp_path / "pnr.log", prog,
+                        "nextpnr-ecp5", lambda line: None, cwd=tmp_path)
+    assert synth.failure_hint("nextpnr-ecp5", ["ERROR: Max frequency not met\n"]) == ""
+    assert synth.failure_hint("yosys", ["ERROR: Failed to route\n"]) == ""
+
+
 def test_over_capacity_is_not_placed(tmp_path):
     # 30 stages x 25 FF = 750 FFs: fine for an ECP5, but set against a shrunken device the flow must
     # refuse to place and say which resource overflowed.
