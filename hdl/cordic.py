@@ -1046,14 +1046,17 @@ class CordicPE(wiring.Component):
             acc_or = acc_or | tm_
         m.d.comb += held_pre.eq(acc_or)
 
-        def pre_shift(v2, i):
-            """bit i of (2v >> low shift bit), arithmetic"""
-            return Mux(pre_c[i * copies // W], v2[min(i + 1, W - 1)], v2[i])
-
         f2 = Cat(Const(0, 1), total_sum)
         sreg = Signal(W, name="sreg")
-        m.d.sync += sreg.eq(Cat(*(Mux(hit_c[i * copies // W], pre_shift(f2, i), held_pre[i])
-                                  for i in range(W))))
+
+        def sreg_next(f2, held, *sel):
+            hit, pre = sel[:copies], sel[copies:]
+            return Cat(*(Mux(hit[i * copies // W],
+                             Mux(pre[i * copies // W], f2[min(i + 1, W - 1)], f2[i]), held[i])
+                         for i in range(W)))
+        # (two threads: the final select in a cycle of its own, after registers on its inputs --
+        # the select copies -> operand terms -> OR -> select path was the two-thread PE's longest)
+        m.register(sreg, sreg_next, f2, held_pre, *hit_c, *pre_c, name="sreg_sel")
         # the adder's base for the next cycle: 0 (the first compensation term, the output
         # rounding), the destination register, or -- when this cycle's add writes that same
         # register -- the sum (one LUT after the carry chain; the selects are registered a cycle

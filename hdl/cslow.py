@@ -163,6 +163,27 @@ class CSlowModule:
         self._m.d.sync += out.eq(value)
         return out
 
+    def register(self, target, fn, *inputs, name):
+        """``target <= fn(*inputs)`` in every cycle, ``target`` a register of its own (no ring):
+        with ``threads >= 2`` registers on the ``inputs`` instead of a ring stage, so that
+        ``fn``'s logic has a cycle of its own -- the same values in the same cycles as a
+        C-slowed ``cs.d.sync += target.eq(fn(*inputs))``; with one thread that statement."""
+        if self.threads == 1:
+            self._m.d.sync += target.eq(fn(*inputs))
+            return
+        delayed = []
+        for k, value in enumerate(inputs):
+            value = Value.cast(value)
+            reg = Signal(value.shape(), name=f"{name}_in{k}")
+            self._m.d.sync += reg.eq(value)
+            delayed.append(reg)
+        value = Value.cast(fn(*delayed))
+        for k in range(self.threads - 2):          # the rest of the ring's stages
+            reg = Signal(value.shape(), name=f"{name}_t{k + 2}")
+            self._m.d.sync += reg.eq(value)
+            value = reg
+        self._m.d.sync += target.eq(value)
+
     def close(self):
         """Close the rings: ``first <= (next & mask) | (visible & ~mask)``, each stage from the
         one before, the visible register from the last."""

@@ -7,7 +7,7 @@ only read); its reference is a Python model of the same machine, stepped once pe
 
 import numpy as np
 import pytest
-from amaranth.hdl import Module, Signal, signed
+from amaranth.hdl import Module, Mux, Signal, signed
 from amaranth.sim import Simulator
 
 from hdl.cslow import CSlowModule
@@ -113,6 +113,38 @@ def test_early_and_retimed_values():
     for t in range(1, len(trace)):
         assert trace[t - 1][1] == trace[t][0]           # early = next cycle's value
         assert trace[t][2] == trace[t][0] + 3           # retimed = fn of the value now
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_register_equals_the_ring(threads):
+    """register(target, fn, *inputs) gives in every cycle the value of a C-slowed
+    ``target.eq(fn(*inputs))`` (the ring), here fn a select of a register and an input."""
+    m = Module()
+    a, sel = Signal(6), Signal()
+    cs = CSlowModule(m, threads)
+    acc = Signal(6, name="acc")
+    cs.d.sync += acc.eq(acc + a)
+    fn = lambda s, p, q: Mux(s, p + 1, q ^ 0b101010)
+    ring, split = Signal(7, name="ring"), Signal(7, name="split")
+    cs.d.sync += ring.eq(fn(sel, acc, a))
+    cs.register(split, fn, sel, acc, a, name="split_sel")
+    cs.close()
+    rng = np.random.default_rng(threads)
+    seen = []
+
+    async def tb(ctx):
+        for t in range(40):
+            ctx.set(a, int(rng.integers(0, 64)))
+            ctx.set(sel, int(rng.random() < 0.5))
+            seen.append((ctx.get(ring), ctx.get(split)))
+            await ctx.tick()
+
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(tb)
+    sim.run()
+    # (after the first `threads` cycles, when the registers on the inputs still hold their reset)
+    assert all(r == s for r, s in seen[threads:]) and len({r for r, _ in seen}) > 5
 
 
 def test_one_thread_retimed_is_the_expression():
