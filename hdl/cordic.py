@@ -18,7 +18,10 @@ Flow control: unrolled -- ``config.flow_control``: ``"credit"`` (default; the pi
 stalls, results wait in an output FIFO, ``i.ready`` from a credit register), ``"stall"`` (one
 global enable ``o.ready | ~o.valid``, which is ``i.ready``) or ``"none"``; one sample per cycle,
 latency ``config.latency`` cycles.  Serial -- a new sample is accepted when the datapath is idle or its
-result is being taken; ``config.latency == config.period`` cycles per sample.
+result is being taken; ``config.latency == config.period`` cycles per sample.  Serial with
+``config.threads == 2`` -- the same machine C-slowed (:mod:`hdl.cslow`): two samples in flight,
+thread ``t mod 2`` owns cycle ``t``, each sample ``config.latency = 2 * config.period`` cycles,
+results in the order the samples came.
 """
 
 import itertools
