@@ -33,6 +33,7 @@ class FakeConfig:
     mode: str = "rotation"
     architecture: str = "unrolled"
     flow_control: str = "none"
+    threads: int = 1
     unrolled_latency: int = 3
     serial_period: int = 4
     serial_latency: int = 6
