@@ -314,6 +314,11 @@ class PipelinePlan:
     def ccms(self):
         return [n for n in self.nodes.values() if n.kind == "ccm"]
 
+    @property
+    def threads(self):
+        """Samples in flight per PE (``CordicConfig.threads``: 2 for two-thread serial PEs)."""
+        return max((n.config.threads for n in self.ccms), default=1)
+
     def input_layout(self):
         fields = {name: fmt.shape for name, fmt in self.input_formats.items()}
         fields["config"] = data.StructLayout({b: 1 for b in CONFIG_BITS})

@@ -141,9 +141,8 @@ def _ik_build(args):
     from gen.commands.ik import build_pipeline
     component = build_pipeline(args)
     plan = component.plan
-    threads = max(n.config.threads for n in plan.ccms)
     text = (f"IK pipeline ({plan.arch}, {plan.width}-bit PEs"
-            + (f", {threads} threads" if threads > 1 else "")
+            + (f", {plan.threads} threads" if plan.threads > 1 else "")
             + f", {len(plan.ccms)} CCMs, latency {plan.latency} cycles, one pose per "
             f"{plan.period} cycles)")
     return component, f"ik-{plan.arch}-w{plan.width}{_threads_tag(plan)}", text
@@ -151,8 +150,7 @@ def _ik_build(args):
 
 def _threads_tag(plan):
     """``-threads2`` for a pipeline of two-thread PEs (its own log directory), else empty."""
-    threads = max(n.config.threads for n in plan.ccms)
-    return f"-threads{threads}" if threads > 1 else ""
+    return f"-threads{plan.threads}" if plan.threads > 1 else ""
 
 
 # --- dynamics (SIMD array) ----------------------------------------------------------------------------

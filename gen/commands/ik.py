@@ -335,7 +335,7 @@ def _cmd_bench(args):
         gaps = np.diff(run.in_cycles)
         buf = plan.buffer_report()
         entry = {"width": plan.width, "ccms": len(plan.ccms),
-                 "threads": max(n.config.threads for n in plan.ccms), "latency_cycles": plan.latency,
+                 "threads": plan.threads, "latency_cycles": plan.latency,
                  "measured_latency_cycles": sorted(set(run.latencies)),
                  "period_cycles": plan.period,
                  "measured_period_cycles": sorted(set(gaps.tolist())) if len(gaps) else [],
