@@ -65,6 +65,9 @@ class Target:
         Package pins available to the design (datasheet user I/O minus a few for clock/reset).
     default_freq : float
         Default ``--freq`` (MHz) handed to the timing-driven placer.
+    speeds : tuple of int
+        Speed grades nextpnr times for (ECP5: 6, 7, 8; the first is nextpnr's default, the
+        slowest); empty when the family has none to choose.
     """
 
     name: str
@@ -74,6 +77,7 @@ class Target:
     user_pins: int
     default_freq: float
     description: str = ""
+    speeds: tuple = ()
 
 
 TARGETS = {
@@ -81,11 +85,11 @@ TARGETS = {
     # 205 user I/O in this package.
     "ecp5-85": Target("ecp5-85", "ecp5", ("--85k", "--package", "CABGA381"),
                       {"lut": 83640, "ff": 83640, "ebr": 208, "dsp": 156}, 200, 200.0,
-                      "Lattice LFE5U-85F, CABGA381, speed grade 6"),
+                      "Lattice LFE5U-85F, CABGA381, speed grade 6 (--speed 7 / 8)", (6, 7, 8)),
     # LFE5U-45F in CABGA381: 43,848 LUT4, 108 DP16KD, 72 MULT18X18D.
     "ecp5-45": Target("ecp5-45", "ecp5", ("--45k", "--package", "CABGA381"),
                       {"lut": 43848, "ff": 43848, "ebr": 108, "dsp": 72}, 200, 200.0,
-                      "Lattice LFE5U-45F, CABGA381, speed grade 6"),
+                      "Lattice LFE5U-45F, CABGA381, speed grade 6 (--speed 7 / 8)", (6, 7, 8)),
     # iCE40HX8K in CT256: 7,680 logic cells (LUT4 + FF each), 32 RAM4K, no multipliers, 206 user I/O.
     "ice40-hx8k": Target("ice40-hx8k", "ice40", ("--hx8k", "--package", "ct256"),
                          {"lut": 7680, "ff": 7680, "ebr": 32, "dsp": 0}, 200, 100.0,
@@ -151,6 +155,8 @@ class SynthReport:
         :class:`SerialIoShell`).
     port_bits : int
     seed : int
+    speed : int or None
+        Speed grade timed for (ECP5; ``None`` for a family without a choice).
     nextpnr_args : list of str
         The extra nextpnr options of the run (``synthesize(..., nextpnr_args=...)``).
     seconds : dict
@@ -183,6 +189,7 @@ class SynthReport:
     io: str = "direct"
     port_bits: int = 0
     seed: int = 1
+    speed: int = None
     nextpnr_args: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     tools: dict = field(default_factory=dict)
@@ -208,8 +215,9 @@ class SynthReport:
             met = "met" if self.timing_met else "NOT met"
             fmax = "no clock" if self.fmax_mhz is None else f"{self.fmax_mhz:.1f} MHz"
             extra = f", nextpnr {' '.join(self.nextpnr_args)}" if self.nextpnr_args else ""
-            lines.append(f"  Fmax {fmax} (constraint {self.freq_mhz:g} MHz {met}, seed {self.seed}, "
-                         f"I/O {self.io}{extra})")
+            grade = "" if self.speed is None else f"speed {self.speed}, "
+            lines.append(f"  Fmax {fmax} (constraint {self.freq_mhz:g} MHz {met}, {grade}seed "
+                         f"{self.seed}, I/O {self.io}{extra})")
         elif self.over_capacity:
             lines.append("  OVER CAPACITY: not placed")
         else:
@@ -743,7 +751,7 @@ def keep_registers_script(top="top", flatten=True):
 
 
 #: nextpnr options that :func:`synthesize` sets itself (from its own parameters or fixed).
-NEXTPNR_OWN_OPTIONS = ("--json", "--freq", "--report", "--seed", "--router", "--threads",
+NEXTPNR_OWN_OPTIONS = ("--json", "--freq", "--report", "--seed", "--speed", "--router", "--threads",
                        "--timing-allow-fail", "--lpf-allow-unconstrained", "--85k", "--45k",
                        "--hx8k", "--package", "--log", "-l", "--textcfg", "--asc", "--pcf", "--lpf")
 
@@ -759,13 +767,14 @@ def check_nextpnr_args(args):
         opt = a.split("=", 1)[0]
         if opt in NEXTPNR_OWN_OPTIONS:
             raise ValueError(f"--nextpnr-args may not contain {opt}: robocordic sets it (use the "
-                             f"command's own option where there is one: --freq, --seed, --router)")
+                             f"command's own option where there is one: --freq, --seed, --speed, "
+                             f"--router)")
     return args
 
 
 def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed=1, out_dir=None,
                progress=True, threads=None, io="auto", router="router1", techmap=True, breakdown=False,
-               nextpnr_args=()):
+               nextpnr_args=(), speed=None):
     """Synthesise ``component`` for ``target`` and (unless ``place=False``) place and route it.
 
     Parameters
@@ -782,6 +791,9 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         Run nextpnr.  A design over capacity is never placed.
     seed : int
         nextpnr placer seed.
+    speed : int, optional
+        Speed grade to time for, one of the target's ``speeds`` (ECP5: 6, 7, 8); default the
+        first (nextpnr's default, the slowest grade).  Refused for a target without grades.
     out_dir : str or Path, optional
         Where the logs go (default ``build/synth/<name>``).
     progress : bool or file
@@ -836,13 +848,19 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     nextpnr_args = check_nextpnr_args(nextpnr_args)
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, not {seed!r}")
+    if speed is not None and speed not in tgt.speeds:
+        raise ValueError(f"--speed must be one of {', '.join(map(str, tgt.speeds))} for {target}, "
+                         f"not {speed!r}" if tgt.speeds else
+                         f"--speed does not apply to {target} (no speed grades to choose)")
+    if tgt.speeds and speed is None:
+        speed = tgt.speeds[0]
     _require_tools(tgt.family, place)
     out = Path(out_dir) if out_dir is not None else build_dir("synth", name)
     out.mkdir(parents=True, exist_ok=True)
     stream = None if progress is True else (progress if progress else open(os.devnull, "w"))
     prog = _Progress(f"synth {name} {target}", stream)
 
-    report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed,
+    report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed, speed=speed,
                          nextpnr_args=list(nextpnr_args), log_dir=str(out),
                          tools=tool_versions(tgt.family))
 
@@ -931,6 +949,8 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
            "report.json", "--seed", str(seed), "--timing-allow-fail"]
     if tgt.family == "ecp5":
         cmd.append("--lpf-allow-unconstrained")
+    if speed is not None and speed != tgt.speeds[0]:
+        cmd += ["--speed", str(speed)]          # (the first grade is nextpnr's default)
     if router != "router1":
         cmd += ["--router", router]
     if threads:

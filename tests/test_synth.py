@@ -148,12 +148,14 @@ def test_over_capacity_is_not_placed(tmp_path):
 
 def test_place_and_route_matches_nextpnr_report(tmp_path):
     report = synth.synthesize(ShiftAddPipe(8, 2), "standin-pnr", "ecp5-85", freq=100, place=True,
-                              out_dir=tmp_path, progress=False, seed=2,
+                              out_dir=tmp_path, progress=False, seed=2, speed=8,
                               nextpnr_args=["--placer-heap-beta", "0.8"])
     assert report.placed
-    # the extra options reach nextpnr (its command line heads the log) and the report
+    # the extra options and the speed grade reach nextpnr (its command line heads the log) and
+    # the report
     first = (tmp_path / "nextpnr.log").read_text().splitlines()[0]
     assert first.endswith("--placer-heap-beta 0.8") and "--seed 2" in first
+    assert "--speed 8" in first and report.speed == 8
     assert report.nextpnr_args == ["--placer-heap-beta", "0.8"]
     nextpnr = json.loads((tmp_path / "report.json").read_text())
     (clock,) = nextpnr["fmax"].values()
@@ -202,6 +204,12 @@ def test_bad_arguments_name_the_option():
         synth.synthesize(None, "a/b", "ecp5-85", place=False, progress=False)
     with pytest.raises(ValueError, match="--io must be one of auto, direct, shell"):
         synth.synthesize(None, "x", "ecp5-85", place=False, progress=False, io="pins")
+    with pytest.raises(ValueError, match="--speed must be one of 6, 7, 8 for ecp5-85, not 9"):
+        synth.synthesize(None, "x", "ecp5-85", place=False, progress=False, speed=9)
+    with pytest.raises(ValueError, match="--speed does not apply to ice40-hx8k"):
+        synth.synthesize(None, "x", "ice40-hx8k", place=False, progress=False, speed=8)
+    with pytest.raises(ValueError, match="may not contain --speed"):
+        synth.check_nextpnr_args(["--speed", "8"])
 
 
 def test_synth_stats_skips_scopeinfo():

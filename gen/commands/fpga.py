@@ -112,7 +112,7 @@ def _ik_each_pe(args, extra):
         try:
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
                            seed=args.seed, progress=not args.quiet, io=io, router=args.router,
-                           nextpnr_args=extra)
+                           nextpnr_args=extra, speed=args.speed)
         except RuntimeError as exc:
             raise CliError(str(exc)) from None
         rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
@@ -200,6 +200,9 @@ def _add_flow_options(parser):
     group.add_argument("--json", dest="json_path", default=None, metavar="F",
                        help="write the report as JSON to F")
     group.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default: 1)")
+    group.add_argument("--speed", type=int, default=None, metavar="6|7|8",
+                       help="ECP5 speed grade to time for (default: 6, the slowest; e.g. 8 for an "
+                            "LFE5U-85F-8)")
     group.add_argument("--io", choices=("auto", "direct", "shell"), default="auto",
                        help="ports on package pins (direct), all registered inside a serial I/O shell "
                             "(shell: the design as part of a larger system), or direct when the pins "
@@ -225,6 +228,8 @@ def _flow_tag(args, extra):
     ``--nextpnr-args``, a short digest of them (so that runs with other options keep their logs)."""
     import zlib
     tag = f"-{args.router}" if args.router != "router1" else ""
+    if getattr(args, "speed", None) not in (None, 6):
+        tag += f"-speed{args.speed}"
     if args.seed != 1:
         tag += f"-seed{args.seed}"
     if extra:
@@ -263,6 +268,11 @@ def run_synth(args, builder):
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
     extra = _nextpnr_args(args)          # (checked before anything is built)
+    speeds = TARGETS[args.target].speeds
+    if args.speed is not None and args.speed not in speeds:
+        raise CliError(f"--speed must be one of {', '.join(map(str, speeds))} for {args.target}, "
+                       f"not {args.speed}" if speeds else
+                       f"--speed does not apply to {args.target} (no speed grades to choose)")
     if getattr(args, "each_pe", False):
         if breakdown:
             raise CliError("--each-pe and --breakdown cannot be combined (run --breakdown on a "
@@ -279,7 +289,8 @@ def run_synth(args, builder):
     try:
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
                             seed=args.seed, progress=not args.quiet, io=args.io,
-                            router=args.router, breakdown=breakdown, nextpnr_args=extra)
+                            router=args.router, breakdown=breakdown, nextpnr_args=extra,
+                            speed=args.speed)
     except (RuntimeError, ValueError) as exc:
         raise CliError(str(exc)) from None
     print(report.summary())
