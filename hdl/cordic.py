@@ -550,6 +550,8 @@ class _Emit:
                 continue
             if key == "z" and "vectoring" not in self.cfg.modes:
                 continue
+            if key not in st:
+                continue                  # (the serial PE rounds its registers one at a time)
             v = st[key]
             t = self.sig(signed(len(v) - k), f"{prefix}_{key}t", v >> k)
             r = v[k - 1] if rnd == "nearest" else Const(0, 1)
@@ -829,7 +831,6 @@ class CordicPE(wiring.Component):
         # `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).  The ROM's
         # address counter and its LUTs have a cycle of their own.
         sc = Signal(range(nslots + 3), name="slot")      # slot whose row `rom_q` loads
-        m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
 
         def unpack(word):
             out, pos = {}, 0
@@ -852,7 +853,14 @@ class CordicPE(wiring.Component):
         row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
         rom_q = Signal(total, name="rom_q")
-        m.d.sync += [rom_q.eq(~rp.data), row_next_word.eq(rom_q), row_word.eq(row_next_word)]
+        m.d.sync += [row_next_word.eq(rom_q), row_word.eq(row_next_word)]
+
+        def rom_lookup(*addr):
+            m.d.comb += rp.addr.eq(Cat(*addr))
+            return ~rp.data
+        # (two threads: the lookup after registers on the address -- slot counter -> ROM LUTs ->
+        # rom_q was the two-thread PE's longest path)
+        m.register(rom_q, rom_lookup, *((R["f"], sc) if runtime_f else (sc,)), name="rom_addr")
         row_next, row = unpack(row_next_word), unpack(row_word)
         # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
         rot_ops = [op for op in s.ops if op.kind == "rot"]
@@ -1226,9 +1234,20 @@ class CordicPE(wiring.Component):
         # x and y rounded by the loop's last slots: the output stage's rounding of (v << guard)
         # is v itself (no adder), its overflow test is the same on the same bits.  (x written by
         # no slot is the input << guard: its rounding needs no adder either.)
+        # (two threads: the rounding chains a cycle early, ending in registers -- chain, overflow
+        # test, then the output register's ring select was a two-thread PE's longest path)
         rounded = {sl.src for sl in slots if sl.out}
-        out2 = em.output3(em.output2({**R, **{k: Cat(Const(0, s.guard), R[k]).as_signed()
-                                              for k in rounded}}, "out2"), "out3")
+        out2_in = {k: v for k, v in R.items() if k not in ("x", "y", "z")}
+        for key in ("x", "y", "z"):
+            if (key == "y" and "rotation" not in cfg.modes) or \
+                    (key == "z" and "vectoring" not in cfg.modes):
+                continue                                 # the port is 0 (see _Emit.output2)
+            out2_in[key] = m.retimed(
+                lambda v, key=key: em.output2(
+                    {key: Cat(Const(0, s.guard), v).as_signed() if key in rounded else v},
+                    "out2")[key],
+                R[key], name=f"out2_{key}_q")
+        out2 = em.output3(out2_in, "out3")
 
         # ---- control: the one-hot state register and the flags set a cycle ahead ----------------
         # IDLE -> FOLD1 -> FOLD2 [-> NORM1 -> NORM2 -> NORM3] -> PRIME -> RUN (one cycle per slot)
