@@ -831,6 +831,8 @@ class CordicPE(wiring.Component):
         # `sreg`), `row` = ROM[slot] (the shift stage), `a_*` (the add stage).  The ROM's
         # address counter and its LUTs have a cycle of their own.
         sc = Signal(range(nslots + 3), name="slot")      # slot whose row `rom_q` loads
+        if threads == 1:
+            m.d.comb += rp.addr.eq(Cat(R["f"], sc) if runtime_f else sc)
 
         def unpack(word):
             out, pos = {}, 0
@@ -853,14 +855,18 @@ class CordicPE(wiring.Component):
         row_next_word = Signal(total, name="row_next")
         row_word = Signal(total, name="row")
         rom_q = Signal(total, name="rom_q")
-        m.d.sync += [row_next_word.eq(rom_q), row_word.eq(row_next_word)]
-
-        def rom_lookup(*addr):
-            m.d.comb += rp.addr.eq(Cat(*addr))
-            return ~rp.data
-        # (two threads: the lookup after registers on the address -- slot counter -> ROM LUTs ->
-        # rom_q was the two-thread PE's longest path)
-        m.register(rom_q, rom_lookup, *((R["f"], sc) if runtime_f else (sc,)), name="rom_addr")
+        if threads == 1:
+            m.d.sync += [rom_q.eq(~rp.data), row_next_word.eq(rom_q), row_word.eq(row_next_word)]
+        else:
+            # two threads: the lookup after registers on the address (slot counter -> ROM LUTs
+            # -> rom_q was the two-thread PE's longest path).  (One thread keeps the statements
+            # above as they were: with the address assigned here instead, Yosys mapped the serial
+            # IK pipeline 1,111 cells larger -- same logic, other statement order.)
+            def rom_lookup(*addr):
+                m.d.comb += rp.addr.eq(Cat(*addr))
+                return ~rp.data
+            m.register(rom_q, rom_lookup, *((R["f"], sc) if runtime_f else (sc,)), name="rom_addr")
+            m.d.sync += [row_next_word.eq(rom_q), row_word.eq(row_next_word)]
         row_next, row = unpack(row_next_word), unpack(row_word)
         # angle ROM: one row per (micro-rotation, function), addressed by the shift stage's row
         rot_ops = [op for op in s.ops if op.kind == "rot"]
@@ -1234,8 +1240,8 @@ class CordicPE(wiring.Component):
         # x and y rounded by the loop's last slots: the output stage's rounding of (v << guard)
         # is v itself (no adder), its overflow test is the same on the same bits.  (x written by
         # no slot is the input << guard: its rounding needs no adder either.)
-        # (two threads: the rounding chains a cycle early, ending in registers -- chain, overflow
-        # test, then the output register's ring select was a two-thread PE's longest path)
+        # (two threads: each rounding chain a cycle early, ending in a register -- chain,
+        # overflow test, then the output register's ring select was a two-thread PE's longest path)
         rounded = {sl.src for sl in slots if sl.out}
         out2_in = {k: v for k, v in R.items() if k not in ("x", "y", "z")}
         for key in ("x", "y", "z"):

@@ -122,8 +122,8 @@ class CordicConfig:
         one thread, gets a register in the middle).  Each sample takes ``2 L`` cycles
         (:attr:`latency`, ``L`` the one-thread latency) and the PE takes a sample every ``L``
         cycles on average (:attr:`period`): the same samples per cycle at a higher clock, for
-        every flip-flop twice and a select per conditionally written bit (the 24-bit PE: 1.8x the
-        cells, 191-203 against 176 MHz alone on ECP5-85).  Results leave in the order the samples
+        every flip-flop twice and a select per conditionally written bit (the 24-bit PE: 1.7x the
+        cells, 203-214 against 177 MHz alone on ECP5-85).  Results leave in the order the samples
         came.
     """
 
