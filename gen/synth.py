@@ -43,7 +43,7 @@ from gen.emit import port_members
 
 __all__ = ["Target", "TARGETS", "SynthReport", "SerialIoShell", "synthesize", "synth_stats",
            "synth_breakdown", "breakdown_from_yosys", "breakdown_table", "tool_versions",
-           "tools_available", "missing_tools"]
+           "tools_available", "missing_tools", "check_speed", "check_nextpnr_args"]
 
 
 @dataclass(frozen=True)
@@ -756,6 +756,18 @@ NEXTPNR_OWN_OPTIONS = ("--json", "--freq", "--report", "--seed", "--speed", "--r
                        "--hx8k", "--package", "--log", "-l", "--textcfg", "--asc", "--pcf", "--lpf")
 
 
+def check_speed(target, speed):
+    """The speed grade to time ``target`` for: ``speed`` (one of the target's ``speeds``) or the
+    target's default (the first; ``None`` for a family without grades).  ValueError naming the
+    option otherwise."""
+    grades = TARGETS[target].speeds
+    if speed is not None and speed not in grades:
+        raise ValueError(f"--speed must be one of {', '.join(map(str, grades))} for {target}, "
+                         f"not {speed!r}" if grades else
+                         f"--speed does not apply to {target} (no speed grades to choose)")
+    return grades[0] if speed is None and grades else speed
+
+
 def check_nextpnr_args(args):
     """``args`` as a list of strings; ValueError naming an option :func:`synthesize` sets itself."""
     if isinstance(args, str):
@@ -848,12 +860,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     nextpnr_args = check_nextpnr_args(nextpnr_args)
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, not {seed!r}")
-    if speed is not None and speed not in tgt.speeds:
-        raise ValueError(f"--speed must be one of {', '.join(map(str, tgt.speeds))} for {target}, "
-                         f"not {speed!r}" if tgt.speeds else
-                         f"--speed does not apply to {target} (no speed grades to choose)")
-    if tgt.speeds and speed is None:
-        speed = tgt.speeds[0]
+    speed = check_speed(target, speed)
     _require_tools(tgt.family, place)
     out = Path(out_dir) if out_dir is not None else build_dir("synth", name)
     out.mkdir(parents=True, exist_ok=True)

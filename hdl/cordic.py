@@ -57,6 +57,17 @@ def output_layout(config):
                               "z": signed(config.width), "invalid": unsigned(1)})
 
 
+def _nonzero_outputs(config):
+    """The x, y, z outputs that are not constant 0: y is 0 in vectoring, z in rotation."""
+    modes = config.modes
+    return ["x"] + (["y"] if "rotation" in modes else []) + (["z"] if "vectoring" in modes else [])
+
+
+def _guarded(v, k):
+    """Port value ``v`` in the internal format with ``k`` guard bits: ``v << k``, signed."""
+    return Cat(Const(0, k), v).as_signed()
+
+
 def _term(v, s, rounding):
     """(v >> s, rounding bit) for a constant shift s (see hdl.cordic_schedule.shifted)."""
     if s == 0:
@@ -292,9 +303,7 @@ class _Emit:
         s, cfg = self.s, self.cfg
         g, gz = s.guard - s.prescale, s.zguard        # (prescale: see the schedule)
         dec = _Decode(cfg, f, mcode)
-        X = Cat(Const(0, g), x).as_signed()
-        Y = Cat(Const(0, g), y).as_signed()
-        Z = Cat(Const(0, gz), z).as_signed()
+        X, Y, Z = _guarded(x, g), _guarded(y, g), _guarded(z, gz)
         vec, circ, lin = dec.vec, dec.is_f["circular"], dec.is_f["linear"]
         st = {"x": X, "y": Y, "z": Z}
         big = ~vec & circ & self.gt(Z, s.half_pi_q, f"{prefix}_big", gz)
@@ -542,16 +551,14 @@ class _Emit:
 
     def output2(self, st, prefix):
         """Round x, y, z to the port's fraction bits (one carry chain each; the overflow test is
-        the next stage's, on the rounded values)."""
+        the next stage's, on the rounded values).  Keys of :func:`_nonzero_outputs` that ``st``
+        lacks are left out (the serial PE rounds its registers one at a time)."""
         s, rnd = self.s, self.cfg.rounding
         out = {k: v for k, v in st.items() if k not in ("x", "y", "z")}
-        for key, k in (("x", s.guard), ("y", s.guard), ("z", s.zguard)):
-            if key == "y" and "rotation" not in self.cfg.modes:
-                continue
-            if key == "z" and "vectoring" not in self.cfg.modes:
-                continue
+        for key in _nonzero_outputs(self.cfg):
             if key not in st:
-                continue                  # (the serial PE rounds its registers one at a time)
+                continue
+            k = s.zguard if key == "z" else s.guard
             v = st[key]
             t = self.sig(signed(len(v) - k), f"{prefix}_{key}t", v >> k)
             r = v[k - 1] if rnd == "nearest" else Const(0, 1)
@@ -719,9 +726,7 @@ class CordicPE(wiring.Component):
     def _stored_fields(self):
         """Output fields that are not constant for this PE (what the output FIFO must hold): y is
         0 in vectoring and z is 0 in rotation, so a fixed-mode PE stores one of them."""
-        modes = self.config.modes
-        return ["x"] + (["y"] if "rotation" in modes else []) + \
-            (["z"] if "vectoring" in modes else []) + ["invalid"]
+        return _nonzero_outputs(self.config) + ["invalid"]
 
     # ---------------------------------------------------------------------------------------------
     #: Serial PE: apply the direction in the adder (CCU2C carry cells on ECP5) instead of in the
@@ -1244,14 +1249,10 @@ class CordicPE(wiring.Component):
         # overflow test, then the output register's ring select was a two-thread PE's longest path)
         rounded = {sl.src for sl in slots if sl.out}
         out2_in = {k: v for k, v in R.items() if k not in ("x", "y", "z")}
-        for key in ("x", "y", "z"):
-            if (key == "y" and "rotation" not in cfg.modes) or \
-                    (key == "z" and "vectoring" not in cfg.modes):
-                continue                                 # the port is 0 (see _Emit.output2)
+        for key in _nonzero_outputs(cfg):
             out2_in[key] = m.retimed(
-                lambda v, key=key: em.output2(
-                    {key: Cat(Const(0, s.guard), v).as_signed() if key in rounded else v},
-                    "out2")[key],
+                lambda v, key=key: em.output2({key: _guarded(v, s.guard) if key in rounded else v},
+                                              "out2")[key],
                 R[key], name=f"out2_{key}_q")
         out2 = em.output3(out2_in, "out3")
 
@@ -1379,9 +1380,7 @@ class CordicPE(wiring.Component):
         cfg, s = self.config, self.config.schedule
         g, gz, xw, zw = s.guard, s.zguard, s.xw, s.zw
         x, y, z = raw["x"], raw["y"], raw["z"]
-        X = Cat(Const(0, g), x).as_signed()
-        Y = Cat(Const(0, g), y).as_signed()
-        Z = Cat(Const(0, gz), z).as_signed()
+        X, Y, Z = _guarded(x, g), _guarded(y, g), _guarded(z, gz)
         vec, circ, lin, hyp = dec.vec, dec.is_f["circular"], dec.is_f["linear"], dec.is_f["hyperbolic"]
         stage1, stage2 = [], []
 
@@ -1414,7 +1413,7 @@ class CordicPE(wiring.Component):
             # chains followed by logic)
             mag_test = m.retimed(
                 lambda z: add_sub(m, platform, Const(-(s.half_pi_q + 1), signed(zw + 1)),
-                                  Cat(Const(0, gz), z).as_signed(), sub=z[-1], width=zw + 1,
+                                  _guarded(z, gz), sub=z[-1], width=zw + 1,
                                   name="fold_abs_z_test"),
                 z, name="fold_abs_z_test_q")
             abs_gt = ~mag_test[-1]
@@ -1440,7 +1439,7 @@ class CordicPE(wiring.Component):
                 for key, v, f, inv in (("x", x, f_x, False), ("y", y, f_y_n, True)):
                     loads[key] = m.retimed(
                         lambda v, f, key=key, inv=inv: add_sub(
-                            m, platform, Const(0, signed(xw)), Cat(Const(0, g), v).as_signed(),
+                            m, platform, Const(0, signed(xw)), _guarded(v, g),
                             sub=f, sub_inv=inv, width=xw, name=f"fold_{key}_load"),
                         v, f, name=f"fold_{key}_load_q")
             else:
@@ -1463,7 +1462,7 @@ class CordicPE(wiring.Component):
             rl = Const(0, 1)
             for fn in cfg.functions:
                 lim = s.zlim[fn] + (s.pi_q if fn == "circular" else 0)
-                over = [m.retimed(lambda z, test=test: test(Cat(Const(0, gz), z).as_signed()), z,
+                over = [m.retimed(lambda z, test=test: test(_guarded(z, gz)), z,
                                   name=f"fold_zlim_{fn}_{k}_q")
                         for k, test in enumerate((lambda v: v > lim, lambda v: v < -lim))]
                 out = reg1(f"zlim_{fn}", 1, over[0] | over[1])

@@ -77,7 +77,7 @@ from hdl.fixed import FixedFormat
 
 __all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "convert_stages", "Operand", "PlanNode",
            "PipelinePlan",
-           "IKPipeline", "convert_code", "node_latency", "tap_length"]
+           "IKPipeline", "convert_code", "node_latency", "pe_threads", "tap_length"]
 
 ARCHITECTURES = ("serial", "unrolled")
 #: Configuration indicator bits of a pose, in this order: bit value 1 means indicator +1 (ARM right,
@@ -136,6 +136,12 @@ def node_latency(kind, config=None, arch=None):
     if kind in ("input", "output"):
         return 0
     raise ValueError(f"node kind must be input, ccm, switch or output, not {kind!r}")
+
+
+def pe_threads(nodes):
+    """Samples in flight per PE of the plan nodes ``nodes`` (name -> PlanNode): the largest
+    ``CordicConfig.threads`` of their CCMs, 1 without any."""
+    return max((n.config.threads for n in nodes.values() if n.kind == "ccm"), default=1)
 
 
 def tap_length(buffer_cycles, period):
@@ -317,7 +323,7 @@ class PipelinePlan:
     @property
     def threads(self):
         """Samples in flight per PE (``CordicConfig.threads``: 2 for two-thread serial PEs)."""
-        return max((n.config.threads for n in self.ccms), default=1)
+        return pe_threads(self.nodes)
 
     def input_layout(self):
         fields = {name: fmt.shape for name, fmt in self.input_formats.items()}
@@ -844,7 +850,7 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                                      fmt=dst, buffer=int(buffer[(name, port)]), wrap_angle=wrap)
         new.operands = operands
         resolved[name] = new
-    if any(n.kind == "ccm" and n.config.threads > 1 for n in resolved.values()) and period % 2 == 0:
+    if pe_threads(resolved) > 1 and period % 2 == 0:
         # two-thread PEs (hdl.cslow): thread t mod 2 owns cycle t, so consecutive poses must
         # arrive in cycles of either parity -- an odd period
         period += 1

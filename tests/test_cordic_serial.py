@@ -86,18 +86,37 @@ def _inputs(cfg, n, seed):
     return cols
 
 
+def _stimulus(cfg, n, seed):
+    """``_inputs`` plus random runtime selectors (function codes 0..3: 3 is flagged invalid) and
+    the payload rows: ``(x, y, z, sel, rows)``."""
+    x, y, z = _inputs(cfg, n, seed)
+    sel = {}
+    rng = np.random.default_rng(5)
+    if cfg.function == "runtime":
+        sel["function"] = rng.integers(0, 4, x.size)
+    if cfg.mode == "runtime":
+        sel["mode"] = rng.integers(0, 2, x.size)
+    rows = [{"x": int(a), "y": int(b), "z": int(c), **{k: int(v[i]) for k, v in sel.items()}}
+            for i, (a, b, c) in enumerate(zip(x, y, z))]
+    return x, y, z, sel, rows
+
+
+def _assert_matches_model(cfg, run, x, y, z, sel, rows, context):
+    """Every output field of ``run`` equals the bit-exact model, sample by sample, in order."""
+    for name, ref in zip(("x", "y", "z", "invalid"), cordic_model(cfg, x, y, z, **sel)):
+        got = run.column(name)
+        ref = ref.astype(np.int64)
+        bad = np.nonzero(got != ref)[0]
+        assert bad.size == 0, (context, name, rows[bad[0]], got[bad[0]], ref[bad[0]])
+
+
 @pytest.mark.parametrize("kw", PE_CONFIGS, ids=lambda kw: "-".join(map(str, kw.values())))
 def test_24bit_pe_back_to_back_matches_model(kw):
     cfg = CordicConfig(architecture="serial", **kw)
     n = 10
-    x, y, z = _inputs(cfg, n, seed=len(str(kw)))
-    inputs = [{"x": int(a), "y": int(b), "z": int(c)} for a, b, c in zip(x, y, z)]
+    x, y, z, sel, inputs = _stimulus(cfg, n, seed=len(str(kw)))
     run = run_stream(CordicPE(cfg), inputs, in_valid_prob=1.0, out_ready_prob=1.0)
-    mx, my, mz, mi = cordic_model(cfg, x, y, z)
-    for name, ref in (("x", mx), ("y", my), ("z", mz), ("invalid", mi.astype(np.int64))):
-        got = run.column(name)
-        bad = np.nonzero(got != ref)[0]
-        assert bad.size == 0, (kw, name, inputs[bad[0]], got[bad[0]], ref[bad[0]])
+    _assert_matches_model(cfg, run, x, y, z, sel, inputs, kw)
     assert set(run.latencies) == {cfg.latency}
     assert set(np.diff(run.in_cycles)) == {cfg.period}
 
@@ -119,24 +138,12 @@ def test_two_thread_pe_matches_model(kw, sub_in_adder):
     ``latency`` cycles, each ``latency = 2 L`` cycles in the PE."""
     cfg = CordicConfig(architecture="serial", threads=2, **kw)
     one = cfg.replace(threads=1)
-    x, y, z = _inputs(cfg, 12, seed=11)
-    sel = {}
-    rng = np.random.default_rng(5)
-    if cfg.function == "runtime":
-        sel["function"] = rng.integers(0, 4, x.size)
-    if cfg.mode == "runtime":
-        sel["mode"] = rng.integers(0, 2, x.size)
-    inputs = [{"x": int(a), "y": int(b), "z": int(c), **{k: int(v[i]) for k, v in sel.items()}}
-              for i, (a, b, c) in enumerate(zip(x, y, z))]
-    ref = cordic_model(cfg, x, y, z, **sel)
+    x, y, z, sel, inputs = _stimulus(cfg, 12, seed=11)
     for probs in ((1.0, 1.0), (0.7, 0.4)):
         pe = CordicPE(cfg)
         pe.serial_sub_in_adder = sub_in_adder
         run = run_stream(pe, inputs, in_valid_prob=probs[0], out_ready_prob=probs[1], seed=4)
-        for name, r in zip(("x", "y", "z", "invalid"), ref):
-            got = run.column(name)
-            bad = np.nonzero(got != r.astype(np.int64))[0]
-            assert bad.size == 0, (kw, probs, name, inputs[bad[0]], got[bad[0]], r[bad[0]])
+        _assert_matches_model(cfg, run, x, y, z, sel, inputs, (kw, probs))
         assert min(run.latencies) == cfg.latency == 2 * one.latency
         if probs == (1.0, 1.0):
             assert set(run.latencies) == {cfg.latency}
@@ -181,21 +188,9 @@ def test_direction_in_adder_structure_matches_model(kw):
     cfg = CordicConfig(architecture="serial", **kw)
     pe = CordicPE(cfg)
     pe.serial_sub_in_adder = True
-    x, y, z = _inputs(cfg, 12, seed=3)
-    sel = {}
-    rng = np.random.default_rng(5)
-    if cfg.function == "runtime":
-        sel["function"] = rng.integers(0, 4, x.size)
-    if cfg.mode == "runtime":
-        sel["mode"] = rng.integers(0, 2, x.size)
-    inputs = [{"x": int(a), "y": int(b), "z": int(c), **{k: int(v[i]) for k, v in sel.items()}}
-              for i, (a, b, c) in enumerate(zip(x, y, z))]
+    x, y, z, sel, inputs = _stimulus(cfg, 12, seed=3)
     run = run_stream(pe, inputs, in_valid_prob=0.8, out_ready_prob=0.7, seed=2)
-    mx, my, mz, mi = cordic_model(cfg, x, y, z, **sel)
-    for name, ref in (("x", mx), ("y", my), ("z", mz), ("invalid", mi.astype(np.int64))):
-        got = run.column(name)
-        bad = np.nonzero(got != ref)[0]
-        assert bad.size == 0, (kw, name, inputs[bad[0]], got[bad[0]], ref[bad[0]])
+    _assert_matches_model(cfg, run, x, y, z, sel, inputs, kw)
     # (random back-pressure: a result may wait to be taken)
     assert min(run.latencies) == cfg.latency
 

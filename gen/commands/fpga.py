@@ -252,7 +252,7 @@ def run_synth(args, builder):
     """Handler of ``synth <design>``: build, synthesise, print the report, write JSON."""
     from gen.cli import CliError
     from gen.emit import write_text
-    from gen.synth import TARGETS, breakdown_table, missing_tools, synthesize
+    from gen.synth import TARGETS, breakdown_table, check_speed, missing_tools, synthesize
 
     absent = builder.missing()
     if absent:
@@ -268,11 +268,10 @@ def run_synth(args, builder):
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
     extra = _nextpnr_args(args)          # (checked before anything is built)
-    speeds = TARGETS[args.target].speeds
-    if args.speed is not None and args.speed not in speeds:
-        raise CliError(f"--speed must be one of {', '.join(map(str, speeds))} for {args.target}, "
-                       f"not {args.speed}" if speeds else
-                       f"--speed does not apply to {args.target} (no speed grades to choose)")
+    try:
+        check_speed(args.target, args.speed)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     if getattr(args, "each_pe", False):
         if breakdown:
             raise CliError("--each-pe and --breakdown cannot be combined (run --breakdown on a "
