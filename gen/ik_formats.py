@@ -39,7 +39,7 @@ import numpy as np
 from gen.graph import apply_switch
 from hdl.fixed import FixedFormat
 
-__all__ = ["INPUT_INT_BITS", "input_format", "float_evaluate", "port_ranges", "node_int_bits",
+__all__ = ["INPUT_INT_BITS", "share_pes", "input_format", "float_evaluate", "port_ranges", "node_int_bits",
            "choose_formats", "sample_workspace", "boundary_margins", "puma_geometry",
            "DEFAULT_MEMORY_THRESHOLD", "build_ik_plan", "joint_error_bound", "NONSINGULAR_MARGIN",
            "graph_plan_nodes", "pose_inputs_float", "POSE_FIELDS"]
@@ -293,7 +293,7 @@ IK_ANGLE_LSB = 1.0
 
 def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
                   memory_threshold=DEFAULT_MEMORY_THRESHOLD, samples=4000, seed=1, margin=1.25,
-                  singular_log2=10, hyperbolic_extension=1, angle_lsb=IK_ANGLE_LSB):
+                  singular_log2=10, hyperbolic_extension=1, angle_lsb=IK_ANGLE_LSB, share=1):
     """The :class:`hdl.pipeline.PipelinePlan` of a robot's IK pipeline (cached).
 
     Parameters
@@ -324,22 +324,51 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         wrist singularity and the format changes between CCMs, not by the last LSB of a CCM, so
         the IK uses a looser budget (:data:`IK_ANGLE_LSB`) than a stand-alone PE (1/4 LSB
         rounding, 1/8 LSB angle).
+    share : int
+        CCMs per PE: 1 (one PE per CCM, the paper's structure) or 2 (serial pipelines of two-thread
+        PEs only: two CCMs of the same configuration on the two threads of one PE, the period
+        doubled -- :func:`share_pes` pairs them, the schedule gives each pair starts of opposite
+        parity).
     """
+    from hdl.pipeline import check_share
+    check_share(share, arch, base_config)
     # a Robot (eq=False) hashes by identity; the key keeps it alive, so its id is never reused
     key = (robot, arch, base_config, memory_threshold, samples, seed, margin, singular_log2,
-           hyperbolic_extension, angle_lsb)
+           hyperbolic_extension, angle_lsb, share)
     if key not in _PLAN_CACHE:
         _PLAN_CACHE[key] = _build_ik_plan(robot, arch, base_config, memory_threshold, samples,
                                           seed, margin, singular_log2, hyperbolic_extension,
-                                          angle_lsb)
+                                          angle_lsb, share)
     return _PLAN_CACHE[key]
 
 
 _PLAN_CACHE = {}
 
 
+def share_pes(configs, start):
+    """PE groups of CCMs that share a two-thread PE: ``{ccm: PE name}``.
+
+    ``configs`` maps every CCM to its resolved :class:`~hdl.cordic_config.CordicConfig`, ``start``
+    to its start in an unshared schedule.  CCMs of one configuration are paired in the order of
+    their starts (neighbours in time: the fewest buffer cycles to give a pair opposite
+    parities); an odd one out keeps a PE of its own (one thread idle).  The PE of a pair is
+    named ``first__second``.
+    """
+    by_config = {}
+    for name, cfg in configs.items():
+        by_config.setdefault(cfg, []).append(name)
+    groups = {}
+    for names in by_config.values():
+        names = sorted(names, key=lambda n: (start[n], n))
+        for k in range(0, len(names), 2):
+            members = names[k:k + 2]
+            for n in members:
+                groups[n] = "__".join(members)
+    return groups
+
+
 def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, margin,
-                   singular_log2, hyperbolic_extension, angle_lsb):
+                   singular_log2, hyperbolic_extension, angle_lsb, share):
     from gen.robot import load_robot
     from gen.puma_ik import puma_ik_graph
     from gen.schedule import assign_buffers
@@ -379,6 +408,17 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
     weight = {p: (1 if p[1] in CONFIG_BITS and p[0] == _input_name(nodes) else width)
               for p in graph.consumers()}
     schedule = assign_buffers(graph, latency, weight=weight)
+    pe_groups = None
+    if share > 1:
+        configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
+                                   overrides.get(name))
+                   for name, node in nodes.items() if node.kind == "ccm"}
+        pe_groups = share_pes(configs, schedule.start)
+        pairs = {}
+        for name, group in pe_groups.items():
+            pairs.setdefault(group, []).append(name)
+        schedule = assign_buffers(graph, latency, weight=weight,
+                                  odd_pairs=[tuple(m) for m in pairs.values() if len(m) == 2])
     start = dict(schedule.start)
     buffer = {key: int(schedule.buffer[key]) for key in edge_of}
     out_name = graph.output_node.name
@@ -388,7 +428,8 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
     return make_plan(nodes, arch=arch, base_config=base_config, start=start, buffer=buffer,
                      formats=formats, input_formats={f: fmt_in for f in used_fields},
                      output_names=output_names, memory_threshold=memory_threshold,
-                     singular_log2=singular_log2, depth=depth, pe_overrides=overrides)
+                     singular_log2=singular_log2, depth=depth, pe_overrides=overrides,
+                     pe_groups=pe_groups)
 
 
 def _ik_pe_budget(cfg, lsb):

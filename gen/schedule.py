@@ -23,6 +23,12 @@ The ILP is::
 solved with :func:`scipy.optimize.milp` (HiGHS).  The constraint matrix is that of a network
 (difference constraints), so the LP relaxation is already integral; the MILP call makes it explicit.
 
+Shared PEs (``odd_pairs``): two CCMs ``a``, ``b`` on the two threads of one C-slowed PE
+(:mod:`hdl.cslow`: thread ``t mod 2`` owns cycle ``t``) must start in cycles of opposite parity,
+``t_b - t_a = 2 k_ab + 1`` with ``k_ab`` a free integer: these rows break the network structure, so
+the integrality is real.  Where no schedule of the minimum latency satisfies them, the output's
+start is moved one unit later at a time (``initial_delay`` reports it).
+
 Latency units: ``"stage"`` (every CCM 1, the paper's unit; switching, input and output nodes 0) or
 ``"cycle"`` (the clock cycles of the generated pipeline, :func:`hdl.pipeline.node_latency`: a CCM
 its PE's ``CordicConfig(...).latency`` plus its registered input conversions, a switch 2, input and
@@ -162,7 +168,8 @@ def _weights(graph, weight):
     return out
 
 
-def assign_buffers(graph, latency="stage", weight=None, min_latency=True, time_limit=10.0):
+def assign_buffers(graph, latency="stage", weight=None, min_latency=True, time_limit=10.0,
+                   odd_pairs=()):
     """Start times and buffers of minimum total storage (see the module docstring).
 
     Parameters
@@ -174,7 +181,11 @@ def assign_buffers(graph, latency="stage", weight=None, min_latency=True, time_l
         Bit width per operand: ``{(producer node, port): w}``, ``{(consumer node, port): w}`` (a shared
         line takes the widest of its consumers) or ``f(edge)``; None counts stages.
     min_latency : bool
-        Fix the output's start to the longest path (the minimum initial delay).
+        Fix the output's start to the longest path (the minimum initial delay); with
+        ``odd_pairs``, to the first later start at which they can be met.
+    odd_pairs : sequence of (str, str)
+        CCM pairs that share a two-thread PE: their starts must differ by an odd number of
+        units.
     """
     from scipy.optimize import LinearConstraint, milp
 
@@ -190,11 +201,19 @@ def assign_buffers(graph, latency="stage", weight=None, min_latency=True, time_l
         raise ValueError("node latencies must be >= 0")
     names = list(graph.nodes)
     index = {n: i for i, n in enumerate(names)}
+    odd_pairs = [tuple(p) for p in odd_pairs]
+    for a, b in odd_pairs:
+        for n in (a, b):
+            if n not in index:
+                raise ValueError(f"odd_pairs: no node {n!r} in the graph")
+        if a == b:
+            raise ValueError(f"odd_pairs: node {a!r} cannot share a PE with itself")
     cons = graph.consumers()
     ports = list(cons)
     pindex = {p: len(names) + k for k, p in enumerate(ports)}
+    kindex = {pair: len(names) + len(ports) + k for k, pair in enumerate(odd_pairs)}
     w = _weights(graph, weight)
-    nv = len(names) + len(ports)
+    nv = len(names) + len(ports) + len(odd_pairs)
     c = np.zeros(nv)
     for p in ports:
         c[pindex[p]] = w[p]
@@ -209,15 +228,28 @@ def assign_buffers(graph, latency="stage", weight=None, min_latency=True, time_l
             r = np.zeros(nv)
             r[u], r[v] = 1, -1                           # t_u - t_v <= -lat_u
             rows.append(r), lb.append(-np.inf), ub.append(-lat[p[0]])
+    for (a, b), k in kindex.items():
+        r = np.zeros(nv)
+        r[index[b]], r[index[a]], r[k] = 1, -1, -2      # t_b - t_a - 2 k = 1
+        rows.append(r), lb.append(1), ub.append(1)
     depth = graph.depth(lambda node: lat[node.name])
     lo = np.zeros(nv)
     hi = np.full(nv, np.inf)
+    for k in kindex.values():
+        lo[k] = -np.inf
     lo[index[graph.input_node.name]] = hi[index[graph.input_node.name]] = 0
-    if min_latency:
-        lo[index[graph.output_node.name]] = hi[index[graph.output_node.name]] = depth
     from scipy.optimize import Bounds
-    res = milp(c, constraints=LinearConstraint(np.array(rows), lb, ub), integrality=np.ones(nv),
-               bounds=Bounds(lo, hi), options={"time_limit": time_limit})
+    # with odd pairs the minimum latency may have no schedule: the next starts are tried (one
+    # unit later per pair is always enough: delaying one CCM of a pair by one unit fixes it)
+    tries = range(depth, depth + 2 * len(odd_pairs) + 1) if min_latency else [None]
+    for t_out in tries:
+        if t_out is not None:
+            lo[index[graph.output_node.name]] = hi[index[graph.output_node.name]] = t_out
+        res = milp(c, constraints=LinearConstraint(np.array(rows), lb, ub),
+                   integrality=np.ones(nv), bounds=Bounds(lo, hi),
+                   options={"time_limit": time_limit})
+        if res.status == 0 and res.x is not None:
+            break
     if res.status != 0 or res.x is None:
         raise RuntimeError(f"buffer-assignment ILP failed: {res.message}")
     x = np.round(res.x).astype(int)

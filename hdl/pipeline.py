@@ -75,8 +75,8 @@ from hdl.delay import TappedDelayLine, register_bits
 from hdl.ecp5 import register_copies
 from hdl.fixed import FixedFormat
 
-__all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "convert_stages", "Operand", "PlanNode",
-           "PipelinePlan",
+__all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "SHARE_CHOICES", "convert_stages",
+           "Operand", "PlanNode", "PipelinePlan", "check_share", "check_sharing",
            "IKPipeline", "convert_code", "node_latency", "pe_threads", "tap_length"]
 
 ARCHITECTURES = ("serial", "unrolled")
@@ -224,7 +224,8 @@ class PlanNode:
     operand equals ``polarity``, ``("neg_if_negative",)`` negating ``in`` where the operand ``sign``
     is negative, ``("select",)`` choosing ``in1`` where ``bit`` is 1 else ``in0``), ``outputs`` the
     used output ports and their formats (``None`` for 1-bit values), ``flags`` the graph's flag
-    annotations of a CCM (``unreachable_*``, ``singular_*``).
+    annotations of a CCM (``unreachable_*``, ``singular_*``), ``pe`` the name of the CCM's PE
+    (the CCM's own name unless it shares a two-thread PE with another CCM).
     """
 
     name: str
@@ -239,6 +240,7 @@ class PlanNode:
     doc: str = ""
     flags: dict = field(default_factory=dict)
     xy_fmt: FixedFormat = None
+    pe: str = None
 
     @property
     def flags_unreachable(self):
@@ -301,9 +303,29 @@ class PipelinePlan:
     @property
     def latency(self):
         """Cycles from the input handshake to output valid (output ready): output start +
-        :data:`OUTPUT_FIFO_LATENCY` (the result is written into the output FIFO at
-        ``start[output]``)."""
-        return self.output_node.start + OUTPUT_FIFO_LATENCY
+        :attr:`fifo_write_stages` + :data:`OUTPUT_FIFO_LATENCY` (the result is written into the
+        output FIFO at ``start[output]``, or a cycle later through a register)."""
+        return self.output_node.start + self.fifo_write_stages + OUTPUT_FIFO_LATENCY
+
+    @property
+    def fifo_write_stages(self):
+        """Registers between the result and the output FIFO's write port: 1 for two-thread PEs
+        (the write enable ran from a flag 41 columns away, 9.06 ns, the limit of the two-thread
+        serial IK at 110.4 MHz), else 0."""
+        return 1 if self.threads > 1 else 0
+
+    @property
+    def pes(self):
+        """``{PE name: [CCM PlanNodes]}``: one entry per PE (two CCMs where they share one)."""
+        out = {}
+        for n in self.ccms:
+            out.setdefault(n.pe or n.name, []).append(n)
+        return out
+
+    @property
+    def shared(self):
+        """Some PE carries two CCMs (``build_ik_plan(share=2)``)."""
+        return any(len(v) > 1 for v in self.pes.values())
 
     @property
     def convert_stages(self):
@@ -553,6 +575,8 @@ class IKPipeline(wiring.Component):
                             op.wrap_angle, stages=cs)
 
         flag_sources = {"unreachable": [], "singular": [], "invalid": []}   # (Value, time)
+        pes = {}                         # PE name -> CordicPE
+        pe_uses = {}                     # PE name -> [(CCM node, registered operands)]
 
         for node in plan.nodes.values():
             conv_overflow = []
@@ -565,14 +589,24 @@ class IKPipeline(wiring.Component):
                         values[(node.name, port)] = payload[port]
             elif node.kind == "ccm":
                 cfg = node.config
-                pe = CordicPE(cfg)
-                m.submodules[f"pe_{node.name}"] = pe
+                pe_name = node.pe or node.name
+                if pe_name not in pes:
+                    pe = pes[pe_name] = CordicPE(cfg)
+                    m.submodules[f"pe_{pe_name}"] = pe
+                    if not isinstance(pe.o.ready, Const):
+                        m.d.comb += pe.o.ready.eq(1)
+                pe = pes[pe_name]
                 ins = {p: operand_value(node, p, conv_overflow) for p in ("x", "y", "z")}
-                m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
-                             pe.i.payload.z.eq(ins["z"]),
-                             pe.i.valid.eq(at_phase(node.start + cs))]
-                if not isinstance(pe.o.ready, Const):
-                    m.d.comb += pe.o.ready.eq(1)
+                if len(plan.pes[pe_name]) == 1:
+                    m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
+                                 pe.i.payload.z.eq(ins["z"]),
+                                 pe.i.valid.eq(at_phase(node.start + cs))]
+                else:
+                    # a shared PE: its thread's operands in its cycle (wired below); the
+                    # select has a flag of its own
+                    uses = pe_uses.setdefault(pe_name, [])
+                    pick = at_phase(node.start + cs, own=f"pe_{node.name}") if uses else None
+                    uses.append((at_phase(node.start + cs), pick, ins))
                 for port in ("x", "y", "z"):
                     values[(node.name, port)] = pe.o.payload[port]
                 t_out = node.start + node.latency
@@ -624,6 +658,17 @@ class IKPipeline(wiring.Component):
             for port in node.outputs:
                 route((node.name, port))
 
+        # Shared PEs (one CCM per thread): each CCM's registered operands in its own cycle, a
+        # select on the later CCMs' own phase flags.
+        for pe_name, uses in pe_uses.items():
+            pe = pes[pe_name]
+            valid, _, payload = uses[0]
+            for flag, pick, ins in uses[1:]:
+                payload = {p: Mux(pick, ins[p], payload[p]) for p in payload}
+                valid = valid | flag
+            m.d.comb += [pe.i.payload.x.eq(payload["x"]), pe.i.payload.y.eq(payload["y"]),
+                         pe.i.payload.z.eq(payload["z"]), pe.i.valid.eq(valid)]
+
         # Output node: operands are theta1..6 and the config echo.
         out_node = plan.output_node
         t_out = out_node.start
@@ -656,8 +701,13 @@ class IKPipeline(wiring.Component):
 
         # (the write enable's own phase flag: a shared copy sat across the device from the FIFO,
         # 8.7 ns of routing to its write enables in the two-thread serial pipeline)
-        m.d.comb += [fifo.w_data.eq(result),
-                     fifo.w_en.eq(at_phase(t_out, own="fifo_write") & slot_valid)]
+        w_en = at_phase(t_out, own="fifo_write") & slot_valid
+        if plan.fifo_write_stages:
+            # a register beside the FIFO's write port (plan.fifo_write_stages)
+            w_en_q, w_data_q = Signal(name="fifo_w_en"), Signal(plan.output_layout(), name="fifo_w_data")
+            m.d.sync += [w_en_q.eq(w_en), w_data_q.eq(result)]
+            w_en, result = w_en_q, w_data_q
+        m.d.comb += [fifo.w_data.eq(result), fifo.w_en.eq(w_en)]
         return m
 
     def _delay_bit(self, m, bit, t_from, t_to, en, at_phase, name):
@@ -762,7 +812,8 @@ def pe_config(base_config, op, frac, arch, overrides=None):
 
 
 def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats,
-              output_names, memory_threshold=64, singular_log2=10, depth=0, pe_overrides=None):
+              output_names, memory_threshold=64, singular_log2=10, depth=0, pe_overrides=None,
+              pe_groups=None):
     """Resolve a graph's nodes into a :class:`PipelinePlan`.
 
     Parameters
@@ -789,8 +840,12 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
     pe_overrides : dict of str -> dict, optional
         Extra :class:`~hdl.cordic_config.CordicConfig` fields per CCM (e.g. the hyperbolic domain
         extension of the square-root CCMs).
+    pe_groups : dict of str -> str, optional
+        The PE of each CCM (:func:`gen.ik_formats.share_pes`); CCMs named by the same PE share it,
+        one per thread (:func:`check_sharing`).  Default: a PE per CCM.
     """
     pe_overrides = pe_overrides or {}
+    pe_groups = pe_groups or {}
     if arch not in ARCHITECTURES:
         raise ValueError(f"arch must be one of {ARCHITECTURES}, not {arch!r}")
     width = base_config.width
@@ -818,6 +873,7 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                 if f.width != width:
                     raise ValueError(f"node {name}: format {f} is not {width} bits wide")
             new.config = pe_config(base_config, node.op, fmt.frac, arch, pe_overrides.get(name))
+            new.pe = pe_groups.get(name, name)
             new.xy_fmt = fmt_xy
             new.latency = node_latency("ccm", new.config)
             pe_latency = max(pe_latency or 0, new.config.latency)
@@ -850,7 +906,16 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                                      fmt=dst, buffer=int(buffer[(name, port)]), wrap_angle=wrap)
         new.operands = operands
         resolved[name] = new
-    if pe_threads(resolved) > 1 and period % 2 == 0:
+    members = {}
+    for n in resolved.values():
+        if n.kind == "ccm":
+            members.setdefault(n.pe, []).append(n)
+    if any(len(v) > 1 for v in members.values()):
+        # shared PEs: each thread takes one CCM a pose, so a pose takes a thread's whole turn
+        # (threads x the PE's period, even: each CCM keeps its thread)
+        period = max(n.config.period * n.config.threads for n in resolved.values()
+                     if n.kind == "ccm")
+    elif pe_threads(resolved) > 1 and period % 2 == 0:
         # two-thread PEs (hdl.cslow): thread t mod 2 owns cycle t, so consecutive poses must
         # arrive in cycles of either parity -- an odd period
         period += 1
@@ -859,7 +924,45 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                         output_formats=out_fmt, memory_threshold=memory_threshold,
                         singular_log2=singular_log2, pe_latency=pe_latency or 0, depth=depth)
     check_alignment(plan)
+    check_sharing(plan)
     return plan
+
+
+#: CCMs per PE that :func:`gen.ik_formats.build_ik_plan` can build.
+SHARE_CHOICES = (1, 2)
+
+
+def check_share(share, arch, base_config):
+    """``ValueError`` unless ``share`` (CCMs per PE) fits the pipeline: 1, or 2 for a serial
+    pipeline of two-thread PEs (``CordicConfig.threads = 2``: a CCM per thread)."""
+    if share not in SHARE_CHOICES:
+        raise ValueError(f"share must be one of {SHARE_CHOICES} (CCMs per PE), not {share!r}")
+    threads = getattr(base_config, "threads", 1) if base_config is not None else 1
+    if share > 1 and (arch != "serial" or threads < share):
+        raise ValueError(f"share={share} needs arch='serial' and PEs of at least {share} threads "
+                         f"(CordicConfig.threads), not arch={arch!r} with {threads} thread(s)")
+
+
+def check_sharing(plan):
+    """CCMs that share a PE fit on it (``ValueError`` otherwise): at most ``threads`` of them,
+    one configuration, a serial pipeline, starts of opposite parity (thread ``t mod 2`` owns cycle
+    ``t``) and a period of whole thread turns (even, at least ``threads x`` the PE's period)."""
+    for pe, nodes in plan.pes.items():
+        if len(nodes) == 1:
+            continue
+        cfg = nodes[0].config
+        names = ", ".join(n.name for n in nodes)
+        if plan.arch != "serial" or len(nodes) > cfg.threads:
+            raise ValueError(f"PE {pe}: {len(nodes)} CCMs ({names}) on a {plan.arch} PE of "
+                             f"{cfg.threads} thread(s)")
+        if any(n.config != cfg for n in nodes):
+            raise ValueError(f"PE {pe}: CCMs {names} have different PE configurations")
+        if len({(n.start + plan.convert_stages) % cfg.threads for n in nodes}) != len(nodes):
+            raise ValueError(f"PE {pe}: CCMs {names} start in cycles of the same thread "
+                             f"(starts {[n.start for n in nodes]})")
+        if plan.period % cfg.threads or plan.period < cfg.period * cfg.threads:
+            raise ValueError(f"PE {pe}: period {plan.period} is not a whole number of thread "
+                             f"turns ({cfg.threads} x {cfg.period} cycles)")
 
 
 def check_alignment(plan):

@@ -389,13 +389,13 @@ def test_real_pe_toy_rtl_equals_model(arch):
 
 # --- the PUMA IK pipeline from the task graph --------------------------------------------------
 
-def _puma_plan(arch, width=24, iterations=None, threads=1):
+def _puma_plan(arch, width=24, iterations=None, threads=1, share=1):
     from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     from hdl.cordic_config import CordicConfig
     base = CordicConfig(width=width, frac=width - 3, iterations=iterations or width,
                         architecture="serial" if arch == "serial" else "unrolled", threads=threads)
     return build_ik_plan("puma560", arch=arch, base_config=base,
-                         memory_threshold=DEFAULT_MEMORY_THRESHOLD)
+                         memory_threshold=DEFAULT_MEMORY_THRESHOLD, share=share)
 
 
 @pytest.fixture(scope="module")
@@ -411,15 +411,25 @@ def _poses(puma, n, seed, nonsingular=0.1):
 
 # Reduced iteration counts keep the Python simulation short (building the simulator for the
 # unrolled design dominates: ~25 s on a loaded 2-core machine); the structure is the full one.
-@pytest.mark.parametrize("arch,width,iterations,threads", [
-    ("unrolled", 16, 8, 1), ("serial", 16, 8, 1), ("serial", 20, 12, 1), ("serial", 16, 8, 2)])
-def test_puma_rtl_equals_model(arch, width, iterations, threads, puma):
+@pytest.mark.parametrize("arch,width,iterations,threads,share", [
+    ("unrolled", 16, 8, 1, 1), ("serial", 16, 8, 1, 1), ("serial", 20, 12, 1, 1),
+    ("serial", 16, 8, 2, 1), ("serial", 16, 8, 2, 2)])
+def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
     """RTL == bit-exact pipeline model on reachable and unreachable poses, with output stalls
     (nothing lost); latency and period measured before the first stall equal the plan's (two-
-    thread PEs: an odd period, each PE's latency twice the one-thread PE's)."""
+    thread PEs: an odd period, each PE's latency twice the one-thread PE's; shared PEs: two
+    CCMs per PE, a period of a whole thread turn)."""
     from sim.bitexact.pipeline import encode_poses
-    plan = _puma_plan(arch, width, iterations, threads)
-    if threads > 1:
+    plan = _puma_plan(arch, width, iterations, threads, share)
+    if share > 1:
+        one = _puma_plan(arch, width, iterations)
+        from collections import Counter
+        per_config = Counter(n.config for n in plan.ccms)
+        assert plan.shared and len(plan.pes) == sum((c + 1) // 2 for c in per_config.values())
+        assert all(len({n.config for n in v}) == 1 and len(v) <= 2 for v in plan.pes.values())
+        assert plan.period == 2 * max(n.config.period for n in plan.ccms)
+        assert plan.period % 2 == 0 and plan.period >= 2 * one.period
+    elif threads > 1:
         one = _puma_plan(arch, width, iterations)
         assert plan.period % 2 == 1 and plan.period in (one.period, one.period + 1)
         assert all(n.config.latency == 2 * o.config.latency
@@ -451,7 +461,8 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, puma):
     # latency bound: depth x (slowest PE + its input conversion register) + every switch + FIFO
     n_switches = sum(1 for n in plan.nodes.values() if n.kind == "switch")
     assert plan.latency <= (plan.depth * (plan.pe_latency + plan.convert_stages)
-                            + n_switches * node_latency("switch", arch=plan.arch) + 3)
+                            + n_switches * node_latency("switch", arch=plan.arch) + 3
+                            + plan.fifo_write_stages + len(plan.pes))
 
 
 def _bound(width):

@@ -143,14 +143,16 @@ def _ik_build(args):
     plan = component.plan
     text = (f"IK pipeline ({plan.arch}, {plan.width}-bit PEs"
             + (f", {plan.threads} threads" if plan.threads > 1 else "")
+            + (f", {len(plan.pes)} shared PEs" if plan.shared else "")
             + f", {len(plan.ccms)} CCMs, latency {plan.latency} cycles, one pose per "
             f"{plan.period} cycles)")
     return component, f"ik-{plan.arch}-w{plan.width}{_threads_tag(plan)}", text
 
 
 def _threads_tag(plan):
-    """``-threads2`` for a pipeline of two-thread PEs (its own log directory), else empty."""
-    return f"-threads{plan.threads}" if plan.threads > 1 else ""
+    """``-threads2`` for a pipeline of two-thread PEs, ``-threads2-share2`` where they are shared
+    (their own log directories), else empty."""
+    return (f"-threads{plan.threads}" if plan.threads > 1 else "") + ("-share2" if plan.shared else "")
 
 
 # --- dynamics (SIMD array) ----------------------------------------------------------------------------

@@ -35,6 +35,10 @@ def _add_common(parser, *, width_default=None):
     parser.add_argument("--arch", choices=ARCHS, default="unrolled",
                         help="word-serial PEs (one pose per PE period) or unrolled PEs "
                              "(one pose per cycle) (default: unrolled)")
+    parser.add_argument("--share", type=int, choices=(1, 2), default=1, metavar="1|2",
+                        help="CCMs per PE: 2 puts two CCMs of one configuration on the two "
+                             "threads of a PE (--arch serial --threads 2; the period doubles, "
+                             "about half the PEs) (default: 1)")
     parser.add_argument("--memory-threshold", type=int, default=None, metavar="N",
                         help="delay lines of at least N stages use block RAM "
                              "(default: gen.ik_formats.DEFAULT_MEMORY_THRESHOLD; 0: never)")
@@ -80,8 +84,12 @@ def plan_from_args(args, *, arch=None, width=None, threads=None):
     thr = DEFAULT_MEMORY_THRESHOLD if thr is None else (None if thr == 0 else thr)
     if thr is not None and thr < 2:
         raise CliError(f"--memory-threshold must be 0 (never) or >= 2, not {thr}")
+    share = getattr(args, "share", 1) or 1
+    if share > 1 and (arch != "serial" or base.threads < share):
+        raise CliError(f"--share {share} needs --arch serial --threads {share} (a CCM per PE "
+                       f"thread), not --arch {arch} with {base.threads} thread(s)")
     return build_ik_plan(getattr(args, "robot", "puma560") or "puma560",
-                         arch=arch, base_config=base, memory_threshold=thr)
+                         arch=arch, base_config=base, memory_threshold=thr, share=share)
 
 
 def _payloads(inputs):
