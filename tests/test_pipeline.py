@@ -572,3 +572,39 @@ def test_eval_ik_rtl_all_configs_one_simulation(tmp_path, puma, monkeypatch):
         assert main(["eval", "ik", "--backend", "model", f"--config={cfg}", "--width", "16",
                      "--in", str(poses), "--out", str(tmp_path / "one.npy")]) == 0
         np.testing.assert_array_equal(np.load(tmp_path / "one.npy"), model[:, k])
+
+
+# --- shared PEs (two CCMs on the two threads of one PE) ----------------------------------------
+
+def test_share_pes_pairs_neighbours_of_one_config():
+    from gen.ik_formats import share_pes
+    lin, circ = "linear-config", "circular-config"
+    groups = share_pes({"a": lin, "b": lin, "c": lin, "d": circ, "e": circ},
+                       {"a": 9, "b": 0, "c": 4, "d": 1, "e": 1})
+    # by start: b (0), c (4), then a (9) alone; d, e (ties by name)
+    assert groups == {"b": "b__c", "c": "b__c", "a": "a", "d": "d__e", "e": "d__e"}
+
+
+def test_share_refusals_and_sharing_checks(capsys):
+    import copy
+    from gen.cli import main
+    from hdl.cordic_config import CordicConfig
+    from hdl.pipeline import check_share, check_sharing
+    with pytest.raises(ValueError, match=r"share must be one of \(1, 2\)"):
+        check_share(3, "serial", CordicConfig(architecture="serial", threads=2))
+    with pytest.raises(ValueError, match="share=2 needs arch='serial' and PEs of at least 2 threads"):
+        check_share(2, "serial", CordicConfig(architecture="serial"))
+    with pytest.raises(ValueError, match="not arch='unrolled'"):
+        check_share(2, "unrolled", CordicConfig())
+    assert main(["verilog", "ik", "--arch", "serial", "--share", "2", "-o", "/dev/null"]) != 0
+    assert "--share 2 needs --arch serial --threads 2" in capsys.readouterr().err
+    plan = copy.deepcopy(_puma_plan("serial", 16, 8, threads=2, share=2))
+    check_sharing(plan)
+    a, b = next(v for v in plan.pes.values() if len(v) == 2)
+    b.start = a.start + 2                   # both CCMs on one thread
+    with pytest.raises(ValueError, match="start in cycles of the same thread"):
+        check_sharing(plan)
+    b.start = a.start + 1
+    plan.period -= 1                        # not a whole thread turn
+    with pytest.raises(ValueError, match="not a whole number of thread turns"):
+        check_sharing(plan)

@@ -27,14 +27,15 @@ def random_dag(seed, n_ccm=5):
     return g, lat
 
 
-def brute_force(graph, lat, weight=None):
-    """Independent reference: enumerate every start time between ASAP and ALAP (output at the depth)."""
+def brute_force(graph, lat, weight=None, pairs=(), extra=0):
+    """Independent reference: enumerate every start time between ASAP and ALAP (output at the depth
+    plus ``extra``); ``pairs``: node pairs whose starts must differ by an odd number."""
     names = list(graph.nodes)
     preds = {n: [(op.source[0]) for op in graph.nodes[n].operands.values() if not op.is_const] for n in names}
     asap = {}
     for n in names:
         asap[n] = max((asap[p] + lat[p] for p in preds[n]), default=0)
-    depth = asap[graph.output_node.name]
+    depth = asap[graph.output_node.name] + extra
     succ = {n: [] for n in names}
     for n in names:
         for p in preds[n]:
@@ -49,7 +50,7 @@ def brute_force(graph, lat, weight=None):
     for times in itertools.product(*ranges):
         t = {graph.input_node.name: 0, graph.output_node.name: depth, **dict(zip(free, times))}
         lines = {}
-        ok = True
+        ok = all((t[a] - t[b]) % 2 == 1 for a, b in pairs)
         for e in graph.edges:
             b = t[e.dst] - t[e.src] - lat[e.src]
             if b < 0:
@@ -73,6 +74,41 @@ def test_optimal_against_exhaustive_search(seed):
     weight = {p: float(wrng.integers(1, 8)) for p in sorted(g.consumers())}
     sched_w = assign_buffers(g, lat, weight=weight)
     assert sched_w.cost == brute_force(g, lat, weight)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_odd_pairs_against_exhaustive_search(seed):
+    """Shared-PE pairs (odd start differences): the ILP's schedule has them, its latency is the
+    first one at which an exhaustive search finds a schedule, and its cost is that search's
+    minimum."""
+    g, lat = random_dag(seed)
+    ccms = [n for n in g.nodes if g.nodes[n].kind == "ccm"]
+    pairs = [(ccms[0], ccms[1]), (ccms[2], ccms[3])]
+    sched = assign_buffers(g, lat, odd_pairs=pairs)
+    assert sched.check(g)
+    assert all((sched.start[b] - sched.start[a]) % 2 == 1 for a, b in pairs)
+    depth = g.depth(lambda n: lat[n.name])
+    extra = next(k for k in range(5) if brute_force(g, lat, pairs=pairs, extra=k) is not None)
+    assert sched.initial_delay == depth + extra
+    assert sched.cost == brute_force(g, lat, pairs=pairs, extra=extra)
+
+
+def test_odd_pair_on_the_critical_path_costs_a_cycle():
+    # two CCMs of the input, both on the longest path: one starts a unit late (its operand
+    # buffered), and so does the output
+    g = TaskGraph()
+    i = g.add_input("in", ("a",))
+    c0 = g.add_ccm("c0", "linear", "rotation", i.a, 0.0, 1.0, ("y",))
+    c1 = g.add_ccm("c1", "linear", "rotation", i.a, 0.0, 1.0, ("y",))
+    g.add_output("out", p=c0.y, q=c1.y)
+    assert assign_buffers(g).initial_delay == 1
+    s = assign_buffers(g, odd_pairs=[("c0", "c1")])
+    assert s.initial_delay == 2 and sorted([s.start["c0"], s.start["c1"]]) == [0, 1]
+    assert s.buffer_stages == 2          # the late CCM's input and the early CCM's output
+    with pytest.raises(ValueError, match="no node 'c9'"):
+        assign_buffers(g, odd_pairs=[("c0", "c9")])
+    with pytest.raises(ValueError, match="with itself"):
+        assign_buffers(g, odd_pairs=[("c0", "c0")])
 
 
 def test_shared_tapped_line_costs_its_longest_tap():

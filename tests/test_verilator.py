@@ -169,16 +169,17 @@ def test_cordic_pe_identical(arch, function, mode, threads):
     assert len(check.verilator.outputs) == 60
 
 
-def _ik_plan(arch):
+def _ik_plan(arch, threads=1, share=1):
     from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     from hdl.cordic_config import CordicConfig
     # Narrow PEs with few iterations keep the Verilog emission and the Verilator build short (the
     # unrolled pipeline is ~25 x iterations stages); the structure (CCMs, delay lines in registers
     # and block RAM, flags) is that of the 24-bit pipeline.
     base = (CordicConfig(width=12, frac=9, iterations=8) if arch == "unrolled"
-            else CordicConfig(width=16, frac=13, iterations=16))
+            else CordicConfig(width=16, frac=13, iterations=16, architecture="serial",
+                              threads=threads))
     return build_ik_plan("puma560", arch=arch, base_config=base,
-                         memory_threshold=DEFAULT_MEMORY_THRESHOLD)
+                         memory_threshold=DEFAULT_MEMORY_THRESHOLD, share=share)
 
 
 def _ik_payloads(plan, n, rng):
@@ -200,13 +201,17 @@ def _ik_payloads(plan, n, rng):
     return payloads
 
 
-@pytest.mark.parametrize("arch", ["unrolled", "serial"])
-def test_ik_pipeline_identical(arch):
+@pytest.mark.parametrize("arch,threads,share", [("unrolled", 1, 1), ("serial", 1, 1),
+                                               ("serial", 2, 2)])
+def test_ik_pipeline_identical(arch, threads, share):
+    """The shared variant: two-thread PEs, two CCMs on most of them (the operand selects and the
+    registered FIFO write)."""
     from hdl.pipeline import IKPipeline
-    plan = _ik_plan(arch)
+    plan = _ik_plan(arch, threads, share)
+    assert plan.shared == (share > 1)
     payloads = _ik_payloads(plan, 4, np.random.default_rng(4))
     check = vl.cross_check(IKPipeline(plan), payloads, in_valid_prob=0.8, out_ready_prob=0.7, seed=3,
-                           name=f"ik-{arch}")
+                           name=f"ik-{arch}" + ("-shared" if share > 1 else ""))
     assert check.identical, check.describe()
     assert len(check.verilator.outputs) == len(payloads)
 

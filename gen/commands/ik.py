@@ -58,9 +58,9 @@ def build_pipeline(args):
     return IKPipeline(plan_from_args(args))
 
 
-def plan_from_args(args, *, arch=None, width=None, threads=None):
+def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
     """The :class:`hdl.pipeline.PipelinePlan` described by parsed options (``arch``, ``width``,
-    ``threads``: instead of the options' values)."""
+    ``threads``, ``share``: instead of the options' values)."""
     from gen.cordic_options import config_from_args
     from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     arch = arch or getattr(args, "arch", None) or "unrolled"
@@ -84,7 +84,7 @@ def plan_from_args(args, *, arch=None, width=None, threads=None):
     thr = DEFAULT_MEMORY_THRESHOLD if thr is None else (None if thr == 0 else thr)
     if thr is not None and thr < 2:
         raise CliError(f"--memory-threshold must be 0 (never) or >= 2, not {thr}")
-    share = getattr(args, "share", 1) or 1
+    share = (getattr(args, "share", 1) or 1) if share is None else share
     if share > 1 and (arch != "serial" or base.threads < share):
         raise CliError(f"--share {share} needs --arch serial --threads {share} (a CCM per PE "
                        f"thread), not --arch {arch} with {base.threads} thread(s)")
@@ -317,7 +317,7 @@ def _cmd_bench(args):
     print(f"{'width':>5} {'max joint rad':>14} {'rms joint rad':>14} {'max FK mm':>10} "
           f"{'rms FK mm':>10} {'flagged':>7} {'outside domain':>14} {'wrist swaps':>11}")
     for w in _parse_widths(args.widths):
-        plan = plan_from_args(args, arch="unrolled", width=w, threads=1)   # the same values
+        plan = plan_from_args(args, arch="unrolled", width=w, threads=1, share=1)  # the same values
         acc = accuracy(plan, robot, q, T, configs)
         acc["width"] = w
         report["widths"].append(acc)
@@ -328,9 +328,10 @@ def _cmd_bench(args):
     from sim.bitexact.pipeline import encode_poses
     for arch in ARCHS:
         t0, c0 = time.perf_counter(), time.process_time()
-        # (--threads: the serial pipeline's PEs; the unrolled one has one thread)
+        # (--threads, --share: the serial pipeline's PEs; the unrolled one has one thread each)
         plan = plan_from_args(args, arch=arch, width=args.rtl_width,
-                              threads=None if arch == "serial" else 1)
+                              threads=None if arch == "serial" else 1,
+                              share=None if arch == "serial" else 1)
         from amaranth.hdl import Fragment
         Fragment.get(IKPipeline(plan), None)           # elaboration alone (emission repeats it)
         dut = IKPipeline(plan)
@@ -342,7 +343,7 @@ def _cmd_bench(args):
         out, run = run_rtl(plan, inputs)
         gaps = np.diff(run.in_cycles)
         buf = plan.buffer_report()
-        entry = {"width": plan.width, "ccms": len(plan.ccms),
+        entry = {"width": plan.width, "ccms": len(plan.ccms), "pes": len(plan.pes),
                  "threads": plan.threads, "latency_cycles": plan.latency,
                  "measured_latency_cycles": sorted(set(run.latencies)),
                  "period_cycles": plan.period,
