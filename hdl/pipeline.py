@@ -14,6 +14,14 @@ Architectures
     every CCM is a word-serial PE (the paper's structure, pipelined at CCM level); one pose per PE
     period ``P = CordicConfig.period``; a value is produced once per period, so a delay of ``b``
     cycles is held in ``ceil(b / P)`` registers (buffers counted in PE periods).
+``serial``, two-thread PEs (``CordicConfig.threads = 2``, :mod:`hdl.cslow`)
+    each PE's loop C-slowed: thread ``t mod 2`` owns cycle ``t``.  Unshared, consecutive poses
+    alternate threads (an odd period).  Shared (``build_ik_plan(share=2)``, ``PlanNode.pe``): two
+    CCMs of one configuration on the two threads of one PE, so 25 CCMs need 13 PEs; each CCM
+    keeps its thread (the schedule gives the two starts opposite parity, :func:`check_sharing`),
+    the period is a thread's whole turn (``2 x CordicConfig.period``, even) and the PE takes the
+    second CCM's registered operands through a select on that CCM's own phase flag.  Either way
+    the result reaches the output FIFO through a register (:attr:`PipelinePlan.fifo_write_stages`).
 
 Timing
 ------
@@ -602,10 +610,17 @@ class IKPipeline(wiring.Component):
                                  pe.i.payload.z.eq(ins["z"]),
                                  pe.i.valid.eq(at_phase(node.start + cs))]
                 else:
-                    # a shared PE: its thread's operands in its cycle (wired below); the
-                    # select has a flag of its own
+                    # a shared PE: its thread's operands in its cycle (wired below).  The
+                    # select of the second CCM: its own flag a cycle early, registered again in a
+                    # copy per operand beside the select (one flag of the phase decode drove all
+                    # 72 selects from 29 columns away, 7.0 ns: the shared IK's limit at 114 MHz)
                     uses = pe_uses.setdefault(pe_name, [])
-                    pick = at_phase(node.start + cs, own=f"pe_{node.name}") if uses else None
+                    pick = None
+                    if uses:
+                        early = at_phase(node.start + cs - 1, own=f"pe_{node.name}")
+                        pick = dict(zip(("x", "y", "z"), register_copies(
+                            m, platform, early, 3, name=f"pick_{node.name}",
+                            init=int((node.start + cs) % P == 0))))     # as at_phase after reset
                     uses.append((at_phase(node.start + cs), pick, ins))
                 for port in ("x", "y", "z"):
                     values[(node.name, port)] = pe.o.payload[port]
@@ -664,7 +679,7 @@ class IKPipeline(wiring.Component):
             pe = pes[pe_name]
             valid, _, payload = uses[0]
             for flag, pick, ins in uses[1:]:
-                payload = {p: Mux(pick, ins[p], payload[p]) for p in payload}
+                payload = {p: Mux(pick[p], ins[p], payload[p]) for p in payload}
                 valid = valid | flag
             m.d.comb += [pe.i.payload.x.eq(payload["x"]), pe.i.payload.y.eq(payload["y"]),
                          pe.i.payload.z.eq(payload["z"]), pe.i.valid.eq(valid)]
