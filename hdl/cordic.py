@@ -1291,10 +1291,19 @@ class CordicPE(wiring.Component):
                     m.d.sync += R["m"].eq(p.mode)
         # The input registers load in every cycle of IDLE and HOLD (a flag register of its own:
         # IDLE | HOLD, the cycle of the handshake is the last one).
-        accepting = Signal(init=1, name="accepting")
-        m.d.sync += accepting.eq(nxt["IDLE"] | nxt["HOLD"])
-        with m.If(accepting):
-            m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
+        if threads == 1:
+            accepting = Signal(init=1, name="accepting")
+            m.d.sync += accepting.eq(nxt["IDLE"] | nxt["HOLD"])
+            with m.If(accepting):
+                m.d.sync += [raw[key].eq(p[key]) for key in ("x", "y", "z")]
+        else:
+            # two threads: a copy of the flag per input register (each enable is a select per
+            # bit, hdl.cslow; one flag on all 72 ran 6.75 ns of routing in the shared IK)
+            for key in ("x", "y", "z"):
+                accepting = Signal(init=1, name=f"accepting_{key}", attrs={"keep": 1})
+                m.d.sync += accepting.eq(nxt["IDLE"] | nxt["HOLD"])
+                with m.If(accepting):
+                    m.d.sync += raw[key].eq(p[key])
         # The ROM address `sc` counts from 0 in the state two before PRIME (rom_q = ROM[0] in
         # the cycle before PRIME) through RUN and is 0 elsewhere (address 0 outside the loop).
         counting_states = (["NORM2", "NORM3"] if s.normalise else ["FOLD1", "FOLD2"]) + ["PRIME", "RUN"]
