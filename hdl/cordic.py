@@ -985,9 +985,19 @@ class CordicPE(wiring.Component):
             # last digit, which follow without a gap: they step in every cycle, loaded / cleared
             # without a hold (no clock enable: with two threads a held register costs a select
             # per bit, hdl.cslow; the clear is the flip-flops' synchronous reset).
-            acc_clear = Signal(name="corr_clear")
             acc_last = Signal(name="corr_last")
-            m.d.sync += [acc_clear.eq(row["mload"]), acc_last.eq(mcnt == 1)]
+            if threads == 1:
+                acc_clear = Signal(name="corr_clear")
+                m.d.sync += [acc_clear.eq(row["mload"]), acc_last.eq(mcnt == 1)]
+                clears = {"x": acc_clear, "y": acc_clear}
+            else:
+                m.d.sync += acc_last.eq(mcnt == 1)
+                # two threads: a copy of the clear per accumulator (one flag on both, 144 loads
+                # with the rings, ran 6.95 ns across 35 columns in the shared IK)
+                clears = {}
+                for name in ("x", "y"):
+                    clears[name] = Signal(name=f"corr_clear_{name}", attrs={"keep": 1})
+                    m.d.sync += clears[name].eq(row["mload"])
             m.d.sync += zsh.eq(Mux(row["mload"], Cat(Const(0, 1), zc, zc[-1].replicate(2 * ndig - zbits)),
                                    zsh << 2))
             with m.If(row["mload"]):
@@ -1015,7 +1025,7 @@ class CordicPE(wiring.Component):
                     lambda a, d, n, e, name=name: add_sub(m, platform, (a << 2)[:pw].as_signed(), d,
                                                           sub=n, en=e, width=pw, name=f"corr_sum_{name}"),
                     acc, dv, dneg, den, name=f"corr_sum_{name}_q")
-                m.d.sync += acc.eq(Mux(acc_clear, 0, acc_sum))
+                m.d.sync += acc.eq(Mux(clears[name], 0, acc_sum))
                 with m.If(acc_last):
                     m.d.sync += R["xs" if name == "x" else "ys"].eq(acc_sum >> pre)
         if has_csd:
@@ -1239,6 +1249,12 @@ class CordicPE(wiring.Component):
             nmid = Signal(signed(xw), name="norm_mid")
             nlo = R["s"][:3]
             nhi = R["s"][3:]
+            if threads > 1 and len(nhi):
+                # two threads: the second step's shift amount in a copy of its own (s on both
+                # steps and the output shift ran 4.2 ns of routing into y's load in the shared IK)
+                nhi = Signal(len(nhi), name="norm_s_hi", attrs={"keep": 1})
+                with m.If(st["NORM1"]):
+                    m.d.sync += nhi.eq(norm["s"][3:])
             norm_a = em.sig(signed(xw), "norm_step1", nsrc << nlo)
             norm_b = em.sig(signed(xw), "norm_step2",
                             (nmid << Cat(Const(0, 3), nhi)) if len(nhi) else nmid)
