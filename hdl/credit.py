@@ -64,6 +64,10 @@ class CreditFifo(wiring.Component):
         ``o.payload`` comes -- a block RAM's clock-to-output (5.8 ns on ECP5 speed 6, Yosys
         uses no EBR output register) then ends in a flip-flop instead of running on into the
         consumer's logic.  One cycle more (:attr:`latency`); default False.
+    read_groups : int
+        With ``registered_read``: the memory as this many memories of adjacent bit columns, each
+        read at a copy of the read pointer of its own (a wide LUT-RAM FIFO spreads over many
+        columns, and one pointer on all of them was a 6.9 ns route); default 1.
 
     Ports
     -----
@@ -78,9 +82,15 @@ class CreditFifo(wiring.Component):
         The results, in order.
     """
 
-    def __init__(self, width, credits, registered_read=True, output_register=False):
+    def __init__(self, width, credits, registered_read=True, output_register=False, read_groups=1):
         if not isinstance(credits, int) or credits < 1:
             raise ValueError(f"CreditFifo credits must be an integer >= 1, not {credits!r}")
+        if not isinstance(read_groups, int) or not 1 <= read_groups <= width:
+            raise ValueError(f"CreditFifo read_groups must be an integer in 1..{width} (width), "
+                             f"not {read_groups!r}")
+        if read_groups > 1 and not registered_read:
+            raise ValueError("CreditFifo read_groups > 1 needs registered_read=True")
+        self.read_groups = read_groups
         fifo_latency(registered_read, output_register)          # checks the combination
         self.credits = credits
         self.registered_read = bool(registered_read)
@@ -116,9 +126,11 @@ class CreditFifo(wiring.Component):
         # register holds one of the at most ``credits <= depth`` results.)  No level counter.
         m = Module()
         n, width = self.depth, len(self.w_data)
-        mem = m.submodules.storage = Memory(shape=width, depth=n, init=[])
-        wr = mem.write_port()
-        wp = Signal(range(n), name="write_ptr")
+        wp = self._wp = Signal(range(n), name="write_ptr")
+        mem = None
+        if self.read_groups == 1:
+            mem = m.submodules.storage = Memory(shape=width, depth=n, init=[])
+            wr = mem.write_port()
         rp = Signal(range(n), name="read_ptr")
         # "memory not empty" as a register: no compare of the pointers in front of the pin, the
         # credit logic or the block RAM's clock enable (that compare made deep-FIFO PEs 162.6
@@ -127,7 +139,8 @@ class CreditFifo(wiring.Component):
         nonempty = Signal(name="mem_nonempty")
         rp1 = Signal(range(n), init=1 % n, name="read_ptr_plus1")
         read = Signal(name="read")           # a word leaves the memory this cycle
-        m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en)]
+        if mem is not None:
+            m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en)]
         with m.If(self.w_en):
             m.d.sync += [wp.eq(wp + 1), nonempty.eq(1)]
         with m.Elif(read):
@@ -142,15 +155,19 @@ class CreditFifo(wiring.Component):
                          self.o.valid.eq(nonempty), self.o.payload.eq(rd.data)]
             self._credit_counter(m, read)
             return m
-        rd = mem.read_port(domain="sync", transparent_for=())
+        if self.read_groups == 1:
+            rd = mem.read_port(domain="sync", transparent_for=())
+            m.d.comb += [rd.addr.eq(rp), rd.en.eq(read)]
+            rd_data = rd.data
+        else:
+            rd_data = self._grouped_reads(m, n, width, read)
         out_valid = Signal(name="out_valid")
-        m.d.comb += [rd.addr.eq(rp), rd.en.eq(read)]
         if not self.output_register:
             # o.valid from a copy of out_valid: the copy sits at the pin, the original near the
             # pointer and credit logic it feeds ("keep": gen.synth keeps the two apart)
             out_valid_pin = Signal(name="out_valid_pin", attrs={"keep": 1})
             m.d.comb += [read.eq(nonempty & (~out_valid | self.o.ready)),
-                         self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd.data)]
+                         self.o.valid.eq(out_valid_pin), self.o.payload.eq(rd_data)]
             with m.If(read):
                 m.d.sync += [out_valid.eq(1), out_valid_pin.eq(1)]
             with m.Elif(self.o.ready):
@@ -172,11 +189,30 @@ class CreditFifo(wiring.Component):
         with m.Elif(move):
             m.d.sync += out_valid.eq(0)
         with m.If(move):
-            m.d.sync += [reg.eq(rd.data), reg_valid.eq(1), reg_valid_pin.eq(1)]
+            m.d.sync += [reg.eq(rd_data), reg_valid.eq(1), reg_valid_pin.eq(1)]
         with m.Elif(self.o.ready):
             m.d.sync += [reg_valid.eq(0), reg_valid_pin.eq(0)]
         self._credit_counter(m, reg_valid & self.o.ready)
         return m
+
+    def _grouped_reads(self, m, n, width, read):
+        """The storage as :attr:`read_groups` memories of adjacent columns, each read at its own
+        copy of the read pointer (the same value as ``read_ptr``); returns the read data (all
+        columns, in order)."""
+        edges = [width * g // self.read_groups for g in range(self.read_groups + 1)]
+        parts = []
+        for g, (lo, hi) in enumerate(zip(edges, edges[1:])):
+            part = Memory(shape=hi - lo, depth=n, init=[])
+            m.submodules[f"storage{g}"] = part
+            wr = part.write_port()
+            m.d.comb += [wr.addr.eq(self._wp), wr.data.eq(self.w_data[lo:hi]), wr.en.eq(self.w_en)]
+            rp = Signal(range(n), name=f"read_ptr_g{g}", attrs={"keep": 1})
+            with m.If(read):
+                m.d.sync += rp.eq(rp + 1)
+            rd = part.read_port(domain="sync", transparent_for=())
+            m.d.comb += [rd.addr.eq(rp), rd.en.eq(read)]
+            parts.append(rd.data)
+        return Cat(*parts)
 
     def _credit_counter(self, m, taken_now):
         """``has_credit`` from the credits in use; ``taken_now``: a result leaves this cycle."""

@@ -118,6 +118,10 @@ OUTPUT_FIFO = {"registered_read": True, "output_register": True}
 #: Cycles from the output FIFO's write to ``o.valid`` (part of :attr:`PipelinePlan.latency`).
 OUTPUT_FIFO_LATENCY = fifo_latency(**OUTPUT_FIFO)
 
+#: Column groups of the output FIFO of a two-thread pipeline, each read at its own copy of the
+#: read pointer (``CreditFifo(read_groups=...)``: one pointer on the 151-bit LUT RAM ran 6.9 ns).
+FIFO_READ_GROUPS = 4
+
 #: Copies of each phase flag of a serial pipeline (its users take them in turn; fan-out / copies).
 PHASE_FLAG_COPIES = 8
 
@@ -517,12 +521,26 @@ class IKPipeline(wiring.Component):
             else:
                 key, name = (k, own), f"at_phase{k}_{own}"
             if key not in phase_flags:
-                phase_flags[key], = register_copies(m, platform, phase == (k - 1) % P, 1,
+                decode = phase == (k - 1) % P
+                if staged:
+                    # two-thread PEs: the decode registered once per phase (beside the counter),
+                    # each copy registered from that (beside its users): the counter -> decode
+                    # -> copy path ran 4.7 ns of routing in the shared IK
+                    if ("pre", k) not in phase_flags:
+                        phase_flags[("pre", k)], = register_copies(
+                            m, platform, phase == (k - 2) % P, 1, name=f"at_phase{k}_pre",
+                            init=int((k - 1) % P == 0))
+                    decode = phase_flags[("pre", k)]
+                phase_flags[key], = register_copies(m, platform, decode, 1,
                                                     name=name, init=int(k == 0))   # phase 0 after reset
             return phase_flags[key]
 
-        fifo = m.submodules.out_fifo = CreditFifo(Shape.cast(plan.output_layout()).width,
-                                                  plan.credits, **OUTPUT_FIFO)
+        # two-thread PEs (the 150 MHz attempt): phase flags in two register stages, the output
+        # FIFO read in column groups (FIFO_READ_GROUPS), its write registered (fifo_write_stages)
+        staged = plan.threads > 1
+        fifo = m.submodules.out_fifo = CreditFifo(
+            Shape.cast(plan.output_layout()).width, plan.credits, **OUTPUT_FIFO,
+            **({"read_groups": FIFO_READ_GROUPS} if staged else {}))
         accept = Signal()
         # the input handshake's own flag: a shared copy sat 18 tiles from the credit counter
         # that i.valid & i.ready drives (the serial IK's critical path, 8.1 ns)

@@ -58,6 +58,17 @@ def test_holds_every_credited_result_in_order():
 
 #: (registered_read, output_register): the three forms of the FIFO
 FIFO_FORMS = [(False, False), (True, False), (True, True)]
+# (registered_read, output_register, read_groups): the column-grouped read with both forms
+STALL_FORMS = [(*f, 1) for f in FIFO_FORMS] + [(True, False, 3), (True, True, 3)]
+
+
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instances
+def test_read_groups_refusals():
+    with pytest.raises(ValueError, match=r"read_groups must be an integer in 1\.\.8 \(width\)"):
+        CreditFifo(8, 4, read_groups=9)
+    with pytest.raises(ValueError, match="read_groups > 1 needs registered_read=True"):
+        CreditFifo(8, 4, registered_read=False, read_groups=2)
+    gc.collect()
 
 
 @pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
@@ -68,8 +79,8 @@ def test_output_register_needs_registered_read():
     gc.collect()
 
 
-@pytest.mark.parametrize("registered_read, output_register", FIFO_FORMS)
-def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_register):
+@pytest.mark.parametrize("registered_read, output_register, read_groups", STALL_FORMS)
+def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_register, read_groups):
     """A never-stalling pipeline of ``delay`` cycles in front of the FIFO, random input valid and
     output ready: every accepted sample comes out once, in order, and the FIFO never has to
     refuse a write (the model counts what it holds: at most ``credits``, the memory's depth);
@@ -78,7 +89,7 @@ def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_regi
     # the credit rule for this pipeline's latency: the full rate at the end needs all of them
     credits = credits_for(delay + fifo_latency(registered_read, output_register))
     dut = CreditFifo(8, credits=credits, registered_read=registered_read,
-                     output_register=output_register)
+                     output_register=output_register, read_groups=read_groups)
     rng = random.Random(7)
     got, got_cycles, sent, held_max = [], [], [], [0]
 
