@@ -535,8 +535,9 @@ class IKPipeline(wiring.Component):
                                                     name=name, init=int(k == 0))   # phase 0 after reset
             return phase_flags[key]
 
-        # two-thread PEs (the 150 MHz attempt): phase flags in two register stages, the output
-        # FIFO read in column groups (FIFO_READ_GROUPS), its write registered (fifo_write_stages)
+        # two-thread PEs (whose loops no longer limit the clock): phase flags in two register
+        # stages, the output FIFO read in column groups (FIFO_READ_GROUPS) and its write
+        # registered (fifo_write_stages)
         staged = plan.threads > 1
         fifo = m.submodules.out_fifo = CreditFifo(
             Shape.cast(plan.output_layout()).width, plan.credits, **OUTPUT_FIFO,
@@ -602,7 +603,7 @@ class IKPipeline(wiring.Component):
 
         flag_sources = {"unreachable": [], "singular": [], "invalid": []}   # (Value, time)
         pes = {}                         # PE name -> CordicPE
-        pe_uses = {}                     # PE name -> [(CCM node, registered operands)]
+        pe_uses = {}                     # shared PE name -> [(valid flag, select flags, operands)]
 
         for node in plan.nodes.values():
             conv_overflow = []
