@@ -35,9 +35,12 @@ class _Ring:
         name = sig.name
         self.next = Signal(sig.shape(), name=f"{name}_next")
         self.mask = Signal(len(sig), name=f"{name}_wmask")
-        # stages[0] is loaded from the logic; sig (the visible stage) from stages[-1]
+        # stages[0] is loaded from the logic; sig (the visible stage) from stages[-1].  The stages
+        # carry sig's attributes: copies of a register ("keep") stay copies all round the ring
+        # (else Yosys merges their first stages and one flip-flop drives every copy's users)
         self.stages = [Signal(sig.shape(), name=f"{name}_t{k}", init=sig.init,
-                              reset_less=sig.reset_less) for k in range(1, threads)]
+                              reset_less=sig.reset_less, attrs=dict(sig.attrs))
+                       for k in range(1, threads)]
 
 
 class _Domain:

@@ -7,7 +7,7 @@ only read); its reference is a Python model of the same machine, stepped once pe
 
 import numpy as np
 import pytest
-from amaranth.hdl import Module, Mux, Signal, signed
+from amaranth.hdl import Cat, Module, Mux, Signal, signed
 from amaranth.sim import Simulator
 
 from hdl.cslow import CSlowModule
@@ -168,3 +168,24 @@ def test_bad_use_is_refused():
     cs.close()
     with pytest.raises(RuntimeError, match="assigned after close"):
         cs.d.sync += r.eq(1)
+
+
+def test_kept_copies_stay_apart_all_round_the_ring():
+    """Two copies of one register (``keep``, as the serial PE's flag copies): every ring stage
+    carries the attribute, so that Yosys (robocordic's flow keeps flip-flops of kept wires) merges
+    no stage of one copy into the other's."""
+    from amaranth.back import rtlil
+    m = Module()
+    cs = CSlowModule(m, 3)
+    src = Signal()
+    copies = [Signal(name=f"copy{k}", attrs={"keep": 1}) for k in range(2)]
+    out = Signal(2)
+    for c in copies:
+        cs.d.sync += c.eq(src)
+    cs.close()
+    m.d.comb += out.eq(Cat(*copies))
+    text = rtlil.convert(m, ports=[src, out])
+    for k in range(2):
+        for name in (f"copy{k}", f"copy{k}_t1", f"copy{k}_t2"):
+            i = text.index(f"wire width 1 \\{name}\n")
+            assert "attribute \\keep 1" in text[text.rfind("\n", 0, i - 1) - 40:i], name
