@@ -10,7 +10,6 @@ The pipeline is generated from the task graph (:mod:`gen.puma_ik`), its ILP sche
 """
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -327,7 +326,7 @@ def _cmd_bench(args):
 
     from sim.bitexact.pipeline import encode_poses
     for arch in ARCHS:
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0 = time.perf_counter()
         # (--threads, --share: the serial pipeline's PEs; the unrolled one has one thread each)
         plan = plan_from_args(args, arch=arch, width=args.rtl_width,
                               threads=None if arch == "serial" else 1,
