@@ -39,8 +39,8 @@ import numpy as np
 from gen.graph import apply_switch
 from hdl.fixed import FixedFormat
 
-__all__ = ["INPUT_INT_BITS", "share_pes", "input_format", "float_evaluate", "port_ranges", "node_int_bits",
-           "choose_formats", "sample_workspace", "boundary_margins", "puma_geometry",
+__all__ = ["INPUT_INT_BITS", "input_format", "float_evaluate", "port_ranges", "node_int_bits",
+           "share_pes", "choose_formats", "sample_workspace", "boundary_margins", "puma_geometry",
            "DEFAULT_MEMORY_THRESHOLD", "build_ik_plan", "joint_error_bound", "NONSINGULAR_MARGIN",
            "graph_plan_nodes", "pose_inputs_float", "POSE_FIELDS"]
 
