@@ -399,23 +399,21 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
                 own = overrides.setdefault(name, {})
                 own.update(_ik_pe_budget(pe_config(base_config, node.op, formats[name][1].frac,
                                                    arch, own), angle_lsb))
-    # the PEs make_plan resolves (the same call), for the schedule's latencies
-    latency = {name: node_latency(node.kind, pe_config(base_config, node.op, formats[name][1].frac,
-                                                       arch, overrides.get(name))
-                                  if node.kind == "ccm" else None, arch=arch)
+    # the PEs make_plan resolves (the same call), for the schedule's latencies and the sharing
+    configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
+                               overrides.get(name))
+               for name, node in nodes.items() if node.kind == "ccm"}
+    latency = {name: node_latency(node.kind, configs.get(name), arch=arch)
                for name, node in nodes.items()}
     # minimise buffer register bits: every real-valued operand is one PE word, a config bit 1 bit
     weight = {p: (1 if p[1] in CONFIG_BITS and p[0] == _input_name(nodes) else width)
               for p in graph.consumers()}
     schedule = assign_buffers(graph, latency, weight=weight)
-    pe_groups = None
+    groups = None
     if share > 1:
-        configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
-                                   overrides.get(name))
-                   for name, node in nodes.items() if node.kind == "ccm"}
-        pe_groups = share_pes(configs, schedule.start)
+        groups = share_pes(configs, schedule.start)
         pairs = {}
-        for name, group in pe_groups.items():
+        for name, group in groups.items():
             pairs.setdefault(group, []).append(name)
         schedule = assign_buffers(graph, latency, weight=weight,
                                   odd_pairs=[tuple(m) for m in pairs.values() if len(m) == 2])
@@ -429,7 +427,7 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
                      formats=formats, input_formats={f: fmt_in for f in used_fields},
                      output_names=output_names, memory_threshold=memory_threshold,
                      singular_log2=singular_log2, depth=depth, pe_overrides=overrides,
-                     pe_groups=pe_groups)
+                     pe_groups=groups)
 
 
 def _ik_pe_budget(cfg, lsb):

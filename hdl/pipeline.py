@@ -85,7 +85,7 @@ from hdl.fixed import FixedFormat
 
 __all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "SHARE_CHOICES", "convert_stages",
            "Operand", "PlanNode", "PipelinePlan", "check_share", "check_sharing",
-           "IKPipeline", "convert_code", "node_latency", "pe_threads", "tap_length"]
+           "IKPipeline", "convert_code", "node_latency", "group_pes", "pe_threads", "tap_length"]
 
 ARCHITECTURES = ("serial", "unrolled")
 #: Configuration indicator bits of a pose, in this order: bit value 1 means indicator +1 (ARM right,
@@ -154,6 +154,16 @@ def pe_threads(nodes):
     """Samples in flight per PE of the plan nodes ``nodes`` (name -> PlanNode): the largest
     ``CordicConfig.threads`` of their CCMs, 1 without any."""
     return max((n.config.threads for n in nodes.values() if n.kind == "ccm"), default=1)
+
+
+def group_pes(nodes):
+    """``{PE name: [CCM PlanNodes]}`` of the plan nodes ``nodes`` (name -> PlanNode): one entry per
+    PE, two CCMs where they share one (``PlanNode.pe``; a CCM without one has a PE of its own)."""
+    out = {}
+    for n in nodes.values():
+        if n.kind == "ccm":
+            out.setdefault(n.pe or n.name, []).append(n)
+    return out
 
 
 def tap_length(buffer_cycles, period):
@@ -320,19 +330,24 @@ class PipelinePlan:
         return self.output_node.start + self.fifo_write_stages + OUTPUT_FIFO_LATENCY
 
     @property
+    def registered_control(self):
+        """The pipeline's control has the two-thread pipelines' extra registers (PEs of two
+        threads, whose loops no longer limit the clock): phase flags in two register stages, the
+        output FIFO read in :data:`FIFO_READ_GROUPS` column groups and written through a register
+        (:attr:`fifo_write_stages`)."""
+        return self.threads > 1
+
+    @property
     def fifo_write_stages(self):
-        """Registers between the result and the output FIFO's write port: 1 for two-thread PEs
-        (the write enable ran from a flag 41 columns away, 9.06 ns, the limit of the two-thread
-        serial IK at 110.4 MHz), else 0."""
-        return 1 if self.threads > 1 else 0
+        """Registers between the result and the output FIFO's write port: 1 with
+        :attr:`registered_control` (the write enable ran from a flag 41 columns away, 9.06 ns, the
+        limit of the two-thread serial IK at 110.4 MHz), else 0."""
+        return int(self.registered_control)
 
     @property
     def pes(self):
-        """``{PE name: [CCM PlanNodes]}``: one entry per PE (two CCMs where they share one)."""
-        out = {}
-        for n in self.ccms:
-            out.setdefault(n.pe or n.name, []).append(n)
-        return out
+        """``{PE name: [CCM PlanNodes]}`` (:func:`group_pes`)."""
+        return group_pes(self.nodes)
 
     @property
     def shared(self):
@@ -535,10 +550,8 @@ class IKPipeline(wiring.Component):
                                                     name=name, init=int(k == 0))   # phase 0 after reset
             return phase_flags[key]
 
-        # two-thread PEs (whose loops no longer limit the clock): phase flags in two register
-        # stages, the output FIFO read in column groups (FIFO_READ_GROUPS) and its write
-        # registered (fifo_write_stages)
-        staged = plan.threads > 1
+        staged = plan.registered_control
+        pe_members = plan.pes
         fifo = m.submodules.out_fifo = CreditFifo(
             Shape.cast(plan.output_layout()).width, plan.credits, **OUTPUT_FIFO,
             **({"read_groups": FIFO_READ_GROUPS} if staged else {}))
@@ -624,7 +637,7 @@ class IKPipeline(wiring.Component):
                         m.d.comb += pe.o.ready.eq(1)
                 pe = pes[pe_name]
                 ins = {p: operand_value(node, p, conv_overflow) for p in ("x", "y", "z")}
-                if len(plan.pes[pe_name]) == 1:
+                if len(pe_members[pe_name]) == 1:
                     m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
                                  pe.i.payload.z.eq(ins["z"]),
                                  pe.i.valid.eq(at_phase(node.start + cs))]
@@ -940,11 +953,7 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                                      fmt=dst, buffer=int(buffer[(name, port)]), wrap_angle=wrap)
         new.operands = operands
         resolved[name] = new
-    members = {}
-    for n in resolved.values():
-        if n.kind == "ccm":
-            members.setdefault(n.pe, []).append(n)
-    if any(len(v) > 1 for v in members.values()):
+    if any(len(v) > 1 for v in group_pes(resolved).values()):
         # shared PEs: each thread takes one CCM a pose, so a pose takes a thread's whole turn
         # (threads x the PE's period, even: each CCM keeps its thread)
         period = max(n.config.period * n.config.threads for n in resolved.values()
