@@ -34,6 +34,7 @@ from amaranth.lib.wiring import In, Out
 from .ecp5 import MULT18_BITS, add_sub, mult18
 from .shuffle import ShuffleNetwork
 from .simd_isa import ACC_ACC, ACC_C, PIPELINED_STAGES, SimdProgram
+from .simd_regfile import READ_PORTS, SRC_ADD, SRC_DIRECT, SRC_MAC, RegisterBanks
 
 __all__ = ["SimdArray", "instruction_layout"]
 
@@ -347,11 +348,12 @@ class SimdArray(wiring.Component):
         with m.Elif(take):
             m.d.sync += [running.eq(1), self.pc.eq(0), in_full.eq(0)]
 
-    def _live_outputs(self, m, prog, files):
-        """The output registers of every PE as an ``out_layout`` value (overflow left to the caller)."""
+    def _live_outputs(self, m, prog, files, index=None):
+        """The output registers of every PE as an ``out_layout`` value (overflow left to the caller);
+        ``index``: their positions in ``files`` (default: their addresses)."""
         live = Signal(self.out_layout, name="outputs_live")
         for j, file in enumerate(files):
-            for t, r in enumerate(prog.outputs):
+            for t, r in enumerate(index if index is not None else prog.outputs):
                 m.d.comb += live.values[j][t].eq(file[r])
         return live
 
@@ -406,10 +408,20 @@ class SimdArray(wiring.Component):
         ins = ctl[_R]
         m.d.comb += self.instruction.eq(ins)
 
+        # Register files (hdl.simd_regfile): constants are wires; inputs and outputs flip-flops (the
+        # direct part); the working registers LUT RAM, one bank per writing slot, one copy per read port.
         n_const, n_in = prog.n_const, prog.n_inputs
-        regs = [[Signal(signed(W), name=f"pe{j}_r{k}") for k in range(n_in + prog.n_temps)]
-                for j in range(P)]
+        banks = RegisterBanks(prog)
+        held = banks.direct[n_const:]                     # inputs, then the output registers
+        regs = [[Signal(signed(W), name=f"pe{j}_r{r - n_const}") for r in held] for j in range(P)]
         files = [Array([Const(v, signed(W)) for v in prog.constants[j]] + regs[j]) for j in range(P)]
+        ab = banks.addr_bits
+        source_layout = data.StructLayout({port: data.StructLayout({"src": 2, "addr": ab}) for port in READ_PORTS})
+        m.submodules.read_sources = smem = Memory(shape=source_layout, depth=len(code), init=[
+            {port: {"src": banks.reads[pc][port][0], "addr": banks.reads[pc][port][1]} for port in READ_PORTS}
+            for pc in range(len(code))])
+        sport = smem.read_port(domain="comb")
+        m.d.comb += sport.addr.eq(self.pc)
 
         # Networks: the route words are looked up in the read cycle and registered with the operands.
         m.submodules.network = net = ShuffleNetwork(P, signed(W))
@@ -421,13 +433,23 @@ class SimdArray(wiring.Component):
         m.d.sync += [sel.eq(route_words[ins.route]), add_sel.eq(route_words[ins.add_route])]
         m.d.comb += [net.select.eq(sel), add_net.select.eq(add_sel)]
 
-        # Write enables, decoded one cycle ahead of the write (one per working register).
-        temps = range(n_in, n_in + prog.n_temps)
-        add_we = Signal(len(temps), name="add_write_enable")
-        mac_we = Signal(len(temps), name="mac_write_enable")
-        m.d.sync += [add_we.eq(Cat(valid[_ADD_W - 1] & ctl[_ADD_W - 1].add_wb & (ctl[_ADD_W - 1].add_rd == n_const + k)
-                                   for k in temps)),
-                     mac_we.eq(Cat(valid[_W - 1] & ctl[_W - 1].wb & (ctl[_W - 1].rd == n_const + k) for k in temps))]
+        # Write enables and addresses, decoded one cycle ahead of the write: one enable per output
+        # register (flip-flops), an enable and an address per bank copy.
+        outs = held[n_in:]
+        slot_ctl = {"mac": (_W - 1, "wb", "rd"), "add": (_ADD_W - 1, "add_wb", "add_rd")}
+        out_we, copy_we, copy_waddr = {}, {}, {}
+        for slot, (k, wb, rd) in slot_ctl.items():
+            writing = valid[k] & getattr(ctl[k], wb)
+            dest = getattr(ctl[k], rd)
+            out_we[slot] = Signal(len(outs), name=f"{slot}_output_write_enable")
+            m.d.sync += out_we[slot].eq(Cat(writing & (dest == r) for r in outs))
+            for port, members in banks.copies_of(slot):
+                holds = Const(sum(1 << r for r in members), prog.n_regs)
+                where = Array(Const(banks.copy_address(port, slot, r) or 0, ab) for r in range(prog.n_regs))
+                copy_we[port, slot] = Signal(name=f"{slot}_{port}_write_enable")
+                copy_waddr[port, slot] = Signal(ab, name=f"{slot}_{port}_write_addr", reset_less=True)
+                m.d.sync += [copy_we[port, slot].eq(writing & holds.bit_select(dest, 1)),
+                             copy_waddr[port, slot].eq(where[dest])]
 
         shifts_vary = {name: len({getattr(i, name) for i in code}) > 1 for name in ("pshl", "pshr", "cshl", "rsh")}
         const_shift = {name: getattr(code[0], name) for name in ("pshl", "pshr", "cshl", "rsh")}
@@ -459,15 +481,32 @@ class SimdArray(wiring.Component):
             # otherwise drive the read multiplexers of all P PEs).  A copy is stored XOR a per-PE
             # constant so that synthesis cannot merge the copies; the XOR back folds into the
             # multiplexer's select decoding.
-            addr_bits = len(ins.a)
-            mask = (j * 0x2B) % (1 << addr_bits)
-            read = {}
-            for field in ("a", "b", "c", "add_x", "add_y"):
-                copy = Signal(addr_bits, name=f"pe{j}_addr_{field}", reset_less=True)
-                m.d.sync += copy.eq(getattr(rport.data, field) ^ mask)
-                read[field] = files[j][copy ^ mask]
-            m.d.sync += [a_r.eq(read["a"]), b_r.eq(read["b"]), c_r.eq(read["c"]),
-                         x_r.eq(read["add_x"]), y_r.eq(read["add_y"])]
+            # Each port reads the source the analysis found for it: the direct part, its copy of
+            # the MAC or the ADD bank (asynchronous LUT-RAM read), or zero.
+            src_bits = 2 + ab
+            mask = (j * 0x2B) % (1 << src_bits)
+            copy_ports, copy_writes = {}, {}
+            for port, slot in banks.copies:
+                mem = Memory(shape=signed(W), depth=len(banks.copies[port, slot]), init=[])
+                m.submodules[f"pe{j}_{slot}_bank_{port}"] = mem
+                copy_ports[port, slot] = mem.read_port(domain="comb")
+                copy_writes[port, slot] = mem.write_port()
+            for port, target in (("a", a_r), ("b", b_r), ("c", c_r), ("add_x", x_r), ("add_y", y_r)):
+                copy = Signal(src_bits, name=f"pe{j}_read_{port}", reset_less=True)
+                m.d.sync += copy.eq(getattr(sport.data, port).as_value() ^ mask)
+                where = data.View(data.StructLayout({"src": 2, "addr": ab}), copy ^ mask)
+                banked = [(src, copy_ports[port, slot]) for slot, src in (("mac", SRC_MAC), ("add", SRC_ADD))
+                          if (port, slot) in copy_ports]
+                for _, rp in banked:
+                    m.d.comb += rp.addr.eq(where.addr)
+                with m.Switch(where.src):
+                    with m.Case(SRC_DIRECT):
+                        m.d.sync += target.eq(files[j][where.addr])
+                    for src, rp in banked:
+                        with m.Case(src):
+                            m.d.sync += target.eq(rp.data)
+                    with m.Default():
+                        m.d.sync += target.eq(0)
             # _N: networks; a' and b into the DSP input registers, c shifted
             m.d.comb += [net.i[j].eq(a_r), add_net.i[j].eq(x_r)]
             a = net.o[j]
@@ -536,12 +575,15 @@ class SimdArray(wiring.Component):
                              self.pe0["acc"].eq(acc), self.pe0["result"].eq(result),
                              self.pe0["enabled"].eq(enabled), self.pe0["x"].eq(x_n), self.pe0["y"].eq(y_n),
                              self.pe0["add_result"].eq(add_result), self.pe0["add_enabled"].eq(add_en)]
+            for (port, slot), wport in copy_writes.items():
+                m.d.comb += [wport.en.eq(copy_we[port, slot]), wport.addr.eq(copy_waddr[port, slot]),
+                             wport.data.eq(result if slot == "mac" else add_result)]
             # The two write ports never target one register in the same cycle (SimdProgram checks).
-            for i, k in enumerate(temps):
-                with m.If(add_we[i]):
-                    m.d.sync += regs[j][k].eq(add_result)
-                with m.Elif(mac_we[i]):
-                    m.d.sync += regs[j][k].eq(result)
+            for i in range(len(outs)):
+                with m.If(out_we["add"][i]):
+                    m.d.sync += regs[j][n_in + i].eq(add_result)
+                with m.Elif(out_we["mac"][i]):
+                    m.d.sync += regs[j][n_in + i].eq(result)
             with m.If(self.i.valid & self.i.ready):
                 for k in range(n_in):
                     m.d.sync += regs[j][k].eq(self.i.payload[j][k])
@@ -574,7 +616,7 @@ class SimdArray(wiring.Component):
         m.d.comb += in_flight.eq(Cat(*(valid[k] & last[k] for k in range(depth))).any())
         m.d.comb += issue.eq(running & ~(at_last & (in_flight | (out_full & ~self.o.ready))))
         self._sequence(m, prog, running, in_full, issue, at_last)
-        live = self._live_outputs(m, prog, files)
+        live = self._live_outputs(m, prog, files, [banks.direct_index(r) for r in prog.outputs])
         m.d.comb += live.overflow.eq(ovf_sample)
         buffer = Signal(self.out_layout, name="output_buffer", reset_less=True)
         m.d.comb += [self.o.valid.eq(out_full), self.o.payload.eq(buffer)]
