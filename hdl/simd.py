@@ -155,11 +155,7 @@ class SimdArray(wiring.Component):
         sample_ovf = Signal()
         m.d.comb += self.busy.eq(running)
 
-        # Register files: constants are wires, inputs + temps are flip-flops.
-        n_const, n_in = prog.n_const, prog.n_inputs
-        regs = [[Signal(signed(W), name=f"pe{j}_r{k}") for k in range(n_in + prog.n_temps)]
-                for j in range(P)]
-        files = [Array([Const(v, signed(W)) for v in prog.constants[j]] + regs[j]) for j in range(P)]
+        rf = _RegisterFiles(m, prog, self.pc)
 
         # Networks: one for the MAC slot's operand a, one for the ADD slot's operand x.
         m.submodules.network = net = ShuffleNetwork(P, signed(W))
@@ -192,12 +188,14 @@ class SimdArray(wiring.Component):
             return getattr(ctl, name) if shifts_vary[name] else const_shift[name]
 
         WIDE = max(AW, 2 * W + max_pshl, W + max(i.cshl for i in code)) + 2
+        rf.decode_writes(m, "mac", ctl_valid & ctl.wb, ctl.rd, "comb")
+        rf.decode_writes(m, "add", issue & ins.add_wb, ins.add_rd, "comb")
         mac_ovf, add_ovf = [], []
         for j in range(P):
             a_loc = Signal(signed(W), name=f"pe{j}_a_local")
             b = Signal(signed(W), name=f"pe{j}_b")
             c = Signal(signed(W), name=f"pe{j}_c")
-            m.d.comb += [a_loc.eq(files[j][ins.a]), b.eq(files[j][ins.b]), c.eq(files[j][ins.c]),
+            m.d.comb += [a_loc.eq(rf.read(m, j, "a")), b.eq(rf.read(m, j, "b")), c.eq(rf.read(m, j, "c")),
                          net.i[j].eq(a_loc)]
             a = Signal(signed(W), name=f"pe{j}_a")
             m.d.comb += a.eq(net.o[j])
@@ -246,7 +244,7 @@ class SimdArray(wiring.Component):
             # ADD slot: x' + (y | 0), merge y in disabled lanes; single cycle.
             x_loc = Signal(signed(W), name=f"pe{j}_x_local")
             y = Signal(signed(W), name=f"pe{j}_y")
-            m.d.comb += [x_loc.eq(files[j][ins.add_x]), y.eq(files[j][ins.add_y]), add_net.i[j].eq(x_loc)]
+            m.d.comb += [x_loc.eq(rf.read(m, j, "add_x")), y.eq(rf.read(m, j, "add_y")), add_net.i[j].eq(x_loc)]
             x = Signal(signed(W), name=f"pe{j}_x")
             m.d.comb += x.eq(add_net.o[j])
             total = Signal(signed(W + 1), name=f"pe{j}_sum")
@@ -269,18 +267,7 @@ class SimdArray(wiring.Component):
                              self.pe0["add_result"].eq(add_result), self.pe0["add_enabled"].eq(add_en)]
             with m.If(ctl_valid):
                 m.d.sync += acc.eq(acc_next)
-            # The two write ports never target one register in the same cycle (SimdProgram checks).
-            with m.If(issue & ins.add_wb):
-                for k in range(n_in, n_in + prog.n_temps):
-                    with m.If(ins.add_rd == n_const + k):
-                        m.d.sync += regs[j][k].eq(add_result)
-            with m.If(ctl_valid & ctl.wb):
-                for k in range(n_in, n_in + prog.n_temps):
-                    with m.If(ctl.rd == n_const + k):
-                        m.d.sync += regs[j][k].eq(result)
-            with m.If(self.i.valid & self.i.ready):
-                for k in range(n_in):
-                    m.d.sync += regs[j][k].eq(self.i.payload[j][k])
+            rf.write(m, j, {"mac": result, "add": add_result}, self.i.valid & self.i.ready, self.i.payload[j])
 
         def any_of(bits, name):
             out = Signal(name=name)
@@ -311,7 +298,7 @@ class SimdArray(wiring.Component):
         pend = (ctl_valid & ctl_last) if two else Const(0, 1)
         m.d.comb += issue.eq(running & ~(at_last & (busy_next | pend)))
         self._sequence(m, prog, running, in_full, issue, at_last)
-        live = self._live_outputs(m, prog, files)
+        live = self._live_outputs(m, prog, rf)
         m.d.comb += live.overflow.eq(sample_ovf)
         buffer = Signal(self.out_layout, name="output_buffer")
         m.d.comb += [self.o.valid.eq(out_full | latch), self.o.payload.eq(Mux(out_full, buffer, live))]
@@ -348,13 +335,12 @@ class SimdArray(wiring.Component):
         with m.Elif(take):
             m.d.sync += [running.eq(1), self.pc.eq(0), in_full.eq(0)]
 
-    def _live_outputs(self, m, prog, files, index=None):
-        """The output registers of every PE as an ``out_layout`` value (overflow left to the caller);
-        ``index``: their positions in ``files`` (default: their addresses)."""
+    def _live_outputs(self, m, prog, rf):
+        """The output registers of every PE as an ``out_layout`` value (overflow left to the caller)."""
         live = Signal(self.out_layout, name="outputs_live")
-        for j, file in enumerate(files):
-            for t, r in enumerate(index if index is not None else prog.outputs):
-                m.d.comb += live.values[j][t].eq(file[r])
+        for j, file in enumerate(rf.files):
+            for t, r in enumerate(prog.outputs):
+                m.d.comb += live.values[j][t].eq(file[rf.banks.direct_index(r)])
         return live
 
     def _elaborate_pipelined(self, platform):
@@ -408,20 +394,8 @@ class SimdArray(wiring.Component):
         ins = ctl[_R]
         m.d.comb += self.instruction.eq(ins)
 
-        # Register files (hdl.simd_regfile): constants are wires; inputs and outputs flip-flops (the
-        # direct part); the working registers LUT RAM, one bank per writing slot, one copy per read port.
-        n_const, n_in = prog.n_const, prog.n_inputs
-        banks = RegisterBanks(prog)
-        held = banks.direct[n_const:]                     # inputs, then the output registers
-        regs = [[Signal(signed(W), name=f"pe{j}_r{r - n_const}") for r in held] for j in range(P)]
-        files = [Array([Const(v, signed(W)) for v in prog.constants[j]] + regs[j]) for j in range(P)]
-        ab = banks.addr_bits
-        source_layout = data.StructLayout({port: data.StructLayout({"src": 2, "addr": ab}) for port in READ_PORTS})
-        m.submodules.read_sources = smem = Memory(shape=source_layout, depth=len(code), init=[
-            {port: {"src": banks.reads[pc][port][0], "addr": banks.reads[pc][port][1]} for port in READ_PORTS}
-            for pc in range(len(code))])
-        sport = smem.read_port(domain="comb")
-        m.d.comb += sport.addr.eq(self.pc)
+        rf = _RegisterFiles(m, prog, self.pc)
+        ab = rf.banks.addr_bits
 
         # Networks: the route words are looked up in the read cycle and registered with the operands.
         m.submodules.network = net = ShuffleNetwork(P, signed(W))
@@ -433,23 +407,9 @@ class SimdArray(wiring.Component):
         m.d.sync += [sel.eq(route_words[ins.route]), add_sel.eq(route_words[ins.add_route])]
         m.d.comb += [net.select.eq(sel), add_net.select.eq(add_sel)]
 
-        # Write enables and addresses, decoded one cycle ahead of the write: one enable per output
-        # register (flip-flops), an enable and an address per bank copy.
-        outs = held[n_in:]
-        slot_ctl = {"mac": (_W - 1, "wb", "rd"), "add": (_ADD_W - 1, "add_wb", "add_rd")}
-        out_we, copy_we, copy_waddr = {}, {}, {}
-        for slot, (k, wb, rd) in slot_ctl.items():
-            writing = valid[k] & getattr(ctl[k], wb)
-            dest = getattr(ctl[k], rd)
-            out_we[slot] = Signal(len(outs), name=f"{slot}_output_write_enable")
-            m.d.sync += out_we[slot].eq(Cat(writing & (dest == r) for r in outs))
-            for port, members in banks.copies_of(slot):
-                holds = Const(sum(1 << r for r in members), prog.n_regs)
-                where = Array(Const(banks.copy_address(port, slot, r) or 0, ab) for r in range(prog.n_regs))
-                copy_we[port, slot] = Signal(name=f"{slot}_{port}_write_enable")
-                copy_waddr[port, slot] = Signal(ab, name=f"{slot}_{port}_write_addr", reset_less=True)
-                m.d.sync += [copy_we[port, slot].eq(writing & holds.bit_select(dest, 1)),
-                             copy_waddr[port, slot].eq(where[dest])]
+        # Write enables and addresses, decoded one cycle ahead of the write.
+        rf.decode_writes(m, "mac", valid[_W - 1] & ctl[_W - 1].wb, ctl[_W - 1].rd, "sync")
+        rf.decode_writes(m, "add", valid[_ADD_W - 1] & ctl[_ADD_W - 1].add_wb, ctl[_ADD_W - 1].add_rd, "sync")
 
         shifts_vary = {name: len({getattr(i, name) for i in code}) > 1 for name in ("pshl", "pshr", "cshl", "rsh")}
         const_shift = {name: getattr(code[0], name) for name in ("pshl", "pshr", "cshl", "rsh")}
@@ -477,36 +437,16 @@ class SimdArray(wiring.Component):
             c_r = Signal(signed(W), name=f"pe{j}_c", reset_less=True)
             x_r = Signal(signed(W), name=f"pe{j}_x_local", reset_less=True)
             y_r = Signal(signed(W), name=f"pe{j}_y", reset_less=True)
-            # Each PE reads with its own copy of the operand addresses (the fetch register would
+            # Each PE reads with its own copy of the operand sources (the fetch register would
             # otherwise drive the read multiplexers of all P PEs).  A copy is stored XOR a per-PE
             # constant so that synthesis cannot merge the copies; the XOR back folds into the
             # multiplexer's select decoding.
-            # Each port reads the source the analysis found for it: the direct part, its copy of
-            # the MAC or the ADD bank (asynchronous LUT-RAM read), or zero.
             src_bits = 2 + ab
             mask = (j * 0x2B) % (1 << src_bits)
-            copy_ports, copy_writes = {}, {}
-            for port, slot in banks.copies:
-                mem = Memory(shape=signed(W), depth=len(banks.copies[port, slot]), init=[])
-                m.submodules[f"pe{j}_{slot}_bank_{port}"] = mem
-                copy_ports[port, slot] = mem.read_port(domain="comb")
-                copy_writes[port, slot] = mem.write_port()
             for port, target in (("a", a_r), ("b", b_r), ("c", c_r), ("add_x", x_r), ("add_y", y_r)):
                 copy = Signal(src_bits, name=f"pe{j}_read_{port}", reset_less=True)
-                m.d.sync += copy.eq(getattr(sport.data, port).as_value() ^ mask)
-                where = data.View(data.StructLayout({"src": 2, "addr": ab}), copy ^ mask)
-                banked = [(src, copy_ports[port, slot]) for slot, src in (("mac", SRC_MAC), ("add", SRC_ADD))
-                          if (port, slot) in copy_ports]
-                for _, rp in banked:
-                    m.d.comb += rp.addr.eq(where.addr)
-                with m.Switch(where.src):
-                    with m.Case(SRC_DIRECT):
-                        m.d.sync += target.eq(files[j][where.addr])
-                    for src, rp in banked:
-                        with m.Case(src):
-                            m.d.sync += target.eq(rp.data)
-                    with m.Default():
-                        m.d.sync += target.eq(0)
+                m.d.sync += copy.eq(getattr(rf.sources.data, port).as_value() ^ mask)
+                m.d.sync += target.eq(rf.read(m, j, port, copy ^ mask))
             # _N: networks; a' and b into the DSP input registers, c shifted
             m.d.comb += [net.i[j].eq(a_r), add_net.i[j].eq(x_r)]
             a = net.o[j]
@@ -575,18 +515,7 @@ class SimdArray(wiring.Component):
                              self.pe0["acc"].eq(acc), self.pe0["result"].eq(result),
                              self.pe0["enabled"].eq(enabled), self.pe0["x"].eq(x_n), self.pe0["y"].eq(y_n),
                              self.pe0["add_result"].eq(add_result), self.pe0["add_enabled"].eq(add_en)]
-            for (port, slot), wport in copy_writes.items():
-                m.d.comb += [wport.en.eq(copy_we[port, slot]), wport.addr.eq(copy_waddr[port, slot]),
-                             wport.data.eq(result if slot == "mac" else add_result)]
-            # The two write ports never target one register in the same cycle (SimdProgram checks).
-            for i in range(len(outs)):
-                with m.If(out_we["add"][i]):
-                    m.d.sync += regs[j][n_in + i].eq(add_result)
-                with m.Elif(out_we["mac"][i]):
-                    m.d.sync += regs[j][n_in + i].eq(result)
-            with m.If(self.i.valid & self.i.ready):
-                for k in range(n_in):
-                    m.d.sync += regs[j][k].eq(self.i.payload[j][k])
+            rf.write(m, j, {"mac": result, "add": add_result}, self.i.valid & self.i.ready, self.i.payload[j])
 
         # Overflow: each instruction's events (ADD in _M, accumulator in _A, result in _W) registered
         # into _F, where the instruction's sample is known.
@@ -616,7 +545,7 @@ class SimdArray(wiring.Component):
         m.d.comb += in_flight.eq(Cat(*(valid[k] & last[k] for k in range(depth))).any())
         m.d.comb += issue.eq(running & ~(at_last & (in_flight | (out_full & ~self.o.ready))))
         self._sequence(m, prog, running, in_full, issue, at_last)
-        live = self._live_outputs(m, prog, files, [banks.direct_index(r) for r in prog.outputs])
+        live = self._live_outputs(m, prog, rf)
         m.d.comb += live.overflow.eq(ovf_sample)
         buffer = Signal(self.out_layout, name="output_buffer", reset_less=True)
         m.d.comb += [self.o.valid.eq(out_full), self.o.payload.eq(buffer)]
@@ -625,6 +554,98 @@ class SimdArray(wiring.Component):
         with m.If(latch):
             m.d.sync += [buffer.eq(live), out_full.eq(1)]
         return m
+
+
+class _RegisterFiles:
+    """The register files of all PEs, laid out as :class:`hdl.simd_regfile.RegisterBanks` says.
+
+    Constants are wires; the input and output registers flip-flops (the direct part); the working
+    registers LUT RAM: one bank per writing slot, one copy of each bank per read port, each copy
+    holding only the registers its port reads from that bank.  Every instruction's operand sources
+    come from a ROM beside the program memory (``sources``, read at ``pc``).
+    """
+
+    def __init__(self, m, prog, pc):
+        self.prog = prog
+        self.banks = banks = RegisterBanks(prog)
+        P, W = prog.lanes, prog.fmt.width
+        n_const = prog.n_const
+        held = banks.direct[n_const:]                     # inputs, then the output registers
+        self.regs = [[Signal(signed(W), name=f"pe{j}_r{r - n_const}") for r in held] for j in range(P)]
+        self.files = [Array([Const(v, signed(W)) for v in prog.constants[j]] + self.regs[j]) for j in range(P)]
+        self.outputs = held[prog.n_inputs:]
+        ab = banks.addr_bits
+        self.source_layout = data.StructLayout({"src": 2, "addr": ab})
+        m.submodules.read_sources = smem = Memory(
+            shape=data.StructLayout({port: self.source_layout for port in READ_PORTS}), depth=len(prog.code),
+            init=[{port: dict(zip(("src", "addr"), banks.reads[pc][port])) for port in READ_PORTS}
+                  for pc in range(len(prog.code))])
+        self.sources = smem.read_port(domain="comb")
+        m.d.comb += self.sources.addr.eq(pc)
+        self.read_ports, self.write_ports = [], []
+        for j in range(P):
+            reads, writes = {}, {}
+            for (port, slot), members in banks.copies.items():
+                mem = Memory(shape=signed(W), depth=len(members), init=[])
+                m.submodules[f"pe{j}_{slot}_bank_{port}"] = mem
+                reads[port, slot] = mem.read_port(domain="comb")
+                writes[port, slot] = mem.write_port()
+            self.read_ports.append(reads)
+            self.write_ports.append(writes)
+        self.output_we, self.copy_we, self.copy_waddr = {}, {}, {}
+
+    def decode_writes(self, m, slot, writing, dest, domain):
+        """The write enables (output registers and ``slot``'s bank copies) and copy addresses of a
+        write by ``slot`` to register ``dest`` when ``writing``: for this cycle (``domain = "comb"``)
+        or, registered, for the next (``"sync"``, the decode a cycle ahead of the write)."""
+        banks, n = self.banks, self.prog.n_regs
+        reset_less = domain == "sync"
+        out_we = Signal(len(self.outputs), name=f"{slot}_output_write_enable")
+        m.d[domain] += out_we.eq(Cat(writing & (dest == r) for r in self.outputs))
+        self.output_we[slot] = out_we
+        for port, members in banks.copies_of(slot):
+            holds = Const(sum(1 << r for r in members), n)
+            where = Array(Const(banks.copy_address(port, slot, r) or 0, banks.addr_bits) for r in range(n))
+            we = Signal(name=f"{slot}_{port}_write_enable")
+            waddr = Signal(banks.addr_bits, name=f"{slot}_{port}_write_addr", reset_less=reset_less)
+            m.d[domain] += [we.eq(writing & holds.bit_select(dest, 1)), waddr.eq(where[dest])]
+            self.copy_we[port, slot], self.copy_waddr[port, slot] = we, waddr
+
+    def read(self, m, j, port, source=None):
+        """PE ``j``'s operand of read port ``port`` (a combinational value) for ``source`` (a
+        ``source_layout`` value; default the current instruction's, from the ROM)."""
+        where = data.View(self.source_layout, getattr(self.sources.data, port) if source is None else source)
+        value = Signal(signed(self.prog.fmt.width), name=f"pe{j}_{port}_read")
+        banked = [(src, self.read_ports[j][port, slot]) for slot, src in (("mac", SRC_MAC), ("add", SRC_ADD))
+                  if (port, slot) in self.read_ports[j]]
+        for _, rp in banked:
+            m.d.comb += rp.addr.eq(where.addr)
+        with m.Switch(where.src):
+            with m.Case(SRC_DIRECT):
+                m.d.comb += value.eq(self.files[j][where.addr])
+            for src, rp in banked:
+                with m.Case(src):
+                    m.d.comb += value.eq(rp.data)
+            with m.Default():
+                m.d.comb += value.eq(0)
+        return value
+
+    def write(self, m, j, results, accept, payload):
+        """PE ``j``'s writes: ``results[slot]`` into the bank copies and output registers as decoded,
+        the input registers from ``payload`` when a sample is accepted."""
+        for (port, slot), wport in self.write_ports[j].items():
+            m.d.comb += [wport.en.eq(self.copy_we[port, slot]), wport.addr.eq(self.copy_waddr[port, slot]),
+                         wport.data.eq(results[slot])]
+        n_in = self.prog.n_inputs
+        # The two slots never write one register in the same cycle (SimdProgram checks).
+        for i in range(len(self.outputs)):
+            with m.If(self.output_we["add"][i]):
+                m.d.sync += self.regs[j][n_in + i].eq(results["add"])
+            with m.Elif(self.output_we["mac"][i]):
+                m.d.sync += self.regs[j][n_in + i].eq(results["mac"])
+        with m.If(accept):
+            for k in range(n_in):
+                m.d.sync += self.regs[j][k].eq(payload[k])
 
 
 # Pipeline positions of the fully registered PE (cycles after the operand read, ``k = 0``); the MAC
