@@ -7,8 +7,9 @@ Structure (one clock domain, ``sync``)::
                     control unit: pc -> program memory (lib.memory.Memory) -> instruction
                     |  MAC slot: a, b, c, rd, route, acc_src, neg, cneg, wb, mask
                     |  ADD slot: add_x, add_y, add_rd, add_route, add_y_en, add_wb, add_mask
-      PE 0 ... PE P-1: register file (per-PE constant ROM + input + working registers;
-                    5 read ports, 2 write ports)
+      PE 0 ... PE P-1: register file (5 read ports, 2 write ports): per-PE constant ROM, input and
+                    output flip-flops, working registers in LUT RAM (a bank per writing slot, a copy
+                    per read port; where each operand is read from: hdl.simd_regfile)
                     read a --> ShuffleNetwork (log2 P inverse-shuffle passes, route table) --> a'
                     a' x b (<< pshl >> pshr) --> + (0 | acc | +-c << cshl) --> acc --> round at rsh --> rd (or c if masked)
                     read x --> second ShuffleNetwork --> x' + (y | 0) --> add_rd (or y if masked)
@@ -31,7 +32,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from .ecp5 import MULT18_BITS, add_sub, mult18
+from .ecp5 import MULT18_BITS, add_sub, mult18, register_copies
 from .shuffle import ShuffleNetwork
 from .simd_isa import ACC_ACC, ACC_C, PIPELINED_STAGES, SimdProgram
 from .simd_regfile import READ_PORTS, SRC_ADD, SRC_DIRECT, SRC_MAC, RegisterBanks
@@ -346,7 +347,7 @@ class SimdArray(wiring.Component):
     def _elaborate_pipelined(self, platform):
         """The fully registered PE (``stages = PIPELINED_STAGES``): the same instruction semantics with
         a register after every step, so that no path crosses more than one of: the operand read (a
-        multiplexer over the register file), one shuffle network, a DSP, one carry chain.
+        LUT-RAM read and a multiplexer over its sources), one shuffle network, a DSP, one carry chain.
 
         Cycle ``k`` after the operand read (the instruction itself is registered one cycle before,
         ``fetch_stages = 1``): ``_R`` read | ``_N`` network, into the DSP input registers (ADD slot:
@@ -395,7 +396,6 @@ class SimdArray(wiring.Component):
         m.d.comb += self.instruction.eq(ins)
 
         rf = _RegisterFiles(m, prog, self.pc)
-        ab = rf.banks.addr_bits
 
         # Networks: the route words are looked up in the read cycle and registered with the operands.
         m.submodules.network = net = ShuffleNetwork(P, signed(W))
@@ -406,6 +406,11 @@ class SimdArray(wiring.Component):
         add_sel = Signal(net.select.shape(), name="add_network_select", reset_less=True)
         m.d.sync += [sel.eq(route_words[ins.route]), add_sel.eq(route_words[ins.add_route])]
         m.d.comb += [net.select.eq(sel), add_net.select.eq(add_sel)]
+
+        # The operand sources of the instruction in _R, one copy per PE (kept apart in synthesis:
+        # hdl.ecp5.register_copies).
+        read_copies = {port: register_copies(m, platform, getattr(rf.sources.data, port).as_value(), P,
+                                             name=f"read_{port}") for port in READ_PORTS}
 
         # Write enables and addresses, decoded one cycle ahead of the write.
         rf.decode_writes(m, "mac", valid[_W - 1] & ctl[_W - 1].wb, ctl[_W - 1].rd, "sync")
@@ -437,16 +442,10 @@ class SimdArray(wiring.Component):
             c_r = Signal(signed(W), name=f"pe{j}_c", reset_less=True)
             x_r = Signal(signed(W), name=f"pe{j}_x_local", reset_less=True)
             y_r = Signal(signed(W), name=f"pe{j}_y", reset_less=True)
-            # Each PE reads with its own copy of the operand sources (the fetch register would
-            # otherwise drive the read multiplexers of all P PEs).  A copy is stored XOR a per-PE
-            # constant so that synthesis cannot merge the copies; the XOR back folds into the
-            # multiplexer's select decoding.
-            src_bits = 2 + ab
-            mask = (j * 0x2B) % (1 << src_bits)
+            # Each PE reads with its own copy of the operand sources (registered beside the
+            # instruction), so that no register drives the read logic of all P PEs.
             for port, target in (("a", a_r), ("b", b_r), ("c", c_r), ("add_x", x_r), ("add_y", y_r)):
-                copy = Signal(src_bits, name=f"pe{j}_read_{port}", reset_less=True)
-                m.d.sync += copy.eq(getattr(rf.sources.data, port).as_value() ^ mask)
-                m.d.sync += target.eq(rf.read(m, j, port, copy ^ mask))
+                m.d.sync += target.eq(rf.read(m, j, port, read_copies[port][j]))
             # _N: networks; a' and b into the DSP input registers, c shifted
             m.d.comb += [net.i[j].eq(a_r), add_net.i[j].eq(x_r)]
             a = net.o[j]

@@ -336,6 +336,7 @@ def _rel(tau, gold):
 def bench_dynamics(args):
     from gen.program import dynamics_outputs, dynamics_program
     from sim.golden.dynamics import ne_base
+    from hdl.simd_regfile import RegisterBanks
 
     robot = _robot(args.robot)
     pes, width = _pes(args), _width(args)
@@ -382,6 +383,7 @@ def bench_dynamics(args):
     paper = paper_mult_steps(robot.n)
     paper_adds = paper_add_steps(robot.n)
     without_adder = dynamics_program(robot, lanes=pes, width=width, stages=args.stages, adder=False).cycles
+    banks = RegisterBanks(program)
     report = {
         "robot": robot.name, "n": robot.n, "pes": pes, "width": width, "stages": program.stages, "format": str(program.fmt),
         "slots_per_pe": program.meta["slots"], "algorithm": "doubling" if program.meta["slots"] == 1 else "pfp",
@@ -399,6 +401,8 @@ def bench_dynamics(args):
         "widths_by_formats": {mode: {"1e-3": first(1e-3, mode), "1e-5": first(1e-5, mode),
                                      "rel_error_by_width": sweeps[mode]} for mode in FORMATS},
         "registers_per_pe": {"constants": program.n_const, "inputs": program.n_inputs, "working": program.n_temps},
+        "register_bank_copies_per_pe": {f"{slot}:{port}": len(regs) for (port, slot), regs in banks.copies.items()},
+        "register_bank_words_per_pe": banks.words,
         "command": f"robocordic bench dynamics --robot {args.robot} --pes {pes} --width {width} --stages {args.stages} "
                    f"--formats {formats} --trig {args.trig} "
                    f"--states {args.states} --rtl-states {k} --seed {args.seed} --simulator {args.simulator}",
