@@ -32,7 +32,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from .ecp5 import MULT18_BITS, add_sub, mult18, register_copies
+from .ecp5 import MULT18_BITS, add_sub, mult18
 from .shuffle import ShuffleNetwork
 from .simd_isa import ACC_ACC, ACC_C, PIPELINED_STAGES, SimdProgram
 from .simd_regfile import READ_PORTS, SRC_ADD, SRC_DIRECT, SRC_MAC, RegisterBanks
@@ -407,11 +407,6 @@ class SimdArray(wiring.Component):
         m.d.sync += [sel.eq(route_words[ins.route]), add_sel.eq(route_words[ins.add_route])]
         m.d.comb += [net.select.eq(sel), add_net.select.eq(add_sel)]
 
-        # The operand sources of the instruction in _R, one copy per PE (kept apart in synthesis:
-        # hdl.ecp5.register_copies).
-        read_copies = {port: register_copies(m, platform, getattr(rf.sources.data, port).as_value(), P,
-                                             name=f"read_{port}") for port in READ_PORTS}
-
         # Write enables and addresses, decoded one cycle ahead of the write.
         rf.decode_writes(m, "mac", valid[_W - 1] & ctl[_W - 1].wb, ctl[_W - 1].rd, "sync")
         rf.decode_writes(m, "add", valid[_ADD_W - 1] & ctl[_ADD_W - 1].add_wb, ctl[_ADD_W - 1].add_rd, "sync")
@@ -442,10 +437,17 @@ class SimdArray(wiring.Component):
             c_r = Signal(signed(W), name=f"pe{j}_c", reset_less=True)
             x_r = Signal(signed(W), name=f"pe{j}_x_local", reset_less=True)
             y_r = Signal(signed(W), name=f"pe{j}_y", reset_less=True)
-            # Each PE reads with its own copy of the operand sources (registered beside the
-            # instruction), so that no register drives the read logic of all P PEs.
+            # Each PE reads with its own copy of the operand sources (the fetch register would
+            # otherwise drive the read logic of all P PEs).  A copy is stored XOR a per-PE constant
+            # so that synthesis cannot merge the copies; the XOR back folds into the read logic.
+            # (Bits where two PEs' constants agree are still merged; hdl.ecp5.register_copies keeps
+            # every bit apart, but routed worse: docs/fpga.md, session 11.)
+            src_bits = 2 + rf.banks.addr_bits
+            mask = (j * 0x2B) % (1 << src_bits)
             for port, target in (("a", a_r), ("b", b_r), ("c", c_r), ("add_x", x_r), ("add_y", y_r)):
-                m.d.sync += target.eq(rf.read(m, j, port, read_copies[port][j]))
+                copy = Signal(src_bits, name=f"pe{j}_read_{port}", reset_less=True)
+                m.d.sync += copy.eq(getattr(rf.sources.data, port).as_value() ^ mask)
+                m.d.sync += target.eq(rf.read(m, j, port, copy ^ mask))
             # _N: networks; a' and b into the DSP input registers, c shifted
             m.d.comb += [net.i[j].eq(a_r), add_net.i[j].eq(x_r)]
             a = net.o[j]
