@@ -115,7 +115,7 @@ def test_csv_non_numeric_and_empty(tmp_path):
 @pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
 def test_nonfinite_named(tmp_path, bad):
     (tmp_path / "a.csv").write_text(f"# hdr\n1,2,3\n4,5,{bad}\n")
-    with pytest.raises(ArrayFileError, match=rf"row 1 \(line 3\), column 2 is -?(nan|inf)"):
+    with pytest.raises(ArrayFileError, match=r"row 1 \(line 3\), column 2 is -?(nan|inf)"):
         load_array(tmp_path / "a.csv", shape_tail=(3,))
     arr = np.zeros((3, 4, 4))
     arr[2, 1, 3] = float(bad)

@@ -96,7 +96,6 @@ def test_hyperbolic_repeats_and_angle_constants():
 
 def test_latency_and_period_formulas():
     base = CordicConfig(iterations=24, compensation="none", flow_control="stall")
-    s = base.schedule
     # unrolled rotation: 2 fold stages (compares; negation and z pre-add) + one per
     # micro-rotation + 3 correction stages (multiplier operand and product registers, the add) +
     # 1 output stage (overflow test and invalid merge: the rounding's half LSB is added in the

@@ -25,7 +25,7 @@ def all_traces(L):
 @pytest.mark.parametrize("L", list(range(1, 18)) + [33])
 def test_every_trace_obeys_the_format(L):
     for trace in all_traces(L):
-        info = validate_trace(trace)
+        validate_trace(trace)
         # every output x[k] exists exactly once, every element is read or is itself an output
         assert len(trace.outputs) == L
         for step in trace.steps:

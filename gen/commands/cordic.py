@@ -453,7 +453,7 @@ def cmd_demo(args):
     bad = _mismatches(rtl, model)
     print(f"[2/3] simulation: {args.samples} samples with random valid/ready, {run.cycles} cycles "
           f"({run.cycles_per_s:,.0f} cycles/s); wrote {vcd} and {gtkw}")
-    print(f"      RTL vs bit-exact model: "
+    print("      RTL vs bit-exact model: "
           + ("identical on every sample" if not len(bad) else f"{len(bad)} MISMATCHES"))
     print(f"[3/3] accuracy of the bit-exact model against golden ({args.accuracy_samples} "
           f"random in-domain inputs per function and mode):")

@@ -289,7 +289,7 @@ def ikine_puma(robot, T, config=None, tol=1e-9, full=False):
     n, s, a = col(0), col(1), col(2)
     p = col(3) - d6 * a
     px, py, pz = p[..., 0], p[..., 1], p[..., 2]
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    az = a[..., 2]
     reason = np.zeros(arm.shape, dtype=np.int64)
 
     r2 = px * px + py * py

@@ -45,7 +45,7 @@ every ``x[k]`` is available at the end, and every element is read by some operat
 Time = number of steps; one step = one application of the operator per busy PE.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import json
 import math
 
