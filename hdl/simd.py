@@ -441,7 +441,8 @@ class SimdArray(wiring.Component):
             # otherwise drive the read logic of all P PEs).  A copy is stored XOR a per-PE constant
             # so that synthesis cannot merge the copies; the XOR back folds into the read logic.
             # (Bits where two PEs' constants agree are still merged; hdl.ecp5.register_copies keeps
-            # every bit apart, but routed worse: docs/fpga.md, session 11.)
+            # every bit apart, and plain copies with "keep" too, but both routed worse:
+            # docs/fpga.md, sessions 11 and 13.)
             src_bits = 2 + rf.banks.addr_bits
             mask = (j * 0x2B) % (1 << src_bits)
             for port, target in (("a", a_r), ("b", b_r), ("c", c_r), ("add_x", x_r), ("add_y", y_r)):
