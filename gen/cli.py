@@ -37,6 +37,27 @@ class CliError(Exception):
     """A user error: bad option, bad file.  The message is printed, no traceback."""
 
 
+#: The ``--backend`` values of the ``eval`` commands that simulate the RTL, and their simulator
+#: (:func:`sim.testbench.simulate_stream`).
+RTL_BACKENDS = {"rtl": "amaranth", "verilator": "verilator"}
+
+
+def rtl_simulator(backend):
+    """The simulator of an RTL ``--backend`` (``rtl``: Amaranth, ``verilator``: Verilator on the
+    emitted Verilog); for ``verilator`` checks that Verilator and a C++ compiler are installed
+    (:class:`CliError` naming what to install, before any work is done)."""
+    if backend not in RTL_BACKENDS:
+        raise CliError(f"--backend {backend} does not simulate the RTL (use one of "
+                       f"{', '.join(RTL_BACKENDS)})")
+    if backend == "verilator":
+        from sim.verilator import require_verilator
+        try:
+            require_verilator()
+        except RuntimeError as exc:
+            raise CliError(f"--backend verilator: {exc}") from None
+    return RTL_BACKENDS[backend]
+
+
 class CommandRegistry:
     """Lets command modules attach parsers to verbs without knowing about each other."""
 

@@ -692,14 +692,15 @@ def _split_multiply(m, platform, a, b, width, name):
 
 
 def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob=1.0, out_ready_prob=1.0,
-             seed=0):
-    """Run the RTL of ``program`` on integer ``inputs`` (N, lanes, n_inputs) in the Amaranth simulator.
+             seed=0, simulator="amaranth"):
+    """Run the RTL of ``program`` on integer ``inputs`` (N, lanes, n_inputs) in the Amaranth simulator
+    (``simulator="verilator"``: Verilator on the emitted Verilog, no waveform).
 
     Returns ``(outputs (N, lanes, n_outputs) int64, overflow (N,) bool, StreamRun)``; the run's
     ``out_cycles`` give the cycles per sample.
     """
     import numpy as np
-    from sim.testbench import run_stream
+    from sim.testbench import simulate_stream
 
     dut = SimdArray(program)
     inputs = np.asarray(inputs)
@@ -709,8 +710,8 @@ def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob
     if traces is not None and callable(traces):
         traces = traces(dut)
     # the cycle budget follows from the array's latency and period (sim.testbench.stream_coins)
-    run = run_stream(dut, payloads, vcd=vcd, gtkw=gtkw, traces=traces, in_valid_prob=in_valid_prob,
-                     out_ready_prob=out_ready_prob, seed=seed)
+    run = simulate_stream(dut, payloads, simulator=simulator, vcd=vcd, gtkw=gtkw, traces=traces,
+                          in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed)
     outs = np.array([[o["values"][j] for j in range(program.lanes)] for o in run.outputs], dtype=np.int64)
     ovf = np.array([bool(o["overflow"]) for o in run.outputs])
     return outs, ovf, run

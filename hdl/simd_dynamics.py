@@ -258,8 +258,10 @@ class SimdDynamics(wiring.Component):
 
 
 def simulate_dynamics(program, robot, codes, cordic_config=None, **kw):
-    """RTL of :class:`SimdDynamics` on state codes (N, lanes, 3 * slots) -> (outputs, overflow, StreamRun)."""
-    from sim.testbench import run_stream
+    """RTL of :class:`SimdDynamics` on state codes (N, lanes, 3 * slots) -> (outputs, overflow, StreamRun).
+
+    ``kw``: :func:`sim.testbench.simulate_stream`'s (``simulator="verilator"``: no waveform)."""
+    from sim.testbench import simulate_stream
     dut = SimdDynamics(program, robot, cordic_config)
     codes = np.asarray(codes)
     payloads = [[[int(v) for v in codes[s, j]] for j in range(program.lanes)] for s in range(codes.shape[0])]
@@ -268,12 +270,7 @@ def simulate_dynamics(program, robot, codes, cordic_config=None, **kw):
         traces = traces(dut)
     slack = 1.0 / min(kw.get("in_valid_prob", 1.0), kw.get("out_ready_prob", 1.0))
     kw.setdefault("max_cycles", int(10_000 + 2 * slack * (program.cycles + robot.n + 64) * (len(payloads) + 1)))
-    if kw.pop("simulator", "amaranth") == "verilator":
-        from sim.verilator import run_verilator
-        kw.pop("vcd", None), kw.pop("gtkw", None)
-        run = run_verilator(dut, payloads, **kw)
-    else:
-        run = run_stream(dut, payloads, traces=traces, **kw)
+    run = simulate_stream(dut, payloads, traces=traces, **kw)
     outs = np.array([[o["values"][j] for j in range(program.lanes)] for o in run.outputs], dtype=np.int64)
     ovf = np.array([bool(o["overflow"]) for o in run.outputs])
     return outs, ovf, run

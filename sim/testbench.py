@@ -16,7 +16,7 @@ from amaranth.hdl import Const, Shape, Value
 from amaranth.lib import data
 from amaranth.sim import Simulator
 
-__all__ = ["StreamRun", "CycleRecord", "run_stream", "stream_coins", "design_timing", "payload_to_python", "flatten_payload"]
+__all__ = ["StreamRun", "CycleRecord", "run_stream", "simulate_stream", "SIMULATORS", "stream_coins", "design_timing", "payload_to_python", "flatten_payload"]
 
 
 @dataclass(frozen=True)
@@ -261,6 +261,41 @@ def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
         sim.run()
     result.seconds = time.perf_counter() - start
     return result
+
+
+#: The RTL simulators of :func:`simulate_stream`: Amaranth's Python simulator (waveforms, any
+#: host) and Verilator on the emitted Verilog (Debian ``verilator``; much faster on big designs).
+SIMULATORS = ("amaranth", "verilator")
+
+
+def simulate_stream(dut, inputs, *, simulator="amaranth", vcd=None, gtkw=None, traces=None, setup=None,
+                    **kwargs):
+    """:func:`run_stream` on the chosen ``simulator``: the same stimulus (coins, payloads) and
+    the same :class:`StreamRun`, whichever simulator runs it.
+
+    Parameters
+    ----------
+    simulator : {"amaranth", "verilator"}
+        ``"verilator"`` (:func:`sim.verilator.run_verilator`) writes no waveform: ``vcd``,
+        ``gtkw``, ``traces`` and ``setup`` are refused with it.  A missing Verilator or C++
+        compiler raises ``RuntimeError`` naming what to install.
+    **kwargs
+        The stream and stimulus parameters of :func:`run_stream` (``in_stream``, ``out_stream``,
+        ``n_outputs``, ``in_valid_prob``, ``out_ready_prob``, ``seed``, ``max_cycles``,
+        ``record``, ``latency``, ``period``).
+    """
+    if simulator == "amaranth":
+        return run_stream(dut, inputs, vcd=vcd, gtkw=gtkw, traces=traces, setup=setup, **kwargs)
+    if simulator != "verilator":
+        raise ValueError(f"simulator must be one of {', '.join(SIMULATORS)}, not {simulator!r}")
+    for name, value in (("vcd", vcd), ("gtkw", gtkw), ("traces", traces), ("setup", setup)):
+        if value is not None:
+            raise ValueError(f"{name}: the Verilator route writes no waveform and takes no testbench "
+                             f"setup; use simulator='amaranth' for {name}")
+    kwargs.pop("clock_period", None)          # a VCD time scale: meaningless without a VCD
+    from sim.verilator import require_verilator, run_verilator
+    require_verilator()
+    return run_verilator(dut, inputs, **kwargs)
 
 
 def _raw(value, port):

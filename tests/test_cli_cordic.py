@@ -178,6 +178,23 @@ def test_eval_rtl_equals_model(in_tmp, capsys):
     np.testing.assert_array_equal(rtl[:, 3], np.asarray(expect[3], dtype=np.float64))
 
 
+
+def test_eval_verilator_without_verilator_names_the_install(in_tmp, capsys, monkeypatch):
+    import sim.verilator
+    monkeypatch.setattr(sim.verilator, "_verilator", lambda: None)
+    np.savetxt("in.csv", np.zeros((2, 3)), delimiter=",")
+    err = run_error(capsys, ["eval", "cordic", "--function", "circular", "--mode", "rotation",
+                             "--backend", "verilator", "--in", "in.csv", "--out", "o.csv"])
+    assert "--backend verilator: verilator not found on PATH: apt-get install verilator" in err
+    assert not (in_tmp / "o.csv").exists()
+
+
+def test_eval_vcd_only_with_the_amaranth_backend(in_tmp, capsys):
+    np.savetxt("in.csv", np.zeros((2, 3)), delimiter=",")
+    err = run_error(capsys, ["eval", "cordic", "--function", "circular", "--mode", "rotation",
+                             "--backend", "verilator", "--vcd", "w.vcd", "--in", "in.csv", "--out", "o.csv"])
+    assert "--vcd needs --backend rtl" in err
+
 EVAL = ["eval", "cordic", "--function", "circular", "--mode", "rotation", "--backend", "model"]
 
 

@@ -5,7 +5,7 @@ from amaranth.hdl import Module, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from sim.testbench import flatten_payload, run_stream
+from sim.testbench import flatten_payload, run_stream, simulate_stream
 
 PAIR = data.StructLayout({"a": signed(8), "b": 4})
 
@@ -107,3 +107,24 @@ def test_coins_prefix_independent_of_budget():
     short = stream_coins(5, 5, in_valid_prob=0.5, seed=3)[0]
     long = stream_coins(5, 5, in_valid_prob=0.5, seed=3, latency=50_000)[0]
     assert np.array_equal(short, long[:len(short)])
+
+
+def test_simulate_stream_amaranth_is_run_stream():
+    inputs = _inputs(30)
+    a = simulate_stream(RegisteredAdder(), inputs, simulator="amaranth", in_valid_prob=0.6,
+                        out_ready_prob=0.5, seed=4)
+    b = run_stream(RegisteredAdder(), inputs, in_valid_prob=0.6, out_ready_prob=0.5, seed=4)
+    assert a.outputs == b.outputs and a.in_cycles == b.in_cycles and a.out_cycles == b.out_cycles
+    assert [o["sum"] for o in a.outputs] == [x["a"] + x["b"] for x in inputs]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"simulator": "iverilog"}, "simulator must be one of amaranth, verilator, not 'iverilog'"),
+    ({"simulator": "verilator", "vcd": "x.vcd"}, "vcd: the Verilator route writes no waveform"),
+    ({"simulator": "verilator", "traces": {}}, "traces: the Verilator route"),
+])
+def test_simulate_stream_rejects_what_its_simulator_cannot_do(kwargs, message):
+    # (refused before the design is looked at or Verilator looked for: the same error with or
+    # without it installed)
+    with pytest.raises(ValueError, match=message):
+        simulate_stream(object(), _inputs(2), **kwargs)

@@ -13,7 +13,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from sim import verilator as vl
-from sim.testbench import run_stream
+from sim.testbench import run_stream, simulate_stream
 
 REQUIRED = os.environ.get("ROBOCORDIC_REQUIRE_VERILATOR") == "1"
 
@@ -106,6 +106,18 @@ def test_run_verilator_equals_run_stream_without_trace():
     assert vrun.trace == []
     again = vl.build_verilator(design)
     assert again.cached
+
+
+def test_simulate_stream_verilator_equals_amaranth():
+    design = Butterfly(12, 2)
+    inputs = _inputs(np.random.default_rng(7), 60, 12, 0)
+    for x in inputs:
+        del x["tag"]
+    kw = dict(in_valid_prob=0.7, out_ready_prob=0.6, seed=9)
+    vrun = simulate_stream(design, inputs, simulator="verilator", **kw)
+    arun = simulate_stream(design, inputs, simulator="amaranth", **kw)
+    assert vrun.outputs == arun.outputs and vrun.out_cycles == arun.out_cycles
+    assert len(vrun.outputs) == 60
 
 
 def test_mismatch_is_reported():
@@ -235,3 +247,46 @@ def test_simd_array_identical(formats, stages):
                            + ("" if stages == 1 else f"-s{stages}"))
     assert check.identical, check.describe()
     assert len(check.verilator.outputs) == 3
+
+
+# --- the eval commands' --backend verilator -------------------------------------------------------
+
+def _cli(argv, capsys):
+    from gen.cli import main
+    code = main(argv)
+    out, err = capsys.readouterr()
+    assert code in (0, None), err
+    return out
+
+
+def test_eval_cordic_backend_verilator_equals_model(tmp_path, monkeypatch, capsys):
+    from hdl.cordic_config import CordicConfig
+    from sim.bitexact.cordic import sample_domain
+    monkeypatch.chdir(tmp_path)
+    config = CordicConfig(width=16, frac=12, iterations=14, function="hyperbolic", mode="vectoring")
+    x, y, z = sample_domain(config, "hyperbolic", "vectoring", 200, np.random.default_rng(2))
+    np.save("in.npy", np.stack([x, y, z], axis=1))
+    common = ["eval", "cordic", "--width", "16", "--frac", "12", "--iterations", "14", "--function",
+              "hyperbolic", "--mode", "vectoring", "--in", "in.npy"]
+    out = _cli([*common, "--backend", "verilator", "--out", "v.npy"], capsys)
+    assert out.startswith("verilator: 200 samples") and "cycles/s" in out
+    _cli([*common, "--backend", "model", "--out", "m.npy"], capsys)
+    v, m = np.load("v.npy"), np.load("m.npy")
+    assert v.shape == (200, 4)
+    np.testing.assert_array_equal(v, m)
+
+
+@pytest.mark.parametrize("argv", [["eval", "dynamics", "--trig", "host", "--pes", "2", "--width", "24"],
+                                  ["eval", "recurrence", "--op", "matprod", "--pes", "2"]])
+def test_eval_simd_backend_verilator_equals_model(argv, tmp_path, monkeypatch, capsys):
+    # the SIMD array on 2 PEs (host trigonometry: the CORDIC front end is covered above and in
+    # test_cordic_pe_identical): torques of random PUMA states, products of random 3x3 matrices
+    monkeypatch.chdir(tmp_path)
+    rng = np.random.default_rng(5)
+    data_in = rng.uniform(-1, 1, (3, 3, 6)) if argv[1] == "dynamics" else rng.uniform(-1, 1, (3, 4, 3, 3))
+    np.save("in.npy", data_in)
+    _cli([*argv, "--in", "in.npy", "--out", "v.npy", "--backend", "verilator"], capsys)
+    _cli([*argv, "--in", "in.npy", "--out", "m.npy", "--backend", "model"], capsys)
+    v, m = np.load("v.npy"), np.load("m.npy")
+    assert np.isfinite(v).all()
+    np.testing.assert_array_equal(v, m)

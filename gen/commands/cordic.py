@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from gen.arrayio import ArrayFileError, check_representable, load_array, save_array
-from gen.cli import CliError
+from gen.cli import CliError, rtl_simulator
 from gen.cordic_options import add_cordic_options, config_from_args, config_summary
 from gen.paths import build_dir
 from hdl.cordic_config import FUNCTION_CODE, FUNCTIONS, MODE_CODE, MODES  # numpy only: --help fast
@@ -106,10 +106,13 @@ def golden_outputs(function, mode, x, y, z):
 
 
 def run_rtl(config, xi, yi, zi, functions=None, modes=None, *, vcd=None, gtkw=None, seed=0,
-            in_valid_prob=1.0, out_ready_prob=1.0, dut=None):
-    """Simulate the Amaranth PE on integer codes; returns ``((x, y, z, invalid), StreamRun)``."""
+            in_valid_prob=1.0, out_ready_prob=1.0, dut=None, simulator="amaranth"):
+    """Simulate the Amaranth PE on integer codes; returns ``((x, y, z, invalid), StreamRun)``.
+
+    ``simulator``: ``"amaranth"`` (waveforms) or ``"verilator"`` (the emitted Verilog, no
+    waveform; :func:`sim.testbench.simulate_stream`)."""
     from gen.emit import gtkw_signed_decimal, stream_traces
-    from sim.testbench import run_stream
+    from sim.testbench import simulate_stream
     dut = _pe()(config) if dut is None else dut
     f_codes, m_codes = _selector_codes(config, functions, modes) if functions is not None or \
         modes is not None else (None, None)
@@ -121,9 +124,9 @@ def run_rtl(config, xi, yi, zi, functions=None, modes=None, *, vcd=None, gtkw=No
         if m_codes is not None:
             payload["mode"] = int(m_codes[k])
         inputs.append(payload)
-    run = run_stream(dut, inputs, vcd=vcd, gtkw=gtkw,
-                     traces=stream_traces(dut) if vcd is not None else None,
-                     seed=seed, in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob)
+    run = simulate_stream(dut, inputs, simulator=simulator, vcd=vcd, gtkw=gtkw,
+                          traces=stream_traces(dut) if vcd is not None else None,
+                          seed=seed, in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob)
     if gtkw is not None:
         gtkw_signed_decimal(gtkw, dut)
     outs = tuple(run.column(name) for name in ("x", "y", "z"))
@@ -268,9 +271,10 @@ def cmd_eval(args):
                        "(rotation|vectoring): input rows carry only (x, y, z)")
     if args.vcd is not None:
         if args.backend != "rtl":
-            raise CliError("--vcd needs --backend rtl (only the RTL simulation has waveforms)")
+            raise CliError("--vcd needs --backend rtl (only the Amaranth RTL simulation has waveforms)")
         if Path(args.vcd).suffix != ".vcd":
             raise CliError(f"--vcd {args.vcd}: expected a .vcd file name")
+    simulator = rtl_simulator(args.backend) if args.backend in ("rtl", "verilator") else None
     inp = load_array(args.inp, name="input", shape_tail=(3,))
     # Validate the output name before spending time on the simulation.
     out_path = Path(args.out)
@@ -302,7 +306,8 @@ def cmd_eval(args):
         else:
             vcd = Path(args.vcd) if args.vcd else None
             (ox, oy, oz, inv), run = run_rtl(config, xi, yi, zi, seed=args.seed, vcd=vcd,
-                                             gtkw=None if vcd is None else vcd.with_suffix(".gtkw"))
+                                             gtkw=None if vcd is None else vcd.with_suffix(".gtkw"),
+                                             simulator=simulator)
             extra = f", {run.cycles} cycles at {run.cycles_per_s:,.0f} cycles/s"
             if vcd is not None:
                 extra += f"; waveform {vcd} + {vcd.with_suffix('.gtkw')}"
@@ -495,14 +500,15 @@ def register(registry):
                         help="evaluate the CORDIC PE (golden, bit-exact model or RTL simulation) on "
                              "(x, y, z) rows from a .npy/.csv file")
     add_cordic_options(p, required=("function", "mode"))
-    p.add_argument("--backend", choices=("golden", "model", "rtl"), required=True,
+    p.add_argument("--backend", choices=("golden", "model", "rtl", "verilator"), required=True,
                    help="golden: float64 contract on the rounded inputs; model: bit-exact integer "
-                        "model; rtl: Amaranth simulation of the PE")
+                        "model; rtl: Amaranth simulation of the PE; verilator: Verilator simulation "
+                        "of its Verilog (no waveform; much faster on large inputs)")
     p.add_argument("--in", dest="inp", required=True, metavar="X.npy|X.csv",
                    help="input rows (x, y, z), real values")
     p.add_argument("--out", required=True, metavar="Y.npy|Y.csv",
                    help="output rows (x, y, z, invalid), real values")
-    p.add_argument("--seed", type=int, default=0, help="rtl: seed of the valid/ready pattern")
+    p.add_argument("--seed", type=int, default=0, help="rtl, verilator: seed of the valid/ready pattern")
     p.add_argument("--vcd", metavar="FILE.vcd",
                    help="rtl: write the waveform (and FILE.gtkw next to it)")
 

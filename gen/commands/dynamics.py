@@ -8,7 +8,7 @@ import numpy as np
 from gen.cli import CliError
 
 ALGORITHMS = ("serial", "doubling", "pfp")
-BACKENDS = ("golden", "model", "rtl")
+BACKENDS = ("golden", "model", "rtl", "verilator")
 
 
 def register(registry):
@@ -16,7 +16,8 @@ def register(registry):
                         help="inverse dynamics: joint torques from (q, qd, qdd) states")
     p.add_argument("--robot", default="puma560", help="preset name or TOML file (default: puma560)")
     p.add_argument("--backend", choices=BACKENDS, default="golden",
-                   help="golden: float NE model; model/rtl: the SIMD hardware (bit-exact model / RTL sim)")
+                   help="golden: float NE model; model/rtl/verilator: the SIMD hardware (bit-exact model / "
+                        "Amaranth RTL simulation / Verilator simulation of its Verilog)")
     p.add_argument("--algorithm", choices=ALGORITHMS, default="serial",
                    help="recurrence solver of the golden model (default: serial)")
     p.add_argument("--processors", type=int, default=None,
@@ -90,7 +91,7 @@ def eval_dynamics(args):
     if args.backend == "golden":
         for option in ("pes", "width", "trig", "formats"):
             if getattr(args, option) is not None:
-                raise CliError(f"--{option} configures the SIMD hardware; use it with --backend model or rtl")
+                raise CliError(f"--{option} configures the SIMD hardware; use it with --backend model, rtl or verilator")
         if args.algorithm == "pfp":
             if args.processors is None:
                 raise CliError(f"--algorithm pfp needs --processors P with 1 <= P <= {n} ({robot.name} has "

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import CliError
+from gen.cli import CliError, rtl_simulator
 from gen.ik_formats import NONSINGULAR_MARGIN
 from gen.paths import build_dir
 from sim.golden.kinematics import wrap_angle
@@ -99,15 +99,19 @@ def _payloads(inputs):
              "config": {b: int(inputs["config"][b][i]) for b in CONFIG_BITS}} for i in range(n)]
 
 
-def run_rtl(plan, inputs, *, vcd=None, gtkw=None, in_valid_prob=1.0, out_ready_prob=1.0, seed=0):
-    """Simulate the pipeline on encoded inputs; returns ``(outputs dict, StreamRun)``."""
+def run_rtl(plan, inputs, *, vcd=None, gtkw=None, in_valid_prob=1.0, out_ready_prob=1.0, seed=0,
+            simulator="amaranth"):
+    """Simulate the pipeline on encoded inputs; returns ``(outputs dict, StreamRun)``.
+
+    ``simulator``: ``"amaranth"`` (waveforms) or ``"verilator"`` (the emitted Verilog, no
+    waveform; :func:`sim.testbench.simulate_stream`)."""
     from gen.emit import stream_traces
     from hdl.pipeline import CONFIG_BITS, IKPipeline
-    from sim.testbench import run_stream
+    from sim.testbench import simulate_stream
     dut = IKPipeline(plan)
-    run = run_stream(dut, _payloads(inputs), vcd=vcd, gtkw=gtkw,
-                     traces=stream_traces(dut) if vcd is not None else None,
-                     in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed)
+    run = simulate_stream(dut, _payloads(inputs), simulator=simulator, vcd=vcd, gtkw=gtkw,
+                          traces=stream_traces(dut) if vcd is not None else None,
+                          in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed)
     out = {name: run.column(name) for name in plan.output_names}
     out["config"] = {b: run.column(f"config.{b}") for b in CONFIG_BITS}
     for flag in ("unreachable", "singular", "invalid"):
@@ -125,26 +129,28 @@ def _configs_array(configs, n):
 
 
 def model_angles(plan, poses, configs, backend="model", **rtl_kwargs):
-    """Joint angles (N, 6) rad and flags of poses (N, 4, 4) in configurations (N, 4) or (4,)."""
+    """Joint angles (N, 6) rad and flags of poses (N, 4, 4) in configurations (N, 4) or (4,);
+    ``backend`` ``model`` (bit-exact), ``rtl`` (Amaranth) or ``verilator``."""
     from sim.bitexact.pipeline import decode_angles, encode_poses, pipeline_model
     configs = _configs_array(configs, len(poses))
     inputs = encode_poses(plan, poses, configs)
     if backend == "model":
         out = pipeline_model(plan, inputs)
-    elif backend == "rtl":
-        out, _ = run_rtl(plan, inputs, **rtl_kwargs)
+    elif backend in ("rtl", "verilator"):
+        out, _ = run_rtl(plan, inputs, simulator=rtl_simulator(backend), **rtl_kwargs)
     else:
-        raise CliError(f"backend must be 'model' or 'rtl', not {backend!r}")
+        raise CliError(f"backend must be 'model', 'rtl' or 'verilator', not {backend!r}")
     return decode_angles(plan, out), out
 
 
 def solve_ik(args, poses, configs, *, every_pose=None):
-    """``eval ik --backend model|rtl``: the pipeline's answer for each pose and configuration.
+    """``eval ik --backend model|rtl|verilator``: the pipeline's answer for each pose and configuration.
 
     Parameters
     ----------
     args : argparse.Namespace
-        ``backend`` (``model`` or ``rtl``), ``arch``, ``width``, ``robot``, ``vcd`` (optional).
+        ``backend`` (``model``, ``rtl`` or ``verilator``), ``arch``, ``width``, ``robot``, ``vcd``
+        (optional, ``rtl`` only).
     poses : array (N, 4, 4)
         Hand poses, metres.
     configs : array (4,), (N, 4) or (K, 4)
@@ -171,6 +177,11 @@ def solve_ik(args, poses, configs, *, every_pose=None):
     backend = getattr(args, "backend", "model")
     vcd = getattr(args, "vcd", None)
     rtl_kwargs = {}
+    if vcd and backend != "rtl":
+        raise CliError(f"--vcd needs --backend rtl (only the Amaranth RTL simulation has waveforms), "
+                       f"not --backend {backend}")
+    if backend == "verilator":
+        rtl_simulator(backend)                  # Verilator installed? (before the plan is simulated)
     if backend == "rtl" and vcd:
         rtl_kwargs = {"vcd": vcd, "gtkw": str(Path(vcd).with_suffix(".gtkw"))}
     if every_pose is None:

@@ -2,7 +2,7 @@
 
 * ``robocordic schedule ik [--robot R] [--unit stage|cycle] [--sqrt centred|direct] [--json F] [--dot F]
   [--svg F]``: the PUMA IK task graph balanced by the buffer-assignment ILP, beside the paper's figures.
-* ``robocordic eval ik --robot R --backend golden|graph|model|rtl --config A,E,W,F|all --in P --out Q``
+* ``robocordic eval ik --robot R --backend golden|graph|model|rtl|verilator --config A,E,W,F|all --in P --out Q``
 * ``robocordic eval fk --robot R --in Q --out P``
 
 See ``docs/kinematics.md``.
@@ -291,8 +291,10 @@ def register(registry):
 
     p = registry.design("eval", "ik", _cmd_eval_ik, help="inverse kinematics of hand poses")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file of PUMA geometry")
-    p.add_argument("--backend", choices=("golden", "graph", "model", "rtl"), default="golden",
-                   help="closed form, task-graph evaluation, bit-exact pipeline model, or RTL simulation")
+    p.add_argument("--backend", choices=("golden", "graph", "model", "rtl", "verilator"), default="golden",
+                   help="closed form, task-graph evaluation, bit-exact pipeline model, RTL simulation "
+                        "(Amaranth), or Verilator simulation of the pipeline's Verilog (no waveform; "
+                        "much faster on many poses)")
     p.add_argument("--config", default="all",
                    help="ARM,ELBOW,WRIST,FLIP (each +1/-1 or right|left,above|below,down|up,flip|noflip) "
                         "or 'all' (N x 8 x 6 in the order of sim.golden.kinematics.CONFIGS) (default: all)")
@@ -300,7 +302,7 @@ def register(registry):
     p.add_argument("--out", required=True, help="joint angles (.npy or .csv), radians")
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="model/rtl: PE architecture (default: unrolled)")
-    p.add_argument("--vcd", default=None, help="rtl: write a VCD waveform")
+    p.add_argument("--vcd", default=None, help="rtl: write a VCD waveform (--backend rtl only)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (model/rtl)")
 
     p = registry.design("eval", "fk", _cmd_eval_fk, help="forward kinematics of joint vectors")

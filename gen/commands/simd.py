@@ -1,11 +1,11 @@
 """Command line of the SIMD array (see :mod:`gen.cli`).
 
 * ``robocordic eval recurrence --op matsum|vecsum|matprod --direction forward|backward --in X --out Y
-  --backend golden|model|rtl [--pes P] [--width W]``
+  --backend golden|model|rtl|verilator [--pes P] [--width W]``
 * ``robocordic verilog dynamics --robot R [-o build/dynamics.v] [--pes P] [--width W]``
 * ``robocordic sim dynamics --robot R [--vcd build/dynamics.vcd] [--states N]`` (+ ``.gtkw``)
 * ``robocordic bench dynamics --robot R [--json F]``
-* :func:`solve_dynamics` — the ``model``/``rtl`` backends of ``eval dynamics`` (dynamics area).
+* :func:`solve_dynamics` — the ``model``/``rtl``/``verilator`` backends of ``eval dynamics`` (dynamics area).
 * :func:`golden_recurrence` — the ``golden`` backend of ``eval recurrence`` (the tests' reference too).
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import CliError
+from gen.cli import CliError, rtl_simulator
 from gen.paths import build_dir
 
 __all__ = ["register", "solve_dynamics", "dynamics_for", "golden_recurrence", "PAPER_PUMA_MULT_STEPS"]
@@ -116,8 +116,9 @@ def register(registry):
     r.add_argument("--in", dest="input", required=True,
                    help="elements: .npy (N, n, 3) or (N, n, 3, 3); .csv one sample per row, flattened")
     r.add_argument("--out", dest="output", required=True, help="solutions, same shape as the input")
-    r.add_argument("--backend", choices=("golden", "model", "rtl"), default="model",
-                   help="golden: float serial solver; model: bit-exact array model; rtl: Amaranth simulation")
+    r.add_argument("--backend", choices=("golden", "model", "rtl", "verilator"), default="model",
+                   help="golden: float serial solver; model: bit-exact array model; rtl: Amaranth simulation; "
+                        "verilator: Verilator simulation of the array's Verilog")
     _add_array_options(r, "24")
 
     v = registry.design("verilog", "dynamics", verilog_dynamics,
@@ -166,7 +167,8 @@ def dynamics_for(robot, pes, width, external=False, stages=1, formats="uniform")
 
 
 def solve_dynamics(args, robot, states):
-    """Torques ``(N, n)`` of ``states`` ``(N, 3, n)`` on the SIMD array (``args.backend`` model or rtl).
+    """Torques ``(N, n)`` of ``states`` ``(N, 3, n)`` on the SIMD array (``args.backend`` model, rtl or
+    verilator).
 
     Overflowed states (outside the format chosen from the robot's value range) are reported on
     stderr and returned as NaN rows.
@@ -181,8 +183,10 @@ def solve_dynamics(args, robot, states):
     # External loads enter as 6 more array inputs; the CORDIC front end does not carry them, so then
     # sin/cos come from the host.
     trig = "host" if external else (getattr(args, "trig", None) or "cordic")
+    rtl = args.backend in ("rtl", "verilator")
+    sim_kw = {"simulator": rtl_simulator(args.backend)} if rtl else {}
     out, ovf = _torque_codes(program, robot, states[:, 0], states[:, 1], states[:, 2],
-                             rtl=args.backend == "rtl", trig=trig, f_ext=f_ext, n_ext=n_ext)
+                             rtl=rtl, trig=trig, f_ext=f_ext, n_ext=n_ext, **sim_kw)
     tau = dynamics_outputs(program, robot, out)
     if ovf.any():
         tau[ovf] = np.nan
@@ -262,9 +266,9 @@ def eval_recurrence(args):
         program = recurrence_program(args.op, args.direction, n, lanes=_pes(args), width=width, peak=max(peak, 1e-9),
                                      stages=args.stages)
         codes = recurrence_inputs(program, x)
-        if args.backend == "rtl":
+        if args.backend in ("rtl", "verilator"):
             from hdl.simd import simulate
-            out, ovf, _ = simulate(program, codes)
+            out, ovf, _ = simulate(program, codes, simulator=rtl_simulator(args.backend))
         else:
             from sim.bitexact.simd import run
             out, ovf = run(program, codes)
@@ -354,9 +358,7 @@ def bench_dynamics(args):
     info = []
     sim_kw = {}
     if args.simulator == "verilator":
-        if args.trig != "cordic":
-            raise CliError("--simulator verilator is wired for the CORDIC front end (--trig cordic)")
-        sim_kw["simulator"] = "verilator"
+        sim_kw["simulator"] = rtl_simulator("verilator")
     rout, rovf = _torque_codes(program, robot, q[:k], qd[:k], qdd[:k], rtl=True, trig=args.trig, run_info=info,
                                **sim_kw)
     srun = info[0]
