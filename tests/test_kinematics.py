@@ -195,6 +195,11 @@ def test_cli_eval_ik_and_fk_round_trip(tmp_path, capsys):
     np.save(tmp_path / "bad.npy", bad)
     assert main(["eval", "ik", "--in", str(tmp_path / "bad.npy"), "--out", str(tmp_path / "Q1.npy")]) == 2
     assert "pose 0: rotation part" in capsys.readouterr().err
+    for backend in ("golden", "model", "verilator"):      # a waveform only from the Amaranth simulation
+        assert main(["eval", "ik", "--backend", backend, "--vcd", str(tmp_path / "w.vcd"), "--in",
+                     str(tmp_path / "T.npy"), "--out", str(tmp_path / "Q2.npy")]) == 2
+        assert "--vcd needs --backend rtl" in capsys.readouterr().err
+        assert not (tmp_path / "Q2.npy").exists()
 
 
 def test_robotics_toolbox_numerical_ik_lands_on_one_of_our_8():

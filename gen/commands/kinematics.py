@@ -200,6 +200,9 @@ def _cmd_eval_ik(args):
     from gen.arrayio import load_array, save_array
     from gen.robot import load_robot
     from sim.golden import kinematics as kin
+    if getattr(args, "vcd", None) and args.backend != "rtl":
+        raise CliError(f"--vcd needs --backend rtl (only the Amaranth RTL simulation has waveforms), "
+                       f"not --backend {args.backend}")
     robot = load_robot(args.robot)
     kin.puma_geometry(robot)
     config = parse_config(args.config)
