@@ -58,6 +58,13 @@ def rtl_simulator(backend):
     return RTL_BACKENDS[backend]
 
 
+def check_waveform_backend(backend, vcd):
+    """``--vcd`` only with ``--backend rtl``: the Amaranth simulation is the one that writes waveforms."""
+    if vcd and backend != "rtl":
+        raise CliError(f"--vcd needs --backend rtl (only the Amaranth RTL simulation has waveforms), "
+                       f"not --backend {backend}")
+
+
 class CommandRegistry:
     """Lets command modules attach parsers to verbs without knowing about each other."""
 

@@ -293,8 +293,7 @@ def simulate_stream(dut, inputs, *, simulator="amaranth", vcd=None, gtkw=None, t
             raise ValueError(f"{name}: the Verilator route writes no waveform and takes no testbench "
                              f"setup; use simulator='amaranth' for {name}")
     kwargs.pop("clock_period", None)          # a VCD time scale: meaningless without a VCD
-    from sim.verilator import require_verilator, run_verilator
-    require_verilator()
+    from sim.verilator import run_verilator  # (its build checks for Verilator and a C++ compiler)
     return run_verilator(dut, inputs, **kwargs)
 
 

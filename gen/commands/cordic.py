@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from gen.arrayio import ArrayFileError, check_representable, load_array, save_array
-from gen.cli import CliError, rtl_simulator
+from gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
 from gen.cordic_options import add_cordic_options, config_from_args, config_summary
 from gen.paths import build_dir
 from hdl.cordic_config import FUNCTION_CODE, FUNCTIONS, MODE_CODE, MODES  # numpy only: --help fast
@@ -269,12 +269,10 @@ def cmd_eval(args):
     if config.function == "runtime" or config.mode == "runtime":
         raise CliError("eval cordic needs a fixed --function (circular|linear|hyperbolic) and --mode "
                        "(rotation|vectoring): input rows carry only (x, y, z)")
-    if args.vcd is not None:
-        if args.backend != "rtl":
-            raise CliError("--vcd needs --backend rtl (only the Amaranth RTL simulation has waveforms)")
-        if Path(args.vcd).suffix != ".vcd":
-            raise CliError(f"--vcd {args.vcd}: expected a .vcd file name")
-    simulator = rtl_simulator(args.backend) if args.backend in ("rtl", "verilator") else None
+    check_waveform_backend(args.backend, args.vcd)
+    if args.vcd is not None and Path(args.vcd).suffix != ".vcd":
+        raise CliError(f"--vcd {args.vcd}: expected a .vcd file name")
+    simulator = rtl_simulator(args.backend) if args.backend in RTL_BACKENDS else None
     inp = load_array(args.inp, name="input", shape_tail=(3,))
     # Validate the output name before spending time on the simulation.
     out_path = Path(args.out)

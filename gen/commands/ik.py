@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import CliError, rtl_simulator
+from gen.cli import RTL_BACKENDS, CliError
 from gen.ik_formats import NONSINGULAR_MARGIN
 from gen.paths import build_dir
 from sim.golden.kinematics import wrap_angle
@@ -136,8 +136,8 @@ def model_angles(plan, poses, configs, backend="model", **rtl_kwargs):
     inputs = encode_poses(plan, poses, configs)
     if backend == "model":
         out = pipeline_model(plan, inputs)
-    elif backend in ("rtl", "verilator"):
-        out, _ = run_rtl(plan, inputs, simulator=rtl_simulator(backend), **rtl_kwargs)
+    elif backend in RTL_BACKENDS:
+        out, _ = run_rtl(plan, inputs, simulator=RTL_BACKENDS[backend], **rtl_kwargs)
     else:
         raise CliError(f"backend must be 'model', 'rtl' or 'verilator', not {backend!r}")
     return decode_angles(plan, out), out
@@ -150,7 +150,7 @@ def solve_ik(args, poses, configs, *, every_pose=None):
     ----------
     args : argparse.Namespace
         ``backend`` (``model``, ``rtl`` or ``verilator``), ``arch``, ``width``, ``robot``, ``vcd``
-        (optional, ``rtl`` only).
+        (optional, used with ``rtl``; ``eval ik`` refuses it with the other backends).
     poses : array (N, 4, 4)
         Hand poses, metres.
     configs : array (4,), (N, 4) or (K, 4)
@@ -177,11 +177,6 @@ def solve_ik(args, poses, configs, *, every_pose=None):
     backend = getattr(args, "backend", "model")
     vcd = getattr(args, "vcd", None)
     rtl_kwargs = {}
-    if vcd and backend != "rtl":
-        raise CliError(f"--vcd needs --backend rtl (only the Amaranth RTL simulation has waveforms), "
-                       f"not --backend {backend}")
-    if backend == "verilator":
-        rtl_simulator(backend)                  # Verilator installed? (before the plan is simulated)
     if backend == "rtl" and vcd:
         rtl_kwargs = {"vcd": vcd, "gtkw": str(Path(vcd).with_suffix(".gtkw"))}
     if every_pose is None:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import CliError
+from gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
 
 __all__ = ["register", "parse_config", "PAPER", "schedule_json", "schedule_dot"]
 
@@ -200,9 +200,9 @@ def _cmd_eval_ik(args):
     from gen.arrayio import load_array, save_array
     from gen.robot import load_robot
     from sim.golden import kinematics as kin
-    if getattr(args, "vcd", None) and args.backend != "rtl":
-        raise CliError(f"--vcd needs --backend rtl (only the Amaranth RTL simulation has waveforms), "
-                       f"not --backend {args.backend}")
+    check_waveform_backend(args.backend, args.vcd)
+    if args.backend in RTL_BACKENDS:
+        rtl_simulator(args.backend)             # Verilator installed? (before the plan is built)
     robot = load_robot(args.robot)
     kin.puma_geometry(robot)
     config = parse_config(args.config)

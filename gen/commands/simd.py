@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import CliError, rtl_simulator
+from gen.cli import RTL_BACKENDS, CliError, rtl_simulator
 from gen.paths import build_dir
 
 __all__ = ["register", "solve_dynamics", "dynamics_for", "golden_recurrence", "PAPER_PUMA_MULT_STEPS"]
@@ -183,7 +183,7 @@ def solve_dynamics(args, robot, states):
     # External loads enter as 6 more array inputs; the CORDIC front end does not carry them, so then
     # sin/cos come from the host.
     trig = "host" if external else (getattr(args, "trig", None) or "cordic")
-    rtl = args.backend in ("rtl", "verilator")
+    rtl = args.backend in RTL_BACKENDS
     sim_kw = {"simulator": rtl_simulator(args.backend)} if rtl else {}
     out, ovf = _torque_codes(program, robot, states[:, 0], states[:, 1], states[:, 2],
                              rtl=rtl, trig=trig, f_ext=f_ext, n_ext=n_ext, **sim_kw)
@@ -266,7 +266,7 @@ def eval_recurrence(args):
         program = recurrence_program(args.op, args.direction, n, lanes=_pes(args), width=width, peak=max(peak, 1e-9),
                                      stages=args.stages)
         codes = recurrence_inputs(program, x)
-        if args.backend in ("rtl", "verilator"):
+        if args.backend in RTL_BACKENDS:
             from hdl.simd import simulate
             out, ovf, _ = simulate(program, codes, simulator=rtl_simulator(args.backend))
         else:
