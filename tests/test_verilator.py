@@ -99,25 +99,14 @@ def test_run_verilator_equals_run_stream_without_trace():
     inputs = _inputs(np.random.default_rng(3), 80, 12, 0)
     for x in inputs:
         del x["tag"]
-    vrun = vl.run_verilator(design, inputs, in_valid_prob=0.8, out_ready_prob=0.7, seed=5)
+    # (through sim.testbench.simulate_stream, the eval commands' route to run_verilator)
+    vrun = simulate_stream(design, inputs, simulator="verilator", in_valid_prob=0.8, out_ready_prob=0.7, seed=5)
     arun = run_stream(design, inputs, in_valid_prob=0.8, out_ready_prob=0.7, seed=5)
     assert vrun.outputs == arun.outputs
     assert vrun.in_cycles == arun.in_cycles and vrun.out_cycles == arun.out_cycles
     assert vrun.trace == []
     again = vl.build_verilator(design)
     assert again.cached
-
-
-def test_simulate_stream_verilator_equals_amaranth():
-    design = Butterfly(12, 2)
-    inputs = _inputs(np.random.default_rng(7), 60, 12, 0)
-    for x in inputs:
-        del x["tag"]
-    kw = dict(in_valid_prob=0.7, out_ready_prob=0.6, seed=9)
-    vrun = simulate_stream(design, inputs, simulator="verilator", **kw)
-    arun = simulate_stream(design, inputs, simulator="amaranth", **kw)
-    assert vrun.outputs == arun.outputs and vrun.out_cycles == arun.out_cycles
-    assert len(vrun.outputs) == 60
 
 
 def test_mismatch_is_reported():
