@@ -24,12 +24,12 @@ VERBS = {
 
 # One module per area; each defines ``register(registry)``.
 COMMAND_MODULES = (
-    "gen.commands.cordic",
-    "gen.commands.kinematics",
-    "gen.commands.ik",
-    "gen.commands.dynamics",
-    "gen.commands.simd",
-    "gen.commands.fpga",
+    "robocordic.gen.commands.cordic",
+    "robocordic.gen.commands.kinematics",
+    "robocordic.gen.commands.ik",
+    "robocordic.gen.commands.dynamics",
+    "robocordic.gen.commands.simd",
+    "robocordic.gen.commands.fpga",
 )
 
 
@@ -50,7 +50,7 @@ def rtl_simulator(backend):
         raise CliError(f"--backend {backend} does not simulate the RTL (use one of "
                        f"{', '.join(RTL_BACKENDS)})")
     if backend == "verilator":
-        from sim.verilator import require_verilator
+        from robocordic.sim.verilator import require_verilator
         try:
             require_verilator()
         except RuntimeError as exc:

@@ -61,12 +61,12 @@ _METAVARS = {"width": "BITS", "frac": "BITS", "guard": "auto|BITS", "stages-per-
 
 
 def _config_class():
-    from hdl.cordic_config import CordicConfig
+    from robocordic.hdl.cordic_config import CordicConfig
     return CordicConfig
 
 
 def _choices():
-    import hdl.cordic_config as cc
+    import robocordic.hdl.cordic_config as cc
     return {"function": cc.FUNCTIONS + ("runtime",), "mode": cc.MODES + ("runtime",),
             "architecture": cc.ARCHITECTURES, "compensation": cc.COMPENSATIONS,
             "rounding": cc.ROUNDINGS, "flow_control": cc.FLOW_CONTROLS}

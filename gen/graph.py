@@ -50,7 +50,7 @@ CONFIG_BITS = ("arm", "elbow", "wrist", "flip")
 _SWITCH_PORTS = {"pass": ("in",), "neg": ("in",), "neg_if": ("in", "bit"),
                  "neg_if_negative": ("in", "sign"), "select": ("in0", "in1", "bit")}
 
-from hdl.cordic_schedule import HYP_RATIO as _HYP   # the PE's hyperbolic-vectoring ratio: one definition
+from robocordic.hdl.cordic_schedule import HYP_RATIO as _HYP   # the PE's hyperbolic-vectoring ratio: one definition
 _HYP_RATIO = _HYP[0] / _HYP[1]
 
 #: Domain limits used by :func:`evaluate` (the PE's documented convergence domains).
@@ -360,7 +360,7 @@ def evaluate(graph, inputs, singular_tol=1e-9):
     -------
     Evaluation
     """
-    from sim.golden.cordic import cordic_golden
+    from robocordic.sim.golden.cordic import cordic_golden
 
     inode = graph.input_node
     missing = [p for p in inode.outputs if p not in inputs]

@@ -36,8 +36,8 @@ import math
 
 import numpy as np
 
-from gen.graph import apply_switch
-from hdl.fixed import FixedFormat
+from robocordic.gen.graph import apply_switch
+from robocordic.hdl.fixed import FixedFormat
 
 __all__ = ["INPUT_INT_BITS", "input_format", "float_evaluate", "port_ranges", "node_int_bits",
            "share_pes", "choose_formats", "sample_workspace", "boundary_margins", "puma_geometry",
@@ -78,8 +78,8 @@ def float_evaluate(plan_nodes, inputs):
         ``{(node, port): array}`` for every producer port, and ``{(node, "in:" + port): array}``
         for every operand as the node receives it.
     """
-    from sim.golden.cordic import cordic_golden
-    from hdl.pipeline import CONFIG_BITS
+    from robocordic.sim.golden.cordic import cordic_golden
+    from robocordic.hdl.pipeline import CONFIG_BITS
     vals = {}
     n = None
 
@@ -242,7 +242,7 @@ def sample_workspace(robot, n, rng, *, nonsingular=0.0, margin_rad=0.0):
         WRIST, FLIP) of ``q`` (:func:`sim.golden.kinematics.config_indicators`), half of them in
         the equivalent FLIP = +1 encoding.
     """
-    from sim.golden import kinematics as kin
+    from robocordic.sim.golden import kinematics as kin
     lo = np.array([(l.qlim[0] if l.qlim else -math.pi) for l in robot.links]) + margin_rad
     hi = np.array([(l.qlim[1] if l.qlim else math.pi) for l in robot.links]) - margin_rad
     qs, Ts = [], []
@@ -278,7 +278,7 @@ POSE_FIELDS = tuple(c + ax for c in "nsap" for ax in "xyz")
 
 def pose_inputs_float(T, configs):
     """Real-valued input fields (``nx`` .. ``pz``) and config bits of poses, for float evaluation."""
-    from hdl.pipeline import CONFIG_BITS
+    from robocordic.hdl.pipeline import CONFIG_BITS
     cols = {"n": 0, "s": 1, "a": 2, "p": 3}
     axes = {"x": 0, "y": 1, "z": 2}
     out = {f: T[:, axes[f[1]], cols[f[0]]] for f in POSE_FIELDS}
@@ -330,7 +330,7 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         doubled -- :func:`share_pes` pairs them, the schedule gives each pair starts of opposite
         parity).
     """
-    from hdl.pipeline import check_share
+    from robocordic.hdl.pipeline import check_share
     check_share(share, arch, base_config)
     # a Robot (eq=False) hashes by identity; the key keeps it alive, so its id is never reused
     key = (robot, arch, base_config, memory_threshold, samples, seed, margin, singular_log2,
@@ -369,11 +369,11 @@ def share_pes(configs, start):
 
 def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, margin,
                    singular_log2, hyperbolic_extension, angle_lsb, share):
-    from gen.robot import load_robot
-    from gen.puma_ik import puma_ik_graph
-    from gen.schedule import assign_buffers
-    from hdl.cordic_config import CordicConfig
-    from hdl.pipeline import CONFIG_BITS, make_plan, node_latency, pe_config
+    from robocordic.gen.robot import load_robot
+    from robocordic.gen.puma_ik import puma_ik_graph
+    from robocordic.gen.schedule import assign_buffers
+    from robocordic.hdl.cordic_config import CordicConfig
+    from robocordic.hdl.pipeline import CONFIG_BITS, make_plan, node_latency, pe_config
     if isinstance(robot, str):
         robot = load_robot(robot)
     if base_config is None:
@@ -435,7 +435,7 @@ def _ik_pe_budget(cfg, lsb):
     guard bits whose rounding contribution is at most ``lsb`` output LSB, then the fewest
     micro-rotations whose residual-angle term is at most ``lsb`` (a stand-alone PE uses 1/4 and
     1/8 LSB)."""
-    from hdl.cordic_schedule import auto_guard, auto_iterations
+    from robocordic.hdl.cordic_schedule import auto_guard, auto_iterations
     out = {}
     auto_g, auto_n = cfg.guard is None, cfg.iterations is None
     if auto_g:
@@ -465,7 +465,7 @@ def _dsp18_iterations(cfg, n, extra=3):
     fabric adders, unregistered -- the IK's circular CCMs (Q3.21, guard 5) ran 85.9 MHz at 13
     micro-rotations (19 x 19-bit products) and 234.4 MHz, with fewer cells, at 14
     (`robocordic synth cordic --frac 21 --guard 5 --iterations 13|14 --flow-control none --io shell`)."""
-    from hdl.ecp5 import MULT18_BITS
+    from robocordic.hdl.ecp5 import MULT18_BITS
     if cfg.architecture != "unrolled":
         return n
     for k in range(n, n + extra + 1):
@@ -487,7 +487,7 @@ def graph_plan_nodes(graph):
     Returns ``(nodes, edges, output_names)``: nodes in the graph's (topological) order,
     ``{(consumer, port): Edge}``, and the output node's operand names (``theta1`` ...).
     """
-    from hdl.pipeline import Operand, PlanNode
+    from robocordic.hdl.pipeline import Operand, PlanNode
     nodes = {}
     for name, node in graph.nodes.items():
         operands = {}
@@ -506,7 +506,7 @@ def graph_plan_nodes(graph):
     # the configuration is echoed with the angles: wires from the input to the output node
     # (not in the task graph; their delay is the output's start)
     out, inp = graph.output_node.name, graph.input_node.name
-    from hdl.pipeline import CONFIG_BITS
+    from robocordic.hdl.pipeline import CONFIG_BITS
     for b in CONFIG_BITS:
         nodes[out].operands[b] = Operand(port=b, source=(inp, b))
     return nodes, edges, output_names

@@ -44,9 +44,9 @@ import math
 
 import numpy as np
 
-from hdl.fixed import FixedFormat
-from hdl.shuffle import doubling_sources, route as shuffle_route, shift_sources
-from hdl.simd_isa import ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, SimdProgram, add_stages_for
+from robocordic.hdl.fixed import FixedFormat
+from robocordic.hdl.shuffle import doubling_sources, route as shuffle_route, shift_sources
+from robocordic.hdl.simd_isa import ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, SimdProgram, add_stages_for
 
 __all__ = ["Layout", "ProgramBuilder", "scan", "OPS", "recurrence_program", "recurrence_inputs",
            "recurrence_outputs", "dynamics_program", "dynamics_inputs", "dynamics_outputs",
@@ -918,7 +918,7 @@ def _recurrence_scan(b, layout, spec_name, elements, schedules):
     (``pdd_0``, ``f_{n+1}``, ``n_{n+1}``); here it is folded into the first / last element, so every
     recurrence has n elements, one per joint.
     """
-    from sim.golden.dynamics import RECURRENCES
+    from robocordic.sim.golden.dynamics import RECURRENCES
     spec = {r.name: r for r in RECURRENCES}[spec_name]
     trace = []
     # 0R_i are rotations: their products need only two columns multiplied out
@@ -1194,8 +1194,8 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
         same sampled states and headroom (:meth:`ProgramBuilder._formats`); the MAC aligns products
         by per-instruction shifts.  Not with ``fmt``.
     """
-    from sim.bitexact.simd import run_float
-    from gen.testrobots import random_states
+    from robocordic.sim.bitexact.simd import run_float
+    from robocordic.gen.testrobots import random_states
 
     b, layout, tau, schedules = _dyn_builder(robot, lanes, external)
     meta = {"kind": "dynamics", "robot": robot.name, "n": robot.n, "slots": layout.slots,

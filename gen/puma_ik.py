@@ -43,9 +43,9 @@ import math
 
 import numpy as np
 
-from gen.graph import DOMAIN, TaskGraph, evaluate
-from gen.robot import load_robot
-from sim.golden import kinematics as kin
+from robocordic.gen.graph import DOMAIN, TaskGraph, evaluate
+from robocordic.gen.robot import load_robot
+from robocordic.sim.golden import kinematics as kin
 
 __all__ = ["puma_ik_graph", "POSE_PORTS", "OUTPUT_PORTS", "pose_inputs", "graph_ikine",
            "workspace_ranges", "SQRT_METHODS"]

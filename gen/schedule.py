@@ -130,8 +130,8 @@ def node_latencies(graph, unit="stage", config=None):
     if unit not in UNITS:
         raise ValueError(f"unit must be one of {UNITS}, not {unit!r}")
     if unit == "cycle":
-        from hdl.cordic_config import CordicConfig
-        from hdl.pipeline import node_latency
+        from robocordic.hdl.cordic_config import CordicConfig
+        from robocordic.hdl.pipeline import node_latency
         base = config or CordicConfig()
         cache = {}
         out = {}

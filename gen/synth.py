@@ -39,7 +39,7 @@ from pathlib import Path
 from amaranth.hdl import Module, Signal, Cat, Const
 from amaranth.lib import wiring
 
-from gen.emit import port_members
+from robocordic.gen.emit import port_members
 
 __all__ = ["Target", "TARGETS", "SynthReport", "SerialIoShell", "synthesize", "synth_stats",
            "synth_breakdown", "breakdown_from_yosys", "breakdown_table", "tool_versions",
@@ -870,8 +870,8 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     RuntimeError
         Tools missing or a tool failed (the message points to its log).
     """
-    from gen.emit import emit_rtlil
-    from gen.paths import build_dir
+    from robocordic.gen.emit import emit_rtlil
+    from robocordic.gen.paths import build_dir
 
     if target not in TARGETS:
         raise ValueError(f"--target must be one of {', '.join(TARGETS)}, not {target!r}")
@@ -1000,7 +1000,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         pnr = json.load(f)
     _apply_pnr(report, pnr, tgt)
     if late is not None:
-        from gen.timing import late_endpoints
+        from robocordic.gen.timing import late_endpoints
         report.late = late_endpoints(pnr, late, top=20,
                                      inside="design." if report.io == "serial-shell" else None)
     prog.set(f"done: Fmax {report.fmax_mhz} MHz")
@@ -1011,7 +1011,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
 def _tech_platform(family):
     """The platform marker handed to ``elaborate`` for ``family`` (None: no technology mapping)."""
     if family == "ecp5":
-        from hdl.ecp5 import ECP5Tech
+        from robocordic.hdl.ecp5 import ECP5Tech
         return ECP5Tech()
     return None
 

@@ -8,7 +8,7 @@ and which joints are prismatic is chosen explicitly.
 
 import numpy as np
 
-from gen.robot import Robot, Link, DEFAULT_GRAVITY, load_robot
+from robocordic.gen.robot import Robot, Link, DEFAULT_GRAVITY, load_robot
 
 __all__ = ["chain", "stanford", "random_states"]
 

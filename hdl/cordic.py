@@ -31,11 +31,11 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from hdl.cordic_config import FUNCTION_CODE
-from hdl.credit import CreditFifo, comb_read_fits, credits_for
-from hdl.cslow import CSlowModule
-from hdl.ecp5 import MULT18_BITS, add_signed_const, add_sub, is_ecp5, mult18, mux4, negate_if, register_copies
-from hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
+from robocordic.hdl.cordic_config import FUNCTION_CODE
+from robocordic.hdl.credit import CreditFifo, comb_read_fits, credits_for
+from robocordic.hdl.cslow import CSlowModule
+from robocordic.hdl.ecp5 import MULT18_BITS, add_signed_const, add_sub, is_ecp5, mult18, mux4, negate_if, register_copies
+from robocordic.hdl.cordic_schedule import csd_digits, serial_mul_digits, serial_slots
 
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]

@@ -106,7 +106,7 @@ def _xy_errors(sched, f, mode="rotation"):
 
 
 def _quant_rad(sched, f):
-    from hdl.cordic_schedule import _angle
+    from robocordic.hdl.cordic_schedule import _angle
     sc = 1 << sched.Fz
     q = sum(abs(op.angle[f] / sc - _angle(f, op.shift, op.negative))
             for op in sched.ops if op.kind == "rot" and f in op.angle)

@@ -7,7 +7,7 @@ computed from a :class:`CordicConfig` by :mod:`hdl.cordic_schedule`, once.
 
 from dataclasses import dataclass, replace as _dc_replace
 
-from hdl.fixed import FixedFormat
+from robocordic.hdl.fixed import FixedFormat
 
 __all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE",
            "ARCHITECTURES", "COMPENSATIONS", "ROUNDINGS", "FLOW_CONTROLS"]
@@ -192,7 +192,7 @@ class CordicConfig:
     @property
     def schedule(self):
         """The derived :class:`hdl.cordic_schedule.CordicSchedule` (cached)."""
-        from hdl.cordic_schedule import build_schedule
+        from robocordic.hdl.cordic_schedule import build_schedule
         return build_schedule(self)
 
     @property
@@ -201,7 +201,7 @@ class CordicConfig:
         choice, see the class docstring)."""
         if self.iterations is not None:
             return self.iterations
-        from hdl.cordic_schedule import auto_iterations
+        from robocordic.hdl.cordic_schedule import auto_iterations
         return auto_iterations(self)
 
     @property

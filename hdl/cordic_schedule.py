@@ -35,7 +35,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from hdl.cordic_config import M_OF
+from robocordic.hdl.cordic_config import M_OF
 
 __all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "BiasOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
@@ -654,7 +654,7 @@ def _assemble(config, guard, zguard):
     if config.architecture == "unrolled":
         # credit flow control: the last stage writes an output FIFO; read combinationally when
         # small (no cycle added: its memory is the output register), else through a register
-        from hdl.credit import comb_read_fits, credits_for
+        from robocordic.hdl.credit import comb_read_fits, credits_for
         sched.latency = len(stages)
         if config.flow_control == "credit" and not comb_read_fits(credits_for(len(stages))):
             sched.latency += 1
@@ -813,7 +813,7 @@ def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
     (default :data:`AUTO_ANGLE_LSB`, what ``iterations=None`` uses) for every function and mode
     of ``config`` (searched with ``compensation="none"``: the residual angle does not depend on
     the gain compensation)."""
-    from hdl.cordic_bound import bound_components
+    from robocordic.hdl.cordic_bound import bound_components
     probe = config.replace(compensation="none")
     hi = config.frac + (16 if config.guard is None else config.guard) + 8
     for n in range(4, hi + 1):
@@ -831,7 +831,7 @@ AUTO_ROUNDING_LSB = 1 / 4
 def _guarded(config, rounding_lsb):
     """The schedule with ``config.guard`` or, when it is ``None``, the fewest guard bits in 2..16
     whose rounding contribution to the error bound is <= ``rounding_lsb`` (16 if none is)."""
-    from hdl.cordic_bound import rounding_contribution, quantisation_lsb
+    from robocordic.hdl.cordic_bound import rounding_contribution, quantisation_lsb
     guards = [config.guard] if config.guard is not None else list(range(2, 17))
     for g in guards:
         gz = g

@@ -78,10 +78,10 @@ from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, signed, unsigne
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.credit import CreditFifo, credits_for, fifo_latency
-from hdl.delay import TappedDelayLine, register_bits
-from hdl.ecp5 import register_copies
-from hdl.fixed import FixedFormat
+from robocordic.hdl.credit import CreditFifo, credits_for, fifo_latency
+from robocordic.hdl.delay import TappedDelayLine, register_bits
+from robocordic.hdl.ecp5 import register_copies
+from robocordic.hdl.fixed import FixedFormat
 
 __all__ = ["ARCHITECTURES", "CONFIG_BITS", "CONVERT_STAGES", "SHARE_CHOICES", "convert_stages",
            "Operand", "PlanNode", "PipelinePlan", "check_share", "check_sharing",
@@ -497,7 +497,7 @@ class IKPipeline(wiring.Component):
 
     def elaborate(self, platform):
         if self._pe_factory is None:
-            from hdl.cordic import CordicPE
+            from robocordic.hdl.cordic import CordicPE
         else:
             CordicPE = self._pe_factory
         plan = self.plan

@@ -700,7 +700,7 @@ def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob
     ``out_cycles`` give the cycles per sample.
     """
     import numpy as np
-    from sim.testbench import simulate_stream
+    from robocordic.sim.testbench import simulate_stream
 
     dut = SimdArray(program)
     inputs = np.asarray(inputs)

@@ -70,7 +70,7 @@ def cordic_config_for(program, **overrides):
 
 
 def _elements(program, robot):
-    from gen.program import Layout
+    from robocordic.gen.program import Layout
     if program.meta.get("external"):
         raise ValueError("the CORDIC front end does not carry external-load inputs; generate the program "
                          "with external=False or feed cos/sin from the host")
@@ -80,7 +80,7 @@ def _elements(program, robot):
 
 def _angle_constants(program, robot):
     """theta0 codes (CORDIC angle format, ``W + 2`` bits), d0 codes (format of d), pi (angle format)."""
-    from hdl.fixed import FixedFormat
+    from robocordic.hdl.fixed import FixedFormat
     layout = _elements(program, robot)[0]
     W, F = program.fmt.width, trig_frac(program)
     angle = FixedFormat(min(62, W + 2), F)
@@ -93,7 +93,7 @@ def _angle_constants(program, robot):
 
 def state_codes(program, robot, q, qd, qdd):
     """Joint states (N, n) each -> front-end input codes ``(N, lanes, 3 * slots)`` (q, qd, qdd per slot)."""
-    from hdl.fixed import FixedFormat
+    from robocordic.hdl.fixed import FixedFormat
     layout, places = _elements(program, robot)
     fracs = _state_fracs(program, robot, layout)
     q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))
@@ -108,7 +108,7 @@ def state_codes(program, robot, q, qd, qdd):
 
 def front_end_model(program, robot, config, codes):
     """Bit-exact model of the front end: state codes -> (array input codes, cordic invalid (N,))."""
-    from sim.bitexact.cordic import cordic_model
+    from robocordic.sim.bitexact.cordic import cordic_model
     layout, places = _elements(program, robot)
     theta0, d0, pi = _angle_constants(program, robot)
     codes = np.asarray(codes, dtype=np.int64)
@@ -261,7 +261,7 @@ def simulate_dynamics(program, robot, codes, cordic_config=None, **kw):
     """RTL of :class:`SimdDynamics` on state codes (N, lanes, 3 * slots) -> (outputs, overflow, StreamRun).
 
     ``kw``: :func:`sim.testbench.simulate_stream`'s (``simulator="verilator"``: no waveform)."""
-    from sim.testbench import simulate_stream
+    from robocordic.sim.testbench import simulate_stream
     dut = SimdDynamics(program, robot, cordic_config)
     codes = np.asarray(codes)
     payloads = [[[int(v) for v in codes[s, j]] for j in range(program.lanes)] for s in range(codes.shape[0])]

@@ -252,7 +252,7 @@ def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
     sim.add_testbench(testbench)
     start = time.perf_counter()
     if vcd is not None:
-        from gen.emit import write_waveforms           # creates the files' directories
+        from robocordic.gen.emit import write_waveforms           # creates the files' directories
         if traces is None:
             traces = {in_stream: i_port, out_stream: o_port}
         with write_waveforms(sim, vcd, gtkw, traces):
@@ -293,7 +293,7 @@ def simulate_stream(dut, inputs, *, simulator="amaranth", vcd=None, gtkw=None, t
             raise ValueError(f"{name}: the Verilator route writes no waveform and takes no testbench "
                              f"setup; use simulator='amaranth' for {name}")
     kwargs.pop("clock_period", None)          # a VCD time scale: meaningless without a VCD
-    from sim.verilator import run_verilator  # (its build checks for Verilator and a C++ compiler)
+    from robocordic.sim.verilator import run_verilator  # (its build checks for Verilator and a C++ compiler)
     return run_verilator(dut, inputs, **kwargs)
 
 

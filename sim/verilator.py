@@ -31,7 +31,7 @@ from pathlib import Path
 from amaranth.hdl import Shape, ShapeCastable, Value
 from amaranth.lib import data
 
-from sim.testbench import CycleRecord, StreamRun, design_timing, flatten_payload, payload_to_python, stream_coins
+from robocordic.sim.testbench import CycleRecord, StreamRun, design_timing, flatten_payload, payload_to_python, stream_coins
 
 __all__ = ["verilator_available", "verilator_version", "require_verilator", "VerilatorModel",
            "build_verilator", "run_verilator", "cross_check", "CrossCheck", "stream_coins",
@@ -330,8 +330,8 @@ def build_verilator(component, *, in_stream="i", out_stream="o", name=None, buil
     -------
     VerilatorModel
     """
-    from gen.emit import emit_verilog
-    from gen.paths import build_dir
+    from robocordic.gen.emit import emit_verilog
+    from robocordic.gen.paths import build_dir
 
     require_verilator()
     if verilog is None:
@@ -513,7 +513,7 @@ def _static_setup(component, static):
     """A ``run_stream`` ``setup`` driving the same static inputs as the Verilator harness."""
     if not static:
         return None
-    from gen.emit import port_members
+    from robocordic.gen.emit import port_members
     by_name = {name: value for name, value, is_input in port_members(component) if is_input}
 
     def setup(ctx):
@@ -532,7 +532,7 @@ def cross_check(component, inputs, *, in_stream="i", out_stream="o", n_outputs=N
     valid) must be equal, as must the cycle count.  ``verilog`` replaces the emitted Verilog on the
     Verilator side (to check a netlist written by another tool).  Returns a :class:`CrossCheck`.
     """
-    from sim.testbench import run_stream
+    from robocordic.sim.testbench import run_stream
 
     kwargs = dict(in_stream=in_stream, out_stream=out_stream, n_outputs=n_outputs,
                   in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed,

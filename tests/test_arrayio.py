@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from gen.arrayio import ArrayFileError, check_representable, load_array, save_array
-from hdl.fixed import FixedFormat
+from robocordic.gen.arrayio import ArrayFileError, check_representable, load_array, save_array
+from robocordic.hdl.fixed import FixedFormat
 
 
 @pytest.mark.parametrize("suffix", [".npy", ".csv", ".CSV"])

@@ -11,10 +11,10 @@ import json
 import numpy as np
 import pytest
 
-from gen.cli import main
-from hdl.cordic_config import CordicConfig
-from sim.bitexact.cordic import cordic_model, sample_domain
-from sim.golden.cordic import cordic_golden
+from robocordic.gen.cli import main
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.sim.bitexact.cordic import cordic_model, sample_domain
+from robocordic.sim.golden.cordic import cordic_golden
 
 # A small PE for plumbing tests: fast to elaborate and simulate.
 SMALL = ["--width", "16", "--frac", "12", "--iterations", "14"]
@@ -180,8 +180,8 @@ def test_eval_rtl_equals_model(in_tmp, capsys):
 
 
 def test_eval_verilator_without_verilator_names_the_install(in_tmp, capsys, monkeypatch):
-    import sim.verilator
-    monkeypatch.setattr(sim.verilator, "_verilator", lambda: None)
+    from robocordic.sim import verilator as sim_verilator
+    monkeypatch.setattr(sim_verilator, "_verilator", lambda: None)
     np.savetxt("in.csv", np.zeros((2, 3)), delimiter=",")
     err = run_error(capsys, ["eval", "cordic", "--function", "circular", "--mode", "rotation",
                              "--backend", "verilator", "--in", "in.csv", "--out", "o.csv"])
@@ -276,7 +276,7 @@ def test_demo_small(in_tmp, capsys):
 
 def test_options_defaults_are_the_config_defaults():
     import argparse
-    from gen.cordic_options import add_cordic_options, config_from_args
+    from robocordic.gen.cordic_options import add_cordic_options, config_from_args
     parser = argparse.ArgumentParser()
     add_cordic_options(parser)
     assert config_from_args(parser.parse_args([])) == CordicConfig()
@@ -290,7 +290,7 @@ def test_options_defaults_are_the_config_defaults():
 
 def test_options_exclude_and_overrides():
     import argparse
-    from gen.cordic_options import add_cordic_options, config_from_args
+    from robocordic.gen.cordic_options import add_cordic_options, config_from_args
     parser = argparse.ArgumentParser()
     add_cordic_options(parser, exclude=("function", "mode"), defaults={"width": 16, "frac": 12})
     with pytest.raises(SystemExit):

@@ -9,11 +9,11 @@ import pytest
 from amaranth.hdl import Const
 from amaranth.sim import Simulator
 
-from hdl.cordic import CordicPE
-from hdl.cordic_config import CordicConfig
-from hdl.credit import comb_read_fits, credits_for
-from sim.bitexact.cordic import cordic_model
-from sim.testbench import run_stream
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.credit import comb_read_fits, credits_for
+from robocordic.sim.bitexact.cordic import cordic_model
+from robocordic.sim.testbench import run_stream
 
 SMALL = dict(width=12, frac=8, iterations=12)
 

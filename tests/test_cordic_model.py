@@ -6,10 +6,10 @@ import zlib
 import numpy as np
 import pytest
 
-from hdl.cordic_config import CordicConfig, FUNCTIONS, MODES
-from sim.bitexact.cordic import (cordic_model, error_bound, in_domain, measure_accuracy,
+from robocordic.hdl.cordic_config import CordicConfig, FUNCTIONS, MODES
+from robocordic.sim.bitexact.cordic import (cordic_model, error_bound, in_domain, measure_accuracy,
                                  sample_domain)
-from sim.golden.cordic import cordic_golden
+from robocordic.sim.golden.cordic import cordic_golden
 
 PAIRS = [(f, m) for f in FUNCTIONS for m in MODES]
 LSB = 2.0 ** -20

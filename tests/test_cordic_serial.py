@@ -11,11 +11,11 @@ import itertools
 import numpy as np
 import pytest
 
-from hdl.cordic import CordicPE
-from hdl.cordic_config import CordicConfig
-from hdl.cordic_schedule import serial_slots
-from sim.bitexact.cordic import cordic_model
-from sim.testbench import run_stream
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.cordic_schedule import serial_slots
+from robocordic.sim.bitexact.cordic import cordic_model
+from robocordic.sim.testbench import run_stream
 
 PLAN_CONFIGS = [dict(function=f, mode=md, compensation=c)
                 for f, md, c in itertools.product(

@@ -7,7 +7,7 @@ import random
 import pytest
 from amaranth.sim import Simulator
 
-from hdl.credit import CreditFifo, credits_for, fifo_latency
+from robocordic.hdl.credit import CreditFifo, credits_for, fifo_latency
 
 
 def test_credits_for():

@@ -10,7 +10,7 @@ import pytest
 from amaranth.hdl import Cat, Module, Mux, Signal, signed
 from amaranth.sim import Simulator
 
-from hdl.cslow import CSlowModule
+from robocordic.hdl.cslow import CSlowModule
 
 
 def _unused_module():

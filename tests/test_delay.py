@@ -10,7 +10,7 @@ from amaranth.hdl import ClockDomain, Module, signed, unsigned
 from amaranth.lib import data
 from amaranth.sim import Simulator
 
-from hdl.delay import DelayLine, TappedDelayLine, register_bits
+from robocordic.hdl.delay import DelayLine, TappedDelayLine, register_bits
 
 
 class DequeReference:

@@ -8,10 +8,10 @@ geometric Jacobian.  None of them uses the Newton-Euler code.
 import numpy as np
 import pytest
 
-from gen.robot import load_robot
-from gen.testrobots import chain, random_states, stanford
-from sim.golden.dynamics import RECURRENCES, ne_base, program_traces, recurrence_lengths
-from sim.golden.recurrence import validate_trace
+from robocordic.gen.robot import load_robot
+from robocordic.gen.testrobots import chain, random_states, stanford
+from robocordic.sim.golden.dynamics import RECURRENCES, ne_base, program_traces, recurrence_lengths
+from robocordic.sim.golden.recurrence import validate_trace
 
 
 def robots():
@@ -182,7 +182,7 @@ def test_external_force_enters_through_the_jacobian_transpose(robot):
 def test_single_revolute_pendulum_analytic():
     """Joint axis horizontal (alpha = pi/2 makes z1 horizontal, but joint 1 turns about z0): rotate the
     gravity so z0 is horizontal: tau = (Izz + m r^2) qdd + m g r cos(q) for a point at (r, 0, 0)."""
-    from gen.robot import Robot, Link
+    from robocordic.gen.robot import Robot, Link
     m, r, izz, g = 2.0, 0.3, 0.05, 9.80621
     inertia = np.diag([0.01, 0.02, izz])
     rob = Robot("pend", np.array([0.0, -g, 0.0]),
@@ -196,7 +196,7 @@ def test_single_revolute_pendulum_analytic():
 
 
 def test_single_vertical_prismatic_joint_analytic():
-    from gen.robot import Robot, Link
+    from robocordic.gen.robot import Robot, Link
     m = 3.5
     rob = Robot("lift", np.array([0.0, 0.0, -9.80621]),
                 [Link("prismatic", 0.3, 0.1, 0.0, 0.2, mass=m, com=[0.1, 0.2, 0.3], inertia=np.eye(3) * 0.1)])
@@ -250,13 +250,13 @@ def test_bad_inputs_name_the_problem():
 
 
 def test_cli_eval_dynamics(tmp_path, capsys):
-    from gen.cli import main
+    from robocordic.gen.cli import main
     robot = stanford()
     q, qd, qdd = random_states(robot, 7, seed=12)
     states = np.stack([q, qd, qdd], axis=1)
     np.save(tmp_path / "s.npy", states)
     np.savetxt(tmp_path / "s.csv", states.reshape(7, -1), delimiter=",")
-    from sim.golden.rne_link import rne_link
+    from robocordic.sim.golden.rne_link import rne_link
     ref = rne_link(robot, q, qd, qdd, [1.0, 2.0, 3.0], [0.0, 0.5, 0.0])
     assert main(["eval", "dynamics", "--robot", "stanford", "--in", str(tmp_path / "s.npy"),
                  "--out", str(tmp_path / "t.npy"), "--algorithm", "pfp", "--processors", "4",
@@ -283,7 +283,7 @@ def test_cli_eval_dynamics(tmp_path, capsys):
     bad.append((["--in", str(tmp_path / "nan.npy"), "--robot", "stanford"], "nan"))
     for extra, words in bad:
         try:
-            from gen.commands import simd
+            from robocordic.gen.commands import simd
             if "rtl" in extra and hasattr(simd, "solve_dynamics"):
                 continue
         except ImportError:
@@ -293,8 +293,8 @@ def test_cli_eval_dynamics(tmp_path, capsys):
 
 
 def test_cli_per_state_wrench(tmp_path, capsys):
-    from gen.cli import main
-    from sim.golden.rne_link import rne_link
+    from robocordic.gen.cli import main
+    from robocordic.sim.golden.rne_link import rne_link
     robot = load_robot("puma560")
     q, qd, qdd = random_states(robot, 6, seed=13)
     wrench = np.random.default_rng(14).normal(size=(6, 6))

@@ -8,7 +8,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.sim import Simulator
 
-from gen.emit import (emit_rtlil, emit_verilog, gtkw_signed_decimal, module_names, ports_of,
+from robocordic.gen.emit import (emit_rtlil, emit_verilog, gtkw_signed_decimal, module_names, ports_of,
                       stream_traces, write_waveforms)
 
 PAYLOAD = data.StructLayout({"a": signed(8), "b": signed(8)})

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from gen.graph import DOMAIN, GraphError, TaskGraph, evaluate
+from robocordic.gen.graph import DOMAIN, GraphError, TaskGraph, evaluate
 
 
 def small_graph():

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from gen.ik_formats import (boundary_margins, choose_formats, float_evaluate, input_format,
+from robocordic.gen.ik_formats import (boundary_margins, choose_formats, float_evaluate, input_format,
                             node_int_bits, pose_inputs_float, sample_workspace)
-from gen.robot import load_robot
-from hdl.fixed import FixedFormat
-from sim.golden import kinematics as kin
+from robocordic.gen.robot import load_robot
+from robocordic.hdl.fixed import FixedFormat
+from robocordic.sim.golden import kinematics as kin
 
 
 @pytest.fixture(scope="module")
@@ -112,9 +112,9 @@ def test_pose_inputs_float():
 def test_ik_pe_budget_automatic_and_explicit():
     """Automatic guard / iterations of the IK's CCMs follow the 1-LSB budget (the smallest values
     meeting it, checked against the bound one step below); explicit values are kept."""
-    from gen.ik_formats import IK_ANGLE_LSB, build_ik_plan
-    from hdl.cordic_bound import bound_components, rounding_contribution
-    from hdl.cordic_config import CordicConfig
+    from robocordic.gen.ik_formats import IK_ANGLE_LSB, build_ik_plan
+    from robocordic.hdl.cordic_bound import bound_components, rounding_contribution
+    from robocordic.hdl.cordic_config import CordicConfig
     plan = build_ik_plan("puma560", arch="serial", base_config=CordicConfig(width=24))
     for node in plan.ccms:
         cfg = node.config
@@ -135,7 +135,7 @@ def test_unrolled_ccm_corrections_fit_one_dsp_multiplier():
     """Every residual-angle correction of the unrolled pipeline multiplies operands of at most 18
     bits (one MULT18X18D each, with its own registers); the IK's 1-LSB budget alone would give the
     circular and linear rotation CCMs 19-bit operands at 13 micro-rotations."""
-    from gen.ik_formats import build_ik_plan
+    from robocordic.gen.ik_formats import build_ik_plan
     plan = build_ik_plan(arch="unrolled")
     corrected = 0
     for node in plan.ccms:

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from gen.robot import Link, Robot, chain, load_robot
-from sim.golden import kinematics as kin
+from robocordic.gen.robot import Link, Robot, chain, load_robot
+from robocordic.sim.golden import kinematics as kin
 
 PUMA = load_robot("puma560")
 
@@ -167,7 +167,7 @@ def test_robotics_toolbox_agrees_with_lee_table():
 
 
 def test_cli_eval_ik_and_fk_round_trip(tmp_path, capsys):
-    from gen.cli import main
+    from robocordic.gen.cli import main
     q = random_q(6, 9)
     np.savetxt(tmp_path / "q.csv", q, delimiter=",")
     assert main(["eval", "fk", "--in", str(tmp_path / "q.csv"), "--out", str(tmp_path / "T.npy")]) == 0

@@ -14,12 +14,12 @@ from amaranth.hdl import Module, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.fixed import FixedFormat
-from hdl.pipeline import (CONFIG_BITS, IKPipeline, Operand, PlanNode, make_plan, node_latency,
+from robocordic.hdl.fixed import FixedFormat
+from robocordic.hdl.pipeline import (CONFIG_BITS, IKPipeline, Operand, PlanNode, make_plan, node_latency,
                           pe_config, tap_length,
                           convert_code)
-from sim.bitexact.pipeline import pipeline_model
-from sim.testbench import run_stream
+from robocordic.sim.bitexact.pipeline import pipeline_model
+from robocordic.sim.testbench import run_stream
 
 
 # --- a stand-in PE -------------------------------------------------------------------------------
@@ -242,7 +242,7 @@ def test_toy_credits_bound_what_a_stalled_sink_lets_in(arch):
     accepted, got = [], []
 
     async def bench(ctx):
-        from sim.testbench import payload_to_python
+        from robocordic.sim.testbench import payload_to_python
         ctx.set(dut.o.ready, 0)
         sent = 0
         for cycle in range(4 * plan.latency + 4 * plan.period * n):
@@ -358,7 +358,7 @@ def test_toy_conversion_overflow_flags_invalid():
 # --- the hand-made graph with the real CORDIC PE -----------------------------------------------
 
 def real_toy_plan(arch):
-    from hdl.cordic_config import CordicConfig
+    from robocordic.hdl.cordic_config import CordicConfig
     base = CordicConfig(width=16, frac=12, iterations=16)
     nodes = toy_nodes()
     w = 16
@@ -390,8 +390,8 @@ def test_real_pe_toy_rtl_equals_model(arch):
 # --- the PUMA IK pipeline from the task graph --------------------------------------------------
 
 def _puma_plan(arch, width=24, iterations=None, threads=1, share=1):
-    from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
-    from hdl.cordic_config import CordicConfig
+    from robocordic.gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+    from robocordic.hdl.cordic_config import CordicConfig
     base = CordicConfig(width=width, frac=width - 3, iterations=iterations or width,
                         architecture="serial" if arch == "serial" else "unrolled", threads=threads)
     return build_ik_plan("puma560", arch=arch, base_config=base,
@@ -400,12 +400,12 @@ def _puma_plan(arch, width=24, iterations=None, threads=1, share=1):
 
 @pytest.fixture(scope="module")
 def puma():
-    from gen.robot import load_robot
+    from robocordic.gen.robot import load_robot
     return load_robot("puma560")
 
 
 def _poses(puma, n, seed, nonsingular=0.1):
-    from gen.ik_formats import sample_workspace
+    from robocordic.gen.ik_formats import sample_workspace
     return sample_workspace(puma, n, np.random.default_rng(seed), nonsingular=nonsingular)
 
 
@@ -419,7 +419,7 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
     (nothing lost); latency and period measured before the first stall equal the plan's (two-
     thread PEs: an odd period, each PE's latency twice the one-thread PE's; shared PEs: two
     CCMs per PE, a period of a whole thread turn)."""
-    from sim.bitexact.pipeline import encode_poses
+    from robocordic.sim.bitexact.pipeline import encode_poses
     plan = _puma_plan(arch, width, iterations, threads, share)
     if share > 1:
         one = _puma_plan(arch, width, iterations)
@@ -467,7 +467,7 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
 
 def _bound(width):
     """Documented maximum joint error (rad) of the bit-exact pipeline at ``width`` bits."""
-    from gen.ik_formats import joint_error_bound
+    from robocordic.gen.ik_formats import joint_error_bound
     return joint_error_bound(width)
 
 
@@ -475,7 +475,7 @@ def _bound(width):
 def test_puma_model_vs_golden(width, puma):
     """Bit-exact model vs the float golden IK on random reachable non-singular poses, all 16
     indicator encodings (8 configurations): joint and FK position errors within the bound."""
-    from gen.commands.ik import accuracy
+    from robocordic.gen.commands.ik import accuracy
     plan = _puma_plan("unrolled", width)
     q, T, configs = _poses(puma, 3000, seed=3)
     assert len({tuple(c) for c in configs.tolist()}) == 16
@@ -491,8 +491,8 @@ def test_puma_model_vs_golden(width, puma):
 def test_puma_flags_model(puma):
     """Unreachable poses (beyond reach, inside the shoulder cylinder) and wrist-singular poses
     raise their flags in the model (the RTL equals the model, above)."""
-    from sim.bitexact.pipeline import encode_poses
-    from sim.golden import kinematics as kin
+    from robocordic.sim.bitexact.pipeline import encode_poses
+    from robocordic.sim.golden import kinematics as kin
     plan = _puma_plan("unrolled", 24)
     q, T, configs = _poses(puma, 200, seed=5)
     far = T.copy()
@@ -513,8 +513,8 @@ def test_puma_flags_model(puma):
 
 def test_eval_ik_model_backend_cli(tmp_path, puma):
     """``robocordic eval ik --backend model`` (kinematics CLI -> solve_ik) against the golden IK."""
-    from gen.cli import main
-    from sim.golden import kinematics as kin
+    from robocordic.gen.cli import main
+    from robocordic.sim.golden import kinematics as kin
     q, T, configs = _poses(puma, 20, seed=9)
     poses = tmp_path / "poses.npy"
     np.save(poses, T)
@@ -530,7 +530,7 @@ def test_eval_ik_model_backend_cli(tmp_path, puma):
     # wrist-indicator swaps near Omega = 0 aside (see gen.commands.ik.accuracy), within the bound
     assert np.quantile(d.max(axis=-1), 0.99) < 1e-4
     # the configuration each pose was sampled in (non-singular): its joint vector, within the bound
-    from gen.ik_formats import joint_error_bound
+    from robocordic.gen.ik_formats import joint_error_bound
     idx = [kin.config_index(c) for c in configs]
     mine = got[np.arange(20), idx]
     sel = ~np.isnan(mine).any(axis=1)
@@ -543,9 +543,9 @@ def test_eval_ik_rtl_all_configs_one_simulation(tmp_path, puma, monkeypatch):
     (one build, one VCD): the RTL runner is called once with N x 8 samples, and the answers
     equal the bit-exact model's (here the runner is replaced by the model, which
     test_puma_rtl_equals_model ties to the RTL)."""
-    import gen.commands.ik as ik
-    from gen.cli import main
-    from sim.bitexact.pipeline import pipeline_model
+    import robocordic.gen.commands.ik as ik
+    from robocordic.gen.cli import main
+    from robocordic.sim.bitexact.pipeline import pipeline_model
     calls = []
 
     def fake_run_rtl(plan, inputs, **kwargs):
@@ -566,7 +566,7 @@ def test_eval_ik_rtl_all_configs_one_simulation(tmp_path, puma, monkeypatch):
     assert rtl.shape == (8, 8, 6)
     np.testing.assert_array_equal(rtl, model)
     # and each configuration column equals a single-configuration run of the model
-    from sim.golden import kinematics as kin
+    from robocordic.sim.golden import kinematics as kin
     for k in (0, 5):
         cfg = ",".join(str(int(v)) for v in kin.CONFIGS[k])
         assert main(["eval", "ik", "--backend", "model", f"--config={cfg}", "--width", "16",
@@ -577,7 +577,7 @@ def test_eval_ik_rtl_all_configs_one_simulation(tmp_path, puma, monkeypatch):
 # --- shared PEs (two CCMs on the two threads of one PE) ----------------------------------------
 
 def test_share_pes_pairs_neighbours_of_one_config():
-    from gen.ik_formats import share_pes
+    from robocordic.gen.ik_formats import share_pes
     lin, circ = "linear-config", "circular-config"
     groups = share_pes({"a": lin, "b": lin, "c": lin, "d": circ, "e": circ},
                        {"a": 9, "b": 0, "c": 4, "d": 1, "e": 1})
@@ -587,9 +587,9 @@ def test_share_pes_pairs_neighbours_of_one_config():
 
 def test_share_refusals_and_sharing_checks(capsys):
     import copy
-    from gen.cli import main
-    from hdl.cordic_config import CordicConfig
-    from hdl.pipeline import check_share, check_sharing
+    from robocordic.gen.cli import main
+    from robocordic.hdl.cordic_config import CordicConfig
+    from robocordic.hdl.pipeline import check_share, check_sharing
     with pytest.raises(ValueError, match=r"share must be one of \(1, 2\)"):
         check_share(3, "serial", CordicConfig(architecture="serial", threads=2))
     with pytest.raises(ValueError, match="share=2 needs arch='serial' and PEs of at least 2 threads"):

@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from gen.commands.simd import golden_recurrence as _golden
-from gen.program import (Layout, dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs,
+from robocordic.gen.commands.simd import golden_recurrence as _golden
+from robocordic.gen.program import (Layout, dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs,
                          recurrence_outputs, recurrence_program)
-from gen.robot import load_robot
-from gen.testrobots import chain, random_states, stanford
-from sim.bitexact.simd import run
-from sim.golden.dynamics import ne_base
-from sim.golden.recurrence import Trace, validate_trace
+from robocordic.gen.robot import load_robot
+from robocordic.gen.testrobots import chain, random_states, stanford
+from robocordic.sim.bitexact.simd import run
+from robocordic.sim.golden.dynamics import ne_base
+from robocordic.sim.golden.recurrence import Trace, validate_trace
 
 RNG = np.random.default_rng(2024)
 
@@ -166,7 +166,7 @@ def test_errors():
 def test_external_load_and_schedules():
     robot = chain(9, seed=6, prismatic="mixed")
     program = dynamics_program(robot, lanes=4, external=True)
-    from sim.golden.dynamics import RECURRENCES
+    from robocordic.sim.golden.dynamics import RECURRENCES
     assert set(program.meta["schedules"]) == {r.name for r in RECURRENCES}
     for name, sched in program.meta["schedules"].items():
         trace = Trace.from_dict(sched)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from gen.puma_ik import graph_ikine, puma_ik_graph, workspace_ranges
-from gen.robot import Link, Robot, load_robot
-from sim.golden import kinematics as kin
+from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph, workspace_ranges
+from robocordic.gen.robot import Link, Robot, load_robot
+from robocordic.sim.golden import kinematics as kin
 
 PUMA = load_robot("puma560")
 

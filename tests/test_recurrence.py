@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.golden import vec3
-from sim.golden.recurrence import (DIRECTIONS, Op, Recurrence, Step, Trace, TraceError, doubling_trace, execute,
+from robocordic.sim.golden import vec3
+from robocordic.sim.golden.recurrence import (DIRECTIONS, Op, Recurrence, Step, Trace, TraceError, doubling_trace, execute,
                                    make_trace, pfp_paper_time, pfp_trace, serial_trace, solve, validate_trace)
 
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from gen.robot import PRESETS, Link, RobotError, chain, dumps_robot, load_robot, parse_robot
+from robocordic.gen.robot import PRESETS, Link, RobotError, chain, dumps_robot, load_robot, parse_robot
 
 MINIMAL = """
 name = "two"

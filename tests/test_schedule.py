@@ -6,9 +6,9 @@ import time
 import numpy as np
 import pytest
 
-from gen.graph import TaskGraph
-from gen.puma_ik import puma_ik_graph
-from gen.schedule import assign_buffers, node_latencies
+from robocordic.gen.graph import TaskGraph
+from robocordic.gen.puma_ik import puma_ik_graph
+from robocordic.gen.schedule import assign_buffers, node_latencies
 
 
 def random_dag(seed, n_ccm=5):
@@ -172,7 +172,7 @@ def test_weights_turn_stages_into_bits():
 
 def test_cli_schedule_json_and_dot(tmp_path, capsys):
     import json
-    from gen.cli import main
+    from robocordic.gen.cli import main
     out = tmp_path / "s.json"
     dot = tmp_path / "s.dot"
     assert main(["schedule", "ik", "--json", str(out), "--dot", str(dot)]) == 0
@@ -198,7 +198,7 @@ def test_cli_schedule_json_and_dot(tmp_path, capsys):
 def test_cli_svg_without_graphviz_and_ranges(tmp_path, capsys, monkeypatch):
     import json
     import shutil
-    from gen.cli import main
+    from robocordic.gen.cli import main
     monkeypatch.setattr(shutil, "which", lambda name: None)
     svg = tmp_path / "g.svg"
     ranges = tmp_path / "r.json"

@@ -7,7 +7,7 @@ import pytest
 from amaranth.hdl import signed
 from amaranth.sim import Simulator
 
-from hdl.shuffle import (InverseShuffle, RouteError, ShuffleNetwork, doubling_sources, inverse_shuffle,
+from robocordic.hdl.shuffle import (InverseShuffle, RouteError, ShuffleNetwork, doubling_sources, inverse_shuffle,
                          inverse_shuffle_permutation, network_model, perfect_shuffle, permute, route,
                          shift_sources, shuffle_permutation)
 

@@ -5,15 +5,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gen.program import dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs, recurrence_program
-from gen.robot import load_robot
-from gen.testrobots import chain, random_states, stanford
-from hdl.fixed import FixedFormat
-from hdl.shuffle import route
-from hdl.simd import SimdArray, simulate
-from hdl.simd_isa import ACC_C, PIPELINED_STAGES, Instruction, SimdProgram
-from sim.bitexact.simd import run
-from sim.golden.dynamics import ne_base
+from robocordic.gen.program import dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs, recurrence_program
+from robocordic.gen.robot import load_robot
+from robocordic.gen.testrobots import chain, random_states, stanford
+from robocordic.hdl.fixed import FixedFormat
+from robocordic.hdl.shuffle import route
+from robocordic.hdl.simd import SimdArray, simulate
+from robocordic.hdl.simd_isa import ACC_C, PIPELINED_STAGES, Instruction, SimdProgram
+from robocordic.sim.bitexact.simd import run
+from robocordic.sim.golden.dynamics import ne_base
 
 RNG = np.random.default_rng(77)
 
@@ -108,7 +108,7 @@ def test_dynamics_rtl_equals_model_and_golden(name, lanes, count):
 
 @pytest.mark.parametrize("name", ["puma560", "stanford"])
 def test_cordic_front_end_rtl_equals_model(name):
-    from hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+    from robocordic.hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
     robot = load_robot("puma560") if name == "puma560" else stanford()
     program = dynamics_program(robot)
     q, qd, qdd = random_states(robot, 3, seed=4)
@@ -126,7 +126,7 @@ def test_cordic_front_end_rtl_equals_model(name):
 
 
 def test_cli_recurrence_and_dynamics(tmp_path):
-    from gen.cli import main
+    from robocordic.gen.cli import main
     x = RNG.uniform(-1, 1, size=(3, 6, 3))
     np.save(tmp_path / "x.npy", x)
     for backend in ("golden", "model"):
@@ -209,7 +209,7 @@ def test_accumulator_overflow_flagged():
 @pytest.mark.parametrize("trig,stages", [("host", 2), ("cordic", 1), ("host", PIPELINED_STAGES),
                                          ("cordic", PIPELINED_STAGES)])
 def test_per_quantity_formats_rtl_equals_model(trig, stages):
-    from hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+    from robocordic.hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
     robot = load_robot("puma560") if trig == "host" else stanford()
     program = dynamics_program(robot, width=24, formats="per-quantity", stages=stages)
     q, qd, qdd = random_states(robot, 2, seed=13)
@@ -315,8 +315,8 @@ def test_synth_dynamics_builds_the_design_of_its_options():
     """``synth dynamics`` takes the SIMD area's public option set and builder: the component is
     the one the options name (program generated directly here, the reference)."""
     import argparse
-    from gen.commands.fpga import DESIGNS
-    from hdl.simd_dynamics import SimdDynamics
+    from robocordic.gen.commands.fpga import DESIGNS
+    from robocordic.hdl.simd_dynamics import SimdDynamics
     parser = argparse.ArgumentParser()
     DESIGNS["dynamics"].add_options(parser)
     for argv, cls in ((["--pes", "4", "--width", "24", "--trig", "host"], SimdArray),

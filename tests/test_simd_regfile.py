@@ -4,12 +4,12 @@ reading the right bank (against the bit-exact model and hand-computed values).""
 import numpy as np
 import pytest
 
-from hdl.fixed import FixedFormat
-from hdl.shuffle import route
-from hdl.simd import simulate
-from hdl.simd_isa import PIPELINED_STAGES, Instruction, SimdProgram
-from hdl.simd_regfile import SRC_ADD, SRC_DIRECT, SRC_MAC, SRC_ZERO, RegisterBanks
-from sim.bitexact.simd import run
+from robocordic.hdl.fixed import FixedFormat
+from robocordic.hdl.shuffle import route
+from robocordic.hdl.simd import simulate
+from robocordic.hdl.simd_isa import PIPELINED_STAGES, Instruction, SimdProgram
+from robocordic.hdl.simd_regfile import SRC_ADD, SRC_DIRECT, SRC_MAC, SRC_ZERO, RegisterBanks
+from robocordic.sim.bitexact.simd import run
 
 
 def _program():

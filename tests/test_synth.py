@@ -11,8 +11,8 @@ from amaranth import Elaboratable, Module, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from gen import synth
-from gen.emit import port_members
+from robocordic.gen import synth
+from robocordic.gen.emit import port_members
 
 pytestmark = pytest.mark.skipif(
     not synth.tools_available("ecp5"),
@@ -192,7 +192,7 @@ def test_late_endpoints_agree_with_the_critical_path(tmp_path):
                if p["from"].startswith("posedge") and p["to"].startswith("posedge")]
     arrival = sum(step["delay"] for step in path if step["type"] != "setup")
     sink = path[-1]["to"]["cell"]
-    from gen.timing import late_endpoints, register_name
+    from robocordic.gen.timing import late_endpoints, register_name
     assert late_endpoints(nextpnr, arrival + 0.02, inside="design.")["count"] == 0
     assert sink.startswith("design."), sink          # (this design's longest path is its own)
     below = late_endpoints(nextpnr, arrival - 0.02, inside="design.")
@@ -448,7 +448,7 @@ def test_breakdown_ice40(tmp_path):
 
 
 def test_cli_synth_breakdown(tmp_path, monkeypatch, capsys):
-    from gen.cli import main
+    from robocordic.gen.cli import main
     monkeypatch.chdir(tmp_path)
     argv = ["synth", "cordic", "--width", "12", "--frac", "8", "--iterations", "6", "--no-place",
             "--quiet", "--breakdown", "--breakdown-depth", "0", "--json", "r.json"]
@@ -471,9 +471,9 @@ def test_cli_synth_breakdown(tmp_path, monkeypatch, capsys):
 def test_cli_synth_ik_each_pe(tmp_path, monkeypatch, capsys):
     # one entry per distinct CCM configuration of the plan; together they cover every CCM once,
     # and each entry's cells are those of the same PE synthesised on its own
-    from gen.cli import main
-    from gen.commands.ik import add_pipeline_options, plan_from_args
-    from hdl.cordic import CordicPE
+    from robocordic.gen.cli import main
+    from robocordic.gen.commands.ik import add_pipeline_options, plan_from_args
+    from robocordic.hdl.cordic import CordicPE
     import argparse
     monkeypatch.chdir(tmp_path)
     argv = ["synth", "ik", "--arch", "serial", "--width", "16", "--each-pe", "--no-place", "--quiet",

@@ -5,7 +5,7 @@ from amaranth.hdl import Module, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from sim.testbench import flatten_payload, run_stream, simulate_stream
+from robocordic.sim.testbench import flatten_payload, run_stream, simulate_stream
 
 PAIR = data.StructLayout({"a": signed(8), "b": 4})
 
@@ -84,7 +84,7 @@ def test_bad_probability_rejected():
 
 
 def test_default_budget_accounts_for_latency_and_period():
-    from sim.testbench import design_timing, stream_coins
+    from robocordic.sim.testbench import design_timing, stream_coins
     # the budget formula of the docstring: 10,000 + 8 s (n_in period + n_out + latency + 64)
     assert stream_coins(10, 10)[2] == 10_000 + 8 * (10 + 10 + 64)
     assert stream_coins(10, 10, latency=100_000, period=30)[2] == 10_000 + 8 * (10 * 30 + 10 + 100_000 + 64)
@@ -103,7 +103,7 @@ def test_coins_prefix_independent_of_budget():
     # the valid coins are the first draws of the seeded generator: a larger budget (longer
     # latency) keeps the same input pattern, so Amaranth and Verilator stay in step
     import numpy as np
-    from sim.testbench import stream_coins
+    from robocordic.sim.testbench import stream_coins
     short = stream_coins(5, 5, in_valid_prob=0.5, seed=3)[0]
     long = stream_coins(5, 5, in_valid_prob=0.5, seed=3, latency=50_000)[0]
     assert np.array_equal(short, long[:len(short)])

@@ -3,7 +3,7 @@ the arrival pairs, ports and names are nextpnr's forms, the expected counts work
 
 import pytest
 
-from gen.timing import late_endpoints, register_name
+from robocordic.gen.timing import late_endpoints, register_name
 
 
 def _net(driver, *sinks):

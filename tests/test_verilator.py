@@ -12,8 +12,8 @@ from amaranth import Module, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from sim import verilator as vl
-from sim.testbench import run_stream, simulate_stream
+from robocordic.sim import verilator as vl
+from robocordic.sim.testbench import run_stream, simulate_stream
 
 REQUIRED = os.environ.get("ROBOCORDIC_REQUIRE_VERILATOR") == "1"
 
@@ -112,7 +112,7 @@ def test_run_verilator_equals_run_stream_without_trace():
 def test_mismatch_is_reported():
     # The same design with one operator changed in its Verilog must be caught, at the first cycle
     # where the output differs.
-    from gen.emit import emit_verilog
+    from robocordic.gen.emit import emit_verilog
     design = Butterfly(12, 1)
     text = emit_verilog(design, "top")
     assert text.count(" - ") >= 1
@@ -157,8 +157,8 @@ def _pe_inputs(config, n, rng, runtime):
     ("serial", "runtime", "runtime", 2),
 ])
 def test_cordic_pe_identical(arch, function, mode, threads):
-    from hdl.cordic import CordicPE
-    from hdl.cordic_config import CordicConfig
+    from robocordic.hdl.cordic import CordicPE
+    from robocordic.hdl.cordic_config import CordicConfig
     config = CordicConfig(width=16, frac=12, iterations=12, function=function, mode=mode,
                           architecture=arch, threads=threads)
     pe = CordicPE(config)
@@ -171,8 +171,8 @@ def test_cordic_pe_identical(arch, function, mode, threads):
 
 
 def _ik_plan(arch, threads=1, share=1):
-    from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
-    from hdl.cordic_config import CordicConfig
+    from robocordic.gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+    from robocordic.hdl.cordic_config import CordicConfig
     # Narrow PEs with few iterations keep the Verilog emission and the Verilator build short (the
     # unrolled pipeline is ~25 x iterations stages); the structure (CCMs, delay lines in registers
     # and block RAM, flags) is that of the 24-bit pipeline.
@@ -184,10 +184,10 @@ def _ik_plan(arch, threads=1, share=1):
 
 
 def _ik_payloads(plan, n, rng):
-    from gen.ik_formats import sample_workspace
-    from gen.robot import load_robot
-    from hdl.pipeline import CONFIG_BITS
-    from sim.bitexact.pipeline import encode_poses
+    from robocordic.gen.ik_formats import sample_workspace
+    from robocordic.gen.robot import load_robot
+    from robocordic.hdl.pipeline import CONFIG_BITS
+    from robocordic.sim.bitexact.pipeline import encode_poses
     _q, poses, configs = sample_workspace(load_robot("puma560"), n, rng, nonsingular=0.05)
     inputs = encode_poses(plan, poses, configs)
     fields = [k for k in inputs if k != "config"]
@@ -207,7 +207,7 @@ def _ik_payloads(plan, n, rng):
 def test_ik_pipeline_identical(arch, threads, share):
     """The shared variant: two-thread PEs, two CCMs on most of them (the operand selects and the
     registered FIFO write)."""
-    from hdl.pipeline import IKPipeline
+    from robocordic.hdl.pipeline import IKPipeline
     plan = _ik_plan(arch, threads, share)
     assert plan.shared == (share > 1)
     payloads = _ik_payloads(plan, 4, np.random.default_rng(4))
@@ -219,9 +219,9 @@ def test_ik_pipeline_identical(arch, threads, share):
 
 @pytest.mark.parametrize("formats,stages", [("uniform", 1), ("per-quantity", 1), ("uniform", 7)])
 def test_simd_array_identical(formats, stages):
-    from gen.program import dynamics_program
-    from gen.robot import load_robot
-    from hdl.simd import SimdArray
+    from robocordic.gen.program import dynamics_program
+    from robocordic.gen.robot import load_robot
+    from robocordic.hdl.simd import SimdArray
     # 2 PEs, host-side trigonometry: the smallest array that still runs the whole PUMA torque program
     # (every instruction kind, the shuffle network, masks, overflow) - short to build.  Per-quantity
     # formats add the alignment shifters of every MAC instruction; stages=7 is the fully registered PE.
@@ -241,7 +241,7 @@ def test_simd_array_identical(formats, stages):
 # --- the eval commands' --backend verilator -------------------------------------------------------
 
 def _cli(argv, capsys):
-    from gen.cli import main
+    from robocordic.gen.cli import main
     code = main(argv)
     out, err = capsys.readouterr()
     assert code in (0, None), err
@@ -249,8 +249,8 @@ def _cli(argv, capsys):
 
 
 def test_eval_cordic_backend_verilator_equals_model(tmp_path, monkeypatch, capsys):
-    from hdl.cordic_config import CordicConfig
-    from sim.bitexact.cordic import sample_domain
+    from robocordic.hdl.cordic_config import CordicConfig
+    from robocordic.sim.bitexact.cordic import sample_domain
     monkeypatch.chdir(tmp_path)
     config = CordicConfig(width=16, frac=12, iterations=14, function="hyperbolic", mode="vectoring")
     x, y, z = sample_domain(config, "hyperbolic", "vectoring", 200, np.random.default_rng(2))

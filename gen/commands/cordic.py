@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.arrayio import ArrayFileError, check_representable, load_array, save_array
-from gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
-from gen.cordic_options import add_cordic_options, config_from_args, config_summary
-from gen.paths import build_dir
-from hdl.cordic_config import FUNCTION_CODE, FUNCTIONS, MODE_CODE, MODES  # numpy only: --help fast
+from robocordic.gen.arrayio import ArrayFileError, check_representable, load_array, save_array
+from robocordic.gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
+from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
+from robocordic.gen.paths import build_dir
+from robocordic.hdl.cordic_config import FUNCTION_CODE, FUNCTIONS, MODE_CODE, MODES  # numpy only: --help fast
 
 __all__ = ["register", "FIXED_PAIRS", "pairs_of", "run_rtl", "model_outputs", "golden_outputs",
            "accuracy_table"]
@@ -36,17 +36,17 @@ IO_COLUMNS_OUT = ["x", "y", "z", "invalid"]
 # --- the PE's API, in one place ------------------------------------------------------------------
 
 def _pe():
-    from hdl.cordic import CordicPE
+    from robocordic.hdl.cordic import CordicPE
     return CordicPE
 
 
 def _bitexact():
-    import sim.bitexact.cordic as bitexact
+    import robocordic.sim.bitexact.cordic as bitexact
     return bitexact
 
 
 def _golden():
-    from sim.golden.cordic import cordic_golden
+    from robocordic.sim.golden.cordic import cordic_golden
     return cordic_golden
 
 
@@ -111,8 +111,8 @@ def run_rtl(config, xi, yi, zi, functions=None, modes=None, *, vcd=None, gtkw=No
 
     ``simulator``: ``"amaranth"`` (waveforms) or ``"verilator"`` (the emitted Verilog, no
     waveform; :func:`sim.testbench.simulate_stream`)."""
-    from gen.emit import gtkw_signed_decimal, stream_traces
-    from sim.testbench import simulate_stream
+    from robocordic.gen.emit import gtkw_signed_decimal, stream_traces
+    from robocordic.sim.testbench import simulate_stream
     dut = _pe()(config) if dut is None else dut
     f_codes, m_codes = _selector_codes(config, functions, modes) if functions is not None or \
         modes is not None else (None, None)
@@ -179,7 +179,7 @@ def _print_accuracy(rows, file=None):
 # --- verilog -------------------------------------------------------------------------------------
 
 def cmd_verilog(args):
-    from gen.emit import check_module_name, emit_rtlil, emit_verilog
+    from robocordic.gen.emit import check_module_name, emit_rtlil, emit_verilog
     config = config_from_args(args)
     output = args.output or ("build/cordic.il" if args.rtlil else "build/cordic.v")
     suffix = Path(output).suffix
@@ -398,7 +398,7 @@ def cmd_bench(args):
 def _bench_command(args, config):
     """The command line that reproduces a benchmark (PE options that differ from the defaults)."""
     import dataclasses
-    from gen.cordic_options import OPTIONS
+    from robocordic.gen.cordic_options import OPTIONS
     cls = type(config)
     defaults = {f.name: f.default for f in dataclasses.fields(cls)}
     words = ["robocordic", "bench", "cordic", "--samples", str(args.samples),
@@ -434,7 +434,7 @@ def _config_dict(config):
 # --- demo ----------------------------------------------------------------------------------------
 
 def cmd_demo(args):
-    from gen.emit import emit_verilog
+    from robocordic.gen.emit import emit_verilog
     started = time.perf_counter()
     config = config_from_args(args)
     out_dir = build_dir()

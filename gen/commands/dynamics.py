@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import CliError
+from robocordic.gen.cli import CliError
 
 ALGORITHMS = ("serial", "doubling", "pfp")
 BACKENDS = ("golden", "model", "rtl", "verilator")
@@ -60,13 +60,13 @@ def register(registry):
 
 
 def _load(name):
-    from gen.robot import load_robot
+    from robocordic.gen.robot import load_robot
     return load_robot(name)
 
 
 def eval_dynamics(args):
-    from gen.arrayio import load_array, save_array
-    from sim.golden.dynamics import ne_base, program_traces
+    from robocordic.gen.arrayio import load_array, save_array
+    from robocordic.sim.golden.dynamics import ne_base, program_traces
 
     robot = _load(args.robot)
     n = robot.n
@@ -106,7 +106,7 @@ def eval_dynamics(args):
                       algorithm=args.algorithm, processors=args.processors, blocks=args.blocks)
     else:
         try:
-            from gen.commands import simd
+            from robocordic.gen.commands import simd
         except ImportError as exc:
             raise CliError(f"--backend {args.backend} needs gen.commands.simd ({exc})") from None
         solve = getattr(simd, "solve_dynamics", None)
@@ -130,8 +130,8 @@ def _row(*cells, widths):
 
 
 def opcount(args):
-    from gen.testrobots import chain
-    from sim.opcount import count_ne_base, count_rne_link, paper_figures, summary
+    from robocordic.gen.testrobots import chain
+    from robocordic.sim.opcount import count_ne_base, count_rne_link, paper_figures, summary
 
     if args.n_max < 1:
         raise CliError(f"--n-max must be >= 1, not {args.n_max}")

@@ -53,15 +53,15 @@ class DesignBuilder:
 # --- cordic -------------------------------------------------------------------------------------------
 
 def _cordic_options(parser):
-    from gen.cordic_options import add_cordic_options
+    from robocordic.gen.cordic_options import add_cordic_options
     add_cordic_options(parser)
 
 
 def _cordic_build(args):
-    from gen.cordic_options import config_from_args, config_summary
-    from hdl.cordic import CordicPE
+    from robocordic.gen.cordic_options import config_from_args, config_summary
+    from robocordic.hdl.cordic import CordicPE
     import dataclasses
-    from hdl.cordic_config import CordicConfig
+    from robocordic.hdl.cordic_config import CordicConfig
     config = config_from_args(args)
     tag = f"cordic-{config.architecture}-w{config.width}"
     # every other field that differs from the default names the log directory too
@@ -77,7 +77,7 @@ def _cordic_build(args):
 
 def _ik_options(parser):
     # the IK area's own option set, so that ``synth ik`` builds exactly what ``verilog ik`` emits
-    from gen.commands.ik import add_pipeline_options
+    from robocordic.gen.commands.ik import add_pipeline_options
     add_pipeline_options(parser)
 
 
@@ -93,11 +93,11 @@ def _ik_pe_types_options(parser):
 def _ik_each_pe(args, extra):
     """``synth ik --each-pe``: every distinct CCM configuration of the plan, stand-alone
     (``extra``: the checked ``--nextpnr-args``)."""
-    from gen.cli import CliError
-    from gen.commands.ik import plan_from_args
-    from gen.emit import write_text
-    from gen.synth import synthesize
-    from hdl.cordic import CordicPE
+    from robocordic.gen.cli import CliError
+    from robocordic.gen.commands.ik import plan_from_args
+    from robocordic.gen.emit import write_text
+    from robocordic.gen.synth import synthesize
+    from robocordic.hdl.cordic import CordicPE
 
     plan = plan_from_args(args)
     types = {}
@@ -139,7 +139,7 @@ def _ik_each_pe(args, extra):
 
 
 def _ik_build(args):
-    from gen.commands.ik import build_pipeline
+    from robocordic.gen.commands.ik import build_pipeline
     component = build_pipeline(args)
     plan = component.plan
     text = (f"IK pipeline ({plan.arch}, {plan.width}-bit PEs"
@@ -160,12 +160,12 @@ def _threads_tag(plan):
 
 def _dynamics_options(parser):
     # the SIMD area's own option set, as ``verilog dynamics`` has it
-    from gen.commands.simd import add_array_options
+    from robocordic.gen.commands.simd import add_array_options
     add_array_options(parser)
 
 
 def _dynamics_build(args):
-    from gen.commands.simd import build_array
+    from robocordic.gen.commands.simd import build_array
     component = build_array(args)
     program = component.program
     trig = args.trig
@@ -180,19 +180,19 @@ def _dynamics_build(args):
 
 
 DESIGNS = {
-    "cordic": DesignBuilder("cordic", "one CORDIC processing element", ("hdl.cordic", "hdl.cordic_config"),
+    "cordic": DesignBuilder("cordic", "one CORDIC processing element", ("robocordic.hdl.cordic", "robocordic.hdl.cordic_config"),
                             _cordic_options, _cordic_build),
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
-                        ("hdl.pipeline", "hdl.cordic_config"), _ik_pe_types_options, _ik_build),
+                        ("robocordic.hdl.pipeline", "robocordic.hdl.cordic_config"), _ik_pe_types_options, _ik_build),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array",
-                              ("hdl.simd", "hdl.cordic_config"), _dynamics_options, _dynamics_build),
+                              ("robocordic.hdl.simd", "robocordic.hdl.cordic_config"), _dynamics_options, _dynamics_build),
 }
 
 
 # --- command ------------------------------------------------------------------------------------------
 
 def _add_flow_options(parser):
-    from gen.synth import TARGETS
+    from robocordic.gen.synth import TARGETS
     group = parser.add_argument_group("flow options")
     group.add_argument("--target", choices=tuple(TARGETS), default="ecp5-85", metavar="|".join(TARGETS),
                        help="device (default: ecp5-85, LFE5U-85F CABGA381)")
@@ -247,8 +247,8 @@ def _flow_tag(args, extra):
 def _nextpnr_args(args):
     """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args)."""
     import shlex
-    from gen.cli import CliError
-    from gen.synth import check_nextpnr_args
+    from robocordic.gen.cli import CliError
+    from robocordic.gen.synth import check_nextpnr_args
     try:
         return check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
     except ValueError as exc:
@@ -257,9 +257,9 @@ def _nextpnr_args(args):
 
 def run_synth(args, builder):
     """Handler of ``synth <design>``: build, synthesise, print the report, write JSON."""
-    from gen.cli import CliError
-    from gen.emit import write_text
-    from gen.synth import (TARGETS, breakdown_table, check_late, check_speed, missing_tools,
+    from robocordic.gen.cli import CliError
+    from robocordic.gen.emit import write_text
+    from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_speed, missing_tools,
                            synthesize)
 
     absent = builder.missing()

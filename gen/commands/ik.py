@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import RTL_BACKENDS, CliError
-from gen.ik_formats import NONSINGULAR_MARGIN
-from gen.paths import build_dir
-from sim.golden.kinematics import wrap_angle
+from robocordic.gen.cli import RTL_BACKENDS, CliError
+from robocordic.gen.ik_formats import NONSINGULAR_MARGIN
+from robocordic.gen.paths import build_dir
+from robocordic.sim.golden.kinematics import wrap_angle
 
 __all__ = ["register", "solve_ik", "plan_from_args", "add_pipeline_options", "build_pipeline",
            "run_rtl", "model_angles", "accuracy"]
@@ -28,7 +28,7 @@ _EXCLUDE = ("function", "mode", "arch", "frac", "flow-control")   # the pipeline
 
 
 def _add_common(parser, *, width_default=None):
-    from gen.cordic_options import add_cordic_options
+    from robocordic.gen.cordic_options import add_cordic_options
     parser.add_argument("--robot", default="puma560",
                         help="robot preset or TOML file of PUMA geometry (default: puma560)")
     parser.add_argument("--arch", choices=ARCHS, default="unrolled",
@@ -53,15 +53,15 @@ def add_pipeline_options(parser):
 
 def build_pipeline(args):
     """The :class:`hdl.pipeline.IKPipeline` described by parsed :func:`add_pipeline_options`."""
-    from hdl.pipeline import IKPipeline
+    from robocordic.hdl.pipeline import IKPipeline
     return IKPipeline(plan_from_args(args))
 
 
 def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
     """The :class:`hdl.pipeline.PipelinePlan` described by parsed options (``arch``, ``width``,
     ``threads``, ``share``: instead of the options' values)."""
-    from gen.cordic_options import config_from_args
-    from gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+    from robocordic.gen.cordic_options import config_from_args
+    from robocordic.gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     arch = arch or getattr(args, "arch", None) or "unrolled"
     if hasattr(args, "cordic_width"):
         threads = getattr(args, "cordic_threads", 1) if threads is None else threads
@@ -76,7 +76,7 @@ def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
             overrides["width"] = width
         base = config_from_args(args, **overrides)
     else:
-        from hdl.cordic_config import CordicConfig
+        from robocordic.hdl.cordic_config import CordicConfig
         w = width if width is not None else getattr(args, "width", None) or 24
         base = CordicConfig(width=w, frac=w - 3)
     thr = getattr(args, "memory_threshold", None)
@@ -92,7 +92,7 @@ def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
 
 
 def _payloads(inputs):
-    from hdl.pipeline import CONFIG_BITS
+    from robocordic.hdl.pipeline import CONFIG_BITS
     fields = [k for k in inputs if k != "config"]
     n = len(inputs[fields[0]])
     return [{**{k: int(inputs[k][i]) for k in fields},
@@ -105,9 +105,9 @@ def run_rtl(plan, inputs, *, vcd=None, gtkw=None, in_valid_prob=1.0, out_ready_p
 
     ``simulator``: ``"amaranth"`` (waveforms) or ``"verilator"`` (the emitted Verilog, no
     waveform; :func:`sim.testbench.simulate_stream`)."""
-    from gen.emit import stream_traces
-    from hdl.pipeline import CONFIG_BITS, IKPipeline
-    from sim.testbench import simulate_stream
+    from robocordic.gen.emit import stream_traces
+    from robocordic.hdl.pipeline import CONFIG_BITS, IKPipeline
+    from robocordic.sim.testbench import simulate_stream
     dut = IKPipeline(plan)
     run = simulate_stream(dut, _payloads(inputs), simulator=simulator, vcd=vcd, gtkw=gtkw,
                           traces=stream_traces(dut) if vcd is not None else None,
@@ -131,7 +131,7 @@ def _configs_array(configs, n):
 def model_angles(plan, poses, configs, backend="model", **rtl_kwargs):
     """Joint angles (N, 6) rad and flags of poses (N, 4, 4) in configurations (N, 4) or (4,);
     ``backend`` ``model`` (bit-exact), ``rtl`` (Amaranth) or ``verilator``."""
-    from sim.bitexact.pipeline import decode_angles, encode_poses, pipeline_model
+    from robocordic.sim.bitexact.pipeline import decode_angles, encode_poses, pipeline_model
     configs = _configs_array(configs, len(poses))
     inputs = encode_poses(plan, poses, configs)
     if backend == "model":
@@ -197,8 +197,8 @@ def solve_ik(args, poses, configs, *, every_pose=None):
 # --- verilog / sim -----------------------------------------------------------------------------
 
 def _cmd_verilog(args):
-    from gen.emit import emit_rtlil, emit_verilog
-    from hdl.pipeline import IKPipeline
+    from robocordic.gen.emit import emit_rtlil, emit_verilog
+    from robocordic.hdl.pipeline import IKPipeline
     t0 = time.perf_counter()
     plan = plan_from_args(args)
     dut = IKPipeline(plan)
@@ -214,7 +214,7 @@ def _cmd_verilog(args):
 
 
 def _cmd_sim(args):
-    from sim.bitexact.pipeline import encode_poses, pipeline_model
+    from robocordic.sim.bitexact.pipeline import encode_poses, pipeline_model
     plan = plan_from_args(args)
     poses, configs = _sample_poses(plan, args.robot, args.poses, np.random.default_rng(args.seed))
     inputs = encode_poses(plan, poses, configs)
@@ -235,8 +235,8 @@ def _cmd_sim(args):
 
 def _sample_poses(plan, robot_name, n, rng, *, margin=None):
     """Reachable, non-singular sample poses and their configurations."""
-    from gen.ik_formats import sample_workspace
-    from gen.robot import load_robot
+    from robocordic.gen.ik_formats import sample_workspace
+    from robocordic.gen.robot import load_robot
     robot = load_robot(robot_name)
     _q, T, configs = sample_workspace(robot, n, rng,
                                       nonsingular=NONSINGULAR_MARGIN if margin is None else margin)
@@ -260,8 +260,8 @@ def accuracy(plan, robot, q, T, configs):
     graph puts a CCM input outside its PE's domain: flagged ``invalid`` by the hardware),
     ``flagged_inside_domain``.
     """
-    from gen.puma_ik import graph_ikine, puma_ik_graph
-    from sim.golden import kinematics as kin
+    from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph
+    from robocordic.sim.golden import kinematics as kin
     angles, out = model_angles(plan, T, configs)
     flagged = out["unreachable"] | out["singular"] | out["invalid"]
     ok = ~flagged
@@ -310,10 +310,10 @@ def _parse_widths(text):
 
 
 def _cmd_bench(args):
-    from gen.emit import emit_verilog
-    from gen.ik_formats import sample_workspace
-    from gen.robot import load_robot
-    from hdl.pipeline import IKPipeline
+    from robocordic.gen.emit import emit_verilog
+    from robocordic.gen.ik_formats import sample_workspace
+    from robocordic.gen.robot import load_robot
+    from robocordic.hdl.pipeline import IKPipeline
     robot = load_robot(args.robot)
     rng = np.random.default_rng(args.seed)
     q, T, configs = sample_workspace(robot, args.poses, rng, nonsingular=NONSINGULAR_MARGIN)
@@ -330,7 +330,7 @@ def _cmd_bench(args):
               f"{acc['max_fk_mm']:>10.4f} {acc['rms_fk_mm']:>10.4f} {acc['flagged']:>7} "
               f"{acc['outside_graph_domain']:>14} {acc['wrist_swaps']:>11}")
 
-    from sim.bitexact.pipeline import encode_poses
+    from robocordic.sim.bitexact.pipeline import encode_poses
     for arch in ARCHS:
         t0 = time.perf_counter()
         # (--threads, --share: the serial pipeline's PEs; the unrolled one has one thread each)
@@ -383,7 +383,7 @@ def _plot(report, png):
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     ax[0].semilogy(ws, [r["max_joint_rad"] for r in report["widths"]], "o-", label="max")
     ax[0].semilogy(ws, [r["rms_joint_rad"] for r in report["widths"]], "s--", label="rms")
-    from gen.ik_formats import joint_error_bound
+    from robocordic.gen.ik_formats import joint_error_bound
     ax[0].semilogy(ws, [joint_error_bound(w) for w in ws], "k:", label="documented bound")
     ax[0].set_xlabel("word width (bits)")
     ax[0].set_ylabel("joint error (rad)")

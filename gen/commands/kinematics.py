@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
+from robocordic.gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
 
 __all__ = ["register", "parse_config", "PAPER", "schedule_json", "schedule_dot"]
 
@@ -55,7 +55,7 @@ def parse_config(text):
 
 
 def _pe_config(args):
-    from gen.cordic_options import config_from_args
+    from robocordic.gen.cordic_options import config_from_args
     return config_from_args(args, frac=args.cordic_width - 3,
                             architecture=args.arch)
 
@@ -104,9 +104,9 @@ def schedule_dot(graph, sched):
 
 
 def _cmd_schedule(args):
-    from gen.puma_ik import puma_ik_graph
-    from gen.robot import load_robot
-    from gen.schedule import assign_buffers, node_latencies
+    from robocordic.gen.puma_ik import puma_ik_graph
+    from robocordic.gen.robot import load_robot
+    from robocordic.gen.schedule import assign_buffers, node_latencies
     robot = load_robot(args.robot)
     graph = puma_ik_graph(robot, sqrt=args.sqrt)
     period = 1
@@ -151,7 +151,7 @@ def _cmd_schedule(args):
     print(f"ILP: {len(graph.nodes)} start times + {len(bits)} line lengths, solved by HiGHS in "
           f"{t_ilp * 1000:.1f} ms ({sched.solver['status']})")
     if args.ranges:
-        from gen.puma_ik import workspace_ranges
+        from robocordic.gen.puma_ik import workspace_ranges
         wr = workspace_ranges(robot, graph, n=args.range_samples, seed=0)
         doc = {"samples": wr["samples"],
                "ports": [{"node": k[0], "port": k[1], "min": v[0], "max": v[1]} for k, v in wr["ranges"].items()],
@@ -197,9 +197,9 @@ def _report_rows(q, configs, labels):
 
 
 def _cmd_eval_ik(args):
-    from gen.arrayio import load_array, save_array
-    from gen.robot import load_robot
-    from sim.golden import kinematics as kin
+    from robocordic.gen.arrayio import load_array, save_array
+    from robocordic.gen.robot import load_robot
+    from robocordic.sim.golden import kinematics as kin
     check_waveform_backend(args.backend, args.vcd)
     if args.backend in RTL_BACKENDS:
         rtl_simulator(args.backend)             # Verilator installed? (before the plan is built)
@@ -220,7 +220,7 @@ def _cmd_eval_ik(args):
         def why(idx):
             return kin.reason_text(sol.reason[idx])
     elif args.backend == "graph":
-        from gen.puma_ik import graph_ikine, puma_ik_graph
+        from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph
         q, flags = graph_ikine(puma_ik_graph(robot), poses, config, full=True)
 
         def why(idx):
@@ -228,7 +228,7 @@ def _cmd_eval_ik(args):
                 if flags["unreachable"][idx] else "?"
     else:
         try:
-            from gen.commands.ik import solve_ik
+            from robocordic.gen.commands.ik import solve_ik
         except ImportError as exc:
             raise CliError(f"--backend {args.backend} needs the IK pipeline (gen.commands.ik.solve_ik), "
                            f"which is not available: {exc}") from None
@@ -255,9 +255,9 @@ def _cmd_eval_ik(args):
 
 
 def _cmd_eval_fk(args):
-    from gen.arrayio import load_array, save_array
-    from gen.robot import load_robot
-    from sim.golden import kinematics as kin
+    from robocordic.gen.arrayio import load_array, save_array
+    from robocordic.gen.robot import load_robot
+    from robocordic.sim.golden import kinematics as kin
     robot = load_robot(args.robot)
     q = load_array(args.inp, name="joint vectors", shape_tail=(robot.n,), allow_nonfinite=True)
     bad = ~np.isfinite(q).all(axis=1)
@@ -272,7 +272,7 @@ def _cmd_eval_fk(args):
 
 
 def register(registry):
-    from gen.cordic_options import add_cordic_options
+    from robocordic.gen.cordic_options import add_cordic_options
     p = registry.design("schedule", "ik", _cmd_schedule,
                         help="balance the PUMA IK task graph by the buffer-assignment ILP")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file (default: puma560)")

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gen.cli import RTL_BACKENDS, CliError, rtl_simulator
-from gen.paths import build_dir
+from robocordic.gen.cli import RTL_BACKENDS, CliError, rtl_simulator
+from robocordic.gen.paths import build_dir
 
 __all__ = ["register", "solve_dynamics", "dynamics_for", "golden_recurrence", "PAPER_PUMA_MULT_STEPS"]
 
@@ -37,13 +37,13 @@ def paper_add_steps(n):
 
 
 def _width(args):
-    from gen.program import DEFAULT_WIDTH
+    from robocordic.gen.program import DEFAULT_WIDTH
     w = getattr(args, "width", None)
     return DEFAULT_WIDTH if w is None else w
 
 
 def _pes(args):
-    from gen.program import DEFAULT_LANES
+    from robocordic.gen.program import DEFAULT_LANES
     p = getattr(args, "pes", None)
     p = DEFAULT_LANES if p is None else p
     if not isinstance(p, int) or p < 1 or p > 64 or p & (p - 1):
@@ -56,7 +56,7 @@ def _add_array_options(p, width_default_text="32"):
     p.add_argument("--width", type=int, default=None,
                    help=f"register width in bits (default {width_default_text}); the fraction bits follow "
                         "from the value range")
-    from hdl.simd_isa import PE_PIPELINES, PIPELINED_STAGES
+    from robocordic.hdl.simd_isa import PE_PIPELINES, PIPELINED_STAGES
     p.add_argument("--stages", type=int, choices=sorted(PE_PIPELINES), default=1,
                    help="PE pipeline (MAC write latency in cycles): 1 (default: read, network, multiply, "
                         "accumulate, write in one cycle), 2 (register after the multiplier) or "
@@ -99,9 +99,9 @@ def build_array(args):
     robot = _robot(args.robot)
     program = dynamics_for(robot, _pes(args), _width(args), stages=args.stages, formats=_formats(args))
     if args.trig == "cordic":
-        from hdl.simd_dynamics import SimdDynamics
+        from robocordic.hdl.simd_dynamics import SimdDynamics
         return SimdDynamics(program, robot)
-    from hdl.simd import SimdArray
+    from robocordic.hdl.simd import SimdArray
     return SimdArray(program)
 
 
@@ -158,7 +158,7 @@ _CACHE = {}
 
 def dynamics_for(robot, pes, width, external=False, stages=1, formats="uniform"):
     """The (cached) torque program of ``robot``."""
-    from gen.program import dynamics_program
+    from robocordic.gen.program import dynamics_program
     key = (id(robot), robot.name, robot.n, pes, width, external, stages, formats)
     if key not in _CACHE:
         _CACHE[key] = dynamics_program(robot, lanes=pes, width=width, external=external, stages=stages,
@@ -173,7 +173,7 @@ def solve_dynamics(args, robot, states):
     Overflowed states (outside the format chosen from the robot's value range) are reported on
     stderr and returned as NaN rows.
     """
-    from gen.program import dynamics_outputs
+    from robocordic.gen.program import dynamics_outputs
 
     f_ext, n_ext = getattr(args, "f_ext", None), getattr(args, "n_ext", None)
     external = f_ext is not None or n_ext is not None
@@ -202,10 +202,10 @@ def _torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", run_info=No
     ``trig="cordic"``: sin/cos from the CORDIC PE in front of the array (:mod:`hdl.simd_dynamics`,
     bit-exact model or RTL); ``"host"``: computed in float64 and rounded (array alone).
     """
-    from gen.program import dynamics_inputs
-    from sim.bitexact.simd import run
+    from robocordic.gen.program import dynamics_inputs
+    from robocordic.sim.bitexact.simd import run
     if trig == "cordic":
-        from hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+        from robocordic.hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
         codes = state_codes(program, robot, q, qd, qdd)
         if rtl:
             out, ovf, srun = simulate_dynamics(program, robot, codes, **sim_kw)
@@ -217,7 +217,7 @@ def _torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", run_info=No
     elif trig == "host":
         codes = dynamics_inputs(program, robot, q, qd, qdd, f_ext, n_ext)
         if rtl:
-            from hdl.simd import simulate
+            from robocordic.hdl.simd import simulate
             out, ovf, srun = simulate(program, codes, **sim_kw)
         else:
             out, ovf = run(program, codes)
@@ -232,7 +232,7 @@ def _torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", run_info=No
 def golden_recurrence(op, direction, x):
     """Float solution of recurrence ``op`` over samples ``x`` (N, n, 3) or (N, n, 3, 3) (the golden model;
     ``matsum`` as cumulative sums of the 9 entries, which :mod:`sim.golden.recurrence` has no operator for)."""
-    from sim.golden.recurrence import Recurrence, solve
+    from robocordic.sim.golden.recurrence import Recurrence, solve
     if op == "matsum":
         flat = x.reshape(x.shape[0], x.shape[1], 9)
         acc = np.cumsum(flat, axis=1) if direction == "forward" else np.cumsum(flat[:, ::-1], axis=1)[:, ::-1]
@@ -246,8 +246,8 @@ def golden_recurrence(op, direction, x):
 
 
 def eval_recurrence(args):
-    from gen.arrayio import load_array, save_array
-    from gen.program import recurrence_inputs, recurrence_outputs, recurrence_program
+    from robocordic.gen.arrayio import load_array, save_array
+    from robocordic.gen.program import recurrence_inputs, recurrence_outputs, recurrence_program
 
     tail = (None, 3) if args.op == "vecsum" else (None, 3, 3)
     x = load_array(args.input, name="input", shape_tail=tail)
@@ -267,10 +267,10 @@ def eval_recurrence(args):
                                      stages=args.stages)
         codes = recurrence_inputs(program, x)
         if args.backend in RTL_BACKENDS:
-            from hdl.simd import simulate
+            from robocordic.hdl.simd import simulate
             out, ovf, _ = simulate(program, codes, simulator=rtl_simulator(args.backend))
         else:
-            from sim.bitexact.simd import run
+            from robocordic.sim.bitexact.simd import run
             out, ovf = run(program, codes)
         y = recurrence_outputs(program, out)
         if ovf.any():
@@ -282,12 +282,12 @@ def eval_recurrence(args):
 
 
 def _robot(name):
-    from gen.robot import load_robot
+    from robocordic.gen.robot import load_robot
     return load_robot(name)
 
 
 def verilog_dynamics(args):
-    from gen.emit import emit_rtlil, emit_verilog
+    from robocordic.gen.emit import emit_rtlil, emit_verilog
 
     dut = build_array(args)
     program, robot = dut.program, _robot(args.robot)
@@ -302,13 +302,13 @@ def verilog_dynamics(args):
 
 
 def _states(robot, count, seed):
-    from gen.testrobots import random_states
+    from robocordic.gen.testrobots import random_states
     return random_states(robot, count, seed=seed)
 
 
 def sim_dynamics(args):
-    from gen.program import dynamics_outputs
-    from sim.golden.dynamics import ne_base
+    from robocordic.gen.program import dynamics_outputs
+    from robocordic.sim.golden.dynamics import ne_base
 
     robot = _robot(args.robot)
     program = dynamics_for(robot, _pes(args), _width(args), stages=args.stages, formats=_formats(args))
@@ -338,9 +338,9 @@ def _rel(tau, gold):
 
 
 def bench_dynamics(args):
-    from gen.program import dynamics_outputs, dynamics_program
-    from sim.golden.dynamics import ne_base
-    from hdl.simd_regfile import RegisterBanks
+    from robocordic.gen.program import dynamics_outputs, dynamics_program
+    from robocordic.sim.golden.dynamics import ne_base
+    from robocordic.hdl.simd_regfile import RegisterBanks
 
     robot = _robot(args.robot)
     pes, width = _pes(args), _width(args)

@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from hdl.cordic_config import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE
-from hdl.cordic_schedule import shifted
-from hdl import cordic_bound
-from hdl.fixed import wrap, fits
+from robocordic.hdl.cordic_config import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE
+from robocordic.hdl.cordic_schedule import shifted
+from robocordic.hdl import cordic_bound
+from robocordic.hdl.fixed import wrap, fits
 
 __all__ = ["cordic_model", "error_bound", "error_bounds", "sample_domain", "in_domain",
            "measure_accuracy", "function_codes", "mode_codes"]
@@ -243,7 +243,7 @@ def in_domain(config, function, mode, x, y, z):
     * and every contract output (scaled by :meth:`CordicConfig.output_scale`) at least
       ``bound + 1`` LSB inside the representable range.
     """
-    from sim.golden.cordic import cordic_golden
+    from robocordic.sim.golden.cordic import cordic_golden
     fmt = config.fmt
     x, y, z = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) + 0.0 for v in (x, y, z)))
     ok = np.ones(x.shape, dtype=bool)
@@ -323,7 +323,7 @@ def measure_accuracy(config, function=None, mode=None, n=100_000, seed=0):
         vectoring), ``bound_lsb`` (:func:`error_bound`), ``n``, ``invalid`` (samples flagged
         although in the domain -- must be 0), and ``max_lsb_by_output``.
     """
-    from sim.golden.cordic import cordic_golden
+    from robocordic.sim.golden.cordic import cordic_golden
     function, mode = config.resolve(function, mode)
     rng = np.random.default_rng(seed)
     x, y, z = sample_domain(config, function, mode, n, rng)
@@ -355,7 +355,7 @@ def measure_accuracy(config, function=None, mode=None, n=100_000, seed=0):
 def accuracy_table(base=None, n=100_000, seed=0):
     """:func:`measure_accuracy` for every function and mode of ``base`` with that function/mode
     fixed (default: the default :class:`CordicConfig`); a list of result dicts."""
-    from hdl.cordic_config import CordicConfig
+    from robocordic.hdl.cordic_config import CordicConfig
     base = CordicConfig() if base is None else base
     rows = []
     for f in FUNCTIONS:
@@ -367,7 +367,7 @@ def accuracy_table(base=None, n=100_000, seed=0):
 
 def _main(argv=None):
     import argparse
-    from hdl.cordic_config import CordicConfig
+    from robocordic.hdl.cordic_config import CordicConfig
     ap = argparse.ArgumentParser(description="Accuracy of the bit-exact CORDIC model vs golden")
     ap.add_argument("--width", type=int, default=24)
     ap.add_argument("--frac", type=int, default=20)

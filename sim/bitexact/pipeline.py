@@ -12,8 +12,8 @@ radians) and the integer codes of the pipeline's stream payloads.
 
 import numpy as np
 
-from gen.graph import apply_switch
-from hdl.pipeline import CONFIG_BITS, convert_code
+from robocordic.gen.graph import apply_switch
+from robocordic.hdl.pipeline import CONFIG_BITS, convert_code
 
 __all__ = ["pipeline_model", "encode_poses", "decode_angles", "configs_to_bits"]
 
@@ -82,7 +82,7 @@ def pipeline_model(plan, inputs, *, pe_model=None):
         ``unreachable``, ``singular``, ``invalid`` (bool arrays).
     """
     if pe_model is None:
-        from sim.bitexact.cordic import cordic_model as pe_model
+        from robocordic.sim.bitexact.cordic import cordic_model as pe_model
     values = {}
     n = None
     flags = {"unreachable": [], "singular": [], "invalid": []}

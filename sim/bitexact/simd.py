@@ -9,8 +9,8 @@ the value range of every register, which is how :mod:`gen.program` chooses forma
 
 import numpy as np
 
-from hdl.fixed import wrap
-from hdl.simd_isa import ACC_ACC, ACC_ZERO
+from robocordic.hdl.fixed import wrap
+from robocordic.hdl.simd_isa import ACC_ACC, ACC_ZERO
 
 __all__ = ["run", "run_float", "int_dtype"]
 

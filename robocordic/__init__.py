@@ -1,0 +1,1 @@
+"""robocordic: CORDIC hardware for robotic computations (Lee & Chang), in Amaranth HDL."""
