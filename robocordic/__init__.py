@@ -4,34 +4,63 @@ The names here are what a user instantiates or calls; the layers behind them are
 :mod:`robocordic.hdl` (Amaranth components), :mod:`robocordic.sim` (float golden and bit-exact integer
 models, testbenches) and :mod:`robocordic.gen` (robots, task graphs, scheduling, programs, emission, the
 ``robocordic`` command).
+
+Components
+    :class:`CordicConfig`, :class:`CordicPE`, :class:`FixedFormat`, :class:`DelayLine`,
+    :class:`TappedDelayLine`, :class:`CreditFifo`, :class:`IKPipeline`, :class:`SimdArray`,
+    :class:`SimdDynamics`
+Plans, programs, robots
+    :func:`build_ik_plan` (the IK pipeline's plan from a robot), :func:`dynamics_program`,
+    :func:`recurrence_program`, :class:`Robot`, :func:`load_robot`
+Golden models (float64)
+    :func:`cordic_golden`, :func:`fkine`, :func:`ikine_puma`, :func:`ne_base`
+Bit-exact models (integers, equal to the hardware bit for bit)
+    :func:`cordic_model`, :func:`pipeline_model` with :func:`encode_poses` / :func:`decode_angles`,
+    :func:`simd_model`
+
+Each name is imported on first use, so ``import robocordic`` (and the command line) stays fast.
 """
 
-from .hdl.cordic_config import CordicConfig
-from .hdl.cordic import CordicPE
-from .hdl.fixed import FixedFormat
-from .hdl.delay import DelayLine, TappedDelayLine
-from .hdl.credit import CreditFifo
-from .hdl.pipeline import IKPipeline
-from .hdl.simd import SimdArray
-from .hdl.simd_dynamics import SimdDynamics
-from .sim.golden.cordic import cordic_golden
-from .sim.golden.kinematics import fkine, ikine_puma
-from .sim.golden.dynamics import ne_base
-from .sim.bitexact.cordic import cordic_model
-from .sim.bitexact.pipeline import pipeline_model, encode_poses, decode_angles
-from .sim.bitexact.simd import run as simd_model
-from .gen.robot import Robot, load_robot
-from .gen.ik_formats import build_ik_plan
-from .gen.program import dynamics_program, recurrence_program
+import importlib
 
-__all__ = [
-    # components
-    "CordicConfig", "CordicPE", "FixedFormat", "DelayLine", "TappedDelayLine", "CreditFifo",
-    "IKPipeline", "SimdArray", "SimdDynamics",
-    # plans, programs, robots
-    "build_ik_plan", "dynamics_program", "recurrence_program", "Robot", "load_robot",
-    # golden (float64) models
-    "cordic_golden", "fkine", "ikine_puma", "ne_base",
-    # bit-exact (integer) models
-    "cordic_model", "pipeline_model", "encode_poses", "decode_angles", "simd_model",
-]
+# public name -> (module, name in that module)
+_PUBLIC = {
+    "CordicConfig": ("robocordic.hdl.cordic_config", "CordicConfig"),
+    "CordicPE": ("robocordic.hdl.cordic", "CordicPE"),
+    "FixedFormat": ("robocordic.hdl.fixed", "FixedFormat"),
+    "DelayLine": ("robocordic.hdl.delay", "DelayLine"),
+    "TappedDelayLine": ("robocordic.hdl.delay", "TappedDelayLine"),
+    "CreditFifo": ("robocordic.hdl.credit", "CreditFifo"),
+    "IKPipeline": ("robocordic.hdl.pipeline", "IKPipeline"),
+    "SimdArray": ("robocordic.hdl.simd", "SimdArray"),
+    "SimdDynamics": ("robocordic.hdl.simd_dynamics", "SimdDynamics"),
+    "build_ik_plan": ("robocordic.gen.ik_formats", "build_ik_plan"),
+    "dynamics_program": ("robocordic.gen.program", "dynamics_program"),
+    "recurrence_program": ("robocordic.gen.program", "recurrence_program"),
+    "Robot": ("robocordic.gen.robot", "Robot"),
+    "load_robot": ("robocordic.gen.robot", "load_robot"),
+    "cordic_golden": ("robocordic.sim.golden.cordic", "cordic_golden"),
+    "fkine": ("robocordic.sim.golden.kinematics", "fkine"),
+    "ikine_puma": ("robocordic.sim.golden.kinematics", "ikine_puma"),
+    "ne_base": ("robocordic.sim.golden.dynamics", "ne_base"),
+    "cordic_model": ("robocordic.sim.bitexact.cordic", "cordic_model"),
+    "pipeline_model": ("robocordic.sim.bitexact.pipeline", "pipeline_model"),
+    "encode_poses": ("robocordic.sim.bitexact.pipeline", "encode_poses"),
+    "decode_angles": ("robocordic.sim.bitexact.pipeline", "decode_angles"),
+    "simd_model": ("robocordic.sim.bitexact.simd", "run"),
+}
+
+__all__ = list(_PUBLIC)
+
+
+def __getattr__(name):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'robocordic' has no attribute {name!r}")
+    module, attr = _PUBLIC[name]
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
