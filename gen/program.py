@@ -46,7 +46,8 @@ import numpy as np
 
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.shuffle import doubling_sources, route as shuffle_route, shift_sources
-from robocordic.hdl.simd_isa import ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, SimdProgram, add_stages_for
+from robocordic.hdl.simd_isa import (ACC_ACC, ACC_C, ACC_GUARD_BITS, ACC_ZERO, Instruction, Layout, SimdProgram,
+                                     add_stages_for)
 
 __all__ = ["Layout", "ProgramBuilder", "scan", "OPS", "recurrence_program", "recurrence_inputs",
            "recurrence_outputs", "dynamics_program", "dynamics_inputs", "dynamics_outputs",
@@ -58,41 +59,6 @@ DEFAULT_LANES = 8
 #: ``rotprod`` is the matrix product for rotation matrices (det +1): the third column of a product is
 #: computed as the cross product of its first two (6 MACs instead of 9), exact in real arithmetic.
 OPS = {"vecsum": (3, "sum"), "matsum": (9, "sum"), "matprod": (9, "product"), "rotprod": (9, "rotation")}
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where ``n`` elements live on ``lanes`` PEs (see the module docstring)."""
-    n: int
-    lanes: int
-
-    def __post_init__(self):
-        if not isinstance(self.n, int) or self.n < 1:
-            raise ValueError(f"number of elements must be an integer >= 1, not {self.n!r}")
-
-    @property
-    def slots(self):
-        return -(-self.n // self.lanes)
-
-    @property
-    def used_lanes(self):
-        return -(-self.n // self.slots)
-
-    def element(self, lane, slot):
-        e = lane * self.slots + slot
-        return e if lane < self.lanes and e < self.n else None
-
-    def place(self, e):
-        return e // self.slots, e % self.slots
-
-    def mask(self, slot, pred=None):
-        """Bit mask of lanes whose element in ``slot`` exists (and satisfies ``pred(e)``)."""
-        bits = 0
-        for j in range(self.lanes):
-            e = self.element(j, slot)
-            if e is not None and (pred is None or pred(e)):
-                bits |= 1 << j
-        return bits
 
 
 class _V:

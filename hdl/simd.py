@@ -690,28 +690,3 @@ def _split_multiply(m, platform, a, b, width, name):
     m.d.sync += prod.eq(Cat(low, (upper + mid)[:2 * width - lo]).as_signed())
     return prod
 
-
-def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob=1.0, out_ready_prob=1.0,
-             seed=0, simulator="amaranth"):
-    """Run the RTL of ``program`` on integer ``inputs`` (N, lanes, n_inputs) in the Amaranth simulator
-    (``simulator="verilator"``: Verilator on the emitted Verilog, no waveform).
-
-    Returns ``(outputs (N, lanes, n_outputs) int64, overflow (N,) bool, StreamRun)``; the run's
-    ``out_cycles`` give the cycles per sample.
-    """
-    import numpy as np
-    from robocordic.sim.testbench import simulate_stream
-
-    dut = SimdArray(program)
-    inputs = np.asarray(inputs)
-    payloads = [[[int(v) for v in inputs[s, j]] for j in range(program.lanes)] for s in range(inputs.shape[0])]
-    if program.n_inputs == 0:
-        payloads = [[[0] for _ in range(program.lanes)] for _ in range(inputs.shape[0])]
-    if traces is not None and callable(traces):
-        traces = traces(dut)
-    # the cycle budget follows from the array's latency and period (sim.testbench.stream_coins)
-    run = simulate_stream(dut, payloads, simulator=simulator, vcd=vcd, gtkw=gtkw, traces=traces,
-                          in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed)
-    outs = np.array([[o["values"][j] for j in range(program.lanes)] for o in run.outputs], dtype=np.int64)
-    ovf = np.array([bool(o["overflow"]) for o in run.outputs])
-    return outs, ovf, run

@@ -14,10 +14,12 @@
 The CORDIC format is ``Q4.F`` with ``F`` the fraction bits of the array's cos/sin inputs, so its
 outputs are array codes without conversion; the state codes are ``q`` in that angle format
 (revolute) or in the format of ``d`` (prismatic), ``qd`` and ``qdd`` in the formats of their array
-inputs (:func:`state_codes`; with one format for every register all of these are the array's).  While the array computes sample ``k`` the front end prepares sample ``k + 1``,
-so a torque set still costs :attr:`SimdProgram.cycles` array cycles in steady state; the first one
-waits ``n + CORDIC latency + 2 + THETA_STAGES`` cycles more.  A CORDIC ``invalid`` flag is ORed into the ``overflow``
-bit of that sample's output.  :func:`front_end_model` is the bit-exact model of steps 1-3.
+inputs (:func:`state_codes`; with one format for every register all of these are the array's).
+While the array computes sample ``k`` the front end prepares sample ``k + 1``, so a torque set still
+costs :attr:`SimdProgram.cycles` array cycles in steady state; the first one waits
+``n + CORDIC latency + 2 + THETA_STAGES`` cycles more.  A CORDIC ``invalid`` flag is ORed into the
+``overflow`` bit of that sample's output.  :func:`sim.bitexact.simd_dynamics.front_end_model` is the bit-exact
+model of steps 1-3.
 """
 
 import math
@@ -30,13 +32,16 @@ from amaranth.lib.wiring import In, Out
 
 from .cordic import CordicPE
 from .cordic_config import CordicConfig
+from .fixed import FixedFormat
 from .simd import SimdArray
+from .simd_isa import Layout
 
-__all__ = ["cordic_config_for", "front_end_model", "SimdDynamics", "state_codes", "simulate_dynamics"]
+__all__ = ["angle_constants", "cordic_config_for", "element_places", "SimdDynamics", "state_codes", "trig_frac",
+           "N_STATE", "DYN_INPUTS", "THETA_STAGES"]
 
 N_STATE = 3   # q, qd, qdd per slot
 THETA_STAGES = 2  # registers between the latched state and the CORDIC input (theta0 + q, fold)
-DYN_INPUTS = 5  # cos, sin, d, qd, qdd per slot (gen.program.DYN_INPUTS)
+DYN_INPUTS = 5  # cos, sin, d, qd, qdd per slot (the order of gen.program.DYN_INPUTS)
 
 
 def trig_frac(program):
@@ -69,8 +74,8 @@ def cordic_config_for(program, **overrides):
     return CordicConfig(**kw)
 
 
-def _elements(program, robot):
-    from robocordic.gen.program import Layout
+def element_places(program, robot):
+    """The element layout of ``robot``'s joints on ``program``'s lanes and ``(lane, slot)`` of every joint."""
     if program.meta.get("external"):
         raise ValueError("the CORDIC front end does not carry external-load inputs; generate the program "
                          "with external=False or feed cos/sin from the host")
@@ -78,10 +83,9 @@ def _elements(program, robot):
     return layout, [layout.place(e) for e in range(robot.n)]
 
 
-def _angle_constants(program, robot):
+def angle_constants(program, robot):
     """theta0 codes (CORDIC angle format, ``W + 2`` bits), d0 codes (format of d), pi (angle format)."""
-    from robocordic.hdl.fixed import FixedFormat
-    layout = _elements(program, robot)[0]
+    layout = element_places(program, robot)[0]
     W, F = program.fmt.width, trig_frac(program)
     angle = FixedFormat(min(62, W + 2), F)
     theta0 = [int(angle.to_int(lk.theta, name=f"link {e + 1} theta")) for e, lk in enumerate(robot.links)]
@@ -93,8 +97,7 @@ def _angle_constants(program, robot):
 
 def state_codes(program, robot, q, qd, qdd):
     """Joint states (N, n) each -> front-end input codes ``(N, lanes, 3 * slots)`` (q, qd, qdd per slot)."""
-    from robocordic.hdl.fixed import FixedFormat
-    layout, places = _elements(program, robot)
+    layout, places = element_places(program, robot)
     fracs = _state_fracs(program, robot, layout)
     q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))
     N = q.shape[0]
@@ -106,44 +109,36 @@ def state_codes(program, robot, q, qd, qdd):
     return codes
 
 
-def front_end_model(program, robot, config, codes):
-    """Bit-exact model of the front end: state codes -> (array input codes, cordic invalid (N,))."""
-    from robocordic.sim.bitexact.cordic import cordic_model
-    layout, places = _elements(program, robot)
-    theta0, d0, pi = _angle_constants(program, robot)
-    codes = np.asarray(codes, dtype=np.int64)
-    N = codes.shape[0]
-    out = np.zeros((N, program.lanes, DYN_INPUTS * layout.slots), dtype=np.int64)
-    invalid = np.zeros(N, dtype=bool)
-    one = 1 << trig_frac(program)
-    for e, (j, t) in enumerate(places):
-        q, qd, qdd = (codes[:, j, N_STATE * t + k] for k in range(3))
-        rev = robot.links[e].joint == "revolute"
-        theta = theta0[e] + q if rev else np.full(N, theta0[e], dtype=np.int64)
-        theta = np.where(theta > pi, theta - 2 * pi, np.where(theta < -pi, theta + 2 * pi, theta))
-        x, y, _z, inv = cordic_model(config, np.full(N, one, dtype=np.int64), np.zeros(N, dtype=np.int64), theta)
-        invalid |= np.asarray(inv, dtype=bool)
-        base = DYN_INPUTS * t
-        out[:, j, base + 0] = x
-        out[:, j, base + 1] = y
-        out[:, j, base + 2] = (d0[e] + q) if not rev else d0[e]
-        out[:, j, base + 3] = qd
-        out[:, j, base + 4] = qdd
-    fmt = program.fmt
-    if ((out < fmt.min_int) | (out > fmt.max_int)).any():
-        raise ValueError(f"joint offsets d0 + q do not fit {fmt.width} bits")
-    return out, invalid
-
-
 class SimdDynamics(wiring.Component):
-    """CORDIC front end + :class:`~hdl.simd.SimdArray` running a torque program.
+    """CORDIC front end + :class:`~hdl.simd.SimdArray` running a torque program: joint states in,
+    joint torques out.
 
-    Ports
-    -----
+    Parameters
+    ----------
+    program : hdl.simd_isa.SimdProgram
+        A Newton-Euler torque program (``gen.program.dynamics_program``) without external-load
+        inputs; its inputs per slot are ``cos theta, sin theta, d, qd, qdd``.
+    robot : gen.robot.Robot
+        The robot the program was generated for (DH constants ``theta0``, ``d0`` and joint types).
+    cordic_config : hdl.cordic_config.CordicConfig, optional
+        The CORDIC PE; default :func:`cordic_config_for` (``Q4.F`` with ``F`` the fraction bits of
+        the array's cos/sin inputs, which it must match).
+
+    Members
+    -------
     i : In(stream.Signature(ArrayLayout(ArrayLayout(signed(W), 3 * slots), P)))
-        ``q, qd, qdd`` of the joint in each lane / slot (array format).
-    o : Out(stream) — the array's output (torques), ``overflow`` ORed with the CORDIC's ``invalid``.
-    overflow : Out(1) — sticky.
+        One joint state per sample: ``i.payload[lane][3 * slot + k]`` is ``q`` (``k = 0``), ``qd``
+        (1) or ``qdd`` (2) of the joint at ``(lane, slot)`` (:class:`hdl.simd_isa.Layout`).  ``q``
+        in rad in the angle format ``Q(W - F).F`` of the cos/sin inputs (revolute) or in m in the
+        format of ``d`` (prismatic); ``qd`` in rad/s (m/s), ``qdd`` in rad/s^2 (m/s^2), each in the
+        format of its array input (:func:`state_codes` encodes; with uniform formats all are
+        ``program.fmt``).  Unused words are ignored.
+    o : Out(stream.Signature(StructLayout({"values": ArrayLayout(ArrayLayout(signed(W), n_outputs), P), "overflow": 1})))
+        The array's output: ``values[lane][slot]`` is the torque tau of the joint at ``(lane, slot)``
+        in N m (force in N for a prismatic joint), fraction bits ``program.output_frac(slot)``;
+        ``overflow`` is the array's overflow of that sample ORed with the CORDIC's ``invalid``.
+    overflow : Out(1)
+        Sticky (until reset): some delivered sample had its ``overflow`` bit set.
     """
 
     def __init__(self, program, robot, cordic_config=None):
@@ -154,7 +149,7 @@ class SimdDynamics(wiring.Component):
             raise ValueError(f"cordic_config.frac must equal the fraction bits {trig_frac(program)} of the "
                              f"array's cos/sin inputs")
         self.array = SimdArray(program)
-        self.layout, self.places = _elements(program, robot)
+        self.layout, self.places = element_places(program, robot)
         W = program.fmt.width
         self.in_layout = data.ArrayLayout(data.ArrayLayout(signed(W), N_STATE * self.layout.slots), program.lanes)
         super().__init__({
@@ -174,32 +169,27 @@ class SimdDynamics(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        prog, robot = self.program, self.robot
-        W, Fa = prog.fmt.width, trig_frac(prog)
-        cfg = self.cordic_config
-        CW = cfg.width
-        n = robot.n
-        m.submodules.array = arr = self.array
-        m.submodules.cordic = cpe = CordicPE(cfg)
-        theta0, d0, pi = _angle_constants(prog, robot)
+        m.submodules.array = self.array
+        m.submodules.cordic = cpe = CordicPE(self.cordic_config)
+        theta0, d0, pi = angle_constants(self.program, self.robot)
+        fe = _FrontEndState(self.in_layout, self.program.fmt.width, self.robot.n)
+        thetas = self._angles(m, fe, theta0, pi)
+        self._cordic(m, fe, cpe, thetas)
+        self._offer(m, fe, d0)
+        self._accept(m, fe)
+        self._deliver(m, fe)
+        return m
 
-        buf = Signal(self.in_layout, name="state_buf")
-        cos_b = [Signal(signed(W), name=f"cos{e}") for e in range(n)]
-        sin_b = [Signal(signed(W), name=f"sin{e}") for e in range(n)]
-        inv_b = Signal(name="cordic_invalid")
-        inflight_inv = Signal(name="inflight_invalid")
-        have = Signal(name="have_sample")        # buffer holds a sample being converted / offered
-        issued = Signal(range(n + 1), name="issued")
-        collected = Signal(range(n + 1), name="collected")
-
-        # Angles of every element, folded to [-pi, pi], in the CORDIC's width: theta0 + q registered,
-        # then the fold (range tests and both corrections side by side, one carry chain deep)
-        # registered; the CORDIC is fed from registers ``THETA_STAGES`` cycles after the state is latched.
+    def _angles(self, m, fe, theta0, pi):
+        """Angles of every element, folded to [-pi, pi], in the CORDIC's width: theta0 + q registered,
+        then the fold (range tests and both corrections side by side, one carry chain deep)
+        registered; the CORDIC is fed from registers ``THETA_STAGES`` cycles after the state is latched."""
+        W, CW = self.program.fmt.width, self.cordic_config.width
         thetas = []
         for e, (j, t) in enumerate(self.places):
-            q = buf[j][N_STATE * t]
+            q = fe.buf[j][N_STATE * t]
             raw = Signal(signed(W + 2), name=f"theta_raw{e}")
-            if robot.links[e].joint == "revolute":
+            if self.robot.links[e].joint == "revolute":
                 m.d.sync += raw.eq(q + theta0[e])
             else:
                 m.d.comb += raw.eq(theta0[e])
@@ -211,66 +201,73 @@ class SimdDynamics(wiring.Component):
             with m.Else():
                 m.d.sync += folded.eq(raw)
             thetas.append(folded[:CW].as_signed())
-        theta_sel = Array(thetas)
-        settle = Signal(range(THETA_STAGES + 1), name="theta_settle")   # cycles since the state was latched
-        with m.If(settle < THETA_STAGES):
-            m.d.sync += settle.eq(settle + 1)
+        with m.If(fe.settle < THETA_STAGES):
+            m.d.sync += fe.settle.eq(fe.settle + 1)
+        return thetas
 
-        m.d.comb += [cpe.i.payload.x.eq(1 << Fa), cpe.i.payload.y.eq(0),
-                     cpe.i.payload.z.eq(theta_sel[issued]),
-                     cpe.i.valid.eq(have & (settle == THETA_STAGES) & (issued < n)),
+    def _cordic(self, m, fe, cpe, thetas):
+        """One joint per cycle into the CORDIC once the angles have settled; (cos, sin) collected in
+        joint order, ``invalid`` remembered for the sample."""
+        n = self.robot.n
+        theta_sel = Array(thetas)
+        m.d.comb += [cpe.i.payload.x.eq(1 << trig_frac(self.program)), cpe.i.payload.y.eq(0),
+                     cpe.i.payload.z.eq(theta_sel[fe.issued]),
+                     cpe.i.valid.eq(fe.have & (fe.settle == THETA_STAGES) & (fe.issued < n)),
                      cpe.o.ready.eq(1)]
         with m.If(cpe.i.valid & cpe.i.ready):
-            m.d.sync += issued.eq(issued + 1)
+            m.d.sync += fe.issued.eq(fe.issued + 1)
         with m.If(cpe.o.valid):
             for e in range(n):
-                with m.If(collected == e):
-                    m.d.sync += [cos_b[e].eq(cpe.o.payload.x), sin_b[e].eq(cpe.o.payload.y)]
-            m.d.sync += collected.eq(collected + 1)
+                with m.If(fe.collected == e):
+                    m.d.sync += [fe.cos[e].eq(cpe.o.payload.x), fe.sin[e].eq(cpe.o.payload.y)]
+            m.d.sync += fe.collected.eq(fe.collected + 1)
             with m.If(cpe.o.payload.invalid):
-                m.d.sync += inv_b.eq(1)
+                m.d.sync += fe.invalid.eq(1)
 
-        # Offer the assembled sample to the array.
+    def _offer(self, m, fe, d0):
+        """The assembled sample (cos, sin, d, qd, qdd of every joint) offered to the array once every
+        joint's cos/sin has arrived."""
+        arr, W = self.array, self.program.fmt.width
         ready_all = Signal()
-        m.d.comb += ready_all.eq(have & (collected == n))
+        m.d.comb += ready_all.eq(fe.have & (fe.collected == self.robot.n))
         m.d.comb += arr.i.valid.eq(ready_all)
         for e, (j, t) in enumerate(self.places):
             base = DYN_INPUTS * t
-            q, qd, qdd = (buf[j][N_STATE * t + k] for k in range(3))
-            d = (q + d0[e]) if robot.links[e].joint == "prismatic" else Const(d0[e], signed(W))
-            m.d.comb += [arr.i.payload[j][base + 0].eq(cos_b[e]), arr.i.payload[j][base + 1].eq(sin_b[e]),
+            q, qd, qdd = (fe.buf[j][N_STATE * t + k] for k in range(3))
+            d = (q + d0[e]) if self.robot.links[e].joint == "prismatic" else Const(d0[e], signed(W))
+            m.d.comb += [arr.i.payload[j][base + 0].eq(fe.cos[e]), arr.i.payload[j][base + 1].eq(fe.sin[e]),
                          arr.i.payload[j][base + 2].eq(d), arr.i.payload[j][base + 3].eq(qd),
                          arr.i.payload[j][base + 4].eq(qdd)]
         with m.If(arr.i.valid & arr.i.ready):
-            m.d.sync += [have.eq(0), inflight_inv.eq(inv_b)]
+            m.d.sync += [fe.have.eq(0), fe.inflight_invalid.eq(fe.invalid)]
 
-        m.d.comb += self.i.ready.eq(~have)
+    def _accept(self, m, fe):
+        """A new state is latched when the previous one has been handed to the array."""
+        m.d.comb += self.i.ready.eq(~fe.have)
         with m.If(self.i.valid & self.i.ready):
-            m.d.sync += [buf.eq(self.i.payload), have.eq(1), issued.eq(0), collected.eq(0), inv_b.eq(0),
-                         settle.eq(0)]
+            m.d.sync += [fe.buf.eq(self.i.payload), fe.have.eq(1), fe.issued.eq(0), fe.collected.eq(0),
+                         fe.invalid.eq(0), fe.settle.eq(0)]
 
+    def _deliver(self, m, fe):
+        """The array's output stream, its overflow bit ORed with the sample's CORDIC ``invalid``."""
+        arr = self.array
         m.d.comb += [self.o.valid.eq(arr.o.valid), self.o.payload.values.eq(arr.o.payload.values),
-                     self.o.payload.overflow.eq(arr.o.payload.overflow | inflight_inv),
+                     self.o.payload.overflow.eq(arr.o.payload.overflow | fe.inflight_invalid),
                      arr.o.ready.eq(self.o.ready)]
         with m.If(self.o.valid & self.o.ready & self.o.payload.overflow):
             m.d.sync += self.overflow.eq(1)
-        return m
 
 
-def simulate_dynamics(program, robot, codes, cordic_config=None, **kw):
-    """RTL of :class:`SimdDynamics` on state codes (N, lanes, 3 * slots) -> (outputs, overflow, StreamRun).
+class _FrontEndState:
+    """The front end's registers: the latched state, the collected cos/sin, and the counters."""
 
-    ``kw``: :func:`sim.testbench.simulate_stream`'s (``simulator="verilator"``: no waveform)."""
-    from robocordic.sim.testbench import simulate_stream
-    dut = SimdDynamics(program, robot, cordic_config)
-    codes = np.asarray(codes)
-    payloads = [[[int(v) for v in codes[s, j]] for j in range(program.lanes)] for s in range(codes.shape[0])]
-    traces = kw.pop("traces", None)
-    if callable(traces):
-        traces = traces(dut)
-    slack = 1.0 / min(kw.get("in_valid_prob", 1.0), kw.get("out_ready_prob", 1.0))
-    kw.setdefault("max_cycles", int(10_000 + 2 * slack * (program.cycles + robot.n + 64) * (len(payloads) + 1)))
-    run = simulate_stream(dut, payloads, traces=traces, **kw)
-    outs = np.array([[o["values"][j] for j in range(program.lanes)] for o in run.outputs], dtype=np.int64)
-    ovf = np.array([bool(o["overflow"]) for o in run.outputs])
-    return outs, ovf, run
+    def __init__(self, in_layout, width, n):
+        self.buf = Signal(in_layout, name="state_buf")
+        self.cos = [Signal(signed(width), name=f"cos{e}") for e in range(n)]
+        self.sin = [Signal(signed(width), name=f"sin{e}") for e in range(n)]
+        self.invalid = Signal(name="cordic_invalid")
+        self.inflight_invalid = Signal(name="inflight_invalid")
+        self.have = Signal(name="have_sample")        # buffer holds a sample being converted / offered
+        self.issued = Signal(range(n + 1), name="issued")
+        self.collected = Signal(range(n + 1), name="collected")
+        self.settle = Signal(range(THETA_STAGES + 1), name="theta_settle")   # cycles since the state was latched

@@ -52,10 +52,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .fixed import FixedFormat
-from .shuffle import lanes_log2, route as shuffle_route
+from .shuffle import lanes_log2, network_model, route as shuffle_route
 
 __all__ = ["ACC_ZERO", "ACC_ACC", "ACC_C", "Instruction", "SimdProgram", "ACC_GUARD_BITS", "PE_PIPELINES",
-           "PIPELINED_STAGES", "add_stages_for"]
+           "PIPELINED_STAGES", "add_stages_for", "Layout"]
 
 ACC_ZERO, ACC_ACC, ACC_C = 0, 1, 2
 #: Accumulator bits above the 2W-bit product: room for 16 full-scale terms in one chain.
@@ -79,6 +79,49 @@ def add_stages_for(stages):
     if stages not in PE_PIPELINES:
         raise ValueError(f"stages must be one of {sorted(PE_PIPELINES)}, not {stages!r}")
     return PE_PIPELINES[stages]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where the ``n`` elements of a recurrence (the joints of a robot) live on ``lanes`` PEs.
+
+    A recurrence of ``n`` elements on ``P`` lanes uses ``slots = ceil(n / P)`` slots per lane and
+    ``used_lanes = ceil(n / slots)`` lanes; element ``e`` lives in lane ``e // slots``, slot
+    ``e % slots``.  The program generator lays its registers out this way, and the dynamics front
+    end (:mod:`hdl.simd_dynamics`) places every joint's inputs by it.
+    """
+    n: int
+    lanes: int
+
+    def __post_init__(self):
+        if not isinstance(self.n, int) or self.n < 1:
+            raise ValueError(f"number of elements must be an integer >= 1, not {self.n!r}")
+
+    @property
+    def slots(self):
+        return -(-self.n // self.lanes)
+
+    @property
+    def used_lanes(self):
+        return -(-self.n // self.slots)
+
+    def element(self, lane, slot):
+        """The element in ``slot`` of ``lane``, or None."""
+        e = lane * self.slots + slot
+        return e if lane < self.lanes and e < self.n else None
+
+    def place(self, e):
+        """``(lane, slot)`` of element ``e``."""
+        return e // self.slots, e % self.slots
+
+    def mask(self, slot, pred=None):
+        """Bit mask of lanes whose element in ``slot`` exists (and satisfies ``pred(e)``)."""
+        bits = 0
+        for j in range(self.lanes):
+            e = self.element(j, slot)
+            if e is not None and (pred is None or pred(e)):
+                bits |= 1 << j
+        return bits
 
 
 @dataclass(frozen=True)
@@ -341,7 +384,6 @@ class SimdProgram:
 
     def route_sources(self, index):
         """Source lane of every destination lane for route ``index``."""
-        from .shuffle import network_model
         return network_model(list(range(self.lanes)), self.routes[index]) if self.lanes > 1 else [0]
 
     @staticmethod

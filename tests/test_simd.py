@@ -10,9 +10,10 @@ from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.shuffle import route
-from robocordic.hdl.simd import SimdArray, simulate
+from robocordic.hdl.simd import SimdArray
 from robocordic.hdl.simd_isa import ACC_C, PIPELINED_STAGES, Instruction, SimdProgram
 from robocordic.sim.bitexact.simd import run
+from robocordic.sim.simd_run import simulate
 from robocordic.sim.golden.dynamics import ne_base
 
 RNG = np.random.default_rng(77)
@@ -108,7 +109,9 @@ def test_dynamics_rtl_equals_model_and_golden(name, lanes, count):
 
 @pytest.mark.parametrize("name", ["puma560", "stanford"])
 def test_cordic_front_end_rtl_equals_model(name):
-    from robocordic.hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+    from robocordic.hdl.simd_dynamics import cordic_config_for, state_codes
+    from robocordic.sim.bitexact.simd_dynamics import front_end_model
+    from robocordic.sim.simd_run import simulate_dynamics
     robot = load_robot("puma560") if name == "puma560" else stanford()
     program = dynamics_program(robot)
     q, qd, qdd = random_states(robot, 3, seed=4)
@@ -209,7 +212,9 @@ def test_accumulator_overflow_flagged():
 @pytest.mark.parametrize("trig,stages", [("host", 2), ("cordic", 1), ("host", PIPELINED_STAGES),
                                          ("cordic", PIPELINED_STAGES)])
 def test_per_quantity_formats_rtl_equals_model(trig, stages):
-    from robocordic.hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+    from robocordic.hdl.simd_dynamics import cordic_config_for, state_codes
+    from robocordic.sim.bitexact.simd_dynamics import front_end_model
+    from robocordic.sim.simd_run import simulate_dynamics
     robot = load_robot("puma560") if trig == "host" else stanford()
     program = dynamics_program(robot, width=24, formats="per-quantity", stages=stages)
     q, qd, qdd = random_states(robot, 2, seed=13)

@@ -6,10 +6,10 @@ import pytest
 
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.shuffle import route
-from robocordic.hdl.simd import simulate
 from robocordic.hdl.simd_isa import PIPELINED_STAGES, Instruction, SimdProgram
 from robocordic.hdl.simd_regfile import SRC_ADD, SRC_DIRECT, SRC_MAC, SRC_ZERO, RegisterBanks
 from robocordic.sim.bitexact.simd import run
+from robocordic.sim.simd_run import simulate
 
 
 def _program():

@@ -205,7 +205,9 @@ def _torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", run_info=No
     from robocordic.gen.program import dynamics_inputs
     from robocordic.sim.bitexact.simd import run
     if trig == "cordic":
-        from robocordic.hdl.simd_dynamics import cordic_config_for, front_end_model, simulate_dynamics, state_codes
+        from robocordic.hdl.simd_dynamics import cordic_config_for, state_codes
+        from robocordic.sim.bitexact.simd_dynamics import front_end_model
+        from robocordic.sim.simd_run import simulate_dynamics
         codes = state_codes(program, robot, q, qd, qdd)
         if rtl:
             out, ovf, srun = simulate_dynamics(program, robot, codes, **sim_kw)
@@ -217,7 +219,7 @@ def _torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", run_info=No
     elif trig == "host":
         codes = dynamics_inputs(program, robot, q, qd, qdd, f_ext, n_ext)
         if rtl:
-            from robocordic.hdl.simd import simulate
+            from robocordic.sim.simd_run import simulate
             out, ovf, srun = simulate(program, codes, **sim_kw)
         else:
             out, ovf = run(program, codes)
@@ -267,7 +269,7 @@ def eval_recurrence(args):
                                      stages=args.stages)
         codes = recurrence_inputs(program, x)
         if args.backend in RTL_BACKENDS:
-            from robocordic.hdl.simd import simulate
+            from robocordic.sim.simd_run import simulate
             out, ovf, _ = simulate(program, codes, simulator=rtl_simulator(args.backend))
         else:
             from robocordic.sim.bitexact.simd import run
