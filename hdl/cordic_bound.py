@@ -44,6 +44,8 @@ The bound is reported per output and as the maximum over the outputs.
 
 import math
 
+from robocordic.hdl.cordic_functions import micro_angle
+
 __all__ = ["bound_components", "error_bound", "rounding_contribution", "quantisation_lsb"]
 
 
@@ -106,9 +108,8 @@ def _xy_errors(sched, f, mode="rotation"):
 
 
 def _quant_rad(sched, f):
-    from robocordic.hdl.cordic_schedule import _angle
     sc = 1 << sched.Fz
-    q = sum(abs(op.angle[f] / sc - _angle(f, op.shift, op.negative))
+    q = sum(abs(op.angle[f] / sc - micro_angle(f, op.shift, op.negative))
             for op in sched.ops if op.kind == "rot" and f in op.angle)
     if f == "circular":
         q += abs(sched.pi_q / sc - math.pi)

@@ -2,25 +2,21 @@
 (:mod:`hdl.cordic`), the bit-exact model and the error bound (:mod:`sim.bitexact.cordic`).
 
 All derived numbers (internal widths, guard bits, the per-iteration schedule, latency, period) are
-computed from a :class:`CordicConfig` by :mod:`hdl.cordic_schedule`, once.
+computed from a :class:`CordicConfig` by :mod:`hdl.cordic_schedule`, once; the config's derived
+properties (:attr:`CordicConfig.schedule`, ``latency``, ...) read that schedule, so this module sits
+above :mod:`hdl.cordic_schedule` and :mod:`hdl.cordic_bound`, which see a config only through its
+fields.  The function and mode names and codes live in :mod:`hdl.cordic_functions` (re-exported
+here).
 """
 
 from dataclasses import dataclass, replace as _dc_replace
 
+from robocordic.hdl.cordic_functions import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE, M_OF
+from robocordic.hdl.cordic_schedule import auto_iterations, build_schedule
 from robocordic.hdl.fixed import FixedFormat
 
 __all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE",
            "ARCHITECTURES", "COMPENSATIONS", "ROUNDINGS", "FLOW_CONTROLS"]
-
-#: CORDIC coordinate systems, in the order of their 2-bit runtime code (m = 1, 0, -1).
-FUNCTIONS = ("circular", "linear", "hyperbolic")
-#: Modes, in the order of their 1-bit runtime code.
-MODES = ("rotation", "vectoring")
-#: Runtime code of each function (payload field ``function``) and mode (payload field ``mode``).
-FUNCTION_CODE = {f: i for i, f in enumerate(FUNCTIONS)}
-MODE_CODE = {m: i for i, m in enumerate(MODES)}
-#: The coordinate-system parameter m of the paper's eq. (5)-(8).
-M_OF = {"circular": 1, "linear": 0, "hyperbolic": -1}
 
 ARCHITECTURES = ("unrolled", "serial")
 COMPENSATIONS = ("none", "multiply", "interleaved")
@@ -192,7 +188,6 @@ class CordicConfig:
     @property
     def schedule(self):
         """The derived :class:`hdl.cordic_schedule.CordicSchedule` (cached)."""
-        from robocordic.hdl.cordic_schedule import build_schedule
         return build_schedule(self)
 
     @property
@@ -201,7 +196,6 @@ class CordicConfig:
         choice, see the class docstring)."""
         if self.iterations is not None:
             return self.iterations
-        from robocordic.hdl.cordic_schedule import auto_iterations
         return auto_iterations(self)
 
     @property

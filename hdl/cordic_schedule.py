@@ -35,7 +35,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from robocordic.hdl.cordic_config import M_OF
+from robocordic.hdl.cordic_bound import bound_components, quantisation_lsb, rounding_contribution
+from robocordic.hdl.cordic_functions import M_OF, micro_angle
+from robocordic.hdl.credit import comb_read_fits, credits_for
 
 __all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "BiasOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
@@ -299,16 +301,6 @@ def _rot_shifts(function, n):
     return list(range(n))
 
 
-def _angle(function, s, negative=False):
-    if negative:
-        return math.atanh(1 - 2.0 ** -s)
-    if function == "circular":
-        return math.atan(2.0 ** -s)
-    if function == "linear":
-        return 2.0 ** -s
-    return math.atanh(2.0 ** -s)
-
-
 def _build(config, guard, zguard):
     """Build the op list for fixed guard bits (no width trimming yet)."""
     n = config.n_iterations
@@ -319,16 +311,16 @@ def _build(config, guard, zguard):
     rot = []                                   # (shift, {f: angle_int}, negative)
     ext = config.hyperbolic_extension if "hyperbolic" in functions else 0
     for s in range(ext + 1, 1, -1):            # i = 1 - ext .. 0, largest angle first
-        rot.append((s, {"hyperbolic": round(_angle("hyperbolic", s, True) * (1 << Fz))}, True))
+        rot.append((s, {"hyperbolic": round(micro_angle("hyperbolic", s, True) * (1 << Fz))}, True))
     for s in range(0, n + 1):
         act = {}
         for f in functions:
             if s in _rot_shifts(f, n):
-                act[f] = round(_angle(f, s) * (1 << Fz))
+                act[f] = round(micro_angle(f, s) * (1 << Fz))
         if act:
             rot.append((s, act, False))
         if "hyperbolic" in functions and s in hyperbolic_repeats(n):
-            rot.append((s, {"hyperbolic": round(_angle("hyperbolic", s) * (1 << Fz))}, False))
+            rot.append((s, {"hyperbolic": round(micro_angle("hyperbolic", s) * (1 << Fz))}, False))
     gain = {}
     for f in functions:
         m = M_OF[f]
@@ -654,7 +646,6 @@ def _assemble(config, guard, zguard):
     if config.architecture == "unrolled":
         # credit flow control: the last stage writes an output FIFO; read combinationally when
         # small (no cycle added: its memory is the output register), else through a register
-        from robocordic.hdl.credit import comb_read_fits, credits_for
         sched.latency = len(stages)
         if config.flow_control == "credit" and not comb_read_fits(credits_for(len(stages))):
             sched.latency += 1
@@ -795,7 +786,7 @@ def _quant_rad_of(config, zguard):
     rot, _, _, Fz = _build(config, 1, zguard)
     out = {}
     for f in config.functions:
-        q = sum(abs(act[f] / (1 << Fz) - _angle(f, s, neg)) for s, act, neg in rot if f in act)
+        q = sum(abs(act[f] / (1 << Fz) - micro_angle(f, s, neg)) for s, act, neg in rot if f in act)
         if f == "circular":
             q += abs(round(math.pi * (1 << Fz)) / (1 << Fz) - math.pi)
         out[f] = q
@@ -813,7 +804,6 @@ def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
     (default :data:`AUTO_ANGLE_LSB`, what ``iterations=None`` uses) for every function and mode
     of ``config`` (searched with ``compensation="none"``: the residual angle does not depend on
     the gain compensation)."""
-    from robocordic.hdl.cordic_bound import bound_components
     probe = config.replace(compensation="none")
     hi = config.frac + (16 if config.guard is None else config.guard) + 8
     for n in range(4, hi + 1):
@@ -831,7 +821,6 @@ AUTO_ROUNDING_LSB = 1 / 4
 def _guarded(config, rounding_lsb):
     """The schedule with ``config.guard`` or, when it is ``None``, the fewest guard bits in 2..16
     whose rounding contribution to the error bound is <= ``rounding_lsb`` (16 if none is)."""
-    from robocordic.hdl.cordic_bound import rounding_contribution, quantisation_lsb
     guards = [config.guard] if config.guard is not None else list(range(2, 17))
     for g in guards:
         gz = g
