@@ -28,7 +28,7 @@ are a fan-out; the scheduler gives them one shared tapped delay line.
 CCM domains (the PE's, :mod:`hdl.cordic_schedule`) are checked by :func:`evaluate`:
 hyperbolic vectoring ``|y| <= 4/5 x`` (``hdl.cordic_schedule.HYP_RATIO``, the standard PE; a PE with
 ``CordicConfig.hyperbolic_extension=1`` reaches ``|y| <= 31/32 x``, and the IK plan
-(:func:`gen.ik_formats.build_ik_plan`) gives its square-root CCMs that extension, so for the pipeline
+(:func:`gen.ik_plan.build_ik_plan`) gives its square-root CCMs that extension, so for the pipeline
 the ``domain`` flag of :func:`evaluate` is conservative); linear rotation ``|z| <= 2``; linear vectoring
 ``|y| <= 2 |x|``; hyperbolic rotation ``|z| <= 1.118``; circular rotation ``|z| <= pi + 1.743`` (the PE
 folds ``|z| > pi/2`` by one half turn, then the micro-rotations reach ``sum atan 2^-i = 1.743``); circular
@@ -39,19 +39,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Operand", "Node", "Edge", "TaskGraph", "Evaluation", "evaluate", "CONFIG_BITS",
-           "SWITCH_OPS", "FUNCTIONS", "MODES", "DOMAIN", "GraphError", "apply_switch"]
+from robocordic.hdl.cordic_config import FUNCTIONS, MODES
+from robocordic.hdl.cordic_schedule import HYP_RATIO
+from robocordic.hdl.pipeline_plan import SWITCH_OPS, SWITCH_PORTS, apply_switch
+from robocordic.sim.golden.cordic import cordic_golden
 
-FUNCTIONS = ("circular", "linear", "hyperbolic")
-MODES = ("rotation", "vectoring")
-SWITCH_OPS = ("pass", "neg", "neg_if", "neg_if_negative", "select")
-#: Configuration bits of the input node (1 means indicator +1).
-CONFIG_BITS = ("arm", "elbow", "wrist", "flip")
-_SWITCH_PORTS = {"pass": ("in",), "neg": ("in",), "neg_if": ("in", "bit"),
-                 "neg_if_negative": ("in", "sign"), "select": ("in0", "in1", "bit")}
+__all__ = ["Operand", "Node", "Edge", "TaskGraph", "Evaluation", "evaluate", "DOMAIN", "GraphError"]
 
-from robocordic.hdl.cordic_schedule import HYP_RATIO as _HYP   # the PE's hyperbolic-vectoring ratio: one definition
-_HYP_RATIO = _HYP[0] / _HYP[1]
+# The CCM functions and modes (hdl.cordic_config) and the switch operations (hdl.pipeline_plan,
+# with their numpy evaluation apply_switch) are the hardware's own: one definition each.
+
+#: The PE's hyperbolic-vectoring ratio (:data:`hdl.cordic_schedule.HYP_RATIO`).
+_HYP_RATIO = HYP_RATIO[0] / HYP_RATIO[1]
 
 #: Domain limits used by :func:`evaluate` (the PE's documented convergence domains).
 DOMAIN = {
@@ -197,8 +196,8 @@ class TaskGraph:
         op = tuple(op)
         if not op or op[0] not in SWITCH_OPS:
             raise GraphError(f"switch {name!r}: op must start with one of {SWITCH_OPS}, not {op!r}")
-        if set(operands) != set(_SWITCH_PORTS[op[0]]):
-            raise GraphError(f"switch {name!r} ({op[0]}): operands must be {_SWITCH_PORTS[op[0]]}, "
+        if set(operands) != set(SWITCH_PORTS[op[0]]):
+            raise GraphError(f"switch {name!r} ({op[0]}): operands must be {SWITCH_PORTS[op[0]]}, "
                              f"not {tuple(operands)}")
         if op[0] == "neg_if" and (len(op) != 2 or op[1] not in (0, 1)):
             raise GraphError(f"switch {name!r}: neg_if needs a polarity 0 or 1, not {op!r}")
@@ -298,38 +297,6 @@ class Evaluation:
     flags: dict
 
 
-def apply_switch(op, operands, name="?"):
-    """Value of a switch node (routing and negation, no arithmetic) on numpy operand arrays.
-
-    The one definition of the switch operations for every numpy evaluator: the float graph
-    evaluation (:func:`evaluate`, :func:`gen.ik_formats.float_evaluate`) and the bit-exact
-    pipeline model (:func:`sim.bitexact.pipeline.pipeline_model`, which wraps the result into the
-    node's format).  The RTL (:mod:`hdl.pipeline`) implements the same table in Amaranth.
-
-    Parameters
-    ----------
-    op : tuple
-        The node's operation, ``(kind, *arguments)`` with ``kind`` in :data:`SWITCH_OPS`.
-    operands : dict of str to numpy.ndarray
-        Operand arrays by port name (``in``; ``bit``, ``sign``; ``in0``, ``in1``), any units:
-        a switch only routes and negates.
-    name : str
-        Node name, for the error message.
-    """
-    kind = op[0]
-    if kind == "pass":
-        return operands["in"]
-    if kind == "neg":
-        return -operands["in"]
-    if kind == "neg_if":
-        return np.where(operands["bit"] == op[1], -operands["in"], operands["in"])
-    if kind == "neg_if_negative":
-        return np.where(operands["sign"] < 0, -operands["in"], operands["in"])
-    if kind == "select":
-        return np.where(operands["bit"] != 0, operands["in1"], operands["in0"])
-    raise ValueError(f"switch node {name!r}: unknown operation {op!r} (allowed: {', '.join(SWITCH_OPS)})")
-
-
 def _domain_violation(function, mode, x, y, z):
     if function == "hyperbolic" and mode == "vectoring":
         return ~(np.abs(y) <= DOMAIN["hyperbolic_vectoring_ratio"] * x)
@@ -360,8 +327,6 @@ def evaluate(graph, inputs, singular_tol=1e-9):
     -------
     Evaluation
     """
-    from robocordic.sim.golden.cordic import cordic_golden
-
     inode = graph.input_node
     missing = [p for p in inode.outputs if p not in inputs]
     if missing:

@@ -30,7 +30,7 @@ within 83.5 deg of straight); ``K'`` and ``K' + 2 L^2`` are scaled by
 the same ``s = 2 sqrt(c)`` so the angles are unchanged.  ``rho = hyp(r, d2)`` is valid for
 ``r >= d2 / 0.8`` (for the PUMA: wrist centre at least 18.6 cm from the joint-1 axis); poses closer to
 the shoulder-offset cylinder are reported through the ``domain`` flag.  The IK pipeline
-(:func:`gen.ik_formats.build_ik_plan`) runs the square-root CCMs with
+(:func:`gen.ik_plan.build_ik_plan`) runs the square-root CCMs with
 ``CordicConfig.hyperbolic_extension=1`` (ratio 31/32): there ``rho`` works down to ``r = d2 / 0.969``
 (15.4 cm) and the centred elbow root down to ``cos(theta3 + gamma) = sqrt(1.05 / (9 * 63)) = 0.043``
 (87.5 deg), wider than this graph's nominal ``domain`` flag.
@@ -45,6 +45,7 @@ import numpy as np
 
 from robocordic.gen.graph import DOMAIN, TaskGraph, evaluate
 from robocordic.gen.robot import load_robot
+from robocordic.hdl.pipeline_plan import CONFIG_BITS
 from robocordic.sim.golden import kinematics as kin
 
 __all__ = ["puma_ik_graph", "POSE_PORTS", "OUTPUT_PORTS", "pose_inputs", "graph_ikine",
@@ -74,114 +75,152 @@ def puma_ik_graph(robot="puma560", sqrt="centred"):
     geom = kin.puma_geometry(robot)
     if sqrt not in SQRT_METHODS:
         raise ValueError(f"sqrt must be one of {SQRT_METHODS}, not {sqrt!r}")
-    d2, a2, a3, d4, d6 = geom.d2, geom.a2, geom.a3, geom.d4, geom.d6
-    L, gamma = geom.L, geom.gamma
-    sigma = 1.0 if a2 > 0 else -1.0           # K = K' / (2 a2): the sign of a2 enters the atan2's
-    Lp = 2 * abs(a2) * L                      # max |K'|
-    g = TaskGraph(f"puma_ik[{robot.name}]")
-    g.meta.update(robot=robot.name, d2=d2, a2=a2, a3=a3, d4=d4, d6=d6, L=L, gamma=gamma, sqrt=sqrt)
-    I = g.add_input("in", POSE_PORTS + ("arm", "elbow", "wrist", "flip"))
+    g = _Builder(TaskGraph(f"puma_ik[{robot.name}]"))
+    g.graph.meta.update(robot=robot.name, d2=geom.d2, a2=geom.a2, a3=geom.a3, d4=geom.d4,
+                        d6=geom.d6, L=geom.L, gamma=geom.gamma, sqrt=sqrt)
+    I = g.graph.add_input("in", POSE_PORTS + CONFIG_BITS)
+    wx, wy, wz = _wrist_centre(g, I, geom.d6)
+    th1, u = _theta1(g, I, wx, wy, geom.d2)
+    th2, th3, th23 = _arm_plane(g, I, wz, u, geom, sqrt)
+    th4, th5, th6 = _wrist(g, I, th1, th23)
+    g.graph.add_output("out", theta1=th1.z, theta2=th2.y, theta3=th3.z, theta4=th4.z,
+                       theta5=th5.z, theta6=th6.z)
+    return g.graph.validate()
 
-    def lin(name, x, y, z, doc, eq, outputs=("y",)):
-        return g.add_ccm(name, "linear", "rotation", x, y, z, outputs, doc=doc, eq=eq)
 
-    def vec(name, x, y, z, outputs, doc, eq, flags=None, function="circular"):
-        return g.add_ccm(name, function, "vectoring", x, y, z, outputs, doc=doc, eq=eq, flags=flags)
+class _Builder:
+    """Shorthands for the CCMs and switches of one graph: linear rotations, vectorings, circular
+    rotations and switches."""
 
-    def rot(name, x, y, z, outputs, doc, eq):
-        return g.add_ccm(name, "circular", "rotation", x, y, z, outputs, doc=doc, eq=eq)
+    def __init__(self, graph):
+        self.graph = graph
 
-    def sw(name, op, doc="", **ops):
-        return g.add_switch(name, op, doc=doc, **ops)
+    def lin(self, name, x, y, z, doc, eq, outputs=("y",)):
+        return self.graph.add_ccm(name, "linear", "rotation", x, y, z, outputs, doc=doc, eq=eq)
 
-    # Wrist centre ------------------------------------------------------------------------------
-    wx = lin("wc_x", I.ax, I.px, -d6, "px - d6 ax (wrist centre)", "p = p6 - d6 a")
-    wy = lin("wc_y", I.ay, I.py, -d6, "py - d6 ay", "p = p6 - d6 a")
-    wz = lin("wc_z", I.az, I.pz, -d6, "pz - d6 az", "p = p6 - d6 a")
-    # theta1 ------------------------------------------------------------------------------------
+    def vec(self, name, x, y, z, outputs, doc, eq, flags=None, function="circular"):
+        return self.graph.add_ccm(name, function, "vectoring", x, y, z, outputs, doc=doc, eq=eq,
+                                  flags=flags)
+
+    def rot(self, name, x, y, z, outputs, doc, eq):
+        return self.graph.add_ccm(name, "circular", "rotation", x, y, z, outputs, doc=doc, eq=eq)
+
+    def sw(self, name, op, doc="", **ops):
+        return self.graph.add_switch(name, op, doc=doc, **ops)
+
+
+def _wrist_centre(g, I, d6):
+    """``p = p6 - d6 a``: three linear rotations."""
+    wx = g.lin("wc_x", I.ax, I.px, -d6, "px - d6 ax (wrist centre)", "p = p6 - d6 a")
+    wy = g.lin("wc_y", I.ay, I.py, -d6, "py - d6 ay", "p = p6 - d6 a")
+    wz = g.lin("wc_z", I.az, I.pz, -d6, "pz - d6 az", "p = p6 - d6 a")
+    return wx, wy, wz
+
+
+def _theta1(g, I, wx, wy, d2):
+    """``theta1`` and ``u = C1 px + S1 py = -ARM rho`` from the wrist centre's ``(px, py)``."""
     # theta1 = phi + atan2(-d2, -ARM rho), computed as (phi - delta pi/2) + atan2(-delta ARM rho, |d2|)
     # (delta = sign d2): both vectorings see x >= 0 inputs rotated by a quarter turn, so the sum stays
     # within (-3 pi/2, 3 pi/2) -- inside the PE's circular-rotation range when -theta1 is used as an angle.
     delta = 1.0 if d2 >= 0 else -1.0
     if delta > 0:
-        mpx = sw("neg_px", ("neg",), "-px", **{"in": wx.y})
-        rphi = vec("r_phi", wy.y, mpx.out, 0.0, ("x", "z"), "r = |(px, py)|, phi - pi/2 = atan2(-px, py)",
-                   "(A-1), (A-2)")
+        mpx = g.sw("neg_px", ("neg",), "-px", **{"in": wx.y})
+        rphi = g.vec("r_phi", wy.y, mpx.out, 0.0, ("x", "z"), "r = |(px, py)|, phi - pi/2 = atan2(-px, py)",
+                     "(A-1), (A-2)")
     else:
-        mpy = sw("neg_py", ("neg",), "-py", **{"in": wy.y})
-        rphi = vec("r_phi", mpy.out, wx.y, 0.0, ("x", "z"), "r = |(px, py)|, phi + pi/2 = atan2(px, -py)",
-                   "(A-1), (A-2)")
-    rho = vec("rho", rphi.x, abs(d2), 0.0, ("x",), "rho = sqrt(r^2 - d2^2)", "(A-2)",
-              flags={"unreachable_shoulder": "r < d2"}, function="hyperbolic")
-    u = sw("u", ("neg_if", 1), "u = C1 px + S1 py = -ARM rho", **{"in": rho.x, "bit": I.arm})
-    y1 = u.out if delta > 0 else sw("arm_rho", ("neg_if", 0), "ARM rho", **{"in": rho.x, "bit": I.arm}).out
-    th1 = vec("theta1", abs(d2), y1, rphi.z, ("z",),
-              "theta1 = (phi - pi/2) + atan2(-ARM rho, d2) = phi - atan2(d2, -ARM rho)", "(A-2)")
-    # Arm plane ---------------------------------------------------------------------------------
-    lal = vec("l_alpha", wz.y, u.out, -gamma, ("x", "z"),
-              "l = sqrt(u^2 + pz^2); pi/2 - gamma - atan2(pz, u) = atan2(u, pz) - gamma",
-              "(A-7): theta23 = atan2(Q,P) - atan2(pz,u)")
-    kp = lin("K", lal.x, -(a2 * a2 + L * L), lal.x, "K' = l^2 - a2^2 - a3^2 - d4^2 = 2 a2 K", "(A-5)")
-    # the elbow square root W' = sqrt(L'^2 - K'^2), scaled by s
+        mpy = g.sw("neg_py", ("neg",), "-py", **{"in": wy.y})
+        rphi = g.vec("r_phi", mpy.out, wx.y, 0.0, ("x", "z"), "r = |(px, py)|, phi + pi/2 = atan2(px, -py)",
+                     "(A-1), (A-2)")
+    rho = g.vec("rho", rphi.x, abs(d2), 0.0, ("x",), "rho = sqrt(r^2 - d2^2)", "(A-2)",
+                flags={"unreachable_shoulder": "r < d2"}, function="hyperbolic")
+    u = g.sw("u", ("neg_if", 1), "u = C1 px + S1 py = -ARM rho", **{"in": rho.x, "bit": I.arm})
+    y1 = u.out if delta > 0 else g.sw("arm_rho", ("neg_if", 0), "ARM rho", **{"in": rho.x, "bit": I.arm}).out
+    th1 = g.vec("theta1", abs(d2), y1, rphi.z, ("z",),
+                "theta1 = (phi - pi/2) + atan2(-ARM rho, d2) = phi - atan2(d2, -ARM rho)", "(A-2)")
+    return th1, u
+
+
+def _arm_plane(g, I, wz, u, geom, sqrt):
+    """``theta2``, ``theta3`` and ``theta23`` in the arm plane ``(u, pz)``, through the elbow
+    square root ``W'`` (``sqrt``: direct or centred, see the module docstring)."""
+    a2, L, gamma = geom.a2, geom.L, geom.gamma
+    sigma = 1.0 if a2 > 0 else -1.0           # K = K' / (2 a2): the sign of a2 enters the atan2's
+    Lp = 2 * abs(a2) * L                      # max |K'|
+    lal = g.vec("l_alpha", wz.y, u.out, -gamma, ("x", "z"),
+                "l = sqrt(u^2 + pz^2); pi/2 - gamma - atan2(pz, u) = atan2(u, pz) - gamma",
+                "(A-7): theta23 = atan2(Q,P) - atan2(pz,u)")
+    kp = g.lin("K", lal.x, -(a2 * a2 + L * L), lal.x, "K' = l^2 - a2^2 - a3^2 - d4^2 = 2 a2 K", "(A-5)")
+    Wn, sk, s = _elbow_sqrt(g, kp, Lp, sigma, sqrt)
+    # K'' = s (K' + 2 L^2)
+    kk = g.lin("K2", kp.y, s * 2 * L * L, s, "s (K' + 2 L^2)", "(A-7) via P + iQ = e^{-i gamma}(a2 e^{i psi} + i L)")
+    w1 = g.sw("W_arm", ("neg_if", 0), "ARM W", **{"in": Wn.x, "bit": I.arm})
+    w2 = g.sw("W_ae", ("neg_if", 0), "ARM ELBOW W", **{"in": w1.out, "bit": I.elbow})
+    if sqrt == "direct" and sigma < 0:
+        sk = g.sw("neg_K", ("neg",), "sigma K'", **{"in": sk}).out
+    th3 = g.vec("theta3", w2.out, sk, -gamma, ("z",), "theta3 = atan2(K, ARM ELBOW W) - gamma", "(A-6)")
+    # theta23 = (pi/2 - gamma - atan2(pz, u)) + atan2(-sigma AE W', K' + 2L^2): the second angle is the
+    # (A-7) one turned by -pi/2, so it lies in (-pi/2, pi/2) and theta23 in (-3 pi/2, 3 pi/2).
+    w_t23 = g.sw("W_t23", ("neg_if", 1), "-ARM ELBOW W", **{"in": w1.out, "bit": I.elbow}).out \
+        if sigma > 0 else w2.out
+    th23 = g.vec("theta23", kk.y, w_t23, lal.z, ("z",),
+                 "theta23 = atan2(K' + 2L^2, sigma AE W') - gamma - atan2(pz, u)", "(A-7)")
+    th2 = g.lin("theta2", th3.z, th23.z, -1.0, "theta2 = theta23 - theta3", "(A-8)")
+    return th2, th3, th23
+
+
+def _elbow_sqrt(g, kp, Lp, sigma, sqrt):
+    """The elbow square root ``W' = sqrt(L'^2 - K'^2)`` scaled by ``s``: returns ``(W node,
+    s K' (a reference), s)``; records the domain in ``graph.meta``."""
     ratio = DOMAIN["hyperbolic_vectoring_ratio"]
+    meta = g.graph.meta
     if sqrt == "direct":
         s = 1.0
-        Wn = vec("W", Lp, kp.y, 0.0, ("x",), "W' = sqrt(L'^2 - K'^2), L' = 2|a2| L", "(A-6)",
-                 flags={"unreachable_elbow": "|K| > sqrt(a3^2 + d4^2)"}, function="hyperbolic")
+        Wn = g.vec("W", Lp, kp.y, 0.0, ("x",), "W' = sqrt(L'^2 - K'^2), L' = 2|a2| L", "(A-6)",
+                   flags={"unreachable_elbow": "|K| > sqrt(a3^2 + d4^2)"}, function="hyperbolic")
         sk = kp.y
-        g.meta.update(elbow_domain_deg=math.degrees(math.asin(ratio)))
+        meta.update(elbow_domain_deg=math.degrees(math.asin(ratio)))
     else:
         q = (1 + ratio) / (1 - ratio)                 # w in [c/q, c q] is inside the domain
         c = 1.05 * Lp * Lp / q                        # w_max = L'^2 with 5 % headroom
         s = 2 * math.sqrt(c)
-        mk = sw("neg_K", ("neg",), "-K'", **{"in": kp.y})
-        wpc = lin("w_plus_c", kp.y, Lp * Lp + c, mk.out, "L'^2 - K'^2 + c", "(A-6), centred sqrt")
-        wmc = lin("w_minus_c", kp.y, Lp * Lp - c, mk.out, "L'^2 - K'^2 - c", "(A-6), centred sqrt")
-        Wn = vec("W", wpc.y, wmc.y, 0.0, ("x",), "s W' = sqrt((w+c)^2 - (w-c)^2), s = 2 sqrt(c)", "(A-6)",
-                 flags={"unreachable_elbow": "|K| > sqrt(a3^2 + d4^2)"}, function="hyperbolic")
-        skn = lin("sK", kp.y, 0.0, sigma * s, "sigma s K'", "(A-6), scaled")
+        mk = g.sw("neg_K", ("neg",), "-K'", **{"in": kp.y})
+        wpc = g.lin("w_plus_c", kp.y, Lp * Lp + c, mk.out, "L'^2 - K'^2 + c", "(A-6), centred sqrt")
+        wmc = g.lin("w_minus_c", kp.y, Lp * Lp - c, mk.out, "L'^2 - K'^2 - c", "(A-6), centred sqrt")
+        Wn = g.vec("W", wpc.y, wmc.y, 0.0, ("x",), "s W' = sqrt((w+c)^2 - (w-c)^2), s = 2 sqrt(c)", "(A-6)",
+                   flags={"unreachable_elbow": "|K| > sqrt(a3^2 + d4^2)"}, function="hyperbolic")
+        skn = g.lin("sK", kp.y, 0.0, sigma * s, "sigma s K'", "(A-6), scaled")
         sk = skn.y
-        g.meta.update(c=c, elbow_domain_deg=math.degrees(math.acos(math.sqrt(1.05) / q)))
-    g.meta.update(s=s)
-    # K'' = s (K' + 2 L^2)
-    kk = lin("K2", kp.y, s * 2 * L * L, s, "s (K' + 2 L^2)", "(A-7) via P + iQ = e^{-i gamma}(a2 e^{i psi} + i L)")
-    w1 = sw("W_arm", ("neg_if", 0), "ARM W", **{"in": Wn.x, "bit": I.arm})
-    w2 = sw("W_ae", ("neg_if", 0), "ARM ELBOW W", **{"in": w1.out, "bit": I.elbow})
-    if sqrt == "direct" and sigma < 0:
-        sk = sw("neg_K", ("neg",), "sigma K'", **{"in": sk}).out
-    th3 = vec("theta3", w2.out, sk, -gamma, ("z",), "theta3 = atan2(K, ARM ELBOW W) - gamma", "(A-6)")
-    # theta23 = (pi/2 - gamma - atan2(pz, u)) + atan2(-sigma AE W', K' + 2L^2): the second angle is the
-    # (A-7) one turned by -pi/2, so it lies in (-pi/2, pi/2) and theta23 in (-3 pi/2, 3 pi/2).
-    w_t23 = sw("W_t23", ("neg_if", 1), "-ARM ELBOW W", **{"in": w1.out, "bit": I.elbow}).out \
-        if sigma > 0 else w2.out
-    th23 = vec("theta23", kk.y, w_t23, lal.z, ("z",),
-               "theta23 = atan2(K' + 2L^2, sigma AE W') - gamma - atan2(pz, u)", "(A-7)")
-    th2 = lin("theta2", th3.z, th23.z, -1.0, "theta2 = theta23 - theta3", "(A-8)")
-    # Wrist -------------------------------------------------------------------------------------
-    mth1 = sw("neg_theta1", ("neg",), "-theta1", **{"in": th1.z})
-    fa = rot("f1a", I.ax, I.ay, mth1.out, ("x", "y"), "f11a = C1 ax + S1 ay, f13a = -S1 ax + C1 ay", "(A-4)")
-    gh = rot("gh", fa.x, I.az, th23.z, ("x", "y"), "g = C23 f11a - S23 az, h = S23 f11a + C23 az = C5",
-             "(A-9), (A-10)")
-    fs = rot("f1s", I.sx, I.sy, mth1.out, ("x",), "f11s = C1 sx + S1 sy", "(A-3)")
-    hs = rot("z3s", fs.x, I.sz, th23.z, ("y",), "z3.s = S23 f11s + C23 sz = S5 S6", "(A-11)")
-    fn = rot("f1n", I.nx, I.ny, mth1.out, ("x",), "f11n = C1 nx + S1 ny", "(A-3)")
-    hn = rot("z3n", fn.x, I.nz, th23.z, ("y",), "z3.n = S23 f11n + C23 nz = -S5 C6 = -Omega", "(A-11)")
-    om = sw("omega", ("neg",), "Omega = s.(z3 x a) = -z3.n", **{"in": hn.y})
-    v1 = sw("omega_w", ("neg_if", 0), "WRIST Omega", **{"in": om.out, "bit": I.wrist})
-    v2 = sw("m4", ("neg_if", 1), "-FLIP WRIST Omega: its sign is M4", **{"in": v1.out, "bit": I.flip})
+        meta.update(c=c, elbow_domain_deg=math.degrees(math.acos(math.sqrt(1.05) / q)))
+    meta.update(s=s)
+    return Wn, sk, s
+
+
+def _wrist(g, I, th1, th23):
+    """``theta4``, ``theta5``, ``theta6`` from ``a``, ``s``, ``n`` rotated by ``-theta1`` and
+    ``theta23``, with ``M4 = -FLIP WRIST sign(Omega)`` applied by switches."""
+    mth1 = g.sw("neg_theta1", ("neg",), "-theta1", **{"in": th1.z})
+    fa = g.rot("f1a", I.ax, I.ay, mth1.out, ("x", "y"), "f11a = C1 ax + S1 ay, f13a = -S1 ax + C1 ay", "(A-4)")
+    gh = g.rot("gh", fa.x, I.az, th23.z, ("x", "y"), "g = C23 f11a - S23 az, h = S23 f11a + C23 az = C5",
+               "(A-9), (A-10)")
+    fs = g.rot("f1s", I.sx, I.sy, mth1.out, ("x",), "f11s = C1 sx + S1 sy", "(A-3)")
+    hs = g.rot("z3s", fs.x, I.sz, th23.z, ("y",), "z3.s = S23 f11s + C23 sz = S5 S6", "(A-11)")
+    fn = g.rot("f1n", I.nx, I.ny, mth1.out, ("x",), "f11n = C1 nx + S1 ny", "(A-3)")
+    hn = g.rot("z3n", fn.x, I.nz, th23.z, ("y",), "z3.n = S23 f11n + C23 nz = -S5 C6 = -Omega", "(A-11)")
+    om = g.sw("omega", ("neg",), "Omega = s.(z3 x a) = -z3.n", **{"in": hn.y})
+    v1 = g.sw("omega_w", ("neg_if", 0), "WRIST Omega", **{"in": om.out, "bit": I.wrist})
+    v2 = g.sw("m4", ("neg_if", 1), "-FLIP WRIST Omega: its sign is M4", **{"in": v1.out, "bit": I.flip})
 
     def m4(name, value, doc):
-        return sw(name, ("neg_if_negative",), doc, **{"in": value, "sign": v2.out}).out
+        return g.sw(name, ("neg_if_negative",), doc, **{"in": value, "sign": v2.out}).out
 
-    th4 = vec("theta4", m4("g_m", gh.x, "M4 g"), m4("f13a_m", fa.y, "M4 f13a"), 0.0, ("x", "z"),
-              "theta4 = atan2(M4 f13a, M4 g); x = |sin theta5|", "(A-9)",
-              flags={"singular_wrist": "theta5 = 0"})
-    th5 = vec("theta5", gh.y, m4("s5_m", th4.x, "M4 |S5| = S5"), 0.0, ("z",),
-              "theta5 = atan2(M4 rho_w, h)", "(A-10)")
-    th6 = vec("theta6", m4("c6_m", om.out, "M4 Omega = S5 C6 / |S5|"), m4("s6_m", hs.y, "M4 z3.s"), 0.0, ("z",),
-              "theta6 = atan2(M4 z3.s, M4 Omega)", "(A-11)")
-    g.add_output("out", theta1=th1.z, theta2=th2.y, theta3=th3.z, theta4=th4.z, theta5=th5.z, theta6=th6.z)
-    return g.validate()
+    th4 = g.vec("theta4", m4("g_m", gh.x, "M4 g"), m4("f13a_m", fa.y, "M4 f13a"), 0.0, ("x", "z"),
+                "theta4 = atan2(M4 f13a, M4 g); x = |sin theta5|", "(A-9)",
+                flags={"singular_wrist": "theta5 = 0"})
+    th5 = g.vec("theta5", gh.y, m4("s5_m", th4.x, "M4 |S5| = S5"), 0.0, ("z",),
+                "theta5 = atan2(M4 rho_w, h)", "(A-10)")
+    th6 = g.vec("theta6", m4("c6_m", om.out, "M4 Omega = S5 C6 / |S5|"), m4("s6_m", hs.y, "M4 z3.s"), 0.0, ("z",),
+                "theta6 = atan2(M4 z3.s, M4 Omega)", "(A-11)")
+    return th4, th5, th6
 
 
 def pose_inputs(T, config):
@@ -195,7 +234,7 @@ def pose_inputs(T, config):
     for j, v in enumerate("nsap"):
         for i, c in enumerate("xyz"):
             out[f"{v}{c}"] = T[:, i, j]
-    for k, name in enumerate(("arm", "elbow", "wrist", "flip")):
+    for k, name in enumerate(CONFIG_BITS):
         out[name] = (cfg[:, k] > 0).astype(np.float64)
     return out
 

@@ -30,7 +30,7 @@ the integrality is real.  Where no schedule of the minimum latency satisfies the
 start is moved one unit later at a time (``initial_delay`` reports it).
 
 Latency units: ``"stage"`` (every CCM 1, the paper's unit; switching, input and output nodes 0) or
-``"cycle"`` (the clock cycles of the generated pipeline, :func:`hdl.pipeline.node_latency`: a CCM
+``"cycle"`` (the clock cycles of the generated pipeline, :func:`hdl.pipeline_plan.node_latency`: a CCM
 its PE's ``CordicConfig(...).latency`` plus its registered input conversions, a switch 2, input and
 output 0).
 """
@@ -38,6 +38,10 @@ output 0).
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import Bounds, LinearConstraint, milp
+
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.pipeline_plan import node_latency
 
 __all__ = ["Schedule", "DelayLine", "assign_buffers", "node_latencies", "UNITS"]
 
@@ -121,7 +125,7 @@ class Schedule:
 
 
 def node_latencies(graph, unit="stage", config=None):
-    """``{node: latency}``: ``stage`` 1 per CCM; ``cycle`` :func:`hdl.pipeline.node_latency` (the
+    """``{node: latency}``: ``stage`` 1 per CCM; ``cycle`` :func:`hdl.pipeline_plan.node_latency` (the
     PE latency for the CCM's function/mode plus its input conversion register; switches 2).
 
     ``config`` is the base :class:`hdl.cordic_config.CordicConfig` for ``cycle`` (default
@@ -130,8 +134,6 @@ def node_latencies(graph, unit="stage", config=None):
     if unit not in UNITS:
         raise ValueError(f"unit must be one of {UNITS}, not {unit!r}")
     if unit == "cycle":
-        from robocordic.hdl.cordic_config import CordicConfig
-        from robocordic.hdl.pipeline import node_latency
         base = config or CordicConfig()
         cache = {}
         out = {}
@@ -186,11 +188,32 @@ def assign_buffers(graph, latency="stage", weight=None, min_latency=True, time_l
     odd_pairs : sequence of (str, str)
         CCM pairs that share a two-thread PE: their starts must differ by an odd number of
         units.
-    """
-    from scipy.optimize import LinearConstraint, milp
+    time_limit : float
+        Seconds the MILP solver may take per try.
 
+    Returns
+    -------
+    Schedule
+        Checked (:meth:`Schedule.check`): every operand arrives at its consumer's start.
+    """
     graph.validate()
     unit = latency if isinstance(latency, str) else "custom"
+    lat = _node_latency_map(graph, latency)
+    odd_pairs = [tuple(p) for p in odd_pairs]
+    _check_odd_pairs(graph, odd_pairs)
+    ilp = _BufferILP(graph, lat, _weights(graph, weight), odd_pairs)
+    res = ilp.solve(min_latency, time_limit)
+    start, buffer, lines = ilp.schedule(res)
+    sched = Schedule(start=start, latency=lat, buffer=buffer, lines=lines,
+                     cost=float(sum(ilp.w[p] * lines[p].length for p in ilp.ports)),
+                     initial_delay=start[graph.output_node.name], unit=unit,
+                     solver={"status": res.message, "objective": float(res.fun)})
+    sched.check(graph)
+    return sched
+
+
+def _node_latency_map(graph, latency):
+    """``{node: latency}`` from the ``latency`` argument of :func:`assign_buffers`."""
     if isinstance(latency, str):
         lat = node_latencies(graph, latency)
     elif callable(latency):
@@ -199,72 +222,92 @@ def assign_buffers(graph, latency="stage", weight=None, min_latency=True, time_l
         lat = {name: int(latency[name]) for name in graph.nodes}
     if any(v < 0 for v in lat.values()):
         raise ValueError("node latencies must be >= 0")
-    names = list(graph.nodes)
-    index = {n: i for i, n in enumerate(names)}
-    odd_pairs = [tuple(p) for p in odd_pairs]
+    return lat
+
+
+def _check_odd_pairs(graph, odd_pairs):
     for a, b in odd_pairs:
         for n in (a, b):
-            if n not in index:
+            if n not in graph.nodes:
                 raise ValueError(f"odd_pairs: no node {n!r} in the graph")
         if a == b:
             raise ValueError(f"odd_pairs: node {a!r} cannot share a PE with itself")
-    cons = graph.consumers()
-    ports = list(cons)
-    pindex = {p: len(names) + k for k, p in enumerate(ports)}
-    kindex = {pair: len(names) + len(ports) + k for k, pair in enumerate(odd_pairs)}
-    w = _weights(graph, weight)
-    nv = len(names) + len(ports) + len(odd_pairs)
-    c = np.zeros(nv)
-    for p in ports:
-        c[pindex[p]] = w[p]
-    rows, lb, ub = [], [], []
-    for p, edges in cons.items():
-        u = index[p[0]]
-        for e in edges:
-            v = index[e.dst]
+
+
+class _BufferILP:
+    """The ILP of the module docstring: variables ``t_v`` (node starts), ``l_P`` (line lengths)
+    and ``k_ab`` (the odd-pair multiples), in that order."""
+
+    def __init__(self, graph, lat, w, odd_pairs):
+        self.graph, self.lat, self.w = graph, lat, w
+        self.names = list(graph.nodes)
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.cons = graph.consumers()
+        self.ports = list(self.cons)
+        self.pindex = {p: len(self.names) + k for k, p in enumerate(self.ports)}
+        self.kindex = {pair: len(self.names) + len(self.ports) + k
+                       for k, pair in enumerate(odd_pairs)}
+        self.nv = len(self.names) + len(self.ports) + len(odd_pairs)
+
+    def _rows(self):
+        """The constraint rows and their bounds ``(rows, lb, ub)``."""
+        index, pindex, lat, nv = self.index, self.pindex, self.lat, self.nv
+        rows, lb, ub = [], [], []
+        for p, edges in self.cons.items():
+            u = index[p[0]]
+            for e in edges:
+                v = index[e.dst]
+                r = np.zeros(nv)
+                r[v], r[u], r[pindex[p]] = 1, -1, -1        # t_v - t_u - l_P <= -lat_u
+                rows.append(r), lb.append(-np.inf), ub.append(-lat[p[0]])
+                r = np.zeros(nv)
+                r[u], r[v] = 1, -1                           # t_u - t_v <= -lat_u
+                rows.append(r), lb.append(-np.inf), ub.append(-lat[p[0]])
+        for (a, b), k in self.kindex.items():
             r = np.zeros(nv)
-            r[v], r[u], r[pindex[p]] = 1, -1, -1        # t_v - t_u - l_P <= -lat_u
-            rows.append(r), lb.append(-np.inf), ub.append(-lat[p[0]])
-            r = np.zeros(nv)
-            r[u], r[v] = 1, -1                           # t_u - t_v <= -lat_u
-            rows.append(r), lb.append(-np.inf), ub.append(-lat[p[0]])
-    for (a, b), k in kindex.items():
-        r = np.zeros(nv)
-        r[index[b]], r[index[a]], r[k] = 1, -1, -2      # t_b - t_a - 2 k = 1
-        rows.append(r), lb.append(1), ub.append(1)
-    depth = graph.depth(lambda node: lat[node.name])
-    lo = np.zeros(nv)
-    hi = np.full(nv, np.inf)
-    for k in kindex.values():
-        lo[k] = -np.inf
-    lo[index[graph.input_node.name]] = hi[index[graph.input_node.name]] = 0
-    from scipy.optimize import Bounds
-    # with odd pairs the minimum latency may have no schedule: the next starts are tried (one
-    # unit later per pair is always enough: delaying one CCM of a pair by one unit fixes it)
-    tries = range(depth, depth + 2 * len(odd_pairs) + 1) if min_latency else [None]
-    for t_out in tries:
-        if t_out is not None:
-            lo[index[graph.output_node.name]] = hi[index[graph.output_node.name]] = t_out
-        res = milp(c, constraints=LinearConstraint(np.array(rows), lb, ub),
-                   integrality=np.ones(nv), bounds=Bounds(lo, hi),
-                   options={"time_limit": time_limit})
-        if res.status == 0 and res.x is not None:
-            break
-    if res.status != 0 or res.x is None:
-        raise RuntimeError(f"buffer-assignment ILP failed: {res.message}")
-    x = np.round(res.x).astype(int)
-    start = {n: int(x[index[n]]) for n in names}
-    buffer, lines = {}, {}
-    for p, edges in cons.items():
-        taps = {}
-        for e in edges:
-            b = start[e.dst] - start[e.src] - lat[e.src]
-            buffer[e.consumer] = b
-            taps[e.consumer] = b
-        lines[p] = DelayLine(producer=p, length=max(taps.values()), taps=taps, weight=w[p])
-    sched = Schedule(start=start, latency=lat, buffer=buffer, lines=lines,
-                     cost=float(sum(w[p] * lines[p].length for p in ports)),
-                     initial_delay=start[graph.output_node.name], unit=unit,
-                     solver={"status": res.message, "objective": float(res.fun)})
-    sched.check(graph)
-    return sched
+            r[index[b]], r[index[a]], r[k] = 1, -1, -2      # t_b - t_a - 2 k = 1
+            rows.append(r), lb.append(1), ub.append(1)
+        return rows, lb, ub
+
+    def solve(self, min_latency, time_limit):
+        """The :func:`scipy.optimize.milp` result (``RuntimeError`` when it fails)."""
+        graph, index, nv = self.graph, self.index, self.nv
+        c = np.zeros(nv)
+        for p in self.ports:
+            c[self.pindex[p]] = self.w[p]
+        rows, lb, ub = self._rows()
+        depth = graph.depth(lambda node: self.lat[node.name])
+        lo = np.zeros(nv)
+        hi = np.full(nv, np.inf)
+        for k in self.kindex.values():
+            lo[k] = -np.inf
+        lo[index[graph.input_node.name]] = hi[index[graph.input_node.name]] = 0
+        # with odd pairs the minimum latency may have no schedule: the next starts are tried (one
+        # unit later per pair is always enough: delaying one CCM of a pair by one unit fixes it)
+        tries = range(depth, depth + 2 * len(self.kindex) + 1) if min_latency else [None]
+        for t_out in tries:
+            if t_out is not None:
+                lo[index[graph.output_node.name]] = hi[index[graph.output_node.name]] = t_out
+            res = milp(c, constraints=LinearConstraint(np.array(rows), lb, ub),
+                       integrality=np.ones(nv), bounds=Bounds(lo, hi),
+                       options={"time_limit": time_limit})
+            if res.status == 0 and res.x is not None:
+                break
+        if res.status != 0 or res.x is None:
+            raise RuntimeError(f"buffer-assignment ILP failed: {res.message}")
+        return res
+
+    def schedule(self, res):
+        """``(start, buffer, lines)`` of a solved ILP."""
+        x = np.round(res.x).astype(int)
+        start = {n: int(x[self.index[n]]) for n in self.names}
+        buffer, lines = {}, {}
+        for p, edges in self.cons.items():
+            taps = {}
+            for e in edges:
+                b = start[e.dst] - start[e.src] - self.lat[e.src]
+                buffer[e.consumer] = b
+                taps[e.consumer] = b
+            lines[p] = DelayLine(producer=p, length=max(taps.values()), taps=taps,
+                                 weight=self.w[p])
+        return start, buffer, lines

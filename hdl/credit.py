@@ -67,20 +67,23 @@ class CreditFifo(wiring.Component):
     read_groups : int
         With ``registered_read``: the memory as this many memories of adjacent bit columns, each
         written and read at copies of the pointers of its own (a wide LUT-RAM FIFO spreads over
-        many columns, and one pointer on all of them was a 6.9 ns route) and, with
+        many columns, and one pointer on all of them is a 6.9 ns route) and, with
         ``output_register``, with the output stages' control of its own; default 1.
 
-    Ports
-    -----
-    w_data, w_en : In
-        The pipeline's result and its valid bit, written into the FIFO (never refused while the
-        credits are respected).
+    Members
+    -------
+    w_data : In(width)
+        The pipeline's result (any packing of ``width`` bits, e.g. a ``data.StructLayout`` value
+        cast to bits), written into the FIFO where ``w_en`` is high.
+    w_en : In(1)
+        Write ``w_data`` this cycle; never refused while the credits are respected.
     take_in : In(1)
         A sample was accepted at the pipeline's input this cycle (``i.valid & i.ready``).
     has_credit : Out(1)
         A sample may be accepted (drive the pipeline's ``i.ready`` from it); from a register.
     o : Out(stream.Signature(width))
-        The results, in order.
+        The results in write order, ``o.payload`` of ``width`` bits; :attr:`latency` cycles
+        from a write into an empty FIFO to ``o.valid``.
     """
 
     def __init__(self, width, credits, registered_read=True, output_register=False, read_groups=1):
@@ -117,8 +120,8 @@ class CreditFifo(wiring.Component):
     def elaborate(self, platform):
         # A ring buffer without a full check: the credits guarantee it never overflows, so the
         # write enable goes straight from the pipeline's valid register to the memory (a general
-        # FIFO such as lib.fifo.SyncFIFOBuffered gates it with its level compare, which was the
-        # critical path of the ECP5 PE).  Registered read (block RAM when large), output register
+        # FIFO such as lib.fifo.SyncFIFOBuffered gates it with its level compare, a long path
+        # on ECP5).  Registered read (block RAM when large), output register
         # loaded when it is empty or being taken.
         #
         # Empty is "write pointer == read pointer": the memory never holds depth results.  (The
@@ -134,8 +137,8 @@ class CreditFifo(wiring.Component):
             wr = mem.write_port()
         rp = Signal(range(n), name="read_ptr")
         # "memory not empty" as a register: no compare of the pointers in front of the pin, the
-        # credit logic or the block RAM's clock enable (that compare made deep-FIFO PEs 162.6
-        # MHz).  It falls only when the last word is read with no write, i.e. when the read
+        # credit logic or the block RAM's clock enable (such a compare limits the clock of a PE
+        # with a deep FIFO).  It falls only when the last word is read with no write, i.e. when the read
         # pointer + 1 (a register of its own) equals the write pointer
         nonempty = Signal(name="mem_nonempty")
         rp1 = Signal(range(n), init=1 % n, name="read_ptr_plus1")
@@ -230,8 +233,8 @@ class CreditFifo(wiring.Component):
         """Read groups with the output register: each group of columns has the output stages'
         control of its own -- copies of "memory not empty", "read data valid" and "register
         valid", and its own read / move enables from them -- so that no enable fans out over the
-        whole width (one move / read enable on the 151 columns of the IK's FIFO ran 4 ns across 20
-        columns).  The copies hold the same values in every cycle; group 0's read steps the
+        whole width (one move / read enable on the 151 columns of the IK's FIFO is a 4 ns route
+        across 20 columns).  The copies hold the same values in every cycle; group 0's read steps the
         pointers and ``mem_nonempty``, ``out_reg_valid`` counts the credits."""
         groups = self.read_groups
         ne_next = Signal(name="mem_nonempty_if_read")          # the pointers' compare, once

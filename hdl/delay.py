@@ -26,8 +26,8 @@ synchronous (registered, non-transparent) read port per tap, a circular write po
 tap address ``(w + 2 - L) mod D`` (a register stepping with ``w``, not an adder); the read
 port's output register and a fabric register after it provide the last two cycles of delay,
 which is why the depth is ``L - 2``.  (The fabric register keeps the block RAM's clock-to-output
-time, 5.6 ns on ECP5 with the EBR's own output register unused, out of the consumer's path: that
-was the unrolled IK pipeline's critical path at 96.5 MHz.)  A small saturating fill counter masks
+time, 5.6 ns on ECP5 with the EBR's own output register unused, out of the consumer's path, where
+it would limit the clock of a large pipeline.)  A small saturating fill counter masks
 the valid of words read before they were ever written after a reset (block RAM is not reset).
 Taps of length 0, 1 and 2 of a memory line are a wire and one or two registers.  Registers are cheap in FPGA fabric only
 for short lines; for the long balancing buffers of a 24-bit unrolled pipeline block RAM (or
@@ -122,19 +122,19 @@ class TappedDelayLine(wiring.Component):
         Width of ``en``: copies of the one clock enable, each driving a contiguous group of the
         register stages (copy 0 also the block-RAM ports and pointers), so that each copy can be
         a flip-flop placed next to its group -- a line of a few hundred flip-flops on one enable
-        net was a long route in a large pipeline.  At most the longest tap.
+        net is a long route in a large pipeline.  At most the longest tap.
 
-    Attributes (ports)
-    ------------------
+    Members
+    -------
     i : In(shape)
-        Input data.
+        Input data ``x[n]``, in the caller's format (e.g. a signed word of a ``FixedFormat``).
     i_valid : In(1)
         Input valid (only with ``with_valid``).
     en : In(enable_copies), init all ones
         Clock enable: the line advances only on clock edges where it is high.  With several
         copies every bit must carry the same value (bit ``c`` enables the stages of group ``c``).
-    o : Out(ArrayLayout(shape, len(taps)))
-        ``o[k]`` is tap ``k``.
+    o : Out(data.ArrayLayout(shape, len(taps)))
+        ``o[k]`` is tap ``k``: ``x[n - taps[k]]``, in the format of ``i``.
     o_valid : Out(len(taps))
         Bit ``k`` is the valid of tap ``k`` (only with ``with_valid``).
 
@@ -263,9 +263,9 @@ class TappedDelayLine(wiring.Component):
                 words.append(stages[tap])
                 continue
             rd = memory.read_port()          # synchronous, non-transparent: reads the old word
-            # the tap address (w + 2 - L) mod D is a register of its own, stepping with w: a
-            # computed address (adder, wrap test) in front of a LUT-RAM read and its bank
-            # multiplexer was the critical path of the unrolled IK pipeline (67 MHz)
+            # the tap address (w + 2 - L) mod D is a register of its own, stepping with w, so
+            # that no computed address (adder, wrap test) runs in front of a LUT-RAM read and
+            # its bank multiplexer
             offset = (2 - tap) % depth
             if offset not in rptrs:
                 rptr = Signal(addr_shape, init=offset, name=f"rd{len(rptrs)}_addr")
@@ -301,9 +301,18 @@ class DelayLine(wiring.Component):
     with_valid, memory_threshold
         As for :class:`TappedDelayLine`.
 
-    Attributes (ports)
-    ------------------
-    i : In(shape); i_valid : In(1); en : In(1), init 1; o : Out(shape); o_valid : Out(1).
+    Members
+    -------
+    i : In(shape)
+        Input data ``x[n]``, in the caller's format.
+    i_valid : In(1)
+        Input valid (only with ``with_valid``).
+    en : In(1), init 1
+        Clock enable: the line advances only on clock edges where it is high.
+    o : Out(shape)
+        ``x[n - length]``, in the format of ``i``.
+    o_valid : Out(1)
+        Valid of ``o`` (only with ``with_valid``).
 
     Latency: exactly ``length`` enabled cycles.
     """

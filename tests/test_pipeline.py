@@ -15,9 +15,9 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from robocordic.hdl.fixed import FixedFormat
-from robocordic.hdl.pipeline import (CONFIG_BITS, IKPipeline, Operand, PlanNode, make_plan, node_latency,
-                          pe_config, tap_length,
-                          convert_code)
+from robocordic.hdl.pipeline import IKPipeline
+from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, convert_code, make_plan,
+                                          node_latency, pe_config, tap_length)
 from robocordic.sim.bitexact.pipeline import pipeline_model
 from robocordic.sim.testbench import run_stream
 
@@ -390,7 +390,7 @@ def test_real_pe_toy_rtl_equals_model(arch):
 # --- the PUMA IK pipeline from the task graph --------------------------------------------------
 
 def _puma_plan(arch, width=24, iterations=None, threads=1, share=1):
-    from robocordic.gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+    from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     from robocordic.hdl.cordic_config import CordicConfig
     base = CordicConfig(width=width, frac=width - 3, iterations=iterations or width,
                         architecture="serial" if arch == "serial" else "unrolled", threads=threads)
@@ -405,7 +405,7 @@ def puma():
 
 
 def _poses(puma, n, seed, nonsingular=0.1):
-    from robocordic.gen.ik_formats import sample_workspace
+    from robocordic.gen.ik_workspace import sample_workspace
     return sample_workspace(puma, n, np.random.default_rng(seed), nonsingular=nonsingular)
 
 
@@ -467,7 +467,7 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
 
 def _bound(width):
     """Documented maximum joint error (rad) of the bit-exact pipeline at ``width`` bits."""
-    from robocordic.gen.ik_formats import joint_error_bound
+    from robocordic.gen.ik_workspace import joint_error_bound
     return joint_error_bound(width)
 
 
@@ -530,7 +530,7 @@ def test_eval_ik_model_backend_cli(tmp_path, puma):
     # wrist-indicator swaps near Omega = 0 aside (see gen.commands.ik.accuracy), within the bound
     assert np.quantile(d.max(axis=-1), 0.99) < 1e-4
     # the configuration each pose was sampled in (non-singular): its joint vector, within the bound
-    from robocordic.gen.ik_formats import joint_error_bound
+    from robocordic.gen.ik_workspace import joint_error_bound
     idx = [kin.config_index(c) for c in configs]
     mine = got[np.arange(20), idx]
     sel = ~np.isnan(mine).any(axis=1)
@@ -576,20 +576,11 @@ def test_eval_ik_rtl_all_configs_one_simulation(tmp_path, puma, monkeypatch):
 
 # --- shared PEs (two CCMs on the two threads of one PE) ----------------------------------------
 
-def test_share_pes_pairs_neighbours_of_one_config():
-    from robocordic.gen.ik_formats import share_pes
-    lin, circ = "linear-config", "circular-config"
-    groups = share_pes({"a": lin, "b": lin, "c": lin, "d": circ, "e": circ},
-                       {"a": 9, "b": 0, "c": 4, "d": 1, "e": 1})
-    # by start: b (0), c (4), then a (9) alone; d, e (ties by name)
-    assert groups == {"b": "b__c", "c": "b__c", "a": "a", "d": "d__e", "e": "d__e"}
-
-
 def test_share_refusals_and_sharing_checks(capsys):
     import copy
     from robocordic.gen.cli import main
     from robocordic.hdl.cordic_config import CordicConfig
-    from robocordic.hdl.pipeline import check_share, check_sharing
+    from robocordic.hdl.pipeline_plan import check_share, check_sharing
     with pytest.raises(ValueError, match=r"share must be one of \(1, 2\)"):
         check_share(3, "serial", CordicConfig(architecture="serial", threads=2))
     with pytest.raises(ValueError, match="share=2 needs arch='serial' and PEs of at least 2 threads"):

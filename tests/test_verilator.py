@@ -171,7 +171,7 @@ def test_cordic_pe_identical(arch, function, mode, threads):
 
 
 def _ik_plan(arch, threads=1, share=1):
-    from robocordic.gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+    from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     from robocordic.hdl.cordic_config import CordicConfig
     # Narrow PEs with few iterations keep the Verilog emission and the Verilator build short (the
     # unrolled pipeline is ~25 x iterations stages); the structure (CCMs, delay lines in registers
@@ -184,9 +184,9 @@ def _ik_plan(arch, threads=1, share=1):
 
 
 def _ik_payloads(plan, n, rng):
-    from robocordic.gen.ik_formats import sample_workspace
+    from robocordic.gen.ik_workspace import sample_workspace
     from robocordic.gen.robot import load_robot
-    from robocordic.hdl.pipeline import CONFIG_BITS
+    from robocordic.hdl.pipeline_plan import CONFIG_BITS
     from robocordic.sim.bitexact.pipeline import encode_poses
     _q, poses, configs = sample_workspace(load_robot("puma560"), n, rng, nonsingular=0.05)
     inputs = encode_poses(plan, poses, configs)

@@ -1,8 +1,9 @@
 """Bit-exact model of the IK pipeline: the PE bit-exact models composed over the same plan.
 
-:func:`pipeline_model` evaluates a :class:`hdl.pipeline.PipelinePlan` on integer input codes with
-:func:`sim.bitexact.cordic.cordic_model` for every CCM, the same edge conversions
-(:func:`hdl.pipeline.convert_code`), switch operations and flag rules as the hardware, so the RTL
+:func:`pipeline_model` evaluates a :class:`hdl.pipeline_plan.PipelinePlan` on integer input codes
+with :func:`sim.bitexact.cordic.cordic_model` for every CCM, the same edge conversions
+(:func:`hdl.pipeline_plan.convert_code`), switch operations (:func:`hdl.pipeline_plan.apply_switch`)
+and flag rules as the hardware, so the RTL
 output of every valid pose equals it bit for bit (``tests/test_pipeline.py``).  Timing is not
 modelled (the model is per pose); the hardware's latency and throughput are the schedule's.
 
@@ -12,8 +13,8 @@ radians) and the integer codes of the pipeline's stream payloads.
 
 import numpy as np
 
-from robocordic.gen.graph import apply_switch
-from robocordic.hdl.pipeline import CONFIG_BITS, convert_code
+from robocordic.hdl.pipeline_plan import CONFIG_BITS, apply_switch, convert_code
+from robocordic.sim.bitexact.cordic import cordic_model
 
 __all__ = ["pipeline_model", "encode_poses", "decode_angles", "configs_to_bits"]
 
@@ -82,7 +83,7 @@ def pipeline_model(plan, inputs, *, pe_model=None):
         ``unreachable``, ``singular``, ``invalid`` (bool arrays).
     """
     if pe_model is None:
-        from robocordic.sim.bitexact.cordic import cordic_model as pe_model
+        pe_model = cordic_model
     values = {}
     n = None
     flags = {"unreachable": [], "singular": [], "invalid": []}

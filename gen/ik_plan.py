@@ -1,0 +1,281 @@
+"""The IK pipeline's plan, built from a robot: :func:`build_ik_plan`.
+
+One call takes a PUMA-geometry robot to the :class:`hdl.pipeline_plan.PipelinePlan` that the
+hardware (:class:`hdl.pipeline.IKPipeline`) and the bit-exact model
+(:func:`sim.bitexact.pipeline.pipeline_model`) share, in stages: the task graph
+(:func:`gen.puma_ik.puma_ik_graph`) as plan nodes (:func:`graph_plan_nodes`), the fixed-point
+formats from value ranges over the workspace (:mod:`gen.ik_formats`), each CCM's PE
+configuration (the hyperbolic domain extension, the iteration budget :func:`_ik_pe_budget`), the
+ILP schedule in clock cycles (:func:`gen.schedule.assign_buffers`), the PE pairs of a shared
+pipeline (:func:`share_pes`), and :func:`hdl.pipeline_plan.make_plan`.
+"""
+
+import numpy as np
+
+from robocordic.gen.ik_formats import choose_formats, input_format, port_ranges, pose_inputs_float
+from robocordic.gen.ik_workspace import sample_workspace
+from robocordic.gen.puma_ik import POSE_PORTS, puma_ik_graph
+from robocordic.gen.robot import load_robot
+from robocordic.gen.schedule import assign_buffers
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.cordic_schedule import auto_guard, auto_iterations
+from robocordic.hdl.ecp5 import MULT18_BITS
+from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_share, make_plan,
+                                          node_latency, pe_config)
+
+__all__ = ["build_ik_plan", "share_pes", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
+           "IK_ANGLE_LSB"]
+
+#: Delay lines of at least this many stages are built from block RAM (LUT RAM on ECP5 for the
+#: short ones): a 24-bit register stage costs 24 flip-flops, a RAM word almost nothing.
+DEFAULT_MEMORY_THRESHOLD = 8
+
+#: Residual-angle budget (output LSB of each CCM) of the IK's automatic iteration counts.
+IK_ANGLE_LSB = 1.0
+
+
+def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
+                  memory_threshold=DEFAULT_MEMORY_THRESHOLD, samples=4000, seed=1, margin=1.25,
+                  singular_log2=10, hyperbolic_extension=1, angle_lsb=IK_ANGLE_LSB, share=1):
+    """The one call that builds the IK pipeline's plan from a robot (cached).
+
+    The robot's task graph (:func:`gen.puma_ik.puma_ik_graph`), fixed-point formats from value
+    ranges over its workspace (:mod:`gen.ik_formats`, :func:`gen.ik_workspace.sample_workspace`),
+    each CCM's PE configuration, the ILP schedule (:func:`gen.schedule.assign_buffers`) and, with
+    ``share=2``, the PE pairs (:func:`share_pes`), resolved by :func:`hdl.pipeline_plan.make_plan`.
+    The same arguments return the same plan object.
+
+    Parameters
+    ----------
+    robot : str or gen.robot.Robot
+        Preset name or TOML path of a PUMA-geometry robot.
+    arch : str
+        ``serial`` or ``unrolled``.
+    base_config : hdl.cordic_config.CordicConfig, optional
+        PE options of every CCM (width, iterations, guard, compensation, rounding, ...); function,
+        mode, frac and architecture are set per node.  Default: 24-bit, 24 iterations.
+    memory_threshold : int or None
+        Delay lines of at least this many stages use block RAM.
+    samples, seed, margin
+        Workspace samples for the value ranges, their seed, the range margin.
+    singular_log2 : int
+        Singularity threshold ``2**-singular_log2`` of a vectoring CCM's input.
+    hyperbolic_extension : int
+        ``CordicConfig.hyperbolic_extension`` of the hyperbolic CCMs (the square roots): 1 widens
+        hyperbolic vectoring from ``|y/x| <= 3/4`` to ``0.965``, so that ``rho = hyp(r, d2)``
+        reaches down to ``r = d2 / 0.965`` (15.5 cm from the joint-1 axis instead of 20 cm) for
+        one more stage and two adders per square root.  ``None`` keeps ``base_config``'s value.
+    angle_lsb : float
+        Where ``base_config`` leaves ``guard`` / ``iterations`` automatic (``None``): each CCM
+        gets the fewest guard bits whose rounding contribution, then the fewest micro-rotations
+        whose residual-angle term, is at most this many LSB of its own output format
+        (:func:`hdl.cordic_schedule.auto_iterations`).  The pipeline's joint error is set by the
+        wrist singularity and the format changes between CCMs, not by the last LSB of a CCM, so
+        the IK uses a looser budget (:data:`IK_ANGLE_LSB`) than a stand-alone PE (1/4 LSB
+        rounding, 1/8 LSB angle).
+    share : int
+        CCMs per PE: 1 (one PE per CCM, the paper's structure) or 2 (serial pipelines of two-thread
+        PEs only: two CCMs of the same configuration on the two threads of one PE, the period
+        doubled -- :func:`share_pes` pairs them, the schedule gives each pair starts of opposite
+        parity).
+
+    Returns
+    -------
+    hdl.pipeline_plan.PipelinePlan
+        What :class:`hdl.pipeline.IKPipeline` builds and
+        :func:`sim.bitexact.pipeline.pipeline_model` evaluates: nodes with their PE configurations
+        and formats, start times, buffers, period and latency in clock cycles.
+    """
+    check_share(share, arch, base_config)
+    # a Robot (eq=False) hashes by identity; the key keeps it alive, so its id is never reused
+    key = (robot, arch, base_config, memory_threshold, samples, seed, margin, singular_log2,
+           hyperbolic_extension, angle_lsb, share)
+    if key not in _PLAN_CACHE:
+        _PLAN_CACHE[key] = _build_ik_plan(robot, arch, base_config, memory_threshold, samples,
+                                          seed, margin, singular_log2, hyperbolic_extension,
+                                          angle_lsb, share)
+    return _PLAN_CACHE[key]
+
+
+_PLAN_CACHE = {}
+
+
+def share_pes(configs, start):
+    """PE groups of CCMs that share a two-thread PE: ``{ccm: PE name}``.
+
+    ``configs`` maps every CCM to its resolved :class:`~hdl.cordic_config.CordicConfig`, ``start``
+    to its start in an unshared schedule.  CCMs of one configuration are paired in the order of
+    their starts (neighbours in time: the fewest buffer cycles to give a pair opposite
+    parities); an odd one out keeps a PE of its own (one thread idle).  The PE of a pair is
+    named ``first__second``.
+    """
+    by_config = {}
+    for name, cfg in configs.items():
+        by_config.setdefault(cfg, []).append(name)
+    groups = {}
+    for names in by_config.values():
+        names = sorted(names, key=lambda n: (start[n], n))
+        for k in range(0, len(names), 2):
+            members = names[k:k + 2]
+            for n in members:
+                groups[n] = "__".join(members)
+    return groups
+
+
+def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, margin,
+                   singular_log2, hyperbolic_extension, angle_lsb, share):
+    if isinstance(robot, str):
+        robot = load_robot(robot)
+    if base_config is None:
+        base_config = CordicConfig()
+    graph = puma_ik_graph(robot)
+    nodes, edge_of, output_names = graph_plan_nodes(graph)
+    formats = _workspace_formats(robot, nodes, base_config.width, samples, seed, margin)
+    overrides = _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension, angle_lsb)
+    # the PEs make_plan resolves (the same call), for the schedule's latencies and the sharing
+    configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
+                               overrides.get(name))
+               for name, node in nodes.items() if node.kind == "ccm"}
+    start, buffer, groups = _schedule(graph, nodes, edge_of, configs, arch, base_config.width,
+                                      share)
+    fmt_in = input_format(base_config.width)
+    used_fields = [p for p in nodes[graph.input_node.name].outputs if p in POSE_PORTS]
+    return make_plan(nodes, arch=arch, base_config=base_config, start=start, buffer=buffer,
+                     formats=formats, input_formats={f: fmt_in for f in used_fields},
+                     output_names=output_names, memory_threshold=memory_threshold,
+                     singular_log2=singular_log2, depth=graph.depth(), pe_overrides=overrides,
+                     pe_groups=groups)
+
+
+def _workspace_formats(robot, nodes, width, samples, seed, margin):
+    """Formats of every CCM and switch from value ranges over ``samples`` workspace poses
+    (near-singular poses included: they bound the ranges too)."""
+    rng = np.random.default_rng(seed)
+    _q, T, configs = sample_workspace(robot, samples, rng)
+    ranges = port_ranges(nodes, pose_inputs_float(T, configs))
+    return choose_formats(ranges, width, margin)
+
+
+def _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension, angle_lsb):
+    """Per-CCM :class:`~hdl.cordic_config.CordicConfig` fields beyond ``base_config``: the
+    hyperbolic CCMs' domain extension and, where ``base_config`` leaves them automatic, each CCM's
+    guard bits and micro-rotations (:func:`_ik_pe_budget`)."""
+    overrides = {}
+    if hyperbolic_extension is not None:
+        overrides = {name: {"hyperbolic_extension": hyperbolic_extension}
+                     for name, node in nodes.items()
+                     if node.kind == "ccm" and node.op[0] == "hyperbolic"}
+    if base_config.iterations is None or base_config.guard is None:
+        for name, node in nodes.items():
+            if node.kind == "ccm":
+                own = overrides.setdefault(name, {})
+                own.update(_ik_pe_budget(pe_config(base_config, node.op, formats[name][1].frac,
+                                                   arch, own), angle_lsb))
+    return overrides
+
+
+def _schedule(graph, nodes, edge_of, configs, arch, width, share):
+    """Start times and buffers (clock cycles) of minimum buffer register bits and, with
+    ``share > 1``, the PE groups (:func:`share_pes`) whose pairs start in cycles of opposite
+    parity.  Returns ``(start, buffer, groups)``; ``groups`` is None without sharing."""
+    latency = {name: node_latency(node.kind, configs.get(name), arch=arch)
+               for name, node in nodes.items()}
+    # every real-valued operand is one PE word, a config bit 1 bit
+    input_name = graph.input_node.name
+    weight = {p: (1 if p[1] in CONFIG_BITS and p[0] == input_name else width)
+              for p in graph.consumers()}
+    schedule = assign_buffers(graph, latency, weight=weight)
+    groups = None
+    if share > 1:
+        groups = share_pes(configs, schedule.start)
+        pairs = {}
+        for name, group in groups.items():
+            pairs.setdefault(group, []).append(name)
+        schedule = assign_buffers(graph, latency, weight=weight,
+                                  odd_pairs=[tuple(m) for m in pairs.values() if len(m) == 2])
+    start = dict(schedule.start)
+    buffer = {key: int(schedule.buffer[key]) for key in edge_of}
+    out_name = graph.output_node.name
+    for b in CONFIG_BITS:                  # the configuration echo (input start 0, latency 0)
+        buffer[(out_name, b)] = start[out_name] - start[input_name]
+    return start, buffer, groups
+
+
+def _ik_pe_budget(cfg, lsb):
+    """``iterations`` / ``guard`` for an IK CCM whose config leaves them automatic: the fewest
+    guard bits whose rounding contribution is at most ``lsb`` output LSB, then the fewest
+    micro-rotations whose residual-angle term is at most ``lsb`` (a stand-alone PE uses 1/4 and
+    1/8 LSB)."""
+    out = {}
+    auto_g, auto_n = cfg.guard is None, cfg.iterations is None
+    if auto_g:
+        out["guard"] = auto_guard(cfg.replace(iterations=cfg.n_iterations), lsb)
+        cfg = cfg.replace(guard=out["guard"])
+    if auto_n:
+        out["iterations"] = _dsp18_iterations(cfg, auto_iterations(cfg, lsb))
+        # the rounding contribution depends on the op list (the iteration count, the
+        # compensation factors chosen for its gain): settle the guard on the final count
+        for _ in range(3):
+            if not auto_g:
+                break
+            g = auto_guard(cfg.replace(guard=None, iterations=out["iterations"]), lsb)
+            if g == out["guard"]:
+                break
+            out["guard"] = g
+            cfg = cfg.replace(guard=g)
+            out["iterations"] = _dsp18_iterations(cfg, auto_iterations(cfg, lsb))
+    return out
+
+
+def _dsp18_iterations(cfg, n, extra=3):
+    """The fewest micro-rotations ``>= n`` (at most ``n + extra``) whose residual-angle correction
+    multiplies operands of at most :data:`hdl.ecp5.MULT18_BITS` bits (``n`` when none does, the CCM
+    has no correction, or its PE is serial: its multiplier is a radix-4 Booth loop): one more
+    micro-rotation halves the residual angle, which takes a bit off both operands.  A wider
+    product is no single DSP multiplier: Yosys splits it over DSPs and fabric adders,
+    unregistered, which for the IK's circular CCMs (Q3.21, guard 5: 19 x 19-bit products at 13
+    micro-rotations) costs more cells and under half the clock of 14 micro-rotations
+    (``robocordic synth cordic --frac 21 --guard 5 --iterations 13|14 --flow-control none --io
+    shell``)."""
+    if cfg.architecture != "unrolled":
+        return n
+    for k in range(n, n + extra + 1):
+        try:
+            sched = cfg.replace(iterations=k).schedule
+        except ValueError:           # beyond the configuration's iteration range
+            break
+        bits = sched.correction_operand_bits
+        if bits is None:
+            return n
+        if max(bits) <= MULT18_BITS:
+            return k
+    return n
+
+
+def graph_plan_nodes(graph):
+    """Translate a :class:`gen.graph.TaskGraph` into :class:`hdl.pipeline_plan.PlanNode` objects.
+
+    Returns ``(nodes, edges, output_names)``: nodes in the graph's (topological) order,
+    ``{(consumer, port): Edge}``, and the output node's operand names (``theta1`` ...).
+    """
+    nodes = {}
+    for name, node in graph.nodes.items():
+        operands = {}
+        for port, op in node.operands.items():
+            if op.is_const:
+                new = Operand(port=port)
+                object.__setattr__(new, "const_value", float(op.const_value))
+            else:
+                new = Operand(port=port, source=tuple(op.source))
+            operands[port] = new
+        nodes[name] = PlanNode(name=name, kind=node.kind, op=node.op, operands=operands,
+                               outputs={p: None for p in node.outputs}, doc=node.doc,
+                               angle_used=node.angle_used, flags=dict(node.flags))
+    edges = {e.consumer: e for e in graph.edges}
+    output_names = tuple(graph.output_node.operands)
+    # the configuration is echoed with the angles: wires from the input to the output node
+    # (not in the task graph; their delay is the output's start)
+    out, inp = graph.output_node.name, graph.input_node.name
+    for b in CONFIG_BITS:
+        nodes[out].operands[b] = Operand(port=b, source=(inp, b))
+    return nodes, edges, output_names

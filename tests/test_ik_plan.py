@@ -1,0 +1,52 @@
+"""The IK plan builder (gen.ik_plan): PE budgets, DSP-sized corrections, PE sharing."""
+
+from robocordic.gen.ik_plan import IK_ANGLE_LSB, build_ik_plan, share_pes
+from robocordic.hdl.cordic_bound import bound_components, rounding_contribution
+from robocordic.hdl.cordic_config import CordicConfig
+
+
+def test_ik_pe_budget_automatic_and_explicit():
+    """Automatic guard / iterations of the IK's CCMs follow the 1-LSB budget (the smallest values
+    meeting it, checked against the bound one step below); explicit values are kept."""
+    plan = build_ik_plan("puma560", arch="serial", base_config=CordicConfig(width=24))
+    for node in plan.ccms:
+        cfg = node.config
+        fm = [(f, m) for f in cfg.functions for m in cfg.modes]
+        assert rounding_contribution(cfg.schedule) <= IK_ANGLE_LSB
+        if cfg.guard > 2:
+            assert rounding_contribution(cfg.replace(guard=cfg.guard - 1).schedule) > IK_ANGLE_LSB
+        angle = lambda n: max(bound_components(cfg.replace(iterations=n, compensation="none").schedule,
+                                               f, m)["angle"] for f, m in fm)
+        assert angle(cfg.iterations) <= IK_ANGLE_LSB < angle(cfg.iterations - 1)
+    fixed = build_ik_plan("puma560", arch="serial",
+                          base_config=CordicConfig(width=24, iterations=24, guard=6))
+    assert {(n.config.iterations, n.config.guard) for n in fixed.ccms
+            if n.config.function != "hyperbolic"} == {(24, 6)}
+
+
+def test_unrolled_ccm_corrections_fit_one_dsp_multiplier():
+    """Every residual-angle correction of the unrolled pipeline multiplies operands of at most 18
+    bits (one MULT18X18D each, with its own registers); the IK's 1-LSB budget alone would give the
+    circular and linear rotation CCMs 19-bit operands at 13 micro-rotations."""
+    plan = build_ik_plan(arch="unrolled")
+    corrected = 0
+    for node in plan.ccms:
+        sched = node.config.schedule
+        for op in sched.ops:
+            if op.kind == "corr" and op.part == "mul":
+                corrected += 1
+                assert op.zbits <= 18 and sched.xw - op.t <= 18, node.name
+                # one micro-rotation fewer would not fit (the rule takes the fewest)
+                fewer = node.config.replace(iterations=node.config.n_iterations - 1).schedule
+                mul = next(o for o in fewer.ops if o.kind == "corr" and o.part == "mul")
+                assert mul.zbits > 18 or fewer.xw - mul.t > 18 or \
+                    node.config.n_iterations - 1 < 13, node.name
+    assert corrected >= 10
+
+
+def test_share_pes_pairs_neighbours_of_one_config():
+    lin, circ = "linear-config", "circular-config"
+    groups = share_pes({"a": lin, "b": lin, "c": lin, "d": circ, "e": circ},
+                       {"a": 9, "b": 0, "c": 4, "d": 1, "e": 1})
+    # by start: b (0), c (4), then a (9) alone; d, e (ties by name)
+    assert groups == {"b": "b__c", "c": "b__c", "a": "a", "d": "d__e", "e": "d__e"}
