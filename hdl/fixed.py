@@ -9,6 +9,7 @@ converts real-valued files with it, so a format is defined once.
 from dataclasses import dataclass
 
 import numpy as np
+from amaranth.hdl import signed
 
 __all__ = ["FixedFormat", "wrap", "fits"]
 
@@ -91,7 +92,6 @@ class FixedFormat:
     @property
     def shape(self):
         """The Amaranth shape of a signal in this format."""
-        from amaranth.hdl import signed
         return signed(self.width)
 
     # Conversions ---------------------------------------------------------------------------------
