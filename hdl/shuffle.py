@@ -172,6 +172,13 @@ class InverseShuffle(wiring.Component):
         ``P``, a power of two.
     shape : amaranth shape
         Of one lane's value.
+
+    Members
+    -------
+    i : In(ArrayLayout(shape, P))
+        Lane values.
+    o : Out(ArrayLayout(shape, P))
+        ``o[rotr(k)] = i[k]``.
     """
 
     def __init__(self, lanes, shape):
@@ -190,14 +197,27 @@ class InverseShuffle(wiring.Component):
 class ShuffleNetwork(wiring.Component):
     """``log2 P`` inverse-shuffle passes with a column of 2x2 switches after each (combinational).
 
-    Ports
-    -----
+    Destination lane ``d`` receives the value of lane ``sources[d]`` for the switch settings
+    :func:`route` computes from ``sources`` (packed by :meth:`select_word`); a pattern that two
+    sources would need one wire for has no settings (:class:`RouteError`).  The values pass
+    unchanged: the network is format-agnostic (the SIMD array routes ``W``-bit register codes).
+
+    Parameters
+    ----------
+    lanes : int
+        ``P``, a power of two (1..1024); ``P = 1`` has no passes (``o = i``).
+    shape : amaranth shape
+        Of one lane's value.
+
+    Members
+    -------
     i : In(ArrayLayout(shape, P))
         Lane values.
-    select : In(unsigned(log2(P) * P))
-        Bit ``s * P + pos`` is ``selects[s][pos]`` of :func:`route`.
+    select : In(unsigned(max(1, log2(P) * P)))
+        Switch settings: bit ``s * P + pos`` is ``selects[s][pos]`` of :func:`route` (after pass
+        ``s``, output ``pos`` takes the odd input of its pair when set).
     o : Out(ArrayLayout(shape, P))
-        Routed values.
+        Routed values: ``o[d] = i[sources[d]]``.
     """
 
     def __init__(self, lanes, shape):

@@ -20,7 +20,7 @@ no write of the program precedes gives 0, as in :func:`sim.bitexact.simd.run` (w
 sample from zeroed working registers).
 
 Constants (a per-PE ROM), input registers (rewritten by the input stream while a program runs: a third
-writer) and output registers (read by the output latch: a sixth reader) stay as before: constants are
+writer) and output registers (read by the output latch: a sixth reader) are not banked: constants are
 wires, the other two are flip-flops.  Together they are the *direct* part of the file, indexed by
 ``direct_index``.
 

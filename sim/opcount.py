@@ -29,6 +29,7 @@ import numpy as np
 
 from robocordic.sim.golden import vec3
 from robocordic.sim.golden.dynamics import ne_base_scalars, RECURRENCES
+from robocordic.sim.golden.recurrence import pfp_paper_time, pfp_trace
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
 __all__ = ["Sym", "Counter", "OpCount", "count_ne_base", "count_rne_link", "paper_figures", "summary"]
@@ -282,7 +283,6 @@ def paper_figures(n, p=None):
 
 def summary(robot, external=True, pfp_processors=None, generic=False, moment_form="reuse"):
     """All algorithms on one robot: the dict the ``opcount`` command prints and writes as JSON."""
-    from robocordic.sim.golden.recurrence import pfp_paper_time, pfp_trace
     n = robot.n
     link = count_rne_link(robot, external, generic=generic, moment_form=moment_form)
     base = count_ne_base(robot, "serial", external=external, generic=generic)

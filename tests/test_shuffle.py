@@ -29,8 +29,8 @@ def test_inverse_is_inverse_and_order(lanes):
         for _ in range(m):
             j = inverse_shuffle(j, lanes)
         assert j == i                       # m passes are the identity
-        # Stone's definition: lane i -> 2 i mod (P - 1), the last lane fixed (the conditional
-        # used to sit outside the assert, so the last lane was never checked)
+        # Stone's definition: lane i -> 2 i mod (P - 1), the last lane fixed (checked inside the
+        # assert, for every lane including the last)
         assert perfect_shuffle(i, lanes) == ((2 * i) % (lanes - 1) if i != lanes - 1 else lanes - 1)
 
 
