@@ -38,17 +38,19 @@ def _check_choice(name, value, choices):
 
 @dataclass(frozen=True)
 class CordicConfig:
-    """Parameters of one CORDIC PE.
+    """Parameters of one CORDIC PE (frozen, validated on construction: a field outside its range
+    raises ``ValueError``).
 
     Parameters
     ----------
     width : int
-        Bits of the x, y, z ports, two's complement, 8..40.
+        Bits of the x, y, z ports, two's complement, 8..40 (default 24).
     frac : int
-        Fraction bits of x, y and z, 1..``width - 3`` (at least 3 integer bits so that +-pi fits z).
-        Angles are in radians.
+        Fraction bits of x, y and z, 1..``width - 3`` (at least 3 integer bits so that +-pi fits z;
+        default 20: the ports are Q4.20).  Angles are in radians, ``z = round(angle * 2**frac)``.
     iterations : int or None
-        Number of distinct shift amounts of the micro-rotations, 4..``frac + guard + 8``.
+        Number of distinct shift amounts of the micro-rotations, 4..``frac + guard + 8`` (with
+        ``guard=None`` the limit takes guard = 16).
         Circular and linear use shifts 0..iterations-1, hyperbolic 1..iterations plus the repeated
         iterations 4, 13, 40, ... (so hyperbolic has a few more micro-rotations).  ``None``
         (default) picks the smallest count whose residual-angle contribution to the error bound
@@ -57,7 +59,7 @@ class CordicConfig:
         ``frac / 2 + 4`` in rotation with it (the residual is rotated away to first order, so
         what remains is its square) -- 24, 27 and 14 for the default 24-bit Q4.20 format.
     guard : int or None
-        Extra fraction bits of the internal x/y datapath, 1..16; ``None`` picks the smallest value
+        Extra fraction bits of the internal x/y datapath, 1..16; ``None`` (default) picks the smallest value
         whose rounding contribution to the error bound is at most 1/4 LSB.
     function : str
         ``"circular"`` (m = 1), ``"linear"`` (m = 0), ``"hyperbolic"`` (m = -1) fixed at elaboration,
@@ -69,7 +71,8 @@ class CordicConfig:
         ``"unrolled"`` (one pipeline stage per ``stages_per_register`` micro-rotations, one sample
         per cycle) or ``"serial"`` (word-serial: one shift-add datapath, one micro-rotation per cycle).
     stages_per_register : int
-        Unrolled only: micro-rotations (or compensation steps) per register stage, 1..8.
+        Unrolled only: micro-rotations (or compensation steps) per register stage, 1..8
+        (default 1).
     compensation : str
         ``"none"`` (x, y leave scaled by the gain :meth:`gain`), ``"multiply"`` (constant multiply by
         1/K after the iterations) or ``"interleaved"`` (the paper's normalisation factors

@@ -140,8 +140,7 @@ def test_two_thread_pe_matches_model(kw, sub_in_adder):
     one = cfg.replace(threads=1)
     x, y, z, sel, inputs = _stimulus(cfg, 12, seed=11)
     for probs in ((1.0, 1.0), (0.7, 0.4)):
-        pe = CordicPE(cfg)
-        pe.serial_sub_in_adder = sub_in_adder
+        pe = CordicPE(cfg, sub_in_adder=sub_in_adder)
         run = run_stream(pe, inputs, in_valid_prob=probs[0], out_ready_prob=probs[1], seed=4)
         _assert_matches_model(cfg, run, x, y, z, sel, inputs, (kw, probs))
         assert min(run.latencies) == cfg.latency == 2 * one.latency
@@ -186,8 +185,7 @@ def test_direction_in_adder_structure_matches_model(kw):
     """The ECP5 structure (direction applied in the adder, no pre-shift of the shift operand),
     simulated with the behavioural add/sub: the same values and cycles as the model / schedule."""
     cfg = CordicConfig(architecture="serial", **kw)
-    pe = CordicPE(cfg)
-    pe.serial_sub_in_adder = True
+    pe = CordicPE(cfg, sub_in_adder=True)
     x, y, z, sel, inputs = _stimulus(cfg, 12, seed=3)
     run = run_stream(pe, inputs, in_valid_prob=0.8, out_ready_prob=0.7, seed=2)
     _assert_matches_model(cfg, run, x, y, z, sel, inputs, kw)
@@ -216,8 +214,7 @@ def test_fold_at_the_half_pi_boundaries_matches_model(sub_in_adder):
     sign), where the model compares z > pi/2 and z < -pi/2: every input code within 4 LSB of
     +-pi/2 and +-pi (rotation, runtime mode so that vectoring samples pass the same fold)."""
     cfg = CordicConfig(width=12, frac=8, iterations=10, architecture="serial", mode="runtime")
-    pe = CordicPE(cfg)
-    pe.serial_sub_in_adder = sub_in_adder
+    pe = CordicPE(cfg, sub_in_adder=sub_in_adder)
     half = round(np.pi / 2 * 2 ** cfg.frac)
     full = round(np.pi * 2 ** cfg.frac)
     zs = np.array([c + d for c in (half, -half, full, -full) for d in range(-4, 5)])

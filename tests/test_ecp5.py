@@ -369,7 +369,7 @@ def test_register_copies_rejects_bad_count():
          correction=False, flow_control="stall"),
     dict(width=10, frac=6, function="runtime", mode="rotation", flow_control="stall"),
     # serial PEs: CCU2C adders, with the cell instances (mux4 shifter levels, register_copies
-    # selects: CordicPE.SERIAL_CELL_INSTANCES) and without (the default)
+    # selects: CordicPE(cell_instances=True)) and without (the default)
     dict(width=10, frac=6, architecture="serial", flow_control="stall", instances=True),
     dict(width=10, frac=7, architecture="serial", function="hyperbolic", mode="vectoring",
          hyperbolic_extension=1, flow_control="stall"),        # + the negative-index chain
@@ -380,12 +380,9 @@ def test_pe_equals_behavioural(kwargs):
     cfg = CordicConfig(**kwargs)
 
     def make():
-        pe = CordicPE(cfg)
         # a serial PE's behavioural netlist with the ECP5 structure (direction inside the adder),
         # so that equiv_make pairs its registers by name
-        pe.serial_sub_in_adder = True
-        pe.serial_cell_instances = instances
-        return pe
+        return CordicPE(cfg, sub_in_adder=True, cell_instances=instances)
     gold, gate = _pair(make)
     assert "CCU2C" in gate
     _prove_equal(gold, gate, sequential=True, models=("ccu2c", "mult"))
