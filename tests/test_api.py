@@ -54,6 +54,10 @@ def test_readme_snippet_builds_emits_and_simulates(tmp_path):
     bound = error_bound(config, "circular", "vectoring") * lsb
     assert abs(magnitude - math.hypot(3, 4)) <= bound
     assert abs(angle - math.atan2(4, 3)) <= bound
+    # what the README says the snippet prints, and the bound it quotes, are today's
+    after = README.read_text().split("## Use it in your design", 1)[1]
+    assert f"It prints `{run.stdout.strip()}`" in after
+    assert f"({error_bound(config, 'circular', 'vectoring'):.2f} LSB of" in after
     verilog = (tmp_path / "polar.v").read_text()
     assert re.search(r"^module polar\(", verilog, re.M)
     for port in ("i__payload", "i__valid", "i__ready", "o__payload", "o__valid", "o__ready"):
