@@ -16,8 +16,7 @@ from amaranth.lib.wiring import In, Out
 
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.pipeline import IKPipeline
-from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, convert_code, make_plan,
-                                          node_latency, pe_config, tap_length)
+from robocordic.hdl.pipeline_plan import CONFIG_BITS, Operand, PlanNode, make_plan, node_latency, pe_config
 from robocordic.sim.bitexact.pipeline import pipeline_model
 from robocordic.sim.testbench import run_stream
 
@@ -201,22 +200,6 @@ def check_equal(plan, run, expected):
 
 
 # --- tests of the generator with the stand-in PE ----------------------------------------------
-
-def test_tap_length():
-    assert [tap_length(b, 1) for b in range(5)] == [0, 1, 2, 3, 4]
-    assert [tap_length(b, 4) for b in range(10)] == [0, 1, 1, 1, 1, 2, 2, 2, 2, 3]
-    with pytest.raises(ValueError):
-        tap_length(-1, 1)
-
-
-def test_convert_code():
-    a, b = FixedFormat(12, 8), FixedFormat(12, 6)
-    code, ovf = convert_code(np.array([5, 6, 7, -5, -6, 2047]), a, b)
-    # right shift by 2, round to nearest (ties up)
-    assert code.tolist() == [1, 2, 2, -1, -1, 512] and not ovf.any()
-    code, ovf = convert_code(np.array([3, 600, -512, -513]), b, a)
-    assert code.tolist()[:3] == [12, a.wrap(2400), -2048] and ovf.tolist() == [False, True, False, True]
-
 
 @pytest.mark.parametrize("arch", ["unrolled", "serial"])
 def test_toy_rtl_equals_model(arch):
@@ -475,7 +458,7 @@ def _bound(width):
 def test_puma_model_vs_golden(width, puma):
     """Bit-exact model vs the float golden IK on random reachable non-singular poses, all 16
     indicator encodings (8 configurations): joint and FK position errors within the bound."""
-    from robocordic.gen.commands.ik import accuracy
+    from robocordic.gen.ik_eval import accuracy
     plan = _puma_plan("unrolled", width)
     q, T, configs = _poses(puma, 3000, seed=3)
     assert len({tuple(c) for c in configs.tolist()}) == 16
@@ -527,7 +510,7 @@ def test_eval_ik_model_backend_cli(tmp_path, puma):
     ok = ~np.isnan(got).any(axis=-1)
     assert ok.mean() > 0.8                             # the rest: outside a PE's domain (flagged)
     d = np.abs(kin.wrap_angle(got - ref))[ok]
-    # wrist-indicator swaps near Omega = 0 aside (see gen.commands.ik.accuracy), within the bound
+    # wrist-indicator swaps near Omega = 0 aside (see gen.ik_eval.accuracy), within the bound
     assert np.quantile(d.max(axis=-1), 0.99) < 1e-4
     # the configuration each pose was sampled in (non-singular): its joint vector, within the bound
     from robocordic.gen.ik_workspace import joint_error_bound
@@ -543,7 +526,7 @@ def test_eval_ik_rtl_all_configs_one_simulation(tmp_path, puma, monkeypatch):
     (one build, one VCD): the RTL runner is called once with N x 8 samples, and the answers
     equal the bit-exact model's (here the runner is replaced by the model, which
     test_puma_rtl_equals_model ties to the RTL)."""
-    import robocordic.gen.commands.ik as ik
+    import robocordic.gen.ik_eval as ik
     from robocordic.gen.cli import main
     from robocordic.sim.bitexact.pipeline import pipeline_model
     calls = []
