@@ -11,6 +11,9 @@ line prints it and exits with status 2).
 import argparse
 import dataclasses
 
+import robocordic.hdl.cordic_config as cc
+from robocordic.hdl.cordic_config import CordicConfig
+
 __all__ = ["OPTIONS", "add_cordic_options", "config_from_args", "config_summary"]
 
 
@@ -60,20 +63,14 @@ _METAVARS = {"width": "BITS", "frac": "BITS", "guard": "auto|BITS", "stages-per-
              "hyperbolic-extension": "0|1"}
 
 
-def _config_class():
-    from robocordic.hdl.cordic_config import CordicConfig
-    return CordicConfig
-
-
 def _choices():
-    import robocordic.hdl.cordic_config as cc
     return {"function": cc.FUNCTIONS + ("runtime",), "mode": cc.MODES + ("runtime",),
             "architecture": cc.ARCHITECTURES, "compensation": cc.COMPENSATIONS,
             "rounding": cc.ROUNDINGS, "flow_control": cc.FLOW_CONTROLS}
 
 
 def _defaults():
-    return {f.name: f.default for f in dataclasses.fields(_config_class())
+    return {f.name: f.default for f in dataclasses.fields(CordicConfig)
             if f.default is not dataclasses.MISSING}
 
 
@@ -137,7 +134,7 @@ def config_from_args(args, **overrides):
     ``overrides`` (by field name, e.g. ``function="circular"``).  Invalid values raise the config's
     ``ValueError`` naming the field and its range.
     """
-    cls = _config_class()
+    cls = CordicConfig
     kwargs = {}
     for _option, (field, _type, _choices, _help) in OPTIONS.items():
         dest = f"cordic_{field}"

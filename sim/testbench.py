@@ -2,97 +2,24 @@
 
 The Python simulator's per-cycle overhead dominates small designs, so one simulation should carry many
 samples.  :func:`run_stream` pushes a list of payloads into a component's input stream and collects its
-output stream under a (seeded, reproducible) random valid/ready pattern, optionally writing a VCD and a
-GTKWave save file, and records the per-cycle activity so that other simulators (Verilator) can be
-driven with exactly the same stimulus and compared cycle for cycle.
+output stream under a (seeded, reproducible) random valid/ready pattern (:func:`sim.stream_run.stream_coins`),
+optionally writing a VCD and a GTKWave save file, and records the per-cycle activity so that other
+simulators (Verilator) can be driven with exactly the same stimulus and compared cycle for cycle.
+:func:`simulate_stream` runs the same stimulus on the chosen simulator (Amaranth or Verilator).
 """
 
 import time
-from dataclasses import dataclass, field
-from enum import Enum
 
-import numpy as np
-from amaranth.hdl import Const, Shape, Value
-from amaranth.lib import data
+from amaranth.hdl import Const
 from amaranth.sim import Simulator
 
-__all__ = ["StreamRun", "CycleRecord", "run_stream", "simulate_stream", "SIMULATORS", "stream_coins", "design_timing", "payload_to_python", "flatten_payload"]
+from robocordic.sim.stream_run import (CycleRecord, StreamRun, design_timing, flatten_payload,
+                                       payload_shape, payload_to_python, raw_payload, stream_coins)
+from robocordic.sim.verilator import run_verilator
+from robocordic.sim.waveforms import write_waveforms
 
-
-@dataclass(frozen=True)
-class CycleRecord:
-    """What the testbench drove and saw in one clock cycle (sampled just before the active edge).
-
-    ``in_payload`` is the raw integer bit pattern driven on the input payload (``None`` when the
-    stream carries no payload); ``out_payload`` the raw bit pattern seen on the output payload.
-    """
-
-    cycle: int
-    in_valid: int
-    in_payload: int
-    in_ready: int
-    out_valid: int
-    out_ready: int
-    out_payload: int
-
-
-@dataclass
-class StreamRun:
-    """The result of :func:`run_stream`.
-
-    Attributes
-    ----------
-    outputs : list of dict
-        Output payloads in arrival order, each a dict of Python ints (signed where the field is
-        signed; nested layouts give nested dicts; enums give their integer value).  A payload
-        that is a plain shape (not a layout) gives ``{"payload": int}``.
-    in_cycles, out_cycles : list of int
-        Cycle number of each input and each output handshake.
-    cycles : int
-        Cycles simulated.
-    seconds : float
-        Wall-clock time of the simulation.
-    trace : list of CycleRecord
-        Per-cycle record (only with ``record=True``).
-    """
-
-    outputs: list
-    in_cycles: list
-    out_cycles: list
-    cycles: int
-    seconds: float
-    trace: list = field(default_factory=list)
-
-    @property
-    def cycles_per_s(self):
-        return self.cycles / self.seconds if self.seconds > 0 else float("inf")
-
-    @property
-    def latencies(self):
-        """Input-to-output handshake distance in cycles, sample by sample (in order)."""
-        return [o - i for i, o in zip(self.in_cycles, self.out_cycles)]
-
-    def column(self, name):
-        """One output field as a numpy int64 array (``name`` may be dotted for nested fields)."""
-        values = []
-        for out in self.outputs:
-            value = out
-            for part in name.split("."):
-                value = value[part]
-            values.append(value)
-        return np.asarray(values, dtype=np.int64)
-
-
-def payload_to_python(value):
-    """Convert what ``ctx.get`` returns for a payload into plain Python (dicts of ints)."""
-    if isinstance(value, data.Const):
-        layout = value.shape()
-        if isinstance(layout, data.ArrayLayout):
-            return [payload_to_python(value[i]) for i in range(layout.length)]
-        return {name: payload_to_python(value[name]) for name, _ in layout}
-    if isinstance(value, Enum):
-        return value.value
-    return int(value)
+__all__ = ["StreamRun", "CycleRecord", "run_stream", "simulate_stream", "SIMULATORS", "stream_coins",
+           "design_timing", "payload_to_python", "flatten_payload"]
 
 
 def _set_payload(ctx, payload_signal, value):
@@ -105,55 +32,6 @@ def _set_payload(ctx, payload_signal, value):
             _set_payload(ctx, payload_signal[index], element)
     else:
         ctx.set(payload_signal, value)
-
-
-def flatten_payload(shape, value):
-    """The raw bit pattern (a non-negative int) of a payload for a layout or a plain shape."""
-    if isinstance(shape, data.Layout):
-        if isinstance(value, int):
-            return value & ((1 << shape.size) - 1)
-        return shape.const(value).as_bits()
-    width = Shape.cast(shape).width
-    return int(value.value if isinstance(value, Enum) else value) & ((1 << width) - 1)
-
-
-def stream_coins(n_in, n_out, in_valid_prob=1.0, out_ready_prob=1.0, seed=0, max_cycles=None,
-                 latency=0, period=1):
-    """The per-cycle input-valid and output-ready coins of :func:`run_stream`.
-
-    The stimulus is a pure function of these arguments, so another simulator (Verilator, see
-    :mod:`sim.verilator`) driven with the same coins sees exactly the same cycles.  Returns
-    ``(valid_coin, ready_coin, max_cycles)``: two boolean arrays of ``max_cycles`` entries.  The
-    default ``max_cycles`` is ``10,000 + 8 s (n_in period + n_out + latency + 64)`` with the slack
-    ``s = 1 / min(in_valid_prob, out_ready_prob)``: generous for a design that accepts a sample
-    every ``period`` cycles and answers ``latency`` cycles later (both in clock cycles; see
-    :func:`design_timing`).
-    """
-    latency, period = int(latency), int(period)
-    if latency < 0 or period < 1:
-        raise ValueError(f"latency must be >= 0 and period >= 1 cycles, not {latency!r}, {period!r}")
-    if not 0 < in_valid_prob <= 1:
-        raise ValueError(f"in_valid_prob must be in (0, 1], not {in_valid_prob!r}")
-    if not 0 < out_ready_prob <= 1:
-        raise ValueError(f"out_ready_prob must be in (0, 1], not {out_ready_prob!r}")
-    if max_cycles is None:
-        slack = 1.0 / min(in_valid_prob, out_ready_prob)
-        max_cycles = int(10_000 + 8 * slack * (n_in * period + n_out + latency + 64))
-    rng = np.random.default_rng(seed)
-    valid_coin = rng.random(max_cycles) < in_valid_prob
-    ready_coin = rng.random(max_cycles) < out_ready_prob
-    return valid_coin, ready_coin, max_cycles
-
-
-def design_timing(dut, latency=None, period=None):
-    """``(latency, period)`` in clock cycles for the cycle budget of :func:`stream_coins`: the given
-    values, else the design's own ``latency`` / ``period`` attributes (:class:`hdl.cordic.CordicPE`,
-    :class:`hdl.pipeline.IKPipeline`), else 0 and 1."""
-    if latency is None:
-        latency = getattr(dut, "latency", 0)
-    if period is None:
-        period = getattr(dut, "period", 1)
-    return int(latency), int(period)
 
 
 def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
@@ -203,11 +81,31 @@ def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
     if o_free and out_ready_prob != 1.0:
         raise ValueError(f"run_stream: {out_stream} has no back-pressure (always_ready), so "
                          f"out_ready_prob must be 1, not {out_ready_prob!r}")
-
     result = StreamRun(outputs=[], in_cycles=[], out_cycles=[], cycles=0, seconds=0.0)
+    testbench = _stream_testbench(result, inputs, n_out, i_port, o_port, o_free, valid_coin, ready_coin,
+                                  max_cycles, record, setup)
+    sim = Simulator(dut)
+    sim.add_clock(clock_period)
+    sim.add_testbench(testbench)
+    start = time.perf_counter()
+    if vcd is not None:
+        if traces is None:
+            traces = {in_stream: i_port, out_stream: o_port}
+        with write_waveforms(sim, vcd, gtkw, traces):
+            sim.run()
+    else:
+        sim.run()
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+def _stream_testbench(result, inputs, n_out, i_port, o_port, o_free, valid_coin, ready_coin,
+                      max_cycles, record, setup):
+    """The testbench coroutine of :func:`run_stream`: offers ``inputs`` by the valid coins, takes
+    outputs by the ready coins, and fills ``result`` (outputs, handshake cycles, trace, cycles)."""
+    n_in = len(inputs)
     has_in_payload = hasattr(i_port, "payload")
-    i_shape = i_port.payload.shape() if has_in_payload and isinstance(i_port.payload, data.View) \
-        else (Value.cast(i_port.payload).shape() if has_in_payload else None)
+    i_shape = payload_shape(i_port)
 
     async def testbench(ctx):
         if setup is not None:
@@ -233,9 +131,8 @@ def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
             if record:
                 raw_in = flatten_payload(i_shape, inputs[sent]) \
                     if (offering and has_in_payload) else 0
-                raw_out = _raw(out_payload, o_port)
                 result.trace.append(CycleRecord(cycle, int(offering), raw_in, int(in_ready),
-                                                int(out_valid), ready, raw_out))
+                                                int(out_valid), ready, raw_payload(out_payload, o_port)))
             if offering and in_ready:
                 result.in_cycles.append(cycle)
                 sent += 1
@@ -247,20 +144,7 @@ def run_stream(dut, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
         ctx.set(i_port.valid, 0)
         result.cycles = cycle
 
-    sim = Simulator(dut)
-    sim.add_clock(clock_period)
-    sim.add_testbench(testbench)
-    start = time.perf_counter()
-    if vcd is not None:
-        from robocordic.gen.emit import write_waveforms           # creates the files' directories
-        if traces is None:
-            traces = {in_stream: i_port, out_stream: o_port}
-        with write_waveforms(sim, vcd, gtkw, traces):
-            sim.run()
-    else:
-        sim.run()
-    result.seconds = time.perf_counter() - start
-    return result
+    return testbench
 
 
 #: The RTL simulators of :func:`simulate_stream`: Amaranth's Python simulator (waveforms, any
@@ -293,15 +177,4 @@ def simulate_stream(dut, inputs, *, simulator="amaranth", vcd=None, gtkw=None, t
             raise ValueError(f"{name}: the Verilator route writes no waveform and takes no testbench "
                              f"setup; use simulator='amaranth' for {name}")
     kwargs.pop("clock_period", None)          # a VCD time scale: meaningless without a VCD
-    from robocordic.sim.verilator import run_verilator  # (its build checks for Verilator and a C++ compiler)
-    return run_verilator(dut, inputs, **kwargs)
-
-
-def _raw(value, port):
-    """Raw bit pattern of a sampled payload value."""
-    if isinstance(value, data.Const):
-        return value.as_bits()
-    if isinstance(value, Enum):
-        return int(value.value) & ((1 << Value.cast(port.payload).shape().width) - 1)
-    width = Value.cast(port.payload).shape().width
-    return int(value) & ((1 << width) - 1)
+    return run_verilator(dut, inputs, **kwargs)   # (its build checks for Verilator and a C++ compiler)

@@ -1,12 +1,12 @@
 """Cross-simulation of the emitted Verilog with Verilator, cycle for cycle against the Amaranth simulator.
 
 The emitted Verilog is what users take into their FPGA flows, so it must behave exactly like the
-Amaranth design we simulated.  :func:`run_verilator` drives a component's Verilog (from
-:func:`gen.emit.emit_verilog`) with the same stimulus :func:`sim.testbench.run_stream` uses - the same
+Amaranth design we simulated.  :func:`run_verilator` drives a component's Verilog (:func:`emit_top_verilog`,
+the text :func:`gen.emit.emit_verilog` writes) with the same stimulus :func:`sim.testbench.run_stream` uses - the same
 seeded per-cycle input-valid and output-ready coins, the same payload sequence - through a generated C++
-harness, and returns a :class:`sim.testbench.StreamRun`, so callers can swap simulators.
-:func:`cross_check` runs both simulators with per-cycle recording and compares every cycle's
-``valid``/``ready``/payload on both streams.
+harness, and returns a :class:`sim.stream_run.StreamRun`, so callers can swap simulators.
+:func:`sim.cross_check.cross_check` runs both simulators with per-cycle recording and compares every
+cycle's ``valid``/``ready``/payload on both streams.
 
 Verilator is also much faster than the Python simulator on big designs (~65x on 25 PEs x 24 stages), so
 :func:`run_verilator` doubles as the ``--backend verilator`` of evaluation commands for large sweeps.
@@ -25,17 +25,22 @@ import shutil
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-from amaranth.hdl import Shape, ShapeCastable, Value
-from amaranth.lib import data
+from amaranth.back import verilog as verilog_backend
+from amaranth.hdl import Shape, ShapeCastable
 
-from robocordic.sim.testbench import CycleRecord, StreamRun, design_timing, flatten_payload, payload_to_python, stream_coins
+from robocordic.hdl.ports import ports_of
+from robocordic.sim.stream_run import (CycleRecord, StreamRun, design_timing, flatten_payload,
+                                       payload_shape, payload_to_python, stream_coins)
 
 __all__ = ["verilator_available", "verilator_version", "require_verilator", "VerilatorModel",
-           "build_verilator", "run_verilator", "cross_check", "CrossCheck", "stream_coins",
-           "verilator_name"]
+           "build_verilator", "run_verilator", "emit_top_verilog", "stream_coins", "verilator_name",
+           "DEFAULT_BUILD_ROOT"]
+
+#: Where the compiled models are cached (relative to the working directory).
+DEFAULT_BUILD_ROOT = Path("build", "verilator")
 
 
 # --- tool discovery -----------------------------------------------------------------------------------
@@ -304,6 +309,12 @@ class VerilatorModel:
     cached: bool = False
 
 
+def emit_top_verilog(component):
+    """The Verilog of ``component`` as module ``top``: the text :func:`gen.emit.emit_verilog` emits
+    (the same ports, no source attributes)."""
+    return verilog_backend.convert(component, name="top", ports=ports_of(component), emit_src=False)
+
+
 _FLAGS = ("--cc", "--exe", "--build", "-Wno-fatal", "-Wno-WIDTH", "--x-assign", "0", "--x-initial", "0",
           "--top-module", "top")
 
@@ -320,7 +331,7 @@ def build_verilator(component, *, in_stream="i", out_stream="o", name=None, buil
     name : str, optional
         Cache directory prefix (default: the component's class name, lower case).
     build_root : str or Path, optional
-        Default ``build/verilator``.
+        Default :data:`DEFAULT_BUILD_ROOT` (``build/verilator``).
     jobs : int, optional
         Parallel compile jobs (default 1: the machine is shared).
     verilog : str, optional
@@ -330,12 +341,9 @@ def build_verilator(component, *, in_stream="i", out_stream="o", name=None, buil
     -------
     VerilatorModel
     """
-    from robocordic.gen.emit import emit_verilog
-    from robocordic.gen.paths import build_dir
-
     require_verilator()
     if verilog is None:
-        verilog = emit_verilog(component, "top")
+        verilog = emit_top_verilog(component)
     ports = _verilog_ports(verilog)
     harness, static = _harness(ports, in_stream, out_stream)
     name = name or type(component).__name__.lower()
@@ -343,7 +351,11 @@ def build_verilator(component, *, in_stream="i", out_stream="o", name=None, buil
         raise ValueError(f"name must match [A-Za-z0-9_.-]+, not {name!r}")
     digest = hashlib.sha1("\0".join([verilog, harness, verilator_version() or "", " ".join(_FLAGS)])
                           .encode()).hexdigest()[:16]
-    root = Path(build_root) if build_root is not None else build_dir("verilator")
+    if build_root is None:
+        root = DEFAULT_BUILD_ROOT
+        root.mkdir(parents=True, exist_ok=True)
+    else:
+        root = Path(build_root)
     final = root / f"{name}-{digest}"
     exe = final / "obj" / "Vtop"
     model = VerilatorModel(exe, final, ports, static, in_stream, out_stream)
@@ -371,15 +383,6 @@ def build_verilator(component, *, in_stream="i", out_stream="o", name=None, buil
 
 
 # --- run ----------------------------------------------------------------------------------------------
-
-def _payload_shape(port):
-    payload = getattr(port, "payload", None)
-    if payload is None:
-        return None
-    if isinstance(payload, data.View):
-        return payload.shape()
-    return Value.cast(payload).shape()
-
 
 def _decode(shape, raw):
     """Raw bits -> the Python value ``run_stream`` reports for a payload of ``shape``."""
@@ -437,8 +440,8 @@ def run_verilator(component, inputs, *, in_stream="i", out_stream="o", n_outputs
                                 build_root=build_root)
     i_port = getattr(component, in_stream)
     o_port = getattr(component, out_stream)
-    i_shape = _payload_shape(i_port)
-    o_shape = _payload_shape(o_port)
+    i_shape = payload_shape(i_port)
+    o_shape = payload_shape(o_port)
 
     static_lines = _static_values(component, model.static_ports, static)
     with tempfile.TemporaryDirectory(prefix="run-", dir=model.directory) as tmp:
@@ -481,74 +484,3 @@ def run_verilator(component, inputs, *, in_stream="i", out_stream="o", n_outputs
             raise RuntimeError(f"run_verilator: gave up after {cycle} cycles with {sent}/{n_in} inputs "
                                f"accepted and {received}/{n_out} outputs received")
     return result
-
-
-# --- comparison ---------------------------------------------------------------------------------------
-
-@dataclass
-class CrossCheck:
-    """Result of :func:`cross_check`: both runs and the cycles where they differ."""
-
-    amaranth: StreamRun
-    verilator: StreamRun
-    mismatches: list = field(default_factory=list)   # (cycle, field, amaranth value, verilator value)
-
-    @property
-    def identical(self):
-        return not self.mismatches
-
-    def describe(self, limit=10):
-        if self.identical:
-            return (f"identical over {self.amaranth.cycles} cycles "
-                    f"({len(self.amaranth.outputs)} outputs)")
-        lines = [f"{len(self.mismatches)} mismatches; first {min(limit, len(self.mismatches))}:"]
-        for cycle, name, a, v in self.mismatches[:limit]:
-            a_text = f"{a:#x}" if isinstance(a, int) else repr(a)
-            v_text = f"{v:#x}" if isinstance(v, int) else repr(v)
-            lines.append(f"  cycle {cycle}: {name}: amaranth {a_text}, verilator {v_text}")
-        return "\n".join(lines)
-
-
-def _static_setup(component, static):
-    """A ``run_stream`` ``setup`` driving the same static inputs as the Verilator harness."""
-    if not static:
-        return None
-    from robocordic.gen.emit import port_members
-    by_name = {name: value for name, value, is_input in port_members(component) if is_input}
-
-    def setup(ctx):
-        for name, value in static.items():
-            ctx.set(by_name[name], int(value))
-    return setup
-
-
-def cross_check(component, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
-                in_valid_prob=1.0, out_ready_prob=1.0, seed=0, max_cycles=None, static=None,
-                name=None, build_root=None, verilog=None):
-    """Simulate ``component`` with Amaranth (:func:`sim.testbench.run_stream`) and with Verilator on
-    the same stimulus, recording every cycle, and compare.
-
-    Every cycle's input valid/payload/ready and output valid/ready/payload (raw bits, also when not
-    valid) must be equal, as must the cycle count.  ``verilog`` replaces the emitted Verilog on the
-    Verilator side (to check a netlist written by another tool).  Returns a :class:`CrossCheck`.
-    """
-    from robocordic.sim.testbench import run_stream
-
-    kwargs = dict(in_stream=in_stream, out_stream=out_stream, n_outputs=n_outputs,
-                  in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed,
-                  max_cycles=max_cycles)
-    model = build_verilator(component, in_stream=in_stream, out_stream=out_stream, name=name,
-                            build_root=build_root, verilog=verilog)
-    vrun = run_verilator(component, inputs, record=True, static=static, model=model, **kwargs)
-    arun = run_stream(component, inputs, record=True, setup=_static_setup(component, static), **kwargs)
-    mismatches = []
-    if arun.cycles != vrun.cycles:
-        mismatches.append((min(arun.cycles, vrun.cycles), "cycles", arun.cycles, vrun.cycles))
-    fields = ("in_valid", "in_payload", "in_ready", "out_valid", "out_ready", "out_payload")
-    for a, v in zip(arun.trace, vrun.trace):
-        for f in fields:
-            if getattr(a, f) != getattr(v, f):
-                mismatches.append((a.cycle, f, getattr(a, f), getattr(v, f)))
-    if arun.outputs != vrun.outputs:
-        mismatches.append((None, "outputs", len(arun.outputs), len(vrun.outputs)))
-    return CrossCheck(arun, vrun, mismatches)

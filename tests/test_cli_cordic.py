@@ -20,32 +20,13 @@ from robocordic.sim.golden.cordic import cordic_golden
 SMALL = ["--width", "16", "--frac", "12", "--iterations", "14"]
 
 
-@pytest.fixture(autouse=True)
-def in_tmp(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
-
-
-def run_error(capsys, argv):
-    """Run a command expected to fail as a user error; return its stderr."""
-    code = main(argv)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.startswith("robocordic: error: ") and "Traceback" not in err
-    return err
-
-
-def run_ok(capsys, argv):
-    code = main(argv)
-    out, err = capsys.readouterr()
-    assert code in (0, None), err
-    return out
+pytestmark = pytest.mark.usefixtures("in_tmp")       # each test in its own directory (conftest)
 
 
 # --- verilog -------------------------------------------------------------------------------------
 
-def test_verilog_default_pe(in_tmp, capsys):
-    out = run_ok(capsys, ["verilog", "cordic"])
+def test_verilog_default_pe(in_tmp, cli):
+    out = cli.ok(["verilog", "cordic"])
     text = (in_tmp / "build" / "cordic.v").read_text()
     assert "module cordic(" in text.replace(" (", "(") and "endmodule" in text
     for port in ("i__payload", "i__valid", "i__ready", "o__payload", "o__valid", "o__ready"):
@@ -55,8 +36,8 @@ def test_verilog_default_pe(in_tmp, capsys):
     assert f"latency {config.latency} cycles" in out
 
 
-def test_verilog_rtlil_and_options(in_tmp, capsys):
-    run_ok(capsys, ["verilog", "cordic", *SMALL, "--arch", "serial", "--rtlil", "-o", "out/pe.il",
+def test_verilog_rtlil_and_options(in_tmp, cli):
+    cli.ok(["verilog", "cordic", *SMALL, "--arch", "serial", "--rtlil", "-o", "out/pe.il",
                     "--name", "pe"])
     text = (in_tmp / "out" / "pe.il").read_text()
     assert "module \\pe" in text
@@ -70,8 +51,8 @@ def test_verilog_rtlil_and_options(in_tmp, capsys):
     (["--rtlil", "-o", "build/x.v"], "expected a .il file"),
     (["--name", "9lives"], "Verilog identifier"),
 ])
-def test_verilog_errors(capsys, argv, message):
-    err = run_error(capsys, ["verilog", "cordic", *argv])
+def test_verilog_errors(argv, message, cli):
+    err = cli.error(["verilog", "cordic", *argv])
     assert message in err
 
 
@@ -84,8 +65,8 @@ def test_bad_choice_is_argparse_error(capsys):
 
 # --- sim -----------------------------------------------------------------------------------------
 
-def test_sim_writes_vcd_and_grouped_gtkw(in_tmp, capsys):
-    out = run_ok(capsys, ["sim", "cordic", *SMALL, "--samples", "20", "--out-ready", "0.7",
+def test_sim_writes_vcd_and_grouped_gtkw(in_tmp, cli):
+    out = cli.ok(["sim", "cordic", *SMALL, "--samples", "20", "--out-ready", "0.7",
                           "--vcd", "build/cordic.vcd"])
     vcd = (in_tmp / "build" / "cordic.vcd").read_text()
     gtkw = (in_tmp / "build" / "cordic.gtkw").read_text()
@@ -97,8 +78,8 @@ def test_sim_writes_vcd_and_grouped_gtkw(in_tmp, capsys):
     assert f"(documented {config.latency})" in out
 
 
-def test_sim_runtime_serial_full_range(in_tmp, capsys):
-    out = run_ok(capsys, ["sim", "cordic", *SMALL, "--function", "runtime", "--mode", "runtime",
+def test_sim_runtime_serial_full_range(in_tmp, cli):
+    out = cli.ok(["sim", "cordic", *SMALL, "--function", "runtime", "--mode", "runtime",
                           "--arch", "serial", "--samples", "24", "--stimulus", "full",
                           "--in-valid", "0.6"])
     assert "matches the bit-exact model on all 24 samples" in out
@@ -114,8 +95,8 @@ def test_sim_runtime_serial_full_range(in_tmp, capsys):
     (["--in-valid", "0"], "--in-valid must be in (0, 1]"),
     (["--out-ready", "1.5"], "--out-ready must be in (0, 1]"),
 ])
-def test_sim_errors(capsys, argv, message):
-    assert message in run_error(capsys, ["sim", "cordic", *SMALL, *argv])
+def test_sim_errors(argv, message, cli):
+    assert message in cli.error(["sim", "cordic", *SMALL, *argv])
 
 
 # --- eval ----------------------------------------------------------------------------------------
@@ -135,14 +116,14 @@ def _read_out(path):
 
 
 @pytest.mark.parametrize("function, mode", PAIRS)
-def test_eval_golden_and_model_match_library(in_tmp, capsys, function, mode):
+def test_eval_golden_and_model_match_library(in_tmp, function, mode, cli):
     config = CordicConfig(function=function, mode=mode)
     fmt = config.fmt
     inp = _inputs(config, function, mode, 200)
     np.save("in.npy", inp)
     common = ["eval", "cordic", "--function", function, "--mode", mode, "--in", "in.npy"]
-    run_ok(capsys, [*common, "--backend", "golden", "--out", "g.csv"])
-    run_ok(capsys, [*common, "--backend", "model", "--out", "m.npy"])
+    cli.ok([*common, "--backend", "golden", "--out", "g.csv"])
+    cli.ok([*common, "--backend", "model", "--out", "m.npy"])
     golden = _read_out("g.csv")
     model = _read_out("m.npy")
     assert golden.shape == model.shape == (200, 4)
@@ -160,13 +141,13 @@ def test_eval_golden_and_model_match_library(in_tmp, capsys, function, mode):
     assert not golden[:, 3].any() and not model[:, 3].any()
 
 
-def test_eval_rtl_equals_model(in_tmp, capsys):
+def test_eval_rtl_equals_model(in_tmp, cli):
     config = CordicConfig(width=16, frac=12, iterations=14, function="circular", mode="vectoring")
     inp = _inputs(config, "circular", "vectoring", 15)
     np.savetxt("in.csv", inp, delimiter=",", header="x,y,z")
     common = ["eval", "cordic", *SMALL, "--function", "circular", "--mode", "vectoring",
               "--in", "in.csv"]
-    out = run_ok(capsys, [*common, "--backend", "rtl", "--out", "r.csv", "--vcd", "w/e.vcd"])
+    out = cli.ok([*common, "--backend", "rtl", "--out", "r.csv", "--vcd", "w/e.vcd"])
     assert "cycles/s" in out
     assert "o__payload" in (in_tmp / "w" / "e.vcd").read_text()
     assert "-o" in (in_tmp / "w" / "e.gtkw").read_text().splitlines()
@@ -179,19 +160,19 @@ def test_eval_rtl_equals_model(in_tmp, capsys):
 
 
 
-def test_eval_verilator_without_verilator_names_the_install(in_tmp, capsys, monkeypatch):
+def test_eval_verilator_without_verilator_names_the_install(in_tmp, monkeypatch, cli):
     from robocordic.sim import verilator as sim_verilator
     monkeypatch.setattr(sim_verilator, "_verilator", lambda: None)
     np.savetxt("in.csv", np.zeros((2, 3)), delimiter=",")
-    err = run_error(capsys, ["eval", "cordic", "--function", "circular", "--mode", "rotation",
+    err = cli.error(["eval", "cordic", "--function", "circular", "--mode", "rotation",
                              "--backend", "verilator", "--in", "in.csv", "--out", "o.csv"])
     assert "--backend verilator: verilator not found on PATH: apt-get install verilator" in err
     assert not (in_tmp / "o.csv").exists()
 
 
-def test_eval_vcd_only_with_the_amaranth_backend(in_tmp, capsys):
+def test_eval_vcd_only_with_the_amaranth_backend(in_tmp, cli):
     np.savetxt("in.csv", np.zeros((2, 3)), delimiter=",")
-    err = run_error(capsys, ["eval", "cordic", "--function", "circular", "--mode", "rotation",
+    err = cli.error(["eval", "cordic", "--function", "circular", "--mode", "rotation",
                              "--backend", "verilator", "--vcd", "w.vcd", "--in", "in.csv", "--out", "o.csv"])
     assert "--vcd needs --backend rtl" in err
 
@@ -217,17 +198,17 @@ EVAL = ["eval", "cordic", "--function", "circular", "--mode", "rotation", "--bac
     ("np.save('a.npy', np.zeros((4, 3)))", ["--in", "a.npy", "--out", "o.npy", "--vcd", "w.vcd"],
      "--vcd needs --backend rtl"),
 ])
-def test_eval_errors(in_tmp, capsys, setup, argv, message):
+def test_eval_errors(in_tmp, setup, argv, message, cli):
     if setup:
         exec(setup, {"np": np})
-    err = run_error(capsys, [*EVAL, *argv])
+    err = cli.error([*EVAL, *argv])
     assert message in err, err
     assert not (in_tmp / "o.npy").exists()
 
 
-def test_eval_runtime_function_rejected(in_tmp, capsys):
+def test_eval_runtime_function_rejected(in_tmp, cli):
     np.save("a.npy", np.zeros((2, 3)))
-    err = run_error(capsys, ["eval", "cordic", "--function", "runtime", "--mode", "rotation",
+    err = cli.error(["eval", "cordic", "--function", "runtime", "--mode", "rotation",
                              "--backend", "model", "--in", "a.npy", "--out", "o.npy"])
     assert "fixed --function" in err
 
@@ -241,8 +222,8 @@ def test_eval_requires_function_and_mode(capsys):
 
 # --- bench and demo ------------------------------------------------------------------------------
 
-def test_bench_quick_json(in_tmp, capsys):
-    out = run_ok(capsys, ["bench", "cordic", *SMALL, "--quick", "--samples", "3000",
+def test_bench_quick_json(in_tmp, cli):
+    out = cli.ok(["bench", "cordic", *SMALL, "--quick", "--samples", "3000",
                           "--rtl-samples", "8"])
     report = json.loads((in_tmp / "build" / "bench" / "cordic.json").read_text())
     assert [(r["function"], r["mode"]) for r in report["accuracy"]] == PAIRS
@@ -260,12 +241,12 @@ def test_bench_quick_json(in_tmp, capsys):
     assert "bound LSB" in out
 
 
-def test_bench_needs_100k_samples_unless_quick(capsys):
-    assert "at least 100000" in run_error(capsys, ["bench", "cordic", "--samples", "1000"])
+def test_bench_needs_100k_samples_unless_quick(cli):
+    assert "at least 100000" in cli.error(["bench", "cordic", "--samples", "1000"])
 
 
-def test_demo_small(in_tmp, capsys):
-    out = run_ok(capsys, ["demo", *SMALL, "--samples", "24", "--accuracy-samples", "500"])
+def test_demo_small(in_tmp, cli):
+    out = cli.ok(["demo", *SMALL, "--samples", "24", "--accuracy-samples", "500"])
     for name in ("cordic.v", "demo.vcd", "demo.gtkw"):
         assert (in_tmp / "build" / name).stat().st_size > 0, name
     assert "identical on every sample" in out

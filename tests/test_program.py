@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from robocordic.gen.commands.simd import golden_recurrence as _golden
+from robocordic.gen.dynamics_eval import golden_recurrence as _golden
 from robocordic.gen.program import (Layout, dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs,
                          recurrence_outputs, recurrence_program)
 from robocordic.gen.robot import load_robot

@@ -12,7 +12,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from robocordic.gen import synth
-from robocordic.gen.emit import port_members
+from robocordic.hdl.ports import port_members
 
 pytestmark = pytest.mark.skipif(
     not synth.tools_available("ecp5"),

@@ -13,6 +13,8 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from robocordic.sim import verilator as vl
+from robocordic.sim.cross_check import cross_check
+from robocordic.sim.rows import payload_rows
 from robocordic.sim.testbench import run_stream, simulate_stream
 
 REQUIRED = os.environ.get("ROBOCORDIC_REQUIRE_VERILATOR") == "1"
@@ -74,7 +76,7 @@ def test_standin_identical_cycle_for_cycle(valid_p, ready_p):
     design = Butterfly(16, 3, extra=40)
     rng = np.random.default_rng(7)
     inputs = _inputs(rng, 150, 16, 40)
-    check = vl.cross_check(design, inputs, in_valid_prob=valid_p, out_ready_prob=ready_p, seed=11,
+    check = cross_check(design, inputs, in_valid_prob=valid_p, out_ready_prob=ready_p, seed=11,
                            static={"shift": 1})
     assert check.identical, check.describe()
     assert len(check.verilator.outputs) == 150
@@ -120,7 +122,7 @@ def test_mismatch_is_reported():
     inputs = [{"a": 100, "b": 7, "tag": 0}, {"a": -3, "b": 50, "tag": 0}]
     for x in inputs:
         del x["tag"]
-    check = vl.cross_check(design, inputs, verilog=broken, name="butterfly-broken")
+    check = cross_check(design, inputs, verilog=broken, name="butterfly-broken")
     assert not check.identical
     cycle, field, _, _ = check.mismatches[0]
     assert field == "out_payload" and cycle == check.amaranth.out_cycles[0]
@@ -164,7 +166,7 @@ def test_cordic_pe_identical(arch, function, mode, threads):
     pe = CordicPE(config)
     runtime = [name for name, value in (("function", function), ("mode", mode)) if value == "runtime"]
     inputs = _pe_inputs(config, 60, np.random.default_rng(1), runtime)
-    check = vl.cross_check(pe, inputs, in_valid_prob=0.7, out_ready_prob=0.6, seed=2,
+    check = cross_check(pe, inputs, in_valid_prob=0.7, out_ready_prob=0.6, seed=2,
                            name=f"cordic-{arch}-{function}-{mode}" + ("" if threads == 1 else f"-t{threads}"))
     assert check.identical, check.describe()
     assert len(check.verilator.outputs) == 60
@@ -191,8 +193,7 @@ def _ik_payloads(plan, n, rng):
     _q, poses, configs = sample_workspace(load_robot("puma560"), n, rng, nonsingular=0.05)
     inputs = encode_poses(plan, poses, configs)
     fields = [k for k in inputs if k != "config"]
-    payloads = [{**{k: int(inputs[k][i]) for k in fields},
-                 "config": {b: int(inputs["config"][b][i]) for b in CONFIG_BITS}} for i in range(n)]
+    payloads = payload_rows(inputs)
     # plus poses that are garbage (random codes): unreachable / singular / invalid paths must agree too
     for _ in range(2):
         payloads.append({**{k: int(rng.integers(-(1 << (plan.input_formats[k].width - 1)),
@@ -211,7 +212,7 @@ def test_ik_pipeline_identical(arch, threads, share):
     plan = _ik_plan(arch, threads, share)
     assert plan.shared == (share > 1)
     payloads = _ik_payloads(plan, 4, np.random.default_rng(4))
-    check = vl.cross_check(IKPipeline(plan), payloads, in_valid_prob=0.8, out_ready_prob=0.7, seed=3,
+    check = cross_check(IKPipeline(plan), payloads, in_valid_prob=0.8, out_ready_prob=0.7, seed=3,
                            name=f"ik-{arch}" + ("-shared" if share > 1 else ""))
     assert check.identical, check.describe()
     assert len(check.verilator.outputs) == len(payloads)
@@ -231,7 +232,7 @@ def test_simd_array_identical(formats, stages):
     half = 1 << (program.fmt.width - 3)   # random words: in-range and overflowing samples alike
     payloads = [[[int(v) for v in rng.integers(-half, half, max(1, program.n_inputs))]
                  for _lane in range(program.lanes)] for _ in range(3)]
-    check = vl.cross_check(array, payloads, in_valid_prob=0.7, out_ready_prob=0.6, seed=8,
+    check = cross_check(array, payloads, in_valid_prob=0.7, out_ready_prob=0.6, seed=8,
                            name=("simd-p2-w24" if formats == "uniform" else "simd-pq-p2-w24")
                            + ("" if stages == 1 else f"-s{stages}"))
     assert check.identical, check.describe()
@@ -240,15 +241,7 @@ def test_simd_array_identical(formats, stages):
 
 # --- the eval commands' --backend verilator -------------------------------------------------------
 
-def _cli(argv, capsys):
-    from robocordic.gen.cli import main
-    code = main(argv)
-    out, err = capsys.readouterr()
-    assert code in (0, None), err
-    return out
-
-
-def test_eval_cordic_backend_verilator_equals_model(tmp_path, monkeypatch, capsys):
+def test_eval_cordic_backend_verilator_equals_model(tmp_path, monkeypatch, cli):
     from robocordic.hdl.cordic_config import CordicConfig
     from robocordic.sim.bitexact.cordic import sample_domain
     monkeypatch.chdir(tmp_path)
@@ -257,9 +250,9 @@ def test_eval_cordic_backend_verilator_equals_model(tmp_path, monkeypatch, capsy
     np.save("in.npy", np.stack([x, y, z], axis=1))
     common = ["eval", "cordic", "--width", "16", "--frac", "12", "--iterations", "14", "--function",
               "hyperbolic", "--mode", "vectoring", "--in", "in.npy"]
-    out = _cli([*common, "--backend", "verilator", "--out", "v.npy"], capsys)
+    out = cli.ok([*common, "--backend", "verilator", "--out", "v.npy"])
     assert out.startswith("verilator: 200 samples") and "cycles/s" in out
-    _cli([*common, "--backend", "model", "--out", "m.npy"], capsys)
+    cli.ok([*common, "--backend", "model", "--out", "m.npy"])
     v, m = np.load("v.npy"), np.load("m.npy")
     assert v.shape == (200, 4)
     np.testing.assert_array_equal(v, m)
@@ -267,15 +260,15 @@ def test_eval_cordic_backend_verilator_equals_model(tmp_path, monkeypatch, capsy
 
 @pytest.mark.parametrize("argv", [["eval", "dynamics", "--trig", "host", "--pes", "2", "--width", "24"],
                                   ["eval", "recurrence", "--op", "matprod", "--pes", "2"]])
-def test_eval_simd_backend_verilator_equals_model(argv, tmp_path, monkeypatch, capsys):
+def test_eval_simd_backend_verilator_equals_model(argv, tmp_path, monkeypatch, cli):
     # the SIMD array on 2 PEs (host trigonometry: the CORDIC front end is covered above and in
     # test_cordic_pe_identical): torques of random PUMA states, products of random 3x3 matrices
     monkeypatch.chdir(tmp_path)
     rng = np.random.default_rng(5)
     data_in = rng.uniform(-1, 1, (3, 3, 6)) if argv[1] == "dynamics" else rng.uniform(-1, 1, (3, 4, 3, 3))
     np.save("in.npy", data_in)
-    _cli([*argv, "--in", "in.npy", "--out", "v.npy", "--backend", "verilator"], capsys)
-    _cli([*argv, "--in", "in.npy", "--out", "m.npy", "--backend", "model"], capsys)
+    cli.ok([*argv, "--in", "in.npy", "--out", "v.npy", "--backend", "verilator"])
+    cli.ok([*argv, "--in", "in.npy", "--out", "m.npy", "--backend", "model"])
     v, m = np.load("v.npy"), np.load("m.npy")
     assert np.isfinite(v).all()
     np.testing.assert_array_equal(v, m)

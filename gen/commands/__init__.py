@@ -1,1 +1,2 @@
-"""One module per area, each with ``register(registry)`` (see :mod:`gen.cli`)."""
+"""One module per area, each with ``register(registry)`` (see :mod:`gen.cli`); :mod:`.common` holds what
+they share."""

@@ -7,10 +7,11 @@
 * ``robocordic demo``
 
 The PE, its bit-exact model, golden model and error bound live in :mod:`hdl.cordic`,
-:mod:`hdl.cordic_config`, :mod:`sim.bitexact.cordic`, :mod:`sim.golden.cordic`; they are imported lazily
-so ``robocordic --help`` stays fast.
+:mod:`hdl.cordic_config`, :mod:`sim.bitexact.cordic`, :mod:`sim.golden.cordic`; what the commands
+compute with them is :mod:`gen.cordic_eval`.
 """
 
+import dataclasses
 import json
 import platform
 import sys
@@ -20,151 +21,20 @@ from pathlib import Path
 import numpy as np
 
 from robocordic.gen.arrayio import ArrayFileError, check_representable, load_array, save_array
-from robocordic.gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
-from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
+from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
+from robocordic.gen.cordic_eval import (full_range_codes, golden_eval, is_runtime, measure_architectures,
+                                        mismatches, model_outputs, pairs_of, quantise, run_rtl,
+                                        runtime_selection, sample_inputs)
+from robocordic.gen.cordic_options import OPTIONS, add_cordic_options, config_from_args, config_summary
+from robocordic.gen.emit import check_module_name, emit_rtlil, emit_verilog
 from robocordic.gen.paths import build_dir
-from robocordic.hdl.cordic_config import FUNCTION_CODE, FUNCTIONS, MODE_CODE, MODES  # numpy only: --help fast
+from robocordic.hdl.cordic import CordicPE
+from robocordic.sim.bitexact.cordic import accuracy_table
 
-__all__ = ["register", "FIXED_PAIRS", "pairs_of", "run_rtl", "model_outputs", "golden_outputs",
-           "accuracy_table"]
+__all__ = ["register"]
 
-FIXED_PAIRS = tuple((f, m) for f in FUNCTIONS for m in MODES)
 IO_COLUMNS_IN = ["x", "y", "z"]
 IO_COLUMNS_OUT = ["x", "y", "z", "invalid"]
-
-
-# --- the PE's API, in one place ------------------------------------------------------------------
-
-def _pe():
-    from robocordic.hdl.cordic import CordicPE
-    return CordicPE
-
-
-def _bitexact():
-    import robocordic.sim.bitexact.cordic as bitexact
-    return bitexact
-
-
-def _golden():
-    from robocordic.sim.golden.cordic import cordic_golden
-    return cordic_golden
-
-
-def pairs_of(config):
-    """The (function, mode) pairs a configuration computes (all of them for runtime fields)."""
-    return [(f, m) for f in config.functions for m in config.modes]
-
-
-def _selector_codes(config, functions, modes):
-    """Integer codes of the runtime ``function``/``mode`` payload fields (``None`` when fixed)."""
-    f_codes = m_codes = None
-    if config.function == "runtime":
-        f_codes = np.array([FUNCTION_CODE[f] for f in functions], dtype=np.int64)
-    if config.mode == "runtime":
-        m_codes = np.array([MODE_CODE[m] for m in modes], dtype=np.int64)
-    return f_codes, m_codes
-
-
-def sample_inputs(config, n, rng, pairs=None):
-    """``n`` random in-domain real inputs spread evenly over ``pairs``, shuffled.
-
-    Returns ``(x, y, z, functions, modes)``: float64 arrays and lists of names.
-    """
-    bitexact = _bitexact()
-    pairs = pairs_of(config) if pairs is None else pairs
-    counts = [n // len(pairs) + (k < n % len(pairs)) for k in range(len(pairs))]
-    xs, ys, zs, fs, ms = [], [], [], [], []
-    for (function, mode), count in zip(pairs, counts):
-        if count == 0:
-            continue
-        x, y, z = bitexact.sample_domain(config, function, mode, count, rng)
-        xs.append(np.asarray(x, dtype=np.float64))
-        ys.append(np.asarray(y, dtype=np.float64))
-        zs.append(np.asarray(z, dtype=np.float64))
-        fs += [function] * count
-        ms += [mode] * count
-    order = rng.permutation(n)
-    x, y, z = (np.concatenate(a)[order] for a in (xs, ys, zs))
-    return x, y, z, [fs[k] for k in order], [ms[k] for k in order]
-
-
-def _quantise(config, x, y, z):
-    fmt = config.fmt
-    return (fmt.to_int(x, name="x"), fmt.to_int(y, name="y"), fmt.to_int(z, name="z"))
-
-
-def model_outputs(config, xi, yi, zi, functions=None, modes=None):
-    """Bit-exact model on integer codes; ``functions``/``modes`` are name lists for runtime configs."""
-    f_codes, m_codes = _selector_codes(config, functions, modes) if functions is not None or \
-        modes is not None else (None, None)
-    return _bitexact().cordic_model(config, xi, yi, zi, function=f_codes, mode=m_codes)
-
-
-def golden_outputs(function, mode, x, y, z):
-    """float64 golden results (the contract, gain compensated) for one (function, mode)."""
-    return tuple(np.asarray(v, dtype=np.float64) for v in _golden()(function, mode, x, y, z))
-
-
-def run_rtl(config, xi, yi, zi, functions=None, modes=None, *, vcd=None, gtkw=None, seed=0,
-            in_valid_prob=1.0, out_ready_prob=1.0, dut=None, simulator="amaranth"):
-    """Simulate the Amaranth PE on integer codes; returns ``((x, y, z, invalid), StreamRun)``.
-
-    ``simulator``: ``"amaranth"`` (waveforms) or ``"verilator"`` (the emitted Verilog, no
-    waveform; :func:`sim.testbench.simulate_stream`)."""
-    from robocordic.gen.emit import gtkw_signed_decimal, stream_traces
-    from robocordic.sim.testbench import simulate_stream
-    dut = _pe()(config) if dut is None else dut
-    f_codes, m_codes = _selector_codes(config, functions, modes) if functions is not None or \
-        modes is not None else (None, None)
-    inputs = []
-    for k in range(len(xi)):
-        payload = {"x": int(xi[k]), "y": int(yi[k]), "z": int(zi[k])}
-        if f_codes is not None:
-            payload["function"] = int(f_codes[k])
-        if m_codes is not None:
-            payload["mode"] = int(m_codes[k])
-        inputs.append(payload)
-    run = simulate_stream(dut, inputs, simulator=simulator, vcd=vcd, gtkw=gtkw,
-                          traces=stream_traces(dut) if vcd is not None else None,
-                          seed=seed, in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob)
-    if gtkw is not None:
-        gtkw_signed_decimal(gtkw, dut)
-    outs = tuple(run.column(name) for name in ("x", "y", "z"))
-    invalid = run.column("invalid").astype(bool)
-    return (*outs, invalid), run
-
-
-def _mismatches(a, b):
-    """Indices where two (x, y, z, invalid) tuples of arrays differ."""
-    diff = np.zeros(len(a[0]), dtype=bool)
-    for u, v in zip(a, b):
-        diff |= np.asarray(u, dtype=np.int64) != np.asarray(v, dtype=np.int64)
-    return np.flatnonzero(diff)
-
-
-def accuracy_table(config, n, seed=1):
-    """Per (function, mode): max and rms error in output LSB of the bit-exact model against golden.
-
-    Uses :func:`sim.bitexact.cordic.measure_accuracy` on ``n`` random in-domain inputs of the given
-    configuration with function and mode fixed to each pair; returns a list of dicts.
-    """
-    bitexact = _bitexact()
-    rows = []
-    for function, mode in FIXED_PAIRS:
-        fixed = config.replace(function=function, mode=mode)
-        start = time.perf_counter()
-        result = bitexact.measure_accuracy(fixed, function, mode, n=n, seed=seed)
-        seconds = time.perf_counter() - start
-        row = {"function": function, "mode": mode, "samples": int(result.get("n", n)),
-               "max_lsb": float(result["max_lsb"]), "rms_lsb": float(result["rms_lsb"]),
-               "bound_lsb": float(result.get("bound_lsb",
-                                             bitexact.error_bound(fixed, function, mode))),
-               "invalid": int(result.get("invalid", 0))}
-        if "max_lsb_by_output" in result:
-            row["max_lsb_by_output"] = {k: float(v) for k, v in result["max_lsb_by_output"].items()}
-        row["model_seconds"] = round(seconds, 3)
-        rows.append(row)
-    return rows
 
 
 def _print_accuracy(rows, file=None):
@@ -178,8 +48,7 @@ def _print_accuracy(rows, file=None):
 
 # --- verilog -------------------------------------------------------------------------------------
 
-def cmd_verilog(args):
-    from robocordic.gen.emit import check_module_name, emit_rtlil, emit_verilog
+def cmd_verilog_cordic(args):
     config = config_from_args(args)
     output = args.output or ("build/cordic.il" if args.rtlil else "build/cordic.v")
     suffix = Path(output).suffix
@@ -187,7 +56,7 @@ def cmd_verilog(args):
         raise CliError(f"-o {output}: expected a {'.il' if args.rtlil else '.v'} file name "
                        f"for {'RTLIL' if args.rtlil else 'Verilog'} output")
     check_module_name(args.name)
-    pe = _pe()(config)
+    pe = CordicPE(config)
     emit = emit_rtlil if args.rtlil else emit_verilog
     text = emit(pe, name=args.name, path=output)
     print(f"wrote {output}: module {args.name}, {text.count(chr(10))} lines ({'RTLIL' if args.rtlil else 'Verilog'})")
@@ -197,7 +66,7 @@ def cmd_verilog(args):
 
 # --- sim -----------------------------------------------------------------------------------------
 
-def cmd_sim(args):
+def cmd_sim_cordic(args):
     config = config_from_args(args)
     if args.samples < 1:
         raise CliError(f"--samples must be at least 1, not {args.samples}")
@@ -211,14 +80,14 @@ def cmd_sim(args):
     gtkw = Path(args.gtkw) if args.gtkw else vcd.with_suffix(".gtkw")
     rng = np.random.default_rng(args.seed)
     x, y, z, functions, modes = sample_inputs(config, args.samples, rng)
-    xi, yi, zi = _quantise(config, x, y, z)
+    xi, yi, zi = quantise(config, x, y, z)
     if args.stimulus == "full":
-        xi, yi, zi = _full_range_codes(config, args.samples, rng)
-    sel = (functions, modes) if (config.function == "runtime" or config.mode == "runtime") else (None, None)
+        xi, yi, zi = full_range_codes(config, args.samples, rng)
+    sel = runtime_selection(config, functions, modes)
     rtl, run = run_rtl(config, xi, yi, zi, *sel, vcd=vcd, gtkw=gtkw, seed=args.seed,
                        in_valid_prob=args.in_valid, out_ready_prob=args.out_ready)
     model = model_outputs(config, xi, yi, zi, *sel)
-    bad = _mismatches(rtl, model)
+    bad = mismatches(rtl, model)
     _print_run_summary(config, run, args.samples,
                        stalled=args.out_ready < 1)
     print(f"wrote {vcd} and {gtkw} (streams i and o grouped)")
@@ -230,22 +99,6 @@ def cmd_sim(args):
         return 1
     print(f"RTL matches the bit-exact model on all {args.samples} samples "
           f"({int(np.sum(rtl[3]))} flagged invalid)")
-
-
-def _full_range_codes(config, n, rng):
-    """Codes over the whole port range, a third of them edge values (extremes, 0, +-1 LSB, +-pi),
-    so that out-of-domain inputs and their ``invalid`` flags are exercised too."""
-    fmt = config.fmt
-    pi_code = int(round(np.pi * (1 << fmt.frac)))
-    edges = np.array([fmt.min_int, fmt.max_int, 0, 1, -1, 2, -2, pi_code, -pi_code,
-                      min(pi_code // 2, fmt.max_int), -(pi_code // 2)], dtype=np.int64)
-    edges = np.clip(edges, fmt.min_int, fmt.max_int)
-    codes = []
-    for _ in range(3):
-        v = rng.integers(fmt.min_int, fmt.max_int + 1, n, dtype=np.int64)
-        pick = rng.random(n) < 1 / 3
-        codes.append(np.where(pick, rng.choice(edges, n), v))
-    return tuple(codes)
 
 
 def _print_run_summary(config, run, n, stalled=False):
@@ -264,9 +117,9 @@ def _print_run_summary(config, run, n, stalled=False):
 
 # --- eval ----------------------------------------------------------------------------------------
 
-def cmd_eval(args):
+def cmd_eval_cordic(args):
     config = config_from_args(args)
-    if config.function == "runtime" or config.mode == "runtime":
+    if is_runtime(config):
         raise CliError("eval cordic needs a fixed --function (circular|linear|hyperbolic) and --mode "
                        "(rotation|vectoring): input rows carry only (x, y, z)")
     check_waveform_backend(args.backend, args.vcd)
@@ -281,20 +134,11 @@ def cmd_eval(args):
                              f"use one of .npy, .csv")
     fmt = config.fmt
     check_representable(inp, fmt, name="input", columns=IO_COLUMNS_IN, path=args.inp)
-    xi, yi, zi = _quantise(config, inp[:, 0], inp[:, 1], inp[:, 2])
+    xi, yi, zi = quantise(config, inp[:, 0], inp[:, 1], inp[:, 2])
     start = time.perf_counter()
     if args.backend == "golden":
         # The contract evaluated on the values the hardware sees (inputs rounded to the format).
-        gx, gy, gz = golden_outputs(config.function, config.mode, fmt.to_float(xi), fmt.to_float(yi),
-                                    fmt.to_float(zi))
-        inside = np.asarray(_bitexact().in_domain(config, config.function, config.mode,
-                                                  fmt.to_float(xi), fmt.to_float(yi),
-                                                  fmt.to_float(zi)), dtype=bool)
-        with np.errstate(invalid="ignore"):
-            representable = np.ones(len(gx), dtype=bool)
-            for v in (gx, gy, gz):
-                representable &= np.isfinite(v) & (v >= fmt.min_value) & (v <= fmt.max_value)
-        invalid = ~(inside & representable)
+        gx, gy, gz, invalid = golden_eval(config, xi, yi, zi)
         out = np.stack([gx, gy, gz, invalid.astype(np.float64)], axis=1)
         extra = ""
     else:
@@ -323,7 +167,7 @@ def cmd_eval(args):
 
 # --- bench ---------------------------------------------------------------------------------------
 
-def cmd_bench(args):
+def cmd_bench_cordic(args):
     if args.samples < 100_000 and not args.quick:
         raise CliError(f"--samples {args.samples}: the benchmark uses at least 100000 samples per "
                        f"(function, mode); pass --quick for a smaller smoke run")
@@ -336,38 +180,7 @@ def cmd_bench(args):
           f"{base.n_iterations if base.iterations is not None else 'auto'} iterations, {base.guard_bits} guard bits, compensation={base.compensation}, "
           f"rounding={base.rounding}:")
     _print_accuracy(rows)
-    archs = []
-    for arch in ("unrolled", "serial"):
-        # Latency and period are properties of the configuration (they can depend on the function:
-        # hyperbolic repeats iterations); the short RTL run measures them on the default-function PE
-        # and on the PE with runtime-selected function and mode, and checks it against the model.
-        for function, mode in ((base.function, base.mode), ("runtime", "runtime")):
-            config = base.replace(architecture=arch, function=function, mode=mode)
-            rng = np.random.default_rng(args.seed)
-            x, y, z, fs, ms = sample_inputs(config, args.rtl_samples, rng)
-            xi, yi, zi = _quantise(config, x, y, z)
-            sel = (fs, ms) if function == "runtime" else (None, None)
-            rtl, run = run_rtl(config, xi, yi, zi, *sel, seed=args.seed)
-            model = model_outputs(config, xi, yi, zi, *sel)
-            span = run.out_cycles[-1] - run.out_cycles[0]
-            archs.append({
-                "architecture": arch,
-                "function": function,
-                "mode": mode,
-                "latency_cycles": config.latency,
-                "period_cycles": config.period,
-                "throughput_samples_per_cycle": 1.0 / config.period,
-                "latency_by_function": {f: base.replace(architecture=arch, function=f,
-                                                        mode=base.mode if mode != "runtime" else "rotation").latency
-                                        for f in FUNCTIONS},
-                "measured_latency_cycles": min(run.latencies),
-                "measured_samples_per_cycle": (len(xi) - 1) / span if span else None,
-                "rtl_samples": len(xi),
-                "rtl_cycles": run.cycles,
-                "rtl_seconds": round(run.seconds, 3),
-                "rtl_cycles_per_s": run.cycles_per_s,
-                "rtl_matches_model": len(_mismatches(rtl, model)) == 0,
-            })
+    archs = measure_architectures(base, args.rtl_samples, args.seed)
     print()
     print(f"{'architecture':<13}{'function/mode':<20}{'latency':>8}{'period':>8}{'samples/cycle':>15}"
           f"{'measured lat/thr':>18}{'RTL sim cycles/s':>18}{'RTL = model':>13}")
@@ -397,8 +210,6 @@ def cmd_bench(args):
 
 def _bench_command(args, config):
     """The command line that reproduces a benchmark (PE options that differ from the defaults)."""
-    import dataclasses
-    from robocordic.gen.cordic_options import OPTIONS
     cls = type(config)
     defaults = {f.name: f.default for f in dataclasses.fields(cls)}
     words = ["robocordic", "bench", "cordic", "--samples", str(args.samples),
@@ -424,7 +235,6 @@ def _json_default(value):
 
 
 def _config_dict(config):
-    import dataclasses
     d = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
     d["guard_bits"] = config.guard_bits
     d["format"] = str(config.fmt)
@@ -434,26 +244,24 @@ def _config_dict(config):
 # --- demo ----------------------------------------------------------------------------------------
 
 def cmd_demo(args):
-    from robocordic.gen.emit import emit_verilog
     started = time.perf_counter()
     config = config_from_args(args)
     out_dir = build_dir()
     verilog_path = out_dir / "cordic.v"
-    text = emit_verilog(_pe()(config), name="cordic", path=verilog_path)
+    text = emit_verilog(CordicPE(config), name="cordic", path=verilog_path)
     print(f"[1/3] Verilog: wrote {verilog_path} ({text.count(chr(10))} lines)")
     print(f"      {config_summary(config)}")
     # Simulate every (function, mode) the PE computes; a runtime PE gets a mix of all of them.
     rng = np.random.default_rng(args.seed)
     pairs = pairs_of(config)
     x, y, z, functions, modes = sample_inputs(config, args.samples, rng, pairs)
-    xi, yi, zi = _quantise(config, x, y, z)
-    runtime = config.function == "runtime" or config.mode == "runtime"
-    sel = (functions, modes) if runtime else (None, None)
+    xi, yi, zi = quantise(config, x, y, z)
+    sel = runtime_selection(config, functions, modes)
     vcd, gtkw = out_dir / "demo.vcd", out_dir / "demo.gtkw"
     rtl, run = run_rtl(config, xi, yi, zi, *sel, vcd=vcd, gtkw=gtkw, seed=args.seed,
                        in_valid_prob=0.8, out_ready_prob=0.8)
     model = model_outputs(config, xi, yi, zi, *sel)
-    bad = _mismatches(rtl, model)
+    bad = mismatches(rtl, model)
     print(f"[2/3] simulation: {args.samples} samples with random valid/ready, {run.cycles} cycles "
           f"({run.cycles_per_s:,.0f} cycles/s); wrote {vcd} and {gtkw}")
     print("      RTL vs bit-exact model: "
@@ -469,7 +277,7 @@ def cmd_demo(args):
 
 def register(registry):
     """Attach ``verilog/sim/eval/bench cordic`` and ``demo`` to the registry."""
-    p = registry.design("verilog", "cordic", cmd_verilog,
+    p = registry.design("verilog", "cordic", cmd_verilog_cordic,
                         help="emit the CORDIC PE as Verilog (or RTLIL)")
     add_cordic_options(p)
     p.add_argument("-o", "--output", metavar="FILE",
@@ -477,7 +285,7 @@ def register(registry):
     p.add_argument("--rtlil", action="store_true", help="emit Yosys RTLIL instead of Verilog")
     p.add_argument("--name", default="cordic", help="top-level module name (default: cordic)")
 
-    p = registry.design("sim", "cordic", cmd_sim,
+    p = registry.design("sim", "cordic", cmd_sim_cordic,
                         help="simulate the CORDIC PE on random in-domain inputs, check it against the "
                              "bit-exact model, write a VCD and a GTKWave save file")
     add_cordic_options(p)
@@ -494,7 +302,7 @@ def register(registry):
     p.add_argument("--out-ready", type=float, default=1.0,
                    help="probability the sink accepts a sample in a cycle (default 1)")
 
-    p = registry.design("eval", "cordic", cmd_eval,
+    p = registry.design("eval", "cordic", cmd_eval_cordic,
                         help="evaluate the CORDIC PE (golden, bit-exact model or RTL simulation) on "
                              "(x, y, z) rows from a .npy/.csv file")
     add_cordic_options(p, required=("function", "mode"))
@@ -510,7 +318,7 @@ def register(registry):
     p.add_argument("--vcd", metavar="FILE.vcd",
                    help="rtl: write the waveform (and FILE.gtkw next to it)")
 
-    p = registry.design("bench", "cordic", cmd_bench,
+    p = registry.design("bench", "cordic", cmd_bench_cordic,
                         help="accuracy (max/rms LSB vs golden, bound) per function and mode, latency, "
                              "throughput and RTL simulation speed per architecture")
     add_cordic_options(p, exclude=("function", "mode", "arch"))

@@ -1,18 +1,33 @@
-"""Command-line registrations for the dynamics area: ``eval dynamics`` and ``opcount`` (see :mod:`gen.cli`)."""
+"""Command-line registrations for the dynamics area: ``eval dynamics`` and ``opcount`` (see :mod:`gen.cli`).
+
+* ``robocordic eval dynamics --robot R --backend golden|model|rtl|verilator --in S --out T``: joint
+  torques by the golden Newton-Euler model (:func:`sim.golden.dynamics.ne_base`) or the SIMD hardware
+  (:func:`gen.commands.simd.solve_dynamics`).
+* ``robocordic opcount [--robot R] [--n-max N] [--json F] [--plot F]``: operation counts of the
+  inverse-dynamics algorithms (:mod:`sim.opcount`) beside the paper's.
+"""
 
 import json
 from pathlib import Path
 
 import numpy as np
 
-from robocordic.gen.cli import CliError
+from robocordic.gen.arrayio import load_array, save_array
+from robocordic.gen.commands.common import CliError
+from robocordic.gen.commands.simd import solve_dynamics
+from robocordic.gen.robot import load_robot
+from robocordic.gen.testrobots import chain
+from robocordic.sim.golden.dynamics import ne_base, program_traces
+from robocordic.sim.opcount import count_ne_base, count_rne_link, paper_figures, summary
+
+__all__ = ["register"]
 
 ALGORITHMS = ("serial", "doubling", "pfp")
 BACKENDS = ("golden", "model", "rtl", "verilator")
 
 
 def register(registry):
-    p = registry.design("eval", "dynamics", eval_dynamics,
+    p = registry.design("eval", "dynamics", cmd_eval_dynamics,
                         help="inverse dynamics: joint torques from (q, qd, qdd) states")
     p.add_argument("--robot", default="puma560", help="preset name or TOML file (default: puma560)")
     p.add_argument("--backend", choices=BACKENDS, default="golden",
@@ -44,7 +59,7 @@ def register(registry):
     p.add_argument("--trace", default=None,
                    help="also write the schedules (robocordic.trace/1) of the six recurrences to this JSON")
 
-    o = registry.command("opcount", opcount)
+    o = registry.command("opcount", cmd_opcount)
     o.add_argument("--robot", default="puma560", help="preset name or TOML file (default: puma560)")
     o.add_argument("--n-max", type=int, default=32, help="also count general chains of 1..N links (default 32)")
     o.add_argument("--no-external", action="store_true",
@@ -59,16 +74,8 @@ def register(registry):
     o.add_argument("--phases", action="store_true", help="print the per-phase breakdown of the p = n algorithm")
 
 
-def _load(name):
-    from robocordic.gen.robot import load_robot
-    return load_robot(name)
-
-
-def eval_dynamics(args):
-    from robocordic.gen.arrayio import load_array, save_array
-    from robocordic.sim.golden.dynamics import ne_base, program_traces
-
-    robot = _load(args.robot)
+def cmd_eval_dynamics(args):
+    robot = load_robot(args.robot)
     n = robot.n
     missing = [i + 1 for i, lk in enumerate(robot.links) if not lk.has_dynamics]
     if missing:
@@ -105,15 +112,7 @@ def eval_dynamics(args):
         tau = ne_base(robot, states[:, 0], states[:, 1], states[:, 2], f_ext, n_ext,
                       algorithm=args.algorithm, processors=args.processors, blocks=args.blocks)
     else:
-        try:
-            from robocordic.gen.commands import simd
-        except ImportError as exc:
-            raise CliError(f"--backend {args.backend} needs gen.commands.simd ({exc})") from None
-        solve = getattr(simd, "solve_dynamics", None)
-        if solve is None:
-            raise CliError(f"--backend {args.backend} needs gen.commands.simd.solve_dynamics (the SIMD "
-                           f"hardware), which is not available in this build; use --backend golden")
-        tau = np.asarray(solve(args, robot, states), dtype=np.float64)
+        tau = np.asarray(solve_dynamics(args, robot, states), dtype=np.float64)
         if tau.shape != (states.shape[0], n):
             raise CliError(f"solve_dynamics returned shape {tau.shape}, expected {(states.shape[0], n)}")
     save_array(args.output, tau, name="output", columns=[f"tau{i + 1}" for i in range(n)])
@@ -129,13 +128,10 @@ def _row(*cells, widths):
     return "  ".join(str(c).rjust(w) for c, w in zip(cells, widths))
 
 
-def opcount(args):
-    from robocordic.gen.testrobots import chain
-    from robocordic.sim.opcount import count_ne_base, count_rne_link, paper_figures, summary
-
+def cmd_opcount(args):
     if args.n_max < 1:
         raise CliError(f"--n-max must be >= 1, not {args.n_max}")
-    robot = _load(args.robot)
+    robot = load_robot(args.robot)
     external = not args.no_external
     generic, form = args.generic, args.moment_form
     result = summary(robot, external, generic=generic, moment_form=form)

@@ -2,16 +2,26 @@
 
 Designs are listed once in :data:`DESIGNS`, a table ``name -> DesignBuilder(add_options, build)``: a new
 design needs one entry, and every design gets the same ``--target/--freq/--no-place/--json/--seed``
-(and ``--breakdown``: cells per submodule instance) options and the same report.  A builder whose
-hardware module has not landed yet (or fails to import) still appears in ``--help``, and says what is
-missing when run.
+(and ``--breakdown``: cells per submodule instance) options and the same report.
 """
 
-import importlib.util
+import dataclasses
 import json
+import shlex
+import zlib
 from dataclasses import dataclass
 
-__all__ = ["DesignBuilder", "DESIGNS", "register", "run_synth"]
+from robocordic.gen.commands.common import CliError
+from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
+from robocordic.gen.commands.simd import add_array_options, build_array
+from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
+from robocordic.gen.emit import write_text
+from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_nextpnr_args, check_speed,
+                                  missing_tools, synthesize)
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+
+__all__ = ["DesignBuilder", "DESIGNS", "register", "cmd_synth"]
 
 
 @dataclass(frozen=True)
@@ -23,8 +33,6 @@ class DesignBuilder:
     name : str
         The DESIGN word on the command line.
     help : str
-    requires : tuple of str
-        Modules that must be importable (checked without importing them at start-up).
     add_options : callable
         ``add_options(parser)`` adds the design's own options.
     build : callable
@@ -34,34 +42,17 @@ class DesignBuilder:
 
     name: str
     help: str
-    requires: tuple
     add_options: object
     build: object
-
-    def missing(self):
-        """Names of required modules that are absent (empty when the design can be built)."""
-        absent = []
-        for module in self.requires:
-            try:
-                if importlib.util.find_spec(module) is None:
-                    absent.append(module)
-            except ModuleNotFoundError:
-                absent.append(module)
-        return absent
 
 
 # --- cordic -------------------------------------------------------------------------------------------
 
 def _cordic_options(parser):
-    from robocordic.gen.cordic_options import add_cordic_options
     add_cordic_options(parser)
 
 
 def _cordic_build(args):
-    from robocordic.gen.cordic_options import config_from_args, config_summary
-    from robocordic.hdl.cordic import CordicPE
-    import dataclasses
-    from robocordic.hdl.cordic_config import CordicConfig
     config = config_from_args(args)
     tag = f"cordic-{config.architecture}-w{config.width}"
     # every other field that differs from the default names the log directory too
@@ -77,7 +68,6 @@ def _cordic_build(args):
 
 def _ik_options(parser):
     # the IK area's own option set, so that ``synth ik`` builds exactly what ``verilog ik`` emits
-    from robocordic.gen.commands.ik import add_pipeline_options
     add_pipeline_options(parser)
 
 
@@ -93,12 +83,6 @@ def _ik_pe_types_options(parser):
 def _ik_each_pe(args, extra):
     """``synth ik --each-pe``: every distinct CCM configuration of the plan, stand-alone
     (``extra``: the checked ``--nextpnr-args``)."""
-    from robocordic.gen.cli import CliError
-    from robocordic.gen.commands.ik import plan_from_args
-    from robocordic.gen.emit import write_text
-    from robocordic.gen.synth import synthesize
-    from robocordic.hdl.cordic import CordicPE
-
     plan = plan_from_args(args)
     types = {}
     for node in plan.ccms:
@@ -139,7 +123,6 @@ def _ik_each_pe(args, extra):
 
 
 def _ik_build(args):
-    from robocordic.gen.commands.ik import build_pipeline
     component = build_pipeline(args)
     plan = component.plan
     text = (f"IK pipeline ({plan.arch}, {plan.width}-bit PEs"
@@ -160,12 +143,10 @@ def _threads_tag(plan):
 
 def _dynamics_options(parser):
     # the SIMD area's own option set, as ``verilog dynamics`` has it
-    from robocordic.gen.commands.simd import add_array_options
     add_array_options(parser)
 
 
 def _dynamics_build(args):
-    from robocordic.gen.commands.simd import build_array
     component = build_array(args)
     program = component.program
     trig = args.trig
@@ -180,19 +161,17 @@ def _dynamics_build(args):
 
 
 DESIGNS = {
-    "cordic": DesignBuilder("cordic", "one CORDIC processing element", ("robocordic.hdl.cordic", "robocordic.hdl.cordic_config"),
-                            _cordic_options, _cordic_build),
+    "cordic": DesignBuilder("cordic", "one CORDIC processing element", _cordic_options, _cordic_build),
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
-                        ("robocordic.hdl.pipeline", "robocordic.hdl.cordic_config"), _ik_pe_types_options, _ik_build),
-    "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array",
-                              ("robocordic.hdl.simd", "robocordic.hdl.cordic_config"), _dynamics_options, _dynamics_build),
+                        _ik_pe_types_options, _ik_build),
+    "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
+                              _dynamics_build),
 }
 
 
 # --- command ------------------------------------------------------------------------------------------
 
 def _add_flow_options(parser):
-    from robocordic.gen.synth import TARGETS
     group = parser.add_argument_group("flow options")
     group.add_argument("--target", choices=tuple(TARGETS), default="ecp5-85", metavar="|".join(TARGETS),
                        help="device (default: ecp5-85, LFE5U-85F CABGA381)")
@@ -233,7 +212,6 @@ def _add_flow_options(parser):
 def _flow_tag(args, extra):
     """The log-directory suffix of the place-and-route options: ``-router2``, ``-seedN`` and, for
     ``--nextpnr-args``, a short digest of them (so that runs with other options keep their logs)."""
-    import zlib
     tag = f"-{args.router}" if args.router != "router1" else ""
     if getattr(args, "speed", None) not in (None, 6):
         tag += f"-speed{args.speed}"
@@ -246,26 +224,14 @@ def _flow_tag(args, extra):
 
 def _nextpnr_args(args):
     """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args)."""
-    import shlex
-    from robocordic.gen.cli import CliError
-    from robocordic.gen.synth import check_nextpnr_args
     try:
         return check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
     except ValueError as exc:
         raise CliError(str(exc)) from None
 
 
-def run_synth(args, builder):
+def cmd_synth(args, builder):
     """Handler of ``synth <design>``: build, synthesise, print the report, write JSON."""
-    from robocordic.gen.cli import CliError
-    from robocordic.gen.emit import write_text
-    from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_speed, missing_tools,
-                           synthesize)
-
-    absent = builder.missing()
-    if absent:
-        raise CliError(f"design {builder.name!r} is not available in this checkout: "
-                       f"{', '.join(absent)} missing")
     breakdown = getattr(args, "breakdown", False)
     depth = getattr(args, "breakdown_depth", 2)
     if depth < 0:
@@ -316,13 +282,7 @@ def run_synth(args, builder):
 def register(registry):
     """Attach ``synth <design>`` for every entry of :data:`DESIGNS`."""
     for builder in DESIGNS.values():
-        absent = builder.missing()
-        help_ = builder.help + (f" [unavailable: {', '.join(absent)} missing]" if absent else "")
         parser = registry.design("synth", builder.name,
-                                 lambda args, b=builder: run_synth(args, b), help=help_)
-        if not absent:
-            try:
-                builder.add_options(parser)
-            except ImportError:
-                pass   # a half-landed area: run_synth reports what is missing
+                                 lambda args, b=builder: cmd_synth(args, b), help=builder.help)
+        builder.add_options(parser)
         _add_flow_options(parser)

@@ -6,7 +6,8 @@
 * ``robocordic bench ik [--poses 10000] [--widths 16-32] [--json build/bench/ik.json]``
 
 The pipeline is generated from the task graph (:mod:`gen.puma_ik`), its ILP schedule
-(:mod:`gen.schedule`) and per-node formats (:mod:`gen.ik_formats`); see ``docs/ik-pipeline.md``.
+(:mod:`gen.schedule`) and per-node formats (:mod:`gen.ik_plan`); what the commands compute with it
+is :mod:`gen.ik_eval`.  See ``docs/ik-pipeline.md``.
 """
 
 import json
@@ -14,21 +15,27 @@ import time
 from pathlib import Path
 
 import numpy as np
+from amaranth.hdl import Fragment
 
-from robocordic.gen.cli import RTL_BACKENDS, CliError
-from robocordic.gen.ik_formats import NONSINGULAR_MARGIN
+from robocordic.gen.commands.common import CliError
+from robocordic.gen.cordic_options import add_cordic_options, config_from_args
+from robocordic.gen.emit import emit_rtlil, emit_verilog
+from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
+from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
 from robocordic.gen.paths import build_dir
-from robocordic.sim.golden.kinematics import wrap_angle
+from robocordic.gen.robot import load_robot
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.pipeline import IKPipeline
+from robocordic.sim.bitexact.pipeline import encode_poses, pipeline_model
 
-__all__ = ["register", "solve_ik", "plan_from_args", "add_pipeline_options", "build_pipeline",
-           "run_rtl", "model_angles", "accuracy"]
+__all__ = ["register", "solve_ik", "plan_from_args", "add_pipeline_options", "build_pipeline"]
 
 ARCHS = ("serial", "unrolled")
 _EXCLUDE = ("function", "mode", "arch", "frac", "flow-control")   # the pipeline sets flow control
 
 
 def _add_common(parser, *, width_default=None):
-    from robocordic.gen.cordic_options import add_cordic_options
     parser.add_argument("--robot", default="puma560",
                         help="robot preset or TOML file of PUMA geometry (default: puma560)")
     parser.add_argument("--arch", choices=ARCHS, default="unrolled",
@@ -53,15 +60,12 @@ def add_pipeline_options(parser):
 
 def build_pipeline(args):
     """The :class:`hdl.pipeline.IKPipeline` described by parsed :func:`add_pipeline_options`."""
-    from robocordic.hdl.pipeline import IKPipeline
     return IKPipeline(plan_from_args(args))
 
 
 def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
     """The :class:`hdl.pipeline.PipelinePlan` described by parsed options (``arch``, ``width``,
     ``threads``, ``share``: instead of the options' values)."""
-    from robocordic.gen.cordic_options import config_from_args
-    from robocordic.gen.ik_formats import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
     arch = arch or getattr(args, "arch", None) or "unrolled"
     if hasattr(args, "cordic_width"):
         threads = getattr(args, "cordic_threads", 1) if threads is None else threads
@@ -76,7 +80,6 @@ def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
             overrides["width"] = width
         base = config_from_args(args, **overrides)
     else:
-        from robocordic.hdl.cordic_config import CordicConfig
         w = width if width is not None else getattr(args, "width", None) or 24
         base = CordicConfig(width=w, frac=w - 3)
     thr = getattr(args, "memory_threshold", None)
@@ -89,58 +92,6 @@ def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
                        f"thread), not --arch {arch} with {base.threads} thread(s)")
     return build_ik_plan(getattr(args, "robot", "puma560") or "puma560",
                          arch=arch, base_config=base, memory_threshold=thr, share=share)
-
-
-def _payloads(inputs):
-    from robocordic.hdl.pipeline import CONFIG_BITS
-    fields = [k for k in inputs if k != "config"]
-    n = len(inputs[fields[0]])
-    return [{**{k: int(inputs[k][i]) for k in fields},
-             "config": {b: int(inputs["config"][b][i]) for b in CONFIG_BITS}} for i in range(n)]
-
-
-def run_rtl(plan, inputs, *, vcd=None, gtkw=None, in_valid_prob=1.0, out_ready_prob=1.0, seed=0,
-            simulator="amaranth"):
-    """Simulate the pipeline on encoded inputs; returns ``(outputs dict, StreamRun)``.
-
-    ``simulator``: ``"amaranth"`` (waveforms) or ``"verilator"`` (the emitted Verilog, no
-    waveform; :func:`sim.testbench.simulate_stream`)."""
-    from robocordic.gen.emit import stream_traces
-    from robocordic.hdl.pipeline import CONFIG_BITS, IKPipeline
-    from robocordic.sim.testbench import simulate_stream
-    dut = IKPipeline(plan)
-    run = simulate_stream(dut, _payloads(inputs), simulator=simulator, vcd=vcd, gtkw=gtkw,
-                          traces=stream_traces(dut) if vcd is not None else None,
-                          in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed)
-    out = {name: run.column(name) for name in plan.output_names}
-    out["config"] = {b: run.column(f"config.{b}") for b in CONFIG_BITS}
-    for flag in ("unreachable", "singular", "invalid"):
-        out[flag] = run.column(flag).astype(bool)
-    return out, run
-
-
-def _configs_array(configs, n):
-    c = np.asarray(configs, dtype=np.int64)
-    if c.ndim == 1:
-        c = np.broadcast_to(c, (n, 4))
-    if c.shape != (n, 4):
-        raise CliError(f"configs must be 4 indicators or an N x 4 array, not shape {c.shape}")
-    return c
-
-
-def model_angles(plan, poses, configs, backend="model", **rtl_kwargs):
-    """Joint angles (N, 6) rad and flags of poses (N, 4, 4) in configurations (N, 4) or (4,);
-    ``backend`` ``model`` (bit-exact), ``rtl`` (Amaranth) or ``verilator``."""
-    from robocordic.sim.bitexact.pipeline import decode_angles, encode_poses, pipeline_model
-    configs = _configs_array(configs, len(poses))
-    inputs = encode_poses(plan, poses, configs)
-    if backend == "model":
-        out = pipeline_model(plan, inputs)
-    elif backend in RTL_BACKENDS:
-        out, _ = run_rtl(plan, inputs, simulator=RTL_BACKENDS[backend], **rtl_kwargs)
-    else:
-        raise CliError(f"backend must be 'model', 'rtl' or 'verilator', not {backend!r}")
-    return decode_angles(plan, out), out
 
 
 def solve_ik(args, poses, configs, *, every_pose=None):
@@ -169,36 +120,18 @@ def solve_ik(args, poses, configs, *, every_pose=None):
         ``angles`` (N, 6) rad in (-pi, pi] for one configuration per pose, or (N, K, 6); flags
         (N,) or (N, K) bool.  ``unreachable`` includes poses the pipeline flags ``invalid`` (out of a PE's domain).
     """
-    poses = np.asarray(poses, dtype=np.float64)
-    n = len(poses)
-    c = np.asarray(configs, dtype=np.int64)
-    width = getattr(args, "width", None)
-    plan = plan_from_args(args, width=width)
+    plan = plan_from_args(args, width=getattr(args, "width", None))
     backend = getattr(args, "backend", "model")
     vcd = getattr(args, "vcd", None)
     rtl_kwargs = {}
     if backend == "rtl" and vcd:
         rtl_kwargs = {"vcd": vcd, "gtkw": str(Path(vcd).with_suffix(".gtkw"))}
-    if every_pose is None:
-        every_pose = c.ndim == 2 and c.shape[0] != n
-    if every_pose:
-        if c.ndim != 2 or c.shape[1] != 4:
-            raise CliError(f"configs must be a K x 4 array of indicators, not shape {c.shape}")
-        k = c.shape[0]
-        rep_poses = np.repeat(poses, k, axis=0)
-        rep_cfg = np.tile(c, (n, 1))
-        angles, out = model_angles(plan, rep_poses, rep_cfg, backend, **rtl_kwargs)
-        return (wrap_angle(angles).reshape(n, k, 6),
-                (out["unreachable"] | out["invalid"]).reshape(n, k), out["singular"].reshape(n, k))
-    angles, out = model_angles(plan, poses, c, backend, **rtl_kwargs)
-    return wrap_angle(angles), out["unreachable"] | out["invalid"], out["singular"]
+    return pipeline_solutions(plan, poses, configs, backend, every_pose=every_pose, **rtl_kwargs)
 
 
 # --- verilog / sim -----------------------------------------------------------------------------
 
-def _cmd_verilog(args):
-    from robocordic.gen.emit import emit_rtlil, emit_verilog
-    from robocordic.hdl.pipeline import IKPipeline
+def cmd_verilog_ik(args):
     t0 = time.perf_counter()
     plan = plan_from_args(args)
     dut = IKPipeline(plan)
@@ -213,10 +146,9 @@ def _cmd_verilog(args):
     print(f"wrote {out} (plan {t1 - t0:.2f} s, emission {t2 - t1:.2f} s)")
 
 
-def _cmd_sim(args):
-    from robocordic.sim.bitexact.pipeline import encode_poses, pipeline_model
+def cmd_sim_ik(args):
     plan = plan_from_args(args)
-    poses, configs = _sample_poses(plan, args.robot, args.poses, np.random.default_rng(args.seed))
+    poses, configs = sample_poses(args.robot, args.poses, np.random.default_rng(args.seed))
     inputs = encode_poses(plan, poses, configs)
     vcd = args.vcd or str(build_dir() / "ik.vcd")
     gtkw = str(Path(vcd).with_suffix(".gtkw"))
@@ -233,72 +165,6 @@ def _cmd_sim(args):
     return 0 if same else 1
 
 
-def _sample_poses(plan, robot_name, n, rng, *, margin=None):
-    """Reachable, non-singular sample poses and their configurations."""
-    from robocordic.gen.ik_formats import sample_workspace
-    from robocordic.gen.robot import load_robot
-    robot = load_robot(robot_name)
-    _q, T, configs = sample_workspace(robot, n, rng,
-                                      nonsingular=NONSINGULAR_MARGIN if margin is None else margin)
-    return T, configs
-
-
-# --- bench -------------------------------------------------------------------------------------
-
-def accuracy(plan, robot, q, T, configs):
-    """Joint and FK position errors of the bit-exact model against the golden IK.
-
-    Poses the pipeline flags (``unreachable``, ``singular``, ``invalid``) are excluded and
-    counted.  Lee's WRIST indicator uses ``sign(Omega)``, ``Omega = s . (z3 x a) = S5 C6`` (up to
-    sign), which changes where ``C6 = 0`` although the pose is regular: there the two wrist
-    solutions swap names, and a pipeline answer within rounding of ``Omega = 0`` may be the other
-    one (a correct pose, FK error small, joint error ~pi).  Such answers are counted as
-    ``wrist_swaps`` and excluded from the joint error (not from the FK error).
-
-    Returns a dict: ``max_joint_rad``, ``rms_joint_rad``, ``max_fk_mm``, ``rms_fk_mm``,
-    ``poses`` (counted), ``flagged``, ``wrist_swaps``, ``outside_graph_domain`` (the float
-    graph puts a CCM input outside its PE's domain: flagged ``invalid`` by the hardware),
-    ``flagged_inside_domain``.
-    """
-    from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph
-    from robocordic.sim.golden import kinematics as kin
-    angles, out = model_angles(plan, T, configs)
-    flagged = out["unreachable"] | out["singular"] | out["invalid"]
-    ok = ~flagged
-    golden = _golden_ik(kin, robot, T, configs)
-    twin_cfg = np.asarray(configs).copy()
-    twin_cfg[:, 3] *= -1
-    twin = _golden_ik(kin, robot, T, twin_cfg)
-    err_all = np.abs(kin.wrap_angle(angles - golden)).max(axis=1)
-    err_twin = np.abs(kin.wrap_angle(angles - twin)).max(axis=1)
-    swaps = ok & (err_twin < err_all)
-    joint_ok = ok & ~swaps
-    err = np.abs(kin.wrap_angle(angles - golden))[joint_ok]
-    T_fk = kin.fkine(robot, angles[ok])
-    pos_mm = 1000 * np.linalg.norm(T_fk[:, :3, 3] - T[ok][:, :3, 3], axis=1)
-    graph = puma_ik_graph(robot)
-    domain = np.zeros(len(T), dtype=bool)
-    for cfg in {tuple(c) for c in np.asarray(configs).tolist()}:
-        sel = np.all(np.asarray(configs) == np.array(cfg), axis=1)
-        _qg, fl = graph_ikine(graph, T[sel], config=cfg, full=True)
-        domain[sel] = fl["domain"]
-    return {"poses": int(joint_ok.sum()), "flagged": int(flagged.sum()),
-            "wrist_swaps": int(swaps.sum()), "outside_graph_domain": int(domain.sum()),
-            "flagged_inside_domain": int((flagged & ~domain).sum()),
-            "max_joint_rad": float(err.max()), "rms_joint_rad": float(np.sqrt((err ** 2).mean())),
-            "max_joint_rad_per_joint": [float(v) for v in err.max(axis=0)],
-            "max_fk_mm": float(pos_mm.max()), "rms_fk_mm": float(np.sqrt((pos_mm ** 2).mean()))}
-
-
-def _golden_ik(kin, robot, T, configs):
-    out = np.empty((len(T), 6))
-    configs = np.asarray(configs)
-    for cfg in {tuple(c) for c in configs.tolist()}:
-        sel = np.all(configs == np.array(cfg), axis=1)
-        out[sel] = np.asarray(kin.ikine_puma(robot, T[sel], config=cfg))
-    return out
-
-
 def _parse_widths(text):
     try:
         if "-" in text:
@@ -309,11 +175,7 @@ def _parse_widths(text):
         raise CliError(f"--widths must be LO-HI or a comma list, not {text!r}") from None
 
 
-def _cmd_bench(args):
-    from robocordic.gen.emit import emit_verilog
-    from robocordic.gen.ik_formats import sample_workspace
-    from robocordic.gen.robot import load_robot
-    from robocordic.hdl.pipeline import IKPipeline
+def cmd_bench_ik(args):
     robot = load_robot(args.robot)
     rng = np.random.default_rng(args.seed)
     q, T, configs = sample_workspace(robot, args.poses, rng, nonsingular=NONSINGULAR_MARGIN)
@@ -330,14 +192,12 @@ def _cmd_bench(args):
               f"{acc['max_fk_mm']:>10.4f} {acc['rms_fk_mm']:>10.4f} {acc['flagged']:>7} "
               f"{acc['outside_graph_domain']:>14} {acc['wrist_swaps']:>11}")
 
-    from robocordic.sim.bitexact.pipeline import encode_poses
     for arch in ARCHS:
         t0 = time.perf_counter()
         # (--threads, --share: the serial pipeline's PEs; the unrolled one has one thread each)
         plan = plan_from_args(args, arch=arch, width=args.rtl_width,
                               threads=None if arch == "serial" else 1,
                               share=None if arch == "serial" else 1)
-        from amaranth.hdl import Fragment
         Fragment.get(IKPipeline(plan), None)           # elaboration alone (emission repeats it)
         dut = IKPipeline(plan)
         t1, c1 = time.perf_counter(), time.process_time()
@@ -383,7 +243,6 @@ def _plot(report, png):
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     ax[0].semilogy(ws, [r["max_joint_rad"] for r in report["widths"]], "o-", label="max")
     ax[0].semilogy(ws, [r["rms_joint_rad"] for r in report["widths"]], "s--", label="rms")
-    from robocordic.gen.ik_formats import joint_error_bound
     ax[0].semilogy(ws, [joint_error_bound(w) for w in ws], "k:", label="documented bound")
     ax[0].set_xlabel("word width (bits)")
     ax[0].set_ylabel("joint error (rad)")
@@ -402,13 +261,13 @@ def _plot(report, png):
 
 
 def register(registry):
-    p = registry.design("verilog", "ik", _cmd_verilog,
+    p = registry.design("verilog", "ik", cmd_verilog_ik,
                         help="emit Verilog (or RTLIL) of the IK pipeline")
     _add_common(p)
     p.add_argument("-o", "--output", default=None, help="output file (default: build/ik.v)")
     p.add_argument("--rtlil", action="store_true", help="emit RTLIL instead of Verilog")
 
-    p = registry.design("sim", "ik", _cmd_sim,
+    p = registry.design("sim", "ik", cmd_sim_ik,
                         help="simulate the IK pipeline on random poses, write VCD + .gtkw")
     _add_common(p)
     p.add_argument("--poses", type=int, default=8, help="poses to simulate (default: 8)")
@@ -417,7 +276,7 @@ def register(registry):
                    help="probability the output is ready in a cycle (default: 1)")
     p.add_argument("--seed", type=int, default=0)
 
-    p = registry.design("bench", "ik", _cmd_bench,
+    p = registry.design("bench", "ik", cmd_bench_ik,
                         help="accuracy vs width, latency/throughput, buffers, simulation speed")
     _add_common(p)
     p.add_argument("--poses", type=int, default=10_000,

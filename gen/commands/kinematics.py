@@ -1,7 +1,8 @@
 """Command line of the kinematics area: ``schedule ik``, ``eval ik``, ``eval fk``.
 
 * ``robocordic schedule ik [--robot R] [--unit stage|cycle] [--sqrt centred|direct] [--json F] [--dot F]
-  [--svg F]``: the PUMA IK task graph balanced by the buffer-assignment ILP, beside the paper's figures.
+  [--svg F]``: the PUMA IK task graph balanced by the buffer-assignment ILP, beside the paper's figures
+  (:mod:`gen.ik_schedule`).
 * ``robocordic eval ik --robot R --backend golden|graph|model|rtl|verilator --config A,E,W,F|all --in P --out Q``
 * ``robocordic eval fk --robot R --in Q --out P``
 
@@ -17,13 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from robocordic.gen.cli import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
+from robocordic.gen.arrayio import load_array, save_array
+from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
+from robocordic.gen.commands.ik import solve_ik
+from robocordic.gen.cordic_options import add_cordic_options, config_from_args
+from robocordic.gen.ik_schedule import ranges_json, schedule_dot, schedule_ik, schedule_json, schedule_rows
+from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph
+from robocordic.gen.robot import load_robot
+from robocordic.sim.golden import kinematics as kin
 
-__all__ = ["register", "parse_config", "PAPER", "schedule_json", "schedule_dot"]
-
-#: Lee & Chang's figures for their PUMA IK architecture (section 2.2).
-PAPER = {"ccms": 25, "buffer_stages": 141, "tapped_delay_lines": 4, "initial_delay": 18,
-         "pipelined_time": 1}
+__all__ = ["register", "parse_config"]
 
 _WORDS = {0: {"right": 1, "left": -1}, 1: {"above": 1, "below": -1}, 2: {"down": 1, "up": -1},
           3: {"flip": 1, "noflip": -1, "no-flip": -1}}
@@ -55,113 +59,28 @@ def parse_config(text):
 
 
 def _pe_config(args):
-    from robocordic.gen.cordic_options import config_from_args
     return config_from_args(args, frac=args.cordic_width - 3,
                             architecture=args.arch)
 
 
-def schedule_json(graph, sched):
-    """The ``--json`` document (format of issue 3)."""
-    return {
-        "ccms": len(graph.ccms),
-        "depth": graph.depth(),
-        "buffer_stages": sched.buffer_stages,
-        "tapped_delay_lines": sched.tapped_delay_lines,
-        "nodes": [{"name": n.name, "kind": n.kind, "start": sched.start[n.name],
-                   "latency": sched.latency[n.name]} for n in graph.nodes.values()],
-        "edges": [{"src": e.src, "port": e.port, "dst": e.dst, "dst_port": e.dst_port,
-                   "buffer": sched.buffer[e.consumer]} for e in graph.edges],
-    }
-
-
-def _label(node):
-    if node.kind == "ccm":
-        f, m = node.op
-        return f"{node.name}\\n{f[:4]} {m[:3]}"
-    if node.kind == "switch":
-        return f"{node.name}\\n{node.op[0]}"
-    return node.name
-
-
-def schedule_dot(graph, sched):
-    """Graphviz text of the balanced graph: nodes with start times, edges with their buffers."""
-    lines = [f'digraph "{graph.name}" {{', "  rankdir=TB; node [fontname=Helvetica, fontsize=10];"]
-    shapes = {"input": "box", "output": "box", "ccm": "circle", "switch": "point"}
-    for n in graph.nodes.values():
-        attrs = f'shape={shapes[n.kind]}'
-        if n.kind == "switch":
-            attrs += f', xlabel="{n.op[0]}", width=0.12'
-        else:
-            attrs += f', label="{_label(n)}\\nt={sched.start[n.name]}"'
-        lines.append(f'  "{n.name}" [{attrs}];')
-    for e in graph.edges:
-        b = sched.buffer[e.consumer]
-        style = f'label="{b}", color=red, fontcolor=red' if b else 'color=gray40'
-        lines.append(f'  "{e.src}" -> "{e.dst}" [{style}, taillabel="{e.port}", headlabel="{e.dst_port}", '
-                     f'labelfontsize=7];')
-    lines.append("}")
-    return "\n".join(lines) + "\n"
-
-
-def _cmd_schedule(args):
-    from robocordic.gen.puma_ik import puma_ik_graph
-    from robocordic.gen.robot import load_robot
-    from robocordic.gen.schedule import assign_buffers, node_latencies
+def cmd_schedule_ik(args):
     robot = load_robot(args.robot)
-    graph = puma_ik_graph(robot, sqrt=args.sqrt)
-    period = 1
-    if args.unit == "cycle":
-        config = _pe_config(args)
-        period = max(config.replace(function=n.op[0], mode=n.op[1]).period for n in graph.ccms)
-        latency = node_latencies(graph, "cycle", config)
-        unit_text = f"clock cycles ({config.architecture} {config.width}-bit PE, {config.n_iterations if config.iterations is not None else 'auto'} iterations)"
-    else:
-        latency = node_latencies(graph, "stage")
-        unit_text = "stages (one CCM = 1)"
-    assign_buffers(graph, latency)                 # warm-up: the first HiGHS call pays the imports
-    t0 = time.perf_counter()
-    sched = assign_buffers(graph, latency)
-    t_ilp = time.perf_counter() - t0
-    sched.check(graph)
-    config_ports = ("arm", "elbow", "wrist", "flip")
-    width = args.cordic_width
-    bits = {p: (1 if p[0] == graph.input_node.name and p[1] in config_ports else width)
-            for p in graph.consumers()}
-    sched_bits = assign_buffers(graph, latency, weight=bits)
-    word_stages = sum(line.length for p, line in sched.lines.items()
-                      if not (p[0] == graph.input_node.name and p[1] in config_ports))
-    print(f"PUMA IK task graph for {robot.name} ({args.sqrt} elbow square root), latency unit: {unit_text}")
+    s = schedule_ik(robot, sqrt=args.sqrt, unit=args.unit,
+                    config=_pe_config(args) if args.unit == "cycle" else None, width=args.cordic_width)
+    graph, sched = s.graph, s.sched
+    print(f"PUMA IK task graph for {robot.name} ({args.sqrt} elbow square root), latency unit: {s.unit_text}")
     print(f"{'':34s}{'robocordic':>12s}{'paper':>8s}")
-    rows = [("CORDIC processors (CCMs)", len(graph.ccms), PAPER["ccms"]),
-            ("depth (CCM stages)", graph.depth(), PAPER["initial_delay"]),
-            (f"initial delay ({args.unit}s)", sched.initial_delay,
-             PAPER["initial_delay"] if args.unit == "stage" else "-"),
-            (f"pipelined time ({args.unit}s)", period, PAPER["pipelined_time"]),
-            (f"buffer {args.unit}s (shared lines)", sched.buffer_stages,
-             PAPER["buffer_stages"] if args.unit == "stage" else "-"),
-            ("  of which data words", word_stages, "-"),
-            ("  of which 1-bit configuration", sched.buffer_stages - word_stages, "-"),
-            (f"register bits ({width}-bit words)", int(sched_bits.cost), "-"),
-            ("tapped delay lines", sched.tapped_delay_lines, PAPER["tapped_delay_lines"]),
-            ("delay lines of length > 0", sched.delay_lines, "-"),
-            (f"buffer {args.unit}s if unshared", sched.unshared_buffer_stages, "-"),
-            ("switching nodes", len(graph.switches), "-")]
+    rows = schedule_rows(s)
     for name, ours, paper in rows:
         print(f"  {name:32s}{str(ours):>12s}{str(paper):>8s}")
-    print(f"ILP: {len(graph.nodes)} start times + {len(bits)} line lengths, solved by HiGHS in "
-          f"{t_ilp * 1000:.1f} ms ({sched.solver['status']})")
+    print(f"ILP: {len(graph.nodes)} start times + {len(s.line_weights)} line lengths, solved by HiGHS in "
+          f"{s.seconds * 1000:.1f} ms ({sched.solver['status']})")
     if args.ranges:
-        from robocordic.gen.puma_ik import workspace_ranges
-        wr = workspace_ranges(robot, graph, n=args.range_samples, seed=0)
-        doc = {"samples": wr["samples"],
-               "ports": [{"node": k[0], "port": k[1], "min": v[0], "max": v[1]} for k, v in wr["ranges"].items()],
-               "operands": [{"node": k[0], "port": k[1][3:], "min": v[0], "max": v[1]}
-                            for k, v in wr["operands"].items()],
-               "outside_domain": wr["domain_violations"]}
+        doc = ranges_json(robot, graph, args.range_samples)
         Path(args.ranges).parent.mkdir(parents=True, exist_ok=True)
         Path(args.ranges).write_text(json.dumps(doc, indent=1) + "\n")
-        bad = ", ".join(f"{k} {v * 100:.1f} %" for k, v in wr["domain_violations"].items() if v) or "none"
-        print(f"wrote {args.ranges} (value ranges over {wr['samples']} workspace evaluations; "
+        bad = ", ".join(f"{k} {v * 100:.1f} %" for k, v in doc["outside_domain"].items() if v) or "none"
+        print(f"wrote {args.ranges} (value ranges over {doc['samples']} workspace evaluations; "
               f"outside the PE domain: {bad})")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -196,10 +115,7 @@ def _report_rows(q, configs, labels):
         print(f"robocordic: {where}: {labels(idx)}", file=sys.stderr)
 
 
-def _cmd_eval_ik(args):
-    from robocordic.gen.arrayio import load_array, save_array
-    from robocordic.gen.robot import load_robot
-    from robocordic.sim.golden import kinematics as kin
+def cmd_eval_ik(args):
     check_waveform_backend(args.backend, args.vcd)
     if args.backend in RTL_BACKENDS:
         rtl_simulator(args.backend)             # Verilator installed? (before the plan is built)
@@ -220,18 +136,12 @@ def _cmd_eval_ik(args):
         def why(idx):
             return kin.reason_text(sol.reason[idx])
     elif args.backend == "graph":
-        from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph
         q, flags = graph_ikine(puma_ik_graph(robot), poses, config, full=True)
 
         def why(idx):
             return "unreachable (a square root of a negative number in the graph)" \
                 if flags["unreachable"][idx] else "?"
     else:
-        try:
-            from robocordic.gen.commands.ik import solve_ik
-        except ImportError as exc:
-            raise CliError(f"--backend {args.backend} needs the IK pipeline (gen.commands.ik.solve_ik), "
-                           f"which is not available: {exc}") from None
         # one simulation for every configuration (the pipeline reads the configuration bits per
         # pose), so the RTL is built once and one --vcd holds all of them
         angles, unr, _singular = solve_ik(args, poses, np.array(configs), every_pose=True)
@@ -254,10 +164,7 @@ def _cmd_eval_ik(args):
     return 0
 
 
-def _cmd_eval_fk(args):
-    from robocordic.gen.arrayio import load_array, save_array
-    from robocordic.gen.robot import load_robot
-    from robocordic.sim.golden import kinematics as kin
+def cmd_eval_fk(args):
     robot = load_robot(args.robot)
     q = load_array(args.inp, name="joint vectors", shape_tail=(robot.n,), allow_nonfinite=True)
     bad = ~np.isfinite(q).all(axis=1)
@@ -272,8 +179,7 @@ def _cmd_eval_fk(args):
 
 
 def register(registry):
-    from robocordic.gen.cordic_options import add_cordic_options
-    p = registry.design("schedule", "ik", _cmd_schedule,
+    p = registry.design("schedule", "ik", cmd_schedule_ik,
                         help="balance the PUMA IK task graph by the buffer-assignment ILP")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file (default: puma560)")
     p.add_argument("--unit", choices=("stage", "cycle"), default="stage",
@@ -292,7 +198,7 @@ def register(registry):
                    help="joint vectors for --ranges (each pose in all 8 configurations; default 2000)")
     p.add_argument("--svg", default=None, help="render the graph to SVG (needs Graphviz 'dot')")
 
-    p = registry.design("eval", "ik", _cmd_eval_ik, help="inverse kinematics of hand poses")
+    p = registry.design("eval", "ik", cmd_eval_ik, help="inverse kinematics of hand poses")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file of PUMA geometry")
     p.add_argument("--backend", choices=("golden", "graph", "model", "rtl", "verilator"), default="golden",
                    help="closed form, task-graph evaluation, bit-exact pipeline model, RTL simulation "
@@ -308,7 +214,7 @@ def register(registry):
     p.add_argument("--vcd", default=None, help="rtl: write a VCD waveform (--backend rtl only)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (model/rtl)")
 
-    p = registry.design("eval", "fk", _cmd_eval_fk, help="forward kinematics of joint vectors")
+    p = registry.design("eval", "fk", cmd_eval_fk, help="forward kinematics of joint vectors")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file")
     p.add_argument("--in", dest="inp", required=True, help="joint vectors, N x n (.npy or .csv)")
     p.add_argument("--out", required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")

@@ -8,16 +8,17 @@ PEs), and the schedule records those.
 """
 
 import math
+import time
 
 import numpy as np
 
-from robocordic.hdl.cordic_config import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE
+from robocordic.hdl.cordic_config import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE, CordicConfig
 from robocordic.hdl.cordic_schedule import shifted
 from robocordic.hdl import cordic_bound
 from robocordic.hdl.fixed import wrap, fits
 
 __all__ = ["cordic_model", "error_bound", "error_bounds", "sample_domain", "in_domain",
-           "measure_accuracy", "function_codes", "mode_codes"]
+           "measure_accuracy", "accuracy_table", "function_codes", "mode_codes"]
 
 _M = {0: 1, 1: 0, 2: -1}
 
@@ -353,15 +354,30 @@ def measure_accuracy(config, function=None, mode=None, n=100_000, seed=0):
 
 
 def accuracy_table(base=None, n=100_000, seed=0):
-    """:func:`measure_accuracy` for every function and mode of ``base`` with that function/mode
-    fixed (default: the default :class:`CordicConfig`); a list of result dicts."""
-    from robocordic.hdl.cordic_config import CordicConfig
+    """Per (function, mode): max and rms error in output LSB of the bit-exact model against golden.
+
+    :func:`measure_accuracy` on ``n`` random in-domain inputs of ``base`` (default: the default
+    :class:`CordicConfig`) with function and mode fixed to each pair, in the order of
+    ``FUNCTIONS`` x ``MODES``.  Returns a list of dicts: ``function``, ``mode``, ``samples``,
+    ``max_lsb``, ``rms_lsb``, ``bound_lsb``, ``invalid`` (inputs flagged), ``max_lsb_by_output``
+    and ``model_seconds`` (wall-clock time of the measurement).
+    """
     base = CordicConfig() if base is None else base
     rows = []
-    for f in FUNCTIONS:
-        for m in MODES:
-            cfg = base.replace(function=f, mode=m)
-            rows.append(measure_accuracy(cfg, f, m, n=n, seed=seed))
+    for function in FUNCTIONS:
+        for mode in MODES:
+            fixed = base.replace(function=function, mode=mode)
+            start = time.perf_counter()
+            result = measure_accuracy(fixed, function, mode, n=n, seed=seed)
+            seconds = time.perf_counter() - start
+            row = {"function": function, "mode": mode, "samples": int(result.get("n", n)),
+                   "max_lsb": float(result["max_lsb"]), "rms_lsb": float(result["rms_lsb"]),
+                   "bound_lsb": float(result.get("bound_lsb", error_bound(fixed, function, mode))),
+                   "invalid": int(result.get("invalid", 0))}
+            if "max_lsb_by_output" in result:
+                row["max_lsb_by_output"] = {k: float(v) for k, v in result["max_lsb_by_output"].items()}
+            row["model_seconds"] = round(seconds, 3)
+            rows.append(row)
     return rows
 
 
