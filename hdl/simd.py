@@ -25,6 +25,11 @@ the last write (into a one-sample output buffer if not taken at once).  So a sam
 input to output on an idle array (:attr:`SimdProgram.latency`).  The last instruction waits while
 the output buffer is still occupied (back-pressure).  ``overflow`` is sticky (until reset); the
 output payload carries the overflow of that sample.
+
+:class:`SimdArray` elaborates through a builder per PE pipeline (``_CompactArray`` for stages 1 and
+2, ``_PipelinedArray`` for the fully registered PE), whose stages are named for the datapath:
+program memory, networks, operand read, multiply, accumulate, round and merge, ADD slot, overflow,
+control, outputs.  :func:`sim.simd_run.simulate` runs the RTL on integer codes.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
@@ -196,6 +201,7 @@ class _ArrayBuilder:
         return rport
 
     def control_signals(self):
+        """The sequencer's state and handshake signals (driven by :meth:`sequence` and ``control``)."""
         self.running = Signal(name="running")    # pc holds an instruction of the current sample's program
         self.in_full = Signal(name="in_full")    # the input registers hold a sample whose program has not started
         self.out_full = Signal(name="out_full")  # the output buffer holds a sample not yet taken
