@@ -307,9 +307,9 @@ class DatapathEmitter:
         cases of e1 = ax - by and e2 = ax + by.  Only the signs come from the two carry chains;
         the zero tests come from the operands, in parallel with them: ``e1 == 0`` is ``ax == by``
         and ``e2 == 0`` the carry-free test ``a ^ b == (a | b) << 1`` (bit i of a + b is 0 for
-        every i iff a_i ^ b_i equals a_{i-1} | b_{i-1}; exact here, the width holds e2).  As
-        ``e <= 0`` on the chain's sum the compare was a second chain after the first: the
-        unrolled IK's longest path (pe_W's fold, 10.7 ns)."""
+        every i iff a_i ^ b_i equals a_{i-1} | b_{i-1}; exact here, the width holds e2): a compare
+        ``e <= 0`` on the chain's sum would be a second chain after the first, the longest path
+        of the unrolled IK pipeline."""
         wd = max(len(ax), len(by)) + 1
         a = self.sig(signed(wd), f"{prefix}_ra", ax)
         b = self.sig(signed(wd), f"{prefix}_rb", by)

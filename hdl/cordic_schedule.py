@@ -490,9 +490,8 @@ WINDOW_MISMATCH_LSB = 1 / 64
 def _group(steps, k):
     """Register stages of a run of steps, ``k`` (``stages_per_register``) steps each.
 
-    (Two compensation factors per register stage were tried: their chains do overlap, but the
-    first chain's sign bit reaches the second's upper half through general routing, 6.8 ns on
-    ECP5-85 speed 6, 146 MHz.)"""
+    (One compensation factor per stage with ``k = 1``: with two, the first chain's sign bit
+    reaches the second's upper half through general routing, which limits ECP5-85 to ~146 MHz.)"""
     return [sum(steps[j:j + k], []) for j in range(0, len(steps), k)]
 
 

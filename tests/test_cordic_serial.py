@@ -10,10 +10,13 @@ import itertools
 
 import numpy as np
 import pytest
+from amaranth.hdl import Fragment
 
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.cordic_schedule import serial_slots
+from robocordic.hdl.cordic_serial import SLOT_DST, SLOT_SRC, max_shift, slot_row
+from robocordic.hdl.ecp5 import ECP5Tech
 from robocordic.sim.bitexact.cordic import cordic_model
 from robocordic.sim.testbench import run_stream
 
@@ -232,3 +235,45 @@ def test_fold_at_the_half_pi_boundaries_matches_model(sub_in_adder):
         got = run.column(name)
         bad = np.nonzero(got != ref)[0]
         assert bad.size == 0, (name, inputs[bad[0]], got[bad[0]], ref[bad[0]])
+
+
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # never elaborated
+def test_structure_choices_are_keyword_only_constructor_arguments():
+    cfg = CordicConfig(architecture="serial")
+    pe = CordicPE(cfg)
+    pe._MustUse__silence = True
+    assert pe.sub_in_adder is False and pe.cell_instances is False
+    pe = CordicPE(cfg, sub_in_adder=True, cell_instances=True)
+    pe._MustUse__silence = True
+    assert pe.sub_in_adder is True and pe.cell_instances is True
+    with pytest.raises(TypeError):
+        CordicPE(cfg, True)
+
+
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
+def test_cell_instances_need_one_thread():
+    pe = CordicPE(CordicConfig(architecture="serial", threads=2), cell_instances=True)
+    with pytest.raises(ValueError, match="cell_instances needs threads=1"):
+        Fragment.get(pe, ECP5Tech())
+
+
+def test_rom_rows_of_a_micro_rotation():
+    """The control ROM row of each slot of a micro-rotation: y's slot adds sigma T(x), x's slot
+    subtracts m sigma T(y) (disabled for linear), both with the op's shift."""
+    cfg = CordicConfig(architecture="serial", function="runtime", mode="runtime")
+    s = cfg.schedule
+    slots = _slots(cfg)
+    k = next(i for i, sl in enumerate(slots) if sl.op >= 0 and s.ops[sl.op].kind == "rot"
+             and s.ops[sl.op].shift == 3)
+    for sl in slots[k:k + 2]:
+        for fname in ("circular", "linear", "hyperbolic"):
+            row = slot_row(s, sl, fname)
+            assert row["sh"] == 3 and row["dir"] == 1
+            assert row["src"] == SLOT_SRC[sl.src] and row["dst"] == SLOT_DST[sl.dst]
+            if sl.dst == "x":
+                assert row["en"] == int(fname != "linear")
+                assert row["inv"] == int(fname != "circular")
+            else:
+                assert row["en"] == 1 and row["inv"] == 1
+    assert slot_row(s, None, None)["en"] == 0
+    assert max_shift(s) <= s.xw
