@@ -144,54 +144,70 @@ def load_array(path, *, name="input", shape_tail=None, allow_nonfinite=False):
         raise ArrayFileError(f"{name} file {path} is a directory")
     lines = None
     if suffix == ".npy":
-        try:
-            arr = np.load(path, allow_pickle=False)
-        except Exception as exc:  # numpy raises ValueError/OSError/EOFError... for corrupt files
-            raise ArrayFileError(f"{name} file {path} is not a readable .npy array: {exc}") from None
-        if not isinstance(arr, np.ndarray):
-            raise ArrayFileError(f"{name} file {path} does not hold a single array")
-        if arr.dtype.kind not in "biuf":
-            raise ArrayFileError(f"{name} file {path}: array of dtype {arr.dtype} is not real numbers")
-        arr = arr.astype(np.float64)
-        if tail is not None:
-            ok = arr.ndim == len(tail) + 1 and all(
-                s is None or s == g for s, g in zip(tail, arr.shape[1:]))
-            if not ok:
-                hint = ""
-                if arr.shape == tuple(tail):
-                    hint = " (a single sample needs a leading axis: shape (1, ...))"
-                raise ArrayFileError(f"{name} file {path}: expected shape {_shape_text((None, *tail))}, "
-                                     f"got {arr.shape}{hint}")
-        elif arr.ndim < 1:
-            raise ArrayFileError(f"{name} file {path}: expected an array of samples, got a scalar")
-        if arr.shape[0] == 0:
-            raise ArrayFileError(f"{name} file {path} holds no samples (shape {arr.shape})")
+        arr = _load_npy(path, name, tail)
     else:
-        try:
-            flat, lines = _read_csv(path, name)
-        except UnicodeDecodeError:
-            raise ArrayFileError(f"{name} file {path} is not a text CSV file") from None
-        if tail is not None:
-            resolved = _resolve_csv_tail(tail, flat.shape[1], name, path)
-            arr = flat.reshape((flat.shape[0], *resolved))
-        else:
-            arr = flat
+        arr, lines = _load_csv(path, name, tail)
     if not allow_nonfinite:
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            index = tuple(int(i) for i in np.argwhere(bad)[0])
-            row, rest = index[0], index[1:]
-            where = f"row {row}"
-            if lines is not None:
-                where += f" (line {lines[row]})"
-            if rest:
-                col = int(np.ravel_multi_index(rest, arr.shape[1:]))
-                where += f", column {col}"
-                if len(rest) > 1:
-                    where += f" (element {list(rest)})"
-            raise ArrayFileError(f"{name} file {path}: {where} is {float(arr[index])!r}; "
-                                 f"values must be finite numbers")
+        _check_finite(arr, path, name, lines)
     return arr
+
+
+def _load_npy(path, name, tail):
+    """A ``.npy`` file as float64 samples of shape ``(N, *tail)`` (any shape with ``tail`` None)."""
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises ValueError/OSError/EOFError... for corrupt files
+        raise ArrayFileError(f"{name} file {path} is not a readable .npy array: {exc}") from None
+    if not isinstance(arr, np.ndarray):
+        raise ArrayFileError(f"{name} file {path} does not hold a single array")
+    if arr.dtype.kind not in "biuf":
+        raise ArrayFileError(f"{name} file {path}: array of dtype {arr.dtype} is not real numbers")
+    arr = arr.astype(np.float64)
+    if tail is not None:
+        ok = arr.ndim == len(tail) + 1 and all(
+            s is None or s == g for s, g in zip(tail, arr.shape[1:]))
+        if not ok:
+            hint = ""
+            if arr.shape == tuple(tail):
+                hint = " (a single sample needs a leading axis: shape (1, ...))"
+            raise ArrayFileError(f"{name} file {path}: expected shape {_shape_text((None, *tail))}, "
+                                 f"got {arr.shape}{hint}")
+    elif arr.ndim < 1:
+        raise ArrayFileError(f"{name} file {path}: expected an array of samples, got a scalar")
+    if arr.shape[0] == 0:
+        raise ArrayFileError(f"{name} file {path} holds no samples (shape {arr.shape})")
+    return arr
+
+
+def _load_csv(path, name, tail):
+    """A CSV file as float64 samples (rows reshaped to ``tail``) and the file line of each row."""
+    try:
+        flat, lines = _read_csv(path, name)
+    except UnicodeDecodeError:
+        raise ArrayFileError(f"{name} file {path} is not a text CSV file") from None
+    if tail is None:
+        return flat, lines
+    resolved = _resolve_csv_tail(tail, flat.shape[1], name, path)
+    return flat.reshape((flat.shape[0], *resolved)), lines
+
+
+def _check_finite(arr, path, name, lines):
+    """``ArrayFileError`` naming the first NaN or infinity (row, CSV line, column, element)."""
+    bad = ~np.isfinite(arr)
+    if not bad.any():
+        return
+    index = tuple(int(i) for i in np.argwhere(bad)[0])
+    row, rest = index[0], index[1:]
+    where = f"row {row}"
+    if lines is not None:
+        where += f" (line {lines[row]})"
+    if rest:
+        col = int(np.ravel_multi_index(rest, arr.shape[1:]))
+        where += f", column {col}"
+        if len(rest) > 1:
+            where += f" (element {list(rest)})"
+    raise ArrayFileError(f"{name} file {path}: {where} is {float(arr[index])!r}; "
+                         f"values must be finite numbers")
 
 
 def save_array(path, arr, *, name="output", columns=None, fmt="%.17g"):

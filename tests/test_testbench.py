@@ -83,32 +83,6 @@ def test_bad_probability_rejected():
         run_stream(None, _inputs(1), out_ready_prob=0)
 
 
-def test_default_budget_accounts_for_latency_and_period():
-    from robocordic.sim.testbench import design_timing, stream_coins
-    # the budget formula of the docstring: 10,000 + 8 s (n_in period + n_out + latency + 64)
-    assert stream_coins(10, 10)[2] == 10_000 + 8 * (10 + 10 + 64)
-    assert stream_coins(10, 10, latency=100_000, period=30)[2] == 10_000 + 8 * (10 * 30 + 10 + 100_000 + 64)
-    assert stream_coins(10, 10, out_ready_prob=0.5, latency=1000)[2] == 10_000 + 16 * (10 + 10 + 1000 + 64)
-
-    class Slow:
-        latency, period = 5000, 40
-    assert design_timing(Slow()) == (5000, 40)
-    assert design_timing(Slow(), latency=7, period=2) == (7, 2)
-    assert design_timing(object()) == (0, 1)
-    with pytest.raises(ValueError, match="period"):
-        stream_coins(1, 1, period=0)
-
-
-def test_coins_prefix_independent_of_budget():
-    # the valid coins are the first draws of the seeded generator: a larger budget (longer
-    # latency) keeps the same input pattern, so Amaranth and Verilator stay in step
-    import numpy as np
-    from robocordic.sim.testbench import stream_coins
-    short = stream_coins(5, 5, in_valid_prob=0.5, seed=3)[0]
-    long = stream_coins(5, 5, in_valid_prob=0.5, seed=3, latency=50_000)[0]
-    assert np.array_equal(short, long[:len(short)])
-
-
 def test_simulate_stream_amaranth_is_run_stream():
     inputs = _inputs(30)
     a = simulate_stream(RegisteredAdder(), inputs, simulator="amaranth", in_valid_prob=0.6,

@@ -1,0 +1,18 @@
+"""gen.ik_schedule: the PUMA IK graph scheduled in stages, beside the paper; its JSON and Graphviz."""
+
+from robocordic.gen.ik_schedule import PAPER, schedule_dot, schedule_ik, schedule_json, schedule_rows
+from robocordic.gen.robot import load_robot
+
+
+def test_stage_schedule_beside_the_paper():
+    s = schedule_ik(load_robot("puma560"))
+    rows = {name: (ours, paper) for name, ours, paper in schedule_rows(s)}
+    assert rows["CORDIC processors (CCMs)"] == (PAPER["ccms"], PAPER["ccms"])
+    assert rows["pipelined time (stages)"] == (1, 1)
+    ours, _paper = rows["buffer stages (shared lines)"]
+    assert ours == s.sched.buffer_stages
+    assert rows["  of which data words"][0] + rows["  of which 1-bit configuration"][0] == ours
+    doc = schedule_json(s.graph, s.sched)
+    assert doc["ccms"] == len(s.graph.ccms) and len(doc["edges"]) == len(s.graph.edges)
+    dot = schedule_dot(s.graph, s.sched)
+    assert dot.startswith('digraph "') and dot.rstrip().endswith("}")

@@ -1,0 +1,50 @@
+"""hdl.io_shell: every port of the wrapped design reached through the two shift registers."""
+
+from amaranth.hdl import Cat
+from amaranth.sim import Simulator
+
+from robocordic.hdl.io_shell import SerialIoShell
+from robocordic.hdl.ports import port_members
+
+
+def test_shell_widths_and_ports(inspected_add_one):
+    shell = SerialIoShell(inspected_add_one)
+    shell._MustUse__silence = True                      # only inspected
+    # inputs: i.payload (16), i.valid, o.ready; outputs: i.ready, o.payload (16), o.valid, flag (2), count (8)
+    assert (shell.input_bits, shell.output_bits) == (18, 28)
+    assert [name for name, _v, _d in port_members(shell)] == ["serial_in", "load", "serial_out"]
+
+
+def test_bits_shift_in_to_the_inputs_and_out_of_the_outputs(add_one):
+    shell = SerialIoShell(add_one())
+    design = shell.design
+    inputs = [v for _n, v, is_in in port_members(design) if is_in]
+    outputs = Cat(*[v for _n, v, is_in in port_members(design) if not is_in])
+    # i.payload = {a: 5, b: -3}, i.valid = 1, o.ready = 1: bit k of the input register, last in first
+    word = 5 | ((-3 & 0xFF) << 8) | (1 << 16) | (1 << 17)
+    bits = [(word >> k) & 1 for k in reversed(range(18))]
+    seen = {}
+
+    async def bench(ctx):
+        for b in bits:
+            ctx.set(shell.serial_in, b)
+            await ctx.tick()
+        seen["inputs"] = [ctx.get(v) for v in inputs]
+        await ctx.tick()                    # the design registers what it was given (the shift goes on)
+        ctx.set(shell.load, 1)
+        seen["captured"] = ctx.get(outputs)
+        await ctx.tick()
+        ctx.set(shell.load, 0)
+        out = []
+        for _ in range(28):
+            out.append(ctx.get(shell.serial_out))
+            await ctx.tick()
+        seen["shifted"] = sum(b << k for k, b in enumerate(out))
+
+    sim = Simulator(shell)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    assert seen["inputs"] == [word & 0xFFFF, 1, 1]
+    assert seen["shifted"] == seen["captured"]
+    assert (seen["captured"] >> 1) & 0xFF == 6                 # o.payload.a = i.payload.a + 1
