@@ -48,15 +48,27 @@ class CordicPE(wiring.Component):
     24-bit format is Q4.20, range [-8, 8)).  The angle z is in radians (circular: the angle;
     hyperbolic: the hyperbolic angle, i.e. the argument of cosh / sinh; linear: the
     multiplier / quotient ``z`` of ``y + x z`` / ``y / x``), encoded like x and y: ``round(angle
-    * 2**f)``; the circular fold accepts any z in [-pi - zlim, pi + zlim] of that range.
+    * 2**f)``.  Rotation accepts ``|z| <= zlim`` (the schedule's convergence limit: about 1.74
+    rad circular, 2 linear, 1.12 hyperbolic), circular ``|z| <= pi + zlim`` (the fold rotates by
+    pi first); beyond it the result is flagged ``invalid``.
 
-    Rotation (``z -> 0``): ``x' = K (x cos z - y sin z)``, ``y' = K (y cos z + x sin z)``,
-    ``z' = 0`` (circular; cosh / sinh for hyperbolic, ``x' = x``, ``y' = y + x z`` linear).
-    Vectoring (``y -> 0``): ``x' = K sqrt(x^2 + m y^2)`` (linear: x), ``y' = 0``,
-    ``z' = z + atan(y / x)`` (``atanh``, ``y / x``).  ``K`` is 1 up to the quantisation of the
-    compensation, or the gain :meth:`hdl.cordic_config.CordicConfig.gain` with
-    ``compensation="none"``.  The outputs that are 0 by contract (y in vectoring, z in rotation)
-    are driven 0.
+    The contract (:mod:`sim.golden.cordic`; the bit-exact model is :mod:`sim.bitexact.cordic`):
+
+    =========== ========== ============================================================
+    function    mode       (x, y, z) out
+    =========== ========== ============================================================
+    circular    rotation   (x cos z - y sin z,  x sin z + y cos z,  0)
+    circular    vectoring  (sqrt(x^2 + y^2),    0,                  z + atan2(y, x))
+    linear      rotation   (x,                  y + x z,            0)
+    linear      vectoring  (x,                  0,                  z + y / x)
+    hyperbolic  rotation   (x cosh z + y sinh z, x sinh z + y cosh z, 0)
+    hyperbolic  vectoring  (sqrt(x^2 - y^2),    0,                  z + atanh(y / x))
+    =========== ========== ============================================================
+
+    x and y are scaled by :meth:`hdl.cordic_config.CordicConfig.output_scale` (1 with gain
+    compensation, the gain K with ``compensation="none"``); the outputs that are 0 by contract
+    (y in vectoring, z in rotation) are driven 0.  The error bound is
+    :func:`hdl.cordic_bound.error_bound` output LSB.
 
     Parameters
     ----------

@@ -657,7 +657,7 @@ def _assemble(config, guard, zguard):
 
 
 # -------------------------------------------------------------------------------------------------
-# Word-serial PE: the slot plan (one source of truth for hdl.cordic's ROM and for the latency)
+# Word-serial PE: the slot plan (one source of truth for hdl.cordic_serial's ROM and for the latency)
 
 @dataclass(frozen=True)
 class SerialSlot:

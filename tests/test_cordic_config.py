@@ -1,9 +1,13 @@
 """CordicConfig validation and the derived schedule, checked against independent formulas."""
 
+import argparse
+import dataclasses
 import math
 
 import pytest
 
+from robocordic.gen.cordic_options import add_cordic_options, config_from_args
+from robocordic.hdl.cordic_bound import bound_components
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.cordic_schedule import hyperbolic_repeats
 
@@ -30,7 +34,6 @@ def test_auto_iterations():
     """iterations=None: the smallest count whose residual-angle term is <= 1/8 LSB.  Analytic
     check for rotation with correction (what is left is A a_n^2, A = 2^(width-1), a_n ~ 2^-(n-1)):
     n = 14 for 24 bits; vectoring leaves 2^frac a_n, n = frac + 4 = 24."""
-    from robocordic.hdl.cordic_bound import bound_components
     c = CordicConfig()
     assert c.iterations is None and c.n_iterations == 14
     assert c.replace(mode="vectoring").n_iterations == 24
@@ -173,9 +176,6 @@ def test_hyperbolic_extension_schedule():
 def test_cli_options_cover_correction_and_hyperbolic_extension():
     """--correction/--no-correction and --hyperbolic-extension reach the config; the default is
     the dataclass's, and a bad extension is the config's ValueError naming the field."""
-    import argparse
-    import dataclasses
-    from robocordic.gen.cordic_options import add_cordic_options, config_from_args
     parser = argparse.ArgumentParser()
     add_cordic_options(parser)
     default = {f.name: f.default for f in dataclasses.fields(CordicConfig)}

@@ -11,9 +11,10 @@ import math
 import numpy as np
 import pytest
 
+from robocordic.gen.emit import emit_verilog
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
-from robocordic.sim.bitexact.cordic import cordic_model
+from robocordic.sim.bitexact.cordic import cordic_model, error_bound
 from robocordic.sim.testbench import run_stream
 
 SMALL = dict(width=12, frac=8, iterations=12)
@@ -133,7 +134,6 @@ def test_vcd_written(tmp_path):
 
 
 def test_verilog_converts():
-    from robocordic.gen.emit import emit_verilog
     dut = CordicPE(CordicConfig(**SMALL, function="runtime", mode="runtime", architecture="serial"))
     text = emit_verilog(dut, name="cordic")
     assert "module cordic" in text and "i__payload" in text
@@ -143,7 +143,6 @@ def test_output_overflow_boundary_rtl_equals_model():
     """Results a few LSB either side of the port range (linear rotation y + x z near +-8): the
     output stage's overflow test (top bits of the rounded value) flags exactly as the model does,
     and flags every result beyond the range by more than the bound, none inside it."""
-    from robocordic.sim.bitexact.cordic import error_bound
     cfg = CordicConfig(function="linear", mode="rotation", **SMALL)
     one = 1 << cfg.frac
     ks = np.arange(-6, 7)

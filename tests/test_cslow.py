@@ -7,6 +7,7 @@ only read); its reference is a Python model of the same machine, stepped once pe
 
 import numpy as np
 import pytest
+from amaranth.back import rtlil
 from amaranth.hdl import Cat, Module, Mux, Signal, signed
 from amaranth.sim import Simulator
 
@@ -174,7 +175,6 @@ def test_kept_copies_stay_apart_all_round_the_ring():
     """Two copies of one register (``keep``, as the serial PE's flag copies): every ring stage
     carries the attribute, so that Yosys (robocordic's flow keeps flip-flops of kept wires) merges
     no stage of one copy into the other's."""
-    from amaranth.back import rtlil
     m = Module()
     cs = CSlowModule(m, 3)
     src = Signal()
@@ -196,7 +196,6 @@ def test_register_keep_marks_the_input_registers(keep):
     """``register(..., keep=True)``: a second register of the same inputs (the serial PE's
     negative-index term beside its shift operand) gets input registers that carry ``keep``, so
     that the flow keeps them apart from the first one's; without it they are plain."""
-    from amaranth.back import rtlil
     m = Module()
     cs = CSlowModule(m, 2)
     a, b = Signal(4), Signal(4)

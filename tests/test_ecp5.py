@@ -21,6 +21,7 @@ import pytest
 from amaranth.hdl import Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
+from amaranth.sim import Simulator
 
 from robocordic.gen.emit import emit_verilog
 
@@ -230,7 +231,6 @@ class _NegateRef(_NegateHarness):
 
 
 def test_negate_if_and_add_signed_const_simulate_as_defined():
-    from amaranth.sim import Simulator
     for width, low, const in ((9, 0, None), (13, 4, None), (12, 3, 0x5a3)):
         dut, got, want = _NegateHarness(width, low, const), [], []
 
