@@ -7,15 +7,18 @@ execute the same op sequence; only the z register widths differ (trimmed in fixe
 PEs), and the schedule records those.
 """
 
+import argparse
 import math
 import time
 
 import numpy as np
 
-from robocordic.hdl.cordic_config import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE, CordicConfig
-from robocordic.hdl.cordic_schedule import shifted
 from robocordic.hdl import cordic_bound
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.cordic_functions import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE
+from robocordic.hdl.cordic_schedule import shifted
 from robocordic.hdl.fixed import wrap, fits
+from robocordic.sim.golden.cordic import cordic_golden
 
 __all__ = ["cordic_model", "error_bound", "error_bounds", "sample_domain", "in_domain",
            "measure_accuracy", "accuracy_table", "function_codes", "mode_codes"]
@@ -244,7 +247,6 @@ def in_domain(config, function, mode, x, y, z):
     * and every contract output (scaled by :meth:`CordicConfig.output_scale`) at least
       ``bound + 1`` LSB inside the representable range.
     """
-    from robocordic.sim.golden.cordic import cordic_golden
     fmt = config.fmt
     x, y, z = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) + 0.0 for v in (x, y, z)))
     ok = np.ones(x.shape, dtype=bool)
@@ -324,7 +326,6 @@ def measure_accuracy(config, function=None, mode=None, n=100_000, seed=0):
         vectoring), ``bound_lsb`` (:func:`error_bound`), ``n``, ``invalid`` (samples flagged
         although in the domain -- must be 0), and ``max_lsb_by_output``.
     """
-    from robocordic.sim.golden.cordic import cordic_golden
     function, mode = config.resolve(function, mode)
     rng = np.random.default_rng(seed)
     x, y, z = sample_domain(config, function, mode, n, rng)
@@ -382,8 +383,6 @@ def accuracy_table(base=None, n=100_000, seed=0):
 
 
 def _main(argv=None):
-    import argparse
-    from robocordic.hdl.cordic_config import CordicConfig
     ap = argparse.ArgumentParser(description="Accuracy of the bit-exact CORDIC model vs golden")
     ap.add_argument("--width", type=int, default=24)
     ap.add_argument("--frac", type=int, default=20)
