@@ -1,7 +1,7 @@
 """Run the RTL of the SIMD array (:class:`hdl.simd.SimdArray`) and of the dynamics unit
 (:class:`hdl.simd_dynamics.SimdDynamics`) on integer codes, in the Amaranth simulator or Verilator.
 
-Both go through :func:`sim.testbench.simulate_stream` and return ``(outputs, overflow, StreamRun)``
+Both go through :func:`sim.rows.run_rows` and return ``(outputs, overflow, StreamRun)``
 with ``outputs`` ``(N, lanes, n_outputs)`` int64 and ``overflow`` ``(N,)`` bool, directly comparable
 with the bit-exact model :func:`sim.bitexact.simd.run`.
 """
@@ -10,13 +10,9 @@ import numpy as np
 
 from robocordic.hdl.simd import SimdArray
 from robocordic.hdl.simd_dynamics import SimdDynamics
-from robocordic.sim.testbench import simulate_stream
+from robocordic.sim.rows import payload_rows, run_rows
 
 __all__ = ["simulate", "simulate_dynamics"]
-
-
-def _payloads(codes, lanes):
-    return [[[int(v) for v in codes[s, j]] for j in range(lanes)] for s in range(codes.shape[0])]
 
 
 def _results(run, lanes):
@@ -36,14 +32,12 @@ def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob
     """
     dut = SimdArray(program)
     inputs = np.asarray(inputs)
-    payloads = _payloads(inputs, program.lanes)
+    payloads = payload_rows(inputs)
     if program.n_inputs == 0:
         payloads = [[[0] for _ in range(program.lanes)] for _ in range(inputs.shape[0])]
-    if traces is not None and callable(traces):
-        traces = traces(dut)
     # the cycle budget follows from the array's latency and period (sim.testbench.stream_coins)
-    run = simulate_stream(dut, payloads, simulator=simulator, vcd=vcd, gtkw=gtkw, traces=traces,
-                          in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed)
+    run = run_rows(dut, payloads, simulator=simulator, vcd=vcd, gtkw=gtkw, traces=traces,
+                   in_valid_prob=in_valid_prob, out_ready_prob=out_ready_prob, seed=seed)
     return _results(run, program.lanes)
 
 
@@ -55,12 +49,9 @@ def simulate_dynamics(program, robot, codes, cordic_config=None, **kw):
     ``traces`` may be a function of the component."""
     dut = SimdDynamics(program, robot, cordic_config)
     codes = np.asarray(codes)
-    payloads = _payloads(codes, program.lanes)
-    traces = kw.pop("traces", None)
-    if callable(traces):
-        traces = traces(dut)
+    payloads = payload_rows(codes)
     # the front end adds its own latency (CORDIC, one joint per cycle) to the array's
     slack = 1.0 / min(kw.get("in_valid_prob", 1.0), kw.get("out_ready_prob", 1.0))
     kw.setdefault("max_cycles", int(10_000 + 2 * slack * (program.cycles + robot.n + 64) * (len(payloads) + 1)))
-    run = simulate_stream(dut, payloads, traces=traces, **kw)
+    run = run_rows(dut, payloads, **kw)
     return _results(run, program.lanes)
