@@ -401,27 +401,41 @@ class SerialBuilder:
         early, on the registers' next values, and end in a register (``CSlowModule.retimed``):
         the same sums in the same cycles, with a register in the middle of the loop.
         """
-        m, em, platform, xw, zw, R = self.m, self.em, self.platform, self.xw, self.zw, self.R
-        tech = self.tech = is_ecp5(platform) or self.pe.sub_in_adder
+        m, R = self.m, self.R
+        tech = self.tech = is_ecp5(self.platform) or self.pe.sub_in_adder
         if tech:
             self.a_sub = Signal(name="a_sub")
             # behavioural off ECP5 (sub_in_adder: the tests simulate this structure)
-            self.total_sum = m.retimed(lambda b, t, d, r: add_sub(m, platform, b, t, sub=d, cin=r,
-                                                                  width=xw, name="sum"),
-                                       self.a_base, self.a_t, self.a_sub, self.a_r, name="sum_q")
+            self.total_sum = m.retimed(self._xy_add_sub, self.a_base, self.a_t, self.a_sub,
+                                       self.a_r, name="sum_q")
         else:
-            self.total_sum = m.retimed(lambda b, t, r: em.sig(signed(xw), "sum", b + t + r),
-                                       self.a_base, self.a_t, self.a_r, name="sum_q")
+            self.total_sum = m.retimed(self._xy_add, self.a_base, self.a_t, self.a_r, name="sum_q")
         if tech:
             # the angle arrives raw with its enable (the z update slot) and direction registered:
             # enable and direction inside the carry cells, no LUT level after the angle ROM
             self.a_zen = Signal(name="a_zen")
-            self.z_sum = m.retimed(lambda z, a, d, e: add_sub(m, platform, z, a, sub=d, en=e,
-                                                              width=zw, name="z_sum"),
-                                   R["z"], self.a_angle, self.a_zc, self.a_zen, name="z_sum_q")
+            self.z_sum = m.retimed(self._z_add_sub, R["z"], self.a_angle, self.a_zc, self.a_zen,
+                                   name="z_sum_q")
         else:
-            self.z_sum = m.retimed(lambda z, a, c: em.sig(signed(zw), "z_sum", z + a + c),
-                                   R["z"], self.a_angle, self.a_zc, name="z_sum_q")
+            self.z_sum = m.retimed(self._z_add, R["z"], self.a_angle, self.a_zc, name="z_sum_q")
+
+    def _xy_add_sub(self, base, term, sub, rbit):
+        """``base +- (term + rbit)``, the direction inside the carry chain."""
+        return add_sub(self.m, self.platform, base, term, sub=sub, cin=rbit, width=self.xw,
+                       name="sum")
+
+    def _xy_add(self, base, term_xor_sub, carry):
+        """``base + (term ^ sub) + (rbit ^ sub)``: the direction applied before the register."""
+        return self.em.sig(signed(self.xw), "sum", base + term_xor_sub + carry)
+
+    def _z_add_sub(self, z, angle, sub, en):
+        """``z -+ angle`` where ``en`` (the z update slot), direction and enable in the chain."""
+        return add_sub(self.m, self.platform, z, angle, sub=sub, en=en, width=self.zw,
+                       name="z_sum")
+
+    def _z_add(self, z, angle_xor_pos, carry):
+        """``z + ((angle & zupd) ^ pos) + pos``."""
+        return self.em.sig(signed(self.zw), "z_sum", z + angle_xor_pos + carry)
 
     def _write_back(self):
         """x, y, z written by the adders, else by a load of a control state.
