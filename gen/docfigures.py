@@ -13,9 +13,10 @@ A command that starts with ``robocordic`` (and has no shell syntax) runs in this
 (``robocordic.gen.cli.main``), anything else through ``bash``, ``python`` being this interpreter;
 ``COLUMNS`` is 100 for both, so that help texts wrap alike.
 
-Two figures vary from run to run and are not compared: a number directly followed by a unit of time
-or speed (``ms``, ``s``, ``min``, ``cycles/s``, ``samples/s``) is replaced by ``#`` on both sides, and
-runs of spaces are compared as one space (a changed number then does not fail on its column's width).
+Timings and speeds vary from run to run and are not compared: a number directly followed by a unit
+of time or speed (``ms``, ``s``, ``min``, ``cycles/s``, ``samples/s``), and the numbers of a table
+column headed ``... cycles/s`` (right-aligned under it), are replaced by ``#`` on both sides; runs of
+spaces are compared as one space (a changed number then does not fail on its column's width).
 
     python -m robocordic.gen.docfigures            # compare every quoted output, list the differences
     python -m robocordic.gen.docfigures --write    # rewrite the blocks with today's outputs
@@ -130,9 +131,25 @@ def produce(block):
         return "\n".join(parts)
 
 
+def _speed_columns(lines):
+    """Lines with the numbers of a right-aligned table column headed '... cycles/s' replaced by '#'."""
+    out, end = [], None
+    for line in lines:
+        if not line.strip():
+            end = None
+        elif end is not None:
+            line = re.sub(r"\d[\d,]*(?:\.\d+)?", lambda m: "#" if m.end() == end else m.group(), line)
+        header = re.search(r"[A-Za-z] cycles/s", line)
+        if header:
+            end = header.end()
+        out.append(line)
+    return out
+
+
 def normalise(text):
     """The comparison rule of the module docstring: varying figures -> '#', space runs -> one space."""
-    lines = (re.sub(r" +", " ", _VARYING.sub("#", line)).rstrip() for line in text.splitlines())
+    lines = _speed_columns(text.splitlines())
+    lines = (re.sub(r" +", " ", _VARYING.sub("#", line)).rstrip() for line in lines)
     return "\n".join(lines).strip("\n")
 
 

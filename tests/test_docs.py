@@ -2,8 +2,8 @@
 
 * Every quoted command output (a fenced block after ``<!-- output: CMD -->`` or ``<!-- transcript -->``)
   equals what the command prints now, except for timings and speeds (a number followed by ``ms``,
-  ``s``, ``min``, ``cycles/s`` or ``samples/s``) and column padding: the rule of
-  :mod:`robocordic.gen.docfigures`.  Blocks marked ``<!-- output, slow: CMD -->`` take minutes and are
+  ``s``, ``min``, ``cycles/s`` or ``samples/s``, or in a table column headed ``... cycles/s``) and
+  column padding: the rule of :mod:`robocordic.gen.docfigures`.  Blocks marked ``<!-- output, slow: CMD -->`` take minutes and are
   re-run only by ``python -m robocordic.gen.docfigures --slow``; ``--write`` rewrites stale blocks.
 * The README's headline cells that cheap library calls give (PE latencies, the IK task graph and its
   schedule, the IK pipelines' latency and period, the NE operation counts, the SIMD array's cycles per
@@ -17,12 +17,20 @@ import re
 import pytest
 
 from robocordic import CordicConfig, build_ik_plan, dynamics_program, load_robot
-from robocordic.gen.docfigures import differences, documents, find_blocks, produce, repository_root
+from robocordic.gen.docfigures import differences, documents, find_blocks, normalise, produce, repository_root
 from robocordic.gen.puma_ik import puma_ik_graph
 from robocordic.gen.schedule import assign_buffers, node_latencies
 from robocordic.sim.opcount import count_ne_base
 
 BLOCKS = [b for path in documents() for b in find_blocks(path) if not b.slow]
+
+
+def test_comparison_ignores_timings_speeds_and_padding_only():
+    assert normalise("solved in 10.0 ms (1,234 cycles/s), done in 3 s") == normalise("solved in 8.3 ms (99 cycles/s), done in 12.9 s")
+    table = "mode     latency  RTL sim cycles/s  ok\nrotation      25               354  yes"
+    assert normalise(table) == normalise(table.replace("  354", "2,595"))
+    assert normalise(table) != normalise(table.replace("25 ", "26 "))
+    assert normalise("latency 25 cycles") != normalise("latency 32 cycles")
 
 
 def test_pages_quote_outputs():
