@@ -34,7 +34,7 @@ _PUBLIC = {
     "IKPipeline": ("robocordic.hdl.pipeline", "IKPipeline"),
     "SimdArray": ("robocordic.hdl.simd", "SimdArray"),
     "SimdDynamics": ("robocordic.hdl.simd_dynamics", "SimdDynamics"),
-    "build_ik_plan": ("robocordic.gen.ik_formats", "build_ik_plan"),
+    "build_ik_plan": ("robocordic.gen.ik_plan", "build_ik_plan"),
     "dynamics_program": ("robocordic.gen.program", "dynamics_program"),
     "recurrence_program": ("robocordic.gen.program", "recurrence_program"),
     "Robot": ("robocordic.gen.robot", "Robot"),
