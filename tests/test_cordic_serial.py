@@ -6,6 +6,7 @@ tests/test_cordic_rtl.py; here the default 24-bit PEs run with inputs offered in
 results taken at once, so that a sample is accepted exactly every ``period`` cycles.
 """
 
+import inspect
 import itertools
 
 import numpy as np
@@ -246,8 +247,9 @@ def test_structure_choices_are_keyword_only_constructor_arguments():
     pe = CordicPE(cfg, sub_in_adder=True, cell_instances=True)
     pe._MustUse__silence = True
     assert pe.sub_in_adder is True and pe.cell_instances is True
-    with pytest.raises(TypeError):
-        CordicPE(cfg, True)
+    params = inspect.signature(CordicPE).parameters
+    assert all(params[k].kind is inspect.Parameter.KEYWORD_ONLY
+               for k in ("sub_in_adder", "cell_instances"))
 
 
 @pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
