@@ -5,13 +5,18 @@ finite differences: potential energy, kinetic energy from finite-differenced lin
 geometric Jacobian.  None of them uses the Newton-Euler code.
 """
 
+import json
+
 import numpy as np
 import pytest
 
-from robocordic.gen.robot import load_robot
+from robocordic.gen.cli import main
+from robocordic.gen.commands import simd as simd_commands
+from robocordic.gen.robot import Link, Robot, load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.sim.golden.dynamics import RECURRENCES, ne_base, program_traces, recurrence_lengths
 from robocordic.sim.golden.recurrence import validate_trace
+from robocordic.sim.golden.rne_link import rne_link
 
 
 def robots():
@@ -182,7 +187,6 @@ def test_external_force_enters_through_the_jacobian_transpose(robot):
 def test_single_revolute_pendulum_analytic():
     """Joint axis horizontal (alpha = pi/2 makes z1 horizontal, but joint 1 turns about z0): rotate the
     gravity so z0 is horizontal: tau = (Izz + m r^2) qdd + m g r cos(q) for a point at (r, 0, 0)."""
-    from robocordic.gen.robot import Robot, Link
     m, r, izz, g = 2.0, 0.3, 0.05, 9.80621
     inertia = np.diag([0.01, 0.02, izz])
     rob = Robot("pend", np.array([0.0, -g, 0.0]),
@@ -196,7 +200,6 @@ def test_single_revolute_pendulum_analytic():
 
 
 def test_single_vertical_prismatic_joint_analytic():
-    from robocordic.gen.robot import Robot, Link
     m = 3.5
     rob = Robot("lift", np.array([0.0, 0.0, -9.80621]),
                 [Link("prismatic", 0.3, 0.1, 0.0, 0.2, mass=m, com=[0.1, 0.2, 0.3], inertia=np.eye(3) * 0.1)])
@@ -250,20 +253,17 @@ def test_bad_inputs_name_the_problem():
 
 
 def test_cli_eval_dynamics(tmp_path, capsys):
-    from robocordic.gen.cli import main
     robot = stanford()
     q, qd, qdd = random_states(robot, 7, seed=12)
     states = np.stack([q, qd, qdd], axis=1)
     np.save(tmp_path / "s.npy", states)
     np.savetxt(tmp_path / "s.csv", states.reshape(7, -1), delimiter=",")
-    from robocordic.sim.golden.rne_link import rne_link
     ref = rne_link(robot, q, qd, qdd, [1.0, 2.0, 3.0], [0.0, 0.5, 0.0])
     assert main(["eval", "dynamics", "--robot", "stanford", "--in", str(tmp_path / "s.npy"),
                  "--out", str(tmp_path / "t.npy"), "--algorithm", "pfp", "--processors", "4",
                  "--f-ext", "1", "2", "3", "--n-ext", "0", "0.5", "0",
                  "--trace", str(tmp_path / "tr.json")]) == 0
     np.testing.assert_allclose(np.load(tmp_path / "t.npy"), ref, rtol=1e-10, atol=1e-10)
-    import json
     traces = json.loads((tmp_path / "tr.json").read_text())
     assert sorted(traces) == sorted(s.name for s in RECURRENCES)
     assert all(t["format"] == "robocordic.trace/1" and t["processors"] == 4 for t in traces.values())
@@ -282,19 +282,13 @@ def test_cli_eval_dynamics(tmp_path, capsys):
     np.save(tmp_path / "nan.npy", states)
     bad.append((["--in", str(tmp_path / "nan.npy"), "--robot", "stanford"], "nan"))
     for extra, words in bad:
-        try:
-            from robocordic.gen.commands import simd
-            if "rtl" in extra and hasattr(simd, "solve_dynamics"):
-                continue
-        except ImportError:
-            pass
+        if "rtl" in extra and hasattr(simd_commands, "solve_dynamics"):
+            continue
         assert main(["eval", "dynamics", "--out", str(tmp_path / "x.npy")] + extra) == 2
         assert words in capsys.readouterr().err
 
 
 def test_cli_per_state_wrench(tmp_path, capsys):
-    from robocordic.gen.cli import main
-    from robocordic.sim.golden.rne_link import rne_link
     robot = load_robot("puma560")
     q, qd, qdd = random_states(robot, 6, seed=13)
     wrench = np.random.default_rng(14).normal(size=(6, 6))

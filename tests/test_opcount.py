@@ -4,15 +4,17 @@ The published figures are the independent reference; which of them we reproduce 
 counts differ (and why) is explained in docs/dynamics.md.
 """
 
+import json
 import math
 
 import numpy as np
 import pytest
 
+from robocordic.gen.cli import main
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import chain, stanford
 from robocordic.sim.golden import vec3
-from robocordic.sim.golden.dynamics import ne_base
+from robocordic.sim.golden.dynamics import PHASES, ne_base
 from robocordic.sim.golden.rne_link import rne_link
 from robocordic.sim.opcount import Counter, Sym, count_ne_base, count_rne_link, paper_figures, summary
 
@@ -124,8 +126,6 @@ def test_summary_json_shape():
 
 
 def test_cli_opcount_json(tmp_path):
-    import json
-    from robocordic.gen.cli import main
     assert main(["opcount", "--robot", "puma560", "--n-max", "3", "--json", str(tmp_path / "c.json")]) == 0
     d = json.loads((tmp_path / "c.json").read_text())
     assert d["parallel"]["processors"] == 6 and {"mults", "adds"} <= set(d["serial"])
@@ -134,7 +134,6 @@ def test_cli_opcount_json(tmp_path):
 
 
 def test_counted_phases_follow_the_declared_program_order():
-    from robocordic.sim.golden.dynamics import PHASES
     seen = []
     for name in count_ne_base(general(6), "pfp", 3).phases:
         head = name.split("/")[0]

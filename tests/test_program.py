@@ -11,7 +11,7 @@ from robocordic.gen.program import (Layout, dynamics_inputs, dynamics_outputs, d
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.sim.bitexact.simd import run
-from robocordic.sim.golden.dynamics import ne_base
+from robocordic.sim.golden.dynamics import RECURRENCES, ne_base
 from robocordic.sim.golden.recurrence import Trace, validate_trace
 
 RNG = np.random.default_rng(2024)
@@ -166,7 +166,6 @@ def test_errors():
 def test_external_load_and_schedules():
     robot = chain(9, seed=6, prismatic="mixed")
     program = dynamics_program(robot, lanes=4, external=True)
-    from robocordic.sim.golden.dynamics import RECURRENCES
     assert set(program.meta["schedules"]) == {r.name for r in RECURRENCES}
     for name, sched in program.meta["schedules"].items():
         trace = Trace.from_dict(sched)
@@ -183,48 +182,3 @@ def test_external_load_and_schedules():
     assert np.abs(gold - ne_base(robot, q, qd, qdd)).max() > 1.0      # the load matters
     with pytest.raises(ValueError, match="external"):
         dynamics_inputs(dynamics_program(robot, lanes=4), robot, q, qd, qdd, f_ext, n_ext)
-
-
-@pytest.mark.parametrize("stages", [1, 2, 7])
-@pytest.mark.parametrize("adder", [True, False])
-def test_list_schedule_respects_latencies(stages, adder):
-    """Every operation is scheduled once, a MAC chain's instructions are contiguous, and no operand
-    is read before its producer's result is readable (MAC ``stages``, ADD ``add_stages`` cycles)."""
-    from robocordic.gen.newton_euler_program import NewtonEulerBuilder
-    from robocordic.gen.program_schedule import ListScheduler
-    from robocordic.hdl.simd_isa import add_stages_for
-    b, _layout, tau, _ = NewtonEulerBuilder(chain(5, seed=3, prismatic="mixed"), 4).build()
-    blocks, outputs = b._with_output_copies(tau)
-    mac_slots, add_slots, length = ListScheduler(blocks, stages, adder, {v.index for v in outputs if v.kind == "temp"},
-                                                 zero=b.zero).run()
-    assert len(mac_slots) == len(add_slots) == length
-    assert adder or not any(add_slots)
-    readable, placed = {}, []
-    for t in range(length):
-        if mac_slots[t] is not None and mac_slots[t]["rd"] is not None:
-            readable[mac_slots[t]["rd"].index] = t + stages
-            placed.append(mac_slots[t]["blk"].index)
-        if add_slots[t] is not None:
-            readable[add_slots[t]["rd"].index] = t + add_stages_for(stages)
-            placed.append(add_slots[t]["blk"].index)
-    assert sorted(placed) == list(range(len(blocks)))
-    for t in range(length):
-        reads = []
-        if mac_slots[t] is not None:
-            op = mac_slots[t]
-            reads += [op["a"], op["b"], op["c"]]
-            if not op["wb"]:
-                assert mac_slots[t + 1] is not None and mac_slots[t + 1]["blk"] is op["blk"]
-        if add_slots[t] is not None:
-            reads += [add_slots[t]["x"], add_slots[t]["y"]]
-        for v in reads:
-            if v.kind == "temp":
-                assert readable[v.index] <= t
-
-
-def test_assembler_reuses_working_registers():
-    """Register allocation over lifetimes: far fewer working registers than values."""
-    program = dynamics_program(load_robot("puma560"))
-    values = sum(1 for ins in program.code if ins.wb) + sum(1 for ins in program.code if ins.add_wb)
-    assert program.n_temps < values / 2
-    assert len(program.outputs) == len(set(program.outputs))

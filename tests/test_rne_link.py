@@ -1,10 +1,12 @@
 """The link-coordinate reference (Luh-Walker-Paul) against NE in base coordinates, and against Pinocchio
 when it is installed (an independent implementation: spatial algebra, its own kinematics)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from robocordic.gen.robot import load_robot
+from robocordic.gen.robot import Link, Robot, load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.sim.golden.dynamics import ne_base
 from robocordic.sim.golden.rne_link import rne_link
@@ -30,7 +32,6 @@ def test_link_and_base_formulations_agree(robot, algorithm):
 
 def test_link_reference_analytic_two_link_planar():
     """Planar 2R arm with point masses at the link ends, gravity along -y of the base (textbook closed form)."""
-    from robocordic.gen.robot import Robot, Link
     m1, m2, l1, l2, g = 1.5, 0.8, 0.4, 0.3, 9.81
     rob = Robot("2r", np.array([0.0, -g, 0.0]),
                 [Link("revolute", 0.0, l1, 0.0, 0.0, mass=m1, com=[0, 0, 0], inertia=np.zeros((3, 3))),
@@ -92,8 +93,6 @@ def test_puma_preset_dynamics_are_corkes_data_moved_into_lees_frames():
     q_lee = q_paul + (pi, pi, pi, 0, 0, 0).  (Lee's geometry differs from Corke's by ~1 mm: d2 149.09
     vs 150.05, a3 20.32 vs 20.3, d4 433.07 vs 431.8; the link-2 centre of mass, stored relative to
     Lee's d2, is shifted by that difference for the comparison.)"""
-    import dataclasses
-    from robocordic.gen.robot import Robot, Link
     pi = np.pi
     paul_dh = [(pi / 2, 0, 0), (0, 0.4318, 0), (-pi / 2, 0.0203, 0.15005), (pi / 2, 0, 0.4318),
                (-pi / 2, 0, 0), (0, 0, 0)]

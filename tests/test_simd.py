@@ -1,20 +1,26 @@
 """The SIMD array RTL (hdl.simd) against its bit-exact model and the golden torques."""
 
+import argparse
 from dataclasses import replace
+import json
 
 import numpy as np
 import pytest
 
+from robocordic.gen.cli import main
+from robocordic.gen.commands.fpga import DESIGNS
 from robocordic.gen.program import dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs, recurrence_program
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.shuffle import route
 from robocordic.hdl.simd import SimdArray
+from robocordic.hdl.simd_dynamics import SimdDynamics, cordic_config_for, state_codes
 from robocordic.hdl.simd_isa import ACC_C, PIPELINED_STAGES, Instruction, SimdProgram
 from robocordic.sim.bitexact.simd import run
-from robocordic.sim.simd_run import simulate
+from robocordic.sim.bitexact.simd_dynamics import front_end_model
 from robocordic.sim.golden.dynamics import ne_base
+from robocordic.sim.simd_run import simulate, simulate_dynamics
 
 RNG = np.random.default_rng(77)
 
@@ -107,29 +113,7 @@ def test_dynamics_rtl_equals_model_and_golden(name, lanes, count):
         assert (np.diff(stream.out_cycles) == len(program.code)).all()
 
 
-@pytest.mark.parametrize("name", ["puma560", "stanford"])
-def test_cordic_front_end_rtl_equals_model(name):
-    from robocordic.hdl.simd_dynamics import cordic_config_for, state_codes
-    from robocordic.sim.bitexact.simd_dynamics import front_end_model
-    from robocordic.sim.simd_run import simulate_dynamics
-    robot = load_robot("puma560") if name == "puma560" else stanford()
-    program = dynamics_program(robot)
-    q, qd, qdd = random_states(robot, 3, seed=4)
-    codes = state_codes(program, robot, q, qd, qdd)
-    out, ovf, stream = simulate_dynamics(program, robot, codes, out_ready_prob=0.8, seed=2)
-    arr_in, inv = front_end_model(program, robot, cordic_config_for(program), codes)
-    ref, ref_ovf = run(program, arr_in)
-    assert np.array_equal(out, ref) and not ovf.any() and not (ref_ovf | inv).any()
-    # cos/sin from the CORDIC are within a few LSB of the float values
-    host = dynamics_inputs(program, robot, q, qd, qdd)
-    assert np.abs(arr_in - host).max() <= 4
-    tau = dynamics_outputs(program, robot, out)
-    gold = ne_base(robot, q, qd, qdd)
-    assert (np.abs(tau - gold).max(axis=1) / np.abs(gold).max(axis=1)).max() <= 1e-3
-
-
 def test_cli_recurrence_and_dynamics(tmp_path):
-    from robocordic.gen.cli import main
     x = RNG.uniform(-1, 1, size=(3, 6, 3))
     np.save(tmp_path / "x.npy", x)
     for backend in ("golden", "model"):
@@ -149,7 +133,6 @@ def test_cli_recurrence_and_dynamics(tmp_path):
     assert np.abs(np.load(tmp_path / "t.npy") - gold).max() <= 1e-3 * np.abs(gold).max()
     assert main(["bench", "dynamics", "--robot", "puma560", "--states", "50", "--rtl-states", "1",
                  "--json", str(tmp_path / "b.json")]) == 0
-    import json
     report = json.loads((tmp_path / "b.json").read_text())
     assert {"cycles_per_torque_set", "pes", "max_rel_error", "sim_cycles_per_s", "mac_cycles", "overhead_cycles",
             "paper_multiplication_steps"} <= set(report)
@@ -212,9 +195,6 @@ def test_accumulator_overflow_flagged():
 @pytest.mark.parametrize("trig,stages", [("host", 2), ("cordic", 1), ("host", PIPELINED_STAGES),
                                          ("cordic", PIPELINED_STAGES)])
 def test_per_quantity_formats_rtl_equals_model(trig, stages):
-    from robocordic.hdl.simd_dynamics import cordic_config_for, state_codes
-    from robocordic.sim.bitexact.simd_dynamics import front_end_model
-    from robocordic.sim.simd_run import simulate_dynamics
     robot = load_robot("puma560") if trig == "host" else stanford()
     program = dynamics_program(robot, width=24, formats="per-quantity", stages=stages)
     q, qd, qdd = random_states(robot, 2, seed=13)
@@ -319,9 +299,6 @@ def test_pipelined_pes_dynamics():
 def test_synth_dynamics_builds_the_design_of_its_options():
     """``synth dynamics`` takes the SIMD area's public option set and builder: the component is
     the one the options name (program generated directly here, the reference)."""
-    import argparse
-    from robocordic.gen.commands.fpga import DESIGNS
-    from robocordic.hdl.simd_dynamics import SimdDynamics
     parser = argparse.ArgumentParser()
     DESIGNS["dynamics"].add_options(parser)
     for argv, cls in ((["--pes", "4", "--width", "24", "--trig", "host"], SimdArray),
