@@ -95,6 +95,21 @@ def test_headline_figures_are_the_library_s():
     assert CordicConfig(architecture="serial").period == CordicConfig(architecture="serial").latency
 
 
+def test_readme_fpga_figures_are_those_of_docs_fpga():
+    """The README's FPGA table is a summary of docs/fpga.md's results: every cell count and Fmax in it
+    appears there (a re-measured design is changed in both places, or this fails)."""
+    root = repository_root()
+    section = (root / "README.md").read_text().split("## FPGA figures", 1)[1].split("\n## ", 1)[0]
+    fpga = (root / "docs" / "fpga.md").read_text().split("## Results", 1)[1]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "robocordic synth" in line]
+    assert len(rows) >= 8
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        count, fmax = cells[1], cells[3]
+        assert f"| {count} |" in fpga, f"{cells[0]}: {count} cells not in docs/fpga.md"
+        assert fmax in fpga, f"{cells[0]}: {fmax} not in docs/fpga.md"
+
+
 HISTORY = re.compile(r"\bsess[i]ons?\b|\bissues? #?\d+\b|\bmain [0-9a-f]{7,}\b"
                      r"|\b[0-9a-f]{7,12}\b(?=[^\n]*\b(commit|main|netlist)\b)", re.I)
 
