@@ -41,7 +41,7 @@ __all__ = ["angle_constants", "cordic_config_for", "element_places", "SimdDynami
 
 N_STATE = 3   # q, qd, qdd per slot
 THETA_STAGES = 2  # registers between the latched state and the CORDIC input (theta0 + q, fold)
-DYN_INPUTS = 5  # cos, sin, d, qd, qdd per slot (the order of gen.program.DYN_INPUTS)
+DYN_INPUTS = 5  # cos, sin, d, qd, qdd per slot (the order of gen.newton_euler_program.DYN_INPUTS)
 
 
 def trig_frac(program):

@@ -2,9 +2,11 @@
 
 It executes a :class:`hdl.simd_isa.SimdProgram` with exactly the integer semantics of the RTL (see
 the instruction description in :mod:`hdl.simd_isa`): products of ``W``-bit codes, a ``2W + 4``-bit
-accumulator (with the alignment shifts of per-quantity formats), round-half-up write-back, the exact ``W``-bit additions of the ADD slot, merge of operand
-``c`` / ``add_y`` in disabled lanes, overflow of enabled lanes only, and the write timing of both slots.  :func:`run_float` executes the same program in float64 (no rounding, no wrap) to measure
-the value range of every register, which is how :mod:`gen.program` chooses formats.
+accumulator (with the alignment shifts of per-quantity formats), round-half-up write-back, the
+exact ``W``-bit additions of the ADD slot, merge of operand ``c`` / ``add_y`` in disabled lanes,
+overflow of enabled lanes only, and the write timing of both slots.  :func:`run_float` executes the
+same program in float64 (no rounding, no wrap) to measure the value range of every register, which
+is how :mod:`gen.program` chooses formats.
 """
 
 import numpy as np
@@ -13,7 +15,6 @@ from robocordic.hdl.fixed import wrap
 from robocordic.hdl.simd_isa import ACC_ACC, ACC_ZERO
 
 __all__ = ["run", "run_float", "int_dtype"]
-
 
 
 def _write_back(regs, pending, cycle):
