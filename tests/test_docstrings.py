@@ -1,0 +1,84 @@
+"""Every component of :mod:`robocordic.hdl` documents itself as Amaranth's ``lib.stream.Signature``
+does: a numpydoc ``Parameters`` section naming each constructor argument, and a ``Members`` section
+listing each port of its signature with its direction (``name : In(...)`` / ``name : Out(...)``).
+
+The ports are read from a built instance's signature, so a port added without its line fails here.
+"""
+
+import importlib
+import inspect
+import pkgutil
+import re
+
+import pytest
+from amaranth.hdl import signed
+from amaranth.lib import wiring
+
+import robocordic.hdl
+from robocordic.gen.ik_plan import build_ik_plan
+from robocordic.gen.program import dynamics_program, recurrence_program
+from robocordic.gen.robot import load_robot
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.credit import CreditFifo
+from robocordic.hdl.delay import DelayLine, TappedDelayLine
+from robocordic.hdl.io_shell import SerialIoShell
+from robocordic.hdl.pipeline import IKPipeline
+from robocordic.hdl.shuffle import InverseShuffle, ShuffleNetwork
+from robocordic.hdl.simd import SimdArray
+from robocordic.hdl.simd_dynamics import SimdDynamics
+
+
+def _components():
+    found = []
+    for info in pkgutil.iter_modules(robocordic.hdl.__path__):
+        module = importlib.import_module(f"robocordic.hdl.{info.name}")
+        for obj in vars(module).values():
+            if (inspect.isclass(obj) and issubclass(obj, wiring.Component)
+                    and obj.__module__ == module.__name__ and not obj.__name__.startswith("_")):
+                found.append(obj)
+    return found
+
+
+#: One small instance of every public component (built in the test, not at collection).
+SMALL = {
+    "CordicPE": lambda: CordicPE(CordicConfig(width=12, frac=8)),
+    "CreditFifo": lambda: CreditFifo(8, credits=4),
+    "TappedDelayLine": lambda: TappedDelayLine(signed(8), (1, 3)),
+    "DelayLine": lambda: DelayLine(signed(8), 3),
+    "SerialIoShell": lambda: SerialIoShell(CreditFifo(8, credits=4)),
+    "InverseShuffle": lambda: InverseShuffle(4, signed(8)),
+    "ShuffleNetwork": lambda: ShuffleNetwork(4, signed(8)),
+    "SimdArray": lambda: SimdArray(recurrence_program("vecsum", "forward", 4, lanes=4, width=16)),
+    "SimdDynamics": lambda: SimdDynamics(dynamics_program(load_robot("puma560")), load_robot("puma560")),
+    "IKPipeline": lambda: IKPipeline(build_ik_plan("puma560", arch="serial")),
+}
+
+
+def _section(doc, title):
+    match = re.search(rf"^{title}\n-+\n(.*?)(?=^\w[\w ]*\n-+\n|\Z)", doc, re.S | re.M)
+    return match.group(1) if match else None
+
+
+@pytest.mark.parametrize("cls", _components(), ids=lambda c: c.__name__)
+def test_component_has_parameters_and_members(cls):
+    doc = inspect.getdoc(cls) or ""
+    params = _section(doc, "Parameters")
+    assert params is not None and _section(doc, "Members") is not None, cls.__name__
+    for name in list(inspect.signature(cls.__init__).parameters)[1:]:
+        assert re.search(rf"^(\w+, )*{name}\b", params, re.M), f"{cls.__name__}: parameter {name} undocumented"
+
+
+def test_every_component_is_instantiated_here():
+    assert {c.__name__ for c in _components()} <= set(SMALL)
+
+
+@pytest.mark.parametrize("name", SMALL)
+def test_members_list_every_port_with_its_direction(name):
+    component = SMALL[name]()
+    assert type(component).__name__ == name
+    members = _section(inspect.getdoc(type(component)), "Members")
+    for name, member in component.signature.members.items():
+        flow = member.flow.name          # "In" / "Out"
+        assert re.search(rf"^{name}\s*:\s*(``)?{flow}\(", members, re.M), \
+            f"{type(component).__name__}: port {name} ({flow}) not in Members"
