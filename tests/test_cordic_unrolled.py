@@ -29,7 +29,8 @@ def test_one_register_stage_per_schedule_stage():
     enable (no FIFO) the latency is the number of stages."""
     for kw in (dict(mode="vectoring"), dict(stages_per_register=3, flow_control="stall")):
         cfg = CordicConfig(width=12, frac=8, iterations=12, **kw)
-        text = rtlil.convert(CordicPE(cfg), ports=_ports(CordicPE(cfg)), emit_src=False)
+        pe = CordicPE(cfg)
+        text = rtlil.convert(pe, ports=_ports(pe), emit_src=False)
         n = len(cfg.schedule.stages)
         assert all(f"st{k}_valid" in text for k in range(n - 1))
         assert f"st{n - 1}_valid" not in text
