@@ -85,122 +85,152 @@ def cordic_model(config, x, y, z, function=None, mode=None):
     (x, y, z, invalid) : int64, int64, int64, bool ndarrays
         Output codes and the invalid flag (domain violation, non-convergence or output overflow).
     """
-    sched = config.schedule
-    w, g, gz = config.width, sched.guard, sched.zguard
+    x, y, z = _input_codes(config.width, x, y, z)
+    shape = x.shape
+    st = _State(config, *(a.reshape(-1).copy() for a in (x, y, z)), function, mode)
+    st.fold()
+    st.normalise()
+    for op in st.sched.ops:
+        st.STEPS[op.kind if op.kind != "corr" else f"corr_{op.part}"](st, op)
+    return st.outputs(shape)
+
+
+def _input_codes(width, x, y, z):
+    """x, y, z as broadcast int64 arrays; non-integer or out-of-range codes raise ValueError."""
     arrs = []
     for name, v in (("x", x), ("y", y), ("z", z)):
         a = np.atleast_1d(np.asarray(v))
         if a.dtype.kind not in "iu":
             raise ValueError(f"{name} must be integer codes, not {a.dtype}")
         a = a.astype(np.int64)
-        if not fits(a, w).all():
-            raise ValueError(f"{name} has codes outside the {w}-bit two's-complement range")
+        if not fits(a, width).all():
+            raise ValueError(f"{name} has codes outside the {width}-bit two's-complement range")
         arrs.append(a)
-    x, y, z = np.broadcast_arrays(*arrs)
-    n = x.size
-    shape = x.shape
-    x, y, z = (a.reshape(-1).copy() for a in (x, y, z))
-    fc = function_codes(config, function, n)
-    mc = mode_codes(config, mode, n)
-    inv = fc == 3
-    fe = np.minimum(fc, 2)
-    vec = mc == 1
-    rnd = config.rounding
+    return np.broadcast_arrays(*arrs)
 
-    # --- fold -----------------------------------------------------------------------------------
-    # (a circular-rotation unrolled PE takes the compensation's factor 1/2 here: schedule.prescale)
-    X, Y, Z = x << (g - sched.prescale), y << (g - sched.prescale), z << gz
-    circ, lin, hyp = fe == 0, fe == 1, fe == 2
-    big = ~vec & circ & (Z > sched.half_pi_q)
-    small = ~vec & circ & (Z < -sched.half_pi_q)
-    negv = vec & (X < 0) & ~lin
-    flip = big | small | negv
-    Z = Z - np.where(big, sched.pi_q, 0) + np.where(small, sched.pi_q, 0)
-    Z = Z + np.where(negv & circ, np.where(Y >= 0, sched.pi_q, -sched.pi_q), 0)
-    X, Y = np.where(flip, -X, X), np.where(flip, -Y, Y)
-    zlim = np.zeros(n, dtype=np.int64)
-    for f in sched.functions:
-        zlim = np.where(fe == FUNCTION_CODE[f], sched.zlim[f], zlim)
-    inv |= ~vec & (np.abs(Z) > zlim)
-    a, b = sched.hyp_ratio
-    inv |= vec & circ & (X == 0) & (Y == 0)
-    inv |= vec & lin & ((X == 0) | (2 * np.abs(X) - np.abs(Y) < 0))
-    inv |= vec & hyp & ((X == 0) | (a * X - b * Y < 0) | (a * X + b * Y < 0))
-    X, Y, Z = wrap(X, sched.xw), wrap(Y, sched.xw), wrap(Z, sched.zw)
 
-    # --- normalise --------------------------------------------------------------------------------
-    s = np.zeros(n, dtype=np.int64)
-    if sched.normalise:
-        xi, yi = X >> g, Y >> g
+class _State:
+    """The PE's registers (X, Y internal with ``guard`` fraction bits, Z with ``zguard``), walked
+    through the schedule's stages as the RTL does: fold, normalise, the ops, the output rounding."""
+
+    def __init__(self, config, x, y, z, function, mode):
+        self.config, self.sched = config, config.schedule
+        self.n = n = x.size
+        self.x, self.y, self.z = x, y, z
+        self.fc = function_codes(config, function, n)
+        self.vec = mode_codes(config, mode, n) == 1
+        self.inv = self.fc == 3
+        self.fe = np.minimum(self.fc, 2)
+        self.rnd = config.rounding
+        self.s = np.zeros(n, dtype=np.int64)
+        self.mvec = np.vectorize(_M.get, otypes=[np.int64])(self.fe)
+        self.XS = self.YS = None
+
+    def _per_function(self, values):
+        """The per-function constant ``values[f]`` of each sample's function (0 elsewhere)."""
+        out = np.zeros(self.n, dtype=np.int64)
+        for f, v in values.items():
+            out = np.where(self.fe == FUNCTION_CODE[f], v, out)
+        return out
+
+    def fold(self):
+        """Fold the input into the convergence domain (and flag what cannot be)."""
+        sched, g, vec, fe = self.sched, self.sched.guard, self.vec, self.fe
+        # a circular-rotation unrolled PE takes the compensation's factor 1/2 here: schedule.prescale
+        X, Y, Z = self.x << (g - sched.prescale), self.y << (g - sched.prescale), self.z << sched.zguard
+        circ, lin, hyp = fe == 0, fe == 1, fe == 2
+        big = ~vec & circ & (Z > sched.half_pi_q)
+        small = ~vec & circ & (Z < -sched.half_pi_q)
+        negv = vec & (X < 0) & ~lin
+        flip = big | small | negv
+        Z = Z - np.where(big, sched.pi_q, 0) + np.where(small, sched.pi_q, 0)
+        Z = Z + np.where(negv & circ, np.where(Y >= 0, sched.pi_q, -sched.pi_q), 0)
+        X, Y = np.where(flip, -X, X), np.where(flip, -Y, Y)
+        zlim = self._per_function({f: sched.zlim[f] for f in sched.functions})
+        self.inv |= ~vec & (np.abs(Z) > zlim)
+        a, b = sched.hyp_ratio
+        self.inv |= vec & circ & (X == 0) & (Y == 0)
+        self.inv |= vec & lin & ((X == 0) | (2 * np.abs(X) - np.abs(Y) < 0))
+        self.inv |= vec & hyp & ((X == 0) | (a * X - b * Y < 0) | (a * X + b * Y < 0))
+        self.X, self.Y, self.Z = wrap(X, sched.xw), wrap(Y, sched.xw), wrap(Z, sched.zw)
+
+    def normalise(self):
+        """Vectoring: shift small vectors up by ``s`` bits (undone at the output)."""
+        sched, g, w = self.sched, self.sched.guard, self.config.width
+        if not sched.normalise:
+            return
+        xi, yi = self.X >> g, self.Y >> g
         o = (xi ^ (xi >> 63)) | (yi ^ (yi >> 63))
         bitlen = sum(((o >> k) != 0).astype(np.int64) for k in range(w + 1))
         s = np.where(o == 0, w - 2, np.maximum(0, w - 1 - bitlen))
-        s = np.where(vec, s, 0)
-        X, Y = wrap(X << s, sched.xw), wrap(Y << s, sched.xw)
+        self.s = np.where(self.vec, s, 0)
+        self.X, self.Y = wrap(self.X << self.s, sched.xw), wrap(self.Y << self.s, sched.xw)
 
-    # --- ops --------------------------------------------------------------------------------------
-    mvec = np.vectorize(_M.get, otypes=[np.int64])(fe)
-    XS = YS = None
-    for op in sched.ops:
-        if op.kind == "rot":
-            active = np.zeros(n, dtype=bool)
-            ang = np.zeros(n, dtype=np.int64)
-            for f, av in op.angle.items():
-                sel = fe == FUNCTION_CODE[f]
-                active |= sel
-                ang = np.where(sel, av, ang)
-            sigma = np.where(vec, np.where((Y < 0) != (lin & (X < 0)), 1, -1),
-                             np.where(Z >= 0, 1, -1))
-            tx, ty = shifted(X, op.shift, rnd), shifted(Y, op.shift, rnd)
-            if op.negative:
-                tx, ty = X - tx, Y - ty
-            Xn = wrap(X - mvec * sigma * ty, sched.xw)
-            Yn = wrap(Y + sigma * tx, sched.xw)
-            Zn = wrap(Z - sigma * ang, op.z_width)
-            X, Y = np.where(active, Xn, X), np.where(active, Yn, Y)
-            Z = np.where(active, Zn, wrap(Z, op.z_width))
-        elif op.kind == "corr" and op.part == "mul":
-            # the products of x, y as they are here; ops between "mul" and "add" (the unrolled
-            # PE's product window: compensation factors) change x, y but not the products
-            zc = wrap(Z, op.zbits)
-            py = shifted(zc * (Y >> op.t), op.shift, rnd)
-            px = shifted(zc * (X >> op.t), op.shift, rnd)
-        elif op.kind == "corr":
-            rot = ~vec
-            X = np.where(rot, wrap(X - mvec * py, sched.xw), X)
-            Y = np.where(rot, wrap(Y + px, sched.xw), Y)
-        elif op.kind == "bias":
-            b = np.zeros(n, dtype=np.int64)
-            for f, bv in op.value.items():
-                b = np.where(fe == FUNCTION_CODE[f], bv, b)
-            X, Y = wrap(X + b, sched.xw), wrap(Y + b, sched.xw)
-        elif op.kind == "scale":
-            gam = np.zeros(n, dtype=np.int64)
-            for f, gv in op.gamma.items():
-                gam = np.where(fe == FUNCTION_CODE[f], gv, gam)
-            X = wrap(X + gam * shifted(X, op.shift, rnd), sched.xw)
-            Y = wrap(Y + gam * shifted(Y, op.shift, rnd), sched.xw)
+    def rot(self, op):
+        """One micro-rotation (only for the functions that have it at this index)."""
+        X, Y, Z, vec, lin, xw = self.X, self.Y, self.Z, self.vec, self.fe == 1, self.sched.xw
+        active = np.isin(self.fe, [FUNCTION_CODE[f] for f in op.angle])
+        ang = self._per_function(op.angle)
+        sigma = np.where(vec, np.where((Y < 0) != (lin & (X < 0)), 1, -1), np.where(Z >= 0, 1, -1))
+        tx, ty = shifted(X, op.shift, self.rnd), shifted(Y, op.shift, self.rnd)
+        if op.negative:
+            tx, ty = X - tx, Y - ty
+        Xn = wrap(X - self.mvec * sigma * ty, xw)
+        Yn = wrap(Y + sigma * tx, xw)
+        Zn = wrap(Z - sigma * ang, op.z_width)
+        self.X, self.Y = np.where(active, Xn, X), np.where(active, Yn, Y)
+        self.Z = np.where(active, Zn, wrap(Z, op.z_width))
+
+    def corr_mul(self, op):
+        """The correction's products of x, y as they are here; ops between "mul" and "add" (the
+        unrolled PE's product window: compensation factors) change x, y but not the products."""
+        zc = wrap(self.Z, op.zbits)
+        self.py = shifted(zc * (self.Y >> op.t), op.shift, self.rnd)
+        self.px = shifted(zc * (self.X >> op.t), op.shift, self.rnd)
+
+    def corr_add(self, op):
+        """The correction's rotation by the residual angle, to first order (rotation mode only)."""
+        rot, xw = ~self.vec, self.sched.xw
+        self.X = np.where(rot, wrap(self.X - self.mvec * self.py, xw), self.X)
+        self.Y = np.where(rot, wrap(self.Y + self.px, xw), self.Y)
+
+    def bias(self, op):
+        b = self._per_function(op.value)
+        self.X, self.Y = wrap(self.X + b, self.sched.xw), wrap(self.Y + b, self.sched.xw)
+
+    def scale(self, op):
+        """A compensation factor (1 + gamma 2^-shift)."""
+        gam, rnd, xw = self._per_function(op.gamma), self.rnd, self.sched.xw
+        self.X = wrap(self.X + gam * shifted(self.X, op.shift, rnd), xw)
+        self.Y = wrap(self.Y + gam * shifted(self.Y, op.shift, rnd), xw)
+
+    def csd(self, op):
+        """One canonic-signed-digit term of the compensation's constant multiply."""
+        if op.first:
+            self.XS, self.YS = self.X, self.Y
+            self.X = np.zeros(self.n, dtype=np.int64)
+            self.Y = np.zeros(self.n, dtype=np.int64)
+        for f, (k, sg) in op.term.items():
+            if sg:
+                sel = self.fe == FUNCTION_CODE[f]
+                self.X = np.where(sel, wrap(self.X + sg * shifted(self.XS, k, self.rnd), self.sched.xw), self.X)
+                self.Y = np.where(sel, wrap(self.Y + sg * shifted(self.YS, k, self.rnd), self.sched.xw), self.Y)
+
+    STEPS = {"rot": rot, "corr_mul": corr_mul, "corr_add": corr_add, "bias": bias, "scale": scale,
+             "csd": csd}
+
+    def outputs(self, shape):
+        """Round to the port format; an output that does not fit is flagged ``invalid``."""
+        g, gz, w, rnd, vec = self.sched.guard, self.sched.zguard, self.config.width, self.rnd, self.vec
+        if self.sched.output_bias:                  # the rounding's half LSB is in already (BiasOp)
+            xo, yo = self.X >> g, self.Y >> g
         else:
-            if op.first:
-                XS, YS = X, Y
-                X = np.zeros(n, dtype=np.int64)
-                Y = np.zeros(n, dtype=np.int64)
-            for f, (k, sg) in op.term.items():
-                if sg:
-                    sel = fe == FUNCTION_CODE[f]
-                    X = np.where(sel, wrap(X + sg * shifted(XS, k, rnd), sched.xw), X)
-                    Y = np.where(sel, wrap(Y + sg * shifted(YS, k, rnd), sched.xw), Y)
-
-    # --- output -----------------------------------------------------------------------------------
-    if sched.output_bias:                    # the rounding's half LSB is in already (BiasOp)
-        xo, yo = X >> g, Y >> g
-    else:
-        xo = np.where(vec, _round_shift(X, g + s, rnd), _round_shift(X, g, rnd))
-        yo = np.where(vec, 0, _round_shift(Y, g, rnd))
-    zo = np.where(vec, _round_shift(Z, gz, rnd), 0)
-    inv |= ~fits(xo, w) | ~fits(yo, w) | ~fits(zo, w)
-    out = [wrap(v, w).reshape(shape) for v in (xo, yo, zo)]
-    return out[0], out[1], out[2], inv.reshape(shape)
+            xo = np.where(vec, _round_shift(self.X, g + self.s, rnd), _round_shift(self.X, g, rnd))
+            yo = np.where(vec, 0, _round_shift(self.Y, g, rnd))
+        zo = np.where(vec, _round_shift(self.Z, gz, rnd), 0)
+        inv = self.inv | ~fits(xo, w) | ~fits(yo, w) | ~fits(zo, w)
+        out = [wrap(v, w).reshape(shape) for v in (xo, yo, zo)]
+        return out[0], out[1], out[2], inv.reshape(shape)
 
 
 # -------------------------------------------------------------------------------------------------
