@@ -424,8 +424,9 @@ def _run_tool(cmd, log_path, progress, tool, phase_of, cwd, announce=True, follo
 
 def failure_hint(tool, lines):
     """A hint for a known tool failure in the log ``lines`` ("" if none): nextpnr's router
-    failing an arc (router2 once failed the clock's global net of the serial IK pipeline, a
-    placement the next seed did not repeat) is worth a rerun with another seed."""
+    failing an arc is worth a rerun with another seed, since such a failure belongs to one
+    placement (router2 can fail the clock's global net of the serial IK pipeline in one placement
+    and route it in another)."""
     if "nextpnr" in tool and any("Failed to route" in ln for ln in lines):
         return ("hint: nextpnr could not route a net in this placement; rerun with another "
                 "--seed (or the other --router)\n")

@@ -447,15 +447,8 @@ def run_verilator(component, inputs, *, in_stream="i", out_stream="o", n_outputs
     with tempfile.TemporaryDirectory(prefix="run-", dir=model.directory) as tmp:
         stim = Path(tmp) / "stimulus.txt"
         result_path = Path(tmp) / "result.txt"
-        with open(stim, "w") as f:
-            f.write(f"{n_in} {n_out} {max_cycles} {int(bool(record))} {len(static_lines)}\n")
-            for line in static_lines:
-                f.write(line + "\n")
-            f.write("".join("1" if c else "0" for c in valid_coin) + "\n")
-            f.write("".join("1" if c else "0" for c in ready_coin) + "\n")
-            for value in inputs:
-                raw = flatten_payload(i_shape, value) if i_shape is not None else 0
-                f.write(f"{raw:x}\n")
+        _write_stimulus(stim, inputs, i_shape, n_out, max_cycles, record, static_lines, valid_coin,
+                        ready_coin)
         start = time.perf_counter()
         proc = subprocess.run([str(model.executable), str(stim), str(result_path)],
                               capture_output=True, text=True)
@@ -464,6 +457,25 @@ def run_verilator(component, inputs, *, in_stream="i", out_stream="o", n_outputs
     if proc.returncode not in (0, 3):
         raise RuntimeError(f"Verilator model {model.executable} failed (exit {proc.returncode}): "
                            f"{proc.stderr[-2000:]}")
+    return _parse_result(text, o_shape, n_in, n_out, seconds)
+
+
+def _write_stimulus(path, inputs, i_shape, n_out, max_cycles, record, static_lines, valid_coin, ready_coin):
+    """The harness's stimulus file: counts, static inputs, the two coin strings, one hex payload a line."""
+    with open(path, "w") as f:
+        f.write(f"{len(inputs)} {n_out} {max_cycles} {int(bool(record))} {len(static_lines)}\n")
+        for line in static_lines:
+            f.write(line + "\n")
+        f.write("".join("1" if c else "0" for c in valid_coin) + "\n")
+        f.write("".join("1" if c else "0" for c in ready_coin) + "\n")
+        for value in inputs:
+            raw = flatten_payload(i_shape, value) if i_shape is not None else 0
+            f.write(f"{raw:x}\n")
+
+
+def _parse_result(text, o_shape, n_in, n_out, seconds):
+    """The :class:`StreamRun` of the harness's result lines (``O`` output, ``I`` input handshake,
+    ``T`` trace record, ``C`` cycles; ``G``: it gave up, a ``RuntimeError``)."""
     result = StreamRun(outputs=[], in_cycles=[], out_cycles=[], cycles=0, seconds=seconds)
     for line in text.splitlines():
         kind, *rest = line.split()

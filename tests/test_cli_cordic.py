@@ -6,13 +6,16 @@ anything the command computes; every user error must exit with status 2 and name
 Simulations use few samples and a small PE where the test is about plumbing, to keep the module fast.
 """
 
+import argparse
 import json
 
 import numpy as np
 import pytest
 
 from robocordic.gen.cli import main
+from robocordic.gen.cordic_options import add_cordic_options, config_from_args
 from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.sim import verilator as sim_verilator
 from robocordic.sim.bitexact.cordic import cordic_model, sample_domain
 from robocordic.sim.golden.cordic import cordic_golden
 
@@ -161,7 +164,6 @@ def test_eval_rtl_equals_model(in_tmp, cli):
 
 
 def test_eval_verilator_without_verilator_names_the_install(in_tmp, monkeypatch, cli):
-    from robocordic.sim import verilator as sim_verilator
     monkeypatch.setattr(sim_verilator, "_verilator", lambda: None)
     np.savetxt("in.csv", np.zeros((2, 3)), delimiter=",")
     err = cli.error(["eval", "cordic", "--function", "circular", "--mode", "rotation",
@@ -256,8 +258,6 @@ def test_demo_small(in_tmp, cli):
 # --- the shared option definitions ---------------------------------------------------------------
 
 def test_options_defaults_are_the_config_defaults():
-    import argparse
-    from robocordic.gen.cordic_options import add_cordic_options, config_from_args
     parser = argparse.ArgumentParser()
     add_cordic_options(parser)
     assert config_from_args(parser.parse_args([])) == CordicConfig()
@@ -270,8 +270,6 @@ def test_options_defaults_are_the_config_defaults():
 
 
 def test_options_exclude_and_overrides():
-    import argparse
-    from robocordic.gen.cordic_options import add_cordic_options, config_from_args
     parser = argparse.ArgumentParser()
     add_cordic_options(parser, exclude=("function", "mode"), defaults={"width": 16, "frac": 12})
     with pytest.raises(SystemExit):

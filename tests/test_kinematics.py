@@ -166,39 +166,37 @@ def test_robotics_toolbox_agrees_with_lee_table():
         np.testing.assert_allclose(bot.fkine(q[i]).A, ours[i], atol=1e-12)
 
 
-def test_cli_eval_ik_and_fk_round_trip(tmp_path, capsys):
-    from robocordic.gen.cli import main
+def test_cli_eval_ik_and_fk_round_trip(tmp_path, cli):
     q = random_q(6, 9)
     np.savetxt(tmp_path / "q.csv", q, delimiter=",")
-    assert main(["eval", "fk", "--in", str(tmp_path / "q.csv"), "--out", str(tmp_path / "T.npy")]) == 0
+    cli.ok(["eval", "fk", "--in", str(tmp_path / "q.csv"), "--out", str(tmp_path / "T.npy")])
     T = np.load(tmp_path / "T.npy")
     np.testing.assert_allclose(T, kin.fkine(PUMA, q), atol=1e-15)
     T[2, :3, 3] *= 10                                     # unreachable: a NaN row and a reason
     np.save(tmp_path / "T.npy", T)
     for backend in ("golden", "graph"):
-        assert main(["eval", "ik", "--backend", backend, "--in", str(tmp_path / "T.npy"),
-                     "--out", str(tmp_path / f"Q_{backend}.csv")]) == 0
-        err = capsys.readouterr().err
+        code, _out, err = cli.run(["eval", "ik", "--backend", backend, "--in", str(tmp_path / "T.npy"),
+                                   "--out", str(tmp_path / f"Q_{backend}.csv")])
+        assert code == 0, err
         assert "pose 2" in err and "unreachable" in err
         Q = np.loadtxt(tmp_path / f"Q_{backend}.csv", delimiter=",").reshape(6, 8, 6)
         assert np.isnan(Q[2]).all() and not np.isnan(Q[[0, 1, 3, 4, 5]]).any()
         ok = [0, 1, 3, 4, 5]
         np.testing.assert_allclose(kin.fkine(PUMA, Q[ok]), np.repeat(T[ok, None], 8, axis=1), atol=1e-9)
-    assert main(["eval", "ik", "--config", "left,below,up,flip", "--in", str(tmp_path / "T.npy"),
-                 "--out", str(tmp_path / "Q1.npy")]) == 0
+    cli.ok(["eval", "ik", "--config", "left,below,up,flip", "--in", str(tmp_path / "T.npy"),
+            "--out", str(tmp_path / "Q1.npy")])
     np.testing.assert_array_equal(np.load(tmp_path / "Q1.npy"), kin.ikine_puma(PUMA, T, (-1, -1, -1, 1)))
-    assert main(["eval", "ik", "--config", "1,1,sideways,1", "--in", str(tmp_path / "T.npy"),
-                 "--out", str(tmp_path / "Q1.npy")]) == 2
-    assert "WRIST must be" in capsys.readouterr().err
+    assert "WRIST must be" in cli.error(["eval", "ik", "--config", "1,1,sideways,1", "--in",
+                                         str(tmp_path / "T.npy"), "--out", str(tmp_path / "Q1.npy")])
     bad = T.copy()
     bad[0, :3, :3] *= 2
     np.save(tmp_path / "bad.npy", bad)
-    assert main(["eval", "ik", "--in", str(tmp_path / "bad.npy"), "--out", str(tmp_path / "Q1.npy")]) == 2
-    assert "pose 0: rotation part" in capsys.readouterr().err
+    assert "pose 0: rotation part" in cli.error(["eval", "ik", "--in", str(tmp_path / "bad.npy"),
+                                                 "--out", str(tmp_path / "Q1.npy")])
     for backend in ("golden", "model", "verilator"):      # a waveform only from the Amaranth simulation
-        assert main(["eval", "ik", "--backend", backend, "--vcd", str(tmp_path / "w.vcd"), "--in",
-                     str(tmp_path / "T.npy"), "--out", str(tmp_path / "Q2.npy")]) == 2
-        assert "--vcd needs --backend rtl" in capsys.readouterr().err
+        assert "--vcd needs --backend rtl" in cli.error(["eval", "ik", "--backend", backend, "--vcd",
+                                                         str(tmp_path / "w.vcd"), "--in", str(tmp_path / "T.npy"),
+                                                         "--out", str(tmp_path / "Q2.npy")])
         assert not (tmp_path / "Q2.npy").exists()
 
 

@@ -3,15 +3,21 @@
 Skipped when the YoWASP tools (optional extra ``fpga``) are not installed.
 """
 
+import argparse
+import io
 import json
 import re
+import sys
 
-import pytest
 from amaranth import Elaboratable, Module, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
+import pytest
 
 from robocordic.gen import synth
+from robocordic.gen.commands.ik import add_pipeline_options, plan_from_args
+from robocordic.gen.timing import late_endpoints, register_name
+from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.ports import port_members
 
 pytestmark = pytest.mark.skipif(
@@ -97,8 +103,6 @@ def test_synth_only_counts_match_yosys_stat(tmp_path):
 def test_followed_log_gives_phases_and_error(tmp_path):
     """A tool that writes its own log (``follow``): the phases and the error come from that file,
     not from its (here empty) stdout."""
-    import io
-    import sys
     script = ("import time\n"
               "f = open('tool.log', 'w')\n"
               "for k in range(3):\n"
@@ -117,8 +121,6 @@ def test_followed_log_gives_phases_and_error(tmp_path):
 def test_router_failure_gets_a_rerun_hint(tmp_path):
     """nextpnr failing an arc (the message of router2's one failure, session 7) ends the error
     with the rerun hint; other failures and other tools do not get it."""
-    import io
-    import sys
     script = ("print('ERROR: Failed to route arc 0.0 of net clk$TRELLIS_IO_IN')\n"
               "raise SystemExit(1)\n")
     prog = synth._Progress("t", io.StringIO(), interval=0.0)
@@ -192,7 +194,6 @@ def test_late_endpoints_agree_with_the_critical_path(tmp_path):
                if p["from"].startswith("posedge") and p["to"].startswith("posedge")]
     arrival = sum(step["delay"] for step in path if step["type"] != "setup")
     sink = path[-1]["to"]["cell"]
-    from robocordic.gen.timing import late_endpoints, register_name
     assert late_endpoints(nextpnr, arrival + 0.02, inside="design.")["count"] == 0
     assert sink.startswith("design."), sink          # (this design's longest path is its own)
     below = late_endpoints(nextpnr, arrival - 0.02, inside="design.")
@@ -447,38 +448,32 @@ def test_breakdown_ice40(tmp_path):
     assert by_path["top.pair_a"]["cells"] == by_path["top.pair_b"]["cells"]
 
 
-def test_cli_synth_breakdown(tmp_path, monkeypatch, capsys):
-    from robocordic.gen.cli import main
-    monkeypatch.chdir(tmp_path)
+def test_cli_synth_breakdown(in_tmp, cli):
+    tmp_path = in_tmp
     argv = ["synth", "cordic", "--width", "12", "--frac", "8", "--iterations", "6", "--no-place",
             "--quiet", "--breakdown", "--breakdown-depth", "0", "--json", "r.json"]
-    assert main(argv) == 0
-    out = capsys.readouterr().out
+    out = cli.ok(argv)
     data = json.loads((tmp_path / "r.json").read_text())
     top, *rest = data["breakdown"]
     assert top["path"] == "top" and top["depth"] == 0
     assert top["own_cells"] + sum(e["cells"] for e in rest if e["depth"] == 1) == top["cells"]
     assert "area by instance" in out and f"flattened synthesis {data['cells']} cells" in out
     assert not any(line.lstrip().startswith("top.") for line in out.splitlines())   # depth 0
-    assert main(argv[:-4] + ["--breakdown-depth", "-1"]) == 2
+    assert "--breakdown-depth must be >= 0" in cli.error(argv[:-4] + ["--breakdown-depth", "-1"])
     # an option robocordic sets itself is refused by name (exit status 2, before any tool runs)
-    assert main(["synth", "cordic", "--no-place", "--quiet", "--nextpnr-args=--seed 3"]) == 2
-    assert "may not contain --seed" in capsys.readouterr().err
-    assert main(["synth", "cordic", "--no-place", "--quiet", "--late", "-1"]) == 2
-    assert "--late must be a time in ns, 0 < NS <= 1000, not -1" in capsys.readouterr().err
+    assert "may not contain --seed" in cli.error(["synth", "cordic", "--no-place", "--quiet",
+                                                  "--nextpnr-args=--seed 3"])
+    assert "--late must be a time in ns, 0 < NS <= 1000, not -1" in cli.error(
+        ["synth", "cordic", "--no-place", "--quiet", "--late", "-1"])
 
 
-def test_cli_synth_ik_each_pe(tmp_path, monkeypatch, capsys):
+def test_cli_synth_ik_each_pe(in_tmp, cli):
     # one entry per distinct CCM configuration of the plan; together they cover every CCM once,
     # and each entry's cells are those of the same PE synthesised on its own
-    from robocordic.gen.cli import main
-    from robocordic.gen.commands.ik import add_pipeline_options, plan_from_args
-    from robocordic.hdl.cordic import CordicPE
-    import argparse
-    monkeypatch.chdir(tmp_path)
+    tmp_path = in_tmp
     argv = ["synth", "ik", "--arch", "serial", "--width", "16", "--each-pe", "--no-place", "--quiet",
             "--json", "pe.json"]
-    assert main(argv) == 0
+    out = cli.ok(argv)
     data = json.loads((tmp_path / "pe.json").read_text())
     parser = argparse.ArgumentParser()
     add_pipeline_options(parser)
@@ -496,5 +491,5 @@ def test_cli_synth_ik_each_pe(tmp_path, monkeypatch, capsys):
     alone = synth.synthesize(CordicPE(configs[first["ccms"][0]]), "alone", place=False, progress=False,
                        out_dir=tmp_path / "alone")
     assert alone.cells == first["cells"]
-    assert "PE types of the IK pipeline" in capsys.readouterr().out
-    assert main(argv + ["--breakdown"]) == 2        # the two do not combine: a clear error
+    assert "PE types of the IK pipeline" in out
+    assert "--each-pe and --breakdown cannot be combined" in cli.error(argv + ["--breakdown"])

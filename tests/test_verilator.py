@@ -6,13 +6,25 @@ which case a missing Verilator fails these tests.
 
 import os
 
-import numpy as np
-import pytest
 from amaranth import Module, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
+import numpy as np
+import pytest
 
+from robocordic.gen.emit import emit_verilog
+from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+from robocordic.gen.ik_workspace import sample_workspace
+from robocordic.gen.program import dynamics_program
+from robocordic.gen.robot import load_robot
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.pipeline import IKPipeline
+from robocordic.hdl.pipeline_plan import CONFIG_BITS
+from robocordic.hdl.simd import SimdArray
 from robocordic.sim import verilator as vl
+from robocordic.sim.bitexact.cordic import sample_domain
+from robocordic.sim.bitexact.pipeline import encode_poses
 from robocordic.sim.cross_check import cross_check
 from robocordic.sim.rows import payload_rows
 from robocordic.sim.testbench import run_stream, simulate_stream
@@ -114,7 +126,6 @@ def test_run_verilator_equals_run_stream_without_trace():
 def test_mismatch_is_reported():
     # The same design with one operator changed in its Verilog must be caught, at the first cycle
     # where the output differs.
-    from robocordic.gen.emit import emit_verilog
     design = Butterfly(12, 1)
     text = emit_verilog(design, "top")
     assert text.count(" - ") >= 1
@@ -159,8 +170,6 @@ def _pe_inputs(config, n, rng, runtime):
     ("serial", "runtime", "runtime", 2),
 ])
 def test_cordic_pe_identical(arch, function, mode, threads):
-    from robocordic.hdl.cordic import CordicPE
-    from robocordic.hdl.cordic_config import CordicConfig
     config = CordicConfig(width=16, frac=12, iterations=12, function=function, mode=mode,
                           architecture=arch, threads=threads)
     pe = CordicPE(config)
@@ -173,8 +182,6 @@ def test_cordic_pe_identical(arch, function, mode, threads):
 
 
 def _ik_plan(arch, threads=1, share=1):
-    from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
-    from robocordic.hdl.cordic_config import CordicConfig
     # Narrow PEs with few iterations keep the Verilog emission and the Verilator build short (the
     # unrolled pipeline is ~25 x iterations stages); the structure (CCMs, delay lines in registers
     # and block RAM, flags) is that of the 24-bit pipeline.
@@ -186,10 +193,6 @@ def _ik_plan(arch, threads=1, share=1):
 
 
 def _ik_payloads(plan, n, rng):
-    from robocordic.gen.ik_workspace import sample_workspace
-    from robocordic.gen.robot import load_robot
-    from robocordic.hdl.pipeline_plan import CONFIG_BITS
-    from robocordic.sim.bitexact.pipeline import encode_poses
     _q, poses, configs = sample_workspace(load_robot("puma560"), n, rng, nonsingular=0.05)
     inputs = encode_poses(plan, poses, configs)
     fields = [k for k in inputs if k != "config"]
@@ -208,7 +211,6 @@ def _ik_payloads(plan, n, rng):
 def test_ik_pipeline_identical(arch, threads, share):
     """The shared variant: two-thread PEs, two CCMs on most of them (the operand selects and the
     registered FIFO write)."""
-    from robocordic.hdl.pipeline import IKPipeline
     plan = _ik_plan(arch, threads, share)
     assert plan.shared == (share > 1)
     payloads = _ik_payloads(plan, 4, np.random.default_rng(4))
@@ -220,9 +222,6 @@ def test_ik_pipeline_identical(arch, threads, share):
 
 @pytest.mark.parametrize("formats,stages", [("uniform", 1), ("per-quantity", 1), ("uniform", 7)])
 def test_simd_array_identical(formats, stages):
-    from robocordic.gen.program import dynamics_program
-    from robocordic.gen.robot import load_robot
-    from robocordic.hdl.simd import SimdArray
     # 2 PEs, host-side trigonometry: the smallest array that still runs the whole PUMA torque program
     # (every instruction kind, the shuffle network, masks, overflow) - short to build.  Per-quantity
     # formats add the alignment shifters of every MAC instruction; stages=7 is the fully registered PE.
@@ -242,8 +241,6 @@ def test_simd_array_identical(formats, stages):
 # --- the eval commands' --backend verilator -------------------------------------------------------
 
 def test_eval_cordic_backend_verilator_equals_model(tmp_path, monkeypatch, cli):
-    from robocordic.hdl.cordic_config import CordicConfig
-    from robocordic.sim.bitexact.cordic import sample_domain
     monkeypatch.chdir(tmp_path)
     config = CordicConfig(width=16, frac=12, iterations=14, function="hyperbolic", mode="vectoring")
     x, y, z = sample_domain(config, "hyperbolic", "vectoring", 200, np.random.default_rng(2))

@@ -97,28 +97,10 @@ def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
 def solve_ik(args, poses, configs, *, every_pose=None):
     """``eval ik --backend model|rtl|verilator``: the pipeline's answer for each pose and configuration.
 
-    Parameters
-    ----------
-    args : argparse.Namespace
-        ``backend`` (``model``, ``rtl`` or ``verilator``), ``arch``, ``width``, ``robot``, ``vcd``
-        (optional, used with ``rtl``; ``eval ik`` refuses it with the other backends).
-    poses : array (N, 4, 4)
-        Hand poses, metres.
-    configs : array (4,), (N, 4) or (K, 4)
-        +-1 indicators (ARM, ELBOW, WRIST, FLIP): one for all poses, one per pose, or K
-        configurations each applied to every pose.
-    every_pose : bool, optional
-        For a 2-D ``configs``: True applies each of the K rows to every pose, False takes one row
-        per pose; None (default) decides by the shape (every pose when K != N).  All
-        configurations run through one simulation (the pipeline takes the configuration bits
-        per pose: pose ``i`` in configuration ``k`` is sample ``i * K + k``), so one ``--vcd``
-        holds them all.
-
-    Returns
-    -------
-    (angles, unreachable, singular)
-        ``angles`` (N, 6) rad in (-pi, pi] for one configuration per pose, or (N, K, 6); flags
-        (N,) or (N, K) bool.  ``unreachable`` includes poses the pipeline flags ``invalid`` (out of a PE's domain).
+    The pipeline is the one ``args`` describe (:func:`plan_from_args`: ``arch``, ``width``, ``robot``
+    and the PE options); ``args.backend`` is ``model``, ``rtl`` or ``verilator``, ``args.vcd`` (with
+    ``rtl``) a waveform of the whole run.  ``poses``, ``configs``, ``every_pose`` and the returned
+    ``(angles, unreachable, singular)`` are those of :func:`gen.ik_eval.pipeline_solutions`.
     """
     plan = plan_from_args(args, width=getattr(args, "width", None))
     backend = getattr(args, "backend", "model")
