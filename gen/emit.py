@@ -61,19 +61,20 @@ def emit_verilog(component, name="top", path=None, *, emit_src=False, platform=N
     str
         The Verilog text.
     """
-    check_module_name(name)
-    text = verilog.convert(component, name=name, platform=platform, ports=ports_of(component),
-                           emit_src=emit_src)
-    if path is not None:
-        write_text(path, text)
-    return text
+    return _convert(verilog, component, name, path, emit_src, platform)
 
 
 def emit_rtlil(component, name="top", path=None, *, emit_src=False, platform=None):
     """Convert a component to Yosys RTLIL text; parameters as :func:`emit_verilog`."""
+    return _convert(rtlil, component, name, path, emit_src, platform)
+
+
+def _convert(backend, component, name, path, emit_src, platform):
+    """``backend.convert`` (``amaranth.back.verilog`` or ``rtlil``) with the name checked first
+    (before elaboration) and the text written to ``path`` when given."""
     check_module_name(name)
-    text = rtlil.convert(component, name=name, platform=platform, ports=ports_of(component),
-                         emit_src=emit_src)
+    text = backend.convert(component, name=name, platform=platform, ports=ports_of(component),
+                           emit_src=emit_src)
     if path is not None:
         write_text(path, text)
     return text
