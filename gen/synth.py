@@ -352,6 +352,61 @@ _NEXTPNR_PHASES = (
 )
 
 
+class _ToolOutput:
+    """What :func:`_run_tool` keeps of a running tool's output: the last 40 lines (for the error
+    message) and the tool's phase (reported to ``progress``)."""
+
+    def __init__(self, progress, tool, phase_of, announce):
+        self.progress, self.tool, self.phase_of, self.announce = progress, tool, phase_of, announce
+        self.tail = []
+
+    def keep(self, line):
+        self.tail.append(line)
+        del self.tail[:-40]
+        phase = self.phase_of(line)
+        if phase:
+            self.progress.set(f"{self.tool}: {phase}", self.announce)
+
+    def read_stdout(self, proc, log, keep):
+        """Tee the tool's stdout to ``log`` (and keep its lines when ``keep``)."""
+        for line in proc.stdout:
+            log.write(line)
+            if keep:
+                self.keep(line)
+
+    def follow_file(self, proc, path):
+        """Keep the lines of the log file the tool writes itself, as it grows, until it exits."""
+        pending = ""
+        while not path.exists() and proc.poll() is None:
+            time.sleep(0.1)
+        if not path.exists():
+            return
+        with open(path, errors="replace") as f:
+            while True:
+                done = proc.poll() is not None
+                chunk = f.read()
+                if chunk:
+                    lines = (pending + chunk).split("\n")
+                    pending = lines.pop()
+                    for line in lines:
+                        self.keep(line + "\n")
+                elif done:
+                    break
+                else:
+                    time.sleep(0.2)
+            if pending:
+                self.keep(pending)
+
+    def failure(self, code, where):
+        """The ``RuntimeError`` of a failed run: the last lines, the last ``ERROR`` line, a hint."""
+        shown = self.tail[-15:]
+        errors = [ln for ln in self.tail if ln.startswith("ERROR")]
+        if errors and errors[-1] not in shown:
+            shown.append(errors[-1])
+        return RuntimeError(f"{self.tool} failed (exit {code}); see {where}:\n" + "".join(shown)
+                            + failure_hint(self.tool, self.tail))
+
+
 def _run_tool(cmd, log_path, progress, tool, phase_of, cwd, announce=True, follow=None):
     """Run ``cmd``, teeing its output to ``log_path`` and following its phase; raise on failure.
 
@@ -359,52 +414,17 @@ def _run_tool(cmd, log_path, progress, tool, phase_of, cwd, announce=True, follo
     its stdout after the first ABC run, so neither the phases after it nor an error message
     reached the stdout log); the phase and the error tail are then read from that file as it
     grows."""
+    output = _ToolOutput(progress, tool, phase_of, announce)
+    followed = Path(cwd or ".") / follow if follow is not None else None
     with open(log_path, "w") as log:
         log.write("# " + " ".join(cmd) + "\n")
         log.flush()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 cwd=cwd, bufsize=1)
-        tail = []
-
-        def keep(line):
-            tail.append(line)
-            del tail[:-40]
-            phase = phase_of(line)
-            if phase:
-                progress.set(f"{tool}: {phase}", announce)
-
-        def reader():
-            for line in proc.stdout:
-                log.write(line)
-                if follow is None:
-                    keep(line)
-
-        def follower():
-            path = Path(cwd or ".") / follow
-            pending = ""
-            while not path.exists() and proc.poll() is None:
-                time.sleep(0.1)
-            if not path.exists():
-                return
-            with open(path, errors="replace") as f:
-                while True:
-                    done = proc.poll() is not None
-                    chunk = f.read()
-                    if chunk:
-                        lines = (pending + chunk).split("\n")
-                        pending = lines.pop()
-                        for line in lines:
-                            keep(line + "\n")
-                    elif done:
-                        break
-                    else:
-                        time.sleep(0.2)
-                if pending:
-                    keep(pending)
-
-        threads = [threading.Thread(target=reader, daemon=True)]
-        if follow is not None:
-            threads.append(threading.Thread(target=follower, daemon=True))
+        threads = [threading.Thread(target=output.read_stdout, args=(proc, log, followed is None),
+                                    daemon=True)]
+        if followed is not None:
+            threads.append(threading.Thread(target=output.follow_file, args=(proc, followed), daemon=True))
         for thread in threads:
             thread.start()
         while any(t.is_alive() for t in threads):
@@ -413,13 +433,7 @@ def _run_tool(cmd, log_path, progress, tool, phase_of, cwd, announce=True, follo
             progress.tick()
         code = proc.wait()
     if code != 0:
-        where = Path(cwd or ".") / follow if follow is not None else log_path
-        shown = tail[-15:]
-        errors = [ln for ln in tail if ln.startswith("ERROR")]
-        if errors and errors[-1] not in shown:
-            shown.append(errors[-1])
-        raise RuntimeError(f"{tool} failed (exit {code}); see {where}:\n" + "".join(shown)
-                           + failure_hint(tool, tail))
+        raise output.failure(code, followed if followed is not None else log_path)
 
 
 def failure_hint(tool, lines):
