@@ -1,6 +1,6 @@
 """The ``robocordic`` command: ``robocordic VERB [DESIGN] [options]``.
 
-Each area registers its designs in its own module under :mod:`gen.commands` (one per concept), so the
+Each area registers its designs in its own module under :mod:`robocordic.gen.commands` (one per concept), so the
 dispatcher here knows only the verbs.  A handler returns an exit code (or ``None`` for 0); raising
 :class:`CliError` or ``ValueError`` prints ``robocordic: error: <message>`` and exits with 2.
 """

@@ -5,8 +5,8 @@ What ``verilog/sim/eval/bench cordic`` and ``demo`` compute, as library function
 * :func:`sample_inputs` - random in-domain real inputs over the PE's (function, mode) pairs (the
   stimulus of ``sim``, ``bench`` and ``demo``); :func:`full_range_codes` - codes over the whole port
   range, edge values included; :func:`quantise` - reals to the PE's integer codes;
-* :func:`model_outputs` (:func:`sim.bitexact.cordic.cordic_model`), :func:`golden_eval` (the float64
-  contract with the PE's ``invalid`` rule) and :func:`run_rtl` (:func:`sim.rows.run_rows` on the
+* :func:`model_outputs` (:func:`robocordic.sim.bitexact.cordic.cordic_model`), :func:`golden_eval` (the float64
+  contract with the PE's ``invalid`` rule) and :func:`run_rtl` (:func:`robocordic.sim.rows.run_rows` on the
   Amaranth PE, Amaranth or Verilator) on integer codes, and :func:`mismatches` between two of them;
 * :func:`measure_architectures` - the short RTL runs of ``bench cordic`` (latency, throughput,
   simulation speed, RTL = model) per architecture.
@@ -148,7 +148,7 @@ def run_rtl(config, xi, yi, zi, functions=None, modes=None, *, vcd=None, gtkw=No
     """Simulate the Amaranth PE on integer codes; returns ``((x, y, z, invalid), StreamRun)``.
 
     ``simulator``: ``"amaranth"`` (waveforms: ``vcd`` and ``gtkw``, the streams grouped, signed
-    fields in decimal) or ``"verilator"`` (the emitted Verilog, no waveform; :func:`sim.rows.run_rows`)."""
+    fields in decimal) or ``"verilator"`` (the emitted Verilog, no waveform; :func:`robocordic.sim.rows.run_rows`)."""
     dut = CordicPE(config) if dut is None else dut
     f_codes, m_codes = _selection_codes(config, functions, modes)
     rows = payload_rows({"x": xi, "y": yi, "z": zi, "function": f_codes, "mode": m_codes})

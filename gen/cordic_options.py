@@ -3,7 +3,7 @@
 Every command that builds a CORDIC PE (``verilog/sim/eval/bench cordic``, the IK pipeline, the SIMD array)
 calls :func:`add_cordic_options` on its parser and :func:`config_from_args` on the parsed arguments, so
 option names, defaults and validation are the same everywhere.  Defaults are read from
-:class:`hdl.cordic_config.CordicConfig` (the single source of truth); values are validated by
+:class:`robocordic.hdl.cordic_config.CordicConfig` (the single source of truth); values are validated by
 ``CordicConfig.__post_init__``, whose ``ValueError`` names the field and its allowed range (the command
 line prints it and exits with status 2).
 """
@@ -86,7 +86,7 @@ def add_cordic_options(parser, *, exclude=(), required=(), defaults=None, title=
     required : iterable of str
         Options the user must give (``eval cordic`` requires ``function`` and ``mode``).
     defaults : dict, optional
-        Override defaults by option name (otherwise :class:`~hdl.cordic_config.CordicConfig`'s).
+        Override defaults by option name (otherwise :class:`~robocordic.hdl.cordic_config.CordicConfig`'s).
     title : str
         Argument group title in ``--help``.
 
@@ -128,7 +128,7 @@ def add_cordic_options(parser, *, exclude=(), required=(), defaults=None, title=
 
 
 def config_from_args(args, **overrides):
-    """Build the :class:`~hdl.cordic_config.CordicConfig` described by parsed options.
+    """Build the :class:`~robocordic.hdl.cordic_config.CordicConfig` described by parsed options.
 
     Options not added to the parser (``exclude``) keep the dataclass defaults unless given in
     ``overrides`` (by field name, e.g. ``function="circular"``).  Invalid values raise the config's

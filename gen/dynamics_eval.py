@@ -5,8 +5,8 @@ compute, as library functions:
 
 * :func:`dynamics_for` - the (cached) Newton-Euler torque program of a robot;
 * :func:`torque_codes` - output codes and overflow flags of the array for joint states, sin/cos from
-  the CORDIC front end (:class:`hdl.simd_dynamics.SimdDynamics`) or from the host, by the bit-exact
-  model or the RTL (:mod:`sim.simd_run`);
+  the CORDIC front end (:class:`robocordic.hdl.simd_dynamics.SimdDynamics`) or from the host, by the bit-exact
+  model or the RTL (:mod:`robocordic.sim.simd_run`);
 * :func:`golden_recurrence`, :func:`recurrence_solution` - homogeneous linear recurrences in float
   (golden) and on the array;
 * :func:`dynamics_bench` - the figures of ``bench dynamics`` (cycles, accuracy, width sweeps,
@@ -66,9 +66,9 @@ def dynamics_for(robot, pes, width, external=False, stages=1, formats="uniform")
 def torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", f_ext=None, n_ext=None, **sim_kw):
     """Output codes, overflow flags and the RTL run of the array for joint states.
 
-    ``trig="cordic"``: sin/cos from the CORDIC PE in front of the array (:mod:`hdl.simd_dynamics`,
+    ``trig="cordic"``: sin/cos from the CORDIC PE in front of the array (:mod:`robocordic.hdl.simd_dynamics`,
     bit-exact model or RTL); ``"host"``: computed in float64 and rounded (array alone).  ``rtl``:
-    simulate (``sim_kw``: :func:`sim.simd_run.simulate`'s, e.g. ``simulator``, ``vcd``), else the
+    simulate (``sim_kw``: :func:`robocordic.sim.simd_run.simulate`'s, e.g. ``simulator``, ``vcd``), else the
     bit-exact model.  Returns ``(outputs, overflow, StreamRun or None)``.
     """
     if trig == "cordic":
@@ -94,7 +94,7 @@ def relative_error(tau, gold):
 
 def golden_recurrence(op, direction, x):
     """Float solution of recurrence ``op`` over samples ``x`` (N, n, 3) or (N, n, 3, 3) (the golden model;
-    ``matsum`` as cumulative sums of the 9 entries, which :mod:`sim.golden.recurrence` has no operator for)."""
+    ``matsum`` as cumulative sums of the 9 entries, which :mod:`robocordic.sim.golden.recurrence` has no operator for)."""
     if op == "matsum":
         flat = x.reshape(x.shape[0], x.shape[1], 9)
         acc = np.cumsum(flat, axis=1) if direction == "forward" else np.cumsum(flat[:, ::-1], axis=1)[:, ::-1]
@@ -148,8 +148,8 @@ def dynamics_bench(robot, *, pes, width, stages, formats, trig, states, rtl_stat
                    simulator="amaranth"):
     """The ``bench dynamics`` report of the torque program of ``robot`` (without its ``command``).
 
-    ``states`` random joint states (:func:`gen.testrobots.random_states`, ``seed``) measure the
-    bit-exact model's error against :func:`sim.golden.dynamics.ne_base`; the first ``rtl_states``
+    ``states`` random joint states (:func:`robocordic.gen.testrobots.random_states`, ``seed``) measure the
+    bit-exact model's error against :func:`robocordic.sim.golden.dynamics.ne_base`; the first ``rtl_states``
     of them run in the RTL on ``simulator`` (cycles between torque sets, latency, bit-exactness).
     Returns ``(report dict, program)``.
     """

@@ -5,10 +5,10 @@ same whichever command emits them.
 
 * :func:`emit_verilog`, :func:`emit_rtlil` - text of the design, optionally written to a file (parent
   directories are created, so ``build/x.v`` works in a fresh checkout); the ports are those of
-  :func:`hdl.ports.ports_of`.
+  :func:`robocordic.hdl.ports.ports_of`.
 * :func:`module_names`, :func:`check_module_name`, :func:`write_text` - the helpers around them.
 
-Waveforms of simulations are :mod:`sim.waveforms`.
+Waveforms of simulations are :mod:`robocordic.sim.waveforms`.
 """
 
 import re
@@ -44,7 +44,7 @@ def emit_verilog(component, name="top", path=None, *, emit_src=False, platform=N
     Parameters
     ----------
     component : amaranth.lib.wiring.Component
-        The design; its ports are taken from its signature (:func:`hdl.ports.ports_of`).
+        The design; its ports are taken from its signature (:func:`robocordic.hdl.ports.ports_of`).
     name : str
         Name of the top-level Verilog module.
     path : str or pathlib.Path, optional

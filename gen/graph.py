@@ -9,7 +9,7 @@ it, so the graph is acyclic by construction):
 ``ccm``
     One CORDIC operation: ``op = (function, mode)`` with function ``circular|linear|hyperbolic`` and mode
     ``rotation|vectoring``; operands ``x``, ``y``, ``z`` each an edge or a constant; ``outputs`` lists
-    the used output ports (``x``, ``y``, ``z``).  Its value is :func:`sim.golden.cordic.cordic_golden`.
+    the used output ports (``x``, ``y``, ``z``).  Its value is :func:`robocordic.sim.golden.cordic.cordic_golden`.
 ``switch``
     Routing and negation, no arithmetic; output port ``out``.  ``op`` is one of
 
@@ -25,10 +25,10 @@ Edges are derived from the operands: one :class:`Edge` per operand that is not a
 producer ``(node, port)`` to a consumer ``(node, port)``.  Several edges from the same producer port
 are a fan-out; the scheduler gives them one shared tapped delay line.
 
-CCM domains (the PE's, :mod:`hdl.cordic_schedule`) are checked by :func:`evaluate`:
+CCM domains (the PE's, :mod:`robocordic.hdl.cordic_schedule`) are checked by :func:`evaluate`:
 hyperbolic vectoring ``|y| <= 4/5 x`` (``hdl.cordic_schedule.HYP_RATIO``, the standard PE; a PE with
 ``CordicConfig.hyperbolic_extension=1`` reaches ``|y| <= 31/32 x``, and the IK plan
-(:func:`gen.ik_plan.build_ik_plan`) gives its square-root CCMs that extension, so for the pipeline
+(:func:`robocordic.gen.ik_plan.build_ik_plan`) gives its square-root CCMs that extension, so for the pipeline
 the ``domain`` flag of :func:`evaluate` is conservative); linear rotation ``|z| <= 2``; linear vectoring
 ``|y| <= 2 |x|``; hyperbolic rotation ``|z| <= 1.118``; circular rotation ``|z| <= pi + 1.743`` (the PE
 folds ``|z| > pi/2`` by one half turn, then the micro-rotations reach ``sum atan 2^-i = 1.743``); circular
@@ -49,7 +49,7 @@ __all__ = ["Operand", "Node", "Edge", "TaskGraph", "Evaluation", "evaluate", "DO
 # The CCM functions and modes (hdl.cordic_config) and the switch operations (hdl.pipeline_plan,
 # with their numpy evaluation apply_switch) are the hardware's own: one definition each.
 
-#: The PE's hyperbolic-vectoring ratio (:data:`hdl.cordic_schedule.HYP_RATIO`).
+#: The PE's hyperbolic-vectoring ratio (:data:`robocordic.hdl.cordic_schedule.HYP_RATIO`).
 _HYP_RATIO = HYP_RATIO[0] / HYP_RATIO[1]
 
 #: Domain limits used by :func:`evaluate` (the PE's documented convergence domains).
@@ -312,7 +312,7 @@ def _domain_violation(function, mode, x, y, z):
 
 
 def evaluate(graph, inputs, singular_tol=1e-9):
-    """Evaluate ``graph`` in float64, each CCM by :func:`sim.golden.cordic.cordic_golden`.
+    """Evaluate ``graph`` in float64, each CCM by :func:`robocordic.sim.golden.cordic.cordic_golden`.
 
     Parameters
     ----------

@@ -2,8 +2,8 @@
 
 What ``sim/eval/bench ik`` compute, as library functions:
 
-* :func:`run_rtl` - the :class:`hdl.pipeline.IKPipeline` of a plan on encoded inputs
-  (:func:`sim.bitexact.pipeline.encode_poses`), through :func:`sim.rows.run_rows`;
+* :func:`run_rtl` - the :class:`robocordic.hdl.pipeline.IKPipeline` of a plan on encoded inputs
+  (:func:`robocordic.sim.bitexact.pipeline.encode_poses`), through :func:`robocordic.sim.rows.run_rows`;
 * :func:`model_angles` - joint angles of poses in given configurations by the bit-exact model or
   the RTL; :func:`pipeline_solutions` - the same for each pose in each of K configurations, in one
   run (the ``eval ik`` backends ``model``, ``rtl``, ``verilator``);
@@ -37,9 +37,9 @@ def run_rtl(plan, inputs, *, vcd=None, gtkw=None, in_valid_prob=1.0, out_ready_p
             simulator="amaranth"):
     """Simulate the pipeline on encoded inputs; returns ``(outputs dict, StreamRun)``.
 
-    ``inputs``: :func:`sim.bitexact.pipeline.encode_poses`' dict (a column per input port, the
+    ``inputs``: :func:`robocordic.sim.bitexact.pipeline.encode_poses`' dict (a column per input port, the
     configuration bits under ``config``); the outputs have the same form as
-    :func:`sim.bitexact.pipeline.pipeline_model`'s.  ``simulator``: ``"amaranth"`` (waveforms,
+    :func:`robocordic.sim.bitexact.pipeline.pipeline_model`'s.  ``simulator``: ``"amaranth"`` (waveforms,
     the streams grouped) or ``"verilator"`` (the emitted Verilog, no waveform)."""
     dut = IKPipeline(plan)
     columns = {k: v for k, v in inputs.items() if k != "config"}
@@ -184,7 +184,7 @@ def _golden_ik(robot, T, configs):
 def sample_poses(robot_name, n, rng, *, margin=None):
     """``n`` reachable, non-singular sample poses of a robot (preset name or TOML file) and their
     configurations: ``(T (n, 4, 4), configs (n, 4))``; ``margin`` (rad) from the singularities,
-    default :data:`gen.ik_workspace.NONSINGULAR_MARGIN`."""
+    default :data:`robocordic.gen.ik_workspace.NONSINGULAR_MARGIN`."""
     robot = load_robot(robot_name)
     _q, T, configs = sample_workspace(robot, n, rng,
                                       nonsingular=NONSINGULAR_MARGIN if margin is None else margin)

@@ -1,24 +1,24 @@
 """Fixed-point formats of the IK pipeline, chosen from value ranges over the robot's workspace.
 
 Every value in the pipeline is a two's-complement word of the PE width ``W``.  A CORDIC PE has one
-z format (:attr:`hdl.cordic_config.CordicConfig.fmt`: angles and multipliers, at least 3 integer
+z format (:attr:`robocordic.hdl.cordic_config.CordicConfig.fmt`: angles and multipliers, at least 3 integer
 bits so that pi fits) and, because every CORDIC operation is homogeneous in (x, y) -- scaling both
 by 2^k scales the x, y outputs by 2^k, bit for bit, in every function and mode -- an x/y format of
-its own (:attr:`hdl.pipeline_plan.PlanNode.xy_fmt`) at whatever binary point the values allow.  An edge
+its own (:attr:`robocordic.hdl.pipeline_plan.PlanNode.xy_fmt`) at whatever binary point the values allow.  An edge
 carries its producer's format and the consumer re-scales it to its own
-(:func:`hdl.pipeline_plan.convert_code`: exact left shift, or right shift rounded to nearest; an
+(:func:`robocordic.hdl.pipeline_plan.convert_code`: exact left shift, or right shift rounded to nearest; an
 overflow raises the pose's ``invalid`` flag).  Formats are chosen as follows:
 
-1. Sample the workspace (:func:`gen.ik_workspace.sample_workspace`): random joint vectors (uniform within the joint limits, or
+1. Sample the workspace (:func:`robocordic.gen.ik_workspace.sample_workspace`): random joint vectors (uniform within the joint limits, or
    ``[-pi, pi]``), their hand poses by forward kinematics, the configuration indicators of the
    joint vector, so every sample is a reachable pose in one of the 8 configurations; poses near
    singularities are kept (they bound the ranges too).
 2. Evaluate the task graph in float64 (each CCM by the golden CORDIC function,
-   :func:`sim.golden.cordic.cordic_golden`) and record, per CCM, ``max |v|`` over its x and y
+   :func:`robocordic.sim.golden.cordic.cordic_golden`) and record, per CCM, ``max |v|`` over its x and y
    operands and outputs, and over its z operand and output; per switch over its value (metres for
    lengths, radians for angles, dimensionless for direction cosines and products).
    The z operand of a circular rotation is taken modulo 2 pi (the edge conversion wraps it into
-   [-pi, pi], :func:`hdl.pipeline_plan.convert_code`), so a rotation by ``theta1`` in (-2 pi, 2 pi)
+   [-pi, pi], :func:`robocordic.hdl.pipeline_plan.convert_code`), so a rotation by ``theta1`` in (-2 pi, 2 pi)
    keeps ``Q3``.
 3. Integer bits ``I = max(I_min, floor(log2(margin * max|v|)) + 2)`` (sign included), ``I_min`` 3
    for z, 1 for x/y and switches; fraction bits ``W - I``.  ``margin`` (default 1.25) covers poses

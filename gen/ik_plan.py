@@ -1,13 +1,13 @@
 """The IK pipeline's plan, built from a robot: :func:`build_ik_plan`.
 
-One call takes a PUMA-geometry robot to the :class:`hdl.pipeline_plan.PipelinePlan` that the
-hardware (:class:`hdl.pipeline.IKPipeline`) and the bit-exact model
-(:func:`sim.bitexact.pipeline.pipeline_model`) share, in stages: the task graph
-(:func:`gen.puma_ik.puma_ik_graph`) as plan nodes (:func:`graph_plan_nodes`), the fixed-point
-formats from value ranges over the workspace (:mod:`gen.ik_formats`), each CCM's PE
+One call takes a PUMA-geometry robot to the :class:`robocordic.hdl.pipeline_plan.PipelinePlan` that the
+hardware (:class:`robocordic.hdl.pipeline.IKPipeline`) and the bit-exact model
+(:func:`robocordic.sim.bitexact.pipeline.pipeline_model`) share, in stages: the task graph
+(:func:`robocordic.gen.puma_ik.puma_ik_graph`) as plan nodes (:func:`graph_plan_nodes`), the fixed-point
+formats from value ranges over the workspace (:mod:`robocordic.gen.ik_formats`), each CCM's PE
 configuration (the hyperbolic domain extension, the iteration budget :func:`_ik_pe_budget`), the
-ILP schedule in clock cycles (:func:`gen.schedule.assign_buffers`), the PE pairs of a shared
-pipeline (:func:`share_pes`), and :func:`hdl.pipeline_plan.make_plan`.
+ILP schedule in clock cycles (:func:`robocordic.gen.schedule.assign_buffers`), the PE pairs of a shared
+pipeline (:func:`share_pes`), and :func:`robocordic.hdl.pipeline_plan.make_plan`.
 """
 
 import numpy as np
@@ -39,10 +39,10 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
                   singular_log2=10, hyperbolic_extension=1, angle_lsb=IK_ANGLE_LSB, share=1):
     """The one call that builds the IK pipeline's plan from a robot (cached).
 
-    The robot's task graph (:func:`gen.puma_ik.puma_ik_graph`), fixed-point formats from value
-    ranges over its workspace (:mod:`gen.ik_formats`, :func:`gen.ik_workspace.sample_workspace`),
-    each CCM's PE configuration, the ILP schedule (:func:`gen.schedule.assign_buffers`) and, with
-    ``share=2``, the PE pairs (:func:`share_pes`), resolved by :func:`hdl.pipeline_plan.make_plan`.
+    The robot's task graph (:func:`robocordic.gen.puma_ik.puma_ik_graph`), fixed-point formats from value
+    ranges over its workspace (:mod:`robocordic.gen.ik_formats`, :func:`robocordic.gen.ik_workspace.sample_workspace`),
+    each CCM's PE configuration, the ILP schedule (:func:`robocordic.gen.schedule.assign_buffers`) and, with
+    ``share=2``, the PE pairs (:func:`share_pes`), resolved by :func:`robocordic.hdl.pipeline_plan.make_plan`.
     The same arguments return the same plan object.
 
     Parameters
@@ -69,7 +69,7 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         Where ``base_config`` leaves ``guard`` / ``iterations`` automatic (``None``): each CCM
         gets the fewest guard bits whose rounding contribution, then the fewest micro-rotations
         whose residual-angle term, is at most this many LSB of its own output format
-        (:func:`hdl.cordic_schedule.auto_iterations`).  The pipeline's joint error is set by the
+        (:func:`robocordic.hdl.cordic_schedule.auto_iterations`).  The pipeline's joint error is set by the
         wrist singularity and the format changes between CCMs, not by the last LSB of a CCM, so
         the IK uses a looser budget (:data:`IK_ANGLE_LSB`) than a stand-alone PE (1/4 LSB
         rounding, 1/8 LSB angle).
@@ -82,8 +82,8 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
     Returns
     -------
     hdl.pipeline_plan.PipelinePlan
-        What :class:`hdl.pipeline.IKPipeline` builds and
-        :func:`sim.bitexact.pipeline.pipeline_model` evaluates: nodes with their PE configurations
+        What :class:`robocordic.hdl.pipeline.IKPipeline` builds and
+        :func:`robocordic.sim.bitexact.pipeline.pipeline_model` evaluates: nodes with their PE configurations
         and formats, start times, buffers, period and latency in clock cycles.
     """
     check_share(share, arch, base_config)
@@ -103,7 +103,7 @@ _PLAN_CACHE = {}
 def share_pes(configs, start):
     """PE groups of CCMs that share a two-thread PE: ``{ccm: PE name}``.
 
-    ``configs`` maps every CCM to its resolved :class:`~hdl.cordic_config.CordicConfig`, ``start``
+    ``configs`` maps every CCM to its resolved :class:`~robocordic.hdl.cordic_config.CordicConfig`, ``start``
     to its start in an unshared schedule.  CCMs of one configuration are paired in the order of
     their starts (neighbours in time: the fewest buffer cycles to give a pair opposite
     parities); an odd one out keeps a PE of its own (one thread idle).  The PE of a pair is
@@ -157,7 +157,7 @@ def _workspace_formats(robot, nodes, width, samples, seed, margin):
 
 
 def _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension, angle_lsb):
-    """Per-CCM :class:`~hdl.cordic_config.CordicConfig` fields beyond ``base_config``: the
+    """Per-CCM :class:`~robocordic.hdl.cordic_config.CordicConfig` fields beyond ``base_config``: the
     hyperbolic CCMs' domain extension and, where ``base_config`` leaves them automatic, each CCM's
     guard bits and micro-rotations (:func:`_ik_pe_budget`)."""
     overrides = {}
@@ -229,7 +229,7 @@ def _ik_pe_budget(cfg, lsb):
 
 def _dsp18_iterations(cfg, n, extra=3):
     """The fewest micro-rotations ``>= n`` (at most ``n + extra``) whose residual-angle correction
-    multiplies operands of at most :data:`hdl.ecp5.MULT18_BITS` bits (``n`` when none does, the CCM
+    multiplies operands of at most :data:`robocordic.hdl.ecp5.MULT18_BITS` bits (``n`` when none does, the CCM
     has no correction, or its PE is serial: its multiplier is a radix-4 Booth loop): one more
     micro-rotation halves the residual angle, which takes a bit off both operands.  A wider
     product is no single DSP multiplier: Yosys splits it over DSPs and fabric adders,
@@ -253,7 +253,7 @@ def _dsp18_iterations(cfg, n, extra=3):
 
 
 def graph_plan_nodes(graph):
-    """Translate a :class:`gen.graph.TaskGraph` into :class:`hdl.pipeline_plan.PlanNode` objects.
+    """Translate a :class:`robocordic.gen.graph.TaskGraph` into :class:`robocordic.hdl.pipeline_plan.PlanNode` objects.
 
     Returns ``(nodes, edges, output_names)``: nodes in the graph's (topological) order,
     ``{(consumer, port): Edge}``, and the output node's operand names (``theta1`` ...).

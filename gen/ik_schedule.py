@@ -1,7 +1,7 @@
 """The PUMA IK task graph balanced by the buffer-assignment ILP, beside Lee & Chang's figures.
 
-What ``schedule ik`` computes: :func:`schedule_ik` schedules the graph (:mod:`gen.puma_ik`) in CCM
-stages or clock cycles of a PE (:mod:`gen.schedule`) and counts its buffers; :func:`schedule_rows`
+What ``schedule ik`` computes: :func:`schedule_ik` schedules the graph (:mod:`robocordic.gen.puma_ik`) in CCM
+stages or clock cycles of a PE (:mod:`robocordic.gen.schedule`) and counts its buffers; :func:`schedule_rows`
 sets the counts beside the paper's (:data:`PAPER`); :func:`schedule_json`, :func:`schedule_dot`
 and :func:`ranges_json` are the documents the command writes.
 """
@@ -65,7 +65,7 @@ class IKSchedule:
 def schedule_ik(robot, *, sqrt="centred", unit="stage", config=None, width=24):
     """Schedule the PUMA IK graph of ``robot`` (elbow square root ``sqrt``) in ``unit``s; for
     ``unit="cycle"`` the latencies are those of PEs of ``config`` (an
-    :class:`hdl.cordic_config.CordicConfig`, function and mode set per CCM).  ``width``: bits of a
+    :class:`robocordic.hdl.cordic_config.CordicConfig`, function and mode set per CCM).  ``width``: bits of a
     data word in the register-bit count."""
     graph = puma_ik_graph(robot, sqrt=sqrt)
     period = 1
@@ -156,7 +156,7 @@ def schedule_dot(graph, sched):
 
 def ranges_json(robot, graph, n):
     """The ``--ranges`` document: the value range of every port and operand of ``graph`` over
-    ``n`` workspace joint vectors (:func:`gen.puma_ik.workspace_ranges`), and the fraction of
+    ``n`` workspace joint vectors (:func:`robocordic.gen.puma_ik.workspace_ranges`), and the fraction of
     evaluations outside each PE's domain."""
     wr = workspace_ranges(robot, graph, n=n, seed=0)
     return {"samples": wr["samples"],

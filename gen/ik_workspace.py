@@ -2,7 +2,7 @@
 and the accuracy figure defined over them.
 
 :func:`sample_workspace` draws the poses that bound the fixed-point value ranges
-(:mod:`gen.ik_formats`) and that the accuracy benchmarks run; :func:`boundary_margins` measures
+(:mod:`robocordic.gen.ik_formats`) and that the accuracy benchmarks run; :func:`boundary_margins` measures
 how far a pose is from being out of reach or singular; :func:`joint_error_bound` is the documented
 joint error for poses whose margins all exceed :data:`NONSINGULAR_MARGIN`.
 """
@@ -72,7 +72,7 @@ def sample_workspace(robot, n, rng, *, nonsingular=0.0, margin_rad=0.0):
     -------
     (q, T, configs)
         Joint vectors (n, 6) rad, poses (n, 4, 4) m, indicators (n, 4) of +-1 (ARM, ELBOW,
-        WRIST, FLIP) of ``q`` (:func:`sim.golden.kinematics.config_indicators`), half of them in
+        WRIST, FLIP) of ``q`` (:func:`robocordic.sim.golden.kinematics.config_indicators`), half of them in
         the equivalent FLIP = +1 encoding.
     """
     lo = np.array([(l.qlim[0] if l.qlim else -math.pi) for l in robot.links]) + margin_rad

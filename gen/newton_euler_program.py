@@ -1,13 +1,13 @@
 """The Newton-Euler torque program: Steps 1-11 of Lee & Chang's Newton-Euler in base coordinates as
-operations of a :class:`gen.program_builder.ProgramBuilder`, for whatever links the robot has.
+operations of a :class:`robocordic.gen.program_builder.ProgramBuilder`, for whatever links the robot has.
 
-The recurrences are those of :data:`sim.golden.dynamics.RECURRENCES` (operator and direction), each
-solved by :func:`gen.program_scan.scan`; the per-element work (rotation matrices, cross products,
-inertia products) is issued once per slot of the :class:`hdl.simd_isa.Layout`.  An element's
+The recurrences are those of :data:`robocordic.sim.golden.dynamics.RECURRENCES` (operator and direction), each
+solved by :func:`robocordic.gen.program_scan.scan`; the per-element work (rotation matrices, cross products,
+inertia products) is issued once per slot of the :class:`robocordic.hdl.simd_isa.Layout`.  An element's
 neighbour (``e - 1``) is in the same lane (slot - 1) or arrives through the shuffle network (unit
 shift); its boundary lane is masked and takes the boundary value by the merge rule of
-:mod:`hdl.simd_isa`.  sin and cos of the joint angles are inputs (:data:`DYN_INPUTS`), computed by
-the caller or by the CORDIC front end of :mod:`hdl.simd_dynamics`.
+:mod:`robocordic.hdl.simd_isa`.  sin and cos of the joint angles are inputs (:data:`DYN_INPUTS`), computed by
+the caller or by the CORDIC front end of :mod:`robocordic.hdl.simd_dynamics`.
 """
 
 import math

@@ -1,29 +1,29 @@
-"""Programs for the SIMD array (:mod:`hdl.simd`), generated from the algorithm and the robot description.
+"""Programs for the SIMD array (:mod:`robocordic.hdl.simd`), generated from the algorithm and the robot description.
 
 Nothing here is written per robot: :func:`dynamics_program` walks Steps 1-11 of Lee & Chang's
-Newton-Euler in base coordinates (:class:`gen.newton_euler_program.NewtonEulerBuilder`, the same
-recurrences as :data:`sim.golden.dynamics.RECURRENCES`) for whatever links the :class:`gen.robot.Robot`
-has, and :func:`recurrence_program` solves one recurrence; :func:`gen.program_scan.scan` turns every
+Newton-Euler in base coordinates (:class:`robocordic.gen.newton_euler_program.NewtonEulerBuilder`, the same
+recurrences as :data:`robocordic.sim.golden.dynamics.RECURRENCES`) for whatever links the :class:`robocordic.gen.robot.Robot`
+has, and :func:`recurrence_program` solves one recurrence; :func:`robocordic.gen.program_scan.scan` turns every
 recurrence into recursive doubling (``ceil(log2 L)`` network steps when the ``L`` elements fit the
 ``P`` lanes) or the p-fold parallel algorithm (PFP, when they do not).  The operations go through
-:class:`gen.program_builder.ProgramBuilder` (schedule, formats, register allocation, emission).
+:class:`robocordic.gen.program_builder.ProgramBuilder` (schedule, formats, register allocation, emission).
 
 Element layout
 --------------
 A recurrence of ``n`` elements on ``P`` lanes uses ``s = ceil(n / P)`` *slots* per lane and
 ``L = ceil(n / s)`` lanes; element ``e`` lives in lane ``e // s``, slot ``e % s`` (PFP block ``j`` =
-lane ``j``; :class:`hdl.simd_isa.Layout`).  With ``s = 1`` (n <= P) this is one element per PE, the
+lane ``j``; :class:`robocordic.hdl.simd_isa.Layout`).  With ``s = 1`` (n <= P) this is one element per PE, the
 paper's p = n case.
 
 sin and cos of the joint angles are **inputs** of the array, together with ``d`` (the link offset,
 the joint variable for prismatic joints), ``qd`` and ``qdd``: computed by the host
-(:func:`dynamics_inputs`) or by the CORDIC front end of :class:`hdl.simd_dynamics.SimdDynamics`.
+(:func:`dynamics_inputs`) or by the CORDIC front end of :class:`robocordic.hdl.simd_dynamics.SimdDynamics`.
 
 Fixed-point format
 ------------------
 By default all registers share one format ``Q(I, F)`` of ``width`` bits (``formats="per-quantity"``:
-each quantity its own, see :func:`dynamics_program` and :class:`gen.program_formats.QuantityFormats`).
-:func:`dynamics_program` runs the generated program in float64 (:func:`sim.bitexact.simd.run_float`)
+each quantity its own, see :func:`dynamics_program` and :class:`robocordic.gen.program_formats.QuantityFormats`).
+:func:`dynamics_program` runs the generated program in float64 (:func:`robocordic.sim.bitexact.simd.run_float`)
 on random states of the robot (``gen.testrobots.random_states``, angles over the full circle,
 velocities and accelerations with standard deviation ``rate_scale``) and sets
 ``I = 1 + ceil(log2(headroom * peak))``, ``peak`` the largest magnitude any register takes,
@@ -157,8 +157,8 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     load_scale : float
         With ``external``: standard deviation (N, N m) of the random loads used for the range.
     stages : int
-        PE pipeline (:data:`hdl.simd_isa.PE_PIPELINES`): 1, 2 (a MAC result is readable one cycle
-        later) or :data:`hdl.simd_isa.PIPELINED_STAGES` (the fully registered PE: MAC results 7, ADD
+        PE pipeline (:data:`robocordic.hdl.simd_isa.PE_PIPELINES`): 1, 2 (a MAC result is readable one cycle
+        later) or :data:`robocordic.hdl.simd_isa.PIPELINED_STAGES` (the fully registered PE: MAC results 7, ADD
         results 3 cycles after their instruction), which the
         scheduler respects.
     adder : bool
@@ -167,7 +167,7 @@ def dynamics_program(robot, lanes=DEFAULT_LANES, width=DEFAULT_WIDTH, fmt=None, 
     formats : str
         ``"uniform"`` (default): one format ``Q(I, W - I)`` for every register (module docstring).
         ``"per-quantity"``: every quantity gets the fraction bits its own range allows, from the
-        same sampled states and headroom (:class:`gen.program_formats.QuantityFormats`); the MAC aligns products
+        same sampled states and headroom (:class:`robocordic.gen.program_formats.QuantityFormats`); the MAC aligns products
         by per-instruction shifts.  Not with ``fmt``.
     """
     b, layout, tau, schedules = NewtonEulerBuilder(robot, lanes, external).build()

@@ -1,9 +1,9 @@
 """Assembly of a scheduled SIMD program: constant registers, operand formats and alignment shifts,
-register allocation, the route table, and the instruction words of the :class:`hdl.simd_isa.SimdProgram`.
+register allocation, the route table, and the instruction words of the :class:`robocordic.hdl.simd_isa.SimdProgram`.
 
-:class:`Assembler` takes the schedule of :class:`gen.program_schedule.ListScheduler` (op dicts on
+:class:`Assembler` takes the schedule of :class:`robocordic.gen.program_schedule.ListScheduler` (op dicts on
 virtual registers, per cycle and slot) and the formats (one for every register, or
-:class:`gen.program_formats.QuantityFormats`), and emits the program.
+:class:`robocordic.gen.program_formats.QuantityFormats`), and emits the program.
 """
 
 import heapq
@@ -18,7 +18,7 @@ _SHIFTS = ("pshl", "pshr", "cshl", "rsh")
 
 
 class Assembler:
-    """One scheduled program on its way to a :class:`hdl.simd_isa.SimdProgram`.
+    """One scheduled program on its way to a :class:`robocordic.hdl.simd_isa.SimdProgram`.
 
     Parameters
     ----------

@@ -1,11 +1,11 @@
 """The program builder of the SIMD array: operations on virtual registers, then one program.
 
-A generator (:mod:`gen.program`, :mod:`gen.newton_euler_program`) creates constants and inputs
+A generator (:mod:`robocordic.gen.program`, :mod:`robocordic.gen.newton_euler_program`) creates constants and inputs
 (:class:`Value`) and operations (:class:`Block`: one MAC chain ``rd = (+-add) + sum(sign * a * b)``
 in the ``mask`` lanes, merging ``fallback`` elsewhere) with :meth:`ProgramBuilder.chain`;
-:meth:`ProgramBuilder.finish` turns them into a :class:`hdl.simd_isa.SimdProgram` in stages:
-copy outputs that are inputs, schedule (:mod:`gen.program_schedule`), choose formats per quantity
-(:mod:`gen.program_formats`), assemble (:mod:`gen.program_assemble`: constants, shifts, register
+:meth:`ProgramBuilder.finish` turns them into a :class:`robocordic.hdl.simd_isa.SimdProgram` in stages:
+copy outputs that are inputs, schedule (:mod:`robocordic.gen.program_schedule`), choose formats per quantity
+(:mod:`robocordic.gen.program_formats`), assemble (:mod:`robocordic.gen.program_assemble`: constants, shifts, register
 allocation, routes, instruction words).
 """
 
@@ -52,9 +52,9 @@ class Block:
 
 class ProgramBuilder:
     """Collects the operations of a program on virtual registers; :meth:`finish` schedules them onto
-    the MAC and ADD slots (:class:`gen.program_schedule.ListScheduler`), chooses formats
-    (:class:`gen.program_formats.QuantityFormats`), allocates registers and emits the program
-    (:class:`gen.program_assemble.Assembler`).
+    the MAC and ADD slots (:class:`robocordic.gen.program_schedule.ListScheduler`), chooses formats
+    (:class:`robocordic.gen.program_formats.QuantityFormats`), allocates registers and emits the program
+    (:class:`robocordic.gen.program_assemble.Assembler`).
 
     Operands ``a`` may be ``(value, sources)`` tuples: the value is read through the network with
     lane ``j`` receiving lane ``sources[j]`` (``None`` = identity).
@@ -162,14 +162,14 @@ class ProgramBuilder:
     def finish(self, fmt, outputs, name="program", meta=None, stages=1, adder=True, peaks=None, headroom=4.0):
         """Schedule, allocate registers and produce the :class:`SimdProgram` for format ``fmt``.
 
-        ``stages`` is the PE pipeline (:data:`hdl.simd_isa.PE_PIPELINES`): 2 schedules for two-stage
-        PEs (MAC results one cycle later), :data:`hdl.simd_isa.PIPELINED_STAGES` for the fully
+        ``stages`` is the PE pipeline (:data:`robocordic.hdl.simd_isa.PE_PIPELINES`): 2 schedules for two-stage
+        PEs (MAC results one cycle later), :data:`robocordic.hdl.simd_isa.PIPELINED_STAGES` for the fully
         registered PE (MAC results 7, ADD results 3 cycles after their instruction, see
-        :class:`hdl.simd_isa.SimdProgram`); ``adder=False`` for a program that leaves the ADD slot
+        :class:`robocordic.hdl.simd_isa.SimdProgram`); ``adder=False`` for a program that leaves the ADD slot
         unused (every addition on the MAC: same integer results, more cycles).  ``peaks`` (the
         ``(input peaks, per-instruction peaks)`` of a provisional run of this builder, see
-        :func:`sim.bitexact.simd.run_float`) selects formats per quantity
-        (:class:`gen.program_formats.QuantityFormats`) with ``fmt.width`` bits; ``None`` = ``fmt``
+        :func:`robocordic.sim.bitexact.simd.run_float`) selects formats per quantity
+        (:class:`robocordic.gen.program_formats.QuantityFormats`) with ``fmt.width`` bits; ``None`` = ``fmt``
         for every register.
         """
         blocks, outputs = self._with_output_copies(outputs)

@@ -1,8 +1,8 @@
 """Fixed-point formats per quantity for a scheduled SIMD program (``formats="per-quantity"``).
 
-From the float peaks of a provisional run of the same schedule (:func:`sim.bitexact.simd.run_float`)
+From the float peaks of a provisional run of the same schedule (:func:`robocordic.sim.bitexact.simd.run_float`)
 :class:`QuantityFormats` gives every value the fraction bits its range allows and every MAC chain
-its accumulator fraction position; :class:`gen.program_builder.ProgramBuilder` then derives the
+its accumulator fraction position; :class:`robocordic.gen.program_builder.ProgramBuilder` then derives the
 alignment shifts of every instruction from them.
 """
 
@@ -30,7 +30,7 @@ class QuantityFormats:
     ----------
     blocks : list of gen.program_builder.Block
     mac_slots, add_slots : list
-        The schedule (:meth:`gen.program_schedule.ListScheduler.run`).
+        The schedule (:meth:`robocordic.gen.program_schedule.ListScheduler.run`).
     peaks : tuple
         ``(input peaks {("input", k): peak}, per-instruction peaks {("mac" | "add" | "acc", pc): peak})``.
     width, acc_width : int

@@ -1,17 +1,17 @@
 """Associative operators on the SIMD array and the scan that solves a recurrence with them.
 
 A first-order linear recurrence ``x_e = x_{e-1} (op) a_e`` (forward; backward ``x_e = a_e (op)
-x_{e+1}``) of ``n`` elements laid out as :class:`hdl.simd_isa.Layout` says is solved by
+x_{e+1}``) of ``n`` elements laid out as :class:`robocordic.hdl.simd_isa.Layout` says is solved by
 :func:`scan` with :func:`combine` (one application of the operator) in the schedule (forward;
 backward is the mirror image):
 
   P3  in-lane serial: ``x[t] = x[t-1] * a[t]`` for ``t = 1 .. s-1``;
   P4  recursive doubling across lanes on slot ``s-1``: step ``k`` lane ``j >= 2**k`` takes
-      ``x_{j-2**k}`` through the network (:func:`hdl.shuffle.doubling_sources`);
+      ``x_{j-2**k}`` through the network (:func:`robocordic.hdl.shuffle.doubling_sources`);
   P5  fix-up: ``x[t] = y_{j-1} * x[t]`` for ``t < s-1`` with ``y_{j-1}`` the last slot of lane j-1.
 
 Time in operator applications: ``(s - 1) + ceil(log2 L) + (s - 1)`` (the paper's T_p).
-:func:`trace_dict` is the schedule in the ``robocordic.trace/1`` format of :mod:`sim.golden.recurrence`.
+:func:`trace_dict` is the schedule in the ``robocordic.trace/1`` format of :mod:`robocordic.sim.golden.recurrence`.
 """
 
 import math
@@ -164,7 +164,7 @@ def scan(b, layout, x, op, direction, trace=None):
     """Solve a recurrence: ``x`` is a list over slots of component lists; returns the solution.
 
     ``trace`` (a list) receives one entry per operator step ``(phase, [(lane, out, left, right)])``
-    with segments of element positions, in the format of :mod:`sim.golden.recurrence`.
+    with segments of element positions, in the format of :mod:`robocordic.sim.golden.recurrence`.
     """
     st = _Scan(b, layout, x, op, trace)
     if direction == "forward":

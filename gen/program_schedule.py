@@ -1,6 +1,6 @@
 """List scheduling of a program's operations onto the SIMD array's MAC and ADD slots.
 
-The operations are the blocks of a :class:`gen.program_builder.ProgramBuilder`: each one a MAC chain
+The operations are the blocks of a :class:`robocordic.gen.program_builder.ProgramBuilder`: each one a MAC chain
 ``rd = (+-add) + sum(sign * a * b)`` (one instruction per term, the terms sharing the accumulator),
 some of which the ADD slot can run as well (``x + y`` or ``x``, the same integer result).
 :class:`ListScheduler` places them cycle by cycle; :func:`mac_ops` are the MAC-slot instructions of
@@ -39,20 +39,20 @@ class ListScheduler:
     slot in time.  Only when no chain can start does the MAC slot take an ADD-slot operation
     (``x * 1.0 + y``, the same integer result).  A MAC result is readable ``stages`` cycles after
     its last instruction issues, an ADD result ``add_stages`` cycles after it issues
-    (:func:`hdl.simd_isa.add_stages_for`: 1 for the compact PEs, 3 for the pipelined one).
+    (:func:`robocordic.hdl.simd_isa.add_stages_for`: 1 for the compact PEs, 3 for the pipelined one).
 
     Parameters
     ----------
     blocks : list of gen.program_builder.Block
         The operations, in program order (``index`` set).
     stages : int
-        The PE pipeline (:data:`hdl.simd_isa.PE_PIPELINES`).
+        The PE pipeline (:data:`robocordic.hdl.simd_isa.PE_PIPELINES`).
     adder : bool
         ``False`` leaves the ADD slot unused (every operation on the MAC, the machine without the adder).
     outputs : set of int
         Temp indices of the program's outputs: none is written by the ADD slot in the first
         ``stages - add_stages`` cycles (the previous sample's outputs are read then, see
-        :class:`hdl.simd_isa.SimdProgram`).
+        :class:`robocordic.hdl.simd_isa.SimdProgram`).
     zero : gen.program_builder.Value
         The constant 0 (operand ``c`` of MAC instructions without one).
     """

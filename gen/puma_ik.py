@@ -1,7 +1,7 @@
 """The PUMA inverse kinematics as a CCM task graph, generated from the robot's parameters.
 
 :func:`puma_ik_graph` reads ``d2, a2, a3, d4, d6`` of a PUMA-geometry robot
-(:func:`sim.golden.kinematics.puma_geometry` refuses other robots) and builds 25 CCMs of depth 11
+(:func:`robocordic.sim.golden.kinematics.puma_geometry` refuses other robots) and builds 25 CCMs of depth 11
 (``sqrt="centred"``, the default) or 22 CCMs of depth 10 (``sqrt="direct"``).  The decomposition, CCM by
 CCM, is tabulated in ``docs/kinematics.md``; in short (``p`` is the wrist centre, ``L = sqrt(a3^2+d4^2)``,
 ``gamma = atan2(a3, d4)``, ``l^2 = |p|^2 - d2^2``):
@@ -30,13 +30,13 @@ within 83.5 deg of straight); ``K'`` and ``K' + 2 L^2`` are scaled by
 the same ``s = 2 sqrt(c)`` so the angles are unchanged.  ``rho = hyp(r, d2)`` is valid for
 ``r >= d2 / 0.8`` (for the PUMA: wrist centre at least 18.6 cm from the joint-1 axis); poses closer to
 the shoulder-offset cylinder are reported through the ``domain`` flag.  The IK pipeline
-(:func:`gen.ik_plan.build_ik_plan`) runs the square-root CCMs with
+(:func:`robocordic.gen.ik_plan.build_ik_plan`) runs the square-root CCMs with
 ``CordicConfig.hyperbolic_extension=1`` (ratio 31/32): there ``rho`` works down to ``r = d2 / 0.969``
 (15.4 cm) and the centred elbow root down to ``cos(theta3 + gamma) = sqrt(1.05 / (9 * 63)) = 0.043``
 (87.5 deg), wider than this graph's nominal ``domain`` flag.
 
 Angles leave the graph as computed (sums of CORDIC angles, within ``(-3 pi, 3 pi)``); :func:`graph_ikine`
-wraps them to ``(-pi, pi]`` to compare with :func:`sim.golden.kinematics.ikine_puma`.
+wraps them to ``(-pi, pi]`` to compare with :func:`robocordic.sim.golden.kinematics.ikine_puma`.
 """
 
 import math

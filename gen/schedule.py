@@ -24,13 +24,13 @@ solved with :func:`scipy.optimize.milp` (HiGHS).  The constraint matrix is that 
 (difference constraints), so the LP relaxation is already integral; the MILP call makes it explicit.
 
 Shared PEs (``odd_pairs``): two CCMs ``a``, ``b`` on the two threads of one C-slowed PE
-(:mod:`hdl.cslow`: thread ``t mod 2`` owns cycle ``t``) must start in cycles of opposite parity,
+(:mod:`robocordic.hdl.cslow`: thread ``t mod 2`` owns cycle ``t``) must start in cycles of opposite parity,
 ``t_b - t_a = 2 k_ab + 1`` with ``k_ab`` a free integer: these rows break the network structure, so
 the integrality is real.  Where no schedule of the minimum latency satisfies them, the output's
 start is moved one unit later at a time (``initial_delay`` reports it).
 
 Latency units: ``"stage"`` (every CCM 1, the paper's unit; switching, input and output nodes 0) or
-``"cycle"`` (the clock cycles of the generated pipeline, :func:`hdl.pipeline_plan.node_latency`: a CCM
+``"cycle"`` (the clock cycles of the generated pipeline, :func:`robocordic.hdl.pipeline_plan.node_latency`: a CCM
 its PE's ``CordicConfig(...).latency`` plus its registered input conversions, a switch 2, input and
 output 0).
 """
@@ -125,10 +125,10 @@ class Schedule:
 
 
 def node_latencies(graph, unit="stage", config=None):
-    """``{node: latency}``: ``stage`` 1 per CCM; ``cycle`` :func:`hdl.pipeline_plan.node_latency` (the
+    """``{node: latency}``: ``stage`` 1 per CCM; ``cycle`` :func:`robocordic.hdl.pipeline_plan.node_latency` (the
     PE latency for the CCM's function/mode plus its input conversion register; switches 2).
 
-    ``config`` is the base :class:`hdl.cordic_config.CordicConfig` for ``cycle`` (default
+    ``config`` is the base :class:`robocordic.hdl.cordic_config.CordicConfig` for ``cycle`` (default
     ``CordicConfig()``); function and mode are set per CCM.
     """
     if unit not in UNITS:

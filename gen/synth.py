@@ -13,7 +13,7 @@ the Verilog of that RTLIL for the logs) -> yowasp-nextpnr-<family>``.
 A design that synthesis already shows to be over the device's capacity is **not** placed (nextpnr would
 spend many minutes before failing); the report says so and gives the synthesis figures.  Designs with
 more port bits than the package has pins are placed inside a serial *I/O shell*
-(:class:`hdl.io_shell.SerialIoShell`, one shift register per direction) so that every port stays
+(:class:`robocordic.hdl.io_shell.SerialIoShell`, one shift register per direction) so that every port stays
 connected and registered; the synthesis figures are always those of the bare design.
 
 Logs of every tool go to ``build/synth/<design>/`` (``yosys.log``, ``nextpnr.log``, ``stat.json``,
@@ -157,7 +157,7 @@ class SynthReport:
     timing_met : bool or None
     io : str
         ``direct`` (ports on pins) or ``serial-shell`` (ports exceed the package's pins; see
-        :class:`hdl.io_shell.SerialIoShell`).
+        :class:`robocordic.hdl.io_shell.SerialIoShell`).
     port_bits : int
     seed : int
     speed : int or None
@@ -175,7 +175,7 @@ class SynthReport:
         unflattened synthesis, see :func:`synth_breakdown`; else ``None``.
     late : dict or None
         With ``synthesize(..., late=NS)``: the register inputs later than ``NS`` ns
-        (:func:`gen.timing.late_endpoints`, the 20 registers with the most); else ``None``.
+        (:func:`robocordic.gen.timing.late_endpoints`, the 20 registers with the most); else ``None``.
     """
 
     design: str
@@ -720,7 +720,7 @@ def keep_registers_script(top="top", flatten=True):
     """Yosys commands that make every flip-flop driving a ``keep`` wire a ``keep`` cell.
 
     Our registers with ``keep`` on their wire are copies meant to stay apart
-    (:func:`hdl.ecp5.register_copies`, the output FIFO's ``o.valid`` pin copy), but a
+    (:func:`robocordic.hdl.ecp5.register_copies`, the output FIFO's ``o.valid`` pin copy), but a
     wire attribute does not stop ``opt_merge`` from merging flip-flops with the same input -- one
     "copy" then drives every group.  A ``keep`` cell is not merged.  The design is processed,
     flattened and constant-folded first (``opt_expr``, ``opt_dff``: copies with a constant input
@@ -812,15 +812,15 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         (:data:`NEXTPNR_OWN_OPTIONS`) are refused.
     late : float, optional
         Also count the register inputs whose data arrives later than this many ns after the clock
-        edge (:func:`gen.timing.late_endpoints`, from nextpnr's ``--detailed-timing-report``, which
+        edge (:func:`robocordic.gen.timing.late_endpoints`, from nextpnr's ``--detailed-timing-report``, which
         is then added; the placement does not change): :attr:`SynthReport.late`.
     io : str
         How the design's ports meet the package for place and route: ``"direct"`` (each port bit
         on a pin; logic next to an input pin is then timed through the pin's placement),
-        ``"shell"`` (inside :class:`hdl.io_shell.SerialIoShell`: every port registered in the
+        ``"shell"`` (inside :class:`robocordic.hdl.io_shell.SerialIoShell`: every port registered in the
         fabric, as when the design sits in a larger system) or ``"auto"`` (``direct`` when the pins suffice).
     techmap : bool
-        Elaborate with the family's technology marker (ECP5: :class:`hdl.ecp5.ECP5Tech`, so that
+        Elaborate with the family's technology marker (ECP5: :class:`robocordic.hdl.ecp5.ECP5Tech`, so that
         components instantiate CCU2C carry chains and registered MULT18X18D themselves); False:
         the portable netlist, mapped by Yosys alone.
     breakdown : bool
@@ -968,7 +968,7 @@ def _run_breakdown(report, out, tgt, prog):
 
 def _placement_netlist(component, report, out, tgt, io, platform, prog):
     """Stage 4: the netlist to place: ``design.json``, or, when the ports do not fit the pins (or
-    ``io="shell"``), the design inside a :class:`hdl.io_shell.SerialIoShell` synthesised into
+    ``io="shell"``), the design inside a :class:`robocordic.hdl.io_shell.SerialIoShell` synthesised into
     ``shell.json``."""
     if io == "direct" and report.port_bits > tgt.user_pins:
         raise ValueError(f"--io direct: {report.port_bits} port bits exceed the {tgt.user_pins} package "

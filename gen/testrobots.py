@@ -1,6 +1,6 @@
 """Test robots for the dynamics models: random n-link chains and the Stanford arm (prismatic joint 3).
 
-:func:`chain` differs from :func:`gen.robot.chain` in what it randomises: the twist ``alpha`` may be
+:func:`chain` differs from :func:`robocordic.gen.robot.chain` in what it randomises: the twist ``alpha`` may be
 *general* (any angle, so no DH matrix entry is a structural 0 or 1 — the case the published operation
 counts assume), the inertia tensor is full (products of inertia non-zero) and physically consistent,
 and which joints are prismatic is chosen explicitly.

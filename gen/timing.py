@@ -11,7 +11,7 @@ sink with its ``delay``: a ``[min, max]`` pair of *arrival times* from the launc
 report -- the net's driver, the path's last cell, is).  Endpoints are flip-flop data and enable
 pins and LUT-RAM write pins; the asynchronous-reset ``LSR`` pins are left out (the reset input is
 not a clocked path).  Pins driven straight from an input pin, and -- for a design placed inside
-:class:`gen.synth.SerialIoShell`, the submodule ``design`` -- the shell's own registers, fed by
+:class:`robocordic.gen.synth.SerialIoShell`, the submodule ``design`` -- the shell's own registers, fed by
 its unconstrained input pins, are counted apart.  Register names are the netlist's with Yosys' cell
 suffixes and the C-slowed rings' stage suffix (``_t1``) removed, so that a register's bits and ring
 stages group together.

@@ -1,12 +1,12 @@
 """The CORDIC processing element (Amaranth component), unrolled or word-serial.
 
-Both architectures execute the op sequence of :class:`hdl.cordic_schedule.CordicSchedule`, which
-the bit-exact model :func:`sim.bitexact.cordic.cordic_model` executes too; see that schedule's
+Both architectures execute the op sequence of :class:`robocordic.hdl.cordic_schedule.CordicSchedule`, which
+the bit-exact model :func:`robocordic.sim.bitexact.cordic.cordic_model` executes too; see that schedule's
 docstring for the dataflow (fold, normalise, micro-rotations, compensation, output).
 
 :class:`CordicPE` is the component (its signature and derived properties); its ``elaborate``
-delegates to :func:`hdl.cordic_unrolled.build_unrolled` or :func:`hdl.cordic_serial.build_serial`,
-which share the datapath of :mod:`hdl.cordic_datapath`.
+delegates to :func:`robocordic.hdl.cordic_unrolled.build_unrolled` or :func:`robocordic.hdl.cordic_serial.build_serial`,
+which share the datapath of :mod:`robocordic.hdl.cordic_datapath`.
 """
 
 from amaranth.hdl import signed, unsigned
@@ -52,7 +52,7 @@ class CordicPE(wiring.Component):
     rad circular, 2 linear, 1.12 hyperbolic), circular ``|z| <= pi + zlim`` (the fold rotates by
     pi first); beyond it the result is flagged ``invalid``.
 
-    The contract (:mod:`sim.golden.cordic`; the bit-exact model is :mod:`sim.bitexact.cordic`):
+    The contract (:mod:`robocordic.sim.golden.cordic`; the bit-exact model is :mod:`robocordic.sim.bitexact.cordic`):
 
     =========== ========== ============================================================
     function    mode       (x, y, z) out
@@ -65,14 +65,14 @@ class CordicPE(wiring.Component):
     hyperbolic  vectoring  (sqrt(x^2 - y^2),    0,                  z + atanh(y / x))
     =========== ========== ============================================================
 
-    x and y are scaled by :meth:`hdl.cordic_config.CordicConfig.output_scale` (1 with gain
+    x and y are scaled by :meth:`robocordic.hdl.cordic_config.CordicConfig.output_scale` (1 with gain
     compensation, the gain K with ``compensation="none"``); the outputs that are 0 by contract
     (y in vectoring, z in rotation) are driven 0.  The error bound is
-    :func:`hdl.cordic_bound.error_bound` output LSB.
+    :func:`robocordic.hdl.cordic_bound.error_bound` output LSB.
 
     Parameters
     ----------
-    config : :class:`hdl.cordic_config.CordicConfig`
+    config : :class:`robocordic.hdl.cordic_config.CordicConfig`
         Formats, function, mode, architecture, compensation, rounding, flow control and threads.
     sub_in_adder : bool
         Serial PE only: apply the direction in the adder (the ECP5 structure: CCU2C carry cells
@@ -80,8 +80,8 @@ class CordicPE(wiring.Component):
         runs that structure.  Default ``False`` (chosen by the platform: ECP5 uses it).
     cell_instances : bool
         Serial PE on ECP5 only (``threads=1``): the select copies as ``TRELLIS_FF`` instances
-        (:func:`hdl.ecp5.register_copies`) and the shifter levels as LUT4 + PFUMX instances
-        (:func:`hdl.ecp5.mux4`).  Default ``False``: the PE alone runs faster with them, but
+        (:func:`robocordic.hdl.ecp5.register_copies`) and the shifter levels as LUT4 + PFUMX instances
+        (:func:`robocordic.hdl.ecp5.mux4`).  Default ``False``: the PE alone runs faster with them, but
         inside the IK pipeline the instances keep logic that Yosys would fold away, and the
         pipeline is larger and slower.
 
@@ -110,12 +110,12 @@ class CordicPE(wiring.Component):
     stalls, results wait in an output FIFO, ``i.ready`` from a credit register), ``"stall"`` (one
     global enable ``o.ready | ~o.valid``, which is ``i.ready``) or ``"none"``; one sample per
     cycle.  Serial -- a new sample is accepted when the datapath is idle or its result is being
-    taken; with ``config.threads == 2`` two samples are in flight (:mod:`hdl.cslow`), results in
+    taken; with ``config.threads == 2`` two samples are in flight (:mod:`robocordic.hdl.cslow`), results in
     the order the samples came.
 
     Attributes
     ----------
-    config : :class:`hdl.cordic_config.CordicConfig`
+    config : :class:`robocordic.hdl.cordic_config.CordicConfig`
     sub_in_adder, cell_instances : bool
         The constructor's keywords.
     latency : int
@@ -139,7 +139,7 @@ class CordicPE(wiring.Component):
     @property
     def credits(self):
         """Samples the PE may hold, in flight or in its output FIFO (``flow_control="credit"``,
-        unrolled; else 0): :func:`hdl.credit.credits_for` its latency."""
+        unrolled; else 0): :func:`robocordic.hdl.credit.credits_for` its latency."""
         cfg = self.config
         if cfg.architecture != "unrolled" or cfg.flow_control != "credit":
             return 0

@@ -1,11 +1,11 @@
 """Configuration of the CORDIC processing element: the one definition that drives the RTL
-(:mod:`hdl.cordic`), the bit-exact model and the error bound (:mod:`sim.bitexact.cordic`).
+(:mod:`robocordic.hdl.cordic`), the bit-exact model and the error bound (:mod:`robocordic.sim.bitexact.cordic`).
 
 All derived numbers (internal widths, guard bits, the per-iteration schedule, latency, period) are
-computed from a :class:`CordicConfig` by :mod:`hdl.cordic_schedule`, once; the config's derived
+computed from a :class:`CordicConfig` by :mod:`robocordic.hdl.cordic_schedule`, once; the config's derived
 properties (:attr:`CordicConfig.schedule`, ``latency``, ...) read that schedule, so this module sits
-above :mod:`hdl.cordic_schedule` and :mod:`hdl.cordic_bound`, which see a config only through its
-fields.  The function and mode names and codes live in :mod:`hdl.cordic_functions` (re-exported
+above :mod:`robocordic.hdl.cordic_schedule` and :mod:`robocordic.hdl.cordic_bound`, which see a config only through its
+fields.  The function and mode names and codes live in :mod:`robocordic.hdl.cordic_functions` (re-exported
 here).
 """
 
@@ -77,7 +77,7 @@ class CordicConfig:
         ``"none"`` (x, y leave scaled by the gain :meth:`gain`), ``"multiply"`` (constant multiply by
         1/K after the iterations) or ``"interleaved"`` (the paper's normalisation factors
         (1 + gamma_i 2^-i), eq. 10/11, gamma_i in {-1, 0, 1} chosen offline).  ``"multiply"`` has
-        two forms (:func:`hdl.cordic_schedule.build_schedule` picks one):
+        two forms (:func:`robocordic.hdl.cordic_schedule.build_schedule` picks one):
 
         * product form: 1/K as a product of a few trailing factors (1 + g 2^-k), ``x += g (x >> k)``
           (``ScaleOp``, eq. 10), no copy of the source -- the unrolled PE (one carry chain per
@@ -115,7 +115,7 @@ class CordicConfig:
         (``x -= m z_n y``, ``y += z_n x``, two small multipliers of ~8 x 12 bits), removing the
         ``A * 2^-(iterations-1)`` residual term from the error (about 1 LSB at 24 bits).
     threads : int
-        Serial only: samples in flight, 1 or 2.  With 2 the PE is C-slowed (:mod:`hdl.cslow`):
+        Serial only: samples in flight, 1 or 2.  With 2 the PE is C-slowed (:mod:`robocordic.hdl.cslow`):
         two samples interleaved cycle by cycle, every register of the PE twice (a ring), the
         adders' results registered (the loop adder -> shift operand / next base, one cycle with
         one thread, gets a register in the middle).  Each sample takes ``2 L`` cycles
@@ -175,7 +175,7 @@ class CordicConfig:
 
     @property
     def fmt(self):
-        """:class:`hdl.fixed.FixedFormat` of the x, y, z ports."""
+        """:class:`robocordic.hdl.fixed.FixedFormat` of the x, y, z ports."""
         return FixedFormat(self.width, self.frac)
 
     @property
@@ -190,7 +190,7 @@ class CordicConfig:
 
     @property
     def schedule(self):
-        """The derived :class:`hdl.cordic_schedule.CordicSchedule` (cached)."""
+        """The derived :class:`robocordic.hdl.cordic_schedule.CordicSchedule` (cached)."""
         return build_schedule(self)
 
     @property

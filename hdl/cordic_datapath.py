@@ -1,10 +1,10 @@
 """The datapath of the CORDIC PE: the logic of each schedule op, shared by both architectures.
 
 :class:`DatapathEmitter` builds the combinational logic of the fold, the normalisation, each op
-of :class:`hdl.cordic_schedule.CordicSchedule` (micro-rotation, normalisation factor, residual
+of :class:`robocordic.hdl.cordic_schedule.CordicSchedule` (micro-rotation, normalisation factor, residual
 correction, CSD term, output bias) and the output rounding and overflow test, on a dict of named
-values (``x``, ``y``, ``z``, ``inv``, ...); the unrolled PE (:mod:`hdl.cordic_unrolled`) registers
-that dict after every stage, the serial PE (:mod:`hdl.cordic_serial`) uses its fold, rounding and
+values (``x``, ``y``, ``z``, ``inv``, ...); the unrolled PE (:mod:`robocordic.hdl.cordic_unrolled`) registers
+that dict after every stage, the serial PE (:mod:`robocordic.hdl.cordic_serial`) uses its fold, rounding and
 output stages around its own shift-add loop.  :class:`Decode` gives the per-sample function and
 mode flags (Python constants when fixed at elaboration, signals when runtime-selected).
 """
@@ -148,7 +148,7 @@ class DatapathEmitter:
     def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False, zero_lsbs=0):
         """``a +- (t + rbit)`` (sub, inverted when sub_inv) where ``en`` (None: always), else
         ``a``: one carry chain, CCU2C-mapped with no LUT in front on ECP5
-        (:func:`hdl.ecp5.add_sub`); ``zero_lsbs``: low bits of t known to be 0 (the chain
+        (:func:`robocordic.hdl.ecp5.add_sub`); ``zero_lsbs``: low bits of t known to be 0 (the chain
         skips them; the rounding bit is then dropped: it is 0 or the term disabled)."""
         if zero_lsbs:
             rbit = 0
@@ -218,7 +218,7 @@ class DatapathEmitter:
 
     def fold12(self, st, prefix):
         """:meth:`fold1b` and :meth:`fold2` in one stage (rotation-only PEs): x and y negated by
-        :func:`hdl.ecp5.negate_if` straight from the registered compares (the OR is inside the
+        :func:`robocordic.hdl.ecp5.negate_if` straight from the registered compares (the OR is inside the
         carry cells: no flip LUT fanning out to the chains), z plus its pre-add (LUTs of the
         compares in front of its chain)."""
         s = self.s
@@ -352,7 +352,7 @@ class DatapathEmitter:
     # one op with constant parameters (unrolled) ------------------------------------------------
     def op(self, op, st, prefix, zeros=(0, 0)):
         """The logic of one op on the state ``st``; ``zeros``: the low bits of x and y known to
-        be 0 after it (:attr:`hdl.cordic_schedule.CordicSchedule.zero_lsbs`), skipped by its
+        be 0 after it (:attr:`robocordic.hdl.cordic_schedule.CordicSchedule.zero_lsbs`), skipped by its
         carry chains."""
         dec = self.decode(st)
         out = dict(st)

@@ -1,8 +1,8 @@
 """The CORDIC coordinate systems and modes: their names, runtime codes, the parameter m and the
 micro-rotation angles.
 
-The bottom of the PE's configuration layers: :mod:`hdl.cordic_bound`, :mod:`hdl.cordic_schedule`
-and :mod:`hdl.cordic_config` (above them, in that order) import these definitions.
+The bottom of the PE's configuration layers: :mod:`robocordic.hdl.cordic_bound`, :mod:`robocordic.hdl.cordic_schedule`
+and :mod:`robocordic.hdl.cordic_config` (above them, in that order) import these definitions.
 """
 
 import math

@@ -1,6 +1,6 @@
-"""The CORDIC schedule: everything derived from a :class:`hdl.cordic_config.CordicConfig`, once.
+"""The CORDIC schedule: everything derived from a :class:`robocordic.hdl.cordic_config.CordicConfig`, once.
 
-The bit-exact model (:mod:`sim.bitexact.cordic`), the RTL generator (:mod:`hdl.cordic`) and the
+The bit-exact model (:mod:`robocordic.sim.bitexact.cordic`), the RTL generator (:mod:`robocordic.hdl.cordic`) and the
 error bound all walk the same :class:`CordicSchedule`, so they cannot disagree about a shift
 amount, an angle constant, a compensation step or a register width.
 
@@ -186,7 +186,7 @@ class CordicSchedule:
         while ``s <= zy`` (the term's rounding bit is then 0 too) and leaves ``min(zx, zy - s)``
         zero bits, a factor ``x += T(x, k)`` ``zx - k``; anything else none.  The first few
         micro-rotations therefore need no carry chain for their low bits (the RTL's
-        ``zero_lsbs`` of :func:`hdl.ecp5.add_sub`); values and the error bound are unchanged.
+        ``zero_lsbs`` of :func:`robocordic.hdl.ecp5.add_sub`); values and the error bound are unchanged.
         """
         zx = zy = self.guard - self.prescale
         out = []
@@ -503,7 +503,7 @@ def _fill_product_window(config, ops, i_mul, res_rad, headroom):
     products are then taken from x, y before it and added after it, i.e. the correction misses
     that factor.  The error is ``|prod(1 + g 2^-k) - 1| |P|`` with ``|P| <= |z_n| 2^(width - 1 +
     headroom)`` output LSB, so only factors with a large k qualify (the largest first, while the
-    error stays within :data:`WINDOW_MISMATCH_LSB`); :mod:`hdl.cordic_bound` adds it to the bound.
+    error stays within :data:`WINDOW_MISMATCH_LSB`); :mod:`robocordic.hdl.cordic_bound` adds it to the bound.
     """
     i_add = i_mul + 1
     cands = sorted((j for j in range(i_add + 1, len(ops))
@@ -799,7 +799,7 @@ AUTO_ANGLE_LSB = 1 / 8
 @lru_cache(maxsize=256)
 def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
     """Smallest iteration count whose residual-angle contribution to the error bound
-    (:func:`hdl.cordic_bound.bound_components` ``"angle"``) is at most ``angle_lsb`` output LSB
+    (:func:`robocordic.hdl.cordic_bound.bound_components` ``"angle"``) is at most ``angle_lsb`` output LSB
     (default :data:`AUTO_ANGLE_LSB`, what ``iterations=None`` uses) for every function and mode
     of ``config`` (searched with ``compensation="none"``: the residual angle does not depend on
     the gain compensation)."""
@@ -844,7 +844,7 @@ def build_schedule(config):
     """The :class:`CordicSchedule` of ``config`` (guard bits resolved from the error analysis).
 
     Guard bits: ``config.guard`` or the smallest value in 2..16 whose rounding contribution to the
-    error bound (:mod:`hdl.cordic_bound`) is <= :data:`AUTO_ROUNDING_LSB`.  z guard bits: the
+    error bound (:mod:`robocordic.hdl.cordic_bound`) is <= :data:`AUTO_ROUNDING_LSB`.  z guard bits: the
     smallest value >= the guard whose angle-quantisation contribution is <= 1/16 LSB.
     """
     return _guarded(config, AUTO_ROUNDING_LSB)

@@ -1,6 +1,6 @@
 """The word-serial CORDIC PE: one shared barrel shifter and one shared adder for x and y.
 
-Pipeline of the op loop (slot plan: :func:`hdl.cordic_schedule.serial_slots`, two slots per op,
+Pipeline of the op loop (slot plan: :func:`robocordic.hdl.cordic_schedule.serial_slots`, two slots per op,
 one shifted term each).  The control word of each slot comes from a LUT ROM through three
 registers (``rom_q``, ``row_next``, ``row``), so that every select is registered a cycle before it
 is used.  The slot's source is loaded into the shift operand register ``sreg`` a cycle ahead --
@@ -19,9 +19,9 @@ correction's Booth multipliers run beside it.  The control is one-hot (a flip-fl
 every clock enable and load select of the datapath is a flip-flop set a cycle ahead, or one LUT of
 flip-flops.
 
-With ``config.threads == 2`` every register goes through :class:`hdl.cslow.CSlowModule`: two
+With ``config.threads == 2`` every register goes through :class:`robocordic.hdl.cslow.CSlowModule`: two
 samples interleaved cycle by cycle, results in the order the samples came.
-:class:`hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_serial`.
+:class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_serial`.
 """
 
 import itertools
@@ -54,7 +54,7 @@ def fanout_copies(width):
 def serial_shift(m, v2, sh, rounding, start=0, platform=None, sh_const=None):
     """(T(v, sh), rounding bit) for a variable shift of ``v2 = 2v >> sh[:start]`` (the low
     ``start`` bits of the shift already applied): a barrel shifter as levels of 4:1 multiplexers
-    (one LUT4 pair and a PFUMX each on ECP5, instantiated: :func:`hdl.ecp5.mux4`; elsewhere
+    (one LUT4 pair and a PFUMX each on ECP5, instantiated: :func:`robocordic.hdl.ecp5.mux4`; elsewhere
     behavioural with "keep" on each level's wires).  ``sh`` is a list of copies of the same
     registered shift amount; bit i uses copy ``i * len(sh) // width``.  ``sh_const[k]`` is the
     value of shift bit k when it is the same for every slot (else None): constant select bits
@@ -139,7 +139,7 @@ SLOT_DST = {None: 0, "x": 1, "y": 2}
 
 
 def slot_row(s, slot, fname):
-    """ROM row of one serial slot (:class:`hdl.cordic_schedule.SerialSlot`) of the schedule ``s``
+    """ROM row of one serial slot (:class:`robocordic.hdl.cordic_schedule.SerialSlot`) of the schedule ``s``
     for one function; ``en = 0``: the term is zero (the op is inactive for that function, or a
     no-op slot)."""
     row = {"src": 0, "dst": 0, "sh": 0, "en": 0, "dir": 0, "inv": 0, "neg": 0, "negt": 0,
@@ -188,7 +188,7 @@ def slot_row(s, slot, fname):
 
 
 def build_serial(pe, platform=None):
-    """The module of the serial PE ``pe`` (a :class:`hdl.cordic.CordicPE`; its ``sub_in_adder``
+    """The module of the serial PE ``pe`` (a :class:`robocordic.hdl.cordic.CordicPE`; its ``sub_in_adder``
     and ``cell_instances`` choose the structure, see there)."""
     return SerialBuilder(pe, platform).build()
 
@@ -393,7 +393,7 @@ class SerialBuilder:
     def _adders(self):
         """The x/y adder and the z adder.
 
-        On ECP5 (:func:`hdl.ecp5.add_sub`: the XOR with the direction inside the carry cells) the
+        On ECP5 (:func:`robocordic.hdl.ecp5.add_sub`: the XOR with the direction inside the carry cells) the
         direction is a register of its own and the term and its rounding bit arrive raw: no XOR
         level after the shifter, and the sign of a y being written (vectoring) selects one
         register instead of every term bit.  Elsewhere a LUT would sit in front of the chain: the
@@ -1094,7 +1094,7 @@ class SerialBuilder:
                     m.d.sync += self.R["m"].eq(self.p.mode)
 
     def _thread_order(self):
-        """Two threads (``m`` a :class:`hdl.cslow.CSlowModule`): the flag "this cycle's thread
+        """Two threads (``m`` a :class:`robocordic.hdl.cslow.CSlowModule`): the flag "this cycle's thread
         holds the older sample in flight", from a register of its own (outside the rings) that
         names the thread of the oldest sample.  A thread's result leaves only with it set; a
         thread takes a new sample whenever it is idle (the new one is the younger)."""

@@ -1,10 +1,10 @@
 """The unrolled CORDIC PE: one pipeline register stage per ``stages_per_register`` ops of the
 schedule, one sample per cycle.
 
-:class:`UnrolledBuilder` walks :attr:`hdl.cordic_schedule.CordicSchedule.stages` (fold, normalise,
-the op groups, output) and registers the state dict of :class:`hdl.cordic_datapath.DatapathEmitter`
+:class:`UnrolledBuilder` walks :attr:`robocordic.hdl.cordic_schedule.CordicSchedule.stages` (fold, normalise,
+the op groups, output) and registers the state dict of :class:`robocordic.hdl.cordic_datapath.DatapathEmitter`
 after every stage; the flow control (credit FIFO, global stall enable or none) wraps the pipeline.
-:class:`hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_unrolled`.
+:class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_unrolled`.
 """
 
 from amaranth.hdl import Module, Signal, Const, Cat
@@ -24,7 +24,7 @@ def stored_fields(config):
 
 def dsp_products(schedule, stage):
     """True when the unrolled stage ``stage`` starts with the correction's multiply and its
-    operands fit 18 x 18 bits: the products then come from :func:`hdl.ecp5.mult18`."""
+    operands fit 18 x 18 bits: the products then come from :func:`robocordic.hdl.ecp5.mult18`."""
     s = schedule
     if not isinstance(stage, list) or not stage:
         return False
@@ -34,7 +34,7 @@ def dsp_products(schedule, stage):
 
 
 def build_unrolled(pe, platform=None):
-    """The :class:`amaranth.hdl.Module` of the unrolled PE ``pe`` (a :class:`hdl.cordic.CordicPE`)."""
+    """The :class:`amaranth.hdl.Module` of the unrolled PE ``pe`` (a :class:`robocordic.hdl.cordic.CordicPE`)."""
     return UnrolledBuilder(pe, platform).build()
 
 
@@ -124,7 +124,7 @@ class UnrolledBuilder:
         """The correction products on two registered multipliers: operand registers at the end of
         stage ``k``, product registers at the end of the next (a MULT18X18D's input and output
         registers on ECP5); x, y go on through the product window's factors meanwhile (see
-        :func:`hdl.cordic_schedule.build_schedule`)."""
+        :func:`robocordic.hdl.cordic_schedule.build_schedule`)."""
         self.products = {}
         for key, src in (("x", "y"), ("y", "x")):
             zc = st["z"][:op.zbits].as_signed()

@@ -5,7 +5,7 @@ into an output FIFO, and a new sample is accepted only while the samples in flig
 waiting in the FIFO are fewer than the FIFO can hold (the *credits*).  The FIFO can then never
 overflow, nothing is lost or duplicated, and ``o.ready`` reaches only the FIFO's read side and the
 credit counter -- no combinational path to ``i.ready`` and no enable fanning out to every register.
-Used by :class:`hdl.cordic.CordicPE` (``flow_control="credit"``) and :class:`hdl.pipeline.IKPipeline`.
+Used by :class:`robocordic.hdl.cordic.CordicPE` (``flow_control="credit"``) and :class:`robocordic.hdl.pipeline.IKPipeline`.
 """
 
 from amaranth.hdl import Cat, Module, Mux, Signal

@@ -108,7 +108,7 @@ class TappedDelayLine(wiring.Component):
     ----------
     shape : shape-castable
         Shape of the data (any Amaranth shape or ``lib.data`` layout; a fixed-point word of a
-        :class:`hdl.fixed.FixedFormat` is ``fmt.shape``).
+        :class:`robocordic.hdl.fixed.FixedFormat` is ``fmt.shape``).
     taps : sequence of int
         Tap lengths in enabled cycles, each >= 0 (duplicates allowed).  At least one tap.
     with_valid : bool

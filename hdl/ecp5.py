@@ -14,14 +14,14 @@ the whole bit function into the half: ``A = a``, ``B = b``, ``C = sub``, ``D = e
 carry out is exactly that bit (a fabric-driven ``CIN`` of the first cell would make nextpnr insert
 a feed-in cell).  One CCU2C per two result bits, no LUT in front.
 
-The platform marker :class:`ECP5Tech` is what :func:`gen.synth.synthesize` passes to
+The platform marker :class:`ECP5Tech` is what :func:`robocordic.gen.synth.synthesize` passes to
 ``amaranth.back.rtlil.convert(..., platform=...)`` for ECP5 targets.  With any other platform
 (``None``: simulation, ``robocordic emit``, Verilator) the behavioural expression is used.
 
 :func:`register_copies` gives registered copies of a value that synthesis keeps apart (one per group
 of users of a high-fan-out select): Yosys' ``opt_merge`` merges flip-flops with the same input even
 when their wires carry ``keep`` -- robocordic's flow marks such flip-flops ``keep``
-(:func:`gen.synth.keep_registers_script`) -- and with an ECP5 platform each copy is a ``TRELLIS_FF``
+(:func:`robocordic.gen.synth.keep_registers_script`) -- and with an ECP5 platform each copy is a ``TRELLIS_FF``
 primitive per bit.
 
 :func:`mux4` is a 4:1 multiplexer per bit as one slice's LUT4 pair and its ``PFUMX`` (ABC otherwise
@@ -365,7 +365,7 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     A select that drives many LUTs is registered in copies, each copy driving a group of them, so
     that the placer can put each copy next to its group.  Yosys' ``opt_merge`` merges flip-flops
     with the same input even when their wires carry ``keep``; robocordic's synthesis flow
-    (:func:`gen.synth.keep_registers_script`) therefore makes every flip-flop of a ``keep`` wire a
+    (:func:`robocordic.gen.synth.keep_registers_script`) therefore makes every flip-flop of a ``keep`` wire a
     ``keep`` cell, which keeps the plain copies apart (another Yosys flow needs the same
     ``setattr``).  With an ECP5 ``platform`` each bit of each copy is a ``TRELLIS_FF`` instance
     instead (synchronous reset from the domain's reset, ``REGSET`` from ``init``), kept apart in

@@ -22,7 +22,7 @@ class SerialIoShell(wiring.Component):
     Parameters
     ----------
     design : amaranth.lib.wiring.Component
-        The wrapped design (submodule ``design``); its ports are :func:`hdl.ports.port_members`,
+        The wrapped design (submodule ``design``); its ports are :func:`robocordic.hdl.ports.port_members`,
         concatenated in signature order (the first input port's bit 0 is the last bit shifted in;
         the first output port's bit 0 is the first bit shifted out).
 

@@ -1,10 +1,10 @@
-"""The IK pipeline: a :class:`~hdl.pipeline_plan.PipelinePlan` elaborated into CORDIC PEs and
+"""The IK pipeline: a :class:`~robocordic.hdl.pipeline_plan.PipelinePlan` elaborated into CORDIC PEs and
 balancing delay lines.
 
-Everything here is generated from the plan (:mod:`hdl.pipeline_plan`: the scheduled task graph,
-its per-edge fixed-point formats and its timing rules, built by :func:`gen.ik_plan.build_ik_plan`);
+Everything here is generated from the plan (:mod:`robocordic.hdl.pipeline_plan`: the scheduled task graph,
+its per-edge fixed-point formats and its timing rules, built by :func:`robocordic.gen.ik_plan.build_ik_plan`);
 no node is wired by hand.  The same plan drives the bit-exact model
-(:func:`sim.bitexact.pipeline.pipeline_model`).  :class:`IKPipeline` elaborates it in stages:
+(:func:`robocordic.sim.bitexact.pipeline.pipeline_model`).  :class:`IKPipeline` elaborates it in stages:
 the phase control of a serial pipeline, the output FIFO and credit flow control, then node by
 node the input fields, the PE instances (shared PEs through a select), the switch operations and
 the reachability / singularity tests, each operand through its edge conversion from the producer's
@@ -14,7 +14,7 @@ Back-pressure
 -------------
 Credit-based: the pipeline never stalls (no clock enable on any PE, delay line or the phase
 counter; the unrolled PEs use ``flow_control="none"``).  Finished poses are written into an output
-FIFO (:class:`hdl.credit.CreditFifo` with a registered read and an output register: a ring of
+FIFO (:class:`robocordic.hdl.credit.CreditFifo` with a registered read and an output register: a ring of
 :attr:`PipelinePlan.credits` entries rounded up to a power of two, at least 2, block RAM when large,
 and ``o.payload`` from flip-flops) and a pose is accepted (``i.ready``, in phase 0 for ``serial``)
 only while fewer than :attr:`PipelinePlan.credits` poses are in flight or waiting, so the FIFO
@@ -23,7 +23,7 @@ read port and the credit counter.
 
 Flags (per pose, at the output)
 -------------------------------
-The graph annotates the CCMs that decide them (``flags`` of :class:`gen.graph.Node`); the rule per
+The graph annotates the CCMs that decide them (``flags`` of :class:`robocordic.gen.graph.Node`); the rule per
 annotation is the same for every robot and decomposition:
 
 ``unreachable``
@@ -65,17 +65,17 @@ ENABLE_FANOUT = 64
 
 
 class IKPipeline(wiring.Component):
-    """The IK pipeline generated from a :class:`~hdl.pipeline_plan.PipelinePlan`.
+    """The IK pipeline generated from a :class:`~robocordic.hdl.pipeline_plan.PipelinePlan`.
 
     Parameters
     ----------
     plan : hdl.pipeline_plan.PipelinePlan
-        The resolved pipeline (:func:`gen.ik_plan.build_ik_plan`): nodes, start times, buffers
+        The resolved pipeline (:func:`robocordic.gen.ik_plan.build_ik_plan`): nodes, start times, buffers
         and fixed-point formats.
     pe_factory : callable, optional
         ``pe_factory(config)`` builds the PE of a CCM from its
-        :class:`~hdl.cordic_config.CordicConfig` (a component with the
-        :class:`hdl.cordic.CordicPE` ports); default :class:`hdl.cordic.CordicPE`.  Tests use a
+        :class:`~robocordic.hdl.cordic_config.CordicConfig` (a component with the
+        :class:`robocordic.hdl.cordic.CordicPE` ports); default :class:`robocordic.hdl.cordic.CordicPE`.  Tests use a
         stand-in PE.
 
     Members
@@ -83,7 +83,7 @@ class IKPipeline(wiring.Component):
     i : In(stream.Signature(plan.input_layout()))
         Hand pose, a ``data.StructLayout``: the real-valued fields of ``plan.input_formats``
         (``nx`` .. ``pz``: metres for positions, direction cosines for the orientation vectors;
-        each a signed word of its :class:`~hdl.fixed.FixedFormat`, ``Q2.(W-2)``) and ``config``
+        each a signed word of its :class:`~robocordic.hdl.fixed.FixedFormat`, ``Q2.(W-2)``) and ``config``
         (``StructLayout`` of the 1-bit fields ``arm``, ``elbow``, ``wrist``, ``flip``; 1 means
         indicator +1).  Accepted (``i.ready``) only while the output FIFO has a credit and, for
         ``serial``, in phase 0 of a period.
@@ -146,7 +146,7 @@ class _PhaseFlags:
     compare runs between the counter and the logic it enables.  Each phase has up to
     :data:`PHASE_FLAG_COPIES` copies, handed to its users in turn (one flag on the clock enables
     of every delay line of a phase is a long net); a user may also ask for a copy of its own.  The
-    copies are :func:`hdl.ecp5.register_copies` flip-flops, which synthesis keeps apart.  With
+    copies are :func:`robocordic.hdl.ecp5.register_copies` flip-flops, which synthesis keeps apart.  With
     ``staged`` (:attr:`PipelinePlan.registered_control`) the decode is registered once per phase
     beside the counter and each copy registered from that beside its users.
     """
@@ -359,7 +359,7 @@ class _Elaboration:
 
     def switch(self, node, overflow):
         """A switch node: routing and negation of its converted operands
-        (:data:`~hdl.pipeline_plan.SWITCH_OPS`), the result registered."""
+        (:data:`~robocordic.hdl.pipeline_plan.SWITCH_OPS`), the result registered."""
         ins = {p: self.operand(node, p, overflow) for p in node.operands}
         out = Signal(node.outputs["out"].shape, name=f"sw_{node.name}")
         self.m.d.sync += out.eq(_switch_value(node, ins))
@@ -439,7 +439,7 @@ class _Elaboration:
 
 def _switch_value(node, ins):
     """The value of switch ``node`` on its operands ``ins`` (Amaranth values): the table of
-    :data:`~hdl.pipeline_plan.SWITCH_OPS`, as :func:`~hdl.pipeline_plan.apply_switch` computes it
+    :data:`~robocordic.hdl.pipeline_plan.SWITCH_OPS`, as :func:`~robocordic.hdl.pipeline_plan.apply_switch` computes it
     in numpy."""
     op = node.op
     if op[0] == "pass":
@@ -474,7 +474,7 @@ def _registered(m, value, stages, name, shape=None):
 
 
 def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1):
-    """Hardware edge conversion, bit-exact with :func:`~hdl.pipeline_plan.convert_code`, ending in
+    """Hardware edge conversion, bit-exact with :func:`~robocordic.hdl.pipeline_plan.convert_code`, ending in
     a register.
 
     Returns the registered code in ``dst`` (valid ``stages`` cycles after ``value``) and

@@ -1,9 +1,9 @@
 """The IK pipeline's plan: a scheduled task graph resolved into nodes, formats and timing.
 
 A :class:`PipelinePlan` is the one description of the pipeline that the hardware
-(:class:`hdl.pipeline.IKPipeline`) and the bit-exact model (:func:`sim.bitexact.pipeline.pipeline_model`)
-both read.  :func:`gen.ik_plan.build_ik_plan` builds it from a robot (task graph :mod:`gen.puma_ik`,
-schedule :func:`gen.schedule.assign_buffers`, formats :mod:`gen.ik_formats`) through
+(:class:`robocordic.hdl.pipeline.IKPipeline`) and the bit-exact model (:func:`robocordic.sim.bitexact.pipeline.pipeline_model`)
+both read.  :func:`robocordic.gen.ik_plan.build_ik_plan` builds it from a robot (task graph :mod:`robocordic.gen.puma_ik`,
+schedule :func:`robocordic.gen.schedule.assign_buffers`, formats :mod:`robocordic.gen.ik_formats`) through
 :func:`make_plan`.  This module also holds the rules the schedule, the plan and the hardware share:
 node latencies (:func:`node_latency`), delay-line lengths (:func:`tap_length`), the edge conversion
 (:func:`convert_code`) and the switch operations (:data:`SWITCH_OPS`, :func:`apply_switch`).
@@ -11,13 +11,13 @@ node latencies (:func:`node_latency`), delay-line lengths (:func:`tap_length`), 
 Architectures
 -------------
 ``unrolled``
-    every CCM is an unrolled :class:`hdl.cordic.CordicPE`; one pose per clock cycle; delay lines in
+    every CCM is an unrolled :class:`robocordic.hdl.cordic.CordicPE`; one pose per clock cycle; delay lines in
     clock cycles.
 ``serial``
     every CCM is a word-serial PE (the paper's structure, pipelined at CCM level); one pose per PE
     period ``P = CordicConfig.period``; a value is produced once per period, so a delay of ``b``
     cycles is held in ``ceil(b / P)`` registers (buffers counted in PE periods).
-``serial``, two-thread PEs (``CordicConfig.threads = 2``, :mod:`hdl.cslow`)
+``serial``, two-thread PEs (``CordicConfig.threads = 2``, :mod:`robocordic.hdl.cslow`)
     each PE's loop C-slowed: thread ``t mod 2`` owns cycle ``t``.  Unshared, consecutive poses
     alternate threads (an odd period).  Shared (``build_ik_plan(share=2)``, ``PlanNode.pe``): two
     CCMs of one configuration on the two threads of one PE, so 25 CCMs need 13 PEs; each CCM
@@ -39,7 +39,7 @@ reachability / singularity tests (on the registered operands, each ending in the
 register) take a cycle each.  Slot ``n`` (one pose or a bubble) enters at cycle ``n P``; CCM
 ``k`` sees slot ``n``'s operands at cycle ``n P + start[k]``, its PE takes them at
 ``n P + start[k] + c`` and its output appears the PE's latency later.  An edge of ``b`` cycles
-from a producer port is a tap of a :class:`hdl.delay.TappedDelayLine` (one line per producer
+from a producer port is a tap of a :class:`robocordic.hdl.delay.TappedDelayLine` (one line per producer
 port, shared by its consumers) of ``0`` (``b = 0``: a wire) or ``(b - 1) // P + 1`` stages,
 shifted once per period at the producer's output phase.  The output FIFO is written at
 ``start[output]``; the pipeline latency is ``start[output] + 3`` cycles from the input handshake
@@ -83,9 +83,9 @@ def apply_switch(op, operands, name="?"):
     """Value of a switch node (:data:`SWITCH_OPS`) on numpy operand arrays.
 
     The one definition of the switch operations for every numpy evaluator: the float graph
-    evaluation (:func:`gen.graph.evaluate`, :func:`gen.ik_formats.float_evaluate`) and the bit-exact
-    pipeline model (:func:`sim.bitexact.pipeline.pipeline_model`, which wraps the result into the
-    node's format).  The RTL (:mod:`hdl.pipeline`) implements the same table in Amaranth.
+    evaluation (:func:`robocordic.gen.graph.evaluate`, :func:`robocordic.gen.ik_formats.float_evaluate`) and the bit-exact
+    pipeline model (:func:`robocordic.sim.bitexact.pipeline.pipeline_model`, which wraps the result into the
+    node's format).  The RTL (:mod:`robocordic.hdl.pipeline`) implements the same table in Amaranth.
 
     Parameters
     ----------
@@ -135,7 +135,7 @@ def convert_stages(arch):
 #: Register stages of the ``unreachable`` test after a CCM's registered operands.
 UNREACHABLE_STAGES = 1
 
-#: The output FIFO (:class:`hdl.credit.CreditFifo` options): registered read (block RAM when
+#: The output FIFO (:class:`robocordic.hdl.credit.CreditFifo` options): registered read (block RAM when
 #: large) and a fabric output register, so that the block RAM's clock-to-output (5.8 ns on ECP5)
 #: ends in a flip-flop instead of running on into the consumer's logic.
 OUTPUT_FIFO = {"registered_read": True, "output_register": True}
@@ -151,9 +151,9 @@ FIFO_READ_GROUPS = 8
 
 def node_latency(kind, config=None, arch=None):
     """Clock cycles from a node's operands arriving to its outputs: the one rule that the
-    schedule (:func:`gen.ik_plan.build_ik_plan`, :func:`gen.schedule.node_latencies`), the plan
+    schedule (:func:`robocordic.gen.ik_plan.build_ik_plan`, :func:`robocordic.gen.schedule.node_latencies`), the plan
     and the hardware share.  ``kind`` is ``input``, ``ccm`` (``config`` its PE's
-    :class:`~hdl.cordic_config.CordicConfig`, whose ``architecture`` is the pipeline's),
+    :class:`~robocordic.hdl.cordic_config.CordicConfig`, whose ``architecture`` is the pipeline's),
     ``switch`` (``arch`` the pipeline's architecture) or ``output``."""
     if kind == "ccm":
         if config is None:
@@ -256,7 +256,7 @@ class PlanNode:
     """A node of the pipeline.
 
     ``kind`` is ``input``, ``ccm``, ``switch`` or ``output``.  ``config`` is the PE's
-    :class:`~hdl.cordic_config.CordicConfig` (CCM), ``op`` the CCM's ``(function, mode)`` or the
+    :class:`~robocordic.hdl.cordic_config.CordicConfig` (CCM), ``op`` the CCM's ``(function, mode)`` or the
     switch operation (:data:`SWITCH_OPS`), ``outputs`` the
     used output ports and their formats (``None`` for 1-bit values), ``flags`` the graph's flag
     annotations of a CCM (``unreachable_*``, ``singular_*``), ``pe`` the name of the CCM's PE
@@ -290,7 +290,7 @@ class PlanNode:
 
 @dataclass
 class PipelinePlan:
-    """A fully resolved pipeline: what :class:`hdl.pipeline.IKPipeline` builds and the bit-exact
+    """A fully resolved pipeline: what :class:`robocordic.hdl.pipeline.IKPipeline` builds and the bit-exact
     model evaluates.
 
     Attributes
@@ -380,7 +380,7 @@ class PipelinePlan:
     @property
     def credits(self):
         """Poses the pipeline may hold, in flight or in its output FIFO
-        (:func:`hdl.credit.credits_for` its latency and period)."""
+        (:func:`robocordic.hdl.credit.credits_for` its latency and period)."""
         return credits_for(self.latency, self.period)
 
     @property
@@ -421,7 +421,7 @@ class PipelinePlan:
 
     def flag_times(self):
         """``{flag: sorted cycles}`` at which the hardware ORs sources into each flag chain
-        (mirrors :class:`hdl.pipeline.IKPipeline`: PE ``invalid`` at its output; the registered
+        (mirrors :class:`robocordic.hdl.pipeline.IKPipeline`: PE ``invalid`` at its output; the registered
         conversion overflow and the unreachable/singular tests on the registered operands
         ``convert_stages(arch)`` after the consumer's start; the output node's own conversions
         at its start)."""
@@ -477,7 +477,7 @@ class PipelinePlan:
 
 
 def pe_config(base_config, op, frac, arch, overrides=None):
-    """The resolved :class:`~hdl.cordic_config.CordicConfig` of a CCM: ``base_config`` with the
+    """The resolved :class:`~robocordic.hdl.cordic_config.CordicConfig` of a CCM: ``base_config`` with the
     node's ``op = (function, mode)``, its z ``frac``, the PE architecture of the pipeline ``arch``
     and the node's extra fields ``overrides`` (hyperbolic PEs run a few more micro-rotations than
     circular ones, so the latency depends on all of them)."""
@@ -519,10 +519,10 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
     memory_threshold, singular_log2, depth
         As :class:`PipelinePlan` holds them.
     pe_overrides : dict of str -> dict, optional
-        Extra :class:`~hdl.cordic_config.CordicConfig` fields per CCM (e.g. the hyperbolic domain
+        Extra :class:`~robocordic.hdl.cordic_config.CordicConfig` fields per CCM (e.g. the hyperbolic domain
         extension of the square-root CCMs).
     pe_groups : dict of str -> str, optional
-        The PE of each CCM (:func:`gen.ik_plan.share_pes`); CCMs named by the same PE share it,
+        The PE of each CCM (:func:`robocordic.gen.ik_plan.share_pes`); CCMs named by the same PE share it,
         one per thread (:func:`check_sharing`).  Default: a PE per CCM.
 
     Returns
@@ -628,7 +628,7 @@ def _plan_period(nodes, arch):
     return period
 
 
-#: CCMs per PE that :func:`gen.ik_plan.build_ik_plan` can build.
+#: CCMs per PE that :func:`robocordic.gen.ik_plan.build_ik_plan` can build.
 SHARE_CHOICES = (1, 2)
 
 

@@ -1,7 +1,7 @@
 """The top-level ports of a component, flattened from its signature.
 
-Emission (:mod:`gen.emit`), the Verilator harness (:mod:`sim.verilator`) and the place-and-route
-I/O shell (:mod:`hdl.io_shell`) all list a design's ports here, so their names and order agree.
+Emission (:mod:`robocordic.gen.emit`), the Verilator harness (:mod:`robocordic.sim.verilator`) and the place-and-route
+I/O shell (:mod:`robocordic.hdl.io_shell`) all list a design's ports here, so their names and order agree.
 Members that are constants (``ready`` of an ``always_ready`` stream, ``valid`` of an
 ``always_valid`` one) are left out: passing them to the back end fails with
 ``TypeError: ... not (const 1'd1)``.

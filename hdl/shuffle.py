@@ -17,7 +17,7 @@ one path).  A pattern is realisable when no wire is asked to carry two different
 Recursive doubling through the network
 --------------------------------------
 Step ``k`` of recursive doubling (Kogge-Stone / Hillis-Steele, the ``doubling`` trace of
-:mod:`sim.golden.recurrence`) combines in lane ``j`` its own partial product with the one of lane
+:mod:`robocordic.sim.golden.recurrence`) combines in lane ``j`` its own partial product with the one of lane
 ``j - 2**k`` (forward recurrences) or ``j + 2**k`` (backward).  That data movement is the cyclic
 shift by ``2**k`` (:func:`doubling_sources`), which the ``m`` inverse-shuffle passes realise without
 conflict for every ``k`` (tested for every ``P`` up to 64): the partner value arrives in the same clock

@@ -16,7 +16,7 @@ Structure (one clock domain, ``sync``)::
       o (stream: P x n_outputs words + overflow) <-- output registers (or the output buffer)
 
 Every instruction takes one clock cycle and issues a multiply-accumulate and an addition in every
-PE; the semantics are in :mod:`hdl.simd_isa` and reproduced bit for bit by :mod:`sim.bitexact.simd`.
+PE; the semantics are in :mod:`robocordic.hdl.simd_isa` and reproduced bit for bit by :mod:`robocordic.sim.bitexact.simd`.
 Samples overlap: the next sample is written into the input registers as soon as the running program
 has read them for the last time (:attr:`SimdProgram.last_input_read`), its program starts in the
 cycle after the last instruction, and the outputs are offered from the registers in the cycle after
@@ -29,7 +29,7 @@ output payload carries the overflow of that sample.
 :class:`SimdArray` elaborates through a builder per PE pipeline (``_CompactArray`` for stages 1 and
 2, ``_PipelinedArray`` for the fully registered PE), whose stages are named for the datapath:
 program memory, networks, operand read, multiply, accumulate, round and merge, ADD slot, overflow,
-control, outputs.  :func:`sim.simd_run.simulate` runs the RTL on integer codes.
+control, outputs.  :func:`robocordic.sim.simd_run.simulate` runs the RTL on integer codes.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
@@ -79,7 +79,7 @@ def _instruction_word(ins):
 
 
 class SimdArray(wiring.Component):
-    """The array running one :class:`~hdl.simd_isa.SimdProgram` (an elaboration-time program image).
+    """The array running one :class:`~robocordic.hdl.simd_isa.SimdProgram` (an elaboration-time program image).
 
     Every register holds a ``W``-bit two's complement code (``W = program.fmt.width``); what a code
     means (its fraction bits and units) is the program's: with uniform formats every register is
@@ -90,7 +90,7 @@ class SimdArray(wiring.Component):
     ----------
     program : hdl.simd_isa.SimdProgram
         The program (code, constants, routes, formats) and the PE pipeline (``program.stages``:
-        1 or 2 for the compact PEs, :data:`hdl.simd_isa.PIPELINED_STAGES` for the fully registered
+        1 or 2 for the compact PEs, :data:`robocordic.hdl.simd_isa.PIPELINED_STAGES` for the fully registered
         PE).
 
     Members
@@ -554,7 +554,7 @@ class _PipelinedArray(_ArrayBuilder):
         sources (the fetch register would otherwise drive the read logic of all P PEs).  A copy is
         stored XOR a per-PE constant so that synthesis cannot merge the copies; the XOR back folds
         into the read logic.  Bits where two PEs' constants agree are still merged; keeping every bit
-        apart (:func:`hdl.ecp5.register_copies`, or plain copies with "keep") routed worse."""
+        apart (:func:`robocordic.hdl.ecp5.register_copies`, or plain copies with "keep") routed worse."""
         m, rf, j, W = self.m, self.rf, pe.j, self.W
         pe.a_local = Signal(signed(W), name=f"pe{j}_a_local", reset_less=True)
         pe.b = Signal(signed(W), name=f"pe{j}_b", reset_less=True)
@@ -688,7 +688,7 @@ class _PipelinedArray(_ArrayBuilder):
 
 
 class _RegisterFiles:
-    """The register files of all PEs, laid out as :class:`hdl.simd_regfile.RegisterBanks` says.
+    """The register files of all PEs, laid out as :class:`robocordic.hdl.simd_regfile.RegisterBanks` says.
 
     Constants are wires; the input and output registers flip-flops (the direct part); the working
     registers LUT RAM: one bank per writing slot, one copy of each bank per read port, each copy

@@ -1,13 +1,13 @@
 """Inverse dynamics unit: a CORDIC PE computing cos/sin of the joint angles, feeding the SIMD array.
 
 ``q, qd, qdd`` in (one stream sample: ``P`` lanes x ``slots`` x 3 words in the array's format),
-``tau`` out (the :class:`hdl.simd.SimdArray` output stream).  The front end:
+``tau`` out (the :class:`robocordic.hdl.simd.SimdArray` output stream).  The front end:
 
 1. latches the sample; for each element (joint) ``e`` forms the DH angle
    ``theta_e = theta0_e + q_e`` (revolute; the constant ``theta0_e`` for prismatic joints), folded once
    into ``[-pi, pi]`` by adding or subtracting ``2 pi`` (valid for ``|theta0 + q| < 3 pi``), and the
    offset ``d_e = d0_e + q_e`` (prismatic; ``d0_e`` for revolute);
-2. sends ``(x, y, z) = (1, 0, theta_e)`` into one pipelined :class:`hdl.cordic.CordicPE` (circular
+2. sends ``(x, y, z) = (1, 0, theta_e)`` into one pipelined :class:`robocordic.hdl.cordic.CordicPE` (circular
    rotation, gain compensated), one joint per cycle, and collects ``(cos theta_e, sin theta_e)``;
 3. offers ``cos, sin, d, qd, qdd`` of every joint to the array as one input sample.
 
@@ -18,7 +18,7 @@ inputs (:func:`state_codes`; with one format for every register all of these are
 While the array computes sample ``k`` the front end prepares sample ``k + 1``, so a torque set still
 costs :attr:`SimdProgram.cycles` array cycles in steady state; the first one waits
 ``n + CORDIC latency + 2 + THETA_STAGES`` cycles more.  A CORDIC ``invalid`` flag is ORed into the
-``overflow`` bit of that sample's output.  :func:`sim.bitexact.simd_dynamics.front_end_model` is the bit-exact
+``overflow`` bit of that sample's output.  :func:`robocordic.sim.bitexact.simd_dynamics.front_end_model` is the bit-exact
 model of steps 1-3.
 """
 
@@ -110,7 +110,7 @@ def state_codes(program, robot, q, qd, qdd):
 
 
 class SimdDynamics(wiring.Component):
-    """CORDIC front end + :class:`~hdl.simd.SimdArray` running a torque program: joint states in,
+    """CORDIC front end + :class:`~robocordic.hdl.simd.SimdArray` running a torque program: joint states in,
     joint torques out.
 
     Parameters
@@ -128,7 +128,7 @@ class SimdDynamics(wiring.Component):
     -------
     i : In(stream.Signature(ArrayLayout(ArrayLayout(signed(W), 3 * slots), P)))
         One joint state per sample: ``i.payload[lane][3 * slot + k]`` is ``q`` (``k = 0``), ``qd``
-        (1) or ``qdd`` (2) of the joint at ``(lane, slot)`` (:class:`hdl.simd_isa.Layout`).  ``q``
+        (1) or ``qdd`` (2) of the joint at ``(lane, slot)`` (:class:`robocordic.hdl.simd_isa.Layout`).  ``q``
         in rad in the angle format ``Q(W - F).F`` of the cos/sin inputs (revolute) or in m in the
         format of ``d`` (prismatic); ``qd`` in rad/s (m/s), ``qdd`` in rad/s^2 (m/s^2), each in the
         format of its array input (:func:`state_codes` encodes; with uniform formats all are

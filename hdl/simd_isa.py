@@ -33,7 +33,7 @@ does).  Disabled lanes write operand ``c`` / ``add_y`` instead (a
 lane without a partner keeps its value, with no extra cycle.  The ADD slot computes exactly what the
 MAC computes for ``x * 1.0 + y`` (``1.0`` is the code ``2**F``: the product has no fraction bits to
 round), so the generator may put such an operation in either slot with the same integer result.  A
-route is an index into the route table (:func:`hdl.shuffle.route` settings); route 0 is the identity.
+route is an index into the route table (:func:`robocordic.hdl.shuffle.route` settings); route 0 is the identity.
 
 Timing.  Both slots read their operands in the instruction's cycle; the ADD slot writes at the end of
 cycle ``pc + add_stages - 1``, the MAC slot at the end of cycle ``pc + stages - 1`` (the PE pipelines
@@ -65,7 +65,7 @@ ACC_GUARD_BITS = 4
 #: (cycles from the operand read to the cycle after the write, i.e. when a dependent instruction may
 #: read the result).  1 and 2 are the compact PEs (one instruction cycle reads, multiplies, accumulates
 #: and writes; 2: a register after the multiplier).  :data:`PIPELINED_STAGES` is the fully registered
-#: PE of :class:`hdl.simd.SimdArray` for a high clock rate: an instruction register before the operand
+#: PE of :class:`robocordic.hdl.simd.SimdArray` for a high clock rate: an instruction register before the operand
 #: read (``fetch_stages = 1``), then one register after each of these cycles: for the MAC slot
 #: operand read | network (into the DSP input registers) | DSP product | partial-product sums |
 #: product sum | accumulate | round and write (``stages = 7``), for the ADD slot operand read |
@@ -88,7 +88,7 @@ class Layout:
     A recurrence of ``n`` elements on ``P`` lanes uses ``slots = ceil(n / P)`` slots per lane and
     ``used_lanes = ceil(n / slots)`` lanes; element ``e`` lives in lane ``e // slots``, slot
     ``e % slots``.  The program generator lays its registers out this way, and the dynamics front
-    end (:mod:`hdl.simd_dynamics`) places every joint's inputs by it.
+    end (:mod:`robocordic.hdl.simd_dynamics`) places every joint's inputs by it.
     """
     n: int
     lanes: int
@@ -173,7 +173,7 @@ class SimdProgram:
     outputs : tuple of int
         Register addresses presented on the output stream, per lane.
     routes : tuple
-        Route table: ``routes[r]`` = :func:`hdl.shuffle.route` settings (``routes[0]`` identity).
+        Route table: ``routes[r]`` = :func:`robocordic.hdl.shuffle.route` settings (``routes[0]`` identity).
     code : tuple of Instruction
     name : str
     meta : dict

@@ -14,9 +14,9 @@ one asynchronous read port) replaces it when
 Which bank holds the value an instruction reads is known at elaboration time: the program is fixed,
 its timing inside a sample is fixed (the array stalls only before a sample's last instruction), and
 every working register an instruction reads was written earlier by the same sample's program -- so
-the *producer* of each read (the write that landed last before it, :mod:`hdl.simd_isa` timing) is
+the *producer* of each read (the write that landed last before it, :mod:`robocordic.hdl.simd_isa` timing) is
 either a MAC or an ADD write, the same in every sample.  No live-value table is needed.  A read that
-no write of the program precedes gives 0, as in :func:`sim.bitexact.simd.run` (which starts every
+no write of the program precedes gives 0, as in :func:`robocordic.sim.bitexact.simd.run` (which starts every
 sample from zeroed working registers).
 
 Constants (a per-PE ROM), input registers (rewritten by the input stream while a program runs: a third
@@ -26,7 +26,7 @@ wires, the other two are flip-flops.  Together they are the *direct* part of the
 
 :class:`RegisterBanks` is the analysis: per instruction and read port, where the operand comes from
 (:data:`SRC_DIRECT`, :data:`SRC_MAC`, :data:`SRC_ADD` or :data:`SRC_ZERO`) and its address in that
-source; per bank copy, the registers it holds.  :class:`hdl.simd.SimdArray` builds from it.
+source; per bank copy, the registers it holds.  :class:`robocordic.hdl.simd.SimdArray` builds from it.
 """
 
 from .simd_isa import SimdProgram

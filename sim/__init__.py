@@ -1,2 +1,2 @@
-"""Models: float golden models (:mod:`sim.golden`), bit-exact integer models (:mod:`sim.bitexact`),
+"""Models: float golden models (:mod:`robocordic.sim.golden`), bit-exact integer models (:mod:`robocordic.sim.bitexact`),
 and testbench helpers."""

@@ -1,7 +1,7 @@
 """Cross-simulation: the emitted Verilog under Verilator against the Amaranth simulator, cycle for cycle.
 
-:func:`cross_check` runs both simulators on the same stimulus (:func:`sim.testbench.run_stream` and
-:func:`sim.verilator.run_verilator`, the same seeded coins and payloads) with per-cycle recording and
+:func:`cross_check` runs both simulators on the same stimulus (:func:`robocordic.sim.testbench.run_stream` and
+:func:`robocordic.sim.verilator.run_verilator`, the same seeded coins and payloads) with per-cycle recording and
 compares every cycle's ``valid``/``ready``/payload on both streams; :class:`CrossCheck` holds both
 runs and the differences.
 """
@@ -55,7 +55,7 @@ def _static_setup(component, static):
 def cross_check(component, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
                 in_valid_prob=1.0, out_ready_prob=1.0, seed=0, max_cycles=None, static=None,
                 name=None, build_root=None, verilog=None):
-    """Simulate ``component`` with Amaranth (:func:`sim.testbench.run_stream`) and with Verilator on
+    """Simulate ``component`` with Amaranth (:func:`robocordic.sim.testbench.run_stream`) and with Verilator on
     the same stimulus, recording every cycle, and compare.
 
     Every cycle's input valid/payload/ready and output valid/ready/payload (raw bits, also when not

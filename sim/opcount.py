@@ -1,9 +1,9 @@
 """Operation counts of the inverse-dynamics algorithms by instrumented execution.
 
-Nothing here is a formula for *our* counts: the models of :mod:`sim.golden.dynamics` and
-:mod:`sim.golden.rne_link` are run on :class:`Sym` scalars, which carry the float value and count every
+Nothing here is a formula for *our* counts: the models of :mod:`robocordic.sim.golden.dynamics` and
+:mod:`robocordic.sim.golden.rne_link` are run on :class:`Sym` scalars, which carry the float value and count every
 multiplication and addition actually performed, attributed to the (phase, processor) the model declares
-with :func:`sim.golden.vec3.at`.  The paper's formulas appear only as the published figures we compare
+with :func:`robocordic.sim.golden.vec3.at`.  The paper's formulas appear only as the published figures we compare
 against (:func:`paper_figures`).
 
 Counting rules (what a generator of hardware/firmware for a *given* robot would do):
@@ -130,7 +130,7 @@ class Counter:
 
     @staticmethod
     def variable(x):
-        """Robot data as a run-time variable (generic counting, see :func:`sim.golden.vec3.data`)."""
+        """Robot data as a run-time variable (generic counting, see :func:`robocordic.sim.golden.vec3.data`)."""
         return Sym(x.value if isinstance(x, Sym) else x)
 
     def __enter__(self):

@@ -3,8 +3,8 @@
 A *row* is one input payload: a dict of field values (nested dicts for nested layouts) or nested
 lists for array layouts, all Python ints.  :func:`payload_rows` turns columns (one array per field,
 as the bit-exact models take them) into rows; :func:`run_rows` runs the component on them through
-:func:`sim.testbench.simulate_stream` (Amaranth or Verilator, the same stimulus either way) and
-returns its :class:`sim.stream_run.StreamRun`, whose :meth:`~sim.stream_run.StreamRun.column` gives
+:func:`robocordic.sim.testbench.simulate_stream` (Amaranth or Verilator, the same stimulus either way) and
+returns its :class:`robocordic.sim.stream_run.StreamRun`, whose :meth:`~robocordic.sim.stream_run.StreamRun.column` gives
 the outputs back as columns.
 """
 
@@ -40,7 +40,7 @@ def payload_rows(columns):
 
 
 def run_rows(dut, rows, *, simulator="amaranth", vcd=None, gtkw=None, traces=None, **stream_kwargs):
-    """Simulate ``dut`` on payload ``rows``; returns the :class:`sim.stream_run.StreamRun`.
+    """Simulate ``dut`` on payload ``rows``; returns the :class:`robocordic.sim.stream_run.StreamRun`.
 
     Parameters
     ----------
@@ -54,9 +54,9 @@ def run_rows(dut, rows, *, simulator="amaranth", vcd=None, gtkw=None, traces=Non
         Waveform and GTKWave save file (Amaranth only).
     traces : callable or trace specification, optional
         What the waveform shows; a callable is called with ``dut`` (only when a VCD is written),
-        e.g. :func:`sim.waveforms.stream_traces`.  Default: both streams.
+        e.g. :func:`robocordic.sim.waveforms.stream_traces`.  Default: both streams.
     **stream_kwargs
-        Stimulus parameters of :func:`sim.testbench.simulate_stream` (``seed``, ``in_valid_prob``,
+        Stimulus parameters of :func:`robocordic.sim.testbench.simulate_stream` (``seed``, ``in_valid_prob``,
         ``out_ready_prob``, ``max_cycles``, ...).
     """
     if callable(traces):

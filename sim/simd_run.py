@@ -1,9 +1,9 @@
-"""Run the RTL of the SIMD array (:class:`hdl.simd.SimdArray`) and of the dynamics unit
-(:class:`hdl.simd_dynamics.SimdDynamics`) on integer codes, in the Amaranth simulator or Verilator.
+"""Run the RTL of the SIMD array (:class:`robocordic.hdl.simd.SimdArray`) and of the dynamics unit
+(:class:`robocordic.hdl.simd_dynamics.SimdDynamics`) on integer codes, in the Amaranth simulator or Verilator.
 
-Both go through :func:`sim.rows.run_rows` and return ``(outputs, overflow, StreamRun)``
+Both go through :func:`robocordic.sim.rows.run_rows` and return ``(outputs, overflow, StreamRun)``
 with ``outputs`` ``(N, lanes, n_outputs)`` int64 and ``overflow`` ``(N,)`` bool, directly comparable
-with the bit-exact model :func:`sim.bitexact.simd.run`.
+with the bit-exact model :func:`robocordic.sim.bitexact.simd.run`.
 """
 
 import numpy as np
@@ -26,7 +26,7 @@ def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob
     """Run the RTL of ``program`` on integer ``inputs`` (N, lanes, n_inputs) in the Amaranth simulator
     (``simulator="verilator"``: Verilator on the emitted Verilog, no waveform).
 
-    ``traces`` may be a function of the :class:`hdl.simd.SimdArray` returning the waveform traces.
+    ``traces`` may be a function of the :class:`robocordic.hdl.simd.SimdArray` returning the waveform traces.
     Returns ``(outputs (N, lanes, n_outputs) int64, overflow (N,) bool, StreamRun)``; the run's
     ``out_cycles`` give the cycles per sample.
     """
@@ -42,10 +42,10 @@ def simulate(program, inputs, *, vcd=None, gtkw=None, traces=None, in_valid_prob
 
 
 def simulate_dynamics(program, robot, codes, cordic_config=None, **kw):
-    """RTL of :class:`hdl.simd_dynamics.SimdDynamics` on state codes (N, lanes, 3 * slots) ->
+    """RTL of :class:`robocordic.hdl.simd_dynamics.SimdDynamics` on state codes (N, lanes, 3 * slots) ->
     ``(outputs, overflow, StreamRun)``.
 
-    ``kw``: :func:`sim.testbench.simulate_stream`'s (``simulator="verilator"``: no waveform);
+    ``kw``: :func:`robocordic.sim.testbench.simulate_stream`'s (``simulator="verilator"``: no waveform);
     ``traces`` may be a function of the component."""
     dut = SimdDynamics(program, robot, cordic_config)
     codes = np.asarray(codes)

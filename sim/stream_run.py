@@ -3,7 +3,7 @@
 :func:`stream_coins` is the stimulus (seeded per-cycle input-valid and output-ready coins),
 :func:`flatten_payload` / :func:`payload_to_python` convert payloads to and from raw bits, and
 :class:`StreamRun` / :class:`CycleRecord` are the result.  The Amaranth testbench
-(:func:`sim.testbench.run_stream`) and the Verilator harness (:func:`sim.verilator.run_verilator`)
+(:func:`robocordic.sim.testbench.run_stream`) and the Verilator harness (:func:`robocordic.sim.verilator.run_verilator`)
 both build on these, so the two simulators see the same cycles and report the same way.
 """
 
@@ -37,7 +37,7 @@ class CycleRecord:
 
 @dataclass
 class StreamRun:
-    """The result of :func:`sim.testbench.run_stream`.
+    """The result of :func:`robocordic.sim.testbench.run_stream`.
 
     Attributes
     ----------
@@ -106,10 +106,10 @@ def flatten_payload(shape, value):
 
 def stream_coins(n_in, n_out, in_valid_prob=1.0, out_ready_prob=1.0, seed=0, max_cycles=None,
                  latency=0, period=1):
-    """The per-cycle input-valid and output-ready coins of :func:`sim.testbench.run_stream`.
+    """The per-cycle input-valid and output-ready coins of :func:`robocordic.sim.testbench.run_stream`.
 
     The stimulus is a pure function of these arguments, so another simulator (Verilator, see
-    :mod:`sim.verilator`) driven with the same coins sees exactly the same cycles.  Returns
+    :mod:`robocordic.sim.verilator`) driven with the same coins sees exactly the same cycles.  Returns
     ``(valid_coin, ready_coin, max_cycles)``: two boolean arrays of ``max_cycles`` entries.  The
     default ``max_cycles`` is ``10,000 + 8 s (n_in period + n_out + latency + 64)`` with the slack
     ``s = 1 / min(in_valid_prob, out_ready_prob)``: generous for a design that accepts a sample
@@ -134,8 +134,8 @@ def stream_coins(n_in, n_out, in_valid_prob=1.0, out_ready_prob=1.0, seed=0, max
 
 def design_timing(dut, latency=None, period=None):
     """``(latency, period)`` in clock cycles for the cycle budget of :func:`stream_coins`: the given
-    values, else the design's own ``latency`` / ``period`` attributes (:class:`hdl.cordic.CordicPE`,
-    :class:`hdl.pipeline.IKPipeline`), else 0 and 1."""
+    values, else the design's own ``latency`` / ``period`` attributes (:class:`robocordic.hdl.cordic.CordicPE`,
+    :class:`robocordic.hdl.pipeline.IKPipeline`), else 0 and 1."""
     if latency is None:
         latency = getattr(dut, "latency", 0)
     if period is None:

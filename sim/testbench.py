@@ -2,7 +2,7 @@
 
 The Python simulator's per-cycle overhead dominates small designs, so one simulation should carry many
 samples.  :func:`run_stream` pushes a list of payloads into a component's input stream and collects its
-output stream under a (seeded, reproducible) random valid/ready pattern (:func:`sim.stream_run.stream_coins`),
+output stream under a (seeded, reproducible) random valid/ready pattern (:func:`robocordic.sim.stream_run.stream_coins`),
 optionally writing a VCD and a GTKWave save file, and records the per-cycle activity so that other
 simulators (Verilator) can be driven with exactly the same stimulus and compared cycle for cycle.
 :func:`simulate_stream` runs the same stimulus on the chosen simulator (Amaranth or Verilator).
@@ -160,7 +160,7 @@ def simulate_stream(dut, inputs, *, simulator="amaranth", vcd=None, gtkw=None, t
     Parameters
     ----------
     simulator : {"amaranth", "verilator"}
-        ``"verilator"`` (:func:`sim.verilator.run_verilator`) writes no waveform: ``vcd``,
+        ``"verilator"`` (:func:`robocordic.sim.verilator.run_verilator`) writes no waveform: ``vcd``,
         ``gtkw``, ``traces`` and ``setup`` are refused with it.  A missing Verilator or C++
         compiler raises ``RuntimeError`` naming what to install.
     **kwargs

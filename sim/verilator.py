@@ -2,10 +2,10 @@
 
 The emitted Verilog is what users take into their FPGA flows, so it must behave exactly like the
 Amaranth design we simulated.  :func:`run_verilator` drives a component's Verilog (:func:`emit_top_verilog`,
-the text :func:`gen.emit.emit_verilog` writes) with the same stimulus :func:`sim.testbench.run_stream` uses - the same
+the text :func:`robocordic.gen.emit.emit_verilog` writes) with the same stimulus :func:`robocordic.sim.testbench.run_stream` uses - the same
 seeded per-cycle input-valid and output-ready coins, the same payload sequence - through a generated C++
-harness, and returns a :class:`sim.stream_run.StreamRun`, so callers can swap simulators.
-:func:`sim.cross_check.cross_check` runs both simulators with per-cycle recording and compares every
+harness, and returns a :class:`robocordic.sim.stream_run.StreamRun`, so callers can swap simulators.
+:func:`robocordic.sim.cross_check.cross_check` runs both simulators with per-cycle recording and compares every
 cycle's ``valid``/``ready``/payload on both streams.
 
 Verilator is also much faster than the Python simulator on big designs (~65x on 25 PEs x 24 stages), so
@@ -310,7 +310,7 @@ class VerilatorModel:
 
 
 def emit_top_verilog(component):
-    """The Verilog of ``component`` as module ``top``: the text :func:`gen.emit.emit_verilog` emits
+    """The Verilog of ``component`` as module ``top``: the text :func:`robocordic.gen.emit.emit_verilog` emits
     (the same ports, no source attributes)."""
     return verilog_backend.convert(component, name="top", ports=ports_of(component), emit_src=False)
 
@@ -412,9 +412,9 @@ def _static_values(component, static_ports, static):
 def run_verilator(component, inputs, *, in_stream="i", out_stream="o", n_outputs=None,
                   in_valid_prob=1.0, out_ready_prob=1.0, seed=0, max_cycles=None, record=False,
                   static=None, name=None, build_root=None, model=None, latency=None, period=None):
-    """Simulate the Verilog of ``component`` with Verilator, stimulus as :func:`sim.testbench.run_stream`.
+    """Simulate the Verilog of ``component`` with Verilator, stimulus as :func:`robocordic.sim.testbench.run_stream`.
 
-    Parameters are those of :func:`sim.testbench.run_stream` (same meaning, same coins for the same
+    Parameters are those of :func:`robocordic.sim.testbench.run_stream` (same meaning, same coins for the same
     ``seed``), plus:
 
     static : dict, optional

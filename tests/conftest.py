@@ -1,6 +1,6 @@
 """Helpers shared by several test modules.
 
-* ``cli`` - run the ``robocordic`` command in-process (:func:`gen.cli.main`): ``cli.ok(argv)``
+* ``cli`` - run the ``robocordic`` command in-process (:func:`robocordic.gen.cli.main`): ``cli.ok(argv)``
   expects success and returns stdout, ``cli.error(argv)`` expects a user error (exit status 2, one
   ``robocordic: error:`` line, no traceback) and returns stderr.
 * ``in_tmp`` - run the test in its own temporary directory (``build/`` is created there).

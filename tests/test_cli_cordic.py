@@ -1,4 +1,4 @@
-"""CLI round trips of ``verilog/sim/eval/bench cordic`` and ``demo`` through :func:`gen.cli.main`.
+"""CLI round trips of ``verilog/sim/eval/bench cordic`` and ``demo`` through :func:`robocordic.gen.cli.main`.
 
 Each test runs in its own temporary directory (``build/`` is created there).  ``eval`` results are
 checked against the library functions called directly (golden model, bit-exact model), not against

@@ -1,2 +1,2 @@
-"""One module per area, each with ``register(registry)`` (see :mod:`gen.cli`); :mod:`.common` holds what
+"""One module per area, each with ``register(registry)`` (see :mod:`robocordic.gen.cli`); :mod:`.common` holds what
 they share."""

@@ -1,8 +1,8 @@
 """What the command modules share: the verbs, :class:`CommandRegistry`, :class:`CliError` and the
 ``--backend`` checks of the ``eval`` commands.
 
-:mod:`gen.cli` builds the parser from the command modules; each of them (one per area) imports this
-module, never :mod:`gen.cli`.
+:mod:`robocordic.gen.cli` builds the parser from the command modules; each of them (one per area) imports this
+module, never :mod:`robocordic.gen.cli`.
 """
 
 from robocordic.sim.verilator import require_verilator
@@ -27,7 +27,7 @@ class CliError(Exception):
 
 
 #: The ``--backend`` values of the ``eval`` commands that simulate the RTL, and their simulator
-#: (:func:`sim.testbench.simulate_stream`).
+#: (:func:`robocordic.sim.testbench.simulate_stream`).
 RTL_BACKENDS = {"rtl": "amaranth", "verilator": "verilator"}
 
 

@@ -6,9 +6,9 @@
 * ``robocordic bench cordic [--samples 100000] [--json build/bench/cordic.json]``
 * ``robocordic demo``
 
-The PE, its bit-exact model, golden model and error bound live in :mod:`hdl.cordic`,
-:mod:`hdl.cordic_config`, :mod:`sim.bitexact.cordic`, :mod:`sim.golden.cordic`; what the commands
-compute with them is :mod:`gen.cordic_eval`.
+The PE, its bit-exact model, golden model and error bound live in :mod:`robocordic.hdl.cordic`,
+:mod:`robocordic.hdl.cordic_config`, :mod:`robocordic.sim.bitexact.cordic`, :mod:`robocordic.sim.golden.cordic`; what the commands
+compute with them is :mod:`robocordic.gen.cordic_eval`.
 """
 
 import dataclasses

@@ -1,10 +1,10 @@
-"""Command-line registrations for the dynamics area: ``eval dynamics`` and ``opcount`` (see :mod:`gen.cli`).
+"""Command-line registrations for the dynamics area: ``eval dynamics`` and ``opcount`` (see :mod:`robocordic.gen.cli`).
 
 * ``robocordic eval dynamics --robot R --backend golden|model|rtl|verilator --in S --out T``: joint
-  torques by the golden Newton-Euler model (:func:`sim.golden.dynamics.ne_base`) or the SIMD hardware
-  (:func:`gen.commands.simd.solve_dynamics`).
+  torques by the golden Newton-Euler model (:func:`robocordic.sim.golden.dynamics.ne_base`) or the SIMD hardware
+  (:func:`robocordic.gen.commands.simd.solve_dynamics`).
 * ``robocordic opcount [--robot R] [--n-max N] [--json F] [--plot F]``: operation counts of the
-  inverse-dynamics algorithms (:mod:`sim.opcount`) beside the paper's.
+  inverse-dynamics algorithms (:mod:`robocordic.sim.opcount`) beside the paper's.
 """
 
 import json

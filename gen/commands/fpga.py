@@ -1,4 +1,4 @@
-"""``robocordic synth DESIGN``: synthesis and place-and-route reports (see :mod:`gen.synth`).
+"""``robocordic synth DESIGN``: synthesis and place-and-route reports (see :mod:`robocordic.gen.synth`).
 
 Designs are listed once in :data:`DESIGNS`, a table ``name -> DesignBuilder(add_options, build)``: a new
 design needs one entry, and every design gets the same ``--target/--freq/--no-place/--json/--seed``

@@ -5,9 +5,9 @@
 * ``robocordic sim ik --arch ... [--poses N] --vcd build/ik.vcd`` (+ ``build/ik.gtkw``)
 * ``robocordic bench ik [--poses 10000] [--widths 16-32] [--json build/bench/ik.json]``
 
-The pipeline is generated from the task graph (:mod:`gen.puma_ik`), its ILP schedule
-(:mod:`gen.schedule`) and per-node formats (:mod:`gen.ik_plan`); what the commands compute with it
-is :mod:`gen.ik_eval`.  See ``docs/ik-pipeline.md``.
+The pipeline is generated from the task graph (:mod:`robocordic.gen.puma_ik`), its ILP schedule
+(:mod:`robocordic.gen.schedule`) and per-node formats (:mod:`robocordic.gen.ik_plan`); what the commands compute with it
+is :mod:`robocordic.gen.ik_eval`.  See ``docs/ik-pipeline.md``.
 """
 
 import json
@@ -59,12 +59,12 @@ def add_pipeline_options(parser):
 
 
 def build_pipeline(args):
-    """The :class:`hdl.pipeline.IKPipeline` described by parsed :func:`add_pipeline_options`."""
+    """The :class:`robocordic.hdl.pipeline.IKPipeline` described by parsed :func:`add_pipeline_options`."""
     return IKPipeline(plan_from_args(args))
 
 
 def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
-    """The :class:`hdl.pipeline.PipelinePlan` described by parsed options (``arch``, ``width``,
+    """The :class:`robocordic.hdl.pipeline_plan.PipelinePlan` described by parsed options (``arch``, ``width``,
     ``threads``, ``share``: instead of the options' values)."""
     arch = arch or getattr(args, "arch", None) or "unrolled"
     if hasattr(args, "cordic_width"):
@@ -100,7 +100,7 @@ def solve_ik(args, poses, configs, *, every_pose=None):
     The pipeline is the one ``args`` describe (:func:`plan_from_args`: ``arch``, ``width``, ``robot``
     and the PE options); ``args.backend`` is ``model``, ``rtl`` or ``verilator``, ``args.vcd`` (with
     ``rtl``) a waveform of the whole run.  ``poses``, ``configs``, ``every_pose`` and the returned
-    ``(angles, unreachable, singular)`` are those of :func:`gen.ik_eval.pipeline_solutions`.
+    ``(angles, unreachable, singular)`` are those of :func:`robocordic.gen.ik_eval.pipeline_solutions`.
     """
     plan = plan_from_args(args, width=getattr(args, "width", None))
     backend = getattr(args, "backend", "model")

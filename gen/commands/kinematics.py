@@ -2,7 +2,7 @@
 
 * ``robocordic schedule ik [--robot R] [--unit stage|cycle] [--sqrt centred|direct] [--json F] [--dot F]
   [--svg F]``: the PUMA IK task graph balanced by the buffer-assignment ILP, beside the paper's figures
-  (:mod:`gen.ik_schedule`).
+  (:mod:`robocordic.gen.ik_schedule`).
 * ``robocordic eval ik --robot R --backend golden|graph|model|rtl|verilator --config A,E,W,F|all --in P --out Q``
 * ``robocordic eval fk --robot R --in Q --out P``
 

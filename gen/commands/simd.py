@@ -1,4 +1,4 @@
-"""Command line of the SIMD array (see :mod:`gen.cli`).
+"""Command line of the SIMD array (see :mod:`robocordic.gen.cli`).
 
 * ``robocordic eval recurrence --op matsum|vecsum|matprod --direction forward|backward --in X --out Y
   --backend golden|model|rtl|verilator [--pes P] [--width W]``
@@ -7,7 +7,7 @@
 * ``robocordic bench dynamics --robot R [--json F]``
 * :func:`solve_dynamics` — the ``model``/``rtl``/``verilator`` backends of ``eval dynamics`` (dynamics area).
 
-What they compute is :mod:`gen.dynamics_eval`.
+What they compute is :mod:`robocordic.gen.dynamics_eval`.
 """
 
 import json
@@ -87,8 +87,8 @@ def add_array_options(parser):
 
 
 def build_array(args):
-    """The component described by parsed :func:`add_array_options`: :class:`hdl.simd_dynamics.SimdDynamics`
-    (``--trig cordic``, CORDIC sin/cos in front of the array) or :class:`hdl.simd.SimdArray` (``--trig host``)."""
+    """The component described by parsed :func:`add_array_options`: :class:`robocordic.hdl.simd_dynamics.SimdDynamics`
+    (``--trig cordic``, CORDIC sin/cos in front of the array) or :class:`robocordic.hdl.simd.SimdArray` (``--trig host``)."""
     robot = load_robot(args.robot)
     program = dynamics_for(robot, _pes(args), _width(args), stages=args.stages, formats=_formats(args))
     if args.trig == "cordic":

@@ -1,7 +1,7 @@
 """Bit-exact vectorised numpy model of the CORDIC PE, its error bound, its domain, its accuracy.
 
-The model walks the same :class:`hdl.cordic_schedule.CordicSchedule` as the RTL
-(:mod:`hdl.cordic`), op by op, with the same integer widths, wraps and roundings, so for every
+The model walks the same :class:`robocordic.hdl.cordic_schedule.CordicSchedule` as the RTL
+(:mod:`robocordic.hdl.cordic`), op by op, with the same integer widths, wraps and roundings, so for every
 input the two agree bit for bit -- including outputs flagged ``invalid``.  Both architectures
 execute the same op sequence; only the z register widths differ (trimmed in fixed-rotation unrolled
 PEs), and the schedule records those.
@@ -237,7 +237,7 @@ class _State:
 # Error bound
 
 def error_bounds(config, function=None, mode=None):
-    """Bound components and per-output bounds (output LSB); see :mod:`hdl.cordic_bound`."""
+    """Bound components and per-output bounds (output LSB); see :mod:`robocordic.hdl.cordic_bound`."""
     function, mode = config.resolve(function, mode)
     return cordic_bound.bound_components(config.schedule, function, mode)
 
@@ -245,7 +245,7 @@ def error_bounds(config, function=None, mode=None):
 def error_bound(config, function=None, mode=None):
     """Worst-case error in output LSB of any output, for inputs in :func:`in_domain`.
 
-    The analysis (full derivation in :mod:`hdl.cordic_bound`) adds (1) the residual angle after
+    The analysis (full derivation in :mod:`robocordic.hdl.cordic_bound`) adds (1) the residual angle after
     the last micro-rotation, (2) the worst-case sum of the angle-constant quantisation errors,
     (3) the rounding errors of every shifted term propagated through the later iterations and the
     compensation, (4) the error of the realised 1/K and (5) the final rounding to the port format.

@@ -1,8 +1,8 @@
 """Bit-exact model of the IK pipeline: the PE bit-exact models composed over the same plan.
 
-:func:`pipeline_model` evaluates a :class:`hdl.pipeline_plan.PipelinePlan` on integer input codes
-with :func:`sim.bitexact.cordic.cordic_model` for every CCM, the same edge conversions
-(:func:`hdl.pipeline_plan.convert_code`), switch operations (:func:`hdl.pipeline_plan.apply_switch`)
+:func:`pipeline_model` evaluates a :class:`robocordic.hdl.pipeline_plan.PipelinePlan` on integer input codes
+with :func:`robocordic.sim.bitexact.cordic.cordic_model` for every CCM, the same edge conversions
+(:func:`robocordic.hdl.pipeline_plan.convert_code`), switch operations (:func:`robocordic.hdl.pipeline_plan.apply_switch`)
 and flag rules as the hardware, so the RTL
 output of every valid pose equals it bit for bit (``tests/test_pipeline.py``).  Timing is not
 modelled (the model is per pose); the hardware's latency and throughput are the schedule's.
@@ -74,7 +74,7 @@ def pipeline_model(plan, inputs, *, pe_model=None):
         As returned by :func:`encode_poses`.
     pe_model : callable, optional
         ``pe_model(config, x, y, z) -> (x, y, z, invalid)``; default
-        :func:`sim.bitexact.cordic.cordic_model`.
+        :func:`robocordic.sim.bitexact.cordic.cordic_model`.
 
     Returns
     -------

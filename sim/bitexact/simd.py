@@ -1,12 +1,12 @@
-"""Bit-exact numpy model of the SIMD array (:mod:`hdl.simd`), vectorised over many samples.
+"""Bit-exact numpy model of the SIMD array (:mod:`robocordic.hdl.simd`), vectorised over many samples.
 
-It executes a :class:`hdl.simd_isa.SimdProgram` with exactly the integer semantics of the RTL (see
-the instruction description in :mod:`hdl.simd_isa`): products of ``W``-bit codes, a ``2W + 4``-bit
+It executes a :class:`robocordic.hdl.simd_isa.SimdProgram` with exactly the integer semantics of the RTL (see
+the instruction description in :mod:`robocordic.hdl.simd_isa`): products of ``W``-bit codes, a ``2W + 4``-bit
 accumulator (with the alignment shifts of per-quantity formats), round-half-up write-back, the
 exact ``W``-bit additions of the ADD slot, merge of operand ``c`` / ``add_y`` in disabled lanes,
 overflow of enabled lanes only, and the write timing of both slots.  :func:`run_float` executes the
 same program in float64 (no rounding, no wrap) to measure the value range of every register, which
-is how :mod:`gen.program` chooses formats.
+is how :mod:`robocordic.gen.program` chooses formats.
 """
 
 import numpy as np

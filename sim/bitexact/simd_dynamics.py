@@ -1,8 +1,8 @@
-"""Bit-exact numpy model of the CORDIC front end of the dynamics unit (:mod:`hdl.simd_dynamics`).
+"""Bit-exact numpy model of the CORDIC front end of the dynamics unit (:mod:`robocordic.hdl.simd_dynamics`).
 
 :func:`front_end_model` turns the unit's joint-state codes into the SIMD array's input codes exactly
 as the RTL does (angle ``theta0 + q`` folded once into ``[-pi, pi]``, the CORDIC PE's cos/sin,
-``d0 + q`` for prismatic joints); :func:`sim.bitexact.simd.run` then gives the torque codes.
+``d0 + q`` for prismatic joints); :func:`robocordic.sim.bitexact.simd.run` then gives the torque codes.
 """
 
 import numpy as np

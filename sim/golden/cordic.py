@@ -15,7 +15,7 @@ hyperbolic  vectoring  (sqrt(x^2 - y^2),    0,                  z + atanh(y / x)
 
 Where a result is undefined (``x = 0`` in linear vectoring, ``|y| >= |x|`` in hyperbolic vectoring)
 the result is NaN.  Domains in which the hardware promises its error bound are in
-:func:`sim.bitexact.cordic.in_domain`.
+:func:`robocordic.sim.bitexact.cordic.in_domain`.
 """
 
 import numpy as np

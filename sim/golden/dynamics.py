@@ -1,7 +1,7 @@
 """Inverse dynamics: Newton-Euler in base coordinates as homogeneous linear recurrences (Lee & Chang §3).
 
 Steps 1-11 of the paper (eqs. 15-31) for any serial chain of revolute and prismatic joints.  Every
-recursion is a :class:`sim.golden.recurrence.Recurrence` solved by the chosen solver (``serial``,
+recursion is a :class:`robocordic.sim.golden.recurrence.Recurrence` solved by the chosen solver (``serial``,
 ``doubling`` or ``pfp``); everything else is per-joint work a processor does independently.
 
 The six recurrences (in this order; :data:`RECURRENCES` is the one definition the scheduler uses):
@@ -280,7 +280,7 @@ def ne_base(robot, q, qd, qdd, f_ext=None, n_ext=None, algorithm="serial", proce
     processors : int, optional
         ``doubling``: default n; ``pfp``: required, 1 <= p <= n.
     blocks : {"paper", "balanced"}
-        PFP block sizes (see :func:`sim.golden.recurrence.pfp_trace`).
+        PFP block sizes (see :func:`robocordic.sim.golden.recurrence.pfp_trace`).
     details : bool
         Return an :class:`NEResult` (torques, recurrences, traces) instead of the torque array.
 

@@ -2,7 +2,7 @@
 
 Conventions
 -----------
-- Standard DH, ``A_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` (:class:`gen.robot.Link`); the hand pose
+- Standard DH, ``A_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` (:class:`robocordic.gen.robot.Link`); the hand pose
   ``T = [n s a p; 0 0 0 1]`` is the frame of the last link (d6 included) in base coordinates, metres.
 - Angles returned by the IK are wrapped to ``(-pi, pi]``.
 

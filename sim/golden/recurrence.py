@@ -385,7 +385,7 @@ class Recurrence:
     direction : str
         ``"forward"`` (prefix products) or ``"backward"`` (suffix products).
     elements : list
-        ``e[0] .. e[L-1]`` (vectors / matrices in :mod:`sim.golden.vec3` form).
+        ``e[0] .. e[L-1]`` (vectors / matrices in :mod:`robocordic.sim.golden.vec3` form).
     solution : list or None
         ``x[0] .. x[L-1]`` once solved.
     trace : Trace or None

@@ -1,8 +1,8 @@
 """Recursive Newton-Euler in link coordinates (Luh, Walker & Paul 1980): the independent reference.
 
-Written separately from :mod:`sim.golden.dynamics` (base coordinates, recurrences): every quantity of
+Written separately from :mod:`robocordic.sim.golden.dynamics` (base coordinates, recurrences): every quantity of
 link i is expressed in its own frame i, propagated by ``iR_{i-1} = (i-1R_i)^T`` outwards and by
-``iR_{i+1}`` inwards.  It shares only the scalar primitives of :mod:`sim.golden.vec3` (so it can be
+``iR_{i+1}`` inwards.  It shares only the scalar primitives of :mod:`robocordic.sim.golden.vec3` (so it can be
 run on counting scalars too) and the DH setup.
 
 Forward (i = 1..n), ``z = (0, 0, 1)`` the joint axis in frame i-1, ``Rt = iR_{i-1}``:
@@ -18,7 +18,7 @@ Backward (i = n..1), ``R = iR_{i+1}`` (identity for i = n):
 - ``f_i = R f_{i+1} + F_i``;  ``n_i = R n_{i+1} + p*_i x (R f_{i+1}) + (p*_i + s_i) x F_i + N_i``
 - ``tau_i = n_i . (Rt z)`` (revolute) or ``f_i . (Rt z)`` (prismatic).
 
-Same conventions as :func:`sim.golden.dynamics.ne_base` (``vd_0 = -gravity``; ``f_ext, n_ext`` exerted by
+Same conventions as :func:`robocordic.sim.golden.dynamics.ne_base` (``vd_0 = -gravity``; ``f_ext, n_ext`` exerted by
 the last link on the environment, moment about the origin of frame n).
 """
 
@@ -96,7 +96,7 @@ def rne_link_scalars(robot, q, qd, qdd, f_ext_n=None, n_ext_n=None, moment_form=
 def rne_link(robot, q, qd, qdd, f_ext=None, n_ext=None):
     """Joint torques (N, n) by Luh-Walker-Paul recursive NE in link coordinates.
 
-    Parameters as :func:`sim.golden.dynamics.ne_base`; ``f_ext, n_ext`` (base coordinates) are rotated
+    Parameters as :func:`robocordic.sim.golden.dynamics.ne_base`; ``f_ext, n_ext`` (base coordinates) are rotated
     into frame n with the forward kinematics.
     """
     q, qd, qdd = check_states(robot, q, qd, qdd)

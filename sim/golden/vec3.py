@@ -2,9 +2,9 @@
 
 A *vector* is a tuple of three scalars and a *matrix* a tuple of three row tuples.  A *scalar* is anything
 with ``+ - *``: a Python float, a numpy array of shape ``(N,)`` (so every primitive is vectorised over N
-states at once) or a :class:`sim.opcount.Sym` counting scalar.  Because the models call only these
+states at once) or a :class:`robocordic.sim.opcount.Sym` counting scalar.  Because the models call only these
 primitives, the very same code computes torques for N states with numpy and, run on ``Sym`` scalars,
-counts the multiplications and additions it performs (see :mod:`sim.opcount`).  Nothing here knows about
+counts the multiplications and additions it performs (see :mod:`robocordic.sim.opcount`).  Nothing here knows about
 counting except :func:`at`, which tells an active counter which phase and processor the following
 operations belong to.
 
@@ -22,7 +22,7 @@ __all__ = ["add", "sub", "neg", "scale", "dot", "cross", "matvec", "matTvec", "m
            "identity", "zeros", "from_array", "to_array", "mat_from_array", "mat_to_array", "at",
            "cos_sin", "exact_cos_sin", "data", "ACTIVE"]
 
-#: The active :class:`sim.opcount.Counter` (or None); set by ``Counter.__enter__``.
+#: The active :class:`robocordic.sim.opcount.Counter` (or None); set by ``Counter.__enter__``.
 ACTIVE = [None]
 
 
