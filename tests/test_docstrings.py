@@ -9,6 +9,7 @@ import importlib
 import inspect
 import pkgutil
 import re
+from pathlib import Path
 
 import pytest
 from amaranth.hdl import signed
@@ -82,3 +83,38 @@ def test_members_list_every_port_with_its_direction(name):
         flow = member.flow.name          # "In" / "Out"
         assert re.search(rf"^{name}\s*:\s*(``)?{flow}\(", members, re.M), \
             f"{type(component).__name__}: port {name} ({flow}) not in Members"
+
+
+def _cross_references():
+    root = Path(robocordic.__file__).resolve().parents[1]
+    role = re.compile(r":(?:mod|class|func|data|attr|meth|exc|obj):`~?(robocordic\.[\w.]+)`")
+    for folder in ("robocordic", "hdl", "sim", "gen"):
+        for path in sorted((root / folder).rglob("*.py")):
+            for target in role.findall(path.read_text()):
+                yield f"{path.relative_to(root)}: {target}"
+
+
+def _resolves(target):
+    parts = target.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:k]))
+        except ImportError:
+            continue
+        for name in parts[k:]:
+            if not hasattr(obj, name):
+                # a dataclass field without a default is an instance attribute only
+                fields = getattr(obj, "__dataclass_fields__", {})
+                return name in fields
+            obj = getattr(obj, name)
+        return True
+    return False
+
+
+def test_cross_references_resolve():
+    """Every ``:role:`robocordic....``` in the library names something that exists, so a moved
+    name cannot leave a stale reference behind."""
+    refs = list(_cross_references())
+    assert len(refs) > 100
+    stale = [ref for ref in refs if not _resolves(ref.split(": ")[1])]
+    assert not stale, stale
