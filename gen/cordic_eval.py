@@ -24,7 +24,7 @@ from robocordic.sim.rows import payload_rows, run_rows
 from robocordic.sim.waveforms import gtkw_signed_decimal, stream_traces
 
 __all__ = ["FIXED_PAIRS", "pairs_of", "is_runtime", "runtime_selection", "sample_inputs",
-           "full_range_codes", "quantise", "model_outputs", "golden_outputs", "golden_eval", "run_rtl",
+           "full_range_codes", "runtime_codes", "stimulus_rows", "model_mismatches", "quantise", "model_outputs", "golden_outputs", "golden_eval", "run_rtl",
            "mismatches", "measure_architectures"]
 
 #: Every (function, mode) pair, in the order of the accuracy tables.
@@ -95,9 +95,24 @@ def sample_inputs(config, n, rng, pairs=None):
     return x, y, z, [fs[k] for k in order], [ms[k] for k in order]
 
 
-def full_range_codes(config, n, rng):
-    """Codes over the whole port range, a third of them edge values (extremes, 0, +-1 LSB, +-pi),
-    so that out-of-domain inputs and their ``invalid`` flags are exercised too."""
+def full_range_codes(config, n, rng, *, edge_fraction=1 / 3, edges_first=False, magnitudes="uniform"):
+    """Codes ``(x, y, z)`` over the whole port range with edge values (extremes, 0, +-1 and +-2 LSB,
+    +-pi, +-pi/2), so that out-of-domain inputs and their ``invalid`` flags are exercised too.
+
+    Parameters
+    ----------
+    config : robocordic.hdl.cordic_config.CordicConfig
+    n : int
+    rng : numpy.random.Generator
+    edge_fraction : float
+        Share of the codes replaced by a random edge value (ignored with ``edges_first``).
+    edges_first : bool
+        Put every edge value, in random order, at the start of each coordinate instead (short
+        stimuli that must see them all).
+    magnitudes : {"uniform", "log"}
+        ``"log"``: each code shifted right by a random 0..width-2 bits, so that small vectors
+        (the normaliser's inputs) are as common as large ones.
+    """
     fmt = config.fmt
     pi_code = int(round(np.pi * (1 << fmt.frac)))
     edges = np.array([fmt.min_int, fmt.max_int, 0, 1, -1, 2, -2, pi_code, -pi_code,
@@ -106,9 +121,43 @@ def full_range_codes(config, n, rng):
     codes = []
     for _ in range(3):
         v = rng.integers(fmt.min_int, fmt.max_int + 1, n, dtype=np.int64)
-        pick = rng.random(n) < 1 / 3
-        codes.append(np.where(pick, rng.choice(edges, n), v))
+        if magnitudes == "log":
+            v = v >> rng.integers(0, config.width - 1, n)
+        if edges_first:
+            k = min(n, len(edges))
+            v[:k] = rng.permutation(edges)[:k]
+        elif edge_fraction:
+            pick = rng.random(n) < edge_fraction
+            v = np.where(pick, rng.choice(edges, n), v)
+        codes.append(v)
     return tuple(codes)
+
+
+def runtime_codes(config, n, rng):
+    """Random per-sample selector codes of a PE that takes them (``{}`` for a fixed PE): ``function``
+    0..3 (3 is reserved: flagged ``invalid``) and ``mode`` 0..1, as :func:`model_outputs` and the
+    payload take them."""
+    sel = {}
+    if config.function == "runtime":
+        sel["function"] = rng.integers(0, 4, n)
+    if config.mode == "runtime":
+        sel["mode"] = rng.integers(0, 2, n)
+    return sel
+
+
+def stimulus_rows(x, y, z, sel=None):
+    """Input payload rows of the PE from code columns and selector codes."""
+    return payload_rows({"x": x, "y": y, "z": z, **(sel or {})})
+
+
+def model_mismatches(config, run, x, y, z, sel=None):
+    """Indices of the samples whose simulated outputs (``run``, in order) differ from the bit-exact
+    model on the same codes; every index when a sample was lost or duplicated."""
+    model = cordic_model(config, x, y, z, **(sel or {}))
+    rtl = tuple(run.column(name) for name in ("x", "y", "z", "invalid"))
+    if len(rtl[0]) != len(model[0]):
+        return np.arange(max(len(rtl[0]), len(model[0])))
+    return mismatches(rtl, model)
 
 
 def quantise(config, x, y, z):

@@ -9,6 +9,7 @@ import pytest
 from amaranth.hdl import Const
 from amaranth.sim import Simulator
 
+from robocordic.gen.cordic_eval import full_range_codes, model_mismatches, runtime_codes, stimulus_rows
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.credit import comb_read_fits, credits_for
@@ -20,20 +21,14 @@ SMALL = dict(width=12, frac=8, iterations=12)
 
 def _inputs(cfg, n, seed):
     rng = np.random.default_rng(seed)
-    lim = 1 << (cfg.width - 2)
-    x, y, z = (rng.integers(-lim, lim, n) for _ in range(3))
-    sel = {}
-    if cfg.mode == "runtime":
-        sel["mode"] = rng.integers(0, 2, n)
-    rows = [{"x": int(a), "y": int(b), "z": int(c), **{k: int(v[i]) for k, v in sel.items()}}
-            for i, (a, b, c) in enumerate(zip(x, y, z))]
-    return x, y, z, sel, rows
+    x, y, z = full_range_codes(cfg, n, rng)
+    sel = runtime_codes(cfg, n, rng)
+    return x, y, z, sel, stimulus_rows(x, y, z, sel)
 
 
 def _check_against_model(cfg, run, x, y, z, sel):
-    ref = cordic_model(cfg, x, y, z, **sel)
-    for name, r in zip(("x", "y", "z", "invalid"), ref):
-        assert (run.column(name) == np.asarray(r, dtype=np.int64)).all(), name
+    bad = model_mismatches(cfg, run, x, y, z, sel)
+    assert bad.size == 0, (cfg, bad[:5])
 
 
 @pytest.mark.parametrize("flow", ["credit", "stall"])

@@ -6,12 +6,12 @@ runs at a reduced 12-bit / 8-fraction / 12-iteration PE with a few dozen vectors
 """
 
 import zlib
-import math
 
 import numpy as np
 import pytest
 
 from robocordic.gen.emit import emit_verilog
+from robocordic.gen.cordic_eval import full_range_codes, model_mismatches, runtime_codes, stimulus_rows
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.sim.bitexact.cordic import cordic_model, error_bound
@@ -23,40 +23,17 @@ SMALL = dict(width=12, frac=8, iterations=12)
 def _vectors(cfg, n, seed):
     """Random codes (full range, small magnitudes, edge values) + runtime selections."""
     rng = np.random.default_rng(seed)
-    w = cfg.width
-    lo, hi = -(1 << (w - 1)), (1 << (w - 1)) - 1
-    pi_code = round(math.pi * 2 ** cfg.frac)
-    edge = np.array([lo, hi, 0, 1, -1, 2, pi_code, -pi_code, pi_code // 2, -(pi_code // 2), 3, -3])
-    cols = []
-    for _ in range(3):
-        v = rng.integers(lo, hi + 1, n) >> rng.integers(0, w - 1, n)
-        pick = rng.random(n) < 0.25
-        v = np.where(pick, rng.choice(edge, n), v)
-        cols.append(v)
-    x, y, z = cols
-    sel = {}
-    if cfg.function == "runtime":
-        sel["function"] = rng.integers(0, 4, n)
-    if cfg.mode == "runtime":
-        sel["mode"] = rng.integers(0, 2, n)
-    inputs = []
-    for k in range(n):
-        d = {"x": int(x[k]), "y": int(y[k]), "z": int(z[k])}
-        for key, arr in sel.items():
-            d[key] = int(arr[k])
-        inputs.append(d)
-    return x, y, z, sel, inputs
+    x, y, z = full_range_codes(cfg, n, rng, edge_fraction=0.25, magnitudes="log")
+    sel = runtime_codes(cfg, n, rng)
+    return x, y, z, sel, stimulus_rows(x, y, z, sel)
 
 
 def _check(cfg, n, seed=0, **kw):
     x, y, z, sel, inputs = _vectors(cfg, n, seed)
     run = run_stream(CordicPE(cfg), inputs, seed=seed, **kw)
-    mx, my, mz, mi = cordic_model(cfg, x, y, z, **sel)
     assert len(run.outputs) == n
-    for name, ref in (("x", mx), ("y", my), ("z", mz), ("invalid", mi.astype(np.int64))):
-        got = run.column(name)
-        bad = np.nonzero(got != ref)[0]
-        assert bad.size == 0, (cfg, name, inputs[bad[0]], got[bad[0]], ref[bad[0]])
+    bad = model_mismatches(cfg, run, x, y, z, sel)
+    assert bad.size == 0, (cfg, inputs[bad[0]], run.outputs[bad[0]])
     return run
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from amaranth.hdl import Fragment
 
+from robocordic.gen.cordic_eval import full_range_codes, model_mismatches, runtime_codes, stimulus_rows
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.cordic_schedule import serial_slots
@@ -77,41 +78,19 @@ PE_CONFIGS = [dict(function="circular", mode="rotation"),
               dict(function="hyperbolic", mode="vectoring", hyperbolic_extension=1)]
 
 
-def _inputs(cfg, n, seed):
-    rng = np.random.default_rng(seed)
-    w = cfg.width
-    lo, hi = -(1 << (w - 1)), (1 << (w - 1)) - 1
-    cols = [rng.integers(lo, hi + 1, n) >> rng.integers(0, w - 1, n) for _ in range(3)]
-    # edge values: the extremes, zero, +-pi and +-pi/2 in z
-    pi_code = round(np.pi * 2 ** cfg.frac)
-    edge = np.array([lo, hi, 0, 1, -1, pi_code, -pi_code, pi_code // 2, -(pi_code // 2)])
-    for c in cols:
-        c[:len(edge)] = rng.permutation(edge)
-    return cols
-
-
 def _stimulus(cfg, n, seed):
-    """``_inputs`` plus random runtime selectors (function codes 0..3: 3 is flagged invalid) and
-    the payload rows: ``(x, y, z, sel, rows)``."""
-    x, y, z = _inputs(cfg, n, seed)
-    sel = {}
-    rng = np.random.default_rng(5)
-    if cfg.function == "runtime":
-        sel["function"] = rng.integers(0, 4, x.size)
-    if cfg.mode == "runtime":
-        sel["mode"] = rng.integers(0, 2, x.size)
-    rows = [{"x": int(a), "y": int(b), "z": int(c), **{k: int(v[i]) for k, v in sel.items()}}
-            for i, (a, b, c) in enumerate(zip(x, y, z))]
-    return x, y, z, sel, rows
+    """Codes with every edge value first (the extremes, zero, +-pi and +-pi/2 in z), random
+    runtime selectors (function code 3 is flagged invalid) and the payload rows:
+    ``(x, y, z, sel, rows)``."""
+    x, y, z = full_range_codes(cfg, n, np.random.default_rng(seed), edges_first=True, magnitudes="log")
+    sel = runtime_codes(cfg, x.size, np.random.default_rng(5))
+    return x, y, z, sel, stimulus_rows(x, y, z, sel)
 
 
 def _assert_matches_model(cfg, run, x, y, z, sel, rows, context):
     """Every output field of ``run`` equals the bit-exact model, sample by sample, in order."""
-    for name, ref in zip(("x", "y", "z", "invalid"), cordic_model(cfg, x, y, z, **sel)):
-        got = run.column(name)
-        ref = ref.astype(np.int64)
-        bad = np.nonzero(got != ref)[0]
-        assert bad.size == 0, (context, name, rows[bad[0]], got[bad[0]], ref[bad[0]])
+    bad = model_mismatches(cfg, run, x, y, z, sel)
+    assert bad.size == 0, (context, rows[bad[0]], run.outputs[bad[0]])
 
 
 @pytest.mark.parametrize("kw", PE_CONFIGS, ids=lambda kw: "-".join(map(str, kw.values())))
