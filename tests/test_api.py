@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from amaranth.hdl import Fragment
 
 import robocordic
 from robocordic.sim.bitexact.cordic import error_bound
@@ -88,6 +89,7 @@ def test_ik_pipeline_from_one_call():
     assert len(plan.ccms) == 25           # the paper's 25 CORDIC computational modules
     pipeline = robocordic.IKPipeline(plan)
     assert {"i", "o"} <= set(pipeline.signature.members)
+    Fragment.get(pipeline, None)          # it elaborates from the plan alone
     q = np.array([[0.3, -0.5, 0.4, 0.2, 0.7, 0.1]])
     poses = robocordic.fkine(robot, q)
     codes = robocordic.encode_poses(plan, poses, config_indicators(robot, q))

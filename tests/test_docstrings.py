@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 import pytest
-from amaranth.hdl import signed
+from amaranth.hdl import Fragment, signed
 from amaranth.lib import wiring
 
 import robocordic.hdl
@@ -78,6 +78,7 @@ def test_every_component_is_instantiated_here():
 def test_members_list_every_port_with_its_direction(name):
     component = SMALL[name]()
     assert type(component).__name__ == name
+    Fragment.get(component, None)       # it elaborates (and Amaranth does not warn it went unused)
     members = _section(inspect.getdoc(type(component)), "Members")
     for name, member in component.signature.members.items():
         flow = member.flow.name          # "In" / "Out"
