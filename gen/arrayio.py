@@ -16,13 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
+from robocordic.hdl.errors import RobocordicError
+
 __all__ = ["ArrayFileError", "SUFFIXES", "load_array", "save_array", "check_representable",
            "flat_columns"]
 
 SUFFIXES = (".npy", ".csv")
 
 
-class ArrayFileError(ValueError):
+class ArrayFileError(RobocordicError):
     """A sample file that cannot be used: missing, wrong type, wrong shape, bad values."""
 
 

@@ -4,8 +4,8 @@ Every command that builds a CORDIC PE (``verilog/sim/eval/bench cordic``, the IK
 calls :func:`add_cordic_options` on its parser and :func:`config_from_args` on the parsed arguments, so
 option names, defaults and validation are the same everywhere.  Defaults are read from
 :class:`robocordic.hdl.cordic_config.CordicConfig` (the single source of truth); values are validated by
-``CordicConfig.__post_init__``, whose ``ValueError`` names the field and its allowed range (the command
-line prints it and exits with status 2).
+:func:`check_options` in the command line's words (the option, its range, the default that caused
+it; the command line prints it and exits with status 2).
 """
 
 import argparse
@@ -13,8 +13,10 @@ import dataclasses
 
 import robocordic.hdl.cordic_config as cc
 from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.errors import RobocordicError
 
-__all__ = ["OPTIONS", "add_cordic_options", "config_from_args", "config_summary"]
+__all__ = ["OPTIONS", "add_cordic_options", "config_from_args", "config_summary", "check_options",
+           "changed_options", "option_defaults"]
 
 
 def _guard(text):
@@ -59,6 +61,9 @@ OPTIONS = {
 }
 
 
+#: The namespace attribute holding the defaults of the PE options a parser has.
+_DEFAULTS_DEST = "cordic_option_defaults"
+
 _METAVARS = {"width": "BITS", "frac": "BITS", "guard": "auto|BITS", "stages-per-register": "K",
              "hyperbolic-extension": "0|1"}
 
@@ -102,12 +107,13 @@ def add_cordic_options(parser, *, exclude=(), required=(), defaults=None, title=
     config_defaults = _defaults()
     all_choices = _choices()
     group = parser.add_argument_group(title)
+    used = {}
     for option, (field, type_, has_choices, help_) in OPTIONS.items():
         if option in exclude:
             continue
         choices = all_choices[field] if has_choices else None
         default = (defaults or {}).get(option, config_defaults.get(field))
-        shown = "auto" if field == "guard" and default is None else default
+        shown = "auto" if field in ("guard", "iterations") and default is None else default
         kwargs = dict(type=type_, dest=f"cordic_{field}", help=f"{help_} (default: {shown})")
         if type_ is bool:
             # --correction / --no-correction
@@ -124,24 +130,112 @@ def add_cordic_options(parser, *, exclude=(), required=(), defaults=None, title=
         else:
             kwargs["default"] = default
         group.add_argument(f"--{option}", **kwargs)
+        if option not in required:
+            used[field] = default
+    parser.set_defaults(**{_DEFAULTS_DEST: used})
     return group
+
+
+def option_defaults(args):
+    """``{field: default}`` of the PE options a parser built by :func:`add_cordic_options` added."""
+    return dict(getattr(args, _DEFAULTS_DEST, {}))
+
+
+def changed_options(args):
+    """The PE options (``"--width"``, ...) whose parsed value differs from its default, in the order
+    of :data:`OPTIONS`: the options a user gave."""
+    defaults = option_defaults(args)
+    return [f"--{option}" for option, (field, *_rest) in OPTIONS.items()
+            if field in defaults and getattr(args, f"cordic_{field}", None) != defaults[field]]
+
+
+def _range_error(option, value, lo, hi, *, context="", default=None):
+    if isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi:
+        return None
+    why = f" (the default {option})" if default is not None and value == default else ""
+    return f"{context}{option} must be in {lo}..{hi}, not {value}{why}"
+
+
+def check_options(kwargs, defaults=None):
+    """Check PE option values in the command line's words, before a config is built.
+
+    Parameters
+    ----------
+    kwargs : dict
+        :class:`~robocordic.hdl.cordic_config.CordicConfig` fields by name, as the options give them.
+    defaults : dict, optional
+        The options' defaults by field, to say when a default caused the error.
+
+    Raises
+    ------
+    RobocordicError
+        Naming the option (``--frac``), its allowed range (which may depend on another option) and,
+        where the value was the default, that it was; or naming an option the PE would ignore
+        together with the option that makes it ignored.
+    """
+    defaults = _defaults() if defaults is None else defaults
+    d = {f: defaults.get(f) for f in kwargs}
+    width, frac = kwargs.get("width", 24), kwargs.get("frac", 20)
+    guard, iterations = kwargs.get("guard"), kwargs.get("iterations")
+    g = 16 if guard is None else guard
+    checks = [("--width", width, 8, 40, "", d.get("width")),
+              ("--frac", frac, 1, (width if isinstance(width, int) else 24) - 3, f"--width {width}: ",
+               d.get("frac"))]
+    if guard is not None:
+        checks.append(("--guard", guard, 1, 16, "", d.get("guard")))
+    if iterations is not None and isinstance(frac, int) and isinstance(g, int):
+        checks.append(("--iterations", iterations, 4, frac + g + 8,
+                       f"--frac {frac}, --guard {'auto' if guard is None else guard}: ", None))
+    for option, field, lo, hi in (("--stages-per-register", "stages_per_register", 1, 8),
+                                  ("--hyperbolic-extension", "hyperbolic_extension", 0, 1),
+                                  ("--threads", "threads", 1, 2)):
+        if field in kwargs:
+            checks.append((option, kwargs[field], lo, hi, "", d.get(field)))
+    for option, value, lo, hi, context, default in checks:
+        message = _range_error(option, value, lo, hi, context=context, default=default)
+        if message:
+            raise RobocordicError(message)
+    _check_combinations(kwargs)
+
+
+def _check_combinations(kwargs):
+    """Options that need another option's value, and options the PE would ignore."""
+    arch = kwargs.get("architecture", "unrolled")
+    function, mode = kwargs.get("function", "circular"), kwargs.get("mode", "rotation")
+    if kwargs.get("flow_control") == "none" and arch != "unrolled":
+        raise RobocordicError(f"--flow-control none needs --arch unrolled (a serial PE cannot accept a "
+                              f"sample every cycle), not --arch {arch}; use credit or stall")
+    if kwargs.get("threads", 1) != 1 and arch != "serial":
+        raise RobocordicError(f"--threads {kwargs['threads']} needs --arch serial (an unrolled PE takes a "
+                              f"sample every cycle already), not --arch {arch}")
+    if kwargs.get("stages_per_register", 1) != 1 and arch != "unrolled":
+        raise RobocordicError(f"--stages-per-register {kwargs['stages_per_register']} applies to --arch "
+                              f"unrolled; a serial PE (--arch {arch}) has no stages to group")
+    if kwargs.get("hyperbolic_extension", 0) != 0 and function not in ("hyperbolic", "runtime"):
+        raise RobocordicError(f"--hyperbolic-extension {kwargs['hyperbolic_extension']} applies to "
+                              f"--function hyperbolic (or runtime), not --function {function}")
+    if kwargs.get("correction", True) is False and mode == "vectoring":
+        raise RobocordicError("--no-correction applies to --mode rotation (the residual-angle "
+                              "correction is a rotation step), not --mode vectoring")
 
 
 def config_from_args(args, **overrides):
     """Build the :class:`~robocordic.hdl.cordic_config.CordicConfig` described by parsed options.
 
     Options not added to the parser (``exclude``) keep the dataclass defaults unless given in
-    ``overrides`` (by field name, e.g. ``function="circular"``).  Invalid values raise the config's
-    ``ValueError`` naming the field and its range.
+    ``overrides`` (by field name, e.g. ``function="circular"``).  Values are checked first by
+    :func:`check_options`, whose :class:`~robocordic.hdl.errors.RobocordicError` names the option
+    (``--width``) and its allowed range.
     """
-    cls = CordicConfig
     kwargs = {}
     for _option, (field, _type, _choices, _help) in OPTIONS.items():
         dest = f"cordic_{field}"
         if hasattr(args, dest):
             kwargs[field] = getattr(args, dest)
     kwargs.update(overrides)
-    return cls(**kwargs)
+    defaults = {f: v for f, v in option_defaults(args).items() if f not in overrides}
+    check_options(kwargs, defaults or _defaults())
+    return CordicConfig(**kwargs)
 
 
 def config_summary(config):

@@ -22,6 +22,7 @@ import numpy as np
 from robocordic.gen.program import (dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs,
                                     recurrence_outputs, recurrence_program)
 from robocordic.gen.testrobots import random_states
+from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.simd_dynamics import cordic_config_for, state_codes
 from robocordic.hdl.simd_regfile import RegisterBanks
 from robocordic.sim.bitexact.simd import run as simd_model
@@ -84,7 +85,7 @@ def torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", f_ext=None, 
             return simulate(program, codes, **sim_kw)
         out, ovf = simd_model(program, codes)
         return out, ovf, None
-    raise ValueError(f"--trig must be 'cordic' or 'host', not {trig!r}")
+    raise RobocordicError(f"--trig must be 'cordic' or 'host', not {trig!r}")
 
 
 def relative_error(tau, gold):

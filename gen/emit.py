@@ -16,6 +16,7 @@ from pathlib import Path
 
 from amaranth.back import rtlil, verilog
 
+from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.ports import ports_of
 
 __all__ = ["emit_verilog", "emit_rtlil", "module_names", "write_text", "check_module_name"]
@@ -25,7 +26,7 @@ def write_text(path, text):
     """Write ``text`` to ``path`` (str or Path), creating parent directories; returns the Path."""
     path = Path(path)
     if path.exists() and path.is_dir():
-        raise ValueError(f"output path {path} is a directory, expected a file name")
+        raise RobocordicError(f"output path {path} is a directory, expected a file name")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return path
@@ -34,7 +35,7 @@ def write_text(path, text):
 def check_module_name(name):
     """Raise ``ValueError`` unless ``name`` is a valid Verilog/RTLIL module identifier."""
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_$]*", name):
-        raise ValueError(f"module name must be a Verilog identifier ([A-Za-z_][A-Za-z0-9_$]*), "
+        raise RobocordicError(f"module name must be a Verilog identifier ([A-Za-z_][A-Za-z0-9_$]*), "
                          f"not {name!r}")
 
 

@@ -43,6 +43,8 @@ import tomllib
 
 import numpy as np
 
+from robocordic.hdl.errors import RobocordicError
+
 __all__ = ["RobotError", "Link", "Robot", "PRESETS", "load_robot", "parse_robot", "dumps_robot", "chain",
            "DEFAULT_GRAVITY"]
 
@@ -58,7 +60,7 @@ _TOP_KEYS = {"name", "gravity", "link", "description"}
 _LINK_KEYS = {"joint", "alpha", "a", "d", "theta", "mass", "com", "inertia", "qlim", "name"}
 
 
-class RobotError(ValueError):
+class RobotError(RobocordicError):
     """A robot description is malformed; the message names the file, link and field."""
 
 

@@ -43,6 +43,7 @@ from robocordic.gen.emit import emit_rtlil
 from robocordic.gen.paths import build_dir
 from robocordic.gen.timing import late_endpoints
 from robocordic.hdl.ecp5 import ECP5Tech
+from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.io_shell import SerialIoShell
 from robocordic.hdl.ports import port_members
 
@@ -666,7 +667,7 @@ def breakdown_table(entries, max_depth=2, flattened_cells=None, family="ecp5"):
     str
     """
     if not isinstance(max_depth, int) or max_depth < 0:
-        raise ValueError(f"--breakdown-depth must be a non-negative integer, not {max_depth!r}")
+        raise RobocordicError(f"--breakdown-depth must be a non-negative integer, not {max_depth!r}")
     if not entries:
         return "area breakdown: no instances"
     total = entries[0]["cells"]
@@ -709,7 +710,7 @@ def _max_fraction(resources):
 
 def _check_name(name):
     if not re.fullmatch(r"[A-Za-z0-9_.\-]+", name):
-        raise ValueError(f"design name must match [A-Za-z0-9_.-]+ (it names build/synth/<name>/), "
+        raise RobocordicError(f"design name must match [A-Za-z0-9_.-]+ (it names build/synth/<name>/), "
                          f"not {name!r}")
 
 
@@ -744,7 +745,7 @@ def check_speed(target, speed):
     option otherwise."""
     grades = TARGETS[target].speeds
     if speed is not None and speed not in grades:
-        raise ValueError(f"--speed must be one of {', '.join(map(str, grades))} for {target}, "
+        raise RobocordicError(f"--speed must be one of {', '.join(map(str, grades))} for {target}, "
                          f"not {speed!r}" if grades else
                          f"--speed does not apply to {target} (no speed grades to choose)")
     return grades[0] if speed is None and grades else speed
@@ -754,7 +755,7 @@ def check_late(late):
     """``late`` (``synthesize(..., late=NS)``, ``--late``): None or a time in ns, 0 < NS <= 1000;
     ValueError naming the option otherwise."""
     if late is not None and not (isinstance(late, (int, float)) and 0 < late <= 1000):
-        raise ValueError(f"--late must be a time in ns, 0 < NS <= 1000, not {late:g}"
+        raise RobocordicError(f"--late must be a time in ns, 0 < NS <= 1000, not {late:g}"
                          if isinstance(late, (int, float)) else
                          f"--late must be a time in ns, 0 < NS <= 1000, not {late!r}")
     return None if late is None else float(late)
@@ -770,7 +771,7 @@ def check_nextpnr_args(args):
             raise ValueError(f"nextpnr_args must be strings, not {a!r}")
         opt = a.split("=", 1)[0]
         if opt in NEXTPNR_OWN_OPTIONS:
-            raise ValueError(f"--nextpnr-args may not contain {opt}: robocordic sets it (use the "
+            raise RobocordicError(f"--nextpnr-args may not contain {opt}: robocordic sets it (use the "
                              f"command's own option where there is one: --freq, --seed, --speed, "
                              f"--router)")
     return args
@@ -887,19 +888,19 @@ def _check_flow(name, target, freq, io, router, nextpnr_args, seed, speed, late)
     """The checked flow parameters of :func:`synthesize`: ``(target, freq, nextpnr_args, speed,
     late)`` with the :class:`Target`, the frequency in MHz and the defaults filled in."""
     if target not in TARGETS:
-        raise ValueError(f"--target must be one of {', '.join(TARGETS)}, not {target!r}")
+        raise RobocordicError(f"--target must be one of {', '.join(TARGETS)}, not {target!r}")
     _check_name(name)
     tgt = TARGETS[target]
     freq = tgt.default_freq if freq is None else float(freq)
     if not 1.0 <= freq <= 1000.0:
-        raise ValueError(f"--freq must be in 1..1000 MHz, not {freq!r}")
+        raise RobocordicError(f"--freq must be in 1..1000 MHz, not {freq!r}")
     if io not in IO_MODES:
-        raise ValueError(f"--io must be one of {', '.join(IO_MODES)}, not {io!r}")
+        raise RobocordicError(f"--io must be one of {', '.join(IO_MODES)}, not {io!r}")
     if router not in ("router1", "router2"):
-        raise ValueError(f"--router must be router1 or router2, not {router!r}")
+        raise RobocordicError(f"--router must be router1 or router2, not {router!r}")
     nextpnr_args = check_nextpnr_args(nextpnr_args)
     if not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"--seed must be a non-negative integer, not {seed!r}")
+        raise RobocordicError(f"--seed must be a non-negative integer, not {seed!r}")
     return tgt, freq, nextpnr_args, check_speed(target, speed), check_late(late)
 
 
@@ -971,7 +972,7 @@ def _placement_netlist(component, report, out, tgt, io, platform, prog):
     ``io="shell"``), the design inside a :class:`robocordic.hdl.io_shell.SerialIoShell` synthesised into
     ``shell.json``."""
     if io == "direct" and report.port_bits > tgt.user_pins:
-        raise ValueError(f"--io direct: {report.port_bits} port bits exceed the {tgt.user_pins} package "
+        raise RobocordicError(f"--io direct: {report.port_bits} port bits exceed the {tgt.user_pins} package "
                          f"pins of {report.target}; use --io shell or auto")
     if not (io == "shell" or (io == "auto" and report.port_bits > tgt.user_pins)):
         return "design.json"

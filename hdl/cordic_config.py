@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace as _dc_replace
 
 from robocordic.hdl.cordic_functions import FUNCTIONS, MODES, FUNCTION_CODE, MODE_CODE, M_OF
 from robocordic.hdl.cordic_schedule import auto_iterations, build_schedule
+from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
 
 __all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE",
@@ -27,19 +28,19 @@ FLOW_CONTROLS = ("credit", "stall", "none")
 
 def _check_int(name, value, lo, hi):
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"CordicConfig {name} must be an integer in {lo}..{hi}, not {value!r}")
+        raise RobocordicError(f"CordicConfig {name} must be an integer in {lo}..{hi}, not {value!r}")
 
 
 def _check_choice(name, value, choices):
     if value not in choices:
-        raise ValueError(f"CordicConfig {name} must be one of {', '.join(map(repr, choices))}, "
+        raise RobocordicError(f"CordicConfig {name} must be one of {', '.join(map(repr, choices))}, "
                          f"not {value!r}")
 
 
 @dataclass(frozen=True)
 class CordicConfig:
     """Parameters of one CORDIC PE (frozen, validated on construction: a field outside its range
-    raises ``ValueError``).
+    raises :class:`~robocordic.hdl.errors.RobocordicError`, a ``ValueError``).
 
     Parameters
     ----------
@@ -158,14 +159,14 @@ class CordicConfig:
         _check_int("hyperbolic_extension", self.hyperbolic_extension, 0, 1)
         _check_choice("flow_control", self.flow_control, FLOW_CONTROLS)
         if self.flow_control == "none" and self.architecture != "unrolled":
-            raise ValueError("CordicConfig flow_control='none' needs architecture='unrolled' (a serial PE "
+            raise RobocordicError("CordicConfig flow_control='none' needs architecture='unrolled' (a serial PE "
                              "cannot accept a sample every cycle); use 'credit' or 'stall'")
         _check_int("threads", self.threads, 1, 2)
         if self.threads != 1 and self.architecture != "serial":
-            raise ValueError(f"CordicConfig threads={self.threads} needs architecture='serial' (an "
+            raise RobocordicError(f"CordicConfig threads={self.threads} needs architecture='serial' (an "
                              "unrolled PE takes a sample every cycle already); use threads=1")
         if not isinstance(self.correction, bool):
-            raise ValueError(f"CordicConfig correction must be True or False, not {self.correction!r}")
+            raise RobocordicError(f"CordicConfig correction must be True or False, not {self.correction!r}")
 
     # ---------------------------------------------------------------------------------------------
 
@@ -239,9 +240,9 @@ class CordicConfig:
     def _one(self, name, value):
         if value is None:
             if getattr(self, name) == "runtime":
-                raise ValueError(f"{name} must be given for a runtime-{name} CordicConfig")
+                raise RobocordicError(f"{name} must be given for a runtime-{name} CordicConfig")
             value = getattr(self, name)
         allowed = getattr(self, name + "s")
         if value not in allowed:
-            raise ValueError(f"{name} must be one of {allowed}, not {value!r}")
+            raise RobocordicError(f"{name} must be one of {allowed}, not {value!r}")
         return value

@@ -40,6 +40,7 @@ def test_verilog_default_pe(in_tmp, cli):
 
 
 def test_verilog_rtlil_and_options(in_tmp, cli):
+    (in_tmp / "out").mkdir()                 # outside build/ the directory must exist
     cli.ok(["verilog", "cordic", *SMALL, "--arch", "serial", "--rtlil", "-o", "out/pe.il",
                     "--name", "pe"])
     text = (in_tmp / "out" / "pe.il").read_text()
@@ -150,6 +151,7 @@ def test_eval_rtl_equals_model(in_tmp, cli):
     np.savetxt("in.csv", inp, delimiter=",", header="x,y,z")
     common = ["eval", "cordic", *SMALL, "--function", "circular", "--mode", "vectoring",
               "--in", "in.csv"]
+    (in_tmp / "w").mkdir()                   # outside build/ the directory must exist
     out = cli.ok([*common, "--backend", "rtl", "--out", "r.csv", "--vcd", "w/e.vcd"])
     assert "cycles/s" in out
     assert "o__payload" in (in_tmp / "w" / "e.vcd").read_text()
@@ -262,10 +264,10 @@ def test_options_defaults_are_the_config_defaults():
     add_cordic_options(parser)
     assert config_from_args(parser.parse_args([])) == CordicConfig()
     args = parser.parse_args(["--width", "18", "--frac", "14", "--guard", "3", "--arch", "serial",
-                              "--stages-per-register", "2", "--compensation", "interleaved",
+                              "--threads", "2", "--compensation", "interleaved",
                               "--rounding", "truncate", "--function", "runtime", "--mode", "vectoring"])
     assert config_from_args(args) == CordicConfig(
-        width=18, frac=14, guard=3, architecture="serial", stages_per_register=2,
+        width=18, frac=14, guard=3, architecture="serial", threads=2,
         compensation="interleaved", rounding="truncate", function="runtime", mode="vectoring")
 
 

@@ -175,7 +175,7 @@ def test_hyperbolic_extension_schedule():
 
 def test_cli_options_cover_correction_and_hyperbolic_extension():
     """--correction/--no-correction and --hyperbolic-extension reach the config; the default is
-    the dataclass's, and a bad extension is the config's ValueError naming the field."""
+    the dataclass's, and a bad extension is a ValueError naming the option and its range."""
     parser = argparse.ArgumentParser()
     add_cordic_options(parser)
     default = {f.name: f.default for f in dataclasses.fields(CordicConfig)}
@@ -184,5 +184,5 @@ def test_cli_options_cover_correction_and_hyperbolic_extension():
     assert config_from_args(parser.parse_args(["--correction"])).correction is True
     cfg = config_from_args(parser.parse_args(["--function", "hyperbolic", "--hyperbolic-extension", "1"]))
     assert cfg.hyperbolic_extension == 1
-    with pytest.raises(ValueError, match="hyperbolic_extension.*0..1"):
+    with pytest.raises(ValueError, match="--hyperbolic-extension must be in 0..1, not 2"):
         config_from_args(parser.parse_args(["--hyperbolic-extension", "2"]))

@@ -5,6 +5,7 @@
 module, never :mod:`robocordic.gen.cli`.
 """
 
+from robocordic.hdl.errors import RobocordicError
 from robocordic.sim.verilator import require_verilator
 
 __all__ = ["VERBS", "CliError", "CommandRegistry", "RTL_BACKENDS", "rtl_simulator",
@@ -22,8 +23,9 @@ VERBS = {
 }
 
 
-class CliError(Exception):
-    """A user error: bad option, bad file.  The message is printed, no traceback."""
+class CliError(RobocordicError):
+    """A user error found by a command (bad option, option combination, file): the message is printed,
+    no traceback."""
 
 
 #: The ``--backend`` values of the ``eval`` commands that simulate the RTL, and their simulator

@@ -27,7 +27,7 @@ from robocordic.gen.cordic_eval import (full_range_codes, golden_eval, is_runtim
                                         runtime_selection, sample_inputs)
 from robocordic.gen.cordic_options import OPTIONS, add_cordic_options, config_from_args, config_summary
 from robocordic.gen.emit import check_module_name, emit_rtlil, emit_verilog
-from robocordic.gen.paths import build_dir
+from robocordic.gen.paths import build_dir, output_option
 from robocordic.hdl.cordic import CordicPE
 from robocordic.sim.bitexact.cordic import accuracy_table
 
@@ -280,7 +280,7 @@ def register(registry):
     p = registry.design("verilog", "cordic", cmd_verilog_cordic,
                         help="emit the CORDIC PE as Verilog (or RTLIL)")
     add_cordic_options(p)
-    p.add_argument("-o", "--output", metavar="FILE",
+    p.add_argument("-o", "--output", type=output_option("-o"), metavar="FILE",
                    help="output file (default build/cordic.v, or build/cordic.il with --rtlil)")
     p.add_argument("--rtlil", action="store_true", help="emit Yosys RTLIL instead of Verilog")
     p.add_argument("--name", default="cordic", help="top-level module name (default: cordic)")
@@ -290,8 +290,8 @@ def register(registry):
                              "bit-exact model, write a VCD and a GTKWave save file")
     add_cordic_options(p)
     p.add_argument("--samples", type=int, default=200, help="input vectors (default 200)")
-    p.add_argument("--vcd", default="build/cordic.vcd", help="waveform file (default build/cordic.vcd)")
-    p.add_argument("--gtkw", help="GTKWave save file (default: the VCD name with .gtkw)")
+    p.add_argument("--vcd", type=output_option("--vcd"), default="build/cordic.vcd", help="waveform file (default build/cordic.vcd)")
+    p.add_argument("--gtkw", type=output_option("--gtkw"), help="GTKWave save file (default: the VCD name with .gtkw)")
     p.add_argument("--stimulus", choices=("domain", "full"), default="domain",
                    help="domain: random inputs inside the documented domain (default); full: random "
                         "codes over the whole port range plus edge values (out-of-domain inputs are "
@@ -312,10 +312,10 @@ def register(registry):
                         "of its Verilog (no waveform; much faster on large inputs)")
     p.add_argument("--in", dest="inp", required=True, metavar="X.npy|X.csv",
                    help="input rows (x, y, z), real values")
-    p.add_argument("--out", required=True, metavar="Y.npy|Y.csv",
+    p.add_argument("--out", type=output_option("--out"), required=True, metavar="Y.npy|Y.csv",
                    help="output rows (x, y, z, invalid), real values")
     p.add_argument("--seed", type=int, default=0, help="rtl, verilator: seed of the valid/ready pattern")
-    p.add_argument("--vcd", metavar="FILE.vcd",
+    p.add_argument("--vcd", type=output_option("--vcd"), metavar="FILE.vcd",
                    help="rtl: write the waveform (and FILE.gtkw next to it)")
 
     p = registry.design("bench", "cordic", cmd_bench_cordic,
@@ -326,7 +326,7 @@ def register(registry):
                    help="random in-domain inputs per (function, mode) (default 100000)")
     p.add_argument("--rtl-samples", type=int, default=200,
                    help="inputs of the short RTL run per architecture (default 200)")
-    p.add_argument("--json", help="report file (default build/bench/cordic.json)")
+    p.add_argument("--json", type=output_option("--json"), help="report file (default build/bench/cordic.json)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--quick", action="store_true", help="allow fewer than 100000 samples")
 

@@ -16,6 +16,7 @@ from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, pla
 from robocordic.gen.commands.simd import add_array_options, build_array
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
 from robocordic.gen.emit import write_text
+from robocordic.gen.paths import output_option
 from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_nextpnr_args, check_speed,
                                   missing_tools, synthesize)
 from robocordic.hdl.cordic import CordicPE
@@ -179,7 +180,7 @@ def _add_flow_options(parser):
                        help="frequency constraint for nextpnr in MHz (default: 200 for ECP5, 100 for iCE40)")
     group.add_argument("--no-place", dest="place", action="store_false",
                        help="synthesis only: no place and route, no Fmax")
-    group.add_argument("--json", dest="json_path", default=None, metavar="F",
+    group.add_argument("--json", type=output_option("--json"), dest="json_path", default=None, metavar="F",
                        help="write the report as JSON to F")
     group.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default: 1)")
     group.add_argument("--speed", type=int, default=None, metavar="6|7|8",

@@ -23,7 +23,7 @@ from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
 from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
 from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
-from robocordic.gen.paths import build_dir
+from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.pipeline import IKPipeline
@@ -246,14 +246,14 @@ def register(registry):
     p = registry.design("verilog", "ik", cmd_verilog_ik,
                         help="emit Verilog (or RTLIL) of the IK pipeline")
     _add_common(p)
-    p.add_argument("-o", "--output", default=None, help="output file (default: build/ik.v)")
+    p.add_argument("-o", "--output", type=output_option("-o"), default=None, help="output file (default: build/ik.v)")
     p.add_argument("--rtlil", action="store_true", help="emit RTLIL instead of Verilog")
 
     p = registry.design("sim", "ik", cmd_sim_ik,
                         help="simulate the IK pipeline on random poses, write VCD + .gtkw")
     _add_common(p)
     p.add_argument("--poses", type=int, default=8, help="poses to simulate (default: 8)")
-    p.add_argument("--vcd", default=None, help="VCD file (default: build/ik.vcd; .gtkw beside)")
+    p.add_argument("--vcd", type=output_option("--vcd"), default=None, help="VCD file (default: build/ik.vcd; .gtkw beside)")
     p.add_argument("--ready-prob", type=float, default=1.0,
                    help="probability the output is ready in a cycle (default: 1)")
     p.add_argument("--seed", type=int, default=0)
@@ -268,4 +268,4 @@ def register(registry):
                    help="width of the RTL timing runs (default: --width)")
     p.add_argument("--rtl-poses", type=int, default=4, help="poses per RTL timing run (default 4)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", default=None, help="output (default: build/bench/ik.json)")
+    p.add_argument("--json", type=output_option("--json"), default=None, help="output (default: build/bench/ik.json)")
