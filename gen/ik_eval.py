@@ -6,7 +6,9 @@ What ``sim/eval/bench ik`` compute, as library functions:
   (:func:`robocordic.sim.bitexact.pipeline.encode_poses`), through :func:`robocordic.sim.rows.run_rows`;
 * :func:`model_angles` - joint angles of poses in given configurations by the bit-exact model or
   the RTL; :func:`pipeline_solutions` - the same for each pose in each of K configurations, in one
-  run (the ``eval ik`` backends ``model``, ``rtl``, ``verilator``);
+  run, with an IK status per answer (the ``eval ik`` backends ``model``, ``rtl``, ``verilator``);
+  :func:`golden_solutions`, :func:`graph_solutions` - the ``golden`` and ``graph`` backends, with the
+  same status codes (:data:`robocordic.sim.golden.kinematics.IK_STATUS`);
 * :func:`accuracy` - joint and FK errors of the bit-exact model against the golden IK;
 * :func:`sample_poses` - reachable, non-singular sample poses (the stimulus of ``sim ik``).
 """
@@ -18,13 +20,14 @@ from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph
 from robocordic.gen.robot import load_robot
 from robocordic.hdl.pipeline import IKPipeline
 from robocordic.hdl.pipeline_plan import CONFIG_BITS
-from robocordic.sim.bitexact.pipeline import decode_angles, encode_poses, pipeline_model
+from robocordic.sim.bitexact.pipeline import (SAFE_POSE, decode_angles, encode_poses, pipeline_model,
+                                               pose_range_fields)
 from robocordic.sim.golden import kinematics as kin
 from robocordic.sim.rows import payload_rows, run_rows
 from robocordic.sim.waveforms import stream_traces
 
-__all__ = ["IK_BACKENDS", "FLAGS", "run_rtl", "model_angles", "pipeline_solutions", "accuracy",
-           "sample_poses"]
+__all__ = ["IK_BACKENDS", "FLAGS", "run_rtl", "model_angles", "pipeline_solutions", "pipeline_status",
+           "golden_solutions", "graph_solutions", "answer_angles", "accuracy", "sample_poses"]
 
 #: The backends of :func:`model_angles`: the bit-exact model and the two RTL simulators.
 IK_BACKENDS = {"model": None, "rtl": "amaranth", "verilator": "verilator"}
@@ -78,8 +81,40 @@ def model_angles(plan, poses, configs, backend="model", **rtl_kwargs):
     return decode_angles(plan, out), out
 
 
+def pipeline_status(out):
+    """IK status codes (:data:`robocordic.sim.golden.kinematics.IK_STATUS`) of the pipeline's flags.
+
+    ``singular`` (the theta4 vectoring CCM's input within ``2**-singular_log2`` in both
+    coordinates: ``|sin theta5|`` below about 1e-3) is wrist-singular, ``invalid`` (a CCM input
+    outside its PE's domain) pe-domain, ``unreachable`` (a square root of a negative number: ``r < d2``
+    or ``|K| > sqrt(a3^2 + d4^2)``) unreachable; the most severe wins.  The pipeline has no
+    shoulder or elbow boundary flag (its answers there reach the pose).
+    """
+    ok = kin.IK_OK
+    return kin.worst_status(np.where(out["singular"], kin.IK_WRIST_SINGULAR, ok),
+                            np.where(out["invalid"], kin.IK_PE_DOMAIN, ok),
+                            np.where(out["unreachable"], kin.IK_UNREACHABLE, ok))
+
+
+def answer_angles(angles, status):
+    """Angles as a backend without the wrist family reports them: wrapped to (-pi, pi], NaN where
+    ``status`` has no answer (:data:`robocordic.sim.golden.kinematics.IK_NO_ANSWER`), theta4 and
+    theta6 NaN where wrist-singular (the task graph computes both from vectors of length
+    ``|sin theta5|``: there they are rounding noise, and only their sum is determined)."""
+    q = np.array(kin.wrap_angle(angles), dtype=np.float64)
+    q[np.isin(status, kin.IK_NO_ANSWER)] = np.nan
+    wrist = status == kin.IK_WRIST_SINGULAR
+    q[wrist, 3] = np.nan
+    q[wrist, 5] = np.nan
+    return q
+
+
 def pipeline_solutions(plan, poses, configs, backend="model", *, every_pose=None, **rtl_kwargs):
-    """The pipeline's answer for each pose and configuration.
+    """The pipeline's answer and status for each pose and configuration.
+
+    Poses outside the plan's input formats (:func:`robocordic.sim.bitexact.pipeline.pose_range_fields`)
+    are not computed: they run as :data:`robocordic.sim.bitexact.pipeline.SAFE_POSE`, and their
+    answers are replaced by NaN and the out-of-range status; the rest of the batch is unaffected.
 
     Parameters
     ----------
@@ -101,26 +136,53 @@ def pipeline_solutions(plan, poses, configs, backend="model", *, every_pose=None
 
     Returns
     -------
-    (angles, unreachable, singular)
-        ``angles`` (N, 6) rad in (-pi, pi] for one configuration per pose, or (N, K, 6); flags
-        (N,) or (N, K) bool.  ``unreachable`` includes poses the pipeline flags ``invalid`` (out
-        of a PE's domain).
+    (angles, status)
+        ``angles`` (N, 6) rad in (-pi, pi] for one configuration per pose, or (N, K, 6), as
+        :func:`answer_angles` reports them; ``status`` (N,) or (N, K) int64 codes
+        (:func:`pipeline_status`, and out-of-range).
     """
     poses = np.asarray(poses, dtype=np.float64)
     n = len(poses)
+    fits = pose_range_fields(plan, poses) == ""
+    poses = np.where(fits[:, None, None], poses, SAFE_POSE)
     c = np.asarray(configs, dtype=np.int64)
     if every_pose is None:
         every_pose = c.ndim == 2 and c.shape[0] != n
     if not every_pose:
         angles, out = model_angles(plan, poses, c, backend, **rtl_kwargs)
-        return kin.wrap_angle(angles), out["unreachable"] | out["invalid"], out["singular"]
-    if c.ndim != 2 or c.shape[1] != 4:
-        raise ValueError(f"configs must be a K x 4 array of indicators, not shape {c.shape}")
-    k = c.shape[0]
-    angles, out = model_angles(plan, np.repeat(poses, k, axis=0), np.tile(c, (n, 1)), backend,
-                               **rtl_kwargs)
-    return (kin.wrap_angle(angles).reshape(n, k, 6),
-            (out["unreachable"] | out["invalid"]).reshape(n, k), out["singular"].reshape(n, k))
+        status = pipeline_status(out)
+    else:
+        if c.ndim != 2 or c.shape[1] != 4:
+            raise ValueError(f"configs must be a K x 4 array of indicators, not shape {c.shape}")
+        k = c.shape[0]
+        angles, out = model_angles(plan, np.repeat(poses, k, axis=0), np.tile(c, (n, 1)), backend,
+                                   **rtl_kwargs)
+        angles, status = angles.reshape(n, k, 6), pipeline_status(out).reshape(n, k)
+    status[~fits] = kin.IK_OUT_OF_RANGE
+    return answer_angles(angles, status), status
+
+
+def golden_solutions(robot, poses, config=None):
+    """The closed form's answer and status (``eval ik --backend golden``): ``(q, status)`` shaped as
+    :func:`robocordic.sim.golden.kinematics.ikine_puma`'s (N, 6) / (N, 8, 6) and (N,) / (N, 8); its
+    wrist-singular answers are members of the solution family (they reach the pose)."""
+    sol = kin.ikine_puma(robot, poses, config, full=True)
+    return sol.q, sol.status
+
+
+def graph_solutions(robot, poses, config=None):
+    """The task graph's answer (float64 CORDIC contract) and status (``eval ik --backend graph``).
+
+    The status is the closed form's (:func:`golden_solutions`), made worse where the graph itself
+    flags a pose (a negative square root: unreachable; the theta4 vector shorter than 1e-9:
+    wrist-singular); angles as :func:`answer_angles` reports them.
+    """
+    q, flags = graph_ikine(puma_ik_graph(robot), poses, config, full=True)
+    _q, status = golden_solutions(robot, poses, config)
+    ok = kin.IK_OK
+    status = kin.worst_status(status, np.where(flags["unreachable"], kin.IK_UNREACHABLE, ok),
+                              np.where(flags["singular"], kin.IK_WRIST_SINGULAR, ok))
+    return answer_angles(q, status), status
 
 
 def accuracy(plan, robot, q, T, configs):

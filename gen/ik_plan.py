@@ -12,7 +12,8 @@ pipeline (:func:`share_pes`), and :func:`robocordic.hdl.pipeline_plan.make_plan`
 
 import numpy as np
 
-from robocordic.gen.ik_formats import choose_formats, input_format, port_ranges, pose_inputs_float
+from robocordic.gen.ik_formats import (choose_formats, input_format, port_ranges, pose_inputs_float,
+                                       reach_bound)
 from robocordic.gen.ik_workspace import sample_workspace
 from robocordic.gen.puma_ik import POSE_PORTS, puma_ik_graph
 from robocordic.gen.robot import load_robot
@@ -22,6 +23,7 @@ from robocordic.hdl.cordic_schedule import auto_guard, auto_iterations
 from robocordic.hdl.ecp5 import MULT18_BITS
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_share, make_plan,
                                           node_latency, pe_config)
+from robocordic.sim.golden.kinematics import puma_geometry
 
 __all__ = ["build_ik_plan", "share_pes", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
            "IK_ANGLE_LSB"]
@@ -138,7 +140,7 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
                for name, node in nodes.items() if node.kind == "ccm"}
     start, buffer, groups = _schedule(graph, nodes, edge_of, configs, arch, base_config.width,
                                       share)
-    fmt_in = input_format(base_config.width)
+    fmt_in = input_format(base_config.width, reach_bound(puma_geometry(robot)))
     used_fields = [p for p in nodes[graph.input_node.name].outputs if p in POSE_PORTS]
     return make_plan(nodes, arch=arch, base_config=base_config, start=start, buffer=buffer,
                      formats=formats, input_formats={f: fmt_in for f in used_fields},

@@ -17,14 +17,14 @@ def plan():
 def test_every_configuration_in_one_run_equals_one_run_each(plan):
     T, configs = sample_poses("puma560", 5, np.random.default_rng(1))
     assert T.shape == (5, 4, 4) and configs.shape == (5, 4)
-    angles, unreachable, singular = pipeline_solutions(plan, T, np.array(kin.CONFIGS), "model")
-    assert angles.shape == (5, 8, 6) and unreachable.shape == singular.shape == (5, 8)
+    angles, status = pipeline_solutions(plan, T, np.array(kin.CONFIGS), "model")
+    assert angles.shape == (5, 8, 6) and status.shape == (5, 8)
     for k in (0, 3):
-        one, unr, _sing = pipeline_solutions(plan, T, kin.CONFIGS[k], "model")
+        one, one_status = pipeline_solutions(plan, T, kin.CONFIGS[k], "model")
         np.testing.assert_array_equal(one, angles[:, k])
-        np.testing.assert_array_equal(unr, unreachable[:, k])
+        np.testing.assert_array_equal(one_status, status[:, k])
     # one configuration per pose (K == N: the shape alone would be ambiguous)
-    per_pose, _u, _s = pipeline_solutions(plan, T, configs, "model", every_pose=False)
+    per_pose, _status = pipeline_solutions(plan, T, configs, "model", every_pose=False)
     raw, _out = model_angles(plan, T, configs)
     np.testing.assert_array_equal(per_pose, kin.wrap_angle(raw))
 

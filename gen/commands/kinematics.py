@@ -20,12 +20,12 @@ import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
-from robocordic.gen.commands.ik import solve_ik
+from robocordic.gen.commands.ik import plan_from_args, solve_ik
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args
+from robocordic.gen.ik_eval import graph_solutions
 from robocordic.gen.ik_schedule import ranges_json, schedule_dot, schedule_ik, schedule_json, schedule_rows
-from robocordic.gen.paths import output_option
-from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph
 from robocordic.gen.robot import load_robot
+from robocordic.sim.bitexact.pipeline import pose_range_fields
 from robocordic.sim.golden import kinematics as kin
 
 __all__ = ["register", "parse_config"]
@@ -109,15 +109,42 @@ def cmd_schedule_ik(args):
 # eval ik / eval fk
 
 
-def _report_rows(q, configs, labels):
-    """NaN rows and their reasons on stderr."""
-    for idx in zip(*np.nonzero(np.isnan(q).any(axis=-1))):
+def _report_rows(status, configs, detail):
+    """Every answer whose status is not ok, and why, on stderr."""
+    for idx in zip(*np.nonzero(status != kin.IK_OK)):
         where = f"pose {idx[0]}" + (f" config {configs[idx[1]]}" if len(idx) > 1 else "")
-        print(f"robocordic: {where}: {labels(idx)}", file=sys.stderr)
+        print(f"robocordic: {where}: {kin.IK_STATUS[int(status[idx])]}: {detail(idx)}", file=sys.stderr)
+
+
+def _check_status_path(path):
+    if path is not None and Path(path).suffix.lower() not in (".npy", ".csv"):
+        raise CliError(f"--status {path}: the file must end in .npy or .csv")
+
+
+def _pipeline_answers(args, poses, config, configs):
+    """``eval ik --backend model|rtl|verilator``: ``(q, status, detail)``."""
+    # one simulation for every configuration (the pipeline reads the configuration bits per
+    # pose), so the RTL is built once and one --vcd holds all of them
+    q, status = solve_ik(args, poses, np.array(configs), every_pose=True)
+    if config is not None:
+        q, status = q[:, 0], status[:, 0]
+    fields = pose_range_fields(plan_from_args(args, width=getattr(args, "width", None)), poses)
+    texts = {kin.IK_WRIST_SINGULAR: "the theta4 vector |sin theta5| below the pipeline's threshold "
+                                    "(theta4, theta6 not determined: NaN)",
+             kin.IK_UNREACHABLE: "flagged unreachable by the pipeline (a square root of a negative number)",
+             kin.IK_PE_DOMAIN: "flagged invalid by the pipeline (a CCM input outside its PE's domain)"}
+
+    def detail(idx):
+        if status[idx] == kin.IK_OUT_OF_RANGE:
+            return (f"not computed: pose field {fields[idx[0]]}, a format sized to the robot's "
+                    f"reach (so the pose is out of reach)")
+        return texts[int(status[idx])]
+    return q, status, detail
 
 
 def cmd_eval_ik(args):
     check_waveform_backend(args.backend, args.vcd)
+    _check_status_path(args.status)
     if args.backend in RTL_BACKENDS:
         rtl_simulator(args.backend)             # Verilator installed? (before the plan is built)
     robot = load_robot(args.robot)
@@ -132,36 +159,35 @@ def cmd_eval_ik(args):
     t0 = time.perf_counter()
     if args.backend == "golden":
         sol = kin.ikine_puma(robot, poses, config, full=True)
-        q = sol.q
+        q, status = sol.q, sol.status
 
-        def why(idx):
+        def detail(idx):
             return kin.reason_text(sol.reason[idx])
     elif args.backend == "graph":
-        q, flags = graph_ikine(puma_ik_graph(robot), poses, config, full=True)
+        q, status = graph_solutions(robot, poses, config)
+        reason = kin.ikine_puma(robot, poses, config, full=True).reason
 
-        def why(idx):
-            return "unreachable (a square root of a negative number in the graph)" \
-                if flags["unreachable"][idx] else "?"
+        def detail(idx):
+            text = kin.reason_text(reason[idx])
+            return ("the task graph's own test (a negative square root, or the theta4 vector "
+                    "shorter than 1e-9)" if text == "ok" else text) + \
+                ("; theta4, theta6 not determined: NaN" if status[idx] == kin.IK_WRIST_SINGULAR else "")
     else:
-        # one simulation for every configuration (the pipeline reads the configuration bits per
-        # pose), so the RTL is built once and one --vcd holds all of them
-        angles, unr, _singular = solve_ik(args, poses, np.array(configs), every_pose=True)
-        q = angles if config is None else angles[:, 0]
-        unr = unr if config is None else unr[:, 0]
-
-        def why(idx):
-            return "flagged unreachable or invalid by the pipeline (out of reach or out of a PE's domain)"
-        q = np.where(unr[..., None], np.nan, q)
+        q, status, detail = _pipeline_answers(args, poses, config, configs)
     elapsed = time.perf_counter() - t0
-    _report_rows(q, configs, why)
+    _report_rows(status, configs, detail)
     if config is None:
         columns = [f"c{k}_theta{j}" for k in range(8) for j in range(1, 7)]
     else:
         columns = [f"theta{j}" for j in range(1, 7)]
     save_array(args.out, q, name="joint angles", columns=columns)
-    bad = int(np.isnan(q).any(axis=-1).sum())
+    wrote = args.out
+    if args.status:
+        save_array(args.status, status, name="IK status", fmt="%d",
+                   columns=[f"c{k}_status" for k in range(8)] if config is None else ["status"])
+        wrote += f" and {args.status}"
     print(f"{len(poses)} poses x {len(configs)} configuration(s) by the {args.backend} backend in "
-          f"{elapsed * 1000:.1f} ms; {bad} without a solution; wrote {args.out}", file=sys.stderr)
+          f"{elapsed * 1000:.1f} ms: {kin.status_counts(status)}; wrote {wrote}", file=sys.stderr)
     return 0
 
 
@@ -191,13 +217,13 @@ def register(registry):
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="PE architecture for --unit cycle (default: unrolled)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (--unit cycle)")
-    p.add_argument("--json", type=output_option("--json"), default=None, help="write the schedule as JSON")
-    p.add_argument("--dot", type=output_option("--dot"), default=None, help="write the balanced graph for Graphviz")
-    p.add_argument("--ranges", type=output_option("--ranges"), default=None,
+    p.add_argument("--json", default=None, help="write the schedule as JSON")
+    p.add_argument("--dot", default=None, help="write the balanced graph for Graphviz")
+    p.add_argument("--ranges", default=None,
                    help="write the value range of every port and operand over the workspace (JSON)")
     p.add_argument("--range-samples", type=int, default=2000, metavar="N",
                    help="joint vectors for --ranges (each pose in all 8 configurations; default 2000)")
-    p.add_argument("--svg", type=output_option("--svg"), default=None, help="render the graph to SVG (needs Graphviz 'dot')")
+    p.add_argument("--svg", default=None, help="render the graph to SVG (needs Graphviz 'dot')")
 
     p = registry.design("eval", "ik", cmd_eval_ik, help="inverse kinematics of hand poses")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file of PUMA geometry")
@@ -209,13 +235,18 @@ def register(registry):
                    help="ARM,ELBOW,WRIST,FLIP (each +1/-1 or right|left,above|below,down|up,flip|noflip) "
                         "or 'all' (N x 8 x 6 in the order of sim.golden.kinematics.CONFIGS) (default: all)")
     p.add_argument("--in", dest="inp", required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")
-    p.add_argument("--out", type=output_option("--out"), required=True, help="joint angles (.npy or .csv), radians")
+    p.add_argument("--out", required=True, help="joint angles (.npy or .csv), radians")
+    p.add_argument("--status", default=None, metavar="FILE",
+                   help="write the IK status of every answer (.npy or .csv; N, or N x 8 for --config all; "
+                        "integer codes 0 ok, 1 wrist-singular, 2 shoulder-singular, 3 elbow-boundary, "
+                        "4 unreachable, 5 out-of-range (pose field outside the pipeline's input format), "
+                        "6 pe-domain; see docs/kinematics.md)")
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="model/rtl: PE architecture (default: unrolled)")
-    p.add_argument("--vcd", type=output_option("--vcd"), default=None, help="rtl: write a VCD waveform (--backend rtl only)")
+    p.add_argument("--vcd", default=None, help="rtl: write a VCD waveform (--backend rtl only)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (model/rtl)")
 
     p = registry.design("eval", "fk", cmd_eval_fk, help="forward kinematics of joint vectors")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file")
     p.add_argument("--in", dest="inp", required=True, help="joint vectors, N x n (.npy or .csv)")
-    p.add_argument("--out", type=output_option("--out"), required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")
+    p.add_argument("--out", required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")

@@ -16,7 +16,14 @@ import numpy as np
 from robocordic.hdl.pipeline_plan import CONFIG_BITS, apply_switch, convert_code
 from robocordic.sim.bitexact.cordic import cordic_model
 
-__all__ = ["pipeline_model", "encode_poses", "decode_angles", "configs_to_bits"]
+__all__ = ["pipeline_model", "encode_poses", "decode_angles", "configs_to_bits", "pose_range_fields",
+           "SAFE_POSE"]
+
+#: The pose that stands in for an out-of-range one (identity; its results are discarded).
+SAFE_POSE = np.eye(4)
+
+_COLS = {"n": 0, "s": 1, "a": 2, "p": 3}
+_AXES = {"x": 0, "y": 1, "z": 2}
 
 
 def configs_to_bits(configs):
@@ -25,6 +32,33 @@ def configs_to_bits(configs):
     if c.ndim != 2 or c.shape[1] != 4 or not np.isin(c, (-1, 1)).all():
         raise ValueError("configs must be an (N, 4) array of +1/-1 (ARM, ELBOW, WRIST, FLIP)")
     return {b: (c[:, k] > 0).astype(np.int64) for k, b in enumerate(CONFIG_BITS)}
+
+
+def pose_range_fields(plan, poses):
+    """Which poses fit the pipeline's input formats.
+
+    Parameters
+    ----------
+    plan : PipelinePlan
+    poses : array (N, 4, 4)
+        Hand poses (metres).
+
+    Returns
+    -------
+    numpy.ndarray of object (N,)
+        ``""`` where every field fits :attr:`PipelinePlan.input_formats` after rounding, else the
+        first field that does not, as ``"px = 5 (Q2.22 holds [-2, 1.9999998])"``.
+    """
+    T = np.asarray(poses, dtype=np.float64)
+    out = np.full(len(T), "", dtype=object)
+    for name, fmt in plan.input_formats.items():
+        value = T[:, _AXES[name[1]], _COLS[name[0]]]
+        codes = fmt.round_codes(value)
+        bad = ~((codes >= fmt.min_int) & (codes <= fmt.max_int)) & (out == "")
+        for i in np.nonzero(bad)[0]:
+            out[i] = (f"{name} = {float(value[i]):.8g} ({fmt} holds "
+                      f"[{float(fmt.min_value):.8g}, {float(fmt.max_value):.8g}])")
+    return out
 
 
 def encode_poses(plan, poses, configs):
@@ -43,16 +77,15 @@ def encode_poses(plan, poses, configs):
     dict
         ``{field: int64 (N,)}`` for each of ``plan.input_formats`` (``nx`` .. ``pz``: element of
         ``T`` named by its column letter and axis) and ``config``: dict of 0/1 arrays.
-        Values outside a field's format raise ``ValueError`` naming the field.
+        Values outside a field's format raise ``ValueError`` naming the field (:func:`pose_range_fields`
+        finds them first).
     """
     T = np.asarray(poses, dtype=np.float64)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise ValueError(f"poses must be an N x 4 x 4 array, not shape {T.shape}")
-    cols = {"n": 0, "s": 1, "a": 2, "p": 3}
-    axes = {"x": 0, "y": 1, "z": 2}
     out = {}
     for name, fmt in plan.input_formats.items():
-        value = T[:, axes[name[1]], cols[name[0]]]
+        value = T[:, _AXES[name[1]], _COLS[name[0]]]
         out[name] = fmt.to_int(value, name=f"pose field {name}")
     out["config"] = configs_to_bits(configs)
     return out

@@ -44,6 +44,16 @@ Unreachable and singular poses
 returned, but not unique): the wrist singularity ``|sin theta5| < tol`` (only ``theta4 + theta6`` is
 determined), the shoulder boundary ``sqrt(r^2 - d2^2) < tol`` and the elbow boundary
 ``sqrt(L^2 - K^2) < tol`` (two configurations coincide).
+
+IK status codes
+---------------
+Every IK backend reports one integer status per pose and configuration (:data:`IK_STATUS` names
+them, ``docs/kinematics.md`` tabulates what each backend tests): :data:`IK_OK` (0),
+:data:`IK_WRIST_SINGULAR` (1), :data:`IK_SHOULDER_SINGULAR` (2), :data:`IK_ELBOW_BOUNDARY` (3),
+:data:`IK_UNREACHABLE` (4), :data:`IK_OUT_OF_RANGE` (5: a pose field outside the pipeline's input
+format), :data:`IK_PE_DOMAIN` (6: a CCM input outside its PE's domain).  Where several apply, the most
+severe is reported (:func:`worst_status`, order :data:`IK_SEVERITY`).  :func:`status_of_reason` maps
+the reason bits of :func:`ikine_puma` to a status.
 """
 
 from dataclasses import dataclass
@@ -54,7 +64,9 @@ import numpy as np
 __all__ = ["fkine", "fkine_all", "ikine_puma", "IKSolution", "PumaGeometry", "puma_geometry",
            "config_indicators", "CONFIGS", "config_index", "check_poses", "wrap_angle",
            "UNREACHABLE_SHOULDER", "UNREACHABLE_ELBOW", "SINGULAR_WRIST", "SINGULAR_SHOULDER",
-           "SINGULAR_ELBOW", "reason_text"]
+           "SINGULAR_ELBOW", "reason_text", "IK_OK", "IK_WRIST_SINGULAR", "IK_SHOULDER_SINGULAR",
+           "IK_ELBOW_BOUNDARY", "IK_UNREACHABLE", "IK_OUT_OF_RANGE", "IK_PE_DOMAIN", "IK_STATUS",
+           "IK_SEVERITY", "IK_NO_ANSWER", "worst_status", "status_of_reason", "status_counts"]
 
 CONFIGS = tuple((arm, elbow, wrist, -1) for arm in (1, -1) for elbow in (1, -1) for wrist in (1, -1))
 
@@ -69,6 +81,51 @@ _REASONS = {UNREACHABLE_SHOULDER: "unreachable: wrist centre inside the shoulder
             SINGULAR_WRIST: "singular: wrist (theta5 = 0, only theta4 + theta6 determined)",
             SINGULAR_SHOULDER: "singular: shoulder boundary (r = d2, ARM solutions coincide)",
             SINGULAR_ELBOW: "singular: elbow fully stretched or folded (ELBOW solutions coincide)"}
+
+
+# IK status codes (per pose and configuration): one integer, the same for every backend.
+IK_OK = 0                  # angles reach the pose
+IK_WRIST_SINGULAR = 1      # theta5 = 0: only theta4 + theta6 determined
+IK_SHOULDER_SINGULAR = 2   # r = d2: the ARM solutions coincide
+IK_ELBOW_BOUNDARY = 3      # |K| = sqrt(a3^2 + d4^2): the ELBOW solutions coincide
+IK_UNREACHABLE = 4         # r < d2 or |K| > sqrt(a3^2 + d4^2): no solution, NaN angles
+IK_OUT_OF_RANGE = 5        # a pose field outside the pipeline's input format: not computed, NaN angles
+IK_PE_DOMAIN = 6           # a CCM input outside its PE's domain (the pipeline's invalid flag): NaN angles
+IK_STATUS = {IK_OK: "ok", IK_WRIST_SINGULAR: "wrist-singular", IK_SHOULDER_SINGULAR: "shoulder-singular",
+             IK_ELBOW_BOUNDARY: "elbow-boundary", IK_UNREACHABLE: "unreachable",
+             IK_OUT_OF_RANGE: "out-of-range", IK_PE_DOMAIN: "pe-domain"}
+#: Status codes from least to most severe: where several apply, the last one is reported.
+IK_SEVERITY = (IK_OK, IK_WRIST_SINGULAR, IK_SHOULDER_SINGULAR, IK_ELBOW_BOUNDARY, IK_PE_DOMAIN,
+               IK_UNREACHABLE, IK_OUT_OF_RANGE)
+#: Status codes whose angles are NaN (no answer).
+IK_NO_ANSWER = (IK_UNREACHABLE, IK_OUT_OF_RANGE, IK_PE_DOMAIN)
+
+
+def worst_status(*statuses):
+    """The most severe (:data:`IK_SEVERITY`) of same-shaped status arrays, element by element (int64)."""
+    rank = np.zeros(max(IK_STATUS) + 1, dtype=np.int64)
+    rank[list(IK_SEVERITY)] = np.arange(len(IK_SEVERITY))
+    ranks = np.max(np.stack([rank[np.asarray(s, dtype=np.int64)] for s in statuses]), axis=0)
+    return np.asarray(IK_SEVERITY, dtype=np.int64)[ranks]
+
+
+def status_of_reason(reason):
+    """IK status codes of :func:`ikine_puma`'s reason bits (same shape, int64)."""
+    reason = np.asarray(reason, dtype=np.int64)
+    status = np.full(reason.shape, IK_OK, dtype=np.int64)
+    for bit, code in ((SINGULAR_WRIST, IK_WRIST_SINGULAR), (SINGULAR_SHOULDER, IK_SHOULDER_SINGULAR),
+                      (SINGULAR_ELBOW, IK_ELBOW_BOUNDARY), (UNREACHABLE_SHOULDER, IK_UNREACHABLE),
+                      (UNREACHABLE_ELBOW, IK_UNREACHABLE)):
+        status = worst_status(status, np.where(reason & bit, code, IK_OK))
+    return status
+
+
+def status_counts(status):
+    """``"12 ok, 2 wrist-singular"``: how many of each status (in code order, nonzero counts only)."""
+    status = np.asarray(status, dtype=np.int64).ravel()
+    parts = [f"{int((status == code).sum())} {name}" for code, name in IK_STATUS.items()
+             if (status == code).any()]
+    return ", ".join(parts) or "none"
 
 
 def reason_text(code):
@@ -239,6 +296,11 @@ class IKSolution:
     @property
     def singular(self):
         return (self.reason & (SINGULAR_WRIST | SINGULAR_SHOULDER | SINGULAR_ELBOW)) != 0
+
+    @property
+    def status(self):
+        """IK status codes (:data:`IK_STATUS`), the shape of :attr:`reason`."""
+        return status_of_reason(self.reason)
 
 
 def _config_arrays(config, n):
