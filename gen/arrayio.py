@@ -36,8 +36,11 @@ def _suffix(path, what):
     return suffix
 
 
-def _shape_text(shape):
-    return "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+def _shape_text(shape, samples=True):
+    """``(N, n, 3, 3)``: N the samples (rows, the first axis when ``samples``), n a free inner axis
+    (e.g. the elements of a recurrence)."""
+    names = ["N" if k == 0 and samples else "n" for k in range(len(shape))]
+    return "(" + ", ".join(names[k] if s is None else str(s) for k, s in enumerate(shape)) + ")"
 
 
 def _normalise_tail(shape_tail):
@@ -74,6 +77,8 @@ def _read_csv(path, name):
             values = []
             for col, cell in enumerate(cells):
                 try:
+                    if "_" in cell:             # float() reads '1_0' as 10, a typing error as data
+                        raise ValueError(cell)
                     values.append(float(cell))
                 except ValueError:
                     hint = " (a header line must start with '#')" if not rows else ""
@@ -99,12 +104,12 @@ def _resolve_csv_tail(tail, n_cols, name, path):
         if n_cols != known:
             raise ArrayFileError(
                 f"{name} file {path}: expected {known} columns per row (one sample of shape "
-                f"{_shape_text(tail)} flattened), got {n_cols}")
+                f"{_shape_text(tail, samples=False)} flattened), got {n_cols}")
         return tail
     if len(wild) > 1 or n_cols % known:
         raise ArrayFileError(
             f"{name} file {path}: {n_cols} columns per row do not fit samples of shape "
-            f"{_shape_text(tail)}")
+            f"{_shape_text(tail, samples=False)}")
     resolved = list(tail)
     resolved[wild[0]] = n_cols // known
     return tuple(resolved)
@@ -162,7 +167,10 @@ def _load_npy(path, name, tail):
         raise ArrayFileError(f"{name} file {path} is not a readable .npy array: {exc}") from None
     if not isinstance(arr, np.ndarray):
         raise ArrayFileError(f"{name} file {path} does not hold a single array")
-    if arr.dtype.kind not in "biuf":
+    if arr.dtype.kind == "b":
+        raise ArrayFileError(f"{name} file {path}: array of dtype bool holds flags, not real numbers "
+                             f"(convert it to float explicitly if 0/1 is meant)")
+    if arr.dtype.kind not in "iuf":
         raise ArrayFileError(f"{name} file {path}: array of dtype {arr.dtype} is not real numbers")
     arr = arr.astype(np.float64)
     if tail is not None:

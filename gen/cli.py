@@ -1,8 +1,9 @@
 """The ``robocordic`` command: ``robocordic VERB [DESIGN] [options]``.
 
 Each area registers its designs in its own module under :mod:`robocordic.gen.commands` (one per concept), so the
-dispatcher here knows only the verbs.  A handler returns an exit code (or ``None`` for 0).  Every output
-option is checked (:func:`robocordic.gen.paths.check_outputs`) before the handler runs; a user error,
+dispatcher here knows only the verbs.  A handler returns an exit code (or ``None`` for 0).  The shared
+numeric options (:func:`robocordic.gen.commands.common.check_numbers`) and every output option
+(:func:`robocordic.gen.paths.check_outputs`) are checked before the handler runs; a user error,
 :class:`~robocordic.hdl.errors.RobocordicError` (:class:`CliError` is one), prints
 ``robocordic: error: <message>`` and exits with 2.  Any other exception is a bug and keeps its
 traceback.
@@ -13,7 +14,7 @@ import re
 import sys
 
 from robocordic.gen.commands import cordic, dynamics, fpga, ik, kinematics, simd
-from robocordic.gen.commands.common import CliError, CommandRegistry
+from robocordic.gen.commands.common import CliError, CommandRegistry, check_numbers
 from robocordic.gen.paths import check_outputs
 from robocordic.hdl.errors import RobocordicError
 
@@ -58,6 +59,7 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else list(argv)))
     try:
+        check_numbers(args)
         check_outputs(args)
         code = args.handler(args)
     except RobocordicError as exc:

@@ -1,15 +1,18 @@
-"""What the command modules share: the verbs, :class:`CommandRegistry`, :class:`CliError` and the
-``--backend`` checks of the ``eval`` commands.
+"""What the command modules share: the verbs, :class:`CommandRegistry`, :class:`CliError`, the checks
+of the numeric options every command has in common (:func:`check_numbers`) and the ``--backend``
+checks of the ``eval`` commands.
 
 :mod:`robocordic.gen.cli` builds the parser from the command modules; each of them (one per area) imports this
 module, never :mod:`robocordic.gen.cli`.
 """
 
+import math
+
 from robocordic.hdl.errors import RobocordicError
 from robocordic.sim.verilator import require_verilator
 
 __all__ = ["VERBS", "CliError", "CommandRegistry", "RTL_BACKENDS", "rtl_simulator",
-           "check_waveform_backend"]
+           "check_waveform_backend", "N_MAX", "COUNTS", "PROBABILITIES", "check_numbers"]
 
 VERBS = {
     "demo": "emit, simulate and report the default CORDIC PE (the quick start)",
@@ -26,6 +29,55 @@ VERBS = {
 class CliError(RobocordicError):
     """A user error found by a command (bad option, option combination, file): the message is printed,
     no traceback."""
+
+
+#: Largest ``opcount --n-max``: the chains up to 64 links are counted in about 4 s.
+N_MAX = 64
+
+#: Count options (argparse dest -> option, smallest and largest value; None: no upper bound).  The
+#: same name means the same thing in every command that has it.
+COUNTS = {
+    "samples": ("--samples", 1, None),
+    "rtl_samples": ("--rtl-samples", 2, None),
+    "accuracy_samples": ("--accuracy-samples", 1, None),
+    "poses": ("--poses", 1, None),
+    "rtl_poses": ("--rtl-poses", 1, None),
+    "states": ("--states", 1, None),
+    "rtl_states": ("--rtl-states", 1, None),
+    "range_samples": ("--range-samples", 1, None),
+    "seed": ("--seed", 0, None),
+    "n_max": ("--n-max", 1, N_MAX),
+}
+
+#: Probability options (argparse dest -> option), each in (0, 1].
+PROBABILITIES = {"in_valid": "--in-valid", "out_ready": "--out-ready", "ready_prob": "--ready-prob"}
+
+
+def check_numbers(args):
+    """Check the count, seed and probability options of a parsed command line (:data:`COUNTS`,
+    :data:`PROBABILITIES`) and that the float vectors (``--f-ext``, ``--n-ext``) are finite.
+
+    Raises
+    ------
+    CliError
+        Naming the option, its allowed range and the value given.
+    """
+    for dest, (option, lo, hi) in COUNTS.items():
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        if value < lo or (hi is not None and value > hi):
+            allowed = f"an integer >= {lo}" if hi is None else f"in {lo}..{hi}"
+            raise CliError(f"{option} must be {allowed}, not {value}")
+    for dest, option in PROBABILITIES.items():
+        value = getattr(args, dest, None)
+        if value is not None and not 0 < value <= 1:
+            raise CliError(f"{option} must be in (0, 1] (a probability), not {value:g}")
+    for dest in ("f_ext", "n_ext"):
+        value = getattr(args, dest, None)
+        if value is not None and not all(math.isfinite(v) for v in value):
+            raise CliError(f"--{dest.replace('_', '-')} must be three finite numbers, not "
+                           f"{' '.join(f'{v:g}' for v in value)}")
 
 
 #: The ``--backend`` values of the ``eval`` commands that simulate the RTL, and their simulator

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
-from robocordic.gen.commands.common import CliError
+from robocordic.gen.commands.common import N_MAX, CliError
 from robocordic.gen.commands.simd import solve_dynamics
 from robocordic.gen.paths import output_option
 from robocordic.gen.robot import load_robot
@@ -62,7 +62,7 @@ def register(registry):
 
     o = registry.command("opcount", cmd_opcount)
     o.add_argument("--robot", default="puma560", help="preset name or TOML file (default: puma560)")
-    o.add_argument("--n-max", type=int, default=32, help="also count general chains of 1..N links (default 32)")
+    o.add_argument("--n-max", type=int, default=32, help=f"also count general chains of 1..N links, N <= {N_MAX} (default 32)")
     o.add_argument("--no-external", action="store_true",
                    help="treat f_{n+1}, n_{n+1} as structural zeros (default: run-time inputs, as the paper)")
     o.add_argument("--generic", action="store_true",
@@ -82,8 +82,7 @@ def cmd_eval_dynamics(args):
     if missing:
         raise CliError(f"robot {robot.name} ({robot.source}) has no mass/com/inertia for link(s) {missing}: "
                        f"inverse dynamics needs them")
-    if args.trace and args.backend != "golden":
-        raise CliError("--trace writes the golden solver's schedules; use it with --backend golden")
+    _check_backend_options(args)
     states = load_array(args.input, name="input", shape_tail=(3, n))
     f_ext, n_ext = args.f_ext, args.n_ext
     if args.wrench is not None:
@@ -97,9 +96,6 @@ def cmd_eval_dynamics(args):
         f_ext, n_ext = wrench[:, :3], wrench[:, 3:]
         args.f_ext, args.n_ext = f_ext, n_ext      # the SIMD backend sees (and rejects) it too
     if args.backend == "golden":
-        for option in ("pes", "width", "trig", "formats"):
-            if getattr(args, option) is not None:
-                raise CliError(f"--{option} configures the SIMD hardware; use it with --backend model, rtl or verilator")
         if args.algorithm == "pfp":
             if args.processors is None:
                 raise CliError(f"--algorithm pfp needs --processors P with 1 <= P <= {n} ({robot.name} has "
@@ -123,6 +119,35 @@ def cmd_eval_dynamics(args):
         Path(args.trace).write_text(json.dumps({k: t.to_dict() for k, t in traces.items()}))
     how = args.algorithm if args.backend == "golden" else "SIMD array"
     print(f"{robot.name}: {states.shape[0]} states -> {args.output} ({args.backend}, {how})")
+
+
+#: ``eval dynamics`` options of the golden solver (argparse dest -> default).
+GOLDEN_OPTIONS = {"algorithm": "serial", "processors": None, "blocks": "paper", "trace": None}
+#: ``eval dynamics`` options of the SIMD hardware (argparse dest -> default).
+SIMD_OPTIONS = {"pes": None, "width": None, "trig": None, "formats": None}
+
+
+def _check_backend_options(args):
+    """Options the chosen ``--backend`` would ignore are errors naming both."""
+    if args.backend == "golden":
+        for option, default in SIMD_OPTIONS.items():
+            if getattr(args, option) != default:
+                raise CliError(f"--{option} configures the SIMD hardware; use it with --backend model, "
+                               f"rtl or verilator, not --backend golden")
+        if args.blocks != GOLDEN_OPTIONS["blocks"] and args.algorithm != "pfp":
+            raise CliError(f"--blocks sets the block sizes of --algorithm pfp, not --algorithm "
+                           f"{args.algorithm}")
+        return
+    if args.trace:
+        raise CliError("--trace writes the golden solver's schedules; use it with --backend golden")
+    for option, default in GOLDEN_OPTIONS.items():
+        if getattr(args, option) != default:
+            raise CliError(f"--{option} configures the golden solver; use it with --backend golden, "
+                           f"not --backend {args.backend}")
+    external = args.f_ext is not None or args.n_ext is not None or args.wrench is not None
+    if external and args.trig == "cordic":
+        raise CliError("--trig cordic: with an external wrench (--f-ext, --n-ext or --wrench) the "
+                       "SIMD hardware takes sin/cos from the host; drop --trig")
 
 
 def _row(*cells, widths):

@@ -98,7 +98,7 @@ def _ik_each_pe(args, extra):
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
                            seed=args.seed, progress=not args.quiet, io=io, router=args.router,
                            nextpnr_args=extra, speed=args.speed, late=args.late)
-        except (RuntimeError, ValueError) as exc:
+        except RuntimeError as exc:          # a tool failed
             raise CliError(str(exc)) from None
         rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
                      "iterations": cfg.iterations, "hyperbolic_extension": cfg.hyperbolic_extension,
@@ -231,6 +231,25 @@ def _nextpnr_args(args):
         raise CliError(str(exc)) from None
 
 
+#: Place-and-route options (argparse dest -> option, default): --no-place would ignore them.
+PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", 1), "speed": ("--speed", None),
+                 "router": ("--router", "router1"), "nextpnr_args": ("--nextpnr-args", ""),
+                 "late": ("--late", None)}
+
+
+def _check_ignored_options(args):
+    """Options the flow would ignore: place-and-route options with ``--no-place``, a
+    ``--breakdown-depth`` without ``--breakdown``."""
+    if not args.place:
+        for dest, (option, default) in PLACE_OPTIONS.items():
+            if getattr(args, dest, default) != default:
+                raise CliError(f"{option} sets up place and route, which --no-place skips; drop "
+                               f"{option} or --no-place")
+    if getattr(args, "breakdown_depth", 2) != 2 and not getattr(args, "breakdown", False):
+        raise CliError("--breakdown-depth sets the depth of the --breakdown table; add --breakdown "
+                       "or drop --breakdown-depth")
+
+
 def cmd_synth(args, builder):
     """Handler of ``synth <design>``: build, synthesise, print the report, write JSON."""
     breakdown = getattr(args, "breakdown", False)
@@ -248,6 +267,7 @@ def cmd_synth(args, builder):
         check_late(args.late)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    _check_ignored_options(args)         # (the values first, then whether they are used)
     if getattr(args, "each_pe", False):
         if breakdown:
             raise CliError("--each-pe and --breakdown cannot be combined (run --breakdown on a "
@@ -266,7 +286,7 @@ def cmd_synth(args, builder):
                             seed=args.seed, progress=not args.quiet, io=args.io,
                             router=args.router, breakdown=breakdown, nextpnr_args=extra,
                             speed=args.speed, late=args.late)
-    except (RuntimeError, ValueError) as exc:
+    except RuntimeError as exc:          # a tool failed
         raise CliError(str(exc)) from None
     print(report.summary())
     if report.breakdown is not None:

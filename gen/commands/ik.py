@@ -29,7 +29,7 @@ from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.pipeline import IKPipeline
 from robocordic.sim.bitexact.pipeline import encode_poses, pipeline_model
 
-__all__ = ["register", "solve_ik", "plan_from_args", "add_pipeline_options", "build_pipeline"]
+__all__ = ["register", "solve_ik", "plan_from_args", "plan_options", "add_pipeline_options", "build_pipeline"]
 
 ARCHS = ("serial", "unrolled")
 _EXCLUDE = ("function", "mode", "arch", "frac", "flow-control")   # the pipeline sets flow control
@@ -66,7 +66,16 @@ def build_pipeline(args):
 def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
     """The :class:`robocordic.hdl.pipeline_plan.PipelinePlan` described by parsed options (``arch``, ``width``,
     ``threads``, ``share``: instead of the options' values)."""
+    return build_ik_plan(**plan_options(args, arch=arch, width=width, threads=threads, share=share))
+
+
+def plan_options(args, *, arch=None, width=None, threads=None, share=None):
+    """The keyword arguments of :func:`robocordic.gen.ik_plan.build_ik_plan` that parsed options
+    describe, every option checked (:class:`CliError` naming it) without building the plan."""
     arch = arch or getattr(args, "arch", None) or "unrolled"
+    if getattr(args, "cordic_hyperbolic_extension", 0) != 0:
+        raise CliError("--hyperbolic-extension: the IK pipeline sets it on its square-root CCMs "
+                       "itself (gen.ik_plan); drop the option")
     if hasattr(args, "cordic_width"):
         threads = getattr(args, "cordic_threads", 1) if threads is None else threads
         if threads != 1 and arch != "serial":
@@ -90,8 +99,8 @@ def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
     if share > 1 and (arch != "serial" or base.threads < share):
         raise CliError(f"--share {share} needs --arch serial --threads {share} (a CCM per PE "
                        f"thread), not --arch {arch} with {base.threads} thread(s)")
-    return build_ik_plan(getattr(args, "robot", "puma560") or "puma560",
-                         arch=arch, base_config=base, memory_threshold=thr, share=share)
+    return {"robot": getattr(args, "robot", "puma560") or "puma560", "arch": arch,
+            "base_config": base, "memory_threshold": thr, "share": share}
 
 
 def solve_ik(args, poses, configs, *, every_pose=None):
@@ -147,17 +156,38 @@ def cmd_sim_ik(args):
     return 0 if same else 1
 
 
+#: Word widths an IK pipeline can be built for (the PE's ``--width`` range).
+WIDTHS = (8, 40)
+
+
 def _parse_widths(text):
+    """``--widths LO-HI`` (LO <= HI) or ``W1,W2,...``, each in :data:`WIDTHS`."""
     try:
         if "-" in text:
             lo, hi = (int(v) for v in text.split("-"))
-            return list(range(lo, hi + 1))
-        return [int(v) for v in text.split(",")]
+            if lo > hi:
+                raise CliError(f"--widths {text}: LO-HI needs LO <= HI, not {lo} > {hi}")
+            widths = list(range(lo, hi + 1))
+        else:
+            widths = [int(v) for v in text.split(",")]
     except ValueError:
         raise CliError(f"--widths must be LO-HI or a comma list, not {text!r}") from None
+    bad = [w for w in widths if not WIDTHS[0] <= w <= WIDTHS[1]]
+    if bad:
+        raise CliError(f"--widths {text}: each width must be in {WIDTHS[0]}..{WIDTHS[1]}, not {bad[0]}")
+    return widths
 
 
 def cmd_bench_ik(args):
+    widths = _parse_widths(args.widths)
+    if args.rtl_width is not None and not WIDTHS[0] <= args.rtl_width <= WIDTHS[1]:
+        raise CliError(f"--rtl-width must be in {WIDTHS[0]}..{WIDTHS[1]}, not {args.rtl_width}")
+    for w in widths:                       # every PE option checked before the sweep
+        plan_options(args, arch="unrolled", width=w, threads=1, share=1)
+    for arch in ARCHS:
+        serial = arch == "serial"
+        plan_options(args, arch=arch, width=args.rtl_width, threads=None if serial else 1,
+                     share=None if serial else 1)
     robot = load_robot(args.robot)
     rng = np.random.default_rng(args.seed)
     q, T, configs = sample_workspace(robot, args.poses, rng, nonsingular=NONSINGULAR_MARGIN)
@@ -165,7 +195,7 @@ def cmd_bench_ik(args):
               "architectures": {}}
     print(f"{'width':>5} {'max joint rad':>14} {'rms joint rad':>14} {'max FK mm':>10} "
           f"{'rms FK mm':>10} {'flagged':>7} {'outside domain':>14} {'wrist swaps':>11}")
-    for w in _parse_widths(args.widths):
+    for w in widths:
         plan = plan_from_args(args, arch="unrolled", width=w, threads=1, share=1)  # the same values
         acc = accuracy(plan, robot, q, T, configs)
         acc["width"] = w

@@ -21,9 +21,10 @@ import numpy as np
 from robocordic.gen.arrayio import load_array, save_array
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
 from robocordic.gen.commands.ik import plan_from_args, solve_ik
-from robocordic.gen.cordic_options import add_cordic_options, config_from_args
+from robocordic.gen.cordic_options import add_cordic_options, changed_options, config_from_args
 from robocordic.gen.ik_eval import graph_solutions
 from robocordic.gen.ik_schedule import ranges_json, schedule_dot, schedule_ik, schedule_json, schedule_rows
+from robocordic.gen.paths import output_option
 from robocordic.gen.robot import load_robot
 from robocordic.sim.bitexact.pipeline import pose_range_fields
 from robocordic.sim.golden import kinematics as kin
@@ -64,7 +65,31 @@ def _pe_config(args):
                             architecture=args.arch)
 
 
+def _check_schedule_options(args):
+    """``schedule ik`` options that the chosen ``--unit`` or a missing ``--ranges`` would ignore."""
+    if args.unit == "stage":
+        given = changed_options(args) + (["--arch"] if args.arch != "unrolled" else [])
+        if given:
+            raise CliError(f"{given[0]} sets the PEs of --unit cycle; with --unit stage the latencies "
+                           f"are in CCM stages (add --unit cycle or drop {given[0]})")
+    if args.range_samples != 2000 and not args.ranges:
+        raise CliError("--range-samples sets the joint vectors of --ranges; add --ranges FILE or drop "
+                       "--range-samples")
+
+
+def _puma_robot(name):
+    """The robot of ``--robot``, checked to have the PUMA geometry the closed form and the IK
+    pipeline need."""
+    robot = load_robot(name)
+    try:
+        kin.puma_geometry(robot)
+    except ValueError as exc:                 # the geometry test's message names the link and field
+        raise CliError(f"--robot {name}: {exc}") from None
+    return robot
+
+
 def cmd_schedule_ik(args):
+    _check_schedule_options(args)
     robot = load_robot(args.robot)
     s = schedule_ik(robot, sqrt=args.sqrt, unit=args.unit,
                     config=_pe_config(args) if args.unit == "cycle" else None, width=args.cordic_width)
@@ -145,10 +170,14 @@ def _pipeline_answers(args, poses, config, configs):
 def cmd_eval_ik(args):
     check_waveform_backend(args.backend, args.vcd)
     _check_status_path(args.status)
+    if args.backend in ("golden", "graph"):
+        given = changed_options(args) + (["--arch"] if args.arch != "unrolled" else [])
+        if given:
+            raise CliError(f"{given[0]} configures the IK pipeline's PEs; use it with --backend model, "
+                           f"rtl or verilator, not --backend {args.backend}")
     if args.backend in RTL_BACKENDS:
         rtl_simulator(args.backend)             # Verilator installed? (before the plan is built)
-    robot = load_robot(args.robot)
-    kin.puma_geometry(robot)
+    robot = _puma_robot(args.robot)
     config = parse_config(args.config)
     poses = load_array(args.inp, name="poses", shape_tail=(4, 4))
     try:
@@ -217,13 +246,13 @@ def register(registry):
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="PE architecture for --unit cycle (default: unrolled)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (--unit cycle)")
-    p.add_argument("--json", default=None, help="write the schedule as JSON")
-    p.add_argument("--dot", default=None, help="write the balanced graph for Graphviz")
-    p.add_argument("--ranges", default=None,
+    p.add_argument("--json", type=output_option("--json"), default=None, help="write the schedule as JSON")
+    p.add_argument("--dot", type=output_option("--dot"), default=None, help="write the balanced graph for Graphviz")
+    p.add_argument("--ranges", type=output_option("--ranges"), default=None,
                    help="write the value range of every port and operand over the workspace (JSON)")
     p.add_argument("--range-samples", type=int, default=2000, metavar="N",
                    help="joint vectors for --ranges (each pose in all 8 configurations; default 2000)")
-    p.add_argument("--svg", default=None, help="render the graph to SVG (needs Graphviz 'dot')")
+    p.add_argument("--svg", type=output_option("--svg"), default=None, help="render the graph to SVG (needs Graphviz 'dot')")
 
     p = registry.design("eval", "ik", cmd_eval_ik, help="inverse kinematics of hand poses")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file of PUMA geometry")
@@ -235,18 +264,18 @@ def register(registry):
                    help="ARM,ELBOW,WRIST,FLIP (each +1/-1 or right|left,above|below,down|up,flip|noflip) "
                         "or 'all' (N x 8 x 6 in the order of sim.golden.kinematics.CONFIGS) (default: all)")
     p.add_argument("--in", dest="inp", required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")
-    p.add_argument("--out", required=True, help="joint angles (.npy or .csv), radians")
-    p.add_argument("--status", default=None, metavar="FILE",
+    p.add_argument("--out", type=output_option("--out"), required=True, help="joint angles (.npy or .csv), radians")
+    p.add_argument("--status", type=output_option("--status"), default=None, metavar="FILE",
                    help="write the IK status of every answer (.npy or .csv; N, or N x 8 for --config all; "
                         "integer codes 0 ok, 1 wrist-singular, 2 shoulder-singular, 3 elbow-boundary, "
                         "4 unreachable, 5 out-of-range (pose field outside the pipeline's input format), "
                         "6 pe-domain; see docs/kinematics.md)")
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="model/rtl: PE architecture (default: unrolled)")
-    p.add_argument("--vcd", default=None, help="rtl: write a VCD waveform (--backend rtl only)")
+    p.add_argument("--vcd", type=output_option("--vcd"), default=None, help="rtl: write a VCD waveform (--backend rtl only)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (model/rtl)")
 
     p = registry.design("eval", "fk", cmd_eval_fk, help="forward kinematics of joint vectors")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file")
     p.add_argument("--in", dest="inp", required=True, help="joint vectors, N x n (.npy or .csv)")
-    p.add_argument("--out", required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")
+    p.add_argument("--out", type=output_option("--out"), required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")

@@ -37,6 +37,8 @@ OPS = ("vecsum", "matsum", "matprod", "rotprod")
 
 def _width(args):
     w = getattr(args, "width", None)
+    if w is not None and not 8 <= w <= 40:
+        raise CliError(f"--width (the SIMD array's word) must be in 8..40 bits, not {w}")
     return DEFAULT_WIDTH if w is None else w
 
 
@@ -172,6 +174,14 @@ def solve_dynamics(args, robot, states):
 
 
 def cmd_eval_recurrence(args):
+    if args.backend == "golden":
+        for option, default in (("pes", None), ("width", None), ("stages", 1)):
+            if getattr(args, option) != default:
+                raise CliError(f"--{option} configures the SIMD array, which --backend golden does not "
+                               f"use; use it with --backend model, rtl or verilator")
+    else:
+        _pes(args)                           # checked before the input is read
+        _width(args)
     tail = (None, 3) if args.op == "vecsum" else (None, 3, 3)
     x = load_array(args.input, name="input", shape_tail=tail)
     n = x.shape[1]
