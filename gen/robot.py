@@ -31,8 +31,9 @@ link index, 1-based as in the DH table, and the field):
   >= -1e-12 * max(1, |I|)).  The triangle inequality (``Ixx + Iyy >= Izz`` ...) is *not* enforced, because
   the published PUMA data with a lumped rotor inertia violates it; it is reported by
   :meth:`Link.physically_consistent`.
-- ``com`` a 3-vector of finite numbers.  ``mass``, ``com`` and ``inertia`` may be omitted together for a
-  kinematics-only robot (they default to zero and :attr:`Link.has_dynamics` is False).
+- ``com`` a 3-vector of finite numbers.  ``mass``, ``com`` and ``inertia`` go together: a link gives all
+  three, or none for a kinematics-only robot (they default to zero and :attr:`Link.has_dynamics` is
+  False); a link with some of them is an error naming the link and the missing field.
 - ``qlim`` (optional) two finite numbers with ``lower < upper``.
 """
 
@@ -58,6 +59,8 @@ PRESETS = tuple(sorted(p.stem for p in _PRESET_DIR.glob("*.toml")))
 _JOINTS = ("revolute", "prismatic")
 _TOP_KEYS = {"name", "gravity", "link", "description"}
 _LINK_KEYS = {"joint", "alpha", "a", "d", "theta", "mass", "com", "inertia", "qlim", "name"}
+#: A link's dynamics: all three fields or none.
+_DYNAMICS_KEYS = ("mass", "com", "inertia")
 
 
 class RobotError(RobocordicError):
@@ -236,7 +239,13 @@ def _parse_link(table, index, source):
     if joint not in _JOINTS:
         raise RobotError(f"{where}: field 'joint' must be one of {list(_JOINTS)}, not {joint!r}")
     alpha, a, d, theta = (_number(table[k], where, k) for k in ("alpha", "a", "d", "theta"))
-    has_dynamics = any(k in table for k in ("mass", "com", "inertia"))
+    given = [k for k in _DYNAMICS_KEYS if k in table]
+    if given and len(given) < len(_DYNAMICS_KEYS):
+        missing = [k for k in _DYNAMICS_KEYS if k not in table]
+        raise RobotError(f"{where}: has {', '.join(repr(k) for k in given)} but no "
+                         f"{' or '.join(repr(k) for k in missing)}; 'mass', 'com' and 'inertia' go "
+                         f"together (give all three, or none for a kinematics-only link)")
+    has_dynamics = bool(given)
     mass = _number(table.get("mass", 0.0), where, "mass")
     if mass < 0:
         raise RobotError(f"{where}: field 'mass' must be >= 0 kg (zero allowed for a massless link), "
