@@ -42,7 +42,7 @@ from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.pipeline_plan import CONFIG_BITS, apply_switch
 from robocordic.sim.golden.cordic import cordic_golden
 
-__all__ = ["INPUT_INT_BITS", "MIN_INT_BITS", "MIN_XY_INT_BITS", "reach_bound", "input_format", "float_evaluate",
+__all__ = ["INPUT_INT_BITS", "MIN_INT_BITS", "MIN_XY_INT_BITS", "reach_bound", "length_log2", "input_format", "float_evaluate",
            "port_ranges", "node_int_bits", "choose_formats", "pose_inputs_float"]
 
 #: Integer bits (sign included) of every input pose field.
@@ -60,18 +60,17 @@ def reach_bound(geom):
     return math.hypot(geom.d2, abs(geom.a2) + geom.L) + abs(geom.d6)
 
 
-def input_format(width, reach=0.0):
-    """Format of the input pose fields: ``Q(i).(width-i)`` with the fewest integer bits ``i``
-    (sign included, at least :data:`INPUT_INT_BITS`: direction cosines in [-1, 1]) whose range
-    holds ``+-reach`` (metres, :func:`reach_bound`): ``Q2.(width-2)``, positions within +-2 m, for
-    any arm shorter than 2 m."""
-    int_bits = INPUT_INT_BITS
-    while FixedFormat(width, width - int_bits).max_value < reach:
-        int_bits += 1
-    if int_bits >= width:
-        raise ValueError(f"width {width} cannot hold the robot's reach of {reach:.4g} m with a "
-                         f"fraction bit: use a wider --width")
-    return FixedFormat(width, width - int_bits)
+def length_log2(reach):
+    """The length unit ``2**k`` metres of the IK pipeline's positions for an arm of ``reach`` metres
+    (:func:`reach_bound`): the ``k`` that puts the reach in [0.5, 1) units, the PUMA 560's scale
+    (0.93 m: ``k = 0``, metres)."""
+    return math.floor(math.log2(reach)) + 1
+
+
+def input_format(width):
+    """Format of the input pose fields: ``Q2.(width-2)`` (direction cosines in [-1, 1],
+    positions within +-2 length units, :func:`length_log2`)."""
+    return FixedFormat(width, width - INPUT_INT_BITS)
 
 
 def float_evaluate(plan_nodes, inputs):

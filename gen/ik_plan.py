@@ -10,10 +10,12 @@ ILP schedule in clock cycles (:func:`robocordic.gen.schedule.assign_buffers`), t
 pipeline (:func:`share_pes`), and :func:`robocordic.hdl.pipeline_plan.make_plan`.
 """
 
+from dataclasses import replace
+
 import numpy as np
 
-from robocordic.gen.ik_formats import (choose_formats, input_format, port_ranges, pose_inputs_float,
-                                       reach_bound)
+from robocordic.gen.ik_formats import (choose_formats, input_format, length_log2, port_ranges,
+                                       pose_inputs_float, reach_bound)
 from robocordic.gen.ik_workspace import sample_workspace
 from robocordic.gen.puma_ik import POSE_PORTS, puma_ik_graph
 from robocordic.gen.robot import load_robot
@@ -25,7 +27,7 @@ from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_
                                           node_latency, pe_config)
 from robocordic.sim.golden.kinematics import puma_geometry
 
-__all__ = ["build_ik_plan", "share_pes", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
+__all__ = ["build_ik_plan", "share_pes", "scaled_robot", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
            "IK_ANGLE_LSB"]
 
 #: Delay lines of at least this many stages are built from block RAM (LUT RAM on ECP5 for the
@@ -130,6 +132,8 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
         robot = load_robot(robot)
     if base_config is None:
         base_config = CordicConfig()
+    unit_log2 = length_log2(reach_bound(puma_geometry(robot)))
+    robot = scaled_robot(robot, 2.0 ** -unit_log2)
     graph = puma_ik_graph(robot)
     nodes, edge_of, output_names = graph_plan_nodes(graph)
     formats = _workspace_formats(robot, nodes, base_config.width, samples, seed, margin)
@@ -140,13 +144,22 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
                for name, node in nodes.items() if node.kind == "ccm"}
     start, buffer, groups = _schedule(graph, nodes, edge_of, configs, arch, base_config.width,
                                       share)
-    fmt_in = input_format(base_config.width, reach_bound(puma_geometry(robot)))
+    fmt_in = input_format(base_config.width)
     used_fields = [p for p in nodes[graph.input_node.name].outputs if p in POSE_PORTS]
     return make_plan(nodes, arch=arch, base_config=base_config, start=start, buffer=buffer,
                      formats=formats, input_formats={f: fmt_in for f in used_fields},
                      output_names=output_names, memory_threshold=memory_threshold,
                      singular_log2=singular_log2, depth=graph.depth(), pe_overrides=overrides,
-                     pe_groups=groups)
+                     pe_groups=groups, length_log2=unit_log2)
+
+
+def scaled_robot(robot, factor):
+    """``robot`` with every length (``a``, ``d``) times ``factor`` (the same robot for 1): the same
+    joint angles reach the poses scaled by ``factor``."""
+    if factor == 1:
+        return robot
+    links = tuple(replace(link, a=link.a * factor, d=link.d * factor) for link in robot.links)
+    return replace(robot, links=links, name=f"{robot.name} x {factor:g}")
 
 
 def _workspace_formats(robot, nodes, width, samples, seed, margin):

@@ -304,7 +304,8 @@ class PipelinePlan:
     nodes : dict of str -> PlanNode
         In topological order.
     input_formats : dict of str -> FixedFormat
-        Real-valued pose fields (metres, unit-vector components) of the input payload.
+        Real-valued pose fields (positions in units of ``2**length_log2`` metres, unit-vector
+        components) of the input payload.
     output_names : tuple of str
         Joint-angle outputs ``theta1`` .. ``theta6`` (radians, format ``output_formats``).
     output_formats : dict of str -> FixedFormat
@@ -316,6 +317,10 @@ class PipelinePlan:
         The longest PE latency of the CCMs, cycles.
     depth : int
         CCMs on the task graph's longest path.
+    length_log2 : int
+        The length unit of the positions, ``2**length_log2`` metres: the plan is built for the robot
+        scaled by ``2**-length_log2`` (joint angles do not change with scale), so that arms of any
+        size fit the same formats.
     """
 
     arch: str
@@ -329,6 +334,7 @@ class PipelinePlan:
     singular_log2: int = 10
     pe_latency: int = 0
     depth: int = 0
+    length_log2: int = 0
 
     # --------------------------------------------------------------------------------------------
 
@@ -492,7 +498,7 @@ def pe_config(base_config, op, frac, arch, overrides=None):
 
 def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats,
               output_names, memory_threshold=64, singular_log2=10, depth=0, pe_overrides=None,
-              pe_groups=None):
+              pe_groups=None, length_log2=0):
     """Resolve a graph's nodes into a :class:`PipelinePlan`.
 
     Parameters
@@ -516,7 +522,7 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
         Real-valued input fields.
     output_names : sequence of str
         Operands of the output node that are joint angles, in order.
-    memory_threshold, singular_log2, depth
+    memory_threshold, singular_log2, depth, length_log2
         As :class:`PipelinePlan` holds them.
     pe_overrides : dict of str -> dict, optional
         Extra :class:`~robocordic.hdl.cordic_config.CordicConfig` fields per CCM (e.g. the hyperbolic domain
@@ -549,7 +555,7 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
                         nodes=resolved, input_formats=dict(input_formats),
                         output_names=tuple(output_names), output_formats=out_fmt,
                         memory_threshold=memory_threshold, singular_log2=singular_log2,
-                        pe_latency=pe_latency, depth=depth)
+                        pe_latency=pe_latency, depth=depth, length_log2=length_log2)
     check_alignment(plan)
     check_sharing(plan)
     return plan

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from robocordic.gen.ik_formats import (choose_formats, float_evaluate, input_format, node_int_bits,
-                                       pose_inputs_float)
+from robocordic.gen.ik_formats import (choose_formats, float_evaluate, input_format, length_log2,
+                                       node_int_bits, pose_inputs_float)
 from robocordic.hdl.fixed import FixedFormat
 
 
@@ -36,6 +36,12 @@ def test_choose_formats_and_input_format():
                  "s": FixedFormat(20, 19)}      # 0.875 < 1
     assert node_int_bits(0.1, 24, min_bits=1) == 1
     assert input_format(24) == FixedFormat(24, 22)
+
+
+def test_length_unit_puts_the_reach_in_half_to_one_units():
+    for reach in (0.93, 0.5, 2.8, 0.2, 1.0, 7.9):
+        assert 0.5 <= reach * 2.0 ** -length_log2(reach) < 1
+    assert length_log2(0.93) == 0 and length_log2(2.8) == 2 and length_log2(0.2) == -2
 
 
 def test_float_evaluate_toy_graph():

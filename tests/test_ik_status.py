@@ -95,29 +95,29 @@ def test_out_of_range_pose_is_reported_per_row(robot):
     np.testing.assert_array_equal(status[[0, 2]], ref_status)
 
 
-def test_input_format_holds_the_robots_reach(robot, tmp_path):
+def test_arms_of_any_reach_fit_the_input_format(robot, tmp_path):
     geom = kin.puma_geometry(robot)
     assert reach_bound(geom) == pytest.approx(math.hypot(geom.d2, geom.a2 + geom.L) + geom.d6)
-    assert set(build_ik_plan(robot).input_formats.values()) == {FixedFormat(24, 22)}
-    # the PUMA 560 scaled by 3 (reach 2.8 m): positions need Q3.21
+    plan = build_ik_plan(robot)
+    assert plan.length_log2 == 0 and set(plan.input_formats.values()) == {FixedFormat(24, 22)}
+    # the PUMA 560 scaled by 3 (reach 2.8 m): positions in units of 4 m, the same formats
     text = "name = \"puma3x\"\n"
     for link in robot.links:
         text += (f"[[link]]\njoint = \"revolute\"\nalpha = {link.alpha!r}\na = {3 * link.a!r}\n"
                  f"d = {3 * link.d!r}\ntheta = 0.0\n")
     (tmp_path / "puma3x.toml").write_text(text)
     big = load_robot(str(tmp_path / "puma3x.toml"))
-    plan = build_ik_plan(big, samples=1000)
-    assert set(plan.input_formats.values()) == {FixedFormat(24, 21)}
-    _q, T, _configs = sample_workspace(big, 20, np.random.default_rng(3))
-    angles, status = pipeline_solutions(plan, T, np.array(kin.CONFIGS), "model")
-    # every pose fits the input format; the answers that miss are flagged (for this arm the linear
-    # CCMs of K and its square leave their PE's domain, |z| <= 2: pe-domain, NaN)
-    assert (status != kin.IK_OUT_OF_RANGE).all()
-    finite = np.isfinite(angles).all(axis=-1)
-    back = kin.fkine(big, np.where(finite[..., None], angles, 0.0))
-    pos_mm = 1000 * np.linalg.norm(back[..., :3, 3] - T[:, None, :3, 3], axis=-1)
-    assert not ((status == kin.IK_OK) & (~finite | (pos_mm > 3 * POS_MM))).any()
-    assert np.isnan(angles[status == kin.IK_PE_DOMAIN]).all()
+    big_plan = build_ik_plan(big, samples=1000)
+    assert big_plan.length_log2 == 2 and big_plan.input_formats == plan.input_formats
+    _q, T, _configs = sample_workspace(big, 40, np.random.default_rng(3))
+    angles, status = pipeline_solutions(big_plan, T, np.array(kin.CONFIGS), "model")
+    assert (status == kin.IK_OK).mean() > 0.8
+    assert not (_misses(big, angles, T) & (status == kin.IK_OK)).any()
+    # a pose beyond the 3x arm's reach but within 2 m * 4 is computed (and unreachable)
+    far = T[:1].copy()
+    far[0, 0, 3] = 5.0
+    _a, far_status = pipeline_solutions(big_plan, far, np.array(kin.CONFIGS), "model")
+    assert (far_status == kin.IK_UNREACHABLE).all()
 
 
 def test_cli_status_file_and_summary(tmp_path, cli, robot):

@@ -34,6 +34,12 @@ def configs_to_bits(configs):
     return {b: (c[:, k] > 0).astype(np.int64) for k, b in enumerate(CONFIG_BITS)}
 
 
+def _field(plan, T, name):
+    """Pose field ``name`` of poses ``T`` in the plan's units (positions in ``2**length_log2`` m)."""
+    value = T[:, _AXES[name[1]], _COLS[name[0]]]
+    return value * 2.0 ** -plan.length_log2 if name[0] == "p" else value
+
+
 def pose_range_fields(plan, poses):
     """Which poses fit the pipeline's input formats.
 
@@ -47,17 +53,19 @@ def pose_range_fields(plan, poses):
     -------
     numpy.ndarray of object (N,)
         ``""`` where every field fits :attr:`PipelinePlan.input_formats` after rounding, else the
-        first field that does not, as ``"px = 5 (Q2.22 holds [-2, 1.9999998])"``.
+        first field that does not, as ``"px = 5 m (the input format holds [-2, 1.9999998])"``
+        (in metres for positions).
     """
     T = np.asarray(poses, dtype=np.float64)
     out = np.full(len(T), "", dtype=object)
     for name, fmt in plan.input_formats.items():
-        value = T[:, _AXES[name[1]], _COLS[name[0]]]
+        value = _field(plan, T, name)
         codes = fmt.round_codes(value)
         bad = ~((codes >= fmt.min_int) & (codes <= fmt.max_int)) & (out == "")
+        unit, scale = (" m", 2.0 ** plan.length_log2) if name[0] == "p" else ("", 1.0)
         for i in np.nonzero(bad)[0]:
-            out[i] = (f"{name} = {float(value[i]):.8g} ({fmt} holds "
-                      f"[{float(fmt.min_value):.8g}, {float(fmt.max_value):.8g}])")
+            out[i] = (f"{name} = {float(value[i] * scale):.8g}{unit} (the input format holds "
+                      f"[{float(fmt.min_value * scale):.8g}, {float(fmt.max_value * scale):.8g}])")
     return out
 
 
@@ -68,7 +76,8 @@ def encode_poses(plan, poses, configs):
     ----------
     plan : PipelinePlan
     poses : array (N, 4, 4)
-        Homogeneous hand transforms ``[n s a p; 0 0 0 1]`` (metres).
+        Homogeneous hand transforms ``[n s a p; 0 0 0 1]`` (metres; the positions are encoded
+        in units of ``2**plan.length_log2`` m).
     configs : array (N, 4)
         +-1 indicators ARM, ELBOW, WRIST, FLIP.
 
@@ -85,8 +94,7 @@ def encode_poses(plan, poses, configs):
         raise ValueError(f"poses must be an N x 4 x 4 array, not shape {T.shape}")
     out = {}
     for name, fmt in plan.input_formats.items():
-        value = T[:, _AXES[name[1]], _COLS[name[0]]]
-        out[name] = fmt.to_int(value, name=f"pose field {name}")
+        out[name] = fmt.to_int(_field(plan, T, name), name=f"pose field {name}")
     out["config"] = configs_to_bits(configs)
     return out
 
