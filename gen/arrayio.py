@@ -19,6 +19,7 @@ import numpy as np
 from robocordic.hdl.errors import RobocordicError
 
 __all__ = ["ArrayFileError", "SUFFIXES", "load_array", "save_array", "check_representable",
+           "representable_rows", "first_unrepresentable",
            "flat_columns"]
 
 SUFFIXES = (".npy", ".csv")
@@ -258,6 +259,32 @@ def save_array(path, arr, *, name="output", columns=None, fmt="%.17g"):
     return path
 
 
+def _unrepresentable(arr, fmt):
+    with np.errstate(invalid="ignore"):
+        codes = fmt.round_codes(arr)                # rounded as FixedFormat.to_int does
+    return ~np.isfinite(arr) | (codes < fmt.min_int) | (codes > fmt.max_int)
+
+
+def representable_rows(arr, fmt):
+    """Boolean ``(N,)``: the samples (rows) of ``arr`` whose every value ``fmt`` holds after rounding
+    to nearest (finite, inside ``[fmt.min_value, fmt.max_value]`` once rounded)."""
+    arr = np.asarray(arr, dtype=np.float64)
+    bad = _unrepresentable(arr, fmt)
+    return ~bad.reshape((arr.shape[0], -1)).any(axis=1)
+
+
+def first_unrepresentable(arr, fmt, *, columns=None):
+    """``"row R, column C (z) = 12.5"``: the first value of ``arr`` that ``fmt`` cannot hold, or None."""
+    arr = np.asarray(arr, dtype=np.float64)
+    flat = arr.reshape((arr.shape[0], -1))
+    bad = _unrepresentable(flat, fmt)
+    if not bad.any():
+        return None
+    row, col = (int(i) for i in np.argwhere(bad)[0])
+    label = f" ({columns[col]})" if columns is not None and col < len(columns) else ""
+    return f"row {row}, column {col}{label} = {float(flat[row, col])!r}"
+
+
 def check_representable(arr, fmt, *, name="input", columns=None, path=None):
     """Reject values a fixed-point format cannot hold, naming the first offending row and column.
 
@@ -278,9 +305,7 @@ def check_representable(arr, fmt, *, name="input", columns=None, path=None):
         ``"<name> row R, column C (z) = 9.5 is outside the range of Q4.20 [-8.0, 7.99999904]"``.
     """
     arr = np.asarray(arr, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        codes = fmt.round_codes(arr)                # rounded as FixedFormat.to_int does
-    bad = ~np.isfinite(arr) | (codes < fmt.min_int) | (codes > fmt.max_int)
+    bad = _unrepresentable(arr, fmt)
     if not bad.any():
         return
     index = tuple(int(i) for i in np.argwhere(bad)[0])

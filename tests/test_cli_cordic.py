@@ -193,8 +193,6 @@ EVAL = ["eval", "cordic", "--function", "circular", "--mode", "rotation", "--bac
      "row 1 (line 2), column 1 is nan"),
     ("open('a.csv', 'w').write('x,y,z\\n')", ["--in", "a.csv", "--out", "o.npy"],
      "'x' is not a number"),
-    ("open('a.csv', 'w').write('0.1,0.2,0.3\\n0.5,0.5,12.5\\n')", ["--in", "a.csv", "--out", "o.npy"],
-     "row 1, column 2 (z) = 12.5 is outside the range of Q4.20"),
     ("open('a.txt', 'w').write('1,2,3\\n')", ["--in", "a.txt", "--out", "o.npy"],
      "unsupported extension '.txt'"),
     ("np.save('a.npy', np.zeros((4, 3)))", ["--in", "a.npy", "--out", "o.json"],
@@ -208,6 +206,32 @@ def test_eval_errors(in_tmp, setup, argv, message, cli):
     err = cli.error([*EVAL, *argv])
     assert message in err, err
     assert not (in_tmp / "o.npy").exists()
+
+
+@pytest.mark.parametrize("backend", ["golden", "model", "rtl"])
+def test_eval_row_outside_the_format_is_answered_alone(in_tmp, backend, cli):
+    """A row the format cannot hold comes back NaN and flagged invalid, named in the summary; the
+    other rows are what the bit-exact model gives for them alone."""
+    config = CordicConfig(width=16, frac=12, iterations=14, function="circular", mode="rotation")
+    inp = _inputs(config, "circular", "rotation", 5)
+    inp[2, 2] = 12.5                          # Q4.12 holds [-8, 8)
+    inp[4, 0] = -9.0
+    np.savetxt("in.csv", inp, delimiter=",")
+    out = cli.ok(["eval", "cordic", *SMALL, "--function", "circular", "--mode", "rotation",
+                  "--backend", backend, "--in", "in.csv", "--out", "o.csv"])
+    assert "2 outside the range of Q4.12" in out and "first row 2, column 2 (z) = 12.5 in in.csv" in out
+    got = _read_out("o.csv")
+    assert np.isnan(got[[2, 4], :3]).all() and (got[[2, 4], 3] == 1).all()
+    keep = [0, 1, 3]
+    fmt = config.fmt
+    mx, my, mz, minv = cordic_model(config, *(fmt.to_int(inp[keep, k]) for k in range(3)))
+    if backend == "golden":
+        gx, gy, gz = cordic_golden("circular", "rotation", *(fmt.to_float(fmt.to_int(inp[keep, k]))
+                                                             for k in range(3)))[:3]
+        np.testing.assert_allclose(got[keep, :2], np.stack([gx, gy], 1), atol=1e-12)
+    else:
+        np.testing.assert_array_equal(got[keep, :3], np.stack([mx, my, mz], 1) * fmt.lsb)
+        np.testing.assert_array_equal(got[keep, 3], np.asarray(minv, dtype=np.float64))
 
 
 def test_eval_runtime_function_rejected(in_tmp, cli):

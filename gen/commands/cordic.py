@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robocordic.gen.arrayio import ArrayFileError, check_representable, load_array, save_array
+from robocordic.gen.arrayio import ArrayFileError, first_unrepresentable, load_array, representable_rows, save_array
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
 from robocordic.gen.cordic_eval import (full_range_codes, golden_eval, is_runtime, measure_architectures,
                                         mismatches, model_outputs, pairs_of, quantise, run_rtl,
@@ -133,8 +133,11 @@ def cmd_eval_cordic(args):
         raise ArrayFileError(f"output file {out_path}: unsupported extension {out_path.suffix!r}; "
                              f"use one of .npy, .csv")
     fmt = config.fmt
-    check_representable(inp, fmt, name="input", columns=IO_COLUMNS_IN, path=args.inp)
-    xi, yi, zi = quantise(config, inp[:, 0], inp[:, 1], inp[:, 2])
+    # A row the format cannot hold is answered alone (NaN, flagged invalid); the others are computed.
+    inside = representable_rows(inp, fmt)
+    first_outside = first_unrepresentable(inp, fmt, columns=IO_COLUMNS_IN)
+    held = np.where(inside[:, None], inp, 0.0)
+    xi, yi, zi = quantise(config, held[:, 0], held[:, 1], held[:, 2])
     start = time.perf_counter()
     if args.backend == "golden":
         # The contract evaluated on the values the hardware sees (inputs rounded to the format).
@@ -156,13 +159,19 @@ def cmd_eval_cordic(args):
         out = np.stack([fmt.to_float(ox), fmt.to_float(oy), fmt.to_float(oz),
                         np.asarray(inv, dtype=np.float64)], axis=1)
     seconds = time.perf_counter() - start
+    out[~inside, :3] = np.nan
+    out[~inside, 3] = 1.0
     save_array(out_path, out, name="output", columns=IO_COLUMNS_OUT)
     if config.compensation == "none" and args.backend != "golden" and config.function != "linear":
         print(f"note: --compensation none: x and y are scaled by the gain K = "
               f"{config.gain():.9f} (the golden contract is not)")
     n_invalid = int(out[:, 3].sum())
+    outside = ""
+    if first_outside is not None:
+        outside = (f" ({int((~inside).sum())} outside the range of {fmt} [{fmt.min_value!r}, "
+                   f"{fmt.max_value!r}]: x, y, z NaN; first {first_outside} in {args.inp})")
     print(f"{args.backend}: {len(out)} samples of {config.function} {config.mode} in {fmt} "
-          f"({seconds:.2f} s{extra}); {n_invalid} flagged invalid; wrote {out_path}")
+          f"({seconds:.2f} s{extra}); {n_invalid} flagged invalid{outside}; wrote {out_path}")
 
 
 # --- bench ---------------------------------------------------------------------------------------
