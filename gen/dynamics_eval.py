@@ -19,11 +19,14 @@ import time
 
 import numpy as np
 
+from robocordic.gen.newton_euler_program import dynamics_real_inputs
 from robocordic.gen.program import (dynamics_inputs, dynamics_outputs, dynamics_program, recurrence_inputs,
                                     recurrence_outputs, recurrence_program)
 from robocordic.gen.testrobots import random_states
 from robocordic.hdl.errors import RobocordicError
-from robocordic.hdl.simd_dynamics import cordic_config_for, state_codes
+from robocordic.hdl.fixed import FixedFormat
+from robocordic.hdl.simd_dynamics import DYN_INPUTS, cordic_config_for, element_places, state_codes, trig_frac
+from robocordic.hdl.simd_isa import Layout
 from robocordic.hdl.simd_regfile import RegisterBanks
 from robocordic.sim.bitexact.simd import run as simd_model
 from robocordic.sim.bitexact.simd_dynamics import front_end_model
@@ -62,6 +65,38 @@ def dynamics_for(robot, pes, width, external=False, stages=1, formats="uniform")
         _CACHE[key] = dynamics_program(robot, lanes=pes, width=width, external=external, stages=stages,
                                        formats=formats)
     return _CACHE[key]
+
+
+def _fits(fmt, values):
+    """Boolean ``values.shape[:1]``: the rows whose values ``fmt`` holds after rounding."""
+    codes = fmt.round_codes(values)
+    bad = (codes < fmt.min_int) | (codes > fmt.max_int)
+    return ~bad.reshape((bad.shape[0], -1)).any(axis=1)
+
+
+def encodable_states(program, robot, q, qd, qdd, *, trig="cordic", f_ext=None, n_ext=None):
+    """Boolean ``(N,)``: the states whose every input value the array's input formats hold.
+
+    ``trig="cordic"``: q, qd, qdd in the formats :func:`robocordic.hdl.simd_dynamics.state_codes` converts
+    them to (a revolute q in the CORDIC angle format, a prismatic q in the format of d); ``"host"``: the
+    real inputs of :func:`robocordic.gen.newton_euler_program.dynamics_real_inputs` (cos/sin, d, qd, qdd,
+    the external load) in each input register's format.
+    """
+    q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))
+    width, ok = program.fmt.width, np.ones(q.shape[0], dtype=bool)
+    if trig == "cordic":
+        layout, places = element_places(program, robot)
+        for e, (_lane, t) in enumerate(places):
+            base = DYN_INPUTS * t
+            fq = trig_frac(program) if robot.links[e].joint == "revolute" else program.input_frac(base + 2)
+            for frac, arr in ((fq, q), (program.input_frac(base + 3), qd), (program.input_frac(base + 4), qdd)):
+                ok &= _fits(FixedFormat(width, frac), arr[:, e])
+        return ok
+    real = dynamics_real_inputs(robot, Layout(robot.n, program.lanes), q, qd, qdd, f_ext, n_ext,
+                                program.meta.get("external", False))
+    for k in range(real.shape[-1]):
+        ok &= _fits(FixedFormat(width, program.input_frac(k)), real[..., k])
+    return ok
 
 
 def torque_codes(program, robot, q, qd, qdd, *, rtl, trig="cordic", f_ext=None, n_ext=None, **sim_kw):

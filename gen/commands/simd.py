@@ -18,8 +18,9 @@ import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, rtl_simulator
-from robocordic.gen.dynamics_eval import (FORMATS, dynamics_bench, dynamics_for, golden_recurrence,
-                                          recurrence_solution, relative_error, torque_codes)
+from robocordic.gen.dynamics_eval import (FORMATS, dynamics_bench, dynamics_for, encodable_states,
+                                          golden_recurrence, recurrence_solution, relative_error,
+                                          torque_codes)
 from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.program import DEFAULT_LANES, DEFAULT_WIDTH, dynamics_outputs
@@ -163,9 +164,20 @@ def solve_dynamics(args, robot, states):
     trig = "host" if external else (getattr(args, "trig", None) or "cordic")
     rtl = args.backend in RTL_BACKENDS
     sim_kw = {"simulator": rtl_simulator(args.backend)} if rtl else {}
-    out, ovf, _ = torque_codes(program, robot, states[:, 0], states[:, 1], states[:, 2],
-                               rtl=rtl, trig=trig, f_ext=f_ext, n_ext=n_ext, **sim_kw)
+    # A state the input formats cannot hold is answered alone (NaN); the array computes the others.
+    fits = encodable_states(program, robot, states[:, 0], states[:, 1], states[:, 2], trig=trig,
+                            f_ext=f_ext, n_ext=n_ext)
+    held = np.where(fits[:, None, None], states, 0.0)
+    loads = [v if v is None or np.ndim(v) < 2 else np.where(fits[:, None], v, 0.0) for v in (f_ext, n_ext)]
+    out, ovf, _ = torque_codes(program, robot, held[:, 0], held[:, 1], held[:, 2],
+                               rtl=rtl, trig=trig, f_ext=loads[0], n_ext=loads[1], **sim_kw)
     tau = dynamics_outputs(program, robot, out)
+    ovf = np.asarray(ovf, dtype=bool) & fits
+    if (~fits).any():
+        tau[~fits] = np.nan
+        print(f"robocordic: warning: {int((~fits).sum())} of {len(fits)} states outside the input range "
+              f"of the array (torques set to NaN; first: row {int(np.argmax(~fits))} of "
+              f"{getattr(args, 'input', 'the input')}); try a larger --width", file=sys.stderr)
     if ovf.any():
         tau[ovf] = np.nan
         print(f"robocordic: warning: {int(ovf.sum())} of {len(ovf)} states overflowed {program.fmt} "
