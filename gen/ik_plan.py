@@ -43,7 +43,9 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
                   singular_log2=10, hyperbolic_extension=1, angle_lsb=IK_ANGLE_LSB, share=1):
     """The one call that builds the IK pipeline's plan from a robot (cached).
 
-    The robot's task graph (:func:`robocordic.gen.puma_ik.puma_ik_graph`), fixed-point formats from value
+    The robot is scaled to its length unit (:func:`robocordic.gen.ik_formats.length_log2`: the reach
+    in [0.5, 1) units; the PUMA 560 stays in metres), then: its task graph
+    (:func:`robocordic.gen.puma_ik.puma_ik_graph`), fixed-point formats from value
     ranges over its workspace (:mod:`robocordic.gen.ik_formats`, :func:`robocordic.gen.ik_workspace.sample_workspace`),
     each CCM's PE configuration, the ILP schedule (:func:`robocordic.gen.schedule.assign_buffers`) and, with
     ``share=2``, the PE pairs (:func:`share_pes`), resolved by :func:`robocordic.hdl.pipeline_plan.make_plan`.
