@@ -163,15 +163,17 @@ WIDTHS = (8, 40)
 def _parse_widths(text):
     """``--widths LO-HI`` (LO <= HI) or ``W1,W2,...``, each in :data:`WIDTHS`."""
     try:
-        if "-" in text:
-            lo, hi = (int(v) for v in text.split("-"))
-            if lo > hi:
-                raise CliError(f"--widths {text}: LO-HI needs LO <= HI, not {lo} > {hi}")
-            widths = list(range(lo, hi + 1))
-        else:
-            widths = [int(v) for v in text.split(",")]
+        bounds = [int(v) for v in text.split("-")] if "-" in text else None
+        widths = None if bounds else [int(v) for v in text.split(",")]
     except ValueError:
         raise CliError(f"--widths must be LO-HI or a comma list, not {text!r}") from None
+    if bounds:
+        if len(bounds) != 2:
+            raise CliError(f"--widths must be LO-HI or a comma list, not {text!r}")
+        lo, hi = bounds
+        if lo > hi:
+            raise CliError(f"--widths {text}: LO-HI needs LO <= HI, not {lo} > {hi}")
+        widths = list(range(lo, hi + 1))
     bad = [w for w in widths if not WIDTHS[0] <= w <= WIDTHS[1]]
     if bad:
         raise CliError(f"--widths {text}: each width must be in {WIDTHS[0]}..{WIDTHS[1]}, not {bad[0]}")
