@@ -40,6 +40,7 @@ from robocordic.gen.newton_euler_program import DYN_INPUTS, NewtonEulerBuilder, 
 from robocordic.gen.program_builder import ProgramBuilder
 from robocordic.gen.program_scan import OPS, scan, trace_dict
 from robocordic.gen.testrobots import random_states
+from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.simd_isa import Layout
 from robocordic.sim.bitexact.simd import run_float
@@ -55,10 +56,11 @@ DEFAULT_LANES = 8
 def choose_format(peak, width, headroom=4.0):
     """``Q(I, width - I)`` with ``I = 1 + ceil(log2(headroom * peak))`` (at least 2: 1.0 must fit)."""
     if not isinstance(width, int) or not 8 <= width <= 40:
-        raise ValueError(f"width must be an integer in 8..40, not {width!r}")
+        raise RobocordicError(f"width must be an integer in 8..40, not {width!r}")
     int_bits = max(2, 1 + math.ceil(math.log2(max(headroom * peak, 1.0))))
     if int_bits >= width:
-        raise ValueError(f"width {width} leaves no fraction bits for values up to {peak:.3g}")
+        raise RobocordicError(f"width {width} leaves no fraction bits for values up to {peak:.3g} "
+                              f"(x{headroom:g} headroom); use a width above {int_bits}")
     return FixedFormat(width, width - int_bits)
 
 

@@ -62,6 +62,7 @@ CASES = [
     ("range", ["bench", "ik", "--widths", "16-48"], ["--widths", "8..40", "not 41"]),
     ("range", ["eval", "dynamics", "--backend", "model", "--width", "60", "--in", "s.npy",
                "--out", "t.npy"], ["--width", "8..40", "not 60"]),
+    ("range", ["verilog", "dynamics", "--width", "8"], ["width 8", "no fraction bits", "above 12"]),
     ("range", ["sim", "cordic", "--in-valid", "0"], ["--in-valid", "(0, 1]", "not 0"]),
     ("range", ["eval", "dynamics", "--f-ext", "nan", "0", "0", "--in", "s.npy", "--out", "t.npy"],
      ["--f-ext", "finite"]),
@@ -111,6 +112,7 @@ CASES = [
     # robot files: the file, the link and the field
     ("robot", [*EVAL_DYN, "--robot", "noinertia.toml"], ["noinertia.toml", "link 1", "'inertia'"]),
     ("robot", [*EVAL_IK, "--robot", "notpuma.toml"], ["--robot notpuma.toml"]),
+    ("robot", ["schedule", "ik", "--robot", "stanford"], ["--robot stanford", "PUMA geometry"]),
     # option values argparse accepts as text
     ("value", [*EVAL_IK, "--config", "1,1,1"], ["--config", "ARM,ELBOW,WRIST,FLIP"]),
     ("value", ["bench", "ik", "--widths", "a-b"], ["--widths", "LO-HI"]),

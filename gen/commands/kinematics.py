@@ -90,7 +90,7 @@ def _puma_robot(name):
 
 def cmd_schedule_ik(args):
     _check_schedule_options(args)
-    robot = load_robot(args.robot)
+    robot = _puma_robot(args.robot)
     s = schedule_ik(robot, sqrt=args.sqrt, unit=args.unit,
                     config=_pe_config(args) if args.unit == "cycle" else None, width=args.cordic_width)
     graph, sched = s.graph, s.sched
