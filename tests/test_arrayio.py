@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from robocordic.gen.arrayio import ArrayFileError, check_representable, load_array, save_array
+from robocordic.gen.arrayio import (ArrayFileError, check_representable, first_unrepresentable, load_array,
+                                   representable_rows, save_array)
 from robocordic.hdl.fixed import FixedFormat
 
 
@@ -137,3 +138,28 @@ def test_check_representable_names_row_column_value():
                              r"\[-8\.0, 7\.99999904632568\d*\] \(2 row\(s\) out of range\)"):
         check_representable(arr, fmt, columns=["x", "y", "z"], path="in.csv")
     check_representable(np.array([[8.0 - 2**-20 - 2**-22]]), fmt)  # rounds down to max: fine
+
+
+def test_underscores_and_booleans_are_refused(tmp_path):
+    """float() reads '1_0' as 10 and numpy turns True into 1.0; neither is what a sample file means."""
+    (tmp_path / "u.csv").write_text("1,2,3\n1_0,2,3\n")
+    with pytest.raises(ArrayFileError, match=r"line 2, column 0: '1_0' is not a number"):
+        load_array(tmp_path / "u.csv", shape_tail=(3,))
+    np.save(tmp_path / "b.npy", np.array([[True, False, True]]))
+    with pytest.raises(ArrayFileError, match="dtype bool holds flags"):
+        load_array(tmp_path / "b.npy", shape_tail=(3,))
+    np.save(tmp_path / "i.npy", np.array([[1, 0, 1]], dtype=np.int16))
+    assert load_array(tmp_path / "i.npy", shape_tail=(3,)).tolist() == [[1.0, 0.0, 1.0]]
+
+
+def test_representable_rows_and_the_first_value_outside():
+    fmt = FixedFormat(8, 4)                    # Q4.4: [-8, 7.9375], LSB 1/16
+    arr = np.array([[0.0, 7.9375, -8.0], [7.97, 0.0, 0.0], [0.0, 0.0, -8.02], [1.0, 2.0, 3.0]])
+    # 7.97 rounds to 8.0 (outside), -8.02 rounds to -8.0 (inside)
+    assert representable_rows(arr, fmt).tolist() == [True, False, True, True]
+    assert first_unrepresentable(arr, fmt, columns=["x", "y", "z"]) == "row 1, column 0 (x) = 7.97"
+    assert first_unrepresentable(arr[[0, 2, 3]], fmt) is None
+    poses = np.zeros((2, 2, 2))
+    poses[1, 1, 0] = 100.0
+    assert representable_rows(poses, fmt).tolist() == [True, False]
+    assert first_unrepresentable(poses, fmt) == "row 1, column 2 = 100.0"

@@ -139,6 +139,10 @@ def test_arrays_are_read_only():
     ("d = 0.1\n", "d = 0.1\nspeed = 3\n", r"link 2: unknown field\(s\) \['speed'\]"),
     ('name = "two"', 'name = "two"\ncolour = "red"', r"unknown top-level field\(s\) \['colour'\]"),
     ("[[link]]", "[[lnk]]", r"unknown top-level"),
+    ("inertia = [0.1, 0.2, 0.3, 0.0, 0.0, 0.0]\n", "",
+     r"link 1: has 'mass', 'com' but no 'inertia'; 'mass', 'com' and 'inertia' go together"),
+    ("com = [0.5, 0.0, 0.0]\n", "", r"link 1: has 'mass', 'inertia' but no 'com'"),
+    ("mass = 1.0\n", "", r"link 1: has 'com', 'inertia' but no 'mass'"),
 ])
 def test_bad_files_name_file_link_and_field(tmp_path, old, new, pattern):
     assert old in MINIMAL
@@ -147,6 +151,17 @@ def test_bad_files_name_file_link_and_field(tmp_path, old, new, pattern):
     with pytest.raises(RobotError, match=pattern) as info:
         load_robot(path)
     assert str(path) in str(info.value)
+
+
+def test_dynamics_fields_all_or_none(tmp_path):
+    """A link gives mass, com and inertia together, or none of them (kinematics only)."""
+    for field in ("mass", "com", "inertia"):
+        assert f"\n{field} = " in MINIMAL
+    lines = [ln for ln in MINIMAL.splitlines()
+             if not ln.startswith(("mass = ", "com = ", "inertia = "))]
+    robot = parse_robot("\n".join(lines) + "\n")
+    assert not any(lk.has_dynamics for lk in robot.links)
+    assert load_robot("puma560").links[1].has_dynamics
 
 
 def test_not_toml_and_unknown_name(tmp_path):
