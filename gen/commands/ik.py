@@ -74,8 +74,8 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
     describe, every option checked (:class:`CliError` naming it) without building the plan."""
     arch = arch or getattr(args, "arch", None) or "unrolled"
     if getattr(args, "cordic_hyperbolic_extension", 0) != 0:
-        raise CliError("--hyperbolic-extension: the IK pipeline sets it on its square-root CCMs "
-                       "itself (gen.ik_plan); drop the option")
+        raise CliError("--hyperbolic-extension: the IK pipeline sets the extension of its square-root "
+                       "CCMs itself (1, the others have none); drop the option")
     if hasattr(args, "cordic_width"):
         threads = getattr(args, "cordic_threads", 1) if threads is None else threads
         if threads != 1 and arch != "serial":
