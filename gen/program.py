@@ -59,8 +59,9 @@ def choose_format(peak, width, headroom=4.0):
         raise RobocordicError(f"width must be an integer in 8..40, not {width!r}")
     int_bits = max(2, 1 + math.ceil(math.log2(max(headroom * peak, 1.0))))
     if int_bits >= width:
+        advice = f"use a width above {int_bits}" if int_bits < 40 else "no width up to 40 bits does"
         raise RobocordicError(f"width {width} leaves no fraction bits for values up to {peak:.3g} "
-                              f"(x{headroom:g} headroom); use a width above {int_bits}")
+                              f"(x{headroom:g} headroom); {advice}")
     return FixedFormat(width, width - int_bits)
 
 
