@@ -80,6 +80,7 @@ CASES = [
     ("ignored", [*EVAL_IK, "--backend", "model", "--hyperbolic-extension", "1"],
      ["--hyperbolic-extension", "IK pipeline"]),
     ("ignored", [*EVAL_IK, "--width", "16"], ["--width", "--backend golden"]),
+    ("ignored", [*EVAL_CORDIC, "--out", "o.csv", "--seed", "3"], ["--seed", "--backend model"]),
     ("ignored", [*EVAL_DYN, "--pes", "8"], ["--pes", "--backend golden"]),
     ("ignored", [*EVAL_DYN, "--backend", "model", "--algorithm", "doubling"],
      ["--algorithm", "--backend model"]),

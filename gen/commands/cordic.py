@@ -123,6 +123,9 @@ def cmd_eval_cordic(args):
         raise CliError("eval cordic needs a fixed --function (circular|linear|hyperbolic) and --mode "
                        "(rotation|vectoring): input rows carry only (x, y, z)")
     check_waveform_backend(args.backend, args.vcd)
+    if args.seed != 0 and args.backend not in RTL_BACKENDS:
+        raise CliError(f"--seed sets the valid/ready pattern of an RTL simulation; use it with --backend "
+                       f"rtl or verilator, not --backend {args.backend}")
     if args.vcd is not None and Path(args.vcd).suffix != ".vcd":
         raise CliError(f"--vcd {args.vcd}: expected a .vcd file name")
     simulator = rtl_simulator(args.backend) if args.backend in RTL_BACKENDS else None
