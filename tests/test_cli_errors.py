@@ -141,7 +141,7 @@ def test_a_library_bug_keeps_its_traceback(in_tmp, monkeypatch):
     """A ValueError from inside the library is a bug: it propagates, it is not a user error."""
     def broken(*_args, **_kwargs):
         raise ValueError("an internal inconsistency")
-    monkeypatch.setattr(cordic_commands, "emit_verilog", broken)
+    monkeypatch.setattr(cordic_commands, "check_module_name", broken)   # before any PE is built
     with pytest.raises(ValueError, match="an internal inconsistency") as exc:
         main(["verilog", "cordic"])
     assert not isinstance(exc.value, RobocordicError)
