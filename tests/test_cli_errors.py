@@ -30,6 +30,7 @@ def _inputs(tmp):
     np.save(tmp / "T.npy", kin.fkine(robot, np.array([[0.3, -0.5, 0.4, 0.2, 0.7, 0.1]])))
     np.save(tmp / "s.npy", np.zeros((2, 3, 6)))
     np.save(tmp / "m.npy", np.tile(np.eye(3), (2, 4, 1, 1)))
+    np.save(tmp / "big.npy", np.full((2, 4, 3), 1e9))
     (tmp / "file").write_text("a file, not a directory\n")
     (tmp / "underscore.csv").write_text("0.5,0.25,0.1\n1_0,0.2,0.4\n")
     np.save(tmp / "flags.npy", np.ones((2, 3), dtype=bool))
@@ -63,6 +64,8 @@ CASES = [
     ("range", ["eval", "dynamics", "--backend", "model", "--width", "60", "--in", "s.npy",
                "--out", "t.npy"], ["--width", "8..40", "not 60"]),
     ("range", ["verilog", "dynamics", "--width", "8"], ["width 8", "no fraction bits", "above 12"]),
+    ("range", ["eval", "recurrence", "--op", "vecsum", "--in", "big.npy", "--out", "y.npy"],
+     ["big.npy", "--width 24 (the default --width)", "no fraction bits"]),
     ("range", ["sim", "cordic", "--in-valid", "0"], ["--in-valid", "(0, 1]", "not 0"]),
     ("range", ["eval", "dynamics", "--f-ext", "nan", "0", "0", "--in", "s.npy", "--out", "t.npy"],
      ["--f-ext", "finite"]),

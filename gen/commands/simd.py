@@ -26,6 +26,7 @@ from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.program import DEFAULT_LANES, DEFAULT_WIDTH, dynamics_outputs
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import random_states
+from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.simd import SimdArray
 from robocordic.hdl.simd_dynamics import SimdDynamics
 from robocordic.hdl.simd_isa import PE_PIPELINES, PIPELINED_STAGES
@@ -34,6 +35,10 @@ from robocordic.sim.golden.dynamics import ne_base
 __all__ = ["register", "solve_dynamics", "add_array_options", "build_array"]
 
 OPS = ("vecsum", "matsum", "matprod", "rotprod")
+
+
+#: ``eval recurrence``'s word width when ``--width`` is not given.
+RECURRENCE_WIDTH = 24
 
 
 def _width(args):
@@ -206,9 +211,13 @@ def cmd_eval_recurrence(args):
         y = golden_recurrence(args.op, args.direction, x)
     else:
         simulator = rtl_simulator(args.backend) if args.backend in RTL_BACKENDS else None
-        y, ovf, program = recurrence_solution(args.op, args.direction, x, lanes=_pes(args),
-                                              width=24 if args.width is None else args.width,
-                                              stages=args.stages, simulator=simulator)
+        width = RECURRENCE_WIDTH if args.width is None else args.width
+        try:
+            y, ovf, program = recurrence_solution(args.op, args.direction, x, lanes=_pes(args), width=width,
+                                                  stages=args.stages, simulator=simulator)
+        except RobocordicError as exc:      # the format is chosen from the input's values
+            default = " (the default --width)" if args.width is None else ""
+            raise CliError(f"{args.input}: --width {width}{default}: {exc}") from None
         if ovf.any():
             print(f"robocordic: warning: {int(ovf.sum())} samples overflowed {program.fmt} (set to NaN)",
                   file=sys.stderr)
