@@ -302,8 +302,10 @@ def register(registry):
                              "bit-exact model, write a VCD and a GTKWave save file")
     add_cordic_options(p)
     p.add_argument("--samples", type=int, default=200, help="input vectors (default 200)")
-    p.add_argument("--vcd", type=output_option("--vcd"), default="build/cordic.vcd", help="waveform file (default build/cordic.vcd)")
-    p.add_argument("--gtkw", type=output_option("--gtkw"), help="GTKWave save file (default: the VCD name with .gtkw)")
+    p.add_argument("--vcd", type=output_option("--vcd"), default="build/cordic.vcd",
+                   help="waveform file (default build/cordic.vcd)")
+    p.add_argument("--gtkw", type=output_option("--gtkw"),
+                   help="GTKWave save file (default: the VCD name with .gtkw)")
     p.add_argument("--stimulus", choices=("domain", "full"), default="domain",
                    help="domain: random inputs inside the documented domain (default); full: random "
                         "codes over the whole port range plus edge values (out-of-domain inputs are "
@@ -338,7 +340,8 @@ def register(registry):
                    help="random in-domain inputs per (function, mode) (default 100000)")
     p.add_argument("--rtl-samples", type=int, default=200,
                    help="inputs of the short RTL run per architecture (default 200)")
-    p.add_argument("--json", type=output_option("--json"), help="report file (default build/bench/cordic.json)")
+    p.add_argument("--json", type=output_option("--json"),
+                   help="report file (default build/bench/cordic.json)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--quick", action="store_true", help="allow fewer than 100000 samples")
 

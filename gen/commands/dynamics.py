@@ -56,7 +56,8 @@ def register(registry):
                         "(as --f-ext/--n-ext, one row per state)")
     p.add_argument("--in", dest="input", required=True,
                    help="states, .npy (N, 3, n) or .csv (one row per state: q, qd, qdd flattened)")
-    p.add_argument("--out", type=output_option("--out"), dest="output", required=True, help="torques, .npy (N, n) or .csv")
+    p.add_argument("--out", type=output_option("--out"), dest="output", required=True,
+                   help="torques, .npy (N, n) or .csv")
     p.add_argument("--trace", type=output_option("--trace"), default=None,
                    help="also write the schedules (robocordic.trace/1) of the six recurrences to this JSON")
 
@@ -70,8 +71,10 @@ def register(registry):
                         "as a program that reads any robot from a table (default: structural constants)")
     o.add_argument("--moment-form", choices=("reuse", "luh"), default="reuse",
                    help="link NE moment step: reuse R f (default) or Luh-Walker-Paul's original form")
-    o.add_argument("--json", type=output_option("--json"), default=None, help="write all counts to this JSON file")
-    o.add_argument("--plot", type=output_option("--plot"), default=None, help="write a PNG of counts against n (needs matplotlib)")
+    o.add_argument("--json", type=output_option("--json"), default=None,
+                   help="write all counts to this JSON file")
+    o.add_argument("--plot", type=output_option("--plot"), default=None,
+                   help="write a PNG of counts against n (needs matplotlib)")
     o.add_argument("--phases", action="store_true", help="print the per-phase breakdown of the p = n algorithm")
 
 

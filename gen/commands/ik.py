@@ -278,14 +278,16 @@ def register(registry):
     p = registry.design("verilog", "ik", cmd_verilog_ik,
                         help="emit Verilog (or RTLIL) of the IK pipeline")
     _add_common(p)
-    p.add_argument("-o", "--output", type=output_option("-o"), default=None, help="output file (default: build/ik.v)")
+    p.add_argument("-o", "--output", type=output_option("-o"), default=None,
+                   help="output file (default: build/ik.v)")
     p.add_argument("--rtlil", action="store_true", help="emit RTLIL instead of Verilog")
 
     p = registry.design("sim", "ik", cmd_sim_ik,
                         help="simulate the IK pipeline on random poses, write VCD + .gtkw")
     _add_common(p)
     p.add_argument("--poses", type=int, default=8, help="poses to simulate (default: 8)")
-    p.add_argument("--vcd", type=output_option("--vcd"), default=None, help="VCD file (default: build/ik.vcd; .gtkw beside)")
+    p.add_argument("--vcd", type=output_option("--vcd"), default=None,
+                   help="VCD file (default: build/ik.vcd; .gtkw beside)")
     p.add_argument("--ready-prob", type=float, default=1.0,
                    help="probability the output is ready in a cycle (default: 1)")
     p.add_argument("--seed", type=int, default=0)
@@ -300,4 +302,5 @@ def register(registry):
                    help="width of the RTL timing runs (default: --width)")
     p.add_argument("--rtl-poses", type=int, default=4, help="poses per RTL timing run (default 4)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", type=output_option("--json"), default=None, help="output (default: build/bench/ik.json)")
+    p.add_argument("--json", type=output_option("--json"), default=None,
+                   help="output (default: build/bench/ik.json)")

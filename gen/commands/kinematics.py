@@ -247,12 +247,14 @@ def register(registry):
                    help="PE architecture for --unit cycle (default: unrolled)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (--unit cycle)")
     p.add_argument("--json", type=output_option("--json"), default=None, help="write the schedule as JSON")
-    p.add_argument("--dot", type=output_option("--dot"), default=None, help="write the balanced graph for Graphviz")
+    p.add_argument("--dot", type=output_option("--dot"), default=None,
+                   help="write the balanced graph for Graphviz")
     p.add_argument("--ranges", type=output_option("--ranges"), default=None,
                    help="write the value range of every port and operand over the workspace (JSON)")
     p.add_argument("--range-samples", type=int, default=2000, metavar="N",
                    help="joint vectors for --ranges (each pose in all 8 configurations; default 2000)")
-    p.add_argument("--svg", type=output_option("--svg"), default=None, help="render the graph to SVG (needs Graphviz 'dot')")
+    p.add_argument("--svg", type=output_option("--svg"), default=None,
+                   help="render the graph to SVG (needs Graphviz 'dot')")
 
     p = registry.design("eval", "ik", cmd_eval_ik, help="inverse kinematics of hand poses")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file of PUMA geometry")
@@ -264,7 +266,8 @@ def register(registry):
                    help="ARM,ELBOW,WRIST,FLIP (each +1/-1 or right|left,above|below,down|up,flip|noflip) "
                         "or 'all' (N x 8 x 6 in the order of sim.golden.kinematics.CONFIGS) (default: all)")
     p.add_argument("--in", dest="inp", required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")
-    p.add_argument("--out", type=output_option("--out"), required=True, help="joint angles (.npy or .csv), radians")
+    p.add_argument("--out", type=output_option("--out"), required=True,
+                   help="joint angles (.npy or .csv), radians")
     p.add_argument("--status", type=output_option("--status"), default=None, metavar="FILE",
                    help="write the IK status of every answer (.npy or .csv; N, or N x 8 for --config all; "
                         "integer codes 0 ok, 1 wrist-singular, 2 shoulder-singular, 3 elbow-boundary, "
@@ -272,10 +275,12 @@ def register(registry):
                         "6 pe-domain; see docs/kinematics.md)")
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="model/rtl: PE architecture (default: unrolled)")
-    p.add_argument("--vcd", type=output_option("--vcd"), default=None, help="rtl: write a VCD waveform (--backend rtl only)")
+    p.add_argument("--vcd", type=output_option("--vcd"), default=None,
+                   help="rtl: write a VCD waveform (--backend rtl only)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (model/rtl)")
 
     p = registry.design("eval", "fk", cmd_eval_fk, help="forward kinematics of joint vectors")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file")
     p.add_argument("--in", dest="inp", required=True, help="joint vectors, N x n (.npy or .csv)")
-    p.add_argument("--out", type=output_option("--out"), required=True, help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")
+    p.add_argument("--out", type=output_option("--out"), required=True,
+                   help="poses, N x 4 x 4 (.npy, or .csv of 16 columns)")

@@ -114,7 +114,8 @@ def register(registry):
                    help="forward: x[k] = a[0]*...*a[k]; backward: x[k] = a[k]*...*a[n-1]")
     r.add_argument("--in", dest="input", required=True,
                    help="elements: .npy (N, n, 3) or (N, n, 3, 3); .csv one sample per row, flattened")
-    r.add_argument("--out", type=output_option("--out"), dest="output", required=True, help="solutions, same shape as the input")
+    r.add_argument("--out", type=output_option("--out"), dest="output", required=True,
+                   help="solutions, same shape as the input")
     r.add_argument("--backend", choices=("golden", "model", "rtl", "verilator"), default="model",
                    help="golden: float serial solver; model: bit-exact array model; rtl: Amaranth simulation; "
                         "verilator: Verilator simulation of the array's Verilog")
@@ -122,14 +123,17 @@ def register(registry):
 
     v = registry.design("verilog", "dynamics", cmd_verilog_dynamics,
                         help="emit Verilog of the SIMD array running the Newton-Euler torque program")
-    v.add_argument("-o", "--output", type=output_option("-o"), default=None, help="output file (default build/dynamics.v; .il = RTLIL)")
+    v.add_argument("-o", "--output", type=output_option("-o"), default=None,
+                   help="output file (default build/dynamics.v; .il = RTLIL)")
     add_array_options(v)
 
     s = registry.design("sim", "dynamics", cmd_sim_dynamics,
                         help="simulate the SIMD torque computation and write a VCD (+ .gtkw)")
     s.add_argument("--robot", default="puma560")
-    s.add_argument("--vcd", type=output_option("--vcd"), default=None, help="VCD file (default build/dynamics.vcd)")
-    s.add_argument("--gtkw", type=output_option("--gtkw"), default=None, help="GTKWave file (default: the VCD name with .gtkw)")
+    s.add_argument("--vcd", type=output_option("--vcd"), default=None,
+                   help="VCD file (default build/dynamics.vcd)")
+    s.add_argument("--gtkw", type=output_option("--gtkw"), default=None,
+                   help="GTKWave file (default: the VCD name with .gtkw)")
     s.add_argument("--states", type=int, default=2, help="random states to push through (default 2)")
     s.add_argument("--seed", type=int, default=0)
     _add_array_options(s)
@@ -139,7 +143,8 @@ def register(registry):
     b = registry.design("bench", "dynamics", cmd_bench_dynamics,
                         help="cycles per torque set, accuracy and simulation speed of the SIMD array")
     b.add_argument("--robot", default="puma560")
-    b.add_argument("--json", type=output_option("--json"), default=None, help="JSON report (default build/bench/dynamics_<robot>.json)")
+    b.add_argument("--json", type=output_option("--json"), default=None,
+                   help="JSON report (default build/bench/dynamics_<robot>.json)")
     b.add_argument("--states", type=int, default=2000, help="random states for the bit-exact model (default 2000)")
     b.add_argument("--rtl-states", type=int, default=3, help="states simulated in RTL (default 3)")
     b.add_argument("--seed", type=int, default=1)
