@@ -110,7 +110,7 @@ class FixedFormat:
         bad = (codes < self.min_int) | (codes > self.max_int)
         if bad.any():
             worst = arr[bad].flat[0]
-            raise ValueError(f"{name} = {worst!r} is outside the range of {self} "
+            raise ValueError(f"{name} = {float(worst)!r} is outside the range of {self} "
                              f"[{self.min_value!r}, {self.max_value!r}]")
         return codes.astype(np.int64)
 
