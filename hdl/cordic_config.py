@@ -16,7 +16,7 @@ from robocordic.hdl.cordic_schedule import auto_iterations, build_schedule
 from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
 
-__all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE",
+__all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE", "M_OF",
            "ARCHITECTURES", "COMPENSATIONS", "ROUNDINGS", "FLOW_CONTROLS"]
 
 ARCHITECTURES = ("unrolled", "serial")
