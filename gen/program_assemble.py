@@ -142,17 +142,38 @@ class Assembler:
         n_phys = len(out_temps)
         busy = []            # (free from cycle, register)
         free = []
+        held = {}            # register -> the cycles in which the writes of its temps land
         for tmp in sorted((tmp for tmp in write if tmp not in phys), key=lambda tmp: (write[tmp], tmp)):
             w = write[tmp]
             while busy and busy[0][0] <= w:
                 heapq.heappush(free, heapq.heappop(busy)[1])
-            if free:
-                reg = heapq.heappop(free)
-            else:
+            until = max(last_read.get(tmp, w + 1), w + 1)
+            reg = self._free_register(free, held, w)
+            if reg is None:
                 reg, n_phys = n_phys, n_phys + 1
             phys[tmp] = reg
-            heapq.heappush(busy, (max(last_read.get(tmp, w + 1), w + 1), reg))
+            held.setdefault(reg, []).append(w)
+            heapq.heappush(busy, (until, reg))
         self.phys, self.n_phys = phys, n_phys
+
+    def _free_register(self, free, held, w):
+        """The lowest register of ``free`` that a temp written at the end of cycle ``w`` can take, or None.
+
+        A write landing after the last instruction lands in the next sample's program (it follows
+        without a gap), so it must not share its register with a write landing in the same cycle
+        modulo the program length (the two slots' writes of one cycle have no order)."""
+        if w < self.length:
+            return heapq.heappop(free) if free else None
+        rejected, reg = [], None
+        while free:
+            cand = heapq.heappop(free)
+            if all((w - other) % self.length for other in held.get(cand, ())):
+                reg = cand
+                break
+            rejected.append(cand)
+        for r in rejected:
+            heapq.heappush(free, r)
+        return reg
 
     def addr(self, v):
         """Register address of a value, or of a ``(kind, index)`` operand of :meth:`operand_formats`."""
