@@ -259,17 +259,11 @@ def save_array(path, arr, *, name="output", columns=None, fmt="%.17g"):
     return path
 
 
-def _unrepresentable(arr, fmt):
-    with np.errstate(invalid="ignore"):
-        codes = fmt.round_codes(arr)                # rounded as FixedFormat.to_int does
-    return ~np.isfinite(arr) | (codes < fmt.min_int) | (codes > fmt.max_int)
-
-
 def representable_rows(arr, fmt):
     """Boolean ``(N,)``: the samples (rows) of ``arr`` whose every value ``fmt`` holds after rounding
     to nearest (finite, inside ``[fmt.min_value, fmt.max_value]`` once rounded)."""
     arr = np.asarray(arr, dtype=np.float64)
-    bad = _unrepresentable(arr, fmt)
+    bad = ~fmt.holds(arr)
     return ~bad.reshape((arr.shape[0], -1)).any(axis=1)
 
 
@@ -277,7 +271,7 @@ def first_unrepresentable(arr, fmt, *, columns=None):
     """``"row R, column C (z) = 12.5"``: the first value of ``arr`` that ``fmt`` cannot hold, or None."""
     arr = np.asarray(arr, dtype=np.float64)
     flat = arr.reshape((arr.shape[0], -1))
-    bad = _unrepresentable(flat, fmt)
+    bad = ~fmt.holds(flat)
     if not bad.any():
         return None
     row, col = (int(i) for i in np.argwhere(bad)[0])
@@ -305,7 +299,7 @@ def check_representable(arr, fmt, *, name="input", columns=None, path=None):
         ``"<name> row R, column C (z) = 9.5 is outside the range of Q4.20 [-8.0, 7.99999904]"``.
     """
     arr = np.asarray(arr, dtype=np.float64)
-    bad = _unrepresentable(arr, fmt)
+    bad = ~fmt.holds(arr)
     if not bad.any():
         return
     index = tuple(int(i) for i in np.argwhere(bad)[0])

@@ -69,8 +69,7 @@ def dynamics_for(robot, pes, width, external=False, stages=1, formats="uniform")
 
 def _fits(fmt, values):
     """Boolean ``values.shape[:1]``: the rows whose values ``fmt`` holds after rounding."""
-    codes = fmt.round_codes(values)
-    bad = (codes < fmt.min_int) | (codes > fmt.max_int)
+    bad = ~fmt.holds(values)
     return ~bad.reshape((bad.shape[0], -1)).any(axis=1)
 
 

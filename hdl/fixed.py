@@ -107,7 +107,7 @@ class FixedFormat:
         if np.isnan(arr).any():
             raise ValueError(f"{name} contains NaN")
         codes = self.round_codes(arr, rounding)
-        bad = (codes < self.min_int) | (codes > self.max_int)
+        bad = ~self.holds(arr, rounding)
         if bad.any():
             worst = arr[bad].flat[0]
             raise ValueError(f"{name} = {float(worst)!r} is outside the range of {self} "
@@ -123,6 +123,14 @@ class FixedFormat:
         if rounding == "truncate":
             return np.floor(scaled)
         raise ValueError(f"rounding must be 'nearest' or 'truncate', not {rounding!r}")
+
+    def holds(self, value, rounding="nearest"):
+        """True where real value(s) are finite and, rounded as :meth:`to_int` rounds them, inside
+        [``min_value``, ``max_value``]: the values :meth:`to_int` converts without raising."""
+        arr = np.asarray(value, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            codes = self.round_codes(arr, rounding)
+            return np.isfinite(arr) & (codes >= self.min_int) & (codes <= self.max_int)
 
     def to_float(self, code):
         """Convert integer code(s) to float64 value(s)."""

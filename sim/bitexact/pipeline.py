@@ -60,8 +60,7 @@ def pose_range_fields(plan, poses):
     out = np.full(len(T), "", dtype=object)
     for name, fmt in plan.input_formats.items():
         value = _field(plan, T, name)
-        codes = fmt.round_codes(value)
-        bad = ~((codes >= fmt.min_int) & (codes <= fmt.max_int)) & (out == "")
+        bad = ~fmt.holds(value) & (out == "")
         unit, scale = (" m", 2.0 ** plan.length_log2) if name[0] == "p" else ("", 1.0)
         for i in np.nonzero(bad)[0]:
             out[i] = (f"{name} = {float(value[i] * scale):.8g}{unit} (the input format holds "
