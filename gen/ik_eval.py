@@ -69,10 +69,13 @@ def _configs_array(configs, n):
 def model_angles(plan, poses, configs, backend="model", **rtl_kwargs):
     """Joint angles (N, 6) rad and flags of poses (N, 4, 4) in configurations (N, 4) or (4,);
     ``backend`` ``model`` (bit-exact), ``rtl`` (Amaranth) or ``verilator`` (``rtl_kwargs``:
+    :func:`run_rtl`'s), or a callable ``backend(plan, inputs) -> outputs dict`` (outputs as
     :func:`run_rtl`'s).  Returns ``(angles, outputs dict)``."""
     configs = _configs_array(configs, len(poses))
     inputs = encode_poses(plan, poses, configs)
-    if backend == "model":
+    if callable(backend):                 # another runner of the same pipeline (the host link)
+        out = backend(plan, inputs)
+    elif backend == "model":
         out = pipeline_model(plan, inputs)
     elif backend in IK_BACKENDS:
         out, _ = run_rtl(plan, inputs, simulator=IK_BACKENDS[backend], **rtl_kwargs)

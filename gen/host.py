@@ -1,0 +1,330 @@
+"""The host side of the host link: frames, a serial link with retries, and the designs' calls.
+
+:func:`connect` opens a serial port (a device path or any pyserial URL: ``socket://127.0.0.1:PORT`` for
+``robocordic host --port sim``) and returns a :class:`Host`, whose :meth:`Host.cordic`, :meth:`Host.ik`
+and :meth:`Host.dynamics` take and return numpy arrays in the units and shapes of ``robocordic eval``.  The
+conversions are the evaluation modules' (:mod:`robocordic.gen.cordic_eval`, :mod:`robocordic.gen.ik_eval`,
+:mod:`robocordic.gen.dynamics_eval`); this module only moves payload bits.
+
+The frame format is that of :mod:`robocordic.hdl.host_link` (``docs/host.md``).  :class:`SerialLink` keeps at
+most the device's FIFO depth of requests unanswered; a response with a bad CRC is skipped (the reader
+resynchronises on the next start byte), an error response or a missing response (``timeout``) has its
+request sent again under a new sequence number, up to ``retries`` times, after the line has been quiet
+for ``drain`` seconds; a request that still has no answer raises :class:`LinkError`.  A response is
+accepted only for a sequence number in flight, with status ok, the right length and an intact CRC.
+"""
+
+import binascii
+import time
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+from amaranth.lib import data
+
+from robocordic.gen.cordic_eval import quantise, stimulus_rows
+from robocordic.gen.ik_eval import FLAGS, pipeline_solutions
+from robocordic.gen.ik_plan import build_ik_plan
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.errors import RobocordicError
+from robocordic.hdl.host_link import (IDENTIFY_BYTES, REQUEST_START, RESPONSE_START, STATUS, STATUS_OK,
+                                      payload_bytes)
+from robocordic.hdl.pipeline import IKPipeline
+from robocordic.hdl.pipeline_plan import CONFIG_BITS
+from robocordic.sim.rows import payload_rows
+from robocordic.sim.stream_run import flatten_payload, payload_to_python
+
+__all__ = ["LinkError", "crc16", "request_frame", "response_frame", "Response", "FrameReader",
+           "SerialLink", "PayloadCodec", "design_id", "cordic_design_id", "ik_design_id", "Host",
+           "connect"]
+
+
+class LinkError(RobocordicError):
+    """The device did not answer a request correctly within the retries, or is another design."""
+
+
+def crc16(data_bytes):
+    """CRC-16/CCITT-FALSE (polynomial 0x1021, initial 0xFFFF, no reflection, no final XOR)."""
+    return binascii.crc_hqx(bytes(data_bytes), 0xFFFF)
+
+
+def request_frame(seq, payload):
+    """``A5 SEQ LEN PAYLOAD CRC_HI CRC_LO``."""
+    body = bytes([seq & 0xFF, len(payload)]) + bytes(payload)
+    return bytes([REQUEST_START]) + body + crc16(body).to_bytes(2, "big")
+
+
+def response_frame(seq, status, payload=b""):
+    """``5A SEQ STATUS LEN PAYLOAD CRC_HI CRC_LO`` (what the device sends)."""
+    body = bytes([seq & 0xFF, status, len(payload)]) + bytes(payload)
+    return bytes([RESPONSE_START]) + body + crc16(body).to_bytes(2, "big")
+
+
+@dataclass(frozen=True)
+class Response:
+    seq: int
+    status: int
+    payload: bytes
+
+
+class FrameReader:
+    """Response frames from a byte stream, resynchronising on the next start byte after garbage.
+
+    Parameters
+    ----------
+    lengths : iterable of int
+        Payload lengths a response may have (others are not frames: the start byte is skipped).
+    """
+
+    def __init__(self, lengths):
+        self.lengths = set(lengths)
+        self.buffer = bytearray()
+        self.skipped = 0
+
+    def feed(self, chunk):
+        """Append bytes; return the complete, intact frames now in the buffer."""
+        self.buffer += chunk
+        out = []
+        while True:
+            start = self.buffer.find(RESPONSE_START)
+            if start < 0:
+                self.skipped += len(self.buffer)
+                self.buffer.clear()
+                return out
+            if start:
+                self.skipped += start
+                del self.buffer[:start]
+            if len(self.buffer) < 4:
+                return out
+            length = self.buffer[3]
+            if length not in self.lengths:
+                self._skip()
+                continue
+            end = 4 + length + 2
+            if len(self.buffer) < end:
+                return out
+            frame = bytes(self.buffer[:end])
+            if crc16(frame[1:end - 2]) != int.from_bytes(frame[end - 2:], "big"):
+                self._skip()
+                continue
+            del self.buffer[:end]
+            out.append(Response(frame[1], frame[2], frame[4:4 + length]))
+
+    def _skip(self):
+        self.skipped += 1
+        del self.buffer[:1]
+
+
+class SerialLink:
+    """Requests and responses over a pyserial port, with a window, retries and resynchronisation.
+
+    Parameters
+    ----------
+    port : serial.SerialBase
+        An open port (``serial.serial_for_url(...)``).
+    timeout : float
+        Seconds without a response after which the requests in flight are sent again.
+    retries : int
+        Times a request is sent again before :class:`LinkError`.
+    drain : float
+        Seconds of silence awaited before requests are sent again.
+    """
+
+    def __init__(self, port, *, timeout=1.0, retries=8, drain=0.05):
+        self.port = port
+        self.timeout, self.retries, self.drain = timeout, retries, drain
+        self.seq = 0
+        self.resent = 0
+        self.errors = 0
+        self.identity = None
+        self.identity = self.identify()
+
+    def identify(self):
+        """``(design_id, in_bytes, out_bytes, depth)`` of the device."""
+        window = 1 if self.identity is None else self.identity[3]
+        (payload,) = self.transact([b""], lengths={IDENTIFY_BYTES}, window=window)
+        return (int.from_bytes(payload[:4], "little"), payload[4], payload[5], payload[6])
+
+    def _next_seq(self):
+        self.seq = (self.seq + 1) & 0xFF
+        return self.seq
+
+    def _quiet(self):
+        """Read and drop bytes until the line has been silent for ``drain`` seconds."""
+        self.port.timeout = self.drain
+        while self.port.read(4096):
+            pass
+
+    def transact(self, payloads, *, lengths=None, window=None):
+        """Send each payload as a request; return the response payloads in the same order."""
+        if lengths is None:
+            lengths = {self.identity[2]}
+        window = self.identity[3] if window is None else window
+        reader = FrameReader(set(lengths) | {0, IDENTIFY_BYTES})
+        results = [None] * len(payloads)
+        attempts = [0] * len(payloads)
+        queue = list(range(len(payloads)))
+        flight = {}
+        last = time.monotonic()
+        while queue or flight:
+            while queue and len(flight) < window:
+                index = queue.pop(0)
+                seq = self._next_seq()
+                flight[seq] = index
+                self.port.write(request_frame(seq, payloads[index]))
+            self.port.timeout = min(0.02, self.timeout)
+            chunk = self.port.read(max(1, self.port.in_waiting))
+            responses = reader.feed(chunk) if chunk else []
+            for r in responses:
+                if r.seq not in flight:
+                    continue                          # stale, or a garbled frame's sequence number
+                index = flight.pop(r.seq)
+                last = time.monotonic()
+                if r.status == STATUS_OK and len(r.payload) in lengths:
+                    results[index] = r.payload
+                else:
+                    self.errors += 1
+                    self._again(index, attempts, queue, STATUS.get(r.status, f"status {r.status}"))
+            if flight and not responses and time.monotonic() - last > self.timeout:
+                for index in flight.values():
+                    self._again(index, attempts, queue, f"no response within {self.timeout} s")
+                flight.clear()
+                self._quiet()
+                reader.buffer.clear()
+                last = time.monotonic()
+        return results
+
+    def _again(self, index, attempts, queue, why):
+        attempts[index] += 1
+        if attempts[index] > self.retries:
+            raise LinkError(f"request {index}: {why} after {self.retries} retries")
+        self.resent += 1
+        queue.insert(0, index)
+
+
+class PayloadCodec:
+    """A design's stream payloads <-> the bytes of the frames (least significant byte first)."""
+
+    def __init__(self, in_shape, out_shape):
+        self.in_shape, self.out_shape = in_shape, out_shape
+        self.in_bytes = payload_bytes(_size(in_shape))
+        self.out_bytes = payload_bytes(_size(out_shape))
+
+    def encode(self, rows):
+        return [flatten_payload(self.in_shape, row).to_bytes(self.in_bytes, "little") for row in rows]
+
+    def decode(self, payloads):
+        out = []
+        for raw in payloads:
+            bits = int.from_bytes(raw, "little") & ((1 << _size(self.out_shape)) - 1)
+            out.append(payload_to_python(self.out_shape.from_bits(bits)))
+        return out
+
+
+def _size(shape):
+    return shape.size if isinstance(shape, data.Layout) else shape.width
+
+
+def design_id(kind, description, in_shape, out_shape):
+    """32-bit identity of a design: CRC-32 of its kind, description and payload layouts."""
+    text = f"{kind}|{description}|{in_shape!r}|{out_shape!r}"
+    return zlib.crc32(text.encode())
+
+
+def cordic_design_id(config, pe):
+    return design_id("cordic", repr(config), pe.i.payload.shape(), pe.o.payload.shape())
+
+
+def ik_design_id(plan, pipeline):
+    description = f"{plan.arch} {plan.width} latency {plan.latency} period {plan.period}"
+    return design_id("ik", description, pipeline.i.payload.shape(), pipeline.o.payload.shape())
+
+
+def _columns(outputs, names):
+    return {name: np.asarray([row[name] for row in outputs], dtype=np.int64) for name in names}
+
+
+class Host:
+    """A device behind the host link (see :func:`connect`).
+
+    Parameters
+    ----------
+    link : SerialLink
+    """
+
+    def __init__(self, link):
+        self.link = link
+
+    def close(self):
+        self.link.port.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _check(self, expected, what):
+        if self.link.identity[0] != expected:
+            raise LinkError(f"the device runs another design (id {self.link.identity[0]:08x}, expected "
+                            f"{expected:08x} for {what}): build and load the design with the same options")
+
+    def run_rows(self, component, ident, rows, what):
+        """Payload ``rows`` through the device's design (``component`` describes it): output dicts."""
+        self._check(ident, what)
+        codec = PayloadCodec(component.i.payload.shape(), component.o.payload.shape())
+        return codec.decode(self.link.transact(codec.encode(rows)))
+
+    def cordic_codes(self, config, xi, yi, zi):
+        """The PE on integer codes: ``(x, y, z, invalid)`` as :func:`robocordic.gen.cordic_eval.model_outputs`."""
+        pe = CordicPE(config)
+        out = self.run_rows(pe, cordic_design_id(config, pe), stimulus_rows(xi, yi, zi), "this PE")
+        cols = _columns(out, ("x", "y", "z", "invalid"))
+        return cols["x"], cols["y"], cols["z"], cols["invalid"].astype(bool)
+
+    def cordic(self, x, y, z, config=None):
+        """Real ``x, y, z`` (N,) through the PE: an (N, 4) array ``x, y, z, invalid`` (``eval cordic``)."""
+        config = CordicConfig() if config is None else config
+        xi, yi, zi = quantise(config, x, y, z)
+        ox, oy, oz, inv = self.cordic_codes(config, xi, yi, zi)
+        fmt = config.fmt
+        return np.stack([fmt.to_float(ox), fmt.to_float(oy), fmt.to_float(oz),
+                         inv.astype(np.float64)], axis=1)
+
+    def ik_backend(self, plan):
+        """A backend of :func:`robocordic.gen.ik_eval.pipeline_solutions`: encoded inputs -> outputs."""
+        pipeline = IKPipeline(plan)
+        ident = ik_design_id(plan, pipeline)
+
+        def backend(plan, inputs):
+            columns = {k: v for k, v in inputs.items() if k != "config"}
+            columns["config"] = {b: inputs["config"][b] for b in CONFIG_BITS}
+            out = self.run_rows(pipeline, ident, payload_rows(columns), "this IK pipeline")
+            result = _columns(out, plan.output_names)
+            result["config"] = {b: np.asarray([row["config"][b] for row in out]) for b in CONFIG_BITS}
+            for flag in FLAGS:
+                result[flag] = np.asarray([row[flag] for row in out], dtype=bool)
+            return result
+        return backend
+
+    def ik(self, poses, config, plan=None, every_pose=None):
+        """Joint angles and IK status of poses (N, 4, 4) in ``config`` (4 indicators, N x 4 or K x 4),
+        as ``eval ik --backend model`` (:func:`robocordic.gen.ik_eval.pipeline_solutions`)."""
+        if plan is None:
+            plan = build_ik_plan("puma560")
+        return pipeline_solutions(plan, poses, config, self.ik_backend(plan), every_pose=every_pose)
+
+
+def connect(port, *, baud=115200, timeout=1.0, retries=8, drain=0.05):
+    """Open ``port`` (a serial device path or any pyserial URL) and identify the device: a :class:`Host`."""
+    try:
+        import serial
+    except ImportError:
+        raise RobocordicError("the host link needs pyserial: pip install 'pyserial>=3.5,<4'") from None
+    try:
+        handle = serial.serial_for_url(port, baudrate=baud, timeout=timeout)
+    except (serial.SerialException, ValueError) as exc:
+        raise LinkError(f"cannot open port {port}: {exc}") from None
+    return Host(SerialLink(handle, timeout=timeout, retries=retries, drain=drain))
+
