@@ -41,10 +41,12 @@ import numpy as np
 
 from robocordic.hdl.cordic_config import FUNCTIONS, MODES
 from robocordic.hdl.cordic_schedule import HYP_RATIO
+from robocordic.hdl.normalise import out_of_reach
 from robocordic.hdl.pipeline_plan import SWITCH_OPS, SWITCH_PORTS, apply_switch
 from robocordic.sim.golden.cordic import cordic_golden
 
-__all__ = ["Operand", "Node", "Edge", "TaskGraph", "Evaluation", "evaluate", "DOMAIN", "GraphError"]
+__all__ = ["Operand", "Node", "Edge", "TaskGraph", "Evaluation", "evaluate", "domain_use", "DOMAIN",
+           "GraphError"]
 
 # The CCM functions and modes (hdl.cordic_config) and the switch operations (hdl.pipeline_plan,
 # with their numpy evaluation apply_switch) are the hardware's own: one definition each.
@@ -191,8 +193,10 @@ class TaskGraph:
         return self._add(Node(name=name, kind="ccm", op=(function, mode), operands=ops, outputs=outputs,
                               doc=doc, eq=eq, flags=dict(flags or {})))
 
-    def add_switch(self, name, op, doc="", **operands):
-        """A switching node; ``op`` a tuple from :data:`SWITCH_OPS`, operands by port name."""
+    def add_switch(self, name, op, doc="", flags=None, **operands):
+        """A switching node; ``op`` a tuple from :data:`SWITCH_OPS`, operands by port name;
+        ``flags`` as a CCM's (a ``denormalise`` switch may carry the ``unreachable_*`` test of its
+        square root: its ``ref`` out of reach)."""
         op = tuple(op)
         if not op or op[0] not in SWITCH_OPS:
             raise GraphError(f"switch {name!r}: op must start with one of {SWITCH_OPS}, not {op!r}")
@@ -201,8 +205,12 @@ class TaskGraph:
                              f"not {tuple(operands)}")
         if op[0] == "neg_if" and (len(op) != 2 or op[1] not in (0, 1)):
             raise GraphError(f"switch {name!r}: neg_if needs a polarity 0 or 1, not {op!r}")
+        if flags and (op[0] != "denormalise" or not all(f.startswith("unreachable") for f in flags)):
+            raise GraphError(f"switch {name!r}: only a denormalise switch carries a flag "
+                             f"(unreachable_*), not {op[0]} with {sorted(flags)}")
         ops = {p: self._operand(v, f"switch {name!r} operand {p}") for p, v in operands.items()}
-        return self._add(Node(name=name, kind="switch", op=op, operands=ops, outputs=("out",), doc=doc))
+        return self._add(Node(name=name, kind="switch", op=op, operands=ops, outputs=("out",), doc=doc,
+                              flags=dict(flags or {})))
 
     def add_output(self, name, **operands):
         ops = {p: self._operand(v, f"output operand {p}") for p, v in operands.items()}
@@ -297,6 +305,24 @@ class Evaluation:
     flags: dict
 
 
+def domain_use(function, mode, x, y, z):
+    """How much of its PE's domain a CCM's operands use: ``(quantity, values, limit)`` with the
+    quantity's description, its values and the :data:`DOMAIN` limit (``limit`` None: full range;
+    ``values`` then the vector length, 0 at a singular input)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if function == "hyperbolic" and mode == "vectoring":
+            return "|y| / x", np.abs(y) / x, DOMAIN["hyperbolic_vectoring_ratio"]
+        if function == "linear" and mode == "rotation":
+            return "|z|", np.abs(z), DOMAIN["linear_rotation_z"]
+        if function == "linear" and mode == "vectoring":
+            return "|y / x|", np.abs(y / x), DOMAIN["linear_vectoring_ratio"]
+        if function == "hyperbolic" and mode == "rotation":
+            return "|z|", np.abs(z), DOMAIN["hyperbolic_rotation_z"]
+        if function == "circular" and mode == "rotation":
+            return "|z| (rad)", np.abs(z), DOMAIN["circular_rotation_z"]
+    return "|(x, y)|", np.hypot(x, y), None
+
+
 def _domain_violation(function, mode, x, y, z):
     if function == "hyperbolic" and mode == "vectoring":
         return ~(np.abs(y) <= DOMAIN["hyperbolic_vectoring_ratio"] * x)
@@ -362,6 +388,8 @@ def evaluate(graph, inputs, singular_tol=1e-9):
                 ins = {p: operand(node, p) for p in node.operands}
                 out = apply_switch(node.op, ins, node.name)
                 values[(node.name, "out")] = out
+                for flag in node.flags:
+                    flags[flag] = flags.get(flag, np.zeros(N, bool)) | out_of_reach(ins["ref"])
             elif node.kind == "output":
                 for p in node.operands:
                     operand(node, p)

@@ -100,15 +100,12 @@ def pipeline_status(out):
 
 
 def answer_angles(angles, status):
-    """Angles as a backend without the wrist family reports them: wrapped to (-pi, pi], NaN where
-    ``status`` has no answer (:data:`robocordic.sim.golden.kinematics.IK_NO_ANSWER`), theta4 and
-    theta6 NaN where wrist-singular (the task graph computes both from vectors of length
-    ``|sin theta5|``: there they are rounding noise, and only their sum is determined)."""
+    """Angles as the backends report them: wrapped to (-pi, pi], NaN where ``status`` has no answer
+    (:data:`robocordic.sim.golden.kinematics.IK_NO_ANSWER`).  Wrist-singular answers are kept: the
+    task graph computes theta6 from theta4 (whatever rounding noise theta4 is there), so the pair
+    is a member of the solution family and reaches the pose."""
     q = np.array(kin.wrap_angle(angles), dtype=np.float64)
     q[np.isin(status, kin.IK_NO_ANSWER)] = np.nan
-    wrist = status == kin.IK_WRIST_SINGULAR
-    q[wrist, 3] = np.nan
-    q[wrist, 5] = np.nan
     return q
 
 

@@ -39,7 +39,7 @@ import numpy as np
 
 from robocordic.gen.puma_ik import POSE_PORTS
 from robocordic.hdl.fixed import FixedFormat
-from robocordic.hdl.pipeline_plan import CONFIG_BITS, apply_switch
+from robocordic.hdl.pipeline_plan import CONFIG_BITS, RAW_PORTS, apply_switch
 from robocordic.sim.golden.cordic import cordic_golden
 
 __all__ = ["INPUT_INT_BITS", "MIN_INT_BITS", "MIN_XY_INT_BITS", "reach_bound", "length_log2", "input_format", "float_evaluate",
@@ -149,7 +149,7 @@ def port_ranges(plan_nodes, inputs):
             z = [(node.name, "in:z")] + ([(node.name, "z")] if "z" in node.outputs else [])
             ranges[node.name] = {"xy": vmax(xy), "z": vmax(z)}
         elif node.kind == "switch":
-            keys = [(node.name, "in:" + p) for p in node.operands if p not in ("bit", "sign")]
+            keys = [(node.name, "in:" + p) for p in node.operands if p not in RAW_PORTS]
             ranges[node.name] = {"out": vmax(keys + [(node.name, "out")])}
     return ranges
 

@@ -40,7 +40,7 @@ IK_ANGLE_LSB = 1.0
 
 def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
                   memory_threshold=DEFAULT_MEMORY_THRESHOLD, samples=4000, seed=1, margin=1.25,
-                  singular_log2=10, hyperbolic_extension=1, angle_lsb=IK_ANGLE_LSB, share=1):
+                  singular_log2=10, hyperbolic_extension=None, angle_lsb=IK_ANGLE_LSB, share=1):
     """The one call that builds the IK pipeline's plan from a robot (cached).
 
     The robot is scaled to its length unit (:func:`robocordic.gen.ik_formats.length_log2`: the reach
@@ -66,11 +66,11 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         Workspace samples for the value ranges, their seed, the range margin.
     singular_log2 : int
         Singularity threshold ``2**-singular_log2`` of a vectoring CCM's input.
-    hyperbolic_extension : int
-        ``CordicConfig.hyperbolic_extension`` of the hyperbolic CCMs (the square roots): 1 widens
-        hyperbolic vectoring from ``|y/x| <= 3/4`` to ``0.965``, so that ``rho = hyp(r, d2)``
-        reaches down to ``r = d2 / 0.965`` (15.5 cm from the joint-1 axis instead of 20 cm) for
-        one more stage and two adders per square root.  ``None`` keeps ``base_config``'s value.
+    hyperbolic_extension : int, optional
+        ``CordicConfig.hyperbolic_extension`` of the hyperbolic CCMs (the square roots).  The
+        graph's roots are normalised (:mod:`robocordic.hdl.normalise`: ratio at most 3/5), inside
+        the standard PE's domain, so ``None`` (default) keeps ``base_config``'s value (0); 1 adds a
+        stage and two adders per root for no gain.
     angle_lsb : float
         Where ``base_config`` leaves ``guard`` / ``iterations`` automatic (``None``): each CCM
         gets the fewest guard bits whose rounding contribution, then the fewest micro-rotations

@@ -13,7 +13,7 @@ from robocordic.gen.puma_ik import puma_ik_graph, workspace_ranges
 from robocordic.gen.schedule import assign_buffers, node_latencies
 
 __all__ = ["PAPER", "IKSchedule", "schedule_ik", "schedule_rows", "schedule_json", "schedule_dot",
-           "ranges_json"]
+           "ranges_json", "domain_lines"]
 
 #: Lee & Chang's figures for their PUMA IK architecture (section 2.2).
 PAPER = {"ccms": 25, "buffer_stages": 141, "tapped_delay_lines": 4, "initial_delay": 18,
@@ -62,7 +62,7 @@ class IKSchedule:
     seconds: float
 
 
-def schedule_ik(robot, *, sqrt="centred", unit="stage", config=None, width=24):
+def schedule_ik(robot, *, sqrt="normalised", unit="stage", config=None, width=24):
     """Schedule the PUMA IK graph of ``robot`` (elbow square root ``sqrt``) in ``unit``s; for
     ``unit="cycle"`` the latencies are those of PEs of ``config`` (an
     :class:`robocordic.hdl.cordic_config.CordicConfig`, function and mode set per CCM).  ``width``: bits of a
@@ -156,11 +156,32 @@ def schedule_dot(graph, sched):
 
 def ranges_json(robot, graph, n):
     """The ``--ranges`` document: the value range of every port and operand of ``graph`` over
-    ``n`` workspace joint vectors (:func:`robocordic.gen.puma_ik.workspace_ranges`), and the fraction of
-    evaluations outside each PE's domain."""
+    ``n`` workspace joint vectors and as many boundary poses
+    (:func:`robocordic.gen.puma_ik.workspace_ranges`), the fraction of evaluations outside each PE's
+    domain and each CCM's largest use of it."""
     wr = workspace_ranges(robot, graph, n=n, seed=0)
     return {"samples": wr["samples"],
             "ports": [{"node": k[0], "port": k[1], "min": v[0], "max": v[1]} for k, v in wr["ranges"].items()],
             "operands": [{"node": k[0], "port": k[1][3:], "min": v[0], "max": v[1]}
                          for k, v in wr["operands"].items()],
-            "outside_domain": wr["domain_violations"]}
+            "outside_domain": wr["domain_violations"],
+            "domain_use": [{"ccm": k, "quantity": q, "used": used, "limit": limit}
+                           for k, (q, used, limit) in wr["domain_use"].items()]}
+
+
+def domain_lines(doc):
+    """The domain report of ``schedule ik``: for each CCM whose PE has a bounded domain, the largest
+    use over the workspace against the limit, then the CCMs that leave their domain (or that none
+    does)."""
+    graph_use = [u for u in doc["domain_use"] if u["limit"] is not None]
+    lines = [f"CCM domains over the workspace ({doc['samples']} evaluations: uniform joint vectors and "
+             f"boundary poses, 8 configurations):"]
+    lines += [f"  {u['ccm']:10s} {u['quantity']:10s} up to {u['used']:8.4f} of {u['limit']:.4f}"
+              for u in graph_use]
+    out = {k: v for k, v in doc["outside_domain"].items() if v}
+    if out:
+        lines += [f"warning: {k} leaves its PE's domain in {v * 100:.2f} % of the evaluations "
+                  f"(those poses are flagged invalid)" for k, v in out.items()]
+    else:
+        lines.append("every CCM stays inside its PE's domain")
+    return lines

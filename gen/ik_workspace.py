@@ -13,7 +13,8 @@ import numpy as np
 
 from robocordic.sim.golden import kinematics as kin
 
-__all__ = ["NONSINGULAR_MARGIN", "joint_error_bound", "boundary_margins", "sample_workspace"]
+__all__ = ["NONSINGULAR_MARGIN", "joint_error_bound", "boundary_margins", "sample_workspace",
+           "boundary_poses", "uniform_joints"]
 
 
 #: Boundary margin of the accuracy figures: every :func:`boundary_margins` ratio above 0.1
@@ -101,3 +102,49 @@ def sample_workspace(robot, n, rng, *, nonsingular=0.0, margin_rad=0.0):
     configs[flip, 2] *= -1
     configs[flip, 3] = 1
     return q, T, configs
+
+
+def _random_rotations(rng, n):
+    """Uniform random rotation matrices (n, 3, 3) from unit quaternions."""
+    u = rng.normal(size=(4, n))
+    w, x, y, z = u / np.linalg.norm(u, axis=0)
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def boundary_poses(robot, n, rng):
+    """``n`` hand poses (n, 4, 4) of a PUMA-geometry ``robot`` on and next to the IK's boundaries, a
+    third each: ``theta5`` within 1e-6 .. 1e-2 rad of 0 (from joint vectors); the wrist centre on
+    the shoulder-offset cylinder (``rho = sqrt(r^2 - d2^2)`` from 0 to 1 cm); the arm stretched
+    (the wrist centre within a relative 1e-6 .. 1e-2 of its reach from the shoulder).  Hand
+    orientations are uniform; positions in metres."""
+    g = kin.puma_geometry(robot)
+    third = n // 3
+    q = rng.uniform(-1.5, 1.5, (third, robot.n))
+    q[:, 4] = 10 ** rng.uniform(-6, -2, third) * rng.choice([-1, 1], third)
+    T_wrist = kin.fkine(robot, q)
+    m = n - third
+    rho = np.concatenate([rng.uniform(0, 0.01, m // 2), np.full(m - m // 2, np.nan)])
+    l_max, l_min = abs(g.a2) + g.L, abs(abs(g.a2) - g.L)     # arm-plane reach from the shoulder
+    # the stretched arm; the folded one (the wrist centre within |a2 - L| = 1.7 mm of the
+    # shoulder) lies outside the PUMA's joint limits
+    l = np.where(np.isnan(rho), l_max * (1 - 10 ** rng.uniform(-6, -2, m)),
+                 rng.uniform(l_min + 0.05, l_max - 0.05, m))
+    rho = np.where(np.isnan(rho), rng.uniform(0, 1, m) * l, rho)
+    z = np.sqrt(np.maximum(l * l - rho * rho, 0)) * rng.choice([-1, 1], m)
+    phi = rng.uniform(-np.pi, np.pi, m)
+    r = np.hypot(g.d2, rho)
+    p = np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
+    T = np.tile(np.eye(4), (m, 1, 1))
+    T[:, :3, :3] = _random_rotations(rng, m)
+    T[:, :3, 3] = p + g.d6 * T[:, :3, 2]
+    return np.concatenate([T_wrist, T])
+
+
+def uniform_joints(robot, n, rng):
+    """``n`` joint vectors drawn uniformly within the joint limits (``[-pi, pi]`` where none), no
+    margins: the workspace a user's trajectories cover."""
+    lo = np.array([(l.qlim[0] if l.qlim else -math.pi) for l in robot.links])
+    hi = np.array([(l.qlim[1] if l.qlim else math.pi) for l in robot.links])
+    return lo + (hi - lo) * rng.random((n, robot.n))

@@ -49,6 +49,7 @@ from robocordic.hdl.cordic_config import ARCHITECTURES
 from robocordic.hdl.credit import CreditFifo
 from robocordic.hdl.delay import TappedDelayLine, register_bits
 from robocordic.hdl.ecp5 import register_copies
+from robocordic.hdl.normalise import denormalise_hdl, normalise_hdl, out_of_reach_hdl
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, FIFO_READ_GROUPS, OUTPUT_FIFO,
                                           UNREACHABLE_STAGES, angle_constants, tap_length)
 
@@ -364,6 +365,13 @@ class _Elaboration:
         out = Signal(node.outputs["out"].shape, name=f"sw_{node.name}")
         self.m.d.sync += out.eq(_switch_value(node, ins))
         self.values[(node.name, "out")] = out
+        if node.flags_unreachable:
+            # the square root's argument out of reach: one comparison, registered as the CCM
+            # tests are, so that it adds no carry chain after the operand's conversion
+            bad = Signal(name=f"unreach_{node.name}")
+            with self.m.If(self.at_phase(node.start + self.cs)):
+                self.m.d.sync += bad.eq(out_of_reach_hdl(ins["ref"]))
+            self.flag_sources["unreachable"].append((bad, node.start + self.cs + UNREACHABLE_STAGES))
 
     def shared_pe_inputs(self):
         """Shared PEs (one CCM per thread): each CCM's registered operands in its own cycle, a
@@ -452,6 +460,9 @@ def _switch_value(node, ins):
         return Mux(ins["sign"] < 0, -ins["in"], ins["in"])
     if op[0] == "select":
         return Mux(ins["bit"], ins["in1"], ins["in0"])
+    if op[0] in ("normalise", "denormalise"):
+        shift = normalise_hdl if op[0] == "normalise" else denormalise_hdl
+        return shift(op, ins["in"], ins["ref"], node.outputs["out"], node.operands["ref"].src_fmt)
     raise ValueError(f"switch node {node.name!r}: unknown operation {op!r}")
 
 

@@ -58,8 +58,9 @@ from robocordic.hdl.cordic_config import ARCHITECTURES
 from robocordic.hdl.credit import credits_for, fifo_latency
 from robocordic.hdl.delay import register_bits
 from robocordic.hdl.fixed import FixedFormat
+from robocordic.hdl.normalise import denormalise_value, normalise_value
 
-__all__ = ["CONFIG_BITS", "SWITCH_OPS", "SWITCH_PORTS", "apply_switch", "CONVERT_STAGES",
+__all__ = ["CONFIG_BITS", "SWITCH_OPS", "SWITCH_PORTS", "RAW_PORTS", "apply_switch", "CONVERT_STAGES",
            "convert_stages", "UNREACHABLE_STAGES", "OUTPUT_FIFO", "OUTPUT_FIFO_LATENCY",
            "FIFO_READ_GROUPS", "node_latency", "pe_threads", "group_pes", "tap_length",
            "angle_constants", "convert_code", "Operand", "PlanNode", "PipelinePlan", "pe_config",
@@ -72,14 +73,20 @@ CONFIG_BITS = ("arm", "elbow", "wrist", "flip")
 #: Switch operations (routing and negation, no arithmetic) of a switch node's ``op[0]``:
 #: ``("pass",)`` ``out = in``; ``("neg",)`` ``out = -in``; ``("neg_if", polarity)`` ``out = -in``
 #: where the 1-bit operand ``bit`` equals ``polarity``; ``("neg_if_negative",)`` ``out = -in`` where
-#: the operand ``sign`` is negative; ``("select",)`` ``out = in1`` where ``bit`` is 1, else ``in0``.
-SWITCH_OPS = ("pass", "neg", "neg_if", "neg_if_negative", "select")
+#: the operand ``sign`` is negative; ``("select",)`` ``out = in1`` where ``bit`` is 1, else ``in0``;
+#: ``("normalise", offset)`` and ``("denormalise", scale_log2)`` the even shifts of a square root
+#: (:mod:`robocordic.hdl.normalise`) by the shift of ``ref``.
+SWITCH_OPS = ("pass", "neg", "neg_if", "neg_if_negative", "select", "normalise", "denormalise")
 #: Operand ports of each switch operation.
 SWITCH_PORTS = {"pass": ("in",), "neg": ("in",), "neg_if": ("in", "bit"),
-                "neg_if_negative": ("in", "sign"), "select": ("in0", "in1", "bit")}
+                "neg_if_negative": ("in", "sign"), "select": ("in0", "in1", "bit"),
+                "normalise": ("in", "ref"), "denormalise": ("in", "ref")}
+#: Switch operand ports taken as their producer's raw code (a bit, a sign, a shift reference),
+#: not converted to the switch's format.
+RAW_PORTS = ("bit", "sign", "ref")
 
 
-def apply_switch(op, operands, name="?"):
+def apply_switch(op, operands, name="?", fmt=None, ref_fmt=None):
     """Value of a switch node (:data:`SWITCH_OPS`) on numpy operand arrays.
 
     The one definition of the switch operations for every numpy evaluator: the float graph
@@ -96,6 +103,10 @@ def apply_switch(op, operands, name="?"):
         a switch only routes and negates.
     name : str
         Node name, for the error message.
+    fmt, ref_fmt : FixedFormat, optional
+        For integer codes: the switch's format (of ``in`` and ``out``) and the raw ``ref``
+        operand's (its producer's); only the shifts of ``normalise`` / ``denormalise`` need them.
+        None: real values.
 
     Returns
     -------
@@ -113,6 +124,10 @@ def apply_switch(op, operands, name="?"):
         return np.where(operands["sign"] < 0, -operands["in"], operands["in"])
     if kind == "select":
         return np.where(operands["bit"] != 0, operands["in1"], operands["in0"])
+    if kind == "normalise":
+        return normalise_value(op, operands["in"], operands["ref"], fmt, ref_fmt)
+    if kind == "denormalise":
+        return denormalise_value(op, operands["in"], operands["ref"], fmt, ref_fmt)
     raise ValueError(f"switch node {name!r}: unknown operation {op!r} (allowed: {', '.join(SWITCH_OPS)})")
 
 
@@ -440,6 +455,8 @@ class PipelinePlan:
                     times["unreachable"].add(t_conv + UNREACHABLE_STAGES)
                 if node.flags_singular:
                     times["singular"].add(t_conv)
+            if node.kind == "switch" and node.flags_unreachable:
+                times["unreachable"].add(t_conv + UNREACHABLE_STAGES)
             if any(op.source is not None and op.fmt is not None and
                    (op.src_fmt != op.fmt or op.wrap_angle) for op in node.operands.values()):
                 times["invalid"].add(t_conv)
@@ -595,7 +612,7 @@ def _resolve_operands(node, new, resolved, formats, buffer, output_names, out_fm
     for port, op in node.operands.items():
         if node.kind == "ccm":
             dst = new.config.fmt if port == "z" else new.xy_fmt
-        elif node.kind == "switch" and port not in ("bit", "sign"):
+        elif node.kind == "switch" and port not in RAW_PORTS:
             dst = formats[name]
         else:
             dst = None              # a configuration bit, a sign test, an output (no change)

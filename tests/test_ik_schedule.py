@@ -7,7 +7,8 @@ from robocordic.gen.robot import load_robot
 def test_stage_schedule_beside_the_paper():
     s = schedule_ik(load_robot("puma560"))
     rows = {name: (ours, paper) for name, ours, paper in schedule_rows(s)}
-    assert rows["CORDIC processors (CCMs)"] == (PAPER["ccms"], PAPER["ccms"])
+    assert rows["CORDIC processors (CCMs)"] == (len(s.graph.ccms), PAPER["ccms"])
+    assert rows["depth (CCM stages)"][0] < PAPER["initial_delay"] == rows["depth (CCM stages)"][1]
     assert rows["pipelined time (stages)"] == (1, 1)
     ours, _paper = rows["buffer stages (shared lines)"]
     assert ours == s.sched.buffer_stages

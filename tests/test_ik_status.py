@@ -52,13 +52,16 @@ def test_status_helpers_follow_the_severity_order():
 
 
 @pytest.mark.parametrize("backend", ["model", "rtl"])
-def test_every_ok_answer_reaches_the_pose(robot, backend):
+def test_every_answer_reaches_the_pose(robot, backend):
     plan = build_ik_plan(robot)
     q, T = _poses(robot) if backend == "model" else _poses(robot, per_theta5=1, ordinary=1)
     angles, status = pipeline_solutions(plan, T, np.array(kin.CONFIGS), backend)
     ok = status == kin.IK_OK
     miss = _misses(robot, angles, T)
     assert not (ok & miss).any(), np.argwhere(ok & miss)
+    # wrist-singular answers too: theta6 is computed for the theta4 the pipeline returns
+    singular = status == kin.IK_WRIST_SINGULAR
+    assert singular.any() and not (singular & miss).any(), np.argwhere(singular & miss)
     # the singular flag is raised where theta5 = 0 (the configurations that keep theta5 = 0 are
     # the joint vector's own arm and elbow), and most answers are ordinary
     exact = np.abs(q[:, 4]) == 0
@@ -80,7 +83,10 @@ def test_golden_and_graph_status(robot):
     assert not (_misses(robot, g_angles, T) & (g_status == kin.IK_OK)).any()
     # the graph's status is never better than the closed form's
     assert (kin.worst_status(g_status, status) == g_status).all()
-    assert np.isnan(g_angles[g_status == kin.IK_WRIST_SINGULAR][:, [3, 5]]).all()
+    # ... and its wrist-singular answers (theta6 computed for the theta4 returned) reach the pose
+    singular = g_status == kin.IK_WRIST_SINGULAR
+    assert singular.any() and np.isfinite(g_angles[singular]).all()
+    assert not (_misses(robot, g_angles, T) & singular).any()
 
 
 def test_out_of_range_pose_is_reported_per_row(robot):

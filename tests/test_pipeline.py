@@ -494,6 +494,22 @@ def test_puma_flags_model(puma):
     assert not out["singular"].any() and not out["unreachable"].any()
 
 
+def test_puma_model_answers_the_boundaries(puma):
+    """On and next to the shoulder-offset cylinder, the stretched elbow and theta5 = 0, the model
+    answers every pose in every configuration (nothing unreachable or outside a PE's domain), and
+    every answer -- wrist-singular ones included -- reaches its pose."""
+    from robocordic.gen.ik_eval import pipeline_solutions
+    from robocordic.gen.ik_workspace import boundary_poses
+    from robocordic.sim.golden import kinematics as kin
+    T = boundary_poses(puma, 300, np.random.default_rng(11))
+    q, status = pipeline_solutions(_puma_plan("unrolled", 24), T, np.array(kin.CONFIGS), "model")
+    assert np.isin(status, (kin.IK_OK, kin.IK_WRIST_SINGULAR)).all()
+    assert (status == kin.IK_WRIST_SINGULAR).any()
+    back = kin.fkine(puma, q.reshape(-1, 6)).reshape(len(T), 8, 4, 4)
+    miss = np.abs(back - T[:, None])
+    assert miss[..., :3, 3].max() <= 1e-5 and miss[..., :3, :3].max() <= 1e-5
+
+
 def test_eval_ik_model_backend_cli(tmp_path, puma):
     """``robocordic eval ik --backend model`` (kinematics CLI -> solve_ik) against the golden IK."""
     from robocordic.gen.cli import main

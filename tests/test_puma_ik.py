@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from robocordic.gen.ik_workspace import boundary_poses
 from robocordic.gen.puma_ik import graph_ikine, puma_ik_graph, workspace_ranges
 from robocordic.gen.robot import Link, Robot, load_robot
 from robocordic.sim.golden import kinematics as kin
@@ -15,17 +16,22 @@ def poses(robot, n, seed):
     return q, kin.fkine(robot, q)
 
 
-@pytest.mark.parametrize("sqrt, ccms, depth", [("centred", 25, 11), ("direct", 22, 10)])
-def test_size_and_depth_within_papers(sqrt, ccms, depth):
+@pytest.mark.parametrize("sqrt, ccms, depth", [("normalised", 28, 11), ("centred", 27, 12),
+                                               ("direct", 24, 11)])
+def test_size_and_depth(sqrt, ccms, depth):
+    """The paper's decomposition has 25 CCMs of depth 18; the graph is shallower.  Two more CCMs turn
+    the wrist's theta6 by theta4 (a solution at the wrist singularity); the normalised roots form
+    rho^2 and K' from the wrist centre (two more linear CCMs, two fewer for the centred elbow root)."""
     g = puma_ik_graph(PUMA, sqrt=sqrt)
-    assert len(g.ccms) == ccms <= 25
-    assert g.depth() == depth <= 18
+    assert len(g.ccms) == ccms
+    assert g.depth() == depth < 18
     names = {n.name for n in g.ccms}
-    assert {"wc_x", "wc_y", "wc_z"} <= names          # p - d6 a is part of the graph
-    assert all(n.kind != "switch" or n.op[0] in ("neg", "neg_if", "neg_if_negative") for n in g.nodes.values())
+    assert {"wc_x", "wc_y", "wc_z", "s6", "c6"} <= names      # p - d6 a is part of the graph
+    allowed = {"neg", "neg_if", "neg_if_negative"} | ({"normalise", "denormalise"} if sqrt == "normalised" else set())
+    assert {n.op[0] for n in g.nodes.values() if n.kind == "switch"} == allowed
 
 
-@pytest.mark.parametrize("sqrt", ["centred", "direct"])
+@pytest.mark.parametrize("sqrt", ["normalised", "centred", "direct"])
 def test_graph_equals_closed_form_all_configurations(sqrt):
     g = puma_ik_graph(PUMA, sqrt=sqrt)
     _, T = poses(PUMA, 400, 0)
@@ -35,7 +41,31 @@ def test_graph_equals_closed_form_all_configurations(sqrt):
     diff = np.abs(kin.wrap_angle(q_graph - q_ref))
     assert diff[ok].max() <= 1e-9
     assert np.nanmax(diff) <= 1e-9
-    assert ok.mean() > (0.6 if sqrt == "centred" else 0.4)
+    assert ok.mean() == 1.0 if sqrt == "normalised" else ok.mean() > (0.6 if sqrt == "centred" else 0.4)
+
+
+def test_normalised_graph_stays_in_every_domain_at_the_boundaries():
+    """On and next to the shoulder, elbow and wrist boundaries, every CCM of the default graph stays
+    inside its PE's domain for all 8 configurations, and the graph equals the closed form."""
+    T = boundary_poses(PUMA, 600, np.random.default_rng(7))
+    q_graph, flags = graph_ikine(puma_ik_graph(PUMA), T, full=True)
+    assert not flags["domain"].any()
+    q_ref = kin.ikine_puma(PUMA, T)
+    both = np.isfinite(q_ref).all(-1) & ~flags["singular"]
+    assert both.mean() > 0.95
+    assert np.abs(kin.wrap_angle(q_graph - q_ref))[both].max() <= 1e-6
+
+
+def test_wrist_singular_answer_reaches_the_pose():
+    """At theta5 = 0 the graph's theta6 is computed for the theta4 it returns: the pair reaches the
+    pose for every configuration (theta4 alone is undetermined there)."""
+    q, _ = poses(PUMA, 50, 9)
+    q[:, 4] = 0.0
+    T = kin.fkine(PUMA, q)
+    q_graph = graph_ikine(puma_ik_graph(PUMA), T)
+    assert np.isfinite(q_graph).all()
+    err = np.abs(kin.fkine(PUMA, q_graph.reshape(-1, 6)) - np.repeat(T, 8, axis=0)).max()
+    assert err <= 1e-9
 
 
 def test_graph_reproduces_pose_through_fk():
@@ -94,10 +124,13 @@ def test_workspace_ranges_and_domains():
     lo, hi = wr["ranges"][("f1a", "x")]
     assert -1 - 1e-12 <= lo and hi <= 1 + 1e-12
     assert set(wr["domain_violations"]) == {n.name for n in g.ccms}
-    # circular CCMs never leave the domain; the elbow and shoulder square roots are the only limits
-    bad = {k for k, v in wr["domain_violations"].items() if v > 0}
+    # the normalised square roots keep every CCM in its domain
+    assert not any(wr["domain_violations"].values())
+    # the centred roots: the elbow and shoulder square roots are the only limits
+    wc = workspace_ranges(PUMA, puma_ik_graph(PUMA, sqrt="centred"), n=300, boundaries=False)
+    bad = {k for k, v in wc["domain_violations"].items() if v > 0}
     assert bad <= {"rho", "W"}
-    assert wr["domain_violations"]["W"] < 0.1
+    assert wc["domain_violations"]["W"] < 0.1
     # the direct square root is much worse on the elbow (|theta3 + gamma| <= asin(4/5) = 53 deg)
-    wd = workspace_ranges(PUMA, puma_ik_graph(PUMA, sqrt="direct"), n=300)
-    assert wd["domain_violations"]["W"] > 2 * wr["domain_violations"]["W"]
+    wd = workspace_ranges(PUMA, puma_ik_graph(PUMA, sqrt="direct"), n=300, boundaries=False)
+    assert wd["domain_violations"]["W"] > 2 * wc["domain_violations"]["W"]

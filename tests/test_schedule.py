@@ -180,7 +180,7 @@ def test_cli_schedule_json_and_dot(tmp_path, capsys):
     assert "141" in text and "paper" in text
     doc = json.loads(out.read_text())
     assert set(doc) == {"ccms", "depth", "buffer_stages", "tapped_delay_lines", "nodes", "edges"}
-    assert doc["ccms"] == 25 and doc["depth"] == 11
+    assert doc["ccms"] == 28 and doc["depth"] == 11
     node = {n["name"]: n for n in doc["nodes"]}
     assert {n["kind"] for n in doc["nodes"]} == {"input", "ccm", "switch", "output"}
     for e in doc["edges"]:
@@ -207,6 +207,6 @@ def test_cli_svg_without_graphviz_and_ranges(tmp_path, capsys, monkeypatch):
     assert "Graphviz 'dot' is not installed" in captured.err
     assert (tmp_path / "g.dot").exists() and not svg.exists()
     doc = json.loads(ranges.read_text())
-    assert doc["samples"] == 400
+    assert doc["samples"] == 800              # 50 joint vectors and 50 boundary poses, 8 configurations
     port = {(p["node"], p["port"]): (p["min"], p["max"]) for p in doc["ports"]}
     assert -1 - 1e-12 <= port[("gh", "y")][0] and port[("gh", "y")][1] <= 1 + 1e-12

@@ -23,7 +23,9 @@ from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_wavefor
 from robocordic.gen.commands.ik import plan_from_args, solve_ik
 from robocordic.gen.cordic_options import add_cordic_options, changed_options, config_from_args
 from robocordic.gen.ik_eval import graph_solutions
-from robocordic.gen.ik_schedule import ranges_json, schedule_dot, schedule_ik, schedule_json, schedule_rows
+from robocordic.gen.ik_schedule import (domain_lines, ranges_json, schedule_dot, schedule_ik, schedule_json,
+                                        schedule_rows)
+from robocordic.gen.puma_ik import SQRT_METHODS
 from robocordic.gen.paths import output_option
 from robocordic.gen.robot import load_robot
 from robocordic.sim.bitexact.pipeline import pose_range_fields
@@ -72,9 +74,6 @@ def _check_schedule_options(args):
         if given:
             raise CliError(f"{given[0]} sets the PEs of --unit cycle; with --unit stage the latencies "
                            f"are in CCM stages (add --unit cycle or drop {given[0]})")
-    if args.range_samples != 2000 and not args.ranges:
-        raise CliError("--range-samples sets the joint vectors of --ranges; add --ranges FILE or drop "
-                       "--range-samples")
 
 
 def _puma_robot(name):
@@ -94,15 +93,17 @@ def cmd_schedule_ik(args):
     s = schedule_ik(robot, sqrt=args.sqrt, unit=args.unit,
                     config=_pe_config(args) if args.unit == "cycle" else None, width=args.cordic_width)
     graph, sched = s.graph, s.sched
-    print(f"PUMA IK task graph for {robot.name} ({args.sqrt} elbow square root), latency unit: {s.unit_text}")
+    print(f"PUMA IK task graph for {robot.name} ({args.sqrt} square roots), latency unit: {s.unit_text}")
     print(f"{'':34s}{'robocordic':>12s}{'paper':>8s}")
     rows = schedule_rows(s)
     for name, ours, paper in rows:
         print(f"  {name:32s}{str(ours):>12s}{str(paper):>8s}")
     print(f"ILP: {len(graph.nodes)} start times + {len(s.line_weights)} line lengths, solved by HiGHS in "
           f"{s.seconds * 1000:.1f} ms ({sched.solver['status']})")
+    doc = ranges_json(robot, graph, args.range_samples)
+    for line in domain_lines(doc):
+        print(line)
     if args.ranges:
-        doc = ranges_json(robot, graph, args.range_samples)
         Path(args.ranges).parent.mkdir(parents=True, exist_ok=True)
         Path(args.ranges).write_text(json.dumps(doc, indent=1) + "\n")
         bad = ", ".join(f"{k} {v * 100:.1f} %" for k, v in doc["outside_domain"].items() if v) or "none"
@@ -155,7 +156,7 @@ def _pipeline_answers(args, poses, config, configs):
         q, status = q[:, 0], status[:, 0]
     fields = pose_range_fields(plan_from_args(args, width=getattr(args, "width", None)), poses)
     texts = {kin.IK_WRIST_SINGULAR: "the theta4 vector |sin theta5| below the pipeline's threshold "
-                                    "(theta4, theta6 not determined: NaN)",
+                                    "(only theta4 + theta6 is determined: theta6 is given for the theta4 returned)",
              kin.IK_UNREACHABLE: "flagged unreachable by the pipeline (a square root of a negative number)",
              kin.IK_PE_DOMAIN: "flagged invalid by the pipeline (a CCM input outside its PE's domain)"}
 
@@ -200,7 +201,8 @@ def cmd_eval_ik(args):
             text = kin.reason_text(reason[idx])
             return ("the task graph's own test (a negative square root, or the theta4 vector "
                     "shorter than 1e-9)" if text == "ok" else text) + \
-                ("; theta4, theta6 not determined: NaN" if status[idx] == kin.IK_WRIST_SINGULAR else "")
+                ("; only theta4 + theta6 is determined: theta6 is given for the theta4 returned"
+                 if status[idx] == kin.IK_WRIST_SINGULAR else "")
     else:
         q, status, detail = _pipeline_answers(args, poses, config, configs)
     elapsed = time.perf_counter() - t0
@@ -240,9 +242,10 @@ def register(registry):
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file (default: puma560)")
     p.add_argument("--unit", choices=("stage", "cycle"), default="stage",
                    help="latency unit: CCM stages (the paper's) or clock cycles of the PE (default: stage)")
-    p.add_argument("--sqrt", choices=("centred", "direct"), default="centred",
-                   help="elbow square root: centred (25 CCMs, wide domain) or direct (22 CCMs) "
-                        "(default: centred)")
+    p.add_argument("--sqrt", choices=SQRT_METHODS, default=SQRT_METHODS[0],
+                   help="square roots: normalised (every pose of the workspace), centred (a fixed "
+                        "offset: the elbow within 83.5 deg of straight, the wrist centre 18.6 cm from "
+                        "the joint-1 axis) or direct (the elbow within 53 deg) (default: normalised)")
     p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
                    help="PE architecture for --unit cycle (default: unrolled)")
     add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (--unit cycle)")
@@ -252,7 +255,8 @@ def register(registry):
     p.add_argument("--ranges", type=output_option("--ranges"), default=None,
                    help="write the value range of every port and operand over the workspace (JSON)")
     p.add_argument("--range-samples", type=int, default=2000, metavar="N",
-                   help="joint vectors for --ranges (each pose in all 8 configurations; default 2000)")
+                   help="joint vectors of the domain report and --ranges, and as many boundary poses "
+                        "(each pose in all 8 configurations; default 2000)")
     p.add_argument("--svg", type=output_option("--svg"), default=None,
                    help="render the graph to SVG (needs Graphviz 'dot')")
 

@@ -13,6 +13,7 @@ radians) and the integer codes of the pipeline's stream payloads.
 
 import numpy as np
 
+from robocordic.hdl.normalise import out_of_reach
 from robocordic.hdl.pipeline_plan import CONFIG_BITS, apply_switch, convert_code
 from robocordic.sim.bitexact.cordic import cordic_model
 
@@ -165,8 +166,11 @@ def pipeline_model(plan, inputs, *, pe_model=None):
         elif node.kind == "switch":
             ins = {p: operand(node, p) for p in node.operands}
             fmt = node.outputs["out"]
-            out = apply_switch(node.op, ins, node.name)
+            ref = node.operands.get("ref")
+            out = apply_switch(node.op, ins, node.name, fmt=fmt, ref_fmt=ref.src_fmt if ref else None)
             values[(node.name, "out")] = fmt.wrap(out)
+            if node.flags_unreachable:
+                flags["unreachable"].append(out_of_reach(ins["ref"], ref.src_fmt))
         elif node.kind == "output":
             result = {name: operand(node, name) for name in plan.output_names}
             result["config"] = {b: operand(node, b) for b in CONFIG_BITS}

@@ -1,0 +1,153 @@
+"""The normalising shift of the IK pipeline's square roots, in numpy and in Amaranth.
+
+A CORDIC square root ``sqrt(w)`` by hyperbolic vectoring of ``(w + c, w - c)`` converges only while
+``(w - c) / (w + c)`` stays inside the PE's domain (4/5, or 31/32 with the hyperbolic extension), so a
+fixed ``c`` covers a fixed ratio of ``w`` and fails towards ``w = 0`` -- the shoulder-offset cylinder and
+the stretched elbow of the PUMA.  Shifting ``w`` by an even number of bits first, ``w' = w 4**k`` in
+``[1/16, 1/4)``, puts every positive ``w`` in the middle of the domain: ``hyp(w' + 1/16, w' - 1/16)
+= sqrt(w') / 2`` with ratio at most 3/5, and ``sqrt(w) = 2 sqrt(w') 2**-k`` is the root shifted back.
+
+Two switch operations of the task graph use it (:data:`robocordic.hdl.pipeline_plan.SWITCH_OPS`):
+
+``("normalise", offset)``
+    ``out = in 4**k + offset`` with ``k = normalising_shift(ref)``;
+``("denormalise", scale_log2)``
+    ``out = in 2**(scale_log2 - k)``, ``k`` again of ``ref``.
+
+``ref`` is the raw code of the value being square-rooted, in its producer's format (not converted), so
+both nodes of a root find the same ``k`` whatever their own formats.  On integer codes ``k`` is limited
+to the shifts the format can hold (:func:`shift_range`); in real arithmetic (``fmt=None``) it is exact.
+
+A value ``<= 0`` has root 0: ``normalise`` then gives the vectoring the in-domain operands of
+``w' = 1/16`` and ``denormalise`` returns 0.  A value within :data:`ROOT_TOLERANCE_LSB` below 0 is a
+rounding error of a pose on the boundary (the wrist centre on the shoulder-offset cylinder, the arm
+fully stretched), not a pose out of reach; below that, :func:`out_of_reach` is the pose's
+``unreachable`` test.
+"""
+
+import math
+
+import numpy as np
+from amaranth.hdl import Const, Mux
+
+__all__ = ["NORMAL_RANGE", "ROOT_TOLERANCE_LSB", "out_of_reach", "out_of_reach_hdl", "shift_range", "normalising_shift", "shift_codes", "shift_values",
+           "normalise_value", "denormalise_value", "normalise_hdl", "denormalise_hdl"]
+
+#: ``w 4**k`` lands in ``[NORMAL_RANGE[0], NORMAL_RANGE[1])``.
+NORMAL_RANGE = (1 / 16, 1 / 4)
+
+#: Codes of a square root's argument down to this many LSB below 0 are a boundary pose's rounding
+#: (root 0), not a pose out of reach.
+ROOT_TOLERANCE_LSB = 16
+
+
+def out_of_reach(ref, fmt=None):
+    """The argument ``ref`` of a square root is negative beyond rounding: real values below 0, or
+    codes of ``fmt`` more than :data:`ROOT_TOLERANCE_LSB` below 0."""
+    ref = np.asarray(ref)
+    return ref < (0 if fmt is None else -ROOT_TOLERANCE_LSB)
+
+
+def out_of_reach_hdl(ref):
+    """Amaranth :func:`out_of_reach` of a raw code."""
+    return ref < -ROOT_TOLERANCE_LSB
+
+
+def shift_range(fmt):
+    """``(kmin, kmax)``: the shifts of a code of :class:`~robocordic.hdl.fixed.FixedFormat` ``fmt``,
+    from the largest value (``kmin``, a right shift) to one LSB (``kmax``) landing in :data:`NORMAL_RANGE`."""
+    kmax = (fmt.frac - 3) // 2                     # 2**-frac 4**kmax < 1/4
+    kmin = math.floor((fmt.frac - fmt.width - 1) / 2)   # 2**(width-1-frac) 4**kmin <= 1/4
+    return kmin, kmax
+
+
+def normalising_shift(ref, fmt=None):
+    """``k`` with ``ref 4**k`` in :data:`NORMAL_RANGE` (0 where ``ref <= 0``).
+
+    ``ref`` real values (``fmt=None``) or integer codes of ``fmt``.
+    """
+    ref = np.asarray(ref)
+    if fmt is None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = np.ceil(-np.log(np.where(ref > 0, ref, 1.0)) / math.log(4) - 1) - 1
+        return np.where(ref > 0, k, 0).astype(np.int64)
+    kmin, kmax = shift_range(fmt)
+    ref = ref.astype(np.int64)
+    k = np.full(ref.shape, kmin, dtype=np.int64)
+    for j in range(kmin + 1, kmax + 1):
+        k = np.where(ref < _threshold(fmt, j), j, k)
+    return np.where(ref > 0, k, 0)
+
+
+def _threshold(fmt, k):
+    """Codes of ``fmt`` below ``2**(frac - 2 - 2k)`` (value ``4**-k / 4``) take shift ``k`` or more."""
+    e = fmt.frac - 2 - 2 * k
+    return 1 << e if e >= 0 else 0
+
+
+def shift_codes(code, s):
+    """``code 2**s`` on integer codes, rounded half up where ``s < 0``."""
+    code = np.asarray(code, dtype=np.int64)
+    s = np.asarray(s, dtype=np.int64)
+    up = code << np.maximum(s, 0)
+    r = np.maximum(-s, 0)
+    down = (code + np.where(r > 0, np.int64(1) << np.maximum(r - 1, 0), 0)) >> r
+    return np.where(s >= 0, up, down)
+
+
+def shift_values(v, s):
+    """``v 2**s`` in real arithmetic."""
+    return np.asarray(v, dtype=np.float64) * np.exp2(np.asarray(s, dtype=np.float64))
+
+
+def normalise_value(op, v, ref, fmt=None, ref_fmt=None):
+    """``("normalise", offset)`` on real values or (with formats) codes of ``fmt``."""
+    k = normalising_shift(ref, ref_fmt)
+    positive = np.asarray(ref) > 0
+    if fmt is None:
+        return np.where(positive, shift_values(v, 2 * k), NORMAL_RANGE[0]) + op[1]
+    return np.where(positive, shift_codes(v, 2 * k), _code(NORMAL_RANGE[0], fmt)) + _code(op[1], fmt)
+
+
+def _code(value, fmt):
+    return int(round(value * 2 ** fmt.frac))
+
+
+def denormalise_value(op, v, ref, fmt=None, ref_fmt=None):
+    """``("denormalise", scale_log2)`` on real values or (with formats) codes of ``fmt``."""
+    k = normalising_shift(ref, ref_fmt)
+    return np.where(np.asarray(ref) > 0, (shift_values if fmt is None else shift_codes)(v, op[1] - k), 0)
+
+
+def _shift_hdl(v, s):
+    """Amaranth ``v 2**s`` for a constant ``s``, rounded half up for right shifts."""
+    if s >= 0:
+        return v << s
+    return (v + (1 << (-s - 1))) >> -s
+
+
+def _shift_index(ref, ref_fmt):
+    """``k - kmin`` of :func:`normalising_shift` as an unsigned Amaranth value: the conditions
+    ``ref < threshold(k)`` hold for every ``k`` up to the shift (a thermometer code), so their count
+    is the index -- an adder tree of single bits, not a priority chain."""
+    kmin, kmax = shift_range(ref_fmt)
+    count = sum((ref < _threshold(ref_fmt, k)).as_unsigned() for k in range(kmin + 1, kmax + 1))
+    return count[:(kmax - kmin).bit_length()]
+
+
+def normalise_hdl(op, v, ref, fmt, ref_fmt):
+    """Amaranth :func:`normalise_value` of the signed code ``v`` (format ``fmt``), ``ref`` raw:
+    ``v 4**k = (v << 2 (k - kmin)) 4**kmin``, one barrel shift by a variable amount, then a fixed
+    rounding shift (rounded once, as :func:`shift_codes`)."""
+    kmin, _ = shift_range(ref_fmt)
+    offset = Const(_code(op[1], fmt), fmt.shape)
+    shifted = _shift_hdl(v << (_shift_index(ref, ref_fmt) << 1), 2 * kmin)
+    return Mux(ref > 0, shifted, _code(NORMAL_RANGE[0], fmt)) + offset
+
+
+def denormalise_hdl(op, v, ref, fmt, ref_fmt):
+    """Amaranth :func:`denormalise_value` of the signed code ``v`` (format ``fmt``), ``ref`` raw:
+    ``v 2**(s - k) = (v << (kmax - k)) 2**(s - kmax)``."""
+    kmin, kmax = shift_range(ref_fmt)
+    back = (Const(kmax - kmin) - _shift_index(ref, ref_fmt)).as_unsigned()[:(kmax - kmin).bit_length()]
+    return Mux(ref > 0, _shift_hdl(v << back, op[1] - kmax), 0)
