@@ -13,7 +13,7 @@ from robocordic.gen.puma_ik import puma_ik_graph, workspace_ranges
 from robocordic.gen.schedule import assign_buffers, node_latencies
 
 __all__ = ["PAPER", "IKSchedule", "schedule_ik", "schedule_rows", "schedule_json", "schedule_dot",
-           "ranges_json", "domain_lines"]
+           "ranges_json", "domain_lines", "node_lines"]
 
 #: Lee & Chang's figures for their PUMA IK architecture (section 2.2).
 PAPER = {"ccms": 25, "buffer_stages": 141, "tapped_delay_lines": 4, "initial_delay": 18,
@@ -167,6 +167,31 @@ def ranges_json(robot, graph, n):
             "outside_domain": wr["domain_violations"],
             "domain_use": [{"ccm": k, "quantity": q, "used": used, "limit": limit}
                            for k, (q, used, limit) in wr["domain_use"].items()]}
+
+
+def _operand_text(op):
+    return f"{op.const:g}" if op.is_const else f"{op.source[0]}.{op.source[1]}"
+
+
+def node_lines(graph, sched, doc):
+    """The decomposition, node by node (``schedule ik --nodes``): each CCM with its operands, start
+    stage, used outputs and their ranges over the workspace (``doc``: :func:`ranges_json`) and what
+    it computes; then each switching node."""
+    ranges = {(p["node"], p["port"]): (p["min"], p["max"]) for p in doc["ports"]}
+    lines = [f"{'#':>2} {'CCM':10s} {'function, mode':22s} {'x0':12s} {'y0':12s} {'z0':14s} {'start':>5}  "
+             f"outputs over the workspace; computes"]
+    for k, n in enumerate(graph.ccms, 1):
+        x0, y0, z0 = (_operand_text(n.operands[p]) for p in ("x", "y", "z"))
+        outs = "; ".join(f"{p}: [{ranges[(n.name, p)][0]:.3f}, {ranges[(n.name, p)][1]:.3f}]"
+                         for p in n.outputs)
+        lines.append(f"{k:>2} {n.name:10s} {n.op[0] + ' ' + n.op[1]:22s} {x0:12s} {y0:12s} {z0:14s} "
+                     f"{sched.start[n.name]:>5}  {outs}; {n.doc}")
+    lines.append("switching nodes:")
+    for n in graph.switches:
+        ops = ", ".join(f"{p} = {_operand_text(o)}" for p, o in n.operands.items())
+        lo, hi = ranges[(n.name, "out")]
+        lines.append(f"   {n.name:10s} {' '.join(str(a) for a in n.op):22s} {ops}: {n.doc} [{lo:.3f}, {hi:.3f}]")
+    return lines
 
 
 def domain_lines(doc):

@@ -94,7 +94,6 @@ CASES = [
     ("ignored", [*SYNTH, "--router", "router2"], ["--router", "--no-place"]),
     ("ignored", [*SYNTH, "--breakdown-depth", "3"], ["--breakdown-depth", "--breakdown"]),
     ("ignored", ["schedule", "ik", "--width", "16"], ["--width", "--unit cycle"]),
-    ("ignored", ["schedule", "ik", "--range-samples", "50"], ["--range-samples", "--ranges"]),
     # output paths: under a file, in a directory that does not exist, a directory
     ("output", ["bench", "cordic", "--quick", "--samples", "10", "--json", "file/d.json"],
      ["--json file/d.json", "file is a file"]),

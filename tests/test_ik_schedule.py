@@ -17,3 +17,18 @@ def test_stage_schedule_beside_the_paper():
     assert doc["ccms"] == len(s.graph.ccms) and len(doc["edges"]) == len(s.graph.edges)
     dot = schedule_dot(s.graph, s.sched)
     assert dot.startswith('digraph "') and dot.rstrip().endswith("}")
+
+
+def test_docs_quote_todays_counts():
+    """The variants table of docs/kinematics.md (CCMs, depth, buffer stages per ``sqrt``) is what
+    ``schedule ik --sqrt S`` prints today."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "docs" / "kinematics.md").read_text()
+    robot = load_robot("puma560")
+    for sqrt in ("normalised", "centred", "direct"):
+        row = re.search(rf'^\| `sqrt="{sqrt}"`[^|]*\|([^|]+)\|([^|]+)\|([^|]+)\|', text, re.M)
+        assert row, sqrt
+        quoted = [int(c.strip().strip("*")) for c in row.groups()]
+        s = schedule_ik(robot, sqrt=sqrt)
+        assert quoted == [len(s.graph.ccms), s.graph.depth(), s.sched.buffer_stages], sqrt

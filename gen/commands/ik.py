@@ -20,6 +20,7 @@ from amaranth.hdl import Fragment
 from robocordic.gen.commands.common import CliError
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args
 from robocordic.gen.emit import emit_rtlil, emit_verilog
+from robocordic.gen.ik_coverage import coverage
 from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
 from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
 from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
@@ -205,6 +206,7 @@ def cmd_bench_ik(args):
         print(f"{w:>5} {acc['max_joint_rad']:>14.3e} {acc['rms_joint_rad']:>14.3e} "
               f"{acc['max_fk_mm']:>10.4f} {acc['rms_fk_mm']:>10.4f} {acc['flagged']:>7} "
               f"{acc['outside_graph_domain']:>14} {acc['wrist_swaps']:>11}")
+    report["coverage"] = _bench_coverage(args, robot, widths)
 
     for arch in ARCHS:
         t0 = time.perf_counter()
@@ -243,6 +245,30 @@ def cmd_bench_ik(args):
     path.write_text(json.dumps(report, indent=2))
     print(f"wrote {path}")
     _plot(report, path.with_suffix(".png"))
+
+
+#: Joint vectors of the coverage sweep of ``bench ik`` (each pose in all 8 configurations).
+COVERAGE_JOINTS = 2000
+
+
+def _bench_coverage(args, robot, widths):
+    """The coverage table of ``bench ik``: per width, the share of the closed form's results on
+    uniformly random joint vectors (no margins) the pipeline returns within 1e-4 rad, and where
+    the rest lie (:func:`robocordic.gen.ik_coverage.coverage`)."""
+    print(f"coverage: {COVERAGE_JOINTS} uniformly random joint vectors (no margins) x 8 configurations, "
+          f"closed-form results answered within 1e-4 rad")
+    print(f"{'width':>5} {'covered':>8} {'share':>8} {'refused':>7} {'shoulder':>8} {'elbow':>6} "
+          f"{'wrist':>6} {'elsewhere':>9} {'worst rad':>10} {'max FK mm':>10}")
+    rows = []
+    for w in widths:
+        cov = coverage(plan_from_args(args, arch="unrolled", width=w, threads=1, share=1), robot,
+                       COVERAGE_JOINTS, seed=args.seed)
+        rows.append(cov)
+        rest = cov["inaccurate"]
+        print(f"{w:>5} {cov['covered']:>8} {cov['share'] * 100:>7.2f}% {sum(cov['refused'].values()):>7} "
+              f"{rest['shoulder']:>8} {rest['elbow']:>6} {rest['wrist']:>6} {rest['elsewhere']:>9} "
+              f"{cov['max_inaccurate_error_rad']:>10.2e} {cov['max_fk_position_mm']:>10.4f}")
+    return rows
 
 
 def _plot(report, png):

@@ -23,8 +23,8 @@ from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_wavefor
 from robocordic.gen.commands.ik import plan_from_args, solve_ik
 from robocordic.gen.cordic_options import add_cordic_options, changed_options, config_from_args
 from robocordic.gen.ik_eval import graph_solutions
-from robocordic.gen.ik_schedule import (domain_lines, ranges_json, schedule_dot, schedule_ik, schedule_json,
-                                        schedule_rows)
+from robocordic.gen.ik_schedule import (domain_lines, node_lines, ranges_json, schedule_dot, schedule_ik,
+                                        schedule_json, schedule_rows)
 from robocordic.gen.puma_ik import SQRT_METHODS
 from robocordic.gen.paths import output_option
 from robocordic.gen.robot import load_robot
@@ -101,7 +101,7 @@ def cmd_schedule_ik(args):
     print(f"ILP: {len(graph.nodes)} start times + {len(s.line_weights)} line lengths, solved by HiGHS in "
           f"{s.seconds * 1000:.1f} ms ({sched.solver['status']})")
     doc = ranges_json(robot, graph, args.range_samples)
-    for line in domain_lines(doc):
+    for line in (node_lines(graph, sched, doc) if args.nodes else []) + domain_lines(doc):
         print(line)
     if args.ranges:
         Path(args.ranges).parent.mkdir(parents=True, exist_ok=True)
@@ -254,6 +254,9 @@ def register(registry):
                    help="write the balanced graph for Graphviz")
     p.add_argument("--ranges", type=output_option("--ranges"), default=None,
                    help="write the value range of every port and operand over the workspace (JSON)")
+    p.add_argument("--nodes", action="store_true",
+                   help="list the decomposition: every CCM (operands, start, output ranges, what it "
+                        "computes) and every switching node")
     p.add_argument("--range-samples", type=int, default=2000, metavar="N",
                    help="joint vectors of the domain report and --ranges, and as many boundary poses "
                         "(each pose in all 8 configurations; default 2000)")
