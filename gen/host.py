@@ -22,21 +22,24 @@ from dataclasses import dataclass
 import numpy as np
 from amaranth.lib import data
 
-from robocordic.gen.cordic_eval import quantise, stimulus_rows
-from robocordic.gen.ik_eval import FLAGS, pipeline_solutions
+from robocordic.gen.arrayio import representable_rows
+from robocordic.gen.cordic_eval import quantise, run_rtl
+from robocordic.gen.dynamics_eval import dynamics_for, torque_codes
+from robocordic.gen.ik_eval import pipeline_solutions
+from robocordic.gen.ik_eval import run_rtl as ik_run_rtl
 from robocordic.gen.ik_plan import build_ik_plan
-from robocordic.hdl.cordic import CordicPE
+from robocordic.gen.program import DEFAULT_LANES, DEFAULT_WIDTH, dynamics_outputs
+from robocordic.gen.robot import load_robot
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.errors import RobocordicError
+from robocordic.hdl.host_top import HostTop
 from robocordic.hdl.host_link import (IDENTIFY_BYTES, REQUEST_START, RESPONSE_START, STATUS, STATUS_OK,
                                       payload_bytes)
-from robocordic.hdl.pipeline import IKPipeline
-from robocordic.hdl.pipeline_plan import CONFIG_BITS
-from robocordic.sim.rows import payload_rows
-from robocordic.sim.stream_run import flatten_payload, payload_to_python
+from robocordic.sim.host_sim import SimulatedDevice
+from robocordic.sim.stream_run import StreamRun, flatten_payload, payload_to_python
 
 __all__ = ["LinkError", "crc16", "request_frame", "response_frame", "Response", "FrameReader",
-           "SerialLink", "PayloadCodec", "design_id", "cordic_design_id", "ik_design_id", "Host",
+           "SerialLink", "PayloadCodec", "design_id", "Host", "SimulatedHost", "SIM_DIVISOR",
            "connect"]
 
 
@@ -226,27 +229,26 @@ def _size(shape):
     return shape.size if isinstance(shape, data.Layout) else shape.width
 
 
-def design_id(kind, description, in_shape, out_shape):
-    """32-bit identity of a design: CRC-32 of its kind, description and payload layouts."""
-    text = f"{kind}|{description}|{in_shape!r}|{out_shape!r}"
+def design_id(component):
+    """32-bit identity of a stream design: CRC-32 of its class, signature, timing and configuration."""
+    text = "|".join([type(component).__name__, repr(component.signature),
+                     str(getattr(component, "latency", "")), str(getattr(component, "period", "")),
+                     repr(getattr(component, "config", ""))])
     return zlib.crc32(text.encode())
 
 
-def cordic_design_id(config, pe):
-    return design_id("cordic", repr(config), pe.i.payload.shape(), pe.o.payload.shape())
-
-
-def ik_design_id(plan, pipeline):
-    description = f"{plan.arch} {plan.width} latency {plan.latency} period {plan.period}"
-    return design_id("ik", description, pipeline.i.payload.shape(), pipeline.o.payload.shape())
-
-
-def _columns(outputs, names):
-    return {name: np.asarray([row[name] for row in outputs], dtype=np.int64) for name in names}
+def _silenced(component):
+    """A component built only for its ports and identity (never elaborated here)."""
+    component._MustUse__silence = True
+    return component
 
 
 class Host:
     """A device behind the host link (see :func:`connect`).
+
+    Every call builds the design it expects (the constructor ``robocordic eval`` uses), checks that the
+    device identifies as that design, and runs the rows through the evaluation modules with
+    :meth:`simulator` in place of a simulator, so its results are ``eval``'s, bit for bit.
 
     Parameters
     ----------
@@ -265,66 +267,130 @@ class Host:
     def __exit__(self, *exc):
         self.close()
 
-    def _check(self, expected, what):
+    def simulator(self, dut, rows):
+        """Payload ``rows`` through the device, which must run ``dut``'s design: a
+        :class:`robocordic.sim.stream_run.StreamRun` (outputs only; no cycle counts)."""
+        expected = design_id(_silenced(dut))
         if self.link.identity[0] != expected:
             raise LinkError(f"the device runs another design (id {self.link.identity[0]:08x}, expected "
-                            f"{expected:08x} for {what}): build and load the design with the same options")
-
-    def run_rows(self, component, ident, rows, what):
-        """Payload ``rows`` through the device's design (``component`` describes it): output dicts."""
-        self._check(ident, what)
-        codec = PayloadCodec(component.i.payload.shape(), component.o.payload.shape())
-        return codec.decode(self.link.transact(codec.encode(rows)))
-
-    def cordic_codes(self, config, xi, yi, zi):
-        """The PE on integer codes: ``(x, y, z, invalid)`` as :func:`robocordic.gen.cordic_eval.model_outputs`."""
-        pe = CordicPE(config)
-        out = self.run_rows(pe, cordic_design_id(config, pe), stimulus_rows(xi, yi, zi), "this PE")
-        cols = _columns(out, ("x", "y", "z", "invalid"))
-        return cols["x"], cols["y"], cols["z"], cols["invalid"].astype(bool)
+                            f"{expected:08x} for this {type(dut).__name__}): build and load it with "
+                            f"the same options")
+        codec = PayloadCodec(dut.i.payload.shape(), dut.o.payload.shape())
+        start = time.perf_counter()
+        outputs = codec.decode(self.link.transact(codec.encode(rows)))
+        return StreamRun(outputs=outputs, in_cycles=[], out_cycles=[], cycles=0,
+                         seconds=time.perf_counter() - start)
 
     def cordic(self, x, y, z, config=None):
-        """Real ``x, y, z`` (N,) through the PE: an (N, 4) array ``x, y, z, invalid`` (``eval cordic``)."""
+        """Real ``x, y, z`` (N,) through the PE ``config`` (default ``CordicConfig()``): an (N, 4)
+        array ``x, y, z, invalid`` as ``eval cordic`` writes it (a row the format cannot hold: NaN,
+        flagged invalid)."""
         config = CordicConfig() if config is None else config
-        xi, yi, zi = quantise(config, x, y, z)
-        ox, oy, oz, inv = self.cordic_codes(config, xi, yi, zi)
+        inp = np.stack([np.asarray(v, dtype=np.float64) for v in (x, y, z)], axis=1)
         fmt = config.fmt
-        return np.stack([fmt.to_float(ox), fmt.to_float(oy), fmt.to_float(oz),
-                         inv.astype(np.float64)], axis=1)
+        inside = representable_rows(inp, fmt)
+        held = np.where(inside[:, None], inp, 0.0)
+        xi, yi, zi = quantise(config, held[:, 0], held[:, 1], held[:, 2])
+        (ox, oy, oz, inv), _run = run_rtl(config, xi, yi, zi, simulator=self.simulator)
+        out = np.stack([fmt.to_float(ox), fmt.to_float(oy), fmt.to_float(oz),
+                        np.asarray(inv, dtype=np.float64)], axis=1)
+        out[~inside, :3] = np.nan
+        out[~inside, 3] = 1.0
+        return out
 
-    def ik_backend(self, plan):
+    def ik_backend(self, plan, inputs):
         """A backend of :func:`robocordic.gen.ik_eval.pipeline_solutions`: encoded inputs -> outputs."""
-        pipeline = IKPipeline(plan)
-        ident = ik_design_id(plan, pipeline)
-
-        def backend(plan, inputs):
-            columns = {k: v for k, v in inputs.items() if k != "config"}
-            columns["config"] = {b: inputs["config"][b] for b in CONFIG_BITS}
-            out = self.run_rows(pipeline, ident, payload_rows(columns), "this IK pipeline")
-            result = _columns(out, plan.output_names)
-            result["config"] = {b: np.asarray([row["config"][b] for row in out]) for b in CONFIG_BITS}
-            for flag in FLAGS:
-                result[flag] = np.asarray([row[flag] for row in out], dtype=bool)
-            return result
-        return backend
+        out, _run = ik_run_rtl(plan, inputs, simulator=self.simulator)
+        return out
 
     def ik(self, poses, config, plan=None, every_pose=None):
         """Joint angles and IK status of poses (N, 4, 4) in ``config`` (4 indicators, N x 4 or K x 4),
-        as ``eval ik --backend model`` (:func:`robocordic.gen.ik_eval.pipeline_solutions`)."""
-        if plan is None:
-            plan = build_ik_plan("puma560")
-        return pipeline_solutions(plan, poses, config, self.ik_backend(plan), every_pose=every_pose)
+        as ``eval ik --backend model`` gives them (:func:`robocordic.gen.ik_eval.pipeline_solutions`);
+        ``plan`` default ``build_ik_plan("puma560")``."""
+        plan = build_ik_plan("puma560") if plan is None else plan
+        return pipeline_solutions(plan, poses, config, self.ik_backend, every_pose=every_pose)
+
+    def dynamics(self, q, qd, qdd, robot="puma560", program=None):
+        """Joint torques (N, n) of states ``q, qd, qdd`` (N, n each) on the dynamics unit (the SIMD
+        array behind its CORDIC front end; ``program`` default ``eval dynamics``'s,
+        :func:`robocordic.gen.dynamics_eval.dynamics_for` ``(robot, 8, 32)``); overflowed states give
+        NaN rows."""
+        robot = load_robot(robot) if isinstance(robot, str) else robot
+        program = dynamics_for(robot, DEFAULT_LANES, DEFAULT_WIDTH) if program is None else program
+        out, ovf, _run = torque_codes(program, robot, np.asarray(q), np.asarray(qd), np.asarray(qdd),
+                                      rtl=True, simulator=self.simulator)
+        tau = dynamics_outputs(program, robot, out)
+        tau[np.asarray(ovf, dtype=bool)] = np.nan
+        return tau
 
 
-def connect(port, *, baud=115200, timeout=1.0, retries=8, drain=0.05):
-    """Open ``port`` (a serial device path or any pyserial URL) and identify the device: a :class:`Host`."""
+#: Clock cycles per bit of the simulated device's serial line.
+SIM_DIVISOR = 8
+
+
+class SimulatedHost(Host):
+    """``--port sim``: each design a call asks for is built behind the host link
+    (:class:`robocordic.hdl.host_top.HostTop`, UART included), run as Verilog under Verilator
+    (:class:`robocordic.sim.host_sim.SimulatedDevice`) and driven through a local socket, the same
+    bytes a board would get.
+
+    Parameters
+    ----------
+    corrupt, drop : float
+        Probability that a byte on either line has a bit flipped, or is lost.
+    seed : int
+        Seed of the line faults.
+    timeout, retries, drain :
+        :class:`SerialLink`'s (seconds of simulated time pass slowly: the defaults are generous).
+    divisor : int
+        Clock cycles per bit of the simulated line.
+    """
+
+    def __init__(self, *, corrupt=0.0, drop=0.0, seed=0, timeout=3.0, retries=8, drain=0.2,
+                 divisor=SIM_DIVISOR):
+        super().__init__(None)
+        self.faults = {"corrupt": corrupt, "drop": drop, "seed": seed}
+        self.options = {"timeout": timeout, "retries": retries, "drain": drain}
+        self.divisor = divisor
+        self.device = None
+        self.report = ""
+
+    def simulator(self, dut, rows):
+        ident = design_id(_silenced(dut))
+        if self.link is None or self.link.identity[0] != ident:
+            self.close()
+            top = HostTop(dut, self.divisor, design_id=ident)
+            self.device = SimulatedDevice(top, **self.faults)
+            self.link = SerialLink(_open(self.device.url, 115200, self.options["timeout"]), **self.options)
+        return super().simulator(dut, rows)
+
+    def close(self):
+        if self.link is not None:
+            self.link.port.close()
+            self.link = None
+        if self.device is not None:
+            self.device.close()
+            self.report = self.device.report       # the line's fault counts
+            self.device = None
+
+
+def _open(port, baud, timeout):
     try:
         import serial
     except ImportError:
         raise RobocordicError("the host link needs pyserial: pip install 'pyserial>=3.5,<4'") from None
     try:
-        handle = serial.serial_for_url(port, baudrate=baud, timeout=timeout)
+        return serial.serial_for_url(port, baudrate=baud, timeout=timeout)
     except (serial.SerialException, ValueError) as exc:
         raise LinkError(f"cannot open port {port}: {exc}") from None
-    return Host(SerialLink(handle, timeout=timeout, retries=retries, drain=drain))
 
+
+def connect(port, *, baud=115200, timeout=1.0, retries=8, drain=0.05):
+    """Open ``port`` and identify the device: a :class:`Host`.
+
+    ``port``: a serial device path (``/dev/ttyUSB0``), any pyserial URL (``socket://HOST:PORT``,
+    ``rfc2217://...``), or ``"sim"``: a :class:`SimulatedHost` (the designs under Verilator, no board).
+    """
+    if port == "sim":
+        return SimulatedHost()
+    return Host(SerialLink(_open(port, baud, timeout), timeout=timeout, retries=retries, drain=drain))

@@ -1,7 +1,7 @@
 """A design behind the host link: serial receiver, framing, the design, serial transmitter.
 
-:class:`HostTop` is board independent: its ports are the two serial lines.  A board's top level
-(:mod:`robocordic.gen.board`) adds the clock, the reset and the pins; ``robocordic host --port sim``
+:class:`HostTop` is board independent: its ports are the two serial lines.  A board's top level adds
+the clock, the reset and the pins; ``robocordic host --port sim``
 (:mod:`robocordic.sim.host_sim`) runs its Verilog under Verilator with the lines bridged to a socket.
 """
 

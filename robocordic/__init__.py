@@ -18,6 +18,9 @@ Bit-exact models (integers, equal to the hardware bit for bit)
     :func:`cordic_model`, :func:`pipeline_model` with :func:`encode_poses` / :func:`decode_angles`,
     :func:`simd_model`
 
+On a board
+    :mod:`robocordic.host`: ``connect(port)`` and the designs' calls over the serial host link
+
 Each name is imported on first use, so ``import robocordic`` (and the command line) stays fast.
 """
 

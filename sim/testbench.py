@@ -159,15 +159,19 @@ def simulate_stream(dut, inputs, *, simulator="amaranth", vcd=None, gtkw=None, t
 
     Parameters
     ----------
-    simulator : {"amaranth", "verilator"}
+    simulator : {"amaranth", "verilator"} or callable
         ``"verilator"`` (:func:`robocordic.sim.verilator.run_verilator`) writes no waveform: ``vcd``,
         ``gtkw``, ``traces`` and ``setup`` are refused with it.  A missing Verilator or C++
-        compiler raises ``RuntimeError`` naming what to install.
+        compiler raises ``RuntimeError`` naming what to install.  A callable
+        ``simulator(dut, inputs) -> StreamRun`` runs the design elsewhere (the stimulus
+        parameters do not apply): :meth:`robocordic.gen.host.Host.simulator`, the design on a board.
     **kwargs
         The stream and stimulus parameters of :func:`run_stream` (``in_stream``, ``out_stream``,
         ``n_outputs``, ``in_valid_prob``, ``out_ready_prob``, ``seed``, ``max_cycles``,
         ``record``, ``latency``, ``period``).
     """
+    if callable(simulator):           # another runner of the same design (the host link to a board)
+        return simulator(dut, inputs)
     if simulator == "amaranth":
         return run_stream(dut, inputs, vcd=vcd, gtkw=gtkw, traces=traces, setup=setup, **kwargs)
     if simulator != "verilator":

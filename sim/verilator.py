@@ -320,7 +320,7 @@ _FLAGS = ("--cc", "--exe", "--build", "-Wno-fatal", "-Wno-WIDTH", "--x-assign", 
 
 
 def build_verilator(component, *, in_stream="i", out_stream="o", name=None, build_root=None,
-                    jobs=None, verilog=None):
+                    jobs=None, verilog=None, harness=None):
     """Emit ``component`` as Verilog and compile it with a stream harness (cached).
 
     Parameters
@@ -336,6 +336,9 @@ def build_verilator(component, *, in_stream="i", out_stream="o", name=None, buil
         Parallel compile jobs (default 1: the machine is shared).
     verilog : str, optional
         Verilog text to use instead of emitting it (must define module ``top``).
+    harness : str, optional
+        C++ ``main`` to compile with the model instead of the stream harness (it then has no
+        static ports; :mod:`robocordic.sim.host_sim` bridges a design's serial lines to a socket).
 
     Returns
     -------
@@ -345,7 +348,10 @@ def build_verilator(component, *, in_stream="i", out_stream="o", name=None, buil
     if verilog is None:
         verilog = emit_top_verilog(component)
     ports = _verilog_ports(verilog)
-    harness, static = _harness(ports, in_stream, out_stream)
+    if harness is None:
+        harness, static = _harness(ports, in_stream, out_stream)
+    else:
+        static = []
     name = name or type(component).__name__.lower()
     if not re.fullmatch(r"[A-Za-z0-9_.\-]+", name):
         raise ValueError(f"name must match [A-Za-z0-9_.-]+, not {name!r}")

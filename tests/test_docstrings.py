@@ -23,11 +23,14 @@ from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.credit import CreditFifo
 from robocordic.hdl.delay import DelayLine, TappedDelayLine
+from robocordic.hdl.host_link import FrameParser, HostLink
+from robocordic.hdl.host_top import HostTop
 from robocordic.hdl.io_shell import SerialIoShell
 from robocordic.hdl.pipeline import IKPipeline
 from robocordic.hdl.shuffle import InverseShuffle, ShuffleNetwork
 from robocordic.hdl.simd import SimdArray
 from robocordic.hdl.simd_dynamics import SimdDynamics
+from robocordic.hdl.uart import UartRx, UartTx
 
 
 def _components():
@@ -53,6 +56,11 @@ SMALL = {
     "SimdArray": lambda: SimdArray(recurrence_program("vecsum", "forward", 4, lanes=4, width=16)),
     "SimdDynamics": lambda: SimdDynamics(dynamics_program(load_robot("puma560")), load_robot("puma560")),
     "IKPipeline": lambda: IKPipeline(build_ik_plan("puma560", arch="serial")),
+    "UartTx": lambda: UartTx(4),
+    "UartRx": lambda: UartRx(4),
+    "FrameParser": lambda: FrameParser(12),
+    "HostLink": lambda: HostLink(signed(8), 9),
+    "HostTop": lambda: HostTop(CordicPE(CordicConfig(width=12, frac=8)), 4),
 }
 
 

@@ -23,6 +23,7 @@ VERBS = {
     "schedule": "schedule a task graph (buffer assignment by ILP)",
     "opcount": "count the operations of the inverse-dynamics algorithms",
     "synth": "synthesise (and place and route) a design with yowasp tools",
+    "host": "run a design on a board (or simulated: --port sim) over the serial host link",
 }
 
 

@@ -157,9 +157,10 @@ def register(registry):
 
 # ------------------------------------------------------------------------------------------------
 
-def solve_dynamics(args, robot, states):
+def solve_dynamics(args, robot, states, simulator=None):
     """Torques ``(N, n)`` of ``states`` ``(N, 3, n)`` on the SIMD array (``args.backend`` model, rtl or
-    verilator).
+    verilator; a ``simulator`` callable of :func:`robocordic.sim.testbench.simulate_stream` runs the
+    RTL there instead: the host link).
 
     Overflowed states (outside the format chosen from the robot's value range) are reported on
     stderr and returned as NaN rows.
@@ -172,8 +173,8 @@ def solve_dynamics(args, robot, states):
     # External loads enter as 6 more array inputs; the CORDIC front end does not carry them, so then
     # sin/cos come from the host.
     trig = "host" if external else (getattr(args, "trig", None) or "cordic")
-    rtl = args.backend in RTL_BACKENDS
-    sim_kw = {"simulator": rtl_simulator(args.backend)} if rtl else {}
+    rtl = simulator is not None or args.backend in RTL_BACKENDS
+    sim_kw = {"simulator": simulator or rtl_simulator(args.backend)} if rtl else {}
     # A state the input formats cannot hold is answered alone (NaN); the array computes the others.
     fits = encodable_states(program, robot, states[:, 0], states[:, 1], states[:, 2], trig=trig,
                             f_ext=f_ext, n_ext=n_ext)
