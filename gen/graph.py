@@ -114,6 +114,7 @@ class Node:
     doc: str = ""
     eq: str = ""
     flags: dict = field(default_factory=dict)
+    bound: float = None
 
     @property
     def angle_used(self):
@@ -180,8 +181,10 @@ class TaskGraph:
         """The input node with output ``ports``."""
         return self._add(Node(name=name, kind="input", outputs=tuple(ports)))
 
-    def add_ccm(self, name, function, mode, x, y, z, outputs, doc="", eq="", flags=None):
-        """A CCM: one CORDIC operation; ``x, y, z`` are references or constants."""
+    def add_ccm(self, name, function, mode, x, y, z, outputs, doc="", eq="", flags=None, bound=None):
+        """A CCM: one CORDIC operation; ``x, y, z`` are references or constants; ``bound`` a
+        proven bound on ``|x|, |y|`` (operands and outputs) from the geometry, which the formats
+        use instead of the sampled range and its margin."""
         if function not in FUNCTIONS:
             raise GraphError(f"CCM {name!r}: function must be one of {FUNCTIONS}, not {function!r}")
         if mode not in MODES:
@@ -191,7 +194,7 @@ class TaskGraph:
             raise GraphError(f"CCM {name!r}: outputs must be a non-empty subset of x, y, z, not {outputs}")
         ops = {p: self._operand(v, f"CCM {name!r} operand {p}") for p, v in (("x", x), ("y", y), ("z", z))}
         return self._add(Node(name=name, kind="ccm", op=(function, mode), operands=ops, outputs=outputs,
-                              doc=doc, eq=eq, flags=dict(flags or {})))
+                              doc=doc, eq=eq, flags=dict(flags or {}), bound=bound))
 
     def add_switch(self, name, op, doc="", flags=None, **operands):
         """A switching node; ``op`` a tuple from :data:`SWITCH_OPS`, operands by port name;

@@ -14,8 +14,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from robocordic.gen.ik_formats import (choose_formats, input_format, length_log2, port_ranges,
-                                       pose_inputs_float, reach_bound)
+from robocordic.gen.ik_formats import (MIN_XY_INT_BITS, choose_formats, input_format, length_log2,
+                                       node_int_bits, port_ranges, pose_inputs_float, reach_bound)
 from robocordic.gen.ik_workspace import sample_workspace
 from robocordic.gen.puma_ik import POSE_PORTS, puma_ik_graph
 from robocordic.gen.robot import load_robot
@@ -23,6 +23,7 @@ from robocordic.gen.schedule import assign_buffers
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.cordic_schedule import auto_guard, auto_iterations
 from robocordic.hdl.ecp5 import MULT18_BITS
+from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_share, make_plan,
                                           node_latency, pe_config)
 from robocordic.sim.golden.kinematics import puma_geometry
@@ -139,6 +140,7 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
     graph = puma_ik_graph(robot)
     nodes, edge_of, output_names = graph_plan_nodes(graph)
     formats = _workspace_formats(robot, nodes, base_config.width, samples, seed, margin)
+    formats.update(_bounded_formats(graph, formats, base_config.width))
     overrides = _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension, angle_lsb)
     # the PEs make_plan resolves (the same call), for the schedule's latencies and the sharing
     configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
@@ -171,6 +173,18 @@ def _workspace_formats(robot, nodes, width, samples, seed, margin):
     _q, T, configs = sample_workspace(robot, samples, rng)
     ranges = port_ranges(nodes, pose_inputs_float(T, configs))
     return choose_formats(ranges, width, margin)
+
+
+def _bounded_formats(graph, formats, width):
+    """The x/y formats of the CCMs with a proven ``bound`` (:meth:`robocordic.gen.graph.TaskGraph.add_ccm`):
+    integer bits for the bound itself, no sampling margin (a value beyond it is a pose out of
+    reach, which the conversion's overflow flags)."""
+    out = {}
+    for node in graph.ccms:
+        if node.bound is not None:
+            bits = node_int_bits(node.bound, width, margin=1.0, min_bits=MIN_XY_INT_BITS)
+            out[node.name] = (FixedFormat(width, width - bits), formats[node.name][1])
+    return out
 
 
 def _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension, angle_lsb):

@@ -1,39 +1,36 @@
 """The PUMA inverse kinematics as a CCM task graph, generated from the robot's parameters.
 
 :func:`puma_ik_graph` reads ``d2, a2, a3, d4, d6`` of a PUMA-geometry robot
-(:func:`robocordic.sim.golden.kinematics.puma_geometry` refuses other robots) and builds 25 CCMs of depth 11
-(``sqrt="centred"``, the default) or 22 CCMs of depth 10 (``sqrt="direct"``).  The decomposition, CCM by
-CCM, is tabulated in ``docs/kinematics.md``; in short (``p`` is the wrist centre, ``L = sqrt(a3^2+d4^2)``,
-``gamma = atan2(a3, d4)``, ``l^2 = |p|^2 - d2^2``):
+(:func:`robocordic.sim.golden.kinematics.puma_geometry` refuses other robots) and builds 28 CCMs of depth 11
+(``sqrt="normalised"``, the default; ``"centred"`` 27 / 12 and ``"direct"`` 24 / 11 are the older square
+roots, kept for comparison).  The decomposition, node by node, is what ``robocordic schedule ik --nodes``
+prints (quoted in ``docs/kinematics.md``); in short (``p`` is the wrist centre, ``L = sqrt(a3^2+d4^2)``,
+``gamma = atan2(a3, d4)``, ``L' = 2 |a2| L``):
 
 - wrist centre ``p = p6 - d6 a`` (3 linear rotations);
-- ``(r, phi)`` of ``(px, py)``; ``rho = sqrt(r^2 - d2^2)`` (hyperbolic vectoring);
-  ``theta1 = phi + atan2(-d2, -ARM rho)``; ``u = C1 px + S1 py = -ARM rho`` needs no CCM;
-- ``(l, -gamma - atan2(pz, u))`` from one vectoring of ``(u, -pz)``;
-- ``K' = l^2 - a2^2 - L^2 = 2 a2 K``; ``W' = sqrt((2 a2 L)^2 - K'^2)``;
+- ``phi`` of ``(px, py)``; ``rho^2 = px^2 + py^2 - d2^2`` (2 linear rotations) and its normalised root
+  ``rho``; ``theta1 = phi + atan2(-d2, -ARM rho)``; ``u = C1 px + S1 py = -ARM rho`` needs no CCM;
+- ``-gamma - atan2(pz, u)`` from one vectoring of ``(u, -pz)``; ``K' = rho^2 + pz^2 - a2^2 - L^2 = 2 a2 K``
+  (2 linear rotations); ``W' = sqrt(L'^2 - K'^2)`` (a linear rotation and a normalised root);
   ``theta3 = atan2(K', AE W') - gamma`` and, because ``P + iQ = e^{-i gamma} (a2 e^{i psi} + i L)``,
   ``theta23 = atan2(K' + 2 L^2, AE W') - gamma - atan2(pz, u)`` (AE = ARM ELBOW); ``theta2 = theta23 - theta3``;
-- ``(f11a, f13a)``: ``a`` rotated by ``-theta1``; ``(g, h)``: ``(f11a, az)`` rotated by ``theta23``;
-  ``z3.s`` and ``z3.n`` the same way (only one output each);
-- ``theta4 = atan2(M4 f13a, M4 g)`` (magnitude output ``rho_w = |sin theta5|``), ``theta5 = atan2(M4 rho_w, h)``,
-  ``theta6 = atan2(M4 z3.s, -M4 z3.n)`` (third row of ``R_36`` is ``(-S5 C6, S5 S6, C5)``), with
-  ``M4 = -FLIP WRIST sign(Omega)``, ``Omega = s.(z3 x a) = -z3.n``, applied by switching nodes.
+- ``a``, ``s``, ``n`` rotated by ``-theta1`` and then ``theta23`` (the frame-3 components);
+  ``theta4 = atan2(M4 f13a, M4 g)`` (magnitude output ``rho_w = |sin theta5|``), ``theta5 = atan2(M4
+  rho_w, h)``, with ``M4 = -FLIP WRIST sign(Omega)``, ``Omega = s.(z3 x a) = -z3.n``, applied by switches;
+- ``theta6 = atan2(S6, C6)`` with ``(S6, C6)`` the second row of ``Rz(-theta4) R_36`` (two rotations by
+  ``-theta4``): computed for the ``theta4`` returned, so at the wrist singularity (``theta4`` rounding
+  noise) the pair still reaches the pose.
 
 Square roots and the CORDIC domain: hyperbolic vectoring is valid for ``|y| <= rho_h x`` with
 ``rho_h = gen.graph.DOMAIN["hyperbolic_vectoring_ratio"]`` (the standard PE's
-``hdl.cordic_schedule.HYP_RATIO`` = 4/5); the graph is built for that ratio.
-``sqrt="direct"`` computes ``W'`` as ``hyp(2 a2 L, K')``, valid only for ``|theta3 + gamma| <= asin(4/5) = 53.1 deg``.
-``sqrt="centred"`` (default) computes ``w = W'^2 = L'^2 - K'^2`` with linear CCMs and takes
-``hyp(w + c, w - c) = 2 sqrt(c) W'`` with ``c`` chosen so that ``w`` in ``[c/q, q c]``,
-``q = (1 + rho_h) / (1 - rho_h) = 9``, covers ``cos(theta3 + gamma) >= sqrt(1.05) / 9 = 0.114`` (elbow
-within 83.5 deg of straight); ``K'`` and ``K' + 2 L^2`` are scaled by
-the same ``s = 2 sqrt(c)`` so the angles are unchanged.  ``rho = hyp(r, d2)`` is valid for
-``r >= d2 / 0.8`` (for the PUMA: wrist centre at least 18.6 cm from the joint-1 axis); poses closer to
-the shoulder-offset cylinder are reported through the ``domain`` flag.  The IK pipeline
-(:func:`robocordic.gen.ik_plan.build_ik_plan`) runs the square-root CCMs with
-``CordicConfig.hyperbolic_extension=1`` (ratio 31/32): there ``rho`` works down to ``r = d2 / 0.969``
-(15.4 cm) and the centred elbow root down to ``cos(theta3 + gamma) = sqrt(1.05 / (9 * 63)) = 0.043``
-(87.5 deg), wider than this graph's nominal ``domain`` flag.
+``hdl.cordic_schedule.HYP_RATIO`` = 4/5).  A normalised root (:func:`_normalised_sqrt`,
+:mod:`robocordic.hdl.normalise`) shifts its argument ``w`` by ``4**k`` into ``[1/16, 1/4)`` and takes
+``hyp(w' + 1/16, w' - 1/16) = sqrt(w') / 2`` (ratio <= 3/5) before shifting back, so it holds for every
+``w >= 0`` the format represents: the whole workspace, the shoulder-offset cylinder and the stretched
+arm included.  ``sqrt="direct"`` computes ``W'`` as ``hyp(L', K')`` (valid for ``|theta3 + gamma| <=
+asin(4/5)``) and ``sqrt="centred"`` as ``hyp(w + c, w - c)`` for a fixed ``c`` (``w`` within a factor 81),
+both with ``rho = hyp(r, d2)`` (valid for ``r >= d2 / 0.8``); poses outside are reported through the
+``domain`` flag.
 
 Angles leave the graph as computed (sums of CORDIC angles, within ``(-3 pi, 3 pi)``); :func:`graph_ikine`
 wraps them to ``(-pi, pi]`` to compare with :func:`robocordic.sim.golden.kinematics.ikine_puma`.
@@ -65,7 +62,8 @@ def puma_ik_graph(robot="puma560", sqrt="normalised"):
     robot : gen.robot.Robot or str
         Of PUMA geometry.
     sqrt : str
-        ``"centred"`` (25 CCMs, the wide-domain elbow square root) or ``"direct"`` (22 CCMs).
+        ``"normalised"`` (28 CCMs: square roots valid over the whole workspace), ``"centred"`` (27)
+        or ``"direct"`` (24), the older fixed-offset roots.
 
     Returns
     -------
@@ -78,7 +76,8 @@ def puma_ik_graph(robot="puma560", sqrt="normalised"):
         raise ValueError(f"sqrt must be one of {SQRT_METHODS}, not {sqrt!r}")
     g = _Builder(TaskGraph(f"puma_ik[{robot.name}]"))
     g.graph.meta.update(robot=robot.name, d2=geom.d2, a2=geom.a2, a3=geom.a3, d4=geom.d4,
-                        d6=geom.d6, L=geom.L, gamma=geom.gamma, sqrt=sqrt)
+                        d6=geom.d6, L=geom.L, gamma=geom.gamma, sqrt=sqrt,
+                        wrist_reach=math.hypot(geom.d2, abs(geom.a2) + geom.L))
     I = g.graph.add_input("in", POSE_PORTS + CONFIG_BITS)
     wx, wy, wz = _wrist_centre(g, I, geom.d6)
     th1, u, rho2 = _theta1(g, I, wx, wy, geom.d2, sqrt)
@@ -96,8 +95,8 @@ class _Builder:
     def __init__(self, graph):
         self.graph = graph
 
-    def lin(self, name, x, y, z, doc, eq, outputs=("y",)):
-        return self.graph.add_ccm(name, "linear", "rotation", x, y, z, outputs, doc=doc, eq=eq)
+    def lin(self, name, x, y, z, doc, eq, outputs=("y",), bound=None):
+        return self.graph.add_ccm(name, "linear", "rotation", x, y, z, outputs, doc=doc, eq=eq, bound=bound)
 
     def vec(self, name, x, y, z, outputs, doc, eq, flags=None, function="circular"):
         return self.graph.add_ccm(name, function, "vectoring", x, y, z, outputs, doc=doc, eq=eq,
@@ -119,7 +118,8 @@ def _wrist_centre(g, I, d6):
 
 
 def _theta1(g, I, wx, wy, d2, sqrt):
-    """``theta1`` and ``u = C1 px + S1 py = -ARM rho`` from the wrist centre's ``(px, py)``."""
+    """``theta1``, ``u = C1 px + S1 py = -ARM rho`` and (normalised roots; else None) the edge
+    ``rho^2`` from the wrist centre's ``(px, py)``."""
     # theta1 = phi + atan2(-d2, -ARM rho), computed as (phi - delta pi/2) + atan2(-delta ARM rho, |d2|)
     # (delta = sign d2): both vectorings see x >= 0 inputs rotated by a quarter turn, so the sum stays
     # within (-3 pi/2, 3 pi/2) -- inside the PE's circular-rotation range when -theta1 is used as an angle.
@@ -136,8 +136,11 @@ def _theta1(g, I, wx, wy, d2, sqrt):
     if sqrt == "normalised":
         # from the wrist centre, not from r: the vectoring's magnitude error would be amplified
         # by r / rho near the shoulder-offset cylinder
-        t = g.lin("py2", wy.y, -d2 * d2, wy.y, "py^2 - d2^2", "(A-2)")
-        w = g.lin("rho2", wx.y, t.y, wx.y, "rho^2 = px^2 + py^2 - d2^2", "(A-2)")
+        # the squares of the wrist centre are bounded by its reach (below 1 length unit): a
+        # format with one integer bit halves the rounding of rho^2 that rho's error divides by rho
+        reach = g.graph.meta["wrist_reach"]
+        t = g.lin("py2", wy.y, -d2 * d2, wy.y, "py^2 - d2^2", "(A-2)", bound=reach)
+        w = g.lin("rho2", wx.y, t.y, wx.y, "rho^2 = px^2 + py^2 - d2^2", "(A-2)", bound=reach)
         rho = _normalised_sqrt(g, "rho", w.y, "rho = sqrt(r^2 - d2^2)", "(A-2)",
                                {"unreachable_shoulder": "r < d2"})
         rho2 = w.y
@@ -154,7 +157,8 @@ def _theta1(g, I, wx, wy, d2, sqrt):
 
 def _arm_plane(g, I, wz, u, rho2, geom, sqrt):
     """``theta2``, ``theta3`` and ``theta23`` in the arm plane ``(u, pz)``, through the elbow
-    square root ``W'`` (``sqrt``: direct or centred, see the module docstring)."""
+    square root ``W'`` (``sqrt``: see the module docstring; ``rho2`` the edge ``rho^2`` of the
+    normalised graph, else None)."""
     a2, L, gamma = geom.a2, geom.L, geom.gamma
     sigma = 1.0 if a2 > 0 else -1.0           # K = K' / (2 a2): the sign of a2 enters the atan2's
     Lp = 2 * abs(a2) * L                      # max |K'|
@@ -166,7 +170,8 @@ def _arm_plane(g, I, wz, u, rho2, geom, sqrt):
     else:
         # l^2 = rho^2 + pz^2 from the wrist centre, not from the vectoring's magnitude: near the
         # stretched arm the elbow root amplifies the error of K' by 1 / sin(elbow angle)
-        pz2 = g.lin("pz2", wz.y, -(a2 * a2 + L * L), wz.y, "pz^2 - a2^2 - a3^2 - d4^2", "(A-5)")
+        pz2 = g.lin("pz2", wz.y, -(a2 * a2 + L * L), wz.y, "pz^2 - a2^2 - a3^2 - d4^2", "(A-5)",
+                    bound=max(g.graph.meta["wrist_reach"], a2 * a2 + L * L))
         kp = g.lin("K", rho2, pz2.y, 1.0, "K' = rho^2 + pz^2 - a2^2 - a3^2 - d4^2 = 2 a2 K", "(A-5)")
     W, sk, s = _elbow_sqrt(g, kp, Lp, sigma, sqrt)
     # K'' = s (K' + 2 L^2)

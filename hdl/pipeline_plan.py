@@ -20,7 +20,7 @@ Architectures
 ``serial``, two-thread PEs (``CordicConfig.threads = 2``, :mod:`robocordic.hdl.cslow`)
     each PE's loop C-slowed: thread ``t mod 2`` owns cycle ``t``.  Unshared, consecutive poses
     alternate threads (an odd period).  Shared (``build_ik_plan(share=2)``, ``PlanNode.pe``): two
-    CCMs of one configuration on the two threads of one PE, so 25 CCMs need 13 PEs; each CCM
+    CCMs of one configuration on the two threads of one PE, so 28 CCMs need 14 PEs; each CCM
     keeps its thread (the schedule gives the two starts opposite parity, :func:`check_sharing`),
     the period is a thread's whole turn (``2 x CordicConfig.period``, even) and the PE takes the
     second CCM's registered operands through a select on that CCM's own phase flag.  Either way
