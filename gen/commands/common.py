@@ -24,6 +24,7 @@ VERBS = {
     "opcount": "count the operations of the inverse-dynamics algorithms",
     "synth": "synthesise (and place and route) a design with yowasp tools",
     "host": "run a design on a board (or simulated: --port sim) over the serial host link",
+    "build": "build a bitstream for an ECP5 board: the design behind the serial host link",
 }
 
 

@@ -1,5 +1,7 @@
 """``robocordic host cordic|ik|dynamics --port PORT --in FILE --out FILE``: a design on a board (or
-simulated, ``--port sim``) driven over the host link, with the files of ``robocordic eval``.
+simulated, ``--port sim``) driven over the host link, with the files of ``robocordic eval``; and
+``robocordic build cordic|ik|dynamics --board NAME [--freq MHZ] [--baud N] -o FILE.bit``: its bitstream
+(:mod:`robocordic.gen.board`).
 
 The design options are ``eval``'s (the PE options, the IK pipeline's, the SIMD array's); the board must
 run the design they describe (:meth:`robocordic.gen.host.Host.simulator` checks the identity the device
@@ -15,14 +17,16 @@ import numpy as np
 
 from robocordic.gen.arrayio import ArrayFileError, load_array, save_array
 from robocordic.gen.commands.common import CliError
-from robocordic.gen.commands.ik import add_pipeline_options, plan_from_args
+from robocordic.gen.board import BOARDS, build_bitstream, check_freq
+from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
 from robocordic.gen.commands.kinematics import parse_config
-from robocordic.gen.commands.simd import add_array_options, solve_dynamics
+from robocordic.gen.commands.simd import add_array_options, build_array, solve_dynamics
 from robocordic.gen.cordic_eval import is_runtime
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args
-from robocordic.gen.host import SimulatedHost, connect
+from robocordic.gen.host import SimulatedHost, connect, design_id
 from robocordic.gen.paths import output_option
 from robocordic.gen.robot import load_robot
+from robocordic.hdl.cordic import CordicPE
 from robocordic.sim.golden import kinematics as kin
 from robocordic.sim.verilator import require_verilator
 
@@ -119,6 +123,54 @@ def cmd_host_dynamics(args):
           f"({time.perf_counter() - t0:.2f} s, {resent} request(s) sent again)")
 
 
+# --- build ----------------------------------------------------------------------------------------
+
+#: Default design clock per design, MHz: below each one's Fmax on an ECP5-85 (docs/fpga.md).
+BUILD_FREQ = {"cordic": 100.0, "ik": 100.0, "dynamics": 15.0}
+
+
+def _build_design(name, args):
+    if name == "cordic":
+        return CordicPE(config_from_args(args))
+    if name == "ik":
+        return build_pipeline(args)
+    return build_array(args)
+
+
+def cmd_build(args, name):
+    if not str(args.output).endswith(".bit"):
+        raise CliError(f"-o {args.output}: the bitstream's name must end in .bit")
+    if args.baud is not None and not 300 <= args.baud <= 12_000_000:
+        raise CliError(f"--baud must be in 300..12000000, not {args.baud}")
+    freq = check_freq(BUILD_FREQ[name] if args.freq is None else args.freq)
+    design = _build_design(name, args)
+    report = build_bitstream(design, name, design_id(design), args.board, freq,
+                             115200 if args.baud is None else args.baud, args.output, seed=args.seed)
+    for line in report.lines():
+        print(line)
+    print(f"wrote {args.output} and {args.output}.json")
+    if not report.timing_met:
+        print(f"robocordic: warning: Fmax {report.fmax_mhz} MHz is below the {report.pll['fout']:g} MHz "
+              f"clock: the bitstream may not work; build with a lower --freq", file=sys.stderr)
+        return 1
+
+
+def _register_build(registry):
+    adders = {"cordic": add_cordic_options, "ik": add_pipeline_options, "dynamics": add_array_options}
+    for name, add in adders.items():
+        p = registry.design("build", name, lambda args, n=name: cmd_build(args, n),
+                            help=f"a bitstream: the {name} design behind the host link on an ECP5 board")
+        add(p)
+        p.add_argument("--board", required=True, choices=tuple(BOARDS),
+                       help="; ".join(f"{b.name}: {b.description}" for b in BOARDS.values()))
+        p.add_argument("--freq", type=float, default=None,
+                       help=f"design clock in MHz, made by the PLL (default {BUILD_FREQ[name]:g})")
+        p.add_argument("--baud", type=int, default=None, help="serial rate (default 115200)")
+        p.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default 1)")
+        p.add_argument("-o", "--output", type=output_option("-o"), required=True, metavar="FILE.bit",
+                       help="the bitstream (the report goes to FILE.bit.json, the tools' files to FILE.bit.d/)")
+
+
 def _link_options(p):
     p.add_argument("--port", required=True,
                    help="serial port (/dev/ttyUSB0, COM3), any pyserial URL (socket://HOST:PORT), or "
@@ -131,6 +183,7 @@ def _link_options(p):
 
 
 def register(registry):
+    _register_build(registry)
     p = registry.design("host", "cordic", cmd_host_cordic,
                         help="the CORDIC PE on a board (or --port sim) on (x, y, z) rows, as eval cordic")
     add_cordic_options(p)

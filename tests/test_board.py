@@ -1,0 +1,68 @@
+"""Board builds (:mod:`robocordic.gen.board`): the EHXPLLL dividers against Trellis' ``ecppll``, the
+serial divisor check, and a ULX3S top level prepared for the Trellis flow (pins, clock constraint, PLL);
+no place and route here (``docs/host.md`` has the built bitstream's report)."""
+
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from robocordic.gen.board import BOARDS, BoardTop, clock_plan, link_rate, pll_params
+from robocordic.gen.cli import main
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.errors import RobocordicError
+
+TARGETS = (100.0, 212.0, 77.7, 33.3, 150.0)
+
+
+@pytest.mark.skipif(shutil.which("yowasp-ecppll") is None, reason="yowasp-ecppll not installed")
+@pytest.mark.parametrize("fout", TARGETS)
+def test_pll_output_frequency_equals_ecppll(fout, tmp_path):
+    text = subprocess.run(["yowasp-ecppll", "-i", "25", "-o", str(fout), "-f", "pll.v"], cwd=tmp_path,
+                          capture_output=True, text=True).stdout
+    reference = float(re.search(r"clkout0 frequency: ([0-9.]+) MHz", text).group(1))
+    p = pll_params(25.0, fout)
+    assert p["fout"] == pytest.approx(reference, abs=1e-3)
+    fpfd = 25.0 / p["clki_div"]
+    assert 3.125 <= fpfd <= 400 and 400 <= p["fvco"] <= 800
+    assert p["fvco"] == pytest.approx(fpfd * p["clkfb_div"] * p["clkop_div"])
+
+
+def test_pll_and_divisor_are_checked():
+    with pytest.raises(RobocordicError, match=r"--freq must be in 3.125..400 MHz"):
+        pll_params(25.0, 500.0)
+    with pytest.raises(RobocordicError, match="--baud 3000000 at 10 MHz: divisor 3"):
+        clock_plan(25.0, 10.0, 3_000_000)
+    with pytest.raises(RobocordicError, match=r"--baud 6000000 at 25 MHz: divisor 4 is 4.2 % off"):
+        clock_plan(25.0, 25.0, 6_000_000)
+    assert clock_plan(25.0, 25.0, 1_000_000)[1] == 25
+    pll, divisor = clock_plan(25.0, 100.0, 115200)
+    pe = CordicPE(CordicConfig(width=12, frac=8))
+    pe._MustUse__silence = True
+    assert divisor == 868 and pll["fout"] == 100.0
+    # 12-bit PE: 36-bit samples (5 + 5 bytes), 37-bit results (5 + 6): 11,520 bytes/s / 11
+    assert link_rate(pe, 115200) == pytest.approx(11520 / 11)
+
+
+def test_ulx3s_top_level_has_the_pll_the_uart_pins_and_the_clock_constraint(tmp_path):
+    from amaranth_boards.ulx3s import ULX3S_85F_Platform
+    top = BoardTop(CordicPE(CordicConfig(width=12, frac=8)), 50.0, 115200, 0x1234)
+    plan = ULX3S_85F_Platform().prepare(top, name="top")
+    files = plan.files
+    lpf, rtlil = files["top.lpf"], files["top.il"]
+    rtlil = rtlil if isinstance(rtlil, str) else rtlil.decode()
+    assert re.search(r'LOCATE COMP "uart_0__rx__io" SITE "M1"', lpf)
+    assert re.search(r'LOCATE COMP "uart_0__tx__io" SITE "L4"', lpf)
+    assert re.search(r"FREQUENCY (NET|PORT) .* 50000000", lpf)
+    assert "EHXPLLL" in rtlil and re.search(r"parameter \\CLKFB_DIV 2\b", rtlil)
+    assert re.search(r"parameter \\CLKOP_DIV 12\b", rtlil)
+
+
+def test_build_refuses_bad_options_before_any_work(capsys):
+    assert main(["build", "cordic", "--board", "ulx3s-85f", "-o", "build/x.bin"]) == 2
+    assert "must end in .bit" in capsys.readouterr().err
+    assert main(["build", "cordic", "--board", "ulx3s-85f", "--freq", "900", "-o", "build/x.bit"]) == 2
+    assert "--freq must be in 3.125..400 MHz" in capsys.readouterr().err
+    assert set(BOARDS) >= {"ulx3s-85f", "ecp5-evn"}
