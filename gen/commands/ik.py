@@ -135,6 +135,10 @@ def cmd_verilog_ik(args):
     print(f"IK pipeline ({plan.arch}, {plan.width}-bit, {len(plan.ccms)} CCMs): latency "
           f"{plan.latency} cycles, one pose per {plan.period} cycle(s), {buf['register_bits']} "
           f"buffer register bits + {buf['memory_bits']} block-RAM bits")
+    fmt = next(iter(plan.input_formats.values()))
+    angles = ", ".join(f"{n} {plan.output_formats[n]}" for n in plan.output_names)
+    print(f"ports: pose fields {fmt} (positions in units of 2**{plan.length_log2} m = "
+          f"{2.0 ** plan.length_log2:g} m), angles in radians ({angles})")
     print(f"wrote {out} (plan {t1 - t0:.2f} s, emission {t2 - t1:.2f} s)")
 
 
