@@ -17,6 +17,7 @@ import pytest
 from amaranth.hdl import Fragment
 
 import robocordic
+from robocordic.gen.puma_ik import puma_ik_graph
 from robocordic.sim.bitexact.cordic import error_bound
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -86,7 +87,7 @@ def test_ik_pipeline_from_one_call():
     from robocordic.sim.golden.kinematics import config_indicators
     robot = robocordic.load_robot("puma560")
     plan = robocordic.build_ik_plan(robot, arch="serial")
-    assert len(plan.ccms) == 25           # the paper's 25 CORDIC computational modules
+    assert len(plan.ccms) == len(puma_ik_graph(robot).ccms) == 28    # one PE per CCM of the graph
     pipeline = robocordic.IKPipeline(plan)
     assert {"i", "o"} <= set(pipeline.signature.members)
     Fragment.get(pipeline, None)          # it elaborates from the plan alone

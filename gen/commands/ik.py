@@ -261,15 +261,16 @@ def _bench_coverage(args, robot, widths):
     the rest lie (:func:`robocordic.gen.ik_coverage.coverage`)."""
     print(f"coverage: {COVERAGE_JOINTS} uniformly random joint vectors (no margins) x 8 configurations, "
           f"closed-form results answered within 1e-4 rad")
-    print(f"{'width':>5} {'covered':>8} {'share':>8} {'refused':>7} {'shoulder':>8} {'elbow':>6} "
-          f"{'wrist':>6} {'elsewhere':>9} {'worst rad':>10} {'max FK mm':>10}")
+    print(f"{'width':>5} {'covered':>8} {'share':>8} {'worst config':>12} {'refused':>7} {'shoulder':>8} "
+          f"{'elbow':>6} {'wrist':>6} {'elsewhere':>9} {'worst rad':>10} {'max FK mm':>10}")
     rows = []
     for w in widths:
         cov = coverage(plan_from_args(args, arch="unrolled", width=w, threads=1, share=1), robot,
                        COVERAGE_JOINTS, seed=args.seed)
         rows.append(cov)
         rest = cov["inaccurate"]
-        print(f"{w:>5} {cov['covered']:>8} {cov['share'] * 100:>7.2f}% {sum(cov['refused'].values()):>7} "
+        print(f"{w:>5} {cov['covered']:>8} {cov['share'] * 100:>7.2f}% {min(cov['per_config']) * 100:>11.2f}% "
+              f"{sum(cov['refused'].values()):>7} "
               f"{rest['shoulder']:>8} {rest['elbow']:>6} {rest['wrist']:>6} {rest['elsewhere']:>9} "
               f"{cov['max_inaccurate_error_rad']:>10.2e} {cov['max_fk_position_mm']:>10.4f}")
     return rows
