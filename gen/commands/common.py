@@ -25,6 +25,8 @@ VERBS = {
     "synth": "synthesise (and place and route) a design with yowasp tools",
     "host": "run a design on a board (or simulated: --port sim) over the serial host link",
     "build": "build a bitstream for an ECP5 board: the design behind the serial host link",
+    "prove": "prove a design's stream and flow-control properties (SymbiYosys)",
+    "verify": "check a design on every input (exhaustive, small widths)",
 }
 
 

@@ -1,0 +1,449 @@
+"""Property harnesses for the formal proofs: each design inside a module of Amaranth ``Assert`` /
+``Assume`` / ``Cover`` statements, its inputs free (the solver picks them in every cycle).
+
+What every stream harness checks (:class:`StreamChecks`), with ``count`` the samples accepted at the
+input and not yet taken at the output, kept by a reference queue (a scoreboard) of the inputs'
+tags:
+
+* the environment keeps the ``lib.stream`` contract (assumed): once ``i.valid`` is high it stays
+  high, with the same payload, until ``i.ready``;
+* the design keeps it (asserted) on ``o``: ``o.valid`` stays high, ``o.payload`` unchanged, until
+  ``o.ready``;
+* nothing is emitted that was not accepted (a result is taken only with ``count > 0``), results
+  come in input order, none lost, none duplicated (the tag of every result taken is the tag at the
+  head of the scoreboard);
+* ``count <= capacity``, and ``i.ready`` low only at capacity (the rule of each design: see its
+  harness);
+* covers: back-pressure (``o.valid & ~o.ready``) and full capacity (``count == capacity``).
+
+The tag of a sample is a payload field that the design passes through unchanged (the FIFO's
+data, the delay line's word; for the CORDIC PE the ``x`` of linear rotation, which the
+bit-exact model passes through: its flow control is the same for every function).  The harnesses
+are built by :func:`harness` from a design name and its options (:data:`DESIGNS`), and run by
+:mod:`robocordic.gen.formal`.
+"""
+
+import inspect
+
+from amaranth.hdl import (Assert, Assume, Cat, ClockDomain, Const, Cover, Elaboratable, Module, Mux,
+                          Signal, Value)
+from amaranth.lib import stream, wiring
+from amaranth.lib.wiring import In, Out
+
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.credit import CreditFifo, credits_for
+from robocordic.hdl.delay import DelayLine, TappedDelayLine
+from robocordic.hdl.errors import RobocordicError
+from robocordic.hdl.pipeline_plan import FIFO_READ_GROUPS, OUTPUT_FIFO, OUTPUT_FIFO_LATENCY, tap_length
+
+__all__ = ["Harness", "StreamChecks", "DESIGNS", "harness", "DroppingFifo", "IKFlowSkeleton",
+           "PROPERTY_PREFIX", "COVER_PREFIX"]
+
+#: Signal name prefixes of the asserted and covered conditions (the runner finds them in traces).
+PROPERTY_PREFIX = "prop_"
+COVER_PREFIX = "cover_"
+
+
+class Harness(Elaboratable):
+    """A design under its properties.
+
+    Attributes
+    ----------
+    name : str
+        The design and its configuration, for reports.
+    ports : list of Signal
+        The clock, the reset (assumed low) and the free inputs.
+    properties, covers : list of str
+        Names of the asserted and covered conditions (signals ``prop_<name>``, ``cover_<name>``).
+    depth : int
+        Steps for the bounded check and for k-induction: at least the design's latency plus its
+        capacity's fill and drain.
+    """
+
+    def __init__(self, name, build, depth):
+        self.name = name
+        self._build = build
+        self.depth = depth
+        self.domain = ClockDomain("sync")
+        self.ports = [self.domain.clk, self.domain.rst]
+        self.properties, self.covers = [], []
+        self.only = None             # property names to assert (None: all)
+
+    def free(self, shape, name):
+        """A free input: any value in every cycle."""
+        sig = Signal(shape, name=f"free_{name}")
+        self.ports.append(sig)
+        return sig
+
+    def prop(self, m, name, cond):
+        """``Assert(cond)`` through a signal ``prop_<name>`` (its value names a failure)."""
+        sig = Signal(name=PROPERTY_PREFIX + name)
+        m.d.comb += sig.eq(cond)
+        if self.only is None or name in self.only:
+            m.d.comb += Assert(sig, name)
+            self.properties.append(name)
+
+    def cover(self, m, name, cond):
+        sig = Signal(name=COVER_PREFIX + name)
+        m.d.comb += [sig.eq(cond), Cover(sig, name)]
+        self.covers.append(name)
+
+    def elaborate(self, platform):
+        # elaborated once per run (a run may assert a subset, :attr:`only`): the free inputs and
+        # the names are made again, in place (the emitter holds the list of ports)
+        del self.ports[2:]
+        self.properties.clear()
+        self.covers.clear()
+        m = Module()
+        m.domains.sync = self.domain
+        m.d.comb += Assume(~self.domain.rst)
+        self._build(self, m)
+        return m
+
+
+class StreamChecks:
+    """The stream contract and conservation on one design (see the module docstring)."""
+
+    @staticmethod
+    def conservation(h, m, capacity, tag_width, accept, take, tag_in, tag_out):
+        """The counts and the tracked sample; ``accept`` / ``take``: the input and output
+        handshakes this cycle, ``tag_in`` / ``tag_out``: the tag of the sample accepted / taken,
+        ``capacity``: the samples the design may hold.  Returns ``count`` (accepted, not taken).
+
+        The environment marks one accepted sample of its choice (a free input); the harness keeps
+        its tag and the number of samples ahead of it, counted down at each output: when it
+        reaches the front, the result taken must carry its tag.  A sample lost, duplicated or
+        out of order puts some other sample there, and the solver picks tags that tell them apart.
+        """
+        cap = capacity
+        tag_in, tag_out = Value.cast(tag_in).as_unsigned(), Value.cast(tag_out).as_unsigned()
+        count = Signal(range(cap + 2), name="ref_count")
+        mark = h.free(1, "mark")
+        marked = Signal(name="ref_marked")          # a marked sample is in flight
+        used = Signal(name="ref_mark_used")         # the one mark has been given
+        ahead = Signal(range(cap + 2), name="ref_ahead")
+        mtag = Signal(tag_width, name="ref_tag")
+        h.prop(m, "no_phantom_output", ~take | (count > 0))
+        h.prop(m, "in_order_none_lost", ~(take & marked & (ahead == 0)) | (tag_out == mtag))
+        h.prop(m, "in_flight_within_capacity", count <= cap)
+        h.prop(m, "accept_within_capacity", ~accept | take | (count < cap))
+        m.d.sync += count.eq(count + accept - take)
+        with m.If(accept & mark & ~used):
+            m.d.sync += [marked.eq(1), used.eq(1), mtag.eq(tag_in), ahead.eq(count - take)]
+        with m.Elif(take & marked):
+            with m.If(ahead == 0):
+                m.d.sync += marked.eq(0)
+            with m.Else():
+                m.d.sync += ahead.eq(ahead - 1)
+        h.cover(m, "full_capacity", count == cap)
+        return count
+
+    @staticmethod
+    def contract(h, m, valid, ready, payload, assume, prefix):
+        """``valid`` held until ``ready``, payload unchanged: assumed (``assume``) or asserted."""
+        past_wait = Signal(name=f"{prefix}_was_waiting")
+        past = Signal(len(payload), name=f"{prefix}_past_payload")
+        m.d.sync += [past_wait.eq(valid & ~ready), past.eq(payload)]
+        held = ~past_wait | (valid & (payload == past))
+        if assume:
+            m.d.comb += Assume(held)
+        else:
+            h.prop(m, f"{prefix}_valid_held_until_ready", held)
+
+
+# --- the designs ----------------------------------------------------------------------------------
+
+class DroppingFifo(wiring.Component):
+    """A deliberately broken :class:`~robocordic.hdl.credit.CreditFifo`: it drops a write arriving
+    in a cycle in which a result waits at its output (``o.valid & ~o.ready``).  The proof of the
+    FIFO's properties must fail on it with a counterexample.
+
+    Parameters
+    ----------
+    width, credits : int
+        As for :class:`~robocordic.hdl.credit.CreditFifo`.
+
+    Members
+    -------
+    w_data : In(width)
+    w_en : In(1)
+    take_in : In(1)
+    has_credit : Out(1)
+    o : Out(stream.Signature(width))
+        As for :class:`~robocordic.hdl.credit.CreditFifo`.
+    """
+
+    def __init__(self, width, credits):
+        self.fifo = CreditFifo(width, credits)
+        self.credits = credits
+        self.latency = self.fifo.latency
+        super().__init__({"w_data": In(width), "w_en": In(1), "take_in": In(1),
+                          "has_credit": Out(1), "o": Out(stream.Signature(width))})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.fifo = f = self.fifo
+        m.d.comb += [f.w_data.eq(self.w_data), f.w_en.eq(self.w_en & ~(self.o.valid & ~self.o.ready)),
+                     f.take_in.eq(self.take_in), self.has_credit.eq(f.has_credit)]
+        wiring.connect(m, f.o, wiring.flipped(self.o))
+        return m
+
+
+def _fifo_harness(credits, width, latency, registered_read, output_register, read_groups, broken):
+    """The FIFO behind a model pipeline of ``latency`` cycles: a sample enters when the environment
+    offers one and ``has_credit`` is high, its tag is written ``latency`` cycles later."""
+    if broken:
+        dut = DroppingFifo(width, credits)
+    else:
+        dut = CreditFifo(width, credits, registered_read=registered_read,
+                         output_register=output_register, read_groups=read_groups)
+    name = (f"fifo credits={credits} width={width} latency={latency}"
+            f"{' registered' if registered_read else ' comb-read'}"
+            f"{' +outreg' if output_register else ''}{f' groups={read_groups}' if read_groups > 1 else ''}"
+            f"{' BROKEN(drops a write under back-pressure)' if broken else ''}")
+    fifo_lat = dut.latency
+
+    def build(h, m):
+        m.submodules.dut = dut
+        i_valid, i_data, o_ready = h.free(1, "i_valid"), h.free(width, "i_data"), h.free(1, "o_ready")
+        accept = Signal(name="accept")
+        m.d.comb += [accept.eq(i_valid & dut.has_credit), dut.take_in.eq(accept),
+                     dut.o.ready.eq(o_ready)]
+        StreamChecks.contract(h, m, i_valid, dut.has_credit, i_data, True, "i")
+        v, d = accept, i_data
+        for k in range(latency):
+            v2, d2 = Signal(name=f"pipe{k}_valid"), Signal(width, name=f"pipe{k}_data")
+            m.d.sync += [v2.eq(v), d2.eq(d)]
+            v, d = v2, d2
+        m.d.comb += [dut.w_en.eq(v), dut.w_data.eq(d)]
+        take = dut.o.valid & o_ready
+        StreamChecks.contract(h, m, dut.o.valid, o_ready, dut.o.payload, False, "o")
+        count = StreamChecks.conservation(h, m, credits, width, accept, take, i_data, dut.o.payload)
+        h.prop(m, "ready_low_only_at_capacity", dut.has_credit | (count >= credits))
+        h.cover(m, "back_pressure", dut.o.valid & ~o_ready)
+
+    return Harness(name, build, depth=latency + fifo_lat + 2 * credits + 4)
+
+
+def _pe_config(arch, flow_control, threads, width):
+    kw = {"architecture": arch, "threads": threads} if arch == "serial" else {"flow_control": flow_control}
+    return CordicConfig(width=width, frac=width - 3, function="linear", mode="rotation",
+                        iterations=4, correction=False, **kw)
+
+
+def _pe_harness(arch, flow_control, threads, width):
+    """The CORDIC PE (linear rotation, which passes ``x`` through: the tag)."""
+    cfg = _pe_config(arch, flow_control, threads, width)
+    pe = CordicPE(cfg)
+    if arch == "serial":
+        capacity, fc = threads, f"serial threads={threads}"
+    else:
+        capacity = pe.credits if flow_control == "credit" else cfg.latency
+        fc = f"unrolled flow_control={flow_control}"
+    name = f"cordic {fc} width={width} (latency {cfg.latency}, capacity {capacity})"
+
+    def build(h, m):
+        m.submodules.dut = pe
+        ready_const = isinstance(pe.i.ready, Const)
+        i_valid = h.free(1, "i_valid")
+        # the datapath cut to the tag: y = z = 0, x one of two values (0 and 1.0: two distinct
+        # values suffice to see a sample lost, duplicated or out of order when the environment
+        # chooses them, as the flow control never looks at the data)
+        tag = h.free(1, "i_tag")
+        payload = {"x": Cat(Const(0, cfg.frac), tag, Const(0, width - cfg.frac - 1))}
+        m.d.comb += [pe.i.valid.eq(i_valid), pe.i.payload.x.eq(payload["x"])]
+        if isinstance(pe.o.ready, Const):
+            o_ready = Const(1, 1)
+        else:
+            o_ready = h.free(1, "o_ready")
+            m.d.comb += pe.o.ready.eq(o_ready)
+        i_ready = Const(1, 1) if ready_const else pe.i.ready
+        accept, take = i_valid & i_ready, pe.o.valid & o_ready
+        StreamChecks.contract(h, m, i_valid, i_ready, Cat(*payload.values()), True, "i")
+        StreamChecks.contract(h, m, pe.o.valid, o_ready, pe.o.payload.as_value(), False, "o")
+        count = StreamChecks.conservation(h, m, capacity, width, accept, take, payload["x"],
+                                          pe.o.payload.x)
+        if arch == "serial" and threads == 2:
+            # a thread takes a sample in its own cycle: i.ready low in two cycles running only
+            # when both threads hold one
+            was_low = Signal(name="i_ready_was_low")
+            was_full = Signal(name="was_full")
+            m.d.sync += [was_low.eq(~i_ready), was_full.eq(count >= capacity)]
+            h.prop(m, "ready_low_twice_only_at_capacity", i_ready | ~was_low | was_full)
+        elif flow_control == "stall" and arch == "unrolled":
+            h.prop(m, "ready_low_only_under_back_pressure", i_ready | (pe.o.valid & ~o_ready))
+        else:
+            h.prop(m, "ready_low_only_at_capacity", i_ready | (count >= capacity))
+        if not isinstance(o_ready, Const):
+            h.cover(m, "back_pressure", pe.o.valid & ~o_ready)
+
+    return Harness(name, build, depth=cfg.latency + capacity * cfg.period + 2)
+
+
+def _delay_harness(taps, width, memory_threshold, single):
+    """A delay line: tap ``k`` shows the word written ``taps[k]`` enabled cycles earlier, its valid
+    that word's valid, once ``taps[k]`` enabled cycles have passed since reset."""
+    longest = max(taps)
+    dut = (DelayLine(width, taps[0], memory_threshold=memory_threshold) if single
+           else TappedDelayLine(width, taps, memory_threshold=memory_threshold))
+    kind = "DelayLine" if single else "TappedDelayLine"
+    name = (f"{kind} taps={','.join(map(str, taps))} width={width} "
+            f"{'memory' if dut.uses_memory else 'registers'}")
+
+    def build(h, m):
+        m.submodules.dut = dut
+        x, xv, en = h.free(width, "i"), h.free(1, "i_valid"), h.free(1, "en")
+        m.d.comb += [dut.i.eq(x), dut.i_valid.eq(xv), dut.en.eq(en)]
+        # reference: the words of the last `longest` enabled cycles, and how many have passed
+        ref = [Signal(width, name=f"ref{j}") for j in range(longest)]
+        refv = [Signal(name=f"ref{j}_valid") for j in range(longest)]
+        filled = Signal(range(longest + 1), name="ref_filled")
+        with m.If(en):
+            m.d.sync += [ref[0].eq(x), refv[0].eq(xv)] if longest else []
+            for j in range(1, longest):
+                m.d.sync += [ref[j].eq(ref[j - 1]), refv[j].eq(refv[j - 1])]
+            with m.If(filled != longest):
+                m.d.sync += filled.eq(filled + 1)
+        for k, t in enumerate(taps):
+            o = dut.o if single else dut.o[k]
+            ov = dut.o_valid if single else dut.o_valid[k]
+            if t == 0:
+                h.prop(m, f"tap{k}_is_input", (o == x) & (ov == xv))
+                continue
+            written = filled >= t
+            h.prop(m, f"tap{k}_word_{t}_periods_earlier", ~written | ~refv[t - 1] | (o == ref[t - 1]))
+            h.prop(m, f"tap{k}_valid_{t}_periods_earlier", ov == (written & refv[t - 1]))
+        h.cover(m, "stalled_when_full", (filled == longest) & ~en)
+        h.cover(m, "all_taps_valid", (filled == longest) & _all(refv))
+
+    return Harness(name, build, depth=2 * longest + 4)
+
+
+def _all(bits):
+    out = Const(1, 1)
+    for b in bits:
+        out = out & b
+    return out
+
+
+class IKFlowSkeleton(wiring.Component):
+    """The flow control of :class:`robocordic.hdl.pipeline.IKPipeline` with its datapath cut: the
+    phase counter of period ``period``, a pose accepted in phase 0 while the output FIFO has a
+    credit, its valid and a tag travelling the delay line of ``tap_length(out_start, period)``
+    stages enabled in phase 0, written into the FIFO at phase ``out_start`` (through a register
+    with ``write_stages``), and the FIFO of the pipeline (:data:`~robocordic.hdl.pipeline_plan.OUTPUT_FIFO`,
+    :data:`~robocordic.hdl.pipeline_plan.FIFO_READ_GROUPS` column groups with ``write_stages``) with
+    the plan's credits rule.  :meth:`from_plan` reads these from a plan.
+
+    Parameters
+    ----------
+    period, out_start, write_stages, tag_width : int
+        Cycles between poses, the output node's start, registers before the FIFO write, tag bits.
+
+    Members
+    -------
+    i : In(stream.Signature(tag_width))
+        The pose (its tag).
+    o : Out(stream.Signature(tag_width))
+        The tag of the result, in input order.
+    """
+
+    def __init__(self, period, out_start, write_stages, tag_width=4):
+        self.period, self.out_start, self.write_stages = period, out_start, write_stages
+        self.latency = out_start + write_stages + OUTPUT_FIFO_LATENCY
+        self.credits = credits_for(self.latency, period)
+        super().__init__({"i": In(stream.Signature(tag_width)), "o": Out(stream.Signature(tag_width))})
+        self.at_phase0 = Signal(name="at_phase0")        # the accepting phase (for the properties)
+
+    @classmethod
+    def from_plan(cls, plan, tag_width=4):
+        return cls(plan.period, plan.output_node.start, plan.fifo_write_stages, tag_width)
+
+    def elaborate(self, platform):
+        m, P, w = Module(), self.period, len(self.i.payload)
+        groups = {"read_groups": min(FIFO_READ_GROUPS, w)} if self.write_stages else {}
+        fifo = m.submodules.fifo = CreditFifo(w, self.credits, **OUTPUT_FIFO, **groups)
+        phase = Signal(range(max(P, 2)), name="phase")
+        if P > 1:
+            m.d.sync += phase.eq(Mux(phase == P - 1, 0, phase + 1))
+        at0, at_out = self.at_phase0, phase == self.out_start % P
+        m.d.comb += at0.eq(phase == 0)
+        accept = Signal(name="accept")
+        m.d.comb += [self.i.ready.eq(at0 & fifo.has_credit), accept.eq(self.i.valid & self.i.ready),
+                     fifo.take_in.eq(accept)]
+        wiring.connect(m, fifo.o, wiring.flipped(self.o))
+        taps = tap_length(self.out_start, P)
+        v, d = accept, self.i.payload
+        if taps:
+            line = m.submodules.line = TappedDelayLine(w, [taps])
+            m.d.comb += [line.i.eq(self.i.payload), line.i_valid.eq(accept), line.en.eq(at0)]
+            v, d = line.o_valid[0], line.o[0]
+        w_en = at_out & v
+        for k in range(self.write_stages):
+            w_q, d_q = Signal(name=f"w_en_q{k}"), Signal(w, name=f"w_data_q{k}")
+            m.d.sync += [w_q.eq(w_en), d_q.eq(d)]
+            w_en, d = w_q, d_q
+        m.d.comb += [fifo.w_en.eq(w_en), fifo.w_data.eq(d)]
+        return m
+
+
+def _ik_harness(period, out_start, write_stages, tag_width):
+    dut = IKFlowSkeleton(period, out_start, write_stages, tag_width)
+    name = (f"ik flow skeleton period={period} out_start={out_start} write_stages={write_stages} "
+            f"(latency {dut.latency}, credits {dut.credits}; datapath cut)")
+
+    def build(h, m):
+        m.submodules.dut = dut
+        i_valid, tag, o_ready = h.free(1, "i_valid"), h.free(tag_width, "i_tag"), h.free(1, "o_ready")
+        m.d.comb += [dut.i.valid.eq(i_valid), dut.i.payload.eq(tag), dut.o.ready.eq(o_ready)]
+        accept, take = i_valid & dut.i.ready, dut.o.valid & o_ready
+        StreamChecks.contract(h, m, i_valid, dut.i.ready, tag, True, "i")
+        StreamChecks.contract(h, m, dut.o.valid, o_ready, dut.o.payload, False, "o")
+        count = StreamChecks.conservation(h, m, dut.credits, tag_width, accept, take, tag,
+                                          dut.o.payload)
+        # i.ready low in a phase-0 cycle only at capacity
+        h.prop(m, "ready_low_in_phase0_only_at_capacity",
+               dut.i.ready | (count >= dut.credits) | ~dut.at_phase0)
+        h.cover(m, "back_pressure", dut.o.valid & ~o_ready)
+
+    return Harness(name, build, depth=dut.latency + (dut.credits + 1) * period + 4)
+
+
+# --- the registry ---------------------------------------------------------------------------------
+
+#: Design name -> (harness builder, default options, help).  Every option of a design is a keyword of
+#: its builder; :func:`harness` refuses the others.
+DESIGNS = {
+    "fifo": (lambda credits=3, width=3, latency=1, read="comb", groups=1: _fifo_harness(
+        credits, width, latency, read != "comb", read == "outreg", groups, False),
+        "CreditFifo behind a model pipeline (read: comb, registered, outreg)"),
+    "fifo-broken": (lambda credits=3, width=3, latency=1: _fifo_harness(
+        credits, width, latency, True, False, 1, True),
+        "a CreditFifo that drops a write under back-pressure: the proof must fail"),
+    "cordic": (lambda arch="unrolled", flow_control="credit", threads=1, width=8: _pe_harness(
+        arch, flow_control, threads, width),
+        "the CORDIC PE (linear rotation, x as the tag): unrolled credit/stall/none, serial 1/2 threads"),
+    "delay": (lambda length=3, width=3, memory_threshold=None: _delay_harness(
+        [length], width, memory_threshold, True), "DelayLine of one tap"),
+    "tapped-delay": (lambda taps=(0, 1, 2, 4), width=3, memory_threshold=None: _delay_harness(
+        list(taps), width, memory_threshold, False), "TappedDelayLine (memory_threshold: block RAM)"),
+    "ik": (lambda period=3, out_start=7, write_stages=1, tag_width=3: _ik_harness(
+        period, out_start, write_stages, tag_width),
+        "the IK pipeline's flow control on its control skeleton (datapath cut)"),
+}
+
+
+def harness(design, **options):
+    """The :class:`Harness` of ``design`` (a key of :data:`DESIGNS`) with ``options`` (None: the
+    default)."""
+    if design not in DESIGNS:
+        raise RobocordicError(f"design must be one of {', '.join(DESIGNS)}, not {design!r}")
+    build, _ = DESIGNS[design]
+
+    allowed = inspect.signature(build).parameters
+    unknown = [k for k, v in options.items() if v is not None and k not in allowed]
+    if unknown:
+        raise RobocordicError(f"prove {design}: option(s) {', '.join(unknown)} do not apply "
+                              f"(it takes {', '.join(allowed) or 'none'})")
+    return build(**{k: v for k, v in options.items() if v is not None})
