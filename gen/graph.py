@@ -27,9 +27,7 @@ are a fan-out; the scheduler gives them one shared tapped delay line.
 
 CCM domains (the PE's, :mod:`robocordic.hdl.cordic_schedule`) are checked by :func:`evaluate`:
 hyperbolic vectoring ``|y| <= 4/5 x`` (``hdl.cordic_schedule.HYP_RATIO``, the standard PE; a PE with
-``CordicConfig.hyperbolic_extension=1`` reaches ``|y| <= 31/32 x``, and the IK plan
-(:func:`robocordic.gen.ik_plan.build_ik_plan`) gives its square-root CCMs that extension, so for the pipeline
-the ``domain`` flag of :func:`evaluate` is conservative); linear rotation ``|z| <= 2``; linear vectoring
+``CordicConfig.hyperbolic_extension=1`` reaches ``|y| <= 31/32 x``); linear rotation ``|z| <= 2``; linear vectoring
 ``|y| <= 2 |x|``; hyperbolic rotation ``|z| <= 1.118``; circular rotation ``|z| <= pi + 1.743`` (the PE
 folds ``|z| > pi/2`` by one half turn, then the micro-rotations reach ``sum atan 2^-i = 1.743``); circular
 vectoring has full range (a zero vector has no angle: reported as singular).

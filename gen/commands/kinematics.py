@@ -1,6 +1,6 @@
 """Command line of the kinematics area: ``schedule ik``, ``eval ik``, ``eval fk``.
 
-* ``robocordic schedule ik [--robot R] [--unit stage|cycle] [--sqrt centred|direct] [--json F] [--dot F]
+* ``robocordic schedule ik [--robot R] [--unit stage|cycle] [--sqrt normalised|centred|direct] [--nodes] [--json F] [--dot F]
   [--svg F]``: the PUMA IK task graph balanced by the buffer-assignment ILP, beside the paper's figures
   (:mod:`robocordic.gen.ik_schedule`).
 * ``robocordic eval ik --robot R --backend golden|graph|model|rtl|verilator --config A,E,W,F|all --in P --out Q``
