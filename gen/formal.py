@@ -102,7 +102,7 @@ def _run_sby(workdir, mode, depth, timeout):
     (workdir / name).write_text(_SBY.format(mode=mode, depth=depth))
     cmd = [TOOLS["sby"], "--yosys", TOOLS["yosys"], "--smtbmc", TOOLS["smtbmc"],
            "--witness", TOOLS["witness"], "-f", name]
-    # a session of its own: on a timeout the solver processes go with SymbiYosys
+    # a process group of its own: on a timeout the solver processes go with SymbiYosys
     proc = subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)
     try:
@@ -204,9 +204,9 @@ def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,
         Where the run's files go (default ``build/formal/<slug of h.name>``; emptied first).
     depth : int, optional
         Steps of the bounded check, the induction and the covers (default ``h.depth``).
-    induction : bool
+    induction : bool or iterable of str
         After the bounded check, try k-induction on each property that held, alone (default);
-        False: the bounded check alone.
+        False: the bounded check alone; property names: try those.
     induction_depth : int, optional
         Steps of the induction (default: the bounded depth).
     induction_timeout : float
@@ -237,9 +237,10 @@ def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,
     results = _bounded_results(h, workdir, depth, timeout)
     if induction:
         k = depth if induction_depth is None else induction_depth
+        tried = set(h.properties) if induction is True else set(induction)
         for r in results:
-            if r.status == "bounded" and r.depth == depth and _inductive(h, workdir, r.name, k,
-                                                                         induction_timeout):
+            if (r.name in tried and r.status == "bounded" and r.depth == depth
+                    and _inductive(h, workdir, r.name, k, induction_timeout)):
                 r.status, r.depth = "proved", k
     report.results = results + _cover_results(h, workdir, depth, timeout)
     report.seconds = time.perf_counter() - start

@@ -80,9 +80,9 @@ class Harness(Elaboratable):
         """``Assert(cond)`` through a signal ``prop_<name>`` (its value names a failure)."""
         sig = Signal(name=PROPERTY_PREFIX + name)
         m.d.comb += sig.eq(cond)
+        self.properties.append(name)
         if self.only is None or name in self.only:
             m.d.comb += Assert(sig, name)
-            self.properties.append(name)
 
     def cover(self, m, name, cond):
         sig = Signal(name=COVER_PREFIX + name)
@@ -351,14 +351,25 @@ class IKFlowSkeleton(wiring.Component):
 
     def __init__(self, period, out_start, write_stages, tag_width=4):
         self.period, self.out_start, self.write_stages = period, out_start, write_stages
-        self.latency = out_start + write_stages + OUTPUT_FIFO_LATENCY
-        self.credits = credits_for(self.latency, period)
+        self.latency, self.credits = self.timing(period, out_start, write_stages)
         super().__init__({"i": In(stream.Signature(tag_width)), "o": Out(stream.Signature(tag_width))})
         self.at_phase0 = Signal(name="at_phase0")        # the accepting phase (for the properties)
 
+    @staticmethod
+    def plan_numbers(plan):
+        """``(period, out_start, write_stages)`` of a :class:`~robocordic.hdl.pipeline_plan.PipelinePlan`."""
+        return plan.period, plan.output_node.start, plan.fifo_write_stages
+
+    @staticmethod
+    def timing(period, out_start, write_stages):
+        """``(latency, credits)`` of the skeleton: the plan's rule (output start + write stages +
+        the FIFO's latency; :func:`~robocordic.hdl.credit.credits_for` that and the period)."""
+        latency = out_start + write_stages + OUTPUT_FIFO_LATENCY
+        return latency, credits_for(latency, period)
+
     @classmethod
     def from_plan(cls, plan, tag_width=4):
-        return cls(plan.period, plan.output_node.start, plan.fifo_write_stages, tag_width)
+        return cls(*cls.plan_numbers(plan), tag_width)
 
     def elaborate(self, platform):
         m, P, w = Module(), self.period, len(self.i.payload)

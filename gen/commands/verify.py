@@ -41,13 +41,13 @@ def _ints(text):
 
 
 def cmd_prove(args):
+    if args.depth is not None and args.depth < 1:
+        raise CliError(f"--depth must be an integer >= 1, not {args.depth}")
     options = {k: getattr(args, k) for k in _design_options(args.design)}
     try:
         h = harness(args.design, **options)
     except (ValueError, TypeError) as exc:
         raise CliError(f"prove {args.design}: {exc}") from None
-    if args.depth is not None and args.depth < 1:
-        raise CliError(f"--depth must be an integer >= 1, not {args.depth}")
     print(f"{h.name}: bounded check to depth {args.depth or h.depth}"
           f"{', then k-induction per property' if args.induction else ''}")
     out_dir = args.out_dir or build_dir("formal") / args.design
@@ -78,10 +78,7 @@ def _register_prove(registry):
 # --- verify cordic --exhaustive --------------------------------------------------------------------
 
 def _pairs(args, config):
-    f, m = args.cordic_function, args.cordic_mode
-    if (f is None) != (m is None):
-        raise CliError("give --function and --mode together (or neither: every function and mode)")
-    if f is None:
+    if args.cordic_function is None:
         return [(fn, md) for fn in FUNCTIONS for md in MODES]
     return pairs_of(config)
 
@@ -112,6 +109,8 @@ def cmd_verify_cordic(args):
     if args.z_step < 1:
         raise CliError(f"--z-step must be an integer >= 1, not {args.z_step}")
     frac = args.frac if args.frac is not None else args.cordic_width - 4
+    if (args.cordic_function is None) != (args.cordic_mode is None):
+        raise CliError("give --function and --mode together (or neither: every function and mode)")
     given = args.cordic_function is not None
     fm = {"function": args.cordic_function, "mode": args.cordic_mode} if given else \
         {"function": "circular", "mode": "rotation"}       # each pair replaces them below
