@@ -51,7 +51,10 @@ def cmd_prove(args):
     print(f"{h.name}: bounded check to depth {args.depth or h.depth}"
           f"{', then k-induction per property' if args.induction else ''}")
     out_dir = args.out_dir or build_dir("formal") / args.design
-    report = prove(h, out_dir=out_dir, depth=args.depth, induction=args.induction)
+    if args.induction_timeout <= 0:
+        raise CliError(f"--induction-timeout must be > 0 seconds, not {args.induction_timeout:g}")
+    report = prove(h, out_dir=out_dir, depth=args.depth, induction=args.induction,
+                   induction_timeout=args.induction_timeout)
     for r in report.results:
         print(f"  {r.kind:<6} {r.name:<40} {r.describe()}")
     ok = report.ok
@@ -72,6 +75,8 @@ def _register_prove(registry):
                        "(default: the design's latency plus its capacity's fill and drain)")
         p.add_argument("--no-induction", dest="induction", action="store_false",
                        help="the bounded check alone (no k-induction attempt per property)")
+        p.add_argument("--induction-timeout", type=float, default=60,
+                       help="seconds per property's k-induction attempt (default 60)")
         p.add_argument("--out-dir", help="directory of the run's files (default build/formal/<design>)")
 
 
