@@ -27,9 +27,10 @@ def joint_error_bound(width):
 
     ``2**(10 - width)`` rad = 128 LSB of ``Q3.(width-3)``, for reachable poses with all
     :func:`boundary_margins` above :data:`NONSINGULAR_MARGIN` (others may be flagged).  Measured
-    (``robocordic bench ik``, 10,000 poses): 36-71 LSB for widths 16-32; 2.0e-5 rad at 24 bits.
+    (``robocordic bench ik``, 10,000 poses): 45-66 LSB for widths 16-32; 2.8e-5 rad at 24 bits.
     The error of theta4 and theta6 grows as ``1 / |sin theta5|`` towards the wrist singularity
-    (they are the largest at the 0.1 margin); theta1, 2, 3, 5 stay below 5e-6 rad at 24 bits.
+    and theta1's as ``1 / rho`` towards the shoulder-offset cylinder (the largest are at the 0.1
+    margins); at 24 bits theta2 and theta3 stay below 6e-6 rad, theta1 and theta5 below 1e-5.
     """
     return 2.0 ** (10 - width)
 
