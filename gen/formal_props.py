@@ -2,16 +2,15 @@
 ``Assume`` / ``Cover`` statements, its inputs free (the solver picks them in every cycle).
 
 What every stream harness checks (:class:`StreamChecks`), with ``count`` the samples accepted at the
-input and not yet taken at the output, kept by a reference queue (a scoreboard) of the inputs'
-tags:
+input and not yet taken at the output:
 
 * the environment keeps the ``lib.stream`` contract (assumed): once ``i.valid`` is high it stays
   high, with the same payload, until ``i.ready``;
 * the design keeps it (asserted) on ``o``: ``o.valid`` stays high, ``o.payload`` unchanged, until
   ``o.ready``;
 * nothing is emitted that was not accepted (a result is taken only with ``count > 0``), results
-  come in input order, none lost, none duplicated (the tag of every result taken is the tag at the
-  head of the scoreboard);
+  come in input order, none lost, none duplicated (a sample the environment marks, any one, leaves
+  with its tag when the samples ahead of it have left: :meth:`StreamChecks.conservation`);
 * ``count <= capacity``, and ``i.ready`` low only at capacity (the rule of each design: see its
   harness);
 * covers: back-pressure (``o.valid & ~o.ready``) and full capacity (``count == capacity``).
@@ -234,6 +233,11 @@ def _pe_config(arch, flow_control, threads, width):
 
 def _pe_harness(arch, flow_control, threads, width):
     """The CORDIC PE (linear rotation, which passes ``x`` through: the tag)."""
+    if arch == "serial" and flow_control != "credit":
+        raise RobocordicError(f"flow_control {flow_control} applies to arch unrolled (the serial PE "
+                              f"handshakes by its FSM)")
+    if arch != "serial" and threads != 1:
+        raise RobocordicError(f"threads {threads} needs arch serial, not {arch}")
     cfg = _pe_config(arch, flow_control, threads, width)
     pe = CordicPE(cfg)
     if arch == "serial":

@@ -114,6 +114,8 @@ def test_harness_options_are_checked():
         harness("nope")
     with pytest.raises(RobocordicError, match="do not apply"):
         harness("fifo", taps=(1, 2))
+    with pytest.raises(RobocordicError, match="applies to arch unrolled"):
+        harness("cordic", arch="serial", flow_control="stall")
 
 
 def test_prove_command(cli, in_tmp):
