@@ -4,6 +4,7 @@ byte level: intact requests, identify, a bad CRC, a bad length, a frame cut shor
 back-pressure from the transmitter."""
 
 import binascii
+import gc
 
 import numpy as np
 import pytest
@@ -160,3 +161,4 @@ def test_parameters_are_checked():
         FrameParser(4000)
     with pytest.raises(RobocordicError, match="design_id"):
         HostLink(IN, OUT, design_id=1 << 32)
+    gc.collect()                                      # the refused instances go now, warning filtered

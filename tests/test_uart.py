@@ -2,6 +2,8 @@
 sampled bit by bit, the receiver fed a reference line (back-to-back bytes, idle gaps, a glitch, a frame
 error, an overrun), and the two in loopback."""
 
+import gc
+
 import numpy as np
 import pytest
 from amaranth.hdl import Module
@@ -150,3 +152,4 @@ def test_divisor_is_checked(divisor):
         UartTx(divisor)
     with pytest.raises(RobocordicError, match="UART divisor"):
         UartRx(divisor)
+    gc.collect()                                      # the refused instances go now, warning filtered
