@@ -142,7 +142,7 @@ class BoardTop(Elaboratable):
         m.submodules.osc = osc = io.Buffer("i", platform.request(platform.default_clk, 0, dir="-"))
         pll, divisor = self.check(platform.default_clk_frequency / 1e6)
         m.domains.sync = ClockDomain("sync")
-        clk, locked = Signal(), Signal()
+        clk, locked = Signal(name="pll_clk"), Signal(name="pll_locked")
         m.submodules.pll = Instance(
             "EHXPLLL",
             a_FREQUENCY_PIN_CLKI=f"{platform.default_clk_frequency / 1e6:g}",

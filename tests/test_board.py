@@ -55,7 +55,7 @@ def test_ulx3s_top_level_has_the_pll_the_uart_pins_and_the_clock_constraint(tmp_
     rtlil = rtlil if isinstance(rtlil, str) else rtlil.decode()
     assert re.search(r'LOCATE COMP "uart_0__rx__io" SITE "M1"', lpf)
     assert re.search(r'LOCATE COMP "uart_0__tx__io" SITE "L4"', lpf)
-    assert re.search(r"FREQUENCY (NET|PORT) .* 50000000", lpf)
+    assert re.search(r'FREQUENCY NET "pll_clk" 50000000', lpf)
     assert "EHXPLLL" in rtlil and re.search(r"parameter \\CLKFB_DIV 2\b", rtlil)
     assert re.search(r"parameter \\CLKOP_DIV 12\b", rtlil)
 
