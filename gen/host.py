@@ -24,7 +24,7 @@ from amaranth.lib import data
 
 from robocordic.gen.arrayio import representable_rows
 from robocordic.gen.cordic_eval import quantise, run_rtl
-from robocordic.gen.dynamics_eval import dynamics_for, torque_codes
+from robocordic.gen.dynamics_eval import dynamics_for, encodable_states, torque_codes
 from robocordic.gen.ik_eval import pipeline_solutions
 from robocordic.gen.ik_eval import run_rtl as ik_run_rtl
 from robocordic.gen.ik_plan import build_ik_plan
@@ -313,14 +313,17 @@ class Host:
     def dynamics(self, q, qd, qdd, robot="puma560", program=None):
         """Joint torques (N, n) of states ``q, qd, qdd`` (N, n each) on the dynamics unit (the SIMD
         array behind its CORDIC front end; ``program`` default ``eval dynamics``'s,
-        :func:`robocordic.gen.dynamics_eval.dynamics_for` ``(robot, 8, 32)``); overflowed states give
-        NaN rows."""
+        :func:`robocordic.gen.dynamics_eval.dynamics_for` ``(robot, 8, 32)``); states outside the input
+        formats and overflowed states give NaN rows."""
         robot = load_robot(robot) if isinstance(robot, str) else robot
         program = dynamics_for(robot, DEFAULT_LANES, DEFAULT_WIDTH) if program is None else program
-        out, ovf, _run = torque_codes(program, robot, np.asarray(q), np.asarray(qd), np.asarray(qdd),
-                                      rtl=True, simulator=self.simulator)
+        states = np.stack([np.asarray(v, dtype=np.float64) for v in (q, qd, qdd)], axis=1)
+        fits = encodable_states(program, robot, states[:, 0], states[:, 1], states[:, 2])
+        held = np.where(fits[:, None, None], states, 0.0)        # a state the formats cannot hold: NaN
+        out, ovf, _run = torque_codes(program, robot, held[:, 0], held[:, 1], held[:, 2], rtl=True,
+                                      simulator=self.simulator)
         tau = dynamics_outputs(program, robot, out)
-        tau[np.asarray(ovf, dtype=bool)] = np.nan
+        tau[np.asarray(ovf, dtype=bool) | ~fits] = np.nan
         return tau
 
 
