@@ -127,7 +127,7 @@ def cmd_host_dynamics(args):
 
 #: Default design clock per design, MHz: below each one's Fmax on an ECP5-85 (docs/fpga.md) with
 #: room for the host link and the board's pins; the serial link, not the clock, limits the rate.
-BUILD_FREQ = {"cordic": 100.0, "ik": 75.0, "dynamics": 15.0}
+BUILD_FREQ = {"cordic": 100.0, "ik": 40.0, "dynamics": 15.0}
 
 
 def _build_design(name, args):
