@@ -183,14 +183,11 @@ def _cover_results(h, workdir, depth, timeout):
 
 
 def _vcd_steps(path):
-    """The last time step of a VCD trace, in clock cycles (SymbiYosys writes 10 units a step)."""
-    last, current = 0, None
-    for line in Path(path).read_text().splitlines():
-        if line.startswith("#") and line[1:].isdigit():
-            current = int(line[1:])
-        elif current is not None and line.strip():
-            last = current                  # a time with value changes (the end marker has none)
-    return last // 10
+    """The step a SymbiYosys VCD trace ends in: its steps are 10 time units apart, and the file
+    closes with one more time stamp after the last step."""
+    times = [int(line[1:]) for line in Path(path).read_text().splitlines()
+             if line.startswith("#") and line[1:].isdigit()]
+    return max(max(times, default=0) // 10 - 1, 0)
 
 
 def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,

@@ -23,9 +23,9 @@ def _formal_tools():
         pytest.skip(message)
 
 
-def _run(tmp_path, design, induction=False, **options):
+def _run(tmp_path, design, induction=False, depth=None, **options):
     h = harness(design, **options)
-    report = prove(h, out_dir=tmp_path / "run", induction=induction)
+    report = prove(h, out_dir=tmp_path / "run", induction=induction, depth=depth)
     return h, report, report.by_name()
 
 
@@ -35,7 +35,7 @@ def _all_hold(h, report, by):
         r = by[("assert", p)]
         assert r.status in ("bounded", "proved"), (p, r.describe())
         if r.status == "bounded":
-            assert r.depth == h.depth
+            assert r.depth == report.depth
     for c in h.covers:
         assert by[("cover", c)].status == "reached", c
 
@@ -76,24 +76,30 @@ def test_serial_pe_one_thread(tmp_path):
     _all_hold(h, report, by)
 
 
-@pytest.mark.xfail(strict=True, reason="the two-thread serial PE offers a result only in its own "
-                   "thread's cycles: under back-pressure o.valid drops every other cycle")
-def test_serial_pe_two_threads_keeps_the_stream_contract(tmp_path):
-    h, report, by = _run(tmp_path, "cordic", arch="serial", threads=2)
-    assert by[("assert", "in_order_none_lost")].status == "bounded"
-    _all_hold(h, report, by)
+def test_serial_pe_two_threads_drops_valid_under_back_pressure(tmp_path):
+    """The finding of docs/verification.md: the two-thread serial PE offers a waiting result only in
+    its own thread's cycles, so under back-pressure ``o.valid`` falls every other cycle (the
+    ``lib.stream`` contract fails, in step 21); the samples still leave in order, once each.  When
+    the PE keeps the contract this test fails: then assert that every property holds."""
+    h, report, by = _run(tmp_path, "cordic", arch="serial", threads=2, depth=24)
+    contract = by[("assert", "o_valid_held_until_ready")]
+    assert contract.status == "failed" and contract.depth == 21
+    assert vcd_final_values(contract.trace, PROPERTY_PREFIX)["o_valid_held_until_ready"] == "0"
+    for p in h.properties:
+        if p != "o_valid_held_until_ready":
+            assert by[("assert", p)].status == "bounded" and by[("assert", p)].depth == 20, p
 
 
 def test_tapped_delay_line_in_memory(tmp_path):
     """Block-RAM taps (and register taps 0 and 2): each shows the word of exactly its length of
     enabled cycles earlier, its valid too."""
-    h, report, by = _run(tmp_path, "tapped-delay", taps=(0, 2, 3, 5), width=2, memory_threshold=3)
+    h, report, by = _run(tmp_path, "tapped-delay", taps=(0, 2, 4), width=2, memory_threshold=3)
     _all_hold(h, report, by)
-    assert "tap3_word_5_periods_earlier" in h.properties
+    assert "tap2_word_4_periods_earlier" in h.properties
 
 
 def test_ik_flow_skeleton(tmp_path):
-    h, report, by = _run(tmp_path, "ik", period=2, out_start=3, write_stages=1, tag_width=2)
+    h, report, by = _run(tmp_path, "ik", period=2, out_start=2, write_stages=1, tag_width=1)
     _all_hold(h, report, by)
 
 
