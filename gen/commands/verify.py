@@ -68,7 +68,8 @@ def _register_prove(registry):
         p = registry.design("prove", design, cmd_prove, help=help_)
         for name, default in _design_options(design).items():
             kind = _ints if isinstance(default, tuple) else (str if isinstance(default, str) else int)
-            shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+            shown = (",".join(map(str, default)) if isinstance(default, tuple)
+                     else "registers only" if name == "memory_threshold" else default)
             p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind, default=default,
                            metavar="N" if kind is int else "V", help=f"(default {shown})")
         p.add_argument("--depth", type=int, help="steps of the bounded check and the covers "
@@ -160,7 +161,11 @@ def _register_verify(registry):
     p = registry.design("verify", "cordic", cmd_verify_cordic,
                         help="check the CORDIC PE on every input: RTL (Verilator) == bit-exact model, "
                              "model within its error bound, invalid outside the domain")
-    add_cordic_options(p, exclude=("frac",), defaults={"width": 8, "function": None, "mode": None})
+    add_cordic_options(p, exclude=("frac", "function", "mode"), defaults={"width": 8})
+    p.add_argument("--function", dest="cordic_function", choices=FUNCTIONS + ("runtime",),
+                   help="one function, with --mode (default: every function and mode, a PE each)")
+    p.add_argument("--mode", dest="cordic_mode", choices=MODES + ("runtime",),
+                   help="one mode, with --function (runtime and runtime: the runtime-selected PE)")
     p.add_argument("--frac", type=int, help="fraction bits (default: width - 4)")
     p.add_argument("--exhaustive", action="store_true", help="every input (2^(3 width) per function and mode)")
     p.add_argument("--model-only", action="store_true",
