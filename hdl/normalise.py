@@ -28,9 +28,11 @@ fully stretched), not a pose out of reach; below that, :func:`out_of_reach` is t
 import math
 
 import numpy as np
-from amaranth.hdl import Const, Mux
+from amaranth.hdl import Cat, Const, Mux
+from amaranth.lib import data
 
-__all__ = ["NORMAL_RANGE", "ROOT_TOLERANCE_LSB", "out_of_reach", "out_of_reach_hdl", "shift_range", "normalising_shift", "shift_codes", "shift_values",
+__all__ = ["NORMAL_RANGE", "ROOT_TOLERANCE_LSB", "out_of_reach", "out_of_reach_hdl", "shift_code_layout",
+           "shift_code_hdl", "shift_range", "normalising_shift", "shift_codes", "shift_values",
            "normalise_value", "denormalise_value", "normalise_hdl", "denormalise_hdl"]
 
 #: ``w 4**k`` lands in ``[NORMAL_RANGE[0], NORMAL_RANGE[1])``.
@@ -119,35 +121,48 @@ def denormalise_value(op, v, ref, fmt=None, ref_fmt=None):
     return np.where(np.asarray(ref) > 0, (shift_values if fmt is None else shift_codes)(v, op[1] - k), 0)
 
 
-def _shift_hdl(v, s):
-    """Amaranth ``v 2**s`` for a constant ``s``, rounded half up for right shifts."""
+def _shift_hdl(v, s, add=0):
+    """Amaranth ``v 2**s + add`` for a constant ``s``, rounded half up for right shifts: one adder
+    (the rounding half and the integer ``add``, shifted up, are one constant)."""
     if s >= 0:
-        return v << s
-    return (v + (1 << (-s - 1))) >> -s
+        return (v << s) + add if add else v << s
+    return (v + ((1 << (-s - 1)) + (add << -s))) >> -s
 
 
-def _shift_index(ref, ref_fmt):
-    """``k - kmin`` of :func:`normalising_shift` as an unsigned Amaranth value: the conditions
-    ``ref < threshold(k)`` hold for every ``k`` up to the shift (a thermometer code), so their count
-    is the index -- an adder tree of single bits, not a priority chain."""
+def shift_code_layout(ref_fmt):
+    """The :func:`shift_code_hdl` of a reference in format ``ref_fmt``: the shift's index
+    ``k - kmin``, ``positive`` (``ref > 0``) and ``out_of_reach`` (:func:`out_of_reach`)."""
+    kmin, kmax = shift_range(ref_fmt)
+    return data.StructLayout({"index": (kmax - kmin).bit_length(), "positive": 1, "out_of_reach": 1})
+
+
+def shift_code_hdl(ref, ref_fmt):
+    """What a shift needs of its reference, as an Amaranth value of :func:`shift_code_layout`.
+
+    The pipeline registers it in place of the raw reference, so that the comparisons and the count
+    run in the operand's conversion cycle and the switch's own cycle is one barrel shift and one
+    add.  The index counts the conditions ``ref < threshold(k)``, which hold for every ``k`` up to
+    the shift (a thermometer code): an adder tree of single bits, not a priority chain."""
     kmin, kmax = shift_range(ref_fmt)
     count = sum((ref < _threshold(ref_fmt, k)).as_unsigned() for k in range(kmin + 1, kmax + 1))
-    return count[:(kmax - kmin).bit_length()]
+    return Cat(count[:(kmax - kmin).bit_length()], ref > 0, out_of_reach_hdl(ref))
 
 
-def normalise_hdl(op, v, ref, fmt, ref_fmt):
-    """Amaranth :func:`normalise_value` of the signed code ``v`` (format ``fmt``), ``ref`` raw:
+def normalise_hdl(op, v, code, fmt, ref_fmt):
+    """Amaranth :func:`normalise_value` of the signed code ``v`` (format ``fmt``) by the shift
+    ``code`` (:func:`shift_code_hdl`, a :class:`~amaranth.lib.data.View` or its bits):
     ``v 4**k = (v << 2 (k - kmin)) 4**kmin``, one barrel shift by a variable amount, then a fixed
-    rounding shift (rounded once, as :func:`shift_codes`)."""
+    rounding shift with the offset in its adder (rounded once, as :func:`shift_codes`)."""
     kmin, _ = shift_range(ref_fmt)
-    offset = Const(_code(op[1], fmt), fmt.shape)
-    shifted = _shift_hdl(v << (_shift_index(ref, ref_fmt) << 1), 2 * kmin)
-    return Mux(ref > 0, shifted, _code(NORMAL_RANGE[0], fmt)) + offset
+    code = data.View(shift_code_layout(ref_fmt), code)
+    shifted = _shift_hdl(v << (code.index << 1), 2 * kmin, add=_code(op[1], fmt))
+    return Mux(code.positive, shifted, _code(NORMAL_RANGE[0] + op[1], fmt))
 
 
-def denormalise_hdl(op, v, ref, fmt, ref_fmt):
-    """Amaranth :func:`denormalise_value` of the signed code ``v`` (format ``fmt``), ``ref`` raw:
-    ``v 2**(s - k) = (v << (kmax - k)) 2**(s - kmax)``."""
+def denormalise_hdl(op, v, code, fmt, ref_fmt):
+    """Amaranth :func:`denormalise_value` of the signed code ``v`` (format ``fmt``) by the shift
+    ``code`` (:func:`shift_code_hdl`): ``v 2**(s - k) = (v << (kmax - k)) 2**(s - kmax)``."""
     kmin, kmax = shift_range(ref_fmt)
-    back = (Const(kmax - kmin) - _shift_index(ref, ref_fmt)).as_unsigned()[:(kmax - kmin).bit_length()]
-    return Mux(ref > 0, _shift_hdl(v << back, op[1] - kmax), 0)
+    code = data.View(shift_code_layout(ref_fmt), code)
+    back = (Const(kmax - kmin) - code.index).as_unsigned()[:(kmax - kmin).bit_length()]
+    return Mux(code.positive, _shift_hdl(v << back, op[1] - kmax), 0)

@@ -41,7 +41,7 @@ annotation is the same for every robot and decomposition:
 """
 
 from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, signed, unsigned
-from amaranth.lib import stream, wiring
+from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from robocordic.hdl.cordic import CordicPE
@@ -49,7 +49,7 @@ from robocordic.hdl.cordic_config import ARCHITECTURES
 from robocordic.hdl.credit import CreditFifo
 from robocordic.hdl.delay import TappedDelayLine, register_bits
 from robocordic.hdl.ecp5 import register_copies
-from robocordic.hdl.normalise import denormalise_hdl, normalise_hdl, out_of_reach_hdl
+from robocordic.hdl.normalise import denormalise_hdl, normalise_hdl, shift_code_hdl, shift_code_layout
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, FIFO_READ_GROUPS, OUTPUT_FIFO,
                                           UNREACHABLE_STAGES, angle_constants, tap_length)
 
@@ -272,6 +272,11 @@ class _Elaboration:
         v = self.routed[id(op)]
         if node.kind == "output":
             return v
+        if node.kind == "switch" and port == "ref":
+            # a square root's shift reference: its comparisons and count in the conversion's last
+            # cycle, so that the switch's own cycle is one barrel shift and one add
+            early = _registered(self.m, v, self.cs - 1, f"cvo_{node.name}_ref_raw")
+            return _registered(self.m, shift_code_hdl(early, op.src_fmt), 1, f"cvo_{node.name}_{port}")
         if op.fmt is None:               # a configuration bit or a sign: delayed with the values
             return _registered(self.m, v, self.cs, f"cvo_{node.name}_{port}")
         return _convert(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"{node.name}_{port}",
@@ -369,8 +374,9 @@ class _Elaboration:
             # the square root's argument out of reach: one comparison, registered as the CCM
             # tests are, so that it adds no carry chain after the operand's conversion
             bad = Signal(name=f"unreach_{node.name}")
+            code = data.View(shift_code_layout(node.operands["ref"].src_fmt), ins["ref"])
             with self.m.If(self.at_phase(node.start + self.cs)):
-                self.m.d.sync += bad.eq(out_of_reach_hdl(ins["ref"]))
+                self.m.d.sync += bad.eq(code.out_of_reach)
             self.flag_sources["unreachable"].append((bad, node.start + self.cs + UNREACHABLE_STAGES))
 
     def shared_pe_inputs(self):

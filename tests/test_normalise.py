@@ -10,7 +10,7 @@ from amaranth.sim import Simulator
 
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.normalise import (NORMAL_RANGE, denormalise_hdl, denormalise_value, normalise_hdl,
-                                      normalise_value, normalising_shift, shift_range)
+                                      normalise_value, normalising_shift, shift_code_hdl, shift_range)
 from robocordic.sim.golden.cordic import cordic_golden
 
 FORMATS = [FixedFormat(24, 22), FixedFormat(24, 23), FixedFormat(16, 14), FixedFormat(20, 15)]
@@ -54,8 +54,9 @@ def _hdl_values(fmt, ref_fmt, codes, refs):
     v, ref = Signal(fmt.shape), Signal(ref_fmt.shape)
     n_out, d_out = Signal(fmt.shape), Signal(fmt.shape)
     m = Module()
-    m.d.comb += [n_out.eq(normalise_hdl(("normalise", 1 / 16), v, ref, fmt, ref_fmt)),
-                 d_out.eq(denormalise_hdl(("denormalise", 1), v, ref, fmt, ref_fmt))]
+    code = shift_code_hdl(ref, ref_fmt)
+    m.d.comb += [n_out.eq(normalise_hdl(("normalise", 1 / 16), v, code, fmt, ref_fmt)),
+                 d_out.eq(denormalise_hdl(("denormalise", 1), v, code, fmt, ref_fmt))]
     got_n, got_d = [], []
 
     async def bench(ctx):
