@@ -149,6 +149,7 @@ def cmd_verify_cordic(args):
     path = args.json or build_dir("verify") / f"cordic_exhaustive_w{config.width}.json"
     doc = {"config": config_summary(config), "width": config.width, "frac": config.frac,
            "arch": config.architecture, "rtl": not args.model_only, "z_step": args.z_step,
+           "inputs": sum(r.inputs for r in reports), "seconds": sum(r.seconds for r in reports),
            "passes": [{**vars(r)} for r in reports]}
     with open(path, "w") as f:
         json.dump(doc, f, indent=1)
