@@ -221,7 +221,8 @@ def _run(build_dir, log, progress):
     return time.monotonic() - start
 
 
-def build_bitstream(design, design_name, design_id, board, freq, baud, output, *, seed=1, progress=None):
+def build_bitstream(design, design_name, design_id, board, freq, baud, output, *, seed=1, router="router1",
+                    progress=None):
     """Build ``design`` for ``board`` into the bitstream ``output``; returns a :class:`BoardReport`
     (also written beside it as ``<output>.json``).  The tools' files go to ``<output>.d/``."""
     progress = sys.stderr if progress is None else progress
@@ -242,9 +243,13 @@ def build_bitstream(design, design_name, design_id, board, freq, baud, output, *
     work = output.with_name(output.name + ".d")
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    plan = platform.prepare(top, name="top",
-                            nextpnr_opts=f"--report report.json --seed {seed} --timing-allow-fail")
+    if router not in ("router1", "router2"):
+        raise RobocordicError(f"--router must be router1 or router2, not {router!r}")
+    plan = platform.prepare(top, name="top", nextpnr_opts=f"--report report.json --seed {seed} "
+                                                           f"--router {router} --timing-allow-fail")
     plan.extract(work)
+    for product, _tool in _STEPS:                # a previous build's files would mislead the progress line
+        (work / product).unlink(missing_ok=True)
     seconds = {"elaborate": time.monotonic() - t0}
     seconds["build"] = _run(work, work / "build.log", progress)
     shutil.copyfile(work / "top.bit", output)

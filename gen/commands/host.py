@@ -146,7 +146,8 @@ def cmd_build(args, name):
     freq = check_freq(BUILD_FREQ[name] if args.freq is None else args.freq)
     design = _build_design(name, args)
     report = build_bitstream(design, name, design_id(design), args.board, freq,
-                             115200 if args.baud is None else args.baud, args.output, seed=args.seed)
+                             115200 if args.baud is None else args.baud, args.output, seed=args.seed,
+                             router=args.router)
     for line in report.lines():
         print(line)
     print(f"wrote {args.output} and {args.output}.json")
@@ -168,6 +169,9 @@ def _register_build(registry):
                        help=f"design clock in MHz, made by the PLL (default {BUILD_FREQ[name]:g})")
         p.add_argument("--baud", type=int, default=None, help="serial rate (default 115200)")
         p.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default 1)")
+        p.add_argument("--router", choices=("router1", "router2"), default="router1",
+                       help="nextpnr router (default router1; the IK pipeline routes with router2, see "
+                            "docs/fpga.md)")
         p.add_argument("-o", "--output", type=output_option("-o"), required=True, metavar="FILE.bit",
                        help="the bitstream (the report goes to FILE.bit.json, the tools' files to FILE.bit.d/)")
 
