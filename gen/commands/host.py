@@ -19,7 +19,7 @@ from robocordic.gen.arrayio import ArrayFileError, load_array, save_array
 from robocordic.gen.commands.common import CliError
 from robocordic.gen.board import BOARDS, build_bitstream, check_freq
 from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
-from robocordic.gen.commands.kinematics import parse_config
+from robocordic.gen.commands.kinematics import parse_config, save_ik_answers
 from robocordic.gen.commands.simd import add_array_options, build_array, solve_dynamics
 from robocordic.gen.cordic_eval import is_runtime
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args
@@ -95,15 +95,7 @@ def cmd_host_ik(args):
         resent = host.link.resent
     if config is not None:
         q, status = q[:, 0], status[:, 0]
-        columns = [f"theta{j}" for j in range(1, 7)]
-    else:
-        columns = [f"c{k}_theta{j}" for k in range(8) for j in range(1, 7)]
-    save_array(args.out, q, name="joint angles", columns=columns)
-    wrote = args.out
-    if args.status:
-        save_array(args.status, status, name="IK status", fmt="%d",
-                   columns=[f"c{k}_status" for k in range(8)] if config is None else ["status"])
-        wrote += f" and {args.status}"
+    wrote = save_ik_answers(args.out, args.status, q, status, all_configs=config is None)
     print(f"{args.port}: {len(poses)} poses x {len(configs)} configuration(s) in "
           f"{time.perf_counter() - t0:.2f} s ({resent} request(s) sent again): "
           f"{kin.status_counts(status)}; wrote {wrote}", file=sys.stderr)

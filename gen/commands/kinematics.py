@@ -207,16 +207,7 @@ def cmd_eval_ik(args):
         q, status, detail = _pipeline_answers(args, poses, config, configs)
     elapsed = time.perf_counter() - t0
     _report_rows(status, configs, detail)
-    if config is None:
-        columns = [f"c{k}_theta{j}" for k in range(8) for j in range(1, 7)]
-    else:
-        columns = [f"theta{j}" for j in range(1, 7)]
-    save_array(args.out, q, name="joint angles", columns=columns)
-    wrote = args.out
-    if args.status:
-        save_array(args.status, status, name="IK status", fmt="%d",
-                   columns=[f"c{k}_status" for k in range(8)] if config is None else ["status"])
-        wrote += f" and {args.status}"
+    wrote = save_ik_answers(args.out, args.status, q, status, all_configs=config is None)
     print(f"{len(poses)} poses x {len(configs)} configuration(s) by the {args.backend} backend in "
           f"{elapsed * 1000:.1f} ms: {kin.status_counts(status)}; wrote {wrote}", file=sys.stderr)
     return 0
@@ -234,6 +225,20 @@ def cmd_eval_fk(args):
     save_array(args.out, T, name="poses", columns=[f"T[{i},{j}]" for i in range(4) for j in range(4)])
     print(f"{len(q)} joint vectors -> poses; wrote {args.out}", file=sys.stderr)
     return 0
+
+
+def save_ik_answers(out, status_path, q, status, *, all_configs):
+    """Write IK answers (``--out``) and, if asked, their status codes (``--status``), with the
+    documented CSV columns (``c0_theta1`` ... for all 8 configurations); returns the files written,
+    for the summary line."""
+    columns = ([f"c{k}_theta{j}" for k in range(8) for j in range(1, 7)] if all_configs
+               else [f"theta{j}" for j in range(1, 7)])
+    save_array(out, q, name="joint angles", columns=columns)
+    if not status_path:
+        return out
+    save_array(status_path, status, name="IK status", fmt="%d",
+               columns=[f"c{k}_status" for k in range(8)] if all_configs else ["status"])
+    return f"{out} and {status_path}"
 
 
 def register(registry):
