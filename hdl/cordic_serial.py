@@ -26,7 +26,7 @@ samples interleaved cycle by cycle, results in the order the samples came.
 
 import itertools
 
-from amaranth.hdl import Module, Signal, Const, Cat, Mux, signed, unsigned
+from amaranth.hdl import Module, Signal, Const, Cat, Mux, Value, signed, unsigned
 from amaranth.lib.memory import Memory
 
 from robocordic.hdl.cordic_datapath import DatapathEmitter, Decode, guarded, leading_zeros, \
@@ -1066,10 +1066,9 @@ class SerialBuilder:
         pre = {"FOLD1": "IDLE", "FOLD2": "FOLD1", "NORM1": "FOLD2", "NORM2": "NORM1",
                "NORM3": "NORM2", "PRIME": "NORM3" if s.normalise else "FOLD2",
                "DRAIN": "RUN", "OUT2": "DRAIN"}
-        # the output handshake as this thread sees it: with two threads a result leaves only when
-        # it is the older one in flight (results in the order the samples came)
-        mine = self._thread_order() if self.threads > 1 else Const(1, 1)
-        o_ready = pe.o.ready & mine
+        # the output handshake as this cycle's thread sees it (two threads: _thread_order)
+        order = self._thread_order() if self.threads > 1 else None
+        o_ready = order["o_ready"] if order else pe.o.ready
         can_take = st["IDLE"] | (st["HOLD"] & o_ready)
         take = can_take & pe.i.valid
         # run_last: the RUN cycle whose shift stage holds the last slot's successor (sc = nslots
@@ -1085,7 +1084,11 @@ class SerialBuilder:
             m.d.sync += st[k].eq(nxt[k])
         if self.nslots < 2:
             raise ValueError("internal: the serial PE needs at least two slots")
-        m.d.comb += [pe.i.ready.eq(can_take), pe.o.valid.eq(st["HOLD"] & mine)]
+        m.d.comb += pe.i.ready.eq(can_take)
+        if order:
+            self._oldest_update(order)
+        else:
+            m.d.comb += pe.o.valid.eq(st["HOLD"])
         if self.runtime_f or self.cfg.mode == "runtime":
             with m.If(take):
                 if self.runtime_f:
@@ -1094,26 +1097,48 @@ class SerialBuilder:
                     m.d.sync += self.R["m"].eq(self.p.mode)
 
     def _thread_order(self):
-        """Two threads (``m`` a :class:`robocordic.hdl.cslow.CSlowModule`): the flag "this cycle's thread
-        holds the older sample in flight", from a register of its own (outside the rings) that
-        names the thread of the oldest sample.  A thread's result leaves only with it set; a
-        thread takes a new sample whenever it is idle (the new one is the younger)."""
+        """Two threads (``m`` a :class:`robocordic.hdl.cslow.CSlowModule`): the output offers the
+        oldest sample's result in every cycle from its thread's first cycle in HOLD until it is
+        taken, whichever thread's cycle it is.  A register of its own (outside the rings) names
+        the thread of the oldest sample; ``mine`` ("this cycle's thread holds it") selects
+        ``o.valid`` and ``o.payload`` from this thread's registers or from the other thread's (the
+        ring stage visible next cycle, unchanged while the result waits), with ``o.valid`` from a
+        flag registered in the other thread's cycle (its result waits: the same cycles as one
+        thread offering its result alone when the consumer is always ready).  A result taken in
+        the other thread's cycle is remembered (``taken_early``) until its own cycle, in which
+        its FSM sees the handshake.  Returns the flags :meth:`_oldest_update` needs and
+        ``o_ready``: this thread's result is taken (now, or in the cycle before)."""
         m, st, pe = self.m, self.st, self.pe
         raw = m.raw
         thread = Signal(name="thread")                    # whose cycle it is (t mod 2)
         oldest = Signal(name="oldest_thread")
         raw.d.sync += thread.eq(~thread)
         mine = Signal(name="thread_is_oldest")
+        taken = Signal(name="taken_early")                # this thread's result left last cycle
+        waiting = Signal(name="other_waiting")            # the other thread's result waits
         raw.d.comb += mine.eq(oldest == thread)
+        o_ready = (pe.o.ready & mine) | taken
+        raw.d.comb += pe.o.valid.eq(Mux(mine, st["HOLD"] & ~taken, waiting))
+        transfer = pe.o.valid & pe.o.ready
+        raw.d.sync += [taken.eq(transfer & ~mine), waiting.eq(st["HOLD"] & ~o_ready)]
+        return {"thread": thread, "oldest": oldest, "mine": mine, "transfer": transfer,
+                "o_ready": o_ready}
+
+    def _oldest_update(self, order):
+        """The register naming the oldest sample's thread: when a result leaves, the other
+        thread's sample (if it holds or takes one) is the oldest; a sample entering while the
+        other thread is idle is the oldest."""
+        m, st, pe, nxt = self.m, self.st, self.pe, self.nxt
+        raw, thread, oldest = m.raw, order["thread"], order["oldest"]
         other_busy = ~m.early(st["IDLE"])                 # the other thread's state, this cycle
-        leaves = st["HOLD"] & pe.o.ready & mine
-        enters = pe.i.valid & pe.i.ready
-        with raw.If(leaves):
-            # the other thread's sample (if any) is now the oldest, else this thread's new one
+        with raw.If(order["transfer"] & order["mine"]):
             raw.d.sync += oldest.eq(Mux(other_busy, ~thread, thread))
-        with raw.Elif(enters & ~other_busy):
+        with raw.Elif(order["transfer"]):
+            # the other thread's result left: this thread's sample, if it keeps or takes one
+            raw.d.sync += oldest.eq(Mux(nxt["IDLE"], ~thread, thread))
+        with raw.Elif(pe.i.valid & pe.i.ready & ~other_busy):
             raw.d.sync += oldest.eq(thread)
-        return mine
+        self.mine = order["mine"]
 
     def _input_registers(self):
         """The input registers load in every cycle of IDLE and HOLD (a flag register of its own:
@@ -1186,7 +1211,12 @@ class SerialBuilder:
         """The output register follows the output stage in every cycle: x, y, z, inv and the
         selects do not change from OUT2 until the result is taken (the next sample loads them
         from FOLD2 on), so it holds the result while it is offered without a clock enable (with
-        two threads a held register costs a select per bit, hdl.cslow)."""
+        two threads a held register costs a select per bit, hdl.cslow).  Two threads: the port
+        shows the oldest sample's thread's register (one 2:1 select after the flip-flops)."""
         o, out2 = self.pe.o, self.out2
-        self.m.d.sync += [o.payload.x.eq(out2["x"]), o.payload.y.eq(out2["y"]),
-                          o.payload.z.eq(out2["z"]), o.payload.invalid.eq(out2["invalid"])]
+        q = o.payload if self.threads == 1 else Signal(o.payload.shape(), name="out_q")
+        self.m.d.sync += [q.x.eq(out2["x"]), q.y.eq(out2["y"]),
+                          q.z.eq(out2["z"]), q.invalid.eq(out2["invalid"])]
+        if self.threads > 1:
+            reg = Value.cast(q)
+            self.m.raw.d.comb += o.payload.eq(Mux(self.mine, reg, self.m.early(reg)))

@@ -258,3 +258,61 @@ def test_rom_rows_of_a_micro_rotation():
                 assert row["en"] == 1 and row["inv"] == 1
     assert slot_row(s, None, None)["en"] == 0
     assert max_shift(s) <= s.xw
+
+
+def _run_with_late_ready(pe, inputs, max_cycles):
+    """A source offering ``inputs`` back to back and a consumer that raises ``o.ready`` in the cycle
+    after it sees ``o.valid`` (and drops it after each transfer); every cycle checks the stream
+    contract on ``o`` (``o.valid`` and ``o.payload`` held until ``o.ready``).  Returns the run
+    (outputs in order) and the cycles between each result's first ``o.valid`` and its transfer."""
+    from amaranth.sim import Simulator
+    from robocordic.sim.stream_run import StreamRun
+    run = StreamRun(outputs=[], in_cycles=[], out_cycles=[], cycles=0, seconds=0.0)
+    waits = []
+
+    async def bench(ctx):
+        sent, ready, waiting_since, held = 0, 0, None, None
+        for cycle in range(max_cycles):
+            if sent < len(inputs):
+                for key, v in inputs[sent].items():
+                    ctx.set(getattr(pe.i.payload, key), v)
+            ctx.set(pe.i.valid, int(sent < len(inputs)))
+            ctx.set(pe.o.ready, ready)
+            _, _, i_ready, o_valid, payload = await ctx.tick().sample(pe.i.ready, pe.o.valid,
+                                                                      pe.o.payload)
+            value = {k: int(getattr(payload, k)) for k in ("x", "y", "z", "invalid")}
+            if held is not None:
+                assert o_valid and value == held, ("o.valid / o.payload not held", cycle)
+            if sent < len(inputs) and i_ready:
+                sent += 1
+            if o_valid and waiting_since is None:
+                waiting_since = cycle
+            if o_valid and ready:
+                run.outputs.append(value)
+                waits.append(cycle - waiting_since)
+                waiting_since, held = None, None
+                if len(run.outputs) == len(inputs):
+                    return
+            elif o_valid:
+                held = value
+            ready = int(o_valid and not ready)
+        raise AssertionError(f"{len(run.outputs)} of {len(inputs)} results in {max_cycles} cycles")
+
+    sim = Simulator(pe)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    return run, waits
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(mode="vectoring")], ids=["rotation", "vectoring"])
+def test_two_thread_pe_serves_a_consumer_that_answers_valid_a_cycle_late(kw):
+    """threads=2 under a consumer whose ``o.ready`` follows ``o.valid`` by a cycle: the result
+    waits with ``o.valid`` and its payload held (the ``lib.stream`` rule), is taken in the next
+    cycle -- whichever thread's cycle that is -- and every result equals the bit-exact model, in
+    input order."""
+    cfg = CordicConfig(architecture="serial", threads=2, width=12, frac=8, iterations=10, **kw)
+    x, y, z, sel, inputs = _stimulus(cfg, 8, seed=3)
+    run, waits = _run_with_late_ready(CordicPE(cfg), inputs, max_cycles=8 * cfg.latency)
+    _assert_matches_model(cfg, run, x, y, z, sel, inputs, kw)
+    assert waits == [1] * len(inputs)

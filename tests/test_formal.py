@@ -76,18 +76,14 @@ def test_serial_pe_one_thread(tmp_path):
     _all_hold(h, report, by)
 
 
-def test_serial_pe_two_threads_drops_valid_under_back_pressure(tmp_path):
-    """The finding of docs/verification.md: the two-thread serial PE offers a waiting result only in
-    its own thread's cycles, so under back-pressure ``o.valid`` falls every other cycle (the
-    ``lib.stream`` contract fails, in step 21); the samples still leave in order, once each.  When
-    the PE keeps the contract this test fails: then assert that every property holds."""
-    h, report, by = _run(tmp_path, "cordic", arch="serial", threads=2, depth=24)
-    contract = by[("assert", "o_valid_held_until_ready")]
-    assert contract.status == "failed" and contract.depth == 21
-    assert vcd_final_values(contract.trace, PROPERTY_PREFIX)["o_valid_held_until_ready"] == "0"
-    for p in h.properties:
-        if p != "o_valid_held_until_ready":
-            assert by[("assert", p)].status == "bounded" and by[("assert", p)].depth == 20, p
+def test_serial_pe_two_threads(tmp_path):
+    """The two-thread serial PE keeps the stream contract under back-pressure: a waiting result is
+    offered in both threads' cycles (the depth reaches past the first result, step 20, with both
+    threads busy)."""
+    h, report, by = _run(tmp_path, "cordic", arch="serial", threads=2, depth=28)
+    _all_hold(h, report, by)
+    assert "ready_low_twice_only_at_capacity" in h.properties
+    assert by[("cover", "back_pressure")].depth == 20
 
 
 def test_tapped_delay_line_in_memory(tmp_path):
