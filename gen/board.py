@@ -27,7 +27,8 @@ from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.host_link import payload_bytes
 from robocordic.hdl.host_top import HostTop
 
-__all__ = ["Board", "BOARDS", "pll_params", "check_freq", "clock_plan", "BoardTop", "BoardReport", "link_rate", "build_bitstream"]
+__all__ = ["Board", "BOARDS", "pll_params", "check_freq", "pll_outputs", "check_pll", "clock_plan",
+           "board_platform", "check_build", "BoardTop", "BoardReport", "link_rate", "build_bitstream"]
 
 
 @dataclass(frozen=True)
@@ -98,10 +99,44 @@ def check_freq(fout):
     return fout
 
 
-def clock_plan(fin, freq, baud):
-    """``(pll_params(fin, freq), divisor)``: the PLL setting and the serial divisor (clock / baud,
-    rounded; refused when under 4 clocks per bit or more than 2 % off the baud rate)."""
+#: Largest relative distance of the PLL's output from the requested ``--freq``.
+FREQ_TOLERANCE = 0.01
+
+
+def pll_outputs(fin):
+    """Every output frequency (MHz, sorted) the EHXPLLL makes from ``fin`` MHz (feedback from CLKOP)."""
+    outs = set()
+    for clki in range(1, 129):
+        fpfd = fin / clki
+        if not _PFD[0] <= fpfd <= _PFD[1]:
+            continue
+        for clkfb in range(1, 81):
+            out = fpfd * clkfb
+            if _OUT[0] <= out <= _OUT[1] and any(_VCO[0] <= out * d <= _VCO[1] for d in range(1, 129)):
+                outs.add(round(out, 6))
+    return sorted(outs)
+
+
+def check_pll(fin, freq, board="the board"):
+    """:func:`pll_params` for ``fin`` -> ``freq`` MHz, or :class:`RobocordicError` (naming the nearest
+    clocks it can make) when its output is more than :data:`FREQ_TOLERANCE` off ``freq``."""
     pll = pll_params(fin, freq)
+    if abs(pll["fout"] - freq) > FREQ_TOLERANCE * freq:
+        outs = pll_outputs(fin)
+        below = max((f for f in outs if f < freq), default=None)
+        above = min((f for f in outs if f > freq), default=None)
+        near = [f"{f:g}" for f in (below, above) if f is not None]
+        nearest = (f"the nearest clocks it makes are {' and '.join(near)} MHz" if len(near) > 1 else
+                   f"the nearest clock it makes is {near[0]} MHz")
+        raise RobocordicError(f"--freq {freq:g}: the ECP5 PLL cannot make it from {board}'s {fin:g} MHz "
+                              f"oscillator (within {100 * FREQ_TOLERANCE:g} %); {nearest}")
+    return pll
+
+
+def clock_plan(fin, freq, baud, board="the board"):
+    """``(check_pll(fin, freq), divisor)``: the PLL setting and the serial divisor (clock / baud,
+    rounded; refused when under 4 clocks per bit or more than 2 % off the baud rate)."""
+    pll = check_pll(fin, freq, board)
     divisor = round(pll["fout"] * 1e6 / baud)
     error = abs(pll["fout"] * 1e6 / divisor / baud - 1) if divisor else 1
     if divisor < 4 or error > 0.02:
@@ -109,6 +144,32 @@ def clock_plan(fin, freq, baud):
                               f"{100 * error:.1f} % off (at most 2 %, at least 4 clocks per bit); pick a "
                               f"lower --baud or another --freq")
     return pll, divisor
+
+
+def board_platform(board):
+    """The ``amaranth-boards`` platform of ``board`` (a name of :data:`BOARDS`)."""
+    if board not in BOARDS:
+        raise RobocordicError(f"--board must be one of {', '.join(BOARDS)}, not {board!r}")
+    try:
+        return getattr(importlib.import_module(BOARDS[board].module), BOARDS[board].platform)()
+    except ImportError:
+        raise RobocordicError("--board needs amaranth-boards: pip install -e '.[fpga]'") from None
+
+
+def check_build(board, freq, baud, router="router1"):
+    """Every check of a board build before any work: the board, ``--baud`` against its serial chip,
+    ``--freq`` against the PLL, the divisor, the router, the tools.  Returns ``(platform, pll,
+    divisor)``."""
+    platform = board_platform(board)
+    if not 300 <= baud <= BOARDS[board].max_baud:
+        raise RobocordicError(f"--baud must be in 300..{BOARDS[board].max_baud} for {board}, not {baud}")
+    pll, divisor = clock_plan(platform.default_clk_frequency / 1e6, freq, baud, board)
+    if router not in ("router1", "router2"):
+        raise RobocordicError(f"--router must be router1 or router2, not {router!r}")
+    missing = missing_tools("ecp5", place=True) + [t for t in ("yowasp-ecppack",) if not shutil.which(t)]
+    if missing:
+        raise RobocordicError(f"the board build needs {', '.join(missing)}: pip install -e '.[fpga]'")
+    return platform, pll, divisor
 
 
 class BoardTop(Elaboratable):
@@ -226,25 +287,12 @@ def build_bitstream(design, design_name, design_id, board, freq, baud, output, *
     """Build ``design`` for ``board`` into the bitstream ``output``; returns a :class:`BoardReport`
     (also written beside it as ``<output>.json``).  The tools' files go to ``<output>.d/``."""
     progress = sys.stderr if progress is None else progress
-    if board not in BOARDS:
-        raise RobocordicError(f"--board must be one of {', '.join(BOARDS)}, not {board!r}")
-    missing = missing_tools("ecp5", place=True) + [t for t in ("yowasp-ecppack",) if not shutil.which(t)]
-    if missing:
-        raise RobocordicError(f"the board build needs {', '.join(missing)}: pip install -e '.[fpga]'")
-    try:
-        platform = getattr(importlib.import_module(BOARDS[board].module), BOARDS[board].platform)()
-    except ImportError:
-        raise RobocordicError("--board needs amaranth-boards: pip install -e '.[fpga]'") from None
-    if not 300 <= baud <= BOARDS[board].max_baud:
-        raise RobocordicError(f"--baud must be in 300..{BOARDS[board].max_baud} for {board}, not {baud}")
-    pll, divisor = clock_plan(platform.default_clk_frequency / 1e6, freq, baud)
+    platform, pll, divisor = check_build(board, freq, baud, router)
     top = BoardTop(design, freq, baud, design_id)
     output = Path(output)
     work = output.with_name(output.name + ".d")
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    if router not in ("router1", "router2"):
-        raise RobocordicError(f"--router must be router1 or router2, not {router!r}")
     plan = platform.prepare(top, name="top", nextpnr_opts=f"--report report.json --seed {seed} "
                                                            f"--router {router} --timing-allow-fail")
     plan.extract(work)

@@ -15,6 +15,7 @@ accepted only for a sequence number in flight, with status ok, the right length 
 """
 
 import binascii
+import os
 import time
 import zlib
 from dataclasses import dataclass
@@ -385,7 +386,9 @@ def _open(port, baud, timeout):
     try:
         return serial.serial_for_url(port, baudrate=baud, timeout=timeout)
     except (serial.SerialException, ValueError) as exc:
-        raise LinkError(f"cannot open port {port}: {exc}") from None
+        errno = getattr(exc, "errno", None)
+        why = os.strerror(errno) if isinstance(errno, int) else str(exc)
+        raise LinkError(f"--port {port}: cannot open it ({why})") from None
 
 
 def connect(port, *, baud=115200, timeout=1.0, retries=8, drain=0.05):
@@ -396,4 +399,10 @@ def connect(port, *, baud=115200, timeout=1.0, retries=8, drain=0.05):
     """
     if port == "sim":
         return SimulatedHost()
-    return Host(SerialLink(_open(port, baud, timeout), timeout=timeout, retries=retries, drain=drain))
+    line = _open(port, baud, timeout)
+    try:
+        return Host(SerialLink(line, timeout=timeout, retries=retries, drain=drain))
+    except LinkError as exc:
+        line.close()
+        raise LinkError(f"--port {port}: no device answers the identify request ({exc}); is the "
+                        f"bitstream loaded, and built for --baud {baud}?") from None

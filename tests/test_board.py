@@ -8,7 +8,7 @@ import subprocess
 
 import pytest
 
-from robocordic.gen.board import BOARDS, BoardTop, clock_plan, link_rate, pll_params
+from robocordic.gen.board import BOARDS, BoardTop, check_pll, clock_plan, link_rate, pll_outputs, pll_params
 from robocordic.gen.cli import main
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
@@ -60,9 +60,33 @@ def test_ulx3s_top_level_has_the_pll_the_uart_pins_and_the_clock_constraint(tmp_
     assert re.search(r"parameter \\CLKOP_DIV 12\b", rtlil)
 
 
-def test_build_refuses_bad_options_before_any_work(capsys):
+def test_a_clock_the_pll_cannot_make_is_refused_with_the_nearest_it_makes():
+    # 12 MHz (ECP5-EVN): the phase detector needs >= 3.125 MHz, so CLKI_DIV <= 3 and the outputs are
+    # multiples of 4, 6 or 12 MHz (of 12 / 3, 12 / 2, 12 / 1) that have a VCO divider in 400..800 MHz
+    outs = pll_outputs(12.0)
+    assert 80.0 in outs and 84.0 in outs and not [f for f in outs if 80 < f < 84]
+    assert all(min(abs(f / 4 - round(f / 4)), abs(f / 6 - round(f / 6))) < 1e-9 for f in outs)
+    with pytest.raises(RobocordicError, match=r"--freq 81.37: .* ecp5-evn's 12 MHz oscillator .* 80 and 84 MHz"):
+        check_pll(12.0, 81.37, "ecp5-evn")
+    with pytest.raises(RobocordicError, match=r"--freq 3.2: .* the nearest clock it makes is 4 MHz"):
+        check_pll(12.0, 3.2, "ecp5-evn")
+    assert check_pll(25.0, 81.37)["fout"] == 81.25            # 25 / 4 * 13, 0.15 % off: accepted
+    assert check_pll(12.0, 397.3)["fout"] == 396.0            # 12 * 33
+
+
+def test_build_refuses_bad_options_before_any_work(capsys, cli):
     assert main(["build", "cordic", "--board", "ulx3s-85f", "-o", "build/x.bin"]) == 2
     assert "must end in .bit" in capsys.readouterr().err
     assert main(["build", "cordic", "--board", "ulx3s-85f", "--freq", "900", "-o", "build/x.bit"]) == 2
     assert "--freq must be in 3.125..400 MHz" in capsys.readouterr().err
     assert set(BOARDS) >= {"ulx3s-85f", "ecp5-evn"}
+    # a board-name typo, --freq the PLL cannot make, --baud beyond the serial chip: refused in a
+    # second, before the (IK) design is built
+    with pytest.raises(SystemExit) as exit_:                   # argparse's choices: exit status 2
+        main(["build", "cordic", "--board", "ulx3s", "-o", "build/x.bit"])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and "--board: invalid choice: 'ulx3s'" in err and "'ulx3s-85f'" in err
+    assert "the nearest clocks it makes are 80 and 84 MHz" in cli.error(
+        ["build", "ik", "--arch", "serial", "--board", "ecp5-evn", "--freq", "81.37", "-o", "build/x.bit"])
+    assert "--baud must be in 300..3000000 for ulx3s-85f, not 5000000" in cli.error(
+        ["build", "ik", "--board", "ulx3s-85f", "--baud", "5000000", "-o", "build/x.bit"])

@@ -13,7 +13,7 @@ from robocordic.gen.host import (FrameReader, Host, LinkError, PayloadCodec, Ser
 from robocordic.gen.ik_eval import pipeline_solutions, sample_poses
 from robocordic.gen.ik_plan import build_ik_plan
 from robocordic.hdl.cordic_config import CordicConfig
-from robocordic.hdl.host_link import STATUS_OK, identify_payload
+from robocordic.hdl.host_link import STATUS_BAD_CRC, STATUS_BAD_LENGTH, STATUS_OK, identify_payload
 from robocordic.hdl.pipeline import IKPipeline
 from robocordic.sim.bitexact.pipeline import pipeline_model
 from robocordic.sim.golden import kinematics as kin
@@ -114,12 +114,23 @@ class ModelDevice:
 
     def write(self, data):
         self.buffer += data
-        while len(self.buffer) >= 5 and self.buffer[0] == 0xA5:
+        while self.buffer:
+            if self.buffer[0] != 0xA5:                 # hunt for a start byte, as HostLink does
+                del self.buffer[0]
+                continue
+            if len(self.buffer) < 3:
+                break
+            if self.buffer[2] not in (0, self.codec.in_bytes):
+                self.out += response_frame(self.buffer[1], STATUS_BAD_LENGTH, b"")
+                del self.buffer[:3]
+                continue
             end = 3 + self.buffer[2] + 2
             if len(self.buffer) < end:
                 break
             frame, self.buffer = bytes(self.buffer[:end]), self.buffer[end:]
-            assert crc16(frame[1:-2]) == int.from_bytes(frame[-2:], "big")
+            if crc16(frame[1:-2]) != int.from_bytes(frame[-2:], "big"):
+                self.out += response_frame(frame[1], STATUS_BAD_CRC, b"")
+                continue
             payload = frame[3:-2]
             if not payload:
                 answer = identify_payload(self.ident, self.codec.in_bytes, self.codec.out_bytes,
@@ -165,3 +176,72 @@ def test_host_ik_payloads_round_trip_to_the_model():
     assert q.shape == (3, 3, 6)
     assert np.array_equal(q, q_ref, equal_nan=True) and np.array_equal(status, status_ref)
     assert (status[1] == kin.IK_OUT_OF_RANGE).all() and (status[0] == kin.IK_OK).all()
+
+
+class FaultyLine:
+    """A port between the driver and ``device`` whose lines flip a bit of, or lose, each byte with
+    probability ``p`` (each direction)."""
+
+    def __init__(self, device, p, seed):
+        self.device, self.p, self.rng = device, p, np.random.default_rng(seed)
+        self.timeout, self.faults = 1.0, 0
+
+    def _damage(self, data):
+        out = bytearray()
+        for b in data:
+            u = self.rng.random()
+            if u < self.p:                                  # lost
+                self.faults += 1
+                continue
+            if u < 2 * self.p:                              # one bit flipped
+                self.faults += 1
+                b ^= 1 << int(self.rng.integers(8))
+            out.append(b)
+        return bytes(out)
+
+    @property
+    def in_waiting(self):
+        return self.device.in_waiting
+
+    def write(self, data):
+        self.device.write(self._damage(data))
+        return len(data)
+
+    def read(self, n=1):
+        return self._damage(self.device.read(n))
+
+    def close(self):
+        pass
+
+
+def test_host_ik_on_a_faulty_line_gives_right_answers():
+    """IK requests (42-byte frames, 25-byte responses) over a line that corrupts and loses 1 % of the
+    bytes each way: every answer equals ``eval ik --backend model``'s, with requests sent again."""
+    plan = build_ik_plan("puma560", arch="serial")
+    poses, _configs = sample_poses("puma560", 3, np.random.default_rng(7))
+    configs = np.array(kin.CONFIGS)
+    pipeline = IKPipeline(plan)
+    pipeline._MustUse__silence = True
+    line = FaultyLine(ModelDevice(pipeline, _ik_model(plan)), 0.01, seed=3)
+    with Host(SerialLink(line, timeout=0.05, retries=30, drain=0.01)) as host:
+        q, status = host.ik(poses, configs, plan=plan, every_pose=True)
+        resent, errors = host.link.resent, host.link.errors
+    q_ref, status_ref = pipeline_solutions(plan, poses, configs, "model", every_pose=True)
+    assert np.array_equal(q, q_ref, equal_nan=True) and np.array_equal(status, status_ref)
+    assert line.faults > 5 and resent > 0 and errors > 0, (line.faults, resent, errors)
+
+
+def test_a_missing_or_silent_port_is_a_clear_error(tmp_path, cli):
+    import os
+    np.save(tmp_path / "x.npy", _cordic_rows(2, 0))
+    argv = ["host", "cordic", "--in", str(tmp_path / "x.npy"), "--out", str(tmp_path / "y.npy")]
+    err = cli.error(argv + ["--port", str(tmp_path / "ttyUSB9")])
+    assert f"--port {tmp_path / 'ttyUSB9'}: cannot open it (No such file or directory)" in err
+    master, slave = os.openpty()                       # a terminal nothing answers on: no bitstream
+    try:
+        err = cli.error(argv + ["--port", os.ttyname(slave), "--timeout", "0.05", "--retries", "1"])
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert "no device answers the identify request" in err and "--baud 115200" in err
+    assert not (tmp_path / "y.npy").exists()

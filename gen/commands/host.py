@@ -17,7 +17,7 @@ import numpy as np
 
 from robocordic.gen.arrayio import ArrayFileError, load_array, save_array
 from robocordic.gen.commands.common import CliError
-from robocordic.gen.board import BOARDS, build_bitstream, check_freq
+from robocordic.gen.board import BOARDS, build_bitstream, check_build, check_freq
 from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
 from robocordic.gen.commands.kinematics import parse_config, save_ik_answers
 from robocordic.gen.commands.simd import add_array_options, build_array, solve_dynamics
@@ -117,9 +117,25 @@ def cmd_host_dynamics(args):
 
 # --- build ----------------------------------------------------------------------------------------
 
-#: Default design clock per design, MHz: below each one's Fmax on an ECP5-85 (docs/fpga.md) with
-#: room for the host link and the board's pins; the serial link, not the clock, limits the rate.
-BUILD_FREQ = {"cordic": 100.0, "ik": 40.0, "dynamics": 15.0}
+#: Default design clock, MHz, per design and (for the IK pipeline) ``--arch``: below each one's Fmax
+#: on an ECP5-85 (docs/fpga.md, docs/host.md) with room for the host link and the board's pins; the
+#: serial link, not the clock, limits the rate.
+BUILD_FREQ = {"cordic": 100.0, "ik": {"serial": 80.0, "unrolled": 60.0}, "dynamics": 15.0}
+
+
+def build_freq(name, args):
+    """The ``--freq`` of ``build NAME``: the option, or the design's default."""
+    if args.freq is not None:
+        return args.freq
+    default = BUILD_FREQ[name]
+    return default[args.arch] if isinstance(default, dict) else default
+
+
+def _freq_help(name):
+    default = BUILD_FREQ[name]
+    if isinstance(default, dict):
+        return ", ".join(f"{v:g} for --arch {k}" for k, v in default.items())
+    return f"{default:g}"
 
 
 def _build_design(name, args):
@@ -135,11 +151,12 @@ def cmd_build(args, name):
         raise CliError(f"-o {args.output}: the bitstream's name must end in .bit")
     if args.baud is not None and not 300 <= args.baud <= 12_000_000:
         raise CliError(f"--baud must be in 300..12000000, not {args.baud}")
-    freq = check_freq(BUILD_FREQ[name] if args.freq is None else args.freq)
+    baud = 115200 if args.baud is None else args.baud
+    freq = check_freq(build_freq(name, args))
+    check_build(args.board, freq, baud, args.router)         # before the design is built
     design = _build_design(name, args)
-    report = build_bitstream(design, name, design_id(design), args.board, freq,
-                             115200 if args.baud is None else args.baud, args.output, seed=args.seed,
-                             router=args.router)
+    report = build_bitstream(design, name, design_id(design), args.board, freq, baud, args.output,
+                             seed=args.seed, router=args.router)
     for line in report.lines():
         print(line)
     print(f"wrote {args.output} and {args.output}.json")
@@ -158,7 +175,7 @@ def _register_build(registry):
         p.add_argument("--board", required=True, choices=tuple(BOARDS),
                        help="; ".join(f"{b.name}: {b.description}" for b in BOARDS.values()))
         p.add_argument("--freq", type=float, default=None,
-                       help=f"design clock in MHz, made by the PLL (default {BUILD_FREQ[name]:g})")
+                       help=f"design clock in MHz, made by the PLL (default {_freq_help(name)})")
         p.add_argument("--baud", type=int, default=None, help="serial rate (default 115200)")
         p.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default 1)")
         p.add_argument("--router", choices=("router1", "router2"), default="router1",
