@@ -34,10 +34,14 @@ from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.credit import CreditFifo, credits_for
 from robocordic.hdl.delay import DelayLine, TappedDelayLine
 from robocordic.hdl.errors import RobocordicError
+from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.pipeline_plan import FIFO_READ_GROUPS, OUTPUT_FIFO, OUTPUT_FIFO_LATENCY, tap_length
+from robocordic.hdl.shuffle import route
+from robocordic.hdl.simd import SimdArray
+from robocordic.hdl.simd_isa import PE_PIPELINES, Instruction, SimdProgram, add_stages_for
 
 __all__ = ["Harness", "StreamChecks", "DESIGNS", "harness", "DroppingFifo", "IKFlowSkeleton",
-           "PROPERTY_PREFIX", "COVER_PREFIX"]
+           "simd_tag_program", "PROPERTY_PREFIX", "COVER_PREFIX"]
 
 #: Signal name prefixes of the asserted and covered conditions (the runner finds them in traces).
 PROPERTY_PREFIX = "prop_"
@@ -425,6 +429,65 @@ def _ik_harness(period, out_start, write_stages, tag_width):
     return Harness(name, build, depth=dut.latency + (dut.credits + 1) * period + 4)
 
 
+def simd_tag_program(lanes, width, stages):
+    """A small program of :class:`~robocordic.hdl.simd.SimdArray` whose outputs are its input: in
+    every lane, output 0 is the lane's input through both slots and both networks (the ADD slot
+    sends it to the mirror lane, the MAC slot multiplies it by 1.0 on its way back) and output 1
+    the input times 1.0, read one instruction later (so the next sample waits for that read).
+    The MAC reads the ADD slot's result once it is written (``stages``'s ADD latency); every code
+    of the format passes unchanged (``x * 1.0``, rounded, is ``x``)."""
+    fmt = FixedFormat(width, 1)
+    one = 1 << fmt.frac
+    mirror = route(list(reversed(range(lanes))))
+    inp, t_add, t_mac, t_in = 2, 3, 4, 5             # constants 0 (0.0) and 1 (1.0), the input, temps
+    every = (1 << lanes) - 1
+    code = [Instruction(a=0, b=0, add_x=inp, add_rd=t_add, add_route=1, add_wb=True, add_mask=every),
+            Instruction(a=inp, b=1, rd=t_in, wb=True, mask=every)]
+    code += [Instruction(a=0, b=0)] * max(0, add_stages_for(stages) - 2)
+    code.append(Instruction(a=t_add, b=1, route=1, rd=t_mac, wb=True, mask=every))
+    return SimdProgram(lanes=lanes, fmt=fmt, constants=((0, one),) * lanes, n_inputs=1, n_temps=3,
+                       outputs=(t_mac, t_in), routes=(SimdProgram.identity_route(lanes), mirror),
+                       code=tuple(code), stages=stages, name="formal tag program")
+
+
+def _simd_harness(lanes, width, stages):
+    """The SIMD array's handshake on :func:`simd_tag_program` (its datapath whole, at ``width``
+    bits): lane 0's input is the tag, and each of its two outputs must carry it."""
+    if stages not in PE_PIPELINES:
+        raise RobocordicError(f"stages must be one of {', '.join(map(str, sorted(PE_PIPELINES)))} "
+                              f"(the PE pipelines), not {stages}")
+    if lanes not in (2, 4):
+        raise RobocordicError(f"lanes must be 2 or 4 for a proof, not {lanes}")
+    if not 3 <= width <= 8:
+        raise RobocordicError(f"width must be in 3..8 for a proof, not {width}")
+    prog = simd_tag_program(lanes, width, stages)
+    dut = SimdArray(prog)
+    capacity, kin = 3, prog.last_input_read
+    name = (f"simd lanes={lanes} width={width} stages={stages} (program of {len(prog.code)} "
+            f"instructions: latency {prog.latency}, period {prog.period}, capacity {capacity})")
+
+    def build(h, m):
+        m.submodules.dut = dut
+        i_valid, o_ready = h.free(1, "i_valid"), h.free(1, "o_ready")
+        words = [h.free(width, f"i_lane{j}") for j in range(lanes)]
+        m.d.comb += [dut.i.valid.eq(i_valid), dut.o.ready.eq(o_ready)]
+        m.d.comb += [dut.i.payload[j][0].eq(words[j]) for j in range(lanes)]
+        accept, take = i_valid & dut.i.ready, dut.o.valid & o_ready
+        StreamChecks.contract(h, m, i_valid, dut.i.ready, Cat(*words), True, "i")
+        StreamChecks.contract(h, m, dut.o.valid, o_ready, dut.o.payload.as_value(), False, "o")
+        out = dut.o.payload.values[0]
+        count = StreamChecks.conservation(h, m, capacity, 2 * width, accept, take,
+                                          Cat(words[0], words[0]), Cat(out[0], out[1]))
+        # the input registers are busy while a sample waits in them (one is running: count >= 2)
+        # or the running program still reads them
+        h.prop(m, "ready_low_only_while_inputs_in_use",
+               dut.i.ready | (dut.busy & ((dut.pc <= kin) | (count >= 2))))
+        h.prop(m, "no_overflow", ~dut.overflow)
+        h.cover(m, "back_pressure", dut.o.valid & ~o_ready)
+
+    return Harness(name, build, depth=prog.latency + capacity * prog.period + 2)
+
+
 # --- the registry ---------------------------------------------------------------------------------
 
 #: Design name -> (harness builder, default options, help).  Every option of a design is a keyword of
@@ -446,6 +509,8 @@ DESIGNS = {
     "ik": (lambda period=3, out_start=7, write_stages=1, tag_width=3: _ik_harness(
         period, out_start, write_stages, tag_width),
         "the IK pipeline's flow control on its control skeleton (datapath cut)"),
+    "simd": (lambda lanes=2, width=4, stages=1: _simd_harness(lanes, width, stages),
+             "the SIMD array's handshake on a program that passes its input through (stages: 1, 2, 7)"),
 }
 
 

@@ -99,6 +99,33 @@ def test_ik_flow_skeleton(tmp_path):
     _all_hold(h, report, by)
 
 
+@pytest.mark.parametrize("stages", [1, 2])
+def test_simd_array_handshake(tmp_path, stages):
+    """The SIMD array (compact PEs) on the tag program: the stream contract, conservation, capacity
+    3 (output buffer, a program stalled at its last instruction, a sample in the input registers)
+    reached, i.ready low only while the input registers are in use."""
+    h, report, by = _run(tmp_path, "simd", stages=stages)
+    _all_hold(h, report, by)
+    assert "ready_low_only_while_inputs_in_use" in h.properties and "capacity 3" in h.name
+
+
+def test_simd_tag_program_passes_its_input_through():
+    """The bit-exact model of the tag program: both outputs of every lane are the lane's input, for
+    every code, in each PE pipeline (the tag the harness follows is what the array computes)."""
+    import numpy as np
+    from robocordic.gen.formal_props import simd_tag_program
+    from robocordic.hdl.simd_isa import PIPELINED_STAGES
+    from robocordic.sim.bitexact.simd import run
+    rng = np.random.default_rng(2)
+    for stages in (1, 2, PIPELINED_STAGES):
+        program = simd_tag_program(4, 4, stages)
+        x = rng.integers(-8, 8, size=(64, 4, 1))
+        x[:16, 0, 0] = np.arange(-8, 8)
+        out, ovf = run(program, x)
+        assert np.array_equal(out, np.repeat(x, 2, axis=2)) and not ovf.any(), stages
+        assert program.last_input_read == 1
+
+
 def test_ik_skeleton_follows_the_plan():
     """The skeleton of a real plan has the plan's latency and credits."""
     from robocordic.gen.ik_plan import build_ik_plan
@@ -118,6 +145,8 @@ def test_harness_options_are_checked():
         harness("fifo", taps=(1, 2))
     with pytest.raises(RobocordicError, match="applies to arch unrolled"):
         harness("cordic", arch="serial", flow_control="stall")
+    with pytest.raises(RobocordicError, match="stages must be one of 1, 2, 7"):
+        harness("simd", stages=3)
 
 
 def test_prove_command(cli, in_tmp):
