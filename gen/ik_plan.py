@@ -20,7 +20,7 @@ from robocordic.gen.ik_workspace import sample_workspace
 from robocordic.gen.puma_ik import POSE_PORTS, puma_ik_graph
 from robocordic.gen.robot import load_robot
 from robocordic.gen.schedule import assign_buffers
-from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.cordic_config import MAX_WIDTH, CordicConfig
 from robocordic.hdl.cordic_schedule import auto_guard, auto_iterations
 from robocordic.hdl.ecp5 import MULT18_BITS
 from robocordic.hdl.fixed import FixedFormat
@@ -29,11 +29,22 @@ from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_
 from robocordic.sim.golden.kinematics import puma_geometry
 
 __all__ = ["build_ik_plan", "share_pes", "scaled_robot", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
-           "IK_ANGLE_LSB"]
+           "IK_ANGLE_LSB", "DEFAULT_INTERNAL_BITS", "MAX_INTERNAL_BITS"]
 
 #: Delay lines of at least this many stages are built from block RAM (LUT RAM on ECP5 for the
 #: short ones): a 24-bit register stage costs 24 flip-flops, a RAM word almost nothing.
 DEFAULT_MEMORY_THRESHOLD = 8
+
+#: Extra low bits of every word inside the pipeline beyond the port width: near the shoulder
+#: cylinder, the elbow's full stretch and the wrist singularity a joint angle depends on a small
+#: difference (``r^2 - d2^2``, ``rho^2 + pz^2 - L^2``, the wrist's two small coordinates), so the
+#: rounding of its terms, a few LSB of a port-width word, dominates the joint error there.  Three
+#: more bits bring it near the rounding of the input pose itself, for about 2 % more PE
+#: datapath (the PEs' own guard bits and micro-rotations follow the port width) and an eighth
+#: more delay-line bits.
+DEFAULT_INTERNAL_BITS = 3
+#: At most this many (PE words up to :class:`~robocordic.hdl.cordic_config.CordicConfig`'s 40 bits).
+MAX_INTERNAL_BITS = 8
 
 #: Residual-angle budget (output LSB of each CCM) of the IK's automatic iteration counts.
 IK_ANGLE_LSB = 1.0
@@ -41,7 +52,8 @@ IK_ANGLE_LSB = 1.0
 
 def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
                   memory_threshold=DEFAULT_MEMORY_THRESHOLD, samples=4000, seed=1, margin=1.25,
-                  singular_log2=10, hyperbolic_extension=None, angle_lsb=IK_ANGLE_LSB, share=1):
+                  singular_log2=10, hyperbolic_extension=None, angle_lsb=IK_ANGLE_LSB, share=1,
+                  internal_bits=DEFAULT_INTERNAL_BITS):
     """The one call that builds the IK pipeline's plan from a robot (cached).
 
     The robot is scaled to its length unit (:func:`robocordic.gen.ik_formats.length_log2`: the reach
@@ -59,8 +71,9 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
     arch : str
         ``serial`` or ``unrolled``.
     base_config : hdl.cordic_config.CordicConfig, optional
-        PE options of every CCM (width, iterations, guard, compensation, rounding, ...); function,
-        mode, frac and architecture are set per node.  Default: 24-bit, 24 iterations.
+        PE options of every CCM (iterations, guard, compensation, rounding, ...); function,
+        mode, frac and architecture are set per node.  Its ``width`` is the port width ``W`` of the
+        pose fields and joint angles.  Default: 24-bit, automatic iterations.
     memory_threshold : int or None
         Delay lines of at least this many stages use block RAM.
     samples, seed, margin
@@ -75,7 +88,8 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
     angle_lsb : float
         Where ``base_config`` leaves ``guard`` / ``iterations`` automatic (``None``): each CCM
         gets the fewest guard bits whose rounding contribution, then the fewest micro-rotations
-        whose residual-angle term, is at most this many LSB of its own output format
+        whose residual-angle term, is at most this many LSB of its own output format at the port
+        width, i.e. ``angle_lsb * 2**internal_bits`` LSB of its word
         (:func:`robocordic.hdl.cordic_schedule.auto_iterations`).  The pipeline's joint error is set by the
         wrist singularity and the format changes between CCMs, not by the last LSB of a CCM, so
         the IK uses a looser budget (:data:`IK_ANGLE_LSB`) than a stand-alone PE (1/4 LSB
@@ -85,6 +99,11 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         PEs only: two CCMs of the same configuration on the two threads of one PE, the period
         doubled -- :func:`share_pes` pairs them, the schedule gives each pair starts of opposite
         parity).
+    internal_bits : int
+        ``g``, 0..:data:`MAX_INTERNAL_BITS`: every CCM operand and result, switch value and PE is
+        ``W + g`` bits wide, ``g`` more fraction bits than a port-width word of the same range
+        (:data:`DEFAULT_INTERNAL_BITS`); the input pose enters in ``W``-bit fields and the joint
+        angles leave rounded to ``W`` bits.
 
     Returns
     -------
@@ -94,13 +113,19 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         and formats, start times, buffers, period and latency in clock cycles.
     """
     check_share(share, arch, base_config)
+    width = (base_config or CordicConfig()).width
+    if not isinstance(internal_bits, int) or not 0 <= internal_bits <= MAX_INTERNAL_BITS \
+            or width + internal_bits > MAX_WIDTH:
+        raise ValueError(f"internal_bits must be an integer in 0..{MAX_INTERNAL_BITS} with width + "
+                         f"internal_bits <= {MAX_WIDTH}, not {internal_bits!r} "
+                         f"(width {width})")
     # a Robot (eq=False) hashes by identity; the key keeps it alive, so its id is never reused
     key = (robot, arch, base_config, memory_threshold, samples, seed, margin, singular_log2,
-           hyperbolic_extension, angle_lsb, share)
+           hyperbolic_extension, angle_lsb, share, internal_bits)
     if key not in _PLAN_CACHE:
         _PLAN_CACHE[key] = _build_ik_plan(robot, arch, base_config, memory_threshold, samples,
                                           seed, margin, singular_log2, hyperbolic_extension,
-                                          angle_lsb, share)
+                                          angle_lsb, share, internal_bits)
     return _PLAN_CACHE[key]
 
 
@@ -130,31 +155,38 @@ def share_pes(configs, start):
 
 
 def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, margin,
-                   singular_log2, hyperbolic_extension, angle_lsb, share):
+                   singular_log2, hyperbolic_extension, angle_lsb, share, internal_bits):
     if isinstance(robot, str):
         robot = load_robot(robot)
     if base_config is None:
         base_config = CordicConfig()
+    port_width = base_config.width
+    # every word inside: internal_bits more fraction bits (formats are chosen at this width)
+    base_config = replace(base_config, width=port_width + internal_bits,
+                          frac=base_config.frac + internal_bits)
     unit_log2 = length_log2(reach_bound(puma_geometry(robot)))
     robot = scaled_robot(robot, 2.0 ** -unit_log2)
     graph = puma_ik_graph(robot)
     nodes, edge_of, output_names = graph_plan_nodes(graph)
     formats = _workspace_formats(robot, nodes, base_config.width, samples, seed, margin)
     formats.update(_bounded_formats(graph, formats, base_config.width))
-    overrides = _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension, angle_lsb)
+    # the budget is in LSB of a port-width word: the internal bits lower the words' rounding,
+    # not the PEs' (their guard bits and micro-rotations stay those of the port width)
+    overrides = _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension,
+                              angle_lsb * 2 ** internal_bits)
     # the PEs make_plan resolves (the same call), for the schedule's latencies and the sharing
     configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
                                overrides.get(name))
                for name, node in nodes.items() if node.kind == "ccm"}
     start, buffer, groups = _schedule(graph, nodes, edge_of, configs, arch, base_config.width,
                                       share)
-    fmt_in = input_format(base_config.width)
+    fmt_in = input_format(port_width)
     used_fields = [p for p in nodes[graph.input_node.name].outputs if p in POSE_PORTS]
     return make_plan(nodes, arch=arch, base_config=base_config, start=start, buffer=buffer,
                      formats=formats, input_formats={f: fmt_in for f in used_fields},
                      output_names=output_names, memory_threshold=memory_threshold,
                      singular_log2=singular_log2, depth=graph.depth(), pe_overrides=overrides,
-                     pe_groups=groups, length_log2=unit_log2)
+                     pe_groups=groups, length_log2=unit_log2, port_width=port_width)
 
 
 def scaled_robot(robot, factor):
@@ -258,7 +290,7 @@ def _ik_pe_budget(cfg, lsb):
     return out
 
 
-def _dsp18_iterations(cfg, n, extra=3):
+def _dsp18_iterations(cfg, n, extra=8):
     """The fewest micro-rotations ``>= n`` (at most ``n + extra``) whose residual-angle correction
     multiplies operands of at most :data:`robocordic.hdl.ecp5.MULT18_BITS` bits (``n`` when none does, the CCM
     has no correction, or its PE is serial: its multiplier is a radix-4 Booth loop): one more

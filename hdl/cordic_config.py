@@ -17,8 +17,10 @@ from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
 
 __all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE", "M_OF",
-           "ARCHITECTURES", "COMPENSATIONS", "ROUNDINGS", "FLOW_CONTROLS"]
+           "ARCHITECTURES", "COMPENSATIONS", "ROUNDINGS", "FLOW_CONTROLS", "MAX_WIDTH"]
 
+#: Widest PE word, bits.
+MAX_WIDTH = 40
 ARCHITECTURES = ("unrolled", "serial")
 COMPENSATIONS = ("none", "multiply", "interleaved")
 ROUNDINGS = ("nearest", "truncate")
@@ -143,7 +145,7 @@ class CordicConfig:
     threads: int = 1
 
     def __post_init__(self):
-        _check_int("width", self.width, 8, 40)
+        _check_int("width", self.width, 8, MAX_WIDTH)
         _check_int("frac", self.frac, 1, self.width - 3)
         if self.guard is not None:
             _check_int("guard", self.guard, 1, 16)

@@ -271,7 +271,9 @@ class _Elaboration:
             return Const(op.const, op.fmt.shape) if op.fmt is not None else Const(op.const, 1)
         v = self.routed[id(op)]
         if node.kind == "output":
-            return v
+            if op.fmt is None or op.fmt == op.src_fmt:
+                return v
+            return _round_comb(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"out_{port}")
         if node.kind == "switch" and port == "ref":
             # a square root's shift reference: its comparisons and count in the conversion's last
             # cycle, so that the switch's own cycle is one barrel shift and one add
@@ -488,6 +490,22 @@ def _registered(m, value, stages, name, shape=None):
         m.d.sync += r.eq(value)
         value = r
     return value
+
+
+def _round_comb(m, value, src, dst, overflow_terms, name):
+    """A joint angle rounded to the port width in the output's own cycle (one add, no register),
+    bit-exact with :func:`~robocordic.hdl.pipeline_plan.convert_code`; its overflow bit is
+    appended to ``overflow_terms``."""
+    s = src.frac - dst.frac
+    if s <= 0 or src.width - dst.width != s:
+        raise ValueError(f"{name}: an output narrows {src} to {dst} by dropping low bits only")
+    wide = Signal(signed(src.width + 1), name=f"rnd_{name}")
+    m.d.comb += wide.eq((value.as_signed() + (1 << (s - 1))) >> s)
+    top = wide[dst.width - 1:]
+    overflow = Signal(name=f"rndovf_{name}")
+    m.d.comb += overflow.eq(~(top.all() | ~top.any()))
+    overflow_terms.append(overflow)
+    return wide[:dst.width].as_signed()
 
 
 def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1):

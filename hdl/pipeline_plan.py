@@ -313,7 +313,7 @@ class PipelinePlan:
     arch : str
         ``serial`` or ``unrolled``.
     width : int
-        PE word width (every PE), bits.
+        Port width, bits: the input pose fields and the joint angles.
     period : int
         Cycles between poses (1 unrolled, ``CordicConfig.period`` serial).
     nodes : dict of str -> PlanNode
@@ -336,6 +336,9 @@ class PipelinePlan:
         The length unit of the positions, ``2**length_log2`` metres: the plan is built for the robot
         scaled by ``2**-length_log2`` (joint angles do not change with scale), so that arms of any
         size fit the same formats.
+    word_width : int
+        Width of every word inside the pipeline (CCM operands and results, switch values, every
+        PE), bits: ``width`` or more (``None``: ``width``).
     """
 
     arch: str
@@ -350,6 +353,11 @@ class PipelinePlan:
     pe_latency: int = 0
     depth: int = 0
     length_log2: int = 0
+    word_width: int = None
+
+    def __post_init__(self):
+        if self.word_width is None:
+            self.word_width = self.width
 
     # --------------------------------------------------------------------------------------------
 
@@ -515,7 +523,7 @@ def pe_config(base_config, op, frac, arch, overrides=None):
 
 def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats,
               output_names, memory_threshold=64, singular_log2=10, depth=0, pe_overrides=None,
-              pe_groups=None, length_log2=0):
+              pe_groups=None, length_log2=0, port_width=None):
     """Resolve a graph's nodes into a :class:`PipelinePlan`.
 
     Parameters
@@ -527,7 +535,8 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
         ``serial`` or ``unrolled``.
     base_config : hdl.cordic_config.CordicConfig
         PE options common to every CCM (width, iterations, guard, compensation, rounding, ...);
-        function, mode, frac and architecture are set per node.
+        function, mode, frac and architecture are set per node.  Its width is the plan's
+        :attr:`~PipelinePlan.word_width`.
     start : dict of str -> int
         Start cycle of every node (schedule).
     buffer : dict of (str, str) -> int
@@ -547,6 +556,10 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
     pe_groups : dict of str -> str, optional
         The PE of each CCM (:func:`robocordic.gen.ik_plan.share_pes`); CCMs named by the same PE share it,
         one per thread (:func:`check_sharing`).  Default: a PE per CCM.
+    port_width : int, optional
+        Width of the joint-angle outputs (default: the word width): each angle leaves in its
+        producer's format with the low ``word width - port_width`` bits rounded off
+        (:func:`convert_code`; an overflow raises ``invalid``).
 
     Returns
     -------
@@ -556,6 +569,7 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
     """
     pe_overrides = pe_overrides or {}
     pe_groups = pe_groups or {}
+    port_width = base_config.width if port_width is None else port_width
     if arch not in ARCHITECTURES:
         raise ValueError(f"arch must be one of {ARCHITECTURES}, not {arch!r}")
     resolved = {}
@@ -564,11 +578,12 @@ def make_plan(nodes, *, arch, base_config, start, buffer, formats, input_formats
         new = _resolve_node(node, int(start[name]), arch, base_config, formats, input_formats,
                             pe_overrides.get(name), pe_groups.get(name, name))
         new.operands = _resolve_operands(node, new, resolved, formats, buffer, output_names,
-                                         out_fmt)
+                                         out_fmt, port_width)
         resolved[name] = new
     pe_latency = max((n.config.latency for n in resolved.values() if n.kind == "ccm"),
                      default=0)
-    plan = PipelinePlan(arch=arch, width=base_config.width, period=_plan_period(resolved, arch),
+    plan = PipelinePlan(arch=arch, width=port_width, word_width=base_config.width,
+                        period=_plan_period(resolved, arch),
                         nodes=resolved, input_formats=dict(input_formats),
                         output_names=tuple(output_names), output_formats=out_fmt,
                         memory_threshold=memory_threshold, singular_log2=singular_log2,
@@ -603,10 +618,11 @@ def _resolve_node(node, start, arch, base_config, formats, input_formats, overri
     return new
 
 
-def _resolve_operands(node, new, resolved, formats, buffer, output_names, out_fmt):
+def _resolve_operands(node, new, resolved, formats, buffer, output_names, out_fmt, port_width):
     """``{port: Operand}`` of graph node ``node`` (resolved as ``new``): constants as codes of
     the consumer's format, edges with the producer's and the consumer's format and their buffer.
-    Records the formats of the output node's angles in ``out_fmt``."""
+    Records the formats of the output node's angles (``port_width`` bits, the same integer bits
+    as their producer's) in ``out_fmt``."""
     name = node.name
     operands = {}
     for port, op in node.operands.items():
@@ -627,7 +643,7 @@ def _resolve_operands(node, new, resolved, formats, buffer, output_names, out_fm
         if node.kind == "output":
             dst = src
             if port in output_names:
-                out_fmt[port] = src
+                dst = out_fmt[port] = FixedFormat(port_width, src.frac - (src.width - port_width))
         wrap = (node.kind == "ccm" and port == "z" and tuple(node.op) == ("circular", "rotation"))
         operands[port] = Operand(port=port, source=tuple(op.source), src_fmt=src,
                                  fmt=dst, buffer=int(buffer[(name, port)]), wrap_angle=wrap)

@@ -1,23 +1,27 @@
 """The IK plan builder (gen.ik_plan): PE budgets, DSP-sized corrections, PE sharing."""
 
-from robocordic.gen.ik_plan import IK_ANGLE_LSB, build_ik_plan, share_pes
+from robocordic.gen.ik_plan import DEFAULT_INTERNAL_BITS, IK_ANGLE_LSB, build_ik_plan, share_pes
 from robocordic.hdl.cordic_bound import bound_components, rounding_contribution
 from robocordic.hdl.cordic_config import CordicConfig
 
 
 def test_ik_pe_budget_automatic_and_explicit():
-    """Automatic guard / iterations of the IK's CCMs follow the 1-LSB budget (the smallest values
-    meeting it, checked against the bound one step below); explicit values are kept."""
+    """Automatic guard / iterations of the IK's CCMs follow the 1-LSB budget at the port width
+    (``2**internal_bits`` LSB of the wider words; the smallest values meeting it, checked against
+    the bound one step below); explicit values are kept."""
     plan = build_ik_plan("puma560", arch="serial", base_config=CordicConfig(width=24))
+    assert plan.width == 24 and plan.word_width == 24 + DEFAULT_INTERNAL_BITS
+    budget = IK_ANGLE_LSB * 2 ** DEFAULT_INTERNAL_BITS
     for node in plan.ccms:
         cfg = node.config
         fm = [(f, m) for f in cfg.functions for m in cfg.modes]
-        assert rounding_contribution(cfg.schedule) <= IK_ANGLE_LSB
+        assert cfg.width == plan.word_width
+        assert rounding_contribution(cfg.schedule) <= budget
         if cfg.guard > 2:
-            assert rounding_contribution(cfg.replace(guard=cfg.guard - 1).schedule) > IK_ANGLE_LSB
+            assert rounding_contribution(cfg.replace(guard=cfg.guard - 1).schedule) > budget
         angle = lambda n: max(bound_components(cfg.replace(iterations=n, compensation="none").schedule,
                                                f, m)["angle"] for f, m in fm)
-        assert angle(cfg.iterations) <= IK_ANGLE_LSB < angle(cfg.iterations - 1)
+        assert angle(cfg.iterations) <= budget < angle(cfg.iterations - 1)
     fixed = build_ik_plan("puma560", arch="serial",
                           base_config=CordicConfig(width=24, iterations=24, guard=6))
     assert {(n.config.iterations, n.config.guard) for n in fixed.ccms

@@ -22,11 +22,12 @@ from robocordic.gen.cordic_options import add_cordic_options, config_from_args
 from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.ik_coverage import coverage
 from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
-from robocordic.gen.ik_plan import DEFAULT_MEMORY_THRESHOLD, build_ik_plan
+from robocordic.gen.ik_plan import (DEFAULT_INTERNAL_BITS, DEFAULT_MEMORY_THRESHOLD, MAX_INTERNAL_BITS,
+                                    build_ik_plan)
 from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
-from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.cordic_config import MAX_WIDTH, CordicConfig
 from robocordic.hdl.pipeline import IKPipeline
 from robocordic.sim.bitexact.pipeline import encode_poses, pipeline_model
 
@@ -49,6 +50,10 @@ def _add_common(parser, *, width_default=None):
     parser.add_argument("--memory-threshold", type=int, default=None, metavar="N",
                         help="delay lines of at least N stages use block RAM "
                              "(default: gen.ik_formats.DEFAULT_MEMORY_THRESHOLD; 0: never)")
+    parser.add_argument("--internal-bits", type=int, default=None, metavar="N",
+                        help=f"extra low bits of every word inside the pipeline: CCM operands, "
+                             f"results and PEs are --width + N bits, the pose fields and joint "
+                             f"angles --width (0..{MAX_INTERNAL_BITS}; default {DEFAULT_INTERNAL_BITS})")
     add_cordic_options(parser, exclude=_EXCLUDE, title="PE options (every CCM)",
                        defaults=None if width_default is None else {"width": width_default})
 
@@ -100,8 +105,13 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
     if share > 1 and (arch != "serial" or base.threads < share):
         raise CliError(f"--share {share} needs --arch serial --threads {share} (a CCM per PE "
                        f"thread), not --arch {arch} with {base.threads} thread(s)")
+    internal = getattr(args, "internal_bits", None)
+    internal = DEFAULT_INTERNAL_BITS if internal is None else internal
+    if not 0 <= internal <= MAX_INTERNAL_BITS or base.width + internal > MAX_WIDTH:
+        raise CliError(f"--internal-bits must be in 0..{min(MAX_INTERNAL_BITS, MAX_WIDTH - base.width)} "
+                       f"(--width {base.width} + N at most {MAX_WIDTH}), not {internal}")
     return {"robot": getattr(args, "robot", "puma560") or "puma560", "arch": arch,
-            "base_config": base, "memory_threshold": thr, "share": share}
+            "base_config": base, "memory_threshold": thr, "share": share, "internal_bits": internal}
 
 
 def solve_ik(args, poses, configs, *, every_pose=None):
