@@ -150,11 +150,13 @@ def _bounded_results(h, workdir, depth, timeout):
             else PropertyResult(p, "assert", "bounded", max(step - 1, 0)) for p in h.properties]
 
 
-def _inductive(h, workdir, prop, depth, timeout):
-    """True when k-induction of depth ``depth`` proves ``prop`` alone."""
-    sub = workdir / f"induction_{prop}"
+def _inductive(h, workdir, props, depth, timeout):
+    """True when k-induction of depth ``depth`` proves the properties ``props`` together (with the
+    harness's helper invariants, :attr:`~robocordic.gen.formal_props.Harness.helpers`, asserted
+    beside them)."""
+    sub = workdir / f"induction_{'_'.join(sorted(props)) if len(props) == 1 else 'all'}"
     sub.mkdir()
-    h.only = {prop}
+    h.only = set(props) | set(h.helpers)
     try:
         (sub / "top.il").write_text(rtlil.convert(h, name="top", ports=h.ports))
     finally:
@@ -190,6 +192,20 @@ def _vcd_steps(path):
     return max(max(times, default=0) // 10 - 1, 0)
 
 
+def _induction(h, workdir, results, depth, induction, induction_depth, timeout):
+    """Mark ``proved`` the results that k-induction proves: all the bounded ones at once when
+    that closes, else each alone (with the helper invariants)."""
+    k = depth if induction_depth is None else induction_depth
+    tried = set(h.properties) if induction is True else set(induction)
+    held = [r for r in results if r.name in tried and r.status == "bounded" and r.depth == depth]
+    if len(held) > 1 and _inductive(h, workdir, {r.name for r in held}, k, timeout):
+        proved = held
+    else:
+        proved = [r for r in held if _inductive(h, workdir, {r.name}, k, timeout)]
+    for r in proved:
+        r.status, r.depth = "proved", k
+
+
 def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,
           induction_timeout=60, timeout=600):
     """Run the proofs and covers of the harness ``h``.
@@ -202,8 +218,8 @@ def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,
     depth : int, optional
         Steps of the bounded check, the induction and the covers (default ``h.depth``).
     induction : bool or iterable of str
-        After the bounded check, try k-induction on each property that held, alone (default);
-        False: the bounded check alone; property names: try those.
+        After the bounded check, try k-induction on the properties that held: all together, else
+        each alone (default); False: the bounded check alone; property names: try those.
     induction_depth : int, optional
         Steps of the induction (default: the bounded depth).
     induction_timeout : float
@@ -233,12 +249,7 @@ def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,
     (workdir / "top.il").write_text(rtlil.convert(h, name="top", ports=h.ports))
     results = _bounded_results(h, workdir, depth, timeout)
     if induction:
-        k = depth if induction_depth is None else induction_depth
-        tried = set(h.properties) if induction is True else set(induction)
-        for r in results:
-            if (r.name in tried and r.status == "bounded" and r.depth == depth
-                    and _inductive(h, workdir, r.name, k, induction_timeout)):
-                r.status, r.depth = "proved", k
+        _induction(h, workdir, results, depth, induction, induction_depth, induction_timeout)
     report.results = results + _cover_results(h, workdir, depth, timeout)
     report.seconds = time.perf_counter() - start
     return report

@@ -59,6 +59,8 @@ class Harness(Elaboratable):
         The clock, the reset (assumed low) and the free inputs.
     properties, covers : list of str
         Names of the asserted and covered conditions (signals ``prop_<name>``, ``cover_<name>``).
+    helpers : list of str
+        The properties that are helper invariants (``inv_...``): each k-induction asserts them too.
     depth : int
         Steps for the bounded check and for k-induction: at least the design's latency plus its
         capacity's fill and drain.
@@ -70,7 +72,7 @@ class Harness(Elaboratable):
         self.depth = depth
         self.domain = ClockDomain("sync")
         self.ports = [self.domain.clk, self.domain.rst]
-        self.properties, self.covers = [], []
+        self.properties, self.covers, self.helpers = [], [], []
         self.only = None             # property names to assert (None: all)
 
     def free(self, shape, name):
@@ -79,11 +81,15 @@ class Harness(Elaboratable):
         self.ports.append(sig)
         return sig
 
-    def prop(self, m, name, cond):
-        """``Assert(cond)`` through a signal ``prop_<name>`` (its value names a failure)."""
+    def prop(self, m, name, cond, helper=False):
+        """``Assert(cond)`` through a signal ``prop_<name>`` (its value names a failure);
+        ``helper``: an invariant that ties the harness's reference state to the design's, asserted
+        beside every property in its k-induction (:attr:`helpers`)."""
         sig = Signal(name=PROPERTY_PREFIX + name)
         m.d.comb += sig.eq(cond)
         self.properties.append(name)
+        if helper:
+            self.helpers.append(name)
         if self.only is None or name in self.only:
             m.d.comb += Assert(sig, name)
 
@@ -96,13 +102,48 @@ class Harness(Elaboratable):
         # elaborated once per run (a run may assert a subset, :attr:`only`): the free inputs and
         # the names are made again, in place (the emitter holds the list of ports)
         del self.ports[2:]
-        self.properties.clear()
-        self.covers.clear()
+        for names in (self.properties, self.covers, self.helpers):
+            names.clear()
         m = Module()
         m.domains.sync = self.domain
         m.d.comb += Assume(~self.domain.rst)
         self._build(self, m)
         return m
+
+
+class Observed(Elaboratable):
+    """A design elaborated once, ahead of its harness, so that helper invariants can name its
+    internal registers (:meth:`signal`): k-induction closes only when the harness's reference state
+    is tied to the design's.  Named submodules that are components are elaborated in place too
+    (``"line.stage1"`` names ``stage1`` of submodule ``line``).  It reads the elaborated
+    :class:`~amaranth.hdl.Module`'s private tables of driven signals and submodules: a view for
+    the proofs only, which changes nothing in the design."""
+
+    def __init__(self, dut):
+        self.dut = dut
+        self._module, self._signals = None, {}
+
+    def _elaborate(self, obj, prefix):
+        obj._MustUse__used = True                  # elaborated here, not by Fragment.get
+        mod = obj.elaborate(None)
+        for sig in mod._driving.keys():
+            self._signals.setdefault(prefix + sig.name, sig)
+        for name, (sub, loc) in list(mod._named_submodules.items()):
+            if isinstance(sub, wiring.Component):
+                mod._named_submodules[name] = (self._elaborate(sub, f"{prefix}{name}."), loc)
+        return mod
+
+    def signal(self, name):
+        if self._module is None:
+            self._module = self._elaborate(self.dut, "")
+        if name not in self._signals:
+            raise KeyError(f"{type(self.dut).__name__} drives no signal {name!r}")
+        return self._signals[name]
+
+    def elaborate(self, platform):
+        if self._module is None:
+            self._module = self._elaborate(self.dut, "")
+        return self._module
 
 
 class StreamChecks:
@@ -299,8 +340,10 @@ def _delay_harness(taps, width, memory_threshold, single):
     name = (f"{kind} taps={','.join(map(str, taps))} width={width} "
             f"{'memory' if dut.uses_memory else 'registers'}")
 
+    observed = None if dut.uses_memory else Observed(dut)
+
     def build(h, m):
-        m.submodules.dut = dut
+        m.submodules.dut = observed or dut
         x, xv, en = h.free(width, "i"), h.free(1, "i_valid"), h.free(1, "en")
         m.d.comb += [dut.i.eq(x), dut.i_valid.eq(xv), dut.en.eq(en)]
         # reference: the words of the last `longest` enabled cycles, and how many have passed
@@ -322,10 +365,23 @@ def _delay_harness(taps, width, memory_threshold, single):
             written = filled >= t
             h.prop(m, f"tap{k}_word_{t}_periods_earlier", ~written | ~refv[t - 1] | (o == ref[t - 1]))
             h.prop(m, f"tap{k}_valid_{t}_periods_earlier", ov == (written & refv[t - 1]))
+        _delay_invariants(h, m, observed, "line." if single else "", ref, refv, filled)
         h.cover(m, "stalled_when_full", (filled == longest) & ~en)
         h.cover(m, "all_taps_valid", (filled == longest) & _all(refv))
 
     return Harness(name, build, depth=2 * longest + 4)
+
+
+def _delay_invariants(h, m, observed, prefix, ref, refv, filled):
+    """Helper invariants of a register delay line: the reference's valid word ``j`` enabled cycles
+    back implies that many have passed, and register stage ``j`` holds word and valid ``j``
+    enabled cycles back (both start at 0 and shift on the same enable)."""
+    h.prop(m, "inv_valid_only_when_filled",
+           _all([filled <= len(ref)] + [~v | (filled > j) for j, v in enumerate(refv)]), helper=True)
+    if observed is not None:
+        stages = [observed.signal(f"{prefix}stage{j + 1}") for j in range(len(ref))]
+        h.prop(m, "inv_stages_are_the_reference",
+               _all([st == Cat(r, v) for st, r, v in zip(stages, ref, refv)]), helper=True)
 
 
 def _all(bits):
