@@ -27,6 +27,7 @@ import inspect
 from amaranth.hdl import (Assert, Assume, Cat, ClockDomain, Const, Cover, Elaboratable, Module, Mux,
                           Signal, Value)
 from amaranth.lib import stream, wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from robocordic.hdl.cordic import CordicPE
@@ -129,7 +130,7 @@ class Observed(Elaboratable):
         for sig in mod._driving.keys():
             self._signals.setdefault(prefix + sig.name, sig)
         for name, (sub, loc) in list(mod._named_submodules.items()):
-            if isinstance(sub, wiring.Component):
+            if isinstance(sub, wiring.Component) and not isinstance(sub, Memory):
                 mod._named_submodules[name] = (self._elaborate(sub, f"{prefix}{name}."), loc)
         return mod
 
@@ -247,27 +248,61 @@ def _fifo_harness(credits, width, latency, registered_read, output_register, rea
             f"{' +outreg' if output_register else ''}{f' groups={read_groups}' if read_groups > 1 else ''}"
             f"{' BROKEN(drops a write under back-pressure)' if broken else ''}")
     fifo_lat = dut.latency
+    observed = Observed(dut) if not broken and read_groups == 1 else None
 
     def build(h, m):
-        m.submodules.dut = dut
+        m.submodules.dut = observed or dut
         i_valid, i_data, o_ready = h.free(1, "i_valid"), h.free(width, "i_data"), h.free(1, "o_ready")
         accept = Signal(name="accept")
         m.d.comb += [accept.eq(i_valid & dut.has_credit), dut.take_in.eq(accept),
                      dut.o.ready.eq(o_ready)]
         StreamChecks.contract(h, m, i_valid, dut.has_credit, i_data, True, "i")
-        v, d = accept, i_data
+        v, d, pipe = accept, i_data, []
         for k in range(latency):
             v2, d2 = Signal(name=f"pipe{k}_valid"), Signal(width, name=f"pipe{k}_data")
             m.d.sync += [v2.eq(v), d2.eq(d)]
             v, d = v2, d2
+            pipe.append(v)
         m.d.comb += [dut.w_en.eq(v), dut.w_data.eq(d)]
         take = dut.o.valid & o_ready
         StreamChecks.contract(h, m, dut.o.valid, o_ready, dut.o.payload, False, "o")
         count = StreamChecks.conservation(h, m, credits, width, accept, take, i_data, dut.o.payload)
         h.prop(m, "ready_low_only_at_capacity", dut.has_credit | (count >= credits))
+        if observed is not None:
+            _fifo_invariants(h, m, observed, count, pipe)
         h.cover(m, "back_pressure", dut.o.valid & ~o_ready)
 
     return Harness(name, build, depth=latency + fifo_lat + 2 * credits + 4)
+
+
+def _fifo_invariants(h, m, observed, count, pipe):
+    """Helper invariants of a :class:`~robocordic.hdl.credit.CreditFifo` (one read group): the
+    samples in flight are those in the model pipeline, in the memory (write pointer - read
+    pointer) and in the output stages; the credits in use are those plus a credit being returned;
+    the registered flags are what they stand for (``mem_nonempty``, ``read_ptr_plus1``, the pin
+    copies, ``has_credit``)."""
+    fifo, sig = observed.dut, observed.signal
+    bits = (fifo.depth - 1).bit_length()
+    wp, rp, rp1 = sig("write_ptr"), sig("read_ptr"), sig("read_ptr_plus1")
+    held = (wp - rp)[:bits]
+    stages = []
+    if fifo.registered_read:
+        stages.append(sig("out_valid"))
+        if fifo.output_register:
+            stages.append(sig("out_reg_valid"))
+    in_flight = held
+    for v in pipe + stages:
+        in_flight = in_flight + v
+    taken = sig("credit_return")
+    flags = [sig("mem_nonempty") == (wp != rp), rp1 == (rp + 1)[:bits],
+             sig("credit_no_return") == ~taken, sig("has_credit_r") == (count != fifo.credits)]
+    pins = [("out_valid", "out_valid_pin")] if fifo.registered_read and not fifo.output_register \
+        else [("out_reg_valid", "out_reg_valid_pin")] if fifo.output_register else []
+    flags += [sig(a) == sig(b) for a, b in pins]
+    h.prop(m, "inv_in_flight_is_pipeline_memory_output", (count == in_flight) & (count <= fifo.credits),
+           helper=True)
+    h.prop(m, "inv_credits_used_are_in_flight", sig("credits_used") == count + taken, helper=True)
+    h.prop(m, "inv_flags", _all(flags), helper=True)
 
 
 def _pe_config(arch, flow_control, threads, width):
