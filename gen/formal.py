@@ -151,18 +151,24 @@ def _bounded_results(h, workdir, depth, timeout):
 
 
 def _inductive(h, workdir, props, depth, timeout):
-    """True when k-induction of depth ``depth`` proves the properties ``props`` together (with the
-    harness's helper invariants, :attr:`~robocordic.gen.formal_props.Harness.helpers`, asserted
-    beside them)."""
-    sub = workdir / f"induction_{'_'.join(sorted(props)) if len(props) == 1 else 'all'}"
+    """k-induction of depth ``depth`` on the properties ``props`` together (with the harness's
+    helper invariants, :attr:`~robocordic.gen.formal_props.Harness.helpers`, asserted beside
+    them): ``(True, set())`` when it closes, else ``(False, the asserted properties false at the
+    end of the induction's counterexample)`` (empty on a timeout)."""
+    tried = set(props) | set(h.helpers)
+    sub = workdir / f"induction_{next(iter(props)) if len(props) == 1 else len(list(workdir.glob('induction_*')))}"
     sub.mkdir()
-    h.only = set(props) | set(h.helpers)
+    h.only = tried
     try:
         (sub / "top.il").write_text(rtlil.convert(h, name="top", ports=h.ports))
     finally:
         h.only = None
-    status, _, _ = _run_sby(sub, "prove", depth, timeout)
-    return status == "PASS"
+    status, _, run = _run_sby(sub, "prove", depth, timeout)
+    if status == "PASS":
+        return True, set()
+    traces = sorted(run.glob("engine_*/trace_induct.vcd"))
+    final = vcd_final_values(traces[0], PROPERTY_PREFIX) if traces else {}
+    return False, {p for p in tried if final.get(p) == "0"}
 
 
 def _cover_results(h, workdir, depth, timeout):
@@ -193,17 +199,27 @@ def _vcd_steps(path):
 
 
 def _induction(h, workdir, results, depth, induction, induction_depth, timeout):
-    """Mark ``proved`` the results that k-induction proves: all the bounded ones at once when
-    that closes, else each alone (with the helper invariants)."""
+    """Mark ``proved`` the results that k-induction proves: the bounded ones together, dropping
+    those false at the end of an induction counterexample (a property inductive alone never is)
+    and trying the rest again.  A helper invariant false there: none (the helpers are asserted in
+    every attempt); no property named (a timeout): each alone."""
     k = depth if induction_depth is None else induction_depth
     tried = set(h.properties) if induction is True else set(induction)
-    held = [r for r in results if r.name in tried and r.status == "bounded" and r.depth == depth]
-    if len(held) > 1 and _inductive(h, workdir, {r.name for r in held}, k, timeout):
-        proved = held
-    else:
-        proved = [r for r in held if _inductive(h, workdir, {r.name}, k, timeout)]
-    for r in proved:
-        r.status, r.depth = "proved", k
+    held = {r.name: r for r in results
+            if r.name in tried and r.status == "bounded" and r.depth == depth}
+    todo = set(held)
+    while todo:
+        ok, false = _inductive(h, workdir, todo, k, timeout)
+        if ok:
+            break
+        if false & set(h.helpers) or len(todo) == 1:
+            todo = set()
+        elif not false & todo:
+            todo = {p for p in todo if _inductive(h, workdir, {p}, k, timeout)[0]}
+            break
+        todo -= false
+    for name in todo:
+        held[name].status, held[name].depth = "proved", k
 
 
 def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,
@@ -218,8 +234,9 @@ def prove(h, *, out_dir=None, depth=None, induction=True, induction_depth=None,
     depth : int, optional
         Steps of the bounded check, the induction and the covers (default ``h.depth``).
     induction : bool or iterable of str
-        After the bounded check, try k-induction on the properties that held: all together, else
-        each alone (default); False: the bounded check alone; property names: try those.
+        After the bounded check, try k-induction on the properties that held (together, without
+        those a counterexample falsifies; default); False: the bounded check alone; property
+        names: try those.
     induction_depth : int, optional
         Steps of the induction (default: the bounded depth).
     induction_timeout : float

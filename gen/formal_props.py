@@ -23,6 +23,7 @@ are built by :func:`harness` from a design name and its options (:data:`DESIGNS`
 """
 
 import inspect
+import re
 
 from amaranth.hdl import (Assert, Assume, Cat, ClockDomain, Const, Cover, Elaboratable, Module, Mux,
                           Signal, Value)
@@ -123,6 +124,7 @@ class Observed(Elaboratable):
     def __init__(self, dut):
         self.dut = dut
         self._module, self._signals = None, {}
+        self.parts = {"": dut}                     # the design and its submodules by path
 
     def _elaborate(self, obj, prefix):
         obj._MustUse__used = True                  # elaborated here, not by Fragment.get
@@ -131,12 +133,17 @@ class Observed(Elaboratable):
             self._signals.setdefault(prefix + sig.name, sig)
         for name, (sub, loc) in list(mod._named_submodules.items()):
             if isinstance(sub, wiring.Component) and not isinstance(sub, Memory):
+                self.parts[prefix + name] = sub
                 mod._named_submodules[name] = (self._elaborate(sub, f"{prefix}{name}."), loc)
         return mod
 
+    def names(self):
+        """The names of the signals the design drives (``"sub.name"`` inside submodules)."""
+        self.elaborate(None)
+        return list(self._signals)
+
     def signal(self, name):
-        if self._module is None:
-            self._module = self._elaborate(self.dut, "")
+        self.elaborate(None)
         if name not in self._signals:
             raise KeyError(f"{type(self.dut).__name__} drives no signal {name!r}")
         return self._signals[name]
@@ -275,13 +282,18 @@ def _fifo_harness(credits, width, latency, registered_read, output_register, rea
     return Harness(name, build, depth=latency + fifo_lat + 2 * credits + 4)
 
 
-def _fifo_invariants(h, m, observed, count, pipe):
-    """Helper invariants of a :class:`~robocordic.hdl.credit.CreditFifo` (one read group): the
-    samples in flight are those in the model pipeline, in the memory (write pointer - read
+def _fifo_invariants(h, m, observed, count, pipe, path=""):
+    """Helper invariants of a :class:`~robocordic.hdl.credit.CreditFifo` (one read group; ``path``
+    the submodule it is in ``observed``, "" the design itself): the samples in flight are those in
+    the pipeline before it (``pipe``: their valid bits), in the memory (write pointer - read
     pointer) and in the output stages; the credits in use are those plus a credit being returned;
     the registered flags are what they stand for (``mem_nonempty``, ``read_ptr_plus1``, the pin
     copies, ``has_credit``)."""
-    fifo, sig = observed.dut, observed.signal
+    fifo = observed.parts[path]
+
+    def sig(name):
+        return observed.signal(f"{path}.{name}" if path else name)
+
     bits = (fifo.depth - 1).bit_length()
     wp, rp, rp1 = sig("write_ptr"), sig("read_ptr"), sig("read_ptr_plus1")
     held = (wp - rp)[:bits]
@@ -327,8 +339,10 @@ def _pe_harness(arch, flow_control, threads, width):
         fc = f"unrolled flow_control={flow_control}"
     name = f"cordic {fc} width={width} (latency {cfg.latency}, capacity {capacity})"
 
+    observed = Observed(pe) if arch == "unrolled" else None
+
     def build(h, m):
-        m.submodules.dut = pe
+        m.submodules.dut = observed or pe
         ready_const = isinstance(pe.i.ready, Const)
         i_valid = h.free(1, "i_valid")
         # the datapath cut to the tag: y = z = 0, x one of two values (0 and 1.0: two distinct
@@ -359,10 +373,28 @@ def _pe_harness(arch, flow_control, threads, width):
             h.prop(m, "ready_low_only_under_back_pressure", i_ready | (pe.o.valid & ~o_ready))
         else:
             h.prop(m, "ready_low_only_at_capacity", i_ready | (count >= capacity))
+        if observed is not None:
+            _unrolled_invariants(h, m, observed, count, capacity)
         if not isinstance(o_ready, Const):
             h.cover(m, "back_pressure", pe.o.valid & ~o_ready)
 
     return Harness(name, build, depth=cfg.latency + capacity * cfg.period + 2)
+
+
+def _unrolled_invariants(h, m, observed, count, capacity):
+    """Helper invariants of the unrolled PE: the samples in flight are the valid bits of its
+    stages (``st<k>_valid``) and, with credits, those in the output FIFO (its own invariants),
+    else the output register's valid."""
+    valids = [observed.signal(n) for n in observed.names() if re.fullmatch(r"st\d+_valid", n)]
+    pe = observed.dut
+    if pe.config.flow_control == "credit":
+        _fifo_invariants(h, m, observed, count, valids, "out_fifo")
+        return
+    in_flight = pe.o.valid
+    for v in valids:
+        in_flight = in_flight + v
+    h.prop(m, "inv_in_flight_is_the_valid_chain", (count == in_flight) & (count <= capacity),
+           helper=True)
 
 
 def _delay_harness(taps, width, memory_threshold, single):
@@ -375,7 +407,7 @@ def _delay_harness(taps, width, memory_threshold, single):
     name = (f"{kind} taps={','.join(map(str, taps))} width={width} "
             f"{'memory' if dut.uses_memory else 'registers'}")
 
-    observed = None if dut.uses_memory else Observed(dut)
+    observed = Observed(dut)
 
     def build(h, m):
         m.submodules.dut = observed or dut
@@ -408,15 +440,16 @@ def _delay_harness(taps, width, memory_threshold, single):
 
 
 def _delay_invariants(h, m, observed, prefix, ref, refv, filled):
-    """Helper invariants of a register delay line: the reference's valid word ``j`` enabled cycles
-    back implies that many have passed, and register stage ``j`` holds word and valid ``j``
-    enabled cycles back (both start at 0 and shift on the same enable)."""
+    """Helper invariants of a delay line: the reference's valid word ``j`` enabled cycles back
+    implies that many have passed, and each register stage ``j`` (all of them, or the first two
+    of a line in memory) holds word and valid ``j`` enabled cycles back (both start at 0 and shift
+    on the same enable)."""
     h.prop(m, "inv_valid_only_when_filled",
            _all([filled <= len(ref)] + [~v | (filled > j) for j, v in enumerate(refv)]), helper=True)
-    if observed is not None:
-        stages = [observed.signal(f"{prefix}stage{j + 1}") for j in range(len(ref))]
-        h.prop(m, "inv_stages_are_the_reference",
-               _all([st == Cat(r, v) for st, r, v in zip(stages, ref, refv)]), helper=True)
+    names = set(observed.names())
+    same = [observed.signal(f"{prefix}stage{j + 1}") == Cat(r, v)
+            for j, (r, v) in enumerate(zip(ref, refv)) if f"{prefix}stage{j + 1}" in names]
+    h.prop(m, "inv_stages_are_the_reference", _all(same), helper=True)
 
 
 def _all(bits):
