@@ -49,6 +49,18 @@ def test_credit_fifo_properties_hold_and_covers_reached(tmp_path):
     assert report.ok
 
 
+def test_k_induction_with_helper_invariants(tmp_path):
+    """Unbounded proofs: every property of a register delay line (its stages tied to the reference
+    shift register), every FIFO property but the in-order one (the tracked tag sits in the
+    memory, which no invariant names), the helpers themselves proved too."""
+    h, report, by = _run(tmp_path / "d", "tapped-delay", induction=True, taps=(0, 1, 3), width=2)
+    assert h.helpers and all(by[("assert", p)].status == "proved" for p in h.properties)
+    h, report, by = _run(tmp_path / "f", "fifo", induction=True, credits=2, width=1, latency=1)
+    _all_hold(h, report, by)
+    assert {p for p in h.properties if by[("assert", p)].status != "proved"} == {"in_order_none_lost"}
+    assert set(h.helpers) < set(h.properties)
+
+
 def test_broken_fifo_is_caught_with_a_counterexample(tmp_path):
     """A FIFO that drops a write while its output waits: the in-order property fails, and the VCD
     trace ends in a step where that property's signal is 0."""
@@ -62,13 +74,12 @@ def test_broken_fifo_is_caught_with_a_counterexample(tmp_path):
 
 
 def test_unrolled_pe_without_back_pressure_and_induction(tmp_path):
-    """The always-ready PE: every property to the depth; the output contract and i.ready close by
-    k-induction (a valid chain without data)."""
-    h, report, by = _run(tmp_path, "cordic", flow_control="none",
-                         induction={"o_valid_held_until_ready", "ready_low_only_at_capacity"})
+    """The always-ready PE: every property to the depth; the output contract, i.ready and the
+    capacity close by k-induction (with the valid chain as the helper invariant)."""
+    tried = {"o_valid_held_until_ready", "ready_low_only_at_capacity", "in_flight_within_capacity"}
+    h, report, by = _run(tmp_path, "cordic", flow_control="none", induction=tried)
     _all_hold(h, report, by)
-    assert by[("assert", "o_valid_held_until_ready")].status == "proved"
-    assert by[("assert", "ready_low_only_at_capacity")].status == "proved"
+    assert {p for p in h.properties if by[("assert", p)].status == "proved"} == tried
 
 
 def test_serial_pe_one_thread(tmp_path):
