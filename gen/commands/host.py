@@ -123,6 +123,10 @@ def cmd_host_dynamics(args):
 BUILD_FREQ = {"cordic": 100.0, "ik": {"serial": 80.0, "unrolled": 60.0}, "dynamics": 15.0}
 
 
+#: Default nextpnr router per design.
+BUILD_ROUTER = {"cordic": "router1", "ik": "router2", "dynamics": "router1"}
+
+
 def build_freq(name, args):
     """The ``--freq`` of ``build NAME``: the option, or the design's default."""
     if args.freq is not None:
@@ -178,9 +182,10 @@ def _register_build(registry):
                        help=f"design clock in MHz, made by the PLL (default {_freq_help(name)})")
         p.add_argument("--baud", type=int, default=None, help="serial rate (default 115200)")
         p.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default 1)")
-        p.add_argument("--router", choices=("router1", "router2"), default="router1",
-                       help="nextpnr router (default router1; the IK pipeline routes with router2, see "
-                            "docs/fpga.md)")
+        p.add_argument("--router", choices=("router1", "router2"), default=BUILD_ROUTER[name],
+                       help=f"nextpnr router (default {BUILD_ROUTER[name]}"
+                            + ("; router1 did not route the IK pipeline in 30 min, router2 does in about "
+                               "20: docs/host.md)" if name == "ik" else ")"))
         p.add_argument("-o", "--output", type=output_option("-o"), required=True, metavar="FILE.bit",
                        help="the bitstream (the report goes to FILE.bit.json, the tools' files to FILE.bit.d/)")
 
