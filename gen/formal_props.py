@@ -19,7 +19,12 @@ The tag of a sample is a payload field that the design passes through unchanged 
 data, the delay line's word; for the CORDIC PE the ``x`` of linear rotation, which the
 bit-exact model passes through: its flow control is the same for every function).  The harnesses
 are built by :func:`harness` from a design name and its options (:data:`DESIGNS`), and run by
-:mod:`robocordic.gen.formal`.
+:mod:`robocordic.gen.formal`.  The SIMD array runs :func:`simd_tag_program`, whose outputs are its
+input.
+
+Helper invariants (``inv_...`` properties, :attr:`Harness.helpers`) tie the harness's counts to the
+design's registers (named through :class:`Observed`), so that k-induction can close: the delay
+lines' stages, the FIFO's pointers and credits, the unrolled PE's valid chain.
 """
 
 import inspect

@@ -49,7 +49,7 @@ def cmd_prove(args):
     except (ValueError, TypeError) as exc:
         raise CliError(f"prove {args.design}: {exc}") from None
     print(f"{h.name}: bounded check to depth {args.depth or h.depth}"
-          f"{', then k-induction per property' if args.induction else ''}")
+          f"{', then k-induction' if args.induction else ''}")
     out_dir = args.out_dir or build_dir("formal") / args.design
     if args.induction_timeout <= 0:
         raise CliError(f"--induction-timeout must be > 0 seconds, not {args.induction_timeout:g}")
@@ -75,9 +75,9 @@ def _register_prove(registry):
         p.add_argument("--depth", type=int, help="steps of the bounded check and the covers "
                        "(default: the design's latency plus its capacity's fill and drain)")
         p.add_argument("--no-induction", dest="induction", action="store_false",
-                       help="the bounded check alone (no k-induction attempt per property)")
+                       help="the bounded check alone (no k-induction attempt)")
         p.add_argument("--induction-timeout", type=float, default=60,
-                       help="seconds per property's k-induction attempt (default 60)")
+                       help="seconds per k-induction attempt (default 60)")
         p.add_argument("--out-dir", help="directory of the run's files (default build/formal/<design>)")
 
 
