@@ -19,15 +19,23 @@ through the closed form and the pipeline (bit-exact model, or RTL) and sorts eac
     (``|sin theta5| < 0.1``), ``elsewhere``.
 
 Every answer the pipeline gives is also checked against the pose itself (forward kinematics).
+
+The pipeline takes the pose in ``W``-bit fields, rounded (:attr:`PipelinePlan.input_formats`).  Near
+the boundaries that rounding alone moves the closed form's answer by more than ``tol``: so the count
+also gives ``input_limited``, the results where the closed form of the *rounded* pose misses the
+closed form of the pose by more than ``tol`` (a floor no IK of the rounded pose is held to), and
+``covered_own_input``, the pipeline's answers within ``tol`` of the closed form of the rounded pose
+(the pipeline's own error).
 """
 
 import numpy as np
 
 from robocordic.gen.ik_eval import golden_solutions, pipeline_solutions
 from robocordic.gen.ik_workspace import boundary_margins, uniform_joints
+from robocordic.sim.bitexact.pipeline import encode_poses
 from robocordic.sim.golden import kinematics as kin
 
-__all__ = ["REGIONS", "coverage", "joint_differences"]
+__all__ = ["REGIONS", "coverage", "joint_differences", "rounded_poses"]
 
 #: Where an inaccurate answer lies, tested in this order: (name, margin of
 #: :func:`robocordic.gen.ik_workspace.boundary_margins`, below which).  The shoulder margin
@@ -63,7 +71,8 @@ def coverage(plan, robot, n, *, seed=0, tol=1e-4, backend="model"):
     Returns
     -------
     dict
-        ``results`` (closed-form results), ``covered``, ``share`` (covered / results), the counts of
+        ``results`` (closed-form results), ``covered``, ``share`` (covered / results),
+        ``input_limited`` and ``covered_own_input`` (module docstring), the counts of
         ``wrist_label``, ``refused`` (by status name) and ``inaccurate`` (by region), ``per_config``
         (share covered per configuration, in the order of ``kin.CONFIGS``), ``max_error_rad`` of the
         covered and of the inaccurate, ``max_fk_position_mm`` and ``max_fk_orientation`` (rotation
@@ -75,11 +84,17 @@ def coverage(plan, robot, n, *, seed=0, tol=1e-4, backend="model"):
     configs = np.array(kin.CONFIGS, dtype=np.float64)
     q_ref, s_ref = golden_solutions(robot, T)
     q_hw, s_hw = pipeline_solutions(plan, T, configs, backend)
+    # a rotation rounded to the input format is orthonormal to about its LSB
+    lsb = max(2.0 ** -f.frac for f in plan.input_formats.values())
+    q_in, s_in = golden_solutions(robot, rounded_poses(plan, T), pose_tol=max(1e-6, 4 * lsb))
     has_ref = ~np.isin(s_ref, kin.IK_NO_ANSWER)
     answered = ~np.isin(s_hw, kin.IK_NO_ANSWER)
     singular = (s_ref == kin.IK_WRIST_SINGULAR) | (s_hw == kin.IK_WRIST_SINGULAR)
     err = joint_differences(q_hw, q_ref, singular).max(axis=-1)
     covered = has_ref & answered & (err <= tol)
+    singular_in = singular | (s_in == kin.IK_WRIST_SINGULAR)
+    limited = has_ref & (joint_differences(q_in, q_ref, singular_in).max(axis=-1) > tol)
+    own = has_ref & answered & (joint_differences(q_hw, q_in, singular_in).max(axis=-1) <= tol)
     twin = q_ref[:, _twin_order()]
     err_twin = joint_differences(q_hw, twin, singular).max(axis=-1)
     label = has_ref & answered & ~covered & (err_twin <= tol)
@@ -88,6 +103,8 @@ def coverage(plan, robot, n, *, seed=0, tol=1e-4, backend="model"):
     return {"robot": robot.name, "width": plan.width, "backend": backend, "tol_rad": tol,
             "joint_vectors": n, "seed": seed, "results": int(has_ref.sum()),
             "covered": int(covered.sum()), "share": float(covered.sum() / max(1, has_ref.sum())),
+            "input_limited": int(limited.sum()), "covered_own_input": int(own.sum()),
+            "share_own_input": float(own.sum() / max(1, has_ref.sum())),
             "wrist_label": int(label.sum()),
             "refused": {kin.IK_STATUS[k]: int((refused & (s_hw == k)).sum()) for k in kin.IK_NO_ANSWER},
             "inaccurate": _regions(robot, q, T, inaccurate),
@@ -96,6 +113,18 @@ def coverage(plan, robot, n, *, seed=0, tol=1e-4, backend="model"):
             "max_error_rad": float(err[covered].max()) if covered.any() else 0.0,
             "max_inaccurate_error_rad": float(err[inaccurate].max()) if inaccurate.any() else 0.0,
             **_pose_errors(robot, T, q_hw, answered)}
+
+
+def rounded_poses(plan, T):
+    """Hand poses (N, 4, 4), metres, as the pipeline receives them: each field rounded to its
+    input format (:func:`robocordic.sim.bitexact.pipeline.encode_poses`)."""
+    T = np.asarray(T, dtype=np.float64)
+    codes = encode_poses(plan, T, np.ones((len(T), 4)))
+    out = T.copy()
+    for name, fmt in plan.input_formats.items():
+        scale = 2.0 ** plan.length_log2 if name[0] == "p" else 1.0
+        out[:, "xyz".index(name[1]), "nsap".index(name[0])] = fmt.to_float(codes[name]) * scale
+    return out
 
 
 def _twin_order():

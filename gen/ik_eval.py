@@ -162,11 +162,12 @@ def pipeline_solutions(plan, poses, configs, backend="model", *, every_pose=None
     return answer_angles(angles, status), status
 
 
-def golden_solutions(robot, poses, config=None):
+def golden_solutions(robot, poses, config=None, pose_tol=1e-6):
     """The closed form's answer and status (``eval ik --backend golden``): ``(q, status)`` shaped as
     :func:`robocordic.sim.golden.kinematics.ikine_puma`'s (N, 6) / (N, 8, 6) and (N,) / (N, 8); its
-    wrist-singular answers are members of the solution family (they reach the pose)."""
-    sol = kin.ikine_puma(robot, poses, config, full=True)
+    wrist-singular answers are members of the solution family (they reach the pose).
+    ``pose_tol``: the rotation check's tolerance (``ikine_puma``)."""
+    sol = kin.ikine_puma(robot, poses, config, full=True, pose_tol=pose_tol)
     return sol.q, sol.status
 
 

@@ -1,6 +1,7 @@
 """Fixed-point formats of the IK pipeline, chosen from value ranges over the robot's workspace.
 
-Every value in the pipeline is a two's-complement word of the PE width ``W``.  A CORDIC PE has one
+Every value inside the pipeline is a two's-complement word of the word width ``W`` (every PE's
+width: the port width plus the plan's internal bits, :data:`robocordic.gen.ik_plan.DEFAULT_INTERNAL_BITS`).  A CORDIC PE has one
 z format (:attr:`robocordic.hdl.cordic_config.CordicConfig.fmt`: angles and multipliers, at least 3 integer
 bits so that pi fits) and, because every CORDIC operation is homogeneous in (x, y) -- scaling both
 by 2^k scales the x, y outputs by 2^k, bit for bit, in every function and mode -- an x/y format of
@@ -23,11 +24,11 @@ overflow raises the pose's ``invalid`` flag).  Formats are chosen as follows:
 3. Integer bits ``I = max(I_min, floor(log2(margin * max|v|)) + 2)`` (sign included), ``I_min`` 3
    for z, 1 for x/y and switches; fraction bits ``W - I``.  ``margin`` (default 1.25) covers poses
    the sample missed and CORDIC output error.
-4. The input pose uses one format for all of ``n, s, a, p``: ``Q2.(W-2)`` (direction cosines in
-   [-1, 1], positions within +-2 m); joint angles leave in the format of the PE port that computes
-   them.
+4. The input pose uses one format for all of ``n, s, a, p``: ``Q2.(P-2)`` at the port width ``P``
+   (direction cosines in [-1, 1], positions within +-2 m); joint angles leave with the integer
+   bits of the PE port that computes them, rounded to ``P`` bits.
 
-For the PUMA 560 at 24 bits: positions, direction cosines and their products in ``Q2.22``, the
+For the PUMA 560 at 24-bit words: positions, direction cosines and their products in ``Q2.22``, the
 elbow square-root chain (``w +- c``, ``W``, ``sK``, ``K2``: values below 0.4) in ``Q1.23``, angles
 in ``Q3.21`` (``Q4.20`` up to 2 pi: ``theta1``, ``theta23``; ``Q5.19`` for ``theta2``, up to 3 pi).
 """

@@ -23,11 +23,12 @@ NONSINGULAR_MARGIN = 0.1
 
 
 def joint_error_bound(width):
-    """Documented maximum joint error (rad) of the IK pipeline with ``width``-bit PEs.
+    """Documented maximum joint error (rad) of the IK pipeline with ``width``-bit ports.
 
     ``2**(10 - width)`` rad = 128 LSB of ``Q3.(width-3)``, for reachable poses with all
     :func:`boundary_margins` above :data:`NONSINGULAR_MARGIN` (others may be flagged).  Measured
-    (``robocordic bench ik``, 10,000 poses): 45-66 LSB for widths 16-32; 2.8e-5 rad at 24 bits.
+    (``robocordic bench ik``, 10,000 poses, the default internal bits): 27-44 LSB for widths
+    16-32; 1.4e-5 rad at 24 bits.
     The error of theta4 and theta6 grows as ``1 / |sin theta5|`` towards the wrist singularity
     and theta1's as ``1 / rho`` towards the shoulder-offset cylinder (the largest are at the 0.1
     margins); at 24 bits theta2 and theta3 stay below 6e-6 rad, theta1 and theta5 below 1e-5.

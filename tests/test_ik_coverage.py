@@ -45,3 +45,36 @@ def test_wider_pipelines_cover_everything(puma):
     plan = build_ik_plan(puma, base_config=CordicConfig(width=28, frac=25))
     cov = coverage(plan, puma, 300, seed=4)
     assert cov["share"] == 1.0, cov
+
+
+def test_rounded_poses_are_what_the_pipeline_receives(puma):
+    """``rounded_poses``: every field within half an LSB of the pose and encoded to the same codes."""
+    from robocordic.gen.ik_coverage import rounded_poses
+    from robocordic.gen.ik_workspace import uniform_joints
+    from robocordic.sim.bitexact.pipeline import encode_poses
+    from robocordic.sim.golden import kinematics as kin
+    plan = build_ik_plan(puma)
+    T = kin.fkine(puma, uniform_joints(puma, 50, np.random.default_rng(7)))
+    R = rounded_poses(plan, T)
+    ones = np.ones((50, 4))
+    a, b = encode_poses(plan, T, ones), encode_poses(plan, R, ones)
+    assert all(np.array_equal(a[f], b[f]) for f in plan.input_formats)
+    lsb = 2.0 ** -plan.input_formats["px"].frac
+    assert 0 < np.abs(R - T).max() <= lsb / 2
+    assert np.array_equal(R[:, 3], T[:, 3])
+
+
+def test_internal_bits_bring_the_pipeline_to_its_input(puma):
+    """24-bit ports: the default 3 internal bits (27-bit words) answer more of the workspace
+    within 1e-4 rad than all-24-bit words on the same joint vectors, and at least 99.7 % within
+    1e-4 rad of the closed form of the rounded pose the pipeline receives; the rest of the misses
+    are the rounding of the pose itself (``input_limited``)."""
+    wide = build_ik_plan(puma)
+    narrow = build_ik_plan(puma, internal_bits=0)
+    assert (wide.width, wide.word_width, narrow.word_width) == (24, 27, 24)
+    assert {f.width for f in wide.output_formats.values()} == {24}
+    assert {f.width for f in wide.input_formats.values()} == {24}
+    cov3, cov0 = (coverage(p, puma, 600, seed=5) for p in (wide, narrow))
+    assert cov3["covered"] > cov0["covered"], (cov3, cov0)
+    assert cov3["share_own_input"] >= 0.997, cov3
+    assert cov3["input_limited"] == cov0["input_limited"] > 0

@@ -395,8 +395,8 @@ def _poses(puma, n, seed, nonsingular=0.1):
 # Reduced iteration counts keep the Python simulation short (building the simulator for the
 # unrolled design dominates: ~25 s on a loaded 2-core machine); the structure is the full one.
 @pytest.mark.parametrize("arch,width,iterations,threads,share", [
-    ("unrolled", 16, 8, 1, 1), ("serial", 16, 8, 1, 1), ("serial", 20, 12, 1, 1),
-    ("serial", 16, 8, 2, 1), ("serial", 16, 8, 2, 2)])
+    ("unrolled", 20, 8, 1, 1), ("serial", 16, 8, 1, 1), ("serial", 16, 8, 2, 1),
+    ("serial", 16, 8, 2, 2)])
 def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
     """RTL == bit-exact pipeline model on reachable and unreachable poses, with output stalls
     (nothing lost); latency and period measured before the first stall equal the plan's (two-

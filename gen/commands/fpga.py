@@ -90,7 +90,8 @@ def _ik_each_pe(args, extra):
         types.setdefault(node.config, []).append(node.name)
     io = "shell" if args.io == "auto" else args.io
     rows = []
-    print(f"synth: the {len(types)} PE types of the IK pipeline ({plan.arch}, {plan.width}-bit) "
+    print(f"synth: the {len(types)} PE types of the IK pipeline ({plan.arch}, {plan.width}-bit ports, "
+          f"{plan.word_width}-bit PEs) "
           f"on {args.target}, each alone (I/O {io})")
     for k, (cfg, names) in enumerate(types.items()):
         tag = f"ik-{plan.arch}-w{plan.width}{_threads_tag(plan)}-pe{k}" + _flow_tag(args, extra)
@@ -126,7 +127,7 @@ def _ik_each_pe(args, extra):
 def _ik_build(args):
     component = build_pipeline(args)
     plan = component.plan
-    text = (f"IK pipeline ({plan.arch}, {plan.width}-bit PEs"
+    text = (f"IK pipeline ({plan.arch}, {plan.width}-bit ports, {plan.word_width}-bit PEs"
             + (f", {plan.threads} threads" if plan.threads > 1 else "")
             + (f", {len(plan.pes)} shared PEs" if plan.shared else "")
             + f", {len(plan.ccms)} CCMs, latency {plan.latency} cycles, one pose per "

@@ -262,7 +262,7 @@ def cmd_bench_ik(args):
 
 
 #: Joint vectors of the coverage sweep of ``bench ik`` (each pose in all 8 configurations).
-COVERAGE_JOINTS = 2000
+COVERAGE_JOINTS = 10_000
 
 
 def _bench_coverage(args, robot, widths):
@@ -271,19 +271,37 @@ def _bench_coverage(args, robot, widths):
     the rest lie (:func:`robocordic.gen.ik_coverage.coverage`)."""
     print(f"coverage: {COVERAGE_JOINTS} uniformly random joint vectors (no margins) x 8 configurations, "
           f"closed-form results answered within 1e-4 rad")
-    print(f"{'width':>5} {'covered':>8} {'share':>8} {'worst config':>12} {'refused':>7} {'shoulder':>8} "
+    print("  (own input: within 1e-4 rad of the closed form of the pose rounded to the input fields; "
+          "input floor: results the closed form of that rounded pose itself misses by more)")
+    print(f"{'width':>5} {'covered':>8} {'share':>8} {'worst config':>12} {'own input':>9} "
+          f"{'input floor':>11} {'refused':>7} {'shoulder':>8} "
           f"{'elbow':>6} {'wrist':>6} {'elsewhere':>9} {'worst rad':>10} {'max FK mm':>10}")
     rows = []
     for w in widths:
         cov = coverage(plan_from_args(args, arch="unrolled", width=w, threads=1, share=1), robot,
                        COVERAGE_JOINTS, seed=args.seed)
         rows.append(cov)
-        rest = cov["inaccurate"]
-        print(f"{w:>5} {cov['covered']:>8} {cov['share'] * 100:>7.2f}% {min(cov['per_config']) * 100:>11.2f}% "
-              f"{sum(cov['refused'].values()):>7} "
-              f"{rest['shoulder']:>8} {rest['elbow']:>6} {rest['wrist']:>6} {rest['elsewhere']:>9} "
-              f"{cov['max_inaccurate_error_rad']:>10.2e} {cov['max_fk_position_mm']:>10.4f}")
+        _coverage_row(str(w), cov)
+    if args.coverage_backend != "model":
+        # the same count on the emitted Verilog of both architectures, at the RTL width
+        for arch in ARCHS:
+            serial = arch == "serial"
+            plan = plan_from_args(args, arch=arch, width=args.rtl_width,
+                                  threads=None if serial else 1, share=None if serial else 1)
+            cov = coverage(plan, robot, COVERAGE_JOINTS, seed=args.seed, backend=args.coverage_backend)
+            cov["arch"] = arch
+            rows.append(cov)
+            _coverage_row(f"{plan.width} {arch} {args.coverage_backend}", cov)
     return rows
+
+
+def _coverage_row(label, cov):
+    rest = cov["inaccurate"]
+    print(f"{label:>5} {cov['covered']:>8} {cov['share'] * 100:>7.2f}% {min(cov['per_config']) * 100:>11.2f}% "
+          f"{cov['share_own_input'] * 100:>8.2f}% {cov['input_limited']:>11} "
+          f"{sum(cov['refused'].values()):>7} "
+          f"{rest['shoulder']:>8} {rest['elbow']:>6} {rest['wrist']:>6} {rest['elsewhere']:>9} "
+          f"{cov['max_inaccurate_error_rad']:>10.2e} {cov['max_fk_position_mm']:>10.4f}")
 
 
 def _plot(report, png):
@@ -342,6 +360,9 @@ def register(registry):
     p.add_argument("--rtl-width", type=int, default=None,
                    help="width of the RTL timing runs (default: --width)")
     p.add_argument("--rtl-poses", type=int, default=4, help="poses per RTL timing run (default 4)")
+    p.add_argument("--coverage-backend", choices=("model", "verilator"), default="model",
+                   help="verilator: the coverage count also on the emitted Verilog of both "
+                        "architectures at --rtl-width (16,000 results each; minutes) (default: model)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=output_option("--json"), default=None,
                    help="output (default: build/bench/ik.json)")

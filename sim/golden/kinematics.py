@@ -313,7 +313,7 @@ def _config_arrays(config, n):
     return np.broadcast_to(np.array(cfg, dtype=np.float64), (n, 1, 4)), (cfg,), False
 
 
-def ikine_puma(robot, T, config=None, tol=1e-9, full=False):
+def ikine_puma(robot, T, config=None, tol=1e-9, full=False, pose_tol=1e-6):
     """Closed-form inverse kinematics of a PUMA-geometry robot.
 
     Parameters
@@ -329,6 +329,9 @@ def ikine_puma(robot, T, config=None, tol=1e-9, full=False):
         elbow boundaries.
     full : bool
         Return an :class:`IKSolution` (angles and reason bits) instead of the angles only.
+    pose_tol : float
+        How far ``R^T R`` may be from the identity (:func:`check_poses`): looser for poses whose
+        fields were rounded to a fixed-point format.
 
     Returns
     -------
@@ -338,7 +341,7 @@ def ikine_puma(robot, T, config=None, tol=1e-9, full=False):
     """
     geom = puma_geometry(robot)
     single = np.asarray(T).shape == (4, 4)
-    T = check_poses(T)
+    T = check_poses(T, rtol=pose_tol)
     N = T.shape[0]
     cfg, configs, many = _config_arrays(config, N)
     arm, elbow, wrist, flip = (cfg[..., k] for k in range(4))      # (N, C)
