@@ -417,7 +417,8 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
         assert plan.period % 2 == 1 and plan.period in (one.period, one.period + 1)
         assert all(n.config.latency == 2 * o.config.latency
                    for n, o in zip(plan.ccms, one.ccms))
-    q, T, configs = _poses(puma, 5, seed=width)
+    n = 3 if threads > 1 else 5         # the two-thread designs simulate twice the registers
+    q, T, configs = _poses(puma, n, seed=width)
     far = T[:2].copy()
     p = far[:, :3, 3]                               # 1.5 m from the base: beyond reach, and
     far[:, :3, 3] = 1.5 * p / np.linalg.norm(p, axis=1, keepdims=True)    # representable
@@ -428,8 +429,8 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
     c_all = np.concatenate([configs, configs[:3]])
     inputs = encode_poses(plan, T_all, c_all)
     expected = pipeline_model(plan, inputs)
-    assert (expected["unreachable"] | expected["invalid"])[5:].all()
-    assert expected["unreachable"][5:].any() and not expected["unreachable"][:5].any()
+    assert (expected["unreachable"] | expected["invalid"])[n:].all()
+    assert expected["unreachable"][n:].any() and not expected["unreachable"][:n].any()
     run = run_stream(IKPipeline(plan), as_payloads(inputs), out_ready_prob=0.5, seed=1,
                      record=True)
     check_equal(plan, run, expected)
