@@ -152,11 +152,12 @@ def _bounded_results(h, workdir, depth, timeout):
 
 def _inductive(h, workdir, props, depth, timeout):
     """k-induction of depth ``depth`` on the properties ``props`` together (with the harness's
-    helper invariants, :attr:`~robocordic.gen.formal_props.Harness.helpers`, asserted beside
+    helper invariants, ``helpers`` of :class:`~robocordic.gen.formal_props.Harness`, asserted beside
     them): ``(True, set())`` when it closes, else ``(False, the asserted properties false at the
     end of the induction's counterexample)`` (empty on a timeout)."""
     tried = set(props) | set(h.helpers)
-    sub = workdir / f"induction_{next(iter(props)) if len(props) == 1 else len(list(workdir.glob('induction_*')))}"
+    attempt = next(iter(props)) if len(props) == 1 else len(list(workdir.glob("induction_*")))
+    sub = workdir / f"induction_{attempt}"
     sub.mkdir()
     h.only = tried
     try:

@@ -22,7 +22,7 @@ are built by :func:`harness` from a design name and its options (:data:`DESIGNS`
 :mod:`robocordic.gen.formal`.  The SIMD array runs :func:`simd_tag_program`, whose outputs are its
 input.
 
-Helper invariants (``inv_...`` properties, :attr:`Harness.helpers`) tie the harness's counts to the
+Helper invariants (``inv_...`` properties, ``helpers`` of :class:`Harness`) tie the harness's counts to the
 design's registers (named through :class:`Observed`), so that k-induction can close: the delay
 lines' stages, the FIFO's pointers and credits, the unrolled PE's valid chain.
 """
