@@ -73,6 +73,9 @@ CASES = [
     ("default", ["verilog", "cordic", "--width", "16"],
      ["--width 16", "--frac must be in 1..13, not 20", "the default --frac"]),
     ("default", ["verilog", "cordic", "--iterations", "99"], ["--iterations", "4..44", "not 99"]),
+    ("range", ["verilog", "ik", "--internal-bits", "9"], ["--internal-bits", "0..8", "not 9"]),
+    ("default", ["verilog", "ik", "--width", "39"],
+     ["--internal-bits must be in 0..1", "--width 39", "not 3 (the default --internal-bits)"]),
     # an option the design would ignore: both options named
     ("ignored", ["verilog", "cordic", "--arch", "serial", "--stages-per-register", "2"],
      ["--stages-per-register", "--arch serial"]),

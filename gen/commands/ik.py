@@ -106,10 +106,11 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
         raise CliError(f"--share {share} needs --arch serial --threads {share} (a CCM per PE "
                        f"thread), not --arch {arch} with {base.threads} thread(s)")
     internal = getattr(args, "internal_bits", None)
+    default = " (the default --internal-bits)" if internal is None else ""
     internal = DEFAULT_INTERNAL_BITS if internal is None else internal
     if not 0 <= internal <= MAX_INTERNAL_BITS or base.width + internal > MAX_WIDTH:
         raise CliError(f"--internal-bits must be in 0..{min(MAX_INTERNAL_BITS, MAX_WIDTH - base.width)} "
-                       f"(--width {base.width} + N at most {MAX_WIDTH}), not {internal}")
+                       f"(--width {base.width} + N at most {MAX_WIDTH}), not {internal}{default}")
     return {"robot": getattr(args, "robot", "puma560") or "puma560", "arch": arch,
             "base_config": base, "memory_threshold": thr, "share": share, "internal_bits": internal}
 
