@@ -402,6 +402,38 @@ def _unrolled_invariants(h, m, observed, count, capacity):
            helper=True)
 
 
+def _simd_invariants(h, m, observed, count, capacity):
+    """Helper invariants of the SIMD array: the samples in flight are the running program's, the
+    one waiting in the input registers, the output buffer's and those whose last instruction is
+    past the issue (compact PEs: in the second MAC stage with stages 2, and the outputs offered
+    from the registers, ``latch``; the pipelined PE: ``valid<k> & last<k>`` in every stage, one at
+    most); a sample waits only behind a running program, ``pc`` stays in the program."""
+    sig, prog = observed.signal, observed.dut.program
+    running, in_full, out_full = (sig(n) for n in ("running", "in_full", "out_full"))
+    flags = [~in_full | running, observed.dut.pc < len(prog.code)]
+    if prog.pipelined:
+        names = set(observed.names())
+        stages = [k for k in range(len(names)) if f"valid{k}" in names]
+        lasts = [sig(f"valid{k}") & sig(f"last{k}") for k in stages]
+        in_flight = running + in_full + out_full
+        ahead = Const(0, 1)
+        for v in lasts:
+            in_flight = in_flight + v
+            flags.append(~(ahead & v))
+            ahead = ahead | v
+    else:
+        latch = sig("latch")
+        in_flight = running + in_full + latch + out_full
+        flags.append(~(latch & out_full))
+        if prog.stages == 2:
+            pend = sig("stage2_valid") & sig("stage2_last")
+            in_flight = in_flight + pend
+            flags.append(~(pend & (latch | out_full)))
+    h.prop(m, "inv_in_flight_is_the_sequencer_state", (count == in_flight) & (count <= capacity),
+           helper=True)
+    h.prop(m, "inv_sequencer_flags", _all(flags), helper=True)
+
+
 def _delay_harness(taps, width, memory_threshold, single):
     """A delay line: tap ``k`` shows the word written ``taps[k]`` enabled cycles earlier, its valid
     that word's valid, once ``taps[k]`` enabled cycles have passed since reset."""
@@ -591,12 +623,13 @@ def _simd_harness(lanes, width, stages):
         raise RobocordicError(f"width must be in 3..8 for a proof, not {width}")
     prog = simd_tag_program(lanes, width, stages)
     dut = SimdArray(prog)
+    observed = Observed(dut)
     capacity, kin = 3, prog.last_input_read
     name = (f"simd lanes={lanes} width={width} stages={stages} (program of {len(prog.code)} "
             f"instructions: latency {prog.latency}, period {prog.period}, capacity {capacity})")
 
     def build(h, m):
-        m.submodules.dut = dut
+        m.submodules.dut = observed or dut
         i_valid, o_ready = h.free(1, "i_valid"), h.free(1, "o_ready")
         words = [h.free(width, f"i_lane{j}") for j in range(lanes)]
         m.d.comb += [dut.i.valid.eq(i_valid), dut.o.ready.eq(o_ready)]
@@ -612,6 +645,8 @@ def _simd_harness(lanes, width, stages):
         h.prop(m, "ready_low_only_while_inputs_in_use",
                dut.i.ready | (dut.busy & ((dut.pc <= kin) | (count >= 2))))
         h.prop(m, "no_overflow", ~dut.overflow)
+        if observed is not None:
+            _simd_invariants(h, m, observed, count, capacity)
         h.cover(m, "back_pressure", dut.o.valid & ~o_ready)
 
     return Harness(name, build, depth=prog.latency + capacity * prog.period + 2)

@@ -114,10 +114,13 @@ def test_ik_flow_skeleton(tmp_path):
 def test_simd_array_handshake(tmp_path, stages):
     """The SIMD array (compact PEs) on the tag program: the stream contract, conservation, capacity
     3 (output buffer, a program stalled at its last instruction, a sample in the input registers)
-    reached, i.ready low only while the input registers are in use."""
-    h, report, by = _run(tmp_path, "simd", stages=stages)
+    reached, i.ready low only while the input registers are in use; with one stage everything but
+    the order proved by k-induction."""
+    h, report, by = _run(tmp_path, "simd", induction=stages == 1, stages=stages)
     _all_hold(h, report, by)
     assert "ready_low_only_while_inputs_in_use" in h.properties and "capacity 3" in h.name
+    if stages == 1:      # k-induction with the sequencer's invariants: all but the order
+        assert {p for p in h.properties if by[("assert", p)].status != "proved"} == {"in_order_none_lost"}
 
 
 def test_simd_tag_program_passes_its_input_through():
