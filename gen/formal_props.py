@@ -344,7 +344,7 @@ def _pe_harness(arch, flow_control, threads, width):
         fc = f"unrolled flow_control={flow_control}"
     name = f"cordic {fc} width={width} (latency {cfg.latency}, capacity {capacity})"
 
-    observed = Observed(pe) if arch == "unrolled" else None
+    observed = Observed(pe)
 
     def build(h, m):
         m.submodules.dut = observed or pe
@@ -378,8 +378,10 @@ def _pe_harness(arch, flow_control, threads, width):
             h.prop(m, "ready_low_only_under_back_pressure", i_ready | (pe.o.valid & ~o_ready))
         else:
             h.prop(m, "ready_low_only_at_capacity", i_ready | (count >= capacity))
-        if observed is not None:
+        if observed is not None and arch == "unrolled":
             _unrolled_invariants(h, m, observed, count, capacity)
+        elif observed is not None:
+            _serial_invariants(h, m, observed, count)
         if not isinstance(o_ready, Const):
             h.cover(m, "back_pressure", pe.o.valid & ~o_ready)
 
@@ -432,6 +434,28 @@ def _simd_invariants(h, m, observed, count, capacity):
     h.prop(m, "inv_in_flight_is_the_sequencer_state", (count == in_flight) & (count <= capacity),
            helper=True)
     h.prop(m, "inv_sequencer_flags", _all(flags), helper=True)
+
+
+def _serial_invariants(h, m, observed, count):
+    """Helper invariants of the serial PE: its FSM is one-hot (each thread's), and a thread holds a
+    sample exactly when it is not idle, unless its result was taken in the other thread's cycle
+    (``taken_early``, two threads: then it is in HOLD; ``other_waiting`` only with the other
+    thread in HOLD)."""
+    sig, names = observed.signal, observed.names()
+    threads = observed.dut.config.threads
+    rings = [""] + [f"_t{k}" for k in range(1, threads)]
+    in_flight, flags = Const(0, 2), []
+    for ring in rings:
+        states = Cat(*(sig(n) for n in names if re.fullmatch(rf"st_[a-z0-9]+{ring}", n)
+                       and not (ring == "" and re.search(r"_t\d+$", n))))
+        flags.append((states != 0) & ((states & (states - 1)) == 0))
+        in_flight = in_flight + ~sig(f"st_idle{ring}")
+    if threads > 1:
+        taken = sig("taken_early")
+        in_flight = in_flight - taken
+        flags += [~taken | sig("st_hold"), ~sig("other_waiting") | sig("st_hold_t1")]
+    h.prop(m, "inv_fsm_one_hot", _all(flags), helper=True)
+    h.prop(m, "inv_in_flight_unless_idle", count == in_flight, helper=True)
 
 
 def _delay_harness(taps, width, memory_threshold, single):

@@ -90,11 +90,14 @@ def test_serial_pe_one_thread(tmp_path):
 def test_serial_pe_two_threads(tmp_path):
     """The two-thread serial PE keeps the stream contract under back-pressure: a waiting result is
     offered in both threads' cycles (the depth reaches past the first result, step 20, with both
-    threads busy)."""
-    h, report, by = _run(tmp_path, "cordic", arch="serial", threads=2, depth=28)
+    threads busy; the contract itself proved by k-induction)."""
+    h, report, by = _run(tmp_path, "cordic", arch="serial", threads=2, depth=28,
+                         induction={"o_valid_held_until_ready"})
     _all_hold(h, report, by)
     assert "ready_low_twice_only_at_capacity" in h.properties
     assert by[("cover", "back_pressure")].depth == 20
+    # unbounded, with the FSMs' invariants (one-hot, busy = holds a sample, the early handshake)
+    assert by[("assert", "o_valid_held_until_ready")].status == "proved"
 
 
 def test_tapped_delay_line_in_memory(tmp_path):
