@@ -594,11 +594,13 @@ class IKFlowSkeleton(wiring.Component):
 
 def _ik_harness(period, out_start, write_stages, tag_width):
     dut = IKFlowSkeleton(period, out_start, write_stages, tag_width)
+    # helper invariants for the unrolled plans' shape (one pose per cycle, no write register)
+    observed = Observed(dut) if period == 1 and write_stages == 0 else None
     name = (f"ik flow skeleton period={period} out_start={out_start} write_stages={write_stages} "
             f"(latency {dut.latency}, credits {dut.credits}; datapath cut)")
 
     def build(h, m):
-        m.submodules.dut = dut
+        m.submodules.dut = observed or dut
         i_valid, tag, o_ready = h.free(1, "i_valid"), h.free(tag_width, "i_tag"), h.free(1, "o_ready")
         m.d.comb += [dut.i.valid.eq(i_valid), dut.i.payload.eq(tag), dut.o.ready.eq(o_ready)]
         accept, take = i_valid & dut.i.ready, dut.o.valid & o_ready
@@ -609,6 +611,12 @@ def _ik_harness(period, out_start, write_stages, tag_width):
         # i.ready low in a phase-0 cycle only at capacity
         h.prop(m, "ready_low_in_phase0_only_at_capacity",
                dut.i.ready | (count >= dut.credits) | ~dut.at_phase0)
+        if observed is not None:
+            # the delay line's valid bits (each stage's top bit) are the pipeline before the FIFO
+            names = set(observed.names())
+            line = [observed.signal(f"line.stage{j}")[-1] for j in range(1, len(names))
+                    if f"line.stage{j}" in names]
+            _fifo_invariants(h, m, observed, count, line, "fifo")
         h.cover(m, "back_pressure", dut.o.valid & ~o_ready)
 
     return Harness(name, build, depth=dut.latency + (dut.credits + 1) * period + 4)
