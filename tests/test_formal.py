@@ -143,6 +143,15 @@ def test_simd_tag_program_passes_its_input_through():
         assert program.last_input_read == 1
 
 
+def test_ik_flow_skeleton_of_the_unrolled_shape_by_induction(tmp_path):
+    """One pose per cycle, no write register (the unrolled plans): with the delay line's valid bits
+    and the output FIFO's invariants, everything but the order proved by k-induction."""
+    h, report, by = _run(tmp_path, "ik", induction=True, period=1, out_start=2, write_stages=0,
+                         tag_width=1)
+    _all_hold(h, report, by)
+    assert {p for p in h.properties if by[("assert", p)].status != "proved"} == {"in_order_none_lost"}
+
+
 def test_ik_skeleton_follows_the_plan():
     """The skeleton of a real plan has the plan's latency and credits."""
     from robocordic.gen.ik_plan import build_ik_plan
