@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from amaranth.hdl import ClockDomain, ClockSignal, Elaboratable, Instance, Module, ResetSignal, Signal, Value
+from amaranth.hdl import ClockDomain, ClockSignal, Elaboratable, Instance, Module, Signal, Value
 from amaranth.lib import io
 from amaranth.lib.cdc import ResetSynchronizer
 
@@ -219,13 +219,7 @@ class BoardTop(Elaboratable):
             i_PHASEDIR=1, i_PHASESTEP=1, i_PHASELOADREG=1, i_PLLWAKESYNC=0, i_ENCLKOP=0, o_LOCK=locked)
         m.d.comb += ClockSignal("sync").eq(clk)
         platform.add_clock_constraint(clk, pll["fout"] * 1e6)
-        # reset until the PLL locks, synchronised in a domain of its own on the same clock, then onto a
-        # global net (a DCCA): the design's reset reaches every flip-flop of the device in one cycle
-        m.domains.por = ClockDomain("por")
-        m.d.comb += ClockSignal("por").eq(clk)
-        m.submodules.reset = ResetSynchronizer(~locked, domain="por")
-        m.submodules.reset_buffer = Instance("DCCA", i_CLKI=ResetSignal("por"), i_CE=1,
-                                             o_CLKO=ResetSignal("sync"))
+        m.submodules.reset = ResetSynchronizer(~locked, domain="sync")
         uart = platform.request("uart", 0, dir="-")
         m.submodules.uart_rx = rx = io.Buffer("i", uart.rx)
         m.submodules.uart_tx = tx = io.Buffer("o", uart.tx)

@@ -171,15 +171,10 @@ class FrameParser(wiring.Component):
                     m.d.comb += [done.eq(1), done_kind.eq(Mux(crc_next == 0, kind, KIND_BAD_CRC))]
                     m.next = "HUNT"
                 self._timeout(m, got, idle)
-        # the write a cycle after the frame's last byte, from registers: the request FIFO's write
-        # enable reaches its storage, spread over the device next to the design's inputs, from a
-        # flip-flop (seq and shreg do not change in that cycle: the next frame's START comes first)
-        write, write_kind = Signal(), Signal(2)
-        m.d.sync += [write.eq(done), write_kind.eq(done_kind)]
         m.d.comb += [
-            fifo.w_data.eq(Cat(write_kind, seq, shreg[:self.payload_bits])),
-            fifo.w_en.eq(write),
-            self.overflow.eq(write & ~fifo.w_rdy),
+            fifo.w_data.eq(Cat(done_kind, seq, shreg[:self.payload_bits])),
+            fifo.w_en.eq(done),
+            self.overflow.eq(done & ~fifo.w_rdy),
             self.o.valid.eq(fifo.r_rdy),
             self.o.payload.eq(fifo.r_data),
             fifo.r_en.eq(self.o.ready),

@@ -57,7 +57,6 @@ def test_ulx3s_top_level_has_the_pll_the_uart_pins_and_the_clock_constraint(tmp_
     assert re.search(r'LOCATE COMP "uart_0__tx__io" SITE "L4"', lpf)
     assert re.search(r'FREQUENCY NET "pll_clk" 50000000', lpf)
     assert "EHXPLLL" in rtlil and re.search(r"parameter \\CLKFB_DIV 2\b", rtlil)
-    assert re.search(r"cell \\DCCA", rtlil)                    # the reset on a global net
     assert re.search(r"parameter \\CLKOP_DIV 12\b", rtlil)
 
 
