@@ -27,7 +27,7 @@ from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.host_link import payload_bytes
 from robocordic.hdl.host_top import HostTop
 
-__all__ = ["Board", "BOARDS", "pll_params", "check_freq", "pll_outputs", "check_pll", "clock_plan",
+__all__ = ["Board", "BOARDS", "pll_params", "check_freq", "pll_outputs", "pll_clock_at_most", "check_pll", "clock_plan",
            "board_platform", "check_build", "BoardTop", "BoardReport", "link_rate", "build_bitstream"]
 
 
@@ -115,6 +115,11 @@ def pll_outputs(fin):
             if _OUT[0] <= out <= _OUT[1] and any(_VCO[0] <= out * d <= _VCO[1] for d in range(1, 129)):
                 outs.add(round(out, 6))
     return sorted(outs)
+
+
+def pll_clock_at_most(fin, freq):
+    """The fastest clock (MHz) the EHXPLLL makes from ``fin`` MHz that is not above ``freq``."""
+    return max(f for f in pll_outputs(fin) if f <= freq + 1e-9)
 
 
 def check_pll(fin, freq, board="the board"):

@@ -90,3 +90,19 @@ def test_build_refuses_bad_options_before_any_work(capsys, cli):
         ["build", "ik", "--arch", "serial", "--board", "ecp5-evn", "--freq", "81.37", "-o", "build/x.bit"])
     assert "--baud must be in 300..3000000 for ulx3s-85f, not 5000000" in cli.error(
         ["build", "ik", "--board", "ulx3s-85f", "--baud", "5000000", "-o", "build/x.bit"])
+
+
+def test_every_default_clock_is_one_the_board_s_pll_makes():
+    from argparse import Namespace
+
+    from robocordic.gen.board import board_platform
+    from robocordic.gen.commands.host import BUILD_FREQ, build_freq
+    for board in BOARDS:
+        fin = board_platform(board).default_clk_frequency / 1e6
+        for name, default in BUILD_FREQ.items():
+            for arch, want in (default.items() if isinstance(default, dict) else [(None, default)]):
+                freq = build_freq(name, Namespace(freq=None, arch=arch, board=board))
+                assert freq <= want and check_pll(fin, freq, board)["fout"] == pytest.approx(freq)
+                assert freq > want - (4 if fin == 12 else 1)         # the nearest below: within a step
+    # 75 MHz (the serial IK's default) from the ECP5-EVN's 12 MHz: 72 (76 would be faster than asked)
+    assert build_freq("ik", Namespace(freq=None, arch="serial", board="ecp5-evn")) == 72.0

@@ -17,7 +17,8 @@ import numpy as np
 
 from robocordic.gen.arrayio import ArrayFileError, load_array, save_array
 from robocordic.gen.commands.common import CliError
-from robocordic.gen.board import BOARDS, build_bitstream, check_build, check_freq
+from robocordic.gen.board import (BOARDS, board_platform, build_bitstream, check_build, check_freq,
+                                  pll_clock_at_most)
 from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
 from robocordic.gen.commands.kinematics import parse_config, save_ik_answers
 from robocordic.gen.commands.simd import add_array_options, build_array, solve_dynamics
@@ -128,11 +129,13 @@ BUILD_ROUTER = {"cordic": "router1", "ik": "router2", "dynamics": "router1"}
 
 
 def build_freq(name, args):
-    """The ``--freq`` of ``build NAME``: the option, or the design's default."""
+    """The ``--freq`` of ``build NAME``: the option, or the design's default (the fastest clock the
+    board's PLL makes at or below it: 72 MHz for 75 from the ECP5-EVN's 12 MHz oscillator)."""
     if args.freq is not None:
         return args.freq
     default = BUILD_FREQ[name]
-    return default[args.arch] if isinstance(default, dict) else default
+    default = default[args.arch] if isinstance(default, dict) else default
+    return pll_clock_at_most(board_platform(args.board).default_clk_frequency / 1e6, default)
 
 
 def _freq_help(name):
