@@ -62,22 +62,11 @@ def pll_params(fin, fout):
     the VCO nearest 600 MHz: ``{"clki_div", "clkfb_div", "clkop_div", "fout", "fvco"}``."""
     check_freq(fout)
     best = None
-    for clki in range(1, 129):
-        fpfd = fin / clki
-        if not _PFD[0] <= fpfd <= _PFD[1]:
-            continue
-        for clkfb in range(1, 81):
-            out = fpfd * clkfb
-            if not _OUT[0] <= out <= _OUT[1]:
-                continue
-            for clkop in range(1, 129):
-                fvco = out * clkop
-                if not _VCO[0] <= fvco <= _VCO[1]:
-                    continue
-                key = (abs(out - fout), abs(fvco - 600.0))
-                if best is None or key < best[0]:
-                    best = (key, {"clki_div": clki, "clkfb_div": clkfb, "clkop_div": clkop,
-                                  "fout": out, "fvco": fvco})
+    for clki, clkfb, clkop, out, fvco in _pll_settings(fin):
+        key = (abs(out - fout), abs(fvco - 600.0))
+        if best is None or key < best[0]:
+            best = (key, {"clki_div": clki, "clkfb_div": clkfb, "clkop_div": clkop,
+                          "fout": out, "fvco": fvco})
     if best is None:
         raise RobocordicError(f"no EHXPLLL setting makes {fout:g} MHz from {fin:g} MHz")
     return best[1]
@@ -105,16 +94,24 @@ FREQ_TOLERANCE = 0.01
 
 def pll_outputs(fin):
     """Every output frequency (MHz, sorted) the EHXPLLL makes from ``fin`` MHz (feedback from CLKOP)."""
-    outs = set()
+    return sorted({round(out, 6) for _i, _fb, _op, out, _vco in _pll_settings(fin)})
+
+
+def _pll_settings(fin):
+    """Every EHXPLLL setting from ``fin`` MHz inside the PFD, output and VCO ranges:
+    ``(clki_div, clkfb_div, clkop_div, fout, fvco)``."""
     for clki in range(1, 129):
         fpfd = fin / clki
         if not _PFD[0] <= fpfd <= _PFD[1]:
             continue
         for clkfb in range(1, 81):
             out = fpfd * clkfb
-            if _OUT[0] <= out <= _OUT[1] and any(_VCO[0] <= out * d <= _VCO[1] for d in range(1, 129)):
-                outs.add(round(out, 6))
-    return sorted(outs)
+            if not _OUT[0] <= out <= _OUT[1]:
+                continue
+            for clkop in range(1, 129):
+                fvco = out * clkop
+                if _VCO[0] <= fvco <= _VCO[1]:
+                    yield clki, clkfb, clkop, out, fvco
 
 
 def pll_clock_at_most(fin, freq):
