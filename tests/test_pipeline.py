@@ -395,24 +395,16 @@ def _poses(puma, n, seed, nonsingular=0.1):
 # Reduced iteration counts keep the Python simulation short (building the simulator for the
 # unrolled design dominates: ~25 s on a loaded 2-core machine); the structure is the full one.
 @pytest.mark.parametrize("arch,width,iterations,threads,share", [
-    ("unrolled", 20, 8, 1, 1), ("serial", 16, 8, 1, 1), ("serial", 16, 8, 2, 1),
-    ("serial", 16, 8, 2, 2)])
+    ("unrolled", 20, 8, 1, 1), ("serial", 16, 8, 1, 1), ("serial", 16, 8, 2, 1)])
 def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
     """RTL == bit-exact pipeline model on reachable and unreachable poses, with output stalls
     (nothing lost); latency and period measured before the first stall equal the plan's (two-
-    thread PEs: an odd period, each PE's latency twice the one-thread PE's; shared PEs: two
-    CCMs per PE, a period of a whole thread turn)."""
+    thread PEs: an odd period, each PE's latency twice the one-thread PE's).  The shared pipeline's
+    Verilog is checked against the model under Verilator (``tests/test_verilator.py``), its plan
+    below."""
     from robocordic.sim.bitexact.pipeline import encode_poses
     plan = _puma_plan(arch, width, iterations, threads, share)
-    if share > 1:
-        one = _puma_plan(arch, width, iterations)
-        from collections import Counter
-        per_config = Counter(n.config for n in plan.ccms)
-        assert plan.shared and len(plan.pes) == sum((c + 1) // 2 for c in per_config.values())
-        assert all(len({n.config for n in v}) == 1 and len(v) <= 2 for v in plan.pes.values())
-        assert plan.period == 2 * max(n.config.period for n in plan.ccms)
-        assert plan.period % 2 == 0 and plan.period >= 2 * one.period
-    elif threads > 1:
+    if threads > 1:
         one = _puma_plan(arch, width, iterations)
         assert plan.period % 2 == 1 and plan.period in (one.period, one.period + 1)
         assert all(n.config.latency == 2 * o.config.latency
@@ -447,6 +439,18 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
     assert plan.latency <= (plan.depth * (plan.pe_latency + plan.convert_stages)
                             + n_switches * node_latency("switch", arch=plan.arch) + 3
                             + plan.fifo_write_stages + len(plan.pes))
+
+
+def test_puma_shared_plan_pairs_ccms_of_one_configuration():
+    """Shared PEs: two CCMs of one configuration per two-thread PE (an odd one out alone), the
+    period a whole thread turn: twice the longest PE period, at least twice the unshared one's."""
+    from collections import Counter
+    plan, one = _puma_plan("serial", 16, 8, 2, 2), _puma_plan("serial", 16, 8)
+    per_config = Counter(n.config for n in plan.ccms)
+    assert plan.shared and len(plan.pes) == sum((c + 1) // 2 for c in per_config.values())
+    assert all(len({n.config for n in v}) == 1 and len(v) <= 2 for v in plan.pes.values())
+    assert plan.period == 2 * max(n.config.period for n in plan.ccms)
+    assert plan.period % 2 == 0 and plan.period >= 2 * one.period
 
 
 def _bound(width):
