@@ -32,10 +32,10 @@ import numpy as np
 
 from robocordic.gen.ik_eval import golden_solutions, pipeline_solutions
 from robocordic.gen.ik_workspace import boundary_margins, uniform_joints
-from robocordic.sim.bitexact.pipeline import encode_poses
+from robocordic.sim.bitexact.pipeline import rounded_poses
 from robocordic.sim.golden import kinematics as kin
 
-__all__ = ["REGIONS", "coverage", "joint_differences", "rounded_poses"]
+__all__ = ["REGIONS", "coverage", "joint_differences"]
 
 #: Where an inaccurate answer lies, tested in this order: (name, margin of
 #: :func:`robocordic.gen.ik_workspace.boundary_margins`, below which).  The shoulder margin
@@ -113,18 +113,6 @@ def coverage(plan, robot, n, *, seed=0, tol=1e-4, backend="model"):
             "max_error_rad": float(err[covered].max()) if covered.any() else 0.0,
             "max_inaccurate_error_rad": float(err[inaccurate].max()) if inaccurate.any() else 0.0,
             **_pose_errors(robot, T, q_hw, answered)}
-
-
-def rounded_poses(plan, T):
-    """Hand poses (N, 4, 4), metres, as the pipeline receives them: each field rounded to its
-    input format (:func:`robocordic.sim.bitexact.pipeline.encode_poses`)."""
-    T = np.asarray(T, dtype=np.float64)
-    codes = encode_poses(plan, T, np.ones((len(T), 4)))
-    out = T.copy()
-    for name, fmt in plan.input_formats.items():
-        scale = 2.0 ** plan.length_log2 if name[0] == "p" else 1.0
-        out[:, "xyz".index(name[1]), "nsap".index(name[0])] = fmt.to_float(codes[name]) * scale
-    return out
 
 
 def _twin_order():

@@ -29,7 +29,7 @@ from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_
 from robocordic.sim.golden.kinematics import puma_geometry
 
 __all__ = ["build_ik_plan", "share_pes", "scaled_robot", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
-           "IK_ANGLE_LSB", "DEFAULT_INTERNAL_BITS", "MAX_INTERNAL_BITS"]
+           "IK_ANGLE_LSB", "DEFAULT_INTERNAL_BITS", "MAX_INTERNAL_BITS", "internal_bits_limit"]
 
 #: Delay lines of at least this many stages are built from block RAM (LUT RAM on ECP5 for the
 #: short ones): a 24-bit register stage costs 24 flip-flops, a RAM word almost nothing.
@@ -114,11 +114,9 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
     """
     check_share(share, arch, base_config)
     width = (base_config or CordicConfig()).width
-    if not isinstance(internal_bits, int) or not 0 <= internal_bits <= MAX_INTERNAL_BITS \
-            or width + internal_bits > MAX_WIDTH:
-        raise ValueError(f"internal_bits must be an integer in 0..{MAX_INTERNAL_BITS} with width + "
-                         f"internal_bits <= {MAX_WIDTH}, not {internal_bits!r} "
-                         f"(width {width})")
+    if not isinstance(internal_bits, int) or not 0 <= internal_bits <= internal_bits_limit(width):
+        raise ValueError(f"internal_bits must be an integer in 0..{internal_bits_limit(width)} "
+                         f"(width {width} + internal_bits at most {MAX_WIDTH}), not {internal_bits!r}")
     # a Robot (eq=False) hashes by identity; the key keeps it alive, so its id is never reused
     key = (robot, arch, base_config, memory_threshold, samples, seed, margin, singular_log2,
            hyperbolic_extension, angle_lsb, share, internal_bits)
@@ -130,6 +128,12 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
 
 
 _PLAN_CACHE = {}
+
+
+def internal_bits_limit(width):
+    """The most internal bits a pipeline of ``width``-bit ports takes: :data:`MAX_INTERNAL_BITS`, and
+    PE words of at most :data:`robocordic.hdl.cordic_config.MAX_WIDTH` bits."""
+    return min(MAX_INTERNAL_BITS, MAX_WIDTH - width)
 
 
 def share_pes(configs, start):

@@ -273,7 +273,8 @@ class _Elaboration:
         if node.kind == "output":
             if op.fmt is None or op.fmt == op.src_fmt:
                 return v
-            return _round_comb(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"out_{port}")
+            # a joint angle rounded to the port width in the output's own cycle (no register)
+            return _convert(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"out_{port}", stages=0)
         if node.kind == "switch" and port == "ref":
             # a square root's shift reference: its comparisons and count in the conversion's last
             # cycle, so that the switch's own cycle is one barrel shift and one add
@@ -492,28 +493,13 @@ def _registered(m, value, stages, name, shape=None):
     return value
 
 
-def _round_comb(m, value, src, dst, overflow_terms, name):
-    """A joint angle rounded to the port width in the output's own cycle (one add, no register),
-    bit-exact with :func:`~robocordic.hdl.pipeline_plan.convert_code`; its overflow bit is
-    appended to ``overflow_terms``."""
-    s = src.frac - dst.frac
-    if s <= 0 or src.width - dst.width != s:
-        raise ValueError(f"{name}: an output narrows {src} to {dst} by dropping low bits only")
-    wide = Signal(signed(src.width + 1), name=f"rnd_{name}")
-    m.d.comb += wide.eq((value.as_signed() + (1 << (s - 1))) >> s)
-    top = wide[dst.width - 1:]
-    overflow = Signal(name=f"rndovf_{name}")
-    m.d.comb += overflow.eq(~(top.all() | ~top.any()))
-    overflow_terms.append(overflow)
-    return wide[:dst.width].as_signed()
-
-
 def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1):
     """Hardware edge conversion, bit-exact with :func:`~robocordic.hdl.pipeline_plan.convert_code`, ending in
     a register.
 
     Returns the registered code in ``dst`` (valid ``stages`` cycles after ``value``) and
-    appends its registered overflow bit to ``overflow_terms``.  One carry-chain level: the
+    appends its registered overflow bit to ``overflow_terms``; ``stages = 0``: the same logic
+    without registers (code and overflow in ``value``'s cycle).  One carry-chain level: the
     rounding add, the two wrapped candidates (the rounded value -+ 2 pi, as one add each on the
     unrounded value: 2 pi 2^s is a multiple of 2^s) and the range tests (constant compares on the
     unrounded value) run in parallel; a select and the overflow test (the bits above ``dst``
@@ -521,8 +507,8 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     candidates and the range tests) are registered, the select and the overflow test take the
     second cycle.
     """
-    if stages not in (1, 2):
-        raise ValueError(f"conversion stages must be 1 or 2, not {stages!r}")
+    if stages not in (0, 1, 2):
+        raise ValueError(f"conversion stages must be 0, 1 or 2, not {stages!r}")
     shift = dst.frac - src.frac
     if shift == 0 and src.width == dst.width and not wrap_angle:
         return _registered(m, value, stages, f"cvo_{name}", dst.shape)
@@ -550,7 +536,7 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
 
     def stage1(val, shape, tag):
         """``val``, registered when the conversion has two stages."""
-        return _registered(m, val, stages - 1, f"cv1_{name}_{tag}", shape)
+        return _registered(m, val, max(0, stages - 1), f"cv1_{name}_{tag}", shape)
 
     wide = Signal(wide_shape, name=f"cv_{name}")
     if wrap_angle:
@@ -562,6 +548,7 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
         m.d.comb += wide.eq(stage1(rescale(0), wide_shape, "round"))
     top = wide[dst.width - 1:]
     overflow = Signal(name=f"cvovf_{name}")
-    m.d.sync += [out.eq(wide[:dst.width]), overflow.eq(~(top.all() | ~top.any()))]
+    m.d["sync" if stages else "comb"] += [out.eq(wide[:dst.width]),
+                                          overflow.eq(~(top.all() | ~top.any()))]
     overflow_terms.append(overflow)
     return out

@@ -49,7 +49,7 @@ def test_wider_pipelines_cover_everything(puma):
 
 def test_rounded_poses_are_what_the_pipeline_receives(puma):
     """``rounded_poses``: every field within half an LSB of the pose and encoded to the same codes."""
-    from robocordic.gen.ik_coverage import rounded_poses
+    from robocordic.sim.bitexact.pipeline import rounded_poses
     from robocordic.gen.ik_workspace import uniform_joints
     from robocordic.sim.bitexact.pipeline import encode_poses
     from robocordic.sim.golden import kinematics as kin

@@ -23,7 +23,7 @@ from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.ik_coverage import coverage
 from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
 from robocordic.gen.ik_plan import (DEFAULT_INTERNAL_BITS, DEFAULT_MEMORY_THRESHOLD, MAX_INTERNAL_BITS,
-                                    build_ik_plan)
+                                    build_ik_plan, internal_bits_limit)
 from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
@@ -108,8 +108,8 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
     internal = getattr(args, "internal_bits", None)
     default = " (the default --internal-bits)" if internal is None else ""
     internal = DEFAULT_INTERNAL_BITS if internal is None else internal
-    if not 0 <= internal <= MAX_INTERNAL_BITS or base.width + internal > MAX_WIDTH:
-        raise CliError(f"--internal-bits must be in 0..{min(MAX_INTERNAL_BITS, MAX_WIDTH - base.width)} "
+    if not 0 <= internal <= internal_bits_limit(base.width):
+        raise CliError(f"--internal-bits must be in 0..{internal_bits_limit(base.width)} "
                        f"(--width {base.width} + N at most {MAX_WIDTH}), not {internal}{default}")
     return {"robot": getattr(args, "robot", "puma560") or "puma560", "arch": arch,
             "base_config": base, "memory_threshold": thr, "share": share, "internal_bits": internal}

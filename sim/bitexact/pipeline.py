@@ -17,8 +17,8 @@ from robocordic.hdl.normalise import out_of_reach
 from robocordic.hdl.pipeline_plan import CONFIG_BITS, apply_switch, convert_code
 from robocordic.sim.bitexact.cordic import cordic_model
 
-__all__ = ["pipeline_model", "encode_poses", "decode_angles", "configs_to_bits", "pose_range_fields",
-           "SAFE_POSE"]
+__all__ = ["pipeline_model", "encode_poses", "rounded_poses", "decode_angles", "configs_to_bits",
+           "pose_range_fields", "SAFE_POSE"]
 
 #: The pose that stands in for an out-of-range one (identity; its results are discarded).
 SAFE_POSE = np.eye(4)
@@ -96,6 +96,18 @@ def encode_poses(plan, poses, configs):
     for name, fmt in plan.input_formats.items():
         out[name] = fmt.to_int(_field(plan, T, name), name=f"pose field {name}")
     out["config"] = configs_to_bits(configs)
+    return out
+
+
+def rounded_poses(plan, poses):
+    """Hand poses (N, 4, 4), metres, as the pipeline receives them: each field of
+    :func:`encode_poses` decoded back from its code (rounded to its input format)."""
+    T = np.asarray(poses, dtype=np.float64)
+    codes = encode_poses(plan, T, np.ones((len(T), 4)))
+    out = T.copy()
+    for name, fmt in plan.input_formats.items():
+        scale = 2.0 ** plan.length_log2 if name[0] == "p" else 1.0
+        out[:, _AXES[name[1]], _COLS[name[0]]] = fmt.to_float(codes[name]) * scale
     return out
 
 
