@@ -6,6 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from robocordic.gen.pinocchio_ref import pinocchio_model
 from robocordic.gen.robot import Link, Robot, load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.sim.golden.dynamics import ne_base
@@ -51,34 +52,10 @@ def test_link_reference_analytic_two_link_planar():
     np.testing.assert_allclose(tau, np.stack([tau1, tau2], axis=-1), rtol=1e-12, atol=1e-12)
 
 
-def _pinocchio_model(pin, robot):
-    """Standard DH -> Pinocchio: joint i rotates/slides about z of the frame Rz(theta) Tz(d) of link i-1."""
-    model = pin.Model()
-    model.gravity = pin.Motion(np.asarray(robot.gravity, dtype=float), np.zeros(3))
-    parent = 0
-    placement = pin.SE3.Identity()
-    for i, lk in enumerate(robot.links):
-        joint = pin.JointModelRZ() if lk.joint == "revolute" else pin.JointModelPZ()
-        # joint frame = frame i-1 (z = joint axis); the joint variable enters as Rz(q) or Tz(q).
-        jid = model.addJoint(parent, joint, placement, f"j{i + 1}")
-        # the body of link i sits in frame i = joint frame * Rz(theta) Tz(d) Tx(a) Rx(alpha)
-        ct, st = np.cos(lk.theta), np.sin(lk.theta)
-        ca, sa = np.cos(lk.alpha), np.sin(lk.alpha)
-        Rz = np.array([[ct, -st, 0], [st, ct, 0], [0, 0, 1]])
-        Rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
-        to_link = pin.SE3(Rz @ Rx, Rz @ np.array([lk.a, 0.0, 0.0]) + np.array([0.0, 0.0, lk.d]))
-        inertia = pin.Inertia(lk.mass, to_link.rotation @ lk.com + to_link.translation,
-                              to_link.rotation @ lk.inertia @ to_link.rotation.T)
-        model.appendBodyToJoint(jid, inertia, pin.SE3.Identity())
-        placement = to_link
-        parent = jid
-    return model
-
-
 @pytest.mark.parametrize("robot", ROBOTS[:5], ids=[r.name for r in ROBOTS[:5]])
 def test_against_pinocchio(robot):
     pin = pytest.importorskip("pinocchio")
-    model = _pinocchio_model(pin, robot)
+    model = pinocchio_model(robot)
     data = model.createData()
     q, qd, qdd = random_states(robot, 20, seed=31)
     ours = rne_link(robot, q, qd, qdd)

@@ -4,12 +4,15 @@
   --backend golden|model|rtl|verilator [--pes P] [--width W]``
 * ``robocordic verilog dynamics --robot R [-o build/dynamics.v] [--pes P] [--width W]``
 * ``robocordic sim dynamics --robot R [--vcd build/dynamics.vcd] [--states N]`` (+ ``.gtkw``)
-* ``robocordic bench dynamics --robot R [--json F]``
+* ``robocordic bench dynamics --robot R [--json F] [--synth-json F ...] [--plot F.png]`` (the
+  architectures side by side: :mod:`robocordic.gen.dynamics_compare`)
 * :func:`solve_dynamics` — the ``model``/``rtl``/``verilator`` backends of ``eval dynamics`` (dynamics area).
 
-What they compute is :mod:`robocordic.gen.dynamics_eval`.
+What they compute is :mod:`robocordic.gen.dynamics_eval` (and, for the comparison of ``bench dynamics``,
+:mod:`robocordic.gen.dynamics_compare` and :mod:`robocordic.gen.pinocchio_ref`).
 """
 
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -18,11 +21,14 @@ import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, rtl_simulator
+from robocordic.gen.dynamics_compare import (DEVICE, DEVICE_MULTIPLIERS, architectures, compare, plot_compare,
+                                             read_synth_report)
 from robocordic.gen.dynamics_eval import (FORMATS, dynamics_bench, dynamics_for, encodable_states,
                                           golden_recurrence, recurrence_solution, relative_error,
                                           torque_codes)
 from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.paths import build_dir, output_option
+from robocordic.gen.pinocchio_ref import pinocchio_available, rnea_timing
 from robocordic.gen.program import DEFAULT_LANES, DEFAULT_WIDTH, dynamics_outputs
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import random_states
@@ -36,6 +42,10 @@ __all__ = ["register", "solve_dynamics", "add_array_options", "build_array"]
 
 OPS = ("vecsum", "matsum", "matprod", "rotprod")
 
+
+#: ``bench dynamics``: Pinocchio ``rnea`` calls timed (best of :data:`PINOCCHIO_REPEATS` loops).
+PINOCCHIO_CALLS = 20000
+PINOCCHIO_REPEATS = 3
 
 #: ``eval recurrence``'s word width when ``--width`` is not given.
 RECURRENCE_WIDTH = 24
@@ -150,6 +160,16 @@ def register(registry):
     b.add_argument("--seed", type=int, default=1)
     b.add_argument("--simulator", choices=("amaranth", "verilator"), default="amaranth",
                    help="RTL simulator for the RTL states (verilator: emitted Verilog, ~150x faster)")
+    b.add_argument("--synth-json", action="append", default=[], metavar="FILE",
+                   help="placed figures (Fmax, LUT, DSP, EBR) of an architecture from this synth report "
+                        "('robocordic synth dynamics ... --json FILE'; repeatable); default: the newest "
+                        "placed build/synth/<design>*/summary.json, else the figures recorded in docs/fpga.md")
+    b.add_argument("--plot", type=output_option("--plot"), default=None,
+                   help="PNG of torque sets/s against device share per architecture, Pinocchio's rate as "
+                        "a line (needs matplotlib: the plot extra)")
+    b.add_argument("--pinocchio-calls", type=int, default=None,
+                   help=f"time Pinocchio's rnea over this many calls from Python, best of 3 (default "
+                        f"{PINOCCHIO_CALLS} when the ref extra is installed; 0: do not time it)")
     _add_array_options(b)
     _add_formats(b)
     _add_trig(b)
@@ -265,25 +285,102 @@ def cmd_sim_dynamics(args):
           f"(groups: control, network, pe0, i, o)")
 
 
+def _bench_checks(args):
+    """``bench dynamics``'s option checks, before any work: counts, the plot's matplotlib, Pinocchio,
+    the synth reports (read and matched to an architecture later)."""
+    if args.states < 1 or args.rtl_states < 1:
+        raise CliError("--states and --rtl-states must be >= 1")
+    if args.plot:
+        if Path(args.plot).suffix.lower() != ".png":
+            raise CliError(f"--plot {args.plot}: expected a .png file name")
+        if importlib.util.find_spec("matplotlib") is None:
+            raise CliError("--plot needs matplotlib (pip install 'robocordic[plot]')")
+    calls = args.pinocchio_calls
+    if calls is not None and calls < 0:
+        raise CliError(f"--pinocchio-calls must be an integer >= 0 (0: no Pinocchio timing), not {calls}")
+    if calls and not pinocchio_available():
+        raise CliError(f"--pinocchio-calls {calls}: Pinocchio is not installed (pip install 'robocordic[ref]', "
+                       f"the PyPI package 'pin'); drop the option to skip its timing")
+    return [read_synth_report(path) for path in args.synth_json]
+
+
 def cmd_bench_dynamics(args):
     robot = load_robot(args.robot)
     pes, width = _pes(args), _width(args)
-    if args.states < 1 or args.rtl_states < 1:
-        raise CliError("--states and --rtl-states must be >= 1")
+    reports = _bench_checks(args)
     formats = _formats(args)
+    archs = architectures(robot, pes=pes, width=width, formats=formats, trig=args.trig)
+    designs = [a.synth_design for a in archs if a.synth_design]
+    for design, _placed in reports:
+        if not any(design.startswith(d) for d in designs):
+            raise CliError(f"--synth-json: the report of {design} is none of the architectures compared "
+                           f"({', '.join(designs)}; other array options: --pes, --width, --formats, --trig)")
     simulator = rtl_simulator("verilator") if args.simulator == "verilator" else "amaranth"
     report, program = dynamics_bench(robot, pes=pes, width=width, stages=args.stages, formats=formats,
                                      trig=args.trig, states=args.states, rtl_states=args.rtl_states,
                                      seed=args.seed, simulator=simulator)
+    calls = PINOCCHIO_CALLS if args.pinocchio_calls is None else args.pinocchio_calls
+    pin = None
+    if calls and pinocchio_available():
+        pin = rnea_timing(robot, calls=calls, repeats=PINOCCHIO_REPEATS, seed=args.seed)
+    rows = compare(robot, archs, states=args.states, seed=args.seed, reports=reports, pinocchio=pin)
+    report["architectures"] = rows
+    report["multiplier_bound"] = {"device": DEVICE, "multipliers_18x18": DEVICE_MULTIPLIERS,
+                                  "products": "robocordic opcount --no-external (base NE serial, link NE)"}
+    report["pinocchio"] = pin or {"skipped": "--pinocchio-calls 0" if calls == 0 else
+                                  "Pinocchio not installed (the ref extra)"}
     report["command"] = (f"robocordic bench dynamics --robot {args.robot} --pes {pes} --width {width} "
                          f"--stages {args.stages} --formats {formats} --trig {args.trig} "
                          f"--states {args.states} --rtl-states {args.rtl_states} --seed {args.seed} "
-                         f"--simulator {args.simulator}")
+                         f"--simulator {args.simulator}"
+                         + "".join(f" --synth-json {p}" for p in args.synth_json)
+                         + (f" --pinocchio-calls {args.pinocchio_calls}" if args.pinocchio_calls is not None else ""))
     path = Path(args.json) if args.json else build_dir("bench") / f"dynamics_{robot.name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report, indent=2) + "\n")
     _print_bench(report, program, robot, args)
+    _print_architectures(rows, pin, args)
+    path.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {path}")
+    if args.plot:
+        plot_compare(rows, args.plot, robot.name, pin)
+        print(f"wrote {args.plot}")
+
+
+def _si(x, unit=""):
+    """``x`` with a k / M suffix (3 significant digits), or ``-``."""
+    if x is None:
+        return "-"
+    for scale, suffix in ((1e6, " M"), (1e3, " k")):
+        if abs(x) >= scale:
+            return f"{x / scale:.3g}{suffix}{unit}"
+    return f"{x:.3g}{unit}"
+
+
+def _print_architectures(rows, pin, args):
+    """The architectures side by side, the bound beside each, Pinocchio's rate."""
+    print(f"architectures (same robot; placed figures on the {DEVICE}; bound: {DEVICE_MULTIPLIERS} MULT18X18D / "
+          f"DSPs per product, one product per multiplier per cycle)")
+    print(f"  {'architecture':<22} {'cycles/set':>10} {'latency':>16} {'Fmax':>9} {'sets/s':>9} {'LUT %':>6} "
+          f"{'DSP':>4} {'EBR':>4} {'products':>14} {'bound c/set':>11} {'bound/s':>9} {'of bound':>8} "
+          f"{'max rel err':>11} {'x Pinocchio':>11}")
+    for r in rows:
+        lat = f"{r['latency_cycles']}" + (f" = {r['latency_us']:.2f} us" if r["latency_us"] else "")
+        fmax = f"{r['fmax_mhz']:.1f} MHz" if r["fmax_mhz"] else "-"
+        lut = f"{100 * r['lut_fraction']:.1f}" if r["lut_fraction"] is not None else "-"
+        prod = f"{r['products_per_set']} x {r['dsps_per_product']} DSP"
+        pin_ratio = f"{r['times_pinocchio']:.2f}" if r["times_pinocchio"] else "-"
+        print(f"  {r['name']:<22} {r['cycles_per_set']:>10} {lat:>16} {fmax:>9} {_si(r['sets_per_s']):>9} {lut:>6} "
+              f"{r['dsp'] if r['dsp'] is not None else '-':>4} {r['ebr'] if r['ebr'] is not None else '-':>4} "
+              f"{prod:>14} {r['bound_cycles_per_set']:>11.1f} {_si(r['bound_sets_per_s']):>9} "
+              f"{100 * r['fraction_of_bound']:>7.1f}% {r['max_rel_error']:>11.2e} {pin_ratio:>11}")
+    for r in rows:
+        print(f"    {r['name']}: {r['formulation']} ({r['options']}); placed figures {r['placed_source']}")
+    if pin:
+        print(f"  Pinocchio {pin['version']} rnea from Python: {pin['seconds_per_call'] * 1e6:.2f} us per torque set "
+              f"({_si(pin['calls_per_s'])} sets/s; {pin['calls']:,} calls, best of {pin['repeats']}, this machine)")
+    else:
+        why = "--pinocchio-calls 0" if args.pinocchio_calls == 0 else "not installed: pip install 'robocordic[ref]'"
+        print(f"  Pinocchio: not timed ({why})")
 
 
 def _print_bench(report, program, robot, args):
