@@ -13,6 +13,7 @@ from amaranth.hdl import signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
+from robocordic.hdl.cordic_digit import build_digit
 from robocordic.hdl.cordic_serial import build_serial
 from robocordic.hdl.cordic_unrolled import build_unrolled
 from robocordic.hdl.credit import credits_for
@@ -106,6 +107,11 @@ class CordicPE(wiring.Component):
           ``|z|`` beyond the convergence limit, vectoring ratio out of range, the zero vector),
           or an output overflowed: x, y, z are then meaningless.
 
+    Digit (``architecture="digit"``, :mod:`robocordic.hdl.cordic_digit`): the unrolled PE's stages
+    around a chain of ``rotations_per_clock`` micro-rotation units; ``i.ready`` also waits until
+    ``period`` cycles have passed since the last accepted sample (with ``flow_control="none"``
+    the producer must keep that spacing itself); flow control otherwise as unrolled.
+
     Flow control: unrolled -- ``config.flow_control``: ``"credit"`` (default; the pipeline never
     stalls, results wait in an output FIFO, ``i.ready`` from a credit register), ``"stall"`` (one
     global enable ``o.ready | ~o.valid``, which is ``i.ready``) or ``"none"``; one sample per
@@ -123,7 +129,7 @@ class CordicPE(wiring.Component):
     period : int
         Clock cycles between accepted samples at full rate (``config.period``: 1 unrolled).
     credits : int
-        Samples the unrolled credit PE may hold (0 otherwise).
+        Samples the unrolled or digit credit PE may hold (0 otherwise).
     """
 
     def __init__(self, config, *, sub_in_adder=False, cell_instances=False):
@@ -141,9 +147,9 @@ class CordicPE(wiring.Component):
         """Samples the PE may hold, in flight or in its output FIFO (``flow_control="credit"``,
         unrolled; else 0): :func:`robocordic.hdl.credit.credits_for` its latency."""
         cfg = self.config
-        if cfg.architecture != "unrolled" or cfg.flow_control != "credit":
+        if cfg.architecture == "serial" or cfg.flow_control != "credit":
             return 0
-        return credits_for(cfg.latency)
+        return credits_for(cfg.latency, cfg.period)
 
     @property
     def latency(self):
@@ -158,4 +164,6 @@ class CordicPE(wiring.Component):
     def elaborate(self, platform):
         if self.config.architecture == "unrolled":
             return build_unrolled(self, platform)
+        if self.config.architecture == "digit":
+            return build_digit(self, platform)
         return build_serial(self, platform)

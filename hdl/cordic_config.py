@@ -21,7 +21,7 @@ __all__ = ["CordicConfig", "FUNCTIONS", "MODES", "FUNCTION_CODE", "MODE_CODE", "
 
 #: Widest PE word, bits.
 MAX_WIDTH = 40
-ARCHITECTURES = ("unrolled", "serial")
+ARCHITECTURES = ("unrolled", "serial", "digit")
 COMPENSATIONS = ("none", "multiply", "interleaved")
 ROUNDINGS = ("nearest", "truncate")
 #: Unrolled PE flow control, see :class:`CordicConfig` ``flow_control``.
@@ -72,7 +72,9 @@ class CordicConfig:
         ``mode`` input field (0 rotation, 1 vectoring).
     architecture : str
         ``"unrolled"`` (one pipeline stage per ``stages_per_register`` micro-rotations, one sample
-        per cycle) or ``"serial"`` (word-serial: one shift-add datapath, one micro-rotation per cycle).
+        per cycle), ``"serial"`` (word-serial: one shift-add datapath) or ``"digit"`` (k =
+        ``rotations_per_clock`` micro-rotation units in a chain: one sample every
+        ``ceil(n / k)`` cycles).
     stages_per_register : int
         Unrolled only: micro-rotations (or compensation steps) per register stage, 1..8
         (default 1).
@@ -127,6 +129,16 @@ class CordicConfig:
         every flip-flop twice and a select per conditionally written bit (the 24-bit PE: 1.7x the
         cells, 203-214 against 177 MHz alone on ECP5-85).  Results leave in the order the samples
         came.
+    rotations_per_clock : int
+        ``architecture="digit"`` only: micro-rotations the PE retires per clock, k = 1 .. n (n the
+        PE's micro-rotations, :attr:`n_loop`; default 1).  The PE is a chain of k micro-rotation
+        units, each with its own barrel shifter, between the unrolled PE's fold / normalisation
+        and its compensation / correction / output stages; a sample spends up to
+        ``ceil(n / k)`` cycles in each unit, so a new sample is accepted every :attr:`period` =
+        ``ceil(n / k)`` cycles (any spacing of at least that), and ``latency`` is the unrolled
+        PE's.  The integers are the unrolled PE's (the same ops); only in a fixed-rotation PE do
+        z's register widths differ (one width per unit, :func:`robocordic.hdl.cordic_schedule.digit_groups`),
+        which changes nothing but outputs flagged ``invalid``.  k = n is the unrolled pipeline.
     """
 
     width: int = 24
@@ -143,6 +155,7 @@ class CordicConfig:
     hyperbolic_extension: int = 0
     flow_control: str = "credit"
     threads: int = 1
+    rotations_per_clock: int = 1
 
     def __post_init__(self):
         _check_int("width", self.width, 8, MAX_WIDTH)
@@ -160,15 +173,38 @@ class CordicConfig:
         _check_choice("rounding", self.rounding, ROUNDINGS)
         _check_int("hyperbolic_extension", self.hyperbolic_extension, 0, 1)
         _check_choice("flow_control", self.flow_control, FLOW_CONTROLS)
-        if self.flow_control == "none" and self.architecture != "unrolled":
-            raise RobocordicError("CordicConfig flow_control='none' needs architecture='unrolled' (a serial PE "
-                             "cannot accept a sample every cycle); use 'credit' or 'stall'")
+        if self.flow_control == "none" and self.architecture not in ("unrolled", "digit"):
+            raise RobocordicError("CordicConfig flow_control='none' needs architecture='unrolled' or 'digit' "
+                             "(a serial PE cannot take a sample every cycle); use 'credit' or 'stall'")
         _check_int("threads", self.threads, 1, 2)
         if self.threads != 1 and self.architecture != "serial":
             raise RobocordicError(f"CordicConfig threads={self.threads} needs architecture='serial' (an "
                              "unrolled PE takes a sample every cycle already); use threads=1")
         if not isinstance(self.correction, bool):
             raise RobocordicError(f"CordicConfig correction must be True or False, not {self.correction!r}")
+        self._check_digit()
+
+    def _check_digit(self):
+        """``rotations_per_clock`` and the fields the digit PE cannot honour."""
+        k, arch = self.rotations_per_clock, self.architecture
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise RobocordicError(f"CordicConfig rotations_per_clock must be an integer >= 1, not {k!r}")
+        if arch != "digit":
+            if k != 1:
+                raise RobocordicError(f"CordicConfig rotations_per_clock={k} needs architecture='digit' "
+                                      f"(architecture {arch!r} has no such dial); use 1")
+            return
+        if self.compensation == "interleaved":
+            raise RobocordicError("CordicConfig compensation='interleaved' needs architecture 'unrolled' or "
+                                  "'serial' (the digit PE loops over consecutive micro-rotations only); "
+                                  "use 'multiply' or 'none'")
+        if self.stages_per_register != 1:
+            raise RobocordicError(f"CordicConfig stages_per_register={self.stages_per_register} applies to "
+                                  "architecture='unrolled'; the digit PE sets its rate by rotations_per_clock")
+        n = self.n_loop
+        if k > n:
+            raise RobocordicError(f"CordicConfig rotations_per_clock must be an integer in 1..{n} (the "
+                                  f"micro-rotations of this PE), not {k}")
 
     # ---------------------------------------------------------------------------------------------
 
@@ -205,6 +241,16 @@ class CordicConfig:
         return auto_iterations(self)
 
     @property
+    def n_loop(self):
+        """Micro-rotations a digit PE's units run (all but Hu's negative-index one, which runs in
+        a stage of its own before them): the largest ``rotations_per_clock``.  Defined for every
+        architecture (the count of the unrolled PE with the same fields)."""
+        twin = self if self.architecture == "unrolled" else self.replace(
+            architecture="unrolled", rotations_per_clock=1, threads=1,
+            compensation="none" if self.compensation == "interleaved" else self.compensation)
+        return sum(op.kind == "rot" and not op.negative for op in twin.schedule.ops)
+
+    @property
     def guard_bits(self):
         """Resolved guard bits of the internal x/y datapath."""
         return self.schedule.guard
@@ -217,7 +263,8 @@ class CordicConfig:
     @property
     def period(self):
         """Clock cycles between accepted samples at full rate (1 unrolled, ops + 2 serial; with
-        ``threads = 2`` the average: the two threads take one sample each per ``latency``)."""
+        ``threads = 2`` the average: the two threads take one sample each per ``latency``;
+        ``ceil(n_loop / rotations_per_clock)`` digit)."""
         return self.schedule.period
 
     def gain(self, function=None):

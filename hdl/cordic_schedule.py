@@ -41,7 +41,7 @@ from robocordic.hdl.credit import comb_read_fits, credits_for
 
 __all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "BiasOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
-           "serial_mul_digits"]
+           "serial_mul_digits", "digit_groups"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -168,6 +168,7 @@ class CordicSchedule:
     ops: tuple
     steps: list = field(default_factory=list)     # op index groups sharing one adder depth
     stages: list = field(default_factory=list)    # unrolled: ("fold"|"normalise"|"output"|steps)
+    loop_groups: tuple = ()   # digit: the op indices of each micro-rotation unit
     latency: int = 0
     period: int = 1
     prescale: int = 0         # x, y enter the ops as the port value << (guard - prescale)
@@ -340,7 +341,7 @@ def _ops_with_compensation(config, rot, gain, F, prescale=0):
     ops = [("rot", s, act, neg) for s, act, neg in rot]
     if set(functions) == {"linear"}:
         return ops, comp_scale                  # K = 1: nothing to compensate
-    if config.compensation == "multiply" and (config.architecture == "unrolled"
+    if config.compensation == "multiply" and (config.architecture in ("unrolled", "digit")
                                               or config.function != "runtime"):
         # 1/K as a product of trailing factors (1 + gamma_k 2^-k) (ScaleOp, eq. 10): one adder per
         # coordinate and factor, nothing else held -- the CSD sum below needs copies of x and y
@@ -474,11 +475,26 @@ def _z_bounds(functions, rot_ops_angles):
     return bounds, zlim
 
 
-def _trim_z(config, bounds, n, zw):
-    """z widths after each micro-rotation: trimmed to the bound in fixed-rotation unrolled PEs."""
-    if config.modes != ("rotation",) or config.architecture != "unrolled":
+def _trim_z(config, bounds, n, zw, negative=0):
+    """z widths after each micro-rotation: trimmed to the bound in fixed-rotation unrolled PEs; in
+    a digit PE each unit's register is as wide as the widest of its ops (``negative``: the
+    leading negative-index ops, each a stage of its own)."""
+    if config.modes != ("rotation",) or config.architecture not in ("unrolled", "digit"):
         return [zw] * n
-    return [min(zw, max(bounds[f][j] for f in bounds).bit_length() + 1) for j in range(n)]
+    widths = [min(zw, max(bounds[f][j] for f in bounds).bit_length() + 1) for j in range(n)]
+    if config.architecture == "digit":
+        start = negative
+        for size in digit_groups(n - negative, config.rotations_per_clock):
+            widths[start:start + size] = [max(widths[start:start + size])] * size
+            start += size
+    return widths
+
+
+def digit_groups(n, k):
+    """Micro-rotations per unit of a digit PE: ``n`` consecutive micro-rotations over ``k`` units,
+    the first ``n mod k`` units one more (each unit at most ``ceil(n / k)``: the period)."""
+    q, r = divmod(n, k)
+    return [q + 1] * r + [q] * (k - r)
 
 
 #: Largest error (output LSB) the factors run beside the correction's multipliers may cause: the
@@ -537,7 +553,7 @@ def _prescale(config, guard):
     much).  Vectoring PEs keep 0 (their normalisation defines the magnitude the angle
     resolution rests on), as do hyperbolic / runtime functions (1/K > 1 there).
     """
-    if (config.architecture == "unrolled" and config.compensation == "multiply"
+    if (config.architecture in ("unrolled", "digit") and config.compensation == "multiply"
             and config.functions == ("circular",) and config.modes == ("rotation",)
             and guard >= 1):
         return 1
@@ -580,7 +596,8 @@ def _assemble(config, guard, zguard):
     zw = config.width + 2 + zguard
     rot_angles = [t[2] for t in ops_t if t[0] == "rot"]
     zbounds, zlim = _z_bounds(config.functions, rot_angles)
-    zws = iter(_trim_z(config, zbounds, len(rot_angles), zw))
+    n_neg = sum(1 for t in ops_t if t[0] == "rot" and t[3])
+    zws = iter(_trim_z(config, zbounds, len(rot_angles), zw, n_neg))
     output_bias = None
     ops = []
     for t in ops_t:
@@ -602,7 +619,7 @@ def _assemble(config, guard, zguard):
             last += 1
         ops.insert(last + 1, CorrOp(t=tcut, shift=Fz - tcut, zbits=zbits, part="add"))
         ops.insert(last + 1, CorrOp(t=tcut, shift=Fz - tcut, zbits=zbits, part="mul"))
-        if config.architecture == "unrolled":
+        if config.architecture in ("unrolled", "digit"):
             ops = _fill_product_window(config, ops, last + 1, rmax / (1 << Fz), headroom)
             ops, output_bias = _output_bias(config, ops, guard)
     sched = CordicSchedule(
@@ -642,7 +659,9 @@ def _assemble(config, guard, zguard):
     stages += (["output"] if sched.normalise else []) + ([] if output_bias else ["output2"])
     stages += ["output3"]
     sched.stages = stages
-    if config.architecture == "unrolled":
+    if config.architecture == "digit":
+        _digit_stages(sched)
+    elif config.architecture == "unrolled":
         # credit flow control: the last stage writes an output FIFO; read combinationally when
         # small (no cycle added: its memory is the output register), else through a register
         sched.latency = len(stages)
@@ -654,6 +673,24 @@ def _assemble(config, guard, zguard):
         sched.period = serial_latency(sched)
         sched.latency = config.threads * sched.period
     return sched
+
+
+def _digit_stages(sched):
+    """A digit PE's stages, latency and period: the unrolled PE's stages with the run of
+    micro-rotations (one stage each) replaced by ``"loop"`` (its units, ``sched.loop_groups``)."""
+    config = sched.config
+    loop = [i for i, op in enumerate(sched.ops) if op.kind == "rot" and not op.negative]
+    sizes = digit_groups(len(loop), config.rotations_per_clock)
+    starts = [sum(sizes[:g]) for g in range(len(sizes))]
+    sched.loop_groups = tuple(tuple(loop[a:a + n]) for a, n in zip(starts, sizes))
+    first = sched.stages.index([loop[0]])
+    assert sched.stages[first:first + len(loop)] == [[i] for i in loop]
+    sched.stages[first:first + len(loop)] = ["loop"]
+    sched.period = max(sizes)
+    # "loop" is one entry of the stages and len(loop) cycles
+    sched.latency = len(sched.stages) - 1 + len(loop)
+    if config.flow_control == "credit" and not comb_read_fits(credits_for(sched.latency, sched.period)):
+        sched.latency += 1
 
 
 # -------------------------------------------------------------------------------------------------
@@ -804,6 +841,8 @@ def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
     of ``config`` (searched with ``compensation="none"``: the residual angle does not depend on
     the gain compensation)."""
     probe = config.replace(compensation="none")
+    if config.architecture == "digit":       # the unrolled PE's micro-rotations
+        probe = probe.replace(architecture="unrolled", rotations_per_clock=1)
     hi = config.frac + (16 if config.guard is None else config.guard) + 8
     for n in range(4, hi + 1):
         sched = build_schedule(probe.replace(iterations=n))

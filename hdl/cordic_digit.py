@@ -1,0 +1,247 @@
+"""The digit PE: k micro-rotations per clock, between the word-serial and the unrolled PE.
+
+``CordicConfig(architecture="digit", rotations_per_clock=k)``.  The PE is the unrolled PE (the
+same stages of the same schedule: fold, normalisation, Hu's negative-index iteration, the
+compensation factors, the residual correction, the output) with its run of n micro-rotations
+replaced by a chain of k *units*.  Unit g runs the consecutive micro-rotations
+``schedule.loop_groups[g]`` (:func:`robocordic.hdl.cordic_schedule.digit_groups`: at most
+``ceil(n / k)`` each) on one sample, one per cycle, on its own register, barrel shifter and three
+adders::
+
+    src = first ? previous unit's register : own register      (a 2:1 select)
+    own register <= micro-rotation(src, shift, angle of this cycle's op)
+
+The sample's first op in unit g reads the previous unit's register, the others the unit's own: a
+sample enters unit g the cycle after it left unit g - 1, so the chain takes exactly n cycles, as
+the n unrolled stages do (the latency is the unrolled PE's), and holds a unit for at most
+``period = ceil(n / k)`` cycles.  Any two samples at least ``period`` cycles apart therefore never
+meet in a unit: ``i.ready`` waits ``period`` cycles after each accepted sample (a down-counter),
+besides the unrolled PE's credit or stall condition.  The op a unit runs in a cycle comes from the
+valid bit chain of the unrolled pipeline (``v[j]``: a sample runs loop op j now), which is one-hot
+within a unit; its shift amount (the barrel shifter's selects), angle constant and active flags
+(runtime functions) are registered a cycle ahead from those bits.
+
+The barrel shifter of unit g covers the shift amounts of its ops, ``base + d`` with ``d`` in
+binary levels after a constant shift ``base``, and yields the rounded term ``T(v, s)`` of the
+schedule as ``w = (v << 1) >> s``, ``T = w >> 1``, carry-in ``w[0]`` (``nearest``): the same
+integers as the unrolled PE's constant shifts.  A unit with one op is the unrolled PE's stage
+(constant shift, no select): ``rotations_per_clock = n`` is the unrolled pipeline.
+
+:class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_digit`.
+"""
+
+from amaranth.hdl import Cat, Const, Mux, Signal, signed
+
+from robocordic.hdl.cordic_datapath import Decode
+from robocordic.hdl.cordic_unrolled import UnrolledBuilder, stored_fields
+from robocordic.hdl.credit import CreditFifo, comb_read_fits
+
+__all__ = ["build_digit", "DigitBuilder"]
+
+
+def build_digit(pe, platform=None):
+    """The :class:`amaranth.hdl.Module` of the digit PE ``pe`` (a :class:`robocordic.hdl.cordic.CordicPE`)."""
+    return DigitBuilder(pe, platform).build()
+
+
+def _and(a, b):
+    if isinstance(a, Const):
+        return b if a.value else Const(0, 1)
+    if isinstance(b, Const):
+        return a if b.value else Const(0, 1)
+    return a & b
+
+
+def _any(bits):
+    """OR of 1-bit values, constants folded (a constant enable stays a constant for ``add_sub``)."""
+    out = Const(0, 1)
+    for b in bits:
+        if isinstance(b, Const):
+            if b.value:
+                return Const(1, 1)
+            continue
+        out = b if isinstance(out, Const) else out | b
+    return out
+
+
+class DigitBuilder(UnrolledBuilder):
+    """The unrolled builder with the micro-rotations as a chain of units (see the module
+    docstring)."""
+
+    def build(self):
+        cfg, s, pe = self.cfg, self.s, self.pe
+        self.en = self._flow_control()
+        f = pe.i.payload.function if cfg.function == "runtime" else None
+        mc = pe.i.payload.mode if cfg.mode == "runtime" else None
+        st = None
+        valid_prev = self.accept
+        for k, stage in enumerate(s.stages):
+            pre = f"st{k}"
+            if stage == "output3":
+                self._output(st, valid_prev, pre)
+                break
+            if stage == "loop":
+                st, valid_prev = self._loop(st, valid_prev, pre)
+                continue
+            st, done = self._stage(k, stage, st, f, mc, pre)
+            st, valid_prev = self._register(st, done, valid_prev, pre)
+        return self.m
+
+    # --- flow control: the unrolled PE's, and one sample per period ------------------------------
+
+    def _flow_control(self):
+        """The pipeline's clock enable; ``self.accept``, the input handshake.  ``i.ready`` is the
+        unrolled PE's condition and the spacing register ``free`` (``period`` cycles since the
+        last accepted sample)."""
+        m, pe, cfg = self.m, self.pe, self.cfg
+        fc = cfg.flow_control
+        if fc == "none":
+            self.accept = pe.i.valid          # the producer keeps the spacing
+            return Const(1, 1)
+        free = Signal(init=1, name="free")
+        accept = self.accept = Signal(name="accept")
+        if fc == "stall":
+            en = Signal()
+            m.d.comb += [en.eq(pe.o.ready | ~pe.o.valid), pe.i.ready.eq(en & free),
+                         accept.eq(pe.i.valid & free)]      # registered under en
+        else:
+            en = Const(1, 1)
+            fields = self.fields = stored_fields(cfg)
+            fifo = self.fifo = self.m.submodules.out_fifo = CreditFifo(
+                sum(len(pe.o.payload[k]) for k in fields), pe.credits,
+                registered_read=not comb_read_fits(pe.credits))
+            m.d.comb += [pe.i.ready.eq(fifo.has_credit & free), accept.eq(pe.i.valid & pe.i.ready),
+                         fifo.take_in.eq(accept),
+                         pe.o.valid.eq(fifo.o.valid), fifo.o.ready.eq(pe.o.ready)]
+            pos = 0
+            for k in fields:
+                wd = len(pe.o.payload[k])
+                m.d.comb += pe.o.payload[k].eq(fifo.o.payload[pos:pos + wd])
+                pos += wd
+        self._spacing(free, en)
+        return en
+
+    def _spacing(self, free, en):
+        """``free``: a register, no sample accepted in the last ``period - 1`` (enabled) cycles."""
+        m, period = self.m, self.cfg.period
+        if period == 1:
+            m.d.comb += free.eq(1)
+            return
+        cnt = Signal(range(period), name="gap")
+        with m.If(en):
+            with m.If(self.accept):
+                m.d.sync += [cnt.eq(period - 1), free.eq(0)]
+            with m.Elif(cnt != 0):
+                m.d.sync += [cnt.eq(cnt - 1), free.eq(cnt == 1)]
+
+    # --- the units --------------------------------------------------------------------------------
+
+    def _loop(self, st, valid, pre):
+        """The chain of units on the registered state ``st`` (valid ``valid``): the last unit's
+        registers and their valid bit, ``len(loop)`` cycles later."""
+        m, s, en = self.m, self.s, self.en
+        n = sum(len(g) for g in s.loop_groups)
+        v = [valid]
+        for j in range(n):
+            r = Signal(name=f"{pre}_v{j + 1}")
+            with m.If(en):
+                m.d.sync += r.eq(v[-1])
+            v.append(r)
+        start = 0
+        for g, ops in enumerate(s.loop_groups):
+            upre = f"{pre}_u{g}"
+            if len(ops) == 1:        # the unrolled PE's stage
+                out = self.em.op(s.ops[ops[0]], st, upre, s.zero_lsbs[ops[0]])
+                st, _ = self._register(out, {}, v[start], upre)
+            else:
+                st = self._unit(ops, st, v[start:start + len(ops)], upre)
+            start += len(ops)
+        return st, v[n]
+
+    def _unit(self, ops, prev, v, pre):
+        """One unit of several ops: its registers (``prev``'s keys; z as wide as its ops' widths),
+        the select of its source, its registered op control and the micro-rotation."""
+        m, s, en = self.m, self.s, self.en
+        zwid = s.ops[ops[0]].z_width
+        regs = {}
+        for key, val in prev.items():
+            shape = signed(zwid) if key == "z" else val.shape()
+            regs[key] = Signal(shape, name=f"{pre}_r_{key}", reset_less=True)
+        first = v[0]
+        src = {key: Mux(first, prev[key], regs[key]) for key in regs}
+        ctl = self._control(ops, v, pre)
+        out = self._rot(ops, src, ctl, zwid, pre)
+        with m.If(en):
+            m.d.sync += [regs[key].eq(out[key]) for key in regs]
+        return regs
+
+    def _control(self, ops, v, pre):
+        """Registered per-op constants of a unit: ``d`` (shift minus the unit's smallest shift),
+        the angle constant per function and (when the functions' ops differ) the active flag per
+        function, each for the op of the next cycle: op ``j + 1`` after a cycle with ``v[j]``,
+        else the unit's first op."""
+        m, s, en = self.m, self.s, self.en
+        cfg = self.cfg
+        rots = [s.ops[i] for i in ops]
+        base = min(op.shift for op in rots)
+        table = {"d": [op.shift - base for op in rots]}
+        for f in cfg.functions:
+            table[f"a_{f}"] = [op.angle.get(f, 0) for op in rots]
+            if any(f not in op.angle for op in rots):
+                table[f"act_{f}"] = [int(f in op.angle) for op in rots]
+        ctl = {"base": base}
+        for name, vals in table.items():
+            width = max(1, max(abs(x) for x in vals).bit_length() + (1 if name.startswith("a_") else 0))
+            shape = signed(width) if name.startswith("a_") else width
+            if len(set(vals)) == 1:
+                ctl[name] = Const(vals[0], shape)
+                continue
+            nxt = Const(vals[0], shape)
+            for j in range(len(vals) - 1):
+                nxt = Mux(v[j], Const(vals[j + 1], shape), nxt)
+            reg = Signal(shape, init=vals[0], name=f"{pre}_{name}")
+            with m.If(en):
+                m.d.sync += reg.eq(nxt)
+            ctl[name] = reg
+        return ctl
+
+    def _term(self, val, ctl):
+        """``(T(val, base + d), rounding bit)`` through the unit's barrel shifter."""
+        w = Cat(Const(0, 1), val).as_signed() >> ctl["base"]
+        d = ctl["d"]
+        for b in range(len(d)):
+            w = Mux(d[b], w >> (1 << b), w)
+        rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
+        return w[1:].as_signed(), rbit
+
+    def _rot(self, ops, st, ctl, zwid, pre):
+        """A micro-rotation with the unit's shift and angle: the unrolled PE's
+        :meth:`robocordic.hdl.cordic_datapath.DatapathEmitter._rot` with variable constants."""
+        cfg, em, xw = self.cfg, self.em, self.s.xw
+        X, Y, Z = st["x"], st["y"], st["z"]
+        dec = Decode(cfg, st.get("f"), st.get("m"))
+        act = {f: ctl.get(f"act_{f}", Const(1, 1)) for f in cfg.functions}
+        active = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions)
+        xen = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions if f != "linear")
+        pos = Mux(dec.vec, Y[-1] ^ (dec.is_f["linear"] & X[-1]), ~Z[-1])
+        ty, ry = self._term(Y, ctl)
+        tx, rx = self._term(X, ctl)
+        if cfg.mode == "rotation":
+            dsrc, dinv = Z[-1], True
+        elif cfg.mode == "vectoring" and "linear" not in cfg.functions:
+            dsrc, dinv = Y[-1], False
+        else:
+            dsrc, dinv = pos, False
+        circ = dec.is_f["circular"]
+        if isinstance(circ, Const):
+            subx = (dsrc, dinv if circ.value else not dinv)
+        else:
+            subx = (Mux(circ, pos, ~pos), False)
+        ang = Const(0, signed(2))
+        for f in cfg.functions:
+            ang = Mux(dec.is_f[f], ctl[f"a_{f}"], ang) if cfg.function == "runtime" else ctl[f"a_{f}"]
+        out = dict(st)
+        out["x"] = em.addsub(X, ty, ry, subx[0], xen, xw, f"{pre}_x", sub_inv=subx[1])
+        out["y"] = em.addsub(Y, tx, rx, dsrc, active, xw, f"{pre}_y", sub_inv=not dinv)
+        out["z"] = em.addsub(Z, ang, 0, dsrc, None, zwid, f"{pre}_z", sub_inv=dinv)
+        return out
