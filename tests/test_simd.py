@@ -2,7 +2,6 @@
 
 import argparse
 from dataclasses import replace
-import json
 
 import numpy as np
 import pytest
@@ -131,15 +130,7 @@ def test_cli_recurrence_and_dynamics(tmp_path):
                  "--out", str(tmp_path / "t.npy")]) == 0
     gold = ne_base(robot, q, qd, qdd)
     assert np.abs(np.load(tmp_path / "t.npy") - gold).max() <= 1e-3 * np.abs(gold).max()
-    assert main(["bench", "dynamics", "--robot", "puma560", "--states", "50", "--rtl-states", "1",
-                 "--json", str(tmp_path / "b.json")]) == 0
-    report = json.loads((tmp_path / "b.json").read_text())
-    assert {"cycles_per_torque_set", "pes", "max_rel_error", "sim_cycles_per_s", "mac_cycles", "overhead_cycles",
-            "paper_multiplication_steps"} <= set(report)
-    assert report["pes"] == 8 and report["max_rel_error"] <= 1e-3 and report["rtl_bit_exact_with_model"]
-    assert report["cycles_per_torque_set"] == report["mac_cycles"] + report["overhead_cycles"]
-    assert report["mac_cycles"] <= report["paper_multiplication_steps"] == 197
-    assert report["rtl_cycles_between_torque_sets"] == report["cycles_per_torque_set"] or report["rtl_states"] == 1
+    # bench dynamics: tests/test_simd_bench.py
     # rotprod takes rotation matrices only
     np.save(tmp_path / "m.npy", RNG.normal(size=(2, 4, 3, 3)))
     assert main(["eval", "recurrence", "--op", "rotprod", "--in", str(tmp_path / "m.npy"), "--out",
