@@ -25,10 +25,12 @@ run synthesises the same ``design.il`` without flattening (``synth_<family> -nof
 children), see :func:`breakdown_table`.
 """
 
+import copy
 import json
 import os
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import threading
@@ -49,7 +51,8 @@ from robocordic.hdl.ports import port_members
 
 __all__ = ["Target", "TARGETS", "SynthReport", "synthesize", "synth_stats",
            "synth_breakdown", "breakdown_from_yosys", "breakdown_table", "tool_versions",
-           "tools_available", "missing_tools", "check_speed", "check_late", "check_nextpnr_args"]
+           "tools_available", "missing_tools", "check_speed", "check_late", "check_nextpnr_args",
+           "SeedSweep", "seed_sweep", "check_seeds", "MAX_SEEDS"]
 
 
 @dataclass(frozen=True)
@@ -840,6 +843,35 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     RuntimeError
         Tools missing or a tool failed (the message points to its log).
     """
+    flow = _synthesis(component, name, target, freq=freq, place=place, seed=seed, out_dir=out_dir,
+                      progress=progress, io=io, router=router, techmap=techmap, breakdown=breakdown,
+                      nextpnr_args=nextpnr_args, speed=speed, late=late)
+    if flow.netlist is not None:
+        _place_and_route(flow.report, flow, seed, threads, flow.out)
+    return flow.report
+
+
+@dataclass
+class _Flow:
+    """What the place-and-route runs of one synthesis share (:func:`_synthesis`)."""
+
+    report: SynthReport
+    out: Path
+    tgt: Target
+    netlist: str            # inside ``out``; None when the design is not to be placed
+    freq: float
+    speed: int
+    router: str
+    nextpnr_args: list
+    late: float
+    prog: "_Progress"
+
+
+def _synthesis(component, name, target, *, freq, place, seed, out_dir, progress, io, router, techmap,
+               breakdown, nextpnr_args, speed, late):
+    """Stages 1-4 of :func:`synthesize`: the checked options, the RTLIL, Yosys, the breakdown and
+    the netlist to place (``netlist`` None -- and ``summary.json`` written -- when the design is
+    not placed: ``place=False`` or over capacity)."""
     tgt, freq, nextpnr_args, speed, late = _check_flow(name, target, freq, io, router, nextpnr_args,
                                                        seed, speed, late)
     _require_tools(tgt.family, place)
@@ -850,6 +882,7 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed, speed=speed,
                          nextpnr_args=list(nextpnr_args), log_dir=str(out),
                          tools=tool_versions(tgt.family))
+    flow = _Flow(report, out, tgt, None, freq, speed, router, nextpnr_args, late, prog)
 
     platform = _emit_design(component, out, tgt, techmap, report, prog)
     t0 = time.monotonic()
@@ -866,22 +899,180 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     if not place or report.over_capacity:
         prog.set("done (not placed)")
         _write_report(out, report)
-        return report
+        return flow
+    flow.netlist = _placement_netlist(component, report, out, tgt, io, platform, prog)
+    return flow
 
-    netlist = _placement_netlist(component, report, out, tgt, io, platform, prog)
-    cmd = _nextpnr_command(tgt, netlist, freq, seed, speed, router, threads, nextpnr_args, late)
+
+def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
+    """Stage 5: nextpnr on ``flow.netlist`` with ``seed``, run in ``run_dir`` (its ``nextpnr.log``,
+    ``report.json`` and ``summary.json`` go there); the figures into ``report``."""
+    netlist = os.path.relpath(flow.out / flow.netlist, run_dir)
+    cmd = _nextpnr_command(flow.tgt, netlist, flow.freq, seed, flow.speed, flow.router, threads,
+                           flow.nextpnr_args, flow.late)
     t0 = time.monotonic()
-    _run_tool(cmd, out / "nextpnr.log", prog, "nextpnr", _nextpnr_phase, cwd=out)
+    _run_tool(cmd, run_dir / "nextpnr.log", flow.prog, tool, _nextpnr_phase, cwd=run_dir)
     report.seconds["pnr"] = round(time.monotonic() - t0, 2)
-    with open(out / "report.json") as f:
+    with open(run_dir / "report.json") as f:
         pnr = json.load(f)
-    _apply_pnr(report, pnr, tgt)
-    if late is not None:
-        report.late = late_endpoints(pnr, late, top=20,
+    _apply_pnr(report, pnr, flow.tgt)
+    if flow.late is not None:
+        report.late = late_endpoints(pnr, flow.late, top=20,
                                      inside="design." if report.io == "serial-shell" else None)
-    prog.set(f"done: Fmax {report.fmax_mhz} MHz")
-    _write_report(out, report)
-    return report
+    flow.prog.set(f"done: {'' if tool == 'nextpnr' else tool + ' '}Fmax {report.fmax_mhz} MHz")
+    _write_report(run_dir, report)
+
+
+#: Most seeds one sweep runs (each is a full place and route).
+MAX_SEEDS = 64
+
+_SEEDS_FORM = ("--seeds must be a range A-B or a list A,B,C of non-negative integers "
+               "(e.g. 1-5 or 1,3,7)")
+
+
+def check_seeds(seeds):
+    """The placer seeds of a sweep as a tuple, from ``"1-5"``, ``"1,3,7"`` (ranges and single seeds
+    may be mixed: ``"1-3,7"``) or a sequence of non-negative integers; :class:`RobocordicError`
+    naming ``--seeds`` and the allowed form otherwise (a reversed range, a seed listed twice, more
+    than :data:`MAX_SEEDS`)."""
+    if isinstance(seeds, str):
+        values = []
+        for item in seeds.replace(" ", "").split(","):
+            match = re.fullmatch(r"(\d+)(?:-(\d+))?", item)
+            if not match:
+                raise RobocordicError(f"{_SEEDS_FORM}, not {seeds!r}")
+            lo, hi = int(match.group(1)), int(match.group(2) or match.group(1))
+            if hi < lo:
+                raise RobocordicError(f"{_SEEDS_FORM}, with A <= B; not {seeds!r}")
+            if hi - lo >= MAX_SEEDS:
+                raise RobocordicError(f"--seeds: at most {MAX_SEEDS} seeds, not {seeds!r}")
+            values += range(lo, hi + 1)
+    else:
+        values = list(seeds)
+        if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in values):
+            raise RobocordicError(f"{_SEEDS_FORM}, not {seeds!r}")
+    if not values:
+        raise RobocordicError(f"{_SEEDS_FORM}, not {seeds!r}")
+    twice = sorted({s for s in values if values.count(s) > 1})
+    if twice:
+        raise RobocordicError(f"--seeds lists seed {twice[0]} twice ({seeds!r})")
+    if len(values) > MAX_SEEDS:
+        raise RobocordicError(f"--seeds: at most {MAX_SEEDS} seeds, not {len(values)}")
+    return tuple(values)
+
+
+@dataclass
+class SeedSweep:
+    """One synthesis placed and routed once per seed (:func:`seed_sweep`).
+
+    Attributes
+    ----------
+    synthesis : SynthReport
+        The shared synthesis (its figures; ``placed`` False).
+    runs : list of SynthReport
+        One per seed, in the order given; each has its own ``log_dir`` (``<log_dir>/seed<N>``).
+    log_dir : str
+        The synthesis' directory; the sweep's summary is ``seeds.json`` there.
+    """
+
+    synthesis: SynthReport
+    runs: list
+    log_dir: str
+
+    @property
+    def seeds(self):
+        return [r.seed for r in self.runs]
+
+    @property
+    def met(self):
+        """How many seeds met the clock constraint."""
+        return sum(1 for r in self.runs if r.timing_met)
+
+    @property
+    def best(self):
+        """The run with the highest Fmax (the first of equals), or None."""
+        timed = [r for r in self.runs if r.fmax_mhz is not None]
+        return max(timed, key=lambda r: r.fmax_mhz) if timed else None
+
+    @property
+    def median_fmax_mhz(self):
+        timed = [r.fmax_mhz for r in self.runs if r.fmax_mhz is not None]
+        return round(statistics.median(timed), 2) if timed else None
+
+    def to_json(self):
+        """The sweep as a JSON-serialisable dict: the shared synthesis, one row per seed, the
+        summary figures."""
+        best = self.best
+        syn = self.synthesis
+        return {"design": syn.design, "target": syn.target, "freq_mhz": syn.freq_mhz,
+                "speed": syn.speed, "io": self.runs[0].io if self.runs else syn.io,
+                "seeds": self.seeds, "met": self.met, "runs_count": len(self.runs),
+                "best_seed": best.seed if best else None,
+                "best_fmax_mhz": best.fmax_mhz if best else None,
+                "median_fmax_mhz": self.median_fmax_mhz,
+                "runs": [{"seed": r.seed, "fmax_mhz": r.fmax_mhz, "timing_met": r.timing_met,
+                          "lut_positions": r.resources.get("lut", {}).get("used"),
+                          "utilization": r.utilization, "pnr_seconds": r.seconds.get("pnr"),
+                          "late": r.late, "log_dir": r.log_dir} for r in self.runs],
+                "synthesis": syn.to_json(), "log_dir": self.log_dir}
+
+    def summary(self):
+        """The synthesis' figures, a table of the seeds and the verdict."""
+        syn = self.synthesis
+        lines = [ln for ln in syn.summary().splitlines()
+                 if not ln.startswith(("  logs:", "  not placed"))]
+        if not self.runs:
+            return "\n".join(lines + [f"  logs: {self.log_dir}"])
+        lines.append(f"  seed sweep at {syn.freq_mhz:g} MHz (I/O {self.runs[0].io}):")
+        lines.append(f"    {'seed':>6} {'Fmax MHz':>9} {'met':>4} {'LUT pos.':>9} {'P&R':>7}")
+        for r in self.runs:
+            fmax = "no clock" if r.fmax_mhz is None else f"{r.fmax_mhz:.1f}"
+            lut = r.resources.get("lut", {}).get("used")
+            lines.append(f"    {r.seed:>6} {fmax:>9} {'yes' if r.timing_met else 'no':>4} "
+                         f"{'-' if lut is None else f'{lut:,}':>9} {r.seconds.get('pnr', 0):>5.0f} s")
+        best = self.best
+        verdict = f"  met on {self.met} of {len(self.runs)} seeds"
+        if best is not None:
+            verdict += (f"; best seed {best.seed} ({best.fmax_mhz:.1f} MHz); median Fmax "
+                        f"{self.median_fmax_mhz:.1f} MHz")
+        lines.append(verdict)
+        lines.append(f"  logs: {self.log_dir}/seed<N>/, summary {self.log_dir}/seeds.json")
+        return "\n".join(lines)
+
+
+def seed_sweep(component, name, target="ecp5-85", seeds=(1, 2, 3, 4, 5), *, freq=None, out_dir=None,
+               progress=True, threads=None, io="auto", router="router1", techmap=True, breakdown=False,
+               nextpnr_args=(), speed=None, late=None):
+    """Synthesise ``component`` once and place and route it once per seed, one run after another.
+
+    The parameters are those of :func:`synthesize` (``seeds`` in the place of ``seed``: see
+    :func:`check_seeds`; ``place`` is implied).  Each seed's nextpnr runs in ``<out>/seed<N>/``
+    (``nextpnr.log``, ``report.json``, ``summary.json``) on the one netlist; the sweep is written
+    to ``<out>/seeds.json`` (:meth:`SeedSweep.to_json`).  A design over capacity gives a sweep
+    without runs.
+
+    Returns
+    -------
+    SeedSweep
+    """
+    seeds = check_seeds(seeds)
+    flow = _synthesis(component, name, target, freq=freq, place=True, seed=seeds[0], out_dir=out_dir,
+                      progress=progress, io=io, router=router, techmap=techmap, breakdown=breakdown,
+                      nextpnr_args=nextpnr_args, speed=speed, late=late)
+    base = flow.report
+    sweep = SeedSweep(base, [], str(flow.out))
+    for k, seed in enumerate(seeds if flow.netlist is not None else ()):
+        report = copy.deepcopy(base)
+        report.seed = seed
+        run_dir = flow.out / f"seed{seed}"
+        run_dir.mkdir(exist_ok=True)
+        report.log_dir = str(run_dir)
+        _place_and_route(report, flow, seed, threads, run_dir,
+                         tool=f"nextpnr seed {seed} ({k + 1} of {len(seeds)})")
+        sweep.runs.append(report)
+    with open(flow.out / "seeds.json", "w") as f:
+        json.dump(sweep.to_json(), f, indent=2)
+    return sweep
 
 
 def _check_flow(name, target, freq, io, router, nextpnr_args, seed, speed, late):

@@ -493,3 +493,97 @@ def test_cli_synth_ik_each_pe(in_tmp, cli):
     assert alone.cells == first["cells"]
     assert "PE types of the IK pipeline" in out
     assert "--each-pe and --breakdown cannot be combined" in cli.error(argv + ["--breakdown"])
+
+
+def test_seed_sweep_places_one_netlist_per_seed(tmp_path):
+    """``seed_sweep``: one synthesis, one nextpnr run per seed in ``seed<N>/``; each run's figures
+    are nextpnr's own, and a run equals a plain ``synthesize(seed=N)`` of the same design (the
+    same netlist and seed place the same way); the verdict counts the runs at or above the
+    constraint."""
+    freq = 300
+    sweep = synth.seed_sweep(ShiftAddPipe(8, 2), "standin-seeds", "ecp5-85", "1-3", freq=freq,
+                             out_dir=tmp_path, progress=False)
+    assert sweep.seeds == [1, 2, 3] and not sweep.synthesis.placed
+    assert len(list(tmp_path.glob("**/yosys.log"))) == 1           # synthesised once
+    fmax = {}
+    for run in sweep.runs:
+        run_dir = tmp_path / f"seed{run.seed}"
+        assert run.log_dir == str(run_dir)
+        first = (run_dir / "nextpnr.log").read_text().splitlines()[0]
+        assert f"--seed {run.seed} " in first and "--json ../design.json" in first
+        (clock,) = json.loads((run_dir / "report.json").read_text())["fmax"].values()
+        assert run.fmax_mhz == pytest.approx(clock["achieved"], abs=0.01)
+        assert run.timing_met == (run.fmax_mhz >= freq) and run.placed
+        assert run.cells == sweep.synthesis.cells
+        fmax[run.seed] = run.fmax_mhz
+    assert sweep.met == sum(f >= freq for f in fmax.values())
+    assert sweep.best.fmax_mhz == max(fmax.values())
+    assert sweep.median_fmax_mhz == pytest.approx(sorted(fmax.values())[1], abs=0.01)
+    single = synth.synthesize(ShiftAddPipe(8, 2), "standin-seed2", "ecp5-85", freq=freq, seed=2,
+                              out_dir=tmp_path / "single", progress=False)
+    assert single.fmax_mhz == fmax[2]
+    saved = json.loads((tmp_path / "seeds.json").read_text())
+    assert saved["seeds"] == [1, 2, 3] and saved["met"] == sweep.met
+    assert [r["fmax_mhz"] for r in saved["runs"]] == [fmax[s] for s in (1, 2, 3)]
+    assert saved["runs"][0]["lut_positions"] == sweep.runs[0].resources["lut"]["used"]
+    text = sweep.summary()
+    assert f"met on {sweep.met} of 3 seeds; best seed {sweep.best.seed}" in text
+    assert "not placed" not in text
+
+
+def test_check_seeds_forms_and_errors():
+    assert synth.check_seeds("1-5") == (1, 2, 3, 4, 5)
+    assert synth.check_seeds("1,3,7") == (1, 3, 7)
+    assert synth.check_seeds("0-2,9") == (0, 1, 2, 9)
+    assert synth.check_seeds("4") == (4,)
+    assert synth.check_seeds([2, 8]) == (2, 8)
+    for bad in ("", "x", "1-", "-3", "1..5", "1,,2", "1.5", [-1], [True], []):
+        with pytest.raises(ValueError, match=r"--seeds must be a range A-B or a list A,B,C"):
+            synth.check_seeds(bad)
+    with pytest.raises(ValueError, match="with A <= B; not '5-1'"):
+        synth.check_seeds("5-1")
+    with pytest.raises(ValueError, match="--seeds lists seed 3 twice"):
+        synth.check_seeds("1-4,3")
+    with pytest.raises(ValueError, match=f"at most {synth.MAX_SEEDS} seeds"):
+        synth.check_seeds(f"1-{synth.MAX_SEEDS + 1}")
+
+
+def test_cli_synth_seeds(in_tmp, cli, monkeypatch):
+    """``synth DESIGN --seeds``: the checked seeds and the flow options reach ``seed_sweep`` (here
+    a stand-in returning two made-up runs, so no tool runs), the table and the verdict are
+    printed and ``--json`` holds the sweep; the option's errors come before any work."""
+    from robocordic.gen.commands import fpga
+    calls = []
+
+    def fake_sweep(component, name, target, seeds, **kw):
+        component._MustUse__silence = True          # (not elaborated: no tool runs)
+        calls.append((name, target, seeds, kw))
+        base = synth.SynthReport(design=name, target=target, cells=10, freq_mhz=kw["freq"])
+        runs = []
+        for seed, fmax, lut in zip(seeds, (90.0, 120.5), (700, 702)):
+            runs.append(synth.SynthReport(design=name, target=target, seed=seed, fmax_mhz=fmax,
+                                          freq_mhz=kw["freq"], timing_met=fmax >= kw["freq"],
+                                          placed=True, seconds={"pnr": 3.0},
+                                          resources={"lut": {"used": lut, "available": 83640,
+                                                             "fraction": lut / 83640}}))
+        return synth.SeedSweep(base, runs, f"build/synth/{name}")
+
+    monkeypatch.setattr(fpga, "seed_sweep", fake_sweep)
+    base = ["synth", "cordic", "--width", "8", "--frac", "5", "--iterations", "5", "--quiet"]
+    out = cli.ok(base + ["--seeds", "4,7", "--freq", "100", "--json", "s.json"])
+    ((name, target, seeds, kw),) = calls
+    assert (target, seeds, kw["freq"], kw["router"]) == ("ecp5-85", (4, 7), 100.0, "router1")
+    assert "-seed" not in name                            # the synthesis' own directory
+    rows = [ln.split() for ln in out.splitlines() if re.match(r"^\s+[47]\s", ln)]
+    assert rows == [["4", "90.0", "no", "700", "3", "s"], ["7", "120.5", "yes", "702", "3", "s"]]
+    assert "met on 1 of 2 seeds; best seed 7 (120.5 MHz); median Fmax 105.2 MHz" in out
+    data = json.loads((in_tmp / "s.json").read_text())
+    assert (data["met"], data["best_seed"], data["seeds"]) == (1, 7, [4, 7])
+    assert data["description"].startswith("circular/rotation unrolled PE, 8-bit")
+    for argv, message in ((["--seeds", "3-1"], "--seeds must be a range A-B or a list A,B,C"),
+                          (["--seeds", "1-3", "--seed", "2"], "--seed 2 and --seeds 1-3: give one"),
+                          (["--seeds", "1-3", "--no-place"], "--seeds sets up place and route")):
+        assert message in cli.error(base + argv)
+    assert "--each-pe and --seeds cannot be combined" in cli.error(
+        ["synth", "ik", "--each-pe", "--seeds", "1-2", "--quiet"])
+    assert len(calls) == 1

@@ -13,12 +13,13 @@ from dataclasses import dataclass
 
 from robocordic.gen.commands.common import CliError
 from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
+from robocordic.gen.commands.dataflow import add_dataflow_options, build_dataflow, describe as describe_dataflow
 from robocordic.gen.commands.simd import add_array_options, build_array
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
 from robocordic.gen.emit import write_text
 from robocordic.gen.paths import output_option
-from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_nextpnr_args, check_speed,
-                                  missing_tools, synthesize)
+from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_nextpnr_args, check_seeds,
+                                  check_speed, missing_tools, seed_sweep, synthesize)
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 
@@ -162,12 +163,20 @@ def _dynamics_build(args):
     return component, tag, text
 
 
+def _dataflow_build(args):
+    core = build_dataflow(args)
+    p = core.plan
+    return core, f"dynamics-dataflow-m{p.multipliers}-w{p.width}", describe_dataflow(core)
+
+
 DESIGNS = {
     "cordic": DesignBuilder("cordic", "one CORDIC processing element", _cordic_options, _cordic_build),
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
                         _ik_pe_types_options, _ik_build),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
                               _dynamics_build),
+    "dynamics-dataflow": DesignBuilder("dynamics-dataflow", "the modulo-scheduled dataflow inverse-dynamics "
+                                       "pipeline (link NE)", add_dataflow_options, _dataflow_build),
 }
 
 
@@ -183,7 +192,12 @@ def _add_flow_options(parser):
                        help="synthesis only: no place and route, no Fmax")
     group.add_argument("--json", type=output_option("--json"), dest="json_path", default=None, metavar="F",
                        help="write the report as JSON to F")
-    group.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default: 1)")
+    group.add_argument("--seed", type=int, default=None, help="nextpnr placer seed (default: 1)")
+    group.add_argument("--seeds", default=None, metavar="A-B|A,B,C",
+                       help="a seed sweep: synthesise once, place and route once per seed, one after "
+                            "another (e.g. 1-5 or 1,3,7), and summarise: Fmax, met or not and LUT "
+                            "positions per seed, met on K of N, the best seed, the median Fmax "
+                            "(build/synth/<tag>/seeds.json; --json FILE too)")
     group.add_argument("--speed", type=int, default=None, metavar="6|7|8",
                        help="ECP5 speed grade to time for (default: 6, the slowest; e.g. 8 for an "
                             "LFE5U-85F-8)")
@@ -233,7 +247,8 @@ def _nextpnr_args(args):
 
 
 #: Place-and-route options (argparse dest -> option, default): --no-place would ignore them.
-PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", 1), "speed": ("--speed", None),
+PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", None), "seeds": ("--seeds", None),
+                 "speed": ("--speed", None),
                  "router": ("--router", "router1"), "nextpnr_args": ("--nextpnr-args", ""),
                  "late": ("--late", None)}
 
@@ -249,6 +264,39 @@ def _check_ignored_options(args):
     if getattr(args, "breakdown_depth", 2) != 2 and not getattr(args, "breakdown", False):
         raise CliError("--breakdown-depth sets the depth of the --breakdown table; add --breakdown "
                        "or drop --breakdown-depth")
+
+
+def _seeds(args):
+    """``--seeds`` checked (None without it); refused beside ``--seed``."""
+    spec = getattr(args, "seeds", None)
+    if spec is None:
+        return None
+    if args.seed is not None:
+        raise CliError(f"--seed {args.seed} and --seeds {spec}: give one (--seeds N runs one seed too)")
+    try:
+        return check_seeds(spec)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _sweep(args, component, tag, description, seeds, extra, breakdown, depth, family):
+    """``synth DESIGN --seeds ...``: one synthesis, one place and route per seed, the summary."""
+    try:
+        sweep = seed_sweep(component, tag, args.target, seeds, freq=args.freq,
+                           progress=not args.quiet, io=args.io, router=args.router,
+                           breakdown=breakdown, nextpnr_args=extra, speed=args.speed, late=args.late)
+    except RuntimeError as exc:          # a tool failed
+        raise CliError(str(exc)) from None
+    print(sweep.summary())
+    if sweep.synthesis.breakdown is not None:
+        print(breakdown_table(sweep.synthesis.breakdown, depth, flattened_cells=sweep.synthesis.cells,
+                              family=family))
+    if args.json_path:
+        data = sweep.to_json()
+        data["description"] = description
+        path = write_text(args.json_path, json.dumps(data, indent=2) + "\n")
+        print(f"wrote {path}")
+    return 0
 
 
 def cmd_synth(args, builder):
@@ -268,8 +316,13 @@ def cmd_synth(args, builder):
         check_late(args.late)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    seeds = _seeds(args)
     _check_ignored_options(args)         # (the values first, then whether they are used)
+    args.seed = 1 if args.seed is None else args.seed
     if getattr(args, "each_pe", False):
+        if seeds is not None:
+            raise CliError("--each-pe and --seeds cannot be combined (sweep one PE's seeds with "
+                           "'synth cordic')")
         if breakdown:
             raise CliError("--each-pe and --breakdown cannot be combined (run --breakdown on a "
                            "PE with 'synth cordic')")
@@ -282,6 +335,8 @@ def cmd_synth(args, builder):
         tag += f"-io{args.io}"
     tag += _flow_tag(args, extra)
     print(f"synth: {description} on {args.target}")
+    if seeds is not None:
+        return _sweep(args, component, tag, description, seeds, extra, breakdown, depth, family)
     try:
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
                             seed=args.seed, progress=not args.quiet, io=args.io,
