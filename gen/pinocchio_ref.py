@@ -66,7 +66,11 @@ def pinocchio_model(robot):
 def rnea_timing(robot, calls=20000, repeats=3, seed=0):
     """Seconds per ``pinocchio.rnea`` torque set from a Python loop over ``calls`` states (distinct
     random states, :func:`robocordic.gen.testrobots.random_states`, cycled), the best of ``repeats``
-    loops.  Returns ``{"seconds_per_call", "calls_per_s", "calls", "repeats", "version"}``."""
+    loops.  The time is the process's CPU time (``time.process_time``), so that other jobs sharing
+    the machine's cores do not lengthen it; the wall-clock time is reported beside it.
+
+    Returns ``{"seconds_per_call", "calls_per_s", "wall_seconds_per_call", "calls", "repeats", "clock",
+    "version"}``."""
     if calls < 1 or repeats < 1:
         raise RobocordicError(f"Pinocchio timing: calls and repeats must be >= 1, not {calls}, {repeats}")
     pin = _pinocchio()
@@ -76,12 +80,13 @@ def rnea_timing(robot, calls=20000, repeats=3, seed=0):
     rows = [(q[k], qd[k], qdd[k]) for k in range(len(q))]
     args = [rows[k % len(rows)] for k in range(calls)]
     rnea = pin.rnea
-    best = float("inf")
+    best, best_wall = float("inf"), float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, w0 = time.process_time(), time.perf_counter()
         for a, b, c in args:
             rnea(model, data, a, b, c)
-        best = min(best, time.perf_counter() - t0)
-    per_call = best / calls
-    return {"seconds_per_call": per_call, "calls_per_s": 1.0 / per_call, "calls": calls, "repeats": repeats,
+        best, best_wall = min(best, time.process_time() - t0), min(best_wall, time.perf_counter() - w0)
+    per_call = max(best, 1e-9 * calls) / calls
+    return {"seconds_per_call": per_call, "calls_per_s": 1.0 / per_call, "wall_seconds_per_call": best_wall / calls,
+            "calls": calls, "repeats": repeats, "clock": "CPU time of this process (time.process_time)",
             "version": getattr(pin, "__version__", "unknown")}

@@ -377,7 +377,8 @@ def _print_architectures(rows, pin, args):
         print(f"    {r['name']}: {r['formulation']} ({r['options']}); placed figures {r['placed_source']}")
     if pin:
         print(f"  Pinocchio {pin['version']} rnea from Python: {pin['seconds_per_call'] * 1e6:.2f} us per torque set "
-              f"({_si(pin['calls_per_s'])} sets/s; {pin['calls']:,} calls, best of {pin['repeats']}, this machine)")
+              f"({_si(pin['calls_per_s'])} sets/s; {pin['calls']:,} calls, best of {pin['repeats']}, CPU time on this "
+              f"machine)")
     else:
         why = "--pinocchio-calls 0" if args.pinocchio_calls == 0 else "not installed: pip install 'robocordic[ref]'"
         print(f"  Pinocchio: not timed ({why})")
