@@ -358,23 +358,26 @@ def _si(x, unit=""):
 
 def _print_architectures(rows, pin, args):
     """The architectures side by side, the bound beside each, Pinocchio's rate."""
-    print(f"architectures (same robot; placed figures on the {DEVICE}; bound: {DEVICE_MULTIPLIERS} MULT18X18D / "
-          f"DSPs per product, one product per multiplier per cycle)")
-    print(f"  {'architecture':<22} {'cycles/set':>10} {'latency':>16} {'Fmax':>9} {'sets/s':>9} {'LUT %':>6} "
-          f"{'DSP':>4} {'EBR':>4} {'products':>14} {'bound c/set':>11} {'bound/s':>9} {'of bound':>8} "
-          f"{'max rel err':>11} {'x Pinocchio':>11}")
+    print(f"architectures (placed figures on the {DEVICE}; bound: {DEVICE_MULTIPLIERS} MULT18X18D / DSPs per "
+          f"product, one product per multiplier per cycle, at the same Fmax)")
+    print(f"  {'':<22} {'cycles':>6} {'latency':>16} {'Fmax':>9} {'sets/s':>8} {'LUT %':>5} {'DSP':>3} {'EBR':>3} "
+          f"{'bound':>6} {'bound':>7} {'of':>6} {'max rel':>8} {'x Pin-':>6}")
+    print(f"  {'architecture':<22} {'/set':>6} {'':>16} {'':>9} {'':>8} {'':>5} {'':>3} {'':>3} "
+          f"{'c/set':>6} {'sets/s':>7} {'bound':>6} {'error':>8} {'occhio':>6}")
+    dash = lambda v, fmt="": "-" if v is None else format(v, fmt)
     for r in rows:
         lat = f"{r['latency_cycles']}" + (f" = {r['latency_us']:.2f} us" if r["latency_us"] else "")
         fmax = f"{r['fmax_mhz']:.1f} MHz" if r["fmax_mhz"] else "-"
-        lut = f"{100 * r['lut_fraction']:.1f}" if r["lut_fraction"] is not None else "-"
-        prod = f"{r['products_per_set']} x {r['dsps_per_product']} DSP"
-        pin_ratio = f"{r['times_pinocchio']:.2f}" if r["times_pinocchio"] else "-"
-        print(f"  {r['name']:<22} {r['cycles_per_set']:>10} {lat:>16} {fmax:>9} {_si(r['sets_per_s']):>9} {lut:>6} "
-              f"{r['dsp'] if r['dsp'] is not None else '-':>4} {r['ebr'] if r['ebr'] is not None else '-':>4} "
-              f"{prod:>14} {r['bound_cycles_per_set']:>11.1f} {_si(r['bound_sets_per_s']):>9} "
-              f"{100 * r['fraction_of_bound']:>7.1f}% {r['max_rel_error']:>11.2e} {pin_ratio:>11}")
+        lut = dash(None if r["lut_fraction"] is None else 100 * r["lut_fraction"], ".1f")
+        print(f"  {r['name']:<22} {r['cycles_per_set']:>6} {lat:>16} {fmax:>9} {_si(r['sets_per_s']):>8} {lut:>5} "
+              f"{dash(r['dsp']):>3} {dash(r['ebr']):>3} {r['bound_cycles_per_set']:>6.1f} "
+              f"{_si(r['bound_sets_per_s']):>7} {100 * r['fraction_of_bound']:>5.1f}% {r['max_rel_error']:>8.1e} "
+              f"{dash(r['times_pinocchio'], '.2f'):>6}")
     for r in rows:
-        print(f"    {r['name']}: {r['formulation']} ({r['options']}); placed figures {r['placed_source']}")
+        print(f"    {r['name']}: {r['formulation']}, {r['products_per_set']} products per set x "
+              f"{r['dsps_per_product']} DSP ({r['width']}-bit words), {r['multipliers_available']} multipliers "
+              f"({r['options']})")
+        print(f"      placed figures: {r['placed_source']}")
     if pin:
         print(f"  Pinocchio {pin['version']} rnea from Python: {pin['seconds_per_call'] * 1e6:.2f} us per torque set "
               f"({_si(pin['calls_per_s'])} sets/s; {pin['calls']:,} calls, best of {pin['repeats']}, CPU time on this "
