@@ -39,7 +39,10 @@ OPTIONS = {
                  "coordinate system (m = 1, 0, -1), or 'runtime' for a per-sample input field"),
     "mode": ("mode", str, True, "drive z to 0 (rotation) or y to 0 (vectoring), or 'runtime'"),
     "arch": ("architecture", str, True,
-             "one stage per iteration (unrolled) or one shift-add datapath reused (serial)"),
+             "one stage per iteration (unrolled), one shift-add datapath reused (serial), or k "
+             "micro-rotation units, one sample every ceil(n / k) cycles (digit)"),
+    "rotations-per-clock": ("rotations_per_clock", int, None,
+                            "digit: micro-rotations per clock k = 1..n (n: the PE's micro-rotations)"),
     "stages-per-register": ("stages_per_register", int, None,
                             "unrolled: iterations per pipeline register stage"),
     "compensation": ("compensation", str, True,
@@ -65,6 +68,7 @@ OPTIONS = {
 _DEFAULTS_DEST = "cordic_option_defaults"
 
 _METAVARS = {"width": "BITS", "frac": "BITS", "guard": "auto|BITS", "stages-per-register": "K",
+             "rotations-per-clock": "K",
              "hyperbolic-extension": "0|1"}
 
 
@@ -202,9 +206,10 @@ def _check_combinations(kwargs):
     """Options that need another option's value, and options the PE would ignore."""
     arch = kwargs.get("architecture", "unrolled")
     function, mode = kwargs.get("function", "circular"), kwargs.get("mode", "rotation")
-    if kwargs.get("flow_control") == "none" and arch != "unrolled":
-        raise RobocordicError(f"--flow-control none needs --arch unrolled (a serial PE cannot accept a "
-                              f"sample every cycle), not --arch {arch}; use credit or stall")
+    if kwargs.get("flow_control") == "none" and arch not in ("unrolled", "digit"):
+        raise RobocordicError(f"--flow-control none needs --arch unrolled or digit (a serial PE cannot "
+                              f"accept a sample every cycle), not --arch {arch}; use credit or stall")
+    _check_digit(kwargs, arch)
     if kwargs.get("threads", 1) != 1 and arch != "serial":
         raise RobocordicError(f"--threads {kwargs['threads']} needs --arch serial (an unrolled PE takes a "
                               f"sample every cycle already), not --arch {arch}")
@@ -217,6 +222,28 @@ def _check_combinations(kwargs):
     if kwargs.get("correction", True) is False and mode == "vectoring":
         raise RobocordicError("--no-correction applies to --mode rotation (the residual-angle "
                               "correction is a rotation step), not --mode vectoring")
+
+
+def _check_digit(kwargs, arch):
+    """``--rotations-per-clock``: an integer, only with ``--arch digit``, at most the PE's
+    micro-rotations; what the digit PE cannot do."""
+    k = kwargs.get("rotations_per_clock", 1)
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise RobocordicError(f"--rotations-per-clock must be an integer >= 1, not {k}")
+    if arch != "digit":
+        if k != 1:
+            raise RobocordicError(f"--rotations-per-clock {k} applies to --arch digit, not --arch {arch}")
+        return
+    if kwargs.get("compensation") == "interleaved":
+        raise RobocordicError("--compensation interleaved needs --arch unrolled or serial (the digit PE "
+                              "loops over consecutive micro-rotations only); use multiply or none")
+    try:
+        n = CordicConfig(**{**kwargs, "rotations_per_clock": 1}).n_loop
+    except RobocordicError:
+        return                  # another option is wrong: the config says which
+    if k > n:
+        raise RobocordicError(f"--rotations-per-clock must be in 1..{n} (the micro-rotations of this "
+                              f"PE), not {k}")
 
 
 def config_from_args(args, **overrides):
@@ -249,4 +276,6 @@ def config_summary(config):
             + ("" if config.correction else ", no residual correction")
             + (f", hyperbolic extension {config.hyperbolic_extension}"
                if config.hyperbolic_extension else "")
-            + (f", {config.threads} threads" if config.threads != 1 else ""))
+            + (f", {config.threads} threads" if config.threads != 1 else "")
+            + (f", {config.rotations_per_clock} micro-rotations per clock"
+               if config.architecture == "digit" else ""))

@@ -1,0 +1,174 @@
+"""The digit PE (``architecture="digit"``, k = ``rotations_per_clock`` micro-rotations per clock).
+
+RTL (Amaranth simulation) == bit-exact model bit for bit for k = 1, 2, 3 and n over functions and
+modes (12-bit PEs; the 24-bit default rotation and vectoring PEs); the model of a digit PE ==
+the unrolled PE's model (identical where z is not trimmed, on every unflagged output where it
+is); latency and period measured == the properties, under back-pressure nothing lost; samples
+spaced by any gap >= the period with no flow control; errors for a bad k.
+"""
+
+import numpy as np
+import pytest
+from amaranth import sim
+
+from robocordic.gen.cli import main
+from robocordic.gen.cordic_eval import full_range_codes, model_mismatches, runtime_codes, stimulus_rows
+from robocordic.hdl.cordic import CordicPE
+from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.cordic_schedule import digit_groups
+from robocordic.hdl.errors import RobocordicError
+from robocordic.sim.bitexact.cordic import cordic_model, error_bound
+from robocordic.sim.testbench import run_stream
+
+SMALL = dict(width=12, frac=8, iterations=12)
+
+
+def _vectors(cfg, n, seed):
+    rng = np.random.default_rng(seed)
+    x, y, z = full_range_codes(cfg, n, rng, edge_fraction=0.25, magnitudes="log")
+    sel = runtime_codes(cfg, n, rng)
+    return x, y, z, sel, stimulus_rows(x, y, z, sel)
+
+
+def _check(cfg, n, seed=0, **kw):
+    x, y, z, sel, inputs = _vectors(cfg, n, seed)
+    run = run_stream(CordicPE(cfg), inputs, seed=seed, **kw)
+    bad = model_mismatches(cfg, run, x, y, z, sel)
+    assert bad.size == 0, (cfg, inputs[bad[0]], run.outputs[bad[0]])
+    return run
+
+
+def _full_rate(cfg, run):
+    """At full rate: every sample after exactly ``latency`` cycles, one every ``period``."""
+    assert set(run.latencies) == {cfg.latency}
+    assert set(np.diff(run.in_cycles)) == {cfg.period}
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 12])
+def test_circular_rotation_each_k(k):
+    cfg = CordicConfig(**SMALL, architecture="digit", rotations_per_clock=k)
+    assert cfg.period == -(-12 // k) and cfg.n_loop == 12
+    _full_rate(cfg, _check(cfg, 16, seed=k))
+
+
+@pytest.mark.parametrize("function, mode, k, extra", [
+    ("circular", "vectoring", 2, {}),
+    ("linear", "rotation", 3, {}),
+    ("linear", "vectoring", 1, {}),
+    ("hyperbolic", "rotation", 3, {"hyperbolic_extension": 1}),
+    ("hyperbolic", "vectoring", 2, {"compensation": "none", "rounding": "truncate"}),
+    ("runtime", "runtime", 3, {}),
+    ("circular", "runtime", 5, {"correction": False}),
+])
+def test_functions_and_modes(function, mode, k, extra):
+    cfg = CordicConfig(**SMALL, function=function, mode=mode, architecture="digit",
+                       rotations_per_clock=k, **extra)
+    _full_rate(cfg, _check(cfg, 16, seed=k))
+
+
+@pytest.mark.parametrize("mode, k", [("rotation", 1), ("vectoring", 4)])
+def test_default_24_bit(mode, k):
+    cfg = CordicConfig(mode=mode, architecture="digit", rotations_per_clock=k)
+    unrolled = CordicConfig(mode=mode)
+    assert cfg.period == -(-unrolled.n_loop // k)
+    assert cfg.latency <= unrolled.latency         # the same stages (no deep FIFO read register)
+    _full_rate(cfg, _check(cfg, 10, seed=3))
+
+
+@pytest.mark.parametrize("flow_control", ["credit", "stall"])
+def test_back_pressure(flow_control):
+    """Random valid / ready: nothing lost or duplicated, in order, never faster than the period."""
+    cfg = CordicConfig(**SMALL, architecture="digit", rotations_per_clock=2, flow_control=flow_control)
+    run = _check(cfg, 30, seed=5, in_valid_prob=0.7, out_ready_prob=0.4)
+    assert min(np.diff(run.in_cycles)) >= cfg.period
+    assert min(run.latencies) >= cfg.latency
+
+
+def test_no_flow_control_any_gap_of_a_period():
+    """``flow_control="none"``: samples offered with random gaps >= the period (exactly the
+    period included) all come out after ``latency`` cycles, equal to the model."""
+    cfg = CordicConfig(**SMALL, mode="vectoring", architecture="digit", rotations_per_clock=3,
+                       flow_control="none")
+    pe = CordicPE(cfg)
+    n = 24
+    x, y, z, _, inputs = _vectors(cfg, n, seed=7)
+    rng = np.random.default_rng(7)
+    starts = np.cumsum(cfg.period + rng.integers(0, 3, n) * (rng.random(n) < 0.5))
+    outs = []
+
+    async def bench(ctx):
+        k = 0
+        for cycle in range(int(starts[-1]) + cfg.latency + 2):
+            feed = k < n and cycle == starts[k]
+            if feed:
+                for key, val in inputs[k].items():
+                    ctx.set(pe.i.payload[key], val)
+            ctx.set(pe.i.valid, int(feed))
+            k += int(feed)
+            _, _, valid, payload = await ctx.tick().sample(pe.o.valid, pe.o.payload)
+            if valid:
+                outs.append((cycle, payload.x, payload.y, payload.z, payload.invalid))
+
+    simulator = sim.Simulator(pe)
+    simulator.add_clock(1e-8)
+    simulator.add_testbench(bench)
+    simulator.run()
+    assert [c for c, *_ in outs] == list(starts + cfg.latency)
+    mx, my, mz, minv = cordic_model(cfg, x, y, z)
+    assert [o[1:] for o in outs] == list(zip(mx.tolist(), my.tolist(), mz.tolist(), minv.astype(int).tolist()))
+
+
+@pytest.mark.parametrize("function, mode", [("circular", "rotation"), ("hyperbolic", "rotation"),
+                                            ("runtime", "runtime")])
+def test_model_equals_unrolled(function, mode):
+    """The same integers as the unrolled PE: everywhere where z is not trimmed (vectoring,
+    runtime mode), on every unflagged output of a fixed-rotation PE (z held per unit); the
+    flags always; and the same error bound."""
+    base = CordicConfig(function=function, mode=mode)
+    rng = np.random.default_rng(11)
+    n = 20_000
+    x, y, z = full_range_codes(base, n, rng, edge_fraction=0.1, magnitudes="log")
+    sel = {k: v for k, v in runtime_codes(base, n, rng).items()}
+    ref = cordic_model(base, x, y, z, **sel)
+    for k in (1, 3, base.n_loop):
+        cfg = base.replace(architecture="digit", rotations_per_clock=k)
+        out = cordic_model(cfg, x, y, z, **sel)
+        assert np.array_equal(out[3], ref[3])
+        ok = ~ref[3] if mode == "rotation" else np.ones(n, bool)
+        for a, b in zip(out[:3], ref[:3]):
+            assert np.array_equal(a[ok], b[ok])
+        for f in cfg.functions:
+            for md in cfg.modes:
+                assert error_bound(cfg, f, md) == error_bound(base, f, md)
+
+
+def test_groups_and_unrolled_degenerate():
+    assert digit_groups(14, 4) == [4, 4, 3, 3] and digit_groups(14, 14) == [1] * 14
+    cfg = CordicConfig(architecture="digit", rotations_per_clock=14, flow_control="none")
+    assert (cfg.period, cfg.latency) == (1, CordicConfig(flow_control="none").latency)
+    assert cfg.schedule.loop_groups == tuple((i,) for i in range(14))
+
+
+@pytest.mark.parametrize("fields, match", [
+    ({"architecture": "digit", "rotations_per_clock": 0}, r"rotations_per_clock must be an integer >= 1"),
+    ({"architecture": "digit", "rotations_per_clock": 15}, r"rotations_per_clock must be an integer in 1\.\.14"),
+    ({"architecture": "digit", "mode": "vectoring", "rotations_per_clock": 25}, r"in 1\.\.24"),
+    ({"architecture": "digit", "rotations_per_clock": True}, r"rotations_per_clock"),
+    ({"architecture": "serial", "rotations_per_clock": 2}, r"rotations_per_clock=2 needs architecture='digit'"),
+    ({"architecture": "digit", "compensation": "interleaved"}, r"compensation='interleaved'"),
+    ({"architecture": "digit", "stages_per_register": 2}, r"stages_per_register=2"),
+    ({"architecture": "digit", "threads": 2}, r"threads=2 needs architecture='serial'"),
+])
+def test_bad_fields(fields, match):
+    with pytest.raises(RobocordicError, match=match):
+        CordicConfig(**fields)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--arch", "digit", "--rotations-per-clock", "15"], "--rotations-per-clock must be in 1..14"),
+    (["--rotations-per-clock", "2"], "--rotations-per-clock 2 applies to --arch digit"),
+    (["--arch", "digit", "--compensation", "interleaved"], "--compensation interleaved needs"),
+])
+def test_cli_errors(argv, message, capsys, tmp_path):
+    assert main(["verilog", "cordic", *argv, "-o", str(tmp_path / "d.v")]) == 2
+    assert message in capsys.readouterr().err
