@@ -13,7 +13,7 @@ import argparse
 import re
 import sys
 
-from robocordic.gen.commands import cordic, dynamics, fpga, host, ik, kinematics, simd, verify
+from robocordic.gen.commands import cordic, dataflow, dynamics, fpga, host, ik, kinematics, simd, verify
 from robocordic.gen.commands.common import CliError, CommandRegistry, check_numbers
 from robocordic.gen.paths import check_outputs
 from robocordic.hdl.errors import RobocordicError
@@ -21,7 +21,7 @@ from robocordic.hdl.errors import RobocordicError
 __all__ = ["CliError", "CommandRegistry", "main"]
 
 #: One module per area, each with ``register(registry)``, in the order of ``--help``.
-COMMAND_MODULES = (cordic, kinematics, ik, dynamics, simd, fpga, host, verify)
+COMMAND_MODULES = (cordic, kinematics, ik, dynamics, simd, dataflow, fpga, host, verify)
 
 
 def build_parser():

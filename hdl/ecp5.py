@@ -34,7 +34,7 @@ fabric registers), registers and ``*`` elsewhere -- the same cycle timing either
 
 from amaranth.hdl import Cat, Const, Instance, Mux, Signal, Value, signed, ClockSignal, ResetSignal
 
-__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "negate_if", "add_signed_const", "mult18",
+__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "negate_if", "add_signed_const", "mult18", "split_multiply",
            "register_copies", "mux4", "MUX2_LUT4_INIT", "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
 
 #: Widest signed operands of :func:`mult18` (one MULT18X18D; the 18 x 18 of most FPGA families).
@@ -463,3 +463,38 @@ def mux4(m, platform, sel, opts, *, name):
         m.submodules[f"{name}_mux{i}"] = Instance("PFUMX", i_ALUT=hi, i_BLUT=lo, i_C0=sel[1],
                                                   o_Z=out[i])
     return out
+
+
+def split_multiply(m, platform, a, b, width, name):
+    """``a * b`` (``width``-bit signed operands) on registered 18x18 DSPs plus two registered sum stages.
+
+    ``a`` and ``b`` are presented in cycle ``_N`` (they enter the DSP input registers at its end); the
+    ``2 * width``-bit product is in the returned register from cycle ``_S2 + 1`` on, i.e. four
+    cycles later.  ``width <= 18``: one DSP; ``width <= 35``: four (17-bit unsigned low and signed
+    high halves: ``p = hh << 2l + (hl + lh) << l + ll``, the two partial sums in parallel, then one
+    final sum).
+    """
+    if width <= MULT18_BITS:
+        p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp")
+        s1 = Signal(signed(2 * width), name=f"{name}_s1", reset_less=True)
+        s2 = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
+        m.d.sync += [s1.eq(p), s2.eq(s1)]
+        return s2
+    if width > 2 * (MULT18_BITS - 1) + 1:
+        raise ValueError(f"split_multiply multiplies at most {2 * (MULT18_BITS - 1) + 1}-bit registers on "
+                         f"18x18 DSPs; width {width} is not supported")
+    lo = width // 2                       # low halves unsigned (lo <= 17 bits), high halves signed
+    al, bl = Cat(a[:lo], Const(0, 1)).as_signed(), Cat(b[:lo], Const(0, 1)).as_signed()
+    ah, bh = a[lo:].as_signed(), b[lo:].as_signed()
+    ll = mult18(m, platform, al, bl, en=1, name=f"{name}_ll")
+    lh = mult18(m, platform, al, bh, en=1, name=f"{name}_lh")
+    hl = mult18(m, platform, ah, bl, en=1, name=f"{name}_hl")
+    hh = mult18(m, platform, ah, bh, en=1, name=f"{name}_hh")
+    mid = Signal(signed(2 * width - lo + 1), name=f"{name}_mid", reset_less=True)
+    upper = Signal(signed(2 * width - lo + 1), name=f"{name}_upper", reset_less=True)
+    low = Signal(lo, name=f"{name}_low", reset_less=True)
+    m.d.sync += [mid.eq(lh + hl), upper.eq((hh << lo) + (ll >> lo)), low.eq(ll[:lo])]
+    prod = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
+    m.d.sync += prod.eq(Cat(low, (upper + mid)[:2 * width - lo]).as_signed())
+    return prod
+

@@ -37,7 +37,7 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from .ecp5 import MULT18_BITS, add_sub, mult18
+from .ecp5 import add_sub, split_multiply
 from .shuffle import ShuffleNetwork
 from .simd_isa import ACC_ACC, ACC_C, PIPELINED_STAGES, SimdProgram
 from .simd_regfile import READ_PORTS, SRC_ADD, SRC_DIRECT, SRC_MAC, RegisterBanks
@@ -574,7 +574,7 @@ class _PipelinedArray(_ArrayBuilder):
         m, j, W, WIDE = self.m, pe.j, self.W, self.wide
         m.d.comb += [self.net.i[j].eq(pe.a_local), self.add_net.i[j].eq(pe.x_local)]
         pe.a = self.net.o[j]
-        pe.prod = _split_multiply(m, self.platform, pe.a, pe.b, W, f"pe{j}_mul")
+        pe.prod = split_multiply(m, self.platform, pe.a, pe.b, W, f"pe{j}_mul")
         c_wide = Signal(signed(WIDE), name=f"pe{j}_c_wide", reset_less=True)
         m.d.sync += c_wide.eq(pe.c << self.shift("cshl", _N))
         c_shift = Signal(signed(WIDE), name=f"pe{j}_c_shift", reset_less=True)
@@ -777,38 +777,3 @@ class _RegisterFiles:
         with m.If(accept):
             for k in range(n_in):
                 m.d.sync += self.regs[j][k].eq(payload[k])
-
-
-def _split_multiply(m, platform, a, b, width, name):
-    """``a * b`` (``width``-bit signed operands) on registered 18x18 DSPs plus two registered sum stages.
-
-    ``a`` and ``b`` are presented in cycle ``_N`` (they enter the DSP input registers at its end); the
-    ``2 * width``-bit product is in the returned register from cycle ``_S2 + 1`` on, i.e. four
-    cycles later.  ``width <= 18``: one DSP; ``width <= 35``: four (17-bit unsigned low and signed
-    high halves: ``p = hh << 2l + (hl + lh) << l + ll``, the two partial sums in parallel, then one
-    final sum).
-    """
-    if width <= MULT18_BITS:
-        p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp")
-        s1 = Signal(signed(2 * width), name=f"{name}_s1", reset_less=True)
-        s2 = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
-        m.d.sync += [s1.eq(p), s2.eq(s1)]
-        return s2
-    if width > 2 * (MULT18_BITS - 1) + 1:
-        raise ValueError(f"the pipelined SIMD PE multiplies at most {2 * (MULT18_BITS - 1) + 1}-bit registers on "
-                         f"18x18 DSPs; width {width} is not supported (use stages 1 or 2)")
-    lo = width // 2                       # low halves unsigned (lo <= 17 bits), high halves signed
-    al, bl = Cat(a[:lo], Const(0, 1)).as_signed(), Cat(b[:lo], Const(0, 1)).as_signed()
-    ah, bh = a[lo:].as_signed(), b[lo:].as_signed()
-    ll = mult18(m, platform, al, bl, en=1, name=f"{name}_ll")
-    lh = mult18(m, platform, al, bh, en=1, name=f"{name}_lh")
-    hl = mult18(m, platform, ah, bl, en=1, name=f"{name}_hl")
-    hh = mult18(m, platform, ah, bh, en=1, name=f"{name}_hh")
-    mid = Signal(signed(2 * width - lo + 1), name=f"{name}_mid", reset_less=True)
-    upper = Signal(signed(2 * width - lo + 1), name=f"{name}_upper", reset_less=True)
-    low = Signal(lo, name=f"{name}_low", reset_less=True)
-    m.d.sync += [mid.eq(lh + hl), upper.eq((hh << lo) + (ll >> lo)), low.eq(ll[:lo])]
-    prod = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
-    m.d.sync += prod.eq(Cat(low, (upper + mid)[:2 * width - lo]).as_signed())
-    return prod
-

@@ -16,6 +16,9 @@ from amaranth.hdl import Fragment, signed
 from amaranth.lib import wiring
 
 import robocordic.hdl
+from robocordic.gen.ne_dataflow import dataflow_plan
+from robocordic.gen.testrobots import chain
+from robocordic.hdl.dataflow import DataflowCore
 from robocordic.gen.ik_plan import build_ik_plan
 from robocordic.gen.program import dynamics_program, recurrence_program
 from robocordic.gen.robot import load_robot
@@ -61,6 +64,7 @@ SMALL = {
     "FrameParser": lambda: FrameParser(12),
     "HostLink": lambda: HostLink(signed(8), 9),
     "HostTop": lambda: HostTop(CordicPE(CordicConfig(width=12, frac=8)), 4),
+    "DataflowCore": lambda: DataflowCore(dataflow_plan(chain(1, seed=2), multipliers=4, width=16)),
 }
 
 

@@ -1,0 +1,61 @@
+"""Command line of the dataflow inverse-dynamics pipeline (see :mod:`robocordic.gen.cli`).
+
+* ``robocordic verilog dynamics-dataflow --robot R [--multipliers M] [--width W] [-o build/dynamics_dataflow.v]``
+* ``robocordic synth dynamics-dataflow ...`` (the design entry of :mod:`robocordic.gen.commands.fpga`)
+
+What it builds is :mod:`robocordic.gen.ne_dataflow` (the plan) and :class:`robocordic.hdl.dataflow.DataflowCore`.
+"""
+
+from pathlib import Path
+
+from robocordic.gen.commands.common import CliError
+from robocordic.gen.emit import emit_rtlil, emit_verilog
+from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan
+from robocordic.gen.paths import build_dir, output_option
+from robocordic.gen.robot import load_robot
+from robocordic.hdl.dataflow import DataflowCore
+
+__all__ = ["register", "add_dataflow_options", "build_dataflow", "describe"]
+
+
+def add_dataflow_options(parser):
+    """``--robot``, ``--multipliers``, ``--width`` of the dataflow pipeline."""
+    parser.add_argument("--robot", default="puma560", help="preset name or TOML file (default puma560)")
+    parser.add_argument("--multipliers", type=int, default=DEFAULT_MULTIPLIERS,
+                        help=f"multiplier units, each width x width (four 18x18 DSPs above 18 bits); a torque "
+                             f"set enters every ceil(multiplications / M) cycles (default {DEFAULT_MULTIPLIERS})")
+    parser.add_argument("--width", type=int, default=DEFAULT_WIDTH,
+                        help=f"word width in bits, 8..32 (default {DEFAULT_WIDTH}); formats per quantity "
+                             "from the robot's value ranges")
+
+
+def build_dataflow(args):
+    """The :class:`DataflowCore` described by parsed :func:`add_dataflow_options`."""
+    if not 1 <= args.multipliers <= 512:
+        raise CliError(f"--multipliers must be in 1..512, not {args.multipliers}")
+    if not 8 <= args.width <= 32:
+        raise CliError(f"--width must be in 8..32 bits, not {args.width}")
+    return DataflowCore(dataflow_plan(load_robot(args.robot), multipliers=args.multipliers, width=args.width))
+
+
+def describe(core):
+    """One line: the plan's units, interval and latency."""
+    p = core.plan
+    return (f"dataflow link NE {p.meta['robot']}: {p.width}-bit words (fraction bits {p.meta['frac_min']}.."
+            f"{p.meta['frac_max']}), {p.multipliers} multipliers + {p.adders} adders for {p.n_mul} "
+            f"multiplications + {p.n_add} additions; a torque set every {p.ii} cycles, latency {core.latency} cycles")
+
+
+def cmd_verilog_dataflow(args):
+    core = build_dataflow(args)
+    path = Path(args.output) if args.output else build_dir() / "dynamics_dataflow.v"
+    (emit_rtlil if path.suffix == ".il" else emit_verilog)(core, name="dynamics_dataflow", path=path)
+    print(f"wrote {path}: {describe(core)}")
+
+
+def register(registry):
+    v = registry.design("verilog", "dynamics-dataflow", cmd_verilog_dataflow,
+                        help="Verilog of the modulo-scheduled dataflow inverse-dynamics pipeline (link NE)")
+    add_dataflow_options(v)
+    v.add_argument("-o", "--output", type=output_option("-o"), default=None,
+                   help="output .v (or .il) file (default build/dynamics_dataflow.v)")

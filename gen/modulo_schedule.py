@@ -1,0 +1,92 @@
+"""Modulo list scheduling of a straight-line program onto a few functional units.
+
+The operations of one sample are placed cycle by cycle (list scheduling, the ready operation with
+the longest latency-weighted path to the end first) onto ``units[class]`` units, each unit slot
+``time mod ii`` taken at most once: the same schedule then repeats every ``ii`` cycles for the next
+sample without conflict, and since samples are independent (no loop-carried dependence) every
+placement succeeds -- an operation waits at most ``ii - 1`` cycles for a free slot of its class.
+The initiation interval defaults to the resource bound ``max(ceil(ops of a class / its units))``.
+"""
+
+import math
+
+from robocordic.hdl.dataflow_plan import LATENCY, UNIT_CLASS
+
+__all__ = ["resource_ii", "modulo_schedule", "best_schedule", "WINDOWS"]
+
+#: The hold-back windows :func:`best_schedule` tries (cycles before an operation's latest start).
+WINDOWS = (None, 96, 64, 48, 32, 24, 16, 12, 8, 4)
+
+
+def resource_ii(kinds, units):
+    """The smallest initiation interval the unit counts allow: ``max(ceil(n_class / units_class))``."""
+    need = {}
+    for k in kinds:
+        need[UNIT_CLASS[k]] = need.get(UNIT_CLASS[k], 0) + 1
+    for cls, n in need.items():
+        if units.get(cls, 0) < 1:
+            raise ValueError(f"the program has {n} {cls} operations but no {cls} unit")
+    return max([math.ceil(n / units[cls]) for cls, n in need.items()] + [1])
+
+
+def modulo_schedule(kinds, operands, units, ii=None, window=None):
+    """``(times, unit bindings, ii)`` for operations ``kinds[k]`` reading ``operands[k]`` (indices of
+    earlier operations; anything else is ready at cycle 0).
+
+    ``units``: ``{"mul": M, "add": A}``; ``ii`` >= :func:`resource_ii` (default: equal to it).
+    ``window``: an operation with slack is held back until ``window`` cycles before its latest
+    start on the critical path (``None``: placed as soon as it is ready).  A slot taken early by an
+    operation that could wait recurs every ``ii`` cycles and may be the one a critical operation
+    needs; :func:`best_schedule` tries several windows.
+    """
+    floor = resource_ii(kinds, units)
+    if ii is None:
+        ii = floor
+    elif not isinstance(ii, int) or ii < floor:
+        raise ValueError(f"ii must be an integer >= {floor} (the resource bound of {units}), not {ii!r}")
+    n = len(kinds)
+    users = [[] for _ in range(n)]
+    for k, ops in enumerate(operands):
+        for o in ops:
+            users[o].append(k)
+    height = [0] * n
+    for k in range(n - 1, -1, -1):
+        height[k] = LATENCY[kinds[k]] + max([height[u] for u in users[k]] + [0])
+    span = max(height + [0])
+    hold = [-1] * n if window is None else [span - height[k] - window for k in range(n)]
+    waiting = [len(ops) for ops in operands]
+    earliest = [0] * n
+    ready = {cls: [] for cls in units}
+    for k in range(n):
+        if waiting[k] == 0:
+            ready[UNIT_CLASS[kinds[k]]].append(k)
+    busy = {cls: [[False] * ii for _ in range(units[cls])] for cls in units}
+    times, bound = [None] * n, [None] * n
+    t, done = 0, 0
+    while done < n:
+        for cls, cand in ready.items():
+            now = sorted((k for k in cand if earliest[k] <= t and hold[k] <= t), key=lambda k: (-height[k], k))
+            free = [u for u in range(units[cls]) if not busy[cls][u][t % ii]]
+            for k, u in zip(now, free):
+                busy[cls][u][t % ii] = True
+                times[k], bound[k] = t, u
+                cand.remove(k)
+                done += 1
+                for v in users[k]:
+                    earliest[v] = max(earliest[v], t + LATENCY[kinds[k]])
+                    waiting[v] -= 1
+                    if waiting[v] == 0:
+                        ready[UNIT_CLASS[kinds[v]]].append(v)
+        t += 1
+    return times, bound, ii
+
+
+def best_schedule(kinds, operands, units, ii=None):
+    """The :func:`modulo_schedule` over :data:`WINDOWS` whose last result is earliest."""
+    best = None
+    for w in WINDOWS:
+        times, bound, ii_ = modulo_schedule(kinds, operands, units, ii, window=w)
+        end = max(t + LATENCY[k] for t, k in zip(times, kinds)) if times else 0
+        if best is None or end < best[0]:
+            best = (end, times, bound, ii_)
+    return best[1:]

@@ -1,0 +1,189 @@
+"""Inverse dynamics as a modulo-scheduled dataflow pipeline: the link-coordinate Newton-Euler.
+
+:func:`dataflow_plan` traces Luh, Walker & Paul's recursive Newton-Euler in link coordinates
+(:func:`robocordic.sim.golden.rne_link.rne_link_scalars`, the formulation with the fewest
+multiplications: 298 for the PUMA 560, see ``robocordic opcount``) for a robot into a scalar
+graph (:mod:`robocordic.gen.dataflow_graph`), chooses fixed-point formats from the ranges on
+sampled states, and schedules it onto ``multipliers`` multipliers and enough adders
+(:mod:`robocordic.gen.modulo_schedule`): one torque set enters every
+``ceil(multiplications / multipliers)`` cycles, and its torques leave a fixed number of cycles later.
+
+Inputs per joint: ``cos theta``, ``sin theta`` of the DH angle ``theta0 + q`` (revolute; computed by
+the CORDIC front end or the host), ``q`` (prismatic: the graph adds ``d0``), ``qd``, ``qdd``.
+"""
+
+import math
+
+import numpy as np
+
+from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_code
+from robocordic.gen.modulo_schedule import best_schedule, resource_ii
+from robocordic.gen.testrobots import random_states
+from robocordic.hdl.dataflow_plan import DataflowOp, DataflowPlan
+from robocordic.hdl.errors import RobocordicError
+from robocordic.hdl.fixed import FixedFormat
+from robocordic.sim.bitexact import dataflow as model
+from robocordic.sim.golden.rne_link import rne_link_scalars
+
+__all__ = ["DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "dataflow_plan", "dataflow_inputs",
+           "dataflow_outputs", "dataflow_torques", "input_values"]
+
+DEFAULT_MULTIPLIERS = 16
+DEFAULT_WIDTH = 32
+
+
+def input_names(robot):
+    """The input words of a torque set, per joint in order."""
+    names = []
+    for i, lk in enumerate(robot.links):
+        j = i + 1
+        names += [f"cos{j}", f"sin{j}"] if lk.joint == "revolute" else [f"q{j}"]
+        names += [f"qd{j}", f"qdd{j}"]
+    return names
+
+
+def trace_link_ne(robot):
+    """``(graph, torque refs)``: the link NE of ``robot`` on traced scalars (no external load)."""
+    g = Graph()
+    q, qd, qdd = [], [], []
+    for i, lk in enumerate(robot.links):
+        j = i + 1
+        if lk.joint == "revolute":
+            q.append(Angle(g.input(f"cos{j}"), g.input(f"sin{j}")))
+        else:
+            q.append(g.input(f"q{j}"))
+        qd.append(g.input(f"qd{j}"))
+        qdd.append(g.input(f"qdd{j}"))
+    return g, rne_link_scalars(robot, q, qd, qdd)
+
+
+def input_values(robot, q, qd, qdd):
+    """Real input words ``{name: (N,) array}`` of joint states ``(N, n)`` each."""
+    q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))
+    vals = {}
+    for i, lk in enumerate(robot.links):
+        j = i + 1
+        if lk.joint == "revolute":
+            vals[f"cos{j}"], vals[f"sin{j}"] = np.cos(q[:, i] + lk.theta), np.sin(q[:, i] + lk.theta)
+        else:
+            vals[f"q{j}"] = q[:, i]
+        vals[f"qd{j}"], vals[f"qdd{j}"] = qd[:, i], qdd[:, i]
+    return vals
+
+
+def _operand(graph, fmts, node, width, frac_for_const, names):
+    kind, a, _ = graph.nodes[node]
+    if kind == "input":
+        return ("input", names.index(a)), fmts.frac[node]
+    if kind == "const":
+        if frac_for_const is None:
+            code, f = const_code(a, width)
+            return ("const", code), f
+        code = int(round(a * 2.0 ** frac_for_const))
+        if not -(1 << (width - 1)) <= code < (1 << (width - 1)):
+            raise RobocordicError(f"constant {a:g} does not fit {width}-bit words with {frac_for_const} "
+                                  f"fraction bits; use a wider word")
+        return ("const", code), frac_for_const
+    return ("op", node), fmts.frac[node]
+
+
+def _plan_ops(graph, used, fmts, width, names):
+    """The graph's used operations as ``(kind, a, b, shift)`` with node-indexed op operands."""
+    ops = []
+    for k in used:
+        kind, a, b = graph.nodes[k]
+        if kind in ("input", "const"):
+            continue
+        if kind == "mul":
+            (sa, fa), (sb, fb) = (_operand(graph, fmts, x, width, None, names) for x in (a, b))
+            shift = fa + fb - fmts.frac[k]
+            if shift < 0:
+                raise RobocordicError(f"a product would need a left shift ({shift}); use a wider word")
+        else:
+            (sa, fa), (sb, fb) = (_operand(graph, fmts, x, width, fmts.frac[k], names) for x in (a, b))
+            shift = 0
+        ops.append((k, kind, sa, sb, shift))
+    return ops
+
+
+def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEFAULT_WIDTH, ii=None,
+                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0):
+    """The link NE of ``robot`` as a :class:`robocordic.hdl.dataflow_plan.DataflowPlan`.
+
+    Parameters
+    ----------
+    multipliers : int
+        Multiplier units (each ``width x width``: four 18 x 18 DSPs above 18 bits).  The initiation
+        interval is ``ceil(multiplications / multipliers)`` unless ``ii`` is larger.
+    adders : int or None
+        Adder units; default as many as multipliers (at least the fewest that keep the interval):
+        an adder is cheap beside its operand multiplexers, whose total size the number of operand
+        reads fixes, and spare adder slots let the scheduler keep the latency near the critical path.
+    width : int
+        Word width (8..32 bits); formats per quantity from the ranges of ``samples`` random states
+        (angles over the full circle, rates and accelerations of standard deviation
+        ``rate_scale``) with ``headroom``.
+    """
+    if not isinstance(multipliers, int) or multipliers < 1:
+        raise RobocordicError(f"multipliers must be an integer >= 1, not {multipliers!r}")
+    if not isinstance(width, int) or not 8 <= width <= 32:
+        raise RobocordicError(f"width must be an integer in 8..32, not {width!r}")
+    g, tau = trace_link_ne(robot)
+    for i, t in enumerate(tau):
+        if t.is_const:
+            raise RobocordicError(f"the torque of joint {i + 1} is the constant {t.value:g}: nothing to compute")
+    # a torque traced as -node: one subtraction 0 - node (elsewhere the sign is absorbed)
+    tau = [t.node if t.sign > 0 else g.node("sub", g.node("const", 0.0), t.node) for t in tau]
+    # every input gets a format, also one a torque does not depend on (it is still a port)
+    used = sorted(set(g.used(tau)) | {k for k, nd in enumerate(g.nodes) if nd[0] == "input"})
+    q, qd, qdd = random_states(robot, samples, seed=seed, scale=rate_scale)
+    fmts = choose_formats(g, used, g.evaluate(input_values(robot, q, qd, qdd)), width, headroom)
+    names = input_names(robot)
+    ops = _plan_ops(g, used, fmts, width, names)
+    n_mul = sum(1 for o in ops if o[1] == "mul")
+    ii_floor = math.ceil(n_mul / multipliers) if ii is None else ii
+    if adders is None:
+        adders = max(multipliers, math.ceil((len(ops) - n_mul) / ii_floor))
+    index = {k: i for i, (k, *_) in enumerate(ops)}
+    ren = lambda s: ("op", index[s[1]]) if s[0] == "op" else s
+    kinds = [o[1] for o in ops]
+    operands = [[index[s[1]] for s in (o[2], o[3]) if s[0] == "op"] for o in ops]
+    units = {"mul": multipliers, "add": adders}
+    times, bound, ii = best_schedule(kinds, operands, units, ii=max(ii_floor, resource_ii(kinds, units)))
+    plan_ops = tuple(DataflowOp(kind, ren(a), ren(b), shift, bound[i], times[i])
+                     for i, (_, kind, a, b, shift) in enumerate(ops))
+    in_nodes = {g.nodes[k][1]: k for k in used if g.nodes[k][0] == "input"}
+    in_fracs = tuple(fmts.frac[in_nodes[nm]] for nm in names)
+    return DataflowPlan(
+        name=f"link_ne_{robot.name}", width=width, ii=ii, ops=plan_ops, units=units,
+        input_names=tuple(names), input_fracs=in_fracs,
+        outputs=tuple(("op", index[t]) for t in tau),
+        output_names=tuple(f"tau{i + 1}" for i in range(robot.n)),
+        output_fracs=tuple(fmts.frac[t] for t in tau),
+        meta={"robot": robot.name, "formulation": "link NE (Luh-Walker-Paul)", "headroom": headroom,
+              "frac_min": min(fmts.frac.values()), "frac_max": max(fmts.frac.values())})
+
+
+def dataflow_inputs(plan, robot, q, qd, qdd):
+    """Joint states -> input codes ``(N, n_inputs)`` (cos/sin computed here in float64)."""
+    vals = input_values(robot, q, qd, qdd)
+    return np.stack([FixedFormat(plan.width, f).to_int(vals[nm], name="joint state")
+                     for nm, f in zip(plan.input_names, plan.input_fracs)], axis=-1).astype(np.int64)
+
+
+def dataflow_outputs(plan, codes):
+    """Output codes ``(N, n)`` -> torques (N m or N)."""
+    codes = np.atleast_2d(np.asarray(codes, dtype=np.int64))
+    return np.stack([codes[:, i] * 2.0 ** -f for i, f in enumerate(plan.output_fracs)], axis=-1)
+
+
+def dataflow_torques(plan, robot, q, qd, qdd, rtl=False):
+    """``(tau (N, n), overflow (N,))`` of joint states through the model, or with ``rtl`` the
+    :class:`robocordic.hdl.dataflow.DataflowCore` in simulation (host cos/sin)."""
+    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+    if rtl:
+        from robocordic.sim.dataflow_run import run_core
+        out, ovf = run_core(plan, codes)[:2]
+    else:
+        out, ovf = model.run(plan, codes)
+    return dataflow_outputs(plan, out), ovf

@@ -1,0 +1,182 @@
+"""The plan of a modulo-scheduled dataflow pipeline: operations bound to units and cycles.
+
+A *dataflow plan* is a straight-line program of fixed-point operations (``mul``, ``add``, ``sub``)
+on ``width``-bit signed words, each bound to a functional unit of its class and to an issue cycle
+``time`` counted from the start of its sample.  A new sample starts every ``ii`` cycles (the
+*initiation interval*); since operation ``o`` of every sample issues at ``time mod ii`` of the
+cycle counter, no two operations share a unit slot when their ``time mod ii`` differ on each unit
+(checked here).  Samples are independent, so the schedule has no loop-carried dependences.
+
+It is the one definition read by the hardware (:class:`robocordic.hdl.dataflow.DataflowCore`),
+the bit-exact model (:mod:`robocordic.sim.bitexact.dataflow`) and the generator that makes it
+(:mod:`robocordic.gen.modulo_schedule`).
+
+Arithmetic (bit for bit; two's complement ``width``-bit words, ``wrap`` = the low ``width`` bits,
+flagging an overflow when the exact result does not fit):
+
+- ``mul``: ``p = a * b`` exact; ``r = p`` for ``shift == 0``, else ``floor((p + 2**(shift-1)) / 2**shift)``
+  (round half up); result ``wrap(r)``.
+- ``add`` / ``sub``: ``wrap(a + b)`` / ``wrap(a - b)`` (operands in the same format: nothing to round).
+
+Operands are ``("op", k)`` (the result of operation ``k``, an earlier one), ``("input", k)`` (word
+``k`` of the sample) or ``("const", code)`` (a constant word).
+
+Timing: an operation issues in cycle ``time`` (its operands are selected and registered then); its
+result can be read from cycle ``time + LATENCY[kind]`` on (:meth:`DataflowPlan.ready`).  The inputs of
+a sample are readable from its cycle 0.
+"""
+
+from dataclasses import dataclass, field
+
+__all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "UNIT_CLASS"]
+
+#: Cycles from an operation's issue to its readable result: mul = operand registers, the split
+#: 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`, 4 cycles), rounding + overflow
+#: register; add/sub = operand registers, sum + overflow register.
+LATENCY = {"mul": 6, "add": 2, "sub": 2}
+KINDS = tuple(LATENCY)
+#: The unit class of each kind (add and sub share the adders).
+UNIT_CLASS = {"mul": "mul", "add": "add", "sub": "add"}
+
+
+@dataclass(frozen=True)
+class DataflowOp:
+    """One operation: ``kind`` mul | add | sub of operands ``a``, ``b``; ``shift`` (mul only, >= 0)
+    the rounding right shift of the exact product; bound to ``unit`` of its class, issued at ``time``."""
+    kind: str
+    a: tuple
+    b: tuple
+    shift: int
+    unit: int
+    time: int
+
+
+@dataclass(frozen=True)
+class DataflowPlan:
+    """A modulo-scheduled dataflow program (module docstring).
+
+    ``outputs`` are operand references (as ``DataflowOp.a``); ``input_names`` / ``input_fracs`` and
+    ``output_names`` / ``output_fracs`` name the words and give their fraction bits (the formats of
+    the stream payloads); ``units`` the number of units of each class (``{"mul": M, "add": A}``).
+    """
+    name: str
+    width: int
+    ii: int
+    ops: tuple
+    units: dict
+    input_names: tuple
+    input_fracs: tuple
+    outputs: tuple
+    output_names: tuple
+    output_fracs: tuple
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        if not isinstance(self.width, int) or not 8 <= self.width <= 32:
+            raise ValueError(f"DataflowPlan width must be an integer in 8..32 (the 64-bit model), not {self.width!r}")
+        if not isinstance(self.ii, int) or self.ii < 1:
+            raise ValueError(f"DataflowPlan ii must be an integer >= 1, not {self.ii!r}")
+        if len(self.input_names) != len(self.input_fracs) or len(self.outputs) != len(self.output_fracs) \
+                or len(self.outputs) != len(self.output_names):
+            raise ValueError("DataflowPlan names and fractions must match the inputs and outputs")
+        busy = {}
+        for k, op in enumerate(self.ops):
+            if op.kind not in LATENCY:
+                raise ValueError(f"operation {k}: kind must be one of {KINDS}, not {op.kind!r}")
+            cls = UNIT_CLASS[op.kind]
+            if not 0 <= op.unit < self.units.get(cls, 0):
+                raise ValueError(f"operation {k}: unit {op.unit} outside 0..{self.units.get(cls, 0) - 1} ({cls})")
+            if op.kind != "mul" and op.shift != 0 or op.shift < 0:
+                raise ValueError(f"operation {k}: shift {op.shift} (mul: >= 0; add, sub: 0)")
+            key = (cls, op.unit, op.time % self.ii)
+            if key in busy:
+                raise ValueError(f"operations {busy[key]} and {k} share {cls} unit {op.unit} at slot {key[2]}")
+            busy[key] = k
+            for src in (op.a, op.b):
+                self._check_source(src, k)
+                if src[0] == "op" and self.ready(src) > op.time:
+                    raise ValueError(f"operation {k} at cycle {op.time} reads operation {src[1]}, "
+                                     f"readable only from cycle {self.ready(src)}")
+        for src in self.outputs:
+            self._check_source(src, len(self.ops))
+
+    def _check_source(self, src, k):
+        kind, idx = src
+        if kind == "op" and not 0 <= idx < k:
+            raise ValueError(f"operation {k}: operand ('op', {idx}) must be an earlier operation")
+        if kind == "input" and not 0 <= idx < len(self.input_names):
+            raise ValueError(f"operation {k}: input {idx} outside 0..{len(self.input_names) - 1}")
+        if kind == "const" and not -(1 << (self.width - 1)) <= idx < (1 << (self.width - 1)):
+            raise ValueError(f"operation {k}: constant {idx} does not fit {self.width} bits")
+        if kind not in ("op", "input", "const"):
+            raise ValueError(f"operation {k}: operand kind {kind!r}")
+
+    # derived timing --------------------------------------------------------------------------
+    def ready(self, src):
+        """First cycle (from the sample's start) in which operand ``src`` can be read."""
+        if src[0] == "op":
+            op = self.ops[src[1]]
+            return op.time + LATENCY[op.kind]
+        return 0
+
+    @property
+    def initiation_interval(self):
+        """Cycles between the starts of two samples at full rate."""
+        return self.ii
+
+    @property
+    def output_time(self):
+        """The cycle of a sample in which its outputs (and the overflow flags of all its
+        operations) are collected: one after the last result is readable."""
+        last = max([self.ready(("op", k)) for k in range(len(self.ops))] +
+                   [self.ready(s) for s in self.outputs] + [0])
+        return last + 1
+
+    def reads(self):
+        """Every operand read ``(reader, port, source, cycle)``: operations at their issue cycle
+        (``port`` 0 / 1 = a / b), outputs (``reader`` = ``"out"``, ``port`` = output index) at
+        :attr:`output_time`."""
+        out = []
+        for k, op in enumerate(self.ops):
+            out += [(k, 0, op.a, op.time), (k, 1, op.b, op.time)]
+        t = self.output_time
+        out += [("out", i, s, t) for i, s in enumerate(self.outputs)]
+        return out
+
+    def history(self):
+        """For every op/input source: the number of past samples' values the hardware keeps
+        (``1 + max floor((cycle - ready - 1) / ii)`` over its reads after its ready cycle; 0 when
+        it is only read in its ready cycle)."""
+        need = {}
+        for _, _, src, t in self.reads():
+            if src[0] == "const":
+                continue
+            d = t - self.ready(src)
+            need.setdefault(src, 0)
+            if d >= 1:
+                need[src] = max(need[src], (d - 1) // self.ii + 1)
+        return need
+
+    @property
+    def counts(self):
+        """Operations per unit class: ``{"mul": ..., "add": ...}``."""
+        c = {cls: 0 for cls in set(UNIT_CLASS.values())}
+        for op in self.ops:
+            c[UNIT_CLASS[op.kind]] += 1
+        return c
+
+    @property
+    def multipliers(self):
+        return self.units.get("mul", 0)
+
+    @property
+    def adders(self):
+        return self.units.get("add", 0)
+
+    @property
+    def n_mul(self):
+        return self.counts["mul"]
+
+    @property
+    def n_add(self):
+        return self.counts["add"]

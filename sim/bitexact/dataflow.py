@@ -1,0 +1,57 @@
+"""Bit-exact model of a dataflow plan (:class:`robocordic.hdl.dataflow_plan.DataflowPlan`).
+
+The schedule does not change any value: the model evaluates the operations in order on int64
+arrays (``width <= 32``: exact products fit), with the arithmetic of the plan's module docstring,
+vectorised over samples.  :class:`robocordic.hdl.dataflow.DataflowCore` gives the same integers
+(tests compare them sample by sample).
+"""
+
+import numpy as np
+
+__all__ = ["run"]
+
+
+def _wrap(v, width):
+    """Low ``width`` bits of ``v`` as signed, and where ``v`` did not fit."""
+    half = np.int64(1) << np.int64(width - 1)
+    w = ((v + half) & ((half << np.int64(1)) - 1)) - half
+    return w, w != v
+
+
+def run(plan, inputs):
+    """Input codes ``(N, n_inputs)`` -> ``(outputs (N, n_outputs) int64, overflow (N,) bool)``."""
+    x = np.atleast_2d(np.asarray(inputs, dtype=np.int64))
+    n_in = len(plan.input_names)
+    if x.shape[1] != n_in:
+        raise ValueError(f"inputs must have shape (N, {n_in}), not {x.shape}")
+    lo, hi = -(1 << (plan.width - 1)), (1 << (plan.width - 1)) - 1
+    if x.size and (x.min() < lo or x.max() > hi):
+        raise ValueError(f"input codes must fit {plan.width}-bit signed words ({lo}..{hi})")
+    N = x.shape[0]
+    vals = []
+    ovf = np.zeros(N, dtype=bool)
+
+    def get(src):
+        kind, idx = src
+        if kind == "op":
+            return vals[idx]
+        if kind == "input":
+            return x[:, idx]
+        return np.full(N, idx, dtype=np.int64)
+
+    for op in plan.ops:
+        a, b = get(op.a), get(op.b)
+        if op.kind == "mul":
+            r = a * b
+            if op.shift:
+                r = (r + (np.int64(1) << np.int64(op.shift - 1))) >> np.int64(op.shift)
+        elif op.kind == "add":
+            r = a + b
+        else:
+            r = a - b
+        r, bad = _wrap(r, plan.width)
+        ovf |= bad
+        vals.append(r)
+    out = np.stack([get(s) for s in plan.outputs], axis=-1) if plan.outputs else np.zeros((N, 0), np.int64)
+    return out, ovf
+

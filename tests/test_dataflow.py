@@ -1,0 +1,63 @@
+"""The dataflow core in simulation: bit for bit with the model, interval and latency as planned."""
+
+import numpy as np
+import pytest
+
+from robocordic.gen.ne_dataflow import dataflow_inputs, dataflow_outputs, dataflow_plan
+from robocordic.gen.robot import load_robot
+from robocordic.gen.testrobots import chain, random_states
+from robocordic.hdl.dataflow import DataflowCore
+from robocordic.sim.bitexact import dataflow as model
+from robocordic.sim.dataflow_run import run_core
+from robocordic.sim.golden.dynamics import ne_base
+
+
+def test_puma_rtl_equals_model_under_backpressure():
+    robot = load_robot("puma560")
+    plan = dataflow_plan(robot, multipliers=16)
+    q, qd, qdd = random_states(robot, 10, seed=8)
+    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+    out, ovf, run = run_core(plan, codes, in_valid_prob=0.6, out_ready_prob=0.5, seed=3)
+    want, want_ovf = model.run(plan, codes)
+    np.testing.assert_array_equal(out, want)
+    np.testing.assert_array_equal(ovf, want_ovf)
+    tau = dataflow_outputs(plan, out)
+    ref = ne_base(robot, q, qd, qdd)
+    assert np.abs(tau - ref).max() / np.abs(ref).max() < 1e-6
+    assert min(np.diff(run.in_cycles)) >= plan.ii
+
+
+def test_full_rate_interval_and_latency_are_the_properties():
+    robot = chain(2, seed=3)
+    plan = dataflow_plan(robot, multipliers=5)
+    core = DataflowCore(plan)
+    core._MustUse__silence = True          # only its properties: run_core builds its own
+    q, qd, qdd = random_states(robot, 8, seed=1)
+    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+    out, ovf, run = run_core(plan, codes)
+    np.testing.assert_array_equal(out, model.run(plan, codes)[0])
+    assert set(np.diff(run.in_cycles)) == {core.initiation_interval}
+    assert run.out_cycles[0] - run.in_cycles[0] == core.latency
+    assert set(np.diff(run.out_cycles)) == {core.initiation_interval}
+
+
+def test_one_sample_per_cycle_and_overflow():
+    robot = chain(1, seed=2)
+    plan = dataflow_plan(robot, multipliers=64, adders=64, width=16)
+    assert plan.ii == 1
+    q, qd, qdd = random_states(robot, 12, seed=2)
+    qd = qd.copy()
+    frac = plan.input_fracs[plan.input_names.index("qd1")]
+    qd[3:5] = 0.95 * 2.0 ** (plan.width - 1 - frac)          # squared rates overflow
+    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+    out, ovf, run = run_core(plan, codes, out_ready_prob=0.7, seed=5)
+    want, want_ovf = model.run(plan, codes)
+    np.testing.assert_array_equal(out, want)
+    np.testing.assert_array_equal(ovf, want_ovf)
+    assert want_ovf[3:5].all() and not want_ovf[:3].any()
+
+
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # never elaborated
+def test_plan_type_is_checked():
+    with pytest.raises(TypeError, match="plan must be a DataflowPlan"):
+        DataflowCore({"ops": []})

@@ -1,0 +1,51 @@
+"""The dataflow plan: its checks, its timing and the histories it asks of the hardware."""
+
+import pytest
+
+from robocordic.hdl.dataflow_plan import DataflowOp, DataflowPlan, LATENCY
+
+
+def _plan(ops, ii=2, units=None, outputs=(("op", 0),)):
+    return DataflowPlan(name="t", width=16, ii=ii, ops=tuple(ops), units=units or {"mul": 1, "add": 1},
+                        input_names=("x", "y"), input_fracs=(8, 8), outputs=tuple(outputs),
+                        output_names=tuple(f"o{i}" for i in range(len(outputs))),
+                        output_fracs=tuple(8 for _ in outputs))
+
+
+def test_ready_and_history():
+    mul = DataflowOp("mul", ("input", 0), ("input", 1), 8, 0, 0)
+    add = DataflowOp("add", ("op", 0), ("input", 0), 0, 0, LATENCY["mul"] + 3)
+    p = _plan([mul, add], ii=2, outputs=(("op", 1), ("op", 0)))
+    assert p.ready(("op", 0)) == LATENCY["mul"]
+    assert p.output_time == add.time + LATENCY["add"] + 1
+    h = p.history()
+    assert LATENCY["mul"] == 6 and LATENCY["add"] == 2     # the hand figures below assume these
+    # the product (ready 6) is read at 9 and as an output at 12: (12 - 6 - 1) // 2 + 1 = 3 places
+    assert h[("op", 0)] == 3
+    # input 0 is read at cycle 0 (directly) and at cycle 9: (9 - 1) // 2 + 1 = 5 places
+    assert h[("input", 0)] == 5
+    assert p.counts == {"mul": 1, "add": 1} and p.n_mul == 1 and p.initiation_interval == 2
+
+
+@pytest.mark.parametrize("ops, units, message", [
+    ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 0),
+      DataflowOp("mul", ("input", 0), ("input", 0), 0, 0, 2)], None, "share mul unit 0 at slot 0"),
+    ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 0),
+      DataflowOp("add", ("op", 0), ("input", 1), 0, 0, 1)], None, "readable only from cycle"),
+    ([DataflowOp("mul", ("input", 0), ("input", 5), 0, 0, 0)], None, "input 5 outside"),
+    ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 1, 0)], None, "unit 1 outside 0..0"),
+    ([DataflowOp("add", ("input", 0), ("input", 1), 3, 0, 0)], None, "shift 3"),
+    ([DataflowOp("mul", ("input", 0), ("const", 1 << 15), 0, 0, 0)], None, "does not fit 16 bits"),
+    ([DataflowOp("div", ("input", 0), ("input", 1), 0, 0, 0)], None, "kind must be one of"),
+])
+def test_bad_plans(ops, units, message):
+    with pytest.raises(ValueError, match=message):
+        _plan(ops, units=units)
+
+
+def test_bad_width_and_ii():
+    op = DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 0)
+    with pytest.raises(ValueError, match="width must be an integer in 8..32"):
+        DataflowPlan("t", 40, 1, (op,), {"mul": 1}, ("x", "y"), (8, 8), (("op", 0),), ("o",), (8,))
+    with pytest.raises(ValueError, match="ii must be an integer >= 1"):
+        _plan([op], ii=0)

@@ -1,0 +1,64 @@
+"""Modulo list scheduling: every placement respects units, slots and dependences."""
+
+import random
+
+import pytest
+
+from robocordic.gen.modulo_schedule import WINDOWS, best_schedule, modulo_schedule, resource_ii
+from robocordic.hdl.dataflow_plan import LATENCY, UNIT_CLASS
+
+
+def _random_program(n, seed):
+    rng = random.Random(seed)
+    kinds, operands = [], []
+    for k in range(n):
+        kinds.append(rng.choice(("mul", "add", "sub")))
+        operands.append([rng.randrange(k) for _ in range(rng.randint(0, 2))] if k else [])
+    return kinds, operands
+
+
+def _check(kinds, operands, units, times, bound, ii):
+    taken = set()
+    for k, (t, u) in enumerate(zip(times, bound)):
+        cls = UNIT_CLASS[kinds[k]]
+        assert 0 <= u < units[cls]
+        assert (cls, u, t % ii) not in taken
+        taken.add((cls, u, t % ii))
+        for o in operands[k]:
+            assert t >= times[o] + LATENCY[kinds[o]]
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("window", [None, 8])
+def test_schedules_are_valid(seed, window):
+    kinds, operands = _random_program(200, seed)
+    units = {"mul": 3, "add": 2}
+    times, bound, ii = modulo_schedule(kinds, operands, units, window=window)
+    assert ii == resource_ii(kinds, units)
+    _check(kinds, operands, units, times, bound, ii)
+
+
+def test_resource_bound_and_a_chain():
+    # a chain of 4 multiplications on one unit, ii 4: each waits 6 cycles for its operand, and the
+    # third finds slot 12 % 4 = 0 taken by the first (it recurs every 4 cycles): 13
+    kinds, operands = ["mul"] * 4, [[], [0], [1], [2]]
+    times, bound, ii = modulo_schedule(kinds, operands, {"mul": 1, "add": 1})
+    assert ii == 4 and times == [0, 6, 13, 19]
+    assert resource_ii(["mul"] * 7 + ["add"] * 3, {"mul": 2, "add": 1}) == 4
+
+
+def test_best_schedule_not_later_than_asap_placement():
+    kinds, operands = _random_program(300, 9)
+    units = {"mul": 2, "add": 2}
+    end = lambda ts: max(t + LATENCY[k] for t, k in zip(ts, kinds))
+    plain = modulo_schedule(kinds, operands, units)[0]
+    times, bound, ii = best_schedule(kinds, operands, units)
+    _check(kinds, operands, units, times, bound, ii)
+    assert end(times) <= end(plain) and None in WINDOWS
+
+
+def test_errors():
+    with pytest.raises(ValueError, match="no add unit"):
+        resource_ii(["add"], {"mul": 1, "add": 0})
+    with pytest.raises(ValueError, match="ii must be an integer >= 2"):
+        modulo_schedule(["mul", "mul"], [[], []], {"mul": 1, "add": 1}, ii=1)

@@ -1,0 +1,70 @@
+"""The link NE as a dataflow plan: torques against the golden models, hidden robots, errors."""
+
+import math
+
+import numpy as np
+import pytest
+
+from robocordic.gen.ne_dataflow import dataflow_inputs, dataflow_plan, dataflow_torques, input_names
+from robocordic.gen.robot import load_robot
+from robocordic.gen.testrobots import chain, random_states, stanford
+from robocordic.hdl.errors import RobocordicError
+from robocordic.sim.golden.dynamics import ne_base
+from robocordic.sim.golden.rne_link import rne_link
+from robocordic.sim.opcount import count_rne_link
+
+
+def _rel(tau, ref):
+    return float(np.abs(tau - ref).max() / np.abs(ref).max())
+
+
+def test_puma_torques_and_interval():
+    robot = load_robot("puma560")
+    plan = dataflow_plan(robot, multipliers=16)
+    q, qd, qdd = random_states(robot, 1000, seed=21)
+    tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
+    assert not ovf.any()
+    # independent references: the base-coordinate NE and Luh-Walker-Paul in float64
+    assert _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-6
+    assert _rel(tau, rne_link(robot, q, qd, qdd)) < 1e-6
+    # identical products are made once: no more multiplications than the counted algorithm
+    assert plan.n_mul <= count_rne_link(robot).mults
+    assert plan.ii == math.ceil(plan.n_mul / 16) and plan.multipliers == 16 and plan.adders >= 16
+
+
+@pytest.mark.parametrize("robot", [chain(7, seed=1), chain(4, seed=2, prismatic="mixed"), stanford()],
+                         ids=["7-joint", "prismatic-mixed", "stanford"])
+def test_hidden_robots(robot):
+    plan = dataflow_plan(robot, multipliers=6, width=28)
+    q, qd, qdd = random_states(robot, 300, seed=4)
+    tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
+    assert not ovf.any()
+    assert _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-4
+    assert plan.input_names == tuple(input_names(robot))
+
+
+def test_narrow_words_are_flagged_not_wrapped():
+    robot = load_robot("puma560")
+    plan = dataflow_plan(robot, multipliers=8, width=24)
+    q, qd, qdd = random_states(robot, 200, seed=5)
+    qd = qd.copy()
+    # rates near the largest the qd ports hold: squared terms far outside the sampled envelope
+    for j in range(robot.n):
+        frac = plan.input_fracs[plan.input_names.index(f"qd{j + 1}")]
+        qd[:7, j] = 0.9 * 2.0 ** (plan.width - 1 - frac)
+    tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
+    ref = ne_base(robot, q, qd, qdd)
+    assert ovf[:7].any()
+    ok = ~ovf
+    assert _rel(tau[ok][7:], ref[ok][7:]) < 1e-4
+
+
+def test_bad_parameters():
+    robot = load_robot("puma560")
+    with pytest.raises(RobocordicError, match="multipliers must be an integer >= 1"):
+        dataflow_plan(robot, multipliers=0)
+    with pytest.raises(RobocordicError, match="width must be an integer in 8..32"):
+        dataflow_plan(robot, width=40)
+    plan = dataflow_plan(robot, multipliers=32, width=16)
+    with pytest.raises(ValueError, match="outside the range"):
+        dataflow_inputs(plan, robot, np.zeros((1, 6)), np.full((1, 6), 1e4), np.zeros((1, 6)))
