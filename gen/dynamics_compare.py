@@ -175,37 +175,60 @@ def _same_design(name, design):
     return name.startswith(design) and _FLOW_SUFFIX.fullmatch(name[len(design):]) is not None
 
 
+def _placed_from(data, source):
+    """``Placed`` of a placed synth report dict (``SynthReport.to_json``)."""
+    res = data.get("resources", {})
+    lut = res.get("lut", {})
+    used = lambda key: int(res.get(key, {}).get("used", data.get(key, 0)))
+    return Placed(float(data["fmax_mhz"]), int(lut.get("used", 0)),
+                  float(lut.get("fraction", lut.get("used", 0) / DEVICE_LUTS)), used("dsp"), used("ebr"), source, False)
+
+
+def _best_of_sweep(data, path):
+    """The best seed of a seed sweep (``seeds.json``, or ``synth --seeds ... --json``): its own
+    ``summary.json`` when there, else its row with the synthesis' DSP and EBR counts."""
+    best = next((r for r in data.get("runs", []) if r.get("seed") == data.get("best_seed")), None)
+    if best is None or best.get("fmax_mhz") is None:
+        raise RobocordicError(f"--synth-json {path}: the seed sweep of {data['design']} has no placed run")
+    source = f"seed sweep {path}, best seed {best['seed']} of {len(data['runs'])}"
+    run = Path(best.get("log_dir") or "") / "summary.json"
+    if best.get("log_dir") and run.is_file():
+        return _placed_from(json.loads(run.read_text()), source)
+    syn = data.get("synthesis", {})
+    lut = int(best.get("lut_positions") or 0)
+    return Placed(float(best["fmax_mhz"]), lut, lut / DEVICE_LUTS, int(syn.get("dsp", 0)), int(syn.get("ebr", 0)),
+                  source, False)
+
+
 def read_synth_report(path):
-    """A placed synth report (the JSON of ``robocordic synth ... --json``, or a ``summary.json``):
-    ``(design name, Placed)``.  Raises RobocordicError for an unreadable or unplaced report."""
+    """A placed synth report (the JSON of ``robocordic synth ... --json``, a ``summary.json``, or a seed
+    sweep's ``seeds.json``: its best seed): ``(design name, Placed)``.  Raises RobocordicError for an
+    unreadable or unplaced report."""
     try:
         data = json.loads(Path(path).read_text())
     except (OSError, ValueError) as exc:
         raise RobocordicError(f"--synth-json {path}: not a readable synth report ({exc})") from None
     if not isinstance(data, dict) or "design" not in data:
         raise RobocordicError(f"--synth-json {path}: not a synth report (no 'design' field)")
+    if "runs" in data and "best_seed" in data:
+        return data["design"], _best_of_sweep(data, path)
     if not data.get("placed") or data.get("fmax_mhz") is None:
         raise RobocordicError(f"--synth-json {path}: {data['design']} was not placed and routed (no Fmax); "
                               f"run the synth command without --no-place")
-    res = data.get("resources", {})
-    lut = res.get("lut", {})
-    used = lambda key: int(res.get(key, {}).get("used", data.get(key, 0)))
-    placed = Placed(float(data["fmax_mhz"]), int(lut.get("used", 0)),
-                    float(lut.get("fraction", lut.get("used", 0) / DEVICE_LUTS)), used("dsp"), used("ebr"),
-                    f"synth report {path}", False)
-    return data["design"], placed
+    return data["design"], _placed_from(data, f"synth report {path}")
 
 
 def find_synth_report(design, root=Path("build") / "synth"):
-    """The newest placed report of ``design`` (any flow options) under ``root`` (``<design>*/summary.json``),
-    or None."""
+    """The newest placed report of ``design`` (any flow options) under ``root``: ``<design>*/summary.json``
+    or a seed sweep's ``<design>*/seeds.json`` (its best seed); None when there is none."""
     found = []
-    for path in Path(root).glob(f"{design}*/summary.json"):
-        if _same_design(path.parent.name, design):
-            try:
-                found.append((path.stat().st_mtime, read_synth_report(path)[1]))
-            except RobocordicError:
-                continue                 # synthesised only, or unreadable: not a placed figure
+    for name in ("summary.json", "seeds.json"):
+        for path in Path(root).glob(f"{design}*/{name}"):
+            if _same_design(path.parent.name, design):
+                try:
+                    found.append((path.stat().st_mtime, read_synth_report(path)[1]))
+                except RobocordicError:
+                    continue             # synthesised only, or unreadable: not a placed figure
     return max(found, key=lambda t: t[0])[1] if found else None
 
 

@@ -149,6 +149,17 @@ def test_synth_report_lookup(tmp_path):
     os.utime(old, (1, 1))
     found = find_synth_report(design, root)
     assert (found.fmax_mhz, found.lut) == (80.0, 300) and found.source.endswith("summary.json")
+    # a seed sweep (newer): its best seed, from that seed's summary.json or else its row
+    sweep = root / f"{design}-router2-seed4"
+    _synth_report(sweep / "seed2" / "summary.json", design, 85.0, 310, dsp=34, ebr=4)
+    runs = [{"seed": 1, "fmax_mhz": 84.0, "lut_positions": 305, "log_dir": str(sweep / "seed1")},
+            {"seed": 2, "fmax_mhz": 85.0, "lut_positions": 310, "log_dir": str(sweep / "seed2")}]
+    data = {"design": design, "runs": runs, "best_seed": 2, "synthesis": {"dsp": 34, "ebr": 4}}
+    (sweep / "seeds.json").write_text(json.dumps(data))
+    found = find_synth_report(design, root)
+    assert (found.fmax_mhz, found.lut, found.dsp) == (85.0, 310, 34) and "best seed 2 of 2" in found.source
+    (sweep / "seeds.json").write_text(json.dumps(dict(data, best_seed=1)))
+    assert (find_synth_report(design, root).fmax_mhz, find_synth_report(design, root).ebr) == (84.0, 4)
 
 
 @pytest.mark.parametrize("extra,words", [
