@@ -29,7 +29,9 @@ import numpy as np
 
 from robocordic.gen.program import dynamics_outputs
 from robocordic.gen.dynamics_eval import dynamics_for, relative_error, torque_codes
+from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques
 from robocordic.gen.testrobots import random_states
+from robocordic.hdl.dataflow import core_latency
 from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.simd_dynamics import THETA_STAGES, cordic_config_for
 from robocordic.hdl.simd_isa import PE_PIPELINES
@@ -38,7 +40,7 @@ from robocordic.sim.opcount import count_ne_base, count_rne_link
 
 __all__ = ["DEVICE", "DEVICE_MULTIPLIERS", "DEVICE_LUTS", "DSP_OPERAND_BITS", "Placed", "RECORDED",
            "Architecture", "dsps_per_product", "multiplier_bound", "products_per_set", "array_architecture",
-           "architectures", "read_synth_report", "find_synth_report", "placed_figures", "architecture_row",
+           "dataflow_architecture", "architectures", "read_synth_report", "find_synth_report", "placed_figures", "architecture_row",
            "compare", "plot_compare"]
 
 #: The device of the bound and of the device shares.
@@ -94,7 +96,7 @@ class Architecture:
     products: int                    # multiplications per set (opcount)
     torques: Callable
     synth_design: str = None
-    options: str = ""                # the options that select it (for the output)
+    options: str = ""                # the synth command that places it, and notes (for the output)
 
 
 def dsps_per_product(width):
@@ -144,24 +146,43 @@ def array_architecture(robot, *, pes, width, stages, formats="uniform", trig="co
         return dynamics_outputs(program, robot, out), np.asarray(ovf, dtype=bool)
 
     design = f"dynamics-p{pes}-w{width}-s{stages}-{trig}" + ("" if formats == "uniform" else f"-{formats}")
-    opts = f"--pes {pes} --width {width} --stages {stages} --formats {formats} --trig {trig}"
+    opts = f"synth dynamics --pes {pes} --width {width} --stages {stages} --formats {formats} --trig {trig}"
     return Architecture(name=f"SIMD array, --stages {stages}", formulation="base NE",
                         cycles_per_set=program.cycles, latency_cycles=latency, width=width,
                         products=products_per_set(robot, "base NE") if products is None else products,
                         torques=torques, synth_design=design, options=opts)
 
 
-def architectures(robot, *, pes, width, formats="uniform", trig="cordic"):
-    """Every architecture of ``robot``: the SIMD array at each PE pipeline (``--stages``) with the
-    given array options, then the other architectures."""
+def architectures(robot, *, pes, width, formats="uniform", trig="cordic", dataflow_multipliers=(DEFAULT_MULTIPLIERS,),
+                  dataflow_width=DEFAULT_WIDTH):
+    """The architectures of ``robot``: the SIMD array at each PE pipeline (``--stages``) with the given
+    array options, then the link-NE dataflow pipeline with each of ``dataflow_multipliers``."""
     base = products_per_set(robot, "base NE")
     archs = [array_architecture(robot, pes=pes, width=width, stages=s, formats=formats, trig=trig, products=base)
              for s in sorted(PE_PIPELINES)]
-    # >>> the modulo-scheduled link-NE dataflow pipeline (robocordic.gen.ne_dataflow) goes here: an
-    # Architecture("NE dataflow ...", "link NE", plan.initiation_interval, plan.latency, plan.width,
-    # products_per_set(robot, "link NE"), torques=lambda q, qd, qdd: dataflow_torques(plan, robot, q, qd, qdd),
-    # synth_design=<its synth design name>) from dataflow_plan(robot, ...).
+    link = products_per_set(robot, "link NE")
+    archs += [dataflow_architecture(robot, multipliers=m, width=dataflow_width, products=link)
+              for m in dataflow_multipliers]
     return archs
+
+
+def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAULT_WIDTH, products=None):
+    """The modulo-scheduled link-NE pipeline (:func:`robocordic.gen.ne_dataflow.dataflow_plan`,
+    :class:`robocordic.hdl.dataflow.DataflowCore`; cos/sin from the host) as an :class:`Architecture`:
+    a torque set every ``plan.initiation_interval`` cycles."""
+    plan = dataflow_plan(robot, multipliers=multipliers, width=width)
+
+    def torques(q, qd, qdd):
+        return dataflow_torques(plan, robot, q, qd, qdd)
+
+    return Architecture(name=f"NE dataflow, M = {plan.multipliers}", formulation="link NE",
+                        cycles_per_set=plan.initiation_interval, latency_cycles=core_latency(plan),
+                        width=plan.width,
+                        products=products_per_set(robot, "link NE") if products is None else products,
+                        torques=torques, synth_design=f"dynamics-dataflow-m{plan.multipliers}-w{plan.width}",
+                        options=f"synth dynamics-dataflow --multipliers {plan.multipliers} --width {plan.width}; "
+                                f"{plan.adders} adders, {plan.n_mul} multiplications + {plan.n_add} additions "
+                                f"scheduled; cos/sin from the host")
 
 
 # --- placed figures -----------------------------------------------------------------------------------
@@ -257,7 +278,9 @@ def architecture_row(arch, placed, rel_error, overflowed, pinocchio=None):
         "fmax_mhz": fmax, "sets_per_s": sets,
         "lut": placed.lut if placed else None, "lut_fraction": placed.lut_fraction if placed else None,
         "dsp": placed.dsp if placed else None, "ebr": placed.ebr if placed else None,
-        "placed_source": placed.source if placed else "not placed (no synth report, none recorded)",
+        "placed_source": placed.source if placed else (f"none (no synth report, none recorded: robocordic "
+                                                       f"{arch.options.split(';')[0]} --json FILE, then "
+                                                       f"--synth-json FILE)"),
         "placed_recorded": placed.recorded if placed else None,
         "products_per_set": arch.products, "dsps_per_product": bound["dsps_per_product"],
         "multipliers_available": bound["multipliers"], "bound_cycles_per_set": bound["cycles_per_set"],

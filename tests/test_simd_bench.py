@@ -12,6 +12,7 @@ import pytest
 from robocordic.gen.cli import main
 from robocordic.gen.dynamics_compare import (RECORDED, dsps_per_product, find_synth_report, multiplier_bound,
                                              products_per_set)
+from robocordic.gen.ne_dataflow import dataflow_plan
 from robocordic.gen.pinocchio_ref import pinocchio_available
 from robocordic.gen.robot import load_robot
 from robocordic.sim.opcount import count_ne_base, count_rne_link
@@ -85,21 +86,30 @@ def test_bench_array_report(bench):
 def test_bench_json_rows(bench):
     _tmp, report = bench
     rows = {r["name"]: r for r in report["architectures"]}
-    assert list(rows) == ["SIMD array, --stages 1", "SIMD array, --stages 2", "SIMD array, --stages 7"]
+    flow = dataflow_plan(PUMA)
+    assert list(rows) == ["SIMD array, --stages 1", "SIMD array, --stages 2", "SIMD array, --stages 7",
+                          f"NE dataflow, M = {flow.multipliers}"]
     keys = {"cycles_per_set", "latency_cycles", "latency_us", "fmax_mhz", "sets_per_s", "lut", "lut_fraction",
             "dsp", "ebr", "placed_source", "products_per_set", "multipliers_available", "bound_cycles_per_set",
             "bound_sets_per_s", "fraction_of_bound", "max_rel_error", "times_pinocchio"}
     for name, r in rows.items():
         assert keys <= set(r), name
-        assert r["products_per_set"] == 541 and r["multipliers_available"] == 39
-        assert r["bound_cycles_per_set"] == pytest.approx(541 / 39)
-        assert r["fraction_of_bound"] == pytest.approx(541 / 39 / r["cycles_per_set"])
+        products = 296 if name.startswith("NE dataflow") else 541      # opcount: link NE, base NE serial
+        assert r["products_per_set"] == products and r["multipliers_available"] == 156 // 4
+        assert r["bound_cycles_per_set"] == pytest.approx(products / 39)
+        assert r["fraction_of_bound"] == pytest.approx(products / 39 / r["cycles_per_set"])
+        assert r["max_rel_error"] <= 1e-3 and r["overflowed_states"] == 0
+        if r["fmax_mhz"] is None:
+            assert r["sets_per_s"] is r["bound_sets_per_s"] is r["latency_us"] is None
+            continue
         assert r["sets_per_s"] == pytest.approx(r["fmax_mhz"] * 1e6 / r["cycles_per_set"])
         assert r["fraction_of_bound"] == pytest.approx(r["sets_per_s"] / r["bound_sets_per_s"])
         assert r["latency_us"] == pytest.approx(r["latency_cycles"] / r["fmax_mhz"])
-        assert r["max_rel_error"] <= 1e-3 and r["overflowed_states"] == 0
+    df = rows[f"NE dataflow, M = {flow.multipliers}"]
+    assert (df["cycles_per_set"], df["width"]) == (flow.initiation_interval, flow.width)
+    assert df["cycles_per_set"] == -(-flow.n_mul // flow.multipliers)
     # the configured array (--stages 1) is the detailed report's: same cycles, same model error
-    s1, s2, s7 = rows.values()
+    s1, s2, s7 = list(rows.values())[:3]
     assert s1["cycles_per_set"] == report["cycles_per_torque_set"] == 190
     assert s1["max_rel_error"] == report["max_rel_error"]
     # the RTL-measured first latency (CORDIC front end + array) is the row's latency
@@ -126,7 +136,8 @@ def test_bench_pinocchio(bench):
     assert pin["calls"] == 2000 and pin["calls_per_s"] == pytest.approx(1 / pin["seconds_per_call"])
     assert 1e-8 < pin["seconds_per_call"] < 1e-3
     for r in report["architectures"]:
-        assert r["times_pinocchio"] == pytest.approx(r["sets_per_s"] / pin["calls_per_s"])
+        expected = r["sets_per_s"] / pin["calls_per_s"] if r["sets_per_s"] else None
+        assert r["times_pinocchio"] == pytest.approx(expected)
 
 
 def test_recorded_figures_are_the_docs():
@@ -168,6 +179,8 @@ def test_synth_report_lookup(tmp_path):
     (["--synth-json", "missing.json"], ["--synth-json", "missing.json", "not a readable"]),
     (["--synth-json", "@unplaced"], ["not placed"]),
     (["--synth-json", "@other"], ["dynamics-p8-w24-s1-cordic", "none of the architectures"]),
+    (["--multipliers", "16,0"], ["--multipliers", "1..512", "'16,0'"]),
+    (["--dataflow-width", "40"], ["--dataflow-width", "8..32", "not 40"]),
 ])
 def test_bench_errors(tmp_path, capsys, extra, words):
     _synth_report(tmp_path / "unplaced.json", "dynamics-p8-w32-s1-cordic", 0, 100, placed=False)

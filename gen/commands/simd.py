@@ -27,6 +27,7 @@ from robocordic.gen.dynamics_eval import (FORMATS, dynamics_bench, dynamics_for,
                                           golden_recurrence, recurrence_solution, relative_error,
                                           torque_codes)
 from robocordic.gen.emit import emit_rtlil, emit_verilog
+from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS as DATAFLOW_MULTIPLIERS, DEFAULT_WIDTH as DATAFLOW_WIDTH
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.pinocchio_ref import pinocchio_available, rnea_timing
 from robocordic.gen.program import DEFAULT_LANES, DEFAULT_WIDTH, dynamics_outputs
@@ -167,6 +168,11 @@ def register(registry):
     b.add_argument("--plot", type=output_option("--plot"), default=None,
                    help="PNG of torque sets/s against device share per architecture, Pinocchio's rate as "
                         "a line (needs matplotlib: the plot extra)")
+    b.add_argument("--multipliers", default=str(DATAFLOW_MULTIPLIERS), metavar="M[,M...]",
+                   help=f"the link-NE dataflow pipelines compared: their multiplier units (each --dataflow-width "
+                        f"bits; default {DATAFLOW_MULTIPLIERS})")
+    b.add_argument("--dataflow-width", type=int, default=DATAFLOW_WIDTH,
+                   help=f"the dataflow pipelines' word width, 8..32 bits (default {DATAFLOW_WIDTH})")
     b.add_argument("--pinocchio-calls", type=int, default=None,
                    help=f"time Pinocchio's rnea over this many calls from Python, best of 3 (default "
                         f"{PINOCCHIO_CALLS} when the ref extra is installed; 0: do not time it)")
@@ -290,6 +296,14 @@ def _bench_checks(args):
     the synth reports (read and matched to an architecture later)."""
     if args.states < 1 or args.rtl_states < 1:
         raise CliError("--states and --rtl-states must be >= 1")
+    try:
+        mults = [int(m) for m in args.multipliers.split(",")]
+    except ValueError:
+        mults = []
+    if not mults or not all(1 <= m <= 512 for m in mults):
+        raise CliError(f"--multipliers must be a comma-separated list of integers in 1..512, not {args.multipliers!r}")
+    if not 8 <= args.dataflow_width <= 32:
+        raise CliError(f"--dataflow-width must be in 8..32 bits, not {args.dataflow_width}")
     if args.plot:
         if Path(args.plot).suffix.lower() != ".png":
             raise CliError(f"--plot {args.plot}: expected a .png file name")
@@ -301,20 +315,22 @@ def _bench_checks(args):
     if calls and not pinocchio_available():
         raise CliError(f"--pinocchio-calls {calls}: Pinocchio is not installed (pip install 'robocordic[ref]', "
                        f"the PyPI package 'pin'); drop the option to skip its timing")
-    return [read_synth_report(path) for path in args.synth_json]
+    return mults, [read_synth_report(path) for path in args.synth_json]
 
 
 def cmd_bench_dynamics(args):
     robot = load_robot(args.robot)
     pes, width = _pes(args), _width(args)
-    reports = _bench_checks(args)
+    mults, reports = _bench_checks(args)
     formats = _formats(args)
-    archs = architectures(robot, pes=pes, width=width, formats=formats, trig=args.trig)
+    archs = architectures(robot, pes=pes, width=width, formats=formats, trig=args.trig, dataflow_multipliers=mults,
+                          dataflow_width=args.dataflow_width)
     designs = [a.synth_design for a in archs if a.synth_design]
     for design, _placed in reports:
         if not any(design.startswith(d) for d in designs):
             raise CliError(f"--synth-json: the report of {design} is none of the architectures compared "
-                           f"({', '.join(designs)}; other array options: --pes, --width, --formats, --trig)")
+                           f"({', '.join(designs)}; other options: --pes, --width, --formats, --trig of the array, "
+                           f"--multipliers, --dataflow-width of the dataflow pipeline)")
     simulator = rtl_simulator("verilator") if args.simulator == "verilator" else "amaranth"
     report, program = dynamics_bench(robot, pes=pes, width=width, stages=args.stages, formats=formats,
                                      trig=args.trig, states=args.states, rtl_states=args.rtl_states,
@@ -332,7 +348,8 @@ def cmd_bench_dynamics(args):
     report["command"] = (f"robocordic bench dynamics --robot {args.robot} --pes {pes} --width {width} "
                          f"--stages {args.stages} --formats {formats} --trig {args.trig} "
                          f"--states {args.states} --rtl-states {args.rtl_states} --seed {args.seed} "
-                         f"--simulator {args.simulator}"
+                         f"--simulator {args.simulator} --multipliers {args.multipliers} "
+                         f"--dataflow-width {args.dataflow_width}"
                          + "".join(f" --synth-json {p}" for p in args.synth_json)
                          + (f" --pinocchio-calls {args.pinocchio_calls}" if args.pinocchio_calls is not None else ""))
     path = Path(args.json) if args.json else build_dir("bench") / f"dynamics_{robot.name}.json"
