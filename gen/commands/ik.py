@@ -22,6 +22,7 @@ from robocordic.gen.cordic_options import add_cordic_options, config_from_args
 from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.ik_coverage import coverage
 from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
+from robocordic.gen.ik_frontier import RECORDED, frontier, frontier_table, plot_frontier, require_matplotlib
 from robocordic.gen.ik_plan import (DEFAULT_INTERNAL_BITS, DEFAULT_MEMORY_THRESHOLD, MAX_INTERNAL_BITS,
                                     build_ik_plan, internal_bits_limit)
 from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
@@ -198,6 +199,8 @@ def _parse_widths(text):
 
 def cmd_bench_ik(args):
     widths = _parse_widths(args.widths)
+    if args.plot is not None:
+        require_matplotlib("--plot")          # (before any work)
     if args.rtl_width is not None and not WIDTHS[0] <= args.rtl_width <= WIDTHS[1]:
         raise CliError(f"--rtl-width must be in {WIDTHS[0]}..{WIDTHS[1]}, not {args.rtl_width}")
     for w in widths:                       # every PE option checked before the sweep
@@ -255,11 +258,32 @@ def cmd_bench_ik(args):
               f"buffers {buf['register_bits']} register bits + {buf['memory_bits']} RAM bits, "
               f"RTL sim {run.cycles_per_s:.0f} cycles/s, elaboration {t1 - t0:.1f} s, "
               f"Verilog {t2 - t1:.1f} s")
+    report["frontier"] = _bench_frontier(args.plot)
     path = Path(args.json) if args.json else build_dir("bench") / "ik.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=2))
     print(f"wrote {path}")
     _plot(report, path.with_suffix(".png"))
+
+
+def _bench_frontier(plot):
+    """The area / rate frontier of ``bench ik`` (:mod:`robocordic.gen.ik_frontier`): the placed
+    pipelines of docs/fpga.md, each checked against today's plan of its options (a plan whose
+    period has changed since makes the point stale: said so); a PNG to ``plot`` if given."""
+    rows = frontier(RECORDED)
+    print("area / rate frontier (24-bit ports, ECP5-85 speed grade 6):")
+    print(frontier_table(rows))
+    for row in rows:
+        config = CordicConfig(architecture=row["arch"], threads=row["threads"])
+        plan = build_ik_plan(arch=row["arch"], base_config=config, share=row["share"],
+                             internal_bits=row["internal_bits"])
+        row["plan_period_today"] = plan.period
+        if plan.period != row["period"]:
+            print(f"  note: {row['label']}: today's plan takes {plan.period} cycles per pose, the "
+                  f"placed one {row['period']}: its point is stale until placed again")
+    if plot is not None:
+        print(f"wrote {plot_frontier(rows, plot)}")
+    return rows
 
 
 #: Joint vectors of the coverage sweep of ``bench ik`` (each pose in all 8 configurations).
@@ -367,3 +391,7 @@ def register(registry):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=output_option("--json"), default=None,
                    help="output (default: build/bench/ik.json)")
+    p.add_argument("--plot", type=output_option("--plot"), default=None, metavar="FILE.png",
+                   help="also draw the area / rate frontier: poses/s against LUT positions of the "
+                        "placed pipelines (docs/fpga.md), each point labelled, and the straight line "
+                        "from serial to unrolled (needs matplotlib: the plot extra)")
