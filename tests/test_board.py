@@ -106,3 +106,67 @@ def test_every_default_clock_is_one_the_board_s_pll_makes():
                 assert freq > want - (4 if fin == 12 else 1)         # the nearest below: within a step
     # 75 MHz (the serial IK's default) from the ECP5-EVN's 12 MHz: 72 (76 would be faster than asked)
     assert build_freq("ik", Namespace(freq=None, arch="serial", board="ecp5-evn")) == 72.0
+
+
+_FAKE_TOOL = r'''
+import json, pathlib, sys
+args = sys.argv[1:]
+def opt(name):
+    return args[args.index(name) + 1]
+tool = pathlib.Path(sys.argv[0]).name
+with open("calls.log", "a") as f:
+    f.write(tool + " " + " ".join(args) + "\n")
+if tool == "yosys":
+    pathlib.Path("top.json").write_text("{}")
+elif tool == "nextpnr":
+    seed = int(opt("--seed"))
+    fmax = {1: 70.0, 2: 81.5, 3: 76.0}[seed]
+    pathlib.Path(opt("--report")).write_text(json.dumps({
+        "fmax": {"pll_clk": {"achieved": fmax, "constraint": 75.0}},
+        "utilization": {"TRELLIS_COMB": {"used": 900 + seed, "available": 83640}}}))
+    pathlib.Path(opt("--textcfg")).write_text(f"config of seed {seed}")
+    pathlib.Path(opt("--log")).write_text("")
+else:
+    pathlib.Path(opt("--bit")).write_text(pathlib.Path(opt("--input")).read_text())
+'''
+
+
+def test_build_seed_sweep_runs_yosys_once_and_packs_the_best_seed(tmp_path, monkeypatch, capsys):
+    """``build_bitstream(..., seeds=...)`` on the board's own build script, with stand-in tools (no
+    place and route here): Yosys once, nextpnr once per seed with that seed and its own files,
+    ecppack on the configuration of the seed with the highest Fmax; the report lists each seed."""
+    import sys
+
+    from robocordic.gen import board
+    tools = {}
+    for var, name in (("YOSYS", "yosys"), ("NEXTPNR_ECP5", "nextpnr"), ("ECPPACK", "ecppack")):
+        script = tmp_path / "tools" / name
+        script.parent.mkdir(exist_ok=True)
+        script.write_text(f"#!{sys.executable}\n{_FAKE_TOOL}")
+        script.chmod(0o755)
+        tools[var] = str(script)
+    monkeypatch.setattr(board, "TOOL_ENV", tools)
+    pe = CordicPE(CordicConfig(width=8, frac=5, iterations=5))
+    out = tmp_path / "pe.bit"
+    report = board.build_bitstream(pe, "cordic", 1, "ulx3s-85f", 75.0, 115200, out, seeds="1-3",
+                                   progress=sys.stdout)
+    calls = (tmp_path / "pe.bit.d" / "calls.log").read_text().splitlines()
+    assert [c.split()[0] for c in calls] == ["yosys", "nextpnr", "nextpnr", "nextpnr", "ecppack"]
+    for seed, call in zip((1, 2, 3), calls[1:4]):
+        assert f"--seed {seed} " in call and f"--textcfg seed{seed}/top.config" in call
+        assert "--router router1" in call and "--freq" not in call     # (the clock is in the LPF)
+    assert "--input seed2/top.config" in calls[4]
+    assert out.read_text() == "config of seed 2"
+    assert report.seed == 2 and report.fmax_mhz == 81.5 and report.timing_met
+    assert report.seeds == [{"seed": 1, "fmax_mhz": 70.0, "timing_met": False, "lut_positions": 901},
+                            {"seed": 2, "fmax_mhz": 81.5, "timing_met": True, "lut_positions": 902},
+                            {"seed": 3, "fmax_mhz": 76.0, "timing_met": True, "lut_positions": 903}]
+    text = "\n".join(report.lines())
+    assert "met on 2 of 3 seeds; the bitstream is seed 2's" in text
+    assert "seed 1 70.0 MHz not met, seed 2 81.5 MHz met, seed 3 76.0 MHz met" in text
+
+
+def test_build_seeds_option_errors(cli):
+    base = ["build", "cordic", "--board", "ulx3s-85f", "-o", "build/x.bit"]
+    assert "--seeds must be a range A-B or a list A,B,C" in cli.error(base + ["--seeds", "3-1"])
+    assert "--seed 2 and --seeds 1-3: give one" in cli.error(base + ["--seeds", "1-3", "--seed", "2"])

@@ -27,6 +27,7 @@ from robocordic.gen.cordic_options import add_cordic_options, config_from_args
 from robocordic.gen.host import SimulatedHost, connect, design_id
 from robocordic.gen.paths import output_option
 from robocordic.gen.robot import load_robot
+from robocordic.gen.synth import check_seeds
 from robocordic.hdl.cordic import CordicPE
 from robocordic.sim.golden import kinematics as kin
 from robocordic.sim.verilator import require_verilator
@@ -160,10 +161,15 @@ def cmd_build(args, name):
         raise CliError(f"--baud must be in 300..12000000, not {args.baud}")
     baud = 115200 if args.baud is None else args.baud
     freq = check_freq(build_freq(name, args))
+    if args.seeds is not None and args.seed is not None:
+        raise CliError(f"--seed {args.seed} and --seeds {args.seeds}: give one (--seeds N runs one "
+                       f"seed too)")
+    seeds = None if args.seeds is None else check_seeds(args.seeds)
     check_build(args.board, freq, baud, args.router)         # before the design is built
     design = _build_design(name, args)
     report = build_bitstream(design, name, design_id(design), args.board, freq, baud, args.output,
-                             seed=args.seed, router=args.router)
+                             seed=1 if args.seed is None else args.seed, seeds=seeds,
+                             router=args.router)
     for line in report.lines():
         print(line)
     print(f"wrote {args.output} and {args.output}.json")
@@ -184,7 +190,11 @@ def _register_build(registry):
         p.add_argument("--freq", type=float, default=None,
                        help=f"design clock in MHz, made by the PLL (default {_freq_help(name)})")
         p.add_argument("--baud", type=int, default=None, help="serial rate (default 115200)")
-        p.add_argument("--seed", type=int, default=1, help="nextpnr placer seed (default 1)")
+        p.add_argument("--seed", type=int, default=None, help="nextpnr placer seed (default 1)")
+        p.add_argument("--seeds", default=None, metavar="A-B|A,B,C",
+                       help="a seed sweep (e.g. 1-5 or 1,3,7): Yosys once, nextpnr once per seed "
+                            "(FILE.bit.d/seed<N>/), the bitstream from the seed with the highest Fmax; "
+                            "the report lists every seed and met on K of N")
         p.add_argument("--router", choices=("router1", "router2"), default=BUILD_ROUTER[name],
                        help=f"nextpnr router (default {BUILD_ROUTER[name]}"
                             + ("; router1 did not route the IK pipeline in 30 min, router2 does in about "
