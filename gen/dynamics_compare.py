@@ -328,6 +328,10 @@ def plot_compare(rows, path, robot_name, pinocchio=None):
     if pinocchio:
         ax.axhline(pinocchio["calls_per_s"], color="k", ls="--",
                    label=f"Pinocchio rnea from Python ({pinocchio['seconds_per_call'] * 1e6:.2f} us per call)")
+    unplaced = [r["name"] for r in rows if not r["sets_per_s"]]
+    if unplaced:
+        ax.text(0.01, 0.99, "not placed: " + "; ".join(unplaced), transform=ax.transAxes, ha="left",
+                va="top", fontsize=7, color="gray")
     ax.set_xlabel(f"device share (LUT positions, % of the {DEVICE})")
     ax.set_ylabel("torque sets per second")
     ax.set_yscale("log")
