@@ -35,6 +35,7 @@ from amaranth.hdl import Cat, Const, Mux, Signal, signed
 from robocordic.hdl.cordic_datapath import Decode
 from robocordic.hdl.cordic_unrolled import UnrolledBuilder, stored_fields
 from robocordic.hdl.credit import CreditFifo, comb_read_fits
+from robocordic.hdl.ecp5 import mux4
 
 __all__ = ["build_digit", "DigitBuilder"]
 
@@ -178,8 +179,9 @@ class DigitBuilder(UnrolledBuilder):
     def _control(self, ops, v, pre):
         """Registered per-op constants of a unit: ``d`` (shift minus the unit's smallest shift),
         the angle constant per function and (when the functions' ops differ) the active flag per
-        function, each for the op of the next cycle: op ``j + 1`` after a cycle with ``v[j]``,
-        else the unit's first op."""
+        function, each looked up for the op of the next cycle by a counter: op ``c + 1`` after a
+        cycle in which the unit ran a sample's op ``c`` other than its last (``v[c]``), else the
+        unit's first op."""
         m, s, en = self.m, self.s, self.en
         cfg = self.cfg
         rots = [s.ops[i] for i in ops]
@@ -189,28 +191,43 @@ class DigitBuilder(UnrolledBuilder):
             table[f"a_{f}"] = [op.angle.get(f, 0) for op in rots]
             if any(f not in op.angle for op in rots):
                 table[f"act_{f}"] = [int(f in op.angle) for op in rots]
+        cnt = Signal(range(len(ops)), name=f"{pre}_op")
+        nxt = Signal(range(len(ops)), name=f"{pre}_op_next")
+        m.d.comb += nxt.eq(Mux(_any(v[:-1]), cnt + 1, 0))
         ctl = {"base": base}
+        regs = []
         for name, vals in table.items():
             width = max(1, max(abs(x) for x in vals).bit_length() + (1 if name.startswith("a_") else 0))
             shape = signed(width) if name.startswith("a_") else width
             if len(set(vals)) == 1:
                 ctl[name] = Const(vals[0], shape)
                 continue
-            nxt = Const(vals[0], shape)
-            for j in range(len(vals) - 1):
-                nxt = Mux(v[j], Const(vals[j + 1], shape), nxt)
-            reg = Signal(shape, init=vals[0], name=f"{pre}_{name}")
-            with m.If(en):
-                m.d.sync += reg.eq(nxt)
-            ctl[name] = reg
+            ctl[name] = Signal(shape, init=vals[0], name=f"{pre}_{name}")
+            regs.append((ctl[name], vals))
+        with m.If(en):
+            m.d.sync += cnt.eq(nxt)
+            with m.Switch(nxt):
+                for j in range(len(ops)):
+                    with m.Case(j):
+                        m.d.sync += [reg.eq(vals[j]) for reg, vals in regs]
         return ctl
 
-    def _term(self, val, ctl):
-        """``(T(val, base + d), rounding bit)`` through the unit's barrel shifter."""
+    def _term(self, val, ctl, name):
+        """``(T(val, base + d), rounding bit)`` through the unit's barrel shifter: a 4:1 level per
+        two bits of ``d`` (:func:`robocordic.hdl.ecp5.mux4`: LUT4 + LUT4 + PFUMX per bit on ECP5,
+        as synthesis would not build it), a 2:1 level for an odd bit."""
         w = Cat(Const(0, 1), val).as_signed() >> ctl["base"]
         d = ctl["d"]
-        for b in range(len(d)):
-            w = Mux(d[b], w >> (1 << b), w)
+        b = 0
+        while b < len(d):
+            step = 1 << b
+            if b + 1 < len(d):
+                w = mux4(self.m, self.platform, d[b:b + 2], [w, w >> step, w >> 2 * step, w >> 3 * step],
+                         name=f"{name}_l{b}").as_signed()
+                b += 2
+            else:
+                w = Mux(d[b], w >> step, w)
+                b += 1
         rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
         return w[1:].as_signed(), rbit
 
@@ -224,8 +241,8 @@ class DigitBuilder(UnrolledBuilder):
         active = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions)
         xen = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions if f != "linear")
         pos = Mux(dec.vec, Y[-1] ^ (dec.is_f["linear"] & X[-1]), ~Z[-1])
-        ty, ry = self._term(Y, ctl)
-        tx, rx = self._term(X, ctl)
+        ty, ry = self._term(Y, ctl, f"{pre}_ty")
+        tx, rx = self._term(X, ctl, f"{pre}_tx")
         if cfg.mode == "rotation":
             dsrc, dinv = Z[-1], True
         elif cfg.mode == "vectoring" and "linear" not in cfg.functions:

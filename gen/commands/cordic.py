@@ -3,7 +3,7 @@
 * ``robocordic verilog cordic [PE options] [-o build/cordic.v] [--rtlil]``
 * ``robocordic sim cordic [PE options] [--samples N] [--vcd build/cordic.vcd]`` (+ ``build/cordic.gtkw``)
 * ``robocordic eval cordic --function F --mode M [PE options] --backend golden|model|rtl --in X --out Y``
-* ``robocordic bench cordic [--samples 100000] [--json build/bench/cordic.json]``
+* ``robocordic bench cordic [--samples 100000] [--json build/bench/cordic.json] [--rotations-per-clock 1,2,4]``
 * ``robocordic demo``
 
 The PE, its bit-exact model, golden model and error bound live in :mod:`robocordic.hdl.cordic`,
@@ -11,6 +11,7 @@ The PE, its bit-exact model, golden model and error bound live in :mod:`robocord
 compute with them is :mod:`robocordic.gen.cordic_eval`.
 """
 
+import argparse
 import dataclasses
 import json
 import platform
@@ -25,9 +26,11 @@ from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_wavefor
 from robocordic.gen.cordic_eval import (full_range_codes, golden_eval, is_runtime, measure_architectures,
                                         mismatches, model_outputs, pairs_of, quantise, run_rtl,
                                         runtime_selection, sample_inputs)
-from robocordic.gen.cordic_options import OPTIONS, add_cordic_options, config_from_args, config_summary
+from robocordic.gen.cordic_options import (OPTIONS, add_cordic_options, check_options, config_from_args,
+                                           config_summary)
 from robocordic.gen.emit import check_module_name, emit_rtlil, emit_verilog
 from robocordic.gen.paths import build_dir, output_option
+from robocordic.gen.synth import synthesize
 from robocordic.hdl.cordic import CordicPE
 from robocordic.sim.bitexact.cordic import accuracy_table
 
@@ -201,6 +204,7 @@ def cmd_bench_cordic(args):
         print(f"{a['architecture']:<13}{a['function'] + '/' + a['mode']:<20}{a['latency_cycles']:>8}"
               f"{a['period_cycles']:>8}{a['throughput_samples_per_cycle']:>15.4f}{measured:>18}"
               f"{a['rtl_cycles_per_s']:>18,.0f}{'yes' if a['rtl_matches_model'] else 'NO':>13}")
+    dial = _bench_dial(base, args.dial, args) if args.dial else []
     report = {
         "command": _bench_command(args, base),
         "config": _config_dict(base),
@@ -208,6 +212,7 @@ def cmd_bench_cordic(args):
         "seed": args.seed,
         "accuracy": rows,
         "architectures": archs,
+        "dial": dial,
         "python": platform.python_version(),
         "seconds": round(time.perf_counter() - started, 2),
     }
@@ -215,7 +220,7 @@ def cmd_bench_cordic(args):
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
     print(f"\nwrote {path}")
-    if not all(a["rtl_matches_model"] for a in archs):
+    if not all(a["rtl_matches_model"] for a in archs + dial):
         print("RTL differs from the bit-exact model", file=sys.stderr)
         return 1
 
@@ -228,6 +233,8 @@ def _bench_command(args, config):
              "--rtl-samples", str(args.rtl_samples), "--seed", str(args.seed)]
     if args.quick:
         words.append("--quick")
+    if args.dial:
+        words += ["--rotations-per-clock", ",".join(map(str, args.dial))]
     for option, (field, *_rest) in OPTIONS.items():
         value = getattr(config, field)
         if option not in ("function", "mode", "arch") and value != defaults.get(field):
@@ -236,6 +243,89 @@ def _bench_command(args, config):
             else:
                 words += [f"--{option}", "auto" if value is None else str(value)]
     return " ".join(words)
+
+
+#: ZipCPU's word-serial CORDIC (GitHub ZipCPU/cordic, commit 8ede08a1, ``sw/gen -t sp2r -x 2``,
+#: 24 bits) through the same Yosys script and nextpnr options (LFE5U-85F, seed 1), one micro-rotation
+#: per cycle with shifter and adder in one cycle: the dial's reference (docs/cordic.md).
+SEQCORDIC = {"design": "ZipCPU seqcordic.v (-t sp2r -x 2)", "fmax_mhz": 93.0, "period_cycles": 28,
+             "lut_positions": 1267, "max_lsb": 1.719}
+
+
+def _dial_list(text):
+    """``--rotations-per-clock 1,2,4``: distinct integers >= 1, in the order given."""
+    try:
+        ks = [int(word) for word in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of integers such as 1,2,4, "
+                                         f"not {text!r}") from None
+    if any(k < 1 for k in ks) or len(set(ks)) != len(ks):
+        raise argparse.ArgumentTypeError(f"expected distinct integers >= 1 such as 1,2,4, not {text!r}")
+    return ks
+
+
+def _dial_row(config, placed, rtl, accuracy):
+    """One k of the dial: the config's period and latency, the placed design's LUT positions and
+    Fmax, samples/s, samples/s per LUT position and the ratio to :data:`SEQCORDIC`'s."""
+    lut = placed.resources.get("lut", {}).get("used")
+    fmax = placed.fmax_mhz
+    rate = None if fmax is None else fmax * 1e6 / config.period
+    per_lut = None if rate is None or not lut else rate / lut
+    peer = SEQCORDIC["fmax_mhz"] * 1e6 / SEQCORDIC["period_cycles"] / SEQCORDIC["lut_positions"]
+    return {"rotations_per_clock": config.rotations_per_clock, "period_cycles": config.period,
+            "latency_cycles": config.latency, "cells": placed.cells, "lut_positions": lut,
+            "dsp": placed.cell_types.get("MULT18X18D", 0), "fmax_mhz": fmax,
+            "samples_per_s": rate, "samples_per_s_per_lut": per_lut,
+            "vs_seqcordic_per_lut": None if per_lut is None else per_lut / peer,
+            "max_lsb": accuracy["max_lsb"], "bound_lsb": accuracy["bound_lsb"], **rtl,
+            "log_dir": str(placed.log_dir)}
+
+
+def _bench_dial(base, ks, args):
+    """``bench cordic --rotations-per-clock K,...``: each digit PE of ``base``'s function and mode
+    simulated against the model, synthesised and placed (ECP5-85, seed 1), against seqcordic."""
+    configs = []
+    for k in ks:
+        kwargs = {**dataclasses.asdict(base), "architecture": "digit", "rotations_per_clock": k}
+        check_options(kwargs)
+        configs.append(base.replace(architecture="digit", rotations_per_clock=k))
+    accuracy = next(r for r in accuracy_table(base, 2_000, seed=args.seed)
+                    if (r["function"], r["mode"]) == (base.function, base.mode))
+    print(f"\ndigit PE ({base.function} {base.mode}, {base.width} bits): k micro-rotations per clock, "
+          f"placed on ecp5-85 (seed 1); {SEQCORDIC['design']}: {SEQCORDIC['fmax_mhz']} MHz, "
+          f"{SEQCORDIC['period_cycles']} cycles, {SEQCORDIC['lut_positions']:,} LUT positions")
+    rows = []
+    for config in configs:
+        rng = np.random.default_rng(args.seed)
+        x, y, z, _, _ = sample_inputs(config, args.rtl_samples, rng, [(base.function, base.mode)])
+        xi, yi, zi = quantise(config, x, y, z)
+        out, run = run_rtl(config, xi, yi, zi, seed=args.seed)
+        rtl = {"measured_latency_cycles": min(run.latencies),
+               "measured_period_cycles": int(min(np.diff(run.in_cycles))) if len(xi) > 1 else None,
+               "rtl_matches_model": len(mismatches(out, model_outputs(config, xi, yi, zi))) == 0}
+        try:
+            placed = synthesize(CordicPE(config), f"bench-cordic-digit-w{config.width}-k{config.rotations_per_clock}",
+                                progress=not args.quiet)
+        except RuntimeError as exc:          # a tool failed
+            raise CliError(str(exc)) from None
+        rows.append(_dial_row(config, placed, rtl, accuracy))
+    _print_dial(rows)
+    return rows
+
+
+def _print_dial(rows):
+    print(f"{'k':>3}{'period':>7}{'latency':>8}{'LUT pos.':>9}{'Fmax MHz':>9}{'M samples/s':>12}"
+          f"{'samples/s/LUT':>14}{'x seqcordic':>12}{'max LSB':>8}{'RTL = model':>12}")
+
+    def num(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    for r in rows:
+        rate = None if r["samples_per_s"] is None else r["samples_per_s"] / 1e6
+        print(f"{r['rotations_per_clock']:>3}{r['period_cycles']:>7}{r['latency_cycles']:>8}"
+              f"{num(r['lut_positions'], ','):>9}{num(r['fmax_mhz'], '.1f'):>9}{num(rate, '.2f'):>12}"
+              f"{num(r['samples_per_s_per_lut'], ',.0f'):>14}{num(r['vs_seqcordic_per_lut'], '.2f'):>12}"
+              f"{r['max_lsb']:>8.3f}{'yes' if r['rtl_matches_model'] else 'NO':>12}")
 
 
 def _json_default(value):
@@ -335,7 +425,12 @@ def register(registry):
     p = registry.design("bench", "cordic", cmd_bench_cordic,
                         help="accuracy (max/rms LSB vs golden, bound) per function and mode, latency, "
                              "throughput and RTL simulation speed per architecture")
-    add_cordic_options(p, exclude=("function", "mode", "arch"))
+    add_cordic_options(p, exclude=("function", "mode", "arch", "rotations-per-clock"))
+    p.add_argument("--rotations-per-clock", dest="dial", type=_dial_list, default=None, metavar="K,K,...",
+                   help="also the digit PE for each k (e.g. 1,2,4): simulated against the model, "
+                        "synthesised and placed on ecp5-85 (seed 1; about a minute each at 24 bits), "
+                        "samples/s and samples/s per LUT position against ZipCPU's seqcordic")
+    p.add_argument("--quiet", action="store_true", help="no progress lines from the synthesis tools")
     p.add_argument("--samples", type=int, default=100_000,
                    help="random in-domain inputs per (function, mode) (default 100000)")
     p.add_argument("--rtl-samples", type=int, default=200,
