@@ -19,6 +19,7 @@ import numpy as np
 from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_code
 from robocordic.gen.modulo_schedule import best_schedule, resource_ii
 from robocordic.gen.testrobots import random_states
+from robocordic.hdl.dataflow_dynamics import front_end_config, state_fracs
 from robocordic.hdl.dataflow_plan import DataflowOp, DataflowPlan
 from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
@@ -26,7 +27,7 @@ from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
 __all__ = ["DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "dataflow_plan", "dataflow_inputs",
-           "dataflow_outputs", "dataflow_torques", "input_values"]
+           "dataflow_outputs", "dataflow_states", "dataflow_torques", "input_values"]
 
 DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
@@ -177,13 +178,40 @@ def dataflow_outputs(plan, codes):
     return np.stack([codes[:, i] * 2.0 ** -f for i, f in enumerate(plan.output_fracs)], axis=-1)
 
 
-def dataflow_torques(plan, robot, q, qd, qdd, rtl=False):
-    """``(tau (N, n), overflow (N,))`` of joint states through the model, or with ``rtl`` the
-    :class:`robocordic.hdl.dataflow.DataflowCore` in simulation (host cos/sin)."""
-    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+def dataflow_states(plan, robot, q, qd, qdd):
+    """Joint states ``(N, n)`` each -> state codes ``{name: (N,) int}`` of
+    :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics` (formats :func:`state_fracs`)."""
+    fracs = state_fracs(plan, robot)
+    arrs = dict(zip(("q", "qd", "qdd"), (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))))
+    return {nm: FixedFormat(plan.width, f).to_int(arrs[nm.rstrip("0123456789")][:, int(nm.lstrip("qd")) - 1],
+                                                  name="joint state")
+            for nm, f in fracs.items()}
+
+
+def dataflow_torques(plan, robot, q, qd, qdd, rtl=False, trig="cordic"):
+    """``(tau (N, n), overflow (N,))`` of joint states.
+
+    ``trig``: ``"cordic"`` (default) the CORDIC front end's integers
+    (:func:`robocordic.sim.bitexact.dataflow.front_end`; with ``rtl`` the whole
+    :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics` in simulation), ``"host"`` cos/sin
+    in float64 here (with ``rtl`` the :class:`robocordic.hdl.dataflow.DataflowCore` alone).
+    """
+    if trig not in ("cordic", "host"):
+        raise RobocordicError(f"trig must be 'cordic' or 'host', not {trig!r}")
+    if trig == "host":
+        codes = dataflow_inputs(plan, robot, q, qd, qdd)
+        if rtl:
+            from robocordic.sim.dataflow_run import run_core
+            out, ovf = run_core(plan, codes)[:2]
+        else:
+            out, ovf = model.run(plan, codes)
+        return dataflow_outputs(plan, out), ovf
+    states = dataflow_states(plan, robot, q, qd, qdd)
     if rtl:
-        from robocordic.sim.dataflow_run import run_core
-        out, ovf = run_core(plan, codes)[:2]
+        from robocordic.sim.dataflow_run import run_dynamics
+        out, ovf = run_dynamics(plan, robot, states)[:2]
     else:
+        codes, invalid = model.front_end(plan, robot, front_end_config(plan), states)
         out, ovf = model.run(plan, codes)
+        ovf = ovf | invalid
     return dataflow_outputs(plan, out), ovf

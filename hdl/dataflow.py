@@ -27,20 +27,31 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from .credit import CreditFifo, credits_for
+from .credit import CreditFifo, credits_for, fifo_latency
 from .dataflow_plan import DataflowPlan, LATENCY, UNIT_CLASS
 from .ecp5 import split_multiply
 
-__all__ = ["DataflowCore", "core_latency"]
+__all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
 
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
 
 
-def core_latency(plan, fifo_latency=2):
+def core_latency(plan):
     """Cycles from a sample's input handshake to its ``o.valid`` on an idle core: the handshake
-    cycle, the output cycle of the schedule, the output register and the FIFO."""
-    return 1 + plan.output_time + OUTPUT_STAGES + fifo_latency
+    cycle, the output cycle of the schedule, the output register and the credit FIFO."""
+    return 1 + plan.output_time + OUTPUT_STAGES + fifo_latency(registered_read=True)
+
+
+# named fields, not arrays: Yosys' abc9 trips over wires named like a bit of another (``x[0]``)
+def input_layout(plan):
+    """The input payload: one signed word per plan input, by name."""
+    return data.StructLayout({nm: signed(plan.width) for nm in plan.input_names})
+
+
+def output_layout(plan):
+    """The output payload: one signed word per plan output, by name, and ``overflow``."""
+    return data.StructLayout({**{nm: signed(plan.width) for nm in plan.output_names}, "overflow": 1})
 
 
 class DataflowCore(wiring.Component):
@@ -64,13 +75,10 @@ class DataflowCore(wiring.Component):
 
     def __init__(self, plan):
         if not isinstance(plan, DataflowPlan):
+            self._MustUse__silence = True          # refused: never to be elaborated
             raise TypeError(f"plan must be a DataflowPlan, not {type(plan).__name__}")
         self.plan = plan
-        W = plan.width
-        # named fields, not arrays: Yosys' abc9 trips over wires named like a bit of another (``x[0]``)
-        self.in_layout = data.StructLayout({nm: signed(W) for nm in plan.input_names})
-        self.out_layout = data.StructLayout({**{nm: signed(W) for nm in plan.output_names}, "overflow": 1})
-        self._fifo = CreditFifo(self.out_layout.size, credits_for(core_latency(plan), plan.ii))
+        self.in_layout, self.out_layout = input_layout(plan), output_layout(plan)
         super().__init__({"i": In(stream.Signature(self.in_layout)),
                           "o": Out(stream.Signature(self.out_layout))})
 
@@ -82,12 +90,17 @@ class DataflowCore(wiring.Component):
     @property
     def latency(self):
         """Cycles from an input handshake to its ``o.valid`` when the core is idle."""
-        return core_latency(self.plan, self._fifo.latency)
+        return core_latency(self.plan)
+
+    @property
+    def credits(self):
+        """Samples in flight or waiting in the output FIFO that keep the core at full rate."""
+        return credits_for(self.latency, self.plan.ii)
 
     def elaborate(self, platform):
         m = Module()
         plan, W, II = self.plan, self.plan.width, self.plan.ii
-        m.submodules.fifo = fifo = self._fifo
+        m.submodules.fifo = fifo = CreditFifo(self.out_layout.size, self.credits)
         wiring.connect(m, wiring.flipped(self.o), fifo.o)
 
         # control: the slot counter and a one-hot copy of it (compares as single bits)

@@ -19,6 +19,7 @@ import robocordic.hdl
 from robocordic.gen.ne_dataflow import dataflow_plan
 from robocordic.gen.testrobots import chain
 from robocordic.hdl.dataflow import DataflowCore
+from robocordic.hdl.dataflow_dynamics import DataflowDynamics
 from robocordic.gen.ik_plan import build_ik_plan
 from robocordic.gen.program import dynamics_program, recurrence_program
 from robocordic.gen.robot import load_robot
@@ -65,6 +66,8 @@ SMALL = {
     "HostLink": lambda: HostLink(signed(8), 9),
     "HostTop": lambda: HostTop(CordicPE(CordicConfig(width=12, frac=8)), 4),
     "DataflowCore": lambda: DataflowCore(dataflow_plan(chain(1, seed=2), multipliers=4, width=16)),
+    "DataflowDynamics": lambda: DataflowDynamics(dataflow_plan(chain(1, seed=2), multipliers=4, width=16),
+                                                 chain(1, seed=2)),
 }
 
 

@@ -14,6 +14,7 @@ from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataf
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
 from robocordic.hdl.dataflow import DataflowCore
+from robocordic.hdl.dataflow_dynamics import DataflowDynamics
 
 __all__ = ["register", "add_dataflow_options", "build_dataflow", "describe"]
 
@@ -27,23 +28,31 @@ def add_dataflow_options(parser):
     parser.add_argument("--width", type=int, default=DEFAULT_WIDTH,
                         help=f"word width in bits, 8..32 (default {DEFAULT_WIDTH}); formats per quantity "
                              "from the robot's value ranges")
+    parser.add_argument("--trig", choices=("cordic", "host"), default="cordic",
+                        help="cordic (default): joint states in, cos/sin of the angles by a CORDIC PE in "
+                             "front of the core; host: the core alone, cos/sin as inputs")
 
 
 def build_dataflow(args):
-    """The :class:`DataflowCore` described by parsed :func:`add_dataflow_options`."""
+    """The :class:`DataflowDynamics` (``--trig cordic``) or :class:`DataflowCore` (``--trig host``)
+    described by parsed :func:`add_dataflow_options`."""
     if not 1 <= args.multipliers <= 512:
         raise CliError(f"--multipliers must be in 1..512, not {args.multipliers}")
     if not 8 <= args.width <= 32:
         raise CliError(f"--width must be in 8..32 bits, not {args.width}")
-    return DataflowCore(dataflow_plan(load_robot(args.robot), multipliers=args.multipliers, width=args.width))
+    robot = load_robot(args.robot)
+    plan = dataflow_plan(robot, multipliers=args.multipliers, width=args.width)
+    return DataflowDynamics(plan, robot) if args.trig == "cordic" else DataflowCore(plan)
 
 
-def describe(core):
+def describe(unit):
     """One line: the plan's units, interval and latency."""
-    p = core.plan
+    p = unit.plan
+    front = "CORDIC cos/sin in front" if isinstance(unit, DataflowDynamics) else "cos/sin from the host"
     return (f"dataflow link NE {p.meta['robot']}: {p.width}-bit words (fraction bits {p.meta['frac_min']}.."
             f"{p.meta['frac_max']}), {p.multipliers} multipliers + {p.adders} adders for {p.n_mul} "
-            f"multiplications + {p.n_add} additions; a torque set every {p.ii} cycles, latency {core.latency} cycles")
+            f"multiplications + {p.n_add} additions, {front}; a torque set every {unit.initiation_interval} "
+            f"cycles, latency {unit.latency} cycles")
 
 
 def cmd_verilog_dataflow(args):

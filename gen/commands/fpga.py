@@ -166,7 +166,7 @@ def _dynamics_build(args):
 def _dataflow_build(args):
     core = build_dataflow(args)
     p = core.plan
-    return core, f"dynamics-dataflow-m{p.multipliers}-w{p.width}", describe_dataflow(core)
+    return core, f"dynamics-dataflow-m{p.multipliers}-w{p.width}-{args.trig}", describe_dataflow(core)
 
 
 DESIGNS = {

@@ -8,7 +8,10 @@ vectorised over samples.  :class:`robocordic.hdl.dataflow.DataflowCore` gives th
 
 import numpy as np
 
-__all__ = ["run"]
+from robocordic.hdl.dataflow_dynamics import angle_codes, trig_frac
+from robocordic.sim.bitexact.cordic import cordic_model
+
+__all__ = ["run", "front_end"]
 
 
 def _wrap(v, width):
@@ -55,3 +58,26 @@ def run(plan, inputs):
     out = np.stack([get(s) for s in plan.outputs], axis=-1) if plan.outputs else np.zeros((N, 0), np.int64)
     return out, ovf
 
+
+
+def front_end(plan, robot, config, states):
+    """The CORDIC front end of :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics`: state codes
+    ``{name: (N,) int}`` -> (input codes ``(N, n_inputs)`` of the core, CORDIC invalid ``(N,)``)."""
+    theta0, pi = angle_codes(plan, robot)
+    N = len(next(iter(states.values())))
+    words, invalid, r = {}, np.zeros(N, dtype=bool), 0
+    one = np.full(N, 1 << trig_frac(plan), dtype=np.int64)
+    for i, lk in enumerate(robot.links):
+        j = i + 1
+        q = np.asarray(states[f"q{j}"], dtype=np.int64)
+        if lk.joint == "revolute":
+            theta = theta0[r] + q
+            r += 1
+            theta = np.where(theta > pi, theta - 2 * pi, np.where(theta < -pi, theta + 2 * pi, theta))
+            x, y, _z, inv = cordic_model(config, one, np.zeros(N, dtype=np.int64), theta)
+            invalid |= np.asarray(inv, dtype=bool)
+            words[f"cos{j}"], words[f"sin{j}"] = np.asarray(x), np.asarray(y)
+        else:
+            words[f"q{j}"] = q
+        words[f"qd{j}"], words[f"qdd{j}"] = (np.asarray(states[f"{k}{j}"], dtype=np.int64) for k in ("qd", "qdd"))
+    return np.stack([words[nm] for nm in plan.input_names], axis=-1), invalid
