@@ -175,7 +175,8 @@ def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAU
     def torques(q, qd, qdd):
         return dataflow_torques(plan, robot, q, qd, qdd)
 
-    return Architecture(name=f"NE dataflow, M = {plan.multipliers}", formulation="link NE",
+    name = f"NE dataflow, M = {plan.multipliers}" + ("" if plan.width == DEFAULT_WIDTH else f", {plan.width}-bit")
+    return Architecture(name=name, formulation="link NE",
                         cycles_per_set=plan.initiation_interval, latency_cycles=core_latency(plan),
                         width=plan.width,
                         products=products_per_set(robot, "link NE") if products is None else products,
