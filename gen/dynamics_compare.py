@@ -40,8 +40,8 @@ from robocordic.sim.opcount import count_ne_base, count_rne_link
 
 __all__ = ["DEVICE", "DEVICE_MULTIPLIERS", "DEVICE_LUTS", "DSP_OPERAND_BITS", "Placed", "RECORDED",
            "Architecture", "dsps_per_product", "multiplier_bound", "products_per_set", "array_architecture",
-           "dataflow_architecture", "architectures", "read_synth_report", "find_synth_report", "placed_figures", "architecture_row",
-           "compare", "plot_compare"]
+           "dataflow_architecture", "architectures", "same_design", "read_synth_report", "find_synth_report",
+           "placed_figures", "architecture_row", "compare", "plot_compare"]
 
 #: The device of the bound and of the device shares.
 DEVICE = "LFE5U-85"
@@ -192,8 +192,9 @@ def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAU
 _FLOW_SUFFIX = re.compile(r"(-io[a-z]+)?(-router\w+)?(-speed\d+)?(-seed\d+)?(-pnr[0-9a-f]{4})?")
 
 
-def _same_design(name, design):
-    """True when report design ``name`` is ``design`` built with some flow options."""
+def same_design(name, design):
+    """True when report design ``name`` is ``design`` built with some flow options (``-router2``,
+    ``-seed3``, ...; not another design such as ``<design>-per-quantity``)."""
     return name.startswith(design) and _FLOW_SUFFIX.fullmatch(name[len(design):]) is not None
 
 
@@ -246,7 +247,7 @@ def find_synth_report(design, root=Path("build") / "synth"):
     found = []
     for name in ("summary.json", "seeds.json"):
         for path in Path(root).glob(f"{design}*/{name}"):
-            if _same_design(path.parent.name, design):
+            if same_design(path.parent.name, design):
                 try:
                     found.append((path.stat().st_mtime, read_synth_report(path)[1]))
                 except RobocordicError:
@@ -260,7 +261,7 @@ def placed_figures(arch, reports=(), root=Path("build") / "synth"):
     if arch.synth_design is None:
         return None
     for design, placed in reports:
-        if _same_design(design, arch.synth_design):
+        if same_design(design, arch.synth_design):
             return placed
     return find_synth_report(arch.synth_design, root) or RECORDED.get(arch.synth_design)
 

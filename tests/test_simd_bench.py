@@ -179,12 +179,14 @@ def test_synth_report_lookup(tmp_path):
     (["--synth-json", "missing.json"], ["--synth-json", "missing.json", "not a readable"]),
     (["--synth-json", "@unplaced"], ["not placed"]),
     (["--synth-json", "@other"], ["dynamics-p8-w24-s1-cordic", "none of the architectures"]),
+    (["--synth-json", "@pq"], ["per-quantity-router2", "none of the architectures"]),
     (["--multipliers", "16,0"], ["--multipliers", "1..512", "'16,0'"]),
     (["--dataflow-width", "40"], ["--dataflow-width", "8..32", "not 40"]),
 ])
 def test_bench_errors(tmp_path, capsys, extra, words):
     _synth_report(tmp_path / "unplaced.json", "dynamics-p8-w32-s1-cordic", 0, 100, placed=False)
     _synth_report(tmp_path / "other.json", "dynamics-p8-w24-s1-cordic", 60.0, 100)
+    _synth_report(tmp_path / "pq.json", "dynamics-p8-w32-s1-cordic-per-quantity-router2", 60.0, 100)
     extra = [str(tmp_path / f"{e[1:]}.json") if e.startswith("@") else e for e in extra]
     assert main(["bench", "dynamics", "--json", str(tmp_path / "b.json")] + extra) == 2
     err = capsys.readouterr().err

@@ -22,7 +22,7 @@ import numpy as np
 from robocordic.gen.arrayio import load_array, save_array
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, rtl_simulator
 from robocordic.gen.dynamics_compare import (DEVICE, DEVICE_MULTIPLIERS, architectures, compare, plot_compare,
-                                             read_synth_report)
+                                             read_synth_report, same_design)
 from robocordic.gen.dynamics_eval import (FORMATS, dynamics_bench, dynamics_for, encodable_states,
                                           golden_recurrence, recurrence_solution, relative_error,
                                           torque_codes)
@@ -327,7 +327,7 @@ def cmd_bench_dynamics(args):
                           dataflow_width=args.dataflow_width)
     designs = [a.synth_design for a in archs if a.synth_design]
     for design, _placed in reports:
-        if not any(design.startswith(d) for d in designs):
+        if not any(same_design(design, d) for d in designs):
             raise CliError(f"--synth-json: the report of {design} is none of the architectures compared "
                            f"({', '.join(designs)}; other options: --pes, --width, --formats, --trig of the array, "
                            f"--multipliers, --dataflow-width of the dataflow pipeline)")
