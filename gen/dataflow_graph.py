@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-__all__ = ["Graph", "Ref", "Angle", "choose_formats", "const_code", "Formats"]
+__all__ = ["Graph", "Ref", "Angle", "choose_formats", "const_code", "Formats", "reassociate"]
 
 
 class Graph:
@@ -209,3 +209,58 @@ def choose_formats(graph, used, values, width, headroom=4.0):
         frac[k] = width - ib
         groups.setdefault(r, []).append(k)
     return Formats(frac, peak, groups)
+
+
+def reassociate(graph, outputs, latency):
+    """A new graph computing ``outputs`` (node indices) with every sum re-associated for time:
+    a tree of additions and subtractions whose inner results have no other use is flattened into
+    its signed terms and rebuilt by adding the two earliest-available terms first (``latency``:
+    cycles per node kind, inputs and constants at 0), so a term that arrives late -- the value a
+    recursion carries from the previous link -- is added last.  Exact in real arithmetic; the
+    integers follow the new graph.  Returns ``(new graph, new output indices)``."""
+    nodes = graph.nodes
+    uses = [0] * len(nodes)
+    for kind, a, b in nodes:
+        if kind in ("mul", "add", "sub"):
+            uses[a] += 1
+            uses[b] += 1
+    for o in outputs:
+        uses[o] += 1
+    g = Graph()
+    new, time = {}, {}
+
+    def terms(k, sign, root):
+        kind, a, b = nodes[k]
+        if kind in ("add", "sub") and (k == root or uses[k] == 1):
+            return terms(a, sign, root) + terms(b, sign if kind == "add" else -sign, root)
+        return [(sign, k)]
+
+    def build(k):
+        if k in new:
+            return new[k]
+        kind, a, b = nodes[k]
+        if kind in ("input", "const"):
+            new[k] = g.node(kind, a)
+            time[new[k]] = 0
+        elif kind == "mul":
+            x, y = build(a), build(b)
+            new[k] = g.node("mul", x, y)
+            time[new[k]] = max(time[x], time[y]) + latency["mul"]
+        else:
+            pool = sorted(((time[build(t)], s, build(t)) for s, t in terms(k, 1, k)), key=lambda e: e[0])
+            while len(pool) > 1:
+                (t1, s1, n1), (t2, s2, n2) = pool[0], pool[1]
+                if s1 == s2:
+                    v, s = g.node("add", n1, n2), s1
+                else:
+                    v, s = g.node("sub", *((n1, n2) if s1 > 0 else (n2, n1))), 1
+                time[v] = max(t1, t2) + latency["add"]
+                pool = sorted(pool[2:] + [(time[v], s, v)], key=lambda e: e[0])
+            t, s, v = pool[0]
+            if s < 0:
+                v = g.node("sub", g.node("const", 0.0), v)
+                time[v] = t + latency["add"]
+            new[k] = v
+        return new[k]
+
+    return g, [build(o) for o in outputs]

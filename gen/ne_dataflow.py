@@ -16,11 +16,11 @@ import math
 
 import numpy as np
 
-from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_code
+from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_code, reassociate
 from robocordic.gen.modulo_schedule import best_schedule, resource_ii
 from robocordic.gen.testrobots import random_states
 from robocordic.hdl.dataflow_dynamics import front_end_config, state_fracs
-from robocordic.hdl.dataflow_plan import DataflowOp, DataflowPlan
+from robocordic.hdl.dataflow_plan import LATENCY, DataflowOp, DataflowPlan
 from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.sim.bitexact import dataflow as model
@@ -135,6 +135,9 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
             raise RobocordicError(f"the torque of joint {i + 1} is the constant {t.value:g}: nothing to compute")
     # a torque traced as -node: one subtraction 0 - node (elsewhere the sign is absorbed)
     tau = [t.node if t.sign > 0 else g.node("sub", g.node("const", 0.0), t.node) for t in tau]
+    g, tau = reassociate(g, tau, LATENCY)
+    for nm in input_names(robot):
+        g.node("input", nm)           # every input a node (one a torque does not depend on too)
     # every input gets a format, also one a torque does not depend on (it is still a port)
     used = sorted(set(g.used(tau)) | {k for k, nd in enumerate(g.nodes) if nd[0] == "input"})
     q, qd, qdd = random_states(robot, samples, seed=seed, scale=rate_scale)

@@ -60,3 +60,31 @@ def test_formats_share_a_group_through_additions():
     assert f.frac[g.input("y").node] == 12 and f.frac[p.node] == 14
     with pytest.raises(ValueError, match="width 8 leaves no fraction bits"):
         choose_formats(g, used, g.evaluate({"x": np.array([300.0]), "y": np.array([1.0])}), 8)
+
+
+def test_reassociation_keeps_values_and_adds_the_late_term_last():
+    from robocordic.gen.dataflow_graph import reassociate
+    lat = {"mul": 6, "add": 2, "sub": 2}
+    g = Graph()
+    x, y, z, w = (g.input(n) for n in "xyzw")
+    late = ((x * y) * z) * w                    # ready at 18
+    s = ((late + x) - y) + (z - w)              # traced: late enters first, three additions after it
+    shared = x + y
+    outs = [s.node, (shared * shared).node, (shared - z).node]
+    g2, outs2 = reassociate(g, outs, lat)
+    rng = np.random.default_rng(1)
+    vals = {n: rng.normal(size=50) for n in "xyzw"}
+    ev1, ev2 = g.evaluate(vals), g2.evaluate(vals)
+    for a, b in zip(outs, outs2):
+        np.testing.assert_allclose(ev2[b], ev1[a], rtol=1e-13, atol=1e-13)
+
+    def finish(graph, k):
+        kind, a, b = graph.nodes[k]
+        if kind in ("input", "const"):
+            return 0
+        return max(finish(graph, a), finish(graph, b)) + lat[kind]
+    assert finish(g, outs[0]) == 18 + 3 * 2
+    assert finish(g2, outs2[0]) == 18 + 2            # the other terms summed while it was computed
+    # a sum used twice is kept as one node (not flattened into its users)
+    assert sum(1 for nd in g2.nodes if nd[0] == "add" and set(nd[1:]) == {g2.nodes.index(("input", "x", None)),
+                                                                          g2.nodes.index(("input", "y", None))}) == 1
