@@ -7,6 +7,8 @@ is); latency and period measured == the properties, under back-pressure nothing 
 spaced by any gap >= the period with no flow control; errors for a bad k.
 """
 
+import json
+
 import numpy as np
 import pytest
 from amaranth import sim
@@ -172,3 +174,51 @@ def test_bad_fields(fields, match):
 def test_cli_errors(argv, message, capsys, tmp_path):
     assert main(["verilog", "cordic", *argv, "-o", str(tmp_path / "d.v")]) == 2
     assert message in capsys.readouterr().err
+
+
+class _Placed:
+    """What ``bench cordic`` reads of a placed design (a stand-in for the minute of P&R)."""
+
+    def __init__(self, k):
+        self.cells, self.fmax_mhz, self.log_dir = 900 + k, 100.0, "build/synth/x"
+        self.resources = {"lut": {"used": 500 + 100 * k}}
+        self.cell_types = {"MULT18X18D": 2}
+
+
+@pytest.mark.filterwarnings("ignore:.*created but never used")    # the PEs the stand-in does not build
+def test_bench_dial(in_tmp, cli, monkeypatch):
+    """``bench cordic --rotations-per-clock``: per k the simulated period and latency equal to
+    the config's, samples/s = Fmax / period, per LUT position, and against seqcordic's
+    93 MHz / 28 cycles / 1,267 LUT positions."""
+    placed = []
+    monkeypatch.setattr("robocordic.gen.commands.cordic.synthesize",
+                        lambda pe, tag, **kw: placed.append(pe.config) or _Placed(pe.config.rotations_per_clock))
+    out = cli.ok(["bench", "cordic", *("--width 12 --frac 8 --iterations 12".split()), "--quick",
+                  "--samples", "500", "--rtl-samples", "4", "--rotations-per-clock", "1,3", "--quiet"])
+    report = json.loads((in_tmp / "build" / "bench" / "cordic.json").read_text())
+    assert [(c.architecture, c.rotations_per_clock) for c in placed] == [("digit", 1), ("digit", 3)]
+    assert "--rotations-per-clock 1,3" in report["command"] and "x seqcordic" in out
+    for row, k in zip(report["dial"], (1, 3)):
+        period = -(-12 // k)
+        assert row["period_cycles"] == row["measured_period_cycles"] == period
+        assert row["measured_latency_cycles"] == row["latency_cycles"] and row["rtl_matches_model"]
+        assert row["samples_per_s"] == pytest.approx(100e6 / period)
+        assert row["samples_per_s_per_lut"] == pytest.approx(100e6 / period / (500 + 100 * k))
+        assert row["vs_seqcordic_per_lut"] == pytest.approx(row["samples_per_s_per_lut"] / (93e6 / 28 / 1267))
+        assert row["max_lsb"] == report["accuracy"][0]["max_lsb"]
+
+
+@pytest.mark.filterwarnings("ignore:.*created but never used")
+@pytest.mark.parametrize("dial, message", [("0,2", "distinct integers >= 1"), ("2,2", "distinct"),
+                                           ("a", "comma-separated list"),
+                                           ("13", "--rotations-per-clock must be in 1..12")])
+def test_bench_dial_errors(in_tmp, cli, dial, message, monkeypatch, capsys):
+    monkeypatch.setattr("robocordic.gen.commands.cordic.synthesize", lambda *a, **kw: pytest.fail("synthesised"))
+    argv = ["bench", "cordic", *("--width 12 --frac 8 --iterations 12".split()), "--quick", "--samples", "50",
+            "--rtl-samples", "2", "--rotations-per-clock", dial]
+    if message.startswith("--"):
+        assert message in cli.error(argv)
+    else:
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert message in capsys.readouterr().err

@@ -189,6 +189,7 @@ def cmd_bench_cordic(args):
     if args.samples < 1 or args.rtl_samples < 2:
         raise CliError("--samples must be >= 1 and --rtl-samples >= 2")
     base = config_from_args(args)
+    dial_configs = _dial_configs(base, args.dial or [])
     started = time.perf_counter()
     rows = accuracy_table(base, args.samples, seed=args.seed)
     print(f"accuracy of the bit-exact model against golden, {base.width}-bit {base.fmt}, "
@@ -204,7 +205,7 @@ def cmd_bench_cordic(args):
         print(f"{a['architecture']:<13}{a['function'] + '/' + a['mode']:<20}{a['latency_cycles']:>8}"
               f"{a['period_cycles']:>8}{a['throughput_samples_per_cycle']:>15.4f}{measured:>18}"
               f"{a['rtl_cycles_per_s']:>18,.0f}{'yes' if a['rtl_matches_model'] else 'NO':>13}")
-    dial = _bench_dial(base, args.dial, args) if args.dial else []
+    dial = _bench_dial(base, dial_configs, args, rows) if dial_configs else []
     report = {
         "command": _bench_command(args, base),
         "config": _config_dict(base),
@@ -281,18 +282,21 @@ def _dial_row(config, placed, rtl, accuracy):
             "log_dir": str(placed.log_dir)}
 
 
-def _bench_dial(base, ks, args):
-    """``bench cordic --rotations-per-clock K,...``: each digit PE of ``base``'s function and mode
-    simulated against the model, synthesised and placed (ECP5-85, seed 1), against seqcordic."""
-    configs = []
+def _dial_configs(base, ks):
+    """The digit PEs of ``base`` for each k of ``--rotations-per-clock`` (checked first)."""
     for k in ks:
-        kwargs = {**dataclasses.asdict(base), "architecture": "digit", "rotations_per_clock": k}
-        check_options(kwargs)
-        configs.append(base.replace(architecture="digit", rotations_per_clock=k))
-    accuracy = next(r for r in accuracy_table(base, 2_000, seed=args.seed)
-                    if (r["function"], r["mode"]) == (base.function, base.mode))
+        check_options({**dataclasses.asdict(base), "architecture": "digit", "rotations_per_clock": k})
+    return [base.replace(architecture="digit", rotations_per_clock=k) for k in ks]
+
+
+def _bench_dial(base, configs, args, accuracy_rows):
+    """``bench cordic --rotations-per-clock K,...``: each digit PE of ``base``'s function and mode
+    simulated against the model, synthesised and placed (ECP5-85, seed 1), against seqcordic
+    (its accuracy is ``base``'s row of ``accuracy_rows``: the digit PE computes the unrolled PE's
+    integers)."""
+    accuracy = next(r for r in accuracy_rows if (r["function"], r["mode"]) == (base.function, base.mode))
     print(f"\ndigit PE ({base.function} {base.mode}, {base.width} bits): k micro-rotations per clock, "
-          f"placed on ecp5-85 (seed 1); {SEQCORDIC['design']}: {SEQCORDIC['fmax_mhz']} MHz, "
+          f"placed on ecp5-85 (seed 1); {SEQCORDIC['design']} at 24 bits: {SEQCORDIC['fmax_mhz']} MHz, "
           f"{SEQCORDIC['period_cycles']} cycles, {SEQCORDIC['lut_positions']:,} LUT positions")
     rows = []
     for config in configs:
