@@ -114,8 +114,8 @@ class DataflowCore(wiring.Component):
         with m.If(accept):
             m.d.sync += inputs.eq(self.i.payload)
 
-        results, flags = self._units(m, platform, slot, onehot, inputs)
-        self._output(m, fifo, accept, results, flags, inputs)
+        results, flags, hist = self._units(m, platform, slot, onehot, inputs)
+        self._output(m, fifo, accept, results, flags, hist, inputs)
         return m
 
     # values ------------------------------------------------------------------------------------
@@ -155,7 +155,6 @@ class DataflowCore(wiring.Component):
                    for cls, n in plan.units.items()}
         flags = {cls: [Signal(name=f"{cls}{u}_ovf") for u in range(n)] for cls, n in plan.units.items()}
         hist = self._histories(m, onehot, results, inputs)
-        self._hist = hist
         by_unit = {}
         for k, op in enumerate(plan.ops):
             by_unit.setdefault((UNIT_CLASS[op.kind], op.unit), []).append(k)
@@ -172,7 +171,7 @@ class DataflowCore(wiring.Component):
                 self._multiplier(m, platform, u, ks, slot, a, b, results["mul"][u], flags["mul"][u])
             else:
                 self._adder(m, u, ks, slot, a, b, results["add"][u], flags["add"][u])
-        return results, flags
+        return results, flags, hist
 
     def _select_at(self, m, name, ks, slot, value_of, delay, width):
         """A register chain carrying, ``delay`` cycles after each operation's issue slot, an index
@@ -218,7 +217,7 @@ class DataflowCore(wiring.Component):
         m.d.sync += [res.eq(total[:W]), ovf.eq(~self._fits(total))]
 
     # flags and output ---------------------------------------------------------------------------
-    def _output(self, m, fifo, accept, results, flags, inputs):
+    def _output(self, m, fifo, accept, results, flags, hist, inputs):
         plan = self.plan
         T = plan.output_time
         valid = Signal(T + 1, name="valid_line")
@@ -228,7 +227,7 @@ class DataflowCore(wiring.Component):
             at.setdefault(plan.ready(("op", k)), []).append(flags[UNIT_CLASS[op.kind]][op.unit])
         m.d.sync += valid.eq(Cat(accept, valid[:T]))
         m.d.sync += over.eq(Cat(Const(0, 1), Cat(*[over[t] | _any(at.get(t, [])) for t in range(T)])))
-        words = [self._read(src, T, self._hist, results, inputs) for src in plan.outputs]
+        words = [self._read(src, T, hist, results, inputs) for src in plan.outputs]
         out = Signal(self.out_layout, name="out_word")
         w_en = Signal(name="out_en")
         m.d.sync += [out[nm].eq(w) for nm, w in zip(plan.output_names, words)]
