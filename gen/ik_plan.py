@@ -23,12 +23,13 @@ from robocordic.gen.schedule import assign_buffers
 from robocordic.hdl.cordic_config import MAX_WIDTH, CordicConfig
 from robocordic.hdl.cordic_schedule import auto_guard, auto_iterations
 from robocordic.hdl.ecp5 import MULT18_BITS
+from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_share, make_plan,
                                           node_latency, pe_config)
 from robocordic.sim.golden.kinematics import puma_geometry
 
-__all__ = ["build_ik_plan", "share_pes", "scaled_robot", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
+__all__ = ["build_ik_plan", "check_period", "digit_rotations", "share_pes", "scaled_robot", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
            "IK_ANGLE_LSB", "DEFAULT_INTERNAL_BITS", "MAX_INTERNAL_BITS", "internal_bits_limit"]
 
 #: Delay lines of at least this many stages are built from block RAM (LUT RAM on ECP5 for the
@@ -53,7 +54,7 @@ IK_ANGLE_LSB = 1.0
 def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
                   memory_threshold=DEFAULT_MEMORY_THRESHOLD, samples=4000, seed=1, margin=1.25,
                   singular_log2=10, hyperbolic_extension=None, angle_lsb=IK_ANGLE_LSB, share=1,
-                  internal_bits=DEFAULT_INTERNAL_BITS):
+                  internal_bits=DEFAULT_INTERNAL_BITS, period=None):
     """The one call that builds the IK pipeline's plan from a robot (cached).
 
     The robot is scaled to its length unit (:func:`robocordic.gen.ik_formats.length_log2`: the reach
@@ -69,7 +70,8 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
     robot : str or gen.robot.Robot
         Preset name or TOML path of a PUMA-geometry robot.
     arch : str
-        ``serial`` or ``unrolled``.
+        ``serial``, ``unrolled`` or ``digit`` (digit PEs, :mod:`robocordic.hdl.cordic_digit`, at
+        the rate ``period`` asks for).
     base_config : hdl.cordic_config.CordicConfig, optional
         PE options of every CCM (iterations, guard, compensation, rounding, ...); function,
         mode, frac and architecture are set per node.  Its ``width`` is the port width ``W`` of the
@@ -104,6 +106,11 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         ``W + g`` bits wide, ``g`` more fraction bits than a port-width word of the same range
         (:data:`DEFAULT_INTERNAL_BITS`); the input pose enters in ``W``-bit fields and the joint
         angles leave rounded to ``W`` bits.
+    period : int
+        ``arch="digit"`` only (and required there): the cycles per pose asked for, 1..n.  Each CCM
+        gets the fewest micro-rotations per clock ``k = ceil(n_loop / period)`` whose PE period
+        ``ceil(n_loop / k)`` is at most ``period`` (:func:`digit_rotations`); the plan's period is
+        the longest of them (``period`` or a little less), its latency the unrolled PEs'.
 
     Returns
     -------
@@ -113,21 +120,44 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         and formats, start times, buffers, period and latency in clock cycles.
     """
     check_share(share, arch, base_config)
+    check_period(arch, period)
     width = (base_config or CordicConfig()).width
     if not isinstance(internal_bits, int) or not 0 <= internal_bits <= internal_bits_limit(width):
         raise ValueError(f"internal_bits must be an integer in 0..{internal_bits_limit(width)} "
                          f"(width {width} + internal_bits at most {MAX_WIDTH}), not {internal_bits!r}")
     # a Robot (eq=False) hashes by identity; the key keeps it alive, so its id is never reused
     key = (robot, arch, base_config, memory_threshold, samples, seed, margin, singular_log2,
-           hyperbolic_extension, angle_lsb, share, internal_bits)
+           hyperbolic_extension, angle_lsb, share, internal_bits, period)
     if key not in _PLAN_CACHE:
         _PLAN_CACHE[key] = _build_ik_plan(robot, arch, base_config, memory_threshold, samples,
                                           seed, margin, singular_log2, hyperbolic_extension,
-                                          angle_lsb, share, internal_bits)
+                                          angle_lsb, share, internal_bits, period)
     return _PLAN_CACHE[key]
 
 
 _PLAN_CACHE = {}
+
+
+def check_period(arch, period):
+    """``period`` of :func:`build_ik_plan`: an integer >= 1 with ``arch="digit"``, which needs it,
+    else None; :class:`RobocordicError` naming ``--period`` otherwise."""
+    if arch != "digit":
+        if period is not None:
+            raise RobocordicError(f"--period {period} sets the digit PEs' rate: it needs --arch "
+                                  f"digit, not --arch {arch}")
+        return
+    if period is None:
+        raise RobocordicError("--arch digit needs --period CYCLES: the cycles per pose, 1 (the "
+                              "unrolled rate) up to the CCMs' micro-rotations")
+    if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+        raise RobocordicError(f"--period must be an integer >= 1 (cycles per pose), not {period!r}")
+
+
+def digit_rotations(config, period):
+    """Micro-rotations per clock of a digit PE of ``config`` (its other fields final) for at most
+    ``period`` cycles per sample: ``ceil(n_loop / period)``, at least 1."""
+    n = config.n_loop
+    return max(1, -(-n // period))
 
 
 def internal_bits_limit(width):
@@ -159,7 +189,7 @@ def share_pes(configs, start):
 
 
 def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, margin,
-                   singular_log2, hyperbolic_extension, angle_lsb, share, internal_bits):
+                   singular_log2, hyperbolic_extension, angle_lsb, share, internal_bits, period):
     if isinstance(robot, str):
         robot = load_robot(robot)
     if base_config is None:
@@ -178,6 +208,12 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
     # not the PEs' (their guard bits and micro-rotations stay those of the port width)
     overrides = _pe_overrides(nodes, formats, base_config, arch, hyperbolic_extension,
                               angle_lsb * 2 ** internal_bits)
+    if arch == "digit":                # the rate: k per CCM, from its final micro-rotations
+        for name, node in nodes.items():
+            if node.kind == "ccm":
+                own = overrides.setdefault(name, {})
+                own["rotations_per_clock"] = digit_rotations(
+                    pe_config(base_config, node.op, formats[name][1].frac, arch, own), period)
     # the PEs make_plan resolves (the same call), for the schedule's latencies and the sharing
     configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
                                overrides.get(name))
@@ -304,7 +340,7 @@ def _dsp18_iterations(cfg, n, extra=8):
     micro-rotations) costs more cells and under half the clock of 14 micro-rotations
     (``robocordic synth cordic --frac 21 --guard 5 --iterations 13|14 --flow-control none --io
     shell``)."""
-    if cfg.architecture != "unrolled":
+    if cfg.architecture not in ("unrolled", "digit"):     # (digit: the unrolled PE's correction)
         return n
     for k in range(n, n + extra + 1):
         try:

@@ -135,8 +135,9 @@ def apply_switch(op, operands, name="?", fmt=None, ref_fmt=None):
 #: docstring): unrolled 1 (the rounding / wrap chains, the select and the overflow test in one
 #: cycle); serial 2 (the chains end in registers, the select and the overflow test take the second
 #: cycle), because a PE's output register -> conversion -> the next PE in one cycle (9.0 ns on
-#: ECP5) would limit the serial pipeline's clock; a serial edge costs a cycle, not a period.
-CONVERT_STAGES = {"unrolled": 1, "serial": 2}
+#: ECP5) would limit the serial pipeline's clock; a serial edge costs a cycle, not a period.  The
+#: digit PEs end in the unrolled PE's output stage: 1, as unrolled.
+CONVERT_STAGES = {"unrolled": 1, "serial": 2, "digit": 1}
 
 
 def convert_stages(arch):
@@ -514,10 +515,10 @@ def pe_config(base_config, op, frac, arch, overrides=None):
     circular ones, so the latency depends on all of them)."""
     function, mode = op
     # The pipeline never stalls (credit flow control at its output): an unrolled PE needs no flow
-    # control of its own ("none": no output FIFO, no clock enable); a serial PE handshakes.
+    # control of its own ("none": no output FIFO, no clock enable), nor does a digit PE (its
+    # samples arrive a pipeline period apart, at least its own); a serial PE handshakes.
     flow = "stall" if arch == "serial" else "none"
-    return base_config.replace(function=function, mode=mode, frac=frac,
-                               architecture="serial" if arch == "serial" else "unrolled",
+    return base_config.replace(function=function, mode=mode, frac=frac, architecture=arch,
                                flow_control=flow, **(overrides or {}))
 
 
@@ -651,14 +652,14 @@ def _resolve_operands(node, new, resolved, formats, buffer, output_names, out_fm
 
 
 def _plan_period(nodes, arch):
-    """Cycles between poses of the resolved ``nodes``: 1 unrolled; serial the longest PE period,
-    a thread's whole turn with shared PEs, odd with unshared two-thread PEs."""
+    """Cycles between poses of the resolved ``nodes``: 1 unrolled; serial and digit the longest PE
+    period, a thread's whole turn with shared PEs, odd with unshared two-thread PEs."""
     if any(len(v) > 1 for v in group_pes(nodes).values()):
         # shared PEs: each thread takes one CCM a pose, so a pose takes a thread's whole turn
         # (threads x the PE's period, even: each CCM keeps its thread)
         return max(n.config.period * n.config.threads for n in nodes.values() if n.kind == "ccm")
     period = 1
-    if arch == "serial":
+    if arch in ("serial", "digit"):
         period = max([period] + [n.config.period for n in nodes.values() if n.kind == "ccm"])
     if pe_threads(nodes) > 1 and period % 2 == 0:
         # two-thread PEs (hdl.cslow): thread t mod 2 owns cycle t, so consecutive poses must

@@ -54,3 +54,33 @@ def test_share_pes_pairs_neighbours_of_one_config():
                        {"a": 9, "b": 0, "c": 4, "d": 1, "e": 1})
     # by start: b (0), c (4), then a (9) alone; d, e (ties by name)
     assert groups == {"b": "b__c", "c": "b__c", "a": "a", "d": "d__e", "e": "d__e"}
+
+
+def test_digit_plan_meets_the_period():
+    """``arch="digit", period=P``: every CCM the unrolled pipeline's configuration (the same
+    micro-rotations, guard bits, DSP-sized corrections) with the fewest micro-rotations per clock
+    k whose PE period ceil(n / k) is at most P; the plan's period the longest, its latency and
+    schedule the unrolled pipeline's; the option's errors name it."""
+    import pytest
+
+    from robocordic.hdl.errors import RobocordicError
+    unrolled = build_ik_plan("puma560", arch="unrolled")
+    for period in (1, 3, 8):
+        plan = build_ik_plan("puma560", arch="digit", period=period)
+        for node, twin in zip(plan.ccms, unrolled.ccms):
+            cfg, n = node.config, node.config.n_loop
+            assert cfg.architecture == "digit" and cfg.flow_control == "none"
+            assert cfg.replace(architecture="unrolled", rotations_per_clock=1) == twin.config
+            k = cfg.rotations_per_clock
+            assert -(-n // k) <= period and (k == 1 or -(-n // (k - 1)) > period)
+            assert cfg.period == -(-n // k)
+        assert plan.period == max(n.config.period for n in plan.ccms) <= period
+        assert plan.latency == unrolled.latency
+        assert {n.name: n.start for n in plan.nodes.values()} == \
+            {n.name: n.start for n in unrolled.nodes.values()}
+    with pytest.raises(RobocordicError, match="--arch digit needs --period CYCLES"):
+        build_ik_plan("puma560", arch="digit")
+    with pytest.raises(RobocordicError, match="--period 4 sets the digit PEs' rate: it needs --arch digit"):
+        build_ik_plan("puma560", arch="serial", period=4)
+    with pytest.raises(RobocordicError, match=r"--period must be an integer >= 1 \(cycles per pose\), not 0"):
+        build_ik_plan("puma560", arch="digit", period=0)

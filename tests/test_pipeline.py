@@ -342,7 +342,8 @@ def test_toy_conversion_overflow_flags_invalid():
 
 def real_toy_plan(arch):
     from robocordic.hdl.cordic_config import CordicConfig
-    base = CordicConfig(width=16, frac=12, iterations=16)
+    digit = {"architecture": "digit", "rotations_per_clock": 3} if arch == "digit" else {}
+    base = CordicConfig(width=16, frac=12, iterations=16, **digit)
     nodes = toy_nodes()
     w = 16
     formats = {"A": FixedFormat(w, 12), "B": FixedFormat(w, 11), "S": FixedFormat(w, 11),
@@ -356,7 +357,7 @@ def real_toy_plan(arch):
                      output_names=("theta1", "theta2", "theta3"), memory_threshold=4)
 
 
-@pytest.mark.parametrize("arch", ["unrolled", "serial"])
+@pytest.mark.parametrize("arch", ["unrolled", "serial", "digit"])
 def test_real_pe_toy_rtl_equals_model(arch):
     """Real PEs of three functions/modes (different latencies), stalls: RTL == composed models."""
     plan = real_toy_plan(arch)
@@ -366,8 +367,11 @@ def test_real_pe_toy_rtl_equals_model(arch):
     assert expected["invalid"].any() and expected["unreachable"].any()
     run = run_stream(IKPipeline(plan), as_payloads(inputs), out_ready_prob=0.6, seed=2)
     check_equal(plan, run, expected)
-    if arch == "serial":
+    if arch != "unrolled":
         assert plan.period == max(n.config.period for n in plan.ccms)
+    if arch == "digit":                # 3 micro-rotations per clock, the unrolled PEs' latency
+        assert {n.config.period for n in plan.ccms} == {-(-n.config.n_loop // 3) for n in plan.ccms}
+        assert [n.latency for n in plan.ccms] == [n.latency for n in real_toy_plan("unrolled").ccms]
 
 
 # --- the PUMA IK pipeline from the task graph --------------------------------------------------

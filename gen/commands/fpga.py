@@ -137,9 +137,10 @@ def _ik_build(args):
 
 
 def _threads_tag(plan):
-    """``-threads2`` for a pipeline of two-thread PEs, ``-threads2-share2`` where they are shared
-    (their own log directories), else empty."""
-    return (f"-threads{plan.threads}" if plan.threads > 1 else "") + ("-share2" if plan.shared else "")
+    """``-threads2`` for a pipeline of two-thread PEs, ``-threads2-share2`` where they are shared,
+    ``-periodP`` for digit PEs (their own log directories), else empty."""
+    return ((f"-threads{plan.threads}" if plan.threads > 1 else "") + ("-share2" if plan.shared else "")
+            + (f"-period{plan.period}" if plan.arch == "digit" else ""))
 
 
 # --- dynamics (SIMD array) ----------------------------------------------------------------------------

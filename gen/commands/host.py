@@ -122,7 +122,7 @@ def cmd_host_dynamics(args):
 #: Default design clock, MHz, per design and (for the IK pipeline) ``--arch``: below each one's Fmax
 #: on an ECP5-85 (docs/fpga.md, docs/host.md) with room for the host link and the board's pins; the
 #: serial link, not the clock, limits the rate.
-BUILD_FREQ = {"cordic": 100.0, "ik": {"serial": 75.0, "unrolled": 60.0}, "dynamics": 15.0}
+BUILD_FREQ = {"cordic": 100.0, "ik": {"serial": 75.0, "unrolled": 60.0, "digit": 60.0}, "dynamics": 15.0}
 
 
 #: Default nextpnr router per design.

@@ -24,7 +24,7 @@ from robocordic.gen.ik_coverage import coverage
 from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
 from robocordic.gen.ik_frontier import RECORDED, frontier, frontier_table, plot_frontier, require_matplotlib
 from robocordic.gen.ik_plan import (DEFAULT_INTERNAL_BITS, DEFAULT_MEMORY_THRESHOLD, MAX_INTERNAL_BITS,
-                                    build_ik_plan, internal_bits_limit)
+                                    build_ik_plan, check_period, internal_bits_limit)
 from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
@@ -34,16 +34,22 @@ from robocordic.sim.bitexact.pipeline import encode_poses, pipeline_model
 
 __all__ = ["register", "solve_ik", "plan_from_args", "plan_options", "add_pipeline_options", "build_pipeline"]
 
-ARCHS = ("serial", "unrolled")
-_EXCLUDE = ("function", "mode", "arch", "frac", "flow-control")   # the pipeline sets flow control
+ARCHS = ("serial", "unrolled")              # (the architectures bench ik times side by side)
+PIPELINE_ARCHS = ARCHS + ("digit",)
+# the pipeline sets flow control, and a digit pipeline each CCM's rotations per clock (--period)
+_EXCLUDE = ("function", "mode", "arch", "frac", "flow-control", "rotations-per-clock")
 
 
 def _add_common(parser, *, width_default=None):
     parser.add_argument("--robot", default="puma560",
                         help="robot preset or TOML file of PUMA geometry (default: puma560)")
-    parser.add_argument("--arch", choices=ARCHS, default="unrolled",
-                        help="word-serial PEs (one pose per PE period) or unrolled PEs "
-                             "(one pose per cycle) (default: unrolled)")
+    parser.add_argument("--arch", choices=PIPELINE_ARCHS, default="unrolled",
+                        help="word-serial PEs (one pose per PE period), unrolled PEs (one pose per "
+                             "cycle) or digit PEs (k micro-rotations per clock: one pose per "
+                             "--period cycles) (default: unrolled)")
+    parser.add_argument("--period", type=int, default=None, metavar="CYCLES",
+                        help="--arch digit: cycles per pose; each CCM gets the fewest micro-rotations "
+                             "per clock that meet it (1: the unrolled rate)")
     parser.add_argument("--share", type=int, choices=(1, 2), default=1, metavar="1|2",
                         help="CCMs per PE: 2 puts two CCMs of one configuration on the two "
                              "threads of a PE (--arch serial --threads 2; the period doubles, "
@@ -91,7 +97,7 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
         # frac is chosen per node (gen.ik_formats); W - 3 here only passes validation; the
         # architecture is the pipeline's (pe_config sets it per node as well)
         overrides = {"frac": (width or args.cordic_width) - 3, "threads": threads,
-                     "architecture": "serial" if arch == "serial" else "unrolled"}
+                     "architecture": arch}
         if width is not None:
             overrides["width"] = width
         base = config_from_args(args, **overrides)
@@ -112,8 +118,11 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
     if not 0 <= internal <= internal_bits_limit(base.width):
         raise CliError(f"--internal-bits must be in 0..{internal_bits_limit(base.width)} "
                        f"(--width {base.width} + N at most {MAX_WIDTH}), not {internal}{default}")
+    period = getattr(args, "period", None)
+    check_period(getattr(args, "arch", None) or "unrolled", period)      # the options as given
     return {"robot": getattr(args, "robot", "puma560") or "puma560", "arch": arch,
-            "base_config": base, "memory_threshold": thr, "share": share, "internal_bits": internal}
+            "base_config": base, "memory_threshold": thr, "share": share, "internal_bits": internal,
+            "period": period if arch == "digit" else None}
 
 
 def solve_ik(args, poses, configs, *, every_pose=None):
