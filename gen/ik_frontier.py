@@ -28,8 +28,9 @@ class FrontierPoint:
     label : str
         Its name on the frontier (``serial``, ``shared``, ``unrolled``, ...).
     options : dict
-        The plan's options: ``arch``, ``threads``, ``share``, ``internal_bits`` (as
-        :func:`robocordic.gen.ik_plan.build_ik_plan` and ``CordicConfig`` take them).
+        The plan's options: ``arch``, ``threads``, ``share``, ``internal_bits`` and, for digit
+        PEs, ``period`` (as :func:`robocordic.gen.ik_plan.build_ik_plan` and ``CordicConfig`` take
+        them).
     word_width : int
         Bits of the PEs' words (port width + internal bits).
     lut_positions : int
@@ -93,7 +94,7 @@ def frontier(points, low="serial", high="unrolled"):
     for p in sorted(points, key=lambda p: (p.poses_per_s, p.lut_positions)):
         inside = a.poses_per_s <= p.poses_per_s <= b.poses_per_s
         line = a.lut_positions + slope * (p.poses_per_s - a.poses_per_s) if inside else None
-        rows.append({"label": p.label, **p.options, "word_width": p.word_width,
+        rows.append({"label": p.label, "options": dict(p.options), "word_width": p.word_width,
                      "lut_positions": p.lut_positions, "fmax_mhz": p.fmax_mhz, "period": p.period,
                      "poses_per_s": p.poses_per_s,
                      "poses_per_s_per_lut": p.poses_per_s / p.lut_positions,

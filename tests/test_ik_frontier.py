@@ -81,7 +81,8 @@ def test_bench_frontier_checks_todays_plans(tmp_path, capsys):
     for p in RECORDED:
         o = p.options
         plan = build_ik_plan(arch=o["arch"], share=o["share"], internal_bits=o["internal_bits"],
-                             base_config=CordicConfig(architecture=o["arch"], threads=o["threads"]))
+                             base_config=CordicConfig(architecture=o["arch"], threads=o["threads"]),
+                             period=o.get("period"))
         (row,) = [r for r in rows if r["label"] == p.label]
         assert row["plan_period_today"] == plan.period
         assert (f"note: {p.label}: today's plan takes" in out) == (plan.period != p.period)

@@ -283,9 +283,10 @@ def _bench_frontier(plot):
     print("area / rate frontier (24-bit ports, ECP5-85 speed grade 6):")
     print(frontier_table(rows))
     for row in rows:
-        config = CordicConfig(architecture=row["arch"], threads=row["threads"])
-        plan = build_ik_plan(arch=row["arch"], base_config=config, share=row["share"],
-                             internal_bits=row["internal_bits"])
+        o = row["options"]
+        plan = build_ik_plan(arch=o["arch"], base_config=CordicConfig(architecture=o["arch"],
+                                                                      threads=o["threads"]),
+                             share=o["share"], internal_bits=o["internal_bits"], period=o.get("period"))
         row["plan_period_today"] = plan.period
         if plan.period != row["period"]:
             print(f"  note: {row['label']}: today's plan takes {plan.period} cycles per pose, the "
