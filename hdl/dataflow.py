@@ -29,12 +29,16 @@ from amaranth.lib.wiring import In, Out
 
 from .credit import CreditFifo, credits_for, fifo_latency
 from .dataflow_plan import DataflowPlan, LATENCY, UNIT_CLASS
-from .ecp5 import split_multiply
+from .ecp5 import add_sub, split_multiply
 
 __all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
 
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
+#: The cycle after an issue in which a multiplier's product is there to shift: operand registers
+#: (1) and the split product (4) later, plus one (the shift select is there from the issue cycle).
+#: The shift is registered, then rounded into the result: ``LATENCY["mul"]`` = this + 1.
+MUL_SHIFT_STAGE = 6
 
 
 def core_latency(plan):
@@ -103,10 +107,8 @@ class DataflowCore(wiring.Component):
         m.submodules.fifo = fifo = CreditFifo(self.out_layout.size, self.credits)
         wiring.connect(m, wiring.flipped(self.o), fifo.o)
 
-        # control: the slot counter and a one-hot copy of it (compares as single bits)
-        slot = Signal(range(max(II, 2)), name="slot")
-        onehot = Signal(II, init=1, name="slot_onehot")
-        m.d.sync += [slot.eq(Mux(slot == II - 1, 0, slot + 1)), onehot.eq(onehot.rotate_left(1))]
+        # control: a one-hot slot ring (every unit has one of its own, in lockstep)
+        onehot = self._ring(m, "slot")
         accept = Signal(name="accept")
         m.d.comb += [self.i.ready.eq(fifo.has_credit & onehot[II - 1]), accept.eq(self.i.valid & self.i.ready),
                      fifo.take_in.eq(accept)]
@@ -114,7 +116,7 @@ class DataflowCore(wiring.Component):
         with m.If(accept):
             m.d.sync += inputs.eq(self.i.payload)
 
-        results, flags, hist = self._units(m, platform, slot, onehot, inputs)
+        results, flags, hist = self._units(m, platform, inputs)
         self._output(m, fifo, accept, results, flags, hist, inputs)
         return m
 
@@ -125,15 +127,21 @@ class DataflowCore(wiring.Component):
             return results[UNIT_CLASS[self.plan.ops[src[1]].kind]][self.plan.ops[src[1]].unit]
         return inputs[self.plan.input_names[src[1]]]
 
-    def _histories(self, m, onehot, results, inputs):
-        """Per source, its value for the last samples (shifted in its ready slot)."""
+    def _histories(self, m, rings, results, inputs):
+        """Per source, its value for the last samples (shifted in its ready slot, enabled by the
+        one-hot slot ring of the unit that makes it: no enable net spans the whole core)."""
         plan, II = self.plan, self.plan.ii
         hist = {}
         for src, depth in sorted(plan.history().items()):
             if depth == 0:
                 continue
             regs = [Signal(signed(plan.width), name=f"h_{src[0]}{src[1]}_{j}", reset_less=True) for j in range(depth)]
-            with m.If(onehot[plan.ready(src) % II]):
+            if src[0] == "op":
+                op = plan.ops[src[1]]
+                en = rings[(UNIT_CLASS[op.kind], op.unit)][plan.ready(src) % II]
+            else:
+                en = rings[("input", src[1])][0]
+            with m.If(en):
                 m.d.sync += regs[0].eq(self._direct(src, results, inputs))
                 m.d.sync += [regs[j].eq(regs[j - 1]) for j in range(1, depth)]
             hist[src] = regs
@@ -149,72 +157,97 @@ class DataflowCore(wiring.Component):
         return hist[src][(d - 1) // self.plan.ii]
 
     # units -------------------------------------------------------------------------------------
-    def _units(self, m, platform, slot, onehot, inputs):
+    def _ring(self, m, name):
+        """A one-hot slot ring of its own (in lockstep with every other from reset): bit ``s`` is
+        high in slot ``s``."""
+        II = self.plan.ii
+        ring = Signal(II, init=1, name=f"{name}_ring")
+        m.d.sync += ring.eq(ring.rotate_left(1))
+        return ring
+
+    def _units(self, m, platform, inputs):
         plan, W, II = self.plan, self.plan.width, self.plan.ii
         results = {cls: [Signal(signed(W), name=f"{cls}{u}_r", reset_less=True) for u in range(n)]
                    for cls, n in plan.units.items()}
         flags = {cls: [Signal(name=f"{cls}{u}_ovf") for u in range(n)] for cls, n in plan.units.items()}
-        hist = self._histories(m, onehot, results, inputs)
         by_unit = {}
         for k, op in enumerate(plan.ops):
             by_unit.setdefault((UNIT_CLASS[op.kind], op.unit), []).append(k)
+        rings = {key: self._ring(m, f"{key[0]}{key[1]}") for key in by_unit}
+        rings.update({("input", k): self._ring(m, f"in{k}") for k in range(len(plan.input_names))})
+        hist = self._histories(m, rings, results, inputs)
         for (cls, u), ks in sorted(by_unit.items()):
-            a = Signal(signed(W), name=f"{cls}{u}_a", reset_less=True)
-            b = Signal(signed(W), name=f"{cls}{u}_b", reset_less=True)
-            with m.Switch(slot):
-                for k in ks:
-                    op = plan.ops[k]
-                    with m.Case(op.time % II):
-                        m.d.sync += [a.eq(self._read(op.a, op.time, hist, results, inputs)),
-                                     b.eq(self._read(op.b, op.time, hist, results, inputs))]
+            ring = rings[(cls, u)]
+            a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs) for p in "ab")
             if cls == "mul":
-                self._multiplier(m, platform, u, ks, slot, a, b, results["mul"][u], flags["mul"][u])
+                self._multiplier(m, platform, u, ks, ring, a, b, results["mul"][u], flags["mul"][u])
             else:
-                self._adder(m, u, ks, slot, a, b, results["add"][u], flags["add"][u])
+                self._adder(m, platform, u, ks, ring, a, b, results["add"][u], flags["add"][u])
         return results, flags, hist
 
-    def _select_at(self, m, name, ks, slot, value_of, delay, width):
-        """A register chain carrying, ``delay`` cycles after each operation's issue slot, an index
-        choosing among the distinct ``value_of(op)`` of the unit's operations; returns (index, values)."""
-        plan, II = self.plan, self.plan.ii
-        values = sorted({value_of(plan.ops[k]) for k in ks})
-        sel = [Signal(range(max(2, len(values))), name=f"{name}_sel{j}", reset_less=True) for j in range(delay)]
-        with m.Switch(slot):
-            for k in ks:
-                with m.Case(plan.ops[k].time % II):
-                    m.d.sync += sel[0].eq(values.index(value_of(plan.ops[k])))
-        m.d.sync += [sel[j].eq(sel[j - 1]) for j in range(1, delay)]
-        return sel[-1], values
+    def _at_next_slot(self, m, name, ring, ks, value_of, values):
+        """A register holding, in each operation's issue slot, the index of ``value_of(op)`` in
+        ``values`` (loaded from the ring in the slot before)."""
+        II = self.plan.ii
+        sel = Signal(range(max(2, len(values))), name=f"{name}_sel", reset_less=True)
+        for k in ks:
+            op = self.plan.ops[k]
+            with m.If(ring[(op.time - 1) % II]):
+                m.d.sync += sel.eq(values.index(value_of(op)))
+        return sel
+
+    def _operand(self, m, name, ring, ks, port, hist, results, inputs):
+        """Operand register of one port: the slot's source chosen by a registered index."""
+        plan, W = self.plan, self.plan.width
+        src_of = lambda op: (op.a if port == "a" else op.b, op.time)
+        keyed = {}
+        for k in ks:
+            src, t = src_of(plan.ops[k])
+            v = self._read(src, t, hist, results, inputs)
+            keyed.setdefault(repr(v), v)
+        values = list(keyed)
+        sel = self._at_next_slot(m, name, ring, ks, lambda op: repr(self._read(*src_of(op), hist, results, inputs)),
+                                 values)
+        reg = Signal(signed(W), name=name, reset_less=True)
+        with m.Switch(sel):
+            for i, key in enumerate(values):
+                with m.Case(i):
+                    m.d.sync += reg.eq(keyed[key])
+        return reg
 
     def _fits(self, v):
         W = self.plan.width
         top = v[W - 1:]
         return (top == 0) | (top == (1 << len(top)) - 1)
 
-    def _multiplier(self, m, platform, u, ks, slot, a, b, res, ovf):
+    def _multiplier(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width
         prod = split_multiply(m, platform, a, b, W, f"mul{u}")       # 4 cycles after a, b
-        sel, shifts = self._select_at(m, f"mul{u}_sh", ks, slot, lambda op: op.shift, LATENCY["mul"] - 1, W)
-        # (floor(p / 2^(s-1)) + 1) / 2: round half up with one carry chain after the shift multiplexer
-        half = Signal(signed(2 * W + 1), name=f"mul{u}_half")
-        with m.Switch(sel):
+        shifts = sorted({self.plan.ops[k].shift for k in ks})
+        sel = self._at_next_slot(m, f"mul{u}_sh", ring, ks, lambda op: op.shift, shifts)
+        line = [sel]
+        for j in range(1, MUL_SHIFT_STAGE):
+            nxt = Signal.like(sel, name=f"mul{u}_sh{j}")
+            m.d.sync += nxt.eq(line[-1])
+            line.append(nxt)
+        # (floor(p / 2^(s-1)) + 1) / 2: round half up -- the shift multiplexer registered, then
+        # one carry chain and the overflow test
+        half = Signal(signed(2 * W + 1), name=f"mul{u}_half", reset_less=True)
+        with m.Switch(line[-1]):
             for i, s in enumerate(shifts):
                 with m.Case(i):
-                    m.d.comb += half.eq(prod >> (s - 1) if s >= 1 else prod << 1)
+                    m.d.sync += half.eq(prod >> (s - 1) if s >= 1 else prod << 1)
         rounded = Signal(signed(2 * W + 1), name=f"mul{u}_round")
         m.d.comb += rounded.eq((half + 1) >> 1)
         m.d.sync += [res.eq(rounded[:W]), ovf.eq(~self._fits(rounded))]
 
-    def _adder(self, m, u, ks, slot, a, b, res, ovf):
+    def _adder(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width
-        sub = Signal(name=f"add{u}_sub", reset_less=True)
-        with m.Switch(slot):
-            for k in ks:
-                with m.Case(self.plan.ops[k].time % self.plan.ii):
-                    m.d.sync += sub.eq(self.plan.ops[k].kind == "sub")
-        total = Signal(signed(W + 1), name=f"add{u}_sum")
-        m.d.comb += total.eq(Mux(sub, a - b, a + b))
-        m.d.sync += [res.eq(total[:W]), ovf.eq(~self._fits(total))]
+        sub = self._at_next_slot(m, f"add{u}_sub", ring, ks, lambda op: op.kind, ["add", "sub"])
+        sub_q = Signal(name=f"add{u}_subq", reset_less=True)
+        m.d.sync += sub_q.eq(sub)
+        total = add_sub(m, platform, a.as_signed(), b.as_signed(), sub=sub_q, width=W + 1, name=f"add{u}_sum")
+        m.d.sync += [res.eq(total[:W]), ovf.eq(~self._fits(total.as_signed()))]
 
     # flags and output ---------------------------------------------------------------------------
     def _output(self, m, fifo, accept, results, flags, hist, inputs):

@@ -31,9 +31,9 @@ from dataclasses import dataclass, field
 __all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "UNIT_CLASS"]
 
 #: Cycles from an operation's issue to its readable result: mul = operand registers, the split
-#: 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`, 4 cycles), rounding + overflow
-#: register; add/sub = operand registers, sum + overflow register.
-LATENCY = {"mul": 6, "add": 2, "sub": 2}
+#: 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`, 4 cycles), the rounding shift, the
+#: rounding + overflow register; add/sub = operand registers, sum + overflow register.
+LATENCY = {"mul": 7, "add": 2, "sub": 2}
 KINDS = tuple(LATENCY)
 #: The unit class of each kind (add and sub share the adders).
 UNIT_CLASS = {"mul": "mul", "add": "add", "sub": "add"}

@@ -64,7 +64,7 @@ def test_formats_share_a_group_through_additions():
 
 def test_reassociation_keeps_values_and_adds_the_late_term_last():
     from robocordic.gen.dataflow_graph import reassociate
-    lat = {"mul": 6, "add": 2, "sub": 2}
+    lat = {"mul": 6, "add": 2, "sub": 2}          # any latencies: the figures below are for these
     g = Graph()
     x, y, z, w = (g.input(n) for n in "xyzw")
     late = ((x * y) * z) * w                    # ready at 18

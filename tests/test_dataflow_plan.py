@@ -19,10 +19,10 @@ def test_ready_and_history():
     assert p.ready(("op", 0)) == LATENCY["mul"]
     assert p.output_time == add.time + LATENCY["add"] + 1
     h = p.history()
-    assert LATENCY["mul"] == 6 and LATENCY["add"] == 2     # the hand figures below assume these
-    # the product (ready 6) is read at 9 and as an output at 12: (12 - 6 - 1) // 2 + 1 = 3 places
+    assert LATENCY["mul"] == 7 and LATENCY["add"] == 2     # the hand figures below assume these
+    # the product (ready 7) is read at 10 and as an output at 13: (13 - 7 - 1) // 2 + 1 = 3 places
     assert h[("op", 0)] == 3
-    # input 0 is read at cycle 0 (directly) and at cycle 9: (9 - 1) // 2 + 1 = 5 places
+    # input 0 is read at cycle 0 (directly) and at cycle 10: (10 - 1) // 2 + 1 = 5 places
     assert h[("input", 0)] == 5
     assert p.counts == {"mul": 1, "add": 1} and p.n_mul == 1 and p.initiation_interval == 2
 

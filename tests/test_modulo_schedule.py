@@ -39,11 +39,14 @@ def test_schedules_are_valid(seed, window):
 
 
 def test_resource_bound_and_a_chain():
-    # a chain of 4 multiplications on one unit, ii 4: each waits 6 cycles for its operand, and the
-    # third finds slot 12 % 4 = 0 taken by the first (it recurs every 4 cycles): 13
+    # a chain of 4 multiplications on one unit, ii 4: each waits 7 cycles for its operand (slots
+    # 0, 3, 2, 1: no conflict)
+    assert LATENCY["mul"] == 7
     kinds, operands = ["mul"] * 4, [[], [0], [1], [2]]
     times, bound, ii = modulo_schedule(kinds, operands, {"mul": 1, "add": 1})
-    assert ii == 4 and times == [0, 6, 13, 19]
+    assert ii == 4 and times == [0, 7, 14, 21]
+    # with ii 7 the second finds slot 7 % 7 = 0 taken by the first (it recurs every 7 cycles): 8
+    assert modulo_schedule(["mul", "mul"], [[], [0]], {"mul": 1, "add": 1}, ii=7)[0] == [0, 8]
     assert resource_ii(["mul"] * 7 + ["add"] * 3, {"mul": 2, "add": 1}) == 4
 
 
