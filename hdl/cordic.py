@@ -13,7 +13,7 @@ from amaranth.hdl import signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from robocordic.hdl.cordic_digit import build_digit
+from robocordic.hdl.cordic_digit import build_digit, loop_lut_estimate
 from robocordic.hdl.cordic_serial import build_serial
 from robocordic.hdl.cordic_unrolled import build_unrolled
 from robocordic.hdl.credit import credits_for
@@ -127,7 +127,10 @@ class CordicPE(wiring.Component):
     latency : int
         Clock cycles from the input handshake to ``o.valid`` (``config.latency``).
     period : int
-        Clock cycles between accepted samples at full rate (``config.period``: 1 unrolled).
+        Clock cycles between accepted samples at full rate (``config.period``: 1 unrolled,
+        ``ceil(n / rotations_per_clock)`` digit).
+    loop_lut_estimate : int or None
+        Digit PE: estimated LUT positions of its micro-rotation units.
     credits : int
         Samples the unrolled or digit credit PE may hold (0 otherwise).
     """
@@ -160,6 +163,15 @@ class CordicPE(wiring.Component):
     def period(self):
         """Clock cycles between accepted samples at full rate."""
         return self.config.period
+
+    @property
+    def loop_lut_estimate(self):
+        """Digit PE: estimated ECP5 LUT positions of its micro-rotation units, the part that
+        ``rotations_per_clock`` changes (:func:`robocordic.hdl.cordic_digit.loop_lut_estimate`);
+        None for the other architectures."""
+        if self.config.architecture != "digit":
+            return None
+        return loop_lut_estimate(self.config)
 
     def elaborate(self, platform):
         if self.config.architecture == "unrolled":

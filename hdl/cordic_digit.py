@@ -37,7 +37,7 @@ from robocordic.hdl.cordic_unrolled import UnrolledBuilder, stored_fields
 from robocordic.hdl.credit import CreditFifo, comb_read_fits
 from robocordic.hdl.ecp5 import mux4
 
-__all__ = ["build_digit", "DigitBuilder"]
+__all__ = ["build_digit", "DigitBuilder", "loop_lut_estimate"]
 
 
 def build_digit(pe, platform=None):
@@ -262,3 +262,33 @@ class DigitBuilder(UnrolledBuilder):
         out["y"] = em.addsub(Y, tx, rx, dsrc, active, xw, f"{pre}_y", sub_inv=not dinv)
         out["z"] = em.addsub(Z, ang, 0, dsrc, None, zwid, f"{pre}_z", sub_inv=dinv)
         return out
+
+
+def _unit_luts(s, ops, cfg):
+    """LUT positions of one unit (see :func:`loop_lut_estimate`)."""
+    rots = [s.ops[i] for i in ops]
+    moves_x = any(f != "linear" for op in rots for f in op.angle)
+    if len(ops) == 1:
+        op, (zx, zy) = rots[0], s.zero_lsbs[ops[0]]
+        return (s.xw - zx if moves_x else 0) + s.xw - zy + op.z_width
+    zwid = rots[0].z_width
+    levels = (max(op.shift for op in rots) - min(op.shift for op in rots)).bit_length()
+    shifter = (s.xw + 1) * (2 * (levels // 2) + levels % 2) * (2 if moves_x else 1)
+    chains = (s.xw if moves_x else 0) + s.xw + zwid
+    select = 2 * s.xw + zwid + 1
+    rom = levels + len(cfg.functions) * zwid // 2 + 4
+    return chains + shifter + select + rom
+
+
+def loop_lut_estimate(config):
+    """ECP5 LUT positions of a digit PE's micro-rotation units (each carry-chain bit, barrel
+    shifter bit per 4:1 level (two LUT4) or 2:1 level, source-select bit and op-ROM bit one LUT
+    position), the part of the PE that ``rotations_per_clock`` changes; the rest is the unrolled
+    PE's stages and the output FIFO.  ``rotations_per_clock = n_loop`` gives the unrolled PE's
+    micro-rotation stages.  Against placed 24-bit rotation PEs (docs/cordic.md): the rest is
+    about 950 positions for k = 1..4 (estimate + 950 within 3 % of the placed total), units of
+    two ops cost more than counted (k = 7: 11 % under)."""
+    if config.architecture != "digit":
+        raise ValueError(f"loop_lut_estimate needs architecture='digit', not {config.architecture!r}")
+    s = config.schedule
+    return sum(_unit_luts(s, ops, config) for ops in s.loop_groups) + (0 if config.period == 1 else 4)

@@ -222,3 +222,15 @@ def test_bench_dial_errors(in_tmp, cli, dial, message, monkeypatch, capsys):
         with pytest.raises(SystemExit):
             main(argv)
         assert message in capsys.readouterr().err
+
+
+@pytest.mark.filterwarnings("ignore:.*created but never used")
+def test_loop_lut_estimate_against_placed():
+    """The units' LUT estimate plus the PE's other stages (about 950 LUT positions at 24 bits)
+    against the placed 24-bit rotation PEs of docs/cordic.md (``bench cordic
+    --rotations-per-clock``): within 3 % for k = 1..4, 12 % for k = 7."""
+    placed = {1: 1440, 2: 1733, 3: 2045, 4: 2219, 7: 3080}
+    for k, luts in placed.items():
+        pe = CordicPE(CordicConfig(architecture="digit", rotations_per_clock=k))
+        assert abs(pe.loop_lut_estimate + 950 - luts) <= (0.03 if k <= 4 else 0.12) * luts
+    assert CordicPE(CordicConfig()).loop_lut_estimate is None
