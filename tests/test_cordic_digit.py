@@ -8,6 +8,7 @@ spaced by any gap >= the period with no flow control; errors for a bad k.
 """
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from robocordic.gen.cli import main
 from robocordic.gen.cordic_eval import full_range_codes, model_mismatches, runtime_codes, stimulus_rows
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
+from robocordic.hdl.cordic_digit import loop_lut_estimate
 from robocordic.hdl.cordic_schedule import digit_groups
 from robocordic.hdl.errors import RobocordicError
 from robocordic.sim.bitexact.cordic import cordic_model, error_bound
@@ -224,13 +226,14 @@ def test_bench_dial_errors(in_tmp, cli, dial, message, monkeypatch, capsys):
         assert message in capsys.readouterr().err
 
 
-@pytest.mark.filterwarnings("ignore:.*created but never used")
 def test_loop_lut_estimate_against_placed():
     """The units' LUT estimate plus the PE's other stages (about 950 LUT positions at 24 bits)
     against the placed 24-bit rotation PEs of docs/cordic.md (``bench cordic
     --rotations-per-clock``): within 3 % for k = 1..4, 12 % for k = 7."""
     placed = {1: 1440, 2: 1733, 3: 2045, 4: 2219, 7: 3080}
+    estimate = CordicPE.loop_lut_estimate.fget        # the property, without building a PE
     for k, luts in placed.items():
-        pe = CordicPE(CordicConfig(architecture="digit", rotations_per_clock=k))
-        assert abs(pe.loop_lut_estimate + 950 - luts) <= (0.03 if k <= 4 else 0.12) * luts
-    assert CordicPE(CordicConfig()).loop_lut_estimate is None
+        cfg = CordicConfig(architecture="digit", rotations_per_clock=k)
+        assert estimate(SimpleNamespace(config=cfg)) == loop_lut_estimate(cfg)
+        assert abs(loop_lut_estimate(cfg) + 950 - luts) <= (0.03 if k <= 4 else 0.12) * luts
+    assert estimate(SimpleNamespace(config=CordicConfig())) is None
