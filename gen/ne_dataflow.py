@@ -27,7 +27,7 @@ from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
 __all__ = ["DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "dataflow_plan", "dataflow_inputs",
-           "dataflow_outputs", "dataflow_states", "dataflow_torques", "input_values"]
+           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values"]
 
 DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
@@ -191,13 +191,30 @@ def dataflow_states(plan, robot, q, qd, qdd):
             for nm, f in fracs.items()}
 
 
-def dataflow_torques(plan, robot, q, qd, qdd, rtl=False, trig="cordic"):
+def encodable(plan, robot, q, qd, qdd, trig="cordic"):
+    """``(N,)`` bool: the states whose words the ports hold (:func:`dataflow_states` or, with
+    ``trig="host"``, :func:`dataflow_inputs` would encode them without an error)."""
+    arrs = dict(zip(("q", "qd", "qdd"), (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))))
+    ok = np.ones(arrs["q"].shape[0], dtype=bool)
+    fracs = state_fracs(plan, robot)
+    for nm, f in fracs.items():
+        kind, j = nm.rstrip("0123456789"), int(nm.lstrip("qd")) - 1
+        if trig == "host" and kind == "q" and robot.links[j].joint == "revolute":
+            ok &= np.isfinite(arrs["q"][:, j])                     # only its cos/sin enter
+            continue
+        ok &= FixedFormat(plan.width, f).holds(arrs[kind][:, j])
+    return ok
+
+
+def dataflow_torques(plan, robot, q, qd, qdd, rtl=False, trig="cordic", simulator="amaranth"):
     """``(tau (N, n), overflow (N,))`` of joint states.
 
     ``trig``: ``"cordic"`` (default) the CORDIC front end's integers
     (:func:`robocordic.sim.bitexact.dataflow.front_end`; with ``rtl`` the whole
     :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics` in simulation), ``"host"`` cos/sin
     in float64 here (with ``rtl`` the :class:`robocordic.hdl.dataflow.DataflowCore` alone).
+    ``simulator``: the RTL simulator (``"amaranth"`` or ``"verilator"``, see
+    :func:`robocordic.sim.testbench.simulate_stream`).
     """
     if trig not in ("cordic", "host"):
         raise RobocordicError(f"trig must be 'cordic' or 'host', not {trig!r}")
@@ -205,14 +222,14 @@ def dataflow_torques(plan, robot, q, qd, qdd, rtl=False, trig="cordic"):
         codes = dataflow_inputs(plan, robot, q, qd, qdd)
         if rtl:
             from robocordic.sim.dataflow_run import run_core
-            out, ovf = run_core(plan, codes)[:2]
+            out, ovf = run_core(plan, codes, simulator=simulator)[:2]
         else:
             out, ovf = model.run(plan, codes)
         return dataflow_outputs(plan, out), ovf
     states = dataflow_states(plan, robot, q, qd, qdd)
     if rtl:
         from robocordic.sim.dataflow_run import run_dynamics
-        out, ovf = run_dynamics(plan, robot, states)[:2]
+        out, ovf = run_dynamics(plan, robot, states, simulator=simulator)[:2]
     else:
         codes, invalid = model.front_end(plan, robot, front_end_config(plan), states)
         out, ovf = model.run(plan, codes)

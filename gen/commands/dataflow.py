@@ -2,21 +2,25 @@
 
 * ``robocordic verilog dynamics-dataflow --robot R [--multipliers M] [--width W] [-o build/dynamics_dataflow.v]``
 * ``robocordic synth dynamics-dataflow ...`` (the design entry of :mod:`robocordic.gen.commands.fpga`)
+* :func:`solve_dataflow` -- ``eval dynamics --arch dataflow`` (the dynamics area)
 
 What it builds is :mod:`robocordic.gen.ne_dataflow` (the plan) and :class:`robocordic.hdl.dataflow.DataflowCore`.
 """
 
+import sys
 from pathlib import Path
 
-from robocordic.gen.commands.common import CliError
+import numpy as np
+
+from robocordic.gen.commands.common import RTL_BACKENDS, CliError, rtl_simulator
 from robocordic.gen.emit import emit_rtlil, emit_verilog
-from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan
+from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques, encodable
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
 from robocordic.hdl.dataflow import DataflowCore
 from robocordic.hdl.dataflow_dynamics import DataflowDynamics
 
-__all__ = ["register", "add_dataflow_options", "build_dataflow", "describe"]
+__all__ = ["register", "add_dataflow_options", "build_dataflow", "describe", "solve_dataflow"]
 
 
 def add_dataflow_options(parser):
@@ -53,6 +57,40 @@ def describe(unit):
             f"{p.meta['frac_max']}), {p.multipliers} multipliers + {p.adders} adders for {p.n_mul} "
             f"multiplications + {p.n_add} additions, {front}; a torque set every {unit.initiation_interval} "
             f"cycles, latency {unit.latency} cycles")
+
+
+def solve_dataflow(args, robot, states):
+    """Torques ``(N, n)`` of ``states`` ``(N, 3, n)`` on the dataflow pipeline (``args.backend`` model,
+    rtl or verilator; ``args.multipliers``, ``args.width``, ``args.trig``).  States the ports cannot
+    hold and overflowed ones are reported on stderr and returned as NaN rows."""
+    if getattr(args, "f_ext", None) is not None or getattr(args, "n_ext", None) is not None:
+        raise CliError("--arch dataflow computes without an external wrench (--f-ext, --n-ext, --wrench); "
+                       "use --arch array")
+    width = args.width if args.width is not None else DEFAULT_WIDTH
+    multipliers = args.multipliers if args.multipliers is not None else DEFAULT_MULTIPLIERS
+    if not 8 <= width <= 32:
+        raise CliError(f"--width must be in 8..32 bits with --arch dataflow, not {width}")
+    if not 1 <= multipliers <= 512:
+        raise CliError(f"--multipliers must be in 1..512, not {multipliers}")
+    plan = dataflow_plan(robot, multipliers=multipliers, width=width)
+    trig = args.trig or "cordic"
+    states = np.asarray(states, dtype=np.float64)
+    fits = encodable(plan, robot, states[:, 0], states[:, 1], states[:, 2], trig=trig)
+    held = np.where(fits[:, None, None], states, 0.0)
+    rtl = args.backend in RTL_BACKENDS
+    tau, ovf = dataflow_torques(plan, robot, held[:, 0], held[:, 1], held[:, 2], rtl=rtl, trig=trig,
+                                simulator=rtl_simulator(args.backend) if rtl else "amaranth")
+    ovf = np.asarray(ovf, dtype=bool) & fits
+    if (~fits).any():
+        tau[~fits] = np.nan
+        print(f"robocordic: warning: {int((~fits).sum())} of {len(fits)} states outside the input range "
+              f"of the dataflow pipeline (torques set to NaN; first: row {int(np.argmax(~fits))}); "
+              f"try a larger --width", file=sys.stderr)
+    if ovf.any():
+        tau[ovf] = np.nan
+        print(f"robocordic: warning: {int(ovf.sum())} of {len(ovf)} states overflowed the pipeline's "
+              f"{width}-bit words (torques set to NaN); try a larger --width", file=sys.stderr)
+    return tau
 
 
 def cmd_verilog_dataflow(args):

@@ -14,6 +14,7 @@ import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
 from robocordic.gen.commands.common import N_MAX, CliError
+from robocordic.gen.commands.dataflow import solve_dataflow
 from robocordic.gen.commands.simd import solve_dynamics
 from robocordic.gen.paths import output_option
 from robocordic.gen.robot import load_robot
@@ -40,6 +41,11 @@ def register(registry):
                    help="processors for doubling (default n) and pfp (required, 1..n)")
     p.add_argument("--blocks", choices=("paper", "balanced"), default="paper",
                    help="pfp block sizes (default: the paper's ceil((n+1)/p))")
+    p.add_argument("--arch", choices=("array", "dataflow"), default=None,
+                   help="hardware of --backend model/rtl/verilator: array (default: the SIMD array, base-"
+                        "coordinate NE) or dataflow (the modulo-scheduled link-NE pipeline, docs/dataflow.md)")
+    p.add_argument("--multipliers", type=int, default=None,
+                   help="multiplier units of --arch dataflow (default 16)")
     p.add_argument("--pes", type=int, default=None, help="processing elements of the SIMD hardware (model/rtl)")
     p.add_argument("--width", type=int, default=None,
                    help="word width of the SIMD hardware (model/rtl; default: the SIMD area's)")
@@ -112,7 +118,8 @@ def cmd_eval_dynamics(args):
         tau = ne_base(robot, states[:, 0], states[:, 1], states[:, 2], f_ext, n_ext,
                       algorithm=args.algorithm, processors=args.processors, blocks=args.blocks)
     else:
-        tau = np.asarray(solve_dynamics(args, robot, states), dtype=np.float64)
+        solve = solve_dataflow if args.arch == "dataflow" else solve_dynamics
+        tau = np.asarray(solve(args, robot, states), dtype=np.float64)
         if tau.shape != (states.shape[0], n):
             raise CliError(f"solve_dynamics returned shape {tau.shape}, expected {(states.shape[0], n)}")
     save_array(args.output, tau, name="output", columns=[f"tau{i + 1}" for i in range(n)])
@@ -120,14 +127,18 @@ def cmd_eval_dynamics(args):
         traces = program_traces(n, args.algorithm, args.processors, args.blocks)
         Path(args.trace).parent.mkdir(parents=True, exist_ok=True)
         Path(args.trace).write_text(json.dumps({k: t.to_dict() for k, t in traces.items()}))
-    how = args.algorithm if args.backend == "golden" else "SIMD array"
+    how = args.algorithm if args.backend == "golden" else \
+        "dataflow pipeline" if args.arch == "dataflow" else "SIMD array"
     print(f"{robot.name}: {states.shape[0]} states -> {args.output} ({args.backend}, {how})")
 
 
 #: ``eval dynamics`` options of the golden solver (argparse dest -> default).
 GOLDEN_OPTIONS = {"algorithm": "serial", "processors": None, "blocks": "paper", "trace": None}
 #: ``eval dynamics`` options of the SIMD hardware (argparse dest -> default).
-SIMD_OPTIONS = {"pes": None, "width": None, "trig": None, "formats": None}
+SIMD_OPTIONS = {"pes": None, "width": None, "trig": None, "formats": None, "arch": None, "multipliers": None}
+#: Of those, the SIMD array's own (refused with --arch dataflow) and the dataflow pipeline's own.
+ARRAY_ONLY = {"pes": None, "formats": None}
+DATAFLOW_ONLY = {"multipliers": None}
 
 
 def _check_backend_options(args):
@@ -143,6 +154,11 @@ def _check_backend_options(args):
         return
     if args.trace:
         raise CliError("--trace writes the golden solver's schedules; use it with --backend golden")
+    wrong = ARRAY_ONLY if args.arch == "dataflow" else DATAFLOW_ONLY
+    for option, default in wrong.items():
+        if getattr(args, option) != default:
+            raise CliError(f"--{option} configures the {'SIMD array' if option in ARRAY_ONLY else 'dataflow pipeline'}; "
+                           f"not used with --arch {args.arch or 'array'}")
     for option, default in GOLDEN_OPTIONS.items():
         if getattr(args, option) != default:
             raise CliError(f"--{option} configures the golden solver; use it with --backend golden, "

@@ -1,0 +1,56 @@
+"""The dataflow pipeline's command line: verilog, eval dynamics --arch dataflow, option errors."""
+
+import numpy as np
+import pytest
+
+from robocordic.gen.cli import main
+from robocordic.gen.robot import load_robot
+from robocordic.gen.testrobots import random_states
+from robocordic.sim.golden.dynamics import ne_base
+
+
+def _states(tmp_path, n=5):
+    robot = load_robot("puma560")
+    q, qd, qdd = random_states(robot, n, seed=2)
+    s = np.stack([q, qd, qdd], axis=1)
+    s[2, 1, 0] = 1e5                      # a rate no qd port holds
+    np.save(tmp_path / "s.npy", s)
+    return robot, s
+
+
+def test_eval_dynamics_model_and_rtl(tmp_path, capsys):
+    robot, s = _states(tmp_path)
+    for backend in ("model", "rtl"):
+        assert main(["eval", "dynamics", "--arch", "dataflow", "--backend", backend, "--in", str(tmp_path / "s.npy"),
+                     "--out", str(tmp_path / f"{backend}.npy")]) == 0
+    err = capsys.readouterr().err
+    assert "1 of 5 states outside the input range of the dataflow pipeline" in err
+    model, rtl = np.load(tmp_path / "model.npy"), np.load(tmp_path / "rtl.npy")
+    np.testing.assert_array_equal(model, rtl)
+    assert np.isnan(model[2]).all() and not np.isnan(np.delete(model, 2, axis=0)).any()
+    ref = ne_base(robot, s[:, 0], s[:, 1], s[:, 2])
+    ok = [0, 1, 3, 4]
+    assert np.abs(model[ok] - ref[ok]).max() / np.abs(ref[ok]).max() < 1e-6
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--arch", "dataflow", "--pes", "4"], "--pes configures the SIMD array"),
+    (["--multipliers", "4"], "--multipliers configures the dataflow pipeline"),
+    (["--arch", "dataflow", "--multipliers", "0"], "--multipliers must be in 1..512"),
+    (["--arch", "dataflow", "--width", "40"], "--width must be in 8..32 bits with --arch dataflow"),
+    (["--arch", "dataflow", "--f-ext", "1", "0", "0"], "without an external wrench"),
+])
+def test_eval_dynamics_option_errors(tmp_path, capsys, extra, message):
+    _states(tmp_path)
+    assert main(["eval", "dynamics", "--backend", "model", "--in", str(tmp_path / "s.npy"),
+                 "--out", str(tmp_path / "t.npy")] + extra) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_verilog(tmp_path, capsys):
+    assert main(["verilog", "dynamics-dataflow", "--multipliers", "32", "--trig", "host",
+                 "-o", str(tmp_path / "d.v")]) == 0
+    out = capsys.readouterr().out
+    assert "32 multipliers" in out and "a torque set every 10 cycles" in out   # ceil(289 / 32)
+    assert "module" in (tmp_path / "d.v").read_text()
+    assert main(["verilog", "dynamics-dataflow", "--multipliers", "0"]) == 2
