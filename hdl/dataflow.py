@@ -23,22 +23,22 @@ elaborated:
    histories, registered and written into the credit FIFO.
 """
 
-from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed
+from amaranth.hdl import Cat, Const, Module, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from .credit import CreditFifo, credits_for, fifo_latency
-from .dataflow_plan import DataflowPlan, LATENCY, UNIT_CLASS
+from .dataflow_plan import LATENCY, DataflowPlan, UNIT_CLASS
 from .ecp5 import add_sub, split_multiply
 
 __all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
 
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
-#: The cycle after an issue in which a multiplier's product is there to shift: operand registers
-#: (1) and the split product (4) later, plus one (the shift select is there from the issue cycle).
-#: The shift is registered, then rounded into the result: ``LATENCY["mul"]`` = this + 1.
-MUL_SHIFT_STAGE = 6
+#: Registers of a multiplier's shift select after its issue cycle: the product is there to shift
+#: one cycle after the operand registers (1) and the split product (4); the shift is registered,
+#: then rounded into the result register, readable in ``LATENCY["mul"]``.
+MUL_SHIFT_STAGE = LATENCY["mul"] - 1
 
 
 def core_latency(plan):
@@ -103,7 +103,7 @@ class DataflowCore(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        plan, W, II = self.plan, self.plan.width, self.plan.ii
+        II = self.plan.ii
         m.submodules.fifo = fifo = CreditFifo(self.out_layout.size, self.credits)
         wiring.connect(m, wiring.flipped(self.o), fifo.o)
 
@@ -166,7 +166,7 @@ class DataflowCore(wiring.Component):
         return ring
 
     def _units(self, m, platform, inputs):
-        plan, W, II = self.plan, self.plan.width, self.plan.ii
+        plan, W = self.plan, self.plan.width
         results = {cls: [Signal(signed(W), name=f"{cls}{u}_r", reset_less=True) for u in range(n)]
                    for cls, n in plan.units.items()}
         flags = {cls: [Signal(name=f"{cls}{u}_ovf") for u in range(n)] for cls, n in plan.units.items()}

@@ -1,7 +1,5 @@
 """Tracing models into scalar graphs: folding, signs, shared operations, formats."""
 
-import math
-
 import numpy as np
 import pytest
 
