@@ -32,6 +32,7 @@ from robocordic.gen.dynamics_eval import dynamics_for, relative_error, torque_co
 from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques
 from robocordic.gen.testrobots import random_states
 from robocordic.hdl.dataflow import core_latency
+from robocordic.hdl.dataflow_dynamics import DataflowDynamics
 from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.simd_dynamics import THETA_STAGES, cordic_config_for
 from robocordic.hdl.simd_isa import PE_PIPELINES
@@ -156,34 +157,45 @@ def array_architecture(robot, *, pes, width, stages, formats="uniform", trig="co
 def architectures(robot, *, pes, width, formats="uniform", trig="cordic", dataflow_multipliers=(DEFAULT_MULTIPLIERS,),
                   dataflow_width=DEFAULT_WIDTH):
     """The architectures of ``robot``: the SIMD array at each PE pipeline (``--stages``) with the given
-    array options, then the link-NE dataflow pipeline with each of ``dataflow_multipliers``."""
+    array options, then the link-NE dataflow pipeline with each of ``dataflow_multipliers``; ``trig``
+    (``"cordic"``: the CORDIC front end in front of each, ``"host"``: cos/sin as inputs) for all."""
     base = products_per_set(robot, "base NE")
     archs = [array_architecture(robot, pes=pes, width=width, stages=s, formats=formats, trig=trig, products=base)
              for s in sorted(PE_PIPELINES)]
     link = products_per_set(robot, "link NE")
-    archs += [dataflow_architecture(robot, multipliers=m, width=dataflow_width, products=link)
+    archs += [dataflow_architecture(robot, multipliers=m, width=dataflow_width, trig=trig, products=link)
               for m in dataflow_multipliers]
     return archs
 
 
-def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAULT_WIDTH, products=None):
-    """The modulo-scheduled link-NE pipeline (:func:`robocordic.gen.ne_dataflow.dataflow_plan`,
-    :class:`robocordic.hdl.dataflow.DataflowCore`; cos/sin from the host) as an :class:`Architecture`:
-    a torque set every ``plan.initiation_interval`` cycles."""
+def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAULT_WIDTH, trig="cordic",
+                          products=None):
+    """The modulo-scheduled link-NE pipeline (:func:`robocordic.gen.ne_dataflow.dataflow_plan`) as an
+    :class:`Architecture`: with ``trig="cordic"`` the whole
+    :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics` (joint states in, the CORDIC front end's
+    cos/sin), with ``"host"`` the :class:`robocordic.hdl.dataflow.DataflowCore` alone (cos/sin as
+    inputs); their initiation interval and latency."""
     plan = dataflow_plan(robot, multipliers=multipliers, width=width)
+    if trig == "cordic":
+        unit = DataflowDynamics(plan, robot)
+        unit._MustUse__silence = True    # read for its interval and latency, never elaborated
+        interval, latency = unit.initiation_interval, unit.latency
+    elif trig == "host":
+        interval, latency = plan.initiation_interval, core_latency(plan)
+    else:
+        raise RobocordicError(f"trig must be 'cordic' or 'host', not {trig!r}")
 
     def torques(q, qd, qdd):
-        return dataflow_torques(plan, robot, q, qd, qdd)
+        return dataflow_torques(plan, robot, q, qd, qdd, trig=trig)
 
     name = f"NE dataflow, M = {plan.multipliers}" + ("" if plan.width == DEFAULT_WIDTH else f", {plan.width}-bit")
-    return Architecture(name=name, formulation="link NE",
-                        cycles_per_set=plan.initiation_interval, latency_cycles=core_latency(plan),
+    return Architecture(name=name, formulation="link NE", cycles_per_set=interval, latency_cycles=latency,
                         width=plan.width,
                         products=products_per_set(robot, "link NE") if products is None else products,
-                        torques=torques, synth_design=f"dynamics-dataflow-m{plan.multipliers}-w{plan.width}",
-                        options=f"synth dynamics-dataflow --multipliers {plan.multipliers} --width {plan.width}; "
-                                f"{plan.adders} adders, {plan.n_mul} multiplications + {plan.n_add} additions "
-                                f"scheduled; cos/sin from the host")
+                        torques=torques, synth_design=f"dynamics-dataflow-m{plan.multipliers}-w{plan.width}-{trig}",
+                        options=f"synth dynamics-dataflow --multipliers {plan.multipliers} --width {plan.width} "
+                                f"--trig {trig}; {plan.adders} adders, {plan.n_mul} multiplications + "
+                                f"{plan.n_add} additions scheduled, core interval {plan.initiation_interval}")
 
 
 # --- placed figures -----------------------------------------------------------------------------------
