@@ -56,8 +56,9 @@ OPTIONS = {
                              "negative-index hyperbolic iterations (0 or 1: |z| <= 2.09, "
                              "|y/x| <= 31/32)"),
     "threads": ("threads", int, None,
-                "serial: samples in flight, 1 or 2 (2: C-slowed PE, each sample 2x the cycles, "
-                "a higher clock for more logic)"),
+                "serial, digit: samples in flight per datapath, 1 or 2 (2: shift and add in "
+                "separate cycles, two samples interleaved, each sample 2x the cycles, a higher "
+                "clock for more flip-flops)"),
     "flow-control": ("flow_control", str, True,
                      "unrolled back-pressure: credit (output FIFO, no clock enable), stall (global "
                      "clock enable) or none (always-ready streams)"),
@@ -210,9 +211,9 @@ def _check_combinations(kwargs):
         raise RobocordicError(f"--flow-control none needs --arch unrolled or digit (a serial PE cannot "
                               f"accept a sample every cycle), not --arch {arch}; use credit or stall")
     _check_digit(kwargs, arch)
-    if kwargs.get("threads", 1) != 1 and arch != "serial":
-        raise RobocordicError(f"--threads {kwargs['threads']} needs --arch serial (an unrolled PE takes a "
-                              f"sample every cycle already), not --arch {arch}")
+    if kwargs.get("threads", 1) != 1 and arch not in ("serial", "digit"):
+        raise RobocordicError(f"--threads {kwargs['threads']} needs --arch serial or digit (an unrolled PE "
+                              f"takes a sample every cycle already), not --arch {arch}")
     if kwargs.get("stages_per_register", 1) != 1 and arch != "unrolled":
         raise RobocordicError(f"--stages-per-register {kwargs['stages_per_register']} applies to --arch "
                               f"unrolled; a serial PE (--arch {arch}) has no stages to group")

@@ -16,7 +16,7 @@ from amaranth.lib.wiring import In, Out
 from robocordic.hdl.cordic_digit import build_digit, loop_lut_estimate
 from robocordic.hdl.cordic_serial import build_serial
 from robocordic.hdl.cordic_unrolled import build_unrolled
-from robocordic.hdl.credit import credits_for
+from robocordic.hdl.cordic_schedule import digit_credits
 
 
 __all__ = ["CordicPE", "input_layout", "output_layout"]
@@ -148,11 +148,11 @@ class CordicPE(wiring.Component):
     @property
     def credits(self):
         """Samples the PE may hold, in flight or in its output FIFO (``flow_control="credit"``,
-        unrolled; else 0): :func:`robocordic.hdl.credit.credits_for` its latency."""
+        unrolled or digit; else 0): :func:`robocordic.hdl.cordic_schedule.digit_credits`."""
         cfg = self.config
         if cfg.architecture == "serial" or cfg.flow_control != "credit":
             return 0
-        return credits_for(cfg.latency, cfg.period)
+        return digit_credits(cfg.latency, cfg.period, cfg.threads)
 
     @property
     def latency(self):

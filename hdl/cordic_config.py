@@ -177,9 +177,9 @@ class CordicConfig:
             raise RobocordicError("CordicConfig flow_control='none' needs architecture='unrolled' or 'digit' "
                              "(a serial PE cannot take a sample every cycle); use 'credit' or 'stall'")
         _check_int("threads", self.threads, 1, 2)
-        if self.threads != 1 and self.architecture != "serial":
-            raise RobocordicError(f"CordicConfig threads={self.threads} needs architecture='serial' (an "
-                             "unrolled PE takes a sample every cycle already); use threads=1")
+        if self.threads != 1 and self.architecture not in ("serial", "digit"):
+            raise RobocordicError(f"CordicConfig threads={self.threads} needs architecture='serial' or "
+                             "'digit' (an unrolled PE takes a sample every cycle already); use threads=1")
         if not isinstance(self.correction, bool):
             raise RobocordicError(f"CordicConfig correction must be True or False, not {self.correction!r}")
         self._check_digit()

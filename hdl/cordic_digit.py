@@ -123,17 +123,27 @@ class DigitBuilder(UnrolledBuilder):
         return en
 
     def _spacing(self, free, en):
-        """``free``: a register, no sample accepted in the last ``period - 1`` (enabled) cycles."""
-        m, period = self.m, self.cfg.period
-        if period == 1:
+        """``free``: no sample accepted in the last ``period - 1`` (enabled) cycles; with two
+        threads, none of this cycle's parity in the last ``2 period - 1`` (a register per parity,
+        the parity a toggling register)."""
+        m, threads = self.m, self.cfg.threads
+        gap = threads * self.cfg.period
+        if gap == 1:
             m.d.comb += free.eq(1)
             return
-        cnt = Signal(range(period), name="gap")
+        parity = Signal(name="parity")
+        frees = [Signal(init=1, name=f"free{t}") for t in range(threads)]
         with m.If(en):
-            with m.If(self.accept):
-                m.d.sync += [cnt.eq(period - 1), free.eq(0)]
-            with m.Elif(cnt != 0):
-                m.d.sync += [cnt.eq(cnt - 1), free.eq(cnt == 1)]
+            m.d.sync += parity.eq(~parity if threads == 2 else 0)
+        for t, ft in enumerate(frees):
+            cnt = Signal(range(gap), name=f"gap{t}")
+            mine = (parity == t) if threads == 2 else Const(1, 1)
+            with m.If(en):
+                with m.If(self.accept & mine):
+                    m.d.sync += [cnt.eq(gap - 1), ft.eq(0)]
+                with m.Elif(cnt != 0):
+                    m.d.sync += [cnt.eq(cnt - 1), ft.eq(cnt == 1)]
+        m.d.comb += free.eq(frees[0] if threads == 1 else Mux(parity, frees[1], frees[0]))
 
     # --- the units --------------------------------------------------------------------------------
 
@@ -142,6 +152,8 @@ class DigitBuilder(UnrolledBuilder):
         registers and their valid bit, ``len(loop)`` cycles later."""
         m, s, en = self.m, self.s, self.en
         n = sum(len(g) for g in s.loop_groups)
+        if self.cfg.threads == 2:
+            return self._loop2(st, valid, n, pre)
         v = [valid]
         for j in range(n):
             r = Signal(name=f"{pre}_v{j + 1}")
@@ -158,6 +170,96 @@ class DigitBuilder(UnrolledBuilder):
                 st = self._unit(ops, st, v[start:start + len(ops)], upre)
             start += len(ops)
         return st, v[n]
+
+    def _loop2(self, st, valid, n, pre):
+        """Two threads: every unit a ring of two register stages, the shift (``R`` -> the terms
+        ``TW`` and a copy ``Q`` of the state) and the add (``Q``, ``TW`` -> ``R``), each op two
+        cycles, the two samples of a unit a cycle apart; a sample is loaded into the first unit's
+        ``R`` from the stage before (one cycle) and into unit g's from unit g - 1's add; the last
+        unit's add writes an output register (the post stages' input)."""
+        m, s, en = self.m, self.s, self.en
+        v = [valid]                       # v[c]: the sample entered the first unit c cycles ago
+        for c in range(2 * n + 1):
+            r = Signal(name=f"{pre}_v{c + 1}")
+            with m.If(en):
+                m.d.sync += r.eq(v[-1])
+            v.append(r)
+        incoming, load, start = st, v[0], 0
+        for g, ops in enumerate(s.loop_groups):
+            upre = f"{pre}_u{g}"
+            zwid = s.ops[ops[0]].z_width
+            # (z as wide as it comes in: the first op's direction reads it at the previous
+            # unit's width, as the model does)
+            regs = {key: Signal(val.shape(), name=f"{upre}_r_{key}", reset_less=True)
+                    for key, val in incoming.items()}
+            q = {key: Signal(val.shape(), name=f"{upre}_q_{key}", reset_less=True)
+                 for key, val in regs.items()}
+            ctl = self._control2(ops, v[2 * start + 1:2 * (start + len(ops)) + 1], upre)
+            tw = {}
+            for key in ("x", "y"):
+                term, rbit = self._term(regs[key], ctl, f"{upre}_t{key}")
+                tw[key] = Signal(signed(len(term) + 1), name=f"{upre}_tw{key}", reset_less=True)
+                with m.If(en):
+                    m.d.sync += tw[key].eq(Cat(rbit, term))
+            with m.If(en):
+                m.d.sync += [q[key].eq(regs[key]) for key in regs]
+            terms = {key: (tw[key][1:].as_signed(), tw[key][0]) for key in tw}
+            out = self._rot(ops, q, ctl, zwid, upre, terms=terms)
+            with m.If(en):
+                m.d.sync += [regs[key].eq(Mux(load, incoming[key], out[key])) for key in regs]
+            incoming, load = out, v[2 * (start + len(ops))]
+            start += len(ops)
+        final = {key: Signal(val.shape(), name=f"{pre}_out_{key}", reset_less=True)
+                 for key, val in incoming.items()}
+        with m.If(en):
+            m.d.sync += [final[key].eq(incoming[key]) for key in final]
+        return final, v[2 * n + 1]
+
+    def _control2(self, ops, v, pre):
+        """The two-thread unit's op constants: the shift select for the shift stage, the angle
+        and active flags for the add stage.  ``v[2 j]`` / ``v[2 j + 1]``: a sample in the unit's
+        shift / add stage of its op j now.  Counters: the shift stage's op follows op ``j`` of
+        this cycle's add stage (op 0 after the last or none), the add stage's is the shift
+        stage's a cycle later."""
+        m, en = self.m, self.en
+        table, base = self._op_table(ops)
+        n_ops = len(ops)
+        c_s = Signal(range(n_ops), name=f"{pre}_ops")
+        c_a = Signal(range(n_ops), name=f"{pre}_opa")
+        nxt = Signal(range(n_ops), name=f"{pre}_ops_next")
+        m.d.comb += nxt.eq(Mux(_any(v[1:2 * n_ops - 1:2]), c_a + 1, 0))
+        ctl = {"base": base}
+        for name, vals, shape in table:
+            ctl[name] = Const(vals[0], shape) if len(set(vals)) == 1 else \
+                Signal(shape, init=vals[0], name=f"{pre}_{name}")
+        with m.If(en):
+            m.d.sync += [c_s.eq(nxt), c_a.eq(c_s)]
+            for index, names in ((nxt, ("d",)), (c_s, None)):
+                with m.Switch(index):
+                    for j in range(n_ops):
+                        with m.Case(j):
+                            m.d.sync += [ctl[name].eq(vals[j]) for name, vals, _ in table
+                                         if isinstance(ctl[name], Signal)
+                                         and ((name in names) if names else name != "d")]
+        return ctl
+
+    def _op_table(self, ops):
+        """The per-op constants of a unit: ``[(name, values, shape)]`` (``d``: shift minus the
+        smallest, ``a_f``: angle per function, ``act_f``: active flag where the functions' ops
+        differ) and the smallest shift."""
+        s, cfg = self.s, self.cfg
+        rots = [s.ops[i] for i in ops]
+        base = min(op.shift for op in rots)
+        table = {"d": [op.shift - base for op in rots]}
+        for f in cfg.functions:
+            table[f"a_{f}"] = [op.angle.get(f, 0) for op in rots]
+            if any(f not in op.angle for op in rots):
+                table[f"act_{f}"] = [int(f in op.angle) for op in rots]
+        out = []
+        for name, vals in table.items():
+            width = max(1, max(abs(x) for x in vals).bit_length() + (1 if name.startswith("a_") else 0))
+            out.append((name, vals, signed(width) if name.startswith("a_") else width))
+        return out, base
 
     def _unit(self, ops, prev, v, pre):
         """One unit of several ops: its registers (``prev``'s keys; z as wide as its ops' widths),
@@ -177,28 +279,17 @@ class DigitBuilder(UnrolledBuilder):
         return regs
 
     def _control(self, ops, v, pre):
-        """Registered per-op constants of a unit: ``d`` (shift minus the unit's smallest shift),
-        the angle constant per function and (when the functions' ops differ) the active flag per
-        function, each looked up for the op of the next cycle by a counter: op ``c + 1`` after a
-        cycle in which the unit ran a sample's op ``c`` other than its last (``v[c]``), else the
-        unit's first op."""
-        m, s, en = self.m, self.s, self.en
-        cfg = self.cfg
-        rots = [s.ops[i] for i in ops]
-        base = min(op.shift for op in rots)
-        table = {"d": [op.shift - base for op in rots]}
-        for f in cfg.functions:
-            table[f"a_{f}"] = [op.angle.get(f, 0) for op in rots]
-            if any(f not in op.angle for op in rots):
-                table[f"act_{f}"] = [int(f in op.angle) for op in rots]
+        """Registered per-op constants of a unit (:meth:`_op_table`), each looked up for the op
+        of the next cycle by a counter: op ``c + 1`` after a cycle in which the unit ran a
+        sample's op ``c`` other than its last (``v[c]``), else the unit's first op."""
+        m, en = self.m, self.en
+        table, base = self._op_table(ops)
         cnt = Signal(range(len(ops)), name=f"{pre}_op")
         nxt = Signal(range(len(ops)), name=f"{pre}_op_next")
         m.d.comb += nxt.eq(Mux(_any(v[:-1]), cnt + 1, 0))
         ctl = {"base": base}
         regs = []
-        for name, vals in table.items():
-            width = max(1, max(abs(x) for x in vals).bit_length() + (1 if name.startswith("a_") else 0))
-            shape = signed(width) if name.startswith("a_") else width
+        for name, vals, shape in table:
             if len(set(vals)) == 1:
                 ctl[name] = Const(vals[0], shape)
                 continue
@@ -231,9 +322,10 @@ class DigitBuilder(UnrolledBuilder):
         rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
         return w[1:].as_signed(), rbit
 
-    def _rot(self, ops, st, ctl, zwid, pre):
+    def _rot(self, ops, st, ctl, zwid, pre, terms=None):
         """A micro-rotation with the unit's shift and angle: the unrolled PE's
-        :meth:`robocordic.hdl.cordic_datapath.DatapathEmitter._rot` with variable constants."""
+        :meth:`robocordic.hdl.cordic_datapath.DatapathEmitter._rot` with variable constants
+        (``terms``: the shifted terms of x and y, registered already)."""
         cfg, em, xw = self.cfg, self.em, self.s.xw
         X, Y, Z = st["x"], st["y"], st["z"]
         dec = Decode(cfg, st.get("f"), st.get("m"))
@@ -241,8 +333,9 @@ class DigitBuilder(UnrolledBuilder):
         active = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions)
         xen = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions if f != "linear")
         pos = Mux(dec.vec, Y[-1] ^ (dec.is_f["linear"] & X[-1]), ~Z[-1])
-        ty, ry = self._term(Y, ctl, f"{pre}_ty")
-        tx, rx = self._term(X, ctl, f"{pre}_tx")
+        if terms is None:
+            terms = {"y": self._term(Y, ctl, f"{pre}_ty"), "x": self._term(X, ctl, f"{pre}_tx")}
+        (ty, ry), (tx, rx) = terms["y"], terms["x"]
         if cfg.mode == "rotation":
             dsrc, dinv = Z[-1], True
         elif cfg.mode == "vectoring" and "linear" not in cfg.functions:

@@ -41,7 +41,7 @@ from robocordic.hdl.credit import comb_read_fits, credits_for
 
 __all__ = ["auto_guard", "auto_iterations", "csd_digits", "RotOp", "ScaleOp", "CsdOp", "CorrOp", "BiasOp", "CordicSchedule", "build_schedule",
            "hyperbolic_repeats", "shifted", "HYP_RATIO", "SerialSlot", "serial_slots", "serial_latency",
-           "serial_mul_digits", "digit_groups"]
+           "serial_mul_digits", "digit_groups", "digit_credits"]
 
 #: Hyperbolic vectoring (no range extension) is valid for ``b |y| <= a |x|``, (a, b) = (4, 5):
 #: |y/x| <= 0.8, inside the convergence limit tanh(1.1182) = 0.8069 of the repeated schedule
@@ -687,10 +687,18 @@ def _digit_stages(sched):
     assert sched.stages[first:first + len(loop)] == [[i] for i in loop]
     sched.stages[first:first + len(loop)] = ["loop"]
     sched.period = max(sizes)
-    # "loop" is one entry of the stages and len(loop) cycles
-    sched.latency = len(sched.stages) - 1 + len(loop)
-    if config.flow_control == "credit" and not comb_read_fits(credits_for(sched.latency, sched.period)):
+    # "loop" is one entry of the stages and len(loop) cycles (threads = 2: two per op, a cycle
+    # to load the first unit)
+    sched.latency = len(sched.stages) - 1 + (len(loop) if config.threads == 1 else 2 * len(loop) + 1)
+    credits = digit_credits(sched.latency, sched.period, config.threads)
+    if config.flow_control == "credit" and not comb_read_fits(credits):
         sched.latency += 1
+
+
+def digit_credits(latency, period, threads=1):
+    """Samples a digit PE can hold between input and output handshake at full rate: one per
+    ``period`` (``threads = 2``: per thread one per ``2 period``, two a cycle apart)."""
+    return threads * credits_for(latency, threads * period)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -842,7 +850,7 @@ def auto_iterations(config, angle_lsb=AUTO_ANGLE_LSB):
     the gain compensation)."""
     probe = config.replace(compensation="none")
     if config.architecture == "digit":       # the unrolled PE's micro-rotations
-        probe = probe.replace(architecture="unrolled", rotations_per_clock=1)
+        probe = probe.replace(architecture="unrolled", rotations_per_clock=1, threads=1)
     hi = config.frac + (16 if config.guard is None else config.guard) + 8
     for n in range(4, hi + 1):
         sched = build_schedule(probe.replace(iterations=n))

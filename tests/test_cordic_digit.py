@@ -93,11 +93,16 @@ def test_no_flow_control_any_gap_of_a_period():
     period included) all come out after ``latency`` cycles, equal to the model."""
     cfg = CordicConfig(**SMALL, mode="vectoring", architecture="digit", rotations_per_clock=3,
                        flow_control="none")
-    pe = CordicPE(cfg)
-    n = 24
-    x, y, z, _, inputs = _vectors(cfg, n, seed=7)
     rng = np.random.default_rng(7)
-    starts = np.cumsum(cfg.period + rng.integers(0, 3, n) * (rng.random(n) < 0.5))
+    _feed(cfg, np.cumsum(cfg.period + rng.integers(0, 3, 24) * (rng.random(24) < 0.5)))
+
+
+def _feed(cfg, starts):
+    """The PE without flow control fed at the cycles ``starts``: each result ``latency``
+    cycles after its sample, equal to the model."""
+    pe = CordicPE(cfg)
+    n = len(starts)
+    x, y, z, _, inputs = _vectors(cfg, n, seed=7)
     outs = []
 
     async def bench(ctx):
@@ -120,6 +125,42 @@ def test_no_flow_control_any_gap_of_a_period():
     assert [c for c, *_ in outs] == list(starts + cfg.latency)
     mx, my, mz, minv = cordic_model(cfg, x, y, z)
     assert [o[1:] for o in outs] == list(zip(mx.tolist(), my.tolist(), mz.tolist(), minv.astype(int).tolist()))
+
+
+@pytest.mark.parametrize("k, function, mode", [(1, "circular", "rotation"), (2, "circular", "vectoring"),
+                                               (3, "runtime", "runtime"), (12, "hyperbolic", "rotation")])
+def test_two_threads(k, function, mode):
+    """``threads=2``: shift and add in separate cycles, two samples per unit a cycle apart; at
+    full rate two samples back to back every ``2 period`` cycles, ``latency`` = the unrolled
+    stages + 2 n + 1."""
+    cfg = CordicConfig(**SMALL, function=function, mode=mode, architecture="digit",
+                       rotations_per_clock=k, threads=2)
+    one = cfg.replace(threads=1)
+    assert cfg.period == one.period and cfg.latency == one.latency + cfg.n_loop + 1
+    run = _check(cfg, 16, seed=k)
+    assert set(run.latencies) == {cfg.latency}
+    assert set(np.diff(run.in_cycles)) == ({1} if cfg.period == 1 else {1, 2 * cfg.period - 1})
+
+
+@pytest.mark.parametrize("flow_control", ["credit", "stall"])
+def test_two_threads_back_pressure(flow_control):
+    cfg = CordicConfig(**SMALL, architecture="digit", rotations_per_clock=2, threads=2,
+                       flow_control=flow_control)
+    run = _check(cfg, 30, seed=9, in_valid_prob=0.6, out_ready_prob=0.4)
+    cycles = np.array(run.in_cycles)
+    for parity in (0, 1):
+        if flow_control == "credit":     # (stall: the parity steps in enabled cycles only)
+            assert min(np.diff(cycles[cycles % 2 == parity])) >= 2 * cfg.period
+
+
+@pytest.mark.parametrize("gap", ["odd", "double"])
+def test_two_threads_uniform_rate(gap):
+    """Without flow control a uniform stream works at any odd gap >= the period (consecutive
+    samples alternate between the threads) and at any gap >= twice the period."""
+    cfg = CordicConfig(**SMALL, architecture="digit", rotations_per_clock=3, threads=2,
+                       flow_control="none")
+    step = cfg.period | 1 if gap == "odd" else 2 * cfg.period
+    _feed(cfg, 3 + step * np.arange(14))
 
 
 @pytest.mark.parametrize("function, mode", [("circular", "rotation"), ("hyperbolic", "rotation"),
@@ -161,7 +202,7 @@ def test_groups_and_unrolled_degenerate():
     ({"architecture": "serial", "rotations_per_clock": 2}, r"rotations_per_clock=2 needs architecture='digit'"),
     ({"architecture": "digit", "compensation": "interleaved"}, r"compensation='interleaved'"),
     ({"architecture": "digit", "stages_per_register": 2}, r"stages_per_register=2"),
-    ({"architecture": "digit", "threads": 2}, r"threads=2 needs architecture='serial'"),
+    ({"architecture": "unrolled", "threads": 2}, r"threads=2 needs architecture='serial' or 'digit'"),
 ])
 def test_bad_fields(fields, match):
     with pytest.raises(RobocordicError, match=match):
