@@ -56,7 +56,7 @@ GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
 
 def test_the_walk_sees_the_package():
     assert {"hdl.cordic", "sim.bitexact.cordic", "gen.cli"} <= set(MODULES)
-    assert {"hdl.cordic_serial", "hdl.credit"} <= GRAPH["hdl.cordic"]
+    assert {"hdl.cordic_serial", "hdl.cordic_unrolled"} <= GRAPH["hdl.cordic"]
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
