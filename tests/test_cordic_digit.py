@@ -237,11 +237,14 @@ def test_bench_dial(in_tmp, cli, monkeypatch):
     monkeypatch.setattr("robocordic.gen.commands.cordic.synthesize",
                         lambda pe, tag, **kw: placed.append(pe.config) or _Placed(pe.config.rotations_per_clock))
     out = cli.ok(["bench", "cordic", *("--width 12 --frac 8 --iterations 12".split()), "--quick",
-                  "--samples", "500", "--rtl-samples", "4", "--rotations-per-clock", "1,3", "--quiet"])
+                  "--samples", "500", "--rtl-samples", "6", "--rotations-per-clock", "1,3", "--quiet",
+                  "--dial-threads", "1,2"])
     report = json.loads((in_tmp / "build" / "bench" / "cordic.json").read_text())
-    assert [(c.architecture, c.rotations_per_clock) for c in placed] == [("digit", 1), ("digit", 3)]
-    assert "--rotations-per-clock 1,3" in report["command"] and "x seqcordic" in out
-    for row, k in zip(report["dial"], (1, 3)):
+    pairs = [(1, 1), (1, 3), (2, 1), (2, 3)]
+    assert [(c.architecture, c.threads, c.rotations_per_clock) for c in placed] == [("digit", *p) for p in pairs]
+    assert "--rotations-per-clock 1,3 --dial-threads 1,2" in report["command"] and "x seqcordic" in out
+    for row, (threads, k) in zip(report["dial"], pairs):
+        assert row["threads"] == threads
         period = -(-12 // k)
         assert row["period_cycles"] == row["measured_period_cycles"] == period
         assert row["measured_latency_cycles"] == row["latency_cycles"] and row["rtl_matches_model"]

@@ -189,7 +189,7 @@ def cmd_bench_cordic(args):
     if args.samples < 1 or args.rtl_samples < 2:
         raise CliError("--samples must be >= 1 and --rtl-samples >= 2")
     base = config_from_args(args)
-    dial_configs = _dial_configs(base, args.dial or [])
+    dial_configs = _dial_configs(base, args.dial or [], args.dial_threads)
     started = time.perf_counter()
     rows = accuracy_table(base, args.samples, seed=args.seed)
     print(f"accuracy of the bit-exact model against golden, {base.width}-bit {base.fmt}, "
@@ -236,6 +236,8 @@ def _bench_command(args, config):
         words.append("--quick")
     if args.dial:
         words += ["--rotations-per-clock", ",".join(map(str, args.dial))]
+        if args.dial_threads != [1]:
+            words += ["--dial-threads", ",".join(map(str, args.dial_threads))]
     for option, (field, *_rest) in OPTIONS.items():
         value = getattr(config, field)
         if option not in ("function", "mode", "arch") and value != defaults.get(field):
@@ -254,7 +256,8 @@ SEQCORDIC = {"design": "ZipCPU seqcordic.v (-t sp2r -x 2)", "fmax_mhz": 93.0, "p
 
 
 def _dial_list(text):
-    """``--rotations-per-clock 1,2,4``: distinct integers >= 1, in the order given."""
+    """``--rotations-per-clock 1,2,4`` (``--dial-threads 1,2``): distinct integers >= 1, in the
+    order given."""
     try:
         ks = [int(word) for word in text.split(",")]
     except ValueError:
@@ -273,7 +276,8 @@ def _dial_row(config, placed, rtl, accuracy):
     rate = None if fmax is None else fmax * 1e6 / config.period
     per_lut = None if rate is None or not lut else rate / lut
     peer = SEQCORDIC["fmax_mhz"] * 1e6 / SEQCORDIC["period_cycles"] / SEQCORDIC["lut_positions"]
-    return {"rotations_per_clock": config.rotations_per_clock, "period_cycles": config.period,
+    return {"rotations_per_clock": config.rotations_per_clock, "threads": config.threads,
+            "period_cycles": config.period,
             "latency_cycles": config.latency, "cells": placed.cells, "lut_positions": lut,
             "dsp": placed.cell_types.get("MULT18X18D", 0), "fmax_mhz": fmax,
             "samples_per_s": rate, "samples_per_s_per_lut": per_lut,
@@ -282,11 +286,14 @@ def _dial_row(config, placed, rtl, accuracy):
             "log_dir": str(placed.log_dir)}
 
 
-def _dial_configs(base, ks):
-    """The digit PEs of ``base`` for each k of ``--rotations-per-clock`` (checked first)."""
-    for k in ks:
-        check_options({**dataclasses.asdict(base), "architecture": "digit", "rotations_per_clock": k})
-    return [base.replace(architecture="digit", rotations_per_clock=k) for k in ks]
+def _dial_configs(base, ks, threads):
+    """The digit PEs of ``base`` for each thread count of ``--dial-threads`` and k of
+    ``--rotations-per-clock`` (checked first)."""
+    pairs = [(t, k) for t in threads for k in ks]
+    for t, k in pairs:
+        check_options({**dataclasses.asdict(base), "architecture": "digit", "rotations_per_clock": k,
+                       "threads": t})
+    return [base.replace(architecture="digit", rotations_per_clock=k, threads=t) for t, k in pairs]
 
 
 def _bench_dial(base, configs, args, accuracy_rows):
@@ -304,12 +311,15 @@ def _bench_dial(base, configs, args, accuracy_rows):
         x, y, z, _, _ = sample_inputs(config, args.rtl_samples, rng, [(base.function, base.mode)])
         xi, yi, zi = quantise(config, x, y, z)
         out, run = run_rtl(config, xi, yi, zi, seed=args.seed)
+        # the period: cycles per sample at full rate (two threads: two back to back per 2 period)
+        every = np.diff(run.in_cycles[::config.threads])
         rtl = {"measured_latency_cycles": min(run.latencies),
-               "measured_period_cycles": int(min(np.diff(run.in_cycles))) if len(xi) > 1 else None,
+               "measured_period_cycles": round(float(every.mean()) / config.threads, 2) if len(every) else None,
                "rtl_matches_model": len(mismatches(out, model_outputs(config, xi, yi, zi))) == 0}
         try:
-            placed = synthesize(CordicPE(config), f"bench-cordic-digit-w{config.width}-k{config.rotations_per_clock}",
-                                progress=not args.quiet)
+            tag = (f"bench-cordic-digit-w{config.width}-k{config.rotations_per_clock}"
+                   + (f"-threads{config.threads}" if config.threads != 1 else ""))
+            placed = synthesize(CordicPE(config), tag, progress=not args.quiet)
         except RuntimeError as exc:          # a tool failed
             raise CliError(str(exc)) from None
         rows.append(_dial_row(config, placed, rtl, accuracy))
@@ -318,7 +328,7 @@ def _bench_dial(base, configs, args, accuracy_rows):
 
 
 def _print_dial(rows):
-    print(f"{'k':>3}{'period':>7}{'latency':>8}{'LUT pos.':>9}{'Fmax MHz':>9}{'M samples/s':>12}"
+    print(f"{'k':>3}{'threads':>8}{'period':>7}{'latency':>8}{'LUT pos.':>9}{'Fmax MHz':>9}{'M samples/s':>12}"
           f"{'samples/s/LUT':>14}{'x seqcordic':>12}{'max LSB':>8}{'RTL = model':>12}")
 
     def num(v, fmt):
@@ -326,7 +336,7 @@ def _print_dial(rows):
 
     for r in rows:
         rate = None if r["samples_per_s"] is None else r["samples_per_s"] / 1e6
-        print(f"{r['rotations_per_clock']:>3}{r['period_cycles']:>7}{r['latency_cycles']:>8}"
+        print(f"{r['rotations_per_clock']:>3}{r['threads']:>8}{r['period_cycles']:>7}{r['latency_cycles']:>8}"
               f"{num(r['lut_positions'], ','):>9}{num(r['fmax_mhz'], '.1f'):>9}{num(rate, '.2f'):>12}"
               f"{num(r['samples_per_s_per_lut'], ',.0f'):>14}{num(r['vs_seqcordic_per_lut'], '.2f'):>12}"
               f"{r['max_lsb']:>8.3f}{'yes' if r['rtl_matches_model'] else 'NO':>12}")
@@ -434,6 +444,8 @@ def register(registry):
                    help="also the digit PE for each k (e.g. 1,2,4): simulated against the model, "
                         "synthesised and placed on ecp5-85 (seed 1; about a minute each at 24 bits), "
                         "samples/s and samples/s per LUT position against ZipCPU's seqcordic")
+    p.add_argument("--dial-threads", type=_dial_list, default=[1], metavar="T,T",
+                   help="the digit PEs' threads: 1, 2 or 1,2 (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress lines from the synthesis tools")
     p.add_argument("--samples", type=int, default=100_000,
                    help="random in-domain inputs per (function, mode) (default 100000)")
