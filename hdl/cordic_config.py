@@ -120,7 +120,7 @@ class CordicConfig:
         (``x -= m z_n y``, ``y += z_n x``, two small multipliers of ~8 x 12 bits), removing the
         ``A * 2^-(iterations-1)`` residual term from the error (about 1 LSB at 24 bits).
     threads : int
-        Serial only: samples in flight, 1 or 2.  With 2 the PE is C-slowed (:mod:`robocordic.hdl.cslow`):
+        Serial and digit PEs: samples in flight, 1 or 2.  With 2 the serial PE is C-slowed (:mod:`robocordic.hdl.cslow`):
         two samples interleaved cycle by cycle, every register of the PE twice (a ring), the
         adders' results registered (the loop adder -> shift operand / next base, one cycle with
         one thread, gets a register in the middle).  Each sample takes ``2 L`` cycles
@@ -128,7 +128,9 @@ class CordicConfig:
         cycles on average (:attr:`period`): the same samples per cycle at a higher clock, for
         every flip-flop twice and a select per conditionally written bit (the 24-bit PE: 1.7x the
         cells, 203-214 against 177 MHz alone on ECP5-85).  Results leave in the order the samples
-        came.
+        came.  Digit PE: each unit's shifter and adder in separate cycles, two samples per unit
+        a cycle apart (:mod:`robocordic.hdl.cordic_digit`); the same period, two samples of one
+        parity ``2 period`` cycles apart, latency ``n + 1`` cycles longer.
     rotations_per_clock : int
         ``architecture="digit"`` only: micro-rotations the PE retires per clock, k = 1 .. n (n the
         PE's micro-rotations, :attr:`n_loop`; default 1).  The PE is a chain of k micro-rotation

@@ -16,16 +16,24 @@ sample enters unit g the cycle after it left unit g - 1, so the chain takes exac
 the n unrolled stages do (the latency is the unrolled PE's), and holds a unit for at most
 ``period = ceil(n / k)`` cycles.  Any two samples at least ``period`` cycles apart therefore never
 meet in a unit: ``i.ready`` waits ``period`` cycles after each accepted sample (a down-counter),
-besides the unrolled PE's credit or stall condition.  The op a unit runs in a cycle comes from the
-valid bit chain of the unrolled pipeline (``v[j]``: a sample runs loop op j now), which is one-hot
-within a unit; its shift amount (the barrel shifter's selects), angle constant and active flags
-(runtime functions) are registered a cycle ahead from those bits.
+besides the unrolled PE's credit or stall condition.  The valid bit chain of the unrolled
+pipeline (``v[j]``: a sample runs loop op j now) gives each unit's source select; a counter per
+unit steps the op index, and a registered ROM gives the next cycle's shift selects, angle
+constant and active flags (runtime functions).
+
+``threads=2``: each unit is a ring of two register stages, the shift (the unit's register ->
+the registered terms and a copy of the state) and the add (-> the unit's register, or the next
+unit's when the op was the unit's last), so each op takes two cycles and a unit holds two samples
+a cycle apart; the shifter and the adder no longer share a cycle (the 24-bit k = 1 PE: 186
+against 126 MHz).  The spacing rule is per thread (cycle parity): ``2 period`` cycles, so two
+samples may enter back to back; ``latency`` is the unrolled stages' plus ``2 n + 1``.
 
 The barrel shifter of unit g covers the shift amounts of its ops, ``base + d`` with ``d`` in
-binary levels after a constant shift ``base``, and yields the rounded term ``T(v, s)`` of the
-schedule as ``w = (v << 1) >> s``, ``T = w >> 1``, carry-in ``w[0]`` (``nearest``): the same
-integers as the unrolled PE's constant shifts.  A unit with one op is the unrolled PE's stage
-(constant shift, no select): ``rotations_per_clock = n`` is the unrolled pipeline.
+4:1 levels (:func:`robocordic.hdl.ecp5.mux4`) after a constant shift ``base``, and yields the
+rounded term ``T(v, s)`` of the schedule as ``w = (v << 1) >> s``, ``T = w >> 1``, carry-in
+``w[0]`` (``nearest``): the same integers as the unrolled PE's constant shifts.  A unit with one
+op and one thread is the unrolled PE's stage (constant shift, no select):
+``rotations_per_clock = n`` is the unrolled pipeline.
 
 :class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_digit`.
 """
