@@ -109,8 +109,9 @@ class CordicPE(wiring.Component):
 
     Digit (``architecture="digit"``, :mod:`robocordic.hdl.cordic_digit`): the unrolled PE's stages
     around a chain of ``rotations_per_clock`` micro-rotation units; ``i.ready`` also waits until
-    ``period`` cycles have passed since the last accepted sample (with ``flow_control="none"``
-    the producer must keep that spacing itself); flow control otherwise as unrolled.
+    ``period`` cycles have passed since the last accepted sample (``threads=2``: ``2 period``
+    since the last of the same cycle parity; with ``flow_control="none"`` the producer must keep
+    that spacing itself); flow control otherwise as unrolled.
 
     Flow control: unrolled -- ``config.flow_control``: ``"credit"`` (default; the pipeline never
     stalls, results wait in an output FIFO, ``i.ready`` from a credit register), ``"stall"`` (one
