@@ -187,13 +187,15 @@ class DataflowCore(wiring.Component):
 
     def _at_next_slot(self, m, name, ring, ks, value_of, values):
         """A register holding, in each operation's issue slot, the index of ``value_of(op)`` in
-        ``values`` (loaded from the ring in the slot before)."""
+        ``values`` (loaded in the slot before).  The ring is one-hot, so each index bit is the OR of
+        the ring bits of the operations whose index has it: a few LUT levels, not a priority chain
+        over the slots (0 in an idle slot)."""
         II = self.plan.ii
         sel = Signal(range(max(2, len(values))), name=f"{name}_sel", reset_less=True)
-        for k in ks:
-            op = self.plan.ops[k]
-            with m.If(ring[(op.time - 1) % II]):
-                m.d.sync += sel.eq(values.index(value_of(op)))
+        for bit in range(len(sel)):
+            on = [ring[(self.plan.ops[k].time - 1) % II] for k in ks
+                  if values.index(value_of(self.plan.ops[k])) >> bit & 1]
+            m.d.sync += sel[bit].eq(_any(on))
         return sel
 
     def _operand(self, m, name, ring, ks, port, hist, results, inputs):
@@ -269,7 +271,5 @@ class DataflowCore(wiring.Component):
 
 
 def _any(bits):
-    v = Const(0, 1)
-    for b in bits:
-        v = v | b
-    return v
+    """The OR of ``bits`` (one reduction, mapped as a tree); 0 for none."""
+    return Cat(*bits).any() if bits else Const(0, 1)
