@@ -25,7 +25,7 @@ constant and active flags (runtime functions).
 the registered terms and a copy of the state) and the add (-> the unit's register, or the next
 unit's when the op was the unit's last), so each op takes two cycles and a unit holds two samples
 a cycle apart; the shifter and the adder no longer share a cycle (the 24-bit k = 1 PE: 186
-against 126 MHz).  The spacing rule is per thread (cycle parity): ``2 period`` cycles, so two
+against 122 MHz).  The spacing rule is per thread (cycle parity): ``2 period`` cycles, so two
 samples may enter back to back; ``latency`` is the unrolled stages' plus ``2 n + 1``.
 
 The barrel shifter of unit g covers the shift amounts of its ops, ``base + d`` with ``d`` in
@@ -388,7 +388,7 @@ def loop_lut_estimate(config):
     PE's stages and the output FIFO.  ``rotations_per_clock = n_loop`` gives the unrolled PE's
     micro-rotation stages.  Against placed 24-bit rotation PEs (docs/cordic.md): the rest is
     about 950 positions for k = 1..4 (estimate + 950 within 3 % of the placed total), units of
-    two ops cost more than counted (k = 7: 11 % under)."""
+    two ops cost more than counted (k = 7: 11 % under); two threads: within 2 % for k = 1..7."""
     if config.architecture != "digit":
         raise ValueError(f"loop_lut_estimate needs architecture='digit', not {config.architecture!r}")
     s = config.schedule
