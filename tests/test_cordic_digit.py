@@ -15,7 +15,8 @@ import pytest
 from amaranth import sim
 
 from robocordic.gen.cli import main
-from robocordic.gen.cordic_eval import full_range_codes, model_mismatches, runtime_codes, stimulus_rows
+from robocordic.gen.cordic_eval import (full_range_codes, mismatches, model_mismatches, model_outputs, quantise,
+                                        run_rtl, runtime_codes, sample_inputs, stimulus_rows)
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.cordic_digit import loop_lut_estimate
@@ -23,6 +24,7 @@ from robocordic.hdl.cordic_schedule import digit_groups
 from robocordic.hdl.errors import RobocordicError
 from robocordic.sim.bitexact.cordic import cordic_model, error_bound
 from robocordic.sim.testbench import run_stream
+from robocordic.sim.verilator import verilator_available
 
 SMALL = dict(width=12, frac=8, iterations=12)
 
@@ -284,3 +286,18 @@ def test_loop_lut_estimate_against_placed():
         tol = 0.02 if threads == 2 else 0.03 if k <= 4 else 0.12
         assert abs(loop_lut_estimate(cfg) + 950 - luts) <= tol * luts
     assert estimate(SimpleNamespace(config=CordicConfig())) is None
+
+
+def test_verilog_under_verilator():
+    """The emitted Verilog of a two-thread digit PE with runtime mode, under Verilator with random
+    valid / ready: equal to the model (skipped without Verilator)."""
+    if not verilator_available():
+        pytest.skip("verilator not installed (apt-get install verilator)")
+    cfg = CordicConfig(mode="runtime", architecture="digit", rotations_per_clock=3, threads=2)
+    rng = np.random.default_rng(4)
+    x, y, z, functions, modes = sample_inputs(cfg, 300, rng)
+    xi, yi, zi = quantise(cfg, x, y, z)
+    out, run = run_rtl(cfg, xi, yi, zi, functions, modes, simulator="verilator", seed=4,
+                       in_valid_prob=0.7, out_ready_prob=0.6)
+    assert len(mismatches(out, model_outputs(cfg, xi, yi, zi, functions, modes))) == 0
+    assert min(run.latencies) == cfg.latency
