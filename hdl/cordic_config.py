@@ -138,7 +138,7 @@ class CordicConfig:
         and its compensation / correction / output stages; a sample spends up to
         ``ceil(n / k)`` cycles in each unit, so a new sample is accepted every :attr:`period` =
         ``ceil(n / k)`` cycles (any spacing of at least that), and ``latency`` is the unrolled
-        PE's.  The integers are the unrolled PE's (the same ops); only in a fixed-rotation PE do
+        PE's (vectoring: one more, the normalisation in two stages).  The integers are the unrolled PE's (the same ops); only in a fixed-rotation PE do
         z's register widths differ (one width per unit, :func:`robocordic.hdl.cordic_schedule.digit_groups`),
         which changes nothing but outputs flagged ``invalid``.  k = n is the unrolled pipeline.
     """

@@ -13,7 +13,8 @@ adders::
 
 The sample's first op in unit g reads the previous unit's register, the others the unit's own: a
 sample enters unit g the cycle after it left unit g - 1, so the chain takes exactly n cycles, as
-the n unrolled stages do (the latency is the unrolled PE's), and holds a unit for at most
+the n unrolled stages do (the latency is the unrolled PE's; vectoring PEs register the
+normalisation's OR word before its leading-zero count, a stage more), and holds a unit for at most
 ``period = ceil(n / k)`` cycles.  Any two samples at least ``period`` cycles apart therefore never
 meet in a unit: ``i.ready`` waits ``period`` cycles after each accepted sample (a down-counter),
 besides the unrolled PE's credit or stall condition.  The valid bit chain of the unrolled
@@ -40,7 +41,7 @@ op and one thread is the unrolled PE's stage (constant shift, no select):
 
 from amaranth.hdl import Cat, Const, Mux, Signal, signed
 
-from robocordic.hdl.cordic_datapath import Decode
+from robocordic.hdl.cordic_datapath import Decode, leading_zeros
 from robocordic.hdl.cordic_unrolled import UnrolledBuilder, stored_fields
 from robocordic.hdl.credit import CreditFifo, comb_read_fits
 from robocordic.hdl.ecp5 import mux4
@@ -95,6 +96,31 @@ class DigitBuilder(UnrolledBuilder):
             st, done = self._stage(k, stage, st, f, mc, pre)
             st, valid_prev = self._register(st, done, valid_prev, pre)
         return self.m
+
+    def _stage(self, k, stage, st, f, mc, pre):
+        """The unrolled PE's stage, but the normalisation in two: the OR word of the magnitudes
+        (``normalise_or``), then its leading-zero count (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.normalise`'s)."""
+        if stage == "normalise_or":
+            return self._normalise_or(st, pre), {}
+        if stage == "normalise":
+            return self._normalise_count(st, pre), {}
+        return super()._stage(k, stage, st, f, mc, pre)
+
+    def _normalise_or(self, st, pre):
+        w, g = self.cfg.width, self.s.guard
+        xi, yi = st["x"][g:].as_signed(), st["y"][g:].as_signed()
+        a = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
+        b = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
+        return {**st, "or": self.em.sig(w, f"{pre}_or", (a | b)[:w])}
+
+    def _normalise_count(self, st, pre):
+        w, o = self.cfg.width, st["or"]
+        lz_rest, rest_zero = leading_zeros(o[:w - 1])
+        cnt = Mux(o[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
+        out = {key: val for key, val in st.items() if key != "or"}
+        out["s"] = self.em.sig(max(1, (w - 2).bit_length()), f"{pre}_s",
+                               Mux(self.em.decode(st).vec, cnt, 0))
+        return out
 
     # --- flow control: the unrolled PE's, and one sample per period ------------------------------
 

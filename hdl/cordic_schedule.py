@@ -686,6 +686,10 @@ def _digit_stages(sched):
     first = sched.stages.index([loop[0]])
     assert sched.stages[first:first + len(loop)] == [[i] for i in loop]
     sched.stages[first:first + len(loop)] = ["loop"]
+    if "normalise" in sched.stages:
+        # the normalisation's OR word registered before its leading-zero count (one stage more:
+        # that stage limits the unrolled vectoring PE's clock)
+        sched.stages.insert(sched.stages.index("normalise"), "normalise_or")
     sched.period = max(sizes)
     # "loop" is one entry of the stages and len(loop) cycles (threads = 2: two per op, a cycle
     # to load the first unit)
