@@ -65,6 +65,10 @@ RECORDED = (
     FrontierPoint("serial", {"arch": "serial", "threads": 1, "share": 1, "internal_bits": 0}, 24,
                   27_509, 101.6, 75,
                   "robocordic synth ik --arch serial --router router2 --internal-bits 0 (2026-12-23)"),
+    FrontierPoint("digit P=8", {"arch": "digit", "threads": 1, "share": 1, "internal_bits": 3,
+                                "period": 8}, 27,
+                  53_614, 90.1, 8,
+                  "robocordic synth ik --arch digit --period 8 --router router2 (2026-12-24)"),
     FrontierPoint("unrolled", {"arch": "unrolled", "threads": 1, "share": 1, "internal_bits": 3}, 27,
                   71_029, 87.5, 1,
                   "robocordic synth ik --arch unrolled --router router2 (2026-12-23)"),
@@ -134,7 +138,7 @@ def require_matplotlib(option="--plot"):
 
 def plot_frontier(rows, path, low="serial", high="unrolled", title="IK pipeline, ECP5-85"):
     """A PNG of ``rows`` (:func:`frontier`): poses/s against LUT positions, each point labelled,
-    and the straight line from ``low`` to ``high``.  Returns ``path``."""
+    the straight line from ``low`` to ``high`` and the line of twice its area.  Returns ``path``."""
     plt = require_matplotlib()
     from matplotlib.ticker import FuncFormatter
     by_label = {r["label"]: r for r in rows}
@@ -142,6 +146,9 @@ def plot_frontier(rows, path, low="serial", high="unrolled", title="IK pipeline,
     a, b = by_label[low], by_label[high]
     ax.plot([a["lut_positions"], b["lut_positions"]], [a["poses_per_s"] / 1e6, b["poses_per_s"] / 1e6],
             "k--", lw=1, label=f"straight line {low} - {high}")
+    ax.plot([2 * a["lut_positions"], 2 * b["lut_positions"]],
+            [a["poses_per_s"] / 1e6, b["poses_per_s"] / 1e6], "k:", lw=1,
+            label="twice the line's area")
     widest = max(r["lut_positions"] for r in rows)
     for k, r in enumerate(sorted(rows, key=lambda r: r["lut_positions"])):
         x, y = r["lut_positions"], r["poses_per_s"] / 1e6
