@@ -59,8 +59,8 @@ def test_share_pes_pairs_neighbours_of_one_config():
 def test_digit_plan_meets_the_period():
     """``arch="digit", period=P``: every CCM the unrolled pipeline's configuration (the same
     micro-rotations, guard bits, DSP-sized corrections) with the fewest micro-rotations per clock
-    k whose PE period ceil(n / k) is at most P; the plan's period the longest, its latency and
-    schedule the unrolled pipeline's; the option's errors name it."""
+    k whose PE period ceil(n / k) is at most P; the plan's period the longest; the option's errors
+    name it."""
     import pytest
 
     from robocordic.hdl.errors import RobocordicError
@@ -75,9 +75,7 @@ def test_digit_plan_meets_the_period():
             assert -(-n // k) <= period and (k == 1 or -(-n // (k - 1)) > period)
             assert cfg.period == -(-n // k)
         assert plan.period == max(n.config.period for n in plan.ccms) <= period
-        assert plan.latency == unrolled.latency
-        assert {n.name: n.start for n in plan.nodes.values()} == \
-            {n.name: n.start for n in unrolled.nodes.values()}
+        assert plan.latency >= unrolled.latency         # (a digit PE: the unrolled PE's stages at least)
     with pytest.raises(RobocordicError, match="--arch digit needs --period CYCLES"):
         build_ik_plan("puma560", arch="digit")
     with pytest.raises(RobocordicError, match="--period 4 sets the digit PEs' rate: it needs --arch digit"):

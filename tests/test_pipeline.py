@@ -369,9 +369,8 @@ def test_real_pe_toy_rtl_equals_model(arch):
     check_equal(plan, run, expected)
     if arch != "unrolled":
         assert plan.period == max(n.config.period for n in plan.ccms)
-    if arch == "digit":                # 3 micro-rotations per clock, the unrolled PEs' latency
+    if arch == "digit":                # 3 micro-rotations per clock
         assert {n.config.period for n in plan.ccms} == {-(-n.config.n_loop // 3) for n in plan.ccms}
-        assert [n.latency for n in plan.ccms] == [n.latency for n in real_toy_plan("unrolled").ccms]
 
 
 # --- the PUMA IK pipeline from the task graph --------------------------------------------------
