@@ -20,7 +20,7 @@ import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, check_waveform_backend, rtl_simulator
-from robocordic.gen.commands.ik import plan_from_args, solve_ik
+from robocordic.gen.commands.ik import PIPELINE_ARCHS, plan_from_args, solve_ik
 from robocordic.gen.cordic_options import add_cordic_options, changed_options, config_from_args
 from robocordic.gen.ik_eval import graph_solutions
 from robocordic.gen.ik_schedule import (domain_lines, node_lines, ranges_json, schedule_dot, schedule_ik,
@@ -172,7 +172,8 @@ def cmd_eval_ik(args):
     check_waveform_backend(args.backend, args.vcd)
     _check_status_path(args.status)
     if args.backend in ("golden", "graph"):
-        given = changed_options(args) + (["--arch"] if args.arch != "unrolled" else [])
+        given = (changed_options(args) + (["--arch"] if args.arch != "unrolled" else [])
+                 + (["--period"] if args.period is not None else []))
         if given:
             raise CliError(f"{given[0]} configures the IK pipeline's PEs; use it with --backend model, "
                            f"rtl or verilator, not --backend {args.backend}")
@@ -285,11 +286,15 @@ def register(registry):
                         "integer codes 0 ok, 1 wrist-singular, 2 shoulder-singular, 3 elbow-boundary, "
                         "4 unreachable, 5 out-of-range (pose field outside the pipeline's input format), "
                         "6 pe-domain; see docs/kinematics.md)")
-    p.add_argument("--arch", choices=("serial", "unrolled"), default="unrolled",
+    p.add_argument("--arch", choices=PIPELINE_ARCHS, default="unrolled",
                    help="model/rtl: PE architecture (default: unrolled)")
+    p.add_argument("--period", type=int, default=None, metavar="CYCLES",
+                   help="model/rtl, --arch digit: cycles per pose (each CCM the fewest micro-rotations "
+                        "per clock that meet it)")
     p.add_argument("--vcd", type=output_option("--vcd"), default=None,
                    help="rtl: write a VCD waveform (--backend rtl only)")
-    add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control"), title="PE options (model/rtl)")
+    add_cordic_options(p, exclude=("function", "mode", "arch", "frac", "flow-control",
+                                   "rotations-per-clock"), title="PE options (model/rtl)")
 
     p = registry.design("eval", "fk", cmd_eval_fk, help="forward kinematics of joint vectors")
     p.add_argument("--robot", default="puma560", help="robot preset or TOML file")
