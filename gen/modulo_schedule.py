@@ -6,6 +6,9 @@ the longest latency-weighted path to the end first) onto ``units[class]`` units,
 sample without conflict, and since samples are independent (no loop-carried dependence) every
 placement succeeds -- an operation waits at most ``ii - 1`` cycles for a free slot of its class.
 The initiation interval defaults to the resource bound ``max(ceil(ops of a class / its units))``.
+Units of the two classes with the same index form a pair (a multiplier and an adder side by side);
+among the free units an operation goes to the one, or the partner of the one, that made one of its
+operands, if any: fewer values cross the core (shorter wires, smaller operand multiplexers).
 """
 
 import math
@@ -67,7 +70,13 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None):
         for cls, cand in ready.items():
             now = sorted((k for k in cand if earliest[k] <= t and hold[k] <= t), key=lambda k: (-height[k], k))
             free = [u for u in range(units[cls]) if not busy[cls][u][t % ii]]
-            for k, u in zip(now, free):
+            for k in now[:len(free)]:
+                # the unit (or, of the other class, the unit with the same index: a multiplier and
+                # an adder side by side) that made one of the operands, when free: fewer values
+                # are wired across the core
+                mine = [bound[o] for o in operands[k] if bound[o] in free]
+                u = mine[0] if mine else free[0]
+                free.remove(u)
                 busy[cls][u][t % ii] = True
                 times[k], bound[k] = t, u
                 cand.remove(k)
