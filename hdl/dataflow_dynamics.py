@@ -70,11 +70,11 @@ def angle_codes(plan, robot):
 
 def front_end_config(plan):
     """The CORDIC PE matching the plan's cos/sin format ``Q4.F``: ``F + 2`` iterations, unrolled,
-    two micro-rotations per register (the angles are on the latency path of every torque set; the
-    PE still clocks faster than the core's multipliers)."""
+    one micro-rotation per register (two per register would save 20 cycles of latency but, at
+    33 bits, clock below the core)."""
     F = trig_frac(plan)
     return CordicConfig(width=F + 4, frac=F, iterations=F + 2, function="circular", mode="rotation",
-                        compensation="multiply", architecture="unrolled", stages_per_register=2)
+                        compensation="multiply", architecture="unrolled")
 
 
 class DataflowDynamics(wiring.Component):
