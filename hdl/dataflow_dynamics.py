@@ -27,6 +27,7 @@ from .cordic import CordicPE
 from .cordic_config import CordicConfig
 from .dataflow import DataflowCore, core_latency, output_layout
 from .fixed import FixedFormat
+from .simd_dynamics import fold_half_turn
 
 __all__ = ["DataflowDynamics", "trig_frac", "state_fracs", "angle_codes", "front_end_config",
            "ANGLE_STAGES"]
@@ -182,14 +183,8 @@ class DataflowDynamics(wiring.Component):
         thetas = []
         for r, e in enumerate(self.revolute):
             raw = Signal(signed(W + 2), name=f"theta_raw{e + 1}")
-            folded = Signal(signed(W + 2), name=f"theta{e + 1}")
             m.d.sync += raw.eq(buf[f"q{e + 1}"] + theta0[r])
-            with m.If(raw > pi):
-                m.d.sync += folded.eq(raw - 2 * pi)
-            with m.Elif(raw < -pi):
-                m.d.sync += folded.eq(raw + 2 * pi)
-            with m.Else():
-                m.d.sync += folded.eq(raw)
+            folded = fold_half_turn(m, raw, pi, name=f"theta{e + 1}")
             thetas.append(folded[:CW].as_signed())
         m.d.comb += [cpe.i.payload.x.eq(1 << trig_frac(self.plan)), cpe.i.payload.y.eq(0),
                      cpe.i.payload.z.eq(Array(thetas)[issued]),

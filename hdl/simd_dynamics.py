@@ -36,12 +36,26 @@ from .fixed import FixedFormat
 from .simd import SimdArray
 from .simd_isa import Layout
 
-__all__ = ["angle_constants", "cordic_config_for", "element_places", "SimdDynamics", "state_codes", "trig_frac",
+__all__ = ["angle_constants", "cordic_config_for", "fold_half_turn", "element_places", "SimdDynamics", "state_codes", "trig_frac",
            "N_STATE", "DYN_INPUTS", "THETA_STAGES"]
 
 N_STATE = 3   # q, qd, qdd per slot
 THETA_STAGES = 2  # registers between the latched state and the CORDIC input (theta0 + q, fold)
 DYN_INPUTS = 5  # cos, sin, d, qd, qdd per slot (the order of gen.newton_euler_program.DYN_INPUTS)
+
+
+def fold_half_turn(m, raw, pi, *, name):
+    """``raw`` folded once into ``[-pi, pi]`` (``pi`` its code), registered: ``raw -+ 2 pi`` where it
+    lies beyond (range tests and both corrections side by side, one carry chain deep); valid for
+    ``|raw| < 3 pi``."""
+    folded = Signal(signed(len(raw)), name=name)
+    with m.If(raw > pi):
+        m.d.sync += folded.eq(raw - 2 * pi)
+    with m.Elif(raw < -pi):
+        m.d.sync += folded.eq(raw + 2 * pi)
+    with m.Else():
+        m.d.sync += folded.eq(raw)
+    return folded
 
 
 def trig_frac(program):
@@ -193,13 +207,7 @@ class SimdDynamics(wiring.Component):
                 m.d.sync += raw.eq(q + theta0[e])
             else:
                 m.d.comb += raw.eq(theta0[e])
-            folded = Signal(signed(W + 2), name=f"theta{e}")
-            with m.If(raw > pi):
-                m.d.sync += folded.eq(raw - 2 * pi)
-            with m.Elif(raw < -pi):
-                m.d.sync += folded.eq(raw + 2 * pi)
-            with m.Else():
-                m.d.sync += folded.eq(raw)
+            folded = fold_half_turn(m, raw, pi, name=f"theta{e}")
             thetas.append(folded[:CW].as_signed())
         with m.If(fe.settle < THETA_STAGES):
             m.d.sync += fe.settle.eq(fe.settle + 1)

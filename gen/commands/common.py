@@ -7,12 +7,15 @@ module, never :mod:`robocordic.gen.cli`.
 """
 
 import math
+import sys
+
+import numpy as np
 
 from robocordic.hdl.errors import RobocordicError
 from robocordic.sim.verilator import require_verilator
 
 __all__ = ["VERBS", "CliError", "CommandRegistry", "RTL_BACKENDS", "rtl_simulator",
-           "check_waveform_backend", "N_MAX", "COUNTS", "PROBABILITIES", "check_numbers"]
+           "check_waveform_backend", "N_MAX", "COUNTS", "PROBABILITIES", "check_numbers", "nan_rejected"]
 
 VERBS = {
     "demo": "emit, simulate and report the default CORDIC PE (the quick start)",
@@ -87,6 +90,23 @@ def check_numbers(args):
 #: The ``--backend`` values of the ``eval`` commands that simulate the RTL, and their simulator
 #: (:func:`robocordic.sim.testbench.simulate_stream`).
 RTL_BACKENDS = {"rtl": "amaranth", "verilator": "verilator"}
+
+
+def nan_rejected(tau, fits, overflow, *, hardware, words, source="the input"):
+    """``tau`` with NaN rows for the states the ports could not hold (``~fits``) and those that
+    overflowed inside (``overflow``), each reported once on stderr: ``hardware`` names the design,
+    ``words`` its words (e.g. ``Q12.20``), ``source`` the state file."""
+    overflow = np.asarray(overflow, dtype=bool) & fits
+    if (~fits).any():
+        tau[~fits] = np.nan
+        print(f"robocordic: warning: {int((~fits).sum())} of {len(fits)} states outside the input range "
+              f"of {hardware} (torques set to NaN; first: row {int(np.argmax(~fits))} of {source}); "
+              f"try a larger --width", file=sys.stderr)
+    if overflow.any():
+        tau[overflow] = np.nan
+        print(f"robocordic: warning: {int(overflow.sum())} of {len(overflow)} states overflowed {words} "
+              f"(torques set to NaN); try a larger --width", file=sys.stderr)
+    return tau
 
 
 def rtl_simulator(backend):

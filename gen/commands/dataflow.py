@@ -7,12 +7,11 @@
 What it builds is :mod:`robocordic.gen.ne_dataflow` (the plan) and :class:`robocordic.hdl.dataflow.DataflowCore`.
 """
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from robocordic.gen.commands.common import RTL_BACKENDS, CliError, rtl_simulator
+from robocordic.gen.commands.common import RTL_BACKENDS, CliError, nan_rejected, rtl_simulator
 from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques, encodable
 from robocordic.gen.paths import build_dir, output_option
@@ -80,17 +79,8 @@ def solve_dataflow(args, robot, states):
     rtl = args.backend in RTL_BACKENDS
     tau, ovf = dataflow_torques(plan, robot, held[:, 0], held[:, 1], held[:, 2], rtl=rtl, trig=trig,
                                 simulator=rtl_simulator(args.backend) if rtl else "amaranth")
-    ovf = np.asarray(ovf, dtype=bool) & fits
-    if (~fits).any():
-        tau[~fits] = np.nan
-        print(f"robocordic: warning: {int((~fits).sum())} of {len(fits)} states outside the input range "
-              f"of the dataflow pipeline (torques set to NaN; first: row {int(np.argmax(~fits))}); "
-              f"try a larger --width", file=sys.stderr)
-    if ovf.any():
-        tau[ovf] = np.nan
-        print(f"robocordic: warning: {int(ovf.sum())} of {len(ovf)} states overflowed the pipeline's "
-              f"{width}-bit words (torques set to NaN); try a larger --width", file=sys.stderr)
-    return tau
+    return nan_rejected(tau, fits, ovf, hardware="the dataflow pipeline", words=f"the pipeline's {width}-bit words",
+                        source=getattr(args, "input", "the input"))
 
 
 def cmd_verilog_dataflow(args):

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
-from robocordic.gen.commands.common import RTL_BACKENDS, CliError, rtl_simulator
+from robocordic.gen.commands.common import RTL_BACKENDS, CliError, nan_rejected, rtl_simulator
 from robocordic.gen.dynamics_compare import (DEVICE, DEVICE_MULTIPLIERS, architectures, compare, plot_compare,
                                              read_synth_report, same_design)
 from robocordic.gen.dynamics_eval import (FORMATS, dynamics_bench, dynamics_for, encodable_states,
@@ -208,18 +208,8 @@ def solve_dynamics(args, robot, states, simulator=None):
     loads = [v if v is None or np.ndim(v) < 2 else np.where(fits[:, None], v, 0.0) for v in (f_ext, n_ext)]
     out, ovf, _ = torque_codes(program, robot, held[:, 0], held[:, 1], held[:, 2],
                                rtl=rtl, trig=trig, f_ext=loads[0], n_ext=loads[1], **sim_kw)
-    tau = dynamics_outputs(program, robot, out)
-    ovf = np.asarray(ovf, dtype=bool) & fits
-    if (~fits).any():
-        tau[~fits] = np.nan
-        print(f"robocordic: warning: {int((~fits).sum())} of {len(fits)} states outside the input range "
-              f"of the array (torques set to NaN; first: row {int(np.argmax(~fits))} of "
-              f"{getattr(args, 'input', 'the input')}); try a larger --width", file=sys.stderr)
-    if ovf.any():
-        tau[ovf] = np.nan
-        print(f"robocordic: warning: {int(ovf.sum())} of {len(ovf)} states overflowed {program.fmt} "
-              f"(torques set to NaN); try a larger --width", file=sys.stderr)
-    return tau
+    return nan_rejected(dynamics_outputs(program, robot, out), fits, ovf, hardware="the array",
+                        words=program.fmt, source=getattr(args, "input", "the input"))
 
 
 def cmd_eval_recurrence(args):

@@ -9,16 +9,10 @@ vectorised over samples.  :class:`robocordic.hdl.dataflow.DataflowCore` gives th
 import numpy as np
 
 from robocordic.hdl.dataflow_dynamics import angle_codes, trig_frac
+from robocordic.hdl.fixed import fits, wrap
 from robocordic.sim.bitexact.cordic import cordic_model
 
 __all__ = ["run", "front_end"]
-
-
-def _wrap(v, width):
-    """Low ``width`` bits of ``v`` as signed, and where ``v`` did not fit."""
-    half = np.int64(1) << np.int64(width - 1)
-    w = ((v + half) & ((half << np.int64(1)) - 1)) - half
-    return w, w != v
 
 
 def run(plan, inputs):
@@ -52,9 +46,8 @@ def run(plan, inputs):
             r = a + b
         else:
             r = a - b
-        r, bad = _wrap(r, plan.width)
-        ovf |= bad
-        vals.append(r)
+        ovf |= ~fits(r, plan.width)
+        vals.append(wrap(r, plan.width))
     out = np.stack([get(s) for s in plan.outputs], axis=-1) if plan.outputs else np.zeros((N, 0), np.int64)
     return out, ovf
 
