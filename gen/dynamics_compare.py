@@ -192,7 +192,7 @@ def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAU
     return Architecture(name=name, formulation="link NE", cycles_per_set=interval, latency_cycles=latency,
                         width=plan.width,
                         products=products_per_set(robot, "link NE") if products is None else products,
-                        torques=torques, synth_design=f"dynamics-dataflow-m{plan.multipliers}-w{plan.width}-{trig}",
+                        torques=torques, synth_design=f"dynamics-dataflow-{robot.name}-m{plan.multipliers}-w{plan.width}-{trig}",
                         options=f"synth dynamics-dataflow --multipliers {plan.multipliers} --width {plan.width} "
                                 f"--trig {trig}; {plan.adders} adders, {plan.n_mul} multiplications + "
                                 f"{plan.n_add} additions scheduled, core interval {plan.initiation_interval}")

@@ -167,7 +167,8 @@ def _dynamics_build(args):
 def _dataflow_build(args):
     core = build_dataflow(args)
     p = core.plan
-    return core, f"dynamics-dataflow-m{p.multipliers}-w{p.width}-{args.trig}", describe_dataflow(core)
+    # the robot is in the tag: the same options on another robot are another design
+    return core, f"dynamics-dataflow-{p.meta['robot']}-m{p.multipliers}-w{p.width}-{args.trig}", describe_dataflow(core)
 
 
 DESIGNS = {
