@@ -14,7 +14,7 @@ from amaranth.hdl import Signal, Const, Cat, Mux, signed
 from robocordic.hdl.cordic_schedule import csd_digits
 from robocordic.hdl.ecp5 import add_signed_const, add_sub, is_ecp5, negate_if
 
-__all__ = ["DatapathEmitter", "Decode", "guarded", "shift_term", "times_const", "leading_zeros",
+__all__ = ["DatapathEmitter", "Decode", "direction", "guarded", "shift_term", "times_const", "leading_zeros",
            "nonzero_outputs"]
 
 
@@ -131,6 +131,22 @@ class Decode:
         for fn, val in per_function.items():
             out = Mux(self.is_f[fn], Const(val, shape), out)
         return out
+
+
+def direction(cfg, dec, pos, Y, Z):
+    """The direction of a micro-rotation as (source bit, inverted) -- ``pos = dsrc ^ dinv`` -- and the
+    x term's subtract flag as (bit, inverted): with a fixed mode and function the inversion is folded
+    into the CCU2C INIT on ECP5 (no LUT before the chain).  ``pos`` is the runtime-selected direction,
+    ``Y``, ``Z`` the stage's y and z."""
+    if cfg.mode == "rotation":
+        dsrc, dinv = Z[-1], True
+    elif cfg.mode == "vectoring" and "linear" not in cfg.functions:
+        dsrc, dinv = Y[-1], False
+    else:
+        dsrc, dinv = pos, False
+    circ = dec.is_f["circular"]
+    subx = (dsrc, dinv if circ.value else not dinv) if _is_const(circ) else (Mux(circ, pos, ~pos), False)
+    return dsrc, dinv, subx
 
 
 class DatapathEmitter:
@@ -385,17 +401,7 @@ class DatapathEmitter:
             tx = self.addsub(X, tx, rx, 1, None, xw, f"{prefix}_nx")
             ry = rx = Const(0, 1)
         xen = _and(dec.any_of([f for f in op.angle if f != "linear"]), active)
-        # the direction as (source bit, inverted): pos = dsrc ^ dinv; with a fixed mode and
-        # function the inversion is folded into the CCU2C INIT on ECP5 (no LUT before the chain)
-        if cfg.mode == "rotation":
-            dsrc, dinv = Z[-1], True
-        elif cfg.mode == "vectoring" and "linear" not in cfg.functions:
-            dsrc, dinv = Y[-1], False
-        else:
-            dsrc, dinv = pos, False
-        circ = dec.is_f["circular"]
-        subx = (dsrc, dinv if circ.value else not dinv) if _is_const(circ) else \
-            (Mux(circ, pos, ~pos), False)
+        dsrc, dinv, subx = direction(cfg, dec, pos, Y, Z)
         zx, zy = zeros if not op.negative else (0, 0)
         out["x"] = self.addsub(X, ty, ry, subx[0], xen, xw, f"{prefix}_x", sub_inv=subx[1],
                                zero_lsbs=zx)

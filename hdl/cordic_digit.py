@@ -41,7 +41,7 @@ op and one thread is the unrolled PE's stage (constant shift, no select):
 
 from amaranth.hdl import Cat, Const, Mux, Signal, signed
 
-from robocordic.hdl.cordic_datapath import Decode, leading_zeros
+from robocordic.hdl.cordic_datapath import Decode, direction, leading_zeros
 from robocordic.hdl.cordic_unrolled import UnrolledBuilder, stored_fields
 from robocordic.hdl.credit import CreditFifo, comb_read_fits
 from robocordic.hdl.ecp5 import mux4
@@ -370,17 +370,7 @@ class DigitBuilder(UnrolledBuilder):
         if terms is None:
             terms = {"y": self._term(Y, ctl, f"{pre}_ty"), "x": self._term(X, ctl, f"{pre}_tx")}
         (ty, ry), (tx, rx) = terms["y"], terms["x"]
-        if cfg.mode == "rotation":
-            dsrc, dinv = Z[-1], True
-        elif cfg.mode == "vectoring" and "linear" not in cfg.functions:
-            dsrc, dinv = Y[-1], False
-        else:
-            dsrc, dinv = pos, False
-        circ = dec.is_f["circular"]
-        if isinstance(circ, Const):
-            subx = (dsrc, dinv if circ.value else not dinv)
-        else:
-            subx = (Mux(circ, pos, ~pos), False)
+        dsrc, dinv, subx = direction(cfg, dec, pos, Y, Z)
         ang = Const(0, signed(2))
         for f in cfg.functions:
             ang = Mux(dec.is_f[f], ctl[f"a_{f}"], ang) if cfg.function == "runtime" else ctl[f"a_{f}"]
