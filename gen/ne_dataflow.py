@@ -181,28 +181,34 @@ def dataflow_outputs(plan, codes):
     return np.stack([codes[:, i] * 2.0 ** -f for i, f in enumerate(plan.output_fracs)], axis=-1)
 
 
+def _state_words(plan, robot, q, qd, qdd):
+    """``(name, kind, joint, real values (N,), format)`` of every state word of
+    :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics` (formats :func:`state_fracs`)."""
+    arrs = dict(zip(("q", "qd", "qdd"), (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))))
+    fracs = state_fracs(plan, robot)
+    for j in range(robot.n):
+        for kind in ("q", "qd", "qdd"):
+            name = f"{kind}{j + 1}"
+            yield name, kind, j, arrs[kind][:, j], FixedFormat(plan.width, fracs[name])
+
+
 def dataflow_states(plan, robot, q, qd, qdd):
     """Joint states ``(N, n)`` each -> state codes ``{name: (N,) int}`` of
     :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics` (formats :func:`state_fracs`)."""
-    fracs = state_fracs(plan, robot)
-    arrs = dict(zip(("q", "qd", "qdd"), (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))))
-    return {nm: FixedFormat(plan.width, f).to_int(arrs[nm.rstrip("0123456789")][:, int(nm.lstrip("qd")) - 1],
-                                                  name="joint state")
-            for nm, f in fracs.items()}
+    return {name: fmt.to_int(vals, name="joint state")
+            for name, _, _, vals, fmt in _state_words(plan, robot, q, qd, qdd)}
 
 
 def encodable(plan, robot, q, qd, qdd, trig="cordic"):
     """``(N,)`` bool: the states whose words the ports hold (:func:`dataflow_states` or, with
     ``trig="host"``, :func:`dataflow_inputs` would encode them without an error)."""
-    arrs = dict(zip(("q", "qd", "qdd"), (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))))
-    ok = np.ones(arrs["q"].shape[0], dtype=bool)
-    fracs = state_fracs(plan, robot)
-    for nm, f in fracs.items():
-        kind, j = nm.rstrip("0123456789"), int(nm.lstrip("qd")) - 1
+    ok = None
+    for _, kind, j, vals, fmt in _state_words(plan, robot, q, qd, qdd):
         if trig == "host" and kind == "q" and robot.links[j].joint == "revolute":
-            ok &= np.isfinite(arrs["q"][:, j])                     # only its cos/sin enter
-            continue
-        ok &= FixedFormat(plan.width, f).holds(arrs[kind][:, j])
+            fit = np.isfinite(vals)                     # only its cos/sin enter
+        else:
+            fit = fmt.holds(vals)
+        ok = fit if ok is None else ok & fit
     return ok
 
 

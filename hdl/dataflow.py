@@ -121,12 +121,6 @@ class DataflowCore(wiring.Component):
         return m
 
     # values ------------------------------------------------------------------------------------
-    def _direct(self, src, results, inputs):
-        """The register holding ``src`` in its ready cycle."""
-        if src[0] == "op":
-            return results[UNIT_CLASS[self.plan.ops[src[1]].kind]][self.plan.ops[src[1]].unit]
-        return inputs[self.plan.input_names[src[1]]]
-
     def _histories(self, m, rings, results, inputs):
         """Per source, its value for the last samples (shifted in its ready slot, enabled by the
         one-hot slot ring of the unit that makes it: no enable net spans the whole core)."""
@@ -142,19 +136,39 @@ class DataflowCore(wiring.Component):
             else:
                 en = rings[("input", src[1])][0]
             with m.If(en):
-                m.d.sync += regs[0].eq(self._direct(src, results, inputs))
+                m.d.sync += regs[0].eq(self._read(src, plan.ready(src), hist, results, inputs))
                 m.d.sync += [regs[j].eq(regs[j - 1]) for j in range(1, depth)]
             hist[src] = regs
         return hist
 
+    def _place(self, src, cycle):
+        """Where the sample's value of ``src`` is in its cycle ``cycle``: ``("const", code)``,
+        ``("result", class, unit)`` / ``("input", k)`` (the register that holds it in its ready
+        cycle) or ``("history", src, j)``.  Equal places are one register (one multiplexer input)."""
+        if src[0] == "const":
+            return src
+        d = cycle - self.plan.ready(src)
+        if d > 0:
+            return ("history", src, (d - 1) // self.plan.ii)
+        if src[0] == "op":
+            op = self.plan.ops[src[1]]
+            return ("result", UNIT_CLASS[op.kind], op.unit)
+        return src
+
+    def _value(self, place, hist, results, inputs):
+        """The signal at a :meth:`_place`."""
+        kind = place[0]
+        if kind == "const":
+            return Const(place[1], signed(self.plan.width))
+        if kind == "result":
+            return results[place[1]][place[2]]
+        if kind == "input":
+            return inputs[self.plan.input_names[place[1]]]
+        return hist[place[1]][place[2]]
+
     def _read(self, src, cycle, hist, results, inputs):
         """The value of ``src`` for the sample in its cycle ``cycle``."""
-        if src[0] == "const":
-            return Const(src[1], signed(self.plan.width))
-        d = cycle - self.plan.ready(src)
-        if d == 0:
-            return self._direct(src, results, inputs)
-        return hist[src][(d - 1) // self.plan.ii]
+        return self._value(self._place(src, cycle), hist, results, inputs)
 
     # units -------------------------------------------------------------------------------------
     def _ring(self, m, name):
@@ -201,20 +215,14 @@ class DataflowCore(wiring.Component):
     def _operand(self, m, name, ring, ks, port, hist, results, inputs):
         """Operand register of one port: the slot's source chosen by a registered index."""
         plan, W = self.plan, self.plan.width
-        src_of = lambda op: (op.a if port == "a" else op.b, op.time)
-        keyed = {}
-        for k in ks:
-            src, t = src_of(plan.ops[k])
-            v = self._read(src, t, hist, results, inputs)
-            keyed.setdefault(repr(v), v)
-        values = list(keyed)
-        sel = self._at_next_slot(m, name, ring, ks, lambda op: repr(self._read(*src_of(op), hist, results, inputs)),
-                                 values)
+        place = lambda op: self._place(op.a if port == "a" else op.b, op.time)
+        values = list(dict.fromkeys(place(plan.ops[k]) for k in ks))
+        sel = self._at_next_slot(m, name, ring, ks, place, values)
         reg = Signal(signed(W), name=name, reset_less=True)
         with m.Switch(sel):
             for i, key in enumerate(values):
                 with m.Case(i):
-                    m.d.sync += reg.eq(keyed[key])
+                    m.d.sync += reg.eq(self._value(key, hist, results, inputs))
         return reg
 
     def _fits(self, v):

@@ -293,11 +293,7 @@ def _sweep(args, component, tag, description, seeds, extra, breakdown, depth, fa
     if sweep.synthesis.breakdown is not None:
         print(breakdown_table(sweep.synthesis.breakdown, depth, flattened_cells=sweep.synthesis.cells,
                               family=family))
-    if args.json_path:
-        data = sweep.to_json()
-        data["description"] = description
-        path = write_text(args.json_path, json.dumps(data, indent=2) + "\n")
-        print(f"wrote {path}")
+    _write_json(args, sweep, description)
     return 0
 
 
@@ -350,11 +346,7 @@ def cmd_synth(args, builder):
     if report.breakdown is not None:
         print(breakdown_table(report.breakdown, depth, flattened_cells=report.cells, family=family))
         print(f"wrote {report.log_dir}/breakdown.json")
-    if args.json_path:
-        data = report.to_json()
-        data["description"] = description
-        path = write_text(args.json_path, json.dumps(data, indent=2) + "\n")
-        print(f"wrote {path}")
+    _write_json(args, report, description)
     return 0
 
 
@@ -365,3 +357,12 @@ def register(registry):
                                  lambda args, b=builder: cmd_synth(args, b), help=builder.help)
         builder.add_options(parser)
         _add_flow_options(parser)
+
+
+def _write_json(args, report, description):
+    """``--json FILE``: the report (a synthesis or a seed sweep) with the design's description."""
+    if args.json_path:
+        data = report.to_json()
+        data["description"] = description
+        path = write_text(args.json_path, json.dumps(data, indent=2) + "\n")
+        print(f"wrote {path}")
