@@ -36,15 +36,22 @@ def add_dataflow_options(parser):
                              "front of the core; host: the core alone, cos/sin as inputs")
 
 
+def _plan(args, robot, context=""):
+    """The plan of ``--multipliers`` and ``--width`` (None: the defaults), checked first."""
+    width = DEFAULT_WIDTH if args.width is None else args.width
+    multipliers = DEFAULT_MULTIPLIERS if args.multipliers is None else args.multipliers
+    if not 1 <= multipliers <= 512:
+        raise CliError(f"--multipliers must be in 1..512, not {multipliers}")
+    if not 8 <= width <= 32:
+        raise CliError(f"--width must be in 8..32 bits{context}, not {width}")
+    return dataflow_plan(robot, multipliers=multipliers, width=width)
+
+
 def build_dataflow(args):
     """The :class:`DataflowDynamics` (``--trig cordic``) or :class:`DataflowCore` (``--trig host``)
     described by parsed :func:`add_dataflow_options`."""
-    if not 1 <= args.multipliers <= 512:
-        raise CliError(f"--multipliers must be in 1..512, not {args.multipliers}")
-    if not 8 <= args.width <= 32:
-        raise CliError(f"--width must be in 8..32 bits, not {args.width}")
     robot = load_robot(args.robot)
-    plan = dataflow_plan(robot, multipliers=args.multipliers, width=args.width)
+    plan = _plan(args, robot)
     return DataflowDynamics(plan, robot) if args.trig == "cordic" else DataflowCore(plan)
 
 
@@ -65,13 +72,8 @@ def solve_dataflow(args, robot, states):
     if getattr(args, "f_ext", None) is not None or getattr(args, "n_ext", None) is not None:
         raise CliError("--arch dataflow computes without an external wrench (--f-ext, --n-ext, --wrench); "
                        "use --arch array")
-    width = args.width if args.width is not None else DEFAULT_WIDTH
-    multipliers = args.multipliers if args.multipliers is not None else DEFAULT_MULTIPLIERS
-    if not 8 <= width <= 32:
-        raise CliError(f"--width must be in 8..32 bits with --arch dataflow, not {width}")
-    if not 1 <= multipliers <= 512:
-        raise CliError(f"--multipliers must be in 1..512, not {multipliers}")
-    plan = dataflow_plan(robot, multipliers=multipliers, width=width)
+    plan = _plan(args, robot, " with --arch dataflow")
+    width = plan.width
     trig = args.trig or "cordic"
     states = np.asarray(states, dtype=np.float64)
     fits = encodable(plan, robot, states[:, 0], states[:, 1], states[:, 2], trig=trig)
