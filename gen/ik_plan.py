@@ -29,7 +29,7 @@ from robocordic.hdl.pipeline_plan import (CONFIG_BITS, Operand, PlanNode, check_
                                           node_latency, pe_config)
 from robocordic.sim.golden.kinematics import puma_geometry
 
-__all__ = ["build_ik_plan", "check_period", "digit_rotations", "share_pes", "scaled_robot", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
+__all__ = ["build_ik_plan", "check_period", "digit_rotations", "digit_pe_period", "share_pes", "scaled_robot", "graph_plan_nodes", "DEFAULT_MEMORY_THRESHOLD",
            "IK_ANGLE_LSB", "DEFAULT_INTERNAL_BITS", "MAX_INTERNAL_BITS", "internal_bits_limit"]
 
 #: Delay lines of at least this many stages are built from block RAM (LUT RAM on ECP5 for the
@@ -97,8 +97,8 @@ def build_ik_plan(robot="puma560", *, arch="unrolled", base_config=None,
         the IK uses a looser budget (:data:`IK_ANGLE_LSB`) than a stand-alone PE (1/4 LSB
         rounding, 1/8 LSB angle).
     share : int
-        CCMs per PE: 1 (one PE per CCM, the paper's structure) or 2 (serial pipelines of two-thread
-        PEs only: two CCMs of the same configuration on the two threads of one PE, the period
+        CCMs per PE: 1 (one PE per CCM, the paper's structure) or 2 (serial or digit pipelines of
+        two-thread PEs only: two CCMs of the same configuration on the two threads of one PE, the period
         doubled -- :func:`share_pes` pairs them, the schedule gives each pair starts of opposite
         parity).
     internal_bits : int
@@ -147,17 +147,30 @@ def check_period(arch, period):
                                   f"digit, not --arch {arch}")
         return
     if period is None:
-        raise RobocordicError("--arch digit needs --period CYCLES: the cycles per pose, 1 (the "
-                              "unrolled rate) up to the CCMs' micro-rotations")
+        raise RobocordicError("--arch digit needs --period CYCLES (the cycles per pose, 1: the "
+                              "unrolled rate) or --rate POSES_PER_S")
     if isinstance(period, bool) or not isinstance(period, int) or period < 1:
         raise RobocordicError(f"--period must be an integer >= 1 (cycles per pose), not {period!r}")
 
 
-def digit_rotations(config, period):
+def digit_rotations(config, period, share=1):
     """Micro-rotations per clock of a digit PE of ``config`` (its other fields final) for at most
-    ``period`` cycles per sample: ``ceil(n_loop / period)``, at least 1."""
+    ``period`` cycles per pose: ``ceil(n_loop / p)``, at least 1, with ``p`` the PE period that
+    ``period`` allows (:func:`digit_pe_period`)."""
     n = config.n_loop
-    return max(1, -(-n // period))
+    return max(1, -(-n // digit_pe_period(period, config.threads, share)))
+
+
+def digit_pe_period(period, threads=1, share=1):
+    """The longest digit PE period (``CordicConfig.period``) that a pipeline period of at most
+    ``period`` cycles allows (:func:`robocordic.hdl.pipeline_plan.make_plan`'s rule): ``period``
+    with one-thread PEs, the odd period at most ``period`` with unshared two-thread PEs (poses
+    alternate threads), ``period // 2`` with two CCMs per PE (a pose takes a thread's turn)."""
+    if share > 1:
+        return max(1, period // share)
+    if threads > 1 and period % 2 == 0:
+        return max(1, period - 1)
+    return period
 
 
 def internal_bits_limit(width):
@@ -213,7 +226,8 @@ def _build_ik_plan(robot, arch, base_config, memory_threshold, samples, seed, ma
             if node.kind == "ccm":
                 own = overrides.setdefault(name, {})
                 own["rotations_per_clock"] = digit_rotations(
-                    pe_config(base_config, node.op, formats[name][1].frac, arch, own), period)
+                    pe_config(base_config, node.op, formats[name][1].frac, arch, own), period,
+                    share)
     # the PEs make_plan resolves (the same call), for the schedule's latencies and the sharing
     configs = {name: pe_config(base_config, node.op, formats[name][1].frac, arch,
                                overrides.get(name))

@@ -25,6 +25,11 @@ Architectures
     the period is a thread's whole turn (``2 x CordicConfig.period``, even) and the PE takes the
     second CCM's registered operands through a select on that CCM's own phase flag.  Either way
     the result reaches the output FIFO through a register (:attr:`PipelinePlan.fifo_write_stages`).
+``digit``
+    every CCM is a digit PE (:mod:`robocordic.hdl.cordic_digit`: k micro-rotations per clock), one
+    pose per longest PE period; delay lines as ``serial``.  Two-thread digit PEs (each unit's
+    shifter and adder in cycles of their own) follow the serial rules above: unshared an odd
+    period, shared two CCMs of opposite start parity per PE and a period of ``2 x`` the PE's.
 
 Timing
 ------
@@ -64,7 +69,7 @@ __all__ = ["CONFIG_BITS", "SWITCH_OPS", "SWITCH_PORTS", "RAW_PORTS", "apply_swit
            "convert_stages", "UNREACHABLE_STAGES", "OUTPUT_FIFO", "OUTPUT_FIFO_LATENCY",
            "FIFO_READ_GROUPS", "node_latency", "pe_threads", "group_pes", "tap_length",
            "angle_constants", "convert_code", "Operand", "PlanNode", "PipelinePlan", "pe_config",
-           "make_plan", "SHARE_CHOICES", "check_share", "check_sharing", "check_alignment"]
+           "make_plan", "SHARE_CHOICES", "SHARED_ARCHS", "check_share", "check_sharing", "check_alignment"]
 
 #: Configuration indicator bits of a pose, in this order: bit value 1 means indicator +1 (ARM right,
 #: ELBOW above, WRIST down, FLIP flip), 0 means -1.
@@ -670,29 +675,31 @@ def _plan_period(nodes, arch):
 
 #: CCMs per PE that :func:`robocordic.gen.ik_plan.build_ik_plan` can build.
 SHARE_CHOICES = (1, 2)
+#: Pipeline architectures whose two-thread PEs can carry two CCMs (one per thread).
+SHARED_ARCHS = ("serial", "digit")
 
 
 def check_share(share, arch, base_config):
-    """``ValueError`` unless ``share`` (CCMs per PE) fits the pipeline: 1, or 2 for a serial
-    pipeline of two-thread PEs (``CordicConfig.threads = 2``: a CCM per thread)."""
+    """``ValueError`` unless ``share`` (CCMs per PE) fits the pipeline: 1, or 2 for a serial or
+    digit pipeline of two-thread PEs (``CordicConfig.threads = 2``: a CCM per thread)."""
     if share not in SHARE_CHOICES:
         raise ValueError(f"share must be one of {SHARE_CHOICES} (CCMs per PE), not {share!r}")
     threads = getattr(base_config, "threads", 1) if base_config is not None else 1
-    if share > 1 and (arch != "serial" or threads < share):
-        raise ValueError(f"share={share} needs arch='serial' and PEs of at least {share} threads "
+    if share > 1 and (arch not in SHARED_ARCHS or threads < share):
+        raise ValueError(f"share={share} needs arch='serial' or 'digit' and PEs of at least {share} threads "
                          f"(CordicConfig.threads), not arch={arch!r} with {threads} thread(s)")
 
 
 def check_sharing(plan):
     """CCMs that share a PE fit on it (``ValueError`` otherwise): at most ``threads`` of them,
-    one configuration, a serial pipeline, starts of opposite parity (thread ``t mod 2`` owns cycle
+    one configuration, a serial or digit pipeline, starts of opposite parity (thread ``t mod 2`` owns cycle
     ``t``) and a period of whole thread turns (even, at least ``threads x`` the PE's period)."""
     for pe, nodes in plan.pes.items():
         if len(nodes) == 1:
             continue
         cfg = nodes[0].config
         names = ", ".join(n.name for n in nodes)
-        if plan.arch != "serial" or len(nodes) > cfg.threads:
+        if plan.arch not in SHARED_ARCHS or len(nodes) > cfg.threads:
             raise ValueError(f"PE {pe}: {len(nodes)} CCMs ({names}) on a {plan.arch} PE of "
                              f"{cfg.threads} thread(s)")
         if any(n.config != cfg for n in nodes):

@@ -82,3 +82,57 @@ def test_digit_plan_meets_the_period():
         build_ik_plan("puma560", arch="serial", period=4)
     with pytest.raises(RobocordicError, match=r"--period must be an integer >= 1 \(cycles per pose\), not 0"):
         build_ik_plan("puma560", arch="digit", period=0)
+
+
+def test_rate_sets_the_longest_period_that_meets_it(cli):
+    """``--rate R`` (``--arch digit``): the period is ``floor(f_clk / R)`` at ``--freq`` or the
+    default clock, the plan's period at most that (so the rate is met), the report names the
+    period, k per CCM and the rate; a rate <= 0 or beyond one pose per cycle, or without
+    ``--arch digit``, is an error naming ``--rate`` and its range; ``--rate`` and ``--period``
+    exclude each other."""
+    from argparse import Namespace
+
+    import pytest
+
+    from robocordic.gen.commands.ik import DEFAULT_RATE_CLOCK_MHZ, plan_options, rate_period
+    from robocordic.gen.commands.common import CliError
+
+    def period(rate, freq=None, arch="digit"):
+        return rate_period(Namespace(arch=arch, rate=rate, period=None, freq=freq))
+
+    f = DEFAULT_RATE_CLOCK_MHZ * 1e6
+    assert period(3e6) == int(f // 3e6)
+    assert period(3e6, freq=100) == 33 and period(1e8 / 7, freq=100) == 7    # f / P exactly: P
+    assert period(1e8 / 7 * 1.001, freq=100) == 6 and period(1e8, freq=100) == 1
+    assert rate_period(Namespace(arch="digit", rate=None, period=9)) == 9
+    for bad in (0, -1e6, 1e8 * 1.01, float("nan")):
+        with pytest.raises(CliError, match=r"--rate must be in \(0, 1e\+08\] poses/s at 100 MHz"):
+            period(bad, freq=100)
+    with pytest.raises(CliError, match="--rate 1e\\+06 sets the digit PEs' rate: it needs --arch digit"):
+        period(1e6, arch="serial")
+    assert "--rate 1e+06 and --period 8 both set the cycles per pose" in cli.error(
+        ["verilog", "ik", "--arch", "digit", "--rate", "1e6", "--period", "8"])
+    # the serial end: two-thread PEs shared by two CCMs, one micro-rotation per clock each
+    from robocordic.gen.cli import build_parser
+    args = build_parser().parse_args(["verilog", "ik", "--arch", "digit", "--rate", "3e6"])
+    opts = plan_options(args)
+    assert opts["share"] == 2 and opts["base_config"].threads == 2 and opts["period"] == period(3e6)
+    plan = build_ik_plan(**opts)
+    longest = max(n.config.n_loop for n in plan.ccms)
+    assert all(n.config.rotations_per_clock == 1 for n in plan.ccms)
+    assert plan.period == 2 * longest <= opts["period"] and f / plan.period >= 3e6
+    # a faster rate: one-thread PEs of their own, the fewest k per CCM that meet the period
+    args = build_parser().parse_args(["verilog", "ik", "--arch", "digit", "--rate", "12e6"])
+    opts = plan_options(args)
+    assert opts["share"] == 1 and opts["base_config"].threads == 1
+    assert opts["period"] == int(f // 12e6)
+    fast = build_ik_plan(**opts)
+    for node in fast.ccms:
+        n, k = node.config.n_loop, node.config.rotations_per_clock
+        assert -(-n // k) <= opts["period"] and (k == 1 or -(-n // (k - 1)) > opts["period"])
+    from robocordic.gen.commands.ik import rate_summary
+    lines = rate_summary(fast, args)
+    assert lines[0].startswith(f"--rate 1.2e+07 at {DEFAULT_RATE_CLOCK_MHZ:g} MHz: --period "
+                               f"{opts['period']}; 28 one-thread PEs")
+    assert lines[1] == (f"one pose per {fast.period} cycles = {f / fast.period:,.0f} poses/s at "
+                        f"{DEFAULT_RATE_CLOCK_MHZ:g} MHz")

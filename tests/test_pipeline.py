@@ -456,6 +456,38 @@ def test_puma_shared_plan_pairs_ccms_of_one_configuration():
     assert plan.period % 2 == 0 and plan.period >= 2 * one.period
 
 
+def test_puma_shared_digit_rtl_equals_model(puma):
+    """Two-thread digit PEs shared by two CCMs each (``--arch digit --threads 2 --share 2``): at a
+    period of twice the longest CCM's micro-rotations every PE runs one per clock, pairs of one
+    configuration on opposite threads; RTL == bit-exact model on reachable and unreachable poses
+    with output stalls, and the first pose's latency and the input spacing are the plan's."""
+    from robocordic.gen.ik_plan import build_ik_plan
+    from robocordic.hdl.cordic_config import CordicConfig
+    from robocordic.sim.bitexact.pipeline import encode_poses
+    base = CordicConfig(width=16, frac=13, iterations=8, architecture="digit", threads=2)
+    longest = max(n.config.n_loop for n in _puma_plan("unrolled", 16, 8).ccms)
+    plan = build_ik_plan("puma560", arch="digit", base_config=base, share=2, period=2 * longest + 1)
+    assert plan.shared and plan.threads == 2 and plan.period == 2 * longest
+    assert all(n.config.rotations_per_clock == 1 and n.config.period == n.config.n_loop
+               for n in plan.ccms)
+    assert all(len({(n.start + plan.convert_stages) % 2 for n in v}) == len(v)
+               for v in plan.pes.values())
+    q, T, configs = _poses(puma, 3, seed=16)
+    far = T[:1].copy()
+    p = far[:, :3, 3]                                # beyond reach, representable
+    far[:, :3, 3] = 1.5 * p / np.linalg.norm(p, axis=1, keepdims=True)
+    inputs = encode_poses(plan, np.concatenate([T, far]), np.concatenate([configs, configs[:1]]))
+    expected = pipeline_model(plan, inputs)
+    assert expected["unreachable"][3] and not expected["unreachable"][:3].any()
+    run = run_stream(IKPipeline(plan), as_payloads(inputs), out_ready_prob=0.5, seed=1,
+                     record=True)
+    check_equal(plan, run, expected)
+    first_valid = next(r.cycle for r in run.trace if r.out_valid)
+    assert first_valid - run.in_cycles[0] == plan.latency
+    before = [c for c in run.in_cycles if c <= first_valid]
+    assert len(before) >= 2 and set(np.diff(before).tolist()) == {plan.period}
+
+
 def _bound(width):
     """Documented maximum joint error (rad) of the bit-exact pipeline at ``width`` bits."""
     from robocordic.gen.ik_workspace import joint_error_bound
@@ -590,12 +622,12 @@ def test_share_refusals_and_sharing_checks(capsys):
     from robocordic.hdl.pipeline_plan import check_share, check_sharing
     with pytest.raises(ValueError, match=r"share must be one of \(1, 2\)"):
         check_share(3, "serial", CordicConfig(architecture="serial", threads=2))
-    with pytest.raises(ValueError, match="share=2 needs arch='serial' and PEs of at least 2 threads"):
+    with pytest.raises(ValueError, match="share=2 needs arch='serial' or 'digit' and PEs of at least 2 threads"):
         check_share(2, "serial", CordicConfig(architecture="serial"))
     with pytest.raises(ValueError, match="not arch='unrolled'"):
         check_share(2, "unrolled", CordicConfig())
     assert main(["verilog", "ik", "--arch", "serial", "--share", "2", "-o", "/dev/null"]) != 0
-    assert "--share 2 needs --arch serial --threads 2" in capsys.readouterr().err
+    assert "--share 2 needs --arch serial|digit --threads 2" in capsys.readouterr().err
     plan = copy.deepcopy(_puma_plan("serial", 16, 8, threads=2, share=2))
     check_sharing(plan)
     a, b = next(v for v in plan.pes.values() if len(v) == 2)

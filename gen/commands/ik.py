@@ -11,6 +11,7 @@ is :mod:`robocordic.gen.ik_eval`.  See ``docs/ik-pipeline.md``.
 """
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -24,15 +25,18 @@ from robocordic.gen.ik_coverage import coverage
 from robocordic.gen.ik_eval import accuracy, pipeline_solutions, run_rtl, sample_poses
 from robocordic.gen.ik_frontier import RECORDED, frontier, frontier_table, plot_frontier, require_matplotlib
 from robocordic.gen.ik_plan import (DEFAULT_INTERNAL_BITS, DEFAULT_MEMORY_THRESHOLD, MAX_INTERNAL_BITS,
-                                    build_ik_plan, check_period, internal_bits_limit)
+                                    build_ik_plan, check_period, digit_pe_period,
+                                    internal_bits_limit)
 from robocordic.gen.ik_workspace import NONSINGULAR_MARGIN, joint_error_bound, sample_workspace
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
 from robocordic.hdl.cordic_config import MAX_WIDTH, CordicConfig
 from robocordic.hdl.pipeline import IKPipeline
+from robocordic.hdl.pipeline_plan import SHARED_ARCHS
 from robocordic.sim.bitexact.pipeline import encode_poses, pipeline_model
 
-__all__ = ["register", "solve_ik", "plan_from_args", "plan_options", "add_pipeline_options", "build_pipeline"]
+__all__ = ["register", "solve_ik", "plan_from_args", "plan_options", "add_pipeline_options", "build_pipeline",
+           "rate_period", "rate_clock_mhz", "rate_summary", "digit_pes", "DEFAULT_RATE_CLOCK_MHZ"]
 
 ARCHS = ("serial", "unrolled")              # (the architectures bench ik times side by side)
 PIPELINE_ARCHS = ARCHS + ("digit",)
@@ -47,13 +51,19 @@ def _add_common(parser, *, width_default=None):
                         help="word-serial PEs (one pose per PE period), unrolled PEs (one pose per "
                              "cycle) or digit PEs (k micro-rotations per clock: one pose per "
                              "--period cycles) (default: unrolled)")
+    # (--period and --rate exclude each other: rate_period)
     parser.add_argument("--period", type=int, default=None, metavar="CYCLES",
-                        help="--arch digit: cycles per pose; each CCM gets the fewest micro-rotations "
-                             "per clock that meet it (1: the unrolled rate)")
-    parser.add_argument("--share", type=int, choices=(1, 2), default=1, metavar="1|2",
+                        help="--arch digit: cycles per pose; each CCM gets the fewest "
+                             "micro-rotations per clock that meet it (1: the unrolled rate)")
+    parser.add_argument("--rate", type=float, default=None, metavar="POSES_PER_S",
+                        help=f"--arch digit, instead of --period: poses per second at the clock "
+                             f"--freq (default {DEFAULT_RATE_CLOCK_MHZ:g} MHz): the longest period "
+                             f"that meets it, floor(f_clk / rate) cycles")
+    parser.add_argument("--share", type=int, choices=(1, 2), default=None, metavar="1|2",
                         help="CCMs per PE: 2 puts two CCMs of one configuration on the two "
-                             "threads of a PE (--arch serial --threads 2; the period doubles, "
-                             "about half the PEs) (default: 1)")
+                             "threads of a PE (--arch serial|digit --threads 2; the period doubles, "
+                             "about half the PEs) (default: 1; --arch digit: 2 with --threads 2 "
+                             "where the period lets every PE run one micro-rotation per clock)")
     parser.add_argument("--memory-threshold", type=int, default=None, metavar="N",
                         help="delay lines of at least N stages use block RAM "
                              "(default: gen.ik_formats.DEFAULT_MEMORY_THRESHOLD; 0: never)")
@@ -61,8 +71,9 @@ def _add_common(parser, *, width_default=None):
                         help=f"extra low bits of every word inside the pipeline: CCM operands, "
                              f"results and PEs are --width + N bits, the pose fields and joint "
                              f"angles --width (0..{MAX_INTERNAL_BITS}; default {DEFAULT_INTERNAL_BITS})")
-    add_cordic_options(parser, exclude=_EXCLUDE, title="PE options (every CCM)",
-                       defaults=None if width_default is None else {"width": width_default})
+    # --threads: None is "the pipeline's choice" (plan_options: digit_pes)
+    defaults = {"threads": None, **({} if width_default is None else {"width": width_default})}
+    add_cordic_options(parser, exclude=_EXCLUDE, title="PE options (every CCM)", defaults=defaults)
 
 
 def add_pipeline_options(parser):
@@ -84,16 +95,21 @@ def plan_from_args(args, *, arch=None, width=None, threads=None, share=None):
 
 def plan_options(args, *, arch=None, width=None, threads=None, share=None):
     """The keyword arguments of :func:`robocordic.gen.ik_plan.build_ik_plan` that parsed options
-    describe, every option checked (:class:`CliError` naming it) without building the plan."""
+    describe, every option checked (:class:`CliError` naming it) without building the plan
+    (but for ``--arch digit`` without ``--threads`` / ``--share``: :func:`digit_pes`)."""
     arch = arch or getattr(args, "arch", None) or "unrolled"
     if getattr(args, "cordic_hyperbolic_extension", 0) != 0:
         raise CliError("--hyperbolic-extension: the IK pipeline sets the extension of its square-root "
                        "CCMs itself (1, the others have none); drop the option")
+    period = rate_period(args)            # --period, or the one --rate asks for (the options as given)
+    threads = getattr(args, "cordic_threads", None) if threads is None else threads
+    share = getattr(args, "share", None) if share is None else share
+    chosen = arch == "digit" and threads is None and share is None
+    threads, share = threads or 1, share or 1
     if hasattr(args, "cordic_width"):
-        threads = getattr(args, "cordic_threads", 1) if threads is None else threads
-        if threads != 1 and arch != "serial":
-            raise CliError(f"--threads {threads} needs --arch serial (an unrolled PE takes a pose "
-                           "every cycle already)")
+        if threads != 1 and arch not in SHARED_ARCHS:
+            raise CliError(f"--threads {threads} needs --arch serial or digit (an unrolled PE "
+                           "takes a pose every cycle already)")
         # frac is chosen per node (gen.ik_formats); W - 3 here only passes validation; the
         # architecture is the pipeline's (pe_config sets it per node as well)
         overrides = {"frac": (width or args.cordic_width) - 3, "threads": threads,
@@ -108,9 +124,8 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
     thr = DEFAULT_MEMORY_THRESHOLD if thr is None else (None if thr == 0 else thr)
     if thr is not None and thr < 2:
         raise CliError(f"--memory-threshold must be 0 (never) or >= 2, not {thr}")
-    share = (getattr(args, "share", 1) or 1) if share is None else share
-    if share > 1 and (arch != "serial" or base.threads < share):
-        raise CliError(f"--share {share} needs --arch serial --threads {share} (a CCM per PE "
+    if share > 1 and (arch not in SHARED_ARCHS or base.threads < share):
+        raise CliError(f"--share {share} needs --arch serial|digit --threads {share} (a CCM per PE "
                        f"thread), not --arch {arch} with {base.threads} thread(s)")
     internal = getattr(args, "internal_bits", None)
     default = " (the default --internal-bits)" if internal is None else ""
@@ -118,11 +133,81 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
     if not 0 <= internal <= internal_bits_limit(base.width):
         raise CliError(f"--internal-bits must be in 0..{internal_bits_limit(base.width)} "
                        f"(--width {base.width} + N at most {MAX_WIDTH}), not {internal}{default}")
-    period = getattr(args, "period", None)
-    check_period(getattr(args, "arch", None) or "unrolled", period)      # the options as given
-    return {"robot": getattr(args, "robot", "puma560") or "puma560", "arch": arch,
-            "base_config": base, "memory_threshold": thr, "share": share, "internal_bits": internal,
-            "period": period if arch == "digit" else None}
+    robot = getattr(args, "robot", "puma560") or "puma560"
+    if chosen and period is not None:
+        threads, share = digit_pes(robot, base, internal, period)
+        base = base.replace(threads=threads)
+    return {"robot": robot, "arch": arch, "base_config": base, "memory_threshold": thr,
+            "share": share, "internal_bits": internal, "period": period if arch == "digit" else None}
+
+
+#: The clock ``--rate`` assumes without ``--freq``, MHz: the timing target of the serial end of
+#: the digit pipeline (two-thread PEs shared two CCMs each, one micro-rotation per clock), which
+#: meets it on most placement seeds (docs/fpga.md); the faster periods place lower (76-90 MHz at
+#: 4-8 cycles per pose): give their --freq.
+DEFAULT_RATE_CLOCK_MHZ = 150.0
+
+
+def rate_clock_mhz(args):
+    """The clock of ``--rate``: ``--freq`` when the command has it and it is given, else
+    :data:`DEFAULT_RATE_CLOCK_MHZ`."""
+    freq = getattr(args, "freq", None)
+    return DEFAULT_RATE_CLOCK_MHZ if freq is None else float(freq)
+
+
+def rate_period(args):
+    """The cycles per pose the options ask for: ``--period``, or from ``--rate R`` the longest
+    period meeting R at the clock :func:`rate_clock_mhz`, ``floor(f_clk / R)``; checked (a
+    :class:`CliError` naming the option and its range; ``--period`` by
+    :func:`robocordic.gen.ik_plan.check_period`).  None when neither is given."""
+    arch = getattr(args, "arch", None) or "unrolled"
+    rate = getattr(args, "rate", None)
+    if rate is not None and getattr(args, "period", None) is not None:
+        raise CliError(f"--rate {rate:g} and --period {args.period} both set the cycles per pose: "
+                       f"give one")
+    if rate is None:
+        period = getattr(args, "period", None)
+        check_period(arch, period)
+        return period
+    if arch != "digit":
+        raise CliError(f"--rate {rate:g} sets the digit PEs' rate: it needs --arch digit, not "
+                       f"--arch {arch}")
+    f_hz = rate_clock_mhz(args) * 1e6
+    if not math.isfinite(rate) or not 0 < rate <= f_hz:
+        raise CliError(f"--rate must be in (0, {f_hz:.6g}] poses/s at {f_hz / 1e6:g} MHz (at most "
+                       f"one pose per cycle, the unrolled rate), not {rate:g}")
+    return int(math.floor(f_hz / rate * (1 + 1e-12)))       # (a rate of f / P: P, not P - 1)
+
+
+def digit_pes(robot, base, internal_bits, period):
+    """``(threads, share)`` of a digit pipeline whose options leave both to it: two-thread PEs
+    shared by two CCMs each (half the PEs, each unit's shifter and adder in cycles of their own)
+    where ``period`` lets every one of them run one micro-rotation per clock (at least twice the
+    longest CCM's micro-rotations: the serial end, the fewest LUTs), else one-thread PEs of their
+    own (k micro-rotations per clock each)."""
+    twin = build_ik_plan(robot=robot, arch="unrolled", internal_bits=internal_bits,
+                         base_config=base.replace(architecture="unrolled", threads=1))
+    longest = max(n.config.n_loop for n in twin.ccms)
+    return (2, 2) if digit_pe_period(period, 2, 2) >= longest else (1, 1)
+
+
+def rate_summary(plan, args):
+    """The lines ``--rate`` / ``--period`` add to a report: the period chosen, each CCM's
+    micro-rotations per clock and PE period, and the rate it gives at the clock."""
+    if plan.arch != "digit":
+        return []
+    f = rate_clock_mhz(args)
+    ks = {}
+    for n in plan.ccms:
+        ks.setdefault(n.config.rotations_per_clock, []).append(n.config.period)
+    parts = ", ".join(f"k={k}: {len(v)} (PE period {min(v)}" + (f"-{max(v)})" if max(v) > min(v) else ")")
+                      for k, v in sorted(ks.items()))
+    asked = (f"--rate {args.rate:g} at {f:g} MHz: --period {rate_period(args)}"
+             if getattr(args, "rate", None) is not None else f"--period {args.period}")
+    pes = (f"{len(plan.pes)} two-thread PEs shared by two CCMs" if plan.shared else
+           f"{len(plan.pes)} {'two' if plan.threads > 1 else 'one'}-thread PEs")
+    return [f"{asked}; {pes}; CCMs by micro-rotations per clock k: {parts}",
+            f"one pose per {plan.period} cycles = {f * 1e6 / plan.period:,.0f} poses/s at {f:g} MHz"]
 
 
 def solve_ik(args, poses, configs, *, every_pose=None):
@@ -156,6 +241,8 @@ def cmd_verilog_ik(args):
     print(f"IK pipeline ({plan.arch}, {plan.width}-bit, {len(plan.ccms)} CCMs): latency "
           f"{plan.latency} cycles, one pose per {plan.period} cycle(s), {buf['register_bits']} "
           f"buffer register bits + {buf['memory_bits']} block-RAM bits")
+    for line in rate_summary(plan, args):
+        print(line)
     fmt = next(iter(plan.input_formats.values()))
     angles = ", ".join(f"{n} {plan.output_formats[n]}" for n in plan.output_names)
     print(f"ports: pose fields {fmt} (positions in units of 2**{plan.length_log2} m = "
@@ -178,6 +265,8 @@ def cmd_sim_ik(args):
           f"({run.cycles_per_s:.0f} cycles/s); input-to-output handshake "
           f"{sorted(set(run.latencies))} cycles (plan latency {plan.latency}, plus output stalls); "
           f"RTL {'==' if same else '!='} bit-exact model")
+    for line in rate_summary(plan, args):
+        print(line)
     print(f"wrote {vcd} and {gtkw}")
     return 0 if same else 1
 
