@@ -13,7 +13,7 @@ operands, if any: fewer values cross the core (shorter wires, smaller operand mu
 
 import math
 
-from robocordic.hdl.dataflow_plan import LATENCY, UNIT_CLASS
+from robocordic.hdl.dataflow_plan import LATENCY, REMOTE_DELAY, UNIT_CLASS
 
 __all__ = ["resource_ii", "modulo_schedule", "best_schedule", "WINDOWS"]
 
@@ -32,7 +32,7 @@ def resource_ii(kinds, units):
     return max([math.ceil(n / units[cls]) for cls, n in need.items()] + [1])
 
 
-def modulo_schedule(kinds, operands, units, ii=None, window=None):
+def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, reads_input=None):
     """``(times, unit bindings, ii)`` for operations ``kinds[k]`` reading ``operands[k]`` (indices of
     earlier operations; anything else is ready at cycle 0).
 
@@ -41,6 +41,10 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None):
     start on the critical path (``None``: placed as soon as it is ready).  A slot taken early by an
     operation that could wait recurs every ``ii`` cycles and may be the one a critical operation
     needs; :func:`best_schedule` tries several windows.
+    ``cluster``: unit pairs per cluster (0: one cluster).  With clusters, an operand made in
+    another cluster (or an input word, ``reads_input[k]``) is read through an import register
+    of the reading cluster, one cycle later (:data:`~robocordic.hdl.dataflow_plan.REMOTE_DELAY`):
+    no long wire ends in an operand multiplexer.
     """
     floor = resource_ii(kinds, units)
     if ii is None:
@@ -65,17 +69,32 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None):
             ready[UNIT_CLASS[kinds[k]]].append(k)
     busy = {cls: [[False] * ii for _ in range(units[cls])] for cls in units}
     times, bound = [None] * n, [None] * n
+    home = (lambda u: u // cluster) if cluster else (lambda u: 0)
+    late = [0] * n if not cluster or reads_input is None else [REMOTE_DELAY if r else 0 for r in reads_input]
+
+    def allowed(k, u, t):
+        """``u`` may take ``k`` in cycle ``t``: every operand is there (remote ones a cycle later)."""
+        if t < late[k]:
+            return False
+        return all(home(bound[o]) == home(u) or t >= times[o] + LATENCY[kinds[o]] + REMOTE_DELAY
+                   for o in operands[k]) if cluster else True
     t, done = 0, 0
     while done < n:
         for cls, cand in ready.items():
             now = sorted((k for k in cand if earliest[k] <= t and hold[k] <= t), key=lambda k: (-height[k], k))
             free = [u for u in range(units[cls]) if not busy[cls][u][t % ii]]
-            for k in now[:len(free)]:
+            for k in now:
+                if not free:
+                    break
                 # the unit (or, of the other class, the unit with the same index: a multiplier and
                 # an adder side by side) that made one of the operands, when free: fewer values
-                # are wired across the core
-                mine = [bound[o] for o in operands[k] if bound[o] in free]
-                u = mine[0] if mine else free[0]
+                # are wired across the core; then one of the operands' cluster
+                ok = [u for u in free if allowed(k, u, t)]
+                if not ok:
+                    continue
+                mine = [bound[o] for o in operands[k] if bound[o] in ok]
+                near = [u for u in ok if any(home(u) == home(bound[o]) for o in operands[k])]
+                u = mine[0] if mine else near[0] if near else ok[0]
                 free.remove(u)
                 busy[cls][u][t % ii] = True
                 times[k], bound[k] = t, u
@@ -90,11 +109,12 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None):
     return times, bound, ii
 
 
-def best_schedule(kinds, operands, units, ii=None):
+def best_schedule(kinds, operands, units, ii=None, cluster=0, reads_input=None):
     """The :func:`modulo_schedule` over :data:`WINDOWS` whose last result is earliest."""
     best = None
     for w in WINDOWS:
-        times, bound, ii_ = modulo_schedule(kinds, operands, units, ii, window=w)
+        times, bound, ii_ = modulo_schedule(kinds, operands, units, ii, window=w, cluster=cluster,
+                                            reads_input=reads_input)
         end = max(t + LATENCY[k] for t, k in zip(times, kinds)) if times else 0
         if best is None or end < best[0]:
             best = (end, times, bound, ii_)

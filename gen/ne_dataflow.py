@@ -26,11 +26,13 @@ from robocordic.hdl.fixed import FixedFormat
 from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
-__all__ = ["DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "dataflow_plan", "dataflow_inputs",
+__all__ = ["DEFAULT_CLUSTER", "DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "dataflow_plan", "dataflow_inputs",
            "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values"]
 
 DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
+#: Unit pairs per cluster when there are more multipliers than that (fewer: one cluster).
+DEFAULT_CLUSTER = 6
 
 
 def input_names(robot):
@@ -108,7 +110,7 @@ def _plan_ops(graph, used, fmts, width, names):
 
 
 def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEFAULT_WIDTH, ii=None,
-                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0):
+                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0, cluster=None):
     """The link NE of ``robot`` as a :class:`robocordic.hdl.dataflow_plan.DataflowPlan`.
 
     Parameters
@@ -124,11 +126,23 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         Word width (8..32 bits); formats per quantity from the ranges of ``samples`` random states
         (angles over the full circle, rates and accelerations of standard deviation
         ``rate_scale``) with ``headroom``.
+    cluster : int or None
+        Unit pairs (a multiplier and an adder) per cluster, 0 for one cluster (default
+        :data:`DEFAULT_CLUSTER` above that many multipliers, else one): with clusters, a
+        unit's operand multiplexers read only its cluster's registers, and an operand from
+        another cluster or an input word arrives through an import register, one cycle later
+        (:data:`robocordic.hdl.dataflow_plan.REMOTE_DELAY`); the scheduler keeps an operation
+        beside its operands where it can.
     """
     if not isinstance(multipliers, int) or multipliers < 1:
         raise RobocordicError(f"multipliers must be an integer >= 1, not {multipliers!r}")
     if not isinstance(width, int) or not 8 <= width <= 32:
         raise RobocordicError(f"width must be an integer in 8..32, not {width!r}")
+    if cluster is None:
+        cluster = DEFAULT_CLUSTER if multipliers > DEFAULT_CLUSTER else 0
+    if not isinstance(cluster, int) or not 0 <= cluster <= multipliers:
+        raise RobocordicError(f"cluster must be an integer in 0..{multipliers} (unit pairs per cluster; "
+                              f"0: one cluster), not {cluster!r}")
     g, tau = trace_link_ne(robot)
     for i, t in enumerate(tau):
         if t.is_const:
@@ -153,7 +167,9 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
     kinds = [o[1] for o in ops]
     operands = [[index[s[1]] for s in (o[2], o[3]) if s[0] == "op"] for o in ops]
     units = {"mul": multipliers, "add": adders}
-    times, bound, ii = best_schedule(kinds, operands, units, ii=max(ii_floor, resource_ii(kinds, units)))
+    reads_input = [any(s[0] == "input" for s in (o[2], o[3])) for o in ops]
+    times, bound, ii = best_schedule(kinds, operands, units, ii=max(ii_floor, resource_ii(kinds, units)),
+                                     cluster=cluster, reads_input=reads_input)
     plan_ops = tuple(DataflowOp(kind, ren(a), ren(b), shift, bound[i], times[i])
                      for i, (_, kind, a, b, shift) in enumerate(ops))
     in_nodes = {g.nodes[k][1]: k for k in used if g.nodes[k][0] == "input"}
@@ -163,7 +179,7 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         input_names=tuple(names), input_fracs=in_fracs,
         outputs=tuple(("op", index[t]) for t in tau),
         output_names=tuple(f"tau{i + 1}" for i in range(robot.n)),
-        output_fracs=tuple(fmts.frac[t] for t in tau),
+        output_fracs=tuple(fmts.frac[t] for t in tau), cluster=cluster,
         meta={"robot": robot.name, "formulation": "link NE (Luh-Walker-Paul)", "headroom": headroom,
               "frac_min": min(fmts.frac.values()), "frac_max": max(fmts.frac.values())})
 

@@ -11,12 +11,15 @@ elaborated:
    input word) has a short *history*: registers shifted once every ``ii`` cycles, in the ready slot
    of that operation, holding its value for the last few samples
    (:meth:`DataflowPlan.history`: a read ``d >= 1`` cycles after the ready cycle finds its sample's
-   value ``floor((d - 1) / ii)`` places back).
-2. **Units.** Multiplier: operand registers, the split 18 x 18 product
-   (:func:`robocordic.hdl.ecp5.split_multiply`), then the rounding shift of the operation (a
-   multiplexer over the unit's few shifts, one carry chain) and the overflow test into the result
-   register.  Adder: operand registers and the operation's add or subtract, overflow test, result
-   register.
+   value ``floor((d - 1) / ii)`` places back).  With clusters (``plan.cluster``) a unit's
+   multiplexers see only the registers of its own cluster: a value from another cluster, or an
+   input word, comes through an *import register* of the reading cluster, loaded every cycle
+   from its place one cycle before the read (:meth:`DataflowPlan.delay`).
+2. **Units.** Multiplier: the operand multiplexers straight into the DSPs' input registers, the
+   split 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`), its final sum and the
+   rounding shift of the operation (a multiplexer over the unit's few shifts) into one register,
+   then the rounding carry chain and the overflow test into the result register.  Adder: operand
+   registers and the operation's add or subtract, overflow test, result register.
 3. **Flags.** A one-bit line per cycle of the sample carries its valid bit and ORs in the overflow
    flag of each result in its ready cycle: in the output cycle it holds the sample's overflow.
 4. **Output.** In :attr:`DataflowPlan.output_time` the output words are taken from their
@@ -28,16 +31,18 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from .credit import CreditFifo, credits_for, fifo_latency
-from .dataflow_plan import LATENCY, DataflowPlan, UNIT_CLASS
+from .dataflow_plan import LATENCY, REMOTE_DELAY, DataflowPlan, UNIT_CLASS
 from .ecp5 import add_sub, split_multiply
 
 __all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
 
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
-#: Registers of a multiplier's shift select after its issue cycle: the product is there to shift
-#: one cycle after the operand registers (1) and the split product (4); the shift is registered,
-#: then rounded into the result register, readable in ``LATENCY["mul"]``.
+#: Registers of a multiplier's shift select after its issue cycle: the operands go from their
+#: multiplexers straight into the DSPs' input registers, the product is there to shift three cycles
+#: later (DSP input and output registers, the partial sums; the final sum and the shift multiplexer
+#: share a cycle), the shifted product is registered, then rounded into the result register,
+#: readable in ``LATENCY["mul"]``.
 MUL_SHIFT_STAGE = LATENCY["mul"] - 1
 
 
@@ -155,9 +160,37 @@ class DataflowCore(wiring.Component):
             return ("result", UNIT_CLASS[op.kind], op.unit)
         return src
 
+    def _source(self, src, op):
+        """Where operation ``op`` finds ``src`` in its issue cycle: its :meth:`_place`, or through
+        an import register of its cluster ``("import", cluster, place)`` that loaded the place
+        :meth:`DataflowPlan.delay` cycles before."""
+        d = self.plan.delay(src, op)
+        if d == 0:
+            return self._place(src, op.time)
+        return ("import", self.plan.home(op.unit), self._place(src, op.time - d))
+
+    def _imports(self, m, hist, results, inputs):
+        """The import registers (:data:`REMOTE_DELAY` deep, loaded every cycle) of every cluster:
+        one per place another cluster's operations read."""
+        regs = {}
+        for op in self.plan.ops:
+            for src in (op.a, op.b):
+                key = self._source(src, op)
+                if key[0] != "import" or key in regs:
+                    continue
+                line = [self._value(key[2], hist, results, inputs)]
+                for j in range(REMOTE_DELAY):
+                    reg = Signal(signed(self.plan.width), name=f"imp{key[1]}_{len(regs)}_{j}", reset_less=True)
+                    m.d.sync += reg.eq(line[-1])
+                    line.append(reg)
+                regs[key] = line[-1]
+        return regs
+
     def _value(self, place, hist, results, inputs):
-        """The signal at a :meth:`_place`."""
+        """The signal at a :meth:`_place` (or an import of one)."""
         kind = place[0]
+        if kind == "import":
+            return self._import_regs[place]
         if kind == "const":
             return Const(place[1], signed(self.plan.width))
         if kind == "result":
@@ -190,9 +223,11 @@ class DataflowCore(wiring.Component):
         rings = {key: self._ring(m, f"{key[0]}{key[1]}") for key in by_unit}
         rings.update({("input", k): self._ring(m, f"in{k}") for k in range(len(plan.input_names))})
         hist = self._histories(m, rings, results, inputs)
+        self._import_regs = self._imports(m, hist, results, inputs)
         for (cls, u), ks in sorted(by_unit.items()):
             ring = rings[(cls, u)]
-            a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs) for p in "ab")
+            a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs, registered=cls != "mul")
+                    for p in "ab")
             if cls == "mul":
                 self._multiplier(m, platform, u, ks, ring, a, b, results["mul"][u], flags["mul"][u])
             else:
@@ -212,17 +247,19 @@ class DataflowCore(wiring.Component):
             m.d.sync += sel[bit].eq(_any(on))
         return sel
 
-    def _operand(self, m, name, ring, ks, port, hist, results, inputs):
-        """Operand register of one port: the slot's source chosen by a registered index."""
+    def _operand(self, m, name, ring, ks, port, hist, results, inputs, registered=True):
+        """Operand of one port: the slot's source chosen by a registered index, into a register
+        (``registered``) or, for a multiplier, straight into the DSPs' input registers."""
         plan, W = self.plan, self.plan.width
-        place = lambda op: self._place(op.a if port == "a" else op.b, op.time)
+        place = lambda op: self._source(op.a if port == "a" else op.b, op)
         values = list(dict.fromkeys(place(plan.ops[k]) for k in ks))
         sel = self._at_next_slot(m, name, ring, ks, place, values)
         reg = Signal(signed(W), name=name, reset_less=True)
+        domain = m.d.sync if registered else m.d.comb
         with m.Switch(sel):
             for i, key in enumerate(values):
                 with m.Case(i):
-                    m.d.sync += reg.eq(self._value(key, hist, results, inputs))
+                    domain += reg.eq(self._value(key, hist, results, inputs))
         return reg
 
     def _fits(self, v):
@@ -232,7 +269,7 @@ class DataflowCore(wiring.Component):
 
     def _multiplier(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width
-        prod = split_multiply(m, platform, a, b, W, f"mul{u}")       # 4 cycles after a, b
+        prod = split_multiply(m, platform, a, b, W, f"mul{u}", final_register=False)  # 3 cycles after a, b
         shifts = sorted({self.plan.ops[k].shift for k in ks})
         sel = self._at_next_slot(m, f"mul{u}_sh", ring, ks, lambda op: op.shift, shifts)
         line = [sel]

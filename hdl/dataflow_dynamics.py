@@ -34,6 +34,10 @@ __all__ = ["DataflowDynamics", "trig_frac", "state_fracs", "angle_codes", "front
 
 #: Registers between the latched state and the CORDIC input (``theta0 + q``, the fold).
 ANGLE_STAGES = 2
+#: Micro-rotations between two registers of the front end's CORDIC: two short carry chains
+#: (at most ``W + 4`` bits) per cycle are no longer than the core's operand path, and halve the
+#: front end's share of the latency.
+FRONT_END_STAGES_PER_REGISTER = 2
 
 
 def _trig_names(plan):
@@ -71,11 +75,11 @@ def angle_codes(plan, robot):
 
 def front_end_config(plan):
     """The CORDIC PE matching the plan's cos/sin format ``Q4.F``: ``F + 2`` iterations, unrolled,
-    one micro-rotation per register (two per register would save 20 cycles of latency but, at
-    33 bits, clock below the core)."""
+    :data:`FRONT_END_STAGES_PER_REGISTER` micro-rotations per register."""
     F = trig_frac(plan)
     return CordicConfig(width=F + 4, frac=F, iterations=F + 2, function="circular", mode="rotation",
-                        compensation="multiply", architecture="unrolled")
+                        compensation="multiply", architecture="unrolled",
+                        stages_per_register=FRONT_END_STAGES_PER_REGISTER)
 
 
 class DataflowDynamics(wiring.Component):

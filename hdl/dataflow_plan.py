@@ -24,17 +24,27 @@ Operands are ``("op", k)`` (the result of operation ``k``, an earlier one), ``("
 Timing: an operation issues in cycle ``time`` (its operands are selected and registered then); its
 result can be read from cycle ``time + LATENCY[kind]`` on (:meth:`DataflowPlan.ready`).  The inputs of
 a sample are readable from its cycle 0.
+
+Clusters (``cluster`` > 0 unit pairs each; a multiplier and the adder of the same index are a
+pair): a unit's operand multiplexers see only its own cluster's registers.  An input word, or a
+result made in another cluster, reaches them through an *import register* of the reading cluster
+(loaded every cycle), so it is read :data:`REMOTE_DELAY` cycles after it is readable where it is
+made (:meth:`DataflowPlan.delay`): every long wire ends in a register, none in a multiplexer.
 """
 
 from dataclasses import dataclass, field
 
-__all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "UNIT_CLASS"]
+__all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "REMOTE_DELAY", "UNIT_CLASS"]
 
-#: Cycles from an operation's issue to its readable result: mul = operand registers, the split
-#: 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`, 4 cycles), the rounding shift, the
-#: rounding + overflow register; add/sub = operand registers, sum + overflow register.
-LATENCY = {"mul": 7, "add": 2, "sub": 2}
+#: Cycles from an operation's issue to its readable result: mul = the split 18 x 18 product
+#: (:func:`robocordic.hdl.ecp5.split_multiply`: DSP input and output registers, the partial sums),
+#: the final sum with the rounding shift, the rounding + overflow register; add/sub = operand
+#: registers, sum + overflow register.
+LATENCY = {"mul": 5, "add": 2, "sub": 2}
 KINDS = tuple(LATENCY)
+#: Cycles an operand made in another cluster of units (or an input word) takes to reach an operand
+#: multiplexer: one import register in the reading cluster.
+REMOTE_DELAY = 1
 #: The unit class of each kind (add and sub share the adders).
 UNIT_CLASS = {"mul": "mul", "add": "add", "sub": "add"}
 
@@ -69,6 +79,7 @@ class DataflowPlan:
     outputs: tuple
     output_names: tuple
     output_fracs: tuple
+    cluster: int = 0
     meta: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
@@ -76,6 +87,9 @@ class DataflowPlan:
             raise ValueError(f"DataflowPlan width must be an integer in 8..32 (the 64-bit model), not {self.width!r}")
         if not isinstance(self.ii, int) or self.ii < 1:
             raise ValueError(f"DataflowPlan ii must be an integer >= 1, not {self.ii!r}")
+        if not isinstance(self.cluster, int) or self.cluster < 0:
+            raise ValueError(f"DataflowPlan cluster must be an integer >= 0 (unit pairs per cluster; 0: one), "
+                             f"not {self.cluster!r}")
         if len(self.input_names) != len(self.input_fracs) or len(self.outputs) != len(self.output_fracs) \
                 or len(self.outputs) != len(self.output_names):
             raise ValueError("DataflowPlan names and fractions must match the inputs and outputs")
@@ -94,9 +108,9 @@ class DataflowPlan:
             busy[key] = k
             for src in (op.a, op.b):
                 self._check_source(src, k)
-                if src[0] == "op" and self.ready(src) > op.time:
-                    raise ValueError(f"operation {k} at cycle {op.time} reads operation {src[1]}, "
-                                     f"readable only from cycle {self.ready(src)}")
+                if self.ready(src) + self.delay(src, op) > op.time:
+                    raise ValueError(f"operation {k} at cycle {op.time} reads {src}, readable there only from "
+                                     f"cycle {self.ready(src) + self.delay(src, op)}")
         for src in self.outputs:
             self._check_source(src, len(self.ops))
 
@@ -112,6 +126,21 @@ class DataflowPlan:
             raise ValueError(f"operation {k}: operand kind {kind!r}")
 
     # derived timing --------------------------------------------------------------------------
+    def home(self, unit):
+        """The cluster of unit ``unit`` (of either class: a multiplier and the adder of the same
+        index are one pair)."""
+        return unit // self.cluster if self.cluster else 0
+
+    def delay(self, src, op):
+        """Cycles operation ``op`` reads ``src`` after it is readable where it is made:
+        :data:`REMOTE_DELAY` through an import register of ``op``'s cluster for an input word or
+        another cluster's result (with clusters), else 0."""
+        if not self.cluster or src[0] == "const":
+            return 0
+        if src[0] == "input" or self.home(self.ops[src[1]].unit) != self.home(op.unit):
+            return REMOTE_DELAY
+        return 0
+
     def ready(self, src):
         """First cycle (from the sample's start) in which operand ``src`` can be read."""
         if src[0] == "op":
@@ -135,10 +164,11 @@ class DataflowPlan:
     def reads(self):
         """Every operand read ``(reader, port, source, cycle)``: operations at their issue cycle
         (``port`` 0 / 1 = a / b), outputs (``reader`` = ``"out"``, ``port`` = output index) at
-        :attr:`output_time`."""
+        :attr:`output_time`.  ``cycle`` is when the source's register is read: for a read through
+        an import register (:meth:`delay`) the cycle the import register loads it."""
         out = []
         for k, op in enumerate(self.ops):
-            out += [(k, 0, op.a, op.time), (k, 1, op.b, op.time)]
+            out += [(k, 0, op.a, op.time - self.delay(op.a, op)), (k, 1, op.b, op.time - self.delay(op.b, op))]
         t = self.output_time
         out += [("out", i, s, t) for i, s in enumerate(self.outputs)]
         return out

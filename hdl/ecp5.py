@@ -465,20 +465,25 @@ def mux4(m, platform, sel, opts, *, name):
     return out
 
 
-def split_multiply(m, platform, a, b, width, name):
+def split_multiply(m, platform, a, b, width, name, final_register=True):
     """``a * b`` (``width``-bit signed operands) on registered 18x18 DSPs plus two registered sum stages.
 
     ``a`` and ``b`` are presented in cycle ``_N`` (they enter the DSP input registers at its end); the
     ``2 * width``-bit product is in the returned register from cycle ``_S2 + 1`` on, i.e. four
     cycles later.  ``width <= 18``: one DSP; ``width <= 35``: four (17-bit unsigned low and signed
     high halves: ``p = hh << 2l + (hl + lh) << l + ll``, the two partial sums in parallel, then one
-    final sum).
+    final sum).  ``final_register=False``: the final sum is returned unregistered (combinational
+    from the partial-sum registers, three cycles after ``a``, ``b``), for a caller that registers
+    it after logic of its own.
     """
     if width <= MULT18_BITS:
         p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp")
         s1 = Signal(signed(2 * width), name=f"{name}_s1", reset_less=True)
+        m.d.sync += s1.eq(p)
+        if not final_register:
+            return s1
         s2 = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
-        m.d.sync += [s1.eq(p), s2.eq(s1)]
+        m.d.sync += s2.eq(s1)
         return s2
     if width > 2 * (MULT18_BITS - 1) + 1:
         raise ValueError(f"split_multiply multiplies at most {2 * (MULT18_BITS - 1) + 1}-bit registers on "
@@ -494,7 +499,10 @@ def split_multiply(m, platform, a, b, width, name):
     upper = Signal(signed(2 * width - lo + 1), name=f"{name}_upper", reset_less=True)
     low = Signal(lo, name=f"{name}_low", reset_less=True)
     m.d.sync += [mid.eq(lh + hl), upper.eq((hh << lo) + (ll >> lo)), low.eq(ll[:lo])]
+    total = Cat(low, (upper + mid)[:2 * width - lo]).as_signed()
+    if not final_register:
+        return total
     prod = Signal(signed(2 * width), name=f"{name}_prod", reset_less=True)
-    m.d.sync += prod.eq(Cat(low, (upper + mid)[:2 * width - lo]).as_signed())
+    m.d.sync += prod.eq(total)
     return prod
 

@@ -41,6 +41,21 @@ def test_full_rate_interval_and_latency_are_the_properties():
     assert set(np.diff(run.out_cycles)) == {core.initiation_interval}
 
 
+def test_clusters_rtl_equals_model_and_latency_is_the_property():
+    # two clusters of two unit pairs: remote operands and inputs through import registers
+    robot = chain(3, seed=3)
+    plan = dataflow_plan(robot, multipliers=4, cluster=2)
+    assert any(plan.delay(s, op) for op in plan.ops for s in (op.a, op.b) if s[0] == "op")
+    core = DataflowCore(plan)
+    core._MustUse__silence = True
+    q, qd, qdd = random_states(robot, 6, seed=4)
+    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+    out, ovf, run = run_core(plan, codes, in_valid_prob=0.7, out_ready_prob=0.6, seed=2)
+    np.testing.assert_array_equal(out, model.run(plan, codes)[0])
+    out, ovf, run = run_core(plan, codes)
+    assert run.out_cycles[0] - run.in_cycles[0] == core.latency
+
+
 def test_one_sample_per_cycle_and_overflow():
     robot = chain(1, seed=2)
     plan = dataflow_plan(robot, multipliers=64, adders=64, width=16)

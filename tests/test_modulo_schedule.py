@@ -5,7 +5,7 @@ import random
 import pytest
 
 from robocordic.gen.modulo_schedule import WINDOWS, best_schedule, modulo_schedule, resource_ii
-from robocordic.hdl.dataflow_plan import LATENCY, UNIT_CLASS
+from robocordic.hdl.dataflow_plan import LATENCY, REMOTE_DELAY, UNIT_CLASS
 
 
 def _random_program(n, seed):
@@ -38,15 +38,33 @@ def test_schedules_are_valid(seed, window):
     _check(kinds, operands, units, times, bound, ii)
 
 
+@pytest.mark.parametrize("cluster", [1, 2])
+def test_clustered_schedules_wait_for_remote_operands(cluster):
+    kinds, operands = _random_program(200, 7)
+    reads_input = [not ops for ops in operands]          # the leaves read input words
+    units = {"mul": 4, "add": 4}
+    times, bound, ii = modulo_schedule(kinds, operands, units, cluster=cluster, reads_input=reads_input)
+    _check(kinds, operands, units, times, bound, ii)
+    home = [u // cluster for u in bound]
+    remote = 0
+    for k, ops in enumerate(operands):
+        assert not reads_input[k] or times[k] >= REMOTE_DELAY
+        for o in ops:
+            if home[o] != home[k]:
+                remote += 1
+                assert times[k] >= times[o] + LATENCY[kinds[o]] + REMOTE_DELAY
+    assert 0 < remote < sum(len(ops) for ops in operands)
+
+
 def test_resource_bound_and_a_chain():
-    # a chain of 4 multiplications on one unit, ii 4: each waits 7 cycles for its operand (slots
-    # 0, 3, 2, 1: no conflict)
-    assert LATENCY["mul"] == 7
+    # a chain of 4 multiplications on one unit, ii 4: each waits 5 cycles for its operand (slots
+    # 0, 1, 2, 3: no conflict)
+    assert LATENCY["mul"] == 5
     kinds, operands = ["mul"] * 4, [[], [0], [1], [2]]
     times, bound, ii = modulo_schedule(kinds, operands, {"mul": 1, "add": 1})
-    assert ii == 4 and times == [0, 7, 14, 21]
-    # with ii 7 the second finds slot 7 % 7 = 0 taken by the first (it recurs every 7 cycles): 8
-    assert modulo_schedule(["mul", "mul"], [[], [0]], {"mul": 1, "add": 1}, ii=7)[0] == [0, 8]
+    assert ii == 4 and times == [0, 5, 10, 15]
+    # with ii 5 the second finds slot 5 % 5 = 0 taken by the first (it recurs every 5 cycles): 6
+    assert modulo_schedule(["mul", "mul"], [[], [0]], {"mul": 1, "add": 1}, ii=5)[0] == [0, 6]
     assert resource_ii(["mul"] * 7 + ["add"] * 3, {"mul": 2, "add": 1}) == 4
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from robocordic.gen.commands.common import RTL_BACKENDS, CliError, nan_rejected, rtl_simulator
 from robocordic.gen.emit import emit_rtlil, emit_verilog
-from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques, encodable
+from robocordic.gen.ne_dataflow import DEFAULT_CLUSTER, DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques, encodable
 from robocordic.gen.paths import build_dir, output_option
 from robocordic.gen.robot import load_robot
 from robocordic.hdl.dataflow import DataflowCore
@@ -31,6 +31,10 @@ def add_dataflow_options(parser):
     parser.add_argument("--width", type=int, default=DEFAULT_WIDTH,
                         help=f"word width in bits, 8..32 (default {DEFAULT_WIDTH}); formats per quantity "
                              "from the robot's value ranges")
+    parser.add_argument("--cluster", type=int, default=None,
+                        help=f"unit pairs (multiplier + adder) per cluster: operands from another cluster "
+                             f"arrive through a register, a cycle later (0: one cluster; default "
+                             f"{DEFAULT_CLUSTER} when there are more multipliers, else 0)")
     parser.add_argument("--trig", choices=("cordic", "host"), default="cordic",
                         help="cordic (default): joint states in, cos/sin of the angles by a CORDIC PE in "
                              "front of the core; host: the core alone, cos/sin as inputs")
@@ -44,7 +48,10 @@ def _plan(args, robot, context=""):
         raise CliError(f"--multipliers must be in 1..512, not {multipliers}")
     if not 8 <= width <= 32:
         raise CliError(f"--width must be in 8..32 bits{context}, not {width}")
-    return dataflow_plan(robot, multipliers=multipliers, width=width)
+    cluster = getattr(args, "cluster", None)
+    if cluster is not None and not 0 <= cluster <= multipliers:
+        raise CliError(f"--cluster must be in 0..{multipliers} (--multipliers), not {cluster}")
+    return dataflow_plan(robot, multipliers=multipliers, width=width, cluster=cluster)
 
 
 def build_dataflow(args):
@@ -59,8 +66,9 @@ def describe(unit):
     """One line: the plan's units, interval and latency."""
     p = unit.plan
     front = "CORDIC cos/sin in front" if isinstance(unit, DataflowDynamics) else "cos/sin from the host"
+    clusters = f"clusters of {p.cluster} unit pairs" if p.cluster else "one cluster"
     return (f"dataflow link NE {p.meta['robot']}: {p.width}-bit words (fraction bits {p.meta['frac_min']}.."
-            f"{p.meta['frac_max']}), {p.multipliers} multipliers + {p.adders} adders for {p.n_mul} "
+            f"{p.meta['frac_max']}), {p.multipliers} multipliers + {p.adders} adders ({clusters}) for {p.n_mul} "
             f"multiplications + {p.n_add} additions, {front}; a torque set every {unit.initiation_interval} "
             f"cycles, latency {unit.latency} cycles")
 

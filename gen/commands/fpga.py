@@ -168,7 +168,7 @@ def _dataflow_build(args):
     core = build_dataflow(args)
     p = core.plan
     # the robot is in the tag: the same options on another robot are another design
-    return core, f"dynamics-dataflow-{p.meta['robot']}-m{p.multipliers}-w{p.width}-{args.trig}", describe_dataflow(core)
+    return core, f"dynamics-dataflow-{p.meta['robot']}-m{p.multipliers}-w{p.width}-c{p.cluster}-{args.trig}", describe_dataflow(core)
 
 
 DESIGNS = {
