@@ -29,7 +29,7 @@ import numpy as np
 
 from robocordic.gen.program import dynamics_outputs
 from robocordic.gen.dynamics_eval import dynamics_for, relative_error, torque_codes
-from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques
+from robocordic.gen.ne_dataflow import DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques, synth_tag
 from robocordic.gen.testrobots import random_states
 from robocordic.hdl.dataflow import core_latency
 from robocordic.hdl.dataflow_dynamics import DataflowDynamics
@@ -192,9 +192,9 @@ def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAU
     return Architecture(name=name, formulation="link NE", cycles_per_set=interval, latency_cycles=latency,
                         width=plan.width,
                         products=products_per_set(robot, "link NE") if products is None else products,
-                        torques=torques, synth_design=f"dynamics-dataflow-{robot.name}-m{plan.multipliers}-w{plan.width}-{trig}",
+                        torques=torques, synth_design=synth_tag(plan, trig),
                         options=f"synth dynamics-dataflow --multipliers {plan.multipliers} --width {plan.width} "
-                                f"--trig {trig}; {plan.adders} adders, {plan.n_mul} multiplications + "
+                                f"--cluster {plan.cluster} --trig {trig}; {plan.adders} adders, {plan.n_mul} multiplications + "
                                 f"{plan.n_add} additions scheduled, core interval {plan.initiation_interval}")
 
 

@@ -27,12 +27,18 @@ from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
 __all__ = ["DEFAULT_CLUSTER", "DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "dataflow_plan", "dataflow_inputs",
-           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values"]
+           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values", "synth_tag"]
 
 DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
 #: Unit pairs per cluster when there are more multipliers than that (fewer: one cluster).
 DEFAULT_CLUSTER = 6
+
+
+def synth_tag(plan, trig):
+    """The synth command's design name of ``plan`` with the ``trig`` front end (``"cordic"`` or
+    ``"host"``): the robot is in it, since the same options on another robot are another design."""
+    return f"dynamics-dataflow-{plan.meta['robot']}-m{plan.multipliers}-w{plan.width}-c{plan.cluster}-{trig}"
 
 
 def input_names(robot):

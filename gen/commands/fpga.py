@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from robocordic.gen.commands.common import CliError
 from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
 from robocordic.gen.commands.dataflow import add_dataflow_options, build_dataflow, describe as describe_dataflow
+from robocordic.gen.ne_dataflow import synth_tag
 from robocordic.gen.commands.simd import add_array_options, build_array
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
 from robocordic.gen.emit import write_text
@@ -166,9 +167,7 @@ def _dynamics_build(args):
 
 def _dataflow_build(args):
     core = build_dataflow(args)
-    p = core.plan
-    # the robot is in the tag: the same options on another robot are another design
-    return core, f"dynamics-dataflow-{p.meta['robot']}-m{p.multipliers}-w{p.width}-c{p.cluster}-{args.trig}", describe_dataflow(core)
+    return core, synth_tag(core.plan, args.trig), describe_dataflow(core)
 
 
 DESIGNS = {
