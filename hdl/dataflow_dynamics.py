@@ -7,8 +7,9 @@ plan (``gen.ne_dataflow.dataflow_plan``), in three stages that overlap from samp
    and folded once into ``[-pi, pi]`` (two registered steps; valid for ``|theta0 + q| < 3 pi``); the
    other words (``qd``, ``qdd``, prismatic ``q``) go into a side FIFO.
 2. **CORDIC.** One revolute joint per cycle into one unrolled :class:`robocordic.hdl.cordic.CordicPE`
-   (circular rotation of ``(1, 0)``, gain compensated): ``(cos theta, sin theta)`` come out in the
-   plan's cos/sin format.  The state register is free again after its last angle has entered.
+   (circular rotation of ``(1 / K, 0)``: the gain ``K`` of the micro-rotations is in the start
+   vector): ``(cos theta, sin theta)`` come out in the plan's cos/sin format.  The state register
+   is free again after its last angle has entered.
 3. **Assembly.** The cosines and sines of a sample and its side words are offered to the core, which
    takes a sample in the last slot of its interval; a CORDIC ``invalid`` of the sample is carried
    beside the core (a one-bit FIFO) and ORed into its ``overflow``.
@@ -29,7 +30,7 @@ from .dataflow import DataflowCore, core_latency, output_layout
 from .fixed import FixedFormat
 from .simd_dynamics import fold_half_turn
 
-__all__ = ["DataflowDynamics", "trig_frac", "state_fracs", "angle_codes", "front_end_config",
+__all__ = ["DataflowDynamics", "trig_frac", "state_fracs", "angle_codes", "front_end_config", "front_end_start",
            "ANGLE_STAGES"]
 
 #: Registers between the latched state and the CORDIC input (``theta0 + q``, the fold).
@@ -75,11 +76,18 @@ def angle_codes(plan, robot):
 
 def front_end_config(plan):
     """The CORDIC PE matching the plan's cos/sin format ``Q4.F``: ``F + 2`` iterations, unrolled,
-    :data:`FRONT_END_STAGES_PER_REGISTER` micro-rotations per register."""
+    :data:`FRONT_END_STAGES_PER_REGISTER` micro-rotations per register, no gain compensation (the
+    start vector is prescaled: :func:`front_end_start`)."""
     F = trig_frac(plan)
     return CordicConfig(width=F + 4, frac=F, iterations=F + 2, function="circular", mode="rotation",
-                        compensation="multiply", architecture="unrolled",
+                        compensation="none", architecture="unrolled",
                         stages_per_register=FRONT_END_STAGES_PER_REGISTER)
+
+
+def front_end_start(plan):
+    """The x code of the front end's start vector ``(1 / K, 0)``: rotated by theta it leaves as
+    ``(cos theta, sin theta)``, so the gain ``K`` needs no multiplier after the rotation."""
+    return int(round((1 << trig_frac(plan)) / front_end_config(plan).gain()))
 
 
 class DataflowDynamics(wiring.Component):
@@ -190,7 +198,7 @@ class DataflowDynamics(wiring.Component):
             m.d.sync += raw.eq(buf[f"q{e + 1}"] + theta0[r])
             folded = fold_half_turn(m, raw, pi, name=f"theta{e + 1}")
             thetas.append(folded[:CW].as_signed())
-        m.d.comb += [cpe.i.payload.x.eq(1 << trig_frac(self.plan)), cpe.i.payload.y.eq(0),
+        m.d.comb += [cpe.i.payload.x.eq(front_end_start(self.plan)), cpe.i.payload.y.eq(0),
                      cpe.i.payload.z.eq(Array(thetas)[issued]),
                      cpe.i.valid.eq(have & (settle == ANGLE_STAGES) & (issued < n_rev))]
         last = Signal(name="last_angle")

@@ -8,7 +8,7 @@ vectorised over samples.  :class:`robocordic.hdl.dataflow.DataflowCore` gives th
 
 import numpy as np
 
-from robocordic.hdl.dataflow_dynamics import angle_codes, trig_frac
+from robocordic.hdl.dataflow_dynamics import angle_codes, front_end_start
 from robocordic.hdl.fixed import fits, wrap
 from robocordic.sim.bitexact.cordic import cordic_model
 
@@ -59,7 +59,7 @@ def front_end(plan, robot, config, states):
     theta0, pi = angle_codes(plan, robot)
     N = len(next(iter(states.values())))
     words, invalid, r = {}, np.zeros(N, dtype=bool), 0
-    one = np.full(N, 1 << trig_frac(plan), dtype=np.int64)
+    start = np.full(N, front_end_start(plan), dtype=np.int64)
     for i, lk in enumerate(robot.links):
         j = i + 1
         q = np.asarray(states[f"q{j}"], dtype=np.int64)
@@ -67,7 +67,7 @@ def front_end(plan, robot, config, states):
             theta = theta0[r] + q
             r += 1
             theta = np.where(theta > pi, theta - 2 * pi, np.where(theta < -pi, theta + 2 * pi, theta))
-            x, y, _z, inv = cordic_model(config, one, np.zeros(N, dtype=np.int64), theta)
+            x, y, _z, inv = cordic_model(config, start, np.zeros(N, dtype=np.int64), theta)
             invalid |= np.asarray(inv, dtype=bool)
             words[f"cos{j}"], words[f"sin{j}"] = np.asarray(x), np.asarray(y)
         else:
