@@ -295,7 +295,7 @@ def _schedule(graph, nodes, edge_of, configs, arch, width, share):
     """Start times and buffers (clock cycles) of minimum buffer register bits and, with
     ``share > 1``, the PE groups (:func:`share_pes`) whose pairs start in cycles of opposite
     parity.  Returns ``(start, buffer, groups)``; ``groups`` is None without sharing."""
-    latency = {name: node_latency(node.kind, configs.get(name), arch=arch)
+    latency = {name: node_latency(node.kind, configs.get(name), arch=arch, op=node.op)
                for name, node in nodes.items()}
     # every real-valued operand is one PE word, a config bit 1 bit
     input_name = graph.input_node.name

@@ -261,7 +261,15 @@ class DigitBuilder(UnrolledBuilder):
         c_s = Signal(range(n_ops), name=f"{pre}_ops")
         c_a = Signal(range(n_ops), name=f"{pre}_opa")
         nxt = Signal(range(n_ops), name=f"{pre}_ops_next")
-        m.d.comb += nxt.eq(Mux(_any(v[1:2 * n_ops - 1:2]), c_a + 1, 0))
+        # "the add stage runs an op but the last" (v[1], v[3], ... v[2 n - 3] now): the OR of the
+        # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
+        # chain runs into the shift-select ROM
+        run = _any(v[0:2 * n_ops - 2:2])
+        if not isinstance(run, Const):
+            early, run = run, Signal(name=f"{pre}_run")
+            with m.If(en):
+                m.d.sync += run.eq(early)
+        m.d.comb += nxt.eq(Mux(run, c_a + 1, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
             ctl[name] = Const(vals[0], shape) if len(set(vals)) == 1 else \

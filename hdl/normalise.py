@@ -136,33 +136,47 @@ def shift_code_layout(ref_fmt):
     return data.StructLayout({"index": (kmax - kmin).bit_length(), "positive": 1, "out_of_reach": 1})
 
 
-def shift_code_hdl(ref, ref_fmt):
+def _same(value, _tag):
+    return value
+
+
+def shift_code_hdl(ref, ref_fmt, register=_same):
     """What a shift needs of its reference, as an Amaranth value of :func:`shift_code_layout`.
 
     The pipeline registers it in place of the raw reference, so that the comparisons and the count
-    run in the operand's conversion cycle and the switch's own cycle is one barrel shift and one
+    run in the operand's conversion cycles and the switch's own cycle is one barrel shift and one
     add.  The index counts the conditions ``ref < threshold(k)``, which hold for every ``k`` up to
-    the shift (a thermometer code): an adder tree of single bits, not a priority chain."""
+    the shift (a thermometer code): an adder tree of single bits, not a priority chain.
+    ``register(value, tag)``: the comparisons' bits as the count sees them (a register between
+    the comparisons and the count; default: none)."""
     kmin, kmax = shift_range(ref_fmt)
-    count = sum((ref < _threshold(ref_fmt, k)).as_unsigned() for k in range(kmin + 1, kmax + 1))
-    return Cat(count[:(kmax - kmin).bit_length()], ref > 0, out_of_reach_hdl(ref))
+    below = register(Cat(*[ref < _threshold(ref_fmt, k) for k in range(kmin + 1, kmax + 1)]),
+                     "below")
+    flags = register(Cat(ref > 0, out_of_reach_hdl(ref)), "flags")
+    count = sum(b.as_unsigned() for b in below)
+    return Cat(count[:(kmax - kmin).bit_length()], flags)
 
 
-def normalise_hdl(op, v, code, fmt, ref_fmt):
+def normalise_hdl(op, v, code, fmt, ref_fmt, register=_same):
     """Amaranth :func:`normalise_value` of the signed code ``v`` (format ``fmt``) by the shift
     ``code`` (:func:`shift_code_hdl`, a :class:`~amaranth.lib.data.View` or its bits):
     ``v 4**k = (v << 2 (k - kmin)) 4**kmin``, one barrel shift by a variable amount, then a fixed
-    rounding shift with the offset in its adder (rounded once, as :func:`shift_codes`)."""
+    rounding shift with the offset in its adder (rounded once, as :func:`shift_codes`).
+    ``register(value, tag)``: the barrel shift's result and ``ref > 0`` as the add sees them (a
+    register between the two; default: none)."""
     kmin, _ = shift_range(ref_fmt)
     code = data.View(shift_code_layout(ref_fmt), code)
-    shifted = _shift_hdl(v << (code.index << 1), 2 * kmin, add=_code(op[1], fmt))
-    return Mux(code.positive, shifted, _code(NORMAL_RANGE[0] + op[1], fmt))
+    wide = register(v << (code.index << 1), "shifted")
+    shifted = _shift_hdl(wide, 2 * kmin, add=_code(op[1], fmt))
+    return Mux(register(code.positive, "positive"), shifted, _code(NORMAL_RANGE[0] + op[1], fmt))
 
 
-def denormalise_hdl(op, v, code, fmt, ref_fmt):
+def denormalise_hdl(op, v, code, fmt, ref_fmt, register=_same):
     """Amaranth :func:`denormalise_value` of the signed code ``v`` (format ``fmt``) by the shift
-    ``code`` (:func:`shift_code_hdl`): ``v 2**(s - k) = (v << (kmax - k)) 2**(s - kmax)``."""
+    ``code`` (:func:`shift_code_hdl`): ``v 2**(s - k) = (v << (kmax - k)) 2**(s - kmax)``;
+    ``register`` as :func:`normalise_hdl`'s."""
     kmin, kmax = shift_range(ref_fmt)
     code = data.View(shift_code_layout(ref_fmt), code)
     back = (Const(kmax - kmin) - code.index).as_unsigned()[:(kmax - kmin).bit_length()]
-    return Mux(code.positive, _shift_hdl(v << back, op[1] - kmax), 0)
+    wide = register(v << back, "shifted")
+    return Mux(register(code.positive, "positive"), _shift_hdl(wide, op[1] - kmax), 0)

@@ -51,7 +51,8 @@ from robocordic.hdl.delay import TappedDelayLine, register_bits
 from robocordic.hdl.ecp5 import register_copies
 from robocordic.hdl.normalise import denormalise_hdl, normalise_hdl, shift_code_hdl, shift_code_layout
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, FIFO_READ_GROUPS, OUTPUT_FIFO,
-                                          UNREACHABLE_STAGES, angle_constants, tap_length)
+                                          UNREACHABLE_STAGES, angle_constants, switch_stages,
+                                          tap_length)
 
 __all__ = ["IKPipeline", "PHASE_FLAG_COPIES", "ENABLE_FANOUT"]
 
@@ -276,10 +277,13 @@ class _Elaboration:
             # a joint angle rounded to the port width in the output's own cycle (no register)
             return _convert(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"out_{port}", stages=0)
         if node.kind == "switch" and port == "ref":
-            # a square root's shift reference: its comparisons and count in the conversion's last
-            # cycle, so that the switch's own cycle is one barrel shift and one add
-            early = _registered(self.m, v, self.cs - 1, f"cvo_{node.name}_ref_raw")
-            return _registered(self.m, shift_code_hdl(early, op.src_fmt), 1, f"cvo_{node.name}_{port}")
+            # a square root's shift reference: its comparisons and count in the conversion's
+            # cycles (two: the comparisons' bits registered before the count), so that the
+            # switch's own cycle is one barrel shift and one add
+            def register(value, tag):
+                return _registered(self.m, value, self.cs - 1, f"cvo_{node.name}_ref_{tag}")
+            code = shift_code_hdl(v, op.src_fmt, register)
+            return _registered(self.m, code, 1, f"cvo_{node.name}_{port}")
         if op.fmt is None:               # a configuration bit or a sign: delayed with the values
             return _registered(self.m, v, self.cs, f"cvo_{node.name}_{port}")
         return _convert(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"{node.name}_{port}",
@@ -371,7 +375,11 @@ class _Elaboration:
         (:data:`~robocordic.hdl.pipeline_plan.SWITCH_OPS`), the result registered."""
         ins = {p: self.operand(node, p, overflow) for p in node.operands}
         out = Signal(node.outputs["out"].shape, name=f"sw_{node.name}")
-        self.m.d.sync += out.eq(_switch_value(node, ins))
+        extra = switch_stages(node.op, self.plan.arch) - 1     # (a shift: its barrel shift registered)
+
+        def register(value, tag):
+            return _registered(self.m, value, extra, f"sw_{node.name}_{tag}")
+        self.m.d.sync += out.eq(_switch_value(node, ins, register))
         self.values[(node.name, "out")] = out
         if node.flags_unreachable:
             # the square root's argument out of reach: one comparison, registered as the CCM
@@ -454,10 +462,11 @@ class _Elaboration:
         return line.o[0]
 
 
-def _switch_value(node, ins):
+def _switch_value(node, ins, register):
     """The value of switch ``node`` on its operands ``ins`` (Amaranth values): the table of
     :data:`~robocordic.hdl.pipeline_plan.SWITCH_OPS`, as :func:`~robocordic.hdl.pipeline_plan.apply_switch` computes it
-    in numpy."""
+    in numpy (``register``: the shifts' registers between barrel shift and add,
+    :func:`robocordic.hdl.normalise.normalise_hdl`)."""
     op = node.op
     if op[0] == "pass":
         return ins["in"]
@@ -471,7 +480,8 @@ def _switch_value(node, ins):
         return Mux(ins["bit"], ins["in1"], ins["in0"])
     if op[0] in ("normalise", "denormalise"):
         shift = normalise_hdl if op[0] == "normalise" else denormalise_hdl
-        return shift(op, ins["in"], ins["ref"], node.outputs["out"], node.operands["ref"].src_fmt)
+        return shift(op, ins["in"], ins["ref"], node.outputs["out"], node.operands["ref"].src_fmt,
+                     register=register)
     raise ValueError(f"switch node {node.name!r}: unknown operation {op!r}")
 
 

@@ -34,8 +34,9 @@ Architectures
 Timing
 ------
 Node start times and edge buffers come from the ILP in clock cycles (node latencies
-:func:`node_latency`: input 0, CCM ``c + CordicConfig.latency``, switch ``c + 1``, output 0, with
-``c = convert_stages(arch)``: 1 unrolled, 2 serial).  Operands arrive at a node's start; their
+:func:`node_latency`: input 0, CCM ``c + CordicConfig.latency``, switch ``c + 1`` (a digit
+pipeline's square-root shifts ``c + 2``: :func:`switch_stages`), output 0, with
+``c = convert_stages(arch)``: 1 unrolled, 2 serial and digit).  Operands arrive at a node's start; their
 edge conversions (re-scaling, angle wrap, overflow test) end in a register (after ``c`` cycles;
 serial: the carry chains end in a register of their own, the select and the overflow test take
 the second cycle), so no path runs from one PE's output register through a conversion into the
@@ -66,7 +67,7 @@ from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.normalise import denormalise_value, normalise_value
 
 __all__ = ["CONFIG_BITS", "SWITCH_OPS", "SWITCH_PORTS", "RAW_PORTS", "apply_switch", "CONVERT_STAGES",
-           "convert_stages", "UNREACHABLE_STAGES", "OUTPUT_FIFO", "OUTPUT_FIFO_LATENCY",
+           "convert_stages", "SHIFT_SWITCH_STAGES", "SHIFT_OPS", "switch_stages", "UNREACHABLE_STAGES", "OUTPUT_FIFO", "OUTPUT_FIFO_LATENCY",
            "FIFO_READ_GROUPS", "node_latency", "pe_threads", "group_pes", "tap_length",
            "angle_constants", "convert_code", "Operand", "PlanNode", "PipelinePlan", "pe_config",
            "make_plan", "SHARE_CHOICES", "SHARED_ARCHS", "check_share", "check_sharing", "check_alignment"]
@@ -140,9 +141,25 @@ def apply_switch(op, operands, name="?", fmt=None, ref_fmt=None):
 #: docstring): unrolled 1 (the rounding / wrap chains, the select and the overflow test in one
 #: cycle); serial 2 (the chains end in registers, the select and the overflow test take the second
 #: cycle), because a PE's output register -> conversion -> the next PE in one cycle (9.0 ns on
-#: ECP5) would limit the serial pipeline's clock; a serial edge costs a cycle, not a period.  The
-#: digit PEs end in the unrolled PE's output stage: 1, as unrolled.
-CONVERT_STAGES = {"unrolled": 1, "serial": 2, "digit": 1}
+#: ECP5) would limit the serial pipeline's clock; a serial edge costs a cycle, not a period.  Digit
+#: 2, as serial: its period is more than a cycle too, and the one-cycle conversion (a delay line's
+#: register -> the rounding or wrap chain -> the select, 8.8-10.6 ns placed) would hold its clock
+#: under 100 MHz.
+CONVERT_STAGES = {"unrolled": 1, "serial": 2, "digit": 2}
+
+#: Register stages of a switch's own operation after its converted operands, per architecture:
+#: 1 (the operation, registered) but for the square roots' shifts (``normalise``,
+#: ``denormalise``) in a digit pipeline: 2, the barrel shift registered before its rounding add
+#: (one cycle: 7.8-10.2 ns placed, against the digit PEs' 150 MHz).
+SHIFT_SWITCH_STAGES = {"unrolled": 1, "serial": 1, "digit": 2}
+#: The switch operations of :data:`SHIFT_SWITCH_STAGES`.
+SHIFT_OPS = ("normalise", "denormalise")
+
+
+def switch_stages(op, arch):
+    """Register stages of switch operation ``op`` in a pipeline of architecture ``arch`` (after
+    its operands' conversions): :data:`SHIFT_SWITCH_STAGES` for the shifts, else 1."""
+    return SHIFT_SWITCH_STAGES[arch] if op is not None and op[0] in SHIFT_OPS else 1
 
 
 def convert_stages(arch):
@@ -170,12 +187,13 @@ FIFO_READ_GROUPS = 8
 
 
 
-def node_latency(kind, config=None, arch=None):
+def node_latency(kind, config=None, arch=None, op=None):
     """Clock cycles from a node's operands arriving to its outputs: the one rule that the
     schedule (:func:`robocordic.gen.ik_plan.build_ik_plan`, :func:`robocordic.gen.schedule.node_latencies`), the plan
     and the hardware share.  ``kind`` is ``input``, ``ccm`` (``config`` its PE's
     :class:`~robocordic.hdl.cordic_config.CordicConfig`, whose ``architecture`` is the pipeline's),
-    ``switch`` (``arch`` the pipeline's architecture) or ``output``."""
+    ``switch`` (``arch`` the pipeline's architecture, ``op`` its operation: :func:`switch_stages`)
+    or ``output``."""
     if kind == "ccm":
         if config is None:
             raise ValueError("node_latency('ccm') needs the PE's CordicConfig")
@@ -183,7 +201,7 @@ def node_latency(kind, config=None, arch=None):
     if kind == "switch":
         if arch is None:
             raise ValueError("node_latency('switch') needs the pipeline's arch (serial or unrolled)")
-        return convert_stages(arch) + 1    # the operation's result is registered too
+        return convert_stages(arch) + switch_stages(op, arch)  # the result is registered too
     if kind in ("input", "output"):
         return 0
     raise ValueError(f"node kind must be input, ccm, switch or output, not {kind!r}")
@@ -620,7 +638,7 @@ def _resolve_node(node, start, arch, base_config, formats, input_formats, overri
         new.outputs = {p: (fmt if p == "z" else fmt_xy) for p in node.outputs}
     elif node.kind == "switch":
         new.outputs = {"out": formats[name]}
-        new.latency = node_latency("switch", arch=arch)
+        new.latency = node_latency("switch", arch=arch, op=node.op)
     return new
 
 
