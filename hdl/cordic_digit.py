@@ -104,7 +104,31 @@ class DigitBuilder(UnrolledBuilder):
             return self._normalise_or(st, pre), {}
         if stage == "normalise":
             return self._normalise_count(st, pre), {}
+        if stage == "normalise2":
+            return self._normalise_shift(st, pre), {}
         return super()._stage(k, stage, st, f, mc, pre)
+
+    def _normalise_shift(self, st, pre):
+        """The normalisation's shift (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.normalise2`:
+        x, y ``<< s``, ``xw`` bits) in 4:1 levels (:func:`robocordic.hdl.ecp5.mux4`) instead of
+        synthesis' 2:1 levels: the same bits, half the logic levels."""
+        xw, sh = self.s.xw, st["s"]
+        out = dict(st)
+        for key in ("x", "y"):
+            v = st[key].as_signed()
+            w = Cat(v, v[-1].replicate(max(0, xw - len(v))))[:xw]
+            b = 0
+            while b < len(sh):
+                step = 1 << b
+                if b + 1 < len(sh):
+                    w = mux4(self.m, self.platform, sh[b:b + 2],
+                             [(w << (j * step))[:xw] for j in range(4)], name=f"{pre}_{key}_l{b}")
+                    b += 2
+                else:
+                    w = Mux(sh[b], (w << step)[:xw], w)
+                    b += 1
+            out[key] = self.em.sig(signed(xw), f"{pre}_{key}", w.as_signed())
+        return out
 
     def _normalise_or(self, st, pre):
         w, g = self.cfg.width, self.s.guard

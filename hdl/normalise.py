@@ -32,7 +32,7 @@ from amaranth.hdl import Cat, Const, Mux
 from amaranth.lib import data
 
 __all__ = ["NORMAL_RANGE", "ROOT_TOLERANCE_LSB", "out_of_reach", "out_of_reach_hdl", "shift_code_layout",
-           "shift_code_hdl", "shift_range", "normalising_shift", "shift_codes", "shift_values",
+           "shift_code_hdl", "SHIFT_REGISTERS", "shift_range", "normalising_shift", "shift_codes", "shift_values",
            "normalise_value", "denormalise_value", "normalise_hdl", "denormalise_hdl"]
 
 #: ``w 4**k`` lands in ``[NORMAL_RANGE[0], NORMAL_RANGE[1])``.
@@ -162,13 +162,15 @@ def normalise_hdl(op, v, code, fmt, ref_fmt, register=_same):
     ``code`` (:func:`shift_code_hdl`, a :class:`~amaranth.lib.data.View` or its bits):
     ``v 4**k = (v << 2 (k - kmin)) 4**kmin``, one barrel shift by a variable amount, then a fixed
     rounding shift with the offset in its adder (rounded once, as :func:`shift_codes`).
-    ``register(value, tag)``: the barrel shift's result and ``ref > 0`` as the add sees them (a
-    register between the two; default: none)."""
+    ``register(value, tag)``: one stage of registers (default: none) after each of the barrel
+    shift's two parts (:func:`_barrel`), ``ref > 0`` delayed with them: with registers the
+    result is :data:`SHIFT_REGISTERS` cycles later."""
     kmin, _ = shift_range(ref_fmt)
     code = data.View(shift_code_layout(ref_fmt), code)
-    wide = register(v << (code.index << 1), "shifted")
+    wide = _barrel(v, code.index, 1, register)
     shifted = _shift_hdl(wide, 2 * kmin, add=_code(op[1], fmt))
-    return Mux(register(code.positive, "positive"), shifted, _code(NORMAL_RANGE[0] + op[1], fmt))
+    positive = register(register(code.positive, "positive_0"), "positive")
+    return Mux(positive, shifted, _code(NORMAL_RANGE[0] + op[1], fmt))
 
 
 def denormalise_hdl(op, v, code, fmt, ref_fmt, register=_same):
@@ -178,5 +180,19 @@ def denormalise_hdl(op, v, code, fmt, ref_fmt, register=_same):
     kmin, kmax = shift_range(ref_fmt)
     code = data.View(shift_code_layout(ref_fmt), code)
     back = (Const(kmax - kmin) - code.index).as_unsigned()[:(kmax - kmin).bit_length()]
-    wide = register(v << back, "shifted")
-    return Mux(register(code.positive, "positive"), _shift_hdl(wide, op[1] - kmax), 0)
+    wide = _barrel(v, back, 0, register)
+    positive = register(register(code.positive, "positive_0"), "positive")
+    return Mux(positive, _shift_hdl(wide, op[1] - kmax), 0)
+
+
+#: Register stages :func:`normalise_hdl` / :func:`denormalise_hdl` put in with a ``register``.
+SHIFT_REGISTERS = 2
+
+
+def _barrel(v, amount, log2_step, register):
+    """``v << (amount << log2_step)`` in two parts, by ``amount``'s two low bits and then by
+    the rest, each through ``register`` (tags ``shifted_0``, ``shifted``), so that with registers
+    each part is one 4:1 level per bit."""
+    low = register(v << (amount[:2] << log2_step), "shifted_0")
+    rest = register(amount[2:], "amount_0")
+    return register(low << (rest << (log2_step + 2)), "shifted")

@@ -375,10 +375,11 @@ class _Elaboration:
         (:data:`~robocordic.hdl.pipeline_plan.SWITCH_OPS`), the result registered."""
         ins = {p: self.operand(node, p, overflow) for p in node.operands}
         out = Signal(node.outputs["out"].shape, name=f"sw_{node.name}")
-        extra = switch_stages(node.op, self.plan.arch) - 1     # (a shift: its barrel shift registered)
+        # a shift of more than one stage: its barrel shift's parts registered (hdl.normalise)
+        staged = 1 if switch_stages(node.op, self.plan.arch) > 1 else 0
 
         def register(value, tag):
-            return _registered(self.m, value, extra, f"sw_{node.name}_{tag}")
+            return _registered(self.m, value, staged, f"sw_{node.name}_{tag}")
         self.m.d.sync += out.eq(_switch_value(node, ins, register))
         self.values[(node.name, "out")] = out
         if node.flags_unreachable:

@@ -64,7 +64,7 @@ from robocordic.hdl.cordic_config import ARCHITECTURES
 from robocordic.hdl.credit import credits_for, fifo_latency
 from robocordic.hdl.delay import register_bits
 from robocordic.hdl.fixed import FixedFormat
-from robocordic.hdl.normalise import denormalise_value, normalise_value
+from robocordic.hdl.normalise import SHIFT_REGISTERS, denormalise_value, normalise_value
 
 __all__ = ["CONFIG_BITS", "SWITCH_OPS", "SWITCH_PORTS", "RAW_PORTS", "apply_switch", "CONVERT_STAGES",
            "convert_stages", "SHIFT_SWITCH_STAGES", "SHIFT_OPS", "switch_stages", "UNREACHABLE_STAGES", "OUTPUT_FIFO", "OUTPUT_FIFO_LATENCY",
@@ -149,9 +149,11 @@ CONVERT_STAGES = {"unrolled": 1, "serial": 2, "digit": 2}
 
 #: Register stages of a switch's own operation after its converted operands, per architecture:
 #: 1 (the operation, registered) but for the square roots' shifts (``normalise``,
-#: ``denormalise``) in a digit pipeline: 2, the barrel shift registered before its rounding add
-#: (one cycle: 7.8-10.2 ns placed, against the digit PEs' 150 MHz).
-SHIFT_SWITCH_STAGES = {"unrolled": 1, "serial": 1, "digit": 2}
+#: ``denormalise``) in a digit pipeline: 3, the barrel shift in two parts (two bits of the shift
+#: each, a 4:1 level per bit), each registered, then the rounding add
+#: (:data:`robocordic.hdl.normalise.SHIFT_REGISTERS`; in one cycle 7.8-10.2 ns placed, the
+#: shift alone 8.8, against the two-thread digit pipeline's 150 MHz).
+SHIFT_SWITCH_STAGES = {"unrolled": 1, "serial": 1, "digit": 1 + SHIFT_REGISTERS}
 #: The switch operations of :data:`SHIFT_SWITCH_STAGES`.
 SHIFT_OPS = ("normalise", "denormalise")
 
