@@ -255,7 +255,8 @@ class DigitBuilder(UnrolledBuilder):
             ctl = self._control2(ops, v[2 * start + 1:2 * (start + len(ops)) + 1], upre)
             tw = {}
             for key in ("x", "y"):
-                term, rbit = self._term(regs[key], ctl, f"{upre}_t{key}")
+                own = {**ctl, "d": ctl.get(f"d_{key}", ctl["d"])}
+                term, rbit = self._term(regs[key], own, f"{upre}_t{key}")
                 tw[key] = Signal(signed(len(term) + 1), name=f"{upre}_tw{key}", reset_less=True)
                 with m.If(en):
                     m.d.sync += tw[key].eq(Cat(rbit, term))
@@ -278,12 +279,12 @@ class DigitBuilder(UnrolledBuilder):
         and active flags for the add stage.  ``v[2 j]`` / ``v[2 j + 1]``: a sample in the unit's
         shift / add stage of its op j now.  Counters: the shift stage's op follows op ``j`` of
         this cycle's add stage (op 0 after the last or none), the add stage's is the shift
-        stage's a cycle later."""
+        stage's a cycle later (held as that op + 1)."""
         m, en = self.m, self.en
         table, base = self._op_table(ops)
         n_ops = len(ops)
         c_s = Signal(range(n_ops), name=f"{pre}_ops")
-        c_a = Signal(range(n_ops), name=f"{pre}_opa")
+        c_a = Signal(range(n_ops + 1), name=f"{pre}_opa1")     # the add stage's op + 1
         nxt = Signal(range(n_ops), name=f"{pre}_ops_next")
         # "the add stage runs an op but the last" (v[1], v[3], ... v[2 n - 3] now): the OR of the
         # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
@@ -293,20 +294,28 @@ class DigitBuilder(UnrolledBuilder):
             early, run = run, Signal(name=f"{pre}_run")
             with m.If(en):
                 m.d.sync += run.eq(early)
-        m.d.comb += nxt.eq(Mux(run, c_a + 1, 0))
+        m.d.comb += nxt.eq(Mux(run, c_a, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
             ctl[name] = Const(vals[0], shape) if len(set(vals)) == 1 else \
                 Signal(shape, init=vals[0], name=f"{pre}_{name}")
+        # the shift select drives both barrel shifters (every bit of x and y per level): a copy
+        # for y's, kept apart from x's by synthesis (``keep``, as hdl.ecp5.register_copies)
+        rom = [(name, vals) for name, vals, _ in table if isinstance(ctl[name], Signal)]
+        if isinstance(ctl["d"], Signal):
+            ctl["d"].attrs["keep"] = 1
+            ctl["d_y"] = Signal(ctl["d"].shape(), init=ctl["d"].init, name=f"{pre}_d_y",
+                                attrs={"keep": 1})
+            rom.append(("d_y", table[0][1]))
         with m.If(en):
-            m.d.sync += [c_s.eq(nxt), c_a.eq(c_s)]
-            for index, names in ((nxt, ("d",)), (c_s, None)):
+            m.d.sync += [c_s.eq(nxt), c_a.eq(c_s + 1)]
+            for index, shift in ((nxt, True), (c_s, False)):
                 with m.Switch(index):
                     for j in range(n_ops):
-                        with m.Case(j):
-                            m.d.sync += [ctl[name].eq(vals[j]) for name, vals, _ in table
-                                         if isinstance(ctl[name], Signal)
-                                         and ((name in names) if names else name != "d")]
+                        # (the last op as the default: every index loads, no enable logic)
+                        with (m.Case(j) if j < n_ops - 1 else m.Default()):
+                            m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
+                                         if name.startswith("d") == shift]
         return ctl
 
     def _op_table(self, ops):

@@ -63,7 +63,8 @@ def _add_common(parser, *, width_default=None):
                         help="CCMs per PE: 2 puts two CCMs of one configuration on the two "
                              "threads of a PE (--arch serial|digit --threads 2; the period doubles, "
                              "about half the PEs) (default: 1; --arch digit: 2 with --threads 2 "
-                             "where the period lets every PE run one micro-rotation per clock)")
+                             "where the period lets every PE run at most two micro-rotations per "
+                             "clock)")
     parser.add_argument("--memory-threshold", type=int, default=None, metavar="N",
                         help="delay lines of at least N stages use block RAM "
                              "(default: gen.ik_formats.DEFAULT_MEMORY_THRESHOLD; 0: never)")
@@ -179,16 +180,23 @@ def rate_period(args):
     return int(math.floor(f_hz / rate * (1 + 1e-12)))       # (a rate of f / P: P, not P - 1)
 
 
+#: The most micro-rotations per clock of the PEs :func:`digit_pes` shares.
+SHARED_MAX_ROTATIONS = 2
+
+
 def digit_pes(robot, base, internal_bits, period):
     """``(threads, share)`` of a digit pipeline whose options leave both to it: two-thread PEs
     shared by two CCMs each (half the PEs, each unit's shifter and adder in cycles of their own)
-    where ``period`` lets every one of them run one micro-rotation per clock (at least twice the
-    longest CCM's micro-rotations: the serial end, the fewest LUTs), else one-thread PEs of their
-    own (k micro-rotations per clock each)."""
+    where ``period`` lets every one of them run at most :data:`SHARED_MAX_ROTATIONS`
+    micro-rotations per clock (a period of at least ``2 ceil(n / 2)``, ``n`` the longest CCM's
+    micro-rotations: 24 cycles at 24 bits; the serial end, the fewest LUT positions), else
+    one-thread PEs of their own (k micro-rotations per clock each: the placed 4-8-cycle
+    pipelines)."""
     twin = build_ik_plan(robot=robot, arch="unrolled", internal_bits=internal_bits,
                          base_config=base.replace(architecture="unrolled", threads=1))
     longest = max(n.config.n_loop for n in twin.ccms)
-    return (2, 2) if digit_pe_period(period, 2, 2) >= longest else (1, 1)
+    shared = digit_pe_period(period, 2, 2) >= -(-longest // SHARED_MAX_ROTATIONS)
+    return (2, 2) if shared else (1, 1)
 
 
 def rate_summary(plan, args):
