@@ -112,15 +112,22 @@ def test_rate_sets_the_longest_period_that_meets_it(cli):
         period(1e6, arch="serial")
     assert "--rate 1e+06 and --period 8 both set the cycles per pose" in cli.error(
         ["verilog", "ik", "--arch", "digit", "--rate", "1e6", "--period", "8"])
-    # the serial end: two-thread PEs shared by two CCMs, one micro-rotation per clock each
+    # the serial end: two-thread PEs shared by two CCMs, each CCM the fewest micro-rotations per
+    # clock whose PE period fits half the period (a pose takes a thread's whole turn)
     from robocordic.gen.cli import build_parser
-    args = build_parser().parse_args(["verilog", "ik", "--arch", "digit", "--rate", "3e6"])
-    opts = plan_options(args)
-    assert opts["share"] == 2 and opts["base_config"].threads == 2 and opts["period"] == period(3e6)
-    plan = build_ik_plan(**opts)
-    longest = max(n.config.n_loop for n in plan.ccms)
-    assert all(n.config.rotations_per_clock == 1 for n in plan.ccms)
-    assert plan.period == 2 * longest <= opts["period"] and f / plan.period >= 3e6
+    for rate, ks in ((f / 50, {1}), (f / 26, {2})):       # (the CCMs: 17-23 micro-rotations)
+        args = build_parser().parse_args(["verilog", "ik", "--arch", "digit", "--rate", repr(rate)])
+        opts = plan_options(args)
+        assert opts["share"] == 2 and opts["base_config"].threads == 2
+        assert opts["period"] == period(rate)
+        plan = build_ik_plan(**opts)
+        half = opts["period"] // 2
+        for node in plan.ccms:
+            n, k = node.config.n_loop, node.config.rotations_per_clock
+            assert k <= 2 and -(-n // k) <= half and (k == 1 or -(-n // (k - 1)) > half)
+        assert {n.config.rotations_per_clock for n in plan.ccms} == ks
+        assert plan.shared and plan.period == 2 * max(n.config.period for n in plan.ccms)
+        assert plan.period <= opts["period"] and f / plan.period >= rate
     # a faster rate: one-thread PEs of their own, the fewest k per CCM that meet the period
     args = build_parser().parse_args(["verilog", "ik", "--arch", "digit", "--rate", "12e6"])
     opts = plan_options(args)
