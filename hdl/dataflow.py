@@ -16,7 +16,8 @@ elaborated:
    input word, comes through an *import register* of the reading cluster, loaded every cycle
    from its place one cycle before the read (:meth:`DataflowPlan.delay`).
 2. **Units.** Multiplier: the operand multiplexers straight into the DSPs' input registers, the
-   split 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`), its final sum and the
+   split 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`: the DSPs' products
+   unregistered into the partial-sum registers), its final sum and the
    rounding shift of the operation (a multiplexer over the unit's few shifts) into one register,
    then the rounding carry chain and the overflow test into the result register.  Adder: operand
    registers and the operation's add or subtract, overflow test, result register.
@@ -39,10 +40,10 @@ __all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
 #: Registers of a multiplier's shift select after its issue cycle: the operands go from their
-#: multiplexers straight into the DSPs' input registers, the product is there to shift three cycles
-#: later (DSP input and output registers, the partial sums; the final sum and the shift multiplexer
-#: share a cycle), the shifted product is registered, then rounded into the result register,
-#: readable in ``LATENCY["mul"]``.
+#: multiplexers straight into the DSPs' input registers, the product is there to shift two cycles
+#: later (DSP input registers; the DSPs' products and the partial sums share a cycle, the final sum
+#: and the shift multiplexer the next), the shifted product is registered, then rounded into the
+#: result register, readable in ``LATENCY["mul"]``.
 MUL_SHIFT_STAGE = LATENCY["mul"] - 1
 
 
@@ -269,7 +270,8 @@ class DataflowCore(wiring.Component):
 
     def _multiplier(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width
-        prod = split_multiply(m, platform, a, b, W, f"mul{u}", final_register=False)  # 3 cycles after a, b
+        # 2 cycles after a, b: DSP input registers, the products unregistered into the partial sums
+        prod = split_multiply(m, platform, a, b, W, f"mul{u}", final_register=False, dsp_output_register=False)
         shifts = sorted({self.plan.ops[k].shift for k in ks})
         sel = self._at_next_slot(m, f"mul{u}_sh", ring, ks, lambda op: op.shift, shifts)
         line = [sel]

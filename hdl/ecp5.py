@@ -293,14 +293,15 @@ def add_signed_const(m, platform, a, k, neg, pos, *, width, name):
     return out
 
 
-def mult18(m, platform, a, b, *, en, name):
+def mult18(m, platform, a, b, *, en, name, output_register=True):
     """Registered signed multiplier ``p = a * b`` with ``a``, ``b`` at most 18 bits each.
 
     Timing (both implementations): the operands are registered (clock enable ``en``) and the
     product of the registered operands is registered again (same enable): ``p`` holds, two
     enabled cycles after ``a``, ``b`` were presented, their product.  On ECP5 the two registers
     are the MULT18X18D's own input and output registers (``REG_INPUTA_CLK``, ``REG_INPUTB_CLK``,
-    ``REG_OUTPUT_CLK = "CLK0"``); elsewhere fabric registers and ``*``.
+    ``REG_OUTPUT_CLK = "CLK0"``); elsewhere fabric registers and ``*``.  With
+    ``output_register=False`` the product leaves unregistered, one cycle after ``a``, ``b``.
 
     Parameters
     ----------
@@ -331,7 +332,11 @@ def mult18(m, platform, a, b, *, en, name):
         ra = Signal(signed(18), name=f"{name}_a", reset_less=True)
         rb = Signal(signed(18), name=f"{name}_b", reset_less=True)
         with m.If(en_v):
-            m.d.sync += [ra.eq(a18.as_signed()), rb.eq(b18.as_signed()), p.eq(ra * rb)]
+            m.d.sync += [ra.eq(a18.as_signed()), rb.eq(b18.as_signed())]
+            if output_register:
+                m.d.sync += p.eq(ra * rb)
+        if not output_register:
+            m.d.comb += p.eq(ra * rb)
         return p
     prod = Signal(36, name=f"{name}_dsp")
     ports = {f"i_A{i}": a18[i] for i in range(18)}
@@ -344,7 +349,7 @@ def mult18(m, platform, a, b, *, en, name):
         p_REG_INPUTA_CLK="CLK0", p_REG_INPUTA_CE="CE0", p_REG_INPUTA_RST="RST0",
         p_REG_INPUTB_CLK="CLK0", p_REG_INPUTB_CE="CE0", p_REG_INPUTB_RST="RST0",
         p_REG_INPUTC_CLK="NONE",
-        p_REG_PIPELINE_CLK="NONE", p_REG_OUTPUT_CLK="CLK0", p_REG_OUTPUT_CE="CE0",
+        p_REG_PIPELINE_CLK="NONE", p_REG_OUTPUT_CLK="CLK0" if output_register else "NONE", p_REG_OUTPUT_CE="CE0",
         p_REG_OUTPUT_RST="RST0",
         p_CLK0_DIV="ENABLED", p_CLK1_DIV="ENABLED", p_CLK2_DIV="ENABLED", p_CLK3_DIV="ENABLED",
         p_GSR="DISABLED", p_RESETMODE="SYNC", p_SOURCEB_MODE="B_SHIFT", p_MULT_BYPASS="DISABLED",
@@ -465,7 +470,7 @@ def mux4(m, platform, sel, opts, *, name):
     return out
 
 
-def split_multiply(m, platform, a, b, width, name, final_register=True):
+def split_multiply(m, platform, a, b, width, name, final_register=True, dsp_output_register=True):
     """``a * b`` (``width``-bit signed operands) on registered 18x18 DSPs plus two registered sum stages.
 
     ``a`` and ``b`` are presented in cycle ``_N`` (they enter the DSP input registers at its end); the
@@ -474,10 +479,11 @@ def split_multiply(m, platform, a, b, width, name, final_register=True):
     high halves: ``p = hh << 2l + (hl + lh) << l + ll``, the two partial sums in parallel, then one
     final sum).  ``final_register=False``: the final sum is returned unregistered (combinational
     from the partial-sum registers, three cycles after ``a``, ``b``), for a caller that registers
-    it after logic of its own.
+    it after logic of its own.  ``dsp_output_register=False``: the DSPs' products go unregistered
+    into the partial sums (:func:`mult18`), one cycle less.
     """
     if width <= MULT18_BITS:
-        p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp")
+        p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp", output_register=dsp_output_register)
         s1 = Signal(signed(2 * width), name=f"{name}_s1", reset_less=True)
         m.d.sync += s1.eq(p)
         if not final_register:
@@ -491,10 +497,10 @@ def split_multiply(m, platform, a, b, width, name, final_register=True):
     lo = width // 2                       # low halves unsigned (lo <= 17 bits), high halves signed
     al, bl = Cat(a[:lo], Const(0, 1)).as_signed(), Cat(b[:lo], Const(0, 1)).as_signed()
     ah, bh = a[lo:].as_signed(), b[lo:].as_signed()
-    ll = mult18(m, platform, al, bl, en=1, name=f"{name}_ll")
-    lh = mult18(m, platform, al, bh, en=1, name=f"{name}_lh")
-    hl = mult18(m, platform, ah, bl, en=1, name=f"{name}_hl")
-    hh = mult18(m, platform, ah, bh, en=1, name=f"{name}_hh")
+    ll = mult18(m, platform, al, bl, en=1, name=f"{name}_ll", output_register=dsp_output_register)
+    lh = mult18(m, platform, al, bh, en=1, name=f"{name}_lh", output_register=dsp_output_register)
+    hl = mult18(m, platform, ah, bl, en=1, name=f"{name}_hl", output_register=dsp_output_register)
+    hh = mult18(m, platform, ah, bh, en=1, name=f"{name}_hh", output_register=dsp_output_register)
     mid = Signal(signed(2 * width - lo + 1), name=f"{name}_mid", reset_less=True)
     upper = Signal(signed(2 * width - lo + 1), name=f"{name}_upper", reset_less=True)
     low = Signal(lo, name=f"{name}_low", reset_less=True)

@@ -19,10 +19,10 @@ def test_ready_and_history():
     assert p.ready(("op", 0)) == LATENCY["mul"]
     assert p.output_time == add.time + LATENCY["add"] + 1
     h = p.history()
-    assert LATENCY["mul"] == 5 and LATENCY["add"] == 2     # the hand figures below assume these
-    # the product (ready 5) is read at 8 and as an output at 11: (11 - 5 - 1) // 2 + 1 = 3 places
+    assert LATENCY["mul"] == 4 and LATENCY["add"] == 2     # the hand figures below assume these
+    # the product (ready 4) is read at 7 and as an output at 10: (10 - 4 - 1) // 2 + 1 = 3 places
     assert h[("op", 0)] == 3
-    # input 0 is read at cycle 0 (directly) and at cycle 8: (8 - 1) // 2 + 1 = 4 places
+    # input 0 is read at cycle 0 (directly) and at cycle 7: (7 - 1) // 2 + 1 = 4 places
     assert h[("input", 0)] == 4
     assert p.counts == {"mul": 1, "add": 1} and p.n_mul == 1 and p.initiation_interval == 2
 
@@ -31,7 +31,7 @@ def test_ready_and_history():
     ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 0),
       DataflowOp("mul", ("input", 0), ("input", 0), 0, 0, 2)], None, "share mul unit 0 at slot 0"),
     ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 0),
-      DataflowOp("add", ("op", 0), ("input", 1), 0, 0, 1)], None, "readable there only from cycle 5"),
+      DataflowOp("add", ("op", 0), ("input", 1), 0, 0, 1)], None, f"readable there only from cycle {LATENCY['mul']}"),
     ([DataflowOp("mul", ("input", 0), ("input", 5), 0, 0, 0)], None, "input 5 outside"),
     ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 1, 0)], None, "unit 1 outside 0..0"),
     ([DataflowOp("add", ("input", 0), ("input", 1), 3, 0, 0)], None, "shift 3"),
@@ -52,9 +52,9 @@ def test_clusters_delay_remote_operands_and_inputs():
                                              ("o",), (8,), cluster=cluster)
     assert make([mul, near], 1).delay(("op", 0), near) == 0
     assert make([mul, far], 0).delay(("op", 0), far) == 0          # one cluster: no imports
-    with pytest.raises(ValueError, match="readable there only from cycle 7"):
+    with pytest.raises(ValueError, match=f"readable there only from cycle {2 + LATENCY['mul']}"):
         make([mul, far], 1)                                           # unit 1 is another cluster
-    p = make([mul, DataflowOp("add", ("op", 0), ("const", 1), 0, 1, 7)], 1)
+    p = make([mul, DataflowOp("add", ("op", 0), ("const", 1), 0, 1, 2 + LATENCY["mul"])], 1)
     assert p.delay(("op", 0), p.ops[1]) == REMOTE_DELAY == 1
     with pytest.raises(ValueError, match="readable there only from cycle 1"):
         make([DataflowOp("mul", ("input", 0), ("input", 1), 8, 0, 0), near], 1)

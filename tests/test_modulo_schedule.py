@@ -57,14 +57,14 @@ def test_clustered_schedules_wait_for_remote_operands(cluster):
 
 
 def test_resource_bound_and_a_chain():
-    # a chain of 4 multiplications on one unit, ii 4: each waits 5 cycles for its operand (slots
-    # 0, 1, 2, 3: no conflict)
-    assert LATENCY["mul"] == 5
-    kinds, operands = ["mul"] * 4, [[], [0], [1], [2]]
+    # a chain of 3 multiplications on one unit, ii 3: each waits 4 cycles for its operand (slots
+    # 0, 1, 2: no conflict)
+    assert LATENCY["mul"] == 4
+    kinds, operands = ["mul"] * 3, [[], [0], [1]]
     times, bound, ii = modulo_schedule(kinds, operands, {"mul": 1, "add": 1})
-    assert ii == 4 and times == [0, 5, 10, 15]
-    # with ii 5 the second finds slot 5 % 5 = 0 taken by the first (it recurs every 5 cycles): 6
-    assert modulo_schedule(["mul", "mul"], [[], [0]], {"mul": 1, "add": 1}, ii=5)[0] == [0, 6]
+    assert ii == 3 and times == [0, 4, 8]
+    # with ii 4 the second finds slot 4 % 4 = 0 taken by the first (it recurs every 4 cycles): 5
+    assert modulo_schedule(["mul", "mul"], [[], [0]], {"mul": 1, "add": 1}, ii=4)[0] == [0, 5]
     assert resource_ii(["mul"] * 7 + ["add"] * 3, {"mul": 2, "add": 1}) == 4
 
 
