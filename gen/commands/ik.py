@@ -142,11 +142,11 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
             "share": share, "internal_bits": internal, "period": period if arch == "digit" else None}
 
 
-#: The clock ``--rate`` assumes without ``--freq``, MHz: the timing target of the serial end of
-#: the digit pipeline (two-thread PEs shared two CCMs each, one micro-rotation per clock), which
-#: meets it on most placement seeds (docs/fpga.md); the faster periods place lower (76-90 MHz at
-#: 4-8 cycles per pose): give their --freq.
-DEFAULT_RATE_CLOCK_MHZ = 150.0
+#: The clock ``--rate`` assumes without ``--freq``, MHz: what the serial end of the digit pipeline
+#: (two-thread PEs shared by two CCMs each, 1-2 micro-rotations per clock) reaches placed on the
+#: ECP5-85 (126.8 MHz at 36 cycles per pose, docs/fpga.md, and its seed sweep at 120 MHz); the
+#: faster one-thread periods place lower (76-90 MHz at 4-8 cycles per pose): give their --freq.
+DEFAULT_RATE_CLOCK_MHZ = 120.0
 
 
 def rate_clock_mhz(args):
