@@ -73,6 +73,11 @@ RECORDED = (
                                 "period": 8}, 27,
                   53_614, 90.1, 8,
                   "robocordic synth ik --arch digit --period 8 --router router2 (2026-12-24)"),
+    FrontierPoint("shared digit P=36", {"arch": "digit", "threads": 2, "share": 2, "internal_bits": 3,
+                                        "period": 36}, 27,
+                  24_587, 126.8, 36,
+                  "robocordic synth ik --arch digit --period 36 --router router2 --freq 150 --late 6.67 "
+                  "(2026-12-24)"),
     FrontierPoint("unrolled", {"arch": "unrolled", "threads": 1, "share": 1, "internal_bits": 3}, 27,
                   71_029, 87.5, 1,
                   "robocordic synth ik --arch unrolled --router router2 (2026-12-23)"),
@@ -113,12 +118,12 @@ def frontier(points, low="serial", high="unrolled"):
 
 def frontier_table(rows):
     """The frontier as text: one line per point, then where each point's figures come from."""
-    lines = [f"{'point':<10} {'words':>5} {'LUT pos.':>9} {'Fmax MHz':>9} {'cycles':>6} "
+    lines = [f"{'point':<17} {'words':>5} {'LUT pos.':>9} {'Fmax MHz':>9} {'cycles':>6} "
              f"{'poses/s':>12} {'per LUT':>8} {'line LUT':>9} {'area/line':>9}"]
     for r in rows:
         line = "-" if r["line_lut"] is None else f"{r['line_lut']:,.0f}"
         ratio = "-" if r["area_over_line"] is None else f"{r['area_over_line']:.2f}"
-        lines.append(f"{r['label']:<10} {r['word_width']:>5} {r['lut_positions']:>9,} "
+        lines.append(f"{r['label']:<17} {r['word_width']:>5} {r['lut_positions']:>9,} "
                      f"{r['fmax_mhz']:>9.1f} {r['period']:>6} {r['poses_per_s']:>12,.0f} "
                      f"{r['poses_per_s_per_lut']:>8.1f} {line:>9} {ratio:>9}")
     lines.append("(LUT positions and Fmax: the place-and-route results of docs/fpga.md, not a new "
