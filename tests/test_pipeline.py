@@ -395,6 +395,15 @@ def _poses(puma, n, seed, nonsingular=0.1):
     return sample_workspace(puma, n, np.random.default_rng(seed), nonsingular=nonsingular)
 
 
+def _check_first_latency_and_spacing(plan, run):
+    """Nothing stalls before the first output is valid: its latency and the input spacing are
+    the plan's."""
+    first_valid = next(r.cycle for r in run.trace if r.out_valid)
+    assert first_valid - run.in_cycles[0] == plan.latency
+    before = [c for c in run.in_cycles if c <= first_valid]
+    assert len(before) >= 2 and set(np.diff(before).tolist()) == {plan.period}
+
+
 # Reduced iteration counts keep the Python simulation short (building the simulator for the
 # unrolled design dominates: ~25 s on a loaded 2-core machine); the structure is the full one.
 @pytest.mark.parametrize("arch,width,iterations,threads,share", [
@@ -429,12 +438,7 @@ def test_puma_rtl_equals_model(arch, width, iterations, threads, share, puma):
     run = run_stream(IKPipeline(plan), as_payloads(inputs), out_ready_prob=0.5, seed=1,
                      record=True)
     check_equal(plan, run, expected)
-    # nothing stalls before the first output is valid: its latency and the input spacing are
-    # the plan's
-    first_valid = next(r.cycle for r in run.trace if r.out_valid)
-    assert first_valid - run.in_cycles[0] == plan.latency
-    before = [c for c in run.in_cycles if c <= first_valid]
-    assert len(before) >= 2 and set(np.diff(before).tolist()) == {plan.period}
+    _check_first_latency_and_spacing(plan, run)
     # after stalls poses still enter only in phase 0 (the FIFO may then deliver them closer)
     assert all(g % plan.period == 0 for g in np.diff(run.in_cycles).tolist())
     # latency bound: depth x (slowest PE + its input conversion register) + every switch + FIFO
@@ -482,10 +486,7 @@ def test_puma_shared_digit_rtl_equals_model(puma):
     run = run_stream(IKPipeline(plan), as_payloads(inputs), out_ready_prob=0.5, seed=1,
                      record=True)
     check_equal(plan, run, expected)
-    first_valid = next(r.cycle for r in run.trace if r.out_valid)
-    assert first_valid - run.in_cycles[0] == plan.latency
-    before = [c for c in run.in_cycles if c <= first_valid]
-    assert len(before) >= 2 and set(np.diff(before).tolist()) == {plan.period}
+    _check_first_latency_and_spacing(plan, run)
 
 
 def _bound(width):
