@@ -13,7 +13,7 @@ operands, if any: fewer values cross the core (shorter wires, smaller operand mu
 
 import math
 
-from robocordic.hdl.dataflow_plan import LATENCY, REMOTE_DELAY, UNIT_CLASS
+from robocordic.hdl.dataflow_plan import LATENCY, REMOTE_DELAY, UNIT_CLASS, cluster_of
 
 __all__ = ["resource_ii", "modulo_schedule", "best_schedule", "WINDOWS"]
 
@@ -69,7 +69,7 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
             ready[UNIT_CLASS[kinds[k]]].append(k)
     busy = {cls: [[False] * ii for _ in range(units[cls])] for cls in units}
     times, bound = [None] * n, [None] * n
-    home = (lambda u: u // cluster) if cluster else (lambda u: 0)
+    home = lambda u: cluster_of(u, cluster)
     late = [0] * n if not cluster or reads_input is None else [REMOTE_DELAY if r else 0 for r in reads_input]
 
     def allowed(k, u, t):

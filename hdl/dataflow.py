@@ -188,10 +188,10 @@ class DataflowCore(wiring.Component):
         return regs
 
     def _value(self, place, hist, results, inputs):
-        """The signal at a :meth:`_place` (or an import of one)."""
+        """The signal at a :meth:`_place` (or an import of one: its register in ``hist``)."""
         kind = place[0]
         if kind == "import":
-            return self._import_regs[place]
+            return hist[place]
         if kind == "const":
             return Const(place[1], signed(self.plan.width))
         if kind == "result":
@@ -224,7 +224,7 @@ class DataflowCore(wiring.Component):
         rings = {key: self._ring(m, f"{key[0]}{key[1]}") for key in by_unit}
         rings.update({("input", k): self._ring(m, f"in{k}") for k in range(len(plan.input_names))})
         hist = self._histories(m, rings, results, inputs)
-        self._import_regs = self._imports(m, hist, results, inputs)
+        hist.update(self._imports(m, hist, results, inputs))     # keyed by their ("import", ...) place
         for (cls, u), ks in sorted(by_unit.items()):
             ring = rings[(cls, u)]
             a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs, registered=cls != "mul")

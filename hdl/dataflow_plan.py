@@ -34,7 +34,7 @@ made (:meth:`DataflowPlan.delay`): every long wire ends in a register, none in a
 
 from dataclasses import dataclass, field
 
-__all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "REMOTE_DELAY", "UNIT_CLASS"]
+__all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "REMOTE_DELAY", "UNIT_CLASS", "cluster_of"]
 
 #: Cycles from an operation's issue to its readable result: mul = the split 18 x 18 product
 #: (:func:`robocordic.hdl.ecp5.split_multiply`: DSP input registers, the partial sums), the final
@@ -47,6 +47,12 @@ KINDS = tuple(LATENCY)
 REMOTE_DELAY = 1
 #: The unit class of each kind (add and sub share the adders).
 UNIT_CLASS = {"mul": "mul", "add": "add", "sub": "add"}
+
+
+def cluster_of(unit, cluster):
+    """The cluster of unit ``unit`` of either class (a multiplier and the adder of the same index
+    are one pair) with ``cluster`` pairs per cluster (0: one cluster)."""
+    return unit // cluster if cluster else 0
 
 
 @dataclass(frozen=True)
@@ -127,9 +133,8 @@ class DataflowPlan:
 
     # derived timing --------------------------------------------------------------------------
     def home(self, unit):
-        """The cluster of unit ``unit`` (of either class: a multiplier and the adder of the same
-        index are one pair)."""
-        return unit // self.cluster if self.cluster else 0
+        """The cluster of unit ``unit`` (:func:`cluster_of`)."""
+        return cluster_of(unit, self.cluster)
 
     def delay(self, src, op):
         """Cycles operation ``op`` reads ``src`` after it is readable where it is made:
