@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-__all__ = ["Graph", "Ref", "Angle", "choose_formats", "const_code", "Formats", "reassociate"]
+__all__ = ["Graph", "Ref", "Angle", "choose_formats", "const_code", "Formats", "reassociate", "critical_path"]
 
 
 class Graph:
@@ -209,6 +209,15 @@ def choose_formats(graph, used, values, width, headroom=4.0):
         frac[k] = width - ib
         groups.setdefault(r, []).append(k)
     return Formats(frac, peak, groups)
+
+
+def critical_path(graph, outputs, latency):
+    """Cycles from the inputs to the last of ``outputs`` (node indices) with ``latency`` cycles per
+    node kind (inputs and constants at 0): no schedule can make them earlier."""
+    time = []
+    for kind, a, b in graph.nodes:
+        time.append(0 if kind in ("input", "const") else max(time[a], time[b]) + latency[kind])
+    return max(time[o] for o in outputs)
 
 
 def reassociate(graph, outputs, latency):

@@ -15,10 +15,13 @@ import math
 
 from robocordic.hdl.dataflow_plan import LATENCY, REMOTE_DELAY, UNIT_CLASS, cluster_of
 
-__all__ = ["resource_ii", "modulo_schedule", "best_schedule", "WINDOWS"]
+__all__ = ["resource_ii", "modulo_schedule", "best_schedule", "WINDOWS", "PATIENCE"]
 
 #: The hold-back windows :func:`best_schedule` tries (cycles before an operation's latest start).
 WINDOWS = (None, 96, 64, 48, 32, 24, 16, 12, 8, 4)
+#: The patiences :func:`best_schedule` tries with clusters (slack an operation keeps before it
+#: goes to a cluster none of its operands is in).
+PATIENCE = (None, 0, 2)
 
 
 def resource_ii(kinds, units):
@@ -32,7 +35,7 @@ def resource_ii(kinds, units):
     return max([math.ceil(n / units[cls]) for cls, n in need.items()] + [1])
 
 
-def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, reads_input=None):
+def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, reads_input=None, patience=None):
     """``(times, unit bindings, ii)`` for operations ``kinds[k]`` reading ``operands[k]`` (indices of
     earlier operations; anything else is ready at cycle 0).
 
@@ -45,6 +48,9 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
     another cluster (or an input word, ``reads_input[k]``) is read through an import register
     of the reading cluster, one cycle later (:data:`~robocordic.hdl.dataflow_plan.REMOTE_DELAY`):
     no long wire ends in an operand multiplexer.
+    ``patience``: with clusters, an operation none of whose operands' clusters has a unit free
+    waits (rather than going to another cluster, where its users would read it a cycle late)
+    while its slack on the critical path is more than ``patience`` cycles (``None``: never waits).
     """
     floor = resource_ii(kinds, units)
     if ii is None:
@@ -94,6 +100,9 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
                     continue
                 mine = [bound[o] for o in operands[k] if bound[o] in ok]
                 near = [u for u in ok if any(home(u) == home(bound[o]) for o in operands[k])]
+                made = [o for o in operands[k] if bound[o] is not None]
+                if patience is not None and made and not near and span - height[k] - t > patience:
+                    continue
                 u = mine[0] if mine else near[0] if near else ok[0]
                 free.remove(u)
                 busy[cls][u][t % ii] = True
@@ -110,11 +119,12 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
 
 
 def best_schedule(kinds, operands, units, ii=None, cluster=0, reads_input=None):
-    """The :func:`modulo_schedule` over :data:`WINDOWS` whose last result is earliest."""
+    """The :func:`modulo_schedule` over :data:`WINDOWS` (and, with clusters, :data:`PATIENCE`)
+    whose last result is earliest."""
     best = None
-    for w in WINDOWS:
+    for w, p in [(w, p) for w in WINDOWS for p in (PATIENCE if cluster else (None,))]:
         times, bound, ii_ = modulo_schedule(kinds, operands, units, ii, window=w, cluster=cluster,
-                                            reads_input=reads_input)
+                                            reads_input=reads_input, patience=p)
         end = max(t + LATENCY[k] for t, k in zip(times, kinds)) if times else 0
         if best is None or end < best[0]:
             best = (end, times, bound, ii_)

@@ -26,7 +26,7 @@ from robocordic.hdl.fixed import FixedFormat
 from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
-__all__ = ["DEFAULT_CLUSTER", "DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "dataflow_plan", "dataflow_inputs",
+__all__ = ["DEFAULT_CLUSTER", "DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "torque_graph", "dataflow_plan", "dataflow_inputs",
            "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values", "synth_tag"]
 
 DEFAULT_MULTIPLIERS = 16
@@ -64,6 +64,16 @@ def trace_link_ne(robot):
         qd.append(g.input(f"qd{j}"))
         qdd.append(g.input(f"qdd{j}"))
     return g, rne_link_scalars(robot, q, qd, qdd)
+
+
+def torque_graph(robot):
+    """``(graph, torque node indices)`` of :func:`trace_link_ne`, as traced (before re-association);
+    a torque traced as ``-node`` is one subtraction ``0 - node`` (elsewhere the sign is absorbed)."""
+    g, tau = trace_link_ne(robot)
+    for i, t in enumerate(tau):
+        if t.is_const:
+            raise RobocordicError(f"the torque of joint {i + 1} is the constant {t.value:g}: nothing to compute")
+    return g, [t.node if t.sign > 0 else g.node("sub", g.node("const", 0.0), t.node) for t in tau]
 
 
 def input_values(robot, q, qd, qdd):
@@ -149,13 +159,7 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
     if not isinstance(cluster, int) or not 0 <= cluster <= multipliers:
         raise RobocordicError(f"cluster must be an integer in 0..{multipliers} (unit pairs per cluster; "
                               f"0: one cluster), not {cluster!r}")
-    g, tau = trace_link_ne(robot)
-    for i, t in enumerate(tau):
-        if t.is_const:
-            raise RobocordicError(f"the torque of joint {i + 1} is the constant {t.value:g}: nothing to compute")
-    # a torque traced as -node: one subtraction 0 - node (elsewhere the sign is absorbed)
-    tau = [t.node if t.sign > 0 else g.node("sub", g.node("const", 0.0), t.node) for t in tau]
-    g, tau = reassociate(g, tau, LATENCY)
+    g, tau = reassociate(*torque_graph(robot), LATENCY)
     for nm in input_names(robot):
         g.node("input", nm)           # every input a node (one a torque does not depend on too)
     # every input gets a format, also one a torque does not depend on (it is still a port)

@@ -19,8 +19,10 @@ elaborated:
    split 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`: the DSPs' products
    unregistered into the partial-sum registers), its final sum and the
    rounding shift of the operation (a multiplexer over the unit's few shifts) into one register,
-   then the rounding carry chain and the overflow test into the result register.  Adder: operand
-   registers and the operation's add or subtract, overflow test, result register.
+   then the rounding carry chain and the overflow test into the result register.  Adder: the operand
+   multiplexers, the operation's add or subtract and the overflow test into the result register
+   (one cycle: at the clocks the multipliers' fabric paths allow, a multiplexer and one carry chain
+   fit in a cycle).
 3. **Flags.** A one-bit line per cycle of the sample carries its valid bit and ORs in the overflow
    flag of each result in its ready cycle: in the output cycle it holds the sample's overflow.
 4. **Output.** In :attr:`DataflowPlan.output_time` the output words are taken from their
@@ -227,8 +229,7 @@ class DataflowCore(wiring.Component):
         hist.update(self._imports(m, hist, results, inputs))     # keyed by their ("import", ...) place
         for (cls, u), ks in sorted(by_unit.items()):
             ring = rings[(cls, u)]
-            a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs, registered=cls != "mul")
-                    for p in "ab")
+            a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs) for p in "ab")
             if cls == "mul":
                 self._multiplier(m, platform, u, ks, ring, a, b, results["mul"][u], flags["mul"][u])
             else:
@@ -248,20 +249,20 @@ class DataflowCore(wiring.Component):
             m.d.sync += sel[bit].eq(_any(on))
         return sel
 
-    def _operand(self, m, name, ring, ks, port, hist, results, inputs, registered=True):
-        """Operand of one port: the slot's source chosen by a registered index, into a register
-        (``registered``) or, for a multiplier, straight into the DSPs' input registers."""
+    def _operand(self, m, name, ring, ks, port, hist, results, inputs):
+        """Operand of one port in its operation's issue cycle: the slot's source chosen by a
+        registered index (combinational: into a multiplier's DSP input registers or through an
+        adder's carry chain into its result register)."""
         plan, W = self.plan, self.plan.width
         place = lambda op: self._source(op.a if port == "a" else op.b, op)
         values = list(dict.fromkeys(place(plan.ops[k]) for k in ks))
         sel = self._at_next_slot(m, name, ring, ks, place, values)
-        reg = Signal(signed(W), name=name, reset_less=True)
-        domain = m.d.sync if registered else m.d.comb
+        word = Signal(signed(W), name=name)
         with m.Switch(sel):
             for i, key in enumerate(values):
                 with m.Case(i):
-                    domain += reg.eq(self._value(key, hist, results, inputs))
-        return reg
+                    m.d.comb += word.eq(self._value(key, hist, results, inputs))
+        return word
 
     def _fits(self, v):
         W = self.plan.width
@@ -293,9 +294,7 @@ class DataflowCore(wiring.Component):
     def _adder(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width
         sub = self._at_next_slot(m, f"add{u}_sub", ring, ks, lambda op: op.kind, ["add", "sub"])
-        sub_q = Signal(name=f"add{u}_subq", reset_less=True)
-        m.d.sync += sub_q.eq(sub)
-        total = add_sub(m, platform, a.as_signed(), b.as_signed(), sub=sub_q, width=W + 1, name=f"add{u}_sum")
+        total = add_sub(m, platform, a.as_signed(), b.as_signed(), sub=sub, width=W + 1, name=f"add{u}_sum")
         m.d.sync += [res.eq(total[:W]), ovf.eq(~self._fits(total.as_signed()))]
 
     # flags and output ---------------------------------------------------------------------------

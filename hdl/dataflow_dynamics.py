@@ -35,10 +35,10 @@ __all__ = ["DataflowDynamics", "trig_frac", "state_fracs", "angle_codes", "front
 
 #: Registers between the latched state and the CORDIC input (``theta0 + q``, the fold).
 ANGLE_STAGES = 2
-#: Micro-rotations between two registers of the front end's CORDIC: two short carry chains
-#: (at most ``W + 4`` bits) per cycle are no longer than the core's operand path, and halve the
-#: front end's share of the latency.
-FRONT_END_STAGES_PER_REGISTER = 2
+#: Micro-rotations between two registers of the front end's CORDIC: three short carry chains
+#: (at most ``W + 4`` bits) per cycle are about as long as the core's multiplexer and carry chain
+#: of an addition, and cut the front end's share of the latency to a third.
+FRONT_END_STAGES_PER_REGISTER = 3
 
 
 def _trig_names(plan):

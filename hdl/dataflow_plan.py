@@ -38,9 +38,9 @@ __all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "REMOTE_DELAY", "UN
 
 #: Cycles from an operation's issue to its readable result: mul = the split 18 x 18 product
 #: (:func:`robocordic.hdl.ecp5.split_multiply`: DSP input registers, the partial sums), the final
-#: sum with the rounding shift, the rounding + overflow register; add/sub = operand registers,
-#: sum + overflow register.
-LATENCY = {"mul": 4, "add": 2, "sub": 2}
+#: sum with the rounding shift, the rounding + overflow register; add/sub = the operand
+#: multiplexers and the sum into the sum + overflow register.
+LATENCY = {"mul": 4, "add": 1, "sub": 1}
 KINDS = tuple(LATENCY)
 #: Cycles an operand made in another cluster of units (or an input word) takes to reach an operand
 #: multiplexer: one import register in the reading cluster.

@@ -119,3 +119,24 @@ def test_pages_describe_the_project_not_its_history(path):
     hits = [f"{path.name}:{i}: {line.strip()[:80]}" for i, line in enumerate(path.read_text().splitlines(), 1)
             if HISTORY.search(line)]
     assert not hits, "\n".join(hits)
+
+
+def test_dataflow_page_figures_are_the_scheduler_s():
+    """docs/dataflow.md's schedule figures (critical path, torques ready, latency) are today's."""
+    from robocordic.gen.dataflow_graph import critical_path, reassociate
+    from robocordic.gen.ne_dataflow import dataflow_plan, torque_graph
+    from robocordic.hdl.dataflow_dynamics import DataflowDynamics
+    from robocordic.hdl.dataflow_plan import LATENCY
+    text = " ".join((repository_root() / "docs" / "dataflow.md").read_text().split())
+    robot = load_robot("puma560")
+    g, tau = torque_graph(robot)
+    before = critical_path(g, tau, LATENCY)
+    after = critical_path(*reassociate(g, tau, LATENCY), LATENCY)
+    assert f"({LATENCY['mul']} cycles a multiplication, {LATENCY['add']} an addition) drops from {before} to {after}" in text
+    ready = lambda p: max(p.ready(s) for s in p.outputs)
+    one = dataflow_plan(robot, multipliers=16, cluster=0)
+    assert f"in one cluster the PUMA's torques are ready {ready(one)} cycles after its inputs, {ready(one) - after} cycles over" in text
+    m16, m24, m24_one = (dataflow_plan(robot, multipliers=m, cluster=c) for m, c in ((16, None), (24, None), (24, 0)))
+    assert (f"torques ready after {ready(m16)} cycles; 24 multipliers (four clusters): {ready(m24)} cycles, "
+            f"against {ready(m24_one)} in one cluster") in text
+    assert f"# {m16.ii} {DataflowDynamics(m16, robot).latency}" in text
