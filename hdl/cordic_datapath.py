@@ -15,7 +15,7 @@ from robocordic.hdl.cordic_schedule import csd_digits
 from robocordic.hdl.ecp5 import add_signed_const, add_sub, is_ecp5, negate_if
 
 __all__ = ["DatapathEmitter", "Decode", "direction", "guarded", "shift_term", "times_const", "leading_zeros",
-           "nonzero_outputs"]
+           "nonzero_outputs", "ratio_ok_of"]
 
 
 
@@ -100,6 +100,12 @@ def _or(a, b):
     if _is_const(b):
         return Const(1, 1) if b.value else a
     return a | b
+
+
+def ratio_ok_of(parts, xneg):
+    """``|by| <= |ax|`` from :meth:`DatapathEmitter.ratio_parts` and the sign of x."""
+    s1, z1, s2, z2 = parts["s1"], parts["z1"], parts["s2"], parts["z2"]
+    return Mux(xneg, (s1 | z1) & (s2 | z2), ~s1 & ~s2)
 
 
 class Decode:
@@ -326,6 +332,12 @@ class DatapathEmitter:
         every i iff a_i ^ b_i equals a_{i-1} | b_{i-1}; exact here, the width holds e2): a compare
         ``e <= 0`` on the chain's sum would be a second chain after the first, the longest path
         of the unrolled IK pipeline."""
+        return ratio_ok_of(self.ratio_parts(ax, by, prefix), xneg)
+
+    def ratio_parts(self, ax, by, prefix):
+        """The sign and zero tests of :meth:`_ratio_ok` before their combination
+        (:func:`ratio_ok_of`): ``{"s1", "z1", "s2", "z2"}``, the signs of e1, e2 and ``e1 == 0``,
+        ``e2 == 0``."""
         wd = max(len(ax), len(by)) + 1
         a = self.sig(signed(wd), f"{prefix}_ra", ax)
         b = self.sig(signed(wd), f"{prefix}_rb", by)
@@ -334,8 +346,7 @@ class DatapathEmitter:
         au, bu = a.as_unsigned(), b.as_unsigned()
         z1 = au == bu
         z2 = (au ^ bu) == Cat(Const(0, 1), (au | bu)[:wd - 1])
-        s1, s2 = e1[-1], e2[-1]
-        return Mux(xneg, (s1 | z1) & (s2 | z2), ~s1 & ~s2)
+        return {"s1": e1[-1], "z1": z1, "s2": e2[-1], "z2": z2}
 
     def decode(self, st):
         return Decode(self.cfg, st.get("f"), st.get("m"))

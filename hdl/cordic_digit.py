@@ -41,12 +41,16 @@ op and one thread is the unrolled PE's stage (constant shift, no select):
 
 from amaranth.hdl import Cat, Const, Mux, Signal, signed
 
-from robocordic.hdl.cordic_datapath import Decode, direction, leading_zeros
+from robocordic.hdl.cordic_datapath import Decode, direction, leading_zeros, ratio_ok_of
 from robocordic.hdl.cordic_unrolled import UnrolledBuilder, stored_fields
 from robocordic.hdl.credit import CreditFifo, comb_read_fits
-from robocordic.hdl.ecp5 import mux4
+from robocordic.hdl.ecp5 import mux4, mux8
 
-__all__ = ["build_digit", "DigitBuilder", "loop_lut_estimate"]
+__all__ = ["build_digit", "DigitBuilder", "loop_lut_estimate", "SELECT_GROUP"]
+
+#: Term bits per copy of a two-thread unit's shift select (each copy drives its group's
+#: multiplexers at every level of the barrel shifter).
+SELECT_GROUP = 8
 
 
 def build_digit(pe, platform=None):
@@ -87,6 +91,7 @@ class DigitBuilder(UnrolledBuilder):
         valid_prev = self.accept
         for k, stage in enumerate(s.stages):
             pre = f"st{k}"
+            st = self._ratio_combined(st, pre)
             if stage == "output3":
                 self._output(st, valid_prev, pre)
                 break
@@ -99,7 +104,11 @@ class DigitBuilder(UnrolledBuilder):
 
     def _stage(self, k, stage, st, f, mc, pre):
         """The unrolled PE's stage, but the normalisation in two: the OR word of the magnitudes
-        (``normalise_or``), then its leading-zero count (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.normalise`'s)."""
+        (``normalise_or``), then its leading-zero count (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.normalise`'s);
+        and the hyperbolic ratio test of ``fold2`` registered as its sign and zero tests, which
+        the next stage combines into the ``inv`` flag (:meth:`_ratio_deferred`)."""
+        if stage == "fold2" and "ax" in st:
+            return self._ratio_deferred(st, pre), {}
         if stage == "normalise_or":
             return self._normalise_or(st, pre), {}
         if stage == "normalise":
@@ -107,6 +116,29 @@ class DigitBuilder(UnrolledBuilder):
         if stage == "normalise2":
             return self._normalise_shift(st, pre), {}
         return super()._stage(k, stage, st, f, mc, pre)
+
+    def _ratio_deferred(self, st, pre):
+        """``fold2`` with its ratio test's parts (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.ratio_parts`)
+        and the sign of x as state (``okp_*``): no carry chain feeds the ``inv`` flag's LUTs in
+        the same cycle."""
+        rest = {key: val for key, val in st.items() if key not in ("ax", "by")}
+        out = self.em.fold2(rest, pre)
+        parts = self.em.ratio_parts(st["ax"], st["by"], pre)
+        parts["xneg"] = st["x"][-1]
+        out.update({f"okp_{key}": self.em.sig(1, f"{pre}_okp_{key}", val) for key, val in parts.items()})
+        return out
+
+    def _ratio_combined(self, st, pre):
+        """``st`` with the deferred ratio test (``okp_*``, :meth:`_ratio_deferred`) ORed into
+        ``inv`` as :meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.fold2` does."""
+        if st is None or "okp_xneg" not in st:
+            return st
+        parts = {key[4:]: val for key, val in st.items() if key.startswith("okp_")}
+        out = {key: val for key, val in st.items() if not key.startswith("okp_")}
+        dec = self.em.decode(st)
+        ok = ratio_ok_of(parts, parts["xneg"])
+        out["inv"] = self.em.sig(1, f"{pre}_inv", st["inv"] | (dec.vec & dec.is_f["hyperbolic"] & ~ok))
+        return out
 
     def _normalise_shift(self, st, pre):
         """The normalisation's shift (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.normalise2`:
@@ -255,15 +287,15 @@ class DigitBuilder(UnrolledBuilder):
             ctl = self._control2(ops, v[2 * start + 1:2 * (start + len(ops)) + 1], upre)
             tw = {}
             for key in ("x", "y"):
-                own = {**ctl, "d": ctl.get(f"d_{key}", ctl["d"])}
-                term, rbit = self._term(regs[key], own, f"{upre}_t{key}")
+                term, rbit = self._term(regs[key], ctl, f"{upre}_t{key}",
+                                        copies=ctl.get("d_copies", {}).get(key), wide=True)
                 tw[key] = Signal(signed(len(term) + 1), name=f"{upre}_tw{key}", reset_less=True)
                 with m.If(en):
                     m.d.sync += tw[key].eq(Cat(rbit, term))
             with m.If(en):
                 m.d.sync += [q[key].eq(regs[key]) for key in regs]
             terms = {key: (tw[key][1:].as_signed(), tw[key][0]) for key in tw}
-            out = self._rot(ops, q, ctl, zwid, upre, terms=terms)
+            out = self._rot(ops, q, ctl, zwid, upre, terms=terms, signs=self._sign_copies(regs, upre))
             with m.If(en):
                 m.d.sync += [regs[key].eq(Mux(load, incoming[key], out[key])) for key in regs]
             incoming, load = out, v[2 * (start + len(ops))]
@@ -273,6 +305,29 @@ class DigitBuilder(UnrolledBuilder):
         with m.If(en):
             m.d.sync += [final[key].eq(incoming[key]) for key in final]
         return final, v[2 * n + 1]
+
+    def _sign_copies(self, regs, pre):
+        """The add stage's direction sources, ``{chain: {key: bit}}``: per carry chain (x, y, z)
+        a copy of the sign bits of ``Q`` that the direction reads (z in rotation, y in
+        vectoring, all three with a runtime mode or the linear function), each registered from
+        ``R`` beside ``Q`` and kept apart by synthesis, so that no sign bit drives all three
+        chains."""
+        cfg = self.cfg
+        if cfg.mode == "rotation":
+            keys = ("z",)
+        elif cfg.mode == "vectoring" and "linear" not in cfg.functions:
+            keys = ("y",)
+        else:
+            keys = ("x", "y", "z")
+        signs = {}
+        for chain in ("x", "y", "z"):
+            signs[chain] = {}
+            for key in keys:
+                bit = Signal(name=f"{pre}_qs_{chain}{key}", reset_less=True, attrs={"keep": 1})
+                with self.m.If(self.en):
+                    self.m.d.sync += bit.eq(regs[key][-1])
+                signs[chain][key] = bit
+        return signs
 
     def _control2(self, ops, v, pre):
         """The two-thread unit's op constants: the shift select for the shift stage, the angle
@@ -299,14 +354,23 @@ class DigitBuilder(UnrolledBuilder):
         for name, vals, shape in table:
             ctl[name] = Const(vals[0], shape) if len(set(vals)) == 1 else \
                 Signal(shape, init=vals[0], name=f"{pre}_{name}")
-        # the shift select drives both barrel shifters (every bit of x and y per level): a copy
-        # for y's, kept apart from x's by synthesis (``keep``, as hdl.ecp5.register_copies)
+        # the shift select drives every bit of both barrel shifters at each level: a copy per
+        # group of SELECT_GROUP term bits of x's and of y's, kept apart by synthesis (``keep``, as
+        # hdl.ecp5.register_copies), each next to its group
         rom = [(name, vals) for name, vals, _ in table if isinstance(ctl[name], Signal)]
         if isinstance(ctl["d"], Signal):
-            ctl["d"].attrs["keep"] = 1
-            ctl["d_y"] = Signal(ctl["d"].shape(), init=ctl["d"].init, name=f"{pre}_d_y",
-                                attrs={"keep": 1})
-            rom.append(("d_y", table[0][1]))
+            copies = -(-(self.s.xw + 1) // SELECT_GROUP)
+            ctl["d_copies"] = {}
+            for key in ("x", "y"):
+                ctl["d_copies"][key] = [Signal(ctl["d"].shape(), init=ctl["d"].init,
+                                               name=f"{pre}_d_{key}{c}", attrs={"keep": 1})
+                                        for c in range(copies)]
+                rom += [(sig.name, table[0][1]) for sig in ctl["d_copies"][key]]
+            rom = [(name, vals) for name, vals in rom if name != "d"]
+            for sig in ctl["d_copies"]["x"] + ctl["d_copies"]["y"]:
+                ctl[sig.name] = sig
+            ctl["d"] = ctl["d_copies"]["x"][0]
+        shift_regs = {sig.name for key in ctl.get("d_copies", {}) for sig in ctl["d_copies"][key]}
         with m.If(en):
             m.d.sync += [c_s.eq(nxt), c_a.eq(c_s + 1)]
             for index, shift in ((nxt, True), (c_s, False)):
@@ -315,7 +379,7 @@ class DigitBuilder(UnrolledBuilder):
                         # (the last op as the default: every index loads, no enable logic)
                         with (m.Case(j) if j < n_ops - 1 else m.Default()):
                             m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
-                                         if name.startswith("d") == shift]
+                                         if (name in shift_regs) == shift]
         return ctl
 
     def _op_table(self, ops):
@@ -378,46 +442,68 @@ class DigitBuilder(UnrolledBuilder):
                         m.d.sync += [reg.eq(vals[j]) for reg, vals in regs]
         return ctl
 
-    def _term(self, val, ctl, name):
+    def _term(self, val, ctl, name, copies=None, wide=False):
         """``(T(val, base + d), rounding bit)`` through the unit's barrel shifter: a 4:1 level per
         two bits of ``d`` (:func:`robocordic.hdl.ecp5.mux4`: LUT4 + LUT4 + PFUMX per bit on ECP5,
-        as synthesis would not build it), a 2:1 level for an odd bit."""
+        as synthesis would not build it), a 2:1 level for an odd bit.  ``wide`` (the two-thread
+        unit, whose shift has a cycle of its own): with 5 select bits an 8:1 level
+        (:func:`robocordic.hdl.ecp5.mux8`) for the lowest three and a 4:1 level, two routed
+        levels instead of three for a LUT4 more per bit.  ``copies``: equal copies of ``d``, copy ``c`` selecting
+        the term bits ``c * SELECT_GROUP ...`` at every level."""
         w = Cat(Const(0, 1), val).as_signed() >> ctl["base"]
         d = ctl["d"]
+        sels = copies or [d]
         b = 0
         while b < len(d):
             step = 1 << b
-            if b + 1 < len(d):
-                w = mux4(self.m, self.platform, d[b:b + 2], [w, w >> step, w >> 2 * step, w >> 3 * step],
-                         name=f"{name}_l{b}").as_signed()
-                b += 2
-            else:
-                w = Mux(d[b], w >> step, w)
-                b += 1
+            n = 3 if wide and b == 0 and len(d) == 5 else min(2, len(d) - b)
+            opts = [w >> (j * step) for j in range(1 << n)]
+            parts = []
+            for c, sel in enumerate(sels):
+                lo = c * SELECT_GROUP
+                hi = len(w) if c == len(sels) - 1 else (c + 1) * SELECT_GROUP
+                piece = [o[lo:hi] for o in opts]
+                tag = f"{name}_l{b}" + (f"_g{c}" if copies else "")
+                if n == 3:
+                    parts.append(mux8(self.m, self.platform, sel[b:b + 3], piece, name=tag))
+                elif n == 2:
+                    parts.append(mux4(self.m, self.platform, sel[b:b + 2], piece, name=tag))
+                else:
+                    parts.append(Mux(sel[b], piece[1], piece[0]))
+            w = Cat(*parts).as_signed()
+            b += n
         rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
         return w[1:].as_signed(), rbit
 
-    def _rot(self, ops, st, ctl, zwid, pre, terms=None):
+    def _rot(self, ops, st, ctl, zwid, pre, terms=None, signs=None):
         """A micro-rotation with the unit's shift and angle: the unrolled PE's
         :meth:`robocordic.hdl.cordic_datapath.DatapathEmitter._rot` with variable constants
-        (``terms``: the shifted terms of x and y, registered already)."""
+        (``terms``: the shifted terms of x and y, registered already; ``signs``: per chain the
+        copies of the state's sign bits its direction reads, :meth:`_sign_copies`)."""
         cfg, em, xw = self.cfg, self.em, self.s.xw
         X, Y, Z = st["x"], st["y"], st["z"]
         dec = Decode(cfg, st.get("f"), st.get("m"))
         act = {f: ctl.get(f"act_{f}", Const(1, 1)) for f in cfg.functions}
         active = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions)
         xen = _any(_and(dec.is_f[f], act[f]) for f in cfg.functions if f != "linear")
-        pos = Mux(dec.vec, Y[-1] ^ (dec.is_f["linear"] & X[-1]), ~Z[-1])
         if terms is None:
             terms = {"y": self._term(Y, ctl, f"{pre}_ty"), "x": self._term(X, ctl, f"{pre}_tx")}
         (ty, ry), (tx, rx) = terms["y"], terms["x"]
-        dsrc, dinv, subx = direction(cfg, dec, pos, Y, Z)
-        ang = Const(0, signed(2))
-        for f in cfg.functions:
-            ang = Mux(dec.is_f[f], ctl[f"a_{f}"], ang) if cfg.function == "runtime" else ctl[f"a_{f}"]
+
+        def steer(chain):
+            own = (signs or {}).get(chain, {})
+            xs, ys, zs = (own.get(k, v[-1]) for k, v in (("x", X), ("y", Y), ("z", Z)))
+            pos = Mux(dec.vec, ys ^ (dec.is_f["linear"] & xs), ~zs)
+            return direction(cfg, dec, pos, ys, zs)
+        subx = steer("x")[2]
+        dsrc, dinv, _ = steer("y")
         out = dict(st)
         out["x"] = em.addsub(X, ty, ry, subx[0], xen, xw, f"{pre}_x", sub_inv=subx[1])
         out["y"] = em.addsub(Y, tx, rx, dsrc, active, xw, f"{pre}_y", sub_inv=not dinv)
+        dsrc, dinv, _ = steer("z")
+        ang = Const(0, signed(2))
+        for f in cfg.functions:
+            ang = Mux(dec.is_f[f], ctl[f"a_{f}"], ang) if cfg.function == "runtime" else ctl[f"a_{f}"]
         out["z"] = em.addsub(Z, ang, 0, dsrc, None, zwid, f"{pre}_z", sub_inv=dinv)
         return out
 
@@ -431,7 +517,10 @@ def _unit_luts(s, ops, cfg):
         return (s.xw - zx if moves_x else 0) + s.xw - zy + op.z_width
     zwid = rots[0].z_width
     levels = (max(op.shift for op in rots) - min(op.shift for op in rots)).bit_length()
-    shifter = (s.xw + 1) * (2 * (levels // 2) + levels % 2) * (2 if moves_x else 1)
+    per_bit = 2 * (levels // 2) + levels % 2
+    if cfg.threads == 2 and levels == 5:
+        per_bit += 1                      # the 8:1 level of DigitBuilder._term (wide)
+    shifter = (s.xw + 1) * per_bit * (2 if moves_x else 1)
     chains = (s.xw if moves_x else 0) + s.xw + zwid
     select = 2 * s.xw + zwid + 1
     rom = levels + len(cfg.functions) * zwid // 2 + 4

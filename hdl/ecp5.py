@@ -25,7 +25,8 @@ when their wires carry ``keep`` -- robocordic's flow marks such flip-flops ``kee
 primitive per bit.
 
 :func:`mux4` is a 4:1 multiplexer per bit as one slice's LUT4 pair and its ``PFUMX`` (ABC otherwise
-maps some bits as two LUT4s in series, with a routed hop between them).
+maps some bits as two LUT4s in series, with a routed hop between them); :func:`mux8` an 8:1 one as
+two such slices and their ``L6MUX21`` (no routed hop inside either).
 
 :func:`mult18` is an 18 x 18 signed multiplier: a ``MULT18X18D`` with input and output registers
 on ECP5 (Yosys 0.70 packs no registers into ECP5 DSPs, leaving the 3.9 ns multiplier between two
@@ -35,7 +36,7 @@ fabric registers), registers and ``*`` elsewhere -- the same cycle timing either
 from amaranth.hdl import Cat, Const, Instance, Mux, Signal, Value, signed, ClockSignal, ResetSignal
 
 __all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "negate_if", "add_signed_const", "mult18", "split_multiply",
-           "register_copies", "mux4", "MUX2_LUT4_INIT", "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
+           "register_copies", "mux4", "mux8", "MUX2_LUT4_INIT", "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
 
 #: Widest signed operands of :func:`mult18` (one MULT18X18D; the 18 x 18 of most FPGA families).
 MULT18_BITS = 18
@@ -467,6 +468,52 @@ def mux4(m, platform, sel, opts, *, name):
         # PFUMX: Z = C0 ? ALUT : BLUT
         m.submodules[f"{name}_mux{i}"] = Instance("PFUMX", i_ALUT=hi, i_BLUT=lo, i_C0=sel[1],
                                                   o_Z=out[i])
+    return out
+
+
+def mux8(m, platform, sel, opts, *, name):
+    """``opts[sel]`` per bit: an 8:1 multiplexer of eight equal-width values.
+
+    On ECP5 each bit is two :func:`mux4` slices (``sel[:2]`` selecting among ``opts[0:4]`` and
+    ``opts[4:8]``) and the ``L6MUX21`` that joins their ``PFUMX`` outputs by ``sel[2]``: a LUT delay
+    and the two slice multiplexers, no routed hop (four LUT4 per bit, against six and a hop for
+    a 4:1 level after a 2:1 one); elsewhere the behavioural expression.
+
+    Parameters
+    ----------
+    m : Module
+    platform : object or None
+    sel : Value
+        3-bit select.
+    opts : sequence of 8 Value
+        The options, all of the same width.
+    name : str
+        Name of the result signal (and prefix of the cell names).
+
+    Returns
+    -------
+    Signal
+        ``unsigned(width)`` result.
+    """
+    sel = Value.cast(sel)
+    if len(sel) != 3:
+        raise ValueError(f"mux8 sel must be 3 bits wide, not {len(sel)}")
+    opts = [Value.cast(o) for o in opts]
+    if len(opts) != 8 or len({len(o) for o in opts}) != 1:
+        raise ValueError("mux8 needs eight options of one width, not "
+                         f"{[len(o) for o in opts]}")
+    width = len(opts[0])
+    out = Signal(width, name=name)
+    if not is_ecp5(platform) or isinstance(sel, Const):
+        m.d.comb += out.eq(Mux(sel[2], mux4(m, None, sel[:2], opts[4:], name=f"{name}_h"),
+                               mux4(m, None, sel[:2], opts[:4], name=f"{name}_l")))
+        return out
+    low = mux4(m, platform, sel[:2], opts[:4], name=f"{name}_l")
+    high = mux4(m, platform, sel[:2], opts[4:], name=f"{name}_h")
+    for i in range(width):
+        # L6MUX21: Z = SD ? D1 : D0
+        m.submodules[f"{name}_mux6_{i}"] = Instance("L6MUX21", i_D0=low[i], i_D1=high[i],
+                                                    i_SD=sel[2], o_Z=out[i])
     return out
 
 

@@ -15,12 +15,14 @@ import pytest
 from amaranth import sim
 
 from robocordic.gen.cli import main
+from robocordic.gen.emit import emit_verilog
 from robocordic.gen.cordic_eval import (full_range_codes, mismatches, model_mismatches, model_outputs, quantise,
                                         run_rtl, runtime_codes, sample_inputs, stimulus_rows)
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 from robocordic.hdl.cordic_digit import loop_lut_estimate
 from robocordic.hdl.cordic_schedule import digit_groups
+from robocordic.hdl.ecp5 import ECP5Tech
 from robocordic.hdl.errors import RobocordicError
 from robocordic.sim.bitexact.cordic import cordic_model, error_bound
 from robocordic.sim.testbench import run_stream
@@ -142,6 +144,23 @@ def test_two_threads(k, function, mode):
     run = _check(cfg, 16, seed=k)
     assert set(run.latencies) == {cfg.latency}
     assert set(np.diff(run.in_cycles)) == ({1} if cfg.period == 1 else {1, 2 * cfg.period - 1})
+
+
+@pytest.mark.parametrize("function, width", [("circular", 16), ("hyperbolic", 18)])
+def test_two_threads_wide_shifter(function, width):
+    """A two-thread unit with a 5-bit shift select (vectoring, k = 1: shifts over 17 or more
+    values): its barrel shifter an 8:1 and a 4:1 level, on ECP5 one ``L6MUX21`` per term bit of
+    x and y; equal to the model (hyperbolic: with the ratio test's parts a stage late)."""
+    cfg = CordicConfig(width=width, frac=width - 3, function=function, mode="vectoring",
+                       architecture="digit", rotations_per_clock=1, threads=2)
+    ops = cfg.schedule.loop_groups[0]
+    shifts = [cfg.schedule.ops[i].shift for i in ops]
+    assert (max(shifts) - min(shifts)).bit_length() == 5
+    gate = emit_verilog(CordicPE(cfg), "top", platform=ECP5Tech())
+    assert gate.count("L6MUX21 ") == 2 * (cfg.schedule.xw + 1)
+    run = _check(cfg, 12, seed=3)
+    assert set(run.latencies) == {cfg.latency}
+    assert {o["invalid"] for o in run.outputs} == {0, 1}      # the domain flags exercised
 
 
 @pytest.mark.parametrize("flow_control", ["credit", "stall"])
