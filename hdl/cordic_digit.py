@@ -143,24 +143,48 @@ class DigitBuilder(UnrolledBuilder):
     def _normalise_shift(self, st, pre):
         """The normalisation's shift (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.normalise2`:
         x, y ``<< s``, ``xw`` bits) in 4:1 levels (:func:`robocordic.hdl.ecp5.mux4`) instead of
-        synthesis' 2:1 levels: the same bits, half the logic levels."""
-        xw, sh = self.s.xw, st["s"]
-        out = dict(st)
+        synthesis' 2:1 levels: the same bits, half the logic levels; with two threads as the
+        units' shifters (:meth:`_levels`: a 5-bit count as an 8:1 and a 4:1 level, a copy of the
+        count per group of bits, ``s_g*``)."""
+        xw = self.s.xw
+        out = {key: val for key, val in st.items() if not key.startswith("s_g")}
+        copies = [st[key] for key in sorted(k for k in st if k.startswith("s_g"))]
         for key in ("x", "y"):
             v = st[key].as_signed()
             w = Cat(v, v[-1].replicate(max(0, xw - len(v))))[:xw]
-            b = 0
-            while b < len(sh):
-                step = 1 << b
-                if b + 1 < len(sh):
-                    w = mux4(self.m, self.platform, sh[b:b + 2],
-                             [(w << (j * step))[:xw] for j in range(4)], name=f"{pre}_{key}_l{b}")
-                    b += 2
-                else:
-                    w = Mux(sh[b], (w << step)[:xw], w)
-                    b += 1
+            sels = copies[:len(copies) // 2] if key == "x" else copies[len(copies) // 2:]
+            w = self._levels(w, len(st["s"]), sels or [st["s"]], lambda u, k: (u << k)[:xw],
+                             f"{pre}_{key}", wide=bool(copies))
             out[key] = self.em.sig(signed(xw), f"{pre}_{key}", w.as_signed())
         return out
+
+    def _levels(self, w, nbits, sels, shifted, name, wide=False):
+        """``w`` through a multiplexer level per select bits (``nbits`` in all): a 4:1 level
+        per two bits (:func:`robocordic.hdl.ecp5.mux4`), a 2:1 level for an odd one; ``wide``
+        and 5 bits: an 8:1 level (:func:`robocordic.hdl.ecp5.mux8`) for the lowest three and a
+        4:1 level, two routed levels instead of three for a LUT4 more per bit.  ``shifted(v,
+        k)`` is option ``k`` of a level; ``sels``: equal copies of the select, copy ``c``
+        driving bits ``c * SELECT_GROUP ...`` of every level (the last one the rest)."""
+        b = 0
+        while b < nbits:
+            step = 1 << b
+            n = 3 if wide and b == 0 and nbits == 5 else min(2, nbits - b)
+            opts = [shifted(w, j * step) for j in range(1 << n)]
+            parts = []
+            for c, sel in enumerate(sels):
+                lo = c * SELECT_GROUP
+                hi = len(w) if c == len(sels) - 1 else (c + 1) * SELECT_GROUP
+                piece = [o[lo:hi] for o in opts]
+                tag = f"{name}_l{b}" + (f"_g{c}" if len(sels) > 1 else "")
+                if n == 3:
+                    parts.append(mux8(self.m, self.platform, sel[b:b + 3], piece, name=tag))
+                elif n == 2:
+                    parts.append(mux4(self.m, self.platform, sel[b:b + 2], piece, name=tag))
+                else:
+                    parts.append(Mux(sel[b], piece[1], piece[0]))
+            w = Cat(*parts).as_signed()
+            b += n
+        return w
 
     def _normalise_or(self, st, pre):
         w, g = self.cfg.width, self.s.guard
@@ -176,7 +200,22 @@ class DigitBuilder(UnrolledBuilder):
         out = {key: val for key, val in st.items() if key != "or"}
         out["s"] = self.em.sig(max(1, (w - 2).bit_length()), f"{pre}_s",
                                Mux(self.em.decode(st).vec, cnt, 0))
+        if self.cfg.threads == 2 and len(out["s"]) == 5:
+            # the copies of the count that select the shift's groups of x and y bits (_register
+            # keeps them apart)
+            groups = -(-self.s.xw // SELECT_GROUP)
+            for c in range(2 * groups):
+                out[f"s_g{c}"] = out["s"]
         return out
+
+    def _register(self, st, done, valid_prev, pre):
+        """The unrolled PE's stage registers; the copies of a select (``s_g*``) kept apart by
+        synthesis (``keep``, as :func:`robocordic.hdl.ecp5.register_copies`)."""
+        regs, v = super()._register(st, done, valid_prev, pre)
+        for key, reg in regs.items():
+            if key.startswith("s_g"):
+                reg.attrs["keep"] = 1
+        return regs, v
 
     # --- flow control: the unrolled PE's, and one sample per period ------------------------------
 
@@ -373,14 +412,30 @@ class DigitBuilder(UnrolledBuilder):
         shift_regs = {sig.name for key in ctl.get("d_copies", {}) for sig in ctl["d_copies"][key]}
         with m.If(en):
             m.d.sync += [c_s.eq(nxt), c_a.eq(c_s + 1)]
-            for index, shift in ((nxt, True), (c_s, False)):
-                with m.Switch(index):
-                    for j in range(n_ops):
-                        # (the last op as the default: every index loads, no enable logic)
-                        with (m.Case(j) if j < n_ops - 1 else m.Default()):
-                            m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
-                                         if (name in shift_regs) == shift]
+            with m.Switch(c_s):
+                for j in range(n_ops):
+                    # (the last op as the default: every index loads, no enable logic)
+                    with (m.Case(j) if j < n_ops - 1 else m.Default()):
+                        m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
+                                     if name not in shift_regs]
+        if shift_regs:
+            self._shift_select(ctl, table[0][1], c_s, run, pre)
         return ctl
+
+    def _shift_select(self, ctl, vals, c_s, run, pre):
+        """The shift select copies of the next cycle, ``ROM[nxt]`` with ``nxt = run ? c_a : 0``,
+        as ``run ? ROM[c_a] : ROM[0]``: ``ROM[c_a]`` (``c_a`` is ``c_s + 1`` a cycle later)
+        registered a cycle early from ``c_s``, so that the copies' inputs are one LUT of two
+        registers, not the counter's select and the ROM behind it."""
+        m, n_ops = self.m, len(vals)
+        ahead = Signal(ctl["d"].shape(), init=vals[0], name=f"{pre}_d_ahead")   # ROM[c_a = 0]
+        with m.If(self.en):
+            with m.Switch(c_s):
+                for j in range(n_ops):
+                    with (m.Case(j) if j < n_ops - 1 else m.Default()):
+                        m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
+            m.d.sync += [sig.eq(Mux(run, ahead, vals[0])) for key in ctl["d_copies"]
+                         for sig in ctl["d_copies"][key]]
 
     def _op_table(self, ops):
         """The per-op constants of a unit: ``[(name, values, shape)]`` (``d``: shift minus the
@@ -443,35 +498,13 @@ class DigitBuilder(UnrolledBuilder):
         return ctl
 
     def _term(self, val, ctl, name, copies=None, wide=False):
-        """``(T(val, base + d), rounding bit)`` through the unit's barrel shifter: a 4:1 level per
-        two bits of ``d`` (:func:`robocordic.hdl.ecp5.mux4`: LUT4 + LUT4 + PFUMX per bit on ECP5,
-        as synthesis would not build it), a 2:1 level for an odd bit.  ``wide`` (the two-thread
-        unit, whose shift has a cycle of its own): with 5 select bits an 8:1 level
-        (:func:`robocordic.hdl.ecp5.mux8`) for the lowest three and a 4:1 level, two routed
-        levels instead of three for a LUT4 more per bit.  ``copies``: equal copies of ``d``, copy ``c`` selecting
-        the term bits ``c * SELECT_GROUP ...`` at every level."""
+        """``(T(val, base + d), rounding bit)`` through the unit's barrel shifter (:meth:`_levels`:
+        a 4:1 level per two bits of ``d``, :func:`robocordic.hdl.ecp5.mux4`: LUT4 + LUT4 + PFUMX
+        per bit on ECP5, as synthesis would not build it; ``wide``, the two-thread unit whose
+        shift has a cycle of its own: a 5-bit ``d`` as an 8:1 and a 4:1 level).  ``copies``:
+        equal copies of ``d``, each selecting a group of the term's bits."""
         w = Cat(Const(0, 1), val).as_signed() >> ctl["base"]
-        d = ctl["d"]
-        sels = copies or [d]
-        b = 0
-        while b < len(d):
-            step = 1 << b
-            n = 3 if wide and b == 0 and len(d) == 5 else min(2, len(d) - b)
-            opts = [w >> (j * step) for j in range(1 << n)]
-            parts = []
-            for c, sel in enumerate(sels):
-                lo = c * SELECT_GROUP
-                hi = len(w) if c == len(sels) - 1 else (c + 1) * SELECT_GROUP
-                piece = [o[lo:hi] for o in opts]
-                tag = f"{name}_l{b}" + (f"_g{c}" if copies else "")
-                if n == 3:
-                    parts.append(mux8(self.m, self.platform, sel[b:b + 3], piece, name=tag))
-                elif n == 2:
-                    parts.append(mux4(self.m, self.platform, sel[b:b + 2], piece, name=tag))
-                else:
-                    parts.append(Mux(sel[b], piece[1], piece[0]))
-            w = Cat(*parts).as_signed()
-            b += n
+        w = self._levels(w, len(ctl["d"]), copies or [ctl["d"]], lambda u, k: u >> k, name, wide)
         rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
         return w[1:].as_signed(), rbit
 

@@ -150,14 +150,19 @@ def test_two_threads(k, function, mode):
 def test_two_threads_wide_shifter(function, width):
     """A two-thread unit with a 5-bit shift select (vectoring, k = 1: shifts over 17 or more
     values): its barrel shifter an 8:1 and a 4:1 level, on ECP5 one ``L6MUX21`` per term bit of
-    x and y; equal to the model (hyperbolic: with the ratio test's parts a stage late)."""
+    x and y (and per bit of the normalisation's shifts with a 5-bit count); equal to the model
+    (hyperbolic: with the ratio test's parts a stage late)."""
     cfg = CordicConfig(width=width, frac=width - 3, function=function, mode="vectoring",
                        architecture="digit", rotations_per_clock=1, threads=2)
     ops = cfg.schedule.loop_groups[0]
     shifts = [cfg.schedule.ops[i].shift for i in ops]
     assert (max(shifts) - min(shifts)).bit_length() == 5
     gate = emit_verilog(CordicPE(cfg), "top", platform=ECP5Tech())
-    assert gate.count("L6MUX21 ") == 2 * (cfg.schedule.xw + 1)
+    xw = cfg.schedule.xw
+    # the unit's x and y terms (xw + 1 bits); the normalisation's shift of x and y (xw bits)
+    # where its count has 5 bits (18 bits: 0..16)
+    normalise = 2 * xw if (width - 2).bit_length() == 5 else 0
+    assert gate.count("L6MUX21 ") == 2 * (xw + 1) + normalise
     run = _check(cfg, 12, seed=3)
     assert set(run.latencies) == {cfg.latency}
     assert {o["invalid"] for o in run.outputs} == {0, 1}      # the domain flags exercised
