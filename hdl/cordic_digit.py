@@ -212,6 +212,7 @@ class DigitBuilder(UnrolledBuilder):
         """The unrolled PE's stage registers; the copies of a select (``s_g*``) kept apart by
         synthesis (``keep``, as :func:`robocordic.hdl.ecp5.register_copies`)."""
         regs, v = super()._register(st, done, valid_prev, pre)
+        self._valid_in = valid_prev          # (the input of the last stage's valid: _loop2)
         for key, reg in regs.items():
             if key.startswith("s_g"):
                 reg.attrs["keep"] = 1
@@ -313,7 +314,9 @@ class DigitBuilder(UnrolledBuilder):
             with m.If(en):
                 m.d.sync += r.eq(v[-1])
             v.append(r)
-        incoming, load, start = st, v[0], 0
+        # (the load select of unit g, v[2 start], in copies registered from its input: the
+        # valid register's input of the stage before for the first unit)
+        incoming, load_in, start = st, self._valid_in, 0
         for g, ops in enumerate(s.loop_groups):
             upre = f"{pre}_u{g}"
             zwid = s.ops[ops[0]].z_width
@@ -335,15 +338,27 @@ class DigitBuilder(UnrolledBuilder):
                 m.d.sync += [q[key].eq(regs[key]) for key in regs]
             terms = {key: (tw[key][1:].as_signed(), tw[key][0]) for key in tw}
             out = self._rot(ops, q, ctl, zwid, upre, terms=terms, signs=self._sign_copies(regs, upre))
+            loads = self._load_copies(load_in, list(regs), upre)
             with m.If(en):
-                m.d.sync += [regs[key].eq(Mux(load, incoming[key], out[key])) for key in regs]
-            incoming, load = out, v[2 * (start + len(ops))]
+                m.d.sync += [regs[key].eq(Mux(loads[key], incoming[key], out[key])) for key in regs]
+            incoming, load_in = out, v[2 * (start + len(ops)) - 1]
             start += len(ops)
         final = {key: Signal(val.shape(), name=f"{pre}_out_{key}", reset_less=True)
                  for key, val in incoming.items()}
         with m.If(en):
             m.d.sync += [final[key].eq(incoming[key]) for key in final]
         return final, v[2 * n + 1]
+
+    def _load_copies(self, source, keys, pre):
+        """``{key: bit}``: a register of ``source`` per state register ``key`` of a unit (its
+        load select, each driving one register's multiplexers), kept apart by synthesis."""
+        out = {}
+        for key in keys:
+            bit = Signal(name=f"{pre}_load_{key}", attrs={"keep": 1})
+            with self.m.If(self.en):
+                self.m.d.sync += bit.eq(source)
+            out[key] = bit
+        return out
 
     def _sign_copies(self, regs, pre):
         """The add stage's direction sources, ``{chain: {key: bit}}``: per carry chain (x, y, z)

@@ -75,11 +75,13 @@ def angle_codes(plan, robot):
 
 
 def front_end_config(plan):
-    """The CORDIC PE matching the plan's cos/sin format ``Q4.F``: ``F + 2`` iterations, unrolled,
-    :data:`FRONT_END_STAGES_PER_REGISTER` micro-rotations per register, no gain compensation (the
-    start vector is prescaled: :func:`front_end_start`)."""
+    """The CORDIC PE matching the plan's cos/sin format ``Q4.F``: unrolled, the fewest iterations
+    its error bound allows (:class:`CordicConfig`'s default: about ``F / 2 + 4``, the residual angle
+    rotated away by the first-order correction), :data:`FRONT_END_STAGES_PER_REGISTER`
+    micro-rotations per register, no gain compensation (the start vector is prescaled:
+    :func:`front_end_start`)."""
     F = trig_frac(plan)
-    return CordicConfig(width=F + 4, frac=F, iterations=F + 2, function="circular", mode="rotation",
+    return CordicConfig(width=F + 4, frac=F, function="circular", mode="rotation",
                         compensation="none", architecture="unrolled",
                         stages_per_register=FRONT_END_STAGES_PER_REGISTER)
 
