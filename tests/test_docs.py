@@ -121,6 +121,7 @@ def test_pages_describe_the_project_not_its_history(path):
     assert not hits, "\n".join(hits)
 
 
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # built for its latency only
 def test_dataflow_page_figures_are_the_scheduler_s():
     """docs/dataflow.md's schedule figures (critical path, torques ready, latency) are today's."""
     from robocordic.gen.dataflow_graph import critical_path, reassociate
