@@ -121,7 +121,6 @@ def test_pages_describe_the_project_not_its_history(path):
     assert not hits, "\n".join(hits)
 
 
-@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # built for its latency only
 def test_dataflow_page_figures_are_the_scheduler_s():
     """docs/dataflow.md's schedule figures (critical path, torques ready, latency) are today's."""
     from robocordic.gen.dataflow_graph import critical_path, reassociate
@@ -140,4 +139,6 @@ def test_dataflow_page_figures_are_the_scheduler_s():
     m16, m24, m24_one = (dataflow_plan(robot, multipliers=m, cluster=c) for m, c in ((16, None), (24, None), (24, 0)))
     assert (f"torques ready after {ready(m16)} cycles; 24 multipliers (four clusters): {ready(m24)} cycles, "
             f"against {ready(m24_one)} in one cluster") in text
-    assert f"# {m16.ii} {DataflowDynamics(m16, robot).latency}" in text
+    unit = DataflowDynamics(m16, robot)
+    unit._MustUse__silence = True                     # built for its latency only, never elaborated
+    assert f"# {m16.ii} {unit.latency}" in text
