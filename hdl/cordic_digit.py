@@ -51,6 +51,10 @@ __all__ = ["build_digit", "DigitBuilder", "loop_lut_estimate", "SELECT_GROUP"]
 #: Term bits per copy of a two-thread unit's shift select (each copy drives its group's
 #: multiplexers at every level of the barrel shifter).
 SELECT_GROUP = 8
+#: Bits per group of the two-thread normalisation's leading-zero count (its OR stage's groups),
+#: and the bits of a group's own count.
+LZ_GROUP = 4
+LZ_BITS = 2
 
 
 def build_digit(pe, platform=None):
@@ -109,6 +113,8 @@ class DigitBuilder(UnrolledBuilder):
         the next stage combines into the ``inv`` flag (:meth:`_ratio_deferred`)."""
         if stage == "fold2" and "ax" in st:
             return self._ratio_deferred(st, pre), {}
+        if stage == "output" and self.cfg.threads == 2:
+            return self._output_shift(st, pre), {}
         if stage == "normalise_or":
             return self._normalise_or(st, pre), {}
         if stage == "normalise":
@@ -158,6 +164,17 @@ class DigitBuilder(UnrolledBuilder):
             out[key] = self.em.sig(signed(xw), f"{pre}_{key}", w.as_signed())
         return out
 
+    def _output_shift(self, st, pre):
+        """The output's undoing of the normalisation (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.output`:
+        x ``>> s`` where vectoring) in 4:1 levels (:meth:`_levels`) instead of synthesis' 2:1
+        levels."""
+        out = {key: val for key, val in st.items() if key != "s"}
+        shifted = self._levels(st["x"].as_signed(), len(st["s"]), [st["s"]], lambda u, k: u >> k,
+                               f"{pre}_xs")
+        out["x"] = self.em.sig(signed(self.s.xw), f"{pre}_xsel",
+                               Mux(self.em.decode(st).vec, shifted, st["x"]))
+        return out
+
     def _levels(self, w, nbits, sels, shifted, name, wide=False):
         """``w`` through a multiplexer level per select bits (``nbits`` in all): a 4:1 level
         per two bits (:func:`robocordic.hdl.ecp5.mux4`), a 2:1 level for an odd one; ``wide``
@@ -187,17 +204,43 @@ class DigitBuilder(UnrolledBuilder):
         return w
 
     def _normalise_or(self, st, pre):
+        """The OR word ``o`` of the magnitudes; with two threads not ``o`` but its top bit and,
+        per group of LZ_GROUP bits of the rest from the top, whether it is nonzero and its own
+        leading zeros (``or_top``, ``or_nz``, ``or_lz``: two LUT levels), so that the count's
+        stage is a priority select of the groups (:meth:`_normalise_count`)."""
         w, g = self.cfg.width, self.s.guard
         xi, yi = st["x"][g:].as_signed(), st["y"][g:].as_signed()
         a = xi.as_unsigned() ^ xi[-1].replicate(len(xi))
         b = yi.as_unsigned() ^ yi[-1].replicate(len(yi))
-        return {**st, "or": self.em.sig(w, f"{pre}_or", (a | b)[:w])}
+        o = self.em.sig(w, f"{pre}_or", (a | b)[:w])
+        if self.cfg.threads != 2:
+            return {**st, "or": o}
+        nz, lz = [], []
+        for lo, hi in _lz_groups(w - 1):
+            nz.append(o[lo:hi].any())
+            cnt, _ = leading_zeros(o[lo:hi])
+            lz.append(Cat(cnt, Const(0, LZ_BITS))[:LZ_BITS])
+        return {**st, "or_top": self.em.sig(1, f"{pre}_or_top", o[w - 1]),
+                "or_nz": self.em.sig(len(nz), f"{pre}_or_nz", Cat(*nz)),
+                "or_lz": self.em.sig(LZ_BITS * len(lz), f"{pre}_or_lz", Cat(*lz))}
 
     def _normalise_count(self, st, pre):
-        w, o = self.cfg.width, st["or"]
-        lz_rest, rest_zero = leading_zeros(o[:w - 1])
-        cnt = Mux(o[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
-        out = {key: val for key, val in st.items() if key != "or"}
+        """The normalisation's count ``max(lz(o) - 1, 0)`` (``w - 2`` for ``o = 0``), from ``o``
+        or from its groups (two threads: the first nonzero group's index times LZ_GROUP plus its
+        own leading zeros); with two threads and a 5-bit count, copies of it for the shift's
+        groups of bits."""
+        w = self.cfg.width
+        if "or" in st:
+            o = st["or"]
+            lz_rest, rest_zero = leading_zeros(o[:w - 1])
+            cnt = Mux(o[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
+        else:
+            nz, lz = st["or_nz"], st["or_lz"]
+            rest = Const(w - 2, range(w - 1))
+            for j in reversed(range(len(nz))):          # the top group last: the first one wins
+                rest = Mux(nz[j], LZ_GROUP * j + lz[LZ_BITS * j:LZ_BITS * (j + 1)], rest)
+            cnt = Mux(st["or_top"], 0, rest)
+        out = {key: val for key, val in st.items() if not key.startswith("or")}
         out["s"] = self.em.sig(max(1, (w - 2).bit_length()), f"{pre}_s",
                                Mux(self.em.decode(st).vec, cnt, 0))
         if self.cfg.threads == 2 and len(out["s"]) == 5:
@@ -554,6 +597,16 @@ class DigitBuilder(UnrolledBuilder):
             ang = Mux(dec.is_f[f], ctl[f"a_{f}"], ang) if cfg.function == "runtime" else ctl[f"a_{f}"]
         out["z"] = em.addsub(Z, ang, 0, dsrc, None, zwid, f"{pre}_z", sub_inv=dinv)
         return out
+
+
+def _lz_groups(n):
+    """``[(lo, hi)]``: the groups of LZ_GROUP bits of an ``n``-bit word from its top bit down
+    (the last one the rest)."""
+    out, hi = [], n
+    while hi > 0:
+        out.append((max(0, hi - LZ_GROUP), hi))
+        hi -= LZ_GROUP
+    return out
 
 
 def _unit_luts(s, ops, cfg):

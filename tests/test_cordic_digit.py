@@ -13,6 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from amaranth import sim
+from amaranth.hdl import Signal, signed
 
 from robocordic.gen.cli import main
 from robocordic.gen.emit import emit_verilog
@@ -20,7 +21,7 @@ from robocordic.gen.cordic_eval import (full_range_codes, mismatches, model_mism
                                         run_rtl, runtime_codes, sample_inputs, stimulus_rows)
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
-from robocordic.hdl.cordic_digit import loop_lut_estimate
+from robocordic.hdl.cordic_digit import DigitBuilder, loop_lut_estimate
 from robocordic.hdl.cordic_schedule import digit_groups
 from robocordic.hdl.ecp5 import ECP5Tech
 from robocordic.hdl.errors import RobocordicError
@@ -166,6 +167,49 @@ def test_two_threads_wide_shifter(function, width):
     run = _check(cfg, 12, seed=3)
     assert set(run.latencies) == {cfg.latency}
     assert {o["invalid"] for o in run.outputs} == {0, 1}      # the domain flags exercised
+
+
+@pytest.mark.parametrize("width", [16, 27])
+def test_two_threads_normalisation_count(width):
+    """The two-thread normalisation's count from its OR stage's groups (``_normalise_or`` ->
+    ``_normalise_count``), against ``max(lz(o) - 1, 0)`` (``w - 2`` for ``o = 0``) of the OR
+    word ``o`` of the magnitudes computed here in Python: every top bit position, either sign."""
+    cfg = CordicConfig(width=width, frac=width - 3, mode="vectoring", architecture="digit",
+                       rotations_per_clock=2, threads=2)
+    pe = CordicPE(cfg)
+    pe._MustUse__silence = True                     # (only its builder's two stages are used)
+    builder = DigitBuilder(pe)
+    g, w = cfg.schedule.guard, cfg.width
+    x, y = Signal(signed(cfg.schedule.xw)), Signal(signed(cfg.schedule.xw))
+    count = builder._normalise_count(builder._normalise_or({"x": x, "y": y}, "t"), "t")["s"]
+
+    def expected(xv, yv):
+        o = 0
+        for v in (xv >> g, yv >> g):
+            o |= ~v if v < 0 else v
+        o &= (1 << w) - 1
+        return max(w - o.bit_length() - 1, 0) if o else w - 2
+
+    rng = np.random.default_rng(width)
+    cases = [(0, 0)]
+    for top in range(1, w + 1):
+        for _ in range(6):
+            xv = int(rng.integers(0, 1 << top)) * int(rng.choice([-1, 1]))
+            yv = int(rng.integers(-(1 << top), 1 << top))
+            cases.append((xv << g, (yv << g) + int(rng.integers(0, 1 << g))))
+    got = []
+
+    async def bench(ctx):
+        for xv, yv in cases:
+            ctx.set(x, xv)
+            ctx.set(y, yv)
+            got.append(ctx.get(count))
+
+    simulator = sim.Simulator(builder.m)
+    simulator.add_testbench(bench)
+    simulator.run()
+    assert got == [expected(xv, yv) for xv, yv in cases]
+    assert len(set(got)) == w - 1                  # every count 0 .. w - 2
 
 
 @pytest.mark.parametrize("flow_control", ["credit", "stall"])
