@@ -166,6 +166,10 @@ class DatapathEmitter:
         # the unrolled PE builds its fold negation through add_sub on every platform (the same
         # structure as on ECP5: the low bits of the stage registers are then unused either way)
         self.unrolled = unrolled
+        # the circular vectoring's zero test in groups of this many bits, registered and ANDed
+        # a stage later by the builder (``zero_x``, ``zero_y`` state; the digit PE's two
+        # threads), None: tested in the fold's own cycle
+        self.zero_groups = None
 
     def addsub(self, a, t, rbit, sub, en, width, name, sub_inv=False, zero_lsbs=0):
         """``a +- (t + rbit)`` (sub, inverted when sub_inv) where ``en`` (None: always), else
@@ -284,7 +288,13 @@ class DatapathEmitter:
             inv = inv | (~vec & rl)
         if "vectoring" in cfg.modes:
             if "circular" in cfg.functions:
-                inv = inv | (vec & circ & (x == 0) & (y == 0))
+                if self.zero_groups is None:
+                    inv = inv | (vec & circ & (x == 0) & (y == 0))
+                else:
+                    n = self.zero_groups
+                    for key, v in (("zero_x", x), ("zero_y", y)):
+                        st[key] = self.sig(-(-len(v) // n), f"{prefix}_{key}",
+                                           Cat(v[i:i + n] == 0 for i in range(0, len(v), n)))
             if "linear" in cfg.functions:
                 # 2|x| >= |y|: the ratio test of 2x against y (as the hyperbolic one)
                 ok = self._ratio_ok(X * 2, Y, X[-1], f"{prefix}_lin")

@@ -55,6 +55,9 @@ SELECT_GROUP = 8
 #: and the bits of a group's own count.
 LZ_GROUP = 4
 LZ_BITS = 2
+#: Bits per group of the two-thread fold's zero test of x and y (circular vectoring), registered
+#: and ANDed a stage later.
+ZERO_GROUP = 8
 
 
 def build_digit(pe, platform=None):
@@ -88,6 +91,8 @@ class DigitBuilder(UnrolledBuilder):
 
     def build(self):
         cfg, s, pe = self.cfg, self.s, self.pe
+        if cfg.threads == 2:
+            self.em.zero_groups = ZERO_GROUP
         self.en = self._flow_control()
         f = pe.i.payload.function if cfg.function == "runtime" else None
         mc = pe.i.payload.mode if cfg.mode == "runtime" else None
@@ -136,7 +141,14 @@ class DigitBuilder(UnrolledBuilder):
 
     def _ratio_combined(self, st, pre):
         """``st`` with the deferred ratio test (``okp_*``, :meth:`_ratio_deferred`) ORed into
-        ``inv`` as :meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.fold2` does."""
+        ``inv`` as :meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.fold2` does, and the
+        fold's deferred zero test of circular vectoring (``zero_x``, ``zero_y``: its groups'
+        flags, ``DatapathEmitter.zero_groups``) as its ``_fold_checks`` does."""
+        if st is not None and "zero_x" in st:
+            dec = self.em.decode(st)
+            st = {key: val for key, val in st.items() if not key.startswith("zero_")} | {
+                "inv": self.em.sig(1, f"{pre}_inv0", st["inv"] | (
+                    dec.vec & dec.is_f["circular"] & st["zero_x"].all() & st["zero_y"].all()))}
         if st is None or "okp_xneg" not in st:
             return st
         parts = {key[4:]: val for key, val in st.items() if key.startswith("okp_")}

@@ -169,6 +169,22 @@ def test_two_threads_wide_shifter(function, width):
     assert {o["invalid"] for o in run.outputs} == {0, 1}      # the domain flags exercised
 
 
+@pytest.mark.parametrize("mode", ["vectoring", "runtime"])
+def test_two_threads_zero_vector(mode):
+    """The two-thread fold's zero test (x = y = 0 flags a circular vectoring sample invalid),
+    its groups' flags registered and ANDed a stage later: equal to the model, (0, 0) flagged and
+    its neighbours (one bit set in a single group of x or y) not."""
+    cfg = CordicConfig(**SMALL, mode=mode, architecture="digit", rotations_per_clock=2, threads=2)
+    x = np.array([0, 0, 1, 0, 1 << 9, 0, -1, 0, 300], dtype=np.int64)
+    y = np.array([0, 1, 0, 1 << 9, 0, -1, 0, 0, -200], dtype=np.int64)
+    z = np.zeros_like(x)
+    sel = {"mode": np.ones(len(x), dtype=np.int64)} if mode == "runtime" else {}   # (1: vectoring)
+    run = run_stream(CordicPE(cfg), stimulus_rows(x, y, z, sel), seed=2)
+    assert model_mismatches(cfg, run, x, y, z, sel).size == 0
+    flagged = [o["invalid"] for o in run.outputs]
+    assert flagged[0] == 1 and flagged[7] == 1 and not any(flagged[1:7]) and flagged[8] == 0
+
+
 @pytest.mark.parametrize("width", [16, 27])
 def test_two_threads_normalisation_count(width):
     """The two-thread normalisation's count from its OR stage's groups (``_normalise_or`` ->
