@@ -55,6 +55,9 @@ SELECT_GROUP = 8
 #: and the bits of a group's own count.
 LZ_GROUP = 4
 LZ_BITS = 2
+#: Bits of x or y per copy of the two-thread normalisation's count (fewer copies than the
+#: units' selects: the count's own stage routes to each of them).
+NORMALISE_GROUP = 16
 #: Bits per group of the two-thread fold's zero test of x and y (circular vectoring), registered
 #: and ANDed a stage later.
 ZERO_GROUP = 8
@@ -163,16 +166,16 @@ class DigitBuilder(UnrolledBuilder):
         x, y ``<< s``, ``xw`` bits) in 4:1 levels (:func:`robocordic.hdl.ecp5.mux4`) instead of
         synthesis' 2:1 levels: the same bits, half the logic levels; with two threads as the
         units' shifters (:meth:`_levels`: a 5-bit count as an 8:1 and a 4:1 level, a copy of the
-        count per group of bits, ``s_g*``)."""
+        count per NORMALISE_GROUP bits, ``s_g*``)."""
         xw = self.s.xw
         out = {key: val for key, val in st.items() if not key.startswith("s_g")}
-        copies = [st[key] for key in sorted(k for k in st if k.startswith("s_g"))]
+        copies = [st[f"s_g{c}"] for c in range(sum(k.startswith("s_g") for k in st))]
         for key in ("x", "y"):
             v = st[key].as_signed()
             w = Cat(v, v[-1].replicate(max(0, xw - len(v))))[:xw]
             sels = copies[:len(copies) // 2] if key == "x" else copies[len(copies) // 2:]
             w = self._levels(w, len(st["s"]), sels or [st["s"]], lambda u, k: (u << k)[:xw],
-                             f"{pre}_{key}", wide=bool(copies))
+                             f"{pre}_{key}", wide=bool(copies), group=NORMALISE_GROUP)
             out[key] = self.em.sig(signed(xw), f"{pre}_{key}", w.as_signed())
         return out
 
@@ -187,13 +190,13 @@ class DigitBuilder(UnrolledBuilder):
                                Mux(self.em.decode(st).vec, shifted, st["x"]))
         return out
 
-    def _levels(self, w, nbits, sels, shifted, name, wide=False):
+    def _levels(self, w, nbits, sels, shifted, name, wide=False, group=SELECT_GROUP):
         """``w`` through a multiplexer level per select bits (``nbits`` in all): a 4:1 level
         per two bits (:func:`robocordic.hdl.ecp5.mux4`), a 2:1 level for an odd one; ``wide``
         and 5 bits: an 8:1 level (:func:`robocordic.hdl.ecp5.mux8`) for the lowest three and a
         4:1 level, two routed levels instead of three for a LUT4 more per bit.  ``shifted(v,
         k)`` is option ``k`` of a level; ``sels``: equal copies of the select, copy ``c``
-        driving bits ``c * SELECT_GROUP ...`` of every level (the last one the rest)."""
+        driving bits ``c * group ...`` of every level (the last one the rest)."""
         b = 0
         while b < nbits:
             step = 1 << b
@@ -201,8 +204,8 @@ class DigitBuilder(UnrolledBuilder):
             opts = [shifted(w, j * step) for j in range(1 << n)]
             parts = []
             for c, sel in enumerate(sels):
-                lo = c * SELECT_GROUP
-                hi = len(w) if c == len(sels) - 1 else (c + 1) * SELECT_GROUP
+                lo = c * group
+                hi = len(w) if c == len(sels) - 1 else (c + 1) * group
                 piece = [o[lo:hi] for o in opts]
                 tag = f"{name}_l{b}" + (f"_g{c}" if len(sels) > 1 else "")
                 if n == 3:
@@ -258,7 +261,7 @@ class DigitBuilder(UnrolledBuilder):
         if self.cfg.threads == 2 and len(out["s"]) == 5:
             # the copies of the count that select the shift's groups of x and y bits (_register
             # keeps them apart)
-            groups = -(-self.s.xw // SELECT_GROUP)
+            groups = -(-self.s.xw // NORMALISE_GROUP)
             for c in range(2 * groups):
                 out[f"s_g{c}"] = out["s"]
         return out
@@ -453,11 +456,13 @@ class DigitBuilder(UnrolledBuilder):
         # "the add stage runs an op but the last" (v[1], v[3], ... v[2 n - 3] now): the OR of the
         # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
         # chain runs into the shift-select ROM
-        run = _any(v[0:2 * n_ops - 2:2])
+        # (a copy for the counter, one for the shift selects': _shift_select)
+        run = run_d = _any(v[0:2 * n_ops - 2:2])
         if not isinstance(run, Const):
-            early, run = run, Signal(name=f"{pre}_run")
+            early = run
+            run, run_d = (Signal(name=f"{pre}_run{tag}", attrs={"keep": 1}) for tag in ("", "_d"))
             with m.If(en):
-                m.d.sync += run.eq(early)
+                m.d.sync += [run.eq(early), run_d.eq(early)]
         m.d.comb += nxt.eq(Mux(run, c_a, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
@@ -489,7 +494,7 @@ class DigitBuilder(UnrolledBuilder):
                         m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
                                      if name not in shift_regs]
         if shift_regs:
-            self._shift_select(ctl, table[0][1], c_s, run, pre)
+            self._shift_select(ctl, table[0][1], c_s, run_d, pre)
         return ctl
 
     def _shift_select(self, ctl, vals, c_s, run, pre):
