@@ -36,6 +36,19 @@ rounded term ``T(v, s)`` of the schedule as ``w = (v << 1) >> s``, ``T = w >> 1`
 op and one thread is the unrolled PE's stage (constant shift, no select):
 ``rotations_per_clock = n`` is the unrolled pipeline.
 
+Two threads, retimed for the shared IK pipeline's clock (every change costs registers, not
+cycles): a 5-bit ``d`` is an 8:1 level (:func:`robocordic.hdl.ecp5.mux8`) and a 4:1 level, two
+routed levels instead of three; the shift select is a copy per SELECT_GROUP term bits of x and
+of y, each loaded from a register of the next op's ROM word a cycle ahead (one LUT of two
+registers); the add stage's direction reads a copy of the sign bits per carry chain and each
+state register's load select a copy of its own.  The vectoring normalisation's OR stage
+registers, per LZ_GROUP bits, a nonzero flag and the group's own leading zeros, so that the
+count's stage is a priority select; a 5-bit count drives the shift (8:1 and 4:1 levels) through
+a copy per NORMALISE_GROUP bits; the output's de-normalising shift is in 4:1 levels.  The
+fold's tests that ended in the ``inv`` flag's LUTs after a carry chain or a wide AND -- the
+hyperbolic ratio test (its signs and zero tests) and circular vectoring's ``x = y = 0`` (flags
+per ZERO_GROUP bits) -- are registered as parts and ORed into ``inv`` in the next stage.
+
 :class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_digit`.
 """
 
