@@ -103,8 +103,10 @@ def _or(a, b):
 
 
 def ratio_ok_of(parts, xneg):
-    """``|by| <= |ax|`` from :meth:`DatapathEmitter.ratio_parts` and the sign of x."""
-    s1, z1, s2, z2 = parts["s1"], parts["z1"], parts["s2"], parts["z2"]
+    """``|by| <= |ax|`` from :meth:`DatapathEmitter.ratio_parts` (its zero tests one bit each,
+    or words of group flags) and the sign of x."""
+    s1, z1, s2, z2 = (parts[k] for k in ("s1", "z1", "s2", "z2"))
+    z1, z2 = (z.all() if len(z) > 1 else z for z in (z1, z2))     # (groups' flags: all)
     return Mux(xneg, (s1 | z1) & (s2 | z2), ~s1 & ~s2)
 
 
@@ -344,19 +346,23 @@ class DatapathEmitter:
         of the unrolled IK pipeline."""
         return ratio_ok_of(self.ratio_parts(ax, by, prefix), xneg)
 
-    def ratio_parts(self, ax, by, prefix):
+    def ratio_parts(self, ax, by, prefix, groups=None):
         """The sign and zero tests of :meth:`_ratio_ok` before their combination
         (:func:`ratio_ok_of`): ``{"s1", "z1", "s2", "z2"}``, the signs of e1, e2 and ``e1 == 0``,
-        ``e2 == 0``."""
+        ``e2 == 0``; ``groups``: each zero test as a word of flags, one per that many bits
+        (the test: all of them)."""
         wd = max(len(ax), len(by)) + 1
         a = self.sig(signed(wd), f"{prefix}_ra", ax)
         b = self.sig(signed(wd), f"{prefix}_rb", by)
         e1 = self.sig(signed(wd), f"{prefix}_e1", a - b)
         e2 = self.sig(signed(wd), f"{prefix}_e2", a + b)
         au, bu = a.as_unsigned(), b.as_unsigned()
-        z1 = au == bu
-        z2 = (au ^ bu) == Cat(Const(0, 1), (au | bu)[:wd - 1])
-        return {"s1": e1[-1], "z1": z1, "s2": e2[-1], "z2": z2}
+        left, right = au ^ bu, Cat(Const(0, 1), (au | bu)[:wd - 1])
+        if groups is None:
+            return {"s1": e1[-1], "z1": au == bu, "s2": e2[-1], "z2": left == right}
+        return {"s1": e1[-1], "s2": e2[-1],
+                "z1": Cat(au[i:i + groups] == bu[i:i + groups] for i in range(0, wd, groups)),
+                "z2": Cat(left[i:i + groups] == right[i:i + groups] for i in range(0, wd, groups))}
 
     def decode(self, st):
         return Decode(self.cfg, st.get("f"), st.get("m"))

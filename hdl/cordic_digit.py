@@ -71,8 +71,8 @@ LZ_BITS = 2
 #: Bits of x or y per copy of the two-thread normalisation's count (fewer copies than the
 #: units' selects: the count's own stage routes to each of them).
 NORMALISE_GROUP = 16
-#: Bits per group of the two-thread fold's zero test of x and y (circular vectoring), registered
-#: and ANDed a stage later.
+#: Bits per group of the two-thread fold's zero tests (circular vectoring's x and y, the
+#: hyperbolic ratio test's e1 and e2), registered and ANDed a stage later.
 ZERO_GROUP = 8
 
 
@@ -145,14 +145,15 @@ class DigitBuilder(UnrolledBuilder):
         return super()._stage(k, stage, st, f, mc, pre)
 
     def _ratio_deferred(self, st, pre):
-        """``fold2`` with its ratio test's parts (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.ratio_parts`)
-        and the sign of x as state (``okp_*``): no carry chain feeds the ``inv`` flag's LUTs in
-        the same cycle."""
+        """``fold2`` with its ratio test's parts (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.ratio_parts`:
+        the zero tests as flags per ZERO_GROUP bits) and the sign of x as state (``okp_*``): no
+        carry chain or wide AND feeds the ``inv`` flag's LUTs in the same cycle."""
         rest = {key: val for key, val in st.items() if key not in ("ax", "by")}
         out = self.em.fold2(rest, pre)
-        parts = self.em.ratio_parts(st["ax"], st["by"], pre)
+        parts = self.em.ratio_parts(st["ax"], st["by"], pre, groups=ZERO_GROUP)
         parts["xneg"] = st["x"][-1]
-        out.update({f"okp_{key}": self.em.sig(1, f"{pre}_okp_{key}", val) for key, val in parts.items()})
+        out.update({f"okp_{key}": self.em.sig(len(val), f"{pre}_okp_{key}", val)
+                    for key, val in parts.items()})
         return out
 
     def _ratio_combined(self, st, pre):

@@ -185,6 +185,26 @@ def test_two_threads_zero_vector(mode):
     assert flagged[0] == 1 and flagged[7] == 1 and not any(flagged[1:7]) and flagged[8] == 0
 
 
+def test_two_threads_ratio_boundary():
+    """The two-thread hyperbolic ratio test on its boundary, ``b |y| = a |x|`` (the zero tests
+    of ``a x -+ b y``, flags per group registered a stage before ``inv``), and ``d`` codes of y
+    beyond it (d = 1, 4, 32, 256: the difference in each group of the zero tests' bits), both
+    signs of x and y: equal to the model, the boundary valid, beyond it flagged."""
+    cfg = CordicConfig(**SMALL, function="hyperbolic", mode="vectoring", architecture="digit",
+                       rotations_per_clock=2, threads=2)
+    a, b = cfg.schedule.hyp_ratio
+    k = np.array([1, 3, 7, 20, 51, 90], dtype=np.int64)
+    rows = [(sx, sy, d) for sx in (1, -1) for sy in (1, -1) for d in (0, 1, 4, 32, 256)]
+    x = np.concatenate([sx * b * k for sx, _, _ in rows])
+    y = np.concatenate([sy * (a * k + d) for _, sy, d in rows])
+    z = np.zeros_like(x)
+    run = run_stream(CordicPE(cfg), stimulus_rows(x, y, z), seed=4)
+    assert model_mismatches(cfg, run, x, y, z).size == 0
+    flagged = np.array([o["invalid"] for o in run.outputs]).reshape(len(rows), len(k))
+    beyond = np.array([d > 0 for _, _, d in rows])
+    assert flagged[beyond].all() and not flagged[~beyond].any()
+
+
 @pytest.mark.parametrize("width", [16, 27])
 def test_two_threads_normalisation_count(width):
     """The two-thread normalisation's count from its OR stage's groups (``_normalise_or`` ->
