@@ -351,7 +351,10 @@ _NEXTPNR_PHASES = (
     ("Running simulated annealing", "placing (annealing)"),
     ("Routing globals", "routing globals"),
     ("Routing..", "routing"),
+    ("Running router2", "routing"),
+    ("iter=", "router2"),
     ("Router1 time", "timing analysis"),
+    ("Router2 time", "timing analysis"),
     ("Max frequency for clock", None),
 )
 
@@ -462,6 +465,10 @@ def _nextpnr_phase(line):
             if phase is None:
                 match = re.search(r"Max frequency for clock.*?: ([0-9.]+ MHz)", line)
                 return f"timing: {match.group(1)}" if match else None
+            if phase == "router2":
+                # its negotiation rounds: the overused wires should fall towards 0
+                match = re.search(r"iter=(\d+) .*overused=(\d+)", line)
+                return f"routing: round {match.group(1)}, {match.group(2)} wires overused" if match else None
             return phase
     return None
 
@@ -911,7 +918,10 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
     cmd = _nextpnr_command(flow.tgt, netlist, flow.freq, seed, flow.speed, flow.router, threads,
                            flow.nextpnr_args, flow.late)
     t0 = time.monotonic()
-    _run_tool(cmd, run_dir / "nextpnr.log", flow.prog, tool, _nextpnr_phase, cwd=run_dir)
+    # nextpnr writes nextpnr.log itself, line by line (its stdout through the WebAssembly runtime
+    # arrives in blocks: hours of routing would show no phase); the command heads the stdout log
+    _run_tool(cmd, run_dir / "nextpnr.log.stdout", flow.prog, tool, _nextpnr_phase, cwd=run_dir,
+              follow="nextpnr.log")
     report.seconds["pnr"] = round(time.monotonic() - t0, 2)
     with open(run_dir / "report.json") as f:
         pnr = json.load(f)
@@ -1180,10 +1190,11 @@ def _placement_netlist(component, report, out, tgt, io, platform, prog):
 
 
 def _nextpnr_command(tgt, netlist, freq, seed, speed, router, threads, nextpnr_args, late):
-    """Stage 5: the nextpnr command line (``--report report.json``; the detailed timing report
-    for ``late``)."""
+    """Stage 5: the nextpnr command line (``--report report.json``, ``--log nextpnr.log``; the
+    detailed timing report for ``late``)."""
     cmd = [_tool_path(f"yowasp-nextpnr-{tgt.family}"), *tgt.device_args, "--json", netlist,
-           "--freq", f"{freq:g}", "--report", "report.json", "--seed", str(seed), "--timing-allow-fail"]
+           "--freq", f"{freq:g}", "--report", "report.json", "--seed", str(seed), "--timing-allow-fail",
+           "--log", "nextpnr.log"]
     if tgt.family == "ecp5":
         cmd.append("--lpf-allow-unconstrained")
     if speed is not None and speed != tgt.speeds[0]:

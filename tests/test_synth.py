@@ -153,9 +153,9 @@ def test_place_and_route_matches_nextpnr_report(tmp_path):
                               out_dir=tmp_path, progress=False, seed=2, speed=8,
                               nextpnr_args=["--placer-heap-beta", "0.8"])
     assert report.placed
-    # the extra options and the speed grade reach nextpnr (its command line heads the log) and
+    # the extra options and the speed grade reach nextpnr (its command line heads the stdout log) and
     # the report
-    first = (tmp_path / "nextpnr.log").read_text().splitlines()[0]
+    first = (tmp_path / "nextpnr.log.stdout").read_text().splitlines()[0]
     assert first.endswith("--placer-heap-beta 0.8") and "--seed 2" in first
     assert "--speed 8" in first and report.speed == 8
     assert report.nextpnr_args == ["--placer-heap-beta", "0.8"]
@@ -185,7 +185,7 @@ def test_late_endpoints_agree_with_the_critical_path(tmp_path):
     out = tmp_path / "late"
     report = synth.synthesize(ShiftAddPipe(12, 3), "standin-late", "ecp5-85", freq=100, io="shell",
                               out_dir=out, progress=False, late=0.1)
-    assert "--detailed-timing-report" in (out / "nextpnr.log").read_text().splitlines()[0]
+    assert "--detailed-timing-report" in (out / "nextpnr.log.stdout").read_text().splitlines()[0]
     assert report.fmax_mhz == plain.fmax_mhz
     assert report.late["count"] > 0 and report.late["limit_ns"] == 0.1
     assert "register inputs later than 0.1 ns" in report.summary()
@@ -509,7 +509,7 @@ def test_seed_sweep_places_one_netlist_per_seed(tmp_path):
     for run in sweep.runs:
         run_dir = tmp_path / f"seed{run.seed}"
         assert run.log_dir == str(run_dir)
-        first = (run_dir / "nextpnr.log").read_text().splitlines()[0]
+        first = (run_dir / "nextpnr.log.stdout").read_text().splitlines()[0]
         assert f"--seed {run.seed} " in first and "--json ../design.json" in first
         (clock,) = json.loads((run_dir / "report.json").read_text())["fmax"].values()
         assert run.fmax_mhz == pytest.approx(clock["achieved"], abs=0.01)
@@ -587,3 +587,17 @@ def test_cli_synth_seeds(in_tmp, cli, monkeypatch):
     assert "--each-pe and --seeds cannot be combined" in cli.error(
         ["synth", "ik", "--each-pe", "--seeds", "1-2", "--quiet"])
     assert len(calls) == 1
+
+
+def test_nextpnr_phases_of_both_routers():
+    """The progress line follows nextpnr's log: placement, the post-placement estimate, router2's
+    negotiation rounds (how many wires are still overused), the final timing."""
+    phase = synth._nextpnr_phase
+    assert phase("Info: Running simulated annealing placer for refinement.") == "placing (annealing)"
+    assert phase("Info: Max frequency for clock '$glbnet$clk': 54.94 MHz (FAIL at 70.00 MHz)") == "timing: 54.94 MHz"
+    assert phase("Info: Running router2...") == "routing"
+    assert phase("Info:     iter=7 wires=301234 overused=1520 overuse=1811 archfail=NA") == \
+        "routing: round 7, 1520 wires overused"
+    assert phase("Info: Router2 time 81.2s") == "timing analysis"
+    assert phase("Info: Routing..") == "routing" and phase("Info: Router1 time 3.1s") == "timing analysis"
+    assert phase("Info: Placed 120 cells based on constraints.") is None
