@@ -78,6 +78,10 @@ RECORDED = (
                   24_587, 126.8, 36,
                   "robocordic synth ik --arch digit --period 36 --router router2 --freq 150 --late 6.67 "
                   "(2026-12-24)"),
+    FrontierPoint("shared digit P=46", {"arch": "digit", "threads": 2, "share": 2, "internal_bits": 3,
+                                        "period": 46}, 27,
+                  23_006, 127.3, 46,
+                  "robocordic synth ik --arch digit --period 46 --router router2 --freq 150 (2026-12-24)"),
     FrontierPoint("unrolled", {"arch": "unrolled", "threads": 1, "share": 1, "internal_bits": 3}, 27,
                   71_029, 87.5, 1,
                   "robocordic synth ik --arch unrolled --router router2 (2026-12-23)"),
