@@ -420,6 +420,18 @@ def register_copies(m, platform, value, copies, *, name, init=0):
     return regs
 
 
+def _mux_operands(what, sel, opts, bits, name):
+    """``(sel, opts, result signal)`` of a ``2 ** bits``:1 multiplexer, checked: ``bits`` select
+    bits, ``2 ** bits`` options of one width."""
+    sel = Value.cast(sel)
+    if len(sel) != bits:
+        raise ValueError(f"{what} sel must be {bits} bits wide, not {len(sel)}")
+    opts = [Value.cast(o) for o in opts]
+    if len(opts) != 1 << bits or len({len(o) for o in opts}) != 1:
+        raise ValueError(f"{what} needs {1 << bits} options of one width, not {[len(o) for o in opts]}")
+    return sel, opts, Signal(len(opts[0]), name=name)
+
+
 def mux4(m, platform, sel, opts, *, name):
     """``opts[sel]`` per bit: a 4:1 multiplexer of four equal-width values.
 
@@ -444,15 +456,8 @@ def mux4(m, platform, sel, opts, *, name):
     Signal
         ``unsigned(width)`` result.
     """
-    sel = Value.cast(sel)
-    if len(sel) != 2:
-        raise ValueError(f"mux4 sel must be 2 bits wide, not {len(sel)}")
-    opts = [Value.cast(o) for o in opts]
-    if len(opts) != 4 or len({len(o) for o in opts}) != 1:
-        raise ValueError("mux4 needs four options of one width, not "
-                         f"{[len(o) for o in opts]}")
-    width = len(opts[0])
-    out = Signal(width, name=name)
+    sel, opts, out = _mux_operands("mux4", sel, opts, 2, name)
+    width = len(out)
     if not is_ecp5(platform) or isinstance(sel, Const):
         # (a constant select: plain logic, which Yosys folds)
         m.d.comb += out.eq(Mux(sel[1], Mux(sel[0], opts[3], opts[2]), Mux(sel[0], opts[1], opts[0])))
@@ -495,15 +500,8 @@ def mux8(m, platform, sel, opts, *, name):
     Signal
         ``unsigned(width)`` result.
     """
-    sel = Value.cast(sel)
-    if len(sel) != 3:
-        raise ValueError(f"mux8 sel must be 3 bits wide, not {len(sel)}")
-    opts = [Value.cast(o) for o in opts]
-    if len(opts) != 8 or len({len(o) for o in opts}) != 1:
-        raise ValueError("mux8 needs eight options of one width, not "
-                         f"{[len(o) for o in opts]}")
-    width = len(opts[0])
-    out = Signal(width, name=name)
+    sel, opts, out = _mux_operands("mux8", sel, opts, 3, name)
+    width = len(out)
     if not is_ecp5(platform) or isinstance(sel, Const):
         m.d.comb += out.eq(Mux(sel[2], mux4(m, None, sel[:2], opts[4:], name=f"{name}_h"),
                                mux4(m, None, sel[:2], opts[:4], name=f"{name}_l")))
