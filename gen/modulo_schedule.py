@@ -100,8 +100,8 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
                     continue
                 mine = [bound[o] for o in operands[k] if bound[o] in ok]
                 near = [u for u in ok if any(home(u) == home(bound[o]) for o in operands[k])]
-                made = [o for o in operands[k] if bound[o] is not None]
-                if patience is not None and made and not near and span - height[k] - t > patience:
+                # (a ready operation's operands are all placed)
+                if patience is not None and operands[k] and not near and span - height[k] - t > patience:
                     continue
                 u = mine[0] if mine else near[0] if near else ok[0]
                 free.remove(u)

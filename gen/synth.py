@@ -920,8 +920,8 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
     t0 = time.monotonic()
     # nextpnr writes nextpnr.log itself, line by line (its stdout through the WebAssembly runtime
     # arrives in blocks: hours of routing would show no phase); the command heads the stdout log
-    _run_tool(cmd, run_dir / "nextpnr.log.stdout", flow.prog, tool, _nextpnr_phase, cwd=run_dir,
-              follow="nextpnr.log")
+    _run_tool(cmd, run_dir / f"{NEXTPNR_LOG}.stdout", flow.prog, tool, _nextpnr_phase, cwd=run_dir,
+              follow=NEXTPNR_LOG)
     report.seconds["pnr"] = round(time.monotonic() - t0, 2)
     with open(run_dir / "report.json") as f:
         pnr = json.load(f)
@@ -1189,12 +1189,16 @@ def _placement_netlist(component, report, out, tgt, io, platform, prog):
     return "shell.json"
 
 
+#: The log nextpnr writes in its run folder (``--log``, line by line; followed for the phase).
+NEXTPNR_LOG = "nextpnr.log"
+
+
 def _nextpnr_command(tgt, netlist, freq, seed, speed, router, threads, nextpnr_args, late):
     """Stage 5: the nextpnr command line (``--report report.json``, ``--log nextpnr.log``; the
     detailed timing report for ``late``)."""
     cmd = [_tool_path(f"yowasp-nextpnr-{tgt.family}"), *tgt.device_args, "--json", netlist,
            "--freq", f"{freq:g}", "--report", "report.json", "--seed", str(seed), "--timing-allow-fail",
-           "--log", "nextpnr.log"]
+           "--log", NEXTPNR_LOG]
     if tgt.family == "ecp5":
         cmd.append("--lpf-allow-unconstrained")
     if speed is not None and speed != tgt.speeds[0]:

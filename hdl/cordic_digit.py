@@ -424,13 +424,15 @@ class DigitBuilder(UnrolledBuilder):
     def _load_copies(self, source, keys, pre):
         """``{key: bit}``: a register of ``source`` per state register ``key`` of a unit (its
         load select, each driving one register's multiplexers), kept apart by synthesis."""
-        out = {}
-        for key in keys:
-            bit = Signal(name=f"{pre}_load_{key}", attrs={"keep": 1})
-            with self.m.If(self.en):
-                self.m.d.sync += bit.eq(source)
-            out[key] = bit
-        return out
+        return {key: self._kept(source, f"{pre}_load_{key}") for key in keys}
+
+    def _kept(self, source, name, reset_less=False):
+        """A register of the one-bit ``source``, loaded where the PE moves (``en``), that
+        synthesis keeps apart from its equal copies (``keep``)."""
+        bit = Signal(name=name, reset_less=reset_less, attrs={"keep": 1})
+        with self.m.If(self.en):
+            self.m.d.sync += bit.eq(source)
+        return bit
 
     def _sign_copies(self, regs, pre):
         """The add stage's direction sources, ``{chain: {key: bit}}``: per carry chain (x, y, z)
@@ -445,15 +447,8 @@ class DigitBuilder(UnrolledBuilder):
             keys = ("y",)
         else:
             keys = ("x", "y", "z")
-        signs = {}
-        for chain in ("x", "y", "z"):
-            signs[chain] = {}
-            for key in keys:
-                bit = Signal(name=f"{pre}_qs_{chain}{key}", reset_less=True, attrs={"keep": 1})
-                with self.m.If(self.en):
-                    self.m.d.sync += bit.eq(regs[key][-1])
-                signs[chain][key] = bit
-        return signs
+        return {chain: {key: self._kept(regs[key][-1], f"{pre}_qs_{chain}{key}", reset_less=True) for key in keys}
+                for chain in ("x", "y", "z")}
 
     def _control2(self, ops, v, pre):
         """The two-thread unit's op constants: the shift select for the shift stage, the angle
@@ -473,10 +468,7 @@ class DigitBuilder(UnrolledBuilder):
         # (a copy for the counter, one for the shift selects': _shift_select)
         run = run_d = _any(v[0:2 * n_ops - 2:2])
         if not isinstance(run, Const):
-            early = run
-            run, run_d = (Signal(name=f"{pre}_run{tag}", attrs={"keep": 1}) for tag in ("", "_d"))
-            with m.If(en):
-                m.d.sync += [run.eq(early), run_d.eq(early)]
+            run, run_d = (self._kept(run, f"{pre}_run{tag}") for tag in ("", "_d"))
         m.d.comb += nxt.eq(Mux(run, c_a, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
