@@ -17,9 +17,9 @@ elaborated:
    from its place one cycle before the read (:meth:`DataflowPlan.delay`).
 2. **Units.** Multiplier: the operand multiplexers straight into the DSPs' input registers, the
    split 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`: the DSPs' products
-   unregistered into the partial-sum registers), its final sum and the
-   rounding shift of the operation (a multiplexer over the unit's few shifts) into one register,
-   then the rounding carry chain and the overflow test into the result register.  Adder: the operand
+   unregistered into the partial-sum registers), then its final sum, the rounding shift of the
+   operation (a multiplexer over the unit's few shifts), the rounding carry chain and the overflow
+   test into the result register.  Adder: the operand
    multiplexers, the operation's add or subtract and the overflow test into the result register
    (one cycle: at the clocks the multipliers' fabric paths allow, a multiplexer and one carry chain
    fit in a cycle).
@@ -41,11 +41,13 @@ __all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
 
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
-#: Registers of a multiplier's shift select after its issue cycle: the operands go from their
-#: multiplexers straight into the DSPs' input registers, the product is there to shift two cycles
-#: later (DSP input registers; the DSPs' products and the partial sums share a cycle, the final sum
-#: and the shift multiplexer the next), the shifted product is registered, then rounded into the
-#: result register, readable in ``LATENCY["mul"]``.
+#: Cycles after its issue cycle in which a multiplier applies its operation's rounding shift: the
+#: operands go from their multiplexers straight into the DSPs' input registers, the DSPs' products
+#: into the partial-sum registers the next cycle, and in the last cycle the final sum, the shift
+#: multiplexer, the rounding carry chain and the overflow test go into the result register,
+#: readable in ``LATENCY["mul"]``.  At the clocks the core's wiring allows (about 55 MHz), two
+#: carry chains and a multiplexer fit in a cycle; a register between them would cost every
+#: product, and the products are most of the critical path, a cycle.
 MUL_SHIFT_STAGE = LATENCY["mul"] - 1
 
 
@@ -271,22 +273,23 @@ class DataflowCore(wiring.Component):
 
     def _multiplier(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width
-        # 2 cycles after a, b: DSP input registers, the products unregistered into the partial sums
+        # 2 cycles after a, b (DSP input registers, the products unregistered into the partial sums)
+        # the final sum is there to shift
         prod = split_multiply(m, platform, a, b, W, f"mul{u}", final_register=False, dsp_output_register=False)
         shifts = sorted({self.plan.ops[k].shift for k in ks})
         sel = self._at_next_slot(m, f"mul{u}_sh", ring, ks, lambda op: op.shift, shifts)
         line = [sel]
-        for j in range(1, MUL_SHIFT_STAGE):
+        for j in range(1, MUL_SHIFT_STAGE + 1):
             nxt = Signal.like(sel, name=f"mul{u}_sh{j}")
             m.d.sync += nxt.eq(line[-1])
             line.append(nxt)
-        # (floor(p / 2^(s-1)) + 1) / 2: round half up -- the shift multiplexer registered, then
-        # one carry chain and the overflow test
-        half = Signal(signed(2 * W + 1), name=f"mul{u}_half", reset_less=True)
+        # (floor(p / 2^(s-1)) + 1) / 2: round half up -- the shift multiplexer, one carry chain and
+        # the overflow test into the result register
+        half = Signal(signed(2 * W + 1), name=f"mul{u}_half")
         with m.Switch(line[-1]):
             for i, s in enumerate(shifts):
                 with m.Case(i):
-                    m.d.sync += half.eq(prod >> (s - 1) if s >= 1 else prod << 1)
+                    m.d.comb += half.eq(prod >> (s - 1) if s >= 1 else prod << 1)
         rounded = Signal(signed(2 * W + 1), name=f"mul{u}_round")
         m.d.comb += rounded.eq((half + 1) >> 1)
         m.d.sync += [res.eq(rounded[:W]), ovf.eq(~self._fits(rounded))]

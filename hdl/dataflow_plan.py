@@ -37,10 +37,10 @@ from dataclasses import dataclass, field
 __all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "REMOTE_DELAY", "UNIT_CLASS", "cluster_of"]
 
 #: Cycles from an operation's issue to its readable result: mul = the split 18 x 18 product
-#: (:func:`robocordic.hdl.ecp5.split_multiply`: DSP input registers, the partial sums), the final
-#: sum with the rounding shift, the rounding + overflow register; add/sub = the operand
-#: multiplexers and the sum into the sum + overflow register.
-LATENCY = {"mul": 4, "add": 1, "sub": 1}
+#: (:func:`robocordic.hdl.ecp5.split_multiply`: DSP input registers, the partial sums), then the
+#: final sum, the rounding shift and the overflow test into the result register; add/sub = the
+#: operand multiplexers and the sum into the sum + overflow register.
+LATENCY = {"mul": 3, "add": 1, "sub": 1}
 KINDS = tuple(LATENCY)
 #: Cycles an operand made in another cluster of units (or an input word) takes to reach an operand
 #: multiplexer: one import register in the reading cluster.

@@ -19,11 +19,11 @@ def test_ready_and_history():
     assert p.ready(("op", 0)) == LATENCY["mul"]
     assert p.output_time == add.time + LATENCY["add"] + 1
     h = p.history()
-    assert LATENCY["mul"] == 4 and LATENCY["add"] == 1     # the hand figures below assume these
-    # the product (ready 4) is read at 7 and as an output at 9: (9 - 4 - 1) // 2 + 1 = 3 places
+    assert LATENCY["mul"] == 3 and LATENCY["add"] == 1     # the hand figures below assume these
+    # the product (ready 3) is read at 6 and as an output at 8: (8 - 3 - 1) // 2 + 1 = 3 places
     assert h[("op", 0)] == 3
-    # input 0 is read at cycle 0 (directly) and at cycle 7: (7 - 1) // 2 + 1 = 4 places
-    assert h[("input", 0)] == 4
+    # input 0 is read at cycle 0 (directly) and at cycle 6: (6 - 1) // 2 + 1 = 3 places
+    assert h[("input", 0)] == 3
     assert p.counts == {"mul": 1, "add": 1} and p.n_mul == 1 and p.initiation_interval == 2
 
 

@@ -57,14 +57,14 @@ def test_clustered_schedules_wait_for_remote_operands(cluster):
 
 
 def test_resource_bound_and_a_chain():
-    # a chain of 3 multiplications on one unit, ii 3: each waits 4 cycles for its operand (slots
-    # 0, 1, 2: no conflict)
-    assert LATENCY["mul"] == 4
+    # a chain of 3 multiplications on one unit, ii 3: each waits 3 cycles for its operand, and
+    # finds its slot 3 % 3 = 0 taken by the first (it recurs every 3 cycles): 4, then 8 (slot 2)
+    assert LATENCY["mul"] == 3
     kinds, operands = ["mul"] * 3, [[], [0], [1]]
     times, bound, ii = modulo_schedule(kinds, operands, {"mul": 1, "add": 1})
     assert ii == 3 and times == [0, 4, 8]
-    # with ii 4 the second finds slot 4 % 4 = 0 taken by the first (it recurs every 4 cycles): 5
-    assert modulo_schedule(["mul", "mul"], [[], [0]], {"mul": 1, "add": 1}, ii=4)[0] == [0, 5]
+    # with ii 4 the second finds slot 3 free: 3
+    assert modulo_schedule(["mul", "mul"], [[], [0]], {"mul": 1, "add": 1}, ii=4)[0] == [0, 3]
     assert resource_ii(["mul"] * 7 + ["add"] * 3, {"mul": 2, "add": 1}) == 4
 
 
