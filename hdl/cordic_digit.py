@@ -57,7 +57,7 @@ from amaranth.hdl import Cat, Const, Mux, Signal, signed
 from robocordic.hdl.cordic_datapath import Decode, direction, leading_zeros, ratio_ok_of
 from robocordic.hdl.cordic_unrolled import UnrolledBuilder, stored_fields
 from robocordic.hdl.credit import CreditFifo, comb_read_fits
-from robocordic.hdl.ecp5 import mux4, mux8
+from robocordic.hdl.ecp5 import add_signed_const, mux4, mux8, negate_if
 
 __all__ = ["build_digit", "DigitBuilder", "loop_lut_estimate", "SELECT_GROUP"]
 
@@ -74,6 +74,9 @@ NORMALISE_GROUP = 16
 #: Bits per group of the two-thread fold's zero tests (circular vectoring's x and y, the
 #: hyperbolic ratio test's e1 and e2), registered and ANDed a stage later.
 ZERO_GROUP = 8
+#: The fold's registered range compares that decide a rotation PE's negations (``fold12``),
+#: each registered in a copy per chain with two threads.
+FOLD_FLAGS = ("c_big", "c_small")
 
 
 def build_digit(pe, platform=None):
@@ -134,6 +137,13 @@ class DigitBuilder(UnrolledBuilder):
         the next stage combines into the ``inv`` flag (:meth:`_ratio_deferred`)."""
         if stage == "fold2" and "ax" in st:
             return self._ratio_deferred(st, pre), {}
+        if self.cfg.threads == 2 and stage == "fold" and _next_stage(self.s, k) == "fold12":
+            st, done = super()._stage(k, stage, st, f, mc, pre)
+            flags = {key: st.pop(key) for key in FOLD_FLAGS}
+            return st | {f"{key}_{chain}": val for key, val in flags.items()
+                         for chain in ("x", "y", "z")}, done
+        if stage == "fold12" and "c_big_x" in st:
+            return self._fold12_copies(st, pre), {}
         if stage == "output" and self.cfg.threads == 2:
             return self._output_shift(st, pre), {}
         if stage == "normalise_or":
@@ -143,6 +153,20 @@ class DigitBuilder(UnrolledBuilder):
         if stage == "normalise2":
             return self._normalise_shift(st, pre), {}
         return super()._stage(k, stage, st, f, mc, pre)
+
+    def _fold12_copies(self, st, pre):
+        """:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.fold12` with each chain's
+        negation flags a copy of its own (``c_big_x`` ...: the registered range compares, kept
+        apart by :meth:`_register`), so that no flag register drives all three chains."""
+        s = self.s
+        out = {key: val for key, val in st.items() if not key.startswith("c_")}
+        for key in ("x", "y"):
+            out[key] = negate_if(self.m, self.platform, st[key], st[f"c_big_{key}"],
+                                 st[f"c_small_{key}"], width=s.xw, name=f"{pre}_{key}",
+                                 zero_lsbs=s.guard - s.prescale)
+        out["z"] = add_signed_const(self.m, self.platform, st["z"], s.pi_q, st["c_big_z"],
+                                    st["c_small_z"], width=s.zw, name=f"{pre}_z")
+        return out
 
     def _ratio_deferred(self, st, pre):
         """``fold2`` with its ratio test's parts (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.ratio_parts`:
@@ -286,7 +310,7 @@ class DigitBuilder(UnrolledBuilder):
         regs, v = super()._register(st, done, valid_prev, pre)
         self._valid_in = valid_prev          # (the input of the last stage's valid: _loop2)
         for key, reg in regs.items():
-            if key.startswith("s_g"):
+            if key.startswith("s_g") or key.split("_")[0:2] in (["c", "big"], ["c", "small"]):
                 reg.attrs["keep"] = 1
         return regs, v
 
@@ -620,6 +644,11 @@ class DigitBuilder(UnrolledBuilder):
             ang = Mux(dec.is_f[f], ctl[f"a_{f}"], ang) if cfg.function == "runtime" else ctl[f"a_{f}"]
         out["z"] = em.addsub(Z, ang, 0, dsrc, None, zwid, f"{pre}_z", sub_inv=dinv)
         return out
+
+
+def _next_stage(schedule, k):
+    """The stage after stage ``k`` of ``schedule`` (None after the last)."""
+    return schedule.stages[k + 1] if k + 1 < len(schedule.stages) else None
 
 
 def _lz_groups(n):

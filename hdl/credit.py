@@ -69,14 +69,20 @@ class CreditFifo(wiring.Component):
         written and read at copies of the pointers of its own (a wide LUT-RAM FIFO spreads over
         many columns, and one pointer on all of them is a 6.9 ns route) and, with
         ``output_register``, with the output stages' control of its own; default 1.
+    write_copies : int
+        1 (default) or ``read_groups``: ``w_en`` as that many equal copies of the write enable,
+        copy g writing column group g (its memory, its pointer copy, its "not empty" copy;
+        copy 0 also the FIFO's own pointer), so that no write enable fans out over the whole
+        width.
 
     Members
     -------
     w_data : In(width)
         The pipeline's result (any packing of ``width`` bits, e.g. a ``data.StructLayout`` value
         cast to bits), written into the FIFO where ``w_en`` is high.
-    w_en : In(1)
-        Write ``w_data`` this cycle; never refused while the credits are respected.
+    w_en : In(write_copies)
+        Write ``w_data`` this cycle (every bit equal: the copies of ``write_copies``); never
+        refused while the credits are respected.
     take_in : In(1)
         A sample was accepted at the pipeline's input this cycle (``i.valid & i.ready``).
     has_credit : Out(1)
@@ -86,7 +92,8 @@ class CreditFifo(wiring.Component):
         from a write into an empty FIFO to ``o.valid``.
     """
 
-    def __init__(self, width, credits, registered_read=True, output_register=False, read_groups=1):
+    def __init__(self, width, credits, registered_read=True, output_register=False, read_groups=1,
+                 write_copies=1):
         if not isinstance(credits, int) or credits < 1:
             raise ValueError(f"CreditFifo credits must be an integer >= 1, not {credits!r}")
         if not isinstance(read_groups, int) or not 1 <= read_groups <= width:
@@ -94,13 +101,17 @@ class CreditFifo(wiring.Component):
                              f"not {read_groups!r}")
         if read_groups > 1 and not registered_read:
             raise ValueError("CreditFifo read_groups > 1 needs registered_read=True")
+        if write_copies not in (1, read_groups):
+            raise ValueError(f"CreditFifo write_copies must be 1 or read_groups ({read_groups}), "
+                             f"not {write_copies!r}")
+        self.write_copies = write_copies
         self.read_groups = read_groups
         fifo_latency(registered_read, output_register)          # checks the combination
         self.credits = credits
         self.registered_read = bool(registered_read)
         self.output_register = bool(output_register)
         super().__init__({
-            "w_data": In(width), "w_en": In(1), "take_in": In(1), "has_credit": Out(1),
+            "w_data": In(width), "w_en": In(write_copies), "take_in": In(1), "has_credit": Out(1),
             "o": Out(stream.Signature(width)),
         })
 
@@ -144,8 +155,8 @@ class CreditFifo(wiring.Component):
         rp1 = Signal(range(n), init=1 % n, name="read_ptr_plus1")
         read = Signal(name="read")           # a word leaves the memory this cycle
         if mem is not None:
-            m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en)]
-        with m.If(self.w_en):
+            m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data), wr.en.eq(self.w_en[0])]
+        with m.If(self.w_en[0]):
             m.d.sync += [wp.eq(wp + 1), nonempty.eq(1)]
         with m.Elif(read):
             m.d.sync += nonempty.eq(rp1 != wp)
@@ -218,9 +229,10 @@ class CreditFifo(wiring.Component):
             m.submodules[f"storage{g}"] = part
             wr = part.write_port()
             wp = Signal(range(n), name=f"write_ptr_g{g}", attrs={"keep": 1})
-            with m.If(self.w_en):
+            w_en = self.w_en[g % self.write_copies]
+            with m.If(w_en):
                 m.d.sync += wp.eq(wp + 1)
-            m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data[lo:hi]), wr.en.eq(self.w_en)]
+            m.d.comb += [wr.addr.eq(wp), wr.data.eq(self.w_data[lo:hi]), wr.en.eq(w_en)]
             rp = Signal(range(n), name=f"read_ptr_g{g}", attrs={"keep": 1})
             with m.If(read):
                 m.d.sync += rp.eq(rp + 1)
@@ -249,7 +261,7 @@ class CreditFifo(wiring.Component):
             mv = Signal(name=f"out_move_g{g}")
             m.d.comb += [mv.eq(ov & (~rv | self.o.ready)), rd_g.eq(ne & (~ov | mv))]
             if g:
-                with m.If(self.w_en):
+                with m.If(self.w_en[g % self.write_copies]):
                     m.d.sync += ne.eq(1)
                 with m.Elif(rd_g):
                     m.d.sync += ne.eq(ne_next)

@@ -32,7 +32,7 @@ from amaranth.hdl import Cat, Const, Mux
 from amaranth.lib import data
 
 __all__ = ["NORMAL_RANGE", "ROOT_TOLERANCE_LSB", "out_of_reach", "out_of_reach_hdl", "shift_code_layout",
-           "shift_code_hdl", "SHIFT_REGISTERS", "shift_range", "normalising_shift", "shift_codes", "shift_values",
+           "shift_code_hdl", "thermometer_count", "SHIFT_REGISTERS", "shift_range", "normalising_shift", "shift_codes", "shift_values",
            "normalise_value", "denormalise_value", "normalise_hdl", "denormalise_hdl"]
 
 #: ``w 4**k`` lands in ``[NORMAL_RANGE[0], NORMAL_RANGE[1])``.
@@ -146,15 +146,31 @@ def shift_code_hdl(ref, ref_fmt, register=_same):
     The pipeline registers it in place of the raw reference, so that the comparisons and the count
     run in the operand's conversion cycles and the switch's own cycle is one barrel shift and one
     add.  The index counts the conditions ``ref < threshold(k)``, which hold for every ``k`` up to
-    the shift (a thermometer code): an adder tree of single bits, not a priority chain.
-    ``register(value, tag)``: the comparisons' bits as the count sees them (a register between
-    the comparisons and the count; default: none)."""
+    the shift (a thermometer code), decoded bit by bit (:func:`thermometer_count`: two LUT
+    levels, not an adder tree).  ``register(value, tag)``: the comparisons' bits as the count
+    sees them (a register between the comparisons and the count; default: none)."""
     kmin, kmax = shift_range(ref_fmt)
     below = register(Cat(*[ref < _threshold(ref_fmt, k) for k in range(kmin + 1, kmax + 1)]),
                      "below")
     flags = register(Cat(ref > 0, out_of_reach_hdl(ref)), "flags")
-    count = sum(b.as_unsigned() for b in below)
-    return Cat(count[:(kmax - kmin).bit_length()], flags)
+    return Cat(thermometer_count(below), flags)
+
+
+def thermometer_count(bits):
+    """The number of ones of the thermometer code ``bits`` (bit ``j`` set implies every lower
+    one is), ``len(bits).bit_length()`` bits: bit ``i`` of the count is set where the code's
+    length ``t`` lies in one of the intervals ``[a, a + 2**i)``, ``a`` an odd multiple of
+    ``2**i``, i.e. where ``bits[a - 1] & ~bits[a + 2**i - 1]`` for one of them -- an OR of
+    two-input terms per count bit, not a chain of adders."""
+    n = len(bits)
+    out = []
+    for i in range(n.bit_length()):
+        step, term = 1 << i, Const(0, 1)
+        for a in range(step, n + 1, 2 * step):
+            hi = a + step - 1
+            term = term | (bits[a - 1] & ~bits[hi] if hi < n else bits[a - 1])
+        out.append(term)
+    return Cat(*out)
 
 
 def normalise_hdl(op, v, code, fmt, ref_fmt, register=_same):

@@ -40,7 +40,7 @@ annotation is the same for every robot and decomposition:
     poses usually raise it too.
 """
 
-from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Shape, Signal, Value, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -54,7 +54,7 @@ from robocordic.hdl.pipeline_plan import (CONFIG_BITS, FIFO_READ_GROUPS, OUTPUT_
                                           UNREACHABLE_STAGES, angle_constants, switch_stages,
                                           tap_length)
 
-__all__ = ["IKPipeline", "PHASE_FLAG_COPIES", "ENABLE_FANOUT"]
+__all__ = ["IKPipeline", "PHASE_FLAG_COPIES", "ENABLE_FANOUT", "SELECT_COPIES"]
 
 #: Copies of each phase flag of a serial pipeline (its users take them in turn), so that no flag
 #: drives the clock enables of every delay line of its phase.
@@ -64,6 +64,9 @@ PHASE_FLAG_COPIES = 8
 #: ``ceil(register bits / ENABLE_FANOUT)`` enable copies of its own (``TappedDelayLine``
 #: ``enable_copies``), so that no enable net has to reach a few hundred flip-flops.
 ENABLE_FANOUT = 64
+
+#: Copies of a shared PE's operand select, per operand (each selects a group of its bits).
+SELECT_COPIES = 3
 
 
 class IKPipeline(wiring.Component):
@@ -216,7 +219,8 @@ class _Elaboration:
         m, plan = self.m, self.plan
         fifo = m.submodules.out_fifo = CreditFifo(
             Shape.cast(plan.output_layout()).width, plan.credits, **OUTPUT_FIFO,
-            **({"read_groups": FIFO_READ_GROUPS} if plan.registered_control else {}))
+            **({"read_groups": FIFO_READ_GROUPS, "write_copies": FIFO_READ_GROUPS}
+               if plan.registered_control else {}))
         accept = Signal()
         # the input handshake has a phase flag of its own, next to the credit counter it drives
         m.d.comb += [i.ready.eq(self.at_phase(0, own="accept") & fifo.has_credit),
@@ -263,13 +267,19 @@ class _Elaboration:
         return {id(op): (src if t == 0 else line.o[k]) for k, (op, t) in
                 enumerate(zip(operands, taps))}
 
-    def operand(self, node, port, overflow_terms):
+    def operand(self, node, port, overflow_terms, last=None):
         """The operand as the node's work sees it: converted and registered (every node but
         the output, whose operands need no conversion), ``convert_stages`` cycles after its
-        start; conversion overflow bits are appended to ``overflow_terms``."""
+        start; conversion overflow bits are appended to ``overflow_terms``.  ``last`` (a dict,
+        CCM operands): ``last[port]`` is set to the input of the conversion's last register
+        (the operand a cycle early), for a shared PE's select in front of a register of its
+        own (:meth:`shared_pe_inputs`)."""
         op = node.operands[port]
         if op.source is None:
-            return Const(op.const, op.fmt.shape) if op.fmt is not None else Const(op.const, 1)
+            value = Const(op.const, op.fmt.shape) if op.fmt is not None else Const(op.const, 1)
+            if last is not None:
+                last[port] = value
+            return value
         v = self.routed[id(op)]
         if node.kind == "output":
             if op.fmt is None or op.fmt == op.src_fmt:
@@ -285,9 +295,12 @@ class _Elaboration:
             code = shift_code_hdl(v, op.src_fmt, register)
             return _registered(self.m, code, 1, f"cvo_{node.name}_{port}")
         if op.fmt is None:               # a configuration bit or a sign: delayed with the values
-            return _registered(self.m, v, self.cs, f"cvo_{node.name}_{port}")
+            early = _registered(self.m, v, self.cs - 1, f"cvo_{node.name}_{port}_0")
+            if last is not None:
+                last[port] = early
+            return _registered(self.m, early, 1, f"cvo_{node.name}_{port}")
         return _convert(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"{node.name}_{port}",
-                        op.wrap_angle, stages=self.cs)
+                        op.wrap_angle, stages=self.cs, last=last, key=port)
 
     def conversion_overflow(self, node, overflow):
         """The node's conversion overflow bits, ORed, as a source of its ``invalid`` flag."""
@@ -321,23 +334,29 @@ class _Elaboration:
         outputs as the node's ports, the PE's ``invalid`` and the node's flag tests."""
         m, cs, at_phase = self.m, self.cs, self.at_phase
         pe_name, pe = self._pe(node)
-        ins = {p: self.operand(node, p, overflow) for p in ("x", "y", "z")}
-        if len(self.pe_members[pe_name]) == 1:
+        shared = len(self.pe_members[pe_name]) > 1
+        early_ins = {} if shared else None
+        ins = {p: self.operand(node, p, overflow, last=early_ins) for p in ("x", "y", "z")}
+        if not shared:
             m.d.comb += [pe.i.payload.x.eq(ins["x"]), pe.i.payload.y.eq(ins["y"]),
                          pe.i.payload.z.eq(ins["z"]),
                          pe.i.valid.eq(at_phase(node.start + cs))]
         else:
-            # a shared PE: its thread's operands in its cycle (wired in shared_pe_inputs).  The
-            # select of the second CCM is its own flag a cycle early, registered again in a copy
-            # per operand beside the select, so that no flag drives all the selects from afar
+            # a shared PE: its thread's operands in its cycle (wired in shared_pe_inputs), the
+            # select in front of the PE's own input register (the operands a cycle early: the
+            # inputs of the conversions' last registers).  The select of the second CCM is its
+            # own flag two cycles early, registered again in SELECT_COPIES copies per operand
+            # beside the select, so that no flag drives all the selects from afar
             uses = self.pe_uses.setdefault(pe_name, [])
             pick = None
             if uses:
-                early = at_phase(node.start + cs - 1, own=f"pe_{node.name}")
-                pick = dict(zip(("x", "y", "z"), register_copies(
-                    m, self.platform, early, 3, name=f"pick_{node.name}",
-                    init=int((node.start + cs) % self.plan.period == 0))))   # as at_phase after reset
-            uses.append((at_phase(node.start + cs), pick, ins))
+                t_sel = node.start + cs - 1          # the select's cycle: a cycle before the PE's
+                early = at_phase(t_sel - 1, own=f"pe_{node.name}")
+                pick = {p: register_copies(m, self.platform, early, SELECT_COPIES,
+                                           name=f"pick_{node.name}_{p}",
+                                           init=int(t_sel % self.plan.period == 0))  # as at_phase
+                        for p in ("x", "y", "z")}
+            uses.append((at_phase(node.start + cs), pick, early_ins))
         for port in ("x", "y", "z"):
             self.values[(node.name, port)] = pe.o.payload[port]
         self.flag_sources["invalid"].append((pe.o.payload.invalid, node.start + node.latency))
@@ -392,16 +411,22 @@ class _Elaboration:
             self.flag_sources["unreachable"].append((bad, node.start + self.cs + UNREACHABLE_STAGES))
 
     def shared_pe_inputs(self):
-        """Shared PEs (one CCM per thread): each CCM's registered operands in its own cycle, a
-        select on the later CCMs' own phase flags."""
+        """Shared PEs (one CCM per thread): each CCM's operands a cycle before its own cycle
+        through a select on the later CCMs' phase flags (a cycle early too) into the PE's input
+        register (``pein_*``), so that the PE's first stage reads a register, not the select:
+        the same values in the same cycles as the CCMs' registered operands."""
+        m = self.m
         for pe_name, uses in self.pe_uses.items():
             pe = self.pes[pe_name]
             valid, _, payload = uses[0]
             for flag, pick, ins in uses[1:]:
-                payload = {p: Mux(pick[p], ins[p], payload[p]) for p in payload}
+                payload = {p: _select_copies(pick[p], ins[p], payload[p], pe.i.payload[p].shape())
+                           for p in payload}
                 valid = valid | flag
-            self.m.d.comb += [pe.i.payload.x.eq(payload["x"]), pe.i.payload.y.eq(payload["y"]),
-                              pe.i.payload.z.eq(payload["z"]), pe.i.valid.eq(valid)]
+            regs = {p: Signal(pe.i.payload[p].shape(), name=f"pein_{pe_name}_{p}") for p in payload}
+            m.d.sync += [regs[p].eq(payload[p]) for p in regs]
+            m.d.comb += [pe.i.payload.x.eq(regs["x"]), pe.i.payload.y.eq(regs["y"]),
+                         pe.i.payload.z.eq(regs["z"]), pe.i.valid.eq(valid)]
 
     def output_node(self):
         """The output node's operands (``theta1`` .. ``theta6`` and the configuration echo) as
@@ -446,9 +471,12 @@ class _Elaboration:
         # the write enable has a phase flag of its own, placed next to the FIFO's write enables
         w_en = self.at_phase(t_out, own="fifo_write") & slot_valid
         if plan.fifo_write_stages:
-            w_en_q, w_data_q = Signal(name="fifo_w_en"), Signal(plan.output_layout(), name="fifo_w_data")
-            m.d.sync += [w_en_q.eq(w_en), w_data_q.eq(result)]
-            w_en, result = w_en_q, w_data_q
+            # the write enable in a copy per column group of the FIFO (CreditFifo write_copies),
+            # each next to its group
+            w_data_q = Signal(plan.output_layout(), name="fifo_w_data")
+            m.d.sync += w_data_q.eq(result)
+            w_en = Cat(register_copies(m, self.platform, w_en, fifo.write_copies, name="fifo_w_en"))
+            result = w_data_q
         m.d.comb += [fifo.w_data.eq(result), fifo.w_en.eq(w_en)]
 
     def _delay_bit(self, bit, t_from, t_to, name):
@@ -486,6 +514,18 @@ def _switch_value(node, ins, register):
     raise ValueError(f"switch node {node.name!r}: unknown operation {op!r}")
 
 
+def _select_copies(picks, one, other, shape):
+    """``pick ? one : other`` as a value of ``shape`` (both as wide), its bits in ``len(picks)``
+    groups, each selected by its own of the equal copies ``picks`` of the select."""
+    width = Shape.cast(shape).width
+    a, b = Value.cast(one), Value.cast(other)
+    if len(a) != width or len(b) != width:
+        raise ValueError(f"shared PE operands of {len(a)} and {len(b)} bits for a {width}-bit input")
+    edges = [width * c // len(picks) for c in range(len(picks) + 1)]
+    return Cat(*(Mux(pick, a[lo:hi], b[lo:hi]) for pick, lo, hi in zip(picks, edges, edges[1:])
+                 if hi > lo))
+
+
 def _any(values):
     out = Const(0, 1)
     for v in values:
@@ -504,7 +544,8 @@ def _registered(m, value, stages, name, shape=None):
     return value
 
 
-def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1):
+def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1, last=None,
+             key=None):
     """Hardware edge conversion, bit-exact with :func:`~robocordic.hdl.pipeline_plan.convert_code`, ending in
     a register.
 
@@ -516,12 +557,16 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     unrounded value) run in parallel; a select and the overflow test (the bits above ``dst``
     are not all sign copies: LUTs only) follow.  ``stages = 2``: the chains' results (the
     candidates and the range tests) are registered, the select and the overflow test take the
-    second cycle.
+    second cycle.  ``last`` (a dict, ``stages >= 1``): ``last[key]`` is set to the input of the
+    code's last register (the code a cycle early).
     """
     if stages not in (0, 1, 2):
         raise ValueError(f"conversion stages must be 0, 1 or 2, not {stages!r}")
     shift = dst.frac - src.frac
     if shift == 0 and src.width == dst.width and not wrap_angle:
+        if last is not None:
+            last[key] = _registered(m, value, stages - 1, f"cvo_{name}_0", dst.shape)
+            return _registered(m, last[key], 1, f"cvo_{name}", dst.shape)
         return _registered(m, value, stages, f"cvo_{name}", dst.shape)
     out = Signal(dst.shape, name=f"cvo_{name}")
     v = value.as_signed()
@@ -558,6 +603,8 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     else:
         m.d.comb += wide.eq(stage1(rescale(0), wide_shape, "round"))
     top = wide[dst.width - 1:]
+    if last is not None:
+        last[key] = wide[:dst.width].as_signed()
     overflow = Signal(name=f"cvovf_{name}")
     m.d["sync" if stages else "comb"] += [out.eq(wide[:dst.width]),
                                           overflow.eq(~(top.all() | ~top.any()))]

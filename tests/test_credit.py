@@ -58,8 +58,10 @@ def test_holds_every_credited_result_in_order():
 
 #: (registered_read, output_register): the three forms of the FIFO
 FIFO_FORMS = [(False, False), (True, False), (True, True)]
-# (registered_read, output_register, read_groups): the column-grouped read with both forms
-STALL_FORMS = [(*f, 1) for f in FIFO_FORMS] + [(True, False, 3), (True, True, 3)]
+# (registered_read, output_register, read_groups, write_copies): the column-grouped read with
+# both forms, and with a write enable per group
+STALL_FORMS = [(*f, 1, 1) for f in FIFO_FORMS] + [(True, False, 3, 1), (True, True, 3, 1),
+                                                  (True, True, 3, 3)]
 
 
 @pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instances
@@ -68,6 +70,8 @@ def test_read_groups_refusals():
         CreditFifo(8, 4, read_groups=9)
     with pytest.raises(ValueError, match="read_groups > 1 needs registered_read=True"):
         CreditFifo(8, 4, registered_read=False, read_groups=2)
+    with pytest.raises(ValueError, match=r"write_copies must be 1 or read_groups \(2\), not 3"):
+        CreditFifo(8, 4, read_groups=2, write_copies=3)
     gc.collect()
 
 
@@ -79,8 +83,9 @@ def test_output_register_needs_registered_read():
     gc.collect()
 
 
-@pytest.mark.parametrize("registered_read, output_register, read_groups", STALL_FORMS)
-def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_register, read_groups):
+@pytest.mark.parametrize("registered_read, output_register, read_groups, write_copies", STALL_FORMS)
+def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_register, read_groups,
+                                                    write_copies):
     """A never-stalling pipeline of ``delay`` cycles in front of the FIFO, random input valid and
     output ready: every accepted sample comes out once, in order, and the FIFO never has to
     refuse a write (the model counts what it holds: at most ``credits``, the memory's depth);
@@ -89,7 +94,8 @@ def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_regi
     # the credit rule for this pipeline's latency: the full rate at the end needs all of them
     credits = credits_for(delay + fifo_latency(registered_read, output_register))
     dut = CreditFifo(8, credits=credits, registered_read=registered_read,
-                     output_register=output_register, read_groups=read_groups)
+                     output_register=output_register, read_groups=read_groups,
+                     write_copies=write_copies)
     rng = random.Random(7)
     got, got_cycles, sent, held_max = [], [], [], [0]
 
@@ -104,7 +110,7 @@ def test_fifo_behind_a_pipeline_under_random_stalls(registered_read, output_regi
             take = valid and ctx.get(dut.has_credit)
             ctx.set(dut.take_in, take)
             w = pipe[0]
-            ctx.set(dut.w_en, w is not None)
+            ctx.set(dut.w_en, (1 << write_copies) - 1 if w is not None else 0)   # all copies
             ctx.set(dut.w_data, 0 if w is None else w)
             if w is not None:
                 held += 1
