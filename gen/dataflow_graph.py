@@ -4,7 +4,7 @@ A :class:`Graph` records the multiplications, additions and subtractions a model
 runs on :class:`Ref` scalars (the models of :mod:`robocordic.sim.golden` are written on ``+ - *``
 only, see :mod:`robocordic.sim.golden.vec3`).  As a generator for a given robot would, the tracer
 folds what is known at generation time: operations on two constants, a constant factor 0 or +-1,
-a constant term 0; negations are free (a sign on the reference, absorbed by the next addition or
+a constant term 0, a constant factor of a product by a constant (``(v * c1) * c2 = v * (c1 c2)``); negations are free (a sign on the reference, absorbed by the next addition or
 subtraction); identical operations are made once.  Run-time values are the graph's inputs.
 
 :func:`choose_formats` gives every node a fraction position from its range on sampled inputs: the
@@ -92,6 +92,16 @@ class Ref:
     def _cnode(self):
         return self.g.node("const", self.value)
 
+    def _constant_factor(self, node):
+        """``(v, c)`` when ``node`` is the product of node ``v`` and the constant ``c``, else None."""
+        kind, a, b = self.g.nodes[node]
+        if kind != "mul":
+            return None
+        for v, k in ((a, b), (b, a)):
+            if self.g.nodes[k][0] == "const":
+                return v, self.g.nodes[k][1]
+        return None
+
     def __neg__(self):
         return Ref(self.g, None, 1, -self.value) if self.is_const else Ref(self.g, self.node, -self.sign)
 
@@ -109,6 +119,10 @@ class Ref:
                 return Ref(self.g, None, 1, 0.0)
             if abs(y.value) == 1.0:
                 return Ref(self.g, x.node, x.sign * int(y.value))
+            inner = self._constant_factor(x.node)
+            if inner is not None:               # (v * c1) * c = v * (c1 * c): one product
+                v, c1 = inner
+                return Ref(self.g, v, 1) * (c1 * y.value * x.sign)
             c = Ref(self.g, None, 1, y.value * x.sign)
             return Ref(self.g, self.g.node("mul", x.node, c._cnode()), 1)
         return Ref(self.g, self.g.node("mul", x.node, y.node), x.sign * y.sign)
