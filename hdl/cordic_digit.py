@@ -273,9 +273,23 @@ class DigitBuilder(UnrolledBuilder):
             nz.append(o[lo:hi].any())
             cnt, _ = leading_zeros(o[lo:hi])
             lz.append(Cat(cnt, Const(0, LZ_BITS))[:LZ_BITS])
-        return {**st, "or_top": self.em.sig(1, f"{pre}_or_top", o[w - 1]),
-                "or_nz": self.em.sig(len(nz), f"{pre}_or_nz", Cat(*nz)),
-                "or_lz": self.em.sig(LZ_BITS * len(lz), f"{pre}_or_lz", Cat(*lz))}
+        out = dict(st)
+        # a set of these registers per copy of the count (_normalise_count): each copy's
+        # priority select reads registers of its own, placed beside the copy
+        for c in range(1 + self._count_copies()):
+            tag = "or" if c == 0 else f"orc{c}"
+            out.update({f"{tag}_top": self.em.sig(1, f"{pre}_{tag}_top", o[w - 1]),
+                        f"{tag}_nz": self.em.sig(len(nz), f"{pre}_{tag}_nz", Cat(*nz)),
+                        f"{tag}_lz": self.em.sig(LZ_BITS * len(lz), f"{pre}_{tag}_lz", Cat(*lz))})
+        return out
+
+    def _count_copies(self):
+        """Copies of the two-thread normalisation's 5-bit count (``s_g*``): one per
+        NORMALISE_GROUP bits of x and of y (0 for a narrower count)."""
+        w = self.cfg.width
+        if self.cfg.threads != 2 or max(1, (w - 2).bit_length()) != 5:
+            return 0
+        return 2 * -(-self.s.xw // NORMALISE_GROUP)
 
     def _normalise_count(self, st, pre):
         """The normalisation's count ``max(lz(o) - 1, 0)`` (``w - 2`` for ``o = 0``), from ``o``
@@ -283,25 +297,24 @@ class DigitBuilder(UnrolledBuilder):
         own leading zeros); with two threads and a 5-bit count, copies of it for the shift's
         groups of bits."""
         w = self.cfg.width
+        vec = self.em.decode(st).vec
+        width = max(1, (w - 2).bit_length())
+        out = {key: val for key, val in st.items() if not key.startswith("or")}
         if "or" in st:
             o = st["or"]
             lz_rest, rest_zero = leading_zeros(o[:w - 1])
             cnt = Mux(o[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
-        else:
-            nz, lz = st["or_nz"], st["or_lz"]
+            out["s"] = self.em.sig(width, f"{pre}_s", Mux(vec, cnt, 0))
+            return out
+        # the count, and its copies that select the shift's groups of x and y bits (_register
+        # keeps them apart), each from its own set of the OR stage's registers
+        for c in range(1 + self._count_copies()):
+            tag, key = ("or", "s") if c == 0 else (f"orc{c}", f"s_g{c - 1}")
+            nz, lz = st[f"{tag}_nz"], st[f"{tag}_lz"]
             rest = Const(w - 2, range(w - 1))
             for j in reversed(range(len(nz))):          # the top group last: the first one wins
                 rest = Mux(nz[j], LZ_GROUP * j + lz[LZ_BITS * j:LZ_BITS * (j + 1)], rest)
-            cnt = Mux(st["or_top"], 0, rest)
-        out = {key: val for key, val in st.items() if not key.startswith("or")}
-        out["s"] = self.em.sig(max(1, (w - 2).bit_length()), f"{pre}_s",
-                               Mux(self.em.decode(st).vec, cnt, 0))
-        if self.cfg.threads == 2 and len(out["s"]) == 5:
-            # the copies of the count that select the shift's groups of x and y bits (_register
-            # keeps them apart)
-            groups = -(-self.s.xw // NORMALISE_GROUP)
-            for c in range(2 * groups):
-                out[f"s_g{c}"] = out["s"]
+            out[key] = self.em.sig(width, f"{pre}_{key}", Mux(vec, Mux(st[f"{tag}_top"], 0, rest), 0))
         return out
 
     def _register(self, st, done, valid_prev, pre):
@@ -310,7 +323,7 @@ class DigitBuilder(UnrolledBuilder):
         regs, v = super()._register(st, done, valid_prev, pre)
         self._valid_in = valid_prev          # (the input of the last stage's valid: _loop2)
         for key, reg in regs.items():
-            if key.startswith("s_g") or key.split("_")[0:2] in (["c", "big"], ["c", "small"]):
+            if key.startswith(("s_g", "orc")) or key.split("_")[0:2] in (["c", "big"], ["c", "small"]):
                 reg.attrs["keep"] = 1
         return regs, v
 
@@ -490,9 +503,9 @@ class DigitBuilder(UnrolledBuilder):
         # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
         # chain runs into the shift-select ROM
         # (a copy for the counter, one for the shift selects': _shift_select)
-        run = run_d = _any(v[0:2 * n_ops - 2:2])
+        run = run_src = _any(v[0:2 * n_ops - 2:2])
         if not isinstance(run, Const):
-            run, run_d = (self._kept(run, f"{pre}_run{tag}") for tag in ("", "_d"))
+            run = self._kept(run, f"{pre}_run")
         m.d.comb += nxt.eq(Mux(run, c_a, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
@@ -524,23 +537,28 @@ class DigitBuilder(UnrolledBuilder):
                         m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
                                      if name not in shift_regs]
         if shift_regs:
-            self._shift_select(ctl, table[0][1], c_s, run_d, pre)
+            self._shift_select(ctl, table[0][1], c_s, run_src, pre)
         return ctl
 
     def _shift_select(self, ctl, vals, c_s, run, pre):
         """The shift select copies of the next cycle, ``ROM[nxt]`` with ``nxt = run ? c_a : 0``,
         as ``run ? ROM[c_a] : ROM[0]``: ``ROM[c_a]`` (``c_a`` is ``c_s + 1`` a cycle later)
-        registered a cycle early from ``c_s``, so that the copies' inputs are one LUT of two
-        registers, not the counter's select and the ROM behind it."""
+        registered a cycle early from ``c_s`` and the run flag ``run`` registered, both in a
+        copy per select copy (kept apart by synthesis), so that each copy's input is one LUT of
+        two registers of its own, placed beside it, not the counter's select and the ROM behind
+        it nor a register shared by all the copies."""
         m, n_ops = self.m, len(vals)
-        ahead = Signal(ctl["d"].shape(), init=vals[0], name=f"{pre}_d_ahead")   # ROM[c_a = 0]
-        with m.If(self.en):
-            with m.Switch(c_s):
-                for j in range(n_ops):
-                    with (m.Case(j) if j < n_ops - 1 else m.Default()):
-                        m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
-            m.d.sync += [sig.eq(Mux(run, ahead, vals[0])) for key in ctl["d_copies"]
-                         for sig in ctl["d_copies"][key]]
+        for key in ctl["d_copies"]:
+            for sig in ctl["d_copies"][key]:
+                ahead = Signal(sig.shape(), init=vals[0], name=f"{sig.name}_ahead",   # ROM[c_a = 0]
+                               attrs={"keep": 1})
+                go = run if isinstance(run, Const) else self._kept(run, f"{sig.name}_run")
+                with m.If(self.en):
+                    with m.Switch(c_s):
+                        for j in range(n_ops):
+                            with (m.Case(j) if j < n_ops - 1 else m.Default()):
+                                m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
+                    m.d.sync += sig.eq(Mux(go, ahead, vals[0]))
 
     def _op_table(self, ops):
         """The per-op constants of a unit: ``[(name, values, shape)]`` (``d``: shift minus the

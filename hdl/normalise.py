@@ -42,6 +42,10 @@ NORMAL_RANGE = (1 / 16, 1 / 4)
 #: (root 0), not a pose out of reach.
 ROOT_TOLERANCE_LSB = 16
 
+#: Bits per flag of :func:`shift_code_hdl`'s sign tests of the reference (``ref > 0``, out of
+#: reach), registered and combined a stage later.
+FLAG_GROUP = 8
+
 
 def out_of_reach(ref, fmt=None):
     """The argument ``ref`` of a square root is negative beyond rounding: real values below 0, or
@@ -152,8 +156,15 @@ def shift_code_hdl(ref, ref_fmt, register=_same):
     kmin, kmax = shift_range(ref_fmt)
     below = register(Cat(*[ref < _threshold(ref_fmt, k) for k in range(kmin + 1, kmax + 1)]),
                      "below")
-    flags = register(Cat(ref > 0, out_of_reach_hdl(ref)), "flags")
-    return Cat(thermometer_count(below), flags)
+    # ref > 0 and ref < -ROOT_TOLERANCE_LSB from the sign and flags per FLAG_GROUP bits (nonzero;
+    # all ones above the tolerance's bits), registered with the comparisons and combined by
+    # the count's stage, so that no wide AND or OR ends in the register
+    t = ROOT_TOLERANCE_LSB.bit_length() - 1
+    nonzero = [ref[i:i + FLAG_GROUP].any() for i in range(0, len(ref), FLAG_GROUP)]
+    ones = [ref[i:i + FLAG_GROUP].all() for i in range(t, len(ref), FLAG_GROUP)]
+    flags = register(Cat(ref[-1], *nonzero, *ones), "flags")
+    sign, nonzero, ones = flags[0], flags[1:1 + len(nonzero)], flags[1 + len(nonzero):]
+    return Cat(thermometer_count(below), ~sign & nonzero.any(), sign & ~ones.all())
 
 
 def thermometer_count(bits):

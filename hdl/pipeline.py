@@ -606,7 +606,13 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     if last is not None:
         last[key] = wide[:dst.width].as_signed()
     overflow = Signal(name=f"cvovf_{name}")
-    m.d["sync" if stages else "comb"] += [out.eq(wide[:dst.width]),
-                                          overflow.eq(~(top.all() | ~top.any()))]
+    fits = top.all() | ~top.any()
+    if stages == 0 and shift < 0 and not wrap_angle:
+        # (the output's conversion, no register): the rounded value fits iff the unrounded one
+        # lies in [-2^(w-1) 2^s - half, 2^(w-1) 2^s - half): two compares beside the rounding
+        # add instead of a test of its result's top bits after it
+        lim = 1 << (dst.width - 1 + s)
+        fits = (v >= -lim - half) & (v < lim - half)
+    m.d["sync" if stages else "comb"] += [out.eq(wide[:dst.width]), overflow.eq(~fits)]
     overflow_terms.append(overflow)
     return out

@@ -6,12 +6,13 @@ import math
 import numpy as np
 import pytest
 from amaranth.hdl import Module, Signal
+from amaranth.lib import data
 from amaranth.sim import Simulator
 
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.normalise import (NORMAL_RANGE, denormalise_hdl, denormalise_value, normalise_hdl,
                                       normalise_value, normalising_shift, shift_code_hdl, shift_range,
-                                      thermometer_count)
+                                      out_of_reach, shift_code_layout, thermometer_count)
 from robocordic.sim.golden.cordic import cordic_golden
 
 FORMATS = [FixedFormat(24, 22), FixedFormat(24, 23), FixedFormat(16, 14), FixedFormat(20, 15)]
@@ -113,3 +114,26 @@ def test_thermometer_count_is_the_code_length():
     sim.add_testbench(bench)
     sim.run()
     assert [c for _, _, c in got] == [t for _, t, _ in got]
+
+
+def test_shift_code_flags_at_their_bounds():
+    """The shift code's ``positive`` and ``out_of_reach`` (from grouped flags of the reference)
+    are ``ref > 0`` and :func:`out_of_reach` on the codes around 0, the tolerance and the ends."""
+    ref_fmt = FixedFormat(27, 24)
+    top = 1 << (ref_fmt.width - 1)
+    refs = [-top, -top + 1, -257, -256, -18, -17, -16, -15, -1, 0, 1, 2, 255, 256, top - 1]
+    ref = Signal(ref_fmt.shape)
+    code = data.View(shift_code_layout(ref_fmt), shift_code_hdl(ref, ref_fmt))
+    got = []
+
+    async def bench(ctx):
+        for r in refs:
+            ctx.set(ref, r)
+            got.append((ctx.get(code.positive), ctx.get(code.out_of_reach)))
+
+    sim = Simulator(Module())
+    sim.add_testbench(bench)
+    sim.run()
+    want = list(zip((np.array(refs) > 0).astype(int).tolist(),
+                    out_of_reach(np.array(refs), ref_fmt).astype(int).tolist()))
+    assert got == want

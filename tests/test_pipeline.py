@@ -338,6 +338,31 @@ def test_toy_conversion_overflow_flags_invalid():
     check_equal(plan, run, expected)
 
 
+@pytest.mark.parametrize("src, dst", [(FixedFormat(10, 7), FixedFormat(6, 4)),
+                                      (FixedFormat(12, 8), FixedFormat(8, 5))], ids=str)
+def test_output_conversion_equals_model_on_every_code(src, dst):
+    """The output node's conversion (no register: its overflow from compares on the unrounded
+    code) gives convert_code's code and overflow on every code of the source format."""
+    from amaranth.sim import Simulator
+    from robocordic.hdl.pipeline import _convert
+    from robocordic.hdl.pipeline_plan import convert_code
+    m, v, flags = Module(), Signal(src.shape), []
+    out = _convert(m, v, src, dst, flags, "t", stages=0)
+    ovf, got = flags[0], []
+
+    async def bench(ctx):
+        for c in range(-(1 << (src.width - 1)), 1 << (src.width - 1)):
+            ctx.set(v, c)
+            got.append((ctx.get(out), ctx.get(ovf)))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    want_code, want_ovf = convert_code(np.arange(-(1 << (src.width - 1)), 1 << (src.width - 1)), src, dst)
+    assert [g for g, _ in got] == want_code.tolist() and [o for _, o in got] == want_ovf.astype(int).tolist()
+    assert want_ovf.any() and not want_ovf.all()
+
+
 # --- the hand-made graph with the real CORDIC PE -----------------------------------------------
 
 def real_toy_plan(arch):
