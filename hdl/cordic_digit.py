@@ -41,13 +41,16 @@ cycles): a 5-bit ``d`` is an 8:1 level (:func:`robocordic.hdl.ecp5.mux8`) and a 
 routed levels instead of three; the shift select is a copy per SELECT_GROUP term bits of x and
 of y, each loaded from a register of the next op's ROM word a cycle ahead (one LUT of two
 registers); the add stage's direction reads a copy of the sign bits per carry chain and each
-state register's load select a copy of its own.  The vectoring normalisation's OR stage
-registers, per LZ_GROUP bits, a nonzero flag and the group's own leading zeros, so that the
-count's stage is a priority select; a 5-bit count drives the shift (8:1 and 4:1 levels) through
-a copy per NORMALISE_GROUP bits; the output's de-normalising shift is in 4:1 levels.  The
-fold's tests that ended in the ``inv`` flag's LUTs after a carry chain or a wide AND -- the
-hyperbolic ratio test (its signs and zero tests) and circular vectoring's ``x = y = 0`` (flags
-per ZERO_GROUP bits) -- are registered as parts and ORed into ``inv`` in the next stage.
+state register's load select a copy of its own.
+The vectoring normalisation's OR stage registers, per LZ_GROUP bits, a nonzero flag and the
+group's own leading zeros, so that the count's stage is a priority select; a 5-bit count drives
+the shift (8:1 and 4:1 levels) through a copy per NORMALISE_GROUP bits, x's and y's copies from
+priority selects on sets of the OR stage's registers of their own; the output's de-normalising
+shift is in 4:1 levels through a copy of the count per SELECT_GROUP bits.  The fold's tests that ended in the ``inv`` flag's LUTs after a carry chain or a
+wide AND -- the hyperbolic ratio test (its signs and zero tests) and circular vectoring's
+``x = y = 0`` (flags per ZERO_GROUP bits) -- are registered as parts and ORed into ``inv`` in
+the next stage; a rotation PE's fold flags (``c_big``, ``c_small``: its range compares) are
+registered in a copy per negation chain.
 
 :class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_digit`.
 """
@@ -127,6 +130,9 @@ class DigitBuilder(UnrolledBuilder):
                 st, valid_prev = self._loop(st, valid_prev, pre)
                 continue
             st, done = self._stage(k, stage, st, f, mc, pre)
+            if cfg.threads == 2 and _next_stage(s, k) == "output" and "s" in st:
+                # the de-normalising shift's select in a copy per SELECT_GROUP bits of x
+                st = st | {f"s_o{c}": st["s"] for c in range(-(-s.xw // SELECT_GROUP))}
             st, valid_prev = self._register(st, done, valid_prev, pre)
         return self.m
 
@@ -221,8 +227,9 @@ class DigitBuilder(UnrolledBuilder):
         """The output's undoing of the normalisation (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.output`:
         x ``>> s`` where vectoring) in 4:1 levels (:meth:`_levels`) instead of synthesis' 2:1
         levels."""
-        out = {key: val for key, val in st.items() if key != "s"}
-        shifted = self._levels(st["x"].as_signed(), len(st["s"]), [st["s"]], lambda u, k: u >> k,
+        out = {key: val for key, val in st.items() if key != "s" and not key.startswith("s_o")}
+        sels = [st[key] for key in sorted((k for k in st if k.startswith("s_o")), key=lambda k: int(k[3:]))]
+        shifted = self._levels(st["x"].as_signed(), len(st["s"]), sels or [st["s"]], lambda u, k: u >> k,
                                f"{pre}_xs")
         out["x"] = self.em.sig(signed(self.s.xw), f"{pre}_xsel",
                                Mux(self.em.decode(st).vec, shifted, st["x"]))
@@ -274,9 +281,9 @@ class DigitBuilder(UnrolledBuilder):
             cnt, _ = leading_zeros(o[lo:hi])
             lz.append(Cat(cnt, Const(0, LZ_BITS))[:LZ_BITS])
         out = dict(st)
-        # a set of these registers per copy of the count (_normalise_count): each copy's
-        # priority select reads registers of its own, placed beside the copy
-        for c in range(1 + self._count_copies()):
+        # a set of these registers for the count and one each for its copies of x's and of y's
+        # groups (_normalise_count): their priority selects read registers of their own
+        for c in range(3 if self._count_copies() else 1):
             tag = "or" if c == 0 else f"orc{c}"
             out.update({f"{tag}_top": self.em.sig(1, f"{pre}_{tag}_top", o[w - 1]),
                         f"{tag}_nz": self.em.sig(len(nz), f"{pre}_{tag}_nz", Cat(*nz)),
@@ -307,14 +314,18 @@ class DigitBuilder(UnrolledBuilder):
             out["s"] = self.em.sig(width, f"{pre}_s", Mux(vec, cnt, 0))
             return out
         # the count, and its copies that select the shift's groups of x and y bits (_register
-        # keeps them apart), each from its own set of the OR stage's registers
-        for c in range(1 + self._count_copies()):
-            tag, key = ("or", "s") if c == 0 else (f"orc{c}", f"s_g{c - 1}")
+        # keeps them apart), x's and y's from a set of the OR stage's registers of their own
+        copies = self._count_copies()
+        for c in range(3 if copies else 1):
+            tag = "or" if c == 0 else f"orc{c}"
             nz, lz = st[f"{tag}_nz"], st[f"{tag}_lz"]
             rest = Const(w - 2, range(w - 1))
             for j in reversed(range(len(nz))):          # the top group last: the first one wins
                 rest = Mux(nz[j], LZ_GROUP * j + lz[LZ_BITS * j:LZ_BITS * (j + 1)], rest)
-            out[key] = self.em.sig(width, f"{pre}_{key}", Mux(vec, Mux(st[f"{tag}_top"], 0, rest), 0))
+            cnt = self.em.sig(width, f"{pre}_{'s' if c == 0 else tag}",
+                              Mux(vec, Mux(st[f"{tag}_top"], 0, rest), 0))
+            keys = ["s"] if c == 0 else [f"s_g{g}" for g in range(copies) if (g >= copies // 2) == (c == 2)]
+            out.update({key: cnt for key in keys})
         return out
 
     def _register(self, st, done, valid_prev, pre):
@@ -323,7 +334,7 @@ class DigitBuilder(UnrolledBuilder):
         regs, v = super()._register(st, done, valid_prev, pre)
         self._valid_in = valid_prev          # (the input of the last stage's valid: _loop2)
         for key, reg in regs.items():
-            if key.startswith(("s_g", "orc")) or key.split("_")[0:2] in (["c", "big"], ["c", "small"]):
+            if key.startswith(("s_g", "s_o", "orc")) or key.split("_")[0:2] in (["c", "big"], ["c", "small"]):
                 reg.attrs["keep"] = 1
         return regs, v
 
@@ -503,9 +514,9 @@ class DigitBuilder(UnrolledBuilder):
         # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
         # chain runs into the shift-select ROM
         # (a copy for the counter, one for the shift selects': _shift_select)
-        run = run_src = _any(v[0:2 * n_ops - 2:2])
+        run = run_d = _any(v[0:2 * n_ops - 2:2])
         if not isinstance(run, Const):
-            run = self._kept(run, f"{pre}_run")
+            run, run_d = (self._kept(run, f"{pre}_run{tag}") for tag in ("", "_d"))
         m.d.comb += nxt.eq(Mux(run, c_a, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
@@ -537,28 +548,23 @@ class DigitBuilder(UnrolledBuilder):
                         m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
                                      if name not in shift_regs]
         if shift_regs:
-            self._shift_select(ctl, table[0][1], c_s, run_src, pre)
+            self._shift_select(ctl, table[0][1], c_s, run_d, pre)
         return ctl
 
     def _shift_select(self, ctl, vals, c_s, run, pre):
         """The shift select copies of the next cycle, ``ROM[nxt]`` with ``nxt = run ? c_a : 0``,
         as ``run ? ROM[c_a] : ROM[0]``: ``ROM[c_a]`` (``c_a`` is ``c_s + 1`` a cycle later)
-        registered a cycle early from ``c_s`` and the run flag ``run`` registered, both in a
-        copy per select copy (kept apart by synthesis), so that each copy's input is one LUT of
-        two registers of its own, placed beside it, not the counter's select and the ROM behind
-        it nor a register shared by all the copies."""
+        registered a cycle early from ``c_s``, so that the copies' inputs are one LUT of two
+        registers, not the counter's select and the ROM behind it."""
         m, n_ops = self.m, len(vals)
-        for key in ctl["d_copies"]:
-            for sig in ctl["d_copies"][key]:
-                ahead = Signal(sig.shape(), init=vals[0], name=f"{sig.name}_ahead",   # ROM[c_a = 0]
-                               attrs={"keep": 1})
-                go = run if isinstance(run, Const) else self._kept(run, f"{sig.name}_run")
-                with m.If(self.en):
-                    with m.Switch(c_s):
-                        for j in range(n_ops):
-                            with (m.Case(j) if j < n_ops - 1 else m.Default()):
-                                m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
-                    m.d.sync += sig.eq(Mux(go, ahead, vals[0]))
+        ahead = Signal(ctl["d"].shape(), init=vals[0], name=f"{pre}_d_ahead")   # ROM[c_a = 0]
+        with m.If(self.en):
+            with m.Switch(c_s):
+                for j in range(n_ops):
+                    with (m.Case(j) if j < n_ops - 1 else m.Default()):
+                        m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
+            m.d.sync += [sig.eq(Mux(run, ahead, vals[0])) for key in ctl["d_copies"]
+                         for sig in ctl["d_copies"][key]]
 
     def _op_table(self, ops):
         """The per-op constants of a unit: ``[(name, values, shape)]`` (``d``: shift minus the

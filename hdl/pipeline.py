@@ -386,8 +386,10 @@ class _Elaboration:
         small = Signal(name=f"sing_{node.name}")
         limit = 1 << max(0, node.xy_fmt.frac - self.plan.singular_log2)
         x, y = ins["x"], ins["y"]
-        self.m.d.comb += small.eq((x < limit) & (x > -limit) & (y < limit) & (y > -limit))
-        self.flag_sources["singular"].append((small, node.start + self.cs))
+        # registered (a cycle later into the flag's chain), so that the four compares and their
+        # AND do not run on into the chain's OR
+        self.m.d.sync += small.eq((x < limit) & (x > -limit) & (y < limit) & (y > -limit))
+        self.flag_sources["singular"].append((small, node.start + self.cs + 1))
 
     def switch(self, node, overflow):
         """A switch node: routing and negation of its converted operands
@@ -449,17 +451,21 @@ class _Elaboration:
         """One 1-bit chain per flag from its earliest source to the output, each source ORed in
         at its own time (one chain of the pipeline's depth, not one line per PE)."""
         t_out = self.plan.output_node.start
+        self.flag_parts = {}             # flag -> the bits ORed at the output (fifo_write)
         for flag, sources in self.flag_sources.items():
             acc, acc_t = Const(0, 1), None
             for k, t in enumerate(sorted({t for _, t in sources})):
-                here = _any([bit for bit, tb in sources if tb == t])
+                here = [bit for bit, tb in sources if tb == t]
                 if acc_t is not None:
-                    here = self._delay_bit(acc, acc_t, t, f"{flag}{k}") | here
+                    here = [self._delay_bit(acc, acc_t, t, f"{flag}{k}")] + here
+                if t == t_out:
+                    self.flag_parts[flag] = here
                 acc = Signal(name=f"{flag}_at{t}")
-                self.m.d.comb += acc.eq(here)
+                self.m.d.comb += acc.eq(_any(here))
                 acc_t = t
             if acc_t is not None:
                 acc = self._delay_bit(acc, acc_t, t_out, f"{flag}_out")
+            self.flag_parts.setdefault(flag, [acc])
             self.m.d.comb += result[flag].eq(acc)
 
     def fifo_write(self, fifo, accept, result):
@@ -476,7 +482,15 @@ class _Elaboration:
             w_data_q = Signal(plan.output_layout(), name="fifo_w_data")
             m.d.sync += w_data_q.eq(result)
             w_en = Cat(register_copies(m, self.platform, w_en, fifo.write_copies, name="fifo_w_en"))
-            result = w_data_q
+            # each flag's last sources registered apart and ORed after the register (the
+            # FIFO's data input), so that no OR of bits from across the device ends in it
+            flags = {}
+            for flag, parts in self.flag_parts.items():
+                regs = [_registered(m, Value.cast(bit), 1, f"fifo_w_{flag}{k}") for k, bit in enumerate(parts)]
+                flags[flag] = _any(regs)
+            result = Signal(plan.output_layout(), name="fifo_w_word")
+            m.d.comb += result.eq(w_data_q)
+            m.d.comb += [result[flag].eq(bit) for flag, bit in flags.items()]
         m.d.comb += [fifo.w_data.eq(result), fifo.w_en.eq(w_en)]
 
     def _delay_bit(self, bit, t_from, t_to, name):
