@@ -32,7 +32,7 @@ from amaranth.hdl import Cat, Const, Mux
 from amaranth.lib import data
 
 __all__ = ["NORMAL_RANGE", "ROOT_TOLERANCE_LSB", "out_of_reach", "out_of_reach_hdl", "shift_code_layout",
-           "shift_code_hdl", "thermometer_count", "SHIFT_REGISTERS", "shift_range", "normalising_shift", "shift_codes", "shift_values",
+           "shift_code_hdl", "SHIFT_REGISTERS", "shift_range", "normalising_shift", "shift_codes", "shift_values",
            "normalise_value", "denormalise_value", "normalise_hdl", "denormalise_hdl"]
 
 #: ``w 4**k`` lands in ``[NORMAL_RANGE[0], NORMAL_RANGE[1])``.
@@ -150,38 +150,33 @@ def shift_code_hdl(ref, ref_fmt, register=_same):
     The pipeline registers it in place of the raw reference, so that the comparisons and the count
     run in the operand's conversion cycles and the switch's own cycle is one barrel shift and one
     add.  The index counts the conditions ``ref < threshold(k)``, which hold for every ``k`` up to
-    the shift (a thermometer code), decoded bit by bit (:func:`thermometer_count`: two LUT
-    levels, not an adder tree).  ``register(value, tag)``: the comparisons' bits as the count
-    sees them (a register between the comparisons and the count; default: none)."""
+    the shift (a thermometer code).  The thresholds are powers of two: ``ref < 2**e`` is ``ref``
+    negative or its bits from ``e`` up all zero, so the reference's bits are cut into the regions
+    between consecutive thresholds, each with a nonzero flag (an OR of two bits, no compare
+    chain), and the index is that of the first nonzero region from the top (all of them for a
+    negative ``ref``): a priority select.  ``ref > 0`` and out of reach come from the sign and
+    flags per FLAG_GROUP bits.  ``register(value, tag)``: the flags as the count sees them (a
+    register between the flags and the count; default: none)."""
     kmin, kmax = shift_range(ref_fmt)
-    below = register(Cat(*[ref < _threshold(ref_fmt, k) for k in range(kmin + 1, kmax + 1)]),
-                     "below")
-    # ref > 0 and ref < -ROOT_TOLERANCE_LSB from the sign and flags per FLAG_GROUP bits (nonzero;
-    # all ones above the tolerance's bits), registered with the comparisons and combined by
-    # the count's stage, so that no wide AND or OR ends in the register
+    top = len(ref) - 1                     # the sign bit
+    regions, hi = [], top
+    for k in range(kmin + 1, kmax + 1):
+        e = _threshold(ref_fmt, k).bit_length() - 1        # >= 1 for every k of shift_range
+        regions.append(ref[e:hi].any() if e < hi else Const(0, 1))
+        hi = min(hi, e)
     t = ROOT_TOLERANCE_LSB.bit_length() - 1
-    nonzero = [ref[i:i + FLAG_GROUP].any() for i in range(0, len(ref), FLAG_GROUP)]
+    nonzero = [ref[i:i + FLAG_GROUP].any() for i in range(0, top, FLAG_GROUP)]
     ones = [ref[i:i + FLAG_GROUP].all() for i in range(t, len(ref), FLAG_GROUP)]
-    flags = register(Cat(ref[-1], *nonzero, *ones), "flags")
-    sign, nonzero, ones = flags[0], flags[1:1 + len(nonzero)], flags[1 + len(nonzero):]
-    return Cat(thermometer_count(below), ~sign & nonzero.any(), sign & ~ones.all())
-
-
-def thermometer_count(bits):
-    """The number of ones of the thermometer code ``bits`` (bit ``j`` set implies every lower
-    one is), ``len(bits).bit_length()`` bits: bit ``i`` of the count is set where the code's
-    length ``t`` lies in one of the intervals ``[a, a + 2**i)``, ``a`` an odd multiple of
-    ``2**i``, i.e. where ``bits[a - 1] & ~bits[a + 2**i - 1]`` for one of them -- an OR of
-    two-input terms per count bit, not a chain of adders."""
-    n = len(bits)
-    out = []
-    for i in range(n.bit_length()):
-        step, term = 1 << i, Const(0, 1)
-        for a in range(step, n + 1, 2 * step):
-            hi = a + step - 1
-            term = term | (bits[a - 1] & ~bits[hi] if hi < n else bits[a - 1])
-        out.append(term)
-    return Cat(*out)
+    flags = register(Cat(ref[-1], *regions, *nonzero, *ones), "flags")
+    n = len(regions)
+    sign = flags[0]
+    regions, nonzero = flags[1:1 + n], flags[1 + n:1 + n + len(nonzero)]
+    ones = flags[1 + n + len(nonzero):]
+    index = Const(n, range(n + 1))
+    for j in reversed(range(n)):           # the top region last: the first nonzero one wins
+        index = Mux(regions[j], j, index)
+    index = Mux(sign, n, index)
+    return Cat(index[:n.bit_length()], ~sign & nonzero.any(), sign & ~ones.all())
 
 
 def normalise_hdl(op, v, code, fmt, ref_fmt, register=_same):

@@ -12,7 +12,7 @@ from amaranth.sim import Simulator
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.hdl.normalise import (NORMAL_RANGE, denormalise_hdl, denormalise_value, normalise_hdl,
                                       normalise_value, normalising_shift, shift_code_hdl, shift_range,
-                                      out_of_reach, shift_code_layout, thermometer_count)
+                                      out_of_reach, shift_code_layout)
 from robocordic.sim.golden.cordic import cordic_golden
 
 FORMATS = [FixedFormat(24, 22), FixedFormat(24, 23), FixedFormat(16, 14), FixedFormat(20, 15)]
@@ -77,7 +77,7 @@ def _hdl_values(fmt, ref_fmt, codes, refs):
 @pytest.mark.parametrize("fmt, ref_fmt", [(FixedFormat(24, 22), FixedFormat(24, 22)),
                                           (FixedFormat(24, 23), FixedFormat(24, 21))], ids=str)
 def test_hdl_equals_model(fmt, ref_fmt):
-    """The Amaranth shifts (a barrel shift by the count of a thermometer code) equal the numpy
+    """The Amaranth shifts (a barrel shift by the index of the first nonzero region of the reference) equal the numpy
     codes on every shift of the reference's format, both signs of the value, rounding included."""
     kmin, kmax = shift_range(ref_fmt)
     rng = np.random.default_rng(1)
@@ -94,26 +94,6 @@ def test_hdl_equals_model(fmt, ref_fmt):
     want_n = fmt.wrap(normalise_value(("normalise", 1 / 16), codes, refs, fmt, ref_fmt))
     want_d = fmt.wrap(denormalise_value(("denormalise", 1), codes, refs, fmt, ref_fmt))
     assert (got_n == want_n).all() and (got_d == want_d).all()
-
-
-def test_thermometer_count_is_the_code_length():
-    """The count of a thermometer code of n bits (n = 1 .. 16) is its length t, for every t."""
-    codes = {n: Signal(n, name=f"code{n}") for n in range(1, 17)}
-    counts = {n: Signal(n.bit_length(), name=f"count{n}") for n in codes}
-    m = Module()
-    m.d.comb += [counts[n].eq(thermometer_count(codes[n])) for n in codes]
-    got = []
-
-    async def bench(ctx):
-        for n in codes:
-            for t in range(n + 1):
-                ctx.set(codes[n], (1 << t) - 1)
-                got.append((n, t, ctx.get(counts[n])))
-
-    sim = Simulator(m)
-    sim.add_testbench(bench)
-    sim.run()
-    assert [c for _, _, c in got] == [t for _, t, _ in got]
 
 
 def test_shift_code_flags_at_their_bounds():
