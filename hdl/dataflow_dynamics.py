@@ -3,10 +3,12 @@
 A CORDIC front end in front of a :class:`robocordic.hdl.dataflow.DataflowCore` running a link-NE
 plan (``gen.ne_dataflow.dataflow_plan``), in three stages that overlap from sample to sample:
 
-1. **Angles.** A joint state is latched; for every revolute joint ``theta = theta0 + q`` is formed
+1. **Angles.** A joint state is latched; for every revolute joint whose cos/sin the core reads
+   (:attr:`DataflowDynamics.trig_joints`; in base coordinates not joint 1, whose rotation about the
+   base z axis leaves the torques unchanged) ``theta = theta0 + q`` is formed
    and folded once into ``[-pi, pi]`` (two registered steps; valid for ``|theta0 + q| < 3 pi``); the
    other words (``qd``, ``qdd``, prismatic ``q``) go into a side FIFO.
-2. **CORDIC.** One revolute joint per cycle into one unrolled :class:`robocordic.hdl.cordic.CordicPE`
+2. **CORDIC.** One of these joints per cycle into one unrolled :class:`robocordic.hdl.cordic.CordicPE`
    (circular rotation of ``(1 / K, 0)``: the gain ``K`` of the micro-rotations is in the start
    vector): ``(cos theta, sin theta)`` come out in the plan's cos/sin format.  The state register
    is free again after its last angle has entered.
@@ -30,7 +32,7 @@ from .dataflow import DataflowCore, core_latency, output_layout
 from .fixed import FixedFormat
 from .simd_dynamics import fold_half_turn
 
-__all__ = ["DataflowDynamics", "trig_frac", "state_fracs", "angle_codes", "front_end_config", "front_end_start",
+__all__ = ["DataflowDynamics", "trig_frac", "trig_joints", "state_fracs", "angle_codes", "front_end_config", "front_end_start",
            "ANGLE_STAGES"]
 
 #: Registers between the latched state and the CORDIC input (``theta0 + q``, the fold).
@@ -86,6 +88,16 @@ def front_end_config(plan):
                         stages_per_register=FRONT_END_STAGES_PER_REGISTER)
 
 
+def trig_joints(plan, robot):
+    """Indices of the revolute joints whose angles go through the CORDIC: those whose cos or sin
+    the plan reads (in base coordinates not joint 1, whose rotation about the base z axis leaves
+    the torques unchanged), else the first revolute joint (a robot whose torques read no angle)."""
+    read = plan.read_inputs
+    revolute = [i for i, lk in enumerate(robot.links) if lk.joint == "revolute"]
+    used = [e for e in revolute if {f"cos{e + 1}", f"sin{e + 1}"} & read]
+    return used or revolute[:1]
+
+
 def front_end_start(plan):
     """The x code of the front end's start vector ``(1 / K, 0)``: rotated by theta it leaves as
     ``(cos theta, sin theta)``, so the gain ``K`` needs no multiplier after the rotation."""
@@ -127,6 +139,7 @@ class DataflowDynamics(wiring.Component):
             self._MustUse__silence = True
             raise ValueError(f"plan inputs {plan.input_names} are not the link-NE inputs of {robot.name} "
                              f"({tuple(want)})")
+        self.trig_joints = trig_joints(plan, robot)
         self.config = front_end_config(plan)
         W = plan.width
         self.state_layout = data.StructLayout({f"{k}{i + 1}": signed(W) for i in range(robot.n)
@@ -138,8 +151,8 @@ class DataflowDynamics(wiring.Component):
     @property
     def front_latency(self):
         """Cycles from a state's handshake to its offer to the core: the latch, the angles, one
-        cycle per revolute joint into the CORDIC, the CORDIC, the collection."""
-        return 1 + ANGLE_STAGES + len(self.revolute) + self.config.latency
+        cycle per joint of :attr:`trig_joints` into the CORDIC, the CORDIC, the collection."""
+        return 1 + ANGLE_STAGES + len(self.trig_joints) + self.config.latency
 
     @property
     def accept_slot(self):
@@ -150,7 +163,7 @@ class DataflowDynamics(wiring.Component):
     def initiation_interval(self):
         """Cycles between accepted states at full rate: the core's interval, times the intervals the
         front end's own ``1 + ANGLE_STAGES + revolute joints`` cycles per state span."""
-        return self.plan.ii * -(-(1 + ANGLE_STAGES + len(self.revolute)) // self.plan.ii)
+        return self.plan.ii * -(-(1 + ANGLE_STAGES + len(self.trig_joints)) // self.plan.ii)
 
     @property
     def latency(self):
@@ -174,7 +187,7 @@ class DataflowDynamics(wiring.Component):
 
     def _angles(self, m, cpe, side):
         """Stages 1-2: latch, form and fold the angles, issue them to the CORDIC one per cycle."""
-        W, CW, n_rev = self.plan.width, self.config.width, len(self.revolute)
+        W, CW, n_rev = self.plan.width, self.config.width, len(self.trig_joints)
         theta0, pi = angle_codes(self.plan, self.robot)
         buf = Signal(self.state_layout, name="state")
         have = Signal(name="have_state")
@@ -195,9 +208,9 @@ class DataflowDynamics(wiring.Component):
         with m.If(~accept & (settle < ANGLE_STAGES)):
             m.d.sync += settle.eq(settle + 1)
         thetas = []
-        for r, e in enumerate(self.revolute):
+        for e in self.trig_joints:
             raw = Signal(signed(W + 2), name=f"theta_raw{e + 1}")
-            m.d.sync += raw.eq(buf[f"q{e + 1}"] + theta0[r])
+            m.d.sync += raw.eq(buf[f"q{e + 1}"] + theta0[self.revolute.index(e)])
             folded = fold_half_turn(m, raw, pi, name=f"theta{e + 1}")
             thetas.append(folded[:CW].as_signed())
         m.d.comb += [cpe.i.payload.x.eq(front_end_start(self.plan)), cpe.i.payload.y.eq(0),
@@ -213,9 +226,9 @@ class DataflowDynamics(wiring.Component):
 
     def _assemble(self, m, cpe, side, core, tags, issue_done):
         """Stage 3: collect a sample's cos/sin, offer it with its side words to the core."""
-        W, n_rev = self.plan.width, len(self.revolute)
-        cos = [Signal(signed(W), name=f"cos{e + 1}") for e in self.revolute]
-        sin = [Signal(signed(W), name=f"sin{e + 1}") for e in self.revolute]
+        W, n_rev = self.plan.width, len(self.trig_joints)
+        cos = [Signal(signed(W), name=f"cos{e + 1}") for e in self.trig_joints]
+        sin = [Signal(signed(W), name=f"sin{e + 1}") for e in self.trig_joints]
         got = Signal(range(n_rev + 1), name="collected")
         invalid = Signal(name="cordic_invalid")
         full = got == n_rev
@@ -232,9 +245,9 @@ class DataflowDynamics(wiring.Component):
         with m.If(take):
             m.d.sync += [got.eq(0), invalid.eq(0)]
         words = dict(zip(self._side, _split_words(side.r_data, W, len(self._side))))
-        for r, e in enumerate(self.revolute):
+        for r, e in enumerate(self.trig_joints):
             words[f"cos{e + 1}"], words[f"sin{e + 1}"] = cos[r], sin[r]
-        m.d.comb += [core.i.payload[nm].eq(words[nm]) for nm in self.plan.input_names]
+        m.d.comb += [core.i.payload[nm].eq(words[nm]) for nm in self.plan.input_names if nm in words]
         m.d.comb += [side.r_en.eq(take), tags.w_en.eq(take), tags.w_data.eq(invalid)]
 
 

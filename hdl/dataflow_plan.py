@@ -178,6 +178,11 @@ class DataflowPlan:
         out += [("out", i, s, t) for i, s in enumerate(self.outputs)]
         return out
 
+    @property
+    def read_inputs(self):
+        """Names of the input words some operation or output reads (the others are never used)."""
+        return frozenset(self.input_names[src[1]] for _, _, src, _ in self.reads() if src[0] == "input")
+
     def history(self):
         """For every op/input source: the number of past samples' values the hardware keeps
         (``1 + max floor((cycle - ready - 1) / ii)`` over its reads after its ready cycle; 0 when

@@ -8,7 +8,7 @@ vectorised over samples.  :class:`robocordic.hdl.dataflow.DataflowCore` gives th
 
 import numpy as np
 
-from robocordic.hdl.dataflow_dynamics import angle_codes, front_end_start
+from robocordic.hdl.dataflow_dynamics import angle_codes, front_end_start, trig_joints
 from robocordic.hdl.fixed import fits, wrap
 from robocordic.sim.bitexact.cordic import cordic_model
 
@@ -57,13 +57,17 @@ def front_end(plan, robot, config, states):
     """The CORDIC front end of :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics`: state codes
     ``{name: (N,) int}`` -> (input codes ``(N, n_inputs)`` of the core, CORDIC invalid ``(N,)``)."""
     theta0, pi = angle_codes(plan, robot)
+    through = set(trig_joints(plan, robot))
     N = len(next(iter(states.values())))
     words, invalid, r = {}, np.zeros(N, dtype=bool), 0
     start = np.full(N, front_end_start(plan), dtype=np.int64)
     for i, lk in enumerate(robot.links):
         j = i + 1
         q = np.asarray(states[f"q{j}"], dtype=np.int64)
-        if lk.joint == "revolute":
+        if lk.joint == "revolute" and i not in through:
+            r += 1                              # not read: no CORDIC (zero words, never flagged)
+            words[f"cos{j}"] = words[f"sin{j}"] = np.zeros(N, dtype=np.int64)
+        elif lk.joint == "revolute":
             theta = theta0[r] + q
             r += 1
             theta = np.where(theta > pi, theta - 2 * pi, np.where(theta < -pi, theta + 2 * pi, theta))
