@@ -589,6 +589,27 @@ def test_cli_synth_seeds(in_tmp, cli, monkeypatch):
     assert len(calls) == 1
 
 
+def test_cli_synth_placer(in_tmp, cli, monkeypatch):
+    """``--placer static`` reaches nextpnr as its own option after ``--nextpnr-args`` and names the
+    log directory; the default adds nothing; with ``--no-place`` it is refused."""
+    from robocordic.gen.commands import fpga
+    calls = []
+
+    def fake_synthesize(component, name, target, **kw):
+        component._MustUse__silence = True          # (not elaborated: no tool runs)
+        calls.append((name, kw["nextpnr_args"]))
+        return synth.SynthReport(design=name, target=target, cells=10)
+
+    monkeypatch.setattr(fpga, "synthesize", fake_synthesize)
+    base = ["synth", "cordic", "--width", "8", "--frac", "5", "--iterations", "5", "--quiet"]
+    cli.ok(base + ["--placer", "static", "--nextpnr-args=--tmg-ripup"])
+    cli.ok(base + ["--nextpnr-args=--tmg-ripup"])
+    (static, args_static), (heap, args_heap) = calls
+    assert args_static == ["--tmg-ripup", "--placer", "static"] and args_heap == ["--tmg-ripup"]
+    assert static == heap.replace("-pnr", "-static-pnr")  # the same digest of --nextpnr-args
+    assert "--placer sets up place and route" in cli.error(base + ["--placer", "static", "--no-place"])
+
+
 def test_nextpnr_phases_of_both_routers():
     """The progress line follows nextpnr's log: placement, the post-placement estimate, router2's
     negotiation rounds (how many wires are still overused), the final timing."""

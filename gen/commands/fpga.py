@@ -209,9 +209,12 @@ def _add_flow_options(parser):
     group.add_argument("--router", choices=("router1", "router2"), default="router1",
                        help="nextpnr router (default: router1; router2 routes large congested designs, "
                             "e.g. the IK pipelines, where router1 can stall for many minutes)")
+    group.add_argument("--placer", choices=("heap", "static"), default="heap",
+                       help="nextpnr placer (default: heap; static, nextpnr's electrostatic placer, "
+                            "places the dataflow dynamics pipeline in a third of the time and faster)")
     group.add_argument("--nextpnr-args", default="", metavar="ARGS",
                        help="further nextpnr options as one string, given with '=' (e.g. "
-                            "--nextpnr-args='--tmg-ripup --placer-heap-beta 0.7'); recorded in the report")
+                            "--nextpnr-args='--tmg-ripup --router2-heatmap heat'); recorded in the report")
     group.add_argument("--late", type=float, default=None, metavar="NS",
                        help="after place and route, count the register inputs whose data arrives "
                             "later than NS ns after the clock edge, per register (e.g. 6.67 for 150 "
@@ -230,6 +233,10 @@ def _flow_tag(args, extra):
     """The log-directory suffix of the place-and-route options: ``-router2``, ``-seedN`` and, for
     ``--nextpnr-args``, a short digest of them (so that runs with other options keep their logs)."""
     tag = f"-{args.router}" if args.router != "router1" else ""
+    placer = getattr(args, "placer", "heap")
+    if placer != "heap":
+        tag += f"-{placer}"
+        extra = extra[:-2]                      # (the --placer words: not in the digest)
     if getattr(args, "speed", None) not in (None, 6):
         tag += f"-speed{args.speed}"
     if args.seed != 1:
@@ -240,17 +247,21 @@ def _flow_tag(args, extra):
 
 
 def _nextpnr_args(args):
-    """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args)."""
+    """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args), then
+    ``--placer`` (last, when not nextpnr's default)."""
     try:
-        return check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
+        extra = check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    placer = getattr(args, "placer", "heap")
+    return extra + (["--placer", placer] if placer != "heap" else [])
 
 
 #: Place-and-route options (argparse dest -> option, default): --no-place would ignore them.
 PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", None), "seeds": ("--seeds", None),
                  "speed": ("--speed", None),
-                 "router": ("--router", "router1"), "nextpnr_args": ("--nextpnr-args", ""),
+                 "router": ("--router", "router1"), "placer": ("--placer", "heap"),
+                 "nextpnr_args": ("--nextpnr-args", ""),
                  "late": ("--late", None)}
 
 
