@@ -144,7 +144,7 @@ def plan_options(args, *, arch=None, width=None, threads=None, share=None):
 
 #: The clock ``--rate`` assumes without ``--freq``, MHz: what the serial end of the digit pipeline
 #: (two-thread PEs shared by two CCMs each, 1-2 micro-rotations per clock) reaches placed on the
-#: ECP5-85 on every seed of its sweep (117.0-130.3 MHz at 36 cycles per pose, docs/fpga.md); the
+#: ECP5-85 on every seed of its sweep (115.5-142.8 MHz at 46 cycles per pose, docs/fpga.md); the
 #: faster one-thread periods place lower (76-90 MHz at 4-8 cycles per pose): give their --freq.
 DEFAULT_RATE_CLOCK_MHZ = 115.0
 
