@@ -119,7 +119,7 @@ def test_followed_log_gives_phases_and_error(tmp_path):
 
 
 def test_router_failure_gets_a_rerun_hint(tmp_path):
-    """nextpnr failing an arc (the message of router2's one failure, session 7) ends the error
+    """nextpnr failing an arc (the message router2 printed when it failed the serial IK pipeline's clock net) ends the error
     with the rerun hint; other failures and other tools do not get it."""
     script = ("print('ERROR: Failed to route arc 0.0 of net clk$TRELLIS_IO_IN')\n"
               "raise SystemExit(1)\n")
