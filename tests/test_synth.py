@@ -119,8 +119,8 @@ def test_followed_log_gives_phases_and_error(tmp_path):
 
 
 def test_router_failure_gets_a_rerun_hint(tmp_path):
-    """nextpnr failing an arc (the message router2 printed when it failed the serial IK pipeline's clock net) ends the error
-    with the rerun hint; other failures and other tools do not get it."""
+    """nextpnr failing an arc (the message router2 printed when it failed the serial IK pipeline's
+    clock net) ends the error with the rerun hint; other failures and other tools do not get it."""
     script = ("print('ERROR: Failed to route arc 0.0 of net clk$TRELLIS_IO_IN')\n"
               "raise SystemExit(1)\n")
     prog = synth._Progress("t", io.StringIO(), interval=0.0)
