@@ -162,7 +162,7 @@ class DataflowDynamics(wiring.Component):
     @property
     def initiation_interval(self):
         """Cycles between accepted states at full rate: the core's interval, times the intervals the
-        front end's own ``1 + ANGLE_STAGES + revolute joints`` cycles per state span."""
+        front end's own ``1 + ANGLE_STAGES + len(trig_joints)`` cycles per state span."""
         return self.plan.ii * -(-(1 + ANGLE_STAGES + len(self.trig_joints)) // self.plan.ii)
 
     @property

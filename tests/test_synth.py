@@ -608,6 +608,8 @@ def test_cli_synth_placer(in_tmp, cli, monkeypatch):
     assert args_static == ["--tmg-ripup", "--placer", "static"] and args_heap == ["--tmg-ripup"]
     assert static == heap.replace("-pnr", "-static-pnr")  # the same digest of --nextpnr-args
     assert "--placer sets up place and route" in cli.error(base + ["--placer", "static", "--no-place"])
+    assert "use the command's own --placer" in cli.error(base + ["--nextpnr-args=--placer static"])
+    assert len(calls) == 2
 
 
 def test_nextpnr_phases_of_both_routers():

@@ -236,7 +236,8 @@ def _flow_tag(args, extra):
     placer = getattr(args, "placer", "heap")
     if placer != "heap":
         tag += f"-{placer}"
-        extra = extra[:-2]                      # (the --placer words: not in the digest)
+        assert extra[-2:] == ["--placer", placer]
+        extra = extra[:-2]                      # (_nextpnr_args' --placer words: not in the digest)
     if getattr(args, "speed", None) not in (None, 6):
         tag += f"-speed{args.speed}"
     if args.seed != 1:
@@ -253,6 +254,8 @@ def _nextpnr_args(args):
         extra = check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    if any(a.split("=", 1)[0] == "--placer" for a in extra):
+        raise CliError("--nextpnr-args may not contain --placer: use the command's own --placer")
     placer = getattr(args, "placer", "heap")
     return extra + (["--placer", placer] if placer != "heap" else [])
 
