@@ -77,6 +77,8 @@ NORMALISE_GROUP = 16
 #: Bits per group of the two-thread fold's zero tests (circular vectoring's x and y, the
 #: hyperbolic ratio test's e1 and e2), registered and ANDed a stage later.
 ZERO_GROUP = 8
+#: Valid bits per register of the OR ahead of a two-thread unit's run flag (``_or_ahead``).
+RUN_GROUP = 4
 #: The fold's registered range compares that decide a rotation PE's negations (``fold12``),
 #: each registered in a copy per chain with two threads.
 FOLD_FLAGS = ("c_big", "c_small")
@@ -154,6 +156,8 @@ class DigitBuilder(UnrolledBuilder):
             return self._output_shift(st, pre), {}
         if stage == "normalise_or":
             return self._normalise_or(st, pre), {}
+        if stage == "normalise_pri":
+            return self._normalise_pri(st, pre), {}
         if stage == "normalise":
             return self._normalise_count(st, pre), {}
         if stage == "normalise2":
@@ -298,11 +302,34 @@ class DigitBuilder(UnrolledBuilder):
             return 0
         return 2 * -(-self.s.xw // NORMALISE_GROUP)
 
+    def _normalise_pri(self, st, pre):
+        """Two threads: the priority select of the OR stage's groups in two halves, each set of
+        its registers (the count's and its copies', :meth:`_normalise_or`) as ``{tag}_zero``
+        (``o``'s top bit or not vectoring: a count of 0), ``{tag}_hany`` (a nonzero group in
+        the upper half) and the two halves' counts ``{tag}_hcnt`` / ``{tag}_lcnt`` (the lower
+        half's ``w - 2`` when all its groups are zero), so that the count's stage is one LUT
+        level (:meth:`_normalise_count`)."""
+        w = self.cfg.width
+        vec = self.em.decode(st).vec
+        width = max(1, (w - 2).bit_length())
+        out = {key: val for key, val in st.items() if not key.startswith("or")}
+        for tag in sorted({key.rsplit("_", 1)[0] for key in st if key.startswith("or")}):
+            nz, lz = st[f"{tag}_nz"], st[f"{tag}_lz"]
+            half = (len(nz) + 1) // 2                   # groups 0 .. half - 1: the upper half
+            cnt = {"h": Const(0, width), "l": Const(w - 2, width)}
+            for j in reversed(range(len(nz))):          # the top group last: the first one wins
+                part = "h" if j < half else "l"
+                cnt[part] = Mux(nz[j], LZ_GROUP * j + lz[LZ_BITS * j:LZ_BITS * (j + 1)], cnt[part])
+            out.update({f"{tag}_zero": self.em.sig(1, f"{pre}_{tag}_zero", ~vec | st[f"{tag}_top"]),
+                        f"{tag}_hany": self.em.sig(1, f"{pre}_{tag}_hany", nz[:half].any()),
+                        f"{tag}_hcnt": self.em.sig(width, f"{pre}_{tag}_hcnt", cnt["h"]),
+                        f"{tag}_lcnt": self.em.sig(width, f"{pre}_{tag}_lcnt", cnt["l"])})
+        return out
+
     def _normalise_count(self, st, pre):
         """The normalisation's count ``max(lz(o) - 1, 0)`` (``w - 2`` for ``o = 0``), from ``o``
-        or from its groups (two threads: the first nonzero group's index times LZ_GROUP plus its
-        own leading zeros); with two threads and a 5-bit count, copies of it for the shift's
-        groups of bits."""
+        or, with two threads, from the halves of :meth:`_normalise_pri`; with a 5-bit count,
+        copies of it for the shift's groups of bits."""
         w = self.cfg.width
         vec = self.em.decode(st).vec
         width = max(1, (w - 2).bit_length())
@@ -314,16 +341,13 @@ class DigitBuilder(UnrolledBuilder):
             out["s"] = self.em.sig(width, f"{pre}_s", Mux(vec, cnt, 0))
             return out
         # the count, and its copies that select the shift's groups of x and y bits (_register
-        # keeps them apart), x's and y's from a set of the OR stage's registers of their own
+        # keeps them apart), x's and y's from a set of the earlier stages' registers of their own
         copies = self._count_copies()
         for c in range(3 if copies else 1):
             tag = "or" if c == 0 else f"orc{c}"
-            nz, lz = st[f"{tag}_nz"], st[f"{tag}_lz"]
-            rest = Const(w - 2, range(w - 1))
-            for j in reversed(range(len(nz))):          # the top group last: the first one wins
-                rest = Mux(nz[j], LZ_GROUP * j + lz[LZ_BITS * j:LZ_BITS * (j + 1)], rest)
             cnt = self.em.sig(width, f"{pre}_{'s' if c == 0 else tag}",
-                              Mux(vec, Mux(st[f"{tag}_top"], 0, rest), 0))
+                              Mux(st[f"{tag}_zero"], 0, Mux(st[f"{tag}_hany"], st[f"{tag}_hcnt"],
+                                                            st[f"{tag}_lcnt"])))
             keys = ["s"] if c == 0 else [f"s_g{g}" for g in range(copies) if (g >= copies // 2) == (c == 2)]
             out.update({key: cnt for key in keys})
         return out
@@ -514,7 +538,7 @@ class DigitBuilder(UnrolledBuilder):
         # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
         # chain runs into the shift-select ROM
         # (a copy for the counter, one for the shift selects': _shift_select)
-        run = run_d = _any(v[0:2 * n_ops - 2:2])
+        run = run_d = _any(v[0:min(1, n_ops - 1)] + self._or_ahead(v, range(2, 2 * n_ops - 2, 2), pre))
         if not isinstance(run, Const):
             run, run_d = (self._kept(run, f"{pre}_run{tag}") for tag in ("", "_d"))
         m.d.comb += nxt.eq(Mux(run, c_a, 0))
@@ -550,6 +574,21 @@ class DigitBuilder(UnrolledBuilder):
         if shift_regs:
             self._shift_select(ctl, table[0][1], c_s, run_d, pre)
         return ctl
+
+    def _or_ahead(self, v, indices, pre):
+        """The OR of the valid bits ``v[c]`` (``c`` in ``indices``, all >= 1: registers of the
+        chain) as registers, one per RUN_GROUP of them, that hold the OR of ``v[c - 1]`` of the
+        cycle before (where the PE moves, ``en``: the chain's step), so that the OR of a long
+        unit's chain takes one LUT level more, not its whole tree, behind the registers."""
+        idx = list(indices)
+        groups = []
+        for g in range(0, len(idx), RUN_GROUP):
+            bits = [v[c - 1] for c in idx[g:g + RUN_GROUP]]
+            reg = Signal(name=f"{pre}_runp{g // RUN_GROUP}")
+            with self.m.If(self.en):
+                self.m.d.sync += reg.eq(_any(bits))
+            groups.append(reg)
+        return groups
 
     def _shift_select(self, ctl, vals, c_s, run, pre):
         """The shift select copies of the next cycle, ``ROM[nxt]`` with ``nxt = run ? c_a : 0``,

@@ -690,6 +690,10 @@ def _digit_stages(sched):
         # the normalisation's OR word registered before its leading-zero count (one stage more:
         # that stage limits the unrolled vectoring PE's clock)
         sched.stages.insert(sched.stages.index("normalise"), "normalise_or")
+        if config.threads == 2:
+            # and, with two threads, the priority select of its groups in two halves before
+            # the count (that count stage's LUT levels limited the two-thread PEs' clock)
+            sched.stages.insert(sched.stages.index("normalise"), "normalise_pri")
     sched.period = max(sizes)
     # "loop" is one entry of the stages and len(loop) cycles (threads = 2: two per op, a cycle
     # to load the first unit)

@@ -558,6 +558,10 @@ def _registered(m, value, stages, name, shape=None):
     return value
 
 
+#: Bits of a two-stage angle conversion's wrapped result per copy of its registered range flags.
+WRAP_GROUP = 8
+
+
 def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1, last=None,
              key=None):
     """Hardware edge conversion, bit-exact with :func:`~robocordic.hdl.pipeline_plan.convert_code`, ending in
@@ -611,9 +615,19 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     wide = Signal(wide_shape, name=f"cv_{name}")
     if wrap_angle:
         _, two_pi_q = angle_constants(dst)
-        m.d.comb += wide.eq(Mux(stage1(above, 1, "above"), stage1(rescale(-two_pi_q), wide_shape, "minus"),
-                                Mux(stage1(below, 1, "below"), stage1(rescale(two_pi_q), wide_shape, "plus"),
-                                    stage1(rescale(0), wide_shape, "round"))))
+        minus, plus = stage1(rescale(-two_pi_q), wide_shape, "minus"), stage1(rescale(two_pi_q), wide_shape, "plus")
+        rounded = stage1(rescale(0), wide_shape, "round")
+        if stages == 2:
+            # the registered range flags in a copy per WRAP_GROUP bits, each driving its bits'
+            # selects (a flag of the whole word routes to every bit of the PE's input)
+            n = wide_shape.width
+            above, below = (register_copies(m, None, val, -(-n // WRAP_GROUP), name=f"cv1_{name}_{tag}")
+                            for tag, val in (("above", above), ("below", below)))
+            for c, (a, b) in enumerate(zip(above, below)):
+                bits = slice(c * WRAP_GROUP, min(n, (c + 1) * WRAP_GROUP))
+                m.d.comb += wide[bits].eq(Mux(a, minus[bits], Mux(b, plus[bits], rounded[bits])))
+        else:
+            m.d.comb += wide.eq(Mux(stage1(above, 1, "above"), minus, Mux(stage1(below, 1, "below"), plus, rounded)))
     else:
         m.d.comb += wide.eq(stage1(rescale(0), wide_shape, "round"))
     top = wide[dst.width - 1:]

@@ -137,11 +137,13 @@ def _feed(cfg, starts):
 def test_two_threads(k, function, mode):
     """``threads=2``: shift and add in separate cycles, two samples per unit a cycle apart; at
     full rate two samples back to back every ``2 period`` cycles, ``latency`` = the unrolled
-    stages + 2 n + 1."""
+    stages + 2 n + 1 (+ 1 for the normalisation's priority stage)."""
     cfg = CordicConfig(**SMALL, function=function, mode=mode, architecture="digit",
                        rotations_per_clock=k, threads=2)
     one = cfg.replace(threads=1)
-    assert cfg.period == one.period and cfg.latency == one.latency + cfg.n_loop + 1
+    pri = int("normalise_pri" in cfg.schedule.stages)           # (vectoring: its own stage)
+    assert pri == int(cfg.schedule.normalise)
+    assert cfg.period == one.period and cfg.latency == one.latency + cfg.n_loop + 1 + pri
     run = _check(cfg, 16, seed=k)
     assert set(run.latencies) == {cfg.latency}
     assert set(np.diff(run.in_cycles)) == ({1} if cfg.period == 1 else {1, 2 * cfg.period - 1})
@@ -208,7 +210,7 @@ def test_two_threads_ratio_boundary():
 @pytest.mark.parametrize("width", [16, 27])
 def test_two_threads_normalisation_count(width):
     """The two-thread normalisation's count from its OR stage's groups (``_normalise_or`` ->
-    ``_normalise_count``), against ``max(lz(o) - 1, 0)`` (``w - 2`` for ``o = 0``) of the OR
+    ``_normalise_pri`` -> ``_normalise_count``), against ``max(lz(o) - 1, 0)`` (``w - 2`` for ``o = 0``) of the OR
     word ``o`` of the magnitudes computed here in Python: every top bit position, either sign."""
     cfg = CordicConfig(width=width, frac=width - 3, mode="vectoring", architecture="digit",
                        rotations_per_clock=2, threads=2)
@@ -217,7 +219,8 @@ def test_two_threads_normalisation_count(width):
     builder = DigitBuilder(pe)
     g, w = cfg.schedule.guard, cfg.width
     x, y = Signal(signed(cfg.schedule.xw)), Signal(signed(cfg.schedule.xw))
-    count = builder._normalise_count(builder._normalise_or({"x": x, "y": y}, "t"), "t")["s"]
+    groups = builder._normalise_or({"x": x, "y": y}, "t")
+    count = builder._normalise_count(builder._normalise_pri(groups, "t"), "t")["s"]
 
     def expected(xv, yv):
         o = 0
