@@ -19,6 +19,7 @@ from robocordic.gen.commands.simd import add_array_options, build_array
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
 from robocordic.gen.emit import write_text
 from robocordic.gen.paths import output_option
+from robocordic.gen.route_stall import DEFAULT_PATIENCE, FLOOR as STALL_FLOOR, check_patience
 from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_nextpnr_args, check_seeds,
                                   check_speed, missing_tools, seed_sweep, synthesize)
 from robocordic.hdl.cordic import CordicPE
@@ -41,12 +42,17 @@ class DesignBuilder:
     build : callable
         ``build(args) -> (component, tag, description)``: the Amaranth component, a short tag naming
         the configuration (used for ``build/synth/<tag>/``) and a one-line description.
+    router, placer : str
+        The flow's ``--router`` and ``--placer`` when the command line gives none (what routes the
+        design best; nextpnr's own defaults are router1 and heap).
     """
 
     name: str
     help: str
     add_options: object
     build: object
+    router: str = "router1"
+    placer: str = "heap"
 
 
 # --- cordic -------------------------------------------------------------------------------------------
@@ -100,7 +106,8 @@ def _ik_each_pe(args, extra):
         try:
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
                            seed=args.seed, progress=not args.quiet, io=io, router=args.router,
-                           nextpnr_args=extra, speed=args.speed, late=args.late)
+                           nextpnr_args=extra, speed=args.speed, late=args.late,
+                           route_patience=args.route_patience)
         except RuntimeError as exc:          # a tool failed
             raise CliError(str(exc)) from None
         rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
@@ -172,12 +179,15 @@ def _dataflow_build(args):
 
 DESIGNS = {
     "cordic": DesignBuilder("cordic", "one CORDIC processing element", _cordic_options, _cordic_build),
+    # router1 does not finish the IK pipelines in 20 min, router2 routes them in a few (--each-pe:
+    # the PEs alone, router1; see _flow_defaults)
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
-                        _ik_pe_types_options, _ik_build),
+                        _ik_pe_types_options, _ik_build, router="router2"),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
                               _dynamics_build),
     "dynamics-dataflow": DesignBuilder("dynamics-dataflow", "the modulo-scheduled dataflow inverse-dynamics "
-                                       "pipeline (link NE)", add_dataflow_options, _dataflow_build),
+                                       "pipeline (link NE)", add_dataflow_options, _dataflow_build,
+                                       router="router2", placer="static"),
 }
 
 
@@ -206,12 +216,19 @@ def _add_flow_options(parser):
                        help="ports on package pins (direct), all registered inside a serial I/O shell "
                             "(shell: the design as part of a larger system), or direct when the pins "
                             "suffice (auto, default)")
-    group.add_argument("--router", choices=("router1", "router2"), default="router1",
-                       help="nextpnr router (default: router1; router2 routes large congested designs, "
-                            "e.g. the IK pipelines, where router1 can stall for many minutes)")
-    group.add_argument("--placer", choices=("heap", "static"), default="heap",
-                       help="nextpnr placer (default: heap; static, nextpnr's electrostatic placer, "
-                            "places the dataflow dynamics pipeline in a third of the time and faster)")
+    group.add_argument("--router", choices=("router1", "router2"), default=None,
+                       help="nextpnr router (default: router2 for ik and dynamics-dataflow, router1 "
+                            "for the others and for ik --each-pe; router2 routes large congested "
+                            "designs, e.g. the IK pipelines, where router1 can stall for many minutes)")
+    group.add_argument("--placer", choices=("heap", "static"), default=None,
+                       help="nextpnr placer (default: static for dynamics-dataflow, heap for the "
+                            "others; static, nextpnr's electrostatic placer, places the dataflow "
+                            "dynamics pipeline in a third of the time and faster)")
+    group.add_argument("--route-patience", type=int, default=None, metavar="N",
+                       help="router2: stop nextpnr when N negotiation rounds in a row bring the "
+                            f"overused wires no lower while more than {STALL_FLOOR} remain: the run is "
+                            f"reported NOT ROUTED with its rounds and the placement's Fmax estimate "
+                            f"(default: {DEFAULT_PATIENCE}; 0: never stop)")
     group.add_argument("--nextpnr-args", default="", metavar="ARGS",
                        help="further nextpnr options as one string, given with '=' (e.g. "
                             "--nextpnr-args='--tmg-ripup --router2-heatmap heat'); recorded in the report")
@@ -233,7 +250,7 @@ def _flow_tag(args, extra):
     """The log-directory suffix of the place-and-route options: ``-router2``, ``-seedN`` and, for
     ``--nextpnr-args``, a short digest of them (so that runs with other options keep their logs)."""
     tag = f"-{args.router}" if args.router != "router1" else ""
-    placer = getattr(args, "placer", "heap")
+    placer = args.placer
     if placer != "heap":
         tag += f"-{placer}"
         assert extra[-2:] == ["--placer", placer]
@@ -247,23 +264,23 @@ def _flow_tag(args, extra):
     return tag
 
 
-def _nextpnr_args(args):
+def _nextpnr_args(args, placer):
     """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args), then
-    ``--placer`` (last, when not nextpnr's default)."""
+    ``--placer placer`` (last, when not nextpnr's default)."""
     try:
         extra = check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
     except ValueError as exc:
         raise CliError(str(exc)) from None
     if any(a.split("=", 1)[0] == "--placer" for a in extra):
         raise CliError("--nextpnr-args may not contain --placer: use the command's own --placer")
-    placer = getattr(args, "placer", "heap")
     return extra + (["--placer", placer] if placer != "heap" else [])
 
 
 #: Place-and-route options (argparse dest -> option, default): --no-place would ignore them.
 PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", None), "seeds": ("--seeds", None),
                  "speed": ("--speed", None),
-                 "router": ("--router", "router1"), "placer": ("--placer", "heap"),
+                 "router": ("--router", None), "placer": ("--placer", None),
+                 "route_patience": ("--route-patience", None),
                  "nextpnr_args": ("--nextpnr-args", ""),
                  "late": ("--late", None)}
 
@@ -279,6 +296,32 @@ def _check_ignored_options(args):
     if getattr(args, "breakdown_depth", 2) != 2 and not getattr(args, "breakdown", False):
         raise CliError("--breakdown-depth sets the depth of the --breakdown table; add --breakdown "
                        "or drop --breakdown-depth")
+
+
+def _flow_defaults(args, builder):
+    """``(router, placer)``: the command line's, else the design's (:class:`DesignBuilder`; ``ik
+    --each-pe``: router1, the PEs alone route quickly with it); nextpnr's own without place and route
+    (``--no-place``: nothing to set, the log directory keeps no flow suffix)."""
+    if not args.place:
+        return "router1", "heap"
+    each_pe = getattr(args, "each_pe", False)
+    router = args.router or ("router1" if each_pe else builder.router)
+    return router, args.placer or builder.placer
+
+
+def _route_patience(args, router):
+    """``--route-patience`` checked (None without it); refused with router1, which prints no rounds."""
+    patience = getattr(args, "route_patience", None)
+    if patience is None:
+        return None
+    try:
+        check_patience(patience)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.place and router != "router2":
+        raise CliError(f"--route-patience counts router2's negotiation rounds; {router} prints none: "
+                       f"drop --route-patience or use --router router2")
+    return patience
 
 
 def _seeds(args):
@@ -299,7 +342,8 @@ def _sweep(args, component, tag, description, seeds, extra, breakdown, depth, fa
     try:
         sweep = seed_sweep(component, tag, args.target, seeds, freq=args.freq,
                            progress=not args.quiet, io=args.io, router=args.router,
-                           breakdown=breakdown, nextpnr_args=extra, speed=args.speed, late=args.late)
+                           breakdown=breakdown, nextpnr_args=extra, speed=args.speed, late=args.late,
+                           route_patience=args.route_patience)
     except RuntimeError as exc:          # a tool failed
         raise CliError(str(exc)) from None
     print(sweep.summary())
@@ -321,7 +365,8 @@ def cmd_synth(args, builder):
     if tools:
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
-    extra = _nextpnr_args(args)          # (checked before anything is built)
+    router, placer = _flow_defaults(args, builder)
+    extra = _nextpnr_args(args, placer)  # (checked before anything is built)
     try:
         check_speed(args.target, args.speed)
         check_late(args.late)
@@ -329,7 +374,9 @@ def cmd_synth(args, builder):
         raise CliError(str(exc)) from None
     seeds = _seeds(args)
     _check_ignored_options(args)         # (the values first, then whether they are used)
+    patience = _route_patience(args, router)
     args.seed = 1 if args.seed is None else args.seed
+    args.router, args.placer, args.route_patience = router, placer, patience
     if getattr(args, "each_pe", False):
         if seeds is not None:
             raise CliError("--each-pe and --seeds cannot be combined (sweep one PE's seeds with "
@@ -352,7 +399,7 @@ def cmd_synth(args, builder):
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
                             seed=args.seed, progress=not args.quiet, io=args.io,
                             router=args.router, breakdown=breakdown, nextpnr_args=extra,
-                            speed=args.speed, late=args.late)
+                            speed=args.speed, late=args.late, route_patience=args.route_patience)
     except RuntimeError as exc:          # a tool failed
         raise CliError(str(exc)) from None
     print(report.summary())
