@@ -4,10 +4,12 @@ Skipped when the YoWASP tools (optional extra ``fpga``) are not installed.
 """
 
 import argparse
+import dataclasses
 import io
 import json
 import re
 import sys
+import time
 
 from amaranth import Elaboratable, Module, Signal, signed
 from amaranth.lib import data, stream, wiring
@@ -624,3 +626,142 @@ def test_nextpnr_phases_of_both_routers():
     assert phase("Info: Router2 time 81.2s") == "timing analysis"
     assert phase("Info: Routing..") == "routing" and phase("Info: Router1 time 3.1s") == "timing analysis"
     assert phase("Info: Placed 120 cells based on constraints.") is None
+
+
+# --- router2's stall detection in the flow (a stand-in nextpnr: no tool runs) -----------------------
+
+_FAKE_NEXTPNR = """#!{python}
+import json, sys, time
+rounds = {rounds}
+with open("nextpnr.log", "w") as log:
+    log.write("Info: Running static placer...\\n")
+    log.write("Info: Max frequency for clock 'a': 70.25 MHz (PASS at 60.00 MHz)\\n")
+    log.write("Info: Max frequency for clock 'clk': 52.00 MHz (FAIL at 60.00 MHz)\\n")
+    log.write("Info: Routing globals...\\nInfo: Running router2...\\n")
+    for k, n in enumerate(rounds):
+        log.write(f"Info:     iter={{k + 1}} wires=600000 overused={{n}} overuse={{n}} archfail=NA\\n")
+        log.flush()
+        time.sleep(0.05)
+    if rounds[-1] != 0:
+        time.sleep(60)                     # (a route that never converges)
+    log.write("Warning: Max frequency for clock 'clk': 48.50 MHz (FAIL at 60.00 MHz)\\n")
+json.dump({{"fmax": {{"clk": {{"achieved": 48.5}}}}, "utilization": {{}}}}, open("report.json", "w"))
+"""
+
+
+def _fake_place(tmp_path, monkeypatch, rounds, patience=None):
+    """``_place_and_route`` with router2 on a stand-in nextpnr printing ``rounds``."""
+    tool = tmp_path / "fake-nextpnr"
+    tool.write_text(_FAKE_NEXTPNR.format(python=sys.executable, rounds=rounds))
+    tool.chmod(0o755)
+    monkeypatch.setattr(synth, "_tool_path", lambda name: str(tool))
+    report = synth.SynthReport(design="standin", target="ecp5-85", freq_mhz=60.0, seed=2)
+    prog = synth._Progress("t", io.StringIO(), interval=0.0)
+    flow = synth._Flow(report, tmp_path, synth.TARGETS["ecp5-85"], "design.json", 60.0, 6, "router2",
+                       [], None, prog, synth.check_patience(patience))
+    synth._place_and_route(report, flow, 2, None, tmp_path)
+    return report
+
+
+def test_stalled_router2_is_stopped_and_reported(tmp_path, monkeypatch):
+    """router2 levelling off at 25,000 wires: nextpnr is terminated after the patience's rounds (not
+    an error), the run is not routed, and the report gives the rounds and the placement's estimate
+    (the slowest clock before routing, not the post-routing line)."""
+    rounds = [53856, 40319, 32756, 28638, 26383, 25182, 25093, 25866, 25400, 25300, 25250, 25200]
+    t0 = time.monotonic()
+    report = _fake_place(tmp_path, monkeypatch, rounds)
+    assert time.monotonic() - t0 < 30                         # (the stand-in would sleep 60 s)
+    assert not report.placed and report.fmax_mhz is None and report.timing_met is None
+    assert report.placed_fmax_mhz == 52.0
+    assert report.route_stall == {"rounds": rounds[:10], "patience": 4, "best": 25093}
+    assert ("  NOT ROUTED: router2 stalled at 25,093 overused wires (10 rounds, 4 without progress: "
+            "53,856 / 40,319 / 32,756 / 28,638 / 26,383 / 25,182 / 25,093 / 25,866 / 25,400 / 25,300); "
+            "placement's estimate 52.0 MHz") in report.summary().splitlines()
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["route_stall"]["best"] == 25093 and saved["placed"] is False
+
+
+def test_converging_router2_runs_to_the_end(tmp_path, monkeypatch):
+    """The IK pipeline's rounds (oscillating at 1 wire before 0) are not cut: nextpnr's report
+    gives the Fmax; patience 0 lets the levelling-off route run on too."""
+    ik = [22556, 11317, 5460, 2511, 1242, 603, 299, 187, 105, 81, 35, 18, 10, 7, 6, 1, 1, 1, 1, 1, 1, 0]
+    report = _fake_place(tmp_path, monkeypatch, ik)
+    assert report.placed and report.route_stall is None
+    assert (report.fmax_mhz, report.placed_fmax_mhz, report.timing_met) == (48.5, 52.0, False)
+    report = _fake_place(tmp_path, monkeypatch, [53856, 40319] + [25000] * 8 + [0], patience=0)
+    assert report.placed and report.route_stall is None
+
+
+def test_placed_fmax_before_routing_only():
+    log = ("Info: Max frequency for clock 'x': 90.00 MHz (PASS at 60.00 MHz)\n"
+           "Info: Max frequency for clock 'x': 80.50 MHz (PASS at 60.00 MHz)\n"       # (its last)
+           "Info: Max frequency for clock 'y': 85.00 MHz (PASS at 60.00 MHz)\n"
+           "Info: Routing..\n"
+           "Info: Max frequency for clock 'x': 10.00 MHz (FAIL at 60.00 MHz)\n")
+    assert synth.placed_fmax(log) == 80.5
+    assert synth.placed_fmax("Info: Routing globals...\n") is None
+
+
+def test_seed_sweep_summary_with_a_stalled_run():
+    """A stalled seed: no Fmax, not met, named in the verdict; the best seed is a routed one."""
+    def run(seed, fmax, stall=None):
+        return synth.SynthReport(design="d", target="ecp5-85", seed=seed, fmax_mhz=fmax, freq_mhz=60.0,
+                                 timing_met=None if fmax is None else fmax >= 60.0,
+                                 placed=fmax is not None, route_stall=stall, placed_fmax_mhz=52.0,
+                                 seconds={"pnr": 9.0})
+    stall = {"rounds": [40000, 30000, 30000, 30000, 30000, 30000], "patience": 4, "best": 30000}
+    sweep = synth.SeedSweep(synth.SynthReport(design="d", target="ecp5-85", freq_mhz=60.0),
+                            [run(1, None, stall), run(2, 61.5)], "build/synth/d")
+    text = sweep.summary()
+    assert re.search(r"^\s+1\s+stalled\s+no\s", text, re.M)
+    assert ("met on 1 of 2 seeds; best seed 2 (61.5 MHz); median Fmax 61.5 MHz; not routed on 1 "
+            "(router2 stalled: seed 1 at 30,000 overused wires)") in text
+    rows = sweep.to_json()["runs"]
+    assert rows[0]["route_stall"] == stall and rows[0]["fmax_mhz"] is None and rows[1]["placed_fmax_mhz"] == 52.0
+
+
+def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
+    """Without --router / --placer each design gets its own (dynamics-dataflow: router2 + static, ik:
+    router2, ik --each-pe and the others: router1 + heap); given ones win; --route-patience reaches
+    synthesize; it is refused with --no-place and with router1, before any work."""
+    from robocordic.gen.cli import build_parser
+    from robocordic.gen.commands import fpga
+    calls = []
+
+    def fake_synthesize(component, name, target, **kw):
+        component._MustUse__silence = True          # (not elaborated: no tool runs)
+        calls.append((name, kw["router"], kw["nextpnr_args"], kw["route_patience"]))
+        return synth.SynthReport(design=name, target=target, cells=10)
+
+    def fake_build(args):
+        return ShiftAddPipe(), "standin", "stand-in"
+
+    monkeypatch.setattr(fpga, "synthesize", fake_synthesize)
+    for design in ("dynamics-dataflow", "ik"):      # (the stand-in instead of the large design)
+        monkeypatch.setitem(fpga.DESIGNS, design, dataclasses.replace(fpga.DESIGNS[design], build=fake_build))
+    cordic = ["synth", "cordic", "--width", "8", "--frac", "5", "--iterations", "5", "--quiet"]
+    dataflow = ["synth", "dynamics-dataflow", "--quiet"]
+    cli.ok(dataflow)
+    cli.ok(dataflow + ["--router", "router1", "--placer", "heap"])
+    cli.ok(dataflow + ["--route-patience", "0", "--placer", "heap"])
+    cli.ok(["synth", "ik", "--quiet"])
+    cli.ok(cordic + ["--router", "router2", "--route-patience", "7"])
+    assert calls == [("standin-router2-static", "router2", ["--placer", "static"], None),
+                     ("standin", "router1", [], None),
+                     ("standin-router2", "router2", [], 0),
+                     ("standin-router2", "router2", [], None),
+                     ("cordic-unrolled-w8-frac5-iterations5-router2", "router2", [], 7)]
+    calls.clear()
+    each_pe = build_parser().parse_args(["synth", "ik", "--each-pe"])
+    assert fpga._flow_defaults(each_pe, fpga.DESIGNS["ik"]) == ("router1", "heap")
+    assert fpga._flow_defaults(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"]) == ("router1", "heap")
+    for argv, message in (
+            (cordic + ["--route-patience", "3"], "--route-patience counts router2's negotiation rounds; "
+                                                 "router1 prints none"),
+            (dataflow + ["--router", "router1", "--route-patience", "3"], "router1 prints none"),
+            (dataflow + ["--route-patience", "-1"], "--route-patience must be an integer in 0..1000"),
+            (dataflow + ["--route-patience", "3", "--no-place"], "--route-patience sets up place and route"),
+            (dataflow + ["--no-place", "--router", "router2"], "--router sets up place and route")):
+        assert message in cli.error(argv)
+    cli.ok(dataflow + ["--no-place"])
+    assert calls == [("standin", "router1", [], None)]       # (nothing to place: no flow suffix)
