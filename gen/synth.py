@@ -955,6 +955,7 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
                            flow.nextpnr_args, flow.late)
     t0 = time.monotonic()
     stall = RouteStall(flow.route_patience) if flow.route_patience else None
+    (run_dir / "report.json").unlink(missing_ok=True)     # (an earlier run's; a stopped one writes none)
     # nextpnr writes nextpnr.log itself, line by line (its stdout through the WebAssembly runtime
     # arrives in blocks: hours of routing would show no phase); the command heads the stdout log
     stopped = _run_tool(cmd, run_dir / f"{NEXTPNR_LOG}.stdout", flow.prog, tool, _nextpnr_phase,
