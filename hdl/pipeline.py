@@ -60,6 +60,10 @@ __all__ = ["IKPipeline", "PHASE_FLAG_COPIES", "ENABLE_FANOUT", "SELECT_COPIES"]
 #: drives the clock enables of every delay line of its phase.
 PHASE_FLAG_COPIES = 8
 
+#: Phase-flag copies per register they load from (``registered_control``): the copies of a
+#: phase are spread over the die, and one register driving them all is a long net.
+PHASE_PRE_FANOUT = 8
+
 #: Flip-flops per phase-flag copy of a serial pipeline's delay line: a longer line gets
 #: ``ceil(register bits / ENABLE_FANOUT)`` enable copies of its own (``TappedDelayLine``
 #: ``enable_copies``), so that no enable net has to reach a few hundred flip-flops.
@@ -153,7 +157,8 @@ class _PhaseFlags:
     of every delay line of a phase is a long net); a user may also ask for a copy of its own.  The
     copies are :func:`robocordic.hdl.ecp5.register_copies` flip-flops, which synthesis keeps apart.  With
     ``staged`` (:attr:`PipelinePlan.registered_control`) the decode is registered once per phase
-    beside the counter and each copy registered from that beside its users.
+    beside the counter, then in a copy per :data:`PHASE_PRE_FANOUT` flag copies, and each flag
+    copy registered from its group's beside its users.
     """
 
     def __init__(self, m, platform, period, staged):
@@ -182,14 +187,29 @@ class _PhaseFlags:
         if key not in self._flags:
             decode = self.phase == (k - 1) % P
             if self.staged:
-                if ("pre", k) not in self._flags:
-                    self._flags[("pre", k)], = register_copies(
-                        self.m, self.platform, self.phase == (k - 2) % P, 1,
-                        name=f"at_phase{k}_pre", init=int((k - 1) % P == 0))
-                decode = self._flags[("pre", k)]
+                decode = self._pre(k)
             self._flags[key], = register_copies(self.m, self.platform, decode, 1,
                                                 name=name, init=int(k == 0))   # phase 0 after reset
         return self._flags[key]
+
+    def _pre(self, k):
+        """With ``staged``: the register a new copy of phase ``k``'s flag loads from (high in the
+        cycles ``t mod P = k - 1``): one per PHASE_PRE_FANOUT copies, each loaded from the one
+        decode register of the phase (high in ``k - 2``), so that no register drives the copies
+        of a phase spread over the die."""
+        P = self.period
+        made = self._users.setdefault(("pre", k), 0)
+        self._users[("pre", k)] = made + 1
+        if ("decode", k) not in self._flags:
+            self._flags[("decode", k)], = register_copies(
+                self.m, self.platform, self.phase == (k - 3) % P, 1,
+                name=f"at_phase{k}_dec", init=int((k - 2) % P == 0))
+        group = made // PHASE_PRE_FANOUT
+        if ("pre", k, group) not in self._flags:
+            self._flags[("pre", k, group)], = register_copies(
+                self.m, self.platform, self._flags[("decode", k)], 1,
+                name=f"at_phase{k}_pre{'' if group == 0 else group}", init=int((k - 1) % P == 0))
+        return self._flags[("pre", k, group)]
 
 
 class _Elaboration:
