@@ -955,7 +955,9 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
                            flow.nextpnr_args, flow.late)
     t0 = time.monotonic()
     stall = RouteStall(flow.route_patience) if flow.route_patience else None
-    (run_dir / "report.json").unlink(missing_ok=True)     # (an earlier run's; a stopped one writes none)
+    # (an earlier run's: a stopped run writes no report, and the log is followed from its start)
+    for stale in ("report.json", NEXTPNR_LOG):
+        (run_dir / stale).unlink(missing_ok=True)
     # nextpnr writes nextpnr.log itself, line by line (its stdout through the WebAssembly runtime
     # arrives in blocks: hours of routing would show no phase); the command heads the stdout log
     stopped = _run_tool(cmd, run_dir / f"{NEXTPNR_LOG}.stdout", flow.prog, tool, _nextpnr_phase,

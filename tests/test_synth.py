@@ -692,6 +692,15 @@ def test_converging_router2_runs_to_the_end(tmp_path, monkeypatch):
     assert report.placed and report.route_stall is None
 
 
+def test_earlier_stalled_log_does_not_stop_a_new_run(tmp_path, monkeypatch):
+    """The run folder's log of an earlier, stalled run is not followed as the new run's."""
+    stalled = "".join(f"Info:     iter={k + 1} wires=600000 overused={n} overuse={n} archfail=NA\n"
+                      for k, n in enumerate([53856, 40319] + [25000] * 8))
+    (tmp_path / synth.NEXTPNR_LOG).write_text("Info: Running router2...\n" + stalled)
+    report = _fake_place(tmp_path, monkeypatch, [22556, 11317, 5460, 0])
+    assert report.placed and report.route_stall is None and report.fmax_mhz == 48.5
+
+
 def test_placed_fmax_before_routing_only():
     log = ("Info: Max frequency for clock 'x': 90.00 MHz (PASS at 60.00 MHz)\n"
            "Info: Max frequency for clock 'x': 80.50 MHz (PASS at 60.00 MHz)\n"       # (its last)
