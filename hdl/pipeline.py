@@ -595,11 +595,16 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     unrounded value) run in parallel; a select and the overflow test (the bits above ``dst``
     are not all sign copies: LUTs only) follow.  ``stages = 2``: the chains' results (the
     candidates and the range tests) are registered, the select and the overflow test take the
-    second cycle.  ``last`` (a dict, ``stages >= 1``): ``last[key]`` is set to the input of the
-    code's last register (the code a cycle early).
+    second cycle; ``stages = 3``: a register of ``value`` before those two.
+    ``last`` (a dict, ``stages >= 1``): ``last[key]`` is set to the input of the code's last
+    register (the code a cycle early).
     """
-    if stages not in (0, 1, 2):
-        raise ValueError(f"conversion stages must be 0, 1 or 2, not {stages!r}")
+    if stages not in (0, 1, 2, 3):
+        raise ValueError(f"conversion stages must be 0, 1, 2 or 3, not {stages!r}")
+    if stages == 3:
+        # a register for the route from the producer, then the two stages
+        return _convert(m, _registered(m, value, 1, f"cvi_{name}"), src, dst, overflow_terms, name,
+                        wrap_angle, stages=2, last=last, key=key)
     shift = dst.frac - src.frac
     if shift == 0 and src.width == dst.width and not wrap_angle:
         if last is not None:

@@ -36,7 +36,7 @@ Timing
 Node start times and edge buffers come from the ILP in clock cycles (node latencies
 :func:`node_latency`: input 0, CCM ``c + CordicConfig.latency``, switch ``c + 1`` (a digit
 pipeline's square-root shifts ``c + 2``: :func:`switch_stages`), output 0, with
-``c = convert_stages(arch)``: 1 unrolled, 2 serial and digit).  Operands arrive at a node's start; their
+``c = convert_stages(arch)``: 1 unrolled, 2 serial, 3 digit).  Operands arrive at a node's start; their
 edge conversions (re-scaling, angle wrap, overflow test) end in a register (after ``c`` cycles;
 serial: the carry chains end in a register of their own, the select and the overflow test take
 the second cycle), so no path runs from one PE's output register through a conversion into the
@@ -142,10 +142,11 @@ def apply_switch(op, operands, name="?", fmt=None, ref_fmt=None):
 #: cycle); serial 2 (the chains end in registers, the select and the overflow test take the second
 #: cycle), because a PE's output register -> conversion -> the next PE in one cycle (9.0 ns on
 #: ECP5) would limit the serial pipeline's clock; a serial edge costs a cycle, not a period.  Digit
-#: 2, as serial: its period is more than a cycle too, and the one-cycle conversion (a delay line's
+#: 3: as serial, since its period is more than a cycle too, and the one-cycle conversion (a delay line's
 #: register -> the rounding or wrap chain -> the select, 8.8-10.6 ns placed) would hold its clock
-#: under 100 MHz.
-CONVERT_STAGES = {"unrolled": 1, "serial": 2, "digit": 2}
+#: under 100 MHz; and a register before them, so that the route from the producing PE's output
+#: register (a shared PE serves two places of the graph) has a cycle of its own.
+CONVERT_STAGES = {"unrolled": 1, "serial": 2, "digit": 3}
 
 #: Register stages of a switch's own operation after its converted operands, per architecture:
 #: 1 (the operation, registered) but for the square roots' shifts (``normalise``,
