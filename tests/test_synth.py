@@ -10,6 +10,7 @@ import json
 import re
 import sys
 import time
+import zlib
 
 from amaranth import Elaboratable, Module, Signal, signed
 from amaranth.lib import data, stream, wiring
@@ -730,9 +731,10 @@ def test_seed_sweep_summary_with_a_stalled_run():
 
 
 def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
-    """Without --router / --placer each design gets its own (dynamics-dataflow: router2 + static, ik:
-    router2, ik --each-pe and the others: router1 + heap); given ones win; --route-patience reaches
-    synthesize; it is refused with --no-place and with router1, before any work."""
+    """Without --router / --placer / --timing-weight each design gets its own (dynamics-dataflow:
+    router2 + static, ik: router2 + heap at timing weight 30, ik --each-pe and the others: router1 +
+    heap at nextpnr's 10); given ones win; --route-patience reaches synthesize; it is refused with
+    --no-place and with router1, --timing-weight with the static placer, before any work."""
     from robocordic.gen.cli import build_parser
     from robocordic.gen.commands import fpga
     calls = []
@@ -755,22 +757,32 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
     cli.ok(dataflow + ["--route-patience", "0", "--placer", "heap"])
     cli.ok(["synth", "ik", "--quiet"])
     cli.ok(cordic + ["--router", "router2", "--route-patience", "7"])
+    cli.ok(["synth", "ik", "--quiet", "--timing-weight", "10"])
+    cli.ok(cordic + ["--timing-weight", "50", "--nextpnr-args=--tmg-ripup"])
+    weight = ["--placer-heap-timingweight", "30"]
     assert calls == [("standin-router2-static", "router2", ["--placer", "static"], None),
                      ("standin", "router1", [], None),
                      ("standin-router2", "router2", [], 0),
+                     ("standin-router2-tw30", "router2", weight, None),
+                     ("cordic-unrolled-w8-frac5-iterations5-router2", "router2", [], 7),
                      ("standin-router2", "router2", [], None),
-                     ("cordic-unrolled-w8-frac5-iterations5-router2", "router2", [], 7)]
+                     ("cordic-unrolled-w8-frac5-iterations5-tw50-pnr" + f"{zlib.crc32(b'--tmg-ripup') & 0xFFFF:04x}",
+                      "router1", ["--tmg-ripup", "--placer-heap-timingweight", "50"], None)]
     calls.clear()
     each_pe = build_parser().parse_args(["synth", "ik", "--each-pe"])
-    assert fpga._flow_defaults(each_pe, fpga.DESIGNS["ik"]) == ("router1", "heap")
-    assert fpga._flow_defaults(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"]) == ("router1", "heap")
+    assert fpga._flow_defaults(each_pe, fpga.DESIGNS["ik"]) == ("router1", "heap", 10)
+    assert fpga._flow_defaults(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"]) == ("router1", "heap", 10)
     for argv, message in (
             (cordic + ["--route-patience", "3"], "--route-patience counts router2's negotiation rounds; "
                                                  "router1 prints none"),
             (dataflow + ["--router", "router1", "--route-patience", "3"], "router1 prints none"),
             (dataflow + ["--route-patience", "-1"], "--route-patience must be an integer in 0..1000"),
             (dataflow + ["--route-patience", "3", "--no-place"], "--route-patience sets up place and route"),
-            (dataflow + ["--no-place", "--router", "router2"], "--router sets up place and route")):
+            (dataflow + ["--no-place", "--router", "router2"], "--router sets up place and route"),
+            (dataflow + ["--timing-weight", "30"], "--placer static does not have"),
+            (cordic + ["--timing-weight", "0"], "--timing-weight must be an integer in 1..1000"),
+            (cordic + ["--nextpnr-args=--placer-heap-timingweight 5"], "use the command's own --timing-weight"),
+            (cordic + ["--timing-weight", "20", "--no-place"], "--timing-weight sets up place and route")):
         assert message in cli.error(argv)
     cli.ok(dataflow + ["--no-place"])
     assert calls == [("standin", "router1", [], None)]       # (nothing to place: no flow suffix)

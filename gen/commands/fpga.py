@@ -45,6 +45,9 @@ class DesignBuilder:
     router, placer : str
         The flow's ``--router`` and ``--placer`` when the command line gives none (what routes the
         design best; nextpnr's own defaults are router1 and heap).
+    timing_weight : int
+        The HeAP placer's timing weight when the command line gives no ``--timing-weight``
+        (nextpnr's own: :data:`HEAP_TIMING_WEIGHT`).
     """
 
     name: str
@@ -53,6 +56,7 @@ class DesignBuilder:
     build: object
     router: str = "router1"
     placer: str = "heap"
+    timing_weight: int = 10
 
 
 # --- cordic -------------------------------------------------------------------------------------------
@@ -177,12 +181,20 @@ def _dataflow_build(args):
     return core, synth_tag(core.plan, args.trig), describe_dataflow(core)
 
 
+#: nextpnr's own timing weight of its HeAP placer (``--placer-heap-timingweight``).
+HEAP_TIMING_WEIGHT = 10
+#: The IK pipelines' (heavier: their clock is set by a few paths per PE, each routed over a few
+#: tiles; the placer then keeps them shorter).
+IK_TIMING_WEIGHT = 30
+#: Largest ``--timing-weight``.
+MAX_TIMING_WEIGHT = 1000
+
 DESIGNS = {
     "cordic": DesignBuilder("cordic", "one CORDIC processing element", _cordic_options, _cordic_build),
     # router1 does not finish the IK pipelines in 20 min, router2 routes them in a few (--each-pe:
     # the PEs alone, router1; see _flow_defaults)
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
-                        _ik_pe_types_options, _ik_build, router="router2"),
+                        _ik_pe_types_options, _ik_build, router="router2", timing_weight=IK_TIMING_WEIGHT),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
                               _dynamics_build),
     "dynamics-dataflow": DesignBuilder("dynamics-dataflow", "the modulo-scheduled dataflow inverse-dynamics "
@@ -224,6 +236,10 @@ def _add_flow_options(parser):
                        help="nextpnr placer (default: static for dynamics-dataflow, heap for the "
                             "others; static, nextpnr's electrostatic placer, places the dataflow "
                             "dynamics pipeline in a third of the time and faster)")
+    group.add_argument("--timing-weight", type=int, default=None, metavar="N",
+                       help=f"timing weight of the heap placer, 1..{MAX_TIMING_WEIGHT} (nextpnr "
+                            f"--placer-heap-timingweight; default: {IK_TIMING_WEIGHT} for ik, nextpnr's "
+                            f"{HEAP_TIMING_WEIGHT} for the others and ik --each-pe)")
     group.add_argument("--route-patience", type=int, default=None, metavar="N",
                        help="router2: stop nextpnr when N negotiation rounds in a row bring the "
                             f"overused wires no lower while more than {STALL_FLOOR} remain: the run is "
@@ -250,11 +266,16 @@ def _flow_tag(args, extra):
     """The log-directory suffix of the place-and-route options: ``-router2``, ``-seedN`` and, for
     ``--nextpnr-args``, a short digest of them (so that runs with other options keep their logs)."""
     tag = f"-{args.router}" if args.router != "router1" else ""
+    weight = getattr(args, "timing_weight", None)
+    if weight not in (None, HEAP_TIMING_WEIGHT):
+        tag += f"-tw{weight}"
+        assert extra[-2:] == ["--placer-heap-timingweight", str(weight)]
+        extra = extra[:-2]                      # (_nextpnr_args' own words: not in the digest)
     placer = args.placer
     if placer != "heap":
         tag += f"-{placer}"
         assert extra[-2:] == ["--placer", placer]
-        extra = extra[:-2]                      # (_nextpnr_args' --placer words: not in the digest)
+        extra = extra[:-2]
     if getattr(args, "speed", None) not in (None, 6):
         tag += f"-speed{args.speed}"
     if args.seed != 1:
@@ -264,23 +285,26 @@ def _flow_tag(args, extra):
     return tag
 
 
-def _nextpnr_args(args, placer):
+def _nextpnr_args(args, placer, weight=None):
     """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args), then
-    ``--placer placer`` (last, when not nextpnr's default)."""
+    ``--placer placer`` and ``--placer-heap-timingweight weight`` (last, each when not nextpnr's
+    default)."""
     try:
         extra = check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    if any(a.split("=", 1)[0] == "--placer" for a in extra):
-        raise CliError("--nextpnr-args may not contain --placer: use the command's own --placer")
-    return extra + (["--placer", placer] if placer != "heap" else [])
+    for own, option in (("--placer", "--placer"), ("--placer-heap-timingweight", "--timing-weight")):
+        if any(a.split("=", 1)[0] == own for a in extra):
+            raise CliError(f"--nextpnr-args may not contain {own}: use the command's own {option}")
+    return (extra + (["--placer", placer] if placer != "heap" else [])
+            + (["--placer-heap-timingweight", str(weight)] if weight not in (None, HEAP_TIMING_WEIGHT) else []))
 
 
 #: Place-and-route options (argparse dest -> option, default): --no-place would ignore them.
 PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", None), "seeds": ("--seeds", None),
                  "speed": ("--speed", None),
                  "router": ("--router", None), "placer": ("--placer", None),
-                 "route_patience": ("--route-patience", None),
+                 "route_patience": ("--route-patience", None), "timing_weight": ("--timing-weight", None),
                  "nextpnr_args": ("--nextpnr-args", ""),
                  "late": ("--late", None)}
 
@@ -299,14 +323,27 @@ def _check_ignored_options(args):
 
 
 def _flow_defaults(args, builder):
-    """``(router, placer)``: the command line's, else the design's (:class:`DesignBuilder`; ``ik
-    --each-pe``: router1, the PEs alone route quickly with it); nextpnr's own without place and route
-    (``--no-place``: nothing to set, the log directory keeps no flow suffix)."""
+    """``(router, placer, timing weight)``: the command line's, else the design's
+    (:class:`DesignBuilder`; ``ik --each-pe``: router1 and nextpnr's weight, the PEs alone route
+    quickly with them); nextpnr's own without place and route (``--no-place``: nothing to set, the
+    log directory keeps no flow suffix).  The weight is None with the static placer, and
+    ``--timing-weight`` beside it is refused (the static placer has no such weight)."""
     if not args.place:
-        return "router1", "heap"
+        return "router1", "heap", None
     each_pe = getattr(args, "each_pe", False)
     router = args.router or ("router1" if each_pe else builder.router)
-    return router, args.placer or builder.placer
+    placer = args.placer or builder.placer
+    weight = getattr(args, "timing_weight", None)
+    if weight is not None and not (isinstance(weight, int) and 1 <= weight <= MAX_TIMING_WEIGHT):
+        raise CliError(f"--timing-weight must be an integer in 1..{MAX_TIMING_WEIGHT}, not {weight!r}")
+    if placer != "heap":
+        if weight is not None:
+            raise CliError(f"--timing-weight sets the heap placer's timing weight, which --placer {placer} "
+                           f"does not have; drop --timing-weight or use --placer heap")
+        return router, placer, None
+    if weight is None:
+        weight = HEAP_TIMING_WEIGHT if each_pe else builder.timing_weight
+    return router, placer, weight
 
 
 def _route_patience(args, router):
@@ -365,8 +402,8 @@ def cmd_synth(args, builder):
     if tools:
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
-    router, placer = _flow_defaults(args, builder)
-    extra = _nextpnr_args(args, placer)  # (checked before anything is built)
+    router, placer, weight = _flow_defaults(args, builder)
+    extra = _nextpnr_args(args, placer, weight)  # (checked before anything is built)
     try:
         check_speed(args.target, args.speed)
         check_late(args.late)
@@ -376,7 +413,7 @@ def cmd_synth(args, builder):
     _check_ignored_options(args)         # (the values first, then whether they are used)
     patience = _route_patience(args, router)
     args.seed = 1 if args.seed is None else args.seed
-    args.router, args.placer, args.route_patience = router, placer, patience
+    args.router, args.placer, args.route_patience, args.timing_weight = router, placer, patience, weight
     if getattr(args, "each_pe", False):
         if seeds is not None:
             raise CliError("--each-pe and --seeds cannot be combined (sweep one PE's seeds with "
