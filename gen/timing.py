@@ -12,7 +12,10 @@ report -- the net's driver, the path's last cell, is).  Endpoints are flip-flop 
 pins and LUT-RAM write pins; the asynchronous-reset ``LSR`` pins are left out (the reset input is
 not a clocked path).  Pins driven straight from an input pin, and -- for a design placed inside
 :class:`robocordic.gen.synth.SerialIoShell`, the submodule ``design`` -- the shell's own registers, fed by
-its unconstrained input pins, are counted apart.  Register names are the netlist's with Yosys' cell
+its unconstrained input pins, are counted apart; so are pins whose data arrives later than the
+slowest clock's achieved period (the report's ``fmax``: every register-to-register path is at most
+that long, so only a path from an input pin through logic -- a synchronous reset's LUT -- can
+arrive later).  Register names are the netlist's with Yosys' cell
 suffixes and the C-slowed rings' stage suffix (``_t1``) removed, so that a register's bits and ring
 stages group together.
 """
@@ -44,8 +47,8 @@ def late_endpoints(report, limit_ns, *, inside=None, top=None):
         Arrival time (ns after the clock edge) above which an endpoint is late.
     inside : str, optional
         Count only endpoints whose cell name starts with this prefix (``"design."``: the design
-        inside the serial I/O shell); the others, and pins driven straight from an input pin, are
-        counted in ``outside``.
+        inside the serial I/O shell); the others, pins driven straight from an input pin and pins
+        later than the slowest clock's achieved period, are counted in ``outside``.
     top : int, optional
         Return only the ``top`` largest groups.
 
@@ -65,6 +68,9 @@ def late_endpoints(report, limit_ns, *, inside=None, top=None):
                          "--detailed-timing-report (robocordic synth --late)")
     groups = defaultdict(lambda: [0, 0.0, ""])
     outside = 0
+    periods = [1000.0 / clk["achieved"] for clk in (report.get("fmax") or {}).values() if clk.get("achieved")]
+    # (later than any clocked path: from an input pin through logic; 0.05 ns for rounding)
+    unclocked = max(periods) + 0.05 if periods else None
     for net in nets:
         driver = register_name(net.get("driver", ""))
         from_pin = "$tr_io" in net.get("driver", "")        # straight from an input pin
@@ -73,7 +79,8 @@ def late_endpoints(report, limit_ns, *, inside=None, top=None):
             arrival = max(delay) if isinstance(delay, (list, tuple)) else delay
             if arrival <= limit_ns or not _ENDPOINT_PORTS.match(ep["port"]):
                 continue
-            if from_pin or (inside is not None and not ep["cell"].startswith(inside)):
+            if from_pin or (unclocked is not None and arrival > unclocked) or \
+                    (inside is not None and not ep["cell"].startswith(inside)):
                 outside += 1
                 continue
             g = groups[register_name(ep["cell"])]

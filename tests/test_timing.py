@@ -49,6 +49,18 @@ def test_late_endpoints_count_group_and_exclude():
     assert late_endpoints(REPORT, 20.0)["count"] == 0
 
 
+def test_later_than_the_achieved_period_is_an_input_path():
+    """With the report's ``fmax``, a pin later than the slowest clock's achieved period (140 MHz:
+    7.14 ns) cannot be on a register-to-register path (a reset pin through a LUT): outside."""
+    report = {"fmax": {"clk": {"achieved": 140.0, "constraint": 150}}, "detailed_net_timings": [
+        _net("design.pe.i__payload_TRELLIS_FF_Q_48_DI_LUT4_Z",
+             ("design.pe.i__payload_TRELLIS_FF_Q_48", "DI", 12.25)),
+        _net("design.pe.sum_LUT4_Z", ("design.pe.x_TRELLIS_FF_Q", "DI", 7.1))]}
+    r = late_endpoints(report, 6.667, inside="design.")
+    assert (r["count"], r["outside"]) == (1, 1)
+    assert [g["register"] for g in r["registers"]] == ["design.pe.x"]
+
+
 def test_register_names():
     assert register_name("design.pe_a.x_t1_TRELLIS_FF_Q_3") == "design.pe_a.x"
     assert register_name("design.pe_a.neg_t_ccu17$CCU2_COMB0") == "design.pe_a.neg_t_ccu17"
