@@ -53,7 +53,7 @@ from robocordic.hdl.ports import port_members
 __all__ = ["Target", "TARGETS", "SynthReport", "synthesize", "synth_stats",
            "synth_breakdown", "breakdown_from_yosys", "breakdown_table", "tool_versions",
            "tools_available", "missing_tools", "check_speed", "check_late", "check_nextpnr_args",
-           "SeedSweep", "seed_sweep", "check_seeds", "MAX_SEEDS", "placed_fmax"]
+           "SeedSweep", "seed_sweep", "check_seeds", "MAX_SEEDS", "placed_fmax", "check_route_patience"]
 
 
 @dataclass(frozen=True)
@@ -493,8 +493,8 @@ def _nextpnr_phase(line):
     for key, phase in _NEXTPNR_PHASES:
         if key in line:
             if phase is None:
-                match = re.search(r"Max frequency for clock.*?: ([0-9.]+ MHz)", line)
-                return f"timing: {match.group(1)}" if match else None
+                match = _MAX_FREQUENCY.search(line)
+                return f"timing: {match.group(2)} MHz" if match else None
             if phase == "router2":
                 # its negotiation rounds: the overused wires should fall towards 0
                 match = re.search(r"iter=(\d+) .*overused=(\d+)", line)
@@ -1153,14 +1153,23 @@ def _check_flow(name, target, freq, io, router, nextpnr_args, seed, speed, late,
         raise RobocordicError(f"--io must be one of {', '.join(IO_MODES)}, not {io!r}")
     if router not in ("router1", "router2"):
         raise RobocordicError(f"--router must be router1 or router2, not {router!r}")
-    if router != "router2" and route_patience is not None:
-        raise RobocordicError(f"--route-patience counts router2's rounds; {router} prints none: drop "
-                              f"--route-patience or use --router router2")
-    patience = check_patience(route_patience) if router == "router2" else None
+    patience = check_route_patience(router, route_patience)
     nextpnr_args = check_nextpnr_args(nextpnr_args)
     if not isinstance(seed, int) or seed < 0:
         raise RobocordicError(f"--seed must be a non-negative integer, not {seed!r}")
     return tgt, freq, nextpnr_args, check_speed(target, speed), check_late(late), patience
+
+
+def check_route_patience(router, patience):
+    """``patience`` of router2's stall detection checked (:func:`robocordic.gen.route_stall.check_patience`;
+    None: its default) for ``router``; None with router1, which prints no rounds, and
+    :class:`RobocordicError` when router1 is given one."""
+    if router != "router2":
+        if patience is not None:
+            raise RobocordicError(f"--route-patience counts router2's negotiation rounds; {router} prints "
+                                  f"none: drop --route-patience or use --router router2")
+        return None
+    return check_patience(patience)
 
 
 def _emit_design(component, out, tgt, techmap, report, prog):

@@ -331,10 +331,10 @@ class DigitBuilder(UnrolledBuilder):
         or, with two threads, from the halves of :meth:`_normalise_pri`; with a 5-bit count,
         copies of it for the shift's groups of bits."""
         w = self.cfg.width
-        vec = self.em.decode(st).vec
         width = max(1, (w - 2).bit_length())
         out = {key: val for key, val in st.items() if not key.startswith("or")}
         if "or" in st:
+            vec = self.em.decode(st).vec
             o = st["or"]
             lz_rest, rest_zero = leading_zeros(o[:w - 1])
             cnt = Mux(o[w - 1], 0, Mux(rest_zero, w - 2, lz_rest))
@@ -538,7 +538,7 @@ class DigitBuilder(UnrolledBuilder):
         # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
         # chain runs into the shift-select ROM
         # (a copy for the counter, one for the shift selects': _shift_select)
-        run = run_d = _any(v[0:min(1, n_ops - 1)] + self._or_ahead(v, range(2, 2 * n_ops - 2, 2), pre))
+        run = run_d = _any(([v[0]] if n_ops > 1 else []) + self._or_ahead(v, range(2, 2 * n_ops - 2, 2), pre))
         if not isinstance(run, Const):
             run, run_d = (self._kept(run, f"{pre}_run{tag}") for tag in ("", "_d"))
         m.d.comb += nxt.eq(Mux(run, c_a, 0))

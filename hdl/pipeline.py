@@ -170,6 +170,7 @@ class _PhaseFlags:
             self.phase = Const(0, 1)
         self._flags = {}
         self._users = {}
+        self._pre_users = {}            # (_pre: the flag copies made so far per phase)
 
     def __call__(self, t, own=None):
         """High in the cycles ``t mod P`` of every period (constant 1 when ``P = 1``); ``own``
@@ -198,8 +199,8 @@ class _PhaseFlags:
         decode register of the phase (high in ``k - 2``), so that no register drives the copies
         of a phase spread over the die."""
         P = self.period
-        made = self._users.setdefault(("pre", k), 0)
-        self._users[("pre", k)] = made + 1
+        made = self._pre_users.get(k, 0)
+        self._pre_users[k] = made + 1
         if ("decode", k) not in self._flags:
             self._flags[("decode", k)], = register_copies(
                 self.m, self.platform, self.phase == (k - 3) % P, 1,

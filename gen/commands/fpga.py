@@ -19,13 +19,17 @@ from robocordic.gen.commands.simd import add_array_options, build_array
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
 from robocordic.gen.emit import write_text
 from robocordic.gen.paths import output_option
-from robocordic.gen.route_stall import DEFAULT_PATIENCE, FLOOR as STALL_FLOOR, check_patience
+from robocordic.gen.route_stall import DEFAULT_PATIENCE, FLOOR as STALL_FLOOR
 from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_nextpnr_args, check_seeds,
-                                  check_speed, missing_tools, seed_sweep, synthesize)
+                                  check_route_patience, check_speed, missing_tools, seed_sweep, synthesize)
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 
 __all__ = ["DesignBuilder", "DESIGNS", "register", "cmd_synth"]
+
+
+#: nextpnr's own timing weight of its HeAP placer (``--placer-heap-timingweight``).
+HEAP_TIMING_WEIGHT = 10
 
 
 @dataclass(frozen=True)
@@ -56,7 +60,7 @@ class DesignBuilder:
     build: object
     router: str = "router1"
     placer: str = "heap"
-    timing_weight: int = 10
+    timing_weight: int = HEAP_TIMING_WEIGHT
 
 
 # --- cordic -------------------------------------------------------------------------------------------
@@ -106,7 +110,7 @@ def _ik_each_pe(args, extra):
           f"{plan.word_width}-bit PEs) "
           f"on {args.target}, each alone (I/O {io})")
     for k, (cfg, names) in enumerate(types.items()):
-        tag = f"ik-{plan.arch}-w{plan.width}{_threads_tag(plan)}-pe{k}" + _flow_tag(args, extra)
+        tag = f"ik-{plan.arch}-w{plan.width}{_threads_tag(plan)}-pe{k}" + _flow_tag(args)
         try:
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
                            seed=args.seed, progress=not args.quiet, io=io, router=args.router,
@@ -181,8 +185,6 @@ def _dataflow_build(args):
     return core, synth_tag(core.plan, args.trig), describe_dataflow(core)
 
 
-#: nextpnr's own timing weight of its HeAP placer (``--placer-heap-timingweight``).
-HEAP_TIMING_WEIGHT = 10
 #: The IK pipelines' (heavier: their clock is set by a few paths per PE, each routed over a few
 #: tiles; the placer then keeps them shorter).
 IK_TIMING_WEIGHT = 30
@@ -262,26 +264,23 @@ def _add_flow_options(parser):
     group.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
-def _flow_tag(args, extra):
-    """The log-directory suffix of the place-and-route options: ``-router2``, ``-seedN`` and, for
-    ``--nextpnr-args``, a short digest of them (so that runs with other options keep their logs)."""
+def _flow_tag(args):
+    """The log-directory suffix of the place-and-route options: ``-router2``, ``-twN``, ``-static``,
+    ``-seedN`` and, for ``--nextpnr-args``, a short digest of its words (so that runs with other
+    options keep their logs)."""
     tag = f"-{args.router}" if args.router != "router1" else ""
     weight = getattr(args, "timing_weight", None)
     if weight not in (None, HEAP_TIMING_WEIGHT):
         tag += f"-tw{weight}"
-        assert extra[-2:] == ["--placer-heap-timingweight", str(weight)]
-        extra = extra[:-2]                      # (_nextpnr_args' own words: not in the digest)
-    placer = args.placer
-    if placer != "heap":
-        tag += f"-{placer}"
-        assert extra[-2:] == ["--placer", placer]
-        extra = extra[:-2]
+    if args.placer != "heap":
+        tag += f"-{args.placer}"
     if getattr(args, "speed", None) not in (None, 6):
         tag += f"-speed{args.speed}"
     if args.seed != 1:
         tag += f"-seed{args.seed}"
-    if extra:
-        tag += f"-pnr{zlib.crc32(' '.join(extra).encode()) & 0xFFFF:04x}"
+    words = shlex.split(getattr(args, "nextpnr_args", "") or "")
+    if words:
+        tag += f"-pnr{zlib.crc32(' '.join(words).encode()) & 0xFFFF:04x}"
     return tag
 
 
@@ -352,12 +351,9 @@ def _route_patience(args, router):
     if patience is None:
         return None
     try:
-        check_patience(patience)
+        check_route_patience(router, patience)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    if args.place and router != "router2":
-        raise CliError(f"--route-patience counts router2's negotiation rounds; {router} prints none: "
-                       f"drop --route-patience or use --router router2")
     return patience
 
 
@@ -428,7 +424,7 @@ def cmd_synth(args, builder):
         raise CliError(str(exc)) from None
     if args.io != "auto":
         tag += f"-io{args.io}"
-    tag += _flow_tag(args, extra)
+    tag += _flow_tag(args)
     print(f"synth: {description} on {args.target}")
     if seeds is not None:
         return _sweep(args, component, tag, description, seeds, extra, breakdown, depth, family)
