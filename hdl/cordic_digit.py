@@ -148,8 +148,7 @@ class DigitBuilder(UnrolledBuilder):
         if self.cfg.threads == 2 and stage == "fold" and _next_stage(self.s, k) == "fold12":
             st, done = super()._stage(k, stage, st, f, mc, pre)
             flags = {key: st.pop(key) for key in FOLD_FLAGS}
-            return st | {f"{key}_{chain}": val for key, val in flags.items()
-                         for chain in ("x", "y", "z")}, done
+            return st | self._fold_flag_chains(st, flags, f, mc, pre), done
         if stage == "fold12" and "c_big_x" in st:
             return self._fold12_copies(st, pre), {}
         if stage == "output" and self.cfg.threads == 2:
@@ -161,8 +160,26 @@ class DigitBuilder(UnrolledBuilder):
         if stage == "normalise":
             return self._normalise_count(st, pre), {}
         if stage == "normalise2":
-            return self._normalise_shift(st, pre), {}
+            return self._normalise_shift(st, pre, split=_next_stage(self.s, k) == "normalise2b"), {}
+        if stage == "normalise2b":
+            return self._normalise_shift_high(st, pre), {}
         return super()._stage(k, stage, st, f, mc, pre)
+
+    def _fold_flag_chains(self, st, flags, f, mc, pre):
+        """The fold's range compares (``flags``: ``c_big``, ``c_small`` on z) for each chain of
+        :meth:`_fold12_copies`: z's are the fold's, x's and y's the same compares on the same z
+        in chains of their own, so that each flag register sits at its compare chain and its
+        negation chain (one compare chain driving all three was a route across the PE)."""
+        s, em = self.s, self.em
+        dec = Decode(self.cfg, f, mc)
+        on = ~dec.vec & dec.is_f["circular"]
+        out = {f"{key}_z": val for key, val in flags.items()}
+        for chain in ("x", "y"):
+            out[f"c_big_{chain}"] = em.sig(1, f"{pre}_c_big_{chain}",
+                                           on & em.gt(st["z"], s.half_pi_q, f"{pre}_big_{chain}", s.zguard))
+            out[f"c_small_{chain}"] = em.sig(1, f"{pre}_c_small_{chain}",
+                                             on & em.lt(st["z"], -s.half_pi_q, f"{pre}_small_{chain}", s.zguard))
+        return out
 
     def _fold12_copies(self, st, pre):
         """:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.fold12` with each chain's
@@ -209,23 +226,47 @@ class DigitBuilder(UnrolledBuilder):
         out["inv"] = self.em.sig(1, f"{pre}_inv", st["inv"] | (dec.vec & dec.is_f["hyperbolic"] & ~ok))
         return out
 
-    def _normalise_shift(self, st, pre):
+    def _normalise_shift(self, st, pre, split=False):
         """The normalisation's shift (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.normalise2`:
         x, y ``<< s``, ``xw`` bits) in 4:1 levels (:func:`robocordic.hdl.ecp5.mux4`) instead of
         synthesis' 2:1 levels: the same bits, half the logic levels; with two threads as the
         units' shifters (:meth:`_levels`: a 5-bit count as an 8:1 and a 4:1 level, a copy of the
-        count per NORMALISE_GROUP bits, ``s_g*``)."""
+        count per NORMALISE_GROUP bits, ``s_g*``).  ``split`` (stage ``normalise2b`` next): the
+        8:1 level alone, by the count's low three bits; the copies stay for the next stage."""
         xw = self.s.xw
-        out = {key: val for key, val in st.items() if not key.startswith("s_g")}
-        copies = [st[f"s_g{c}"] for c in range(sum(k.startswith("s_g") for k in st))]
+        out = {key: val for key, val in st.items() if split or not key.startswith("s_g")}
+        copies = self._shift_copies(st)
         for key in ("x", "y"):
             v = st[key].as_signed()
             w = Cat(v, v[-1].replicate(max(0, xw - len(v))))[:xw]
-            sels = copies[:len(copies) // 2] if key == "x" else copies[len(copies) // 2:]
-            w = self._levels(w, len(st["s"]), sels or [st["s"]], lambda u, k: (u << k)[:xw],
-                             f"{pre}_{key}", wide=bool(copies), group=NORMALISE_GROUP)
+            sels = copies[key] or [st["s"]]
+            if split:
+                w = self._level(w, [sel[:3] for sel in sels], lambda u, k: (u << k)[:xw], 1,
+                                f"{pre}_{key}_l0", NORMALISE_GROUP)
+            else:
+                w = self._levels(w, len(st["s"]), sels, lambda u, k: (u << k)[:xw],
+                                 f"{pre}_{key}", wide=bool(copies[key]), group=NORMALISE_GROUP)
             out[key] = self.em.sig(signed(xw), f"{pre}_{key}", w.as_signed())
         return out
+
+    def _normalise_shift_high(self, st, pre):
+        """The second stage of a split normalisation shift (:meth:`_normalise_shift`): the 4:1
+        level by the count's top two bits (shifts of 0, 8, 16, 24)."""
+        xw = self.s.xw
+        out = {key: val for key, val in st.items() if not key.startswith("s_g")}
+        copies = self._shift_copies(st)
+        for key in ("x", "y"):
+            w = self._level(st[key], [sel[3:5] for sel in copies[key]], lambda u, k: (u << k)[:xw], 8,
+                            f"{pre}_{key}_l3", NORMALISE_GROUP)
+            out[key] = self.em.sig(signed(xw), f"{pre}_{key}", w.as_signed())
+        return out
+
+    @staticmethod
+    def _shift_copies(st):
+        """The count's copies in ``st`` (``s_g*``), ``{"x": [...], "y": [...]}`` (x's the first
+        half)."""
+        copies = [st[f"s_g{c}"] for c in range(sum(k.startswith("s_g") for k in st))]
+        return {"x": copies[:len(copies) // 2], "y": copies[len(copies) // 2:]}
 
     def _output_shift(self, st, pre):
         """The output's undoing of the normalisation (:meth:`robocordic.hdl.cordic_datapath.DatapathEmitter.output`:
@@ -239,6 +280,26 @@ class DigitBuilder(UnrolledBuilder):
                                Mux(self.em.decode(st).vec, shifted, st["x"]))
         return out
 
+    def _level(self, w, sels, shifted, step, name, group):
+        """One multiplexer level of :meth:`_levels`: option ``j`` is ``shifted(w, j * step)``,
+        ``sels`` equal 1-, 2- or 3-bit selects, copy ``c`` driving bits ``c * group ...`` (the
+        last one the rest)."""
+        n = len(sels[0])
+        opts = [shifted(w, j * step) for j in range(1 << n)]
+        parts = []
+        for c, sel in enumerate(sels):
+            lo = c * group
+            hi = len(w) if c == len(sels) - 1 else (c + 1) * group
+            piece = [o[lo:hi] for o in opts]
+            tag = name + (f"_g{c}" if len(sels) > 1 else "")
+            if n == 3:
+                parts.append(mux8(self.m, self.platform, sel, piece, name=tag))
+            elif n == 2:
+                parts.append(mux4(self.m, self.platform, sel, piece, name=tag))
+            else:
+                parts.append(Mux(sel[0], piece[1], piece[0]))
+        return Cat(*parts).as_signed()
+
     def _levels(self, w, nbits, sels, shifted, name, wide=False, group=SELECT_GROUP):
         """``w`` through a multiplexer level per select bits (``nbits`` in all): a 4:1 level
         per two bits (:func:`robocordic.hdl.ecp5.mux4`), a 2:1 level for an odd one; ``wide``
@@ -248,22 +309,8 @@ class DigitBuilder(UnrolledBuilder):
         driving bits ``c * group ...`` of every level (the last one the rest)."""
         b = 0
         while b < nbits:
-            step = 1 << b
             n = 3 if wide and b == 0 and nbits == 5 else min(2, nbits - b)
-            opts = [shifted(w, j * step) for j in range(1 << n)]
-            parts = []
-            for c, sel in enumerate(sels):
-                lo = c * group
-                hi = len(w) if c == len(sels) - 1 else (c + 1) * group
-                piece = [o[lo:hi] for o in opts]
-                tag = f"{name}_l{b}" + (f"_g{c}" if len(sels) > 1 else "")
-                if n == 3:
-                    parts.append(mux8(self.m, self.platform, sel[b:b + 3], piece, name=tag))
-                elif n == 2:
-                    parts.append(mux4(self.m, self.platform, sel[b:b + 2], piece, name=tag))
-                else:
-                    parts.append(Mux(sel[b], piece[1], piece[0]))
-            w = Cat(*parts).as_signed()
+            w = self._level(w, [sel[b:b + n] for sel in sels], shifted, 1 << b, f"{name}_l{b}", group)
             b += n
         return w
 
@@ -563,9 +610,12 @@ class DigitBuilder(UnrolledBuilder):
                 ctl[sig.name] = sig
             ctl["d"] = ctl["d_copies"]["x"][0]
         shift_regs = {sig.name for key in ctl.get("d_copies", {}) for sig in ctl["d_copies"][key]}
+        # the add stage's constants (angles, active flags) from a copy of the counter of their
+        # own, so that the counter's bits do not also drive the angle ROM's LUTs
+        c_rom = Signal(range(n_ops), name=f"{pre}_ops_rom", attrs={"keep": 1})
         with m.If(en):
-            m.d.sync += [c_s.eq(nxt), c_a.eq(c_s + 1)]
-            with m.Switch(c_s):
+            m.d.sync += [c_s.eq(nxt), c_a.eq(c_s + 1), c_rom.eq(nxt)]
+            with m.Switch(c_rom):
                 for j in range(n_ops):
                     # (the last op as the default: every index loads, no enable logic)
                     with (m.Case(j) if j < n_ops - 1 else m.Default()):

@@ -694,6 +694,10 @@ def _digit_stages(sched):
             # and, with two threads, the priority select of its groups in two halves before
             # the count (that count stage's LUT levels limited the two-thread PEs' clock)
             sched.stages.insert(sched.stages.index("normalise"), "normalise_pri")
+            if (config.width - 2).bit_length() == 5:
+                # and its 5-bit shift's 8:1 level registered before the 4:1 level (the route
+                # from the state register into the shift and both levels limited them next)
+                sched.stages.insert(sched.stages.index("normalise2") + 1, "normalise2b")
     sched.period = max(sizes)
     # "loop" is one entry of the stages and len(loop) cycles (threads = 2: two per op, a cycle
     # to load the first unit)

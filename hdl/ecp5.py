@@ -35,7 +35,7 @@ fabric registers), registers and ``*`` elsewhere -- the same cycle timing either
 
 from amaranth.hdl import Cat, Const, Instance, Mux, Signal, Value, signed, ClockSignal, ResetSignal
 
-__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "negate_if", "add_signed_const", "mult18", "split_multiply",
+__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "less_than", "negate_if", "add_signed_const", "mult18", "split_multiply",
            "register_copies", "mux4", "mux8", "MUX2_LUT4_INIT", "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
 
 #: Widest signed operands of :func:`mult18` (one MULT18X18D; the 18 x 18 of most FPGA families).
@@ -236,6 +236,20 @@ def add_sub(m, platform, a, b, *, sub, cin=0, en=None, width, name, sub_inv=Fals
     sums = _ccu2c_chain(m, name, [(a_, b_, sub_b, en_b, init) for a_, b_ in pos])
     m.d.comb += out.eq(sums[first_sum:first_sum + width])
     return out
+
+
+def less_than(m, platform, v, c, *, name):
+    """``v < c`` for a signed value ``v`` and an integer constant ``c``, as one bit.
+
+    On ECP5 the sign of ``v - c`` from one CCU2C chain's last sum output (:func:`add_sub`;
+    synthesis' compare maps to a chain and a LUT after it), so that each compare made this way
+    is a chain of its own, which synthesis does not merge with an equal one; else ``v < c``.
+    """
+    v = Value.cast(v).as_signed()
+    if not is_ecp5(platform):
+        return v < c
+    width = max(len(v), abs(c).bit_length() + 1) + 1        # v - c cannot overflow
+    return add_sub(m, platform, v, Const(c, signed(width)), sub=1, width=width, name=name)[-1]
 
 
 def negate_if(m, platform, v, c, d, *, width, name, zero_lsbs=0):

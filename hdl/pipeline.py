@@ -48,7 +48,7 @@ from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import ARCHITECTURES
 from robocordic.hdl.credit import CreditFifo
 from robocordic.hdl.delay import TappedDelayLine, register_bits
-from robocordic.hdl.ecp5 import register_copies
+from robocordic.hdl.ecp5 import less_than, register_copies
 from robocordic.hdl.normalise import denormalise_hdl, normalise_hdl, shift_code_hdl, shift_code_layout
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, FIFO_READ_GROUPS, OUTPUT_FIFO,
                                           UNREACHABLE_STAGES, angle_constants, switch_stages,
@@ -280,7 +280,9 @@ class _Elaboration:
                                memory_threshold=plan.memory_threshold, enable_copies=copies)
         m.submodules[name] = line
         if copies == 1:
-            m.d.comb += line.en.eq(self.en & self.at_phase(producer_t))
+            # (a phase-flag copy of the line's own, next to it: the input node's lines share
+            # phase 0, whose shared copies would each drive several lines across the die)
+            m.d.comb += line.en.eq(self.en & self.at_phase(producer_t, own=f"{name}_e"))
         else:
             m.d.comb += line.en.eq(Cat(self.en & self.at_phase(producer_t, own=f"{name}_e{c}")
                                        for c in range(copies)))
@@ -321,7 +323,7 @@ class _Elaboration:
                 last[port] = early
             return _registered(self.m, early, 1, f"cvo_{node.name}_{port}")
         return _convert(self.m, v, op.src_fmt, op.fmt, overflow_terms, f"{node.name}_{port}",
-                        op.wrap_angle, stages=self.cs, last=last, key=port)
+                        op.wrap_angle, stages=self.cs, last=last, key=port, platform=self.platform)
 
     def conversion_overflow(self, node, overflow):
         """The node's conversion overflow bits, ORed, as a source of its ``invalid`` flag."""
@@ -462,8 +464,9 @@ class _Elaboration:
             m.d.comb += result[name].eq(self.operand(out_node, name, overflow))
         for b in CONFIG_BITS:
             m.d.comb += result.config[b].eq(self.operand(out_node, b, overflow))
-        if overflow:
-            self.flag_sources["invalid"].append((_any(overflow), out_node.start))
+        # each conversion's overflow bit a source of its own: registered apart before the FIFO
+        # (fifo_write), so that no OR of the outputs' compare chains ends in one register
+        self.flag_sources["invalid"] += [(bit, out_node.start) for bit in overflow]
         return result
 
     # --- flags, valid and the output FIFO -------------------------------------------------------
@@ -581,10 +584,31 @@ def _registered(m, value, stages, name, shape=None):
 
 #: Bits of a two-stage angle conversion's wrapped result per copy of its registered range flags.
 WRAP_GROUP = 8
+#: The same for a three-stage conversion, whose every copy has its input register and compare
+#: chains of its own (fewer, larger groups: each copy costs two chains).
+WRAP_FLAG_GROUP = 16
+
+
+def _wrap_flag_copies(m, platform, value, limits, copies, name):
+    """The range flags of a three-stage angle conversion (:func:`_convert`) in ``copies``
+    copies each, ``([above], [below])``, two cycles after ``value``: copy ``c`` registers
+    ``value`` (``cvi_{name}_f{c}``), compares it in two chains of its own (above: not
+    ``v < limits[0]``; below: ``v < limits[1]``) and registers their signs.  A chain and its
+    flag registers sit next to the selects they drive; one compare's result routed to every
+    copy was the conversion's slowest path."""
+    above, below = [], []
+    for c in range(copies):
+        u, = register_copies(m, platform, value.as_signed(), 1, name=f"cvi_{name}_f{c}")
+        u = u.as_signed()
+        a = ~less_than(m, platform, u, limits[0], name=f"cv1_{name}_above_ch{c}")
+        b = less_than(m, platform, u, limits[1], name=f"cv1_{name}_below_ch{c}")
+        above += register_copies(m, platform, a, 1, name=f"cv1_{name}_above_{c}")
+        below += register_copies(m, platform, b, 1, name=f"cv1_{name}_below_{c}")
+    return above, below
 
 
 def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=1, last=None,
-             key=None):
+             key=None, platform=None, flag_input=None):
     """Hardware edge conversion, bit-exact with :func:`~robocordic.hdl.pipeline_plan.convert_code`, ending in
     a register.
 
@@ -596,16 +620,20 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
     unrounded value) run in parallel; a select and the overflow test (the bits above ``dst``
     are not all sign copies: LUTs only) follow.  ``stages = 2``: the chains' results (the
     candidates and the range tests) are registered, the select and the overflow test take the
-    second cycle; ``stages = 3``: a register of ``value`` before those two.
-    ``last`` (a dict, ``stages >= 1``): ``last[key]`` is set to the input of the code's last
-    register (the code a cycle early).
+    second cycle; ``stages = 3``: a register of ``value`` before those two, and each copy of
+    an angle's range flags computed from a register of ``value`` of its own by compare chains of
+    its own (:func:`robocordic.hdl.ecp5.less_than` on the ``platform``), next to the selects it
+    drives.  ``last`` (a dict, ``stages >= 1``): ``last[key]`` is set to the input of the code's
+    last register (the code a cycle early).  ``flag_input``: ``value`` one cycle earlier, where
+    the range flags' copies come from (``stages = 3``, internal).
     """
     if stages not in (0, 1, 2, 3):
         raise ValueError(f"conversion stages must be 0, 1, 2 or 3, not {stages!r}")
     if stages == 3:
         # a register for the route from the producer, then the two stages
         return _convert(m, _registered(m, value, 1, f"cvi_{name}"), src, dst, overflow_terms, name,
-                        wrap_angle, stages=2, last=last, key=key)
+                        wrap_angle, stages=2, last=last, key=key, platform=platform,
+                        flag_input=value)
     shift = dst.frac - src.frac
     if shift == 0 and src.width == dst.width and not wrap_angle:
         if last is not None:
@@ -623,6 +651,8 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
         if wrap_angle:
             pi_q, _ = angle_constants(dst)
             above, below = scaled > pi_q, scaled < -pi_q
+            # the same on v: above iff not v < limits[0], below iff v < limits[1]
+            limits = (pi_q >> shift) + 1, -(pi_q >> shift)
     else:
         s = -shift
         half = 1 << (s - 1)
@@ -633,6 +663,7 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
             pi_q, _ = angle_constants(dst)
             # rounded > pi  <=>  v + half >= (pi + 1) 2^s ;  rounded < -pi  <=>  v + half < -pi 2^s
             above, below = v >= ((pi_q + 1) << s) - half, v < -(pi_q << s) - half
+            limits = ((pi_q + 1) << s) - half, -(pi_q << s) - half
 
     def stage1(val, shape, tag):
         """``val``, registered when the conversion has two stages."""
@@ -647,10 +678,15 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
             # the registered range flags in a copy per WRAP_GROUP bits, each driving its bits'
             # selects (a flag of the whole word routes to every bit of the PE's input)
             n = wide_shape.width
-            above, below = (register_copies(m, None, val, -(-n // WRAP_GROUP), name=f"cv1_{name}_{tag}")
-                            for tag, val in (("above", above), ("below", below)))
+            if flag_input is None:
+                group = WRAP_GROUP
+                above, below = (register_copies(m, None, val, -(-n // group), name=f"cv1_{name}_{tag}")
+                                for tag, val in (("above", above), ("below", below)))
+            else:
+                group = WRAP_FLAG_GROUP
+                above, below = _wrap_flag_copies(m, platform, flag_input, limits, -(-n // group), name)
             for c, (a, b) in enumerate(zip(above, below)):
-                bits = slice(c * WRAP_GROUP, min(n, (c + 1) * WRAP_GROUP))
+                bits = slice(c * group, min(n, (c + 1) * group))
                 m.d.comb += wide[bits].eq(Mux(a, minus[bits], Mux(b, plus[bits], rounded[bits])))
         else:
             m.d.comb += wide.eq(Mux(stage1(above, 1, "above"), minus, Mux(stage1(below, 1, "below"), plus, rounded)))

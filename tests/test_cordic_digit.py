@@ -137,13 +137,16 @@ def _feed(cfg, starts):
 def test_two_threads(k, function, mode):
     """``threads=2``: shift and add in separate cycles, two samples per unit a cycle apart; at
     full rate two samples back to back every ``2 period`` cycles, ``latency`` = the unrolled
-    stages + 2 n + 1 (+ 1 for the normalisation's priority stage)."""
+    stages + 2 n + 1 (+ 1 for the normalisation's priority stage, + 1 for its split shift
+    with a 5-bit count)."""
     cfg = CordicConfig(**SMALL, function=function, mode=mode, architecture="digit",
                        rotations_per_clock=k, threads=2)
     one = cfg.replace(threads=1)
     pri = int("normalise_pri" in cfg.schedule.stages)           # (vectoring: its own stage)
     assert pri == int(cfg.schedule.normalise)
-    assert cfg.period == one.period and cfg.latency == one.latency + cfg.n_loop + 1 + pri
+    split = int("normalise2b" in cfg.schedule.stages)
+    assert split == int(cfg.schedule.normalise and (cfg.width - 2).bit_length() == 5)
+    assert cfg.period == one.period and cfg.latency == one.latency + cfg.n_loop + 1 + pri + split
     run = _check(cfg, 16, seed=k)
     assert set(run.latencies) == {cfg.latency}
     assert set(np.diff(run.in_cycles)) == ({1} if cfg.period == 1 else {1, 2 * cfg.period - 1})

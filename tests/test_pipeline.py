@@ -363,6 +363,41 @@ def test_output_conversion_equals_model_on_every_code(src, dst):
     assert want_ovf.any() and not want_ovf.all()
 
 
+@pytest.mark.parametrize("stages", [1, 2, 3])
+@pytest.mark.parametrize("src, dst", [(FixedFormat(9, 5), FixedFormat(8, 4)),     # right shift
+                                      (FixedFormat(8, 4), FixedFormat(10, 5))],   # left shift
+                         ids=str)
+def test_angle_conversion_equals_model_on_every_code(src, dst, stages):
+    """An angle operand's registered conversion (wrapped into [-pi, pi], ``stages`` registers;
+    with 3 each range-flag copy from a register and compares of its own) gives convert_code's
+    code and overflow on every code of the source, ``stages`` cycles after it."""
+    from amaranth.sim import Simulator
+    from robocordic.hdl.pipeline import _convert
+    from robocordic.hdl.pipeline_plan import convert_code
+    m, v, flags = Module(), Signal(src.shape), []
+    out = _convert(m, v, src, dst, flags, "t", wrap_angle=True, stages=stages)
+    ovf, got = flags[0], []
+    codes = np.arange(-(1 << (src.width - 1)), 1 << (src.width - 1))
+
+    async def bench(ctx):
+        for k in range(len(codes) + stages):
+            if k < len(codes):
+                ctx.set(v, int(codes[k]))
+            await ctx.tick()
+            if k >= stages - 1 and k - (stages - 1) < len(codes):
+                got.append((ctx.get(out), ctx.get(ovf)))
+
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    want_code, want_ovf = convert_code(codes, src, dst, wrap_angle=True)
+    assert [g for g, _ in got] == want_code.tolist() and [o for _, o in got] == want_ovf.astype(int).tolist()
+    # both range flags are exercised: codes above pi and below -pi
+    scaled = codes * 2.0 ** (dst.frac - src.frac) / 2 ** dst.frac
+    assert (scaled > np.pi).any() and (scaled < -np.pi).any()
+
+
 # --- the hand-made graph with the real CORDIC PE -----------------------------------------------
 
 def real_toy_plan(arch):
