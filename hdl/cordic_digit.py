@@ -45,12 +45,14 @@ state register's load select a copy of its own.
 The vectoring normalisation's OR stage registers, per LZ_GROUP bits, a nonzero flag and the
 group's own leading zeros, so that the count's stage is a priority select; a 5-bit count drives
 the shift (8:1 and 4:1 levels) through a copy per NORMALISE_GROUP bits, x's and y's copies from
-priority selects on sets of the OR stage's registers of their own; the output's de-normalising
+priority selects on sets of the OR stage's registers of their own, the 8:1 level registered
+before the 4:1 level (stage ``normalise2b``); the output's de-normalising
 shift is in 4:1 levels through a copy of the count per SELECT_GROUP bits.  The fold's tests that ended in the ``inv`` flag's LUTs after a carry chain or a
 wide AND -- the hyperbolic ratio test (its signs and zero tests) and circular vectoring's
 ``x = y = 0`` (flags per ZERO_GROUP bits) -- are registered as parts and ORed into ``inv`` in
 the next stage; a rotation PE's fold flags (``c_big``, ``c_small``: its range compares) are
-registered in a copy per negation chain.
+registered in a copy per negation chain, x's and y's from compare chains of their own.  The
+add stage's angle ROM reads a copy of the op counter of its own.
 
 :class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_digit`.
 """
@@ -79,6 +81,9 @@ NORMALISE_GROUP = 16
 ZERO_GROUP = 8
 #: Valid bits per register of the OR ahead of a two-thread unit's run flag (``_or_ahead``).
 RUN_GROUP = 4
+#: Bits of a two-thread unit's add-stage constants (angles, active flags) per copy of the op
+#: counter that looks them up.
+ROM_GROUP = 8
 #: The fold's registered range compares that decide a rotation PE's negations (``fold12``),
 #: each registered in a copy per chain with two threads.
 FOLD_FLAGS = ("c_big", "c_small")
@@ -584,11 +589,10 @@ class DigitBuilder(UnrolledBuilder):
         # "the add stage runs an op but the last" (v[1], v[3], ... v[2 n - 3] now): the OR of the
         # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
         # chain runs into the shift-select ROM
-        # (a copy for the counter, one for the shift selects': _shift_select)
-        run = run_d = _any(([v[0]] if n_ops > 1 else []) + self._or_ahead(v, range(2, 2 * n_ops - 2, 2), pre))
-        if not isinstance(run, Const):
-            run, run_d = (self._kept(run, f"{pre}_run{tag}") for tag in ("", "_d"))
-        m.d.comb += nxt.eq(Mux(run, c_a, 0))
+        # (a copy for the counter, and one per shift-select copy: _shift_select)
+        run = _any(([v[0]] if n_ops > 1 else []) + self._or_ahead(v, range(2, 2 * n_ops - 2, 2), pre))
+        run_of = self._kept(run, f"{pre}_run") if not isinstance(run, Const) else run
+        m.d.comb += nxt.eq(Mux(run_of, c_a, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
             ctl[name] = Const(vals[0], shape) if len(set(vals)) == 1 else \
@@ -610,20 +614,33 @@ class DigitBuilder(UnrolledBuilder):
                 ctl[sig.name] = sig
             ctl["d"] = ctl["d_copies"]["x"][0]
         shift_regs = {sig.name for key in ctl.get("d_copies", {}) for sig in ctl["d_copies"][key]}
-        # the add stage's constants (angles, active flags) from a copy of the counter of their
-        # own, so that the counter's bits do not also drive the angle ROM's LUTs
-        c_rom = Signal(range(n_ops), name=f"{pre}_ops_rom", attrs={"keep": 1})
         with m.If(en):
-            m.d.sync += [c_s.eq(nxt), c_a.eq(c_s + 1), c_rom.eq(nxt)]
-            with m.Switch(c_rom):
-                for j in range(n_ops):
-                    # (the last op as the default: every index loads, no enable logic)
-                    with (m.Case(j) if j < n_ops - 1 else m.Default()):
-                        m.d.sync += [ctl[name].eq(vals[j]) for name, vals in rom
-                                     if name not in shift_regs]
+            m.d.sync += [c_s.eq(nxt), c_a.eq(c_s + 1)]
+        self._add_stage_rom(ctl, [(name, vals) for name, vals in rom if name not in shift_regs],
+                            nxt, n_ops, pre)
         if shift_regs:
-            self._shift_select(ctl, table[0][1], c_s, run_d, pre)
+            self._shift_select(ctl, table[0][1], c_s, run, pre)
         return ctl
+
+    def _add_stage_rom(self, ctl, rom, nxt, n_ops, pre):
+        """The add stage's constants (angles, active flags: ``rom``, ``[(name, values)]``) of the
+        next cycle's op ``nxt``, ROM_GROUP bits at a time, each group from a copy of the op
+        counter of its own (``{pre}_ops_rom{k}``): one counter drove every angle bit's LUTs,
+        a route across the unit."""
+        m, k = self.m, 0
+        for name, vals in rom:
+            sig = ctl[name]
+            for lo in range(0, len(sig), ROM_GROUP):
+                hi = min(len(sig), lo + ROM_GROUP)
+                c_rom = Signal(range(n_ops), name=f"{pre}_ops_rom{k}", attrs={"keep": 1})
+                k += 1
+                with m.If(self.en):
+                    m.d.sync += c_rom.eq(nxt)
+                    with m.Switch(c_rom):
+                        for j in range(n_ops):
+                            # (the last op as the default: every index loads, no enable logic)
+                            with (m.Case(j) if j < n_ops - 1 else m.Default()):
+                                m.d.sync += sig[lo:hi].eq(Const(vals[j], sig.shape())[lo:hi])
 
     def _or_ahead(self, v, indices, pre):
         """The OR of the valid bits ``v[c]`` (``c`` in ``indices``, all >= 1: registers of the
@@ -646,14 +663,19 @@ class DigitBuilder(UnrolledBuilder):
         registered a cycle early from ``c_s``, so that the copies' inputs are one LUT of two
         registers, not the counter's select and the ROM behind it."""
         m, n_ops = self.m, len(vals)
-        ahead = Signal(ctl["d"].shape(), init=vals[0], name=f"{pre}_d_ahead")   # ROM[c_a = 0]
-        with m.If(self.en):
-            with m.Switch(c_s):
-                for j in range(n_ops):
-                    with (m.Case(j) if j < n_ops - 1 else m.Default()):
-                        m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
-            m.d.sync += [sig.eq(Mux(run, ahead, vals[0])) for key in ctl["d_copies"]
-                         for sig in ctl["d_copies"][key]]
+        for key, copies in ctl["d_copies"].items():
+            # (x's and y's each a ROM register of their own, and each copy its own copy of the
+            # run flag: one run register drove the selects of both shifters)
+            ahead = Signal(ctl["d"].shape(), init=vals[0], name=f"{pre}_d_ahead_{key}")  # ROM[c_a = 0]
+            with m.If(self.en):
+                with m.Switch(c_s):
+                    for j in range(n_ops):
+                        with (m.Case(j) if j < n_ops - 1 else m.Default()):
+                            m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
+            for sig in copies:
+                run_c = run if isinstance(run, Const) else self._kept(run, f"{sig.name}_run")
+                with m.If(self.en):
+                    m.d.sync += sig.eq(Mux(run_c, ahead, vals[0]))
 
     def _op_table(self, ops):
         """The per-op constants of a unit: ``[(name, values, shape)]`` (``d``: shift minus the
