@@ -52,7 +52,8 @@ wide AND -- the hyperbolic ratio test (its signs and zero tests) and circular ve
 ``x = y = 0`` (flags per ZERO_GROUP bits) -- are registered as parts and ORed into ``inv`` in
 the next stage; a rotation PE's fold flags (``c_big``, ``c_small``: its range compares) are
 registered in a copy per negation chain, x's and y's from compare chains of their own.  The
-add stage's angle ROM reads a copy of the op counter of its own.
+add stage's angle ROM reads a copy of the op counter per ROM_GROUP bits, and each shift-select
+copy a copy of the run flag.
 
 :class:`robocordic.hdl.cordic.CordicPE` is the component; its ``elaborate`` calls :func:`build_digit`.
 """
@@ -79,8 +80,6 @@ NORMALISE_GROUP = 16
 #: Bits per group of the two-thread fold's zero tests (circular vectoring's x and y, the
 #: hyperbolic ratio test's e1 and e2), registered and ANDed a stage later.
 ZERO_GROUP = 8
-#: Valid bits per register of the OR ahead of a two-thread unit's run flag (``_or_ahead``).
-RUN_GROUP = 4
 #: Bits of a two-thread unit's add-stage constants (angles, active flags) per copy of the op
 #: counter that looks them up.
 ROM_GROUP = 8
@@ -179,11 +178,16 @@ class DigitBuilder(UnrolledBuilder):
         dec = Decode(self.cfg, f, mc)
         on = ~dec.vec & dec.is_f["circular"]
         out = {f"{key}_z": val for key, val in flags.items()}
-        for chain in ("x", "y"):
+        # z's low guard bits are 0: the compares on its upper bits (as DatapathEmitter.gt / lt)
+        v, big, small = st["z"][s.zguard:].as_signed(), s.half_pi_q >> s.zguard, -(s.half_pi_q >> s.zguard)
+        for pad, chain in ((1, "x"), (2, "y")):
+            # (2^pad v against 2^pad c, + 2^pad - 1 for ">": the same tests, in chains whose
+            # cells differ from the first one on, so that synthesis merges none of them)
+            u = Cat(Const(0, pad), v).as_signed()
             out[f"c_big_{chain}"] = em.sig(1, f"{pre}_c_big_{chain}",
-                                           on & em.gt(st["z"], s.half_pi_q, f"{pre}_big_{chain}", s.zguard))
+                                           on & em.gt(u, (big << pad) + (1 << pad) - 1, f"{pre}_big_{chain}"))
             out[f"c_small_{chain}"] = em.sig(1, f"{pre}_c_small_{chain}",
-                                             on & em.lt(st["z"], -s.half_pi_q, f"{pre}_small_{chain}", s.zguard))
+                                             on & em.lt(u, small << pad, f"{pre}_small_{chain}"))
         return out
 
     def _fold12_copies(self, st, pre):
@@ -586,11 +590,9 @@ class DigitBuilder(UnrolledBuilder):
         c_s = Signal(range(n_ops), name=f"{pre}_ops")
         c_a = Signal(range(n_ops + 1), name=f"{pre}_opa1")     # the add stage's op + 1
         nxt = Signal(range(n_ops), name=f"{pre}_ops_next")
-        # "the add stage runs an op but the last" (v[1], v[3], ... v[2 n - 3] now): the OR of the
-        # shift stage's bits a cycle early, registered, so that no OR of the unit's whole valid
-        # chain runs into the shift-select ROM
+        # "the add stage runs an op but the last" (v[1], v[3], ... v[2 n - 3] now), as registers
         # (a copy for the counter, and one per shift-select copy: _shift_select)
-        run = _any(([v[0]] if n_ops > 1 else []) + self._or_ahead(v, range(2, 2 * n_ops - 2, 2), pre))
+        run = self._run_input(v, n_ops, pre)
         run_of = self._kept(run, f"{pre}_run") if not isinstance(run, Const) else run
         m.d.comb += nxt.eq(Mux(run_of, c_a, 0))
         ctl = {"base": base}
@@ -642,20 +644,25 @@ class DigitBuilder(UnrolledBuilder):
                             with (m.Case(j) if j < n_ops - 1 else m.Default()):
                                 m.d.sync += sig[lo:hi].eq(Const(vals[j], sig.shape())[lo:hi])
 
-    def _or_ahead(self, v, indices, pre):
-        """The OR of the valid bits ``v[c]`` (``c`` in ``indices``, all >= 1: registers of the
-        chain) as registers, one per RUN_GROUP of them, that hold the OR of ``v[c - 1]`` of the
-        cycle before (where the PE moves, ``en``: the chain's step), so that the OR of a long
-        unit's chain takes one LUT level more, not its whole tree, behind the registers."""
-        idx = list(indices)
-        groups = []
-        for g in range(0, len(idx), RUN_GROUP):
-            bits = [v[c - 1] for c in idx[g:g + RUN_GROUP]]
-            reg = Signal(name=f"{pre}_runp{g // RUN_GROUP}")
-            with self.m.If(self.en):
-                self.m.d.sync += reg.eq(_any(bits))
-            groups.append(reg)
-        return groups
+    def _run_input(self, v, n_ops, pre):
+        """The input of a register that holds ``R = v[1] | v[3] | ... | v[2 n - 3]`` (the add
+        stage runs op 0 .. n - 2 now; ``v``: the unit's valid bits, ``v[2 j]`` / ``v[2 j + 1]``
+        a sample in its shift / add stage of op j), one LUT of two registers: ``v[0] | Y`` with
+        ``Y <= R & ~v[2 n - 3]``.  That is ``R`` two cycles on: the bits shift by two, the
+        oldest leaves, ``v[1]`` enters.  Dropping the oldest by masking is exact because two
+        samples of one thread are at least ``2 period >= 2 n`` cycles apart, so at most one of
+        ``R``'s bits is set.  (An OR of the ``n - 1`` bits took two LUT levels and a route
+        across the unit's valid chain.)"""
+        if n_ops == 1:
+            return Const(0, 1)
+        if n_ops == 2:
+            return v[0]
+        m = self.m
+        r = Signal(name=f"{pre}_run_r")
+        y = Signal(name=f"{pre}_run_y")
+        with m.If(self.en):
+            m.d.sync += [y.eq(r & ~v[2 * n_ops - 3]), r.eq(v[0] | y)]
+        return v[0] | y
 
     def _shift_select(self, ctl, vals, c_s, run, pre):
         """The shift select copies of the next cycle, ``ROM[nxt]`` with ``nxt = run ? c_a : 0``,

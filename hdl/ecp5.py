@@ -35,7 +35,7 @@ fabric registers), registers and ``*`` elsewhere -- the same cycle timing either
 
 from amaranth.hdl import Cat, Const, Instance, Mux, Signal, Value, signed, ClockSignal, ResetSignal
 
-__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "less_than", "negate_if", "add_signed_const", "mult18", "split_multiply",
+__all__ = ["ECP5Tech", "is_ecp5", "add_sub", "add_sub_behavioural", "less_than", "greater_than", "negate_if", "add_signed_const", "mult18", "split_multiply",
            "register_copies", "mux4", "mux8", "MUX2_LUT4_INIT", "CCU2C_INIT", "NEGATE_IF_INIT", "MULT18_BITS"]
 
 #: Widest signed operands of :func:`mult18` (one MULT18X18D; the 18 x 18 of most FPGA families).
@@ -250,6 +250,16 @@ def less_than(m, platform, v, c, *, name):
         return v < c
     width = max(len(v), abs(c).bit_length() + 1) + 1        # v - c cannot overflow
     return add_sub(m, platform, v, Const(c, signed(width)), sub=1, width=width, name=name)[-1]
+
+
+def greater_than(m, platform, v, c, *, name):
+    """``v > c`` as :func:`less_than` does ``v < c``: on ECP5 the sign of ``c - v`` (no LUT
+    after the chain, as there would be for ``~(v < c + 1)``)."""
+    v = Value.cast(v).as_signed()
+    if not is_ecp5(platform):
+        return v > c
+    width = max(len(v), abs(c).bit_length() + 1) + 1        # c - v cannot overflow
+    return add_sub(m, platform, Const(c, signed(width)), v, sub=1, width=width, name=name)[-1]
 
 
 def negate_if(m, platform, v, c, d, *, width, name, zero_lsbs=0):

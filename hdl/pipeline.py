@@ -48,7 +48,7 @@ from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import ARCHITECTURES
 from robocordic.hdl.credit import CreditFifo
 from robocordic.hdl.delay import TappedDelayLine, register_bits
-from robocordic.hdl.ecp5 import less_than, register_copies
+from robocordic.hdl.ecp5 import greater_than, less_than, register_copies
 from robocordic.hdl.normalise import denormalise_hdl, normalise_hdl, shift_code_hdl, shift_code_layout
 from robocordic.hdl.pipeline_plan import (CONFIG_BITS, FIFO_READ_GROUPS, OUTPUT_FIFO,
                                           UNREACHABLE_STAGES, angle_constants, switch_stages,
@@ -592,15 +592,15 @@ WRAP_FLAG_GROUP = 16
 def _wrap_flag_copies(m, platform, value, limits, copies, name):
     """The range flags of a three-stage angle conversion (:func:`_convert`) in ``copies``
     copies each, ``([above], [below])``, two cycles after ``value``: copy ``c`` registers
-    ``value`` (``cvi_{name}_f{c}``), compares it in two chains of its own (above: not
-    ``v < limits[0]``; below: ``v < limits[1]``) and registers their signs.  A chain and its
+    ``value`` (``cvi_{name}_f{c}``), compares it in two chains of its own (above:
+    ``v > limits[0] - 1``; below: ``v < limits[1]``) and registers their signs.  A chain and its
     flag registers sit next to the selects they drive; one compare's result routed to every
     copy was the conversion's slowest path."""
     above, below = [], []
     for c in range(copies):
         u, = register_copies(m, platform, value.as_signed(), 1, name=f"cvi_{name}_f{c}")
         u = u.as_signed()
-        a = ~less_than(m, platform, u, limits[0], name=f"cv1_{name}_above_ch{c}")
+        a = greater_than(m, platform, u, limits[0] - 1, name=f"cv1_{name}_above_ch{c}")
         b = less_than(m, platform, u, limits[1], name=f"cv1_{name}_below_ch{c}")
         above += register_copies(m, platform, a, 1, name=f"cv1_{name}_above_{c}")
         below += register_copies(m, platform, b, 1, name=f"cv1_{name}_below_{c}")
