@@ -309,18 +309,22 @@ class DigitBuilder(UnrolledBuilder):
                 parts.append(Mux(sel[0], piece[1], piece[0]))
         return Cat(*parts).as_signed()
 
-    def _levels(self, w, nbits, sels, shifted, name, wide=False, group=SELECT_GROUP):
+    def _levels(self, w, nbits, sels, shifted, name, wide=False, group=SELECT_GROUP, coarse_first=False):
         """``w`` through a multiplexer level per select bits (``nbits`` in all): a 4:1 level
         per two bits (:func:`robocordic.hdl.ecp5.mux4`), a 2:1 level for an odd one; ``wide``
         and 5 bits: an 8:1 level (:func:`robocordic.hdl.ecp5.mux8`) for the lowest three and a
         4:1 level, two routed levels instead of three for a LUT4 more per bit.  ``shifted(v,
         k)`` is option ``k`` of a level; ``sels``: equal copies of the select, copy ``c``
-        driving bits ``c * group ...`` of every level (the last one the rest)."""
-        b = 0
+        driving bits ``c * group ...`` of every level (the last one the rest).
+        ``coarse_first``: the levels in the opposite order (the highest select bits first: the
+        same shift), so that the last level's options are neighbouring bits."""
+        levels, b = [], 0
         while b < nbits:
             n = 3 if wide and b == 0 and nbits == 5 else min(2, nbits - b)
-            w = self._level(w, [sel[b:b + n] for sel in sels], shifted, 1 << b, f"{name}_l{b}", group)
+            levels.append((b, n))
             b += n
+        for b, n in (reversed(levels) if coarse_first else levels):
+            w = self._level(w, [sel[b:b + n] for sel in sels], shifted, 1 << b, f"{name}_l{b}", group)
         return w
 
     def _normalise_or(self, st, pre):
@@ -749,9 +753,13 @@ class DigitBuilder(UnrolledBuilder):
         a 4:1 level per two bits of ``d``, :func:`robocordic.hdl.ecp5.mux4`: LUT4 + LUT4 + PFUMX
         per bit on ECP5, as synthesis would not build it; ``wide``, the two-thread unit whose
         shift has a cycle of its own: a 5-bit ``d`` as an 8:1 and a 4:1 level).  ``copies``:
-        equal copies of ``d``, each selecting a group of the term's bits."""
+        equal copies of ``d``, each selecting a group of the term's bits; with ``wide`` the
+        coarse level first (shifts by 0, 8, 16, 24), so that the route between the levels,
+        inside the two-thread loop, joins neighbouring bits: with the 8:1 level first, each of
+        its outputs went to four 4:1 levels 8 bits apart, the loop's longest route."""
         w = Cat(Const(0, 1), val).as_signed() >> ctl["base"]
-        w = self._levels(w, len(ctl["d"]), copies or [ctl["d"]], lambda u, k: u >> k, name, wide)
+        w = self._levels(w, len(ctl["d"]), copies or [ctl["d"]], lambda u, k: u >> k, name, wide,
+                         coarse_first=wide)
         rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
         return w[1:].as_signed(), rbit
 

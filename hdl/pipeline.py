@@ -409,10 +409,12 @@ class _Elaboration:
         small = Signal(name=f"sing_{node.name}")
         limit = 1 << max(0, node.xy_fmt.frac - self.plan.singular_log2)
         x, y = ins["x"], ins["y"]
-        # registered (a cycle later into the flag's chain), so that the four compares and their
-        # AND do not run on into the chain's OR
-        self.m.d.sync += small.eq((x < limit) & (x > -limit) & (y < limit) & (y > -limit))
-        self.flag_sources["singular"].append((small, node.start + self.cs + 1))
+        # the four compares registered, their AND a cycle later (into the flag's chain), so that
+        # no compare chain runs on into a LUT and no AND into the chain's OR
+        parts = [Signal(name=f"sing_{node.name}_{k}") for k in range(4)]
+        self.m.d.sync += [p.eq(c) for p, c in zip(parts, (x < limit, x > -limit, y < limit, y > -limit))]
+        self.m.d.sync += small.eq(parts[0] & parts[1] & parts[2] & parts[3])
+        self.flag_sources["singular"].append((small, node.start + self.cs + 2))
 
     def switch(self, node, overflow):
         """A switch node: routing and negation of its converted operands
