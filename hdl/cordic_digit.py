@@ -591,13 +591,13 @@ class DigitBuilder(UnrolledBuilder):
         m, en = self.m, self.en
         table, base = self._op_table(ops)
         n_ops = len(ops)
-        c_s = Signal(range(n_ops), name=f"{pre}_ops")
+        # (kept: the ROM counter copies load the same value, and synthesis would merge them)
+        c_s = Signal(range(n_ops), name=f"{pre}_ops", attrs={"keep": 1})
         c_a = Signal(range(n_ops + 1), name=f"{pre}_opa1")     # the add stage's op + 1
         nxt = Signal(range(n_ops), name=f"{pre}_ops_next")
         # "the add stage runs an op but the last" (v[1], v[3], ... v[2 n - 3] now), as registers
         # (a copy for the counter, and one per shift-select copy: _shift_select)
-        run = self._run_input(v, n_ops, pre)
-        run_of = self._kept(run, f"{pre}_run") if not isinstance(run, Const) else run
+        run_of = self._run_flag(v, n_ops, f"{pre}_run")
         m.d.comb += nxt.eq(Mux(run_of, c_a, 0))
         ctl = {"base": base}
         for name, vals, shape in table:
@@ -625,7 +625,7 @@ class DigitBuilder(UnrolledBuilder):
         self._add_stage_rom(ctl, [(name, vals) for name, vals in rom if name not in shift_regs],
                             nxt, n_ops, pre)
         if shift_regs:
-            self._shift_select(ctl, table[0][1], c_s, run, pre)
+            self._shift_select(ctl, table[0][1], c_s, v, pre)
         return ctl
 
     def _add_stage_rom(self, ctl, rom, nxt, n_ops, pre):
@@ -648,43 +648,46 @@ class DigitBuilder(UnrolledBuilder):
                             with (m.Case(j) if j < n_ops - 1 else m.Default()):
                                 m.d.sync += sig[lo:hi].eq(Const(vals[j], sig.shape())[lo:hi])
 
-    def _run_input(self, v, n_ops, pre):
-        """The input of a register that holds ``R = v[1] | v[3] | ... | v[2 n - 3]`` (the add
-        stage runs op 0 .. n - 2 now; ``v``: the unit's valid bits, ``v[2 j]`` / ``v[2 j + 1]``
-        a sample in its shift / add stage of op j), one LUT of two registers: ``v[0] | Y`` with
+    def _run_flag(self, v, n_ops, name):
+        """A register ``R = v[1] | v[3] | ... | v[2 n - 3]`` (the add stage runs op 0 .. n - 2
+        now; ``v``: the unit's valid bits, ``v[2 j]`` / ``v[2 j + 1]`` a sample in its shift /
+        add stage of op j), loaded with one LUT of two registers: ``R <= v[0] | Y`` with
         ``Y <= R & ~v[2 n - 3]``.  That is ``R`` two cycles on: the bits shift by two, the
         oldest leaves, ``v[1]`` enters.  Dropping the oldest by masking is exact because two
         samples of one thread are at least ``2 period >= 2 n`` cycles apart, so at most one of
         ``R``'s bits is set.  (An OR of the ``n - 1`` bits took two LUT levels and a route
-        across the unit's valid chain.)"""
+        across the unit's valid chain.)  Each call makes a recurrence of its own, so that
+        copies of the flag are not one LUT routed to every copy."""
         if n_ops == 1:
             return Const(0, 1)
         if n_ops == 2:
-            return v[0]
+            return self._kept(v[0], name)
         m = self.m
-        r = Signal(name=f"{pre}_run_r")
-        y = Signal(name=f"{pre}_run_y")
+        r = Signal(name=name, attrs={"keep": 1})
+        y = Signal(name=f"{name}_y", attrs={"keep": 1})
         with m.If(self.en):
             m.d.sync += [y.eq(r & ~v[2 * n_ops - 3]), r.eq(v[0] | y)]
-        return v[0] | y
+        return r
 
-    def _shift_select(self, ctl, vals, c_s, run, pre):
+    def _shift_select(self, ctl, vals, c_s, v, pre):
         """The shift select copies of the next cycle, ``ROM[nxt]`` with ``nxt = run ? c_a : 0``,
         as ``run ? ROM[c_a] : ROM[0]``: ``ROM[c_a]`` (``c_a`` is ``c_s + 1`` a cycle later)
         registered a cycle early from ``c_s``, so that the copies' inputs are one LUT of two
-        registers, not the counter's select and the ROM behind it."""
+        registers, not the counter's select and the ROM behind it (``v``: the unit's valid
+        bits, for each copy's run flag, :meth:`_run_flag`)."""
         m, n_ops = self.m, len(vals)
         for key, copies in ctl["d_copies"].items():
             # (x's and y's each a ROM register of their own, and each copy its own copy of the
             # run flag: one run register drove the selects of both shifters)
-            ahead = Signal(ctl["d"].shape(), init=vals[0], name=f"{pre}_d_ahead_{key}")  # ROM[c_a = 0]
+            ahead = Signal(ctl["d"].shape(), init=vals[0], name=f"{pre}_d_ahead_{key}",  # ROM[c_a = 0]
+                           attrs={"keep": 1})
             with m.If(self.en):
                 with m.Switch(c_s):
                     for j in range(n_ops):
                         with (m.Case(j) if j < n_ops - 1 else m.Default()):
                             m.d.sync += ahead.eq(vals[min(j + 1, n_ops - 1)])
             for sig in copies:
-                run_c = run if isinstance(run, Const) else self._kept(run, f"{sig.name}_run")
+                run_c = self._run_flag(v, n_ops, f"{sig.name}_run")
                 with m.If(self.en):
                     m.d.sync += sig.eq(Mux(run_c, ahead, vals[0]))
 
