@@ -164,6 +164,10 @@ class SynthReport:
         When router2 stalled and nextpnr was stopped (:class:`robocordic.gen.route_stall.RouteStall`):
         ``{"rounds": [overused wires per round], "patience": P, "best": B}``; the run is then not
         routed (``placed`` False, ``fmax_mhz`` None).  ``None`` otherwise.
+    pnr_error : str or None
+        In a seed sweep, a seed whose nextpnr failed (e.g. a net it could not route): nextpnr's
+        last ``ERROR`` line (the run is not placed; the sweep goes on).  ``None`` otherwise (a
+        single run's failure is raised).
     freq_mhz : float
         Frequency constraint given to nextpnr.
     timing_met : bool or None
@@ -206,6 +210,7 @@ class SynthReport:
     fmax_mhz: float = None
     placed_fmax_mhz: float = None
     route_stall: dict = None
+    pnr_error: str = None
     freq_mhz: float = None
     timing_met: bool = None
     io: str = "direct"
@@ -253,6 +258,8 @@ class SynthReport:
                          f"{self.seed}, I/O {self.io}{extra})")
         elif self.route_stall is not None:
             lines.append("  " + self.stall_text())
+        elif self.pnr_error is not None:
+            lines.append(f"  PLACE AND ROUTE FAILED: {self.pnr_error}")
         elif self.over_capacity:
             lines.append("  OVER CAPACITY: not placed")
         else:
@@ -1068,6 +1075,7 @@ class SeedSweep:
                 "median_fmax_mhz": self.median_fmax_mhz,
                 "runs": [{"seed": r.seed, "fmax_mhz": r.fmax_mhz, "timing_met": r.timing_met,
                           "placed_fmax_mhz": r.placed_fmax_mhz, "route_stall": r.route_stall,
+                          "pnr_error": r.pnr_error,
                           "lut_positions": r.resources.get("lut", {}).get("used"),
                           "utilization": r.utilization, "pnr_seconds": r.seconds.get("pnr"),
                           "late": r.late, "log_dir": r.log_dir} for r in self.runs],
@@ -1083,8 +1091,8 @@ class SeedSweep:
         lines.append(f"  seed sweep at {syn.freq_mhz:g} MHz (I/O {self.runs[0].io}):")
         lines.append(f"    {'seed':>6} {'Fmax MHz':>9} {'met':>4} {'LUT pos.':>9} {'P&R':>7}")
         for r in self.runs:
-            fmax = ("stalled" if r.route_stall is not None else "no clock" if r.fmax_mhz is None
-                    else f"{r.fmax_mhz:.1f}")
+            fmax = ("stalled" if r.route_stall is not None else "failed" if r.pnr_error is not None
+                    else "no clock" if r.fmax_mhz is None else f"{r.fmax_mhz:.1f}")
             lut = r.resources.get("lut", {}).get("used")
             lines.append(f"    {r.seed:>6} {fmax:>9} {'yes' if r.timing_met else 'no':>4} "
                          f"{'-' if lut is None else f'{lut:,}':>9} {r.seconds.get('pnr', 0):>5.0f} s")
@@ -1098,9 +1106,20 @@ class SeedSweep:
             verdict += (f"; not routed on {len(stalled)} (router2 stalled: seed "
                         + ", ".join(f"{r.seed} at {r.route_stall['best']:,} overused wires" for r in stalled)
                         + ")")
+        failed = [r for r in self.runs if r.pnr_error is not None]
+        if failed:
+            verdict += f"; place and route failed on {len(failed)} (" + "; ".join(
+                f"seed {r.seed}: {r.pnr_error}" for r in failed) + ")"
         lines.append(verdict)
         lines.append(f"  logs: {self.log_dir}/seed<N>/, summary {self.log_dir}/seeds.json")
         return "\n".join(lines)
+
+
+def _pnr_error_line(message):
+    """The last ``ERROR`` line of a failed nextpnr run's message (:meth:`_ToolRun.failure`), else
+    its first line."""
+    errors = [ln.strip() for ln in message.splitlines() if ln.startswith("ERROR")]
+    return errors[-1] if errors else message.splitlines()[0]
 
 
 def seed_sweep(component, name, target="ecp5-85", seeds=(1, 2, 3, 4, 5), *, freq=None, out_dir=None,
@@ -1130,8 +1149,14 @@ def seed_sweep(component, name, target="ecp5-85", seeds=(1, 2, 3, 4, 5), *, freq
         run_dir = flow.out / f"seed{seed}"
         run_dir.mkdir(exist_ok=True)
         report.log_dir = str(run_dir)
-        _place_and_route(report, flow, seed, threads, run_dir,
-                         tool=f"nextpnr seed {seed} ({k + 1} of {len(seeds)})")
+        try:
+            _place_and_route(report, flow, seed, threads, run_dir,
+                             tool=f"nextpnr seed {seed} ({k + 1} of {len(seeds)})")
+        except RuntimeError as e:
+            # (one seed's failure, e.g. a route nextpnr did not find from the unconstrained
+            # clock pin it placed, is that seed's result: the others still run)
+            report.pnr_error = _pnr_error_line(str(e))
+            _write_report(run_dir, report)
         sweep.runs.append(report)
     with open(flow.out / "seeds.json", "w") as f:
         json.dump(sweep.to_json(), f, indent=2)

@@ -712,6 +712,30 @@ def test_placed_fmax_before_routing_only():
     assert synth.placed_fmax("Info: Routing globals...\n") is None
 
 
+def test_seed_sweep_goes_on_after_a_failed_seed(tmp_path, monkeypatch):
+    """A seed whose nextpnr fails (here seed 2, given a constraints file that does not exist) is
+    that seed's result -- not placed, its ERROR line kept, "failed" in the table and the verdict
+    -- and the other seeds still run."""
+    real = synth._nextpnr_command
+
+    def command(tgt, netlist, freq, seed, *args):
+        cmd = real(tgt, netlist, freq, seed, *args)
+        return cmd + ["--lpf", "missing.lpf"] if seed == 2 else cmd
+    monkeypatch.setattr(synth, "_nextpnr_command", command)
+    sweep = synth.seed_sweep(ShiftAddPipe(8, 2), "standin-fail", "ecp5-85", "1-3", freq=200,
+                             out_dir=tmp_path, progress=False)
+    ok, failed, last = sweep.runs
+    assert ok.placed and last.placed and ok.pnr_error is None and last.fmax_mhz is not None
+    assert not failed.placed and failed.fmax_mhz is None and failed.pnr_error.startswith("ERROR")
+    assert "missing.lpf" in failed.pnr_error
+    text = sweep.summary()
+    assert re.search(r"^\s+2\s+failed\s+no\s", text, re.M)
+    assert f"place and route failed on 1 (seed 2: {failed.pnr_error})" in text
+    assert sweep.best.seed in (1, 3)
+    saved = json.loads((tmp_path / "seeds.json").read_text())
+    assert saved["runs"][1]["pnr_error"] == failed.pnr_error and saved["runs"][0]["pnr_error"] is None
+
+
 def test_seed_sweep_summary_with_a_stalled_run():
     """A stalled seed: no Fmax, not met, named in the verdict; the best seed is a routed one."""
     def run(seed, fmax, stall=None):
