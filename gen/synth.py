@@ -1076,7 +1076,7 @@ class SeedSweep:
                 "runs": [{"seed": r.seed, "fmax_mhz": r.fmax_mhz, "timing_met": r.timing_met,
                           "placed_fmax_mhz": r.placed_fmax_mhz, "route_stall": r.route_stall,
                           "pnr_error": r.pnr_error,
-                          "lut_positions": r.resources.get("lut", {}).get("used"),
+                          "lut_positions": r.resources.get("lut", {}).get("used") if r.placed else None,
                           "utilization": r.utilization, "pnr_seconds": r.seconds.get("pnr"),
                           "late": r.late, "log_dir": r.log_dir} for r in self.runs],
                 "synthesis": syn.to_json(), "log_dir": self.log_dir}
@@ -1093,7 +1093,7 @@ class SeedSweep:
         for r in self.runs:
             fmax = ("stalled" if r.route_stall is not None else "failed" if r.pnr_error is not None
                     else "no clock" if r.fmax_mhz is None else f"{r.fmax_mhz:.1f}")
-            lut = r.resources.get("lut", {}).get("used")
+            lut = r.resources.get("lut", {}).get("used") if r.placed else None   # (else the estimate)
             lines.append(f"    {r.seed:>6} {fmax:>9} {'yes' if r.timing_met else 'no':>4} "
                          f"{'-' if lut is None else f'{lut:,}':>9} {r.seconds.get('pnr', 0):>5.0f} s")
         best = self.best

@@ -729,7 +729,7 @@ def test_seed_sweep_goes_on_after_a_failed_seed(tmp_path, monkeypatch):
     assert not failed.placed and failed.fmax_mhz is None and failed.pnr_error.startswith("ERROR")
     assert "missing.lpf" in failed.pnr_error
     text = sweep.summary()
-    assert re.search(r"^\s+2\s+failed\s+no\s", text, re.M)
+    assert re.search(r"^\s+2\s+failed\s+no\s+-\s", text, re.M)          # (no LUT figure)
     assert f"place and route failed on 1 (seed 2: {failed.pnr_error})" in text
     assert sweep.best.seed in (1, 3)
     saved = json.loads((tmp_path / "seeds.json").read_text())
