@@ -37,8 +37,8 @@ op and one thread is the unrolled PE's stage (constant shift, no select):
 ``rotations_per_clock = n`` is the unrolled pipeline.
 
 Two threads, retimed for the shared IK pipeline's clock (every change costs registers, not
-cycles): a 5-bit ``d`` is an 8:1 level (:func:`robocordic.hdl.ecp5.mux8`) and a 4:1 level, two
-routed levels instead of three; the shift select is a copy per SELECT_GROUP term bits of x and
+cycles): a 5-bit ``d`` is a 4:1 level (shifts by 0, 8, 16, 24) and an 8:1 level
+(:func:`robocordic.hdl.ecp5.mux8`), two routed levels instead of three; the shift select is a copy per SELECT_GROUP term bits of x and
 of y, each loaded from a register of the next op's ROM word a cycle ahead (one LUT of two
 registers); the add stage's direction reads a copy of the sign bits per carry chain and each
 state register's load select a copy of its own.
