@@ -6,6 +6,9 @@
 * ``in_tmp`` - run the test in its own temporary directory (``build/`` is created there).
 * ``add_one`` - a tiny stream component class (:class:`AddOne`) for emission, port and waveform
   tests; ``inspected_add_one`` - an instance that is only inspected.
+
+The tests of :data:`RUN_FIRST` (a minute or more each) are collected first, so that under
+pytest-xdist they do not start last and end the run alone.
 """
 
 import pytest
@@ -14,6 +17,16 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from robocordic.gen.cli import main
+
+
+#: Node-id prefixes (under ``tests/``) of the longest tests: whole IK pipelines under Verilator and
+#: the Amaranth simulator.
+RUN_FIRST = ("test_verilator.py::test_ik_pipeline_identical", "test_pipeline.py::test_puma_rtl_equals_model")
+
+
+def pytest_collection_modifyitems(config, items):
+    # (a stable sort: the order is otherwise the collection's)
+    items.sort(key=lambda item: not item.nodeid.split("tests/")[-1].startswith(RUN_FIRST))
 
 
 class CliRunner:
