@@ -445,8 +445,11 @@ class _ToolOutput:
         errors = [ln for ln in self.tail if ln.startswith("ERROR")]
         if errors and errors[-1] not in shown:
             shown.append(errors[-1])
-        return RuntimeError(f"{self.tool} failed (exit {code}); see {where}:\n" + "".join(shown)
-                            + failure_hint(self.tool, self.tail))
+        err = RuntimeError(f"{self.tool} failed (exit {code}); see {where}:\n" + "".join(shown)
+                           + failure_hint(self.tool, self.tail))
+        # (the tool's own last error, for a seed sweep's table)
+        err.error_line = errors[-1].strip() if errors else f"{self.tool} failed (exit {code})"
+        return err
 
 
 def _run_tool(cmd, log_path, progress, tool, phase_of, cwd, announce=True, follow=None, stop=None):
@@ -1115,13 +1118,6 @@ class SeedSweep:
         return "\n".join(lines)
 
 
-def _pnr_error_line(message):
-    """The last ``ERROR`` line of a failed nextpnr run's message (:meth:`_ToolRun.failure`), else
-    its first line."""
-    errors = [ln.strip() for ln in message.splitlines() if ln.startswith("ERROR")]
-    return errors[-1] if errors else message.splitlines()[0]
-
-
 def seed_sweep(component, name, target="ecp5-85", seeds=(1, 2, 3, 4, 5), *, freq=None, out_dir=None,
                progress=True, threads=None, io="auto", router="router1", techmap=True, breakdown=False,
                nextpnr_args=(), speed=None, late=None, route_patience=None):
@@ -1155,7 +1151,7 @@ def seed_sweep(component, name, target="ecp5-85", seeds=(1, 2, 3, 4, 5), *, freq
         except RuntimeError as e:
             # (one seed's failure, e.g. a route nextpnr did not find from the unconstrained
             # clock pin it placed, is that seed's result: the others still run)
-            report.pnr_error = _pnr_error_line(str(e))
+            report.pnr_error = getattr(e, "error_line", None) or str(e).splitlines()[0]
             _write_report(run_dir, report)
         sweep.runs.append(report)
     with open(flow.out / "seeds.json", "w") as f:

@@ -12,7 +12,7 @@ mode flags (Python constants when fixed at elaboration, signals when runtime-sel
 from amaranth.hdl import Signal, Const, Cat, Mux, signed
 
 from robocordic.hdl.cordic_schedule import csd_digits
-from robocordic.hdl.ecp5 import add_signed_const, add_sub, is_ecp5, negate_if
+from robocordic.hdl.ecp5 import add_signed_const, add_sub, greater_than, is_ecp5, less_than, negate_if
 
 __all__ = ["DatapathEmitter", "Decode", "direction", "guarded", "shift_term", "times_const", "leading_zeros",
            "nonzero_outputs", "ratio_ok_of"]
@@ -190,20 +190,14 @@ class DatapathEmitter:
         chain compares the upper bits only."""
         if not is_ecp5(self.platform):
             return v > c
-        v, c = v[zero_lsbs:].as_signed(), c >> zero_lsbs
-        w = max(len(v), abs(c).bit_length() + 1) + 1      # c - v cannot overflow
-        d = self.addsub(Const(c, signed(w)), v, 0, 1, None, w, name)
-        return d[-1]
+        return greater_than(self.m, self.platform, v[zero_lsbs:], c >> zero_lsbs, name=name)
 
     def lt(self, v, c, name, zero_lsbs=0):
         """``v < c`` for a constant c (see :meth:`gt`): the sign of ``v - c``; with zero low
         bits ``v_hi < ceil(c / 2^L)``."""
         if not is_ecp5(self.platform):
             return v < c
-        v, c = v[zero_lsbs:].as_signed(), -((-c) >> zero_lsbs)
-        w = max(len(v), abs(c).bit_length() + 1) + 1
-        d = self.addsub(v, Const(c, signed(w)), 0, 1, None, w, name)
-        return d[-1]
+        return less_than(self.m, self.platform, v[zero_lsbs:], -((-c) >> zero_lsbs), name=name)
 
     def sig(self, shape, name, value):
         sg = Signal(shape, name=name)

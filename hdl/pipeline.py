@@ -664,8 +664,8 @@ def _convert(m, value, src, dst, overflow_terms, name, wrap_angle=False, stages=
         if wrap_angle:
             pi_q, _ = angle_constants(dst)
             # rounded > pi  <=>  v + half >= (pi + 1) 2^s ;  rounded < -pi  <=>  v + half < -pi 2^s
-            above, below = v >= ((pi_q + 1) << s) - half, v < -(pi_q << s) - half
             limits = ((pi_q + 1) << s) - half, -(pi_q << s) - half
+            above, below = v >= limits[0], v < limits[1]
 
     def stage1(val, shape, tag):
         """``val``, registered when the conversion has two stages."""
