@@ -755,9 +755,9 @@ def test_seed_sweep_summary_with_a_stalled_run():
 
 
 def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
-    """Without --router / --placer / --timing-weight each design gets its own (dynamics-dataflow:
-    router2 + static, ik: router2 + heap at timing weight 30, ik --each-pe and the others: router1 +
-    heap at nextpnr's 10); given ones win; --route-patience reaches synthesize; it is refused with
+    """Without --router / --placer / --timing-weight / --timing-ripup each design gets its own
+    (dynamics-dataflow: router2 + static, ik: router2 + heap at timing weight 30 + timing-driven
+    rip-up, ik --each-pe and the others: router1 + heap at nextpnr's 10, no rip-up); given ones win; --route-patience reaches synthesize; it is refused with
     --no-place and with router1, --timing-weight with the static placer, before any work."""
     from robocordic.gen.cli import build_parser
     from robocordic.gen.commands import fpga
@@ -782,20 +782,27 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
     cli.ok(["synth", "ik", "--quiet"])
     cli.ok(cordic + ["--router", "router2", "--route-patience", "7"])
     cli.ok(["synth", "ik", "--quiet", "--timing-weight", "10"])
-    cli.ok(cordic + ["--timing-weight", "50", "--nextpnr-args=--tmg-ripup"])
+    cli.ok(cordic + ["--timing-weight", "50", "--nextpnr-args=--router2-heatmap heat"])
+    cli.ok(["synth", "ik", "--quiet", "--no-timing-ripup"])
+    cli.ok(cordic + ["--router", "router2", "--timing-ripup"])
     weight = ["--placer-heap-timingweight", "30"]
     assert calls == [("standin-router2-static", "router2", ["--placer", "static"], None),
                      ("standin", "router1", [], None),
                      ("standin-router2", "router2", [], 0),
-                     ("standin-router2-tw30", "router2", weight, None),
+                     ("standin-router2-tw30-tmg", "router2", weight + ["--tmg-ripup"], None),
                      ("cordic-unrolled-w8-frac5-iterations5-router2", "router2", [], 7),
-                     ("standin-router2", "router2", [], None),
-                     ("cordic-unrolled-w8-frac5-iterations5-tw50-pnr" + f"{zlib.crc32(b'--tmg-ripup') & 0xFFFF:04x}",
-                      "router1", ["--tmg-ripup", "--placer-heap-timingweight", "50"], None)]
+                     ("standin-router2-tmg", "router2", ["--tmg-ripup"], None),
+                     ("cordic-unrolled-w8-frac5-iterations5-tw50-pnr"
+                      + f"{zlib.crc32(b'--router2-heatmap heat') & 0xFFFF:04x}",
+                      "router1", ["--router2-heatmap", "heat", "--placer-heap-timingweight", "50"], None),
+                     ("standin-router2-tw30", "router2", weight, None),
+                     ("cordic-unrolled-w8-frac5-iterations5-router2-tmg", "router2", ["--tmg-ripup"], None)]
     calls.clear()
     each_pe = build_parser().parse_args(["synth", "ik", "--each-pe"])
     assert fpga._flow_defaults(each_pe, fpga.DESIGNS["ik"]) == ("router1", "heap", 10)
     assert fpga._flow_defaults(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"]) == ("router1", "heap", 10)
+    assert not fpga._timing_ripup(each_pe, fpga.DESIGNS["ik"])
+    assert not fpga._timing_ripup(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"])
     for argv, message in (
             (cordic + ["--route-patience", "3"], "--route-patience counts router2's negotiation rounds; "
                                                  "router1 prints none"),
@@ -806,6 +813,8 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
             (dataflow + ["--timing-weight", "30"], "--placer static does not have"),
             (cordic + ["--timing-weight", "0"], "--timing-weight must be an integer in 1..1000"),
             (cordic + ["--nextpnr-args=--placer-heap-timingweight 5"], "use the command's own --timing-weight"),
+            (cordic + ["--nextpnr-args=--tmg-ripup"], "use the command's own --timing-ripup"),
+            (cordic + ["--timing-ripup", "--no-place"], "--timing-ripup sets up place and route"),
             (cordic + ["--timing-weight", "20", "--no-place"], "--timing-weight sets up place and route")):
         assert message in cli.error(argv)
     cli.ok(dataflow + ["--no-place"])

@@ -5,6 +5,7 @@ design needs one entry, and every design gets the same ``--target/--freq/--no-pl
 (and ``--breakdown``: cells per submodule instance) options and the same report.
 """
 
+import argparse
 import dataclasses
 import json
 import shlex
@@ -52,6 +53,9 @@ class DesignBuilder:
     timing_weight : int
         The HeAP placer's timing weight when the command line gives no ``--timing-weight``
         (nextpnr's own: :data:`HEAP_TIMING_WEIGHT`).
+    timing_ripup : bool
+        router2's timing-driven rip-up (nextpnr ``--tmg-ripup``) when the command line gives
+        neither ``--timing-ripup`` nor ``--no-timing-ripup`` (nextpnr's own: off).
     """
 
     name: str
@@ -61,6 +65,7 @@ class DesignBuilder:
     router: str = "router1"
     placer: str = "heap"
     timing_weight: int = HEAP_TIMING_WEIGHT
+    timing_ripup: bool = False
 
 
 # --- cordic -------------------------------------------------------------------------------------------
@@ -196,7 +201,8 @@ DESIGNS = {
     # router1 does not finish the IK pipelines in 20 min, router2 routes them in a few (--each-pe:
     # the PEs alone, router1; see _flow_defaults)
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
-                        _ik_pe_types_options, _ik_build, router="router2", timing_weight=IK_TIMING_WEIGHT),
+                        _ik_pe_types_options, _ik_build, router="router2", timing_weight=IK_TIMING_WEIGHT,
+                        timing_ripup=True),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
                               _dynamics_build),
     "dynamics-dataflow": DesignBuilder("dynamics-dataflow", "the modulo-scheduled dataflow inverse-dynamics "
@@ -242,6 +248,11 @@ def _add_flow_options(parser):
                        help=f"timing weight of the heap placer, 1..{MAX_TIMING_WEIGHT} (nextpnr "
                             f"--placer-heap-timingweight; default: {IK_TIMING_WEIGHT} for ik, nextpnr's "
                             f"{HEAP_TIMING_WEIGHT} for the others and ik --each-pe)")
+    group.add_argument("--timing-ripup", action=argparse.BooleanOptionalAction, default=None,
+                       help="router2: rip up and reroute the nets of failing paths as well as the "
+                            "overused ones (nextpnr --tmg-ripup; default: on for ik, off for the "
+                            "others and ik --each-pe; the IK pipelines' clock is set by a few routes "
+                            "per PE)")
     group.add_argument("--route-patience", type=int, default=None, metavar="N",
                        help="router2: stop nextpnr when N negotiation rounds in a row bring the "
                             f"overused wires no lower while more than {STALL_FLOOR} remain: the run is "
@@ -249,7 +260,7 @@ def _add_flow_options(parser):
                             f"(default: {DEFAULT_PATIENCE}; 0: never stop)")
     group.add_argument("--nextpnr-args", default="", metavar="ARGS",
                        help="further nextpnr options as one string, given with '=' (e.g. "
-                            "--nextpnr-args='--tmg-ripup --router2-heatmap heat'); recorded in the report")
+                            "--nextpnr-args='--router2-heatmap heat'); recorded in the report")
     group.add_argument("--late", type=float, default=None, metavar="NS",
                        help="after place and route, count the register inputs whose data arrives "
                             "later than NS ns after the clock edge, per register (e.g. 6.67 for 150 "
@@ -265,13 +276,15 @@ def _add_flow_options(parser):
 
 
 def _flow_tag(args):
-    """The log-directory suffix of the place-and-route options: ``-router2``, ``-twN``, ``-static``,
-    ``-seedN`` and, for ``--nextpnr-args``, a short digest of its words (so that runs with other
+    """The log-directory suffix of the place-and-route options: ``-router2``, ``-twN``, ``-tmg``,
+    ``-static``, ``-seedN`` and, for ``--nextpnr-args``, a short digest of its words (so that runs with other
     options keep their logs)."""
     tag = f"-{args.router}" if args.router != "router1" else ""
     weight = getattr(args, "timing_weight", None)
     if weight not in (None, HEAP_TIMING_WEIGHT):
         tag += f"-tw{weight}"
+    if getattr(args, "timing_ripup", False):
+        tag += "-tmg"
     if args.placer != "heap":
         tag += f"-{args.placer}"
     if getattr(args, "speed", None) not in (None, 6):
@@ -284,19 +297,21 @@ def _flow_tag(args):
     return tag
 
 
-def _nextpnr_args(args, placer, weight=None):
+def _nextpnr_args(args, placer, weight=None, ripup=False):
     """``--nextpnr-args`` split like a shell would, checked (gen.synth.check_nextpnr_args), then
-    ``--placer placer`` and ``--placer-heap-timingweight weight`` (last, each when not nextpnr's
-    default)."""
+    ``--placer placer``, ``--placer-heap-timingweight weight`` and ``--tmg-ripup`` (last, each
+    when not nextpnr's default)."""
     try:
         extra = check_nextpnr_args(shlex.split(getattr(args, "nextpnr_args", "") or ""))
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    for own, option in (("--placer", "--placer"), ("--placer-heap-timingweight", "--timing-weight")):
+    for own, option in (("--placer", "--placer"), ("--placer-heap-timingweight", "--timing-weight"),
+                        ("--tmg-ripup", "--timing-ripup"), ("--router2-tmg-ripup", "--timing-ripup")):
         if any(a.split("=", 1)[0] == own for a in extra):
             raise CliError(f"--nextpnr-args may not contain {own}: use the command's own {option}")
     return (extra + (["--placer", placer] if placer != "heap" else [])
-            + (["--placer-heap-timingweight", str(weight)] if weight not in (None, HEAP_TIMING_WEIGHT) else []))
+            + (["--placer-heap-timingweight", str(weight)] if weight not in (None, HEAP_TIMING_WEIGHT) else [])
+            + (["--tmg-ripup"] if ripup else []))
 
 
 #: Place-and-route options (argparse dest -> option, default): --no-place would ignore them.
@@ -304,6 +319,7 @@ PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", None), "seeds": ("
                  "speed": ("--speed", None),
                  "router": ("--router", None), "placer": ("--placer", None),
                  "route_patience": ("--route-patience", None), "timing_weight": ("--timing-weight", None),
+                 "timing_ripup": ("--timing-ripup", None),
                  "nextpnr_args": ("--nextpnr-args", ""),
                  "late": ("--late", None)}
 
@@ -343,6 +359,16 @@ def _flow_defaults(args, builder):
     if weight is None:
         weight = HEAP_TIMING_WEIGHT if each_pe else builder.timing_weight
     return router, placer, weight
+
+
+def _timing_ripup(args, builder):
+    """Whether router2 rips up failing paths' nets too (``--timing-ripup``): the command line's,
+    else the design's (:class:`DesignBuilder`; ``ik --each-pe``: off, as nextpnr's own); off
+    without place and route."""
+    given = getattr(args, "timing_ripup", None)
+    if given is not None or not args.place:
+        return bool(given)
+    return False if getattr(args, "each_pe", False) else builder.timing_ripup
 
 
 def _route_patience(args, router):
@@ -399,7 +425,8 @@ def cmd_synth(args, builder):
         raise CliError(f"{', '.join(tools)} not installed; install the fpga extra: "
                        f"pip install -e '.[fpga]'")
     router, placer, weight = _flow_defaults(args, builder)
-    extra = _nextpnr_args(args, placer, weight)  # (checked before anything is built)
+    ripup = _timing_ripup(args, builder)
+    extra = _nextpnr_args(args, placer, weight, ripup)  # (checked before anything is built)
     try:
         check_speed(args.target, args.speed)
         check_late(args.late)
@@ -410,6 +437,7 @@ def cmd_synth(args, builder):
     patience = _route_patience(args, router)
     args.seed = 1 if args.seed is None else args.seed
     args.router, args.placer, args.route_patience, args.timing_weight = router, placer, patience, weight
+    args.timing_ripup = ripup
     if getattr(args, "each_pe", False):
         if seeds is not None:
             raise CliError("--each-pe and --seeds cannot be combined (sweep one PE's seeds with "
