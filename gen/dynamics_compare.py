@@ -201,7 +201,7 @@ def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAU
 # --- placed figures -----------------------------------------------------------------------------------
 
 #: What the synth command appends to a design name for its flow options (gen.commands.fpga._flow_tag).
-_FLOW_SUFFIX = re.compile(r"(-io[a-z]+)?(-router\w+)?(-tw\d+)?(-tmg)?(-static)?(-speed\d+)?(-seed\d+)?(-pnr[0-9a-f]{4})?")
+_FLOW_SUFFIX = re.compile(r"(-io[a-z]+)?(-router\w+)?(-tw\d+)?(-tmg)?(-clk[A-Z][0-9]+)?(-static)?(-speed\d+)?(-seed\d+)?(-pnr[0-9a-f]{4})?")
 
 
 def same_design(name, design):

@@ -53,7 +53,8 @@ from robocordic.hdl.ports import port_members
 __all__ = ["Target", "TARGETS", "SynthReport", "synthesize", "synth_stats",
            "synth_breakdown", "breakdown_from_yosys", "breakdown_table", "tool_versions",
            "tools_available", "missing_tools", "check_speed", "check_late", "check_nextpnr_args",
-           "SeedSweep", "seed_sweep", "check_seeds", "MAX_SEEDS", "placed_fmax", "check_route_patience"]
+           "SeedSweep", "seed_sweep", "check_seeds", "MAX_SEEDS", "placed_fmax", "check_route_patience",
+           "check_clock_pin", "CLOCK_LPF"]
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,10 @@ class Target:
     speeds : tuple of int
         Speed grades nextpnr times for (ECP5: 6, 7, 8; the first is nextpnr's default, the
         slowest); empty when the family has none to choose.
+    clock_pin : str
+        A package pin on a primary clock input (ECP5 PCLK) where a board brings its clock, for
+        ``synthesize(..., clock_pin=...)`` (e.g. ``synth ik``'s default); empty when the flow
+        has none for the target.
     """
 
     name: str
@@ -88,18 +93,19 @@ class Target:
     default_freq: float
     description: str = ""
     speeds: tuple = ()
+    clock_pin: str = ""
 
 
 TARGETS = {
     # LFE5U-85F in CABGA381 (e.g. ULX3S-85F, OrangeCrab-85F): 83,640 LUT4, 208 DP16KD, 156 MULT18X18D,
-    # 205 user I/O in this package.
+    # 205 user I/O in this package.  G2 is PCLKT6_0, a primary clock input (ULX3S's 25 MHz clock).
     "ecp5-85": Target("ecp5-85", "ecp5", ("--85k", "--package", "CABGA381"),
                       {"lut": 83640, "ff": 83640, "ebr": 208, "dsp": 156}, 200, 200.0,
-                      "Lattice LFE5U-85F, CABGA381, speed grade 6 (--speed 7 / 8)", (6, 7, 8)),
+                      "Lattice LFE5U-85F, CABGA381, speed grade 6 (--speed 7 / 8)", (6, 7, 8), "G2"),
     # LFE5U-45F in CABGA381: 43,848 LUT4, 108 DP16KD, 72 MULT18X18D.
     "ecp5-45": Target("ecp5-45", "ecp5", ("--45k", "--package", "CABGA381"),
                       {"lut": 43848, "ff": 43848, "ebr": 108, "dsp": 72}, 200, 200.0,
-                      "Lattice LFE5U-45F, CABGA381, speed grade 6 (--speed 7 / 8)", (6, 7, 8)),
+                      "Lattice LFE5U-45F, CABGA381, speed grade 6 (--speed 7 / 8)", (6, 7, 8), "G2"),
     # iCE40HX8K in CT256: 7,680 logic cells (LUT4 + FF each), 32 RAM4K, no multipliers, 206 user I/O.
     "ice40-hx8k": Target("ice40-hx8k", "ice40", ("--hx8k", "--package", "ct256"),
                          {"lut": 7680, "ff": 7680, "ebr": 32, "dsp": 0}, 200, 100.0,
@@ -180,6 +186,9 @@ class SynthReport:
         Speed grade timed for (ECP5; ``None`` for a family without a choice).
     nextpnr_args : list of str
         The extra nextpnr options of the run (``synthesize(..., nextpnr_args=...)``).
+    clock_pin : str or None
+        The package pin the clock input ``clk`` was placed on (``synthesize(..., clock_pin=...)``,
+        through the flow's :data:`CLOCK_LPF`); ``None``: wherever nextpnr put it.
     seconds : dict
         Wall-clock time of each step (``emit``, ``synth``, ``pnr``).
     tools : dict
@@ -218,6 +227,7 @@ class SynthReport:
     seed: int = 1
     speed: int = None
     nextpnr_args: list = field(default_factory=list)
+    clock_pin: str = None
     seconds: dict = field(default_factory=dict)
     tools: dict = field(default_factory=dict)
     log_dir: str = ""
@@ -254,8 +264,9 @@ class SynthReport:
             fmax = "no clock" if self.fmax_mhz is None else f"{self.fmax_mhz:.1f} MHz"
             extra = f", nextpnr {' '.join(self.nextpnr_args)}" if self.nextpnr_args else ""
             grade = "" if self.speed is None else f"speed {self.speed}, "
+            pin = "" if self.clock_pin is None else f", clk on {self.clock_pin}"
             lines.append(f"  Fmax {fmax} (constraint {self.freq_mhz:g} MHz {met}, {grade}seed "
-                         f"{self.seed}, I/O {self.io}{extra})")
+                         f"{self.seed}, I/O {self.io}{pin}{extra})")
         elif self.route_stall is not None:
             lines.append("  " + self.stall_text())
         elif self.pnr_error is not None:
@@ -829,7 +840,7 @@ def check_nextpnr_args(args):
 
 def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed=1, out_dir=None,
                progress=True, threads=None, io="auto", router="router1", techmap=True, breakdown=False,
-               nextpnr_args=(), speed=None, late=None, route_patience=None):
+               nextpnr_args=(), speed=None, late=None, route_patience=None, clock_pin=None):
     """Synthesise ``component`` for ``target`` and (unless ``place=False``) place and route it.
 
     Parameters
@@ -866,6 +877,12 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         Further nextpnr options, passed as given (e.g. ``["--tmg-ripup"]`` or
         ``["--placer-heap-beta", "0.7"]``); the options this function sets itself
         (:data:`NEXTPNR_OWN_OPTIONS`) are refused.
+    clock_pin : str, optional
+        Put the clock input ``clk`` on this package pin (ECP5: a ball name such as ``G2``; choose a
+        primary clock input, e.g. the target's :attr:`Target.clock_pin`) through an LPF,
+        :data:`CLOCK_LPF` in the log directory.  Default: nextpnr places it with the other
+        unconstrained pins, which it does after it has placed the global clock buffer, and on some
+        seeds the pin it picks has no route to that buffer.  ECP5 targets only.
     late : float, optional
         Also count the register inputs whose data arrives later than this many ns after the clock
         edge (:func:`robocordic.gen.timing.late_endpoints`, from nextpnr's ``--detailed-timing-report``, which
@@ -897,7 +914,8 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
     """
     flow = _synthesis(component, name, target, freq=freq, place=place, seed=seed, out_dir=out_dir,
                       progress=progress, io=io, router=router, techmap=techmap, breakdown=breakdown,
-                      nextpnr_args=nextpnr_args, speed=speed, late=late, route_patience=route_patience)
+                      nextpnr_args=nextpnr_args, speed=speed, late=late, route_patience=route_patience,
+                      clock_pin=clock_pin)
     if flow.netlist is not None:
         _place_and_route(flow.report, flow, seed, threads, flow.out)
     return flow.report
@@ -918,24 +936,28 @@ class _Flow:
     late: float
     prog: "_Progress"
     route_patience: int = None      # router2's stall detection (0: off); None with router1
+    lpf: str = None                 # inside ``out``: the clock pin's constraint; None without one
 
 
 def _synthesis(component, name, target, *, freq, place, seed, out_dir, progress, io, router, techmap,
-               breakdown, nextpnr_args, speed, late, route_patience=None):
+               breakdown, nextpnr_args, speed, late, route_patience=None, clock_pin=None):
     """Stages 1-4 of :func:`synthesize`: the checked options, the RTLIL, Yosys, the breakdown and
     the netlist to place (``netlist`` None -- and ``summary.json`` written -- when the design is
     not placed: ``place=False`` or over capacity)."""
     tgt, freq, nextpnr_args, speed, late, patience = _check_flow(
         name, target, freq, io, router, nextpnr_args, seed, speed, late, route_patience)
+    clock_pin = check_clock_pin(target, clock_pin)
     _require_tools(tgt.family, place)
     out = Path(out_dir) if out_dir is not None else build_dir("synth", name)
     out.mkdir(parents=True, exist_ok=True)
     stream = None if progress is True else (progress if progress else open(os.devnull, "w"))
     prog = _Progress(f"synth {name} {target}", stream)
     report = SynthReport(design=name, target=target, freq_mhz=freq, seed=seed, speed=speed,
-                         nextpnr_args=list(nextpnr_args), log_dir=str(out),
+                         nextpnr_args=list(nextpnr_args), clock_pin=clock_pin, log_dir=str(out),
                          tools=tool_versions(tgt.family))
     flow = _Flow(report, out, tgt, None, freq, speed, router, nextpnr_args, late, prog, patience)
+    if clock_pin is not None:
+        flow.lpf = _write_clock_lpf(out, clock_pin)
 
     platform = _emit_design(component, out, tgt, techmap, report, prog)
     t0 = time.monotonic()
@@ -961,8 +983,9 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
     """Stage 5: nextpnr on ``flow.netlist`` with ``seed``, run in ``run_dir`` (its ``nextpnr.log``,
     ``report.json`` and ``summary.json`` go there); the figures into ``report``."""
     netlist = os.path.relpath(flow.out / flow.netlist, run_dir)
+    lpf = None if flow.lpf is None else os.path.relpath(flow.out / flow.lpf, run_dir)
     cmd = _nextpnr_command(flow.tgt, netlist, flow.freq, seed, flow.speed, flow.router, threads,
-                           flow.nextpnr_args, flow.late)
+                           flow.nextpnr_args, flow.late, lpf)
     t0 = time.monotonic()
     stall = RouteStall(flow.route_patience) if flow.route_patience else None
     # (an earlier run's: a stopped run writes no report, and the log is followed from its start)
@@ -1120,7 +1143,7 @@ class SeedSweep:
 
 def seed_sweep(component, name, target="ecp5-85", seeds=(1, 2, 3, 4, 5), *, freq=None, out_dir=None,
                progress=True, threads=None, io="auto", router="router1", techmap=True, breakdown=False,
-               nextpnr_args=(), speed=None, late=None, route_patience=None):
+               nextpnr_args=(), speed=None, late=None, route_patience=None, clock_pin=None):
     """Synthesise ``component`` once and place and route it once per seed, one run after another.
 
     The parameters are those of :func:`synthesize` (``seeds`` in the place of ``seed``: see
@@ -1136,7 +1159,8 @@ def seed_sweep(component, name, target="ecp5-85", seeds=(1, 2, 3, 4, 5), *, freq
     seeds = check_seeds(seeds)
     flow = _synthesis(component, name, target, freq=freq, place=True, seed=seeds[0], out_dir=out_dir,
                       progress=progress, io=io, router=router, techmap=techmap, breakdown=breakdown,
-                      nextpnr_args=nextpnr_args, speed=speed, late=late, route_patience=route_patience)
+                      nextpnr_args=nextpnr_args, speed=speed, late=late, route_patience=route_patience,
+                      clock_pin=clock_pin)
     base = flow.report
     sweep = SeedSweep(base, [], str(flow.out))
     for k, seed in enumerate(seeds if flow.netlist is not None else ()):
@@ -1179,6 +1203,37 @@ def _check_flow(name, target, freq, io, router, nextpnr_args, seed, speed, late,
     if not isinstance(seed, int) or seed < 0:
         raise RobocordicError(f"--seed must be a non-negative integer, not {seed!r}")
     return tgt, freq, nextpnr_args, check_speed(target, speed), check_late(late), patience
+
+
+#: The constraint file :func:`synthesize` writes in its log directory for ``clock_pin``.
+CLOCK_LPF = "clock.lpf"
+
+# A CABGA381 ball: row A..Y (JEDEC: no I, O, Q, S, X, Z), column 1..20.
+_BALL = re.compile(r"[A-HJ-NPRT-WY](1[0-9]|20|[1-9])")
+
+
+def check_clock_pin(target, pin):
+    """``pin`` (``synthesize(..., clock_pin=...)``, ``--clock-pin``): None or a ball of the
+    target's CABGA381 package (``A1`` ... ``Y20``), ECP5 targets only; ValueError naming the option
+    otherwise.  (Whether the ball is a clock input nextpnr checks: it routes a clock from any pin,
+    the slower way through the fabric from a pin that is not one.)"""
+    if pin is None:
+        return None
+    if TARGETS[target].family != "ecp5":
+        raise RobocordicError(f"--clock-pin places the clock through an ECP5 LPF; {target} has none "
+                              f"(drop --clock-pin)")
+    if not (isinstance(pin, str) and _BALL.fullmatch(pin)):
+        raise RobocordicError(f"--clock-pin must be a CABGA381 ball, row A..Y (no I, O, Q, S, X, Z) "
+                              f"and column 1..20 (e.g. {TARGETS[target].clock_pin}), not {pin!r}")
+    return pin
+
+
+def _write_clock_lpf(out, pin):
+    """:data:`CLOCK_LPF` in ``out``: the clock input ``clk`` on ``pin`` (LVCMOS33, as boards drive
+    their oscillators); its name inside ``out``."""
+    (out / CLOCK_LPF).write_text(f'LOCATE COMP "clk" SITE "{pin}";\n'
+                                 f'IOBUF PORT "clk" IO_TYPE=LVCMOS33;\n')
+    return CLOCK_LPF
 
 
 def check_route_patience(router, patience):
@@ -1281,12 +1336,14 @@ def _placement_netlist(component, report, out, tgt, io, platform, prog):
 NEXTPNR_LOG = "nextpnr.log"
 
 
-def _nextpnr_command(tgt, netlist, freq, seed, speed, router, threads, nextpnr_args, late):
+def _nextpnr_command(tgt, netlist, freq, seed, speed, router, threads, nextpnr_args, late, lpf=None):
     """Stage 5: the nextpnr command line (``--report report.json``, ``--log nextpnr.log``; the
-    detailed timing report for ``late``)."""
+    detailed timing report for ``late``; ``--lpf lpf``, the clock pin's constraint, when given)."""
     cmd = [_tool_path(f"yowasp-nextpnr-{tgt.family}"), *tgt.device_args, "--json", netlist,
            "--freq", f"{freq:g}", "--report", "report.json", "--seed", str(seed), "--timing-allow-fail",
            "--log", NEXTPNR_LOG]
+    if lpf is not None:
+        cmd += ["--lpf", lpf]
     if tgt.family == "ecp5":
         cmd.append("--lpf-allow-unconstrained")
     if speed is not None and speed != tgt.speeds[0]:

@@ -205,15 +205,15 @@ def test_pinocchio_calls_without_pinocchio(tmp_path, capsys, monkeypatch):
     ("router1", "heap", None, 1, [], 10), ("router2", "static", None, 2, [], None),
     ("router2", "static", 8, 3, ["--router2-heatmap", "h"], None), ("router1", "static", None, 1, [], None),
     ("router2", "heap", 7, 4, ["--router2-heatmap", "h"], 30)])
-@pytest.mark.parametrize("ripup", [False, True])
-def test_same_design_matches_every_flow_tag(router, placer, speed, seed, extra, weight, ripup):
+@pytest.mark.parametrize("ripup, pin", [(False, None), (True, "G2"), (False, "A9")])
+def test_same_design_matches_every_flow_tag(router, placer, speed, seed, extra, weight, ripup, pin):
     """``bench dynamics`` finds a placed run under any log-directory suffix the synth command
     gives its flow options (``_flow_tag``), and not another design's."""
     from argparse import Namespace
     from robocordic.gen.commands.fpga import _flow_tag
     from robocordic.gen.dynamics_compare import same_design
     args = Namespace(router=router, placer=placer, speed=speed, seed=seed, nextpnr_args=" ".join(extra),
-                     timing_weight=weight, timing_ripup=ripup)
+                     timing_weight=weight, timing_ripup=ripup, clock_pin=pin)
     design = "dynamics-dataflow-puma560-m24-w26-c6-cordic"
     assert same_design(design + _flow_tag(args), design)
     assert not same_design(design + "-per-quantity" + _flow_tag(args), design)

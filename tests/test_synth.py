@@ -154,7 +154,7 @@ def test_over_capacity_is_not_placed(tmp_path):
 def test_place_and_route_matches_nextpnr_report(tmp_path):
     report = synth.synthesize(ShiftAddPipe(8, 2), "standin-pnr", "ecp5-85", freq=100, place=True,
                               out_dir=tmp_path, progress=False, seed=2, speed=8,
-                              nextpnr_args=["--placer-heap-beta", "0.8"])
+                              nextpnr_args=["--placer-heap-beta", "0.8"], clock_pin="G2")
     assert report.placed
     # the extra options and the speed grade reach nextpnr (its command line heads the stdout log) and
     # the report
@@ -162,6 +162,10 @@ def test_place_and_route_matches_nextpnr_report(tmp_path):
     assert first.endswith("--placer-heap-beta 0.8") and "--seed 2" in first
     assert "--speed 8" in first and report.speed == 8
     assert report.nextpnr_args == ["--placer-heap-beta", "0.8"]
+    # the clock pin's LPF: nextpnr puts clk on ball G2, the left edge's PIO at row 47 of the
+    # LFE5U-85F's chip database
+    assert "--lpf clock.lpf" in first and report.clock_pin == "G2" and "clk on G2" in report.summary()
+    assert "pin 'clk$tr_io' constrained to Bel 'X0/Y47/PIOA'" in (tmp_path / "nextpnr.log").read_text()
     nextpnr = json.loads((tmp_path / "report.json").read_text())
     (clock,) = nextpnr["fmax"].values()
     assert report.fmax_mhz == pytest.approx(clock["achieved"], abs=0.01)
@@ -765,7 +769,7 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
 
     def fake_synthesize(component, name, target, **kw):
         component._MustUse__silence = True          # (not elaborated: no tool runs)
-        calls.append((name, kw["router"], kw["nextpnr_args"], kw["route_patience"]))
+        calls.append((name, kw["router"], kw["nextpnr_args"], kw["route_patience"], kw["clock_pin"]))
         return synth.SynthReport(design=name, target=target, cells=10)
 
     def fake_build(args):
@@ -783,26 +787,31 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
     cli.ok(cordic + ["--router", "router2", "--route-patience", "7"])
     cli.ok(["synth", "ik", "--quiet", "--timing-weight", "10"])
     cli.ok(cordic + ["--timing-weight", "50", "--nextpnr-args=--router2-heatmap heat"])
-    cli.ok(["synth", "ik", "--quiet", "--no-timing-ripup"])
-    cli.ok(cordic + ["--router", "router2", "--timing-ripup"])
+    cli.ok(["synth", "ik", "--quiet", "--no-timing-ripup", "--clock-pin", "any"])
+    cli.ok(cordic + ["--router", "router2", "--timing-ripup", "--clock-pin", "A9"])
     weight = ["--placer-heap-timingweight", "30"]
-    assert calls == [("standin-router2-static", "router2", ["--placer", "static"], None),
-                     ("standin", "router1", [], None),
-                     ("standin-router2", "router2", [], 0),
-                     ("standin-router2-tw30-tmg", "router2", weight + ["--tmg-ripup"], None),
-                     ("cordic-unrolled-w8-frac5-iterations5-router2", "router2", [], 7),
-                     ("standin-router2-tmg", "router2", ["--tmg-ripup"], None),
+    pin = synth.TARGETS["ecp5-85"].clock_pin
+    assert pin == "G2"
+    assert calls == [("standin-router2-static", "router2", ["--placer", "static"], None, None),
+                     ("standin", "router1", [], None, None),
+                     ("standin-router2", "router2", [], 0, None),
+                     ("standin-router2-tw30-tmg-clkG2", "router2", weight + ["--tmg-ripup"], None, pin),
+                     ("cordic-unrolled-w8-frac5-iterations5-router2", "router2", [], 7, None),
+                     ("standin-router2-tmg-clkG2", "router2", ["--tmg-ripup"], None, pin),
                      ("cordic-unrolled-w8-frac5-iterations5-tw50-pnr"
                       + f"{zlib.crc32(b'--router2-heatmap heat') & 0xFFFF:04x}",
-                      "router1", ["--router2-heatmap", "heat", "--placer-heap-timingweight", "50"], None),
-                     ("standin-router2-tw30", "router2", weight, None),
-                     ("cordic-unrolled-w8-frac5-iterations5-router2-tmg", "router2", ["--tmg-ripup"], None)]
+                      "router1", ["--router2-heatmap", "heat", "--placer-heap-timingweight", "50"], None,
+                      None),
+                     ("standin-router2-tw30", "router2", weight, None, None),
+                     ("cordic-unrolled-w8-frac5-iterations5-router2-tmg-clkA9", "router2", ["--tmg-ripup"],
+                      None, "A9")]
     calls.clear()
     each_pe = build_parser().parse_args(["synth", "ik", "--each-pe"])
     assert fpga._flow_defaults(each_pe, fpga.DESIGNS["ik"]) == ("router1", "heap", 10)
     assert fpga._flow_defaults(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"]) == ("router1", "heap", 10)
     assert not fpga._timing_ripup(each_pe, fpga.DESIGNS["ik"])
     assert not fpga._timing_ripup(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"])
+    assert fpga._clock_pin(each_pe, fpga.DESIGNS["ik"]) is None
     for argv, message in (
             (cordic + ["--route-patience", "3"], "--route-patience counts router2's negotiation rounds; "
                                                  "router1 prints none"),
@@ -815,7 +824,11 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
             (cordic + ["--nextpnr-args=--placer-heap-timingweight 5"], "use the command's own --timing-weight"),
             (cordic + ["--nextpnr-args=--tmg-ripup"], "use the command's own --timing-ripup"),
             (cordic + ["--timing-ripup", "--no-place"], "--timing-ripup sets up place and route"),
+            (cordic + ["--clock-pin", "G2", "--no-place"], "--clock-pin sets up place and route"),
+            (cordic + ["--clock-pin", "Q3"], "--clock-pin must be a CABGA381 ball, row A..Y"),
+            (cordic + ["--clock-pin", "G21"], "column 1..20 (e.g. G2), not 'G21'"),
+            (cordic + ["--target", "ice40-hx8k", "--clock-pin", "G2"], "ice40-hx8k has none"),
             (cordic + ["--timing-weight", "20", "--no-place"], "--timing-weight sets up place and route")):
         assert message in cli.error(argv)
     cli.ok(dataflow + ["--no-place"])
-    assert calls == [("standin", "router1", [], None)]       # (nothing to place: no flow suffix)
+    assert calls == [("standin", "router1", [], None, None)]       # (nothing to place: no flow suffix)

@@ -21,8 +21,9 @@ from robocordic.gen.cordic_options import add_cordic_options, config_from_args, 
 from robocordic.gen.emit import write_text
 from robocordic.gen.paths import output_option
 from robocordic.gen.route_stall import DEFAULT_PATIENCE, FLOOR as STALL_FLOOR
-from robocordic.gen.synth import (TARGETS, breakdown_table, check_late, check_nextpnr_args, check_seeds,
-                                  check_route_patience, check_speed, missing_tools, seed_sweep, synthesize)
+from robocordic.gen.synth import (TARGETS, breakdown_table, check_clock_pin, check_late, check_nextpnr_args,
+                                  check_seeds, check_route_patience, check_speed, missing_tools, seed_sweep,
+                                  synthesize)
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.cordic_config import CordicConfig
 
@@ -56,6 +57,9 @@ class DesignBuilder:
     timing_ripup : bool
         router2's timing-driven rip-up (nextpnr ``--tmg-ripup``) when the command line gives
         neither ``--timing-ripup`` nor ``--no-timing-ripup`` (nextpnr's own: off).
+    pin_clock : bool
+        Put the clock input on the target's clock pin (:attr:`robocordic.gen.synth.Target.clock_pin`)
+        when the command line gives no ``--clock-pin`` (nextpnr's own: wherever it places it).
     """
 
     name: str
@@ -66,6 +70,7 @@ class DesignBuilder:
     placer: str = "heap"
     timing_weight: int = HEAP_TIMING_WEIGHT
     timing_ripup: bool = False
+    pin_clock: bool = False
 
 
 # --- cordic -------------------------------------------------------------------------------------------
@@ -120,7 +125,7 @@ def _ik_each_pe(args, extra):
             r = synthesize(CordicPE(cfg), tag, args.target, freq=args.freq, place=args.place,
                            seed=args.seed, progress=not args.quiet, io=io, router=args.router,
                            nextpnr_args=extra, speed=args.speed, late=args.late,
-                           route_patience=args.route_patience)
+                           route_patience=args.route_patience, clock_pin=args.clock_pin)
         except RuntimeError as exc:          # a tool failed
             raise CliError(str(exc)) from None
         rows.append({"pe": k, "function": cfg.function, "mode": cfg.mode, "frac": cfg.frac,
@@ -202,7 +207,7 @@ DESIGNS = {
     # the PEs alone, router1; see _flow_defaults)
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
                         _ik_pe_types_options, _ik_build, router="router2", timing_weight=IK_TIMING_WEIGHT,
-                        timing_ripup=True),
+                        timing_ripup=True, pin_clock=True),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
                               _dynamics_build),
     "dynamics-dataflow": DesignBuilder("dynamics-dataflow", "the modulo-scheduled dataflow inverse-dynamics "
@@ -253,6 +258,12 @@ def _add_flow_options(parser):
                             "overused ones (nextpnr --tmg-ripup; default: on for ik, off for the "
                             "others and ik --each-pe; the IK pipelines' clock is set by a few routes "
                             "per PE)")
+    group.add_argument("--clock-pin", default=None, metavar="PIN|any",
+                       help="ECP5: put the clock input on package pin PIN (e.g. G2, a primary clock "
+                            "input, where the ULX3S has its oscillator), through an LPF the flow "
+                            "writes; any: wherever nextpnr places it, after its clock buffer, which "
+                            "on some seeds leaves the clock unroutable (default: the target's clock "
+                            "pin for ik, any for the others and ik --each-pe)")
     group.add_argument("--route-patience", type=int, default=None, metavar="N",
                        help="router2: stop nextpnr when N negotiation rounds in a row bring the "
                             f"overused wires no lower while more than {STALL_FLOOR} remain: the run is "
@@ -277,7 +288,7 @@ def _add_flow_options(parser):
 
 def _flow_tag(args):
     """The log-directory suffix of the place-and-route options: ``-router2``, ``-twN``, ``-tmg``,
-    ``-static``, ``-seedN`` and, for ``--nextpnr-args``, a short digest of its words (so that runs with other
+    ``-clkPIN``, ``-static``, ``-seedN`` and, for ``--nextpnr-args``, a short digest of its words (so that runs with other
     options keep their logs)."""
     tag = f"-{args.router}" if args.router != "router1" else ""
     weight = getattr(args, "timing_weight", None)
@@ -285,6 +296,8 @@ def _flow_tag(args):
         tag += f"-tw{weight}"
     if getattr(args, "timing_ripup", False):
         tag += "-tmg"
+    if getattr(args, "clock_pin", None) is not None:
+        tag += f"-clk{args.clock_pin}"
     if args.placer != "heap":
         tag += f"-{args.placer}"
     if getattr(args, "speed", None) not in (None, 6):
@@ -319,7 +332,7 @@ PLACE_OPTIONS = {"freq": ("--freq", None), "seed": ("--seed", None), "seeds": ("
                  "speed": ("--speed", None),
                  "router": ("--router", None), "placer": ("--placer", None),
                  "route_patience": ("--route-patience", None), "timing_weight": ("--timing-weight", None),
-                 "timing_ripup": ("--timing-ripup", None),
+                 "timing_ripup": ("--timing-ripup", None), "clock_pin": ("--clock-pin", None),
                  "nextpnr_args": ("--nextpnr-args", ""),
                  "late": ("--late", None)}
 
@@ -371,6 +384,22 @@ def _timing_ripup(args, builder):
     return False if getattr(args, "each_pe", False) else builder.timing_ripup
 
 
+def _clock_pin(args, builder):
+    """The package pin of the clock input (``--clock-pin``; None: nextpnr's choice): the command
+    line's (``any``: None), else the design's (:class:`DesignBuilder`; ``ik --each-pe``: none,
+    as nextpnr's own); none without place and route."""
+    given = getattr(args, "clock_pin", None)
+    if given is not None:
+        pin = None if given == "any" else given
+        try:
+            return check_clock_pin(args.target, pin)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+    if not args.place or getattr(args, "each_pe", False) or not builder.pin_clock:
+        return None
+    return TARGETS[args.target].clock_pin or None
+
+
 def _route_patience(args, router):
     """``--route-patience`` checked (None without it); refused with router1, which prints no rounds."""
     patience = getattr(args, "route_patience", None)
@@ -402,7 +431,7 @@ def _sweep(args, component, tag, description, seeds, extra, breakdown, depth, fa
         sweep = seed_sweep(component, tag, args.target, seeds, freq=args.freq,
                            progress=not args.quiet, io=args.io, router=args.router,
                            breakdown=breakdown, nextpnr_args=extra, speed=args.speed, late=args.late,
-                           route_patience=args.route_patience)
+                           route_patience=args.route_patience, clock_pin=args.clock_pin)
     except RuntimeError as exc:          # a tool failed
         raise CliError(str(exc)) from None
     print(sweep.summary())
@@ -427,6 +456,7 @@ def cmd_synth(args, builder):
     router, placer, weight = _flow_defaults(args, builder)
     ripup = _timing_ripup(args, builder)
     extra = _nextpnr_args(args, placer, weight, ripup)  # (checked before anything is built)
+    clock_pin = _clock_pin(args, builder)
     try:
         check_speed(args.target, args.speed)
         check_late(args.late)
@@ -437,7 +467,7 @@ def cmd_synth(args, builder):
     patience = _route_patience(args, router)
     args.seed = 1 if args.seed is None else args.seed
     args.router, args.placer, args.route_patience, args.timing_weight = router, placer, patience, weight
-    args.timing_ripup = ripup
+    args.timing_ripup, args.clock_pin = ripup, clock_pin
     if getattr(args, "each_pe", False):
         if seeds is not None:
             raise CliError("--each-pe and --seeds cannot be combined (sweep one PE's seeds with "
@@ -460,7 +490,8 @@ def cmd_synth(args, builder):
         report = synthesize(component, tag, args.target, freq=args.freq, place=args.place,
                             seed=args.seed, progress=not args.quiet, io=args.io,
                             router=args.router, breakdown=breakdown, nextpnr_args=extra,
-                            speed=args.speed, late=args.late, route_patience=args.route_patience)
+                            speed=args.speed, late=args.late, route_patience=args.route_patience,
+                            clock_pin=args.clock_pin)
     except RuntimeError as exc:          # a tool failed
         raise CliError(str(exc)) from None
     print(report.summary())
