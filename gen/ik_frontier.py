@@ -60,26 +60,26 @@ class FrontierPoint:
 RECORDED = (
     FrontierPoint("shared", {"arch": "serial", "threads": 2, "share": 2, "internal_bits": 0}, 24,
                   21_077, 100.5, 150,
-                  "robocordic synth ik --arch serial --threads 2 --share 2 --router router2 --timing-weight 10 --no-timing-ripup --clock-pin any --seed 2 "
+                  "robocordic synth ik --arch serial --threads 2 --share 2 --router router2 --timing-weight 10 --no-timing-ripup --seed 2 "
                   "--late 6.67 --internal-bits 0 (2026-12-23)"),
     FrontierPoint("serial", {"arch": "serial", "threads": 1, "share": 1, "internal_bits": 0}, 24,
                   27_509, 101.6, 75,
-                  "robocordic synth ik --arch serial --router router2 --timing-weight 10 --no-timing-ripup --clock-pin any --internal-bits 0 (2026-12-23)"),
+                  "robocordic synth ik --arch serial --router router2 --timing-weight 10 --no-timing-ripup --internal-bits 0 (2026-12-23)"),
     FrontierPoint("digit P=4", {"arch": "digit", "threads": 1, "share": 1, "internal_bits": 3,
                                 "period": 4}, 27,
                   70_085, 76.2, 4,
-                  "robocordic synth ik --arch digit --period 4 --router router2 --timing-weight 10 --no-timing-ripup --clock-pin any (2026-12-24)"),
+                  "robocordic synth ik --arch digit --period 4 --router router2 --timing-weight 10 --no-timing-ripup (2026-12-24)"),
     FrontierPoint("digit P=8", {"arch": "digit", "threads": 1, "share": 1, "internal_bits": 3,
                                 "period": 8}, 27,
                   53_614, 90.1, 8,
-                  "robocordic synth ik --arch digit --period 8 --router router2 --timing-weight 10 --no-timing-ripup --clock-pin any (2026-12-24)"),
+                  "robocordic synth ik --arch digit --period 8 --router router2 --timing-weight 10 --no-timing-ripup (2026-12-24)"),
     FrontierPoint("shared digit P=46", {"arch": "digit", "threads": 2, "share": 2, "internal_bits": 3,
                                         "period": 46}, 27,
                   23_870, 143.6, 46,
                   "robocordic synth ik --arch digit --period 46 --freq 150 (2026-12-24)"),
     FrontierPoint("unrolled", {"arch": "unrolled", "threads": 1, "share": 1, "internal_bits": 3}, 27,
                   71_029, 87.5, 1,
-                  "robocordic synth ik --arch unrolled --router router2 --timing-weight 10 --no-timing-ripup --clock-pin any (2026-12-23)"),
+                  "robocordic synth ik --arch unrolled --router router2 --timing-weight 10 --no-timing-ripup (2026-12-23)"),
 )
 
 

@@ -81,8 +81,8 @@ class Target:
         slowest); empty when the family has none to choose.
     clock_pin : str
         A package pin on a primary clock input (ECP5 PCLK) where a board brings its clock, for
-        ``synthesize(..., clock_pin=...)`` (e.g. ``synth ik``'s default); empty when the flow
-        has none for the target.
+        ``synthesize(..., clock_pin=...)`` (``--clock-pin``); empty when the flow has none for
+        the target.
     """
 
     name: str

@@ -609,10 +609,11 @@ def test_cli_synth_placer(in_tmp, cli, monkeypatch):
 
     monkeypatch.setattr(fpga, "synthesize", fake_synthesize)
     base = ["synth", "cordic", "--width", "8", "--frac", "5", "--iterations", "5", "--quiet"]
-    cli.ok(base + ["--placer", "static", "--nextpnr-args=--tmg-ripup"])
-    cli.ok(base + ["--nextpnr-args=--tmg-ripup"])
+    cli.ok(base + ["--placer", "static", "--nextpnr-args=--router2-heatmap h"])
+    cli.ok(base + ["--nextpnr-args=--router2-heatmap h"])
     (static, args_static), (heap, args_heap) = calls
-    assert args_static == ["--tmg-ripup", "--placer", "static"] and args_heap == ["--tmg-ripup"]
+    heat = ["--router2-heatmap", "h"]
+    assert args_static == heat + ["--placer", "static"] and args_heap == heat
     assert static == heap.replace("-pnr", "-static-pnr")  # the same digest of --nextpnr-args
     assert "--placer sets up place and route" in cli.error(base + ["--placer", "static", "--no-place"])
     assert "use the command's own --placer" in cli.error(base + ["--nextpnr-args=--placer static"])
@@ -761,8 +762,10 @@ def test_seed_sweep_summary_with_a_stalled_run():
 def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
     """Without --router / --placer / --timing-weight / --timing-ripup each design gets its own
     (dynamics-dataflow: router2 + static, ik: router2 + heap at timing weight 30 + timing-driven
-    rip-up, ik --each-pe and the others: router1 + heap at nextpnr's 10, no rip-up); given ones win; --route-patience reaches synthesize; it is refused with
-    --no-place and with router1, --timing-weight with the static placer, before any work."""
+    rip-up, ik --each-pe and the others: router1 + heap at nextpnr's 10, no rip-up; the clock pin
+    nextpnr's everywhere); given ones win; --route-patience and --clock-pin reach synthesize; they
+    are refused with --no-place, --route-patience with router1, --timing-weight with the static
+    placer, a bad --clock-pin by name, before any work."""
     from robocordic.gen.cli import build_parser
     from robocordic.gen.commands import fpga
     calls = []
@@ -787,22 +790,20 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
     cli.ok(cordic + ["--router", "router2", "--route-patience", "7"])
     cli.ok(["synth", "ik", "--quiet", "--timing-weight", "10"])
     cli.ok(cordic + ["--timing-weight", "50", "--nextpnr-args=--router2-heatmap heat"])
-    cli.ok(["synth", "ik", "--quiet", "--no-timing-ripup", "--clock-pin", "any"])
+    cli.ok(["synth", "ik", "--quiet", "--no-timing-ripup", "--clock-pin", "G2"])
     cli.ok(cordic + ["--router", "router2", "--timing-ripup", "--clock-pin", "A9"])
     weight = ["--placer-heap-timingweight", "30"]
-    pin = synth.TARGETS["ecp5-85"].clock_pin
-    assert pin == "G2"
     assert calls == [("standin-router2-static", "router2", ["--placer", "static"], None, None),
                      ("standin", "router1", [], None, None),
                      ("standin-router2", "router2", [], 0, None),
-                     ("standin-router2-tw30-tmg-clkG2", "router2", weight + ["--tmg-ripup"], None, pin),
+                     ("standin-router2-tw30-tmg", "router2", weight + ["--tmg-ripup"], None, None),
                      ("cordic-unrolled-w8-frac5-iterations5-router2", "router2", [], 7, None),
-                     ("standin-router2-tmg-clkG2", "router2", ["--tmg-ripup"], None, pin),
+                     ("standin-router2-tmg", "router2", ["--tmg-ripup"], None, None),
                      ("cordic-unrolled-w8-frac5-iterations5-tw50-pnr"
                       + f"{zlib.crc32(b'--router2-heatmap heat') & 0xFFFF:04x}",
                       "router1", ["--router2-heatmap", "heat", "--placer-heap-timingweight", "50"], None,
                       None),
-                     ("standin-router2-tw30", "router2", weight, None, None),
+                     ("standin-router2-tw30-clkG2", "router2", weight, None, "G2"),
                      ("cordic-unrolled-w8-frac5-iterations5-router2-tmg-clkA9", "router2", ["--tmg-ripup"],
                       None, "A9")]
     calls.clear()
@@ -811,7 +812,7 @@ def test_cli_synth_flow_defaults_per_design(in_tmp, cli, monkeypatch):
     assert fpga._flow_defaults(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"]) == ("router1", "heap", 10)
     assert not fpga._timing_ripup(each_pe, fpga.DESIGNS["ik"])
     assert not fpga._timing_ripup(build_parser().parse_args(cordic), fpga.DESIGNS["cordic"])
-    assert fpga._clock_pin(each_pe, fpga.DESIGNS["ik"]) is None
+    assert fpga._clock_pin(each_pe) is None and fpga._clock_pin(build_parser().parse_args(cordic + ["--clock-pin", "any"])) is None
     for argv, message in (
             (cordic + ["--route-patience", "3"], "--route-patience counts router2's negotiation rounds; "
                                                  "router1 prints none"),

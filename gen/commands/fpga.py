@@ -57,9 +57,6 @@ class DesignBuilder:
     timing_ripup : bool
         router2's timing-driven rip-up (nextpnr ``--tmg-ripup``) when the command line gives
         neither ``--timing-ripup`` nor ``--no-timing-ripup`` (nextpnr's own: off).
-    pin_clock : bool
-        Put the clock input on the target's clock pin (:attr:`robocordic.gen.synth.Target.clock_pin`)
-        when the command line gives no ``--clock-pin`` (nextpnr's own: wherever it places it).
     """
 
     name: str
@@ -70,7 +67,6 @@ class DesignBuilder:
     placer: str = "heap"
     timing_weight: int = HEAP_TIMING_WEIGHT
     timing_ripup: bool = False
-    pin_clock: bool = False
 
 
 # --- cordic -------------------------------------------------------------------------------------------
@@ -207,7 +203,7 @@ DESIGNS = {
     # the PEs alone, router1; see _flow_defaults)
     "ik": DesignBuilder("ik", "the inverse-kinematics pipeline (Lee & Chang, PUMA 560)",
                         _ik_pe_types_options, _ik_build, router="router2", timing_weight=IK_TIMING_WEIGHT,
-                        timing_ripup=True, pin_clock=True),
+                        timing_ripup=True),
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
                               _dynamics_build),
     "dynamics-dataflow": DesignBuilder("dynamics-dataflow", "the modulo-scheduled dataflow inverse-dynamics "
@@ -261,9 +257,8 @@ def _add_flow_options(parser):
     group.add_argument("--clock-pin", default=None, metavar="PIN|any",
                        help="ECP5: put the clock input on package pin PIN (e.g. G2, a primary clock "
                             "input, where the ULX3S has its oscillator), through an LPF the flow "
-                            "writes; any: wherever nextpnr places it, after its clock buffer, which "
-                            "on some seeds leaves the clock unroutable (default: the target's clock "
-                            "pin for ik, any for the others and ik --each-pe)")
+                            "writes; any (the default): wherever nextpnr places it, after its clock "
+                            "buffer, which on some seeds leaves the clock unroutable")
     group.add_argument("--route-patience", type=int, default=None, metavar="N",
                        help="router2: stop nextpnr when N negotiation rounds in a row bring the "
                             f"overused wires no lower while more than {STALL_FLOOR} remain: the run is "
@@ -384,20 +379,15 @@ def _timing_ripup(args, builder):
     return False if getattr(args, "each_pe", False) else builder.timing_ripup
 
 
-def _clock_pin(args, builder):
-    """The package pin of the clock input (``--clock-pin``; None: nextpnr's choice): the command
-    line's (``any``: None), else the design's (:class:`DesignBuilder`; ``ik --each-pe``: none,
-    as nextpnr's own); none without place and route."""
+def _clock_pin(args):
+    """The package pin of the clock input (``--clock-pin``, checked; None: nextpnr's choice, also
+    for ``any``)."""
     given = getattr(args, "clock_pin", None)
-    if given is not None:
-        pin = None if given == "any" else given
-        try:
-            return check_clock_pin(args.target, pin)
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
-    if not args.place or getattr(args, "each_pe", False) or not builder.pin_clock:
-        return None
-    return TARGETS[args.target].clock_pin or None
+    pin = None if given in (None, "any") else given
+    try:
+        return check_clock_pin(args.target, pin)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
 
 
 def _route_patience(args, router):
@@ -456,7 +446,7 @@ def cmd_synth(args, builder):
     router, placer, weight = _flow_defaults(args, builder)
     ripup = _timing_ripup(args, builder)
     extra = _nextpnr_args(args, placer, weight, ripup)  # (checked before anything is built)
-    clock_pin = _clock_pin(args, builder)
+    clock_pin = _clock_pin(args)
     try:
         check_speed(args.target, args.speed)
         check_late(args.late)
