@@ -993,9 +993,11 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
         (run_dir / stale).unlink(missing_ok=True)
     # nextpnr writes nextpnr.log itself, line by line (its stdout through the WebAssembly runtime
     # arrives in blocks: hours of routing would show no phase); the command heads the stdout log
-    stopped = _run_tool(cmd, run_dir / f"{NEXTPNR_LOG}.stdout", flow.prog, tool, _nextpnr_phase,
-                        cwd=run_dir, follow=NEXTPNR_LOG, stop=stall.feed if stall else None)
-    report.seconds["pnr"] = round(time.monotonic() - t0, 2)
+    try:
+        stopped = _run_tool(cmd, run_dir / f"{NEXTPNR_LOG}.stdout", flow.prog, tool, _nextpnr_phase,
+                            cwd=run_dir, follow=NEXTPNR_LOG, stop=stall.feed if stall else None)
+    finally:                    # (a failed run's time too: a seed sweep reports it)
+        report.seconds["pnr"] = round(time.monotonic() - t0, 2)
     report.placed_fmax_mhz = placed_fmax((run_dir / NEXTPNR_LOG).read_text(errors="replace"))
     if stopped:
         report.route_stall = stall.to_json()

@@ -733,6 +733,7 @@ def test_seed_sweep_goes_on_after_a_failed_seed(tmp_path, monkeypatch):
     assert ok.placed and last.placed and ok.pnr_error is None and last.fmax_mhz is not None
     assert not failed.placed and failed.fmax_mhz is None and failed.pnr_error.startswith("ERROR")
     assert "missing.lpf" in failed.pnr_error
+    assert failed.seconds["pnr"] > 0                 # (the failed run is timed too)
     text = sweep.summary()
     assert re.search(r"^\s+2\s+failed\s+no\s+-\s", text, re.M)          # (no LUT figure)
     assert f"place and route failed on 1 (seed 2: {failed.pnr_error})" in text
