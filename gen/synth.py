@@ -936,7 +936,6 @@ class _Flow:
     late: float
     prog: "_Progress"
     route_patience: int = None      # router2's stall detection (0: off); None with router1
-    lpf: str = None                 # inside ``out``: the clock pin's constraint; None without one
 
 
 def _synthesis(component, name, target, *, freq, place, seed, out_dir, progress, io, router, techmap,
@@ -957,7 +956,7 @@ def _synthesis(component, name, target, *, freq, place, seed, out_dir, progress,
                          tools=tool_versions(tgt.family))
     flow = _Flow(report, out, tgt, None, freq, speed, router, nextpnr_args, late, prog, patience)
     if clock_pin is not None:
-        flow.lpf = _write_clock_lpf(out, clock_pin)
+        _write_clock_lpf(out, clock_pin)
 
     platform = _emit_design(component, out, tgt, techmap, report, prog)
     t0 = time.monotonic()
@@ -983,7 +982,7 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
     """Stage 5: nextpnr on ``flow.netlist`` with ``seed``, run in ``run_dir`` (its ``nextpnr.log``,
     ``report.json`` and ``summary.json`` go there); the figures into ``report``."""
     netlist = os.path.relpath(flow.out / flow.netlist, run_dir)
-    lpf = None if flow.lpf is None else os.path.relpath(flow.out / flow.lpf, run_dir)
+    lpf = None if report.clock_pin is None else os.path.relpath(flow.out / CLOCK_LPF, run_dir)
     cmd = _nextpnr_command(flow.tgt, netlist, flow.freq, seed, flow.speed, flow.router, threads,
                            flow.nextpnr_args, flow.late, lpf)
     t0 = time.monotonic()
@@ -1232,10 +1231,9 @@ def check_clock_pin(target, pin):
 
 def _write_clock_lpf(out, pin):
     """:data:`CLOCK_LPF` in ``out``: the clock input ``clk`` on ``pin`` (LVCMOS33, as boards drive
-    their oscillators); its name inside ``out``."""
+    their oscillators)."""
     (out / CLOCK_LPF).write_text(f'LOCATE COMP "clk" SITE "{pin}";\n'
                                  f'IOBUF PORT "clk" IO_TYPE=LVCMOS33;\n')
-    return CLOCK_LPF
 
 
 def check_route_patience(router, patience):

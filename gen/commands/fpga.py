@@ -55,7 +55,7 @@ class DesignBuilder:
         The HeAP placer's timing weight when the command line gives no ``--timing-weight``
         (nextpnr's own: :data:`HEAP_TIMING_WEIGHT`).
     timing_ripup : bool
-        router2's timing-driven rip-up (nextpnr ``--tmg-ripup``) when the command line gives
+        The router's timing-driven rip-up (nextpnr ``--tmg-ripup``, router1 and router2) when the command line gives
         neither ``--timing-ripup`` nor ``--no-timing-ripup`` (nextpnr's own: off).
     """
 
@@ -250,8 +250,8 @@ def _add_flow_options(parser):
                             f"--placer-heap-timingweight; default: {IK_TIMING_WEIGHT} for ik, nextpnr's "
                             f"{HEAP_TIMING_WEIGHT} for the others and ik --each-pe)")
     group.add_argument("--timing-ripup", action=argparse.BooleanOptionalAction, default=None,
-                       help="router2: rip up and reroute the nets of failing paths as well as the "
-                            "overused ones (nextpnr --tmg-ripup; default: on for ik, off for the "
+                       help="have the router rip up and reroute the nets of failing paths as well "
+                            "as the overused ones (nextpnr --tmg-ripup; default: on for ik, off for the "
                             "others and ik --each-pe; the IK pipelines' clock is set by a few routes "
                             "per PE)")
     group.add_argument("--clock-pin", default=None, metavar="PIN|any",
@@ -370,7 +370,7 @@ def _flow_defaults(args, builder):
 
 
 def _timing_ripup(args, builder):
-    """Whether router2 rips up failing paths' nets too (``--timing-ripup``): the command line's,
+    """Whether the router rips up failing paths' nets too (``--timing-ripup``): the command line's,
     else the design's (:class:`DesignBuilder`; ``ik --each-pe``: off, as nextpnr's own); off
     without place and route."""
     given = getattr(args, "timing_ripup", None)
