@@ -19,8 +19,9 @@ import re
 
 from robocordic.hdl.errors import RobocordicError
 
-__all__ = ["RouteStall", "round_overused", "check_patience", "DEFAULT_PATIENCE", "PROGRESS_RATIO",
-           "FLOOR", "MAX_PATIENCE"]
+__all__ = ["RouteStall", "RipupLoop", "round_overused", "round_tmgfail", "check_patience",
+           "DEFAULT_PATIENCE", "PROGRESS_RATIO", "FLOOR", "MAX_PATIENCE", "RIPUP_PATIENCE",
+           "RIPUP_FLOOR"]
 
 #: Rounds in a row without progress that make a stall (the dataflow pipeline's rounds level off at
 #: round 6 and are cut at round 10; the IK pipelines' rounds progress every round while above FLOOR).
@@ -36,13 +37,30 @@ FLOOR = 100
 #: Largest ``patience`` accepted (0 turns the detection off).
 MAX_PATIENCE = 1000
 
+#: Rounds in a row of a route within RIPUP_FLOOR overused wires of legal whose arcs still fail the
+#: clock that make a timing-driven rip-up loop (the IK seeds' routes that converged had at most 6
+#: such rounds in a row; the loops ran for hundreds).
+RIPUP_PATIENCE = 20
+
+#: Overused wires up to which a rip-up round counts towards a loop (the loops' last overused wires
+#: come and go between 0 and 2).
+RIPUP_FLOOR = 10
+
 _ROUND = re.compile(r"^Info:\s+iter=(\d+)\s+wires=\d+\s+overused=(\d+)\s")
+_TMGFAIL = re.compile(r"^Info:\s+iter=(\d+)\s+wires=\d+\s+overused=(\d+)\s.*\btmgfail=(\d+)\s")
 
 
 def round_overused(line):
     """``(round, overused wires)`` of a router2 round line of nextpnr's log, else None."""
     match = _ROUND.match(line)
     return (int(match.group(1)), int(match.group(2))) if match else None
+
+
+def round_tmgfail(line):
+    """``(round, overused wires, failing arcs)`` of a router2 round line with timing-driven
+    rip-up (``tmgfail=N``), else None."""
+    match = _TMGFAIL.match(line)
+    return tuple(int(g) for g in match.groups()) if match else None
 
 
 def check_patience(patience):
@@ -114,3 +132,56 @@ class RouteStall:
     def to_json(self):
         """``{"rounds": [...], "patience": P, "best": B}`` for the report."""
         return {"rounds": list(self.rounds), "patience": self.patience, "best": self._best}
+
+
+class RipupLoop:
+    """Follows router2's rounds with timing-driven rip-up (nextpnr ``--tmg-ripup``) and says when
+    they loop.
+
+    With the rip-up router2 goes on re-routing while any arc fails the clock constraint, up to
+    round 1500 (nextpnr 0.11's ``router2.cc``), one round a second or more on the IK pipelines: a
+    placement whose slowest paths cannot meet the clock keeps a legal route busy for 25 to 35
+    minutes (``tmgfail=5`` for 716 rounds).  The loop is ``patience`` rounds in a row with failing
+    arcs and at most :data:`RIPUP_FLOOR` overused wires.
+
+    Parameters
+    ----------
+    patience : int
+        Rounds in a row that make a loop (default :data:`RIPUP_PATIENCE`, at least 1).
+
+    Attributes
+    ----------
+    rounds : int
+        Rip-up rounds seen.
+    looping : bool
+        The rounds loop (stays True once set).
+    tmgfail : int or None
+        The last round's failing arcs.
+    """
+
+    def __init__(self, patience=RIPUP_PATIENCE):
+        if isinstance(patience, bool) or not isinstance(patience, int) or patience < 1:
+            raise RobocordicError(f"patience must be a positive number of rounds, not {patience!r}")
+        self.patience = patience
+        self.rounds, self.looping, self.tmgfail = 0, False, None
+        self._failing = 0
+
+    def add(self, overused, tmgfail):
+        """One round's overused wires and failing arcs; returns :attr:`looping`."""
+        self.rounds += 1
+        self.tmgfail = tmgfail
+        self._failing = self._failing + 1 if overused <= RIPUP_FLOOR and tmgfail > 0 else 0
+        if self._failing >= self.patience:
+            self.looping = True
+        return self.looping
+
+    def feed(self, line):
+        """One line of nextpnr's log (rip-up rounds counted, others ignored); returns :attr:`looping`."""
+        parsed = round_tmgfail(line)
+        if parsed is not None:
+            self.add(parsed[1], parsed[2])
+        return self.looping
+
+    def to_json(self):
+        """``{"rounds": N, "patience": P, "tmgfail": F}`` for the report."""
+        return {"rounds": self.rounds, "patience": self.patience, "tmgfail": self.tmgfail}

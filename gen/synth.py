@@ -43,7 +43,7 @@ import amaranth
 
 from robocordic.gen.emit import emit_rtlil
 from robocordic.gen.paths import build_dir
-from robocordic.gen.route_stall import RouteStall, check_patience
+from robocordic.gen.route_stall import RipupLoop, RouteStall, check_patience
 from robocordic.gen.timing import late_endpoints
 from robocordic.hdl.ecp5 import ECP5Tech
 from robocordic.hdl.errors import RobocordicError
@@ -170,6 +170,10 @@ class SynthReport:
         When router2 stalled and nextpnr was stopped (:class:`robocordic.gen.route_stall.RouteStall`):
         ``{"rounds": [overused wires per round], "patience": P, "best": B}``; the run is then not
         routed (``placed`` False, ``fmax_mhz`` None).  ``None`` otherwise.
+    ripup_loop : dict or None
+        When the router's timing-driven rip-up looped on a legal route and nextpnr was stopped
+        and run again without it (:class:`robocordic.gen.route_stall.RipupLoop`): ``{"rounds": N,
+        "patience": P, "tmgfail": F}``; the figures are the second run's.  ``None`` otherwise.
     pnr_error : str or None
         In a seed sweep, a seed whose nextpnr failed (e.g. a net it could not route): nextpnr's
         last ``ERROR`` line (the run is not placed; the sweep goes on).  ``None`` otherwise (a
@@ -219,6 +223,7 @@ class SynthReport:
     fmax_mhz: float = None
     placed_fmax_mhz: float = None
     route_stall: dict = None
+    ripup_loop: dict = None
     pnr_error: str = None
     freq_mhz: float = None
     timing_met: bool = None
@@ -986,15 +991,21 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
     cmd = _nextpnr_command(flow.tgt, netlist, flow.freq, seed, flow.speed, flow.router, threads,
                            flow.nextpnr_args, flow.late, lpf)
     t0 = time.monotonic()
-    stall = RouteStall(flow.route_patience) if flow.route_patience else None
-    # (an earlier run's: a stopped run writes no report, and the log is followed from its start)
-    for stale in ("report.json", NEXTPNR_LOG):
-        (run_dir / stale).unlink(missing_ok=True)
-    # nextpnr writes nextpnr.log itself, line by line (its stdout through the WebAssembly runtime
-    # arrives in blocks: hours of routing would show no phase); the command heads the stdout log
+    ripup = RipupLoop() if "--tmg-ripup" in cmd else None
     try:
-        stopped = _run_tool(cmd, run_dir / f"{NEXTPNR_LOG}.stdout", flow.prog, tool, _nextpnr_phase,
-                            cwd=run_dir, follow=NEXTPNR_LOG, stop=stall.feed if stall else None)
+        while True:
+            stall = RouteStall(flow.route_patience) if flow.route_patience else None
+            stopped = _run_nextpnr(cmd, run_dir, flow.prog, tool, stall, ripup)
+            if ripup is None or not ripup.looping:
+                break
+            # a legal route whose slowest arcs cannot meet the clock: rip-up would go on to round
+            # 1500; the same placement (nextpnr is deterministic) routed again without it
+            report.ripup_loop = ripup.to_json()
+            report.notes.append(f"timing-driven rip-up stopped after {ripup.rounds} rounds ({ripup.patience} "
+                                f"in a row with a route all but legal and arcs failing the clock, "
+                                f"{ripup.tmgfail} in the last); placed and routed again without it")
+            flow.prog.set("rip-up loops: placing and routing again without it")
+            cmd, ripup = [a for a in cmd if a != "--tmg-ripup"], None
     finally:                    # (a failed run's time too: a seed sweep reports it)
         report.seconds["pnr"] = round(time.monotonic() - t0, 2)
     report.placed_fmax_mhz = placed_fmax((run_dir / NEXTPNR_LOG).read_text(errors="replace"))
@@ -1011,6 +1022,22 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
                                      inside="design." if report.io == "serial-shell" else None)
     flow.prog.set(f"done: {'' if tool == 'nextpnr' else tool + ' '}Fmax {report.fmax_mhz} MHz")
     _write_report(run_dir, report)
+
+
+def _run_nextpnr(cmd, run_dir, prog, tool, stall, ripup):
+    """One nextpnr run of :func:`_place_and_route` in ``run_dir``, stopped when router2 stalls
+    (``stall``) or its timing-driven rip-up loops (``ripup``); True when it was stopped."""
+    # (an earlier run's: a stopped run writes no report, and the log is followed from its start)
+    for stale in ("report.json", NEXTPNR_LOG):
+        (run_dir / stale).unlink(missing_ok=True)
+    watchers = [w.feed for w in (stall, ripup) if w is not None]
+
+    def stop(line):
+        return any([feed(line) for feed in watchers])      # (every watcher sees every line)
+    # nextpnr writes nextpnr.log itself, line by line (its stdout through the WebAssembly runtime
+    # arrives in blocks: hours of routing would show no phase); the command heads the stdout log
+    return _run_tool(cmd, run_dir / f"{NEXTPNR_LOG}.stdout", prog, tool, _nextpnr_phase, cwd=run_dir,
+                     follow=NEXTPNR_LOG, stop=stop if watchers else None)
 
 
 #: Most seeds one sweep runs (each is a full place and route).
@@ -1102,7 +1129,7 @@ class SeedSweep:
                 "median_fmax_mhz": self.median_fmax_mhz,
                 "runs": [{"seed": r.seed, "fmax_mhz": r.fmax_mhz, "timing_met": r.timing_met,
                           "placed_fmax_mhz": r.placed_fmax_mhz, "route_stall": r.route_stall,
-                          "pnr_error": r.pnr_error,
+                          "ripup_loop": r.ripup_loop, "pnr_error": r.pnr_error,
                           "lut_positions": r.resources.get("lut", {}).get("used") if r.placed else None,
                           "utilization": r.utilization, "pnr_seconds": r.seconds.get("pnr"),
                           "late": r.late, "log_dir": r.log_dir} for r in self.runs],
@@ -1133,6 +1160,11 @@ class SeedSweep:
             verdict += (f"; not routed on {len(stalled)} (router2 stalled: seed "
                         + ", ".join(f"{r.seed} at {r.route_stall['best']:,} overused wires" for r in stalled)
                         + ")")
+        looped = [r for r in self.runs if r.ripup_loop is not None]
+        if looped:
+            verdict += (f"; timing rip-up looped on {len(looped)} (seed "
+                        + ", ".join(f"{r.seed} after {r.ripup_loop['rounds']} rounds" for r in looped)
+                        + ": routed again without it)")
         failed = [r for r in self.runs if r.pnr_error is not None]
         if failed:
             verdict += f"; place and route failed on {len(failed)} (" + "; ".join(
@@ -1324,7 +1356,7 @@ def _placement_netlist(component, report, out, tgt, io, platform, prog):
     report.io = "serial-shell"
     why = (f"{report.port_bits} port bits exceed the {tgt.user_pins} package pins" if io == "auto"
            else "--io shell")
-    report.notes.append(f"{why}: placed in a serial I/O shell (+{shell.input_bits + shell.output_bits} "
+    report.notes.append(f"{why}: placed in a serial I/O shell (+{2 * (shell.input_bits + shell.output_bits)} "
                         f"FF, +{shell.output_bits} LUT)")
     prog.set("emitting RTLIL of the I/O shell")
     emit_rtlil(shell, "top", out / "shell.il", platform=platform)

@@ -27,7 +27,8 @@ the registered terms and a copy of the state) and the add (-> the unit's registe
 unit's when the op was the unit's last), so each op takes two cycles and a unit holds two samples
 a cycle apart; the shifter and the adder no longer share a cycle (the 24-bit k = 1 PE: 186
 against 122 MHz).  The spacing rule is per thread (cycle parity): ``2 period`` cycles, so two
-samples may enter back to back; ``latency`` is the unrolled stages' plus ``2 n + 1``.
+samples may enter back to back; ``latency`` is the unrolled stages' plus ``2 n + 1`` (and the
+stages added below).
 
 The barrel shifter of unit g covers the shift amounts of its ops, ``base + d`` with ``d`` in
 4:1 levels (:func:`robocordic.hdl.ecp5.mux4`) after a constant shift ``base``, and yields the
@@ -36,9 +37,11 @@ rounded term ``T(v, s)`` of the schedule as ``w = (v << 1) >> s``, ``T = w >> 1`
 op and one thread is the unrolled PE's stage (constant shift, no select):
 ``rotations_per_clock = n`` is the unrolled pipeline.
 
-Two threads, retimed for the shared IK pipeline's clock (every change costs registers, not
-cycles): a 5-bit ``d`` is a 4:1 level (shifts by 0, 8, 16, 24) and an 8:1 level
-(:func:`robocordic.hdl.ecp5.mux8`), two routed levels instead of three; the shift select is a copy per SELECT_GROUP term bits of x and
+Two threads, retimed for the shared IK pipeline's clock (registers, and in the fold one cycle of
+latency, no period): a 5-bit ``d`` is a 4:1 level by 8 (shifts by 0, 8, 16, 24), a 4:1 level by 2 and a
+2:1 level by 1 in a LUT of its own, which nextpnr packs with the term register (it packs a
+register with a LUT's output, never with a ``PFUMX``'s or an ``L6MUX21``'s: an 8:1 level last
+left each term register a route away); the shift select is a copy per SELECT_GROUP term bits of x and
 of y, each loaded from a register of the next op's ROM word a cycle ahead (one LUT of two
 registers); the add stage's direction reads a copy of the sign bits per carry chain and each
 state register's load select a copy of its own.
@@ -51,7 +54,9 @@ shift is in 4:1 levels through a copy of the count per SELECT_GROUP bits.  The f
 wide AND -- the hyperbolic ratio test (its signs and zero tests) and circular vectoring's
 ``x = y = 0`` (flags per ZERO_GROUP bits) -- are registered as parts and ORed into ``inv`` in
 the next stage; a rotation PE's fold flags (``c_big``, ``c_small``: its range compares) are
-registered in a copy per negation chain, x's and y's from compare chains of their own.  The
+registered in a copy per negation chain, x's and y's from compare chains of their own, each
+on a copy of z in the PE's input registers (stage ``fold0``, a cycle more: the compares read
+z, the flags drive x's and y's negations, and the two were a route across the PE).  The
 add stage's angle ROM reads a copy of the op counter per ROM_GROUP bits, and each shift-select
 copy a copy of the run flag.
 
@@ -149,10 +154,10 @@ class DigitBuilder(UnrolledBuilder):
         the next stage combines into the ``inv`` flag (:meth:`_ratio_deferred`)."""
         if stage == "fold2" and "ax" in st:
             return self._ratio_deferred(st, pre), {}
+        if stage == "fold0":
+            return self._fold_inputs(f), {}
         if self.cfg.threads == 2 and stage == "fold" and _next_stage(self.s, k) == "fold12":
-            st, done = super()._stage(k, stage, st, f, mc, pre)
-            flags = {key: st.pop(key) for key in FOLD_FLAGS}
-            return st | self._fold_flag_chains(st, flags, f, mc, pre), done
+            return self._fold_registered(st, mc, pre), {}
         if stage == "fold12" and "c_big_x" in st:
             return self._fold12_copies(st, pre), {}
         if stage == "output" and self.cfg.threads == 2:
@@ -169,18 +174,37 @@ class DigitBuilder(UnrolledBuilder):
             return self._normalise_shift_high(st, pre), {}
         return super()._stage(k, stage, st, f, mc, pre)
 
+    def _fold_inputs(self, f):
+        """``fold0``: the PE's inputs, z also in a copy per x's and y's range-compare chain
+        (``zc_x``, ``zc_y``, kept apart by :meth:`_register`), and the function code where it
+        is a run-time input."""
+        p = self.pe.i.payload
+        out = {"x": p.x, "y": p.y, "z": p.z, "zc_x": p.z, "zc_y": p.z}
+        return out | ({"f": f} if f is not None else {})
+
+    def _fold_registered(self, st, mc, pre):
+        """``fold`` of a rotation PE with two threads, on the inputs registered by ``fold0``
+        (:meth:`_fold_inputs`), and its range compares in a chain per negation
+        (:meth:`_fold_flag_chains`)."""
+        f = st.get("f")
+        out = self.em.fold(st["x"], st["y"], st["z"], f, mc, pre, split=True)
+        flags = {key: out.pop(key) for key in FOLD_FLAGS}
+        return out | self._fold_flag_chains(st, flags, f, mc, pre)
+
     def _fold_flag_chains(self, st, flags, f, mc, pre):
         """The fold's range compares (``flags``: ``c_big``, ``c_small`` on z) for each chain of
-        :meth:`_fold12_copies`: z's are the fold's, x's and y's the same compares on the same z
-        in chains of their own, so that each flag register sits at its compare chain and its
-        negation chain (one compare chain driving all three was a route across the PE)."""
+        :meth:`_fold12_copies`: z's are the fold's, x's and y's the same compares on z's copies
+        (``st``: the registered inputs, ``zc_x``, ``zc_y``) in chains of their own, so that each
+        flag register sits at its compare chain and its negation chain (one compare chain
+        driving all three was a route across the PE)."""
         s, em = self.s, self.em
         dec = Decode(self.cfg, f, mc)
         on = ~dec.vec & dec.is_f["circular"]
         out = {f"{key}_z": val for key, val in flags.items()}
-        # z's low guard bits are 0: the compares on its upper bits (as DatapathEmitter.gt / lt)
-        v, big, small = st["z"][s.zguard:].as_signed(), s.half_pi_q >> s.zguard, -(s.half_pi_q >> s.zguard)
+        # (the inputs' z: the fold's z without its zero guard bits, as DatapathEmitter.gt / lt)
+        big, small = s.half_pi_q >> s.zguard, -(s.half_pi_q >> s.zguard)
         for pad, chain in ((1, "x"), (2, "y")):
+            v = st[f"zc_{chain}"].as_signed()
             # (2^pad v against 2^pad c, + 2^pad - 1 for ">": the same tests, in chains whose
             # cells differ from the first one on, so that synthesis merges none of them)
             u = Cat(Const(0, pad), v).as_signed()
@@ -418,7 +442,7 @@ class DigitBuilder(UnrolledBuilder):
         regs, v = super()._register(st, done, valid_prev, pre)
         self._valid_in = valid_prev          # (the input of the last stage's valid: _loop2)
         for key, reg in regs.items():
-            if key.startswith(("s_g", "s_o", "orc")) or key.split("_")[0:2] in (["c", "big"], ["c", "small"]):
+            if key.startswith(("s_g", "s_o", "orc", "zc_")) or key.split("_")[0:2] in (["c", "big"], ["c", "small"]):
                 reg.attrs["keep"] = 1
         return regs, v
 
@@ -755,14 +779,23 @@ class DigitBuilder(UnrolledBuilder):
         """``(T(val, base + d), rounding bit)`` through the unit's barrel shifter (:meth:`_levels`:
         a 4:1 level per two bits of ``d``, :func:`robocordic.hdl.ecp5.mux4`: LUT4 + LUT4 + PFUMX
         per bit on ECP5, as synthesis would not build it; ``wide``, the two-thread unit whose
-        shift has a cycle of its own: a 5-bit ``d`` as an 8:1 and a 4:1 level).  ``copies``:
-        equal copies of ``d``, each selecting a group of the term's bits; with ``wide`` the
-        coarse level first (shifts by 0, 8, 16, 24), so that the route between the levels,
-        inside the two-thread loop, joins neighbouring bits: with the 8:1 level first, each of
-        its outputs went to four 4:1 levels 8 bits apart, the loop's longest route."""
+        shift has a cycle of its own: a 5-bit ``d`` as 4:1 levels by 8 and by 2 and a 2:1 level
+        by 1, see the module docstring).  ``copies``: equal copies of ``d``, each selecting a
+        group of the term's bits; with ``wide`` the coarse level first (shifts by 0, 8, 16,
+        24), so that the routes between the levels, inside the two-thread loop, join
+        neighbouring bits: with the fine level first, each of its outputs went to four 4:1
+        levels 8 bits apart, the loop's longest route."""
         w = Cat(Const(0, 1), val).as_signed() >> ctl["base"]
-        w = self._levels(w, len(ctl["d"]), copies or [ctl["d"]], lambda u, k: u >> k, name, wide,
-                         coarse_first=wide)
+        sels = copies or [ctl["d"]]
+        if wide and len(ctl["d"]) == 5:
+            # by 8, by 2, then by 1 in a LUT of its own: nextpnr packs a register only with a
+            # LUT's output, never a PFUMX's or an L6MUX21's, so an 8:1 level last left the
+            # term register a route away
+            for b, n in ((3, 2), (1, 2), (0, 1)):
+                w = self._level(w, [sel[b:b + n] for sel in sels], lambda u, k: u >> k, 1 << b,
+                                f"{name}_l{b}", SELECT_GROUP)
+        else:
+            w = self._levels(w, len(ctl["d"]), sels, lambda u, k: u >> k, name, wide, coarse_first=wide)
         rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
         return w[1:].as_signed(), rbit
 
@@ -824,8 +857,6 @@ def _unit_luts(s, ops, cfg):
     zwid = rots[0].z_width
     levels = (max(op.shift for op in rots) - min(op.shift for op in rots)).bit_length()
     per_bit = 2 * (levels // 2) + levels % 2
-    if cfg.threads == 2 and levels == 5:
-        per_bit += 1                      # the 8:1 level of DigitBuilder._term (wide)
     shifter = (s.xw + 1) * per_bit * (2 if moves_x else 1)
     chains = (s.xw if moves_x else 0) + s.xw + zwid
     select = 2 * s.xw + zwid + 1

@@ -698,6 +698,10 @@ def _digit_stages(sched):
                 # and its 5-bit shift's 8:1 level registered before the 4:1 level (the route
                 # from the state register into the shift and both levels limited them next)
                 sched.stages.insert(sched.stages.index("normalise2") + 1, "normalise2b")
+    if config.threads == 2 and "fold12" in sched.stages:
+        # and, with two threads, a rotation PE's inputs registered before the fold, z in a copy
+        # per range-compare chain: z's compares, read by x's and y's negations, spanned the PE
+        sched.stages.insert(0, "fold0")
     sched.period = max(sizes)
     # "loop" is one entry of the stages and len(loop) cycles (threads = 2: two per op, a cycle
     # to load the first unit)

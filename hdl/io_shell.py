@@ -17,7 +17,13 @@ class SerialIoShell(wiring.Component):
     out on ``serial_out`` (``load`` low).  All logic of the design stays observable (nothing is
     optimised away) and all its ports are registered, so the measured Fmax is that of the design's
     internal register-to-register paths plus one register at each port, as when it sits in a larger
-    system.  It costs one flip-flop per input bit and one flip-flop + LUT per output bit.
+    system.  Each port bit has a register of its own between the design and the shift register
+    (the inputs a copy of the shift register, the outputs registered before the capture): the
+    shift registers run along the die's edge by their pins, and without it a port's logic in the
+    design (an output FIFO's read, an input's conversion) was pulled towards them and timed over
+    that route.  It costs two flip-flops per input bit and two flip-flops + a LUT per output bit;
+    the inputs reach the design a cycle after they are shifted in, the outputs are captured a
+    cycle after the design drives them.
 
     Parameters
     ----------
@@ -64,21 +70,25 @@ class SerialIoShell(wiring.Component):
         return m
 
     def _elaborate_inputs(self, m):
-        """Input shift register: ``serial_in`` enters at bit 0, each port reads its slice."""
+        """Input shift register: ``serial_in`` enters at bit 0; each port reads its slice of the
+        shift register's copy ``held`` (a cycle later)."""
         shift_in = Signal(self.input_bits)
-        m.d.sync += shift_in.eq(Cat(self.serial_in, shift_in[:-1]))
+        held = Signal(self.input_bits)
+        m.d.sync += [shift_in.eq(Cat(self.serial_in, shift_in[:-1])), held.eq(shift_in)]
         offset = 0
         for _, value, is_in in self._ports:
             if is_in:
-                m.d.comb += value.eq(shift_in[offset:offset + len(value)])
+                m.d.comb += value.eq(held[offset:offset + len(value)])
                 offset += len(value)
 
     def _elaborate_outputs(self, m):
-        """Output shift register: loads every output port, shifts out at bit 0."""
-        outputs = Cat(*[value for _, value, is_in in self._ports if not is_in])
+        """Output shift register: loads every output port as registered a cycle earlier
+        (``captured``), shifts out at bit 0."""
+        captured = Signal(self.output_bits)
+        m.d.sync += captured.eq(Cat(*[value for _, value, is_in in self._ports if not is_in]))
         shift_out = Signal(self.output_bits)
         with m.If(self.load):
-            m.d.sync += shift_out.eq(outputs)
+            m.d.sync += shift_out.eq(captured)
         with m.Else():
             m.d.sync += shift_out.eq(Cat(shift_out[1:], Const(0, 1)))
         m.d.comb += self.serial_out.eq(shift_out[0])

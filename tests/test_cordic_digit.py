@@ -138,7 +138,7 @@ def test_two_threads(k, function, mode):
     """``threads=2``: shift and add in separate cycles, two samples per unit a cycle apart; at
     full rate two samples back to back every ``2 period`` cycles, ``latency`` = the unrolled
     stages + 2 n + 1 (+ 1 for the normalisation's priority stage, + 1 for its split shift
-    with a 5-bit count)."""
+    with a 5-bit count, + 1 for a rotation PE's input registers before its fold)."""
     cfg = CordicConfig(**SMALL, function=function, mode=mode, architecture="digit",
                        rotations_per_clock=k, threads=2)
     one = cfg.replace(threads=1)
@@ -146,7 +146,9 @@ def test_two_threads(k, function, mode):
     assert pri == int(cfg.schedule.normalise)
     split = int("normalise2b" in cfg.schedule.stages)
     assert split == int(cfg.schedule.normalise and (cfg.width - 2).bit_length() == 5)
-    assert cfg.period == one.period and cfg.latency == one.latency + cfg.n_loop + 1 + pri + split
+    inputs = int(cfg.schedule.stages[0] == "fold0")
+    assert inputs == int(cfg.modes == ("rotation",)) and "fold0" not in one.schedule.stages
+    assert cfg.period == one.period and cfg.latency == one.latency + cfg.n_loop + 1 + pri + split + inputs
     run = _check(cfg, 16, seed=k)
     assert set(run.latencies) == {cfg.latency}
     assert set(np.diff(run.in_cycles)) == ({1} if cfg.period == 1 else {1, 2 * cfg.period - 1})
@@ -155,9 +157,10 @@ def test_two_threads(k, function, mode):
 @pytest.mark.parametrize("function, width", [("circular", 16), ("hyperbolic", 18)])
 def test_two_threads_wide_shifter(function, width):
     """A two-thread unit with a 5-bit shift select (vectoring, k = 1: shifts over 17 or more
-    values): its barrel shifter an 8:1 and a 4:1 level, on ECP5 one ``L6MUX21`` per term bit of
-    x and y (and per bit of the normalisation's shifts with a 5-bit count); equal to the model
-    (hyperbolic: with the ratio test's parts a stage late)."""
+    values): its barrel shifter a 4:1 level by 8, a 4:1 level by 2 and a 2:1 level by 1 (no
+    ``L6MUX21`` on ECP5: the term register's input a LUT's; the normalisation's shifts with a
+    5-bit count keep their 8:1 levels, one ``L6MUX21`` per bit); equal to the model (hyperbolic:
+    with the ratio test's parts a stage late)."""
     cfg = CordicConfig(width=width, frac=width - 3, function=function, mode="vectoring",
                        architecture="digit", rotations_per_clock=1, threads=2)
     ops = cfg.schedule.loop_groups[0]
@@ -165,10 +168,11 @@ def test_two_threads_wide_shifter(function, width):
     assert (max(shifts) - min(shifts)).bit_length() == 5
     gate = emit_verilog(CordicPE(cfg), "top", platform=ECP5Tech())
     xw = cfg.schedule.xw
-    # the unit's x and y terms (xw + 1 bits); the normalisation's shift of x and y (xw bits)
-    # where its count has 5 bits (18 bits: 0..16)
+    # the normalisation's shift of x and y (xw bits) where its count has 5 bits (18 bits:
+    # 0..16); the unit's x and y terms (xw + 1 bits) two PFUMX levels
     normalise = 2 * xw if (width - 2).bit_length() == 5 else 0
-    assert gate.count("L6MUX21 ") == 2 * (xw + 1) + normalise
+    assert gate.count("L6MUX21 ") == normalise
+    assert gate.count("PFUMX ") >= 2 * 2 * (xw + 1) + 2 * normalise
     run = _check(cfg, 12, seed=3)
     assert set(run.latencies) == {cfg.latency}
     assert {o["invalid"] for o in run.outputs} == {0, 1}      # the domain flags exercised

@@ -29,10 +29,13 @@ def test_bits_shift_in_to_the_inputs_and_out_of_the_outputs(add_one):
         for b in bits:
             ctx.set(shell.serial_in, b)
             await ctx.tick()
+        seen["shifted_in"] = [ctx.get(v) for v in inputs]      # (the copy is a cycle behind)
+        await ctx.tick()
         seen["inputs"] = [ctx.get(v) for v in inputs]
         await ctx.tick()                    # the design registers what it was given (the shift goes on)
-        ctx.set(shell.load, 1)
-        seen["captured"] = ctx.get(outputs)
+        seen["captured"] = ctx.get(outputs)                    # registered by the shell now,
+        await ctx.tick()
+        ctx.set(shell.load, 1)                                 # and loaded into the shift register
         await ctx.tick()
         ctx.set(shell.load, 0)
         out = []
@@ -45,6 +48,6 @@ def test_bits_shift_in_to_the_inputs_and_out_of_the_outputs(add_one):
     sim.add_clock(1e-6)
     sim.add_testbench(bench)
     sim.run()
-    assert seen["inputs"] == [word & 0xFFFF, 1, 1]
+    assert seen["inputs"] == [word & 0xFFFF, 1, 1] != seen["shifted_in"]
     assert seen["shifted"] == seen["captured"]
     assert (seen["captured"] >> 1) & 0xFF == 6                 # o.payload.a = i.payload.a + 1

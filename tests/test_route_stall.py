@@ -2,8 +2,10 @@
 
 import pytest
 
-from robocordic.gen.route_stall import (DEFAULT_PATIENCE, FLOOR, MAX_PATIENCE, RouteStall, check_patience,
-                                        round_overused)
+from robocordic.gen.route_stall import (DEFAULT_PATIENCE, FLOOR, MAX_PATIENCE, RIPUP_FLOOR, RIPUP_PATIENCE,
+                                        RipupLoop, RouteStall, check_patience, round_overused,
+                                        round_tmgfail)
+from robocordic.hdl.errors import RobocordicError
 
 # Overused wires per router2 round of placed designs (nextpnr.log, ``grep "iter=.*overused"``).
 # The IK pipelines: each routed (the last round 0).
@@ -90,3 +92,44 @@ def test_patience_checked():
             check_patience(bad)
     with pytest.raises(ValueError, match="ratio"):
         RouteStall(ratio=1.5)
+
+
+# Rip-up rounds (overused wires, failing arcs) of the shared digit IK pipeline (period 46):
+# default flow, seed 3 (routed, 153.7 MHz; its last ten rounds at 1 wire, no failing arc) ...
+RIPUP_CONVERGES = [(24440, 6), (12492, 0), (6589, 3), (3183, 0), (1687, 0), (943, 0), (513, 0), (328, 0),
+                   (200, 0), (131, 11), (77, 0), (46, 0), (40, 0), (35, 0), (33, 0), (25, 0), (19, 0),
+                   (11, 0), (9, 0), (4, 0)] + [(1, 0)] * 10 + [(0, 0)]
+# ... and a seed whose slowest paths cannot meet the clock: the last wires come and go, six arcs
+# keep failing (the log went on like this to round 184)
+RIPUP_LOOPS = [(24024, 87), (12339, 133), (6397, 100), (2947, 67), (1352, 26), (688, 11), (356, 26),
+               (225, 17), (130, 57), (83, 37), (57, 57), (45, 6), (28, 173), (37, 19), (21, 70), (17, 6),
+               (8, 68), (14, 6), (4, 6), (1, 6), (2, 6), (2, 6), (1, 6), (1, 6), (1, 6), (2, 6), (1, 6),
+               (1, 6), (1, 6), (1, 6), (1, 6), (1, 6), (1, 6), (1, 6), (0, 6), (2, 6), (2, 6), (2, 6),
+               (2, 6), (2, 6), (2, 6), (2, 6), (0, 6), (0, 6), (0, 6)]
+
+
+def _loop_round(rounds, patience=RIPUP_PATIENCE):
+    det = RipupLoop(patience)
+    for k, (overused, tmgfail) in enumerate(rounds):
+        if det.add(overused, tmgfail):
+            return k + 1
+    return None
+
+
+def test_ripup_loop_only_where_failing_arcs_stay():
+    """A converging rip-up route never loops (its failing arcs all come with more than
+    RIPUP_FLOOR overused wires: not even a patience of 1 declares it); the looping one is
+    declared RIPUP_PATIENCE rounds after its failing arcs stay with RIPUP_FLOOR overused wires or
+    fewer (round 18 on), and a shorter patience declares it sooner."""
+    assert _loop_round(RIPUP_CONVERGES) is None and _loop_round(RIPUP_CONVERGES, 1) is None
+    first = next(k for k, (o, t) in enumerate(RIPUP_LOOPS) if o <= RIPUP_FLOOR and t > 0
+                 and all(t2 > 0 and o2 <= RIPUP_FLOOR for o2, t2 in RIPUP_LOOPS[k:]))
+    assert first == 18
+    assert _loop_round(RIPUP_LOOPS) == first + RIPUP_PATIENCE
+    assert _loop_round(RIPUP_LOOPS, 5) == first + 5
+    # (round 17's 8 wires and 68 arcs start no run: round 18 has 14 wires)
+    assert RipupLoop().feed("Info:     iter=3 wires=5 overused=0 overuse=0 tmgfail=4 archfail=NA") is False
+    assert round_tmgfail("Info:     iter=7 wires=600 overused=2 overuse=2 tmgfail=6 archfail=NA") == (7, 2, 6)
+    assert round_tmgfail("Info:     iter=7 wires=600 overused=2 overuse=2 archfail=NA") is None
+    with pytest.raises(RobocordicError, match="patience"):
+        RipupLoop(0)

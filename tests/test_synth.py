@@ -19,6 +19,7 @@ import pytest
 
 from robocordic.gen import synth
 from robocordic.gen.commands.ik import add_pipeline_options, plan_from_args
+from robocordic.gen.route_stall import RIPUP_PATIENCE
 from robocordic.gen.timing import late_endpoints, register_name
 from robocordic.hdl.cordic import CordicPE
 from robocordic.hdl.ports import port_members
@@ -705,6 +706,47 @@ def test_earlier_stalled_log_does_not_stop_a_new_run(tmp_path, monkeypatch):
     (tmp_path / synth.NEXTPNR_LOG).write_text("Info: Running router2...\n" + stalled)
     report = _fake_place(tmp_path, monkeypatch, [22556, 11317, 5460, 0])
     assert report.placed and report.route_stall is None and report.fmax_mhz == 48.5
+
+
+_FAKE_RIPUP_NEXTPNR = """#!{python}
+import json, sys, time
+ripup = "--tmg-ripup" in sys.argv
+with open("nextpnr.log", "w") as log:
+    log.write("Info: Max frequency for clock 'clk': 52.00 MHz (FAIL at 60.00 MHz)\\n")
+    log.write("Info: Running router2...\\n")
+    for k, n in enumerate([22556, 5460, 603, 35, 1, 0] + ([0] * 1500 if ripup else [])):
+        tail = f" tmgfail={{5 if n == 0 else 3}}" if ripup else ""
+        log.write(f"Info:     iter={{k + 1}} wires=600000 overused={{n}} overuse={{n}}{{tail}} archfail=NA\\n")
+        log.flush()
+        time.sleep(0.02)
+    log.write("Warning: Max frequency for clock 'clk': 58.25 MHz (FAIL at 60.00 MHz)\\n")
+json.dump({{"fmax": {{"clk": {{"achieved": 58.25}}}}, "utilization": {{}}}}, open("report.json", "w"))
+"""
+
+
+def test_looping_timing_ripup_is_stopped_and_routed_without_it(tmp_path, monkeypatch):
+    """router2 with --tmg-ripup on a legal route whose arcs keep failing the clock: nextpnr is
+    stopped after RIPUP_PATIENCE such rounds (the stand-in would go on for 1500) and run again
+    without the rip-up; the figures are the second run's, the report says why."""
+    tool = tmp_path / "fake-nextpnr"
+    tool.write_text(_FAKE_RIPUP_NEXTPNR.format(python=sys.executable))
+    tool.chmod(0o755)
+    monkeypatch.setattr(synth, "_tool_path", lambda name: str(tool))
+    report = synth.SynthReport(design="standin", target="ecp5-85", freq_mhz=60.0, seed=2)
+    prog = synth._Progress("t", io.StringIO(), interval=0.0)
+    flow = synth._Flow(report, tmp_path, synth.TARGETS["ecp5-85"], "design.json", 60.0, 6, "router2",
+                       ["--tmg-ripup"], None, prog, synth.check_patience(None))
+    t0 = time.monotonic()
+    synth._place_and_route(report, flow, 2, None, tmp_path)
+    assert time.monotonic() - t0 < 25                         # (1500 rounds would take 30 s)
+    patience = RIPUP_PATIENCE
+    # 5 rounds with overused wires, then the legal-but-failing ones up to the patience
+    assert report.ripup_loop == {"rounds": 4 + patience, "patience": patience, "tmgfail": 5}
+    assert report.placed and report.fmax_mhz == 58.25 and report.route_stall is None
+    assert f"timing-driven rip-up stopped after {4 + patience} rounds" in report.summary()
+    second = (tmp_path / f"{synth.NEXTPNR_LOG}.stdout").read_text().splitlines()[0]
+    assert "--router router2" in second and "--tmg-ripup" not in second
+    assert "tmgfail" not in (tmp_path / synth.NEXTPNR_LOG).read_text()
 
 
 def test_placed_fmax_before_routing_only():
