@@ -75,10 +75,11 @@ def _recorded(fmax, lut, dsp, ebr, command):
 #: command's design name.
 RECORDED = {
     "dynamics-p8-w32-s1-cordic": _recorded(17.2, 21646, 34, 2,
-                                           "robocordic synth dynamics --router router2 --freq 30"),
+                                           "robocordic synth dynamics --router router2 --freq 30 --io bare-shell"),
     "dynamics-p8-w32-s7-host": _recorded(57.9, 19755, 32, 2, "robocordic synth dynamics --stages 7 --trig host "
-                                         "--router router2 --freq 60"),
-    "dynamics-p8-w32-s7-cordic": _recorded(79.3, 21900, 34, 4, "robocordic synth dynamics --stages 7 --freq 60"),
+                                         "--router router2 --freq 60 --io bare-shell"),
+    "dynamics-p8-w32-s7-cordic": _recorded(79.3, 21900, 34, 4, "robocordic synth dynamics --stages 7 --freq 60 "
+                                           "--io bare-shell"),
 }
 
 
@@ -201,7 +202,7 @@ def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAU
 # --- placed figures -----------------------------------------------------------------------------------
 
 #: What the synth command appends to a design name for its flow options (gen.commands.fpga._flow_tag).
-_FLOW_SUFFIX = re.compile(r"(-io[a-z]+)?(-router\w+)?(-tw\d+)?(-tmg)?(-clk[A-Z][0-9]+)?(-static)?(-speed\d+)?(-seed\d+)?(-pnr[0-9a-f]{4})?")
+_FLOW_SUFFIX = re.compile(r"(-io(?:direct|shell|bare-shell))?(-router\w+)?(-tw\d+)?(-tmg)?(-clk[A-Z][0-9]+)?(-static)?(-speed\d+)?(-seed\d+)?(-pnr[0-9a-f]{4})?")
 
 
 def same_design(name, design):

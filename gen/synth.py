@@ -182,8 +182,10 @@ class SynthReport:
         Frequency constraint given to nextpnr.
     timing_met : bool or None
     io : str
-        ``direct`` (ports on pins) or ``serial-shell`` (ports exceed the package's pins; see
-        :class:`robocordic.hdl.io_shell.SerialIoShell`).
+        ``direct`` (ports on pins), ``serial-shell`` (inside
+        :class:`robocordic.hdl.io_shell.SerialIoShell`: the ports exceed the package's pins, or
+        ``io="shell"``) or ``bare-serial-shell`` (the shell without its port registers,
+        ``io="bare-shell"``).
     port_bits : int
     seed : int
     speed : int or None
@@ -780,7 +782,7 @@ def _check_name(name):
                          f"not {name!r}")
 
 
-IO_MODES = ("auto", "direct", "shell")
+IO_MODES = ("auto", "direct", "shell", "bare-shell")
 
 
 def keep_registers_script(top="top", flatten=True):
@@ -896,7 +898,10 @@ def synthesize(component, name, target="ecp5-85", *, freq=None, place=True, seed
         How the design's ports meet the package for place and route: ``"direct"`` (each port bit
         on a pin; logic next to an input pin is then timed through the pin's placement),
         ``"shell"`` (inside :class:`robocordic.hdl.io_shell.SerialIoShell`: every port registered in the
-        fabric, as when the design sits in a larger system) or ``"auto"`` (``direct`` when the pins suffice).
+        fabric, as when the design sits in a larger system), ``"auto"`` (``direct`` when the pins
+        suffice, else ``"shell"``) or ``"bare-shell"`` (the shell without its port registers: each
+        port straight on a shift register, whose placement along the pins' edge then times the
+        port's logic).
     techmap : bool
         Elaborate with the family's technology marker (ECP5: :class:`robocordic.hdl.ecp5.ECP5Tech`, so that
         components instantiate CCU2C carry chains and registered MULT18X18D themselves); False:
@@ -1019,7 +1024,7 @@ def _place_and_route(report, flow, seed, threads, run_dir, tool="nextpnr"):
     _apply_pnr(report, pnr, flow.tgt)
     if flow.late is not None:
         report.late = late_endpoints(pnr, flow.late, top=20,
-                                     inside="design." if report.io == "serial-shell" else None)
+                                     inside="design." if report.io.endswith("serial-shell") else None)
     flow.prog.set(f"done: {'' if tool == 'nextpnr' else tool + ' '}Fmax {report.fmax_mhz} MHz")
     _write_report(run_dir, report)
 
@@ -1350,14 +1355,15 @@ def _placement_netlist(component, report, out, tgt, io, platform, prog):
     if io == "direct" and report.port_bits > tgt.user_pins:
         raise RobocordicError(f"--io direct: {report.port_bits} port bits exceed the {tgt.user_pins} package "
                          f"pins of {report.target}; use --io shell or auto")
-    if not (io == "shell" or (io == "auto" and report.port_bits > tgt.user_pins)):
+    if not (io in ("shell", "bare-shell") or (io == "auto" and report.port_bits > tgt.user_pins)):
         return "design.json"
-    shell = SerialIoShell(component)
-    report.io = "serial-shell"
+    shell = SerialIoShell(component, port_registers=io != "bare-shell")
+    report.io = "bare-serial-shell" if io == "bare-shell" else "serial-shell"
     why = (f"{report.port_bits} port bits exceed the {tgt.user_pins} package pins" if io == "auto"
-           else "--io shell")
-    report.notes.append(f"{why}: placed in a serial I/O shell (+{2 * (shell.input_bits + shell.output_bits)} "
-                        f"FF, +{shell.output_bits} LUT)")
+           else f"--io {io}")
+    ffs = (2 if shell.port_registers else 1) * (shell.input_bits + shell.output_bits)
+    kind = "serial I/O shell" if shell.port_registers else "serial I/O shell without port registers"
+    report.notes.append(f"{why}: placed in a {kind} (+{ffs} FF, +{shell.output_bits} LUT)")
     prog.set("emitting RTLIL of the I/O shell")
     emit_rtlil(shell, "top", out / "shell.il", platform=platform)
     _run_yosys(out, "shell.il", "shell.json", "shell_stat.json", "yosys_shell.log", tgt.family, prog)

@@ -23,7 +23,9 @@ class SerialIoShell(wiring.Component):
     design (an output FIFO's read, an input's conversion) was pulled towards them and timed over
     that route.  It costs two flip-flops per input bit and two flip-flops + a LUT per output bit;
     the inputs reach the design a cycle after they are shifted in, the outputs are captured a
-    cycle after the design drives them.
+    cycle after the design drives them.  ``port_registers=False`` leaves them out (the ports
+    straight on the shift registers: one flip-flop per input bit, one flip-flop + LUT per output
+    bit).
 
     Parameters
     ----------
@@ -31,6 +33,8 @@ class SerialIoShell(wiring.Component):
         The wrapped design (submodule ``design``); its ports are :func:`robocordic.hdl.ports.port_members`,
         concatenated in signature order (the first input port's bit 0 is the last bit shifted in;
         the first output port's bit 0 is the first bit shifted out).
+    port_registers : bool
+        A register per port bit between the design and the shift registers (default True).
 
     Members
     -------
@@ -47,8 +51,11 @@ class SerialIoShell(wiring.Component):
         Bits of the design's input and output ports (the two registers' widths).
     """
 
-    def __init__(self, design):
+    def __init__(self, design, *, port_registers=True):
+        if not isinstance(port_registers, bool):
+            raise TypeError(f"port_registers must be True or False, not {port_registers!r}")
         self.design = design
+        self.port_registers = port_registers
         self._ports = port_members(design)
         super().__init__({"serial_in": In(1), "load": In(1), "serial_out": Out(1)})
 
@@ -71,10 +78,14 @@ class SerialIoShell(wiring.Component):
 
     def _elaborate_inputs(self, m):
         """Input shift register: ``serial_in`` enters at bit 0; each port reads its slice of the
-        shift register's copy ``held`` (a cycle later)."""
+        shift register's copy ``held`` (a cycle later; the shift register itself without port
+        registers)."""
         shift_in = Signal(self.input_bits)
-        held = Signal(self.input_bits)
-        m.d.sync += [shift_in.eq(Cat(self.serial_in, shift_in[:-1])), held.eq(shift_in)]
+        m.d.sync += shift_in.eq(Cat(self.serial_in, shift_in[:-1]))
+        held = shift_in
+        if self.port_registers:
+            held = Signal(self.input_bits)
+            m.d.sync += held.eq(shift_in)
         offset = 0
         for _, value, is_in in self._ports:
             if is_in:
@@ -83,9 +94,11 @@ class SerialIoShell(wiring.Component):
 
     def _elaborate_outputs(self, m):
         """Output shift register: loads every output port as registered a cycle earlier
-        (``captured``), shifts out at bit 0."""
-        captured = Signal(self.output_bits)
-        m.d.sync += captured.eq(Cat(*[value for _, value, is_in in self._ports if not is_in]))
+        (``captured``; as it is now without port registers), shifts out at bit 0."""
+        captured = Cat(*[value for _, value, is_in in self._ports if not is_in])
+        if self.port_registers:
+            captured, outputs = Signal(self.output_bits), captured
+            m.d.sync += captured.eq(outputs)
         shift_out = Signal(self.output_bits)
         with m.If(self.load):
             m.d.sync += shift_out.eq(captured)

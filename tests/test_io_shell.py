@@ -1,7 +1,10 @@
 """hdl.io_shell: every port of the wrapped design reached through the two shift registers."""
 
+import gc
+
 from amaranth.hdl import Cat
 from amaranth.sim import Simulator
+import pytest
 
 from robocordic.hdl.io_shell import SerialIoShell
 from robocordic.hdl.ports import port_members
@@ -51,3 +54,41 @@ def test_bits_shift_in_to_the_inputs_and_out_of_the_outputs(add_one):
     assert seen["inputs"] == [word & 0xFFFF, 1, 1] != seen["shifted_in"]
     assert seen["shifted"] == seen["captured"]
     assert (seen["captured"] >> 1) & 0xFF == 6                 # o.payload.a = i.payload.a + 1
+
+
+@pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # the refused instance
+def test_bare_shell_puts_the_ports_on_the_shift_registers(add_one, inspected_add_one):
+    """``port_registers=False``: the inputs are the shift register itself (the word shifted in is
+    there right away) and a load captures the outputs of this cycle; a non-bool is refused."""
+    shell = SerialIoShell(add_one(), port_registers=False)
+    design = shell.design
+    inputs = [v for _n, v, is_in in port_members(design) if is_in]
+    outputs = Cat(*[v for _n, v, is_in in port_members(design) if not is_in])
+    word = 5 | ((-3 & 0xFF) << 8) | (1 << 16) | (1 << 17)
+    seen = {}
+
+    async def bench(ctx):
+        for k in reversed(range(18)):
+            ctx.set(shell.serial_in, (word >> k) & 1)
+            await ctx.tick()
+        seen["inputs"] = [ctx.get(v) for v in inputs]
+        await ctx.tick()
+        ctx.set(shell.load, 1)
+        seen["captured"] = ctx.get(outputs)
+        await ctx.tick()
+        ctx.set(shell.load, 0)
+        out = []
+        for _ in range(28):
+            out.append(ctx.get(shell.serial_out))
+            await ctx.tick()
+        seen["shifted"] = sum(b << k for k, b in enumerate(out))
+
+    sim = Simulator(shell)
+    sim.add_clock(1e-6)
+    sim.add_testbench(bench)
+    sim.run()
+    assert seen["inputs"] == [word & 0xFFFF, 1, 1]
+    assert seen["shifted"] == seen["captured"] and (seen["captured"] >> 1) & 0xFF == 6
+    with pytest.raises(TypeError, match="port_registers"):
+        SerialIoShell(inspected_add_one, port_registers=1)
+    gc.collect()                            # (its UnusedElaboratable warning here, filtered)

@@ -208,12 +208,13 @@ def test_pinocchio_calls_without_pinocchio(tmp_path, capsys, monkeypatch):
 @pytest.mark.parametrize("ripup, pin", [(False, None), (True, "G2"), (False, "A9")])
 def test_same_design_matches_every_flow_tag(router, placer, speed, seed, extra, weight, ripup, pin):
     """``bench dynamics`` finds a placed run under any log-directory suffix the synth command
-    gives its flow options (``_flow_tag``), and not another design's."""
+    gives its ``--io`` and flow options (``_flow_tag``), and not another design's."""
     from argparse import Namespace
     from robocordic.gen.commands.fpga import _flow_tag
     from robocordic.gen.dynamics_compare import same_design
     args = Namespace(router=router, placer=placer, speed=speed, seed=seed, nextpnr_args=" ".join(extra),
                      timing_weight=weight, timing_ripup=ripup, clock_pin=pin)
     design = "dynamics-dataflow-puma560-m24-w26-c6-cordic"
-    assert same_design(design + _flow_tag(args), design)
+    for io in ("", "-iodirect", "-ioshell", "-iobare-shell"):      # (synth's "-io{--io}", not auto)
+        assert same_design(design + io + _flow_tag(args), design)
     assert not same_design(design + "-per-quantity" + _flow_tag(args), design)

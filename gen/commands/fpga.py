@@ -21,7 +21,7 @@ from robocordic.gen.cordic_options import add_cordic_options, config_from_args, 
 from robocordic.gen.emit import write_text
 from robocordic.gen.paths import output_option
 from robocordic.gen.route_stall import DEFAULT_PATIENCE, FLOOR as STALL_FLOOR
-from robocordic.gen.synth import (TARGETS, breakdown_table, check_clock_pin, check_late, check_nextpnr_args,
+from robocordic.gen.synth import (IO_MODES, TARGETS, breakdown_table, check_clock_pin, check_late, check_nextpnr_args,
                                   check_seeds, check_route_patience, check_speed, missing_tools, seed_sweep,
                                   synthesize)
 from robocordic.hdl.cordic import CordicPE
@@ -233,10 +233,12 @@ def _add_flow_options(parser):
     group.add_argument("--speed", type=int, default=None, metavar="6|7|8",
                        help="ECP5 speed grade to time for (default: 6, the slowest; e.g. 8 for an "
                             "LFE5U-85F-8)")
-    group.add_argument("--io", choices=("auto", "direct", "shell"), default="auto",
+    group.add_argument("--io", choices=IO_MODES, default="auto",
                        help="ports on package pins (direct), all registered inside a serial I/O shell "
-                            "(shell: the design as part of a larger system), or direct when the pins "
-                            "suffice (auto, default)")
+                            "(shell: the design as part of a larger system), direct when the pins "
+                            "suffice and shell otherwise (auto, default), or the shell without its "
+                            "register per port bit (bare-shell: each port straight on the shell's "
+                            "shift registers)")
     group.add_argument("--router", choices=("router1", "router2"), default=None,
                        help="nextpnr router (default: router2 for ik and dynamics-dataflow, router1 "
                             "for the others and for ik --each-pe; router2 routes large congested "
