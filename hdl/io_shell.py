@@ -94,14 +94,15 @@ class SerialIoShell(wiring.Component):
 
     def _elaborate_outputs(self, m):
         """Output shift register: loads every output port as registered a cycle earlier
-        (``captured``; as it is now without port registers), shifts out at bit 0."""
-        captured = Cat(*[value for _, value, is_in in self._ports if not is_in])
+        (``outputs``; as it is now without port registers), shifts out at bit 0."""
+        ports = Cat(*[value for _, value, is_in in self._ports if not is_in])
+        outputs = ports
         if self.port_registers:
-            captured, outputs = Signal(self.output_bits), captured
-            m.d.sync += captured.eq(outputs)
+            outputs = Signal(self.output_bits, name="outputs")     # the output ports, registered
+            m.d.sync += outputs.eq(ports)
         shift_out = Signal(self.output_bits)
         with m.If(self.load):
-            m.d.sync += shift_out.eq(captured)
+            m.d.sync += shift_out.eq(outputs)
         with m.Else():
             m.d.sync += shift_out.eq(Cat(shift_out[1:], Const(0, 1)))
         m.d.comb += self.serial_out.eq(shift_out[0])
