@@ -871,7 +871,8 @@ def loop_lut_estimate(config):
     PE's stages and the output FIFO.  ``rotations_per_clock = n_loop`` gives the unrolled PE's
     micro-rotation stages.  Against placed 24-bit rotation PEs (docs/cordic.md): the rest is
     about 950 positions for k = 1..4 (estimate + 950 within 3 % of the placed total), units of
-    two ops cost more than counted (k = 7: 11 % under); two threads: within 2 % for k = 1..7."""
+    two ops cost more than counted (k = 7: 11 % under); two threads: about 1,100 (within 3 % for
+    k = 1..7)."""
     if config.architecture != "digit":
         raise ValueError(f"loop_lut_estimate needs architecture='digit', not {config.architecture!r}")
     s = config.schedule

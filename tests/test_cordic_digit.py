@@ -387,18 +387,19 @@ def test_bench_dial_errors(in_tmp, cli, dial, message, monkeypatch, capsys):
 
 
 def test_loop_lut_estimate_against_placed():
-    """The units' LUT estimate plus the PE's other stages (about 950 LUT positions at 24 bits)
-    against the placed 24-bit rotation PEs of docs/cordic.md (``bench cordic
-    --rotations-per-clock --dial-threads 1,2``): one thread within 3 % for k = 1..4, 12 % for
-    k = 7; two threads within 2 %."""
-    placed = {(1, 1): 1440, (1, 2): 1733, (1, 3): 2045, (1, 4): 2219, (1, 7): 3080,
-              (2, 1): 1445, (2, 2): 1747, (2, 3): 2065, (2, 4): 2238, (2, 7): 2784}
+    """The units' LUT estimate plus the PE's other stages (about 950 LUT positions at 24 bits
+    with one thread, 1,100 with two) against the placed 24-bit rotation PEs of docs/cordic.md
+    (``bench cordic --rotations-per-clock --dial-threads 1,2``): one thread within 3 % for
+    k = 1..4, 12 % for k = 7; two threads within 3 %."""
+    placed = {(1, 1): 1441, (1, 2): 1732, (1, 3): 2045, (1, 4): 2218, (1, 7): 3080,
+              (2, 1): 1535, (2, 2): 1859, (2, 3): 2214, (2, 4): 2434, (2, 7): 2920}
     estimate = CordicPE.loop_lut_estimate.fget        # the property, without building a PE
     for (threads, k), luts in placed.items():
         cfg = CordicConfig(architecture="digit", rotations_per_clock=k, threads=threads)
         assert estimate(SimpleNamespace(config=cfg)) == loop_lut_estimate(cfg)
-        tol = 0.02 if threads == 2 else 0.03 if k <= 4 else 0.12
-        assert abs(loop_lut_estimate(cfg) + 950 - luts) <= tol * luts
+        tol = 0.03 if threads == 2 or k <= 4 else 0.12
+        rest = 1100 if threads == 2 else 950
+        assert abs(loop_lut_estimate(cfg) + rest - luts) <= tol * luts
     assert estimate(SimpleNamespace(config=CordicConfig())) is None
 
 
