@@ -209,10 +209,11 @@ def test_late_endpoints_agree_with_the_critical_path(tmp_path):
     assert max(g["worst_ns"] for g in below["registers"]) == pytest.approx(arrival, abs=0.01)
 
 
-def test_wide_ports_use_serial_shell(tmp_path):
+@pytest.mark.parametrize("io", ["auto", "bare-shell"])
+def test_wide_ports_use_serial_shell(tmp_path, io):
     design = ShiftAddPipe(8, 1, extra_outputs=300)
     report = synth.synthesize(design, "standin-wide", "ecp5-85", freq=100, place=True,
-                              out_dir=tmp_path, progress=False, late=0.01)
+                              out_dir=tmp_path, progress=False, late=0.01, io=io)
     # --late counts the design's registers; the shell's own are counted apart
     assert report.late["outside"] > 0 and report.late["count"] > 0
     assert all(g["register"].startswith("design.") for g in report.late["registers"])
@@ -222,10 +223,18 @@ def test_wide_ports_use_serial_shell(tmp_path):
     directions = [is_input for _, value, is_input in port_members(design)
                   for _bit in range(len(value))]
     assert (directions.count(True), directions.count(False)) == (in_bits, out_bits)
-    assert report.io == "serial-shell" and report.placed and report.fmax_mhz > 0
+    assert report.io == ("serial-shell" if io == "auto" else "bare-serial-shell")
+    assert report.placed and report.fmax_mhz > 0
     # The synthesis figures are those of the bare design; the placed design has the shell's
-    # flip-flops on top (one per port bit).
-    assert report.resources["ff"]["used"] == report.ff + in_bits + out_bits
+    # flip-flops on top: one per port bit in its shift registers, and with the port registers
+    # one more per input bit and at most one per distinct output value (the 300 wide bits repeat
+    # 8 register bits, o.payload's 16, o.valid, i.ready; synthesis merges a register with the
+    # same input as another)
+    used, chains = report.resources["ff"]["used"], report.ff + in_bits + out_bits
+    if io == "bare-shell":
+        assert used == chains
+    else:
+        assert chains + in_bits <= used <= chains + in_bits + 8 + 16 + 2
     util = _pnr_log_utilisation(tmp_path / "nextpnr.log")
     assert util["TRELLIS_IO"][0] == 5   # serial_in, load, serial_out, clk, rst
 
