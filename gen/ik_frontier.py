@@ -75,7 +75,7 @@ RECORDED = (
                   "robocordic synth ik --arch digit --period 8 --router router2 --timing-weight 10 --no-timing-ripup --io bare-shell (2026-12-24)"),
     FrontierPoint("shared digit P=46", {"arch": "digit", "threads": 2, "share": 2, "internal_bits": 3,
                                         "period": 46}, 27,
-                  23_870, 150.8, 46,
+                  23_192, 161.8, 46,
                   "robocordic synth ik --arch digit --period 46 --freq 150 (2026-12-24)"),
     FrontierPoint("unrolled", {"arch": "unrolled", "threads": 1, "share": 1, "internal_bits": 3}, 27,
                   71_029, 87.5, 1,
