@@ -1361,9 +1361,8 @@ def _placement_netlist(component, report, out, tgt, io, platform, prog):
     report.io = "bare-serial-shell" if io == "bare-shell" else "serial-shell"
     why = (f"{report.port_bits} port bits exceed the {tgt.user_pins} package pins" if io == "auto"
            else f"--io {io}")
-    ffs = (2 if shell.port_registers else 1) * (shell.input_bits + shell.output_bits)
     kind = "serial I/O shell" if shell.port_registers else "serial I/O shell without port registers"
-    report.notes.append(f"{why}: placed in a {kind} (+{ffs} FF, +{shell.output_bits} LUT)")
+    report.notes.append(f"{why}: placed in a {kind} (+{shell.flip_flops} FF, +{shell.output_bits} LUT)")
     prog.set("emitting RTLIL of the I/O shell")
     emit_rtlil(shell, "top", out / "shell.il", platform=platform)
     _run_yosys(out, "shell.il", "shell.json", "shell_stat.json", "yosys_shell.log", tgt.family, prog)

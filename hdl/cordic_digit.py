@@ -333,7 +333,8 @@ class DigitBuilder(UnrolledBuilder):
                 parts.append(Mux(sel[0], piece[1], piece[0]))
         return Cat(*parts).as_signed()
 
-    def _levels(self, w, nbits, sels, shifted, name, wide=False, group=SELECT_GROUP, coarse_first=False):
+    def _levels(self, w, nbits, sels, shifted, name, wide=False, group=SELECT_GROUP, coarse_first=False,
+                lut_last=False):
         """``w`` through a multiplexer level per select bits (``nbits`` in all): a 4:1 level
         per two bits (:func:`robocordic.hdl.ecp5.mux4`), a 2:1 level for an odd one; ``wide``
         and 5 bits: an 8:1 level (:func:`robocordic.hdl.ecp5.mux8`) for the lowest three and a
@@ -341,7 +342,14 @@ class DigitBuilder(UnrolledBuilder):
         k)`` is option ``k`` of a level; ``sels``: equal copies of the select, copy ``c``
         driving bits ``c * group ...`` of every level (the last one the rest).
         ``coarse_first``: the levels in the opposite order (the highest select bits first: the
-        same shift), so that the last level's options are neighbouring bits."""
+        same shift), so that the last level's options are neighbouring bits.  ``lut_last`` and 5
+        bits (the two-thread unit's shifter): 4:1 levels by 8 and by 2, then a 2:1 level by 1 in
+        a LUT of its own, since nextpnr packs a register only with a LUT's output, never a
+        ``PFUMX``'s or an ``L6MUX21``'s (an 8:1 level last left the term register a route away)."""
+        if lut_last and nbits == 5:
+            for b, n in ((3, 2), (1, 2), (0, 1)):
+                w = self._level(w, [sel[b:b + n] for sel in sels], shifted, 1 << b, f"{name}_l{b}", group)
+            return w
         levels, b = [], 0
         while b < nbits:
             n = 3 if wide and b == 0 and nbits == 5 else min(2, nbits - b)
@@ -786,16 +794,8 @@ class DigitBuilder(UnrolledBuilder):
         neighbouring bits: with the fine level first, each of its outputs went to four 4:1
         levels 8 bits apart, the loop's longest route."""
         w = Cat(Const(0, 1), val).as_signed() >> ctl["base"]
-        sels = copies or [ctl["d"]]
-        if wide and len(ctl["d"]) == 5:
-            # by 8, by 2, then by 1 in a LUT of its own: nextpnr packs a register only with a
-            # LUT's output, never a PFUMX's or an L6MUX21's, so an 8:1 level last left the
-            # term register a route away
-            for b, n in ((3, 2), (1, 2), (0, 1)):
-                w = self._level(w, [sel[b:b + n] for sel in sels], lambda u, k: u >> k, 1 << b,
-                                f"{name}_l{b}", SELECT_GROUP)
-        else:
-            w = self._levels(w, len(ctl["d"]), sels, lambda u, k: u >> k, name, wide, coarse_first=wide)
+        w = self._levels(w, len(ctl["d"]), copies or [ctl["d"]], lambda u, k: u >> k, name,
+                         coarse_first=wide, lut_last=wide)
         rbit = w[0] if self.cfg.rounding == "nearest" else Const(0, 1)
         return w[1:].as_signed(), rbit
 

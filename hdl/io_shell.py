@@ -49,6 +49,8 @@ class SerialIoShell(wiring.Component):
     ----------
     input_bits, output_bits : int
         Bits of the design's input and output ports (the two registers' widths).
+    flip_flops : int
+        Flip-flops the shell adds (one LUT per output bit besides).
     """
 
     def __init__(self, design, *, port_registers=True):
@@ -66,6 +68,11 @@ class SerialIoShell(wiring.Component):
     @property
     def output_bits(self):
         return sum(len(v) for _, v, is_in in self._ports if not is_in)
+
+    @property
+    def flip_flops(self):
+        """Flip-flops the shell adds: its shift registers, and the port registers when present."""
+        return (2 if self.port_registers else 1) * (self.input_bits + self.output_bits)
 
     def elaborate(self, platform):
         m = Module()

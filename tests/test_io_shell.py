@@ -15,6 +15,10 @@ def test_shell_widths_and_ports(inspected_add_one):
     shell._MustUse__silence = True                      # only inspected
     # inputs: i.payload (16), i.valid, o.ready; outputs: i.ready, o.payload (16), o.valid, flag (2), count (8)
     assert (shell.input_bits, shell.output_bits) == (18, 28)
+    assert shell.flip_flops == 2 * (18 + 28)
+    bare = SerialIoShell(inspected_add_one, port_registers=False)
+    bare._MustUse__silence = True
+    assert bare.flip_flops == 18 + 28
     assert [name for name, _v, _d in port_members(shell)] == ["serial_in", "load", "serial_out"]
 
 

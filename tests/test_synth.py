@@ -665,16 +665,17 @@ json.dump({{"fmax": {{"clk": {{"achieved": 48.5}}}}, "utilization": {{}}}}, open
 """
 
 
-def _fake_place(tmp_path, monkeypatch, rounds, patience=None):
-    """``_place_and_route`` with router2 on a stand-in nextpnr printing ``rounds``."""
+def _fake_place(tmp_path, monkeypatch, rounds=None, patience=None, script=None, nextpnr_args=()):
+    """``_place_and_route`` with router2 on a stand-in nextpnr: ``script`` (default
+    _FAKE_NEXTPNR, printing ``rounds``), given ``nextpnr_args``."""
     tool = tmp_path / "fake-nextpnr"
-    tool.write_text(_FAKE_NEXTPNR.format(python=sys.executable, rounds=rounds))
+    tool.write_text((script or _FAKE_NEXTPNR).format(python=sys.executable, rounds=rounds))
     tool.chmod(0o755)
     monkeypatch.setattr(synth, "_tool_path", lambda name: str(tool))
     report = synth.SynthReport(design="standin", target="ecp5-85", freq_mhz=60.0, seed=2)
     prog = synth._Progress("t", io.StringIO(), interval=0.0)
     flow = synth._Flow(report, tmp_path, synth.TARGETS["ecp5-85"], "design.json", 60.0, 6, "router2",
-                       [], None, prog, synth.check_patience(patience))
+                       list(nextpnr_args), None, prog, synth.check_patience(patience))
     synth._place_and_route(report, flow, 2, None, tmp_path)
     return report
 
@@ -737,16 +738,8 @@ def test_looping_timing_ripup_is_stopped_and_routed_without_it(tmp_path, monkeyp
     """router2 with --tmg-ripup on a legal route whose arcs keep failing the clock: nextpnr is
     stopped after RIPUP_PATIENCE such rounds (the stand-in would go on for 1500) and run again
     without the rip-up; the figures are the second run's, the report says why."""
-    tool = tmp_path / "fake-nextpnr"
-    tool.write_text(_FAKE_RIPUP_NEXTPNR.format(python=sys.executable))
-    tool.chmod(0o755)
-    monkeypatch.setattr(synth, "_tool_path", lambda name: str(tool))
-    report = synth.SynthReport(design="standin", target="ecp5-85", freq_mhz=60.0, seed=2)
-    prog = synth._Progress("t", io.StringIO(), interval=0.0)
-    flow = synth._Flow(report, tmp_path, synth.TARGETS["ecp5-85"], "design.json", 60.0, 6, "router2",
-                       ["--tmg-ripup"], None, prog, synth.check_patience(None))
     t0 = time.monotonic()
-    synth._place_and_route(report, flow, 2, None, tmp_path)
+    report = _fake_place(tmp_path, monkeypatch, script=_FAKE_RIPUP_NEXTPNR, nextpnr_args=["--tmg-ripup"])
     assert time.monotonic() - t0 < 25                         # (1500 rounds would take 30 s)
     patience = RIPUP_PATIENCE
     # 5 rounds with overused wires, then the legal-but-failing ones up to the patience
