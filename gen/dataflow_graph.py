@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 
-__all__ = ["Graph", "Ref", "Angle", "choose_formats", "const_code", "Formats", "reassociate", "critical_path"]
+__all__ = ["Graph", "Ref", "Angle", "choose_formats", "const_code", "Formats", "reassociate", "critical_path",
+           "link_stages"]
 
 
 class Graph:
@@ -232,6 +233,30 @@ def critical_path(graph, outputs, latency):
     for kind, a, b in graph.nodes:
         time.append(0 if kind in ("input", "const") else max(time[a], time[b]) + latency[kind])
     return max(time[o] for o in outputs)
+
+
+def link_stages(graph, used, outputs, joint_of):
+    """The link each used node belongs to, from the graph alone: ``min(the highest joint whose
+    input it reads, the highest joint whose torque it feeds)``, at least 1.
+
+    ``outputs[i]`` is the node of joint ``i + 1``'s torque; ``joint_of(name)`` the joint of an input
+    word.  A serial chain's recursions make this the link of the equations: a forward value of
+    link ``i`` (its velocities, accelerations, force and moment) reads joints ``1..i`` and feeds
+    the torques up to ``n``; a backward value of link ``i`` (its force and moment sums, the
+    rotations into its frame) reads every joint and feeds the torques ``1..i``."""
+    nodes = graph.nodes
+    high = {}
+    for k in used:
+        kind, a, b = nodes[k]
+        high[k] = joint_of(a) if kind == "input" else 0 if kind == "const" else max(high[a], high[b])
+    fed = dict.fromkeys(used, 0)
+    for i, t in enumerate(outputs):
+        fed[t] = max(fed[t], i + 1)
+    for k in reversed(used):
+        kind, a, b = nodes[k]
+        if kind in ("mul", "add", "sub"):
+            fed[a], fed[b] = max(fed[a], fed[k]), max(fed[b], fed[k])
+    return {k: max(1, min(high[k], fed[k])) for k in used}
 
 
 def reassociate(graph, outputs, latency):

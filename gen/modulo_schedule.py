@@ -35,7 +35,8 @@ def resource_ii(kinds, units):
     return max([math.ceil(n / units[cls]) for cls, n in need.items()] + [1])
 
 
-def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, reads_input=None, patience=None):
+def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, reads_input=None, patience=None,
+                    affinity=None):
     """``(times, unit bindings, ii)`` for operations ``kinds[k]`` reading ``operands[k]`` (indices of
     earlier operations; anything else is ready at cycle 0).
 
@@ -51,6 +52,8 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
     ``patience``: with clusters, an operation none of whose operands' clusters has a unit free
     waits (rather than going to another cluster, where its users would read it a cycle late)
     while its slack on the critical path is more than ``patience`` cycles (``None``: never waits).
+    ``affinity``: with clusters, ``affinity[k]`` is the cluster operation ``k`` must run in (a
+    partition made beforehand, e.g. by link); ``None`` lets the scheduler choose.
     """
     floor = resource_ii(kinds, units)
     if ii is None:
@@ -80,7 +83,7 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
 
     def allowed(k, u, t):
         """``u`` may take ``k`` in cycle ``t``: every operand is there (remote ones a cycle later)."""
-        if t < late[k]:
+        if t < late[k] or affinity is not None and home(u) != affinity[k]:
             return False
         return all(home(bound[o]) == home(u) or t >= times[o] + LATENCY[kinds[o]] + REMOTE_DELAY
                    for o in operands[k]) if cluster else True
@@ -101,7 +104,8 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
                 mine = [bound[o] for o in operands[k] if bound[o] in ok]
                 near = [u for u in ok if any(home(u) == home(bound[o]) for o in operands[k])]
                 # (a ready operation's operands are all placed)
-                if patience is not None and operands[k] and not near and span - height[k] - t > patience:
+                if patience is not None and affinity is None and operands[k] and not near \
+                        and span - height[k] - t > patience:
                     continue
                 u = mine[0] if mine else near[0] if near else ok[0]
                 free.remove(u)
@@ -118,13 +122,14 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
     return times, bound, ii
 
 
-def best_schedule(kinds, operands, units, ii=None, cluster=0, reads_input=None):
-    """The :func:`modulo_schedule` over :data:`WINDOWS` (and, with clusters, :data:`PATIENCE`)
-    whose last result is earliest."""
+def best_schedule(kinds, operands, units, ii=None, cluster=0, reads_input=None, affinity=None):
+    """The :func:`modulo_schedule` over :data:`WINDOWS` (and, with clusters chosen by the
+    scheduler, :data:`PATIENCE`) whose last result is earliest."""
     best = None
-    for w, p in [(w, p) for w in WINDOWS for p in (PATIENCE if cluster else (None,))]:
+    patiences = PATIENCE if cluster and affinity is None else (None,)
+    for w, p in [(w, p) for w in WINDOWS for p in patiences]:
         times, bound, ii_ = modulo_schedule(kinds, operands, units, ii, window=w, cluster=cluster,
-                                            reads_input=reads_input, patience=p)
+                                            reads_input=reads_input, patience=p, affinity=affinity)
         end = max(t + LATENCY[k] for t, k in zip(times, kinds)) if times else 0
         if best is None or end < best[0]:
             best = (end, times, bound, ii_)

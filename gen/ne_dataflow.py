@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_code, reassociate
+from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_code, link_stages, reassociate
 from robocordic.gen.modulo_schedule import best_schedule, resource_ii
 from robocordic.gen.testrobots import random_states
 from robocordic.hdl.dataflow_dynamics import front_end_config, state_fracs
@@ -27,7 +27,8 @@ from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
 __all__ = ["DEFAULT_CLUSTER", "DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "torque_graph", "dataflow_plan", "dataflow_inputs",
-           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values", "synth_tag"]
+           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values", "link_partition",
+           "synth_tag"]
 
 DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
@@ -38,7 +39,8 @@ DEFAULT_CLUSTER = 6
 def synth_tag(plan, trig):
     """The synth command's design name of ``plan`` with the ``trig`` front end (``"cordic"`` or
     ``"host"``): the robot is in it, since the same options on another robot are another design."""
-    return f"dynamics-dataflow-{plan.meta['robot']}-m{plan.multipliers}-w{plan.width}-c{plan.cluster}-{trig}"
+    c = ".".join(map(str, plan.cluster)) if isinstance(plan.cluster, tuple) else plan.cluster
+    return f"dynamics-dataflow-{plan.meta['robot']}-m{plan.multipliers}-w{plan.width}-c{c}-{trig}"
 
 
 def input_names(robot):
@@ -76,6 +78,11 @@ def torque_graph(robot):
     return g, [t.node if t.sign > 0 else g.node("sub", g.node("const", 0.0), t.node) for t in tau]
 
 
+def _joint(name):
+    """The joint of an input word (``cos3`` -> 3)."""
+    return int(name.lstrip("cosinqd"))
+
+
 def input_values(robot, q, qd, qdd):
     """Real input words ``{name: (N,) array}`` of joint states ``(N, n)`` each."""
     q, qd, qdd = (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (q, qd, qdd))
@@ -104,6 +111,28 @@ def _operand(graph, fmts, node, width, frac_for_const, names):
                                   f"fraction bits; use a wider word")
         return ("const", code), frac_for_const
     return ("op", node), fmts.frac[node]
+
+
+def link_partition(counts, multipliers, ii):
+    """``(ii, pairs, group)`` for link clusters: ``counts[L]`` = ``(multiplications, additions)``
+    of link ``L``; consecutive links are merged while one cannot keep a multiplier busy (fewer
+    multiplications than ``ii``), each cluster gets the unit pairs its operations need at ``ii``,
+    and ``ii`` is the smallest (from the given one up) at which they add up to at most
+    ``multipliers``.  ``pairs[c]`` are cluster ``c``'s unit pairs, ``group[L]`` link ``L``'s cluster."""
+    links = sorted(counts)
+    while True:
+        groups = [[L] for L in links]
+        total = lambda grp, i: sum(counts[L][i] for L in grp)
+        while len(groups) > 1 and min(total(grp, 0) for grp in groups) < ii:
+            c = min(range(len(groups)), key=lambda c: total(groups[c], 0))
+            nb = [d for d in (c - 1, c + 1) if 0 <= d < len(groups)]
+            d = min(nb, key=lambda d: total(groups[d], 0))
+            lo, hi = min(c, d), max(c, d)
+            groups[lo:hi + 1] = [groups[lo] + groups[hi]]
+        pairs = tuple(max(1, math.ceil(total(grp, 0) / ii), math.ceil(total(grp, 1) / ii)) for grp in groups)
+        if sum(pairs) <= multipliers:
+            return ii, pairs, {L: c for c, grp in enumerate(groups) for L in grp}
+        ii += 1
 
 
 def _plan_ops(graph, used, fmts, width, names):
@@ -142,13 +171,17 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         Word width (8..32 bits); formats per quantity from the ranges of ``samples`` random states
         (angles over the full circle, rates and accelerations of standard deviation
         ``rate_scale``) with ``headroom``.
-    cluster : int or None
+    cluster : int, "links" or None
         Unit pairs (a multiplier and an adder) per cluster, 0 for one cluster (default
         :data:`DEFAULT_CLUSTER` above that many multipliers, else one): with clusters, a
         unit's operand multiplexers read only its cluster's registers, and an operand from
         another cluster or an input word arrives through an import register, one cycle later
         (:data:`robocordic.hdl.dataflow_plan.REMOTE_DELAY`); the scheduler keeps an operation
-        beside its operands where it can.
+        beside its operands where it can.  ``"links"``: a cluster per link of the chain
+        (:func:`robocordic.gen.dataflow_graph.link_stages`; :func:`link_partition` merges links
+        too small to keep a multiplier busy), sized to its operations; values cross only
+        between neighbouring links (the recursions' carried vectors), and ``multipliers`` is
+        the most the clusters may have in all (the interval grows until they fit).
     """
     if not isinstance(multipliers, int) or multipliers < 1:
         raise RobocordicError(f"multipliers must be an integer >= 1, not {multipliers!r}")
@@ -156,9 +189,9 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         raise RobocordicError(f"width must be an integer in 8..32, not {width!r}")
     if cluster is None:
         cluster = DEFAULT_CLUSTER if multipliers > DEFAULT_CLUSTER else 0
-    if not isinstance(cluster, int) or not 0 <= cluster <= multipliers:
+    if cluster != "links" and (not isinstance(cluster, int) or not 0 <= cluster <= multipliers):
         raise RobocordicError(f"cluster must be an integer in 0..{multipliers} (unit pairs per cluster; "
-                              f"0: one cluster), not {cluster!r}")
+                              f"0: one cluster) or 'links', not {cluster!r}")
     g, tau = reassociate(*torque_graph(robot), LATENCY)
     for nm in input_names(robot):
         g.node("input", nm)           # every input a node (one a torque does not depend on too)
@@ -176,10 +209,19 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
     ren = lambda s: ("op", index[s[1]]) if s[0] == "op" else s
     kinds = [o[1] for o in ops]
     operands = [[index[s[1]] for s in (o[2], o[3]) if s[0] == "op"] for o in ops]
+    affinity = None
+    if cluster == "links":
+        stage = link_stages(g, used, tau, _joint)
+        counts = {L: [0, 0] for L in range(1, robot.n + 1)}
+        for o in ops:
+            counts[stage[o[0]]][o[1] != "mul"] += 1
+        ii_floor, cluster, group = link_partition(counts, multipliers, ii_floor)
+        multipliers = adders = sum(cluster)
+        affinity = [group[stage[o[0]]] for o in ops]
     units = {"mul": multipliers, "add": adders}
     reads_input = [any(s[0] == "input" for s in (o[2], o[3])) for o in ops]
     times, bound, ii = best_schedule(kinds, operands, units, ii=max(ii_floor, resource_ii(kinds, units)),
-                                     cluster=cluster, reads_input=reads_input)
+                                     cluster=cluster, reads_input=reads_input, affinity=affinity)
     plan_ops = tuple(DataflowOp(kind, ren(a), ren(b), shift, bound[i], times[i])
                      for i, (_, kind, a, b, shift) in enumerate(ops))
     in_nodes = {g.nodes[k][1]: k for k in used if g.nodes[k][0] == "input"}

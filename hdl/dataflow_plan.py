@@ -25,14 +25,16 @@ Timing: an operation issues in cycle ``time`` (its operands are selected and reg
 result can be read from cycle ``time + LATENCY[kind]`` on (:meth:`DataflowPlan.ready`).  The inputs of
 a sample are readable from its cycle 0.
 
-Clusters (``cluster`` > 0 unit pairs each; a multiplier and the adder of the same index are a
-pair): a unit's operand multiplexers see only its own cluster's registers.  An input word, or a
+Clusters (``cluster`` > 0 unit pairs each, or a tuple of the pair counts of consecutive clusters;
+a multiplier and the adder of the same index are a pair): a unit's operand multiplexers see only
+its own cluster's registers.  An input word, or a
 result made in another cluster, reaches them through an *import register* of the reading cluster
 (loaded every cycle), so it is read :data:`REMOTE_DELAY` cycles after it is readable where it is
 made (:meth:`DataflowPlan.delay`): every long wire ends in a register, none in a multiplexer.
 """
 
 from dataclasses import dataclass, field
+from itertools import accumulate
 
 __all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "REMOTE_DELAY", "UNIT_CLASS", "cluster_of"]
 
@@ -51,7 +53,10 @@ UNIT_CLASS = {"mul": "mul", "add": "add", "sub": "add"}
 
 def cluster_of(unit, cluster):
     """The cluster of unit ``unit`` of either class (a multiplier and the adder of the same index
-    are one pair) with ``cluster`` pairs per cluster (0: one cluster)."""
+    are one pair) with ``cluster`` pairs per cluster (0: one cluster), or with ``cluster[c]`` pairs
+    in cluster ``c`` (a tuple, clusters in unit order)."""
+    if isinstance(cluster, tuple):
+        return next((c for c, end in enumerate(accumulate(cluster)) if unit < end), len(cluster))
     return unit // cluster if cluster else 0
 
 
@@ -93,9 +98,14 @@ class DataflowPlan:
             raise ValueError(f"DataflowPlan width must be an integer in 8..32 (the 64-bit model), not {self.width!r}")
         if not isinstance(self.ii, int) or self.ii < 1:
             raise ValueError(f"DataflowPlan ii must be an integer >= 1, not {self.ii!r}")
-        if not isinstance(self.cluster, int) or self.cluster < 0:
-            raise ValueError(f"DataflowPlan cluster must be an integer >= 0 (unit pairs per cluster; 0: one), "
-                             f"not {self.cluster!r}")
+        if isinstance(self.cluster, tuple):
+            if not self.cluster or not all(isinstance(c, int) and c >= 1 for c in self.cluster) \
+                    or sum(self.cluster) < max(self.units.values(), default=0):
+                raise ValueError(f"DataflowPlan cluster as a tuple must give every cluster's unit pairs (integers "
+                                 f">= 1, {max(self.units.values(), default=0)} or more in all), not {self.cluster!r}")
+        elif not isinstance(self.cluster, int) or self.cluster < 0:
+            raise ValueError(f"DataflowPlan cluster must be an integer >= 0 (unit pairs per cluster; 0: one) "
+                             f"or a tuple of pair counts, not {self.cluster!r}")
         if len(self.input_names) != len(self.input_fracs) or len(self.outputs) != len(self.output_fracs) \
                 or len(self.outputs) != len(self.output_names):
             raise ValueError("DataflowPlan names and fractions must match the inputs and outputs")

@@ -56,6 +56,19 @@ def test_clusters_rtl_equals_model_and_latency_is_the_property():
     assert run.out_cycles[0] - run.in_cycles[0] == core.latency
 
 
+def test_link_clusters_rtl_equals_model_and_golden():
+    # a cluster per link (sizes differ): the RTL bit for bit with the model, the torques with NE
+    robot = chain(3, seed=5)
+    plan = dataflow_plan(robot, multipliers=6, cluster="links")
+    assert isinstance(plan.cluster, tuple) and sum(plan.cluster) == plan.multipliers <= 6
+    q, qd, qdd = random_states(robot, 6, seed=6)
+    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+    out, ovf, run = run_core(plan, codes, in_valid_prob=0.8, out_ready_prob=0.7, seed=4)
+    np.testing.assert_array_equal(out, model.run(plan, codes)[0])
+    ref = ne_base(robot, q, qd, qdd)
+    assert np.abs(dataflow_outputs(plan, out) - ref).max() / np.abs(ref).max() < 1e-5
+
+
 def test_one_sample_per_cycle_and_overflow():
     robot = chain(1, seed=2)
     plan = dataflow_plan(robot, multipliers=64, adders=64, width=16)

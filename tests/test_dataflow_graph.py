@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from robocordic.gen.dataflow_graph import Graph, choose_formats, const_code
+from robocordic.gen.dataflow_graph import Graph, choose_formats, const_code, link_stages, reassociate
 
 
 def _ops(g):
@@ -86,3 +86,27 @@ def test_reassociation_keeps_values_and_adds_the_late_term_last():
     # a sum used twice is kept as one node (not flattened into its users)
     assert sum(1 for nd in g2.nodes if nd[0] == "add" and set(nd[1:]) == {g2.nodes.index(("input", "x", None)),
                                                                           g2.nodes.index(("input", "y", None))}) == 1
+
+
+def test_link_stages_follow_the_recursions():
+    from robocordic.gen.ne_dataflow import torque_graph
+    from robocordic.gen.testrobots import chain
+    from robocordic.hdl.dataflow_plan import LATENCY
+    robot = chain(7, seed=1)
+    g, tau = reassociate(*torque_graph(robot), LATENCY)
+    used = g.used(tau)
+    joint = lambda name: int(name.lstrip("cosinqd"))
+    stage = link_stages(g, used, tau, joint)
+    # joint i's torque is the last value of link i's backward step
+    assert [stage[t] for t in tau] == list(range(1, robot.n + 1))
+    # almost every operand comes from its own link or a neighbour: the recursions carry vectors
+    # from one link to the next
+    near = far = 0
+    for k in used:
+        kind, a, b = g.nodes[k]
+        if kind not in ("mul", "add", "sub"):
+            continue
+        for x in (a, b):
+            if g.nodes[x][0] in ("mul", "add", "sub"):
+                near, far = (near + 1, far) if abs(stage[k] - stage[x]) <= 1 else (near, far + 1)
+    assert far < 0.02 * (near + far)

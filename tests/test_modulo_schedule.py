@@ -56,6 +56,23 @@ def test_clustered_schedules_wait_for_remote_operands(cluster):
     assert 0 < remote < sum(len(ops) for ops in operands)
 
 
+def test_affinity_binds_each_operation_to_its_cluster():
+    kinds, operands = _random_program(200, 11)
+    reads_input = [not ops for ops in operands]
+    affinity = [min(2, k // 70) for k in range(200)]       # three clusters of 1, 2 and 1 pairs
+    cluster = (1, 2, 1)
+    units = {"mul": 4, "add": 4}
+    times, bound, ii = best_schedule(kinds, operands, units, ii=60, cluster=cluster,
+                                     reads_input=reads_input, affinity=affinity)
+    _check(kinds, operands, units, times, bound, ii)
+    home = [0 if u < 1 else 1 if u < 3 else 2 for u in bound]
+    assert home == affinity
+    for k, ops in enumerate(operands):
+        for o in ops:
+            if home[o] != home[k]:
+                assert times[k] >= times[o] + LATENCY[kinds[o]] + REMOTE_DELAY
+
+
 def test_resource_bound_and_a_chain():
     # a chain of 3 multiplications on one unit, ii 3: each waits 3 cycles for its operand, and
     # finds its slot 3 % 3 = 0 taken by the first (it recurs every 3 cycles): 4, then 8 (slot 2)

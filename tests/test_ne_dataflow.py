@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from robocordic.gen.ne_dataflow import dataflow_inputs, dataflow_plan, dataflow_torques, input_names
+from robocordic.gen.ne_dataflow import dataflow_inputs, dataflow_plan, dataflow_torques, input_names, link_partition
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.hdl.errors import RobocordicError
@@ -41,6 +41,27 @@ def test_hidden_robots(robot):
     assert not ovf.any()
     assert _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-4
     assert plan.input_names == tuple(input_names(robot))
+
+
+def test_link_partition_merges_idle_links_and_grows_the_interval():
+    # link 1 cannot keep a multiplier busy at ii 7 (5 < 7): merged with link 2 (53 mul, 44 add);
+    # link 3 alone (30, 20).  Pairs at ii 7: 8 + 5, at 8: 7 + 4, at 9: 6 + 4 = 10 <= 10.
+    assert link_partition({1: (5, 4), 2: (48, 40), 3: (30, 20)}, 10, 7) == (9, (6, 4), {1: 0, 2: 0, 3: 1})
+    # additions can need more pairs than multiplications
+    assert link_partition({1: (8, 30), 2: (8, 2)}, 8, 4) == (5, (6, 2), {1: 0, 2: 1})
+
+
+@pytest.mark.parametrize("robot", [load_robot("puma560"), chain(7, seed=1)], ids=["puma560", "7-joint"])
+def test_link_clusters_hold_their_links_and_the_torques(robot):
+    plan = dataflow_plan(robot, multipliers=24, width=28, cluster="links")
+    assert sum(plan.cluster) == plan.multipliers == plan.adders <= 24 and len(plan.cluster) > 2
+    # every cluster's operations fit its units' slots, and each cluster has work
+    for c, pairs in enumerate(plan.cluster):
+        ops = [op for op in plan.ops if plan.home(op.unit) == c]
+        assert 0 < sum(op.kind == "mul" for op in ops) <= pairs * plan.ii
+    q, qd, qdd = random_states(robot, 300, seed=4)
+    tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
+    assert not ovf.any() and _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-4
 
 
 def test_narrow_words_are_flagged_not_wrapped():

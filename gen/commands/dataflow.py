@@ -7,6 +7,7 @@
 What it builds is :mod:`robocordic.gen.ne_dataflow` (the plan) and :class:`robocordic.hdl.dataflow.DataflowCore`.
 """
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -31,13 +32,24 @@ def add_dataflow_options(parser):
     parser.add_argument("--width", type=int, default=DEFAULT_WIDTH,
                         help=f"word width in bits, 8..32 (default {DEFAULT_WIDTH}); formats per quantity "
                              "from the robot's value ranges")
-    parser.add_argument("--cluster", type=int, default=None,
+    parser.add_argument("--cluster", type=_cluster_arg, default=None,
                         help=f"unit pairs (multiplier + adder) per cluster: operands from another cluster "
-                             f"arrive through a register, a cycle later (0: one cluster; default "
+                             f"arrive through a register, a cycle later (0: one cluster; 'links': a cluster "
+                             f"per link, sized to it, at most --multipliers in all; default "
                              f"{DEFAULT_CLUSTER} when there are more multipliers, else 0)")
     parser.add_argument("--trig", choices=("cordic", "host"), default="cordic",
                         help="cordic (default): joint states in, cos/sin of the angles by a CORDIC PE in "
                              "front of the core; host: the core alone, cos/sin as inputs")
+
+
+def _cluster_arg(text):
+    """``--cluster``: an integer or ``links``."""
+    if text == "links":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer (unit pairs per cluster) or 'links', not {text!r}")
 
 
 def _plan(args, robot, context=""):
@@ -49,7 +61,7 @@ def _plan(args, robot, context=""):
     if not 8 <= width <= 32:
         raise CliError(f"--width must be in 8..32 bits{context}, not {width}")
     cluster = getattr(args, "cluster", None)
-    if cluster is not None and not 0 <= cluster <= multipliers:
+    if isinstance(cluster, int) and not 0 <= cluster <= multipliers:
         raise CliError(f"--cluster must be in 0..{multipliers} (--multipliers), not {cluster}")
     return dataflow_plan(robot, multipliers=multipliers, width=width, cluster=cluster)
 
@@ -66,7 +78,10 @@ def describe(unit):
     """One line: the plan's units, interval and latency."""
     p = unit.plan
     front = "CORDIC cos/sin in front" if isinstance(unit, DataflowDynamics) else "cos/sin from the host"
-    clusters = f"clusters of {p.cluster} unit pairs" if p.cluster else "one cluster"
+    if isinstance(p.cluster, tuple):
+        clusters = f"a cluster per link, of {' + '.join(map(str, p.cluster))} unit pairs"
+    else:
+        clusters = f"clusters of {p.cluster} unit pairs" if p.cluster else "one cluster"
     return (f"dataflow link NE {p.meta['robot']}: {p.width}-bit words (fraction bits {p.meta['frac_min']}.."
             f"{p.meta['frac_max']}), {p.multipliers} multipliers + {p.adders} adders ({clusters}) for {p.n_mul} "
             f"multiplications + {p.n_add} additions, {front}; a torque set every {unit.initiation_interval} "
