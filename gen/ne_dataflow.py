@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from robocordic.gen.dataflow_binding import bind_operands
 from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_code, link_stages, reassociate
 from robocordic.gen.modulo_schedule import best_schedule, resource_ii
 from robocordic.gen.testrobots import random_states
@@ -34,6 +35,9 @@ DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
 #: Unit pairs per cluster when there are more multipliers than that (fewer: one cluster).
 DEFAULT_CLUSTER = 6
+#: The binding's weight of distance between units against operand multiplexer inputs
+#: (:func:`robocordic.gen.dataflow_binding.bind_operands`).
+BIND_SPREAD = 0.1
 
 
 def synth_tag(plan, trig):
@@ -155,7 +159,7 @@ def _plan_ops(graph, used, fmts, width, names):
 
 
 def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEFAULT_WIDTH, ii=None,
-                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0, cluster=None):
+                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0, cluster=None, bind=True):
     """The link NE of ``robot`` as a :class:`robocordic.hdl.dataflow_plan.DataflowPlan`.
 
     Parameters
@@ -182,6 +186,10 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         too small to keep a multiplier busy), sized to its operations; values cross only
         between neighbouring links (the recursions' carried vectors), and ``multipliers`` is
         the most the clusters may have in all (the interval grows until they fit).
+    bind : bool
+        Rebind the scheduled operations to units and ports for fewer operand multiplexer inputs
+        (:func:`robocordic.gen.dataflow_binding.bind_operands`; default), or keep the
+        scheduler's binding.
     """
     if not isinstance(multipliers, int) or multipliers < 1:
         raise RobocordicError(f"multipliers must be an integer >= 1, not {multipliers!r}")
@@ -226,7 +234,7 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
                      for i, (_, kind, a, b, shift) in enumerate(ops))
     in_nodes = {g.nodes[k][1]: k for k in used if g.nodes[k][0] == "input"}
     in_fracs = tuple(fmts.frac[in_nodes[nm]] for nm in names)
-    return DataflowPlan(
+    plan = DataflowPlan(
         name=f"link_ne_{robot.name}", width=width, ii=ii, ops=plan_ops, units=units,
         input_names=tuple(names), input_fracs=in_fracs,
         outputs=tuple(("op", index[t]) for t in tau),
@@ -234,6 +242,7 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         output_fracs=tuple(fmts.frac[t] for t in tau), cluster=cluster,
         meta={"robot": robot.name, "formulation": "link NE (Luh-Walker-Paul)", "headroom": headroom,
               "frac_min": min(fmts.frac.values()), "frac_max": max(fmts.frac.values())})
+    return bind_operands(plan, spread=BIND_SPREAD) if bind else plan
 
 
 def dataflow_inputs(plan, robot, q, qd, qdd):

@@ -151,36 +151,13 @@ class DataflowCore(wiring.Component):
             hist[src] = regs
         return hist
 
-    def _place(self, src, cycle):
-        """Where the sample's value of ``src`` is in its cycle ``cycle``: ``("const", code)``,
-        ``("result", class, unit)`` / ``("input", k)`` (the register that holds it in its ready
-        cycle) or ``("history", src, j)``.  Equal places are one register (one multiplexer input)."""
-        if src[0] == "const":
-            return src
-        d = cycle - self.plan.ready(src)
-        if d > 0:
-            return ("history", src, (d - 1) // self.plan.ii)
-        if src[0] == "op":
-            op = self.plan.ops[src[1]]
-            return ("result", UNIT_CLASS[op.kind], op.unit)
-        return src
-
-    def _source(self, src, op):
-        """Where operation ``op`` finds ``src`` in its issue cycle: its :meth:`_place`, or through
-        an import register of its cluster ``("import", cluster, place)`` that loaded the place
-        :meth:`DataflowPlan.delay` cycles before."""
-        d = self.plan.delay(src, op)
-        if d == 0:
-            return self._place(src, op.time)
-        return ("import", self.plan.home(op.unit), self._place(src, op.time - d))
-
     def _imports(self, m, hist, results, inputs):
         """The import registers (:data:`REMOTE_DELAY` deep, loaded every cycle) of every cluster:
         one per place another cluster's operations read."""
         regs = {}
         for op in self.plan.ops:
             for src in (op.a, op.b):
-                key = self._source(src, op)
+                key = self.plan.source(src, op)
                 if key[0] != "import" or key in regs:
                     continue
                 line = [self._value(key[2], hist, results, inputs)]
@@ -192,7 +169,7 @@ class DataflowCore(wiring.Component):
         return regs
 
     def _value(self, place, hist, results, inputs):
-        """The signal at a :meth:`_place` (or an import of one: its register in ``hist``)."""
+        """The signal at a :meth:`DataflowPlan.place` (or an import of one: its register in ``hist``)."""
         kind = place[0]
         if kind == "import":
             return hist[place]
@@ -206,7 +183,7 @@ class DataflowCore(wiring.Component):
 
     def _read(self, src, cycle, hist, results, inputs):
         """The value of ``src`` for the sample in its cycle ``cycle``."""
-        return self._value(self._place(src, cycle), hist, results, inputs)
+        return self._value(self.plan.place(src, cycle), hist, results, inputs)
 
     # units -------------------------------------------------------------------------------------
     def _ring(self, m, name):
@@ -256,7 +233,7 @@ class DataflowCore(wiring.Component):
         registered index (combinational: into a multiplier's DSP input registers or through an
         adder's carry chain into its result register)."""
         plan, W = self.plan, self.plan.width
-        place = lambda op: self._source(op.a if port == "a" else op.b, op)
+        place = lambda op: self.plan.source(op.a if port == "a" else op.b, op)
         values = list(dict.fromkeys(place(plan.ops[k]) for k in ks))
         sel = self._at_next_slot(m, name, ring, ks, place, values)
         word = Signal(signed(W), name=name)

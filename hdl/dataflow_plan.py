@@ -156,6 +156,40 @@ class DataflowPlan:
             return REMOTE_DELAY
         return 0
 
+    def place(self, src, cycle):
+        """Where a sample's value of ``src`` is in its cycle ``cycle`` (in the hardware of
+        :class:`robocordic.hdl.dataflow.DataflowCore`): ``("const", code)``, ``("result", class,
+        unit)`` / ``("input", k)`` (the register that holds it in its ready cycle) or ``("history",
+        src, j)`` (``j`` samples back in its history).  Equal places are one register."""
+        if src[0] == "const":
+            return src
+        d = cycle - self.ready(src)
+        if d > 0:
+            return ("history", src, (d - 1) // self.ii)
+        if src[0] == "op":
+            op = self.ops[src[1]]
+            return ("result", UNIT_CLASS[op.kind], op.unit)
+        return src
+
+    def source(self, src, op):
+        """Where operation ``op`` finds ``src`` in its issue cycle: its :meth:`place`, or through
+        an import register of its cluster, ``("import", cluster, place)``, that loaded the place
+        :meth:`delay` cycles before: one input of ``op``'s unit's operand multiplexer."""
+        d = self.delay(src, op)
+        if d == 0:
+            return self.place(src, op.time)
+        return ("import", self.home(op.unit), self.place(src, op.time - d))
+
+    def operand_sources(self):
+        """``{(class, unit, port): set of sources}`` (``port`` ``"a"`` / ``"b"``; :meth:`source`,
+        constants left out): the inputs of every operand multiplexer."""
+        out = {}
+        for op in self.ops:
+            for port, src in (("a", op.a), ("b", op.b)):
+                if src[0] != "const":
+                    out.setdefault((UNIT_CLASS[op.kind], op.unit, port), set()).add(self.source(src, op))
+        return out
+
     def ready(self, src):
         """First cycle (from the sample's start) in which operand ``src`` can be read."""
         if src[0] == "op":
