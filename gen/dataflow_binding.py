@@ -19,15 +19,24 @@ import dataclasses
 
 from robocordic.hdl.dataflow_plan import UNIT_CLASS
 
-__all__ = ["bind_operands", "multiplexer_inputs"]
+__all__ = ["bind_operands", "multiplexer_inputs", "shift_options"]
 
 #: Operations whose operands may be exchanged between the ports.
 COMMUTATIVE = ("mul", "add")
+#: The cost of one more rounding shift on a multiplier against one more operand multiplexer
+#: input: a shift is an input of the multiplier's shift multiplexer, ``2 * width + 1`` bits wide
+#: against an operand's ``width``.
+SHIFT_WEIGHT = 2.0
 
 
 def multiplexer_inputs(plan):
     """Operand multiplexer inputs in all (constants left out: a LUT absorbs them)."""
     return sum(len(v) for v in plan.operand_sources().values())
+
+
+def shift_options(plan):
+    """Rounding shifts in all, over the multipliers (each an input of its shift multiplexer)."""
+    return len({(op.unit, op.shift) for op in plan.ops if op.kind == "mul"})
 
 
 def _scratch(plan):
@@ -75,13 +84,15 @@ def _greedy(plan, scratch, order, spread):
                         if src[0] != "const"]
                 cost = sum(s not in seen.get((cls, u, port), ()) for port, s in srcs) + spread * sum(
                     abs(u - scratch.ops[src[1]].unit) for src in (cand.a, cand.b) if src[0] == "op")
+                if cand.kind == "mul" and ("shift", cand.shift) not in seen.get((cls, u, "shift"), ()):
+                    cost += SHIFT_WEIGHT
                 key = (cost, u != op.unit, cand.a != op.a)
                 if best is None or key < best[0]:
                     best = (key, cand, srcs)
         _, cand, srcs = best
         scratch.ops[k] = cand
         taken.add((cls, cand.unit, cand.time % plan.ii))
-        for port, s in srcs:
+        for port, s in srcs + ([("shift", ("shift", cand.shift))] if cand.kind == "mul" else []):
             seen.setdefault((cls, cand.unit, port), set()).add(s)
 
 
@@ -92,7 +103,7 @@ class _Tally:
 
     def __init__(self, scratch, spread):
         self.scratch, self.spread = scratch, spread
-        self.count, self.inputs, self.distance = {}, 0, 0
+        self.count, self.inputs, self.shifts, self.distance = {}, 0, 0, 0
         self.readers = [[] for _ in scratch.ops]
         for k, op in enumerate(scratch.ops):
             for src in (op.a, op.b):
@@ -103,6 +114,11 @@ class _Tally:
 
     def _add(self, k, sign):
         op = self.scratch.ops[k]
+        if op.kind == "mul":
+            c = self.count.setdefault(("mul", op.unit, "shift"), {})
+            before = c.get(op.shift, 0)
+            c[op.shift] = before + sign
+            self.shifts += (c[op.shift] > 0) - (before > 0)
         for port, src in (("a", op.a), ("b", op.b)):
             if src[0] == "const":
                 continue
@@ -116,8 +132,9 @@ class _Tally:
 
     @property
     def total(self):
-        """Multiplexer inputs plus ``spread`` per unit pair between a value's maker and reader."""
-        return self.inputs + self.spread * self.distance
+        """Multiplexer inputs, :data:`SHIFT_WEIGHT` per rounding shift and ``spread`` per unit
+        pair between a value's maker and reader."""
+        return self.inputs + SHIFT_WEIGHT * self.shifts + self.spread * self.distance
 
     def change(self, new):
         """Replace ``scratch.ops[k]`` by ``new[k]`` for each ``k`` of ``new``; returns the old ones."""

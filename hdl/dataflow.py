@@ -260,16 +260,29 @@ class DataflowCore(wiring.Component):
             nxt = Signal.like(sel, name=f"mul{u}_sh{j}")
             m.d.sync += nxt.eq(line[-1])
             line.append(nxt)
-        # (floor(p / 2^(s-1)) + 1) / 2: round half up -- the shift multiplexer, one carry chain and
-        # the overflow test into the result register
-        half = Signal(signed(2 * W + 1), name=f"mul{u}_half")
+        # (floor(p / 2^(s-1)) + 1) / 2: round half up.  Only the W + 2 low bits of
+        # h = floor(p / 2^(s-1)) go through the shift multiplexer, with one bit per shift saying
+        # that h has no more (its bits W + 1 up, p's bits W + s up, are all equal); then one carry
+        # chain and the overflow test into the result register
+        half = Signal(signed(W + 2), name=f"mul{u}_half")
+        whole = Signal(name=f"mul{u}_whole")
         with m.Switch(line[-1]):
             for i, s in enumerate(shifts):
                 with m.Case(i):
-                    m.d.comb += half.eq(prod >> (s - 1) if s >= 1 else prod << 1)
-        rounded = Signal(signed(2 * W + 1), name=f"mul{u}_round")
+                    m.d.comb += [half.eq((prod >> (s - 1) if s >= 1 else prod << 1)[:W + 2]),
+                                 whole.eq(self._all_equal(prod, W + s))]
+        rounded = Signal(signed(W + 2), name=f"mul{u}_round")
         m.d.comb += rounded.eq((half + 1) >> 1)
-        m.d.sync += [res.eq(rounded[:W]), ovf.eq(~self._fits(rounded))]
+        m.d.sync += [res.eq(rounded[:W]), ovf.eq(~whole | ~self._fits(rounded))]
+
+    @staticmethod
+    def _all_equal(v, lsb):
+        """``v``'s bits from ``lsb`` to its sign bit are all equal (true when there are none
+        above the sign bit)."""
+        if lsb >= len(v) - 1:
+            return Const(1, 1)
+        top = v[lsb:]
+        return (top == 0) | (top == (1 << len(top)) - 1)
 
     def _adder(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width

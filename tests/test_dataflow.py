@@ -7,6 +7,7 @@ from robocordic.gen.ne_dataflow import dataflow_inputs, dataflow_outputs, datafl
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import chain, random_states
 from robocordic.hdl.dataflow import DataflowCore
+from robocordic.hdl.dataflow_plan import DataflowOp, DataflowPlan
 from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.dataflow_run import run_core
 from robocordic.sim.golden.dynamics import ne_base
@@ -83,6 +84,24 @@ def test_one_sample_per_cycle_and_overflow():
     np.testing.assert_array_equal(out, want)
     np.testing.assert_array_equal(ovf, want_ovf)
     assert want_ovf[3:5].all() and not want_ovf[:3].any()
+
+
+@pytest.mark.parametrize("shift", [0, 1, 7, 10, 11, 13, 19])
+def test_product_rounding_and_overflow_at_every_shift(shift):
+    # one product of two 10-bit words: the words at and near the ends of the range and random ones,
+    # so the product's rounded value lands on both sides of the 10-bit range at each shift
+    W = 10
+    plan = DataflowPlan("mul", W, 1, (DataflowOp("mul", ("input", 0), ("input", 1), shift, 0, 0),),
+                        {"mul": 1, "add": 0}, ("x", "y"), (0, 0), (("op", 0),), ("p",), (0,))
+    edge = [-(1 << (W - 1)), -(1 << (W - 1)) + 1, -(1 << (W // 2)), -1, 0, 1, 1 << (W // 2), (1 << (W - 1)) - 1]
+    rng = np.random.default_rng(shift)
+    codes = np.array([(a, b) for a in edge for b in edge] +
+                     rng.integers(-(1 << (W - 1)), 1 << (W - 1), size=(40, 2)).tolist())
+    out, ovf, _ = run_core(plan, codes)
+    want, want_ovf = model.run(plan, codes)
+    np.testing.assert_array_equal(out, want)
+    np.testing.assert_array_equal(ovf, want_ovf)
+    assert want_ovf.any() or shift >= 2 * W - 1 - W       # the edges overflow where a product can
 
 
 @pytest.mark.filterwarnings("ignore::amaranth.hdl.UnusedElaboratable")   # never elaborated
