@@ -139,6 +139,9 @@ def test_dataflow_page_figures_are_the_scheduler_s():
     m16, m24, m24_one = (dataflow_plan(robot, multipliers=m, cluster=c) for m, c in ((16, None), (24, None), (24, 0)))
     assert (f"torques ready after {ready(m16)} cycles; 24 multipliers (four clusters): {ready(m24)} cycles, "
             f"against {ready(m24_one)} in one cluster") in text
+    links = dataflow_plan(robot, multipliers=24, cluster="links")
+    assert (f"clusters of {' + '.join(map(str, links.cluster))} pairs (links 5 and 6 together), a set every "
+            f"{links.ii} cycles, torques ready after {ready(links)} cycles") in text
     unit = DataflowDynamics(m16, robot)
     unit._MustUse__silence = True                     # built for its latency only, never elaborated
     assert f"# {m16.ii} {unit.latency}" in text
