@@ -56,3 +56,16 @@ def test_verilog(tmp_path, capsys):
     assert "32 multipliers" in out and f"a torque set every {-(-n_mul // 32)} cycles" in out
     assert "module" in (tmp_path / "d.v").read_text()
     assert main(["verilog", "dynamics-dataflow", "--multipliers", "0"]) == 2
+
+
+def test_verilog_link_clusters_and_cluster_errors(tmp_path, capsys):
+    assert main(["verilog", "dynamics-dataflow", "--multipliers", "24", "--cluster", "links", "--trig", "host",
+                 "-o", str(tmp_path / "d.v")]) == 0
+    out = capsys.readouterr().out
+    pairs = [int(x) for x in re.search(r"a cluster per link, of ([\d + ]+) unit pairs", out).group(1).split(" + ")]
+    assert f"{sum(pairs)} multipliers + {sum(pairs)} adders" in out and sum(pairs) <= 24
+    with pytest.raises(SystemExit):                     # argparse refuses the value
+        main(["verilog", "dynamics-dataflow", "--cluster", "many"])
+    assert "must be an integer (unit pairs per cluster) or 'links'" in capsys.readouterr().err
+    assert main(["verilog", "dynamics-dataflow", "--multipliers", "24", "--cluster", "30"]) == 2
+    assert "--cluster must be in 0..24" in capsys.readouterr().err
