@@ -14,7 +14,10 @@ elaborated:
    value ``floor((d - 1) / ii)`` places back).  With clusters (``plan.cluster``) a unit's
    multiplexers see only the registers of its own cluster: a value from another cluster, or an
    input word, comes through an *import register* of the reading cluster, loaded every cycle
-   from its place one cycle before the read (:meth:`DataflowPlan.delay`).
+   from the register that holds the value in its ready cycle (a unit's result register, the
+   input register: one import carries all its values, :meth:`DataflowPlan.delay` cycles late);
+   a later read finds the value in a history of the reading cluster, shifted from the import
+   (:meth:`DataflowPlan.source`, :meth:`DataflowPlan.import_history`).
 2. **Units.** Multiplier: the operand multiplexers straight into the DSPs' input registers, the
    split 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`: the DSPs' products
    unregistered into the partial-sum registers), then its final sum, the rounding shift of the
@@ -151,21 +154,31 @@ class DataflowCore(wiring.Component):
             hist[src] = regs
         return hist
 
-    def _imports(self, m, hist, results, inputs):
-        """The import registers (:data:`REMOTE_DELAY` deep, loaded every cycle) of every cluster:
-        one per place another cluster's operations read."""
+    def _imports(self, m, rings, hist, results, inputs):
+        """Per cluster, the import registers (:data:`REMOTE_DELAY` deep, loaded every cycle) of
+        the places in other clusters its operations read (:meth:`DataflowPlan.imports`), and the
+        histories of the values read later, shifted from their import in their slot by a ring of
+        the reading cluster (:meth:`DataflowPlan.import_history`): one long wire per place and
+        cluster, the later reads local."""
+        plan, II = self.plan, self.plan.ii
+        ring_of = {}
+        for (cls, u), ring in sorted(rings.items(), key=lambda kv: str(kv[0])):
+            if cls != "input":
+                ring_of.setdefault(plan.home(u), ring)
         regs = {}
-        for op in self.plan.ops:
-            for src in (op.a, op.b):
-                key = self.plan.source(src, op)
-                if key[0] != "import" or key in regs:
-                    continue
-                line = [self._value(key[2], hist, results, inputs)]
-                for j in range(REMOTE_DELAY):
-                    reg = Signal(signed(self.plan.width), name=f"imp{key[1]}_{len(regs)}_{j}", reset_less=True)
-                    m.d.sync += reg.eq(line[-1])
-                    line.append(reg)
-                regs[key] = line[-1]
+        for n, (c, place) in enumerate(sorted(plan.imports(), key=str)):
+            line = [self._value(place, hist, results, inputs)]
+            for j in range(REMOTE_DELAY):
+                reg = Signal(signed(plan.width), name=f"imp{c}_{n}_{j}", reset_less=True)
+                m.d.sync += reg.eq(line[-1])
+                line.append(reg)
+            regs[("import", c, place)] = line[-1]
+        for n, ((c, src), depth) in enumerate(sorted(plan.import_history().items(), key=str)):
+            first = regs[("import", c, plan.place(src, plan.ready(src)))]
+            back = [Signal(signed(plan.width), name=f"imh{c}_{n}_{j}", reset_less=True) for j in range(depth)]
+            with m.If(ring_of[c][(plan.ready(src) + REMOTE_DELAY) % II]):
+                m.d.sync += [back[0].eq(first)] + [back[j].eq(back[j - 1]) for j in range(1, depth)]
+            regs.update({("import", c, src, j): r for j, r in enumerate(back)})
         return regs
 
     def _value(self, place, hist, results, inputs):
@@ -205,7 +218,7 @@ class DataflowCore(wiring.Component):
         rings = {key: self._ring(m, f"{key[0]}{key[1]}") for key in by_unit}
         rings.update({("input", k): self._ring(m, f"in{k}") for k in range(len(plan.input_names))})
         hist = self._histories(m, rings, results, inputs)
-        hist.update(self._imports(m, hist, results, inputs))     # keyed by their ("import", ...) place
+        hist.update(self._imports(m, rings, hist, results, inputs))     # keyed by their ("import", ...) place
         for (cls, u), ks in sorted(by_unit.items()):
             ring = rings[(cls, u)]
             a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs) for p in "ab")

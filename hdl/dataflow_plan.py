@@ -172,13 +172,20 @@ class DataflowPlan:
         return src
 
     def source(self, src, op):
-        """Where operation ``op`` finds ``src`` in its issue cycle: its :meth:`place`, or through
-        an import register of its cluster, ``("import", cluster, place)``, that loaded the place
-        :meth:`delay` cycles before: one input of ``op``'s unit's operand multiplexer."""
+        """Where operation ``op`` finds ``src`` in its issue cycle: its :meth:`place`, or, from
+        another cluster (or an input word, with clusters), a register of ``op``'s cluster:
+        ``("import", cluster, place)``, the import of the register that holds the value in its
+        ready cycle (a unit's result register or the input register: loaded every cycle, it
+        carries all that register's values, each :data:`REMOTE_DELAY` cycles late), or
+        ``("import", cluster, src, j)``, ``j`` samples back in the value's history in the reading
+        cluster (:meth:`import_history`).  One input of ``op``'s unit's operand multiplexer."""
         d = self.delay(src, op)
         if d == 0:
             return self.place(src, op.time)
-        return ("import", self.home(op.unit), self.place(src, op.time - d))
+        e = op.time - d - self.ready(src)
+        if e == 0:
+            return ("import", self.home(op.unit), self.place(src, self.ready(src)))
+        return ("import", self.home(op.unit), src, (e - 1) // self.ii)
 
     def operand_sources(self):
         """``{(class, unit, port): set of sources}`` (``port`` ``"a"`` / ``"b"``; :meth:`source`,
@@ -228,17 +235,45 @@ class DataflowPlan:
         return frozenset(self.input_names[src[1]] for _, _, src, _ in self.reads() if src[0] == "input")
 
     def history(self):
-        """For every op/input source: the number of past samples' values the hardware keeps
-        (``1 + max floor((cycle - ready - 1) / ii)`` over its reads after its ready cycle; 0 when
-        it is only read in its ready cycle)."""
+        """For every op/input source: the number of past samples' values the hardware keeps where
+        it is made (``1 + max floor((cycle - ready - 1) / ii)`` over its reads in its own cluster
+        and by the outputs after its ready cycle; 0 when it is only read in its ready cycle)."""
         need = {}
-        for _, _, src, t in self.reads():
+        for reader, port, src, t in self.reads():
             if src[0] == "const":
                 continue
-            d = t - self.ready(src)
             need.setdefault(src, 0)
+            if reader != "out" and self.delay(src, self.ops[reader]):
+                continue                            # read through an import (:meth:`import_history`)
+            d = t - self.ready(src)
             if d >= 1:
                 need[src] = max(need[src], (d - 1) // self.ii + 1)
+        return need
+
+    def import_history(self):
+        """``{(cluster, src): depth}`` for every value another cluster reads later than its import
+        register holds it: ``depth`` registers there, shifted once every ``ii`` cycles from the
+        import in the value's slot, keep it for those reads."""
+        need = {}
+        for op in self.ops:
+            for src in (op.a, op.b):
+                if src[0] == "const" or not self.delay(src, op):
+                    continue
+                e = op.time - self.delay(src, op) - self.ready(src)
+                if e > 0:
+                    key = (self.home(op.unit), src)
+                    need[key] = max(need.get(key, 0), (e - 1) // self.ii + 1)
+        return need
+
+    def imports(self):
+        """The ``(cluster, place)`` import registers: every place another cluster reads in the
+        cycle after its value is ready, or from which an :meth:`import_history` is loaded."""
+        need = {(c, self.place(src, self.ready(src))) for c, src in self.import_history()}
+        for op in self.ops:
+            for src in (op.a, op.b):
+                key = self.source(src, op)
+                if key[0] == "import" and len(key) == 3:
+                    need.add(key[1:])
         return need
 
     @property

@@ -68,3 +68,24 @@ def test_bad_width_and_ii():
         DataflowPlan("t", 40, 1, (op,), {"mul": 1}, ("x", "y"), (8, 8), (("op", 0),), ("o",), (8,))
     with pytest.raises(ValueError, match="ii must be an integer >= 1"):
         _plan([op], ii=0)
+
+
+def test_imports_carry_a_remote_register_and_histories_stay_with_the_reader():
+    # one unit pair per cluster: the product (cluster 0, its inputs imported: issued at 1, ready at
+    # 1 + 3) is read by cluster 1 in the cycle after it is ready and ii + 2 cycles later; the
+    # input word y by cluster 1 four cycles after its import holds it
+    ii, r = 4, 1 + LATENCY["mul"]
+    mul = DataflowOp("mul", ("input", 0), ("input", 1), 8, 0, 1)
+    soon = DataflowOp("add", ("op", 0), ("input", 1), 0, 1, r + 1)
+    late = DataflowOp("add", ("op", 0), ("const", 1), 0, 1, r + 1 + ii + 2)
+    p = DataflowPlan("t", 16, ii, (mul, soon, late), {"mul": 1, "add": 2}, ("x", "y"), (8, 8), (("op", 2),),
+                     ("o",), (8,), cluster=1)
+    assert p.source(("input", 0), mul) == ("import", 0, ("input", 0))
+    assert p.source(("op", 0), soon) == ("import", 1, ("result", "mul", 0))
+    # ii + 2 cycles after the import holds it: one sample back in the reader's own history
+    assert p.source(("op", 0), late) == ("import", 1, ("op", 0), 1)
+    assert p.source(("input", 1), soon) == ("import", 1, ("input", 1), 0)
+    assert p.import_history() == {(1, ("op", 0)): 2, (1, ("input", 1)): 1}
+    assert p.imports() == {(0, ("input", 0)), (0, ("input", 1)), (1, ("result", "mul", 0)), (1, ("input", 1))}
+    # the maker keeps no history for reads from another cluster
+    assert p.history()[("op", 0)] == 0
