@@ -27,6 +27,9 @@ COMMUTATIVE = ("mul", "add")
 #: input: a shift is an input of the multiplier's shift multiplexer, ``2 * width + 1`` bits wide
 #: against an operand's ``width``.
 SHIFT_WEIGHT = 2.0
+#: The cost of one more import register (a long wire between clusters, :meth:`~robocordic.hdl.
+#: dataflow_plan.DataflowPlan.imports`) beside the multiplexer inputs it feeds.
+IMPORT_WEIGHT = 1.0
 
 
 def multiplexer_inputs(plan):
@@ -103,7 +106,8 @@ class _Tally:
 
     def __init__(self, scratch, spread):
         self.scratch, self.spread = scratch, spread
-        self.count, self.inputs, self.shifts, self.distance = {}, 0, 0, 0
+        self.count, self.inputs, self.shifts, self.distance, self.imports = {}, 0, 0, 0, 0
+        self.streams = {}               # (cluster, place) -> reads needing that import register
         self.readers = [[] for _ in scratch.ops]
         for k, op in enumerate(scratch.ops):
             for src in (op.a, op.b):
@@ -127,14 +131,21 @@ class _Tally:
             before = c.get(s, 0)
             c[s] = before + sign
             self.inputs += (c[s] > 0) - (before > 0)
+            if s[0] == "import":
+                sc = self.scratch
+                key = s[1:] if len(s) == 3 else (s[1], sc.place(src, sc.ready(src)))
+                before = self.streams.get(key, 0)
+                self.streams[key] = before + sign
+                self.imports += (before + sign > 0) - (before > 0)
             if src[0] == "op":
                 self.distance += sign * abs(op.unit - self.scratch.ops[src[1]].unit)
 
     @property
     def total(self):
-        """Multiplexer inputs, :data:`SHIFT_WEIGHT` per rounding shift and ``spread`` per unit
-        pair between a value's maker and reader."""
-        return self.inputs + SHIFT_WEIGHT * self.shifts + self.spread * self.distance
+        """Multiplexer inputs, :data:`SHIFT_WEIGHT` per rounding shift, :data:`IMPORT_WEIGHT` per
+        import register and ``spread`` per unit pair between a value's maker and reader."""
+        return (self.inputs + SHIFT_WEIGHT * self.shifts + IMPORT_WEIGHT * self.imports
+                + self.spread * self.distance)
 
     def change(self, new):
         """Replace ``scratch.ops[k]`` by ``new[k]`` for each ``k`` of ``new``; returns the old ones."""
