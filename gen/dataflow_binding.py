@@ -12,7 +12,9 @@ unit's result register in several slots needs it once.
 :func:`bind_operands` goes through the operations in issue order (an operand's maker is bound
 before its reader) and, cycle by cycle, gives each operation the free unit and the port order that
 add the fewest new multiplexer inputs (ties: the scheduler's unit), then improves the whole
-binding by moves and swaps within a slot while the total falls.
+binding by moves and swaps within a slot while the total falls.  The total also counts each
+multiplier's rounding shifts (:data:`SHIFT_WEIGHT`: inputs of its shift multiplexer) and the import
+registers between clusters (:data:`IMPORT_WEIGHT`: long wires).
 """
 
 import dataclasses
