@@ -182,6 +182,7 @@ def test_synth_report_lookup(tmp_path):
     (["--synth-json", "@pq"], ["per-quantity-router2", "none of the architectures"]),
     (["--multipliers", "16,0"], ["--multipliers", "1..512", "'16,0'"]),
     (["--dataflow-width", "40"], ["--dataflow-width", "8..32", "not 40"]),
+    (["--multipliers", "4,16", "--dataflow-cluster", "6"], ["--dataflow-cluster", "0..4", "not 6"]),
 ])
 def test_bench_errors(tmp_path, capsys, extra, words):
     _synth_report(tmp_path / "unplaced.json", "dynamics-p8-w32-s1-cordic", 0, 100, placed=False)
@@ -218,3 +219,16 @@ def test_same_design_matches_every_flow_tag(router, placer, speed, seed, extra, 
     for io in ("", "-iodirect", "-ioshell", "-iobare-shell"):      # (synth's "-io{--io}", not auto)
         assert same_design(design + io + _flow_tag(args), design)
     assert not same_design(design + "-per-quantity" + _flow_tag(args), design)
+
+
+def test_link_cluster_architecture_row():
+    from robocordic.gen.dynamics_compare import dataflow_architecture
+    from robocordic.gen.ne_dataflow import dataflow_plan
+    from robocordic.gen.robot import load_robot
+    robot = load_robot("puma560")
+    arch = dataflow_architecture(robot, multipliers=24, width=26, cluster="links")
+    plan = dataflow_plan(robot, multipliers=24, width=26, cluster="links")
+    assert arch.name.endswith("link clusters") and "--cluster links" in arch.options
+    assert arch.cycles_per_set == plan.ii > dataflow_plan(robot, multipliers=24, width=26).ii
+    # the synth command's design name of that plan, so its placed figures are found
+    assert ".".join(map(str, plan.cluster)) in arch.synth_design

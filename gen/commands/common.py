@@ -6,6 +6,7 @@ checks of the ``eval`` commands.
 module, never :mod:`robocordic.gen.cli`.
 """
 
+import argparse
 import math
 import sys
 
@@ -15,7 +16,8 @@ from robocordic.hdl.errors import RobocordicError
 from robocordic.sim.verilator import require_verilator
 
 __all__ = ["VERBS", "CliError", "CommandRegistry", "RTL_BACKENDS", "rtl_simulator",
-           "check_waveform_backend", "N_MAX", "COUNTS", "PROBABILITIES", "check_numbers", "nan_rejected"]
+           "check_waveform_backend", "N_MAX", "COUNTS", "PROBABILITIES", "check_numbers", "nan_rejected",
+           "cluster_arg"]
 
 VERBS = {
     "demo": "emit, simulate and report the default CORDIC PE (the quick start)",
@@ -164,3 +166,14 @@ class CommandRegistry:
         parser = self._design_actions[verb].add_parser(name, help=help, description=help)
         parser.set_defaults(handler=handler)
         return parser
+
+
+def cluster_arg(text):
+    """The dataflow pipeline's ``--cluster`` (``--dataflow-cluster``): an integer (unit pairs per
+    cluster) or ``links``."""
+    if text == "links":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer (unit pairs per cluster) or 'links', not {text!r}")

@@ -7,12 +7,11 @@
 What it builds is :mod:`robocordic.gen.ne_dataflow` (the plan) and :class:`robocordic.hdl.dataflow.DataflowCore`.
 """
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 
-from robocordic.gen.commands.common import RTL_BACKENDS, CliError, nan_rejected, rtl_simulator
+from robocordic.gen.commands.common import RTL_BACKENDS, CliError, cluster_arg, nan_rejected, rtl_simulator
 from robocordic.gen.emit import emit_rtlil, emit_verilog
 from robocordic.gen.ne_dataflow import DEFAULT_CLUSTER, DEFAULT_MULTIPLIERS, DEFAULT_WIDTH, dataflow_plan, dataflow_torques, encodable
 from robocordic.gen.paths import build_dir, output_option
@@ -32,7 +31,7 @@ def add_dataflow_options(parser):
     parser.add_argument("--width", type=int, default=DEFAULT_WIDTH,
                         help=f"word width in bits, 8..32 (default {DEFAULT_WIDTH}); formats per quantity "
                              "from the robot's value ranges")
-    parser.add_argument("--cluster", type=_cluster_arg, default=None,
+    parser.add_argument("--cluster", type=cluster_arg, default=None,
                         help=f"unit pairs (multiplier + adder) per cluster: operands from another cluster "
                              f"arrive through a register, a cycle later (0: one cluster; 'links': a cluster "
                              f"per link, sized to it, at most --multipliers in all; default "
@@ -40,16 +39,6 @@ def add_dataflow_options(parser):
     parser.add_argument("--trig", choices=("cordic", "host"), default="cordic",
                         help="cordic (default): joint states in, cos/sin of the angles by a CORDIC PE in "
                              "front of the core; host: the core alone, cos/sin as inputs")
-
-
-def _cluster_arg(text):
-    """``--cluster``: an integer or ``links``."""
-    if text == "links":
-        return text
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer (unit pairs per cluster) or 'links', not {text!r}")
 
 
 def _plan(args, robot, context=""):

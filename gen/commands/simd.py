@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from robocordic.gen.arrayio import load_array, save_array
-from robocordic.gen.commands.common import RTL_BACKENDS, CliError, nan_rejected, rtl_simulator
+from robocordic.gen.commands.common import RTL_BACKENDS, CliError, cluster_arg, nan_rejected, rtl_simulator
 from robocordic.gen.dynamics_compare import (DEVICE, DEVICE_MULTIPLIERS, architectures, compare, plot_compare,
                                              read_synth_report, same_design)
 from robocordic.gen.dynamics_eval import (FORMATS, dynamics_bench, dynamics_for, encodable_states,
@@ -173,6 +173,9 @@ def register(registry):
                         f"bits; default {DATAFLOW_MULTIPLIERS})")
     b.add_argument("--dataflow-width", type=int, default=DATAFLOW_WIDTH,
                    help=f"the dataflow pipelines' word width, 8..32 bits (default {DATAFLOW_WIDTH})")
+    b.add_argument("--dataflow-cluster", type=cluster_arg, default=None,
+                   help="the dataflow pipelines' clusters: unit pairs per cluster, or 'links' (a cluster "
+                        "per link; default as synth dynamics-dataflow --cluster)")
     b.add_argument("--pinocchio-calls", type=int, default=None,
                    help=f"time Pinocchio's rnea over this many calls from Python, best of 3 (default "
                         f"{PINOCCHIO_CALLS} when the ref extra is installed; 0: do not time it)")
@@ -294,6 +297,9 @@ def _bench_checks(args):
         raise CliError(f"--multipliers must be a comma-separated list of integers in 1..512, not {args.multipliers!r}")
     if not 8 <= args.dataflow_width <= 32:
         raise CliError(f"--dataflow-width must be in 8..32 bits, not {args.dataflow_width}")
+    cluster = args.dataflow_cluster
+    if isinstance(cluster, int) and not all(0 <= cluster <= m for m in mults):
+        raise CliError(f"--dataflow-cluster must be in 0..{min(mults)} (the fewest --multipliers), not {cluster}")
     if args.plot:
         if Path(args.plot).suffix.lower() != ".png":
             raise CliError(f"--plot {args.plot}: expected a .png file name")
@@ -314,13 +320,13 @@ def cmd_bench_dynamics(args):
     mults, reports = _bench_checks(args)
     formats = _formats(args)
     archs = architectures(robot, pes=pes, width=width, formats=formats, trig=args.trig, dataflow_multipliers=mults,
-                          dataflow_width=args.dataflow_width)
+                          dataflow_width=args.dataflow_width, dataflow_cluster=args.dataflow_cluster)
     designs = [a.synth_design for a in archs if a.synth_design]
     for design, _placed in reports:
         if not any(same_design(design, d) for d in designs):
             raise CliError(f"--synth-json: the report of {design} is none of the architectures compared "
                            f"({', '.join(designs)}; other options: --pes, --width, --formats, --trig of the array, "
-                           f"--multipliers, --dataflow-width of the dataflow pipeline)")
+                           f"--multipliers, --dataflow-width, --dataflow-cluster of the dataflow pipeline)")
     simulator = rtl_simulator("verilator") if args.simulator == "verilator" else "amaranth"
     report, program = dynamics_bench(robot, pes=pes, width=width, stages=args.stages, formats=formats,
                                      trig=args.trig, states=args.states, rtl_states=args.rtl_states,
@@ -340,6 +346,7 @@ def cmd_bench_dynamics(args):
                          f"--states {args.states} --rtl-states {args.rtl_states} --seed {args.seed} "
                          f"--simulator {args.simulator} --multipliers {args.multipliers} "
                          f"--dataflow-width {args.dataflow_width}"
+                         + ("" if args.dataflow_cluster is None else f" --dataflow-cluster {args.dataflow_cluster}")
                          + "".join(f" --synth-json {p}" for p in args.synth_json)
                          + (f" --pinocchio-calls {args.pinocchio_calls}" if args.pinocchio_calls is not None else ""))
     path = Path(args.json) if args.json else build_dir("bench") / f"dynamics_{robot.name}.json"
