@@ -32,6 +32,9 @@ SHIFT_WEIGHT = 2.0
 #: The cost of one more import register (a long wire between clusters, :meth:`~robocordic.hdl.
 #: dataflow_plan.DataflowPlan.imports`) beside the multiplexer inputs it feeds.
 IMPORT_WEIGHT = 1.0
+#: The cost of one unit pair of distance between a value's maker and its reader (unit indices:
+#: neighbouring pairs are placed side by side).
+SPREAD = 0.1
 
 
 def multiplexer_inputs(plan):
@@ -190,7 +193,7 @@ def _improve(plan, scratch, rounds, spread):
             break
 
 
-def bind_operands(plan, rounds=2, spread=0.0):
+def bind_operands(plan, rounds=2, spread=SPREAD):
     """``plan`` with every operation's unit (within its cluster and slot) and, for ``mul`` and
     ``add``, its port order chosen for fewer operand multiplexer inputs
     (:func:`multiplexer_inputs`); times, clusters and arithmetic unchanged, so the results are
@@ -199,5 +202,4 @@ def bind_operands(plan, rounds=2, spread=0.0):
     order = sorted(range(len(plan.ops)), key=lambda k: (plan.ops[k].time, k))
     _greedy(plan, scratch, order, spread)
     _improve(plan, scratch, rounds, spread)
-    bound = dataclasses.replace(plan, ops=tuple(scratch.ops))
-    return bound
+    return dataclasses.replace(plan, ops=tuple(scratch.ops))

@@ -28,16 +28,13 @@ from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
 __all__ = ["DEFAULT_CLUSTER", "DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "torque_graph", "dataflow_plan", "dataflow_inputs",
-           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_values", "link_partition",
+           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_joints", "input_values", "link_partition",
            "synth_tag"]
 
 DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
 #: Unit pairs per cluster when there are more multipliers than that (fewer: one cluster).
 DEFAULT_CLUSTER = 6
-#: The binding's weight of distance between units against operand multiplexer inputs
-#: (:func:`robocordic.gen.dataflow_binding.bind_operands`).
-BIND_SPREAD = 0.1
 
 
 def synth_tag(plan, trig):
@@ -47,14 +44,19 @@ def synth_tag(plan, trig):
     return f"dynamics-dataflow-{plan.meta['robot']}-m{plan.multipliers}-w{plan.width}-c{c}-{trig}"
 
 
-def input_names(robot):
-    """The input words of a torque set, per joint in order."""
-    names = []
+def input_joints(robot):
+    """``{input word: its joint (1..n)}``, the words of a torque set per joint in order."""
+    joints = {}
     for i, lk in enumerate(robot.links):
         j = i + 1
-        names += [f"cos{j}", f"sin{j}"] if lk.joint == "revolute" else [f"q{j}"]
-        names += [f"qd{j}", f"qdd{j}"]
-    return names
+        for name in ([f"cos{j}", f"sin{j}"] if lk.joint == "revolute" else [f"q{j}"]) + [f"qd{j}", f"qdd{j}"]:
+            joints[name] = j
+    return joints
+
+
+def input_names(robot):
+    """The input words of a torque set, per joint in order."""
+    return list(input_joints(robot))
 
 
 def trace_link_ne(robot):
@@ -80,11 +82,6 @@ def torque_graph(robot):
         if t.is_const:
             raise RobocordicError(f"the torque of joint {i + 1} is the constant {t.value:g}: nothing to compute")
     return g, [t.node if t.sign > 0 else g.node("sub", g.node("const", 0.0), t.node) for t in tau]
-
-
-def _joint(name):
-    """The joint of an input word (``cos3`` -> 3)."""
-    return int(name.lstrip("cosinqd"))
 
 
 def input_values(robot, q, qd, qdd):
@@ -200,6 +197,9 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
     if cluster != "links" and (not isinstance(cluster, int) or not 0 <= cluster <= multipliers):
         raise RobocordicError(f"cluster must be an integer in 0..{multipliers} (unit pairs per cluster; "
                               f"0: one cluster) or 'links', not {cluster!r}")
+    if cluster == "links" and adders is not None:
+        raise RobocordicError(f"adders={adders!r} with cluster='links': each link's cluster gets the unit "
+                              f"pairs its operations need; leave adders at None")
     g, tau = reassociate(*torque_graph(robot), LATENCY)
     for nm in input_names(robot):
         g.node("input", nm)           # every input a node (one a torque does not depend on too)
@@ -219,7 +219,7 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
     operands = [[index[s[1]] for s in (o[2], o[3]) if s[0] == "op"] for o in ops]
     affinity = None
     if cluster == "links":
-        stage = link_stages(g, used, tau, _joint)
+        stage = link_stages(g, used, tau, input_joints(robot).__getitem__)
         counts = {L: [0, 0] for L in range(1, robot.n + 1)}
         for o in ops:
             counts[stage[o[0]]][o[1] != "mul"] += 1
@@ -242,7 +242,7 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         output_fracs=tuple(fmts.frac[t] for t in tau), cluster=cluster,
         meta={"robot": robot.name, "formulation": "link NE (Luh-Walker-Paul)", "headroom": headroom,
               "frac_min": min(fmts.frac.values()), "frac_max": max(fmts.frac.values())})
-    return bind_operands(plan, spread=BIND_SPREAD) if bind else plan
+    return bind_operands(plan) if bind else plan
 
 
 def dataflow_inputs(plan, robot, q, qd, qdd):

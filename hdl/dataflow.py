@@ -257,9 +257,8 @@ class DataflowCore(wiring.Component):
         return word
 
     def _fits(self, v):
-        W = self.plan.width
-        top = v[W - 1:]
-        return (top == 0) | (top == (1 << len(top)) - 1)
+        """``v`` holds a ``width``-bit signed value: its bits from ``width - 1`` up are all equal."""
+        return self._all_equal(v, self.plan.width - 1)
 
     def _multiplier(self, m, platform, u, ks, ring, a, b, res, ovf):
         W = self.plan.width

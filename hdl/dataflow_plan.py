@@ -257,12 +257,9 @@ class DataflowPlan:
         need = {}
         for op in self.ops:
             for src in (op.a, op.b):
-                if src[0] == "const" or not self.delay(src, op):
-                    continue
-                e = op.time - self.delay(src, op) - self.ready(src)
-                if e > 0:
-                    key = (self.home(op.unit), src)
-                    need[key] = max(need.get(key, 0), (e - 1) // self.ii + 1)
+                key = self.source(src, op)
+                if key[0] == "import" and len(key) == 4:          # ("import", cluster, src, j)
+                    need[key[1:3]] = max(need.get(key[1:3], 0), key[3] + 1)
         return need
 
     def imports(self):

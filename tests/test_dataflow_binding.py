@@ -17,7 +17,7 @@ from robocordic.sim.bitexact import dataflow as model
 def test_binding_keeps_times_clusters_and_values(cluster):
     robot = load_robot("puma560")
     plan = dataflow_plan(robot, multipliers=24, width=26, cluster=cluster, bind=False)
-    bound = bind_operands(plan, spread=0.1)          # a DataflowPlan: its checks passed
+    bound = bind_operands(plan)                      # a DataflowPlan: its checks passed
     for op, new in zip(plan.ops, bound.ops):
         assert (op.kind, op.shift, op.time) == (new.kind, new.shift, new.time)
         assert plan.home(op.unit) == bound.home(new.unit)

@@ -89,14 +89,13 @@ def test_reassociation_keeps_values_and_adds_the_late_term_last():
 
 
 def test_link_stages_follow_the_recursions():
-    from robocordic.gen.ne_dataflow import torque_graph
+    from robocordic.gen.ne_dataflow import input_joints, torque_graph
     from robocordic.gen.testrobots import chain
     from robocordic.hdl.dataflow_plan import LATENCY
     robot = chain(7, seed=1)
     g, tau = reassociate(*torque_graph(robot), LATENCY)
     used = g.used(tau)
-    joint = lambda name: int(name.lstrip("cosinqd"))
-    stage = link_stages(g, used, tau, joint)
+    stage = link_stages(g, used, tau, input_joints(robot).__getitem__)
     # joint i's torque is the last value of link i's backward step
     assert [stage[t] for t in tau] == list(range(1, robot.n + 1))
     # almost every operand comes from its own link or a neighbour: the recursions carry vectors

@@ -86,6 +86,8 @@ def test_bad_parameters():
         dataflow_plan(robot, multipliers=0)
     with pytest.raises(RobocordicError, match="width must be an integer in 8..32"):
         dataflow_plan(robot, width=40)
+    with pytest.raises(RobocordicError, match="adders=8 with cluster='links'"):
+        dataflow_plan(robot, multipliers=24, adders=8, cluster="links")
     plan = dataflow_plan(robot, multipliers=32, width=16)
     with pytest.raises(ValueError, match="outside the range"):
         dataflow_inputs(plan, robot, np.zeros((1, 6)), np.full((1, 6), 1e4), np.zeros((1, 6)))
