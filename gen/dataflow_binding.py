@@ -19,12 +19,12 @@ registers between clusters (:data:`IMPORT_WEIGHT`: long wires).
 
 import dataclasses
 
-from robocordic.hdl.dataflow_plan import UNIT_CLASS
+from robocordic.hdl.dataflow_plan import UNIT_CLASS, operand_reads
 
 __all__ = ["bind_operands", "multiplexer_inputs", "shift_options"]
 
-#: Operations whose operands may be exchanged between the ports.
-COMMUTATIVE = ("mul", "add")
+#: Operations whose operands ``a`` and ``b`` may be exchanged between the ports.
+COMMUTATIVE = ("mul", "add", "muladd", "mulsub")
 #: The cost of one more rounding shift on a multiplier against one more operand multiplexer
 #: input: a shift is an input of the multiplier's shift multiplexer, ``2 * width + 1`` bits wide
 #: against an operand's ``width``.
@@ -44,7 +44,7 @@ def multiplexer_inputs(plan):
 
 def shift_options(plan):
     """Rounding shifts in all, over the multipliers (each an input of its shift multiplexer)."""
-    return len({(op.unit, op.shift) for op in plan.ops if op.kind == "mul"})
+    return len({(op.unit, op.shift) for op in plan.ops if UNIT_CLASS[op.kind] == "mul"})
 
 
 def _scratch(plan):
@@ -66,10 +66,10 @@ def _slots(plan):
     groups, units = {}, {}
     for k, op in enumerate(plan.ops):
         cls = UNIT_CLASS[op.kind]
-        groups.setdefault((cls, plan.home(op.unit), op.time % plan.ii), []).append(k)
+        groups.setdefault((cls, plan.home_of(op), op.time % plan.ii), []).append(k)
     for cls, n in plan.units.items():
         for u in range(n):
-            units.setdefault((cls, plan.home(u)), []).append(u)
+            units.setdefault((cls, plan.home(u, cls)), []).append(u)
     return groups, units
 
 
@@ -83,16 +83,16 @@ def _greedy(plan, scratch, order, spread):
         op = scratch.ops[k]
         cls = UNIT_CLASS[op.kind]
         best = None
-        for u in units[(cls, plan.home(op.unit))]:
+        for u in units[(cls, plan.home_of(op))]:
             if (cls, u, op.time % plan.ii) in taken:
                 continue
             for cand in _variants(op, u):
                 scratch.ops[k] = cand
-                srcs = [(port, scratch.source(src, cand)) for port, src in (("a", cand.a), ("b", cand.b))
+                srcs = [(port, scratch.source(src, cand, t)) for port, src, t in operand_reads(cand)
                         if src[0] != "const"]
                 cost = sum(s not in seen.get((cls, u, port), ()) for port, s in srcs) + spread * sum(
-                    abs(u - scratch.ops[src[1]].unit) for src in (cand.a, cand.b) if src[0] == "op")
-                if cand.kind == "mul" and ("shift", cand.shift) not in seen.get((cls, u, "shift"), ()):
+                    abs(u - scratch.ops[src[1]].unit) for _, src, _ in operand_reads(cand) if src[0] == "op")
+                if cls == "mul" and ("shift", cand.shift) not in seen.get((cls, u, "shift"), ()):
                     cost += SHIFT_WEIGHT
                 key = (cost, u != op.unit, cand.a != op.a)
                 if best is None or key < best[0]:
@@ -100,7 +100,7 @@ def _greedy(plan, scratch, order, spread):
         _, cand, srcs = best
         scratch.ops[k] = cand
         taken.add((cls, cand.unit, cand.time % plan.ii))
-        for port, s in srcs + ([("shift", ("shift", cand.shift))] if cand.kind == "mul" else []):
+        for port, s in srcs + ([("shift", ("shift", cand.shift))] if cls == "mul" else []):
             seen.setdefault((cls, cand.unit, port), set()).add(s)
 
 
@@ -115,7 +115,7 @@ class _Tally:
         self.streams = {}               # (cluster, place) -> reads needing that import register
         self.readers = [[] for _ in scratch.ops]
         for k, op in enumerate(scratch.ops):
-            for src in (op.a, op.b):
+            for _, src, _ in operand_reads(op):
                 if src[0] == "op":
                     self.readers[src[1]].append(k)
         for k in range(len(scratch.ops)):
@@ -123,16 +123,16 @@ class _Tally:
 
     def _add(self, k, sign):
         op = self.scratch.ops[k]
-        if op.kind == "mul":
+        if UNIT_CLASS[op.kind] == "mul":
             c = self.count.setdefault(("mul", op.unit, "shift"), {})
             before = c.get(op.shift, 0)
             c[op.shift] = before + sign
             self.shifts += (c[op.shift] > 0) - (before > 0)
-        for port, src in (("a", op.a), ("b", op.b)):
+        for port, src, t in operand_reads(op):
             if src[0] == "const":
                 continue
             c = self.count.setdefault((UNIT_CLASS[op.kind], op.unit, port), {})
-            s = self.scratch.source(src, op)
+            s = self.scratch.source(src, op, t)
             before = c.get(s, 0)
             c[s] = before + sign
             self.inputs += (c[s] > 0) - (before > 0)

@@ -36,16 +36,19 @@ def resource_ii(kinds, units):
 
 
 def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, reads_input=None, patience=None,
-                    affinity=None):
+                    affinity=None, offsets=None):
     """``(times, unit bindings, ii)`` for operations ``kinds[k]`` reading ``operands[k]`` (indices of
-    earlier operations; anything else is ready at cycle 0).
+    earlier operations; anything else is ready at cycle 0).  ``offsets[k][i]``: the cycles after its
+    issue in which operation ``k`` reads ``operands[k][i]`` (default 0; a multiply-add's addend
+    :data:`~robocordic.hdl.dataflow_plan.ADDEND_READ`).
 
     ``units``: ``{"mul": M, "add": A}``; ``ii`` >= :func:`resource_ii` (default: equal to it).
     ``window``: an operation with slack is held back until ``window`` cycles before its latest
     start on the critical path (``None``: placed as soon as it is ready).  A slot taken early by an
     operation that could wait recurs every ``ii`` cycles and may be the one a critical operation
     needs; :func:`best_schedule` tries several windows.
-    ``cluster``: unit pairs per cluster (0: one cluster).  With clusters, an operand made in
+    ``cluster``: unit pairs per cluster (0: one cluster), or as
+    :func:`~robocordic.hdl.dataflow_plan.cluster_of` takes it.  With clusters, an operand made in
     another cluster (or an input word, ``reads_input[k]``) is read through an import register
     of the reading cluster, one cycle later (:data:`~robocordic.hdl.dataflow_plan.REMOTE_DELAY`):
     no long wire ends in an operand multiplexer.
@@ -61,13 +64,15 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
     elif not isinstance(ii, int) or ii < floor:
         raise ValueError(f"ii must be an integer >= {floor} (the resource bound of {units}), not {ii!r}")
     n = len(kinds)
-    users = [[] for _ in range(n)]
+    if offsets is None:
+        offsets = [[0] * len(ops) for ops in operands]
+    users = [[] for _ in range(n)]            # (reader, its read offset)
     for k, ops in enumerate(operands):
-        for o in ops:
-            users[o].append(k)
+        for o, off in zip(ops, offsets[k]):
+            users[o].append((k, off))
     height = [0] * n
     for k in range(n - 1, -1, -1):
-        height[k] = LATENCY[kinds[k]] + max([height[u] for u in users[k]] + [0])
+        height[k] = LATENCY[kinds[k]] + max([height[u] - off for u, off in users[k]] + [0])
     span = max(height + [0])
     hold = [-1] * n if window is None else [span - height[k] - window for k in range(n)]
     waiting = [len(ops) for ops in operands]
@@ -78,15 +83,15 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
             ready[UNIT_CLASS[kinds[k]]].append(k)
     busy = {cls: [[False] * ii for _ in range(units[cls])] for cls in units}
     times, bound = [None] * n, [None] * n
-    home = lambda u: cluster_of(u, cluster)
+    home = lambda u, k: cluster_of(u, cluster, UNIT_CLASS[kinds[k]])       # of unit u of k's class
     late = [0] * n if not cluster or reads_input is None else [REMOTE_DELAY if r else 0 for r in reads_input]
 
     def allowed(k, u, t):
         """``u`` may take ``k`` in cycle ``t``: every operand is there (remote ones a cycle later)."""
-        if t < late[k] or affinity is not None and home(u) != affinity[k]:
+        if t < late[k] or affinity is not None and home(u, k) != affinity[k]:
             return False
-        return all(home(bound[o]) == home(u) or t >= times[o] + LATENCY[kinds[o]] + REMOTE_DELAY
-                   for o in operands[k]) if cluster else True
+        return all(home(bound[o], o) == home(u, k) or t + off >= times[o] + LATENCY[kinds[o]] + REMOTE_DELAY
+                   for o, off in zip(operands[k], offsets[k])) if cluster else True
     t, done = 0, 0
     while done < n:
         for cls, cand in ready.items():
@@ -102,7 +107,7 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
                 if not ok:
                     continue
                 mine = [bound[o] for o in operands[k] if bound[o] in ok]
-                near = [u for u in ok if any(home(u) == home(bound[o]) for o in operands[k])]
+                near = [u for u in ok if any(home(u, k) == home(bound[o], o) for o in operands[k])]
                 # (a ready operation's operands are all placed)
                 if patience is not None and affinity is None and operands[k] and not near \
                         and span - height[k] - t > patience:
@@ -113,8 +118,8 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
                 times[k], bound[k] = t, u
                 cand.remove(k)
                 done += 1
-                for v in users[k]:
-                    earliest[v] = max(earliest[v], t + LATENCY[kinds[k]])
+                for v, off in users[k]:
+                    earliest[v] = max(earliest[v], t + LATENCY[kinds[k]] - off)
                     waiting[v] -= 1
                     if waiting[v] == 0:
                         ready[UNIT_CLASS[kinds[v]]].append(v)
@@ -122,14 +127,15 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
     return times, bound, ii
 
 
-def best_schedule(kinds, operands, units, ii=None, cluster=0, reads_input=None, affinity=None):
+def best_schedule(kinds, operands, units, ii=None, cluster=0, reads_input=None, affinity=None, offsets=None):
     """The :func:`modulo_schedule` over :data:`WINDOWS` (and, with clusters chosen by the
     scheduler, :data:`PATIENCE`) whose last result is earliest."""
     best = None
     patiences = PATIENCE if cluster and affinity is None else (None,)
     for w, p in [(w, p) for w in WINDOWS for p in patiences]:
         times, bound, ii_ = modulo_schedule(kinds, operands, units, ii, window=w, cluster=cluster,
-                                            reads_input=reads_input, patience=p, affinity=affinity)
+                                            reads_input=reads_input, patience=p, affinity=affinity,
+                                            offsets=offsets)
         end = max(t + LATENCY[k] for t, k in zip(times, kinds)) if times else 0
         if best is None or end < best[0]:
             best = (end, times, bound, ii_)

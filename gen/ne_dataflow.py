@@ -21,27 +21,35 @@ from robocordic.gen.dataflow_graph import Angle, Graph, choose_formats, const_co
 from robocordic.gen.modulo_schedule import best_schedule, resource_ii
 from robocordic.gen.testrobots import random_states
 from robocordic.hdl.dataflow_dynamics import front_end_config, state_fracs
-from robocordic.hdl.dataflow_plan import LATENCY, DataflowOp, DataflowPlan
+from robocordic.hdl.dataflow_plan import ADDEND_READ, FUSED, LATENCY, UNIT_CLASS, DataflowOp, DataflowPlan
 from robocordic.hdl.errors import RobocordicError
 from robocordic.hdl.fixed import FixedFormat
 from robocordic.sim.bitexact import dataflow as model
 from robocordic.sim.golden.rne_link import rne_link_scalars
 
 __all__ = ["DEFAULT_CLUSTER", "DEFAULT_MULTIPLIERS", "DEFAULT_WIDTH", "trace_link_ne", "torque_graph", "dataflow_plan", "dataflow_inputs",
-           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "input_joints", "input_values", "link_partition",
-           "synth_tag"]
+           "dataflow_outputs", "dataflow_states", "dataflow_torques", "encodable", "fuse_products", "input_joints", "input_values",
+           "link_partition", "synth_tag"]
 
 DEFAULT_MULTIPLIERS = 16
 DEFAULT_WIDTH = 32
 #: Unit pairs per cluster when there are more multipliers than that (fewer: one cluster).
 DEFAULT_CLUSTER = 6
+#: The most cycles a product may be delayed by making it a multiply-add (:func:`fuse_products`).
+FUSE_SLACK = None
 
 
 def synth_tag(plan, trig):
     """The synth command's design name of ``plan`` with the ``trig`` front end (``"cordic"`` or
     ``"host"``): the robot is in it, since the same options on another robot are another design."""
-    c = ".".join(map(str, plan.cluster)) if isinstance(plan.cluster, tuple) else plan.cluster
-    return f"dynamics-dataflow-{plan.meta['robot']}-m{plan.multipliers}-w{plan.width}-c{c}-{trig}"
+    dots = lambda t: ".".join(map(str, t))
+    c = plan.cluster
+    if isinstance(c, dict):
+        c = f"{dots(c['mul'])}-a{dots(c['add'])}"
+    elif isinstance(c, tuple):
+        c = dots(c)
+    fused = "-fma" if plan.n_fused else ""
+    return f"dynamics-dataflow-{plan.meta['robot']}-m{plan.multipliers}-w{plan.width}-c{c}{fused}-{trig}"
 
 
 def input_joints(robot):
@@ -114,12 +122,14 @@ def _operand(graph, fmts, node, width, frac_for_const, names):
     return ("op", node), fmts.frac[node]
 
 
-def link_partition(counts, multipliers, ii):
-    """``(ii, pairs, group)`` for link clusters: ``counts[L]`` = ``(multiplications, additions)``
-    of link ``L``; consecutive links are merged while one cannot keep a multiplier busy (fewer
-    multiplications than ``ii``), each cluster gets the unit pairs its operations need at ``ii``,
-    and ``ii`` is the smallest (from the given one up) at which they add up to at most
-    ``multipliers``.  ``pairs[c]`` are cluster ``c``'s unit pairs, ``group[L]`` link ``L``'s cluster."""
+def link_partition(counts, multipliers, ii, paired=True):
+    """``(ii, units, group)`` for link clusters: ``counts[L]`` = ``(multiplier operations,
+    additions)`` of link ``L``; consecutive links are merged while one cannot keep a multiplier busy
+    (fewer multiplier operations than ``ii``), each cluster gets the units its operations need at
+    ``ii``, and ``ii`` is the smallest (from the given one up) at which its multipliers add up to at
+    most ``multipliers``.  ``units``: with ``paired`` the unit pairs of each cluster (a tuple, as
+    many adders as multipliers), else ``{"mul": tuple, "add": tuple}`` (at least one multiplier,
+    and the adders its additions need, per cluster); ``group[L]``: link ``L``'s cluster."""
     links = sorted(counts)
     while True:
         groups = [[L] for L in links]
@@ -130,14 +140,67 @@ def link_partition(counts, multipliers, ii):
             d = min(nb, key=lambda d: total(groups[d], 0))
             lo, hi = min(c, d), max(c, d)
             groups[lo:hi + 1] = [groups[lo] + groups[hi]]
-        pairs = tuple(max(1, math.ceil(total(grp, 0) / ii), math.ceil(total(grp, 1) / ii)) for grp in groups)
-        if sum(pairs) <= multipliers:
-            return ii, pairs, {L: c for c, grp in enumerate(groups) for L in grp}
+        mul = tuple(max(1, math.ceil(total(grp, 0) / ii)) for grp in groups)
+        add = tuple(math.ceil(total(grp, 1) / ii) for grp in groups)
+        if paired:
+            mul = tuple(map(max, mul, add))
+        if sum(mul) <= multipliers:
+            group = {L: c for c, grp in enumerate(groups) for L in grp}
+            return ii, (mul if paired else {"mul": mul, "add": add}), group
         ii += 1
 
 
+def fuse_products(ops, outputs, width, slack=None):
+    """``ops`` (``(node, kind, a, b, shift, c)``, operands node-indexed) with each addition that
+    adds a product used nowhere else made one multiply-add (:data:`~robocordic.hdl.dataflow_plan.
+    FUSED`): ``x + a * b`` -> ``muladd(a, b, x)``, ``a * b - x`` -> ``mulsub(a, b, x)``, and
+    ``x - a * k`` with a constant ``k`` -> ``muladd(a, -k, x)`` (the product's rounding is then
+    of ``-a k``: at most half an LSB away).  The product's format is the sum's (additions have
+    one format), so its shift stays.
+
+    A multiply-add issues no earlier than :data:`~robocordic.hdl.dataflow_plan.ADDEND_READ` cycles
+    before its addend is ready, so its product may start later than it could alone, in the
+    multipliers' busiest part of the schedule: of two products the one delayed least is taken,
+    and none delayed more than ``slack`` cycles (on the unconstrained schedule; ``None``: any)."""
+    by_node = {o[0]: o for o in ops}
+    uses = {}
+    for o in ops:
+        for s in (o[2], o[3], o[5]):
+            if s is not None and s[0] == "op":
+                uses[s[1]] = uses.get(s[1], 0) + 1
+    for s in outputs:
+        uses[s] = uses.get(s, 0) + 1
+    ready = {}
+    at = lambda s: ready.get(s[1], 0) if s[0] == "op" else 0
+    for node, kind, a, b, _, c in ops:
+        ready[node] = LATENCY[kind] + max([at(s) for s in (a, b, c) if s is not None] + [0])
+    single = lambda s: s[0] == "op" and by_node[s[1]][1] == "mul" and uses[s[1]] == 1
+    delay = lambda prod, addend: max(0, at(addend) - ADDEND_READ - max(at(s) for s in by_node[prod[1]][2:4]))
+    gone, out = set(), {}
+    for node, kind, a, b, shift, c in ops:
+        cand = []
+        if kind == "add":
+            cand = [(a, b, "muladd", False), (b, a, "muladd", False)]
+        elif kind == "sub":
+            cand = [(a, b, "mulsub", False), (b, a, "muladd", True)]
+        cand = [x for x in cand if single(x[0]) and (not x[3] or any(
+            s[0] == "const" and s[1] != -(1 << (width - 1)) for s in by_node[x[0][1]][2:4]))]
+        cand = sorted((delay(x[0], x[1]), i, x) for i, x in enumerate(cand))
+        if not cand or slack is not None and cand[0][0] > slack:
+            out[node] = (node, kind, a, b, shift, c)
+            continue
+        prod, addend, fkind, negate = cand[0][2]
+        _, _, ma, mb, mshift, _ = by_node[prod[1]]
+        if negate:                      # the constant operand negated
+            ma, mb = (ma, ("const", -mb[1])) if mb[0] == "const" else (mb, ("const", -ma[1]))
+        gone.add(prod[1])
+        out[node] = (node, fkind, ma, mb, mshift, addend)
+    return [out[o[0]] for o in ops if o[0] not in gone]
+
+
 def _plan_ops(graph, used, fmts, width, names):
-    """The graph's used operations as ``(kind, a, b, shift)`` with node-indexed op operands."""
+    """The graph's used operations as ``(node, kind, a, b, shift, c = None)`` with node-indexed op
+    operands."""
     ops = []
     for k in used:
         kind, a, b = graph.nodes[k]
@@ -151,12 +214,12 @@ def _plan_ops(graph, used, fmts, width, names):
         else:
             (sa, fa), (sb, fb) = (_operand(graph, fmts, x, width, fmts.frac[k], names) for x in (a, b))
             shift = 0
-        ops.append((k, kind, sa, sb, shift))
+        ops.append((k, kind, sa, sb, shift, None))
     return ops
 
 
 def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEFAULT_WIDTH, ii=None,
-                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0, cluster=None, bind=True):
+                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0, cluster=None, bind=True, fuse=False):
     """The link NE of ``robot`` as a :class:`robocordic.hdl.dataflow_plan.DataflowPlan`.
 
     Parameters
@@ -183,6 +246,10 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         too small to keep a multiplier busy), sized to its operations; values cross only
         between neighbouring links (the recursions' carried vectors), and ``multipliers`` is
         the most the clusters may have in all (the interval grows until they fit).
+    fuse : bool
+        Make each addition of a product used nowhere else one multiply-add in the multiplier
+        (:func:`fuse_products`): the product never enters an operand multiplexer, and with
+        ``cluster="links"`` each cluster gets only the adders its remaining additions need.
     bind : bool
         Rebind the scheduled operations to units and ports for fewer operand multiplexer inputs
         (:func:`robocordic.gen.dataflow_binding.bind_operands`; default), or keep the
@@ -209,29 +276,36 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
     fmts = choose_formats(g, used, g.evaluate(input_values(robot, q, qd, qdd)), width, headroom)
     names = input_names(robot)
     ops = _plan_ops(g, used, fmts, width, names)
-    n_mul = sum(1 for o in ops if o[1] == "mul")
+    if fuse:
+        ops = fuse_products(ops, tau, width, FUSE_SLACK if fuse is True else fuse)
+    n_mul = sum(1 for o in ops if UNIT_CLASS[o[1]] == "mul")
     ii_floor = math.ceil(n_mul / multipliers) if ii is None else ii
     if adders is None:
         adders = max(multipliers, math.ceil((len(ops) - n_mul) / ii_floor))
     index = {k: i for i, (k, *_) in enumerate(ops)}
     ren = lambda s: ("op", index[s[1]]) if s[0] == "op" else s
     kinds = [o[1] for o in ops]
-    operands = [[index[s[1]] for s in (o[2], o[3]) if s[0] == "op"] for o in ops]
+    reads = [[(s, 0) for s in (o[2], o[3])] + ([(o[5], ADDEND_READ)] if o[1] in FUSED else []) for o in ops]
+    operands = [[index[s[1]] for s, _ in r if s[0] == "op"] for r in reads]
+    offsets = [[off for s, off in r if s[0] == "op"] for r in reads]
     affinity = None
     if cluster == "links":
         stage = link_stages(g, used, tau, input_joints(robot).__getitem__)
         counts = {L: [0, 0] for L in range(1, robot.n + 1)}
         for o in ops:
-            counts[stage[o[0]]][o[1] != "mul"] += 1
-        ii_floor, cluster, group = link_partition(counts, multipliers, ii_floor)
-        multipliers = adders = sum(cluster)
+            counts[stage[o[0]]][UNIT_CLASS[o[1]] != "mul"] += 1
+        ii_floor, cluster, group = link_partition(counts, multipliers, ii_floor, paired=not fuse)
+        if fuse:
+            multipliers, adders = sum(cluster["mul"]), sum(cluster["add"])
+        else:
+            multipliers = adders = sum(cluster)
         affinity = [group[stage[o[0]]] for o in ops]
     units = {"mul": multipliers, "add": adders}
     reads_input = [any(s[0] == "input" for s in (o[2], o[3])) for o in ops]
     times, bound, ii = best_schedule(kinds, operands, units, ii=max(ii_floor, resource_ii(kinds, units)),
-                                     cluster=cluster, reads_input=reads_input, affinity=affinity)
-    plan_ops = tuple(DataflowOp(kind, ren(a), ren(b), shift, bound[i], times[i])
-                     for i, (_, kind, a, b, shift) in enumerate(ops))
+                                     cluster=cluster, reads_input=reads_input, affinity=affinity, offsets=offsets)
+    plan_ops = tuple(DataflowOp(kind, ren(a), ren(b), shift, bound[i], times[i], None if c is None else ren(c))
+                     for i, (_, kind, a, b, shift, c) in enumerate(ops))
     in_nodes = {g.nodes[k][1]: k for k in used if g.nodes[k][0] == "input"}
     in_fracs = tuple(fmts.frac[in_nodes[nm]] for nm in names)
     plan = DataflowPlan(

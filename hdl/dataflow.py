@@ -22,7 +22,9 @@ elaborated:
    split 18 x 18 product (:func:`robocordic.hdl.ecp5.split_multiply`: the DSPs' products
    unregistered into the partial-sum registers), then its final sum, the rounding shift of the
    operation (a multiplexer over the unit's few shifts), the rounding carry chain and the overflow
-   test into the result register.  Adder: the operand
+   test into the result register.  A multiplier that runs multiply-adds has a fourth stage: its
+   addend's multiplexer (read :data:`~robocordic.hdl.dataflow_plan.ADDEND_READ` cycles after the
+   issue) and the add or subtract of the product register into a second result register.  Adder: the operand
    multiplexers, the operation's add or subtract and the overflow test into the result register
    (one cycle: at the clocks the multipliers' fabric paths allow, a multiplexer and one carry chain
    fit in a cycle).
@@ -37,13 +39,16 @@ from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from .credit import CreditFifo, credits_for, fifo_latency
-from .dataflow_plan import LATENCY, REMOTE_DELAY, DataflowPlan, UNIT_CLASS
+from .dataflow_plan import ADDEND_READ, FUSED, LATENCY, REMOTE_DELAY, RESULT_OF, DataflowPlan, UNIT_CLASS
 from .ecp5 import add_sub, split_multiply
 
 __all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
 
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
+#: Bits of an operand per copy of its multiplexer's select register (0: one select for the
+#: word): each copy drives only its group's multiplexer levels.
+SELECT_GROUP = 0
 #: Cycles after its issue cycle in which a multiplier applies its operation's rounding shift: the
 #: operands go from their multiplexers straight into the DSPs' input registers, the DSPs' products
 #: into the partial-sum registers the next cycle, and in the last cycle the final sum, the shift
@@ -164,7 +169,7 @@ class DataflowCore(wiring.Component):
         ring_of = {}
         for (cls, u), ring in sorted(rings.items(), key=lambda kv: str(kv[0])):
             if cls != "input":
-                ring_of.setdefault(plan.home(u), ring)
+                ring_of.setdefault(plan.home(u, cls), ring)
         regs = {}
         for n, (c, place) in enumerate(sorted(plan.imports(), key=str)):
             line = [self._value(place, hist, results, inputs)]
@@ -209,9 +214,10 @@ class DataflowCore(wiring.Component):
 
     def _units(self, m, platform, inputs):
         plan, W = self.plan, self.plan.width
+        counts = {**plan.units, "mac": plan.units.get("mul", 0)}      # "mac": the multiply-adds' sums
         results = {cls: [Signal(signed(W), name=f"{cls}{u}_r", reset_less=True) for u in range(n)]
-                   for cls, n in plan.units.items()}
-        flags = {cls: [Signal(name=f"{cls}{u}_ovf") for u in range(n)] for cls, n in plan.units.items()}
+                   for cls, n in counts.items()}
+        flags = {cls: [Signal(name=f"{cls}{u}_ovf") for u in range(n)] for cls, n in counts.items()}
         by_unit = {}
         for k, op in enumerate(plan.ops):
             by_unit.setdefault((UNIT_CLASS[op.kind], op.unit), []).append(k)
@@ -224,36 +230,48 @@ class DataflowCore(wiring.Component):
             a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs) for p in "ab")
             if cls == "mul":
                 self._multiplier(m, platform, u, ks, ring, a, b, results["mul"][u], flags["mul"][u])
+                fused = [k for k in ks if plan.ops[k].kind in FUSED]
+                if fused:
+                    c = self._operand(m, f"mul{u}_c", ring, fused, "c", hist, results, inputs)
+                    self._accumulate(m, platform, u, fused, ring, c, results, flags)
             else:
                 self._adder(m, platform, u, ks, ring, a, b, results["add"][u], flags["add"][u])
         return results, flags, hist
 
-    def _at_next_slot(self, m, name, ring, ks, value_of, values):
-        """A register holding, in each operation's issue slot, the index of ``value_of(op)`` in
-        ``values`` (loaded in the slot before).  The ring is one-hot, so each index bit is the OR of
+    def _at_next_slot(self, m, name, ring, ks, value_of, values, offset=0, keep=False):
+        """A register holding, in each operation's issue slot (``offset`` cycles later), the index
+        of ``value_of(op)`` in ``values`` (loaded in the slot before).  The ring is one-hot, so each index bit is the OR of
         the ring bits of the operations whose index has it: a few LUT levels, not a priority chain
-        over the slots (0 in an idle slot)."""
+        over the slots (0 in an idle slot).  ``keep``: a copy synthesis keeps apart from its
+        equals."""
         II = self.plan.ii
-        sel = Signal(range(max(2, len(values))), name=f"{name}_sel", reset_less=True)
+        sel = Signal(range(max(2, len(values))), name=f"{name}_sel", reset_less=True,
+                     attrs={"keep": 1} if keep else {})
         for bit in range(len(sel)):
-            on = [ring[(self.plan.ops[k].time - 1) % II] for k in ks
+            on = [ring[(self.plan.ops[k].time + offset - 1) % II] for k in ks
                   if values.index(value_of(self.plan.ops[k])) >> bit & 1]
             m.d.sync += sel[bit].eq(_any(on))
         return sel
 
     def _operand(self, m, name, ring, ks, port, hist, results, inputs):
-        """Operand of one port in its operation's issue cycle: the slot's source chosen by a
-        registered index (combinational: into a multiplier's DSP input registers or through an
-        adder's carry chain into its result register)."""
+        """Operand of one port in its read cycle (:func:`~robocordic.hdl.dataflow_plan.operand_reads`):
+        the slot's source chosen by a registered index (combinational: into a multiplier's DSP
+        input registers or through an adder's carry chain into its result register)."""
         plan, W = self.plan, self.plan.width
-        place = lambda op: self.plan.source(op.a if port == "a" else op.b, op)
+        offset = ADDEND_READ if port == "c" else 0
+        place = lambda op: self.plan.source(getattr(op, port), op, op.time + offset)
         values = list(dict.fromkeys(place(plan.ops[k]) for k in ks))
-        sel = self._at_next_slot(m, name, ring, ks, place, values)
         word = Signal(signed(W), name=name)
-        with m.Switch(sel):
-            for i, key in enumerate(values):
-                with m.Case(i):
-                    m.d.comb += word.eq(self._value(key, hist, results, inputs))
+        # a select register per SELECT_GROUP bits of the word: each drives its group's levels only
+        groups = [(lo, min(W, lo + SELECT_GROUP)) for lo in range(0, W, SELECT_GROUP)] \
+            if SELECT_GROUP and len(values) > 1 else [(0, W)]
+        for g, (lo, hi) in enumerate(groups):
+            sel = self._at_next_slot(m, f"{name}{'' if len(groups) == 1 else f'_g{g}'}", ring, ks, place, values,
+                                     offset, keep=len(groups) > 1)
+            with m.Switch(sel):
+                for i, key in enumerate(values):
+                    with m.Case(i):
+                        m.d.comb += word[lo:hi].eq(self._value(key, hist, results, inputs)[lo:hi])
         return word
 
     def _fits(self, v):
@@ -287,6 +305,16 @@ class DataflowCore(wiring.Component):
         m.d.comb += rounded.eq((half + 1) >> 1)
         m.d.sync += [res.eq(rounded[:W]), ovf.eq(~whole | ~self._fits(rounded))]
 
+    def _accumulate(self, m, platform, u, ks, ring, c, results, flags):
+        """The multiply-adds' stage: in the cycle after the product register is loaded, its value
+        plus or minus the addend into the unit's second result register, with the product's
+        overflow flag ORed into the sum's."""
+        W = self.plan.width
+        sub = self._at_next_slot(m, f"mul{u}_acc_sub", ring, ks, lambda op: op.kind, list(FUSED), ADDEND_READ)
+        total = add_sub(m, platform, results["mul"][u], c.as_signed(), sub=sub, width=W + 1, name=f"mul{u}_acc")
+        m.d.sync += [results["mac"][u].eq(total[:W]),
+                     flags["mac"][u].eq(flags["mul"][u] | ~self._fits(total.as_signed()))]
+
     @staticmethod
     def _all_equal(v, lsb):
         """``v``'s bits from ``lsb`` to its sign bit are all equal (true when there are none
@@ -310,7 +338,7 @@ class DataflowCore(wiring.Component):
         over = Signal(T + 1, name="overflow_line")
         at = {}
         for k, op in enumerate(plan.ops):
-            at.setdefault(plan.ready(("op", k)), []).append(flags[UNIT_CLASS[op.kind]][op.unit])
+            at.setdefault(plan.ready(("op", k)), []).append(flags[RESULT_OF[op.kind]][op.unit])
         m.d.sync += valid.eq(Cat(accept, valid[:T]))
         m.d.sync += over.eq(Cat(Const(0, 1), Cat(*[over[t] | _any(at.get(t, [])) for t in range(T)])))
         words = [self._read(src, T, hist, results, inputs) for src in plan.outputs]

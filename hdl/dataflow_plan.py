@@ -17,17 +17,23 @@ flagging an overflow when the exact result does not fit):
 - ``mul``: ``p = a * b`` exact; ``r = p`` for ``shift == 0``, else ``floor((p + 2**(shift-1)) / 2**shift)``
   (round half up); result ``wrap(r)``.
 - ``add`` / ``sub``: ``wrap(a + b)`` / ``wrap(a - b)`` (operands in the same format: nothing to round).
+- ``muladd`` / ``mulsub`` (a multiply-add, :data:`FUSED`): ``p = wrap(r)`` of the ``mul`` of ``a``,
+  ``b`` and ``shift``, then ``wrap(p + c)`` / ``wrap(p - c)``; it flags an overflow when either
+  step does -- bit for bit the ``mul`` followed by the ``add`` / ``sub`` it replaces, without the
+  product ever leaving the multiplier.
 
-Operands are ``("op", k)`` (the result of operation ``k``, an earlier one), ``("input", k)`` (word
+Operands (``a``, ``b`` and, of a multiply-add, ``c``) are ``("op", k)`` (the result of operation ``k``, an earlier one), ``("input", k)`` (word
 ``k`` of the sample) or ``("const", code)`` (a constant word).
 
-Timing: an operation issues in cycle ``time`` (its operands are selected and registered then); its
-result can be read from cycle ``time + LATENCY[kind]`` on (:meth:`DataflowPlan.ready`).  The inputs of
-a sample are readable from its cycle 0.
+Timing: an operation issues in cycle ``time`` (its operands are selected and registered then; a
+multiply-add's addend ``c`` :data:`ADDEND_READ` cycles later, when its product is there); its result
+can be read from cycle ``time + LATENCY[kind]`` on (:meth:`DataflowPlan.ready`).  The inputs of a
+sample are readable from its cycle 0.
 
 Clusters (``cluster`` > 0 unit pairs each, or a tuple of the pair counts of consecutive clusters;
-a multiplier and the adder of the same index are a pair): a unit's operand multiplexers see only
-its own cluster's registers.  An input word, or a
+a multiplier and the adder of the same index are a pair; or ``{"mul": tuple, "add": tuple}``, the
+units of each class per cluster): a unit's operand multiplexers see only its own cluster's
+registers.  An input word, or a
 result made in another cluster, reaches them through an *import register* of the reading cluster
 (loaded every cycle), so it is read :data:`REMOTE_DELAY` cycles after it is readable where it is
 made (:meth:`DataflowPlan.delay`): every long wire ends in a register, none in a multiplexer.
@@ -36,25 +42,37 @@ made (:meth:`DataflowPlan.delay`): every long wire ends in a register, none in a
 from dataclasses import dataclass, field
 from itertools import accumulate
 
-__all__ = ["DataflowOp", "DataflowPlan", "LATENCY", "KINDS", "REMOTE_DELAY", "UNIT_CLASS", "cluster_of"]
+__all__ = ["ADDEND_READ", "DataflowOp", "DataflowPlan", "FUSED", "LATENCY", "KINDS", "REMOTE_DELAY", "RESULT_OF",
+           "UNIT_CLASS", "cluster_of", "operand_reads"]
 
 #: Cycles from an operation's issue to its readable result: mul = the split 18 x 18 product
 #: (:func:`robocordic.hdl.ecp5.split_multiply`: DSP input registers, the partial sums), then the
 #: final sum, the rounding shift and the overflow test into the result register; add/sub = the
-#: operand multiplexers and the sum into the sum + overflow register.
-LATENCY = {"mul": 3, "add": 1, "sub": 1}
+#: operand multiplexers and the sum into the sum + overflow register; a multiply-add = the mul,
+#: then its addend's multiplexer and the sum into a second result register of the multiplier.
+LATENCY = {"mul": 3, "add": 1, "sub": 1, "muladd": 4, "mulsub": 4}
 KINDS = tuple(LATENCY)
+#: The multiply-adds: ``round(a * b) +- c`` in a multiplier.
+FUSED = ("muladd", "mulsub")
+#: Cycles after a multiply-add's issue in which it reads its addend ``c``: when its product is in
+#: the multiplier's result register.
+ADDEND_READ = LATENCY["mul"]
 #: Cycles an operand made in another cluster of units (or an input word) takes to reach an operand
 #: multiplexer: one import register in the reading cluster.
 REMOTE_DELAY = 1
-#: The unit class of each kind (add and sub share the adders).
-UNIT_CLASS = {"mul": "mul", "add": "add", "sub": "add"}
+#: The unit class of each kind (add and sub share the adders, the multiply-adds are multipliers').
+UNIT_CLASS = {"mul": "mul", "add": "add", "sub": "add", "muladd": "mul", "mulsub": "mul"}
+#: The result register each kind writes: a multiplier's product or sum register, an adder's.
+RESULT_OF = {"mul": "mul", "add": "add", "sub": "add", "muladd": "mac", "mulsub": "mac"}
 
 
-def cluster_of(unit, cluster):
-    """The cluster of unit ``unit`` of either class (a multiplier and the adder of the same index
-    are one pair) with ``cluster`` pairs per cluster (0: one cluster), or with ``cluster[c]`` pairs
-    in cluster ``c`` (a tuple, clusters in unit order)."""
+def cluster_of(unit, cluster, cls="mul"):
+    """The cluster of unit ``unit`` of class ``cls`` with ``cluster`` pairs per cluster (0: one
+    cluster; a multiplier and the adder of the same index are one pair), with ``cluster[c]`` pairs
+    in cluster ``c`` (a tuple, clusters in unit order), or with ``cluster[cls][c]`` units of
+    class ``cls`` in cluster ``c`` (a dict of such tuples)."""
+    if isinstance(cluster, dict):
+        cluster = cluster[cls]
     if isinstance(cluster, tuple):
         return next((c for c, end in enumerate(accumulate(cluster)) if unit < end), len(cluster))
     return unit // cluster if cluster else 0
@@ -62,14 +80,23 @@ def cluster_of(unit, cluster):
 
 @dataclass(frozen=True)
 class DataflowOp:
-    """One operation: ``kind`` mul | add | sub of operands ``a``, ``b``; ``shift`` (mul only, >= 0)
-    the rounding right shift of the exact product; bound to ``unit`` of its class, issued at ``time``."""
+    """One operation: ``kind`` (:data:`KINDS`) of operands ``a``, ``b`` and, for a multiply-add,
+    the addend ``c``; ``shift`` (mul and multiply-adds, >= 0) the rounding right shift of the exact
+    product; bound to ``unit`` of its class, issued at ``time``."""
     kind: str
     a: tuple
     b: tuple
     shift: int
     unit: int
     time: int
+    c: tuple = None
+
+
+def operand_reads(op):
+    """``(port, source, cycle)`` of each operand of ``op``: ``a`` and ``b`` in its issue cycle, a
+    multiply-add's ``c`` :data:`ADDEND_READ` cycles later."""
+    reads = (("a", op.a, op.time), ("b", op.b, op.time))
+    return reads + (("c", op.c, op.time + ADDEND_READ),) if op.kind in FUSED else reads
 
 
 @dataclass(frozen=True)
@@ -98,7 +125,15 @@ class DataflowPlan:
             raise ValueError(f"DataflowPlan width must be an integer in 8..32 (the 64-bit model), not {self.width!r}")
         if not isinstance(self.ii, int) or self.ii < 1:
             raise ValueError(f"DataflowPlan ii must be an integer >= 1, not {self.ii!r}")
-        if isinstance(self.cluster, tuple):
+        if isinstance(self.cluster, dict):
+            if set(self.cluster) != set(self.units) or any(
+                    not isinstance(t, tuple) or len(t) != len(self.cluster["mul"])
+                    or not all(isinstance(c, int) and c >= 0 for c in t) or sum(t) != self.units[cls]
+                    for cls, t in self.cluster.items()):
+                raise ValueError(f"DataflowPlan cluster as a dict must give, per unit class of {self.units}, a tuple "
+                                 f"of the units of each cluster (as many clusters in each, adding up to the "
+                                 f"class's units), not {self.cluster!r}")
+        elif isinstance(self.cluster, tuple):
             if not self.cluster or not all(isinstance(c, int) and c >= 1 for c in self.cluster) \
                     or sum(self.cluster) < max(self.units.values(), default=0):
                 raise ValueError(f"DataflowPlan cluster as a tuple must give every cluster's unit pairs (integers "
@@ -116,17 +151,20 @@ class DataflowPlan:
             cls = UNIT_CLASS[op.kind]
             if not 0 <= op.unit < self.units.get(cls, 0):
                 raise ValueError(f"operation {k}: unit {op.unit} outside 0..{self.units.get(cls, 0) - 1} ({cls})")
-            if op.kind != "mul" and op.shift != 0 or op.shift < 0:
-                raise ValueError(f"operation {k}: shift {op.shift} (mul: >= 0; add, sub: 0)")
+            if UNIT_CLASS[op.kind] != "mul" and op.shift != 0 or op.shift < 0:
+                raise ValueError(f"operation {k}: shift {op.shift} (mul, multiply-adds: >= 0; add, sub: 0)")
+            if (op.c is None) == (op.kind in FUSED):
+                raise ValueError(f"operation {k}: a {op.kind} " + ("needs an addend c" if op.kind in FUSED
+                                                                   else f"has no addend c, not {op.c!r}"))
             key = (cls, op.unit, op.time % self.ii)
             if key in busy:
                 raise ValueError(f"operations {busy[key]} and {k} share {cls} unit {op.unit} at slot {key[2]}")
             busy[key] = k
-            for src in (op.a, op.b):
+            for port, src, cycle in operand_reads(op):
                 self._check_source(src, k)
-                if self.ready(src) + self.delay(src, op) > op.time:
-                    raise ValueError(f"operation {k} at cycle {op.time} reads {src}, readable there only from "
-                                     f"cycle {self.ready(src) + self.delay(src, op)}")
+                if self.ready(src) + self.delay(src, op) > cycle:
+                    raise ValueError(f"operation {k} reads {src} at cycle {cycle} (port {port}), readable there "
+                                     f"only from cycle {self.ready(src) + self.delay(src, op)}")
         for src in self.outputs:
             self._check_source(src, len(self.ops))
 
@@ -142,9 +180,13 @@ class DataflowPlan:
             raise ValueError(f"operation {k}: operand kind {kind!r}")
 
     # derived timing --------------------------------------------------------------------------
-    def home(self, unit):
-        """The cluster of unit ``unit`` (:func:`cluster_of`)."""
-        return cluster_of(unit, self.cluster)
+    def home(self, unit, cls="mul"):
+        """The cluster of unit ``unit`` of class ``cls`` (:func:`cluster_of`)."""
+        return cluster_of(unit, self.cluster, cls)
+
+    def home_of(self, op):
+        """The cluster of the unit operation ``op`` is bound to."""
+        return cluster_of(op.unit, self.cluster, UNIT_CLASS[op.kind])
 
     def delay(self, src, op):
         """Cycles operation ``op`` reads ``src`` after it is readable where it is made:
@@ -152,7 +194,7 @@ class DataflowPlan:
         another cluster's result (with clusters), else 0."""
         if not self.cluster or src[0] == "const":
             return 0
-        if src[0] == "input" or self.home(self.ops[src[1]].unit) != self.home(op.unit):
+        if src[0] == "input" or self.home_of(self.ops[src[1]]) != self.home_of(op):
             return REMOTE_DELAY
         return 0
 
@@ -168,33 +210,35 @@ class DataflowPlan:
             return ("history", src, (d - 1) // self.ii)
         if src[0] == "op":
             op = self.ops[src[1]]
-            return ("result", UNIT_CLASS[op.kind], op.unit)
+            return ("result", RESULT_OF[op.kind], op.unit)
         return src
 
-    def source(self, src, op):
-        """Where operation ``op`` finds ``src`` in its issue cycle: its :meth:`place`, or, from
+    def source(self, src, op, cycle=None):
+        """Where operation ``op`` finds ``src`` in cycle ``cycle`` (default: its issue cycle; that
+        of the port, :func:`operand_reads`): its :meth:`place`, or, from
         another cluster (or an input word, with clusters), a register of ``op``'s cluster:
         ``("import", cluster, place)``, the import of the register that holds the value in its
         ready cycle (a unit's result register or the input register: loaded every cycle, it
         carries all that register's values, each :data:`REMOTE_DELAY` cycles late), or
         ``("import", cluster, src, j)``, ``j`` samples back in the value's history in the reading
         cluster (:meth:`import_history`).  One input of ``op``'s unit's operand multiplexer."""
+        cycle = op.time if cycle is None else cycle
         d = self.delay(src, op)
         if d == 0:
-            return self.place(src, op.time)
-        e = op.time - d - self.ready(src)
+            return self.place(src, cycle)
+        e = cycle - d - self.ready(src)
         if e == 0:
-            return ("import", self.home(op.unit), self.place(src, self.ready(src)))
-        return ("import", self.home(op.unit), src, (e - 1) // self.ii)
+            return ("import", self.home_of(op), self.place(src, self.ready(src)))
+        return ("import", self.home_of(op), src, (e - 1) // self.ii)
 
     def operand_sources(self):
-        """``{(class, unit, port): set of sources}`` (``port`` ``"a"`` / ``"b"``; :meth:`source`,
-        constants left out): the inputs of every operand multiplexer."""
+        """``{(class, unit, port): set of sources}`` (``port`` ``"a"`` / ``"b"`` / ``"c"``;
+        :meth:`source`, constants left out): the inputs of every operand multiplexer."""
         out = {}
         for op in self.ops:
-            for port, src in (("a", op.a), ("b", op.b)):
+            for port, src, cycle in operand_reads(op):
                 if src[0] != "const":
-                    out.setdefault((UNIT_CLASS[op.kind], op.unit, port), set()).add(self.source(src, op))
+                    out.setdefault((UNIT_CLASS[op.kind], op.unit, port), set()).add(self.source(src, op, cycle))
         return out
 
     def ready(self, src):
@@ -218,13 +262,13 @@ class DataflowPlan:
         return last + 1
 
     def reads(self):
-        """Every operand read ``(reader, port, source, cycle)``: operations at their issue cycle
-        (``port`` 0 / 1 = a / b), outputs (``reader`` = ``"out"``, ``port`` = output index) at
+        """Every operand read ``(reader, port, source, cycle)``: operations in their read cycles
+        (:func:`operand_reads`; ``port`` 0 / 1 / 2 = a / b / c), outputs (``reader`` = ``"out"``, ``port`` = output index) at
         :attr:`output_time`.  ``cycle`` is when the source's register is read: for a read through
         an import register (:meth:`delay`) the cycle the import register loads it."""
         out = []
         for k, op in enumerate(self.ops):
-            out += [(k, 0, op.a, op.time - self.delay(op.a, op)), (k, 1, op.b, op.time - self.delay(op.b, op))]
+            out += [(k, i, src, t - self.delay(src, op)) for i, (_, src, t) in enumerate(operand_reads(op))]
         t = self.output_time
         out += [("out", i, s, t) for i, s in enumerate(self.outputs)]
         return out
@@ -256,8 +300,8 @@ class DataflowPlan:
         import in the value's slot, keep it for those reads."""
         need = {}
         for op in self.ops:
-            for src in (op.a, op.b):
-                key = self.source(src, op)
+            for _, src, cycle in operand_reads(op):
+                key = self.source(src, op, cycle)
                 if key[0] == "import" and len(key) == 4:          # ("import", cluster, src, j)
                     need[key[1:3]] = max(need.get(key[1:3], 0), key[3] + 1)
         return need
@@ -267,8 +311,8 @@ class DataflowPlan:
         cycle after its value is ready, or from which an :meth:`import_history` is loaded."""
         need = {(c, self.place(src, self.ready(src))) for c, src in self.import_history()}
         for op in self.ops:
-            for src in (op.a, op.b):
-                key = self.source(src, op)
+            for _, src, cycle in operand_reads(op):
+                key = self.source(src, op, cycle)
                 if key[0] == "import" and len(key) == 3:
                     need.add(key[1:])
         return need
@@ -296,3 +340,8 @@ class DataflowPlan:
     @property
     def n_add(self):
         return self.counts["add"]
+
+    @property
+    def n_fused(self):
+        """Multiply-adds (counted among the multiplier operations as well)."""
+        return sum(op.kind in FUSED for op in self.ops)

@@ -108,3 +108,46 @@ def test_product_rounding_and_overflow_at_every_shift(shift):
 def test_plan_type_is_checked():
     with pytest.raises(TypeError, match="plan must be a DataflowPlan"):
         DataflowCore({"ops": []})
+
+
+@pytest.mark.parametrize("kind, shift", [("muladd", 0), ("muladd", 7), ("mulsub", 10), ("mulsub", 13)])
+def test_multiply_add_is_the_product_then_the_sum_bit_for_bit(kind, shift):
+    # x * y rounded by shift, then +- z, on 10-bit words: the multiply-add (one multiplier, its
+    # fourth stage) against the multiplication and the addition it stands for, overflow of either
+    # step included; a second multiply-add one slot later keeps the product register busy
+    W = 10
+    mk = lambda ops, units: DataflowPlan("fma", W, 2, ops, units, ("x", "y", "z"), (0, 0, 0), (("op", len(ops) - 1),),
+                                         ("r",), (0,))
+    fused = mk((DataflowOp("mul", ("input", 1), ("input", 2), 3, 0, 1),
+                DataflowOp(kind, ("input", 0), ("input", 1), shift, 0, 0, c=("input", 2)),
+                DataflowOp("add", ("op", 1), ("op", 0), 0, 0, 4)), {"mul": 1, "add": 1})
+    pair = mk((DataflowOp("mul", ("input", 1), ("input", 2), 3, 0, 1),
+               DataflowOp("mul", ("input", 0), ("input", 1), shift, 1, 0),
+               DataflowOp("add" if kind == "muladd" else "sub", ("op", 1), ("input", 2), 0, 0, 3),
+               DataflowOp("add", ("op", 2), ("op", 0), 0, 1, 4)), {"mul": 2, "add": 2})
+    edge = [-(1 << (W - 1)), -(1 << (W - 1)) + 1, -(1 << (W // 2)), -1, 0, 1, 1 << (W // 2), (1 << (W - 1)) - 1]
+    rng = np.random.default_rng(shift)
+    codes = np.array([(a, b, c) for a in edge for b in edge for c in edge[::3]] +
+                     rng.integers(-(1 << (W - 1)), 1 << (W - 1), size=(40, 3)).tolist())
+    want, want_ovf = model.run(pair, codes)
+    got, got_ovf = model.run(fused, codes)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_ovf, want_ovf)
+    assert want_ovf.any() and not want_ovf.all()
+    out, ovf, _ = run_core(fused, codes, out_ready_prob=0.8, seed=1)
+    np.testing.assert_array_equal(out, want)
+    np.testing.assert_array_equal(ovf, want_ovf)
+
+
+def test_multiply_adds_in_link_clusters_rtl_equals_model_and_golden():
+    robot = load_robot("puma560")
+    plan = dataflow_plan(robot, multipliers=24, width=26, cluster="links", fuse=True)
+    assert plan.n_fused > 100 and plan.adders < plan.multipliers
+    q, qd, qdd = random_states(robot, 5, seed=6)
+    codes = dataflow_inputs(plan, robot, q, qd, qdd)
+    out, ovf, _ = run_core(plan, codes, in_valid_prob=0.8, out_ready_prob=0.7, seed=4)
+    want, want_ovf = model.run(plan, codes)
+    np.testing.assert_array_equal(out, want)
+    np.testing.assert_array_equal(ovf, want_ovf)
+    ref = ne_base(robot, q, qd, qdd)
+    assert np.abs(dataflow_outputs(plan, out) - ref).max() / np.abs(ref).max() < 1e-5

@@ -13,14 +13,14 @@ from robocordic.hdl.dataflow_plan import UNIT_CLASS
 from robocordic.sim.bitexact import dataflow as model
 
 
-@pytest.mark.parametrize("cluster", [0, 6, "links"])
-def test_binding_keeps_times_clusters_and_values(cluster):
+@pytest.mark.parametrize("cluster, fuse", [(0, False), (6, False), ("links", False), ("links", True)])
+def test_binding_keeps_times_clusters_and_values(cluster, fuse):
     robot = load_robot("puma560")
-    plan = dataflow_plan(robot, multipliers=24, width=26, cluster=cluster, bind=False)
+    plan = dataflow_plan(robot, multipliers=24, width=26, cluster=cluster, bind=False, fuse=fuse)
     bound = bind_operands(plan)                      # a DataflowPlan: its checks passed
     for op, new in zip(plan.ops, bound.ops):
-        assert (op.kind, op.shift, op.time) == (new.kind, new.shift, new.time)
-        assert plan.home(op.unit) == bound.home(new.unit)
+        assert (op.kind, op.shift, op.time, op.c) == (new.kind, new.shift, new.time, new.c)
+        assert plan.home_of(op) == bound.home_of(new)
         assert collections.Counter((op.a, op.b)) == collections.Counter((new.a, new.b))
     q, qd, qdd = random_states(robot, 200, seed=9)
     codes = dataflow_inputs(plan, robot, q, qd, qdd)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from robocordic.hdl.dataflow_plan import REMOTE_DELAY, DataflowOp, DataflowPlan, LATENCY
+from robocordic.hdl.dataflow_plan import ADDEND_READ, REMOTE_DELAY, DataflowOp, DataflowPlan, LATENCY, operand_reads
 
 
 def _plan(ops, ii=2, units=None, outputs=(("op", 0),)):
@@ -89,3 +89,55 @@ def test_imports_carry_a_remote_register_and_histories_stay_with_the_reader():
     assert p.imports() == {(0, ("input", 0)), (0, ("input", 1)), (1, ("result", "mul", 0)), (1, ("input", 1))}
     # the maker keeps no history for reads from another cluster
     assert p.history()[("op", 0)] == 0
+
+
+def test_multiply_add_reads_its_addend_when_its_product_is_there():
+    # muladd issued at 0 reads x, y then and the addend (the add, ready at 1) at ADDEND_READ
+    add = DataflowOp("add", ("input", 0), ("input", 1), 0, 0, 0)
+    fma = DataflowOp("muladd", ("input", 0), ("input", 1), 8, 0, 0, c=("op", 0))
+    p = _plan([add, fma], ii=2, outputs=(("op", 1),))
+    assert ADDEND_READ == LATENCY["mul"] and LATENCY["muladd"] == LATENCY["mul"] + 1
+    assert [(port, t) for port, _, t in operand_reads(fma)] == [("a", 0), ("b", 0), ("c", ADDEND_READ)]
+    assert p.ready(("op", 1)) == LATENCY["muladd"]
+    assert p.place(("op", 1), 4) == ("result", "mac", 0)       # the multiplier's second result register
+    # the add's result (ready 1) is read at 3: (3 - 1 - 1) // 2 = 0, its first history place
+    assert p.source(("op", 0), fma, ADDEND_READ) == ("history", ("op", 0), 0)
+    assert p.history()[("op", 0)] == 1 and p.counts == {"mul": 1, "add": 1} and p.n_fused == 1
+    assert ("mul", 0, "c") in p.operand_sources()
+
+
+@pytest.mark.parametrize("ops, message", [
+    ([DataflowOp("muladd", ("input", 0), ("input", 1), 0, 0, 0)], "a muladd needs an addend c"),
+    ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 0, c=("input", 0))], "a mul has no addend c"),
+    # an addend ready at 3 (a product issued at 0) read at ADDEND_READ = 3 of an op issued at -1 + 1
+    ([DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 0),
+      DataflowOp("mulsub", ("input", 0), ("input", 1), 0, 0, 1, c=("op", 2))], "must be an earlier operation"),
+])
+def test_bad_multiply_adds(ops, message):
+    with pytest.raises(ValueError, match=message):
+        _plan(ops, units={"mul": 1, "add": 1})
+
+
+def test_multiply_add_addend_timing_is_checked():
+    # the product is ready at 1 + 3 = 4; a multiply-add on the other multiplier issued at 0 would
+    # read it at ADDEND_READ = 3, one issued at 1 reads it in time
+    mul = DataflowOp("mul", ("input", 0), ("input", 1), 0, 0, 1)
+    early = DataflowOp("muladd", ("input", 0), ("input", 1), 0, 1, 0, c=("op", 0))
+    with pytest.raises(ValueError, match=rf"reads \('op', 0\) at cycle {ADDEND_READ} \(port c\), readable "
+                                         rf"there only from cycle {1 + LATENCY['mul']}"):
+        _plan([mul, early], ii=4, units={"mul": 2, "add": 0})
+    ok = DataflowOp("muladd", ("input", 0), ("input", 1), 0, 1, 1, c=("op", 0))
+    assert _plan([mul, ok], ii=4, units={"mul": 2, "add": 0}).ready(("op", 1)) == 1 + LATENCY["muladd"]
+
+
+def test_clusters_per_class():
+    # three multipliers in two clusters (2 + 1), one adder, in the second cluster
+    ops = (DataflowOp("mul", ("input", 0), ("input", 1), 8, 2, 1),
+           DataflowOp("add", ("op", 0), ("const", 1), 0, 0, 1 + LATENCY["mul"]))
+    p = DataflowPlan("t", 16, 2, ops, {"mul": 3, "add": 1}, ("x", "y"), (8, 8), (("op", 1),), ("o",), (8,),
+                     cluster={"mul": (2, 1), "add": (0, 1)})
+    assert [p.home(u, "mul") for u in range(3)] == [0, 0, 1] and p.home(0, "add") == 1
+    assert p.delay(("op", 0), ops[1]) == 0
+    with pytest.raises(ValueError, match="cluster as a dict must give"):
+        DataflowPlan("t", 16, 2, ops, {"mul": 3, "add": 1}, ("x", "y"), (8, 8), (("op", 1),), ("o",), (8,),
+                     cluster={"mul": (2, 1), "add": (1,)})

@@ -5,7 +5,7 @@ import random
 import pytest
 
 from robocordic.gen.modulo_schedule import WINDOWS, best_schedule, modulo_schedule, resource_ii
-from robocordic.hdl.dataflow_plan import LATENCY, REMOTE_DELAY, UNIT_CLASS
+from robocordic.hdl.dataflow_plan import ADDEND_READ, LATENCY, REMOTE_DELAY, UNIT_CLASS, cluster_of
 
 
 def _random_program(n, seed):
@@ -100,3 +100,29 @@ def test_errors():
         resource_ii(["add"], {"mul": 1, "add": 0})
     with pytest.raises(ValueError, match="ii must be an integer >= 2"):
         modulo_schedule(["mul", "mul"], [[], []], {"mul": 1, "add": 1}, ii=1)
+
+
+@pytest.mark.parametrize("cluster", [0, {"mul": (2, 1), "add": (1, 1)}])
+def test_read_offsets_let_an_operation_issue_before_a_late_operand(cluster):
+    # multiply-adds read their third operand ADDEND_READ cycles after issue: each may issue that
+    # much before it is ready, and never earlier
+    rng = random.Random(5)
+    kinds, operands, offsets = [], [], []
+    for k in range(150):
+        kind = rng.choice(("mul", "add", "muladd")) if k > 2 else "mul"
+        ops = [rng.randrange(k) for _ in range(rng.randint(0, 2))] if k else []
+        offs = [0] * len(ops)
+        if kind == "muladd":
+            ops, offs = ops + [rng.randrange(k)], offs + [ADDEND_READ]
+        kinds.append(kind), operands.append(ops), offsets.append(offs)
+    units = {"mul": 3, "add": 2}
+    times, bound, ii = modulo_schedule(kinds, operands, units, cluster=cluster, offsets=offsets)
+    early = 0
+    for k in range(len(kinds)):
+        for o, off in zip(operands[k], offsets[k]):
+            far = cluster and cluster_of(bound[o], cluster, UNIT_CLASS[kinds[o]]) != \
+                cluster_of(bound[k], cluster, UNIT_CLASS[kinds[k]])
+            ready = times[o] + LATENCY[kinds[o]] + (REMOTE_DELAY if far else 0)
+            assert times[k] + off >= ready
+            early += off and times[k] < ready
+    assert early > 0

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from robocordic.gen.ne_dataflow import dataflow_inputs, dataflow_plan, dataflow_torques, input_names, link_partition
+from robocordic.gen.ne_dataflow import (dataflow_inputs, dataflow_plan, dataflow_torques, fuse_products, input_names,
+                                        link_partition)
 from robocordic.gen.robot import load_robot
 from robocordic.gen.testrobots import chain, random_states, stanford
 from robocordic.hdl.errors import RobocordicError
@@ -49,6 +50,21 @@ def test_link_partition_merges_idle_links_and_grows_the_interval():
     assert link_partition({1: (5, 4), 2: (48, 40), 3: (30, 20)}, 10, 7) == (9, (6, 4), {1: 0, 2: 0, 3: 1})
     # additions can need more pairs than multiplications
     assert link_partition({1: (8, 30), 2: (8, 2)}, 8, 4) == (5, (6, 2), {1: 0, 2: 1})
+    # unpaired: the multipliers alone must fit, each cluster gets the adders its additions need
+    assert link_partition({1: (8, 30), 2: (8, 2)}, 8, 4, paired=False) == \
+        (4, {"mul": (2, 2), "add": (8, 1)}, {1: 0, 2: 1})
+
+
+def test_fuse_products_takes_single_use_products_only():
+    # node 10 = x * y (used once), 11 = x * k (constant, used once), 12 = x * x (used twice)
+    x, y, k = ("input", 0), ("input", 1), ("const", 5)
+    ops = [(10, "mul", x, y, 4, None), (11, "mul", x, k, 2, None), (12, "mul", x, x, 3, None),
+           (13, "add", ("op", 12), ("op", 10), 0, None),       # x*x + x*y -> muladd(x, y, x*x)
+           (14, "sub", ("op", 13), ("op", 11), 0, None),       # s - x*k -> muladd(x, -k, s)
+           (15, "sub", ("op", 12), y, 0, None)]                # x*x is used twice: stays
+    fused = fuse_products(ops, [14, 15], 16)
+    assert fused == [(12, "mul", x, x, 3, None), (13, "muladd", x, y, 4, ("op", 12)),
+                     (14, "muladd", x, ("const", -5), 2, ("op", 13)), (15, "sub", ("op", 12), y, 0, None)]
 
 
 @pytest.mark.parametrize("robot", [load_robot("puma560"), chain(7, seed=1)], ids=["puma560", "7-joint"])
@@ -59,6 +75,17 @@ def test_link_clusters_hold_their_links_and_the_torques(robot):
     for c, pairs in enumerate(plan.cluster):
         ops = [op for op in plan.ops if plan.home(op.unit) == c]
         assert 0 < sum(op.kind == "mul" for op in ops) <= pairs * plan.ii
+    q, qd, qdd = random_states(robot, 300, seed=4)
+    tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
+    assert not ovf.any() and _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-4
+
+
+@pytest.mark.parametrize("robot", [load_robot("puma560"), chain(7, seed=1), chain(4, seed=2, prismatic="mixed")],
+                         ids=["puma560", "7-joint", "prismatic-mixed"])
+def test_multiply_adds_keep_the_torques(robot):
+    plan = dataflow_plan(robot, multipliers=24, width=28, cluster="links", fuse=True)
+    assert plan.n_fused > plan.n_add and set(plan.cluster) == {"mul", "add"}
+    assert sum(plan.cluster["mul"]) == plan.multipliers <= 24 and sum(plan.cluster["add"]) == plan.adders
     q, qd, qdd = random_states(robot, 300, seed=4)
     tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
     assert not ovf.any() and _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-4

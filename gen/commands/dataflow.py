@@ -36,6 +36,10 @@ def add_dataflow_options(parser):
                              f"arrive through a register, a cycle later (0: one cluster; 'links': a cluster "
                              f"per link, sized to it, at most --multipliers in all; default "
                              f"{DEFAULT_CLUSTER} when there are more multipliers, else 0)")
+    parser.add_argument("--fuse", action="store_true",
+                        help="multiply-adds: each addition of a product used nowhere else in the multiplier "
+                             "that makes the product (a fourth stage), and with --cluster links only the "
+                             "adders the other additions need")
     parser.add_argument("--trig", choices=("cordic", "host"), default="cordic",
                         help="cordic (default): joint states in, cos/sin of the angles by a CORDIC PE in "
                              "front of the core; host: the core alone, cos/sin as inputs")
@@ -52,7 +56,8 @@ def _plan(args, robot, context=""):
     cluster = getattr(args, "cluster", None)
     if isinstance(cluster, int) and not 0 <= cluster <= multipliers:
         raise CliError(f"--cluster must be in 0..{multipliers} (--multipliers), not {cluster}")
-    return dataflow_plan(robot, multipliers=multipliers, width=width, cluster=cluster)
+    return dataflow_plan(robot, multipliers=multipliers, width=width, cluster=cluster,
+                         fuse=getattr(args, "fuse", False))
 
 
 def build_dataflow(args):
@@ -67,13 +72,17 @@ def describe(unit):
     """One line: the plan's units, interval and latency."""
     p = unit.plan
     front = "CORDIC cos/sin in front" if isinstance(unit, DataflowDynamics) else "cos/sin from the host"
-    if isinstance(p.cluster, tuple):
+    fused = f" ({p.n_fused} of them multiply-adds)" if p.n_fused else ""
+    if isinstance(p.cluster, dict):
+        clusters = (f"a cluster per link, of {' + '.join(map(str, p.cluster['mul']))} multipliers and "
+                    f"{' + '.join(map(str, p.cluster['add']))} adders")
+    elif isinstance(p.cluster, tuple):
         clusters = f"a cluster per link, of {' + '.join(map(str, p.cluster))} unit pairs"
     else:
         clusters = f"clusters of {p.cluster} unit pairs" if p.cluster else "one cluster"
     return (f"dataflow link NE {p.meta['robot']}: {p.width}-bit words (fraction bits {p.meta['frac_min']}.."
             f"{p.meta['frac_max']}), {p.multipliers} multipliers + {p.adders} adders ({clusters}) for {p.n_mul} "
-            f"multiplications + {p.n_add} additions, {front}; a torque set every {unit.initiation_interval} "
+            f"multiplications{fused} + {p.n_add} additions, {front}; a torque set every {unit.initiation_interval} "
             f"cycles, latency {unit.latency} cycles")
 
 

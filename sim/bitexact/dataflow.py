@@ -8,6 +8,7 @@ vectorised over samples.  :class:`robocordic.hdl.dataflow.DataflowCore` gives th
 
 import numpy as np
 
+from robocordic.hdl.dataflow_plan import FUSED
 from robocordic.hdl.dataflow_dynamics import angle_codes, front_end_start, trig_joints
 from robocordic.hdl.fixed import fits, wrap
 from robocordic.sim.bitexact.cordic import cordic_model
@@ -38,14 +39,16 @@ def run(plan, inputs):
 
     for op in plan.ops:
         a, b = get(op.a), get(op.b)
-        if op.kind == "mul":
+        if op.kind in ("add", "sub"):
+            r = a + b if op.kind == "add" else a - b
+        else:
             r = a * b
             if op.shift:
                 r = (r + (np.int64(1) << np.int64(op.shift - 1))) >> np.int64(op.shift)
-        elif op.kind == "add":
-            r = a + b
-        else:
-            r = a - b
+            if op.kind in FUSED:                # the product wrapped, then the addend
+                ovf |= ~fits(r, plan.width)
+                r = wrap(r, plan.width)
+                r = r + get(op.c) if op.kind == "muladd" else r - get(op.c)
         ovf |= ~fits(r, plan.width)
         vals.append(wrap(r, plan.width))
     out = np.stack([get(s) for s in plan.outputs], axis=-1) if plan.outputs else np.zeros((N, 0), np.int64)
