@@ -156,28 +156,29 @@ def array_architecture(robot, *, pes, width, stages, formats="uniform", trig="co
 
 
 def architectures(robot, *, pes, width, formats="uniform", trig="cordic", dataflow_multipliers=(DEFAULT_MULTIPLIERS,),
-                  dataflow_width=DEFAULT_WIDTH, dataflow_cluster=None):
+                  dataflow_width=DEFAULT_WIDTH, dataflow_cluster=None, dataflow_fuse=False):
     """The architectures of ``robot``: the SIMD array at each PE pipeline (``--stages``) with the given
     array options, then the link-NE dataflow pipeline with each of ``dataflow_multipliers`` (and
-    ``dataflow_cluster``, :func:`robocordic.gen.ne_dataflow.dataflow_plan`'s ``cluster``); ``trig``
+    ``dataflow_cluster`` and ``dataflow_fuse``, :func:`robocordic.gen.ne_dataflow.dataflow_plan`'s
+    ``cluster`` and ``fuse``); ``trig``
     (``"cordic"``: the CORDIC front end in front of each, ``"host"``: cos/sin as inputs) for all."""
     base = products_per_set(robot, "base NE")
     archs = [array_architecture(robot, pes=pes, width=width, stages=s, formats=formats, trig=trig, products=base)
              for s in sorted(PE_PIPELINES)]
     link = products_per_set(robot, "link NE")
     archs += [dataflow_architecture(robot, multipliers=m, width=dataflow_width, trig=trig, products=link,
-                                    cluster=dataflow_cluster) for m in dataflow_multipliers]
+                                    cluster=dataflow_cluster, fuse=dataflow_fuse) for m in dataflow_multipliers]
     return archs
 
 
 def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAULT_WIDTH, trig="cordic",
-                          products=None, cluster=None):
+                          products=None, cluster=None, fuse=False):
     """The modulo-scheduled link-NE pipeline (:func:`robocordic.gen.ne_dataflow.dataflow_plan`) as an
     :class:`Architecture`: with ``trig="cordic"`` the whole
     :class:`robocordic.hdl.dataflow_dynamics.DataflowDynamics` (joint states in, the CORDIC front end's
     cos/sin), with ``"host"`` the :class:`robocordic.hdl.dataflow.DataflowCore` alone (cos/sin as
     inputs); their initiation interval and latency."""
-    plan = dataflow_plan(robot, multipliers=multipliers, width=width, cluster=cluster)
+    plan = dataflow_plan(robot, multipliers=multipliers, width=width, cluster=cluster, fuse=fuse)
     if trig == "cordic":
         unit = DataflowDynamics(plan, robot)
         unit._MustUse__silence = True    # read for its interval and latency, never elaborated
@@ -190,22 +191,23 @@ def dataflow_architecture(robot, *, multipliers=DEFAULT_MULTIPLIERS, width=DEFAU
     def torques(q, qd, qdd):
         return dataflow_torques(plan, robot, q, qd, qdd, trig=trig)
 
-    links = isinstance(plan.cluster, tuple)
+    links = isinstance(plan.cluster, (tuple, dict))
     name = (f"NE dataflow, M = {plan.multipliers}" + ("" if plan.width == DEFAULT_WIDTH else f", {plan.width}-bit")
-            + (", link clusters" if links else ""))
+            + (", link clusters" if links else "") + (", multiply-adds" if fuse else ""))
     return Architecture(name=name, formulation="link NE", cycles_per_set=interval, latency_cycles=latency,
                         width=plan.width,
                         products=products_per_set(robot, "link NE") if products is None else products,
                         torques=torques, synth_design=synth_tag(plan, trig),
                         options=f"synth dynamics-dataflow --multipliers {plan.multipliers} --width {plan.width} "
-                                f"--cluster {'links' if links else plan.cluster} --trig {trig}; {plan.adders} adders, {plan.n_mul} multiplications + "
+                                f"--cluster {'links' if links else plan.cluster}{' --fuse' if fuse else ''} --trig {trig}; "
+                                f"{plan.adders} adders, {plan.n_mul} multiplications + "
                                 f"{plan.n_add} additions scheduled, core interval {plan.initiation_interval}")
 
 
 # --- placed figures -----------------------------------------------------------------------------------
 
 #: What the synth command appends to a design name for its flow options (gen.commands.fpga._flow_tag).
-_FLOW_SUFFIX = re.compile(r"(-io(?:direct|shell|bare-shell))?(-router\w+)?(-tw\d+)?(-tmg)?(-clk[A-Z][0-9]+)?(-static)?(-speed\d+)?(-seed\d+)?(-pnr[0-9a-f]{4})?")
+_FLOW_SUFFIX = re.compile(r"(-nofp)?(-io(?:direct|shell|bare-shell))?(-router\w+)?(-tw\d+)?(-tmg)?(-clk[A-Z][0-9]+)?(-static)?(-speed\d+)?(-seed\d+)?(-pnr[0-9a-f]{4})?")
 
 
 def same_design(name, design):

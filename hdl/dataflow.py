@@ -1,7 +1,9 @@
 """A modulo-scheduled dataflow pipeline built from a :class:`~robocordic.hdl.dataflow_plan.DataflowPlan`.
 
-The hardware is the schedule: a free-running slot counter (``cycle mod ii``), and per unit of each
-class a multiplexer per operand port choosing, by slot, the value the operation of that slot reads.
+The hardware is the schedule: per unit of each class a free-running slot counter (``cycle mod
+ii``) and a one-hot slot ring, in lockstep, and a multiplexer per operand port choosing, by slot,
+the value the operation of that slot reads (its select a table of the counter's bits, registered
+in a copy per :data:`SELECT_GROUP` bits of the operand; the ring's bits enable the histories).
 Samples start every ``ii`` cycles and the pipeline never stalls (credit-based back-pressure,
 :class:`robocordic.hdl.credit.CreditFifo`), so every value's place is known when the design is
 elaborated:
@@ -34,21 +36,21 @@ elaborated:
    histories, registered and written into the credit FIFO.
 """
 
-from amaranth.hdl import Cat, Const, Module, Signal, signed
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.wiring import In, Out
 
 from .credit import CreditFifo, credits_for, fifo_latency
 from .dataflow_plan import ADDEND_READ, FUSED, LATENCY, REMOTE_DELAY, RESULT_OF, DataflowPlan, UNIT_CLASS
-from .ecp5 import add_sub, split_multiply
+from .ecp5 import MULT18_BITS, add_sub, split_multiply
 
-__all__ = ["DataflowCore", "core_latency", "input_layout", "output_layout"]
+__all__ = ["DataflowCore", "check_dsp_sites", "core_latency", "input_layout", "output_layout"]
 
 #: Cycles between the output cycle of a sample and the write into the output FIFO.
 OUTPUT_STAGES = 1
 #: Bits of an operand per copy of its multiplexer's select register (0: one select for the
 #: word): each copy drives only its group's multiplexer levels.
-SELECT_GROUP = 0
+SELECT_GROUP = 9
 #: Cycles after its issue cycle in which a multiplier applies its operation's rounding shift: the
 #: operands go from their multiplexers straight into the DSPs' input registers, the DSPs' products
 #: into the partial-sum registers the next cycle, and in the last cycle the final sum, the shift
@@ -57,6 +59,19 @@ SELECT_GROUP = 0
 #: carry chains and a multiplexer fit in a cycle; a register between them would cost every
 #: product, and the products are most of the critical path, a cycle.
 MUL_SHIFT_STAGE = LATENCY["mul"] - 1
+
+
+def check_dsp_sites(plan, dsp_sites):
+    """Raise ``ValueError`` unless ``dsp_sites`` is None or gives each multiplier of ``plan`` its
+    DSP sites (one for products of 18 bits or fewer, else four), no site twice."""
+    if dsp_sites is None:
+        return
+    n = 1 if plan.width <= MULT18_BITS else 4
+    flat = [s for v in dsp_sites.values() for s in v]
+    if set(dsp_sites) != set(range(plan.multipliers)) or any(len(v) != n for v in dsp_sites.values()) \
+            or len(set(flat)) != len(flat):
+        raise ValueError(f"dsp_sites must give each of the {plan.multipliers} multipliers {n} DSP sites of its "
+                         f"own ({plan.width}-bit products), not {dsp_sites!r}")
 
 
 def core_latency(plan):
@@ -83,6 +98,10 @@ class DataflowCore(wiring.Component):
     ----------
     plan : hdl.dataflow_plan.DataflowPlan
         The schedule (operations, units, initiation interval, formats of the words).
+    dsp_sites : dict or None
+        ``{multiplier: DSP sites}``: where each multiplier unit's DSPs go on the device (ECP5
+        MULT18X18D sites, :func:`robocordic.hdl.ecp5.split_multiply`; a floorplan, e.g.
+        :func:`robocordic.gen.floorplan.dsp_floorplan`), or None to leave them to the placer.
 
     Members
     -------
@@ -95,11 +114,16 @@ class DataflowCore(wiring.Component):
         overflowed (its words are then wrapped, as the model's).
     """
 
-    def __init__(self, plan):
+    def __init__(self, plan, dsp_sites=None):
         if not isinstance(plan, DataflowPlan):
             self._MustUse__silence = True          # refused: never to be elaborated
             raise TypeError(f"plan must be a DataflowPlan, not {type(plan).__name__}")
-        self.plan = plan
+        try:
+            check_dsp_sites(plan, dsp_sites)
+        except ValueError:
+            self._MustUse__silence = True
+            raise
+        self.plan, self.dsp_sites = plan, dsp_sites
         self.in_layout, self.out_layout = input_layout(plan), output_layout(plan)
         super().__init__({"i": In(stream.Signature(self.in_layout)),
                           "o": Out(stream.Signature(self.out_layout))})
@@ -204,6 +228,14 @@ class DataflowCore(wiring.Component):
         return self._value(self.plan.place(src, cycle), hist, results, inputs)
 
     # units -------------------------------------------------------------------------------------
+    def _counter(self, m, name):
+        """A slot counter of its own (0 .. ii - 1, in lockstep with the rings): the unit's
+        selects are tables of its bits."""
+        II = self.plan.ii
+        count = Signal(range(max(2, II)), name=f"{name}_slot")
+        m.d.sync += count.eq(Mux(count == II - 1, 0, count + 1))
+        return count
+
     def _ring(self, m, name):
         """A one-hot slot ring of its own (in lockstep with every other from reset): bit ``s`` is
         high in slot ``s``."""
@@ -222,38 +254,39 @@ class DataflowCore(wiring.Component):
         for k, op in enumerate(plan.ops):
             by_unit.setdefault((UNIT_CLASS[op.kind], op.unit), []).append(k)
         rings = {key: self._ring(m, f"{key[0]}{key[1]}") for key in by_unit}
+        slots = {key: self._counter(m, f"{key[0]}{key[1]}") for key in by_unit}
         rings.update({("input", k): self._ring(m, f"in{k}") for k in range(len(plan.input_names))})
         hist = self._histories(m, rings, results, inputs)
         hist.update(self._imports(m, rings, hist, results, inputs))     # keyed by their ("import", ...) place
         for (cls, u), ks in sorted(by_unit.items()):
-            ring = rings[(cls, u)]
-            a, b = (self._operand(m, f"{cls}{u}_{p}", ring, ks, p, hist, results, inputs) for p in "ab")
+            slot = slots[(cls, u)]
+            a, b = (self._operand(m, f"{cls}{u}_{p}", slot, ks, p, hist, results, inputs) for p in "ab")
             if cls == "mul":
-                self._multiplier(m, platform, u, ks, ring, a, b, results["mul"][u], flags["mul"][u])
+                self._multiplier(m, platform, u, ks, slot, a, b, results["mul"][u], flags["mul"][u])
                 fused = [k for k in ks if plan.ops[k].kind in FUSED]
                 if fused:
-                    c = self._operand(m, f"mul{u}_c", ring, fused, "c", hist, results, inputs)
-                    self._accumulate(m, platform, u, fused, ring, c, results, flags)
+                    c = self._operand(m, f"mul{u}_c", slot, fused, "c", hist, results, inputs)
+                    self._accumulate(m, platform, u, fused, slot, c, results, flags)
             else:
-                self._adder(m, platform, u, ks, ring, a, b, results["add"][u], flags["add"][u])
+                self._adder(m, platform, u, ks, slot, a, b, results["add"][u], flags["add"][u])
         return results, flags, hist
 
-    def _at_next_slot(self, m, name, ring, ks, value_of, values, offset=0, keep=False):
+    def _at_next_slot(self, m, name, slot, ks, value_of, values, offset=0, keep=False):
         """A register holding, in each operation's issue slot (``offset`` cycles later), the index
-        of ``value_of(op)`` in ``values`` (loaded in the slot before).  The ring is one-hot, so each index bit is the OR of
-        the ring bits of the operations whose index has it: a few LUT levels, not a priority chain
-        over the slots (0 in an idle slot).  ``keep``: a copy synthesis keeps apart from its
-        equals."""
+        of ``value_of(op)`` in ``values`` (0 in an idle slot), loaded in the slot before from the
+        unit's slot counter ``slot``: each index bit one LUT of the counter's bits (a table over
+        the slots).  ``keep``: a copy synthesis keeps apart from its equals."""
         II = self.plan.ii
         sel = Signal(range(max(2, len(values))), name=f"{name}_sel", reset_less=True,
                      attrs={"keep": 1} if keep else {})
-        for bit in range(len(sel)):
-            on = [ring[(self.plan.ops[k].time + offset - 1) % II] for k in ks
-                  if values.index(value_of(self.plan.ops[k])) >> bit & 1]
-            m.d.sync += sel[bit].eq(_any(on))
+        table = {(self.plan.ops[k].time + offset) % II: values.index(value_of(self.plan.ops[k])) for k in ks}
+        with m.Switch(slot):
+            for s in range(II):
+                with m.Case(s):
+                    m.d.sync += sel.eq(table.get((s + 1) % II, 0))
         return sel
 
-    def _operand(self, m, name, ring, ks, port, hist, results, inputs):
+    def _operand(self, m, name, slot, ks, port, hist, results, inputs):
         """Operand of one port in its read cycle (:func:`~robocordic.hdl.dataflow_plan.operand_reads`):
         the slot's source chosen by a registered index (combinational: into a multiplier's DSP
         input registers or through an adder's carry chain into its result register)."""
@@ -266,7 +299,7 @@ class DataflowCore(wiring.Component):
         groups = [(lo, min(W, lo + SELECT_GROUP)) for lo in range(0, W, SELECT_GROUP)] \
             if SELECT_GROUP and len(values) > 1 else [(0, W)]
         for g, (lo, hi) in enumerate(groups):
-            sel = self._at_next_slot(m, f"{name}{'' if len(groups) == 1 else f'_g{g}'}", ring, ks, place, values,
+            sel = self._at_next_slot(m, f"{name}{'' if len(groups) == 1 else f'_g{g}'}", slot, ks, place, values,
                                      offset, keep=len(groups) > 1)
             with m.Switch(sel):
                 for i, key in enumerate(values):
@@ -278,13 +311,14 @@ class DataflowCore(wiring.Component):
         """``v`` holds a ``width``-bit signed value: its bits from ``width - 1`` up are all equal."""
         return self._all_equal(v, self.plan.width - 1)
 
-    def _multiplier(self, m, platform, u, ks, ring, a, b, res, ovf):
+    def _multiplier(self, m, platform, u, ks, slot, a, b, res, ovf):
         W = self.plan.width
         # 2 cycles after a, b (DSP input registers, the products unregistered into the partial sums)
         # the final sum is there to shift
-        prod = split_multiply(m, platform, a, b, W, f"mul{u}", final_register=False, dsp_output_register=False)
+        prod = split_multiply(m, platform, a, b, W, f"mul{u}", final_register=False, dsp_output_register=False,
+                              sites=None if self.dsp_sites is None else self.dsp_sites[u])
         shifts = sorted({self.plan.ops[k].shift for k in ks})
-        sel = self._at_next_slot(m, f"mul{u}_sh", ring, ks, lambda op: op.shift, shifts)
+        sel = self._at_next_slot(m, f"mul{u}_sh", slot, ks, lambda op: op.shift, shifts)
         line = [sel]
         for j in range(1, MUL_SHIFT_STAGE + 1):
             nxt = Signal.like(sel, name=f"mul{u}_sh{j}")
@@ -305,12 +339,12 @@ class DataflowCore(wiring.Component):
         m.d.comb += rounded.eq((half + 1) >> 1)
         m.d.sync += [res.eq(rounded[:W]), ovf.eq(~whole | ~self._fits(rounded))]
 
-    def _accumulate(self, m, platform, u, ks, ring, c, results, flags):
+    def _accumulate(self, m, platform, u, ks, slot, c, results, flags):
         """The multiply-adds' stage: in the cycle after the product register is loaded, its value
         plus or minus the addend into the unit's second result register, with the product's
         overflow flag ORed into the sum's."""
         W = self.plan.width
-        sub = self._at_next_slot(m, f"mul{u}_acc_sub", ring, ks, lambda op: op.kind, list(FUSED), ADDEND_READ)
+        sub = self._at_next_slot(m, f"mul{u}_acc_sub", slot, ks, lambda op: op.kind, list(FUSED), ADDEND_READ)
         total = add_sub(m, platform, results["mul"][u], c.as_signed(), sub=sub, width=W + 1, name=f"mul{u}_acc")
         m.d.sync += [results["mac"][u].eq(total[:W]),
                      flags["mac"][u].eq(flags["mul"][u] | ~self._fits(total.as_signed()))]
@@ -324,9 +358,9 @@ class DataflowCore(wiring.Component):
         top = v[lsb:]
         return (top == 0) | (top == (1 << len(top)) - 1)
 
-    def _adder(self, m, platform, u, ks, ring, a, b, res, ovf):
+    def _adder(self, m, platform, u, ks, slot, a, b, res, ovf):
         W = self.plan.width
-        sub = self._at_next_slot(m, f"add{u}_sub", ring, ks, lambda op: op.kind, ["add", "sub"])
+        sub = self._at_next_slot(m, f"add{u}_sub", slot, ks, lambda op: op.kind, ["add", "sub"])
         total = add_sub(m, platform, a.as_signed(), b.as_signed(), sub=sub, width=W + 1, name=f"add{u}_sum")
         m.d.sync += [res.eq(total[:W]), ovf.eq(~self._fits(total.as_signed()))]
 

@@ -28,7 +28,7 @@ from amaranth.lib.wiring import In, Out
 
 from .cordic import CordicPE
 from .cordic_config import CordicConfig
-from .dataflow import DataflowCore, core_latency, output_layout
+from .dataflow import DataflowCore, check_dsp_sites, core_latency, output_layout
 from .fixed import FixedFormat
 from .simd_dynamics import fold_half_turn
 
@@ -114,6 +114,8 @@ class DataflowDynamics(wiring.Component):
         ``q<j>`` (prismatic), ``qd<j>, qdd<j>``; at least one revolute joint.
     robot : gen.robot.Robot
         The robot the plan was made for (``theta0`` of the revolute joints).
+    dsp_sites : dict or None
+        The core's multipliers' DSP sites (:class:`~robocordic.hdl.dataflow.DataflowCore`), or None.
 
     Members
     -------
@@ -125,8 +127,13 @@ class DataflowDynamics(wiring.Component):
         ``plan.output_fracs``); ``overflow`` is the core's ORed with the CORDIC's ``invalid``.
     """
 
-    def __init__(self, plan, robot):
-        self.plan, self.robot = plan, robot
+    def __init__(self, plan, robot, dsp_sites=None):
+        self.plan, self.robot, self.dsp_sites = plan, robot, dsp_sites
+        try:
+            check_dsp_sites(plan, dsp_sites)
+        except ValueError:
+            self._MustUse__silence = True          # refused: never to be elaborated
+            raise
         self.revolute = [i for i, lk in enumerate(robot.links) if lk.joint == "revolute"]
         if not self.revolute:
             self._MustUse__silence = True          # refused: never to be elaborated
@@ -172,7 +179,7 @@ class DataflowDynamics(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.core = core = DataflowCore(self.plan)
+        m.submodules.core = core = DataflowCore(self.plan, self.dsp_sites)
         m.submodules.cordic = cpe = CordicPE(self.config)
         side_bits = self.plan.width * len(self._side)
         m.submodules.side = side = SyncFIFOBuffered(width=max(1, side_bits), depth=8)

@@ -318,7 +318,7 @@ def add_signed_const(m, platform, a, k, neg, pos, *, width, name):
     return out
 
 
-def mult18(m, platform, a, b, *, en, name, output_register=True):
+def mult18(m, platform, a, b, *, en, name, output_register=True, site=None):
     """Registered signed multiplier ``p = a * b`` with ``a``, ``b`` at most 18 bits each.
 
     Timing (both implementations): the operands are registered (clock enable ``en``) and the
@@ -338,6 +338,9 @@ def mult18(m, platform, a, b, *, en, name, output_register=True):
         Clock enable of both registers (1: free-running).
     name : str
         Prefix of the register / cell names.
+    site : str or None
+        The DSP site of the MULT18X18D on ECP5 (nextpnr's ``BEL`` attribute, e.g.
+        ``"X4/Y10/MULT18_0"``): placed there, not where the placer would choose.
 
     Returns
     -------
@@ -370,7 +373,7 @@ def mult18(m, platform, a, b, *, en, name, output_register=True):
     ports.update({f"o_P{i}": prod[i] for i in range(36)})
     one, zero = Const(1, 1), Const(0, 1)
     m.submodules[f"{name}_mult"] = Instance(
-        "MULT18X18D",
+        "MULT18X18D", **({} if site is None else {"a_BEL": site}),
         p_REG_INPUTA_CLK="CLK0", p_REG_INPUTA_CE="CE0", p_REG_INPUTA_RST="RST0",
         p_REG_INPUTB_CLK="CLK0", p_REG_INPUTB_CE="CE0", p_REG_INPUTB_RST="RST0",
         p_REG_INPUTC_CLK="NONE",
@@ -539,7 +542,7 @@ def mux8(m, platform, sel, opts, *, name):
     return out
 
 
-def split_multiply(m, platform, a, b, width, name, final_register=True, dsp_output_register=True):
+def split_multiply(m, platform, a, b, width, name, final_register=True, dsp_output_register=True, sites=None):
     """``a * b`` (``width``-bit signed operands) on registered 18x18 DSPs plus two registered sum stages.
 
     ``a`` and ``b`` are presented in cycle ``_N`` (they enter the DSP input registers at its end); the
@@ -549,10 +552,16 @@ def split_multiply(m, platform, a, b, width, name, final_register=True, dsp_outp
     final sum).  ``final_register=False``: the final sum is returned unregistered (combinational
     from the partial-sum registers, three cycles after ``a``, ``b``), for a caller that registers
     it after logic of its own.  ``dsp_output_register=False``: the DSPs' products go unregistered
-    into the partial sums (:func:`mult18`), one cycle less.
+    into the partial sums (:func:`mult18`), one cycle less.  ``sites``: the DSP sites
+    (:func:`mult18`'s ``site``) of the one DSP or of the four (``ll``, ``lh``, ``hl``, ``hh``), or
+    None.
     """
+    n_dsp = 1 if width <= MULT18_BITS else 4
+    if sites is not None and (len(sites) != n_dsp or len(set(sites)) != n_dsp):
+        raise ValueError(f"split_multiply of {width} bits needs {n_dsp} distinct DSP sites, not {sites!r}")
+    site = (lambda k: None) if sites is None else sites.__getitem__
     if width <= MULT18_BITS:
-        p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp", output_register=dsp_output_register)
+        p = mult18(m, platform, a, b, en=1, name=f"{name}_dsp", output_register=dsp_output_register, site=site(0))
         s1 = Signal(signed(2 * width), name=f"{name}_s1", reset_less=True)
         m.d.sync += s1.eq(p)
         if not final_register:
@@ -566,10 +575,9 @@ def split_multiply(m, platform, a, b, width, name, final_register=True, dsp_outp
     lo = width // 2                       # low halves unsigned (lo <= 17 bits), high halves signed
     al, bl = Cat(a[:lo], Const(0, 1)).as_signed(), Cat(b[:lo], Const(0, 1)).as_signed()
     ah, bh = a[lo:].as_signed(), b[lo:].as_signed()
-    ll = mult18(m, platform, al, bl, en=1, name=f"{name}_ll", output_register=dsp_output_register)
-    lh = mult18(m, platform, al, bh, en=1, name=f"{name}_lh", output_register=dsp_output_register)
-    hl = mult18(m, platform, ah, bl, en=1, name=f"{name}_hl", output_register=dsp_output_register)
-    hh = mult18(m, platform, ah, bh, en=1, name=f"{name}_hh", output_register=dsp_output_register)
+    ll, lh, hl, hh = (mult18(m, platform, x, y, en=1, name=f"{name}_{part}", output_register=dsp_output_register,
+                             site=site(k))
+                      for k, (part, x, y) in enumerate((("ll", al, bl), ("lh", al, bh), ("hl", ah, bl), ("hh", ah, bh))))
     mid = Signal(signed(2 * width - lo + 1), name=f"{name}_mid", reset_less=True)
     upper = Signal(signed(2 * width - lo + 1), name=f"{name}_upper", reset_less=True)
     low = Signal(lo, name=f"{name}_low", reset_less=True)

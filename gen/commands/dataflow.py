@@ -60,12 +60,14 @@ def _plan(args, robot, context=""):
                          fuse=getattr(args, "fuse", False))
 
 
-def build_dataflow(args):
+def build_dataflow(args, dsp_sites_of=None):
     """The :class:`DataflowDynamics` (``--trig cordic``) or :class:`DataflowCore` (``--trig host``)
-    described by parsed :func:`add_dataflow_options`."""
+    described by parsed :func:`add_dataflow_options`; ``dsp_sites_of(plan)``: its multipliers' DSP
+    sites (a floorplan), or None."""
     robot = load_robot(args.robot)
     plan = _plan(args, robot)
-    return DataflowDynamics(plan, robot) if args.trig == "cordic" else DataflowCore(plan)
+    sites = None if dsp_sites_of is None else dsp_sites_of(plan)
+    return DataflowDynamics(plan, robot, sites) if args.trig == "cordic" else DataflowCore(plan, sites)
 
 
 def describe(unit):

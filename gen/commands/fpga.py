@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from robocordic.gen.commands.common import CliError
 from robocordic.gen.commands.ik import add_pipeline_options, build_pipeline, plan_from_args
 from robocordic.gen.commands.dataflow import add_dataflow_options, build_dataflow, describe as describe_dataflow
+from robocordic.gen.floorplan import DSP_GRID, dsp_floorplan
 from robocordic.gen.ne_dataflow import synth_tag
 from robocordic.gen.commands.simd import add_array_options, build_array
 from robocordic.gen.cordic_options import add_cordic_options, config_from_args, config_summary
@@ -186,9 +187,20 @@ def _dynamics_build(args):
     return component, tag, text
 
 
+def _dataflow_options(parser):
+    add_dataflow_options(parser)
+    parser.add_argument("--floorplan", choices=("dsp", "none"), default=None,
+                        help="dsp (default on the targets with a DSP grid: "
+                             f"{', '.join(DSP_GRID)}): each multiplier's DSPs in a DSP block of their own, each "
+                             "cluster in a strip of block columns (robocordic.gen.floorplan); none: the DSPs "
+                             "where the placer puts them")
+
+
 def _dataflow_build(args):
-    core = build_dataflow(args)
-    return core, synth_tag(core.plan, args.trig), describe_dataflow(core)
+    floorplan = args.floorplan == "dsp" or args.floorplan is None and args.target in DSP_GRID
+    core = build_dataflow(args, (lambda plan: dsp_floorplan(plan, args.target)) if floorplan else None)
+    tag = synth_tag(core.plan, args.trig) + ("" if floorplan else "-nofp")
+    return core, tag, describe_dataflow(core) + ("" if floorplan else ", DSPs not floorplanned")
 
 
 #: The IK pipelines' (heavier: their clock is set by a few paths per PE, each routed over a few
@@ -207,7 +219,7 @@ DESIGNS = {
     "dynamics": DesignBuilder("dynamics", "the SIMD inverse-dynamics array", _dynamics_options,
                               _dynamics_build),
     "dynamics-dataflow": DesignBuilder("dynamics-dataflow", "the modulo-scheduled dataflow inverse-dynamics "
-                                       "pipeline (link NE)", add_dataflow_options, _dataflow_build,
+                                       "pipeline (link NE)", _dataflow_options, _dataflow_build,
                                        router="router2", placer="static"),
 }
 

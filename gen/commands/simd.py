@@ -176,6 +176,8 @@ def register(registry):
     b.add_argument("--dataflow-cluster", type=cluster_arg, default=None,
                    help="the dataflow pipelines' clusters: unit pairs per cluster, or 'links' (a cluster "
                         "per link; default as synth dynamics-dataflow --cluster)")
+    b.add_argument("--dataflow-fuse", action="store_true",
+                   help="the dataflow pipelines with multiply-adds (as synth dynamics-dataflow --fuse)")
     b.add_argument("--pinocchio-calls", type=int, default=None,
                    help=f"time Pinocchio's rnea over this many calls from Python, best of 3 (default "
                         f"{PINOCCHIO_CALLS} when the ref extra is installed; 0: do not time it)")
@@ -320,13 +322,14 @@ def cmd_bench_dynamics(args):
     mults, reports = _bench_checks(args)
     formats = _formats(args)
     archs = architectures(robot, pes=pes, width=width, formats=formats, trig=args.trig, dataflow_multipliers=mults,
-                          dataflow_width=args.dataflow_width, dataflow_cluster=args.dataflow_cluster)
+                          dataflow_width=args.dataflow_width, dataflow_cluster=args.dataflow_cluster,
+                          dataflow_fuse=args.dataflow_fuse)
     designs = [a.synth_design for a in archs if a.synth_design]
     for design, _placed in reports:
         if not any(same_design(design, d) for d in designs):
             raise CliError(f"--synth-json: the report of {design} is none of the architectures compared "
                            f"({', '.join(designs)}; other options: --pes, --width, --formats, --trig of the array, "
-                           f"--multipliers, --dataflow-width, --dataflow-cluster of the dataflow pipeline)")
+                           f"--multipliers, --dataflow-width, --dataflow-cluster, --dataflow-fuse of the dataflow pipeline)")
     simulator = rtl_simulator("verilator") if args.simulator == "verilator" else "amaranth"
     report, program = dynamics_bench(robot, pes=pes, width=width, stages=args.stages, formats=formats,
                                      trig=args.trig, states=args.states, rtl_states=args.rtl_states,
@@ -347,6 +350,7 @@ def cmd_bench_dynamics(args):
                          f"--simulator {args.simulator} --multipliers {args.multipliers} "
                          f"--dataflow-width {args.dataflow_width}"
                          + ("" if args.dataflow_cluster is None else f" --dataflow-cluster {args.dataflow_cluster}")
+                         + (" --dataflow-fuse" if args.dataflow_fuse else "")
                          + "".join(f" --synth-json {p}" for p in args.synth_json)
                          + (f" --pinocchio-calls {args.pinocchio_calls}" if args.pinocchio_calls is not None else ""))
     path = Path(args.json) if args.json else build_dir("bench") / f"dynamics_{robot.name}.json"
