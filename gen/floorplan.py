@@ -6,8 +6,8 @@ and an ECP5 DSP *block* holds four, side by side in one DSP row (sites ``MULT18_
 the DSPs of a 26-bit product in different blocks and the whole pipeline's near the middle of the
 die, so the products and the operand multiplexers crowd one region.  :func:`dsp_floorplan` gives
 each multiplier a block of its own and each cluster of the plan a strip of block columns, the
-columns shared out in proportion to the clusters' multipliers and each cluster's spread over its
-strip's blocks, the clusters left to right in order (a link's neighbours are the next strips): the
+columns shared out in proportion to the squares of the clusters' multipliers (a cluster's wires
+grow with its reads and its span) and each cluster's spread over its strip's blocks, the clusters left to right in order (a link's neighbours are the next strips): the
 logic spreads over the die, each cluster's around its own DSPs.
 
 The DSP grids are the devices' (:data:`DSP_GRID`, read from nextpnr's placement of a design that
@@ -56,9 +56,9 @@ DSP_GRID = {
 
 def _strips(sizes, grid):
     """Block ``(column, row)`` lists per cluster of ``sizes[c]`` blocks: each cluster a strip of
-    whole columns, the columns shared out in proportion to the sizes (largest remainders, at
-    least the columns a cluster fills), its blocks spread over the strip; else (more clusters'
-    columns than the grid has) consecutive blocks, column by column."""
+    whole columns, the columns shared out in proportion to the squares of the sizes (largest
+    remainders, at least the columns a cluster fills), its blocks spread over the strip; else
+    (more clusters' columns than the grid has) consecutive blocks, column by column."""
     rows, ncol = len(grid.rows), len(grid.columns)
     order = [(c, r) for c in range(ncol) for r in range(rows)]
     need = [math.ceil(n / rows) for n in sizes]
@@ -69,7 +69,10 @@ def _strips(sizes, grid):
             out.append(order[start:start + n])
             start += n
         return out
-    share = [ncol * n / sum(sizes) for n in sizes]
+    # a cluster's wires grow with its reads times its span, its room with its area: columns in
+    # proportion to the square of its multipliers keep the wires per area about even
+    weight = [n * n for n in sizes]
+    share = [ncol * w / sum(weight) for w in weight]
     cols = [max(k, math.floor(s)) for k, s in zip(need, share)]
     for c in sorted(range(len(sizes)), key=lambda c: cols[c] - share[c]):   # most short of its share first
         if sum(cols) < ncol:

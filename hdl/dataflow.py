@@ -163,9 +163,17 @@ class DataflowCore(wiring.Component):
         return m
 
     # values ------------------------------------------------------------------------------------
+    def _enable(self, m, name, ring, slot):
+        """A register of its own, high in slot ``slot`` (loaded from ``ring``'s bit of the slot
+        before): a history chain's enable beside the chain, the ring's bit one short net to it."""
+        en = Signal(name=f"{name}_en", attrs={"keep": 1})
+        m.d.sync += en.eq(ring[(slot - 1) % self.plan.ii])
+        return en
+
     def _histories(self, m, rings, results, inputs):
-        """Per source, its value for the last samples (shifted in its ready slot, enabled by the
-        one-hot slot ring of the unit that makes it: no enable net spans the whole core)."""
+        """Per source, its value for the last samples (shifted in its ready slot, enabled by a
+        register of its own from the one-hot slot ring of the unit that makes it: no enable net
+        spans the whole core)."""
         plan, II = self.plan, self.plan.ii
         hist = {}
         for src, depth in sorted(plan.history().items()):
@@ -174,9 +182,9 @@ class DataflowCore(wiring.Component):
             regs = [Signal(signed(plan.width), name=f"h_{src[0]}{src[1]}_{j}", reset_less=True) for j in range(depth)]
             if src[0] == "op":
                 op = plan.ops[src[1]]
-                en = rings[(UNIT_CLASS[op.kind], op.unit)][plan.ready(src) % II]
+                en = self._enable(m, f"h_{src[0]}{src[1]}", rings[(UNIT_CLASS[op.kind], op.unit)], plan.ready(src) % II)
             else:
-                en = rings[("input", src[1])][0]
+                en = self._enable(m, f"h_{src[0]}{src[1]}", rings[("input", src[1])], 0)
             with m.If(en):
                 m.d.sync += regs[0].eq(self._read(src, plan.ready(src), hist, results, inputs))
                 m.d.sync += [regs[j].eq(regs[j - 1]) for j in range(1, depth)]
@@ -205,7 +213,7 @@ class DataflowCore(wiring.Component):
         for n, ((c, src), depth) in enumerate(sorted(plan.import_history().items(), key=str)):
             first = regs[("import", c, plan.place(src, plan.ready(src)))]
             back = [Signal(signed(plan.width), name=f"imh{c}_{n}_{j}", reset_less=True) for j in range(depth)]
-            with m.If(ring_of[c][(plan.ready(src) + REMOTE_DELAY) % II]):
+            with m.If(self._enable(m, f"imh{c}_{n}", ring_of[c], (plan.ready(src) + REMOTE_DELAY) % II)):
                 m.d.sync += [back[0].eq(first)] + [back[j].eq(back[j - 1]) for j in range(1, depth)]
             regs.update({("import", c, src, j): r for j, r in enumerate(back)})
         return regs

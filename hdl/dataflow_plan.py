@@ -22,8 +22,9 @@ flagging an overflow when the exact result does not fit):
   step does -- bit for bit the ``mul`` followed by the ``add`` / ``sub`` it replaces, without the
   product ever leaving the multiplier.
 
-Operands (``a``, ``b`` and, of a multiply-add, ``c``) are ``("op", k)`` (the result of operation ``k``, an earlier one), ``("input", k)`` (word
-``k`` of the sample) or ``("const", code)`` (a constant word).
+Operands (``a``, ``b`` and, of a multiply-add, ``c``) are ``("op", k)`` (the result of operation
+``k``, an earlier one), ``("input", k)`` (word ``k`` of the sample) or ``("const", code)`` (a
+constant word).
 
 Timing: an operation issues in cycle ``time`` (its operands are selected and registered then; a
 multiply-add's addend ``c`` :data:`ADDEND_READ` cycles later, when its product is there); its result
@@ -263,7 +264,8 @@ class DataflowPlan:
 
     def reads(self):
         """Every operand read ``(reader, port, source, cycle)``: operations in their read cycles
-        (:func:`operand_reads`; ``port`` 0 / 1 / 2 = a / b / c), outputs (``reader`` = ``"out"``, ``port`` = output index) at
+        (:func:`operand_reads`; ``port`` 0 / 1 / 2 = a / b / c), outputs (``reader`` = ``"out"``,
+        ``port`` = output index) at
         :attr:`output_time`.  ``cycle`` is when the source's register is read: for a read through
         an import register (:meth:`delay`) the cycle the import register loads it."""
         out = []
