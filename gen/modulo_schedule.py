@@ -55,8 +55,8 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
     ``patience``: with clusters, an operation none of whose operands' clusters has a unit free
     waits (rather than going to another cluster, where its users would read it a cycle late)
     while its slack on the critical path is more than ``patience`` cycles (``None``: never waits).
-    ``affinity``: with clusters, ``affinity[k]`` is the cluster operation ``k`` must run in (a
-    partition made beforehand, e.g. by link); ``None`` lets the scheduler choose.
+    ``affinity``: with clusters, ``affinity[k]`` is the tuple of clusters operation ``k`` may run
+    in (a partition made beforehand, e.g. by link); ``None`` lets the scheduler choose.
     """
     floor = resource_ii(kinds, units)
     if ii is None:
@@ -88,7 +88,7 @@ def modulo_schedule(kinds, operands, units, ii=None, window=None, cluster=0, rea
 
     def allowed(k, u, t):
         """``u`` may take ``k`` in cycle ``t``: every operand is there (remote ones a cycle later)."""
-        if t < late[k] or affinity is not None and home(u, k) != affinity[k]:
+        if t < late[k] or affinity is not None and home(u, k) not in affinity[k]:
             return False
         return all(home(bound[o], o) == home(u, k) or t + off >= times[o] + LATENCY[kinds[o]] + REMOTE_DELAY
                    for o, off in zip(operands[k], offsets[k])) if cluster else True

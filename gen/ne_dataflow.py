@@ -122,14 +122,31 @@ def _operand(graph, fmts, node, width, frac_for_const, names):
     return ("op", node), fmts.frac[node]
 
 
-def link_partition(counts, multipliers, ii, paired=True):
+def _split(units, group, most):
+    """``(units, group)`` with each cluster of more than ``most`` multipliers split into the
+    fewest of at most ``most`` (its multipliers and adders shared out evenly): ``group[L]`` is
+    then the tuple of the clusters link ``L``'s operations may take."""
+    mul, add, parts = [], [], {}
+    for c, (m, a) in enumerate(zip(units["mul"], units["add"])):
+        k = math.ceil(m / most)
+        parts[c] = tuple(range(len(mul), len(mul) + k))
+        mul += [m // k + (i < m % k) for i in range(k)]
+        add += [a // k + (i < a % k) for i in range(k)]
+    return {"mul": tuple(mul), "add": tuple(add)}, {L: parts[c] for L, c in group.items()}
+
+
+def link_partition(counts, multipliers, ii, paired=True, most=None):
     """``(ii, units, group)`` for link clusters: ``counts[L]`` = ``(multiplier operations,
     additions)`` of link ``L``; consecutive links are merged while one cannot keep a multiplier busy
     (fewer multiplier operations than ``ii``), each cluster gets the units its operations need at
     ``ii``, and ``ii`` is the smallest (from the given one up) at which its multipliers add up to at
     most ``multipliers``.  ``units``: with ``paired`` the unit pairs of each cluster (a tuple, as
     many adders as multipliers), else ``{"mul": tuple, "add": tuple}`` (at least one multiplier,
-    and the adders its additions need, per cluster); ``group[L]``: link ``L``'s cluster."""
+    and the adders its additions need, per cluster); ``group[L]``: link ``L``'s cluster.
+    ``most`` (unpaired only): clusters of more multipliers are split (:func:`_split`), and
+    ``group[L]`` is a tuple of clusters."""
+    if most is not None and (paired or not isinstance(most, int) or most < 1):
+        raise ValueError(f"link_partition most must be None or, unpaired, an integer >= 1, not {most!r}")
     links = sorted(counts)
     while True:
         groups = [[L] for L in links]
@@ -146,7 +163,10 @@ def link_partition(counts, multipliers, ii, paired=True):
             mul = tuple(map(max, mul, add))
         if sum(mul) <= multipliers:
             group = {L: c for c, grp in enumerate(groups) for L in grp}
-            return ii, (mul if paired else {"mul": mul, "add": add}), group
+            if paired:
+                return ii, mul, group
+            units = {"mul": mul, "add": add}
+            return (ii, *_split(units, group, most)) if most else (ii, units, group)
         ii += 1
 
 
@@ -219,7 +239,8 @@ def _plan_ops(graph, used, fmts, width, names):
 
 
 def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEFAULT_WIDTH, ii=None,
-                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0, cluster=None, bind=True, fuse=False):
+                  headroom=4.0, samples=512, seed=12345, rate_scale=1.0, cluster=None, bind=True, fuse=False,
+                  max_cluster=None):
     """The link NE of ``robot`` as a :class:`robocordic.hdl.dataflow_plan.DataflowPlan`.
 
     Parameters
@@ -250,6 +271,10 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         Make each addition of a product used nowhere else one multiply-add in the multiplier
         (:func:`fuse_products`): the product never enters an operand multiplexer, and with
         ``cluster="links"`` each cluster gets only the adders its remaining additions need.
+    max_cluster : int or None
+        With ``cluster="links"`` and ``fuse``: a link cluster of more multipliers is split into the
+        fewest of at most ``max_cluster``, its operations free to take either (the largest
+        cluster's crossbar is the most crowded region on the FPGA); None: no split.
     bind : bool
         Rebind the scheduled operations to units and ports for fewer operand multiplexer inputs
         (:func:`robocordic.gen.dataflow_binding.bind_operands`; default), or keep the
@@ -264,6 +289,9 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
     if cluster != "links" and (not isinstance(cluster, int) or not 0 <= cluster <= multipliers):
         raise RobocordicError(f"cluster must be an integer in 0..{multipliers} (unit pairs per cluster; "
                               f"0: one cluster) or 'links', not {cluster!r}")
+    if max_cluster is not None and (cluster != "links" or not fuse or not isinstance(max_cluster, int)
+                                    or max_cluster < 1):
+        raise RobocordicError(f"max_cluster={max_cluster!r}: an integer >= 1, with cluster='links' and fuse=True")
     if cluster == "links" and adders is not None:
         raise RobocordicError(f"adders={adders!r} with cluster='links': each link's cluster gets the unit "
                               f"pairs its operations need; leave adders at None")
@@ -294,12 +322,12 @@ def dataflow_plan(robot, multipliers=DEFAULT_MULTIPLIERS, adders=None, width=DEF
         counts = {L: [0, 0] for L in range(1, robot.n + 1)}
         for o in ops:
             counts[stage[o[0]]][UNIT_CLASS[o[1]] != "mul"] += 1
-        ii_floor, cluster, group = link_partition(counts, multipliers, ii_floor, paired=not fuse)
+        ii_floor, cluster, group = link_partition(counts, multipliers, ii_floor, paired=not fuse, most=max_cluster)
         if fuse:
             multipliers, adders = sum(cluster["mul"]), sum(cluster["add"])
         else:
             multipliers = adders = sum(cluster)
-        affinity = [group[stage[o[0]]] for o in ops]
+        affinity = [c if isinstance(c := group[stage[o[0]]], tuple) else (c,) for o in ops]
     units = {"mul": multipliers, "add": adders}
     reads_input = [any(s[0] == "input" for s in (o[2], o[3])) for o in ops]
     times, bound, ii = best_schedule(kinds, operands, units, ii=max(ii_floor, resource_ii(kinds, units)),

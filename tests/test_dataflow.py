@@ -139,9 +139,10 @@ def test_multiply_add_is_the_product_then_the_sum_bit_for_bit(kind, shift):
     np.testing.assert_array_equal(ovf, want_ovf)
 
 
-def test_multiply_adds_in_link_clusters_rtl_equals_model_and_golden():
+@pytest.mark.parametrize("most", [None, 5])
+def test_multiply_adds_in_link_clusters_rtl_equals_model_and_golden(most):
     robot = load_robot("puma560")
-    plan = dataflow_plan(robot, multipliers=24, width=26, cluster="links", fuse=True)
+    plan = dataflow_plan(robot, multipliers=24, width=26, cluster="links", fuse=True, max_cluster=most)
     assert plan.n_fused > 100 and plan.adders < plan.multipliers
     q, qd, qdd = random_states(robot, 5, seed=6)
     codes = dataflow_inputs(plan, robot, q, qd, qdd)

@@ -59,14 +59,16 @@ def test_clustered_schedules_wait_for_remote_operands(cluster):
 def test_affinity_binds_each_operation_to_its_cluster():
     kinds, operands = _random_program(200, 11)
     reads_input = [not ops for ops in operands]
-    affinity = [min(2, k // 70) for k in range(200)]       # three clusters of 1, 2 and 1 pairs
+    affinity = [(min(2, k // 70),) for k in range(200)]    # three clusters of 1, 2 and 1 pairs
+    affinity[150:] = [(1, 2)] * 50                        # the last ones in either of two
     cluster = (1, 2, 1)
     units = {"mul": 4, "add": 4}
     times, bound, ii = best_schedule(kinds, operands, units, ii=60, cluster=cluster,
                                      reads_input=reads_input, affinity=affinity)
     _check(kinds, operands, units, times, bound, ii)
     home = [0 if u < 1 else 1 if u < 3 else 2 for u in bound]
-    assert home == affinity
+    assert all(h in a for h, a in zip(home, affinity))
+    assert {home[k] for k in range(150, 200)} == {1, 2}
     for k, ops in enumerate(operands):
         for o in ops:
             if home[o] != home[k]:

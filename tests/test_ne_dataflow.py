@@ -53,6 +53,11 @@ def test_link_partition_merges_idle_links_and_grows_the_interval():
     # unpaired: the multipliers alone must fit, each cluster gets the adders its additions need
     assert link_partition({1: (8, 30), 2: (8, 2)}, 8, 4, paired=False) == \
         (4, {"mul": (2, 2), "add": (8, 1)}, {1: 0, 2: 1})
+    # split at one multiplier a cluster: each link's units shared out over its parts
+    assert link_partition({1: (8, 30), 2: (8, 2)}, 8, 4, paired=False, most=1) == \
+        (4, {"mul": (1, 1, 1, 1), "add": (4, 4, 1, 0)}, {1: (0, 1), 2: (2, 3)})
+    with pytest.raises(ValueError, match="most must be None or, unpaired, an integer >= 1"):
+        link_partition({1: (8, 30)}, 8, 4, most=2)
 
 
 def test_fuse_products_takes_single_use_products_only():
@@ -89,6 +94,20 @@ def test_multiply_adds_keep_the_torques(robot):
     q, qd, qdd = random_states(robot, 300, seed=4)
     tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
     assert not ovf.any() and _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-4
+
+
+def test_large_link_clusters_split():
+    robot = load_robot("puma560")
+    plan = dataflow_plan(robot, multipliers=24, width=26, cluster="links", fuse=True, max_cluster=5)
+    whole = dataflow_plan(robot, multipliers=24, width=26, cluster="links", fuse=True)
+    assert max(plan.cluster["mul"]) <= 5 < max(whole.cluster["mul"])
+    assert sum(plan.cluster["mul"]) == sum(whole.cluster["mul"]) and len(plan.cluster["mul"]) > len(whole.cluster["mul"])
+    q, qd, qdd = random_states(robot, 300, seed=4)
+    tau, ovf = dataflow_torques(plan, robot, q, qd, qdd)
+    assert not ovf.any() and _rel(tau, ne_base(robot, q, qd, qdd)) < 1e-4
+    for bad in (dict(cluster=6, fuse=True), dict(cluster="links", fuse=False), dict(cluster="links", fuse=True, max_cluster=0)):
+        with pytest.raises(RobocordicError, match="max_cluster=.*with cluster='links' and fuse=True"):
+            dataflow_plan(robot, multipliers=24, width=26, **{"max_cluster": 5, **bad})
 
 
 def test_narrow_words_are_flagged_not_wrapped():

@@ -40,6 +40,9 @@ def add_dataflow_options(parser):
                         help="multiply-adds: each addition of a product used nowhere else in the multiplier "
                              "that makes the product (a fourth stage), and with --cluster links only the "
                              "adders the other additions need")
+    parser.add_argument("--max-cluster", type=int, default=None, metavar="N",
+                        help="with --cluster links --fuse: split a link's cluster of more than N multipliers "
+                             "into the fewest of at most N (default: no split)")
     parser.add_argument("--trig", choices=("cordic", "host"), default="cordic",
                         help="cordic (default): joint states in, cos/sin of the angles by a CORDIC PE in "
                              "front of the core; host: the core alone, cos/sin as inputs")
@@ -56,8 +59,11 @@ def _plan(args, robot, context=""):
     cluster = getattr(args, "cluster", None)
     if isinstance(cluster, int) and not 0 <= cluster <= multipliers:
         raise CliError(f"--cluster must be in 0..{multipliers} (--multipliers), not {cluster}")
+    most = getattr(args, "max_cluster", None)
+    if most is not None and (cluster != "links" or not getattr(args, "fuse", False) or most < 1):
+        raise CliError(f"--max-cluster {most}: an integer >= 1, with --cluster links --fuse")
     return dataflow_plan(robot, multipliers=multipliers, width=width, cluster=cluster,
-                         fuse=getattr(args, "fuse", False))
+                         fuse=getattr(args, "fuse", False), max_cluster=most)
 
 
 def build_dataflow(args, dsp_sites_of=None):
