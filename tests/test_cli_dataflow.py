@@ -69,3 +69,17 @@ def test_verilog_link_clusters_and_cluster_errors(tmp_path, capsys):
     assert "must be an integer (unit pairs per cluster) or 'links'" in capsys.readouterr().err
     assert main(["verilog", "dynamics-dataflow", "--multipliers", "24", "--cluster", "30"]) == 2
     assert "--cluster must be in 0..24" in capsys.readouterr().err
+
+
+def test_verilog_multiply_adds_and_split_clusters(tmp_path, capsys):
+    assert main(["verilog", "dynamics-dataflow", "--multipliers", "24", "--width", "26", "--cluster", "links",
+                 "--fuse", "--max-cluster", "5", "--trig", "host", "-o", str(tmp_path / "d.v")]) == 0
+    out = capsys.readouterr().out
+    mul = [int(x) for x in re.search(r"link clusters of ([\d + ]+) multipliers", out).group(1).split(" + ")]
+    add = [int(x) for x in re.search(r"multipliers and ([\d + ]+) adders", out).group(1).split(" + ")]
+    n_fused = int(re.search(r"\((\d+) of them multiply-adds\)", out).group(1))
+    n_add = int(re.search(r"\+ (\d+) additions", out).group(1))
+    assert max(mul) <= 5 and f"{sum(mul)} multipliers + {sum(add)} adders" in out and sum(mul) <= 24
+    assert n_fused + n_add == 207                        # the PUMA's additions, each fused or not
+    assert main(["verilog", "dynamics-dataflow", "--multipliers", "24", "--max-cluster", "5"]) == 2
+    assert "--max-cluster 5: an integer >= 1, with --cluster links --fuse" in capsys.readouterr().err

@@ -82,7 +82,7 @@ def describe(unit):
     front = "CORDIC cos/sin in front" if isinstance(unit, DataflowDynamics) else "cos/sin from the host"
     fused = f" ({p.n_fused} of them multiply-adds)" if p.n_fused else ""
     if isinstance(p.cluster, dict):
-        clusters = (f"a cluster per link, of {' + '.join(map(str, p.cluster['mul']))} multipliers and "
+        clusters = (f"link clusters of {' + '.join(map(str, p.cluster['mul']))} multipliers and "
                     f"{' + '.join(map(str, p.cluster['add']))} adders")
     elif isinstance(p.cluster, tuple):
         clusters = f"a cluster per link, of {' + '.join(map(str, p.cluster))} unit pairs"
