@@ -13,16 +13,23 @@ from robocordic.sim.dataflow_run import run_core
 from robocordic.sim.golden.dynamics import ne_base
 
 
+def _rtl_matches_model(plan, codes, **kw):
+    """Run the core on ``codes`` (``run_core``'s handshake options ``kw``), assert its words and
+    overflow flags equal the bit-exact model's; return the model's ``(words, flags)`` and the run."""
+    out, ovf, run = run_core(plan, codes, **kw)
+    want, want_ovf = model.run(plan, codes)
+    np.testing.assert_array_equal(out, want)
+    np.testing.assert_array_equal(ovf, want_ovf)
+    return want, want_ovf, run
+
+
 def test_puma_rtl_equals_model_under_backpressure():
     robot = load_robot("puma560")
     plan = dataflow_plan(robot, multipliers=16)
     q, qd, qdd = random_states(robot, 10, seed=8)
     codes = dataflow_inputs(plan, robot, q, qd, qdd)
-    out, ovf, run = run_core(plan, codes, in_valid_prob=0.6, out_ready_prob=0.5, seed=3)
-    want, want_ovf = model.run(plan, codes)
-    np.testing.assert_array_equal(out, want)
-    np.testing.assert_array_equal(ovf, want_ovf)
-    tau = dataflow_outputs(plan, out)
+    want, want_ovf, run = _rtl_matches_model(plan, codes, in_valid_prob=0.6, out_ready_prob=0.5, seed=3)
+    tau = dataflow_outputs(plan, want)
     ref = ne_base(robot, q, qd, qdd)
     assert np.abs(tau - ref).max() / np.abs(ref).max() < 1e-6
     assert min(np.diff(run.in_cycles)) >= plan.ii
@@ -79,10 +86,7 @@ def test_one_sample_per_cycle_and_overflow():
     frac = plan.input_fracs[plan.input_names.index("qd1")]
     qd[3:5] = 0.95 * 2.0 ** (plan.width - 1 - frac)          # squared rates overflow
     codes = dataflow_inputs(plan, robot, q, qd, qdd)
-    out, ovf, run = run_core(plan, codes, out_ready_prob=0.7, seed=5)
-    want, want_ovf = model.run(plan, codes)
-    np.testing.assert_array_equal(out, want)
-    np.testing.assert_array_equal(ovf, want_ovf)
+    want, want_ovf, run = _rtl_matches_model(plan, codes, out_ready_prob=0.7, seed=5)
     assert want_ovf[3:5].all() and not want_ovf[:3].any()
 
 
@@ -97,10 +101,7 @@ def test_product_rounding_and_overflow_at_every_shift(shift):
     rng = np.random.default_rng(shift)
     codes = np.array([(a, b) for a in edge for b in edge] +
                      rng.integers(-(1 << (W - 1)), 1 << (W - 1), size=(40, 2)).tolist())
-    out, ovf, _ = run_core(plan, codes)
-    want, want_ovf = model.run(plan, codes)
-    np.testing.assert_array_equal(out, want)
-    np.testing.assert_array_equal(ovf, want_ovf)
+    want, want_ovf, _ = _rtl_matches_model(plan, codes)
     assert want_ovf.any() or shift >= 2 * W - 1 - W       # the edges overflow where a product can
 
 
@@ -146,9 +147,6 @@ def test_multiply_adds_in_link_clusters_rtl_equals_model_and_golden(most):
     assert plan.n_fused > 100 and plan.adders < plan.multipliers
     q, qd, qdd = random_states(robot, 5, seed=6)
     codes = dataflow_inputs(plan, robot, q, qd, qdd)
-    out, ovf, _ = run_core(plan, codes, in_valid_prob=0.8, out_ready_prob=0.7, seed=4)
-    want, want_ovf = model.run(plan, codes)
-    np.testing.assert_array_equal(out, want)
-    np.testing.assert_array_equal(ovf, want_ovf)
+    want, want_ovf, _ = _rtl_matches_model(plan, codes, in_valid_prob=0.8, out_ready_prob=0.7, seed=4)
     ref = ne_base(robot, q, qd, qdd)
-    assert np.abs(dataflow_outputs(plan, out) - ref).max() / np.abs(ref).max() < 1e-5
+    assert np.abs(dataflow_outputs(plan, want) - ref).max() / np.abs(ref).max() < 1e-5
