@@ -71,8 +71,8 @@ def _recorded(fmax, lut, dsp, ebr, command):
     return Placed(fmax, lut, lut / DEVICE_LUTS, dsp, ebr, f"recorded in docs/fpga.md ({command})", True)
 
 
-#: Placed figures recorded in docs/fpga.md (seed 1, Yosys 0.71, nextpnr 0.11.1), by the synth
-#: command's design name.
+#: Placed figures recorded in docs/fpga.md (Yosys 0.71, nextpnr 0.11.1; seed 1 unless the command
+#: gives one), by the synth command's design name.
 RECORDED = {
     "dynamics-p8-w32-s1-cordic": _recorded(17.2, 21646, 34, 2,
                                            "robocordic synth dynamics --router router2 --freq 30 --io bare-shell"),
@@ -80,6 +80,9 @@ RECORDED = {
                                          "--router router2 --freq 60 --io bare-shell"),
     "dynamics-p8-w32-s7-cordic": _recorded(79.3, 21900, 34, 4, "robocordic synth dynamics --stages 7 --freq 60 "
                                            "--io bare-shell"),
+    "dynamics-dataflow-puma560-m24-w26-c4.5.7.3.5-a1.1.2.1.1-fma-cordic": _recorded(
+        86.7, 25178, 100, 0, "robocordic synth dynamics-dataflow --multipliers 24 --width 26 --cluster links "
+        "--fuse --freq 60 --seed 3 --clock-pin G2 --router router1"),
 }
 
 
