@@ -338,7 +338,7 @@ def plot_compare(rows, path, robot_name, pinocchio=None):
         import matplotlib.pyplot as plt
     except ImportError:
         raise RobocordicError("--plot needs matplotlib (pip install 'robocordic[plot]')") from None
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(7, 5.5))
     placed = [r for r in rows if r["sets_per_s"]]
     for k, r in enumerate(placed):
         color = f"C{k}"
@@ -361,8 +361,8 @@ def plot_compare(rows, path, robot_name, pinocchio=None):
     ax.set_xlim(0, min(100.0, 1.3 * max((100 * r["lut_fraction"] for r in placed), default=20.0) + 5))
     ax.margins(y=0.2)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13))   # below the axes: no point hidden
     ax.set_title(f"Inverse dynamics, {robot_name}: throughput against device share")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
